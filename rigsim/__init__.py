@@ -1,0 +1,45 @@
+"""rigsim: the rig contract (camera models, rig poses, ERP geometry, inverse-depth index, OmniMVS
+config and dataset layout) and, in `rigsim.render` only, the Mitsuba 3 renderer.
+
+`import rigsim` never imports Mitsuba (nor torch): the geometry here is shared by the renderer,
+the network and the benchmark. Spec: shared/spec/omnimvs-format.md.
+"""
+
+from ._xp import EPS
+from .cameras import (
+    CAMERA_MODELS,
+    CameraError,
+    CameraModel,
+    DoubleSphereCamera,
+    EquidistantCamera,
+    KannalaBrandtCamera,
+    OcamCamera,
+    camera_from_params,
+    fit_inv_poly,
+    fit_poly,
+)
+from .config import CameraEntry, ConfigError, RigConfig, read_config, write_config
+from .dataset import (
+    OFFICIAL_SPLITS,
+    DatasetError,
+    DatasetWriter,
+    OmniMVSDataset,
+    parse_frame_spec,
+    read_invdepth_tiff,
+    write_invdepth_tiff,
+)
+from .erp import ERP_PRESETS, ErpGrid
+from .invdepth import InverseDepthIndex, crop_gt_rows, gt_index_and_valid, invdepth_to_range, range_to_invdepth
+from .presets import PRESET_NAMES, equidistant_ring, load_rig
+from .rig import Pose, Rig
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "EPS", "CAMERA_MODELS", "CameraError", "CameraModel", "DoubleSphereCamera", "EquidistantCamera",
+    "KannalaBrandtCamera", "OcamCamera", "camera_from_params", "fit_inv_poly", "fit_poly", "CameraEntry",
+    "ConfigError", "RigConfig", "read_config", "write_config", "OFFICIAL_SPLITS", "DatasetError", "DatasetWriter",
+    "OmniMVSDataset", "parse_frame_spec", "read_invdepth_tiff", "write_invdepth_tiff", "ERP_PRESETS", "ErpGrid",
+    "InverseDepthIndex", "crop_gt_rows", "gt_index_and_valid", "invdepth_to_range", "range_to_invdepth",
+    "PRESET_NAMES", "equidistant_ring", "load_rig", "Pose", "Rig",
+]

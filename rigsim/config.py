@@ -1,0 +1,376 @@
+"""The OmniMVS `config.yaml` (spec section 2): lossless reading and writing, with clear errors.
+
+A config has three required mappings, `config`, `dataset` and `cameras`. We add one optional
+top-level mapping, `rigsim`, which the reference loaders ignore (they read only the three). It holds
+what our own tools need beyond the reference (the GT ERP grid, the sky value, the split file, ...).
+
+Non-OCam cameras (equidistant, Kannala-Brandt, double sphere) are written with `model` set to their
+name and their exact parameters under `params`, and ALSO with fitted OCam `poly`/`inv_poly`/`center`/
+`affine`, because the reference loaders ignore `model` and always use OCam. Our reader uses the exact
+model; the fitted OCam round-trips to better than 1e-3 px.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .cameras import CAMERA_MODELS, CameraError, CameraModel, OcamCamera, camera_from_params
+from .invdepth import InverseDepthIndex
+from .rig import Pose, Rig
+
+
+class ConfigError(ValueError):
+    """A malformed config.yaml: the message names the file, the field and what was expected."""
+
+
+DATASET_DEFAULTS: dict[str, Any] = {
+    "img_fmt": "cam%d/%04d.png",
+    "lut_fmt": "lt_(%d,%d,%d).hwd",
+    "trajectory_file": "trajectory.txt",
+    "frame_index_file": "idxs.txt",
+    "start": 1,
+    "step": 1,
+    "end": 1,
+}
+GT_DEPTH_FMT_DEFAULT = "omnidepth_gt_%d/%05d.tiff"
+
+
+@dataclass
+class CameraEntry:
+    """One `cameras:` entry: the camera model, its pose and the bookkeeping fields of spec 2.4."""
+
+    camera: CameraModel
+    pose: Pose
+    cam_id: int
+    invalid_mask: str
+    img_dir: str = ""
+    # Raw values kept for a lossless write: the coefficient counts as written (13 or 13.0), extra keys.
+    poly_count: Any = None
+    inv_poly_count: Any = None
+    extra: dict[str, Any] = field(default_factory=dict)
+    ocam_compat: OcamCamera | None = None  # the OCam fields as read, for non-OCam models
+
+
+@dataclass
+class RigConfig:
+    """A parsed config.yaml."""
+
+    min_depth_m: float
+    cameras: list[CameraEntry]
+    dataset: dict[str, Any] = field(default_factory=lambda: dict(DATASET_DEFAULTS))
+    config_extra: dict[str, Any] = field(default_factory=dict)
+    rigsim: dict[str, Any] = field(default_factory=dict)
+    extra_sections: dict[str, Any] = field(default_factory=dict)
+    header: str = ""
+
+    @property
+    def rig(self) -> Rig:
+        return Rig(tuple(c.camera for c in self.cameras), tuple(c.pose for c in self.cameras))
+
+    @property
+    def index(self) -> InverseDepthIndex:
+        n = int(self.dataset.get("num_invdepth", self.config_extra.get("num_invdepth", 192)))
+        min_depth = float(self.dataset.get("min_depth", self.min_depth_m))
+        return InverseDepthIndex(min_depth, n)
+
+    @property
+    def img_fmt(self) -> str:
+        return str(self.dataset.get("img_fmt", DATASET_DEFAULTS["img_fmt"]))
+
+    @property
+    def gt_depth_fmt(self) -> str:
+        return str(self.dataset.get("gt_depth_fmt", GT_DEPTH_FMT_DEFAULT))
+
+    def frame_list(self) -> list[int]:
+        """range(start, end + step, step) exactly as the loaders (spec 2.3)."""
+        d = self.dataset
+        start, step, end = int(d.get("start", 1)), int(d.get("step", 1)), int(d.get("end", 1000))
+        return list(range(start, end + step, step))
+
+    @classmethod
+    def from_rig(cls, rig: Rig, min_depth_m: float, img_fmt: str = "cam%d/%05d.png", frames: tuple[int, int] = (1, 1),
+                 rigsim: dict[str, Any] | None = None) -> RigConfig:
+        entries = [
+            CameraEntry(camera=cam, pose=pose, cam_id=i + 1, invalid_mask=f"mask{i + 1}.png", img_dir=f"cam{i + 1}")
+            for i, (cam, pose) in enumerate(zip(rig.cameras, rig.poses))
+        ]
+        ds = dict(DATASET_DEFAULTS)
+        ds.update(img_fmt=img_fmt, start=int(frames[0]), step=1, end=int(frames[1]))
+        return cls(min_depth_m=float(min_depth_m), cameras=entries, dataset=ds, rigsim=dict(rigsim or {}))
+
+    def scaled(self, factor: float) -> RigConfig:
+        """Every camera resampled by `factor` (see CameraModel.scaled); OCam compat refitted."""
+        new = copy.deepcopy(self)
+        for e in new.cameras:
+            e.camera = e.camera.scaled(factor)
+            e.ocam_compat = None
+            e.poly_count = e.inv_poly_count = None
+        return new
+
+
+# ==================================================================================================
+# Reading
+# ==================================================================================================
+def _err(path, field_name: str, expected: str, got: Any) -> ConfigError:
+    return ConfigError(f"{path}: field '{field_name}': expected {expected}, got {got!r}")
+
+
+def _num(path, name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        hint = " (PyYAML reads '1e-5' without a decimal point as a string: write 1.0e-05)" if isinstance(value, str) else ""
+        raise _err(path, name, "a number" + hint, value)
+    if not math.isfinite(float(value)):
+        raise _err(path, name, "a finite number", value)
+    return float(value)
+
+
+def _num_list(path, name: str, value: Any, length: int | None = None, min_length: int = 1) -> list[float]:
+    if not isinstance(value, list):
+        raise _err(path, name, "a list of numbers", value)
+    if length is not None and len(value) != length:
+        raise _err(path, name, f"a list of {length} numbers", value)
+    if len(value) < min_length:
+        raise _err(path, name, f"a list of at least {min_length} numbers", value)
+    return [_num(path, f"{name}[{i}]", v) for i, v in enumerate(value)]
+
+
+def _coeffs(path, name: str, value: Any) -> tuple[Any, tuple[float, ...]]:
+    vals = _num_list(path, name, value, min_length=2)
+    count = value[0]
+    if float(count) != int(float(count)) or int(float(count)) < 1:
+        raise _err(path, f"{name}[0]", "the coefficient count (a positive integer)", count)
+    # Like the reference, every element after the count is a coefficient; a mismatch is only a warning
+    # there. We are stricter because a silent mismatch usually means a truncated list.
+    if int(float(count)) != len(vals) - 1:
+        raise _err(path, name, f"{int(float(count))} coefficients after the count (the first element)",
+                   f"{len(vals) - 1} coefficients")
+    return count, tuple(vals[1:])
+
+
+def parse_config(data: Any, path: str | os.PathLike = "<config>") -> RigConfig:
+    """Validate and parse a loaded config mapping (see `read_config`)."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping with 'config', 'dataset' and 'cameras', got {type(data).__name__}")
+    for key in ("config", "dataset", "cameras"):
+        if key not in data:
+            raise ConfigError(f"{path}: missing required top-level field '{key}'")
+    cfg = data["config"]
+    if not isinstance(cfg, dict):
+        raise _err(path, "config", "a mapping", cfg)
+    if "omnimvs_sweep_min_depth" not in cfg:
+        raise ConfigError(f"{path}: missing required field 'config.omnimvs_sweep_min_depth' (metres)")
+    min_depth = _num(path, "config.omnimvs_sweep_min_depth", cfg["omnimvs_sweep_min_depth"])
+    if min_depth <= 0:
+        raise _err(path, "config.omnimvs_sweep_min_depth", "a positive distance in metres", cfg["omnimvs_sweep_min_depth"])
+    ds = data["dataset"]
+    if not isinstance(ds, dict):
+        raise _err(path, "dataset", "a mapping", ds)
+    if "img_fmt" in ds:
+        fmt = ds["img_fmt"]
+        if not isinstance(fmt, str) or fmt.count("%") != 2:
+            raise _err(path, "dataset.img_fmt", "a pattern with two %d fields (camera, frame)", fmt)
+    for k in ("start", "step", "end"):
+        if k in ds and (isinstance(ds[k], bool) or not isinstance(ds[k], int)):
+            raise _err(path, f"dataset.{k}", "an integer", ds[k])
+    cams = data["cameras"]
+    if not isinstance(cams, list) or len(cams) < 2:
+        raise _err(path, "cameras", "a list of at least 2 camera entries", cams if not isinstance(cams, list) else f"{len(cams)} entries")
+    entries = [_parse_camera(path, i, c) for i, c in enumerate(cams)]
+    rigsim = data.get("rigsim", {}) or {}
+    if not isinstance(rigsim, dict):
+        raise _err(path, "rigsim", "a mapping", rigsim)
+    extra = {k: v for k, v in data.items() if k not in ("config", "dataset", "cameras", "rigsim")}
+    return RigConfig(
+        min_depth_m=min_depth,
+        cameras=entries,
+        dataset=dict(ds),
+        config_extra={k: v for k, v in cfg.items() if k != "omnimvs_sweep_min_depth"},
+        rigsim=dict(rigsim),
+        extra_sections=extra,
+    )
+
+
+_CAMERA_KEYS = {"cam_id", "img_dir", "model", "poly", "inv_poly", "center", "affine", "image_size", "invalid_mask",
+                "pose", "max_fov", "params"}
+
+
+def _parse_camera(path, i: int, c: Any) -> CameraEntry:
+    p = f"cameras[{i}]"
+    if not isinstance(c, dict):
+        raise _err(path, p, "a mapping", c)
+    model = c.get("model", "ocam")
+    if model not in CAMERA_MODELS:
+        raise _err(path, f"{p}.model", f"one of {sorted(CAMERA_MODELS)}", model)
+    for key in ("image_size", "pose", "max_fov", "invalid_mask"):
+        if key not in c:
+            raise ConfigError(f"{path}: missing required field '{p}.{key}'")
+    size = _num_list(path, f"{p}.image_size", c["image_size"], length=2)
+    if any(v <= 0 or v != int(v) for v in size):
+        raise _err(path, f"{p}.image_size", "[height, width] as positive integers", c["image_size"])
+    pose = Pose.from_vector(_num_list(path, f"{p}.pose", c["pose"], length=6))
+    max_fov = _num(path, f"{p}.max_fov", c["max_fov"])
+    if not 0 < max_fov < 360:
+        raise _err(path, f"{p}.max_fov", "a full field of view in degrees, in (0, 360)", c["max_fov"])
+    if not isinstance(c["invalid_mask"], str):
+        raise _err(path, f"{p}.invalid_mask", "a file name", c["invalid_mask"])
+    ocam = None
+    poly_count = inv_count = None
+    if model == "ocam" or "poly" in c:
+        for key in ("poly", "inv_poly", "center", "affine"):
+            if key not in c:
+                raise ConfigError(f"{path}: missing required field '{p}.{key}'")
+        poly_count, poly = _coeffs(path, f"{p}.poly", c["poly"])
+        inv_count, inv = _coeffs(path, f"{p}.inv_poly", c["inv_poly"])
+        center = _num_list(path, f"{p}.center", c["center"], length=2)
+        affine = _num_list(path, f"{p}.affine", c["affine"], length=3)
+        try:
+            ocam = OcamCamera(image_size=(int(size[0]), int(size[1])), max_fov_deg=max_fov, poly=poly, inv_poly=inv,
+                              center_rc=(center[0], center[1]), affine=(affine[0], affine[1], affine[2]))
+        except CameraError as exc:
+            raise ConfigError(f"{path}: {p}: {exc}") from None
+    if model == "ocam":
+        camera: CameraModel = ocam  # type: ignore[assignment]
+    else:
+        params = c.get("params")
+        if not isinstance(params, dict):
+            raise _err(path, f"{p}.params", f"a mapping of {model} parameters", params)
+        try:
+            camera = camera_from_params(model, size, max_fov, params)
+        except CameraError as exc:
+            raise ConfigError(f"{path}: {p}.params: {exc}") from None
+    cam_id = c.get("cam_id", i + 1)
+    return CameraEntry(
+        camera=camera, pose=pose, cam_id=cam_id, invalid_mask=c["invalid_mask"], img_dir=c.get("img_dir", f"cam{i + 1}"),
+        poly_count=poly_count, inv_poly_count=inv_count, ocam_compat=ocam if model != "ocam" else None,
+        extra={k: v for k, v in c.items() if k not in _CAMERA_KEYS},
+    )
+
+
+def read_config(path: str | os.PathLike) -> RigConfig:
+    """Read and validate an OmniMVS config.yaml (yaml.safe_load). Raises ConfigError naming the field."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+    cfg = parse_config(data, path)
+    header = []
+    for line in text.splitlines():  # keep the leading comment block (e.g. "# sunny/config.yaml")
+        if not line.startswith("#"):
+            break
+        header.append(line + "\n")
+    cfg.header = "".join(header)
+    return cfg
+
+
+# ==================================================================================================
+# Writing
+# ==================================================================================================
+def config_to_dict(cfg: RigConfig) -> dict[str, Any]:
+    """The YAML mapping of a config, in the order of the reference files."""
+    cams = []
+    for e in cfg.cameras:
+        cam = e.camera
+        d: dict[str, Any] = {"cam_id": e.cam_id, "img_dir": e.img_dir or f"cam{e.cam_id}", "model": cam.model_name}
+        ocam = cam if isinstance(cam, OcamCamera) else (e.ocam_compat or cam.to_ocam())
+        pc = e.poly_count if e.poly_count is not None and int(float(e.poly_count)) == len(ocam.poly) else len(ocam.poly)
+        ic = (e.inv_poly_count if e.inv_poly_count is not None and int(float(e.inv_poly_count)) == len(ocam.inv_poly)
+              else len(ocam.inv_poly))
+        d["poly"] = [pc, *ocam.poly]
+        d["inv_poly"] = [ic, *ocam.inv_poly]
+        d["center"] = list(ocam.center_rc)
+        d["affine"] = list(ocam.affine)
+        d["image_size"] = [cam.height, cam.width]
+        d["invalid_mask"] = e.invalid_mask
+        d["pose"] = e.pose.as_vector()
+        d["max_fov"] = float(cam.max_fov_deg)
+        if not isinstance(cam, OcamCamera):
+            d["params"] = cam.params_dict()
+        d.update(e.extra)
+        cams.append(d)
+    out: dict[str, Any] = {
+        "config": {"omnimvs_sweep_min_depth": float(cfg.min_depth_m), **cfg.config_extra},
+        "dataset": dict(cfg.dataset),
+        "cameras": cams,
+    }
+    if cfg.rigsim:
+        out["rigsim"] = cfg.rigsim
+    out.update(cfg.extra_sections)
+    return out
+
+
+class _Dumper(yaml.SafeDumper):
+    pass
+
+
+def _repr_float(dumper: yaml.SafeDumper, value: float):
+    # Spec 2.7: a float must carry a decimal point, or PyYAML reads '1e-05' back as a string.
+    # repr() is the shortest string that round-trips the double exactly.
+    if math.isnan(value):
+        text = ".nan"
+    elif math.isinf(value):
+        text = ".inf" if value > 0 else "-.inf"
+    else:
+        text = repr(float(value))
+        if "e" in text and "." not in text.split("e")[0]:
+            mant, exp = text.split("e")
+            text = f"{mant}.0e{exp}"
+    return dumper.represent_scalar("tag:yaml.org,2002:float", text)
+
+
+def _repr_list(dumper: yaml.SafeDumper, value: list):
+    flow = all(isinstance(v, int | float | str) for v in value)
+    return dumper.represent_sequence("tag:yaml.org,2002:seq", value, flow_style=flow)
+
+
+_Dumper.add_representer(float, _repr_float)
+_Dumper.add_representer(list, _repr_list)
+_Dumper.add_representer(tuple, lambda d, v: _repr_list(d, list(v)))
+
+
+def dump_config(cfg: RigConfig) -> str:
+    body = yaml.dump(config_to_dict(cfg), Dumper=_Dumper, sort_keys=False, default_flow_style=False, width=100)
+    header = cfg.header or "# OmniMVS-layout config.yaml written by rigsim\n"
+    return header + "\n" + body
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write to a temporary file in the same folder, fsync, then rename: never a half-written file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def write_config(cfg: RigConfig, path: str | os.PathLike) -> None:
+    """Write config.yaml atomically; the result reads back equal (see `read_config`)."""
+    text = dump_config(cfg)
+    parse_config(yaml.safe_load(text), path)  # never write something we could not read back
+    atomic_write_bytes(path, text.encode())
+
+
+def with_min_depth(cfg: RigConfig, min_depth_m: float) -> RigConfig:
+    return replace(cfg, min_depth_m=float(min_depth_m))

@@ -1,0 +1,371 @@
+"""OmniMVS dataset layout (spec sections 1, 3.6, 5): reading and writing.
+
+    <root>/config.yaml
+    <root>/cam1/ ... camN/            images named by dataset.img_fmt % (camera number, frame)
+    <root>/omnidepth_gt_640/%05d.tiff two-page TIFF: uint8 RGB thumbnail, then float32 inverse depth (1/m)
+    <root>/mask1.png ... maskN.png    8-bit grey, 255 = invalid (spec 3.6)
+    <root>/splits.yaml                our split file, for dataset names without a hard-coded split
+
+Extra ground truth written by `rigsim render` lives in further folders (documented in
+docs/dataset-format.md) that the reference loaders never look at.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tifffile
+import yaml
+
+from .config import ConfigError, RigConfig, atomic_write_bytes, read_config, write_config
+from .invdepth import InverseDepthIndex, gt_index_and_valid
+
+
+class DatasetError(ValueError):
+    """A dataset file that is missing or malformed; the message names the file."""
+
+
+# --------------------------------------------------------------------------------------------------
+# Splits (spec 1.3): hard-coded by lower-cased folder name in the reference loaders
+# --------------------------------------------------------------------------------------------------
+def _r(a: int, b: int) -> list[int]:
+    return list(range(a, b + 1))
+
+
+OFFICIAL_SPLITS: dict[str, dict[str, list[int]]] = {
+    "sunny": {"train": _r(1, 700), "test": _r(701, 1000)},
+    "cloudy": {"train": _r(1, 700), "test": _r(701, 1000)},
+    "sunset": {"train": _r(1, 700), "test": _r(701, 1000)},
+    "omnithings": {"train": _r(1, 4096) + _r(5121, 10240), "test": _r(4097, 5120)},
+    "omnihouse": {"train": _r(1, 2048), "test": _r(2049, 2560)},
+}
+GT_PHI_LABEL = {"sunny": 45, "cloudy": 45, "sunset": 45, "omnithings": 90, "omnihouse": 90}
+SPLIT_FILE = "splits.yaml"
+
+
+def parse_frame_spec(text: str) -> list[int]:
+    """'701-1000', '1,3,5-7' -> frame numbers (inclusive ranges)."""
+    frames: list[int] = []
+    for part in str(text).split(","):
+        part = part.strip()
+        if not part:
+            continue
+        a, sep, b = part.partition("-")
+        try:
+            lo, hi = int(a), int(b) if sep else int(a)
+        except ValueError:
+            raise ValueError(f"bad frame list {text!r}: expected e.g. '701-1000' or '1,3,5-7'") from None
+        if hi < lo:
+            raise ValueError(f"bad frame range {part!r}: end before start")
+        frames.extend(range(lo, hi + 1))
+    return frames
+
+
+def _ranges(frames: list[int]) -> list[str]:
+    """Compact inclusive ranges for the split file: [1,2,3,7] -> ['1-3', '7']."""
+    out, frames = [], sorted(set(frames))
+    i = 0
+    while i < len(frames):
+        j = i
+        while j + 1 < len(frames) and frames[j + 1] == frames[j] + 1:
+            j += 1
+        out.append(f"{frames[i]}-{frames[j]}" if j > i else f"{frames[i]}")
+        i = j + 1
+    return out
+
+
+def write_split_file(root: str | os.PathLike, splits: dict[str, list[int]]) -> None:
+    """Our split file: {split name: list of 'a-b' inclusive ranges}, e.g. train: ['1-6'], test: ['7-8']."""
+    doc = {"format": "rigsim-splits/1", "splits": {k: _ranges(v) for k, v in splits.items()}}
+    atomic_write_bytes(Path(root) / SPLIT_FILE, yaml.safe_dump(doc, sort_keys=False).encode())
+
+
+def read_split_file(path: str | os.PathLike) -> dict[str, list[int]]:
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise DatasetError(f"{path}: cannot read split file: {exc}") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("splits"), dict):
+        raise DatasetError(f"{path}: field 'splits': expected a mapping of split name -> list of ranges")
+    out = {}
+    for name, ranges in doc["splits"].items():
+        if not isinstance(ranges, list):
+            raise DatasetError(f"{path}: field 'splits.{name}': expected a list of 'a-b' ranges, got {ranges!r}")
+        try:
+            out[str(name)] = [f for r in ranges for f in parse_frame_spec(str(r))]
+        except ValueError as exc:
+            raise DatasetError(f"{path}: field 'splits.{name}': {exc}") from None
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Inverse-depth TIFF (spec 5.1)
+# --------------------------------------------------------------------------------------------------
+def _thumbnail(invdepth: np.ndarray) -> np.ndarray:
+    """Half-resolution colour-mapped uint8 RGB rendering of an inverse-depth map (content is ignored
+    by the readers; only its dtype matters, spec 5.1)."""
+    from matplotlib import colormaps
+
+    small = np.nan_to_num(np.asarray(invdepth, np.float64)[::2, ::2], nan=0.0, posinf=0.0, neginf=0.0)
+    hi = np.percentile(small, 99) if np.any(small > 0) else 1.0
+    norm = np.clip(small / (hi if hi > 0 else 1.0), 0, 1)
+    return (colormaps["magma"](norm)[..., :3] * 255).astype(np.uint8)
+
+
+def encode_invdepth_tiff(invdepth: np.ndarray) -> bytes:
+    """Two-page TIFF bytes: page 0 uint8 RGB thumbnail (uncompressed), page 1 float32 (zlib)."""
+    data = np.ascontiguousarray(invdepth, dtype=np.float32)
+    if data.ndim != 2:
+        raise ValueError(f"inverse depth must be 2-D (h, w), got shape {data.shape}")
+    buf = io.BytesIO()
+    with tifffile.TiffWriter(buf) as tif:
+        tif.write(_thumbnail(data), photometric="rgb", planarconfig="contig")
+        tif.write(data, photometric="minisblack", compression="zlib", compressionargs={"level": 9})
+    return buf.getvalue()
+
+
+def write_invdepth_tiff(path: str | os.PathLike, invdepth: np.ndarray) -> None:
+    """Write inverse depth (1/m) as the OmniMVS two-page TIFF, atomically."""
+    atomic_write_bytes(path, encode_invdepth_tiff(invdepth))
+
+
+def read_invdepth_tiff(path: str | os.PathLike) -> np.ndarray:
+    """Read an OmniMVS inverse-depth TIFF: exactly two pages, page 0 uint8, page 1 float32 2-D.
+
+    Single-page files are rejected, as the reference loaders cannot read them (spec 5.1).
+    """
+    path = Path(path)
+    try:
+        with tifffile.TiffFile(path) as tif:
+            pages = tif.pages
+            if len(pages) != 2:
+                raise DatasetError(f"{path}: expected a two-page TIFF (uint8 thumbnail, float32 inverse depth), "
+                                   f"found {len(pages)} page(s)")
+            if pages[0].dtype != np.uint8:
+                raise DatasetError(f"{path}: page 0 must be the uint8 thumbnail, found {pages[0].dtype}")
+            data = pages[1].asarray()
+    except (OSError, tifffile.TiffFileError) as exc:
+        raise DatasetError(f"{path}: cannot read TIFF: {exc}") from None
+    if data.ndim != 2:
+        raise DatasetError(f"{path}: page 1 must be a 2-D inverse-depth map, found shape {data.shape}")
+    if data.dtype != np.float32:
+        raise DatasetError(f"{path}: page 1 must be float32 inverse depth, found {data.dtype}")
+    return data
+
+
+# --------------------------------------------------------------------------------------------------
+# Images and masks
+# --------------------------------------------------------------------------------------------------
+def encode_png(image: np.ndarray) -> bytes:
+    """PNG bytes of a uint8 grey/RGB or uint16 grey image (OpenCV; RGB given in RGB order)."""
+    import cv2
+
+    img = np.asarray(image)
+    if img.ndim == 3 and img.shape[2] == 3:
+        img = img[..., ::-1]
+    elif img.ndim != 2:
+        raise ValueError(f"PNG image must be (H, W) or (H, W, 3), got {img.shape}")
+    if img.dtype not in (np.uint8, np.uint16):
+        raise ValueError(f"PNG image must be uint8 or uint16, got {img.dtype}")
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(img), [cv2.IMWRITE_PNG_COMPRESSION, 6])
+    if not ok:
+        raise ValueError("PNG encoding failed")
+    return buf.tobytes()
+
+
+def write_png(path: str | os.PathLike, image: np.ndarray) -> None:
+    atomic_write_bytes(path, encode_png(image))
+
+
+def read_png(path: str | os.PathLike, grey: bool = False) -> np.ndarray:
+    """Read a PNG as uint8/uint16 (H, W) or RGB (H, W, 3). grey=True averages RGB like the reference
+    loaders: floor((R + G + B) / 3) (spec 7.2)."""
+    import cv2
+
+    path = Path(path)
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise DatasetError(f"{path}: missing or not a readable image")
+    if img.ndim == 3:
+        if img.shape[2] == 4:
+            raise DatasetError(f"{path}: RGBA images are not usable by the OmniMVS loaders (spec 7.1); write RGB")
+        img = img[..., ::-1].copy()
+        if grey:
+            img = (img.astype(np.float64).mean(axis=2)).astype(img.dtype)
+    return img
+
+
+def mask_png_array(invalid: np.ndarray) -> np.ndarray:
+    """bool invalid mask -> the uint8 array of mask%d.png: 255 invalid, 0 valid (spec 3.6)."""
+    return np.where(np.asarray(invalid, bool), 255, 0).astype(np.uint8)
+
+
+# --------------------------------------------------------------------------------------------------
+# Dataset
+# --------------------------------------------------------------------------------------------------
+@dataclass
+class OmniMVSDataset:
+    """An OmniMVS-layout folder (official or written by rigsim)."""
+
+    root: Path
+    config: RigConfig
+
+    @classmethod
+    def open(cls, root: str | os.PathLike) -> OmniMVSDataset:
+        root = Path(root)
+        if not (root / "config.yaml").is_file():
+            raise DatasetError(f"{root}: not an OmniMVS dataset folder (no config.yaml)")
+        try:
+            return cls(root, read_config(root / "config.yaml"))
+        except ConfigError as exc:
+            raise DatasetError(str(exc)) from None
+
+    @property
+    def name(self) -> str:
+        """The lower-cased folder name, which selects the hard-coded split (spec 1.3)."""
+        return self.root.resolve().name.lower()
+
+    @property
+    def rig(self):
+        return self.config.rig
+
+    @property
+    def index(self) -> InverseDepthIndex:
+        return self.config.index
+
+    @property
+    def num_cameras(self) -> int:
+        return len(self.config.cameras)
+
+    def splits(self) -> dict[str, list[int]]:
+        """Official split tables for the five official names; else our splits.yaml; else {'all': frames}."""
+        if self.name in OFFICIAL_SPLITS:
+            return OFFICIAL_SPLITS[self.name]
+        f = self.root / SPLIT_FILE
+        if f.is_file():
+            return read_split_file(f)
+        return {"all": self.config.frame_list()}
+
+    def frames(self, selection: str | None = None) -> list[int]:
+        """Frames of a split name ('train', 'test', ...), a range ('701-1000'), or None = the config's
+        frame list (spec 2.3)."""
+        if selection is None or selection == "config":
+            return self.config.frame_list()
+        splits = self.splits()
+        if selection in splits:
+            return list(splits[selection])
+        if selection == "all":
+            return sorted({f for v in splits.values() for f in v})
+        try:
+            return parse_frame_spec(selection)
+        except ValueError:
+            raise DatasetError(f"{self.root}: unknown split {selection!r}; known: {sorted(splits)} "
+                               "(or give a range such as 701-1000)") from None
+
+    def image_path(self, cam_index: int, frame: int) -> Path:
+        """Path of camera `cam_index` (0-based) for `frame` (1-based): img_fmt % (cam_index + 1, frame)."""
+        return self.root / (self.config.img_fmt % (cam_index + 1, frame))
+
+    def gt_path(self, frame: int, erp_width: int = 640) -> Path:
+        return self.root / (self.config.gt_depth_fmt % (erp_width, frame))
+
+    def mask_path(self, cam_index: int) -> Path:
+        return self.root / self.config.cameras[cam_index].invalid_mask
+
+    def read_image(self, cam_index: int, frame: int, grey: bool = False) -> np.ndarray:
+        img = read_png(self.image_path(cam_index, frame), grey=grey)
+        h, w = self.config.cameras[cam_index].camera.image_size
+        if img.shape[:2] != (h, w):
+            raise DatasetError(f"{self.image_path(cam_index, frame)}: image is {img.shape[1]}x{img.shape[0]}, "
+                               f"config.yaml cameras[{cam_index}].image_size says {w}x{h}")
+        return img
+
+    def read_images(self, frame: int, grey: bool = False) -> list[np.ndarray]:
+        return [self.read_image(i, frame, grey) for i in range(self.num_cameras)]
+
+    def invalid_mask(self, cam_index: int) -> np.ndarray:
+        """(H, W) bool, True = invalid. Read from mask%d.png if present (any non-zero = invalid, as the
+        loaders), else computed from the calibration (spec 3.6)."""
+        p = self.mask_path(cam_index)
+        cam = self.config.cameras[cam_index].camera
+        if p.is_file():
+            m = read_png(p)
+            if m.ndim != 2 or m.shape != cam.image_size:
+                raise DatasetError(f"{p}: mask must be a single-channel {cam.width}x{cam.height} image, "
+                                   f"found shape {m.shape}")
+            return m != 0
+        return cam.invalid_mask()
+
+    def has_gt(self, frame: int, erp_width: int = 640) -> bool:
+        return self.gt_path(frame, erp_width).is_file()
+
+    def read_gt_invdepth(self, frame: int, erp_width: int = 640) -> np.ndarray:
+        """Raw GT inverse depth (1/m), float32 (H_gt, W); uncropped."""
+        p = self.gt_path(frame, erp_width)
+        if not p.is_file():
+            raise DatasetError(f"{p}: ground truth for frame {frame} is missing")
+        gt = read_invdepth_tiff(p)
+        if gt.shape[1] != erp_width:
+            raise DatasetError(f"{p}: GT is {gt.shape[1]} columns wide, expected {erp_width} (the folder name)")
+        return gt
+
+    def gt_index(self, frame: int, erp_height: int = 160, erp_width: int = 640) -> tuple[np.ndarray, np.ndarray]:
+        """GT inverse index map and validity on the central `erp_height` rows, exactly spec 6.3."""
+        gt = self.read_gt_invdepth(frame, erp_width)
+        if gt.shape[0] < erp_height:
+            raise DatasetError(f"{self.gt_path(frame, erp_width)}: GT has {gt.shape[0]} rows, fewer than {erp_height}")
+        return gt_index_and_valid(gt, self.index, erp_height=erp_height)
+
+
+class DatasetWriter:
+    """Writes an OmniMVS-layout folder file by file, each atomically (temporary name, then rename)."""
+
+    def __init__(self, root: str | os.PathLike, config: RigConfig) -> None:
+        self.root = Path(root)
+        self.config = config
+
+    def write_config(self) -> None:
+        write_config(self.config, self.root / "config.yaml")
+
+    def write_masks(self) -> list[Path]:
+        paths = []
+        for i, e in enumerate(self.config.cameras):
+            p = self.root / e.invalid_mask
+            write_png(p, mask_png_array(e.camera.invalid_mask()))
+            paths.append(p)
+        return paths
+
+    def write_splits(self, splits: dict[str, list[int]]) -> None:
+        write_split_file(self.root, splits)
+
+    def image_path(self, cam_index: int, frame: int) -> Path:
+        return self.root / (self.config.img_fmt % (cam_index + 1, frame))
+
+    def gt_path(self, frame: int, erp_width: int) -> Path:
+        return self.root / (self.config.gt_depth_fmt % (erp_width, frame))
+
+    def write_image(self, cam_index: int, frame: int, image: np.ndarray) -> Path:
+        cam = self.config.cameras[cam_index].camera
+        if image.shape[:2] != cam.image_size:
+            raise ValueError(f"camera {cam_index + 1}: image shape {image.shape[:2]} != image_size {cam.image_size}")
+        p = self.image_path(cam_index, frame)
+        write_png(p, image)
+        return p
+
+    def write_gt(self, frame: int, invdepth: np.ndarray) -> Path:
+        p = self.gt_path(frame, invdepth.shape[1])
+        write_invdepth_tiff(p, invdepth)
+        return p
+
+
+def dataset_summary(ds: OmniMVSDataset) -> dict[str, Any]:
+    return {
+        "root": str(ds.root), "name": ds.name, "cameras": ds.num_cameras, "min_depth_m": ds.config.min_depth_m,
+        "splits": {k: len(v) for k, v in ds.splits().items()},
+    }

@@ -1,0 +1,72 @@
+"""Named rigs.
+
+* `omnimvs-urban`: the exact calibration of the Sunny sample (`shared/reference/sunny_single/config.yaml`):
+  four OCam 220-degree fisheyes, 768x800, 0.6 m from the centre, min depth 1.65 m.
+* `itbt`: the real captured rig of `shared/reference/itbt_sample/config.yaml` (1532x1600, ~0.21 m).
+* `equidistant-220`: a synthetic ring of ideal equidistant 220-degree fisheyes with configurable
+  radius (camera distance from the rig centre; opposite baseline = 2 radius, adjacent baseline of the
+  four-camera ring = sqrt(2) radius), camera count and image size.
+"""
+
+from __future__ import annotations
+
+import math
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ..cameras import EquidistantCamera
+from ..config import RigConfig, read_config
+from ..rig import Pose, Rig
+
+PRESET_NAMES = ("omnimvs-urban", "itbt", "equidistant-220")
+
+
+def _packaged(name: str) -> RigConfig:
+    with resources.as_file(resources.files(__package__) / f"{name}.yaml") as p:
+        return read_config(p)
+
+
+def equidistant_ring(
+    radius_m: float = 0.6,
+    num_cameras: int = 4,
+    image_size: tuple[int, int] = (768, 800),
+    fov_deg: float = 220.0,
+    min_depth_m: float = 1.65,
+    fill: float = 0.995,
+) -> RigConfig:
+    """N equidistant fisheyes on a horizontal circle, optical axes pointing outwards, camera 1 to the front
+    (+Z) and the others clockwise seen from above (front, right, back, left for N = 4: spec 4.2).
+
+    The focal length puts the `fov_deg` circle at `fill` times the half image height.
+    """
+    if num_cameras < 2:
+        raise ValueError(f"equidistant ring needs at least 2 cameras, got {num_cameras}")
+    h, w = image_size
+    focal = fill * (h / 2) / math.radians(fov_deg / 2)
+    cam = EquidistantCamera(image_size=(h, w), max_fov_deg=fov_deg, focal_px=focal,
+                            principal_point=((w - 1) / 2, (h - 1) / 2))
+    poses = []
+    for k in range(num_cameras):
+        yaw = 2 * math.pi * k / num_cameras  # rotation about +Y (down): front -> right -> back -> left
+        centre = radius_m * np.array([math.sin(yaw), 0.0, math.cos(yaw)])
+        poses.append(Pose(rotvec=(0.0, yaw, 0.0), translation_m=tuple(float(v) for v in centre)))
+    rig = Rig(tuple([cam] * num_cameras), tuple(poses))
+    return RigConfig.from_rig(rig, min_depth_m=min_depth_m, img_fmt="cam%d/%05d.png")
+
+
+def load_rig(spec: str, **kwargs) -> RigConfig:
+    """A preset name (see PRESET_NAMES) or a path to an OmniMVS config.yaml."""
+    if spec in ("omnimvs-urban", "itbt"):
+        if kwargs:
+            raise ValueError(f"rig preset {spec!r} takes no parameters, got {sorted(kwargs)}")
+        return _packaged(spec)
+    if spec == "equidistant-220":
+        return equidistant_ring(**kwargs)
+    p = Path(spec)
+    if p.is_dir():
+        p = p / "config.yaml"
+    if p.is_file():
+        return read_config(p)
+    raise ValueError(f"unknown rig {spec!r}: expected one of {list(PRESET_NAMES)} or a path to a config.yaml")

@@ -1,0 +1,242 @@
+"""Camera models: spec numbers (3.7, A.2, A.3), round trips, scaling and OCam fitting."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rigsim import (
+    CameraError,
+    DoubleSphereCamera,
+    EquidistantCamera,
+    KannalaBrandtCamera,
+    OcamCamera,
+    fit_inv_poly,
+    fit_poly,
+    load_rig,
+    read_config,
+)
+
+
+@pytest.fixture(scope="module")
+def sunny(sunny_config_path):
+    return read_config(sunny_config_path)
+
+
+# -- spec 3.7: FOV-circle radii, invalid-pixel counts, round-trip error ---------------------------------
+SPEC_3_7 = [  # radius at 110 deg, radius at 90 deg, invalid pixels, max round-trip error (px)
+    (362.49, 300.89, 201_591, 0.0058),
+    (388.25, 323.63, 141_482, 0.0061),
+    (367.98, 304.91, 189_043, 0.0021),
+    (364.73, 299.95, 196_475, 0.0018),
+]
+
+
+@pytest.mark.parametrize("k", range(4))
+def test_sunny_invalid_counts_and_roundtrip_match_spec(sunny, k):
+    cam = sunny.cameras[k].camera
+    r110, r90, invalid, rt = SPEC_3_7[k]
+    assert int(cam.invalid_mask().sum()) == invalid
+    assert cam.roundtrip_error_px() == pytest.approx(rt, abs=5e-5)
+    # FOV-circle radius: the rho at which alpha = atan2(rho, -f(rho)) reaches 110 and 90 degrees.
+    rho = np.linspace(0, 500, 500_001)
+    alpha = np.degrees(np.arctan2(rho, -np.polynomial.polynomial.polyval(rho, cam.poly)))
+    assert rho[np.searchsorted(alpha, 110.0)] == pytest.approx(r110, abs=0.01)
+    assert rho[np.searchsorted(alpha, 90.0)] == pytest.approx(r90, abs=0.01)
+
+
+def test_sunny_pixel_to_ray_spec_a2(sunny):
+    cam = sunny.cameras[0].camera
+    pix = np.array([[399.0, 383.0], [699.0, 383.0], [399.0, 83.0], [0.0, 0.0]])
+    rays, valid = cam.pixel_to_ray(pix)
+    expected = np.array([[0, 0, 196.656], [300, 0, 1.466214], [0, -300, 1.466214], [-399, -383, -1214.1023]])
+    expected /= np.linalg.norm(expected, axis=1, keepdims=True)
+    np.testing.assert_allclose(rays, expected, atol=2e-7)
+    angles = np.degrees(np.arccos(rays[:, 2]))
+    np.testing.assert_allclose(angles, [0, 89.720, 89.720, 155.509], atol=1e-3)
+    assert valid.tolist() == [True, True, True, False]
+
+
+def test_sunny_rig_points_spec_a3(sunny):
+    rig = sunny.rig
+    points = np.array([[0, 0, 10], [10, 0, 0], [0, -10, 0], [0, -5, 5], [0, 0, 2]], dtype=np.float64)
+    expected = {  # (col, row) or None for the (-1, -1) out-of-FOV marker
+        0: [(399.000, 383.000), (710.660, 383.000), (399.000, 71.340), (399.000, 221.092), (399.000, 383.000)],
+        1: [(63.686, 383.000), (398.993, 383.000), (399.000, 47.686), (158.556, 142.556), (21.016, 383.000)],
+        2: [None, (83.193, 383.000), (399.000, 67.193), None, None],
+        3: [(710.017, 383.000), None, (399.000, 71.983), (622.144, 159.856), (752.859, 383.000)],
+    }
+    pix, valid = rig.project_all(points)
+    for cam, rows in expected.items():
+        for j, exp in enumerate(rows):
+            if exp is None:
+                assert not valid[cam, j]
+            else:
+                assert valid[cam, j]
+                np.testing.assert_allclose(pix[cam, j], exp, atol=6e-4)
+
+
+def test_centre_pixel_looks_down_the_optical_axis(sunny):
+    cam = sunny.cameras[0].camera
+    ray, valid = cam.pixel_to_ray(np.array(cam.center_rc[::-1]))
+    np.testing.assert_allclose(ray, [0, 0, 1], atol=1e-15)
+    assert valid
+
+
+def test_edge_of_max_fov(sunny):
+    """A ray just inside max_fov/2 is valid, just outside is not, for both directions of the mapping."""
+    cam = sunny.cameras[0].camera
+    for deg, ok in [(109.99, True), (110.01, False)]:
+        t = math.radians(deg)
+        ray = np.array([math.sin(t), 0.0, math.cos(t)])
+        pix, valid = cam.ray_to_pixel(ray)
+        assert bool(valid) is ok
+        back, valid_back = cam.pixel_to_ray(pix)
+        assert bool(valid_back) is ok
+
+
+# -- round trips on every model (hypothesis, float64) ------------------------------------------------------
+def _models():
+    ocam = read_config_default().cameras[1].camera
+    return {
+        "ocam": ocam,
+        "equidistant": EquidistantCamera((768, 800), 220.0, focal_px=199.0, principal_point=(399.5, 383.5)),
+        "kannala_brandt": KannalaBrandtCamera((768, 800), 200.0, focal_px=(205.0, 203.0), principal_point=(400.2, 382.9),
+                                              k=(0.01, -0.002, 0.0003, 0.0)),
+        "double_sphere": DoubleSphereCamera((768, 800), 200.0, focal_px=(150.0, 151.0), principal_point=(399.5, 383.5),
+                                            xi=-0.2, alpha=0.6),
+    }
+
+
+def read_config_default():
+    return load_rig("omnimvs-urban")
+
+
+MODELS = _models()
+# Round-trip tolerances (px), float64. OCam's are limited by its inverse polynomial (spec 3.7 reports 0.006 px).
+TOL_PX = {"ocam": 0.0065, "equidistant": 1e-9, "kannala_brandt": 1e-7, "double_sphere": 1e-8}
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+@settings(max_examples=300, deadline=None)
+@given(u=st.floats(0, 1), v=st.floats(0, 1))
+def test_pixel_ray_pixel_roundtrip(name, u, v):
+    cam = MODELS[name]
+    pix = np.array([u * (cam.width - 1), v * (cam.height - 1)])
+    ray, valid = cam.pixel_to_ray(pix)
+    if not valid:
+        return
+    assert np.linalg.norm(ray) == pytest.approx(1.0, abs=1e-12)
+    back, valid_back = cam.ray_to_pixel(ray * 3.7)  # any length
+    assert valid_back
+    assert np.hypot(*(back - pix)) < TOL_PX[name]
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+@settings(max_examples=300, deadline=None)
+@given(theta=st.floats(0, 1), phi=st.floats(-math.pi, math.pi))
+def test_ray_pixel_ray_roundtrip(name, theta, phi):
+    cam = MODELS[name]
+    t = theta * cam.max_theta_rad
+    ray = np.array([math.sin(t) * math.cos(phi), math.sin(t) * math.sin(phi), math.cos(t)])
+    pix, valid = cam.ray_to_pixel(ray)
+    assert valid
+    back, valid_back = cam.pixel_to_ray(pix)
+    tol_rad = TOL_PX[name] / 150.0  # about one focal length of pixels per radian
+    assert math.acos(min(1.0, float(back @ ray))) < max(tol_rad, 1e-7)
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_float32_and_torch_agree_with_float64(name):
+    torch = pytest.importorskip("torch")
+    cam = MODELS[name]
+    grid = cam.pixel_grid()[::37, ::41]
+    rays64, valid64 = cam.pixel_to_ray(grid)
+    rays32, _ = cam.pixel_to_ray(grid.astype(np.float32))
+    assert rays32.dtype == np.float32
+    np.testing.assert_allclose(rays32[valid64], rays64[valid64], atol=2e-5)
+    rays_t, valid_t = cam.pixel_to_ray(torch.from_numpy(grid))
+    np.testing.assert_allclose(rays_t.numpy(), rays64, atol=1e-12)
+    assert (valid_t.numpy() == valid64).all()
+    pix_t, _ = cam.ray_to_pixel(torch.from_numpy(rays64[valid64]))
+    pix64, _ = cam.ray_to_pixel(rays64[valid64])
+    np.testing.assert_allclose(pix_t.numpy(), pix64, atol=1e-9)
+
+
+def test_torch_projection_is_differentiable():
+    torch = pytest.importorskip("torch")
+    rig = load_rig("omnimvs-urban").rig
+    pts = torch.tensor([[1.0, 0.3, 5.0], [-2.0, -1.0, 3.0]], dtype=torch.float64, requires_grad=True)
+    pix, _ = rig.project_all(pts)
+    pix.sum().backward()
+    assert torch.isfinite(pts.grad).all() and pts.grad.abs().sum() > 0
+
+
+# -- scaling and fitting -----------------------------------------------------------------------------------
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_scaling_keeps_the_lens(name):
+    """A ray lands on the same continuous position of the image, measured in image fractions."""
+    cam = MODELS[name]
+    small = cam.scaled(0.25)
+    assert small.image_size == (192, 200)
+    rays = np.array([[0.3, -0.2, 0.9], [0.8, 0.5, -0.1], [0.0, 0.0, 1.0]])
+    p_full, v_full = cam.ray_to_pixel(rays)
+    p_small, v_small = small.ray_to_pixel(rays)
+    np.testing.assert_allclose((p_small + 0.5) / 0.25 - 0.5, p_full, atol=1e-9)
+    assert (v_full == v_small).all()
+    assert abs(small.invalid_mask().mean() - cam.invalid_mask().mean()) < 0.01
+
+
+def test_scaling_rejects_non_integer_sizes():
+    with pytest.raises(CameraError, match="non-integer"):
+        MODELS["equidistant"].scaled(0.3)
+
+
+def test_fit_inv_poly_roundtrips_user_ocam(sunny):
+    """Refitting inv_poly from the Sunny poly gives a camera that round-trips within 0.01 px (issue 2)."""
+    for entry in sunny.cameras:
+        cam = entry.camera
+        inv = fit_inv_poly(cam.poly, cam.max_fov_deg, tol_px=1e-3)
+        refit = OcamCamera(cam.image_size, cam.max_fov_deg, poly=cam.poly, inv_poly=inv, center_rc=cam.center_rc,
+                           affine=cam.affine)
+        assert refit.roundtrip_error_px(step=4) < 0.01
+        assert refit.roundtrip_error_px(step=4) < cam.roundtrip_error_px(step=4)
+
+
+def test_fit_poly_from_inv_poly(sunny):
+    cam = sunny.cameras[0].camera
+    poly = fit_poly(cam.inv_poly, cam.max_fov_deg, tol_px=0.01)
+    np.testing.assert_allclose(poly[0], cam.poly[0], rtol=1e-3)  # recovers the calibration's a0
+    assert poly[1] == 0.0  # OCamCalib keeps a1 = 0
+    refit = OcamCamera(cam.image_size, cam.max_fov_deg, poly=poly, inv_poly=cam.inv_poly, center_rc=cam.center_rc,
+                       affine=cam.affine)
+    assert refit.roundtrip_error_px(step=4) < 0.01
+
+
+def test_rescaled_ocam_roundtrips(sunny):
+    small = sunny.cameras[0].camera.scaled(0.25)
+    assert small.roundtrip_error_px() < 0.01 * 0.25 + 1e-3
+
+
+@pytest.mark.parametrize("name", ["equidistant", "kannala_brandt", "double_sphere"])
+def test_to_ocam_matches_the_exact_model(name):
+    cam = MODELS[name]
+    ocam = cam.to_ocam()
+    grid = cam.pixel_grid()[::7, ::7]
+    rays, valid = ocam.pixel_to_ray(grid)
+    back, _ = cam.ray_to_pixel(rays)
+    assert np.hypot(*(back - grid)[valid].T).max() < 0.01
+    assert ocam.roundtrip_error_px(step=7) < 0.01
+
+
+def test_bad_models_are_rejected():
+    with pytest.raises(CameraError, match="domain"):
+        DoubleSphereCamera((100, 100), 260.0, focal_px=(50.0, 50.0), principal_point=(50.0, 50.0), xi=-0.2, alpha=0.6)
+    with pytest.raises(CameraError, match="not increasing"):
+        KannalaBrandtCamera((100, 100), 220.0, focal_px=(30.0, 30.0), principal_point=(50.0, 50.0), k=(-0.5, 0, 0, 0))
+    with pytest.raises(CameraError, match="singular"):
+        OcamCamera((10, 10), 180.0, poly=(-5.0, 0.0, 0.01), inv_poly=(5.0, 3.0), affine=(0.0, 0.0, 0.0))

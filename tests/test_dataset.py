@@ -1,0 +1,149 @@
+"""OmniMVS layout: write/read round trip, the two-page TIFF, masks, splits, bad files."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import tifffile
+
+from rigsim import DatasetError, DatasetWriter, OmniMVSDataset, load_rig, read_invdepth_tiff, write_invdepth_tiff
+from rigsim.dataset import OFFICIAL_SPLITS, encode_invdepth_tiff, parse_frame_spec, read_png
+
+
+def _write_small(root, frames=(1, 2, 3), gt_rows=320):
+    cfg = load_rig("omnimvs-urban").scaled(0.25)
+    cfg.dataset.update(img_fmt="cam%d/%05d.png", start=frames[0], end=frames[-1])
+    w = DatasetWriter(root, cfg)
+    w.write_config()
+    w.write_masks()
+    w.write_splits({"train": list(frames[:-1]), "test": [frames[-1]]})
+    rng = np.random.default_rng(0)
+    images, gts = {}, {}
+    for f in frames:
+        for k in range(4):
+            img = rng.integers(0, 256, (192, 200, 3), dtype=np.uint8)
+            images[f, k] = img
+            w.write_image(k, f, img)
+        gts[f] = rng.uniform(0.01, 0.6, (gt_rows, 640)).astype(np.float32)
+        w.write_gt(f, gts[f])
+    return cfg, images, gts
+
+
+def test_dataset_roundtrip(tmp_path):
+    root = tmp_path / "mydata"
+    cfg, images, gts = _write_small(root)
+    ds = OmniMVSDataset.open(root)
+    assert ds.frames("train") == [1, 2] and ds.frames("test") == [3] and ds.frames() == [1, 2, 3]
+    assert ds.frames("2-3") == [2, 3]
+    for (f, k), img in images.items():
+        np.testing.assert_array_equal(ds.read_image(k, f), img)
+    grey = ds.read_image(0, 1, grey=True)
+    np.testing.assert_array_equal(grey, np.floor(images[1, 0].astype(np.float64).sum(2) / 3).astype(np.uint8))
+    for f, gt in gts.items():
+        np.testing.assert_array_equal(ds.read_gt_invdepth(f), gt)
+    g, valid = ds.gt_index(1)
+    assert g.shape == (160, 640) and valid.all()
+    for k in range(4):
+        np.testing.assert_array_equal(ds.invalid_mask(k), cfg.cameras[k].camera.invalid_mask())
+
+
+def test_layout_is_exactly_the_spec(tmp_path):
+    root = tmp_path / "d"
+    _write_small(root, frames=(1,))
+    files = sorted(str(p.relative_to(root)) for p in root.rglob("*") if p.is_file())
+    assert files == ["cam1/00001.png", "cam2/00001.png", "cam3/00001.png", "cam4/00001.png", "config.yaml",
+                     "mask1.png", "mask2.png", "mask3.png", "mask4.png", "omnidepth_gt_640/00001.tiff", "splits.yaml"]
+
+
+def test_tiff_is_two_pages_with_the_right_dtypes(tmp_path):
+    inv = np.random.default_rng(1).uniform(0, 1, (160, 640)).astype(np.float32)
+    p = tmp_path / "00001.tiff"
+    write_invdepth_tiff(p, inv)
+    with tifffile.TiffFile(p) as tif:
+        assert len(tif.pages) == 2
+        p0, p1 = tif.pages
+        assert p0.dtype == np.uint8 and p0.shape == (80, 320, 3) and p0.photometric == tifffile.PHOTOMETRIC.RGB
+        assert p0.compression == tifffile.COMPRESSION.NONE
+        assert p1.dtype == np.float32 and p1.shape == (160, 640)
+        assert p1.photometric == tifffile.PHOTOMETRIC.MINISBLACK
+        assert p1.compression in (tifffile.COMPRESSION.ADOBE_DEFLATE, tifffile.COMPRESSION.DEFLATE)
+        assert p1.predictor == 1
+    np.testing.assert_array_equal(read_invdepth_tiff(p), inv)
+
+
+def test_mask_png_format(tmp_path):
+    root = tmp_path / "d"
+    cfg, *_ = _write_small(root, frames=(1,))
+    m = read_png(root / "mask1.png")
+    assert m.dtype == np.uint8 and m.ndim == 2 and set(np.unique(m)) == {0, 255}
+    np.testing.assert_array_equal(m == 255, cfg.cameras[0].camera.invalid_mask())
+
+
+def test_sunny_masks_computed_as_the_loaders(sunny_config_path, tmp_path):
+    """Masks of the full-resolution Sunny rig have the spec 3.7 counts."""
+    from rigsim import read_config
+
+    cfg = read_config(sunny_config_path)
+    w = DatasetWriter(tmp_path, cfg)
+    paths = w.write_masks()
+    counts = [int((read_png(p) == 255).sum()) for p in paths]
+    assert counts == [201_591, 141_482, 189_043, 196_475]
+
+
+def test_single_page_and_wrong_size_gt_are_rejected(tmp_path):
+    root = tmp_path / "d"
+    _write_small(root, frames=(1,))
+    ds = OmniMVSDataset.open(root)
+    gt_path = ds.gt_path(1)
+    tifffile.imwrite(gt_path, np.zeros((160, 640), np.float32))
+    with pytest.raises(DatasetError, match="two-page TIFF"):
+        ds.read_gt_invdepth(1)
+    gt_path.write_bytes(encode_invdepth_tiff(np.zeros((160, 320), np.float32)))
+    with pytest.raises(DatasetError, match="expected 640"):
+        ds.read_gt_invdepth(1)
+    gt_path.write_bytes(encode_invdepth_tiff(np.zeros((100, 640), np.float32)))
+    with pytest.raises(DatasetError, match="fewer than 160"):
+        ds.gt_index(1)
+    gt_path.write_bytes(b"not a tiff")
+    with pytest.raises(DatasetError, match="cannot read TIFF"):
+        ds.read_gt_invdepth(1)
+
+
+def test_image_size_mismatch_and_missing_files(tmp_path):
+    root = tmp_path / "d"
+    cfg, *_ = _write_small(root, frames=(1,))
+    import cv2
+
+    cv2.imwrite(str(root / "cam2/00001.png"), np.zeros((10, 10, 3), np.uint8))
+    with pytest.raises(DatasetError, match=r"cam2/00001.png: image is 10x10"):
+        ds = OmniMVSDataset.open(root)
+        ds.read_image(1, 1)
+    with pytest.raises(DatasetError, match="missing"):
+        OmniMVSDataset.open(root).read_image(0, 7)
+    with pytest.raises(DatasetError, match="no config.yaml"):
+        OmniMVSDataset.open(tmp_path)
+
+
+def test_official_split_names(tmp_path):
+    assert len(OFFICIAL_SPLITS["omnithings"]["train"]) == 9216 and len(OFFICIAL_SPLITS["omnithings"]["test"]) == 1024
+    assert OFFICIAL_SPLITS["sunny"]["test"] == list(range(701, 1001))
+    assert len(OFFICIAL_SPLITS["omnihouse"]["test"]) == 512
+    root = tmp_path / "Sunny"  # the loaders lower-case the name
+    _write_small(root, frames=(1,))
+    assert OmniMVSDataset.open(root).frames("test") == list(range(701, 1001))
+
+
+def test_reads_the_real_sunny_sample(reference_dir):
+    ds = OmniMVSDataset.open(reference_dir / "sunny_single")
+    assert ds.frames() == [1]
+    imgs = ds.read_images(1)
+    assert all(i.shape == (768, 800, 3) and i.dtype == np.uint8 for i in imgs)
+    assert ds.invalid_mask(0).sum() == 201_591  # no mask file: computed from the calibration
+    itbt = OmniMVSDataset.open(reference_dir / "itbt_sample")
+    assert itbt.frames() == [1, 2, 3] and itbt.read_image(2, 3).shape == (1532, 1600)
+
+
+def test_frame_spec():
+    assert parse_frame_spec("1,3,5-7") == [1, 3, 5, 6, 7]
+    with pytest.raises(ValueError):
+        parse_frame_spec("9-2")
