@@ -1,0 +1,197 @@
+"""Training and evaluation data over OmniMVS-layout folders (official or written by `rigsim`).
+
+One sample = one frame: the N fisheye images normalised as the reference loaders do (spec 7.3), the
+cameras' invalid masks, and the GT inverse index with its validity on the evaluation ERP grid, made by
+the same function the benchmark scores with (`rigsim.gt_index_and_valid`, spec 6.3).
+
+Memory: a sample holds N x C x H x W float32 images, N x H x W bool masks and two h x w maps. For 4 grey
+768x800 cameras and a 160x640 grid that is 9.8 MB + 2.5 MB + 0.5 MB = 12.8 MB (0.8 MB at 1/4 scale; RGB
+triples the image part). A DataLoader with W workers and prefetch factor P holds about
+(W * P + 1) * batch_size samples at once, plus each worker's copy of the masks.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy import ndimage
+from torch.utils.data import ConcatDataset, Dataset, WeightedRandomSampler
+
+from rigsim import ErpGrid, OmniMVSDataset
+
+
+@dataclass
+class PhotometricAugment:
+    """Per-camera photometric changes that keep the geometry true (no warps, crops or flips: those would
+    break the calibration). Applied to images in [0, 1] before normalisation."""
+
+    enabled: bool = False
+    gain: tuple[float, float] = (0.7, 1.3)  # multiplicative brightness per camera
+    gamma: tuple[float, float] = (0.8, 1.25)
+    noise_std: tuple[float, float] = (0.0, 0.02)  # additive Gaussian, in [0, 1] intensity units
+    blur_prob: float = 0.2
+    blur_sigma_px: tuple[float, float] = (0.3, 1.2)
+
+    def __call__(self, image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """image (H, W) or (H, W, C) float32 in [0, 1] -> augmented, clipped to [0, 1]."""
+        if not self.enabled:
+            return image
+        out = image * np.float32(rng.uniform(*self.gain))
+        out = np.clip(out, 0, 1) ** np.float32(rng.uniform(*self.gamma))
+        if rng.uniform() < self.blur_prob:
+            sigma = rng.uniform(*self.blur_sigma_px)
+            axes_sigma = (sigma, sigma, 0) if out.ndim == 3 else (sigma, sigma)
+            out = ndimage.gaussian_filter(out, axes_sigma)
+        std = rng.uniform(*self.noise_std)
+        if std > 0:
+            out = out + rng.standard_normal(out.shape).astype(np.float32) * np.float32(std)
+        return np.clip(out, 0, 1).astype(np.float32)
+
+
+def normalize_image(image: np.ndarray, invalid: np.ndarray, use_rgb: bool) -> np.ndarray:
+    """Spec 7.3: float32; masked pixels excluded; subtract the mean and divide by the population std of the
+    valid pixels (per channel for RGB); masked pixels set to 0. Returns (C, H, W) float32, C = 3 if
+    use_rgb else 1 (a grey image is replicated to 3 channels when use_rgb)."""
+    img = np.asarray(image, np.float32)
+    if img.ndim == 2:
+        img = img[..., None]
+    if not use_rgb and img.shape[2] == 3:
+        raise ValueError("normalize_image: grey input expected when use_rgb is False (convert first)")
+    valid = ~np.asarray(invalid, bool)
+    if not valid.any():
+        raise ValueError("normalize_image: every pixel is masked")
+    out = np.zeros((img.shape[2], *img.shape[:2]), np.float32)
+    for c in range(img.shape[2]):
+        v = img[..., c][valid]
+        mean = v.mean(dtype=np.float32)
+        std = v.std(dtype=np.float32)
+        out[c][valid] = (v - mean) / (std if std > 0 else np.float32(1))
+    if use_rgb and out.shape[0] == 1:
+        out = np.repeat(out, 3, axis=0)
+    return out
+
+
+def to_grey(image: np.ndarray) -> np.ndarray:
+    """Spec 7.2: plain mean of R, G, B, truncated back to the source dtype."""
+    if image.ndim == 3:
+        return image.astype(np.float64).mean(axis=2).astype(image.dtype)
+    return image
+
+
+@dataclass
+class FrameSample:
+    images: torch.Tensor  # (N_cam, C, H, W) float32, normalised (spec 7.3)
+    invalid: torch.Tensor  # (N_cam, H, W) bool, True = outside the FOV (mask%d.png)
+    gt_index: torch.Tensor  # (h, w) float32 inverse index on the evaluation ERP grid (spec 6.3)
+    gt_valid: torch.Tensor  # (h, w) bool
+    frame: int
+    dataset: str
+
+
+class OmniFrames(Dataset):
+    """Frames of one OmniMVS-layout folder.
+
+    Args:
+        root: dataset folder.
+        frames: a split name ('train', 'test', ...), a range ('701-1000'), or an explicit list.
+        erp: the evaluation/output ERP grid; GT taller than it is centre-cropped as the reference (spec 5.3).
+        use_rgb: RGB (3 channels) or grey (1 channel, the reference default).
+        augment: photometric augmentation, drawn from `seed`, the epoch (`set_epoch`) and the index.
+        require_gt: raise if a frame has no GT (training); else GT maps are all-invalid.
+    """
+
+    def __init__(self, root: str | Path, frames: str | Sequence[int] | None = "train", erp: ErpGrid | None = None,
+                 use_rgb: bool = False, augment: PhotometricAugment | None = None, seed: int = 0,
+                 require_gt: bool = True) -> None:
+        self.ds = OmniMVSDataset.open(root)
+        self.frames = list(frames) if isinstance(frames, Sequence) and not isinstance(frames, str) else self.ds.frames(frames)
+        if not self.frames:
+            raise ValueError(f"{root}: no frames selected by {frames!r}")
+        self.erp = erp or ErpGrid(160, 640, 45.0)
+        self.use_rgb = use_rgb
+        self.augment = augment or PhotometricAugment()
+        self.seed = seed
+        self.epoch = 0
+        self.require_gt = require_gt
+        self.invalid = np.stack([self.ds.invalid_mask(k) for k in range(self.ds.num_cameras)])
+        self.index = self.ds.index
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def load_images(self, frame: int, rng: np.random.Generator | None = None) -> np.ndarray:
+        """(N_cam, C, H, W) normalised float32 images of a frame."""
+        out = []
+        for k in range(self.ds.num_cameras):
+            raw = self.ds.read_image(k, frame)
+            if raw.dtype != np.uint8:
+                raise ValueError(f"{self.ds.image_path(k, frame)}: expected 8-bit images, got {raw.dtype}")
+            img = raw if self.use_rgb else to_grey(raw)
+            if rng is not None and self.augment.enabled:
+                img = self.augment(img.astype(np.float32) / 255.0, rng) * 255.0
+            out.append(normalize_image(img, self.invalid[k], self.use_rgb))
+        return np.stack(out)
+
+    def __getitem__(self, i: int) -> FrameSample:
+        frame = self.frames[i]
+        rng = np.random.default_rng([self.seed, self.epoch, frame]) if self.augment.enabled else None
+        images = self.load_images(frame, rng)
+        h, w = self.erp.shape
+        if self.ds.has_gt(frame, w):
+            g, valid = self.ds.gt_index(frame, erp_height=h, erp_width=w)
+        elif self.require_gt:
+            raise FileNotFoundError(f"{self.ds.gt_path(frame, w)}: no ground truth for frame {frame}")
+        else:
+            g, valid = np.zeros((h, w), np.float32), np.zeros((h, w), bool)
+        return FrameSample(torch.from_numpy(images), torch.from_numpy(self.invalid.copy()),
+                           torch.from_numpy(np.ascontiguousarray(g, np.float32)), torch.from_numpy(valid), frame,
+                           self.ds.name)
+
+
+def collate_frames(samples: list[FrameSample]) -> dict[str, torch.Tensor | list]:
+    """Batch samples: images (B, N, C, H, W), invalid (N, H, W) (one rig per batch), gt (B, h, w)."""
+    inv = samples[0].invalid
+    for s in samples[1:]:
+        if s.invalid.shape != inv.shape or not torch.equal(s.invalid, inv):
+            raise ValueError("collate_frames: a batch must come from one rig (same masks)")
+    return {
+        "images": torch.stack([s.images for s in samples]),
+        "invalid": inv,
+        "gt_index": torch.stack([s.gt_index for s in samples]),
+        "gt_valid": torch.stack([s.gt_valid for s in samples]),
+        "frame": [s.frame for s in samples],
+        "dataset": [s.dataset for s in samples],
+    }
+
+
+@dataclass
+class MixSpec:
+    """One dataset of a training mix: folder, split and relative weight."""
+
+    root: str
+    split: str = "train"
+    weight: float = 1.0
+
+
+def mixed_sampler(datasets: Sequence[OmniFrames], weights: Sequence[float], num_samples: int,
+                  generator: torch.Generator) -> tuple[ConcatDataset, WeightedRandomSampler]:
+    """Concatenate datasets and draw frames so that dataset d is picked with probability
+    weights[d] / sum(weights), uniformly within it. All datasets must share one rig (one batch = one rig)."""
+    if len(datasets) != len(weights):
+        raise ValueError(f"{len(datasets)} datasets but {len(weights)} weights")
+    if any(w <= 0 for w in weights):
+        raise ValueError(f"weights must be > 0, got {list(weights)}")
+    per_sample = []
+    total = float(sum(weights))
+    for d, w in zip(datasets, weights):
+        per_sample.extend([w / total / len(d)] * len(d))
+    return ConcatDataset(list(datasets)), WeightedRandomSampler(per_sample, num_samples, replacement=True,
+                                                               generator=generator)

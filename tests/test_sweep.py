@@ -1,0 +1,95 @@
+"""The sweep baseline recovers analytic scenes; its memory is bounded by the chunk size."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from rigsim import ErpGrid, load_rig
+from omnids.sweep import SphericalSweep, SweepConfig
+
+
+def _texture(points: np.ndarray) -> np.ndarray:
+    """A smooth random-looking texture on the unit sphere of directions (sum of sinusoids)."""
+    d = points / np.linalg.norm(points, axis=-1, keepdims=True)
+    rng = np.random.default_rng(3)
+    freqs = rng.normal(size=(24, 3)) * 9.0
+    phases = rng.uniform(0, 2 * np.pi, 24)
+    return 0.5 + 0.5 * np.sin(d @ freqs.T + phases).mean(-1) * 2.0
+
+
+def render_sphere(rig, radius_m: float) -> np.ndarray:
+    """Grey images of a textured sphere of `radius_m` centred on the rig origin (exact ray casts)."""
+    out = []
+    for k in range(rig.num_cameras):
+        c, dirs, _ = rig.pixel_rays_rig(k)
+        b = dirs @ c
+        t = -b + np.sqrt(b * b - (c @ c - radius_m**2))  # the camera is inside the sphere: far root
+        out.append(_texture(c + t[..., None] * dirs).astype(np.float32))
+    return np.stack(out)
+
+
+@pytest.fixture(scope="module")
+def small_rig():
+    return load_rig("omnimvs-urban").scaled(0.25)
+
+
+@pytest.mark.parametrize("aggregation", ["box", "sgm"])
+def test_sweep_recovers_a_textured_sphere(small_rig, aggregation):
+    radius = 4.0
+    images = render_sphere(small_rig.rig, radius)
+    invalid = np.stack([c.camera.invalid_mask() for c in small_rig.cameras])
+    erp = ErpGrid(40, 160, 45.0)
+    sweep = SphericalSweep(small_rig.rig, erp, small_rig.index, SweepConfig(aggregation=aggregation, window=5))
+    res = sweep(torch.from_numpy(images), torch.from_numpy(invalid))
+    true_index = small_rig.index.invdepth_to_index(1 / radius)
+    err = (res.inv_index - true_index).abs()[res.valid]
+    assert res.valid.float().mean() > 0.95
+    assert err.median() < 0.5  # index units (of 192)
+    # one index unit is ~0.1 px of disparity at this 1/4 scale; 5.76 units is the benchmark's ">3" threshold
+    # Errors concentrate in the directions along camera baselines, where no pair has parallax.
+    assert (err < 5.76).float().mean() > 0.85
+
+
+def test_sweep_chunks_give_identical_results(small_rig):
+    images = torch.from_numpy(render_sphere(small_rig.rig, 6.0))
+    invalid = torch.from_numpy(np.stack([c.camera.invalid_mask() for c in small_rig.cameras]))
+    erp = ErpGrid(20, 80, 45.0)
+    a = SphericalSweep(small_rig.rig, erp, small_rig.index, SweepConfig(chunk=4, hypothesis_stride=2))(images, invalid)
+    b = SphericalSweep(small_rig.rig, erp, small_rig.index, SweepConfig(chunk=48, hypothesis_stride=2))(images, invalid)
+    torch.testing.assert_close(a.inv_index, b.inv_index)
+
+
+def test_sweep_memory_is_bounded_by_the_chunk(small_rig):
+    """Peak traced allocation grows with the chunk size, not with the number of hypotheses."""
+    import tracemalloc
+
+    images = torch.from_numpy(render_sphere(small_rig.rig, 6.0))
+    invalid = torch.from_numpy(np.stack([c.camera.invalid_mask() for c in small_rig.cameras]))
+    erp = ErpGrid(20, 80, 45.0)
+    peaks = {}
+    for stride in (4, 1):  # 48 vs 192 hypotheses, same chunk
+        sweep = SphericalSweep(small_rig.rig, erp, small_rig.index, SweepConfig(chunk=8, hypothesis_stride=stride,
+                                                                                aggregation="none"))
+        cost_bytes = len(sweep.hyp_index) * 20 * 80 * 4 * 2  # the cost and pair-count volumes
+        tracemalloc.start()
+        sweep.cost_volume(images, invalid)
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        peaks[stride] = peak - cost_bytes
+    assert peaks[1] < 1.5 * peaks[4]
+
+
+def test_consistency_check_flags_disagreement(small_rig):
+    """Two disjoint camera-pair sets agree far more often on a textured scene than on noise. With four
+    cameras both sets see only part of the sphere (about a third at this scale), so the check is partial."""
+    images = torch.from_numpy(render_sphere(small_rig.rig, 4.0))
+    invalid = torch.from_numpy(np.stack([c.camera.invalid_mask() for c in small_rig.cameras]))
+    sweep = SphericalSweep(small_rig.rig, ErpGrid(40, 160, 45.0), small_rig.index, SweepConfig(consistency=True, window=5))
+    res = sweep(images, invalid)
+    noise = torch.from_numpy(np.random.default_rng(0).uniform(size=images.shape).astype(np.float32))
+    res_noise = sweep(noise, invalid)
+    assert res.consistent is not None
+    assert not (res.valid & ~res.consistent).any()  # inconsistent pixels are dropped
+    assert res.consistent.float().mean() > 5 * res_noise.consistent.float().mean()
