@@ -103,11 +103,13 @@ class OmniFrames(Dataset):
         use_rgb: RGB (3 channels) or grey (1 channel, the reference default).
         augment: photometric augmentation, drawn from `seed`, the epoch (`set_epoch`) and the index.
         require_gt: raise if a frame has no GT (training); else GT maps are all-invalid.
+        image_scale: resample the images by this factor (cv2.INTER_AREA) to feed a model built for
+            `rig.scaled(image_scale)`; the masks are the scaled calibration's OR the resampled mask files.
     """
 
     def __init__(self, root: str | Path, frames: str | Sequence[int] | None = "train", erp: ErpGrid | None = None,
                  use_rgb: bool = False, augment: PhotometricAugment | None = None, seed: int = 0,
-                 require_gt: bool = True) -> None:
+                 require_gt: bool = True, image_scale: float = 1.0) -> None:
         self.ds = OmniMVSDataset.open(root)
         self.frames = list(frames) if isinstance(frames, Sequence) and not isinstance(frames, str) else self.ds.frames(frames)
         if not self.frames:
@@ -118,8 +120,28 @@ class OmniFrames(Dataset):
         self.seed = seed
         self.epoch = 0
         self.require_gt = require_gt
-        self.invalid = np.stack([self.ds.invalid_mask(k) for k in range(self.ds.num_cameras)])
+        self.image_scale = float(image_scale)
+        self.rig = self.ds.rig.scaled(self.image_scale) if self.image_scale != 1.0 else self.ds.rig
+        self.invalid = np.stack([self._mask(k) for k in range(self.ds.num_cameras)])
         self.index = self.ds.index
+
+    def _mask(self, k: int) -> np.ndarray:
+        full = self.ds.invalid_mask(k)
+        if self.image_scale == 1.0:
+            return full
+        import cv2
+
+        cam = self.rig.cameras[k]
+        area = cv2.resize(full.astype(np.float32), (cam.width, cam.height), interpolation=cv2.INTER_AREA)
+        return (area > 0.5) | cam.invalid_mask()
+
+    def _resize(self, img: np.ndarray, k: int) -> np.ndarray:
+        if self.image_scale == 1.0:
+            return img
+        import cv2
+
+        cam = self.rig.cameras[k]
+        return cv2.resize(img, (cam.width, cam.height), interpolation=cv2.INTER_AREA)
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
@@ -134,15 +156,19 @@ class OmniFrames(Dataset):
             raw = self.ds.read_image(k, frame)
             if raw.dtype != np.uint8:
                 raise ValueError(f"{self.ds.image_path(k, frame)}: expected 8-bit images, got {raw.dtype}")
-            img = raw if self.use_rgb else to_grey(raw)
+            img = self._resize(raw if self.use_rgb else to_grey(raw), k)
             if rng is not None and self.augment.enabled:
                 img = self.augment(img.astype(np.float32) / 255.0, rng) * 255.0
             out.append(normalize_image(img, self.invalid[k], self.use_rgb))
         return np.stack(out)
 
     def __getitem__(self, i: int) -> FrameSample:
+        return self.get(i, self.epoch)
+
+    def get(self, i: int, epoch: int) -> FrameSample:
+        """Sample `i` as drawn in `epoch`: a pure function of (seed, epoch, frame), whatever the worker."""
         frame = self.frames[i]
-        rng = np.random.default_rng([self.seed, self.epoch, frame]) if self.augment.enabled else None
+        rng = np.random.default_rng([self.seed, epoch, frame]) if self.augment.enabled else None
         images = self.load_images(frame, rng)
         h, w = self.erp.shape
         if self.ds.has_gt(frame, w):

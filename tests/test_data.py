@@ -95,3 +95,13 @@ def test_mixed_sampler_weights(tmp_path):
     assert abs(share_a - 0.75) < 0.03
     with pytest.raises(ValueError, match="weights"):
         mixed_sampler([da, db], [1.0], 10, torch.Generator())
+
+
+def test_image_scale_resamples_images_and_masks(tmp_path):
+    cfg = _dataset(tmp_path / "toy")
+    ds = OmniFrames(tmp_path / "toy", "train", image_scale=0.5)
+    s = ds[0]
+    assert s.images.shape == (4, 1, 48, 50) and s.invalid.shape == (4, 48, 50)
+    expected = cfg.cameras[0].camera.scaled(0.5).invalid_mask()
+    assert (s.invalid[0].numpy() >= expected).all()  # at least the scaled calibration's mask
+    assert abs(s.invalid[0].float().mean().item() - expected.mean()) < 0.02

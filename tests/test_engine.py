@@ -1,0 +1,129 @@
+"""The training loop: exact resume, NaN guard, checkpoints, logs, 2-process gloo (with a toy network, so the
+loop is tested on its own; tests/test_training.py runs it on the real OmniDS tiny preset)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from omnids.data import OmniFrames
+from omnids.engine import StepSampler, TrainConfig, TrainingDiverged, load_checkpoint, train
+from omnids.tasks import SupervisedTask
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_data import _dataset  # noqa: E402
+
+
+class ToyDepthNet(nn.Module):  # not an OmniDS: SupervisedTask.export writes nothing for it
+    """images (B, N, C, H, W) -> [inverse index (B, h, w)] * iters: pooled features -> a per-pixel map."""
+
+    def __init__(self, erp_hw=(160, 640), n_cam=4):
+        super().__init__()
+        self.conv = nn.Conv2d(n_cam, 8, 3, padding=1)
+        self.head = nn.Conv2d(8, 1, 1)
+        self.erp_hw = erp_hw
+
+    def forward(self, images, invalid, iters=None):
+        x = images[:, :, 0]  # (B, N, H, W)
+        x = torch.relu(self.conv(x))
+        x = nn.functional.interpolate(self.head(x), size=self.erp_hw, mode="bilinear", align_corners=False)
+        out = 96 + 50 * torch.tanh(x[:, 0])
+        return [out] * (iters or 2)
+
+
+@pytest.fixture()
+def toy_data(tmp_path):
+    _dataset(tmp_path / "toy", frames=(1, 2, 3, 4))
+    return OmniFrames(tmp_path / "toy", "train")
+
+
+def _run(toy_data, out, steps, resume=False, seed=0, stop_at_step=None):
+    torch.manual_seed(0)
+    task = SupervisedTask(ToyDepthNet())
+    cfg = TrainConfig(steps=steps, batch_size=2, lr=1e-3, ckpt_every=3, log_every=1, seed=seed, device="cpu")
+    return train(task, [toy_data], [1.0], cfg, out, {"test": True}, resume=resume, progress=False,
+                 stop_at_step=stop_at_step), task
+
+
+def test_loss_decreases(toy_data, tmp_path):
+    res, _ = _run(toy_data, tmp_path / "run", 12)
+    losses = [h["loss"] for h in res.history]
+    assert np.mean(losses[-3:]) < np.mean(losses[:3])
+    assert (tmp_path / "run/train_log.csv").read_text().count("\n") == 13
+    assert (tmp_path / "run/last.pt").is_file() and (tmp_path / "run/run.json").is_file()
+    assert any((tmp_path / "run/tb").iterdir())
+
+
+def test_resume_equals_uninterrupted(toy_data, tmp_path):
+    full, task_full = _run(toy_data, tmp_path / "full", 6)
+    _run(toy_data, tmp_path / "half", 6, stop_at_step=4)  # interrupted after step 4
+    resumed, task_res = _run(toy_data, tmp_path / "half", 6, resume=True)
+    for a, b in zip(task_full.model.state_dict().values(), task_res.model.state_dict().values()):
+        assert torch.equal(a, b)
+    assert [h["loss"] for h in full.history] == [h["loss"] for h in resumed.history]
+    assert load_checkpoint(tmp_path / "half/last.pt")["step"] == 6
+
+
+def test_refuses_to_overwrite_a_run(toy_data, tmp_path):
+    _run(toy_data, tmp_path / "run", 2)
+    with pytest.raises(FileExistsError, match="--resume"):
+        _run(toy_data, tmp_path / "run", 2)
+
+
+def test_nan_guard_names_step_and_batch(toy_data, tmp_path):
+    class NanNet(ToyDepthNet):
+        def forward(self, images, invalid, iters=None):
+            return [o * float("nan") for o in super().forward(images, invalid, iters)]
+
+    task = SupervisedTask(NanNet())
+    cfg = TrainConfig(steps=3, batch_size=1, device="cpu")
+    with pytest.raises(TrainingDiverged, match=r"step 0: loss is nan on batch frames \[\d\]"):
+        train(task, [toy_data], [1.0], cfg, tmp_path / "nan", {}, progress=False)
+
+
+def test_step_sampler_is_stateless():
+    a = StepSampler([5, 3], [1.0, 1.0], 2, steps=10, seed=3)
+    b = StepSampler([5, 3], [1.0, 1.0], 2, steps=10, seed=3, start_step=6)
+    assert list(a)[6:] == list(b)
+    r0 = list(StepSampler([5], [1.0], 2, steps=4, seed=0, rank=0, world=2))
+    r1 = list(StepSampler([5], [1.0], 2, steps=4, seed=0, rank=1, world=2))
+    assert r0 != r1
+
+
+DDP_SCRIPT = r"""
+import sys, torch
+sys.path.insert(0, {tests!r})
+from test_engine import ToyDepthNet
+from omnids.data import OmniFrames
+from omnids.engine import TrainConfig, train
+from omnids.tasks import SupervisedTask
+import torch.distributed as dist
+torch.manual_seed(0)
+task = SupervisedTask(ToyDepthNet())
+res = train(task, [OmniFrames({data!r}, "train")], [1.0], TrainConfig(steps=3, batch_size=1, device="cpu"),
+            {out!r}, {{}}, progress=False)
+flat = torch.cat([p.detach().flatten() for p in task.model.parameters()])
+gathered = [torch.zeros_like(flat) for _ in range(dist.get_world_size())]
+dist.all_gather(gathered, flat)
+assert all(torch.equal(gathered[0], g) for g in gathered), "ranks disagree"
+print("RANK_OK", dist.get_rank(), res.step)
+dist.destroy_process_group()
+"""
+
+
+def test_two_process_gloo_run_agrees(toy_data, tmp_path):
+    script = tmp_path / "ddp.py"
+    script.write_text(DDP_SCRIPT.format(tests=str(Path(__file__).parent), data=str(toy_data.ds.root),
+                                        out=str(tmp_path / "ddp")))
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node=2",
+                           str(script)], capture_output=True, text=True, timeout=300, env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.count("RANK_OK") == 2
