@@ -17,7 +17,6 @@ N * h * w float32 cost volume.
 from __future__ import annotations
 
 import itertools
-import math
 from dataclasses import dataclass
 
 import numpy as np

@@ -1,0 +1,300 @@
+"""``stress``: parameterised visibility-conflict scenes for wide-baseline fisheye rigs.
+
+Inside a textured box room (an enclosure), each feature can be switched on or off and
+swept through its parameters:
+
+* **thin poles** (``poles``): vertical floor-to-ceiling cylinders of diameter
+  ``pole_diameter_m`` at horizontal distance ``pole_distance_m`` on the bisector between
+  adjacent cameras ``k`` and ``k+1`` for each ``k`` in ``pole_pairs`` (optionally turned
+  off the bisector by ``pole_azimuth_offset_deg``).  Provokes occlusion leakage.
+* **faces object** (``faces_object``): a cube whose six faces carry six different
+  procedural textures (a 2x3 atlas), either *inside* the rig baseline
+  (``faces_object_distance_m = 0``: at the rig centre, sized automatically to keep
+  ``clearance_m`` from every camera) or just outside it (distance > 0 at
+  ``faces_object_azimuth_deg``).  Different cameras see different faces: self-occlusion.
+* **fence / lattice** (``fence``): a grid of thin bars in front of the room wall.
+* **near occluder** (``near_occluder``): a box ``occluder_distance_m`` in front of camera
+  ``occluder_camera`` along its outward axis, seen by that camera only.
+* **mirror** (``mirror``) and **glass pane** (``glass``, with a textured box behind it):
+  non-Lambertian surfaces whose apparent depth differs between cameras.
+
+Azimuths are measured from +Z (front) towards +X (right); distances from the rig centre
+in metres.  The rig sits ``floor_distance_m`` above the floor.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import geometry as g
+from ..model import Material, PointLight, Scene, SceneError, Texture
+from ..registry import param, register_generator
+from ..textures import atlas, random_texture
+from ..validate import default_rig_centres
+from ._common import SceneBuilder, bounds_around
+
+
+@dataclass
+class StressParams:
+    room_half_size_m: float = param(8.0, "half width of the square room around the rig, m", min=2.0)
+    room_height_m: float = param(5.0, "floor-to-ceiling height, m", min=1.0)
+    floor_distance_m: float = param(1.5, "rig height above the floor, m", min=0.1)
+    poles: bool = param(True, "add thin vertical poles on camera bisectors")
+    pole_distance_m: float = param(
+        2.0, "horizontal distance of each pole axis from the rig centre, m", min=0.0
+    )
+    pole_diameter_m: float = param(0.02, "pole diameter, m", min=0.0005)
+    pole_pairs: str = param(
+        "0", "comma-separated camera-pair indices k (bisector of cameras k and k+1), e.g. '0,2'"
+    )
+    pole_azimuth_offset_deg: float = param(0.0, "rotate the poles off the bisector by this azimuth, degrees")
+    pole_textured: bool = param(True, "stripe-textured poles (false: uniform colour)")
+    faces_object: bool = param(True, "add a cube with a different texture on each face")
+    faces_object_distance_m: float = param(
+        0.0,
+        "distance of the cube centre from the rig centre (0 = inside the baseline, at the centre), m",
+        min=0.0,
+    )
+    faces_object_azimuth_deg: float = param(
+        45.0, "azimuth of the cube centre when the distance is > 0, degrees"
+    )
+    faces_object_size_m: float = param(
+        0.0,
+        "cube edge length (0 = automatic: largest that keeps the clearance at the centre, 0.5 m outside), m",
+        min=0.0,
+    )
+    faces_object_yaw_deg: float = param(0.0, "rotation of the cube about the vertical axis, degrees")
+    fence: bool = param(True, "add a fence / lattice of thin bars")
+    fence_distance_m: float = param(3.0, "distance from the rig centre to the fence plane, m", min=0.0)
+    fence_azimuth_deg: float = param(180.0, "azimuth of the fence centre, degrees")
+    fence_width_m: float = param(4.0, "fence width, m", min=0.05)
+    fence_height_m: float = param(2.5, "fence height above the floor, m", min=0.05)
+    fence_bar_thickness_m: float = param(0.03, "bar thickness, m", min=0.001)
+    fence_spacing_m: float = param(0.15, "distance between bar centres, m", min=0.005)
+    fence_lattice: bool = param(
+        True, "horizontal bars at the same spacing (false: rails at top and bottom only)"
+    )
+    near_occluder: bool = param(True, "add an occluder close to one camera")
+    occluder_camera: int = param(
+        3, "index of the camera the occluder sits in front of (0 front, 1 right, 2 back, 3 left)", min=0
+    )
+    occluder_distance_m: float = param(
+        0.45, "distance from that camera centre to the occluder's near face, m", min=0.0
+    )
+    occluder_size_m: float = param(0.3, "occluder cube edge, m", min=0.01)
+    mirror: bool = param(True, "add a mirror (ideal conductor)")
+    mirror_distance_m: float = param(4.0, "distance from the rig centre to the mirror surface, m", min=0.0)
+    mirror_azimuth_deg: float = param(90.0, "azimuth of the mirror centre, degrees")
+    mirror_size_m: tuple[float, float] = param((2.0, 2.0), "mirror width and height, m")
+    glass: bool = param(True, "add a glass pane (dielectric) with a textured box behind it")
+    glass_distance_m: float = param(2.5, "distance from the rig centre to the pane, m", min=0.0)
+    glass_azimuth_deg: float = param(-60.0, "azimuth of the pane centre, degrees")
+    glass_size_m: tuple[float, float] = param((1.5, 2.0), "pane width and height, m")
+    glass_thickness_m: float = param(0.01, "pane thickness, m", min=0.001)
+    jitter_m: float = param(0.0, "random displacement (std, m) of feature positions, for variety", min=0.0)
+    texture_res: int = param(256, "procedural texture resolution, texels per side", min=8, max=2048)
+    rig_radius_m: float = param(0.6, "radius of the camera square around the rig centre, m", min=0.0)
+    clearance_m: float = param(0.3, "minimum distance from any camera centre to geometry, m", min=0.0)
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.occluder_camera <= 3:
+            raise SceneError("generator 'stress': occluder_camera must be 0..3 (default rig)")
+        try:
+            ks = [int(k) for k in self.pole_pairs.split(",") if k.strip()]
+        except ValueError:
+            raise SceneError(
+                f"generator 'stress': pole_pairs must be comma-separated integers 0..3, "
+                f"got {self.pole_pairs!r}"
+            ) from None
+        if any(not 0 <= k <= 3 for k in ks):
+            raise SceneError(f"generator 'stress': pole_pairs entries must be 0..3, got {self.pole_pairs!r}")
+        if self.floor_distance_m >= self.room_height_m:
+            raise SceneError("generator 'stress': floor_distance_m must be < room_height_m")
+        if min(self.mirror_size_m) <= 0 or min(self.glass_size_m) <= 0:
+            raise SceneError("generator 'stress': mirror_size_m and glass_size_m must be positive")
+
+    def pole_pair_list(self) -> list[int]:
+        return [int(k) for k in self.pole_pairs.split(",") if k.strip()]
+
+
+def _azimuth_dir(deg: float) -> np.ndarray:
+    a = np.radians(deg)
+    return np.array([np.sin(a), 0.0, np.cos(a)])
+
+
+@register_generator(
+    "stress",
+    StressParams,
+    "visibility-conflict scenes: thin poles on camera bisectors, "
+    "multi-texture cube inside/outside the baseline, fences, near occluders, mirrors, glass",
+)
+def generate_stress(p: StressParams, rng: np.random.Generator) -> Scene:
+    b = SceneBuilder("stress", rng, p.texture_res, 0.0)
+    centres = default_rig_centres(p.rig_radius_m)
+    y_floor, y_ceil = p.floor_distance_m, p.floor_distance_m - p.room_height_m
+    y_mid = 0.5 * (y_floor + y_ceil)
+
+    def jit() -> np.ndarray:
+        if p.jitter_m <= 0:
+            return np.zeros(3)
+        j = rng.normal(0, p.jitter_m, 3)
+        j[1] = 0.0
+        return j
+
+    R = p.room_half_size_m
+    room = g.box([2 * R, p.room_height_m, 2 * R], [0, y_mid, 0])
+    b.add(
+        "room",
+        room,
+        b.material("room", textured=True, kinds=("bricks", "tiles", "noise", "blobs", "checker")),
+        "enclosure",
+        tile_m=2.0,
+        inward=True,
+    )
+
+    if p.poles:
+        pole_mat = (
+            b.material("pole", textured=True, kinds=("stripes",))
+            if p.pole_textured
+            else Material("pole", albedo=(0.6, 0.1, 0.1))
+        )
+        for k in p.pole_pair_list():
+            d = centres[k] + centres[(k + 1) % 4]
+            az = np.degrees(np.arctan2(d[0], d[2])) + p.pole_azimuth_offset_deg
+            pos = _azimuth_dir(az) * p.pole_distance_m + jit()
+            mesh = g.cylinder(p.pole_diameter_m / 2, p.room_height_m - 0.002, 16)
+            b.add(
+                f"pole_{k}",
+                mesh,
+                pole_mat,
+                "pole",
+                g.translation([pos[0], y_mid, pos[2]]),
+                tags={"thin"},
+                mapping="cylindrical",
+                tile_m=0.25,
+            )
+
+    if p.faces_object:
+        yaw = g.rotation_y(np.radians(p.faces_object_yaw_deg))
+        if p.faces_object_distance_m <= 0:
+            pos = np.zeros(3)
+            if p.faces_object_size_m > 0:
+                size = p.faces_object_size_m
+            else:
+                # largest cube (half edge a) at the centre whose support towards each
+                # camera stays clearance_m (+1 cm) short of the camera centre
+                ps = np.radians(p.faces_object_yaw_deg)
+                support = abs(np.cos(ps)) + abs(np.sin(ps))
+                a = (p.rig_radius_m - p.clearance_m - 0.01) / support
+                if a <= 0.01:
+                    raise SceneError(
+                        f"generator 'stress': no cube fits inside the baseline: rig_radius_m={p.rig_radius_m} "
+                        f"leaves no room for clearance_m={p.clearance_m}; set faces_object_distance_m > 0"
+                    )
+                size = 2 * a
+        else:
+            pos = _azimuth_dir(p.faces_object_azimuth_deg) * p.faces_object_distance_m + jit()
+            size = p.faces_object_size_m or 0.5
+        kinds = ["checker", "stripes", "bricks", "blobs", "wood", "perlin"]
+        sub = np.asarray(rng.permutation(len(kinds)))
+        tiles = [random_texture(rng, p.texture_res, [kinds[i]]).image for i in sub]
+        tex = Texture(atlas(tiles, (2, 3)), name="faces_atlas", spec={"atlas": [kinds[i] for i in sub]})
+        b.add(
+            "faces_cube",
+            g.box([size, size, size]),
+            Material("faces_cube", texture=tex),
+            "object",
+            g.translation(pos) @ yaw,
+            tags={"self_occlusion"},
+            mapping="atlas",
+        )
+
+    if p.fence:
+        t, sp = p.fence_bar_thickness_m, p.fence_spacing_m
+        w, h = p.fence_width_m, p.fence_height_m
+        bars = []
+        n_v = max(1, int(w // sp) + 1)
+        for i in range(n_v):
+            x = -w / 2 + i * (w / max(n_v - 1, 1)) if n_v > 1 else 0.0
+            bars.append(g.box([t, h, t], [x, -h / 2, 0.0]))
+        rails = np.arange(t, h, sp) if p.fence_lattice else np.array([min(0.1, h / 4), h - min(0.1, h / 4)])
+        for v in rails:
+            bars.append(g.box([w + t, t * 0.8, t * 1.2], [0.0, -v, 0.0]))  # offset depth: no shared vertices
+        direction = _azimuth_dir(p.fence_azimuth_deg)
+        pos = direction * p.fence_distance_m + jit()
+        m = g.translation([pos[0], y_floor - 0.001, pos[2]]) @ g.rotation_y(np.radians(p.fence_azimuth_deg))
+        b.add(
+            "fence",
+            g.concat(bars),
+            b.material("fence", textured=False, albedo=(0.7, 0.7, 0.72)),
+            "fence",
+            m,
+            tags={"thin"},
+        )
+
+    if p.near_occluder:
+        k = p.occluder_camera
+        out = (
+            centres[k] / max(np.linalg.norm(centres[k]), 1e-9)
+            if p.rig_radius_m > 0
+            else np.array([0, 0, 1.0])
+        )
+        s = p.occluder_size_m
+        pos = centres[k] + out * (p.occluder_distance_m + s / 2) + jit()
+        m = g.translation(pos) @ g.rotation_y(np.arctan2(out[0], out[2]))
+        b.add(
+            "near_occluder",
+            g.box([s, s, s]),
+            b.material("occluder", textured=True),
+            "object",
+            m,
+            tags={"occluder"},
+            tile_m=s,
+        )
+
+    if p.mirror:
+        mw, mh = p.mirror_size_m
+        d = _azimuth_dir(p.mirror_azimuth_deg)
+        pos = d * (p.mirror_distance_m + 0.01) + jit()
+        m = g.translation(pos) @ g.rotation_y(np.radians(p.mirror_azimuth_deg))
+        b.add(
+            "mirror",
+            g.box([mw, mh, 0.02]),
+            Material("mirror", kind="conductor", metal="none"),
+            "mirror",
+            m,
+            tags={"mirror"},
+        )
+
+    if p.glass:
+        gw, gh = p.glass_size_m
+        d = _azimuth_dir(p.glass_azimuth_deg)
+        th = p.glass_thickness_m
+        pos = d * (p.glass_distance_m + th / 2) + jit()
+        rot = g.rotation_y(np.radians(p.glass_azimuth_deg))
+        b.add(
+            "glass_pane",
+            g.box([gw, gh, th]),
+            Material("glass", kind="dielectric", ior=1.5),
+            "glass",
+            g.translation(pos) @ rot,
+            tags={"glass"},
+        )
+        behind = d * min(p.glass_distance_m + 1.5, R - 0.6)
+        b.add(
+            "behind_glass",
+            g.box([0.6, 0.6, 0.6]),
+            b.material("behind_glass", textured=True),
+            "object",
+            g.translation(behind) @ rot,
+            tile_m=0.6,
+        )
+
+    for sx in (-1, 1):
+        for sz in (-1, 1):
+            b.lights.append(PointLight((sx * R / 2, y_ceil + 0.5, sz * R / 2), (np.pi * R * R / 2,) * 3))
+    return b.build(
+        bounds_around(b.objects, 1.0), 1.0, {"rig_radius_m": p.rig_radius_m, "clearance_m": p.clearance_m}
+    )
