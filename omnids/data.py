@@ -12,15 +12,14 @@ triples the image part). A DataLoader with W workers and prefetch factor P holds
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 from scipy import ndimage
-from torch.utils.data import ConcatDataset, Dataset, WeightedRandomSampler
+from torch.utils.data import Dataset
 
 from rigsim import ErpGrid, OmniMVSDataset
 
@@ -62,15 +61,19 @@ def normalize_image(image: np.ndarray, invalid: np.ndarray, use_rgb: bool) -> np
         img = img[..., None]
     if not use_rgb and img.shape[2] == 3:
         raise ValueError("normalize_image: grey input expected when use_rgb is False (convert first)")
-    valid = ~np.asarray(invalid, bool)
-    if not valid.any():
+    invalid = np.asarray(invalid, bool)
+    if invalid.all():
         raise ValueError("normalize_image: every pixel is masked")
     out = np.zeros((img.shape[2], *img.shape[:2]), np.float32)
     for c in range(img.shape[2]):
-        v = img[..., c][valid]
-        mean = v.mean(dtype=np.float32)
-        std = v.std(dtype=np.float32)
-        out[c][valid] = (v - mean) / (std if std > 0 else np.float32(1))
+        # the reference's own operations (NaN at masked pixels, nanmean / nanstd over the whole image),
+        # so that float32 summation order, and thus every bit, is the same
+        x = img[..., c].copy()
+        x[invalid] = np.nan
+        std = np.nanstd(x)
+        x = (x - np.nanmean(x)) / (std if std > 0 else np.float32(1))
+        x[invalid] = 0
+        out[c] = x
     if use_rgb and out.shape[0] == 1:
         out = np.repeat(out, 3, axis=0)
     return out
@@ -163,23 +166,56 @@ class OmniFrames(Dataset):
         return np.stack(out)
 
     def __getitem__(self, i: int) -> FrameSample:
-        return self.get(i, self.epoch)
+        return self.get(i, (self.epoch, i))
 
-    def get(self, i: int, epoch: int) -> FrameSample:
-        """Sample `i` as drawn in `epoch`: a pure function of (seed, epoch, frame), whatever the worker."""
+    def get(self, i: int, draw: tuple[int, ...] = (0,)) -> FrameSample:
+        """Sample `i`; its augmentation is a pure function of (seed, *draw), whatever the worker. The
+        training loop passes (dataset number, global sample position), so every draw of a frame differs."""
         frame = self.frames[i]
-        rng = np.random.default_rng([self.seed, epoch, frame]) if self.augment.enabled else None
+        rng = np.random.default_rng([self.seed, *draw]) if self.augment.enabled else None
         images = self.load_images(frame, rng)
         h, w = self.erp.shape
-        if self.ds.has_gt(frame, w):
-            g, valid = self.ds.gt_index(frame, erp_height=h, erp_width=w)
+        gt_width = self._gt_width(frame)
+        if gt_width is not None:
+            g, valid = self.gt_on_grid(frame, gt_width)
         elif self.require_gt:
-            raise FileNotFoundError(f"{self.ds.gt_path(frame, w)}: no ground truth for frame {frame}")
+            raise FileNotFoundError(f"{self.ds.gt_path(frame, 640)}: no ground truth for frame {frame}")
         else:
             g, valid = np.zeros((h, w), np.float32), np.zeros((h, w), bool)
         return FrameSample(torch.from_numpy(images), torch.from_numpy(self.invalid.copy()),
                            torch.from_numpy(np.ascontiguousarray(g, np.float32)), torch.from_numpy(valid), frame,
                            self.ds.name)
+
+
+    def _gt_width(self, frame: int) -> int | None:
+        for width in dict.fromkeys((self.erp.width, 640)):
+            if self.ds.has_gt(frame, width):
+                return width
+        return None
+
+    def gt_on_grid(self, frame: int, gt_width: int) -> tuple[np.ndarray, np.ndarray]:
+        """GT inverse index and validity on this dataset's ERP grid.
+
+        Same width as the GT: the reference path exactly (central-row crop, spec 5.3 and 6.3). Another grid
+        (a CPU-sized model's coarser output, say): every target pixel takes the GT value at its direction
+        (nearest GT pixel, so depth edges stay sharp), then the spec 6.3 cleaning runs on the result.
+        """
+        h, w = self.erp.shape
+        from benchmark.geometry import recorded_gt_grid
+
+        gt = self.ds.read_gt_invdepth(frame, gt_width)
+        src = recorded_gt_grid(self.ds) or (ErpGrid(gt.shape[0], gt.shape[1], 45.0) if gt.shape[0] == 160
+                                            else ErpGrid(gt.shape[0], gt.shape[1], 90.0))
+        if gt.shape == (h, w) or (gt_width == w and self.erp == ErpGrid(160, 640, 45.0) and gt.shape[0] > h):
+            # the reference path: identical grid, or the reference evaluation grid cut from a taller GT (5.3)
+            return self.ds.gt_index(frame, erp_height=h, erp_width=w)
+        pix, inside = src.dir_to_pixel(self.erp.directions())
+        col = np.clip(np.rint(pix[..., 0]).astype(int) % src.width, 0, src.width - 1)
+        row = np.clip(np.rint(pix[..., 1]).astype(int), 0, src.height - 1)
+        sampled = np.where(inside, gt[row, col], np.float32(np.nan)).astype(np.float32)
+        from rigsim import gt_index_and_valid
+
+        return gt_index_and_valid(sampled, self.index)
 
 
 def collate_frames(samples: list[FrameSample]) -> dict[str, torch.Tensor | list]:
@@ -196,28 +232,3 @@ def collate_frames(samples: list[FrameSample]) -> dict[str, torch.Tensor | list]
         "frame": [s.frame for s in samples],
         "dataset": [s.dataset for s in samples],
     }
-
-
-@dataclass
-class MixSpec:
-    """One dataset of a training mix: folder, split and relative weight."""
-
-    root: str
-    split: str = "train"
-    weight: float = 1.0
-
-
-def mixed_sampler(datasets: Sequence[OmniFrames], weights: Sequence[float], num_samples: int,
-                  generator: torch.Generator) -> tuple[ConcatDataset, WeightedRandomSampler]:
-    """Concatenate datasets and draw frames so that dataset d is picked with probability
-    weights[d] / sum(weights), uniformly within it. All datasets must share one rig (one batch = one rig)."""
-    if len(datasets) != len(weights):
-        raise ValueError(f"{len(datasets)} datasets but {len(weights)} weights")
-    if any(w <= 0 for w in weights):
-        raise ValueError(f"weights must be > 0, got {list(weights)}")
-    per_sample = []
-    total = float(sum(weights))
-    for d, w in zip(datasets, weights):
-        per_sample.extend([w / total / len(d)] * len(d))
-    return ConcatDataset(list(datasets)), WeightedRandomSampler(per_sample, num_samples, replacement=True,
-                                                               generator=generator)

@@ -1,10 +1,11 @@
 """One training loop for every task (supervised training, distillation): readable on a screen or two.
 
 Determinism and exact resume: the sample drawn at global position p (step * batch * world + rank *
-batch + j) is a pure function of (seed, p) (`StepSampler`), augmentation is a pure function of
-(seed, epoch, frame) (omnids.data), and a checkpoint stores the model, optimiser, scheduler, step and
-torch RNG state. A run resumed from a checkpoint therefore continues exactly as the uninterrupted run
-(bit-identical on CPU; a test checks it).
+batch + j) is a pure function of (seed, p) (`StepSampler`), its augmentation a pure function of
+(seed, dataset, p) (omnids.data), the DataLoader has its own seeded generator, and a checkpoint stores
+the model, optimiser, scheduler, step, loss history and the torch (and CUDA) RNG states. Resuming with
+another training config is refused. A resumed run therefore continues exactly as the uninterrupted one
+(bit-identical on CPU, dropout included; a test checks weights, losses and the CSV log).
 """
 
 from __future__ import annotations
@@ -95,16 +96,16 @@ class MixedFrames(Dataset):
         return sum(len(d) for d in self.datasets)
 
     def __getitem__(self, key: tuple[int, int, int]) -> FrameSample:
-        d, i, epoch = key
-        return self.datasets[d].get(i, epoch)
+        d, i, p = key
+        return self.datasets[d].get(i, (d, p))
 
 
 class StepSampler(Sampler):
-    """Yields the batches of steps [start_step, steps) for one rank, as lists of (dataset, index, epoch).
+    """Yields the batches of steps [start_step, steps) for one rank, as lists of (dataset, index, position).
 
     Global sample position p picks dataset d with probability weights[d] / sum (uniformly within it)
-    from `numpy.random.default_rng([seed, p])`; its epoch is p // total frames. No state: resume and
-    any worker count give the same samples.
+    from `numpy.random.default_rng([seed, p])`. No state: resume and any worker count give the same
+    samples; the augmentation of a sample is keyed by (seed, d, p).
     """
 
     def __init__(self, sizes: Sequence[int], weights: Sequence[float], batch_size: int, steps: int, seed: int,
@@ -120,7 +121,7 @@ class StepSampler(Sampler):
     def key(self, p: int) -> tuple[int, int, int]:
         rng = np.random.default_rng([self.seed, p])
         d = int(rng.choice(len(self.sizes), p=self.probs)) if len(self.sizes) > 1 else 0
-        return d, int(rng.integers(self.sizes[d])), p // self.total
+        return d, int(rng.integers(self.sizes[d])), p
 
     def __iter__(self):
         for step in range(self.start, self.steps):
@@ -173,13 +174,22 @@ def init_distributed(device: torch.device) -> DistInfo:
     if world <= 1:
         return DistInfo()
     if not dist.is_initialized():
-        dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
+        import datetime
+
+        if device.type == "cuda":
+            torch.cuda.set_device(device)
+        # a long timeout: rank 0 validates while the others wait at the next collective
+        dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo",
+                                timeout=datetime.timedelta(hours=2))
     return DistInfo(dist.get_rank(), dist.get_world_size(), int(os.environ.get("LOCAL_RANK", "0")))
 
 
 def resolve_device(name: str, local_rank: int = 0) -> torch.device:
+    """'auto' -> cuda:LOCAL_RANK if CUDA is usable, else cpu; a bare 'cuda' also gets the local rank."""
     if name == "auto":
         return torch.device(f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu")
+    if name == "cuda":
+        return torch.device(f"cuda:{local_rank}")
     return torch.device(name)
 
 
@@ -231,10 +241,18 @@ def train(
     last = out / "last.pt"
     if resume and last.is_file():
         ckpt = load_checkpoint(last)
+        stored = {k: v for k, v in ckpt.get("train_config", {}).items() if k != "time_limit_s"}
+        now = {k: v for k, v in asdict(cfg).items() if k != "time_limit_s"}
+        changed = sorted(k for k in now if stored.get(k) != now[k])
+        if changed:
+            raise ValueError(f"{last}: cannot resume with a different training config ({', '.join(changed)} "
+                             "changed); an exact resume needs the same settings (only train.time_limit_s may change)")
         module.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
         scheduler.load_state_dict(ckpt["scheduler"])
         torch.set_rng_state(ckpt["rng"]["torch"])
+        if torch.cuda.is_available() and ckpt["rng"].get("cuda") is not None:
+            torch.cuda.set_rng_state_all(ckpt["rng"]["cuda"])
         start = int(ckpt["step"])
         history = list(ckpt.get("history", []))
         if dinfo.main:  # drop log rows written after the checkpoint by the interrupted run
@@ -251,8 +269,11 @@ def train(
 
     sampler = StepSampler([len(d) for d in datasets], weights, cfg.batch_size, cfg.steps, cfg.seed, start,
                           dinfo.rank, dinfo.world)
+    # An explicit generator: iterating a DataLoader otherwise draws its base seed from the global torch
+    # RNG, which would shift the RNG stream of a resumed run against the uninterrupted one.
     loader = DataLoader(MixedFrames(datasets), batch_sampler=sampler, num_workers=cfg.num_workers,
-                        collate_fn=collate_frames, persistent_workers=False)
+                        collate_fn=collate_frames, persistent_workers=False,
+                        generator=torch.Generator().manual_seed(cfg.seed))
     writer = None
     if dinfo.main:
         out.mkdir(parents=True, exist_ok=True)
@@ -270,7 +291,9 @@ def train(
         save_checkpoint(out / name, {
             "format": CHECKPOINT_FORMAT, "task": task.name, "step": step, "model": module.state_dict(),
             "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
-            "rng": {"torch": torch.get_rng_state()}, "train_config": asdict(cfg), "record": run_record,
+            "rng": {"torch": torch.get_rng_state(),
+                    "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None},
+            "train_config": asdict(cfg), "record": run_record,
             "history": history,
         })
         task.export(out / "model.pt", step=step, record=run_record)
@@ -278,6 +301,7 @@ def train(
     bar = tqdm(total=cfg.steps, initial=start, desc=f"{task.name}", unit="step", disable=not (progress and dinfo.main),
                dynamic_ncols=True)
     step = start
+    logged_step = start
     t0 = time.perf_counter()
     loss_value = math.nan
     train_module.train()
@@ -307,12 +331,13 @@ def train(
         bar.update(1)
         bar.set_postfix(loss=f"{loss_value:.4f}")
         if dinfo.main and (step % cfg.log_every == 0 or step == cfg.steps):
-            _append_csv(csv_path, history[-cfg.log_every:] if step % cfg.log_every == 0 else history[-1:])
+            _append_csv(csv_path, [r for r in history if r["step"] > logged_step])
+            logged_step = step
             for k, v in row.items():
                 if k != "step" and isinstance(v, float):
                     writer.add_scalar(f"train/{k}", v, step)
         do_val = validate is not None and ((cfg.val_every and step % cfg.val_every == 0) or step == cfg.steps)
-        if do_val and dinfo.main:
+        if do_val and dinfo.main:  # the other ranks wait at the barrier below
             module.eval()
             with torch.no_grad():
                 metrics = validate(module)
@@ -323,6 +348,8 @@ def train(
                     writer.add_scalar(f"val/{k}", v, step)
             _append_csv(out / "val_log.csv", [{"step": step, **{k: v for k, v in metrics.items()
                                                                  if isinstance(v, int | float)}}])
+        if do_val and dinfo.world > 1:
+            dist.barrier()
         out_of_time = cfg.time_limit_s > 0 and time.perf_counter() - t0 > cfg.time_limit_s
         if dinfo.world > 1 and cfg.time_limit_s > 0:  # every rank must stop at the same step
             flag = torch.tensor([float(out_of_time)], device=device)

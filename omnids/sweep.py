@@ -7,7 +7,8 @@ point is inside its max_fov, inside the image and not masked. The photometric co
 small ERP window, averaged over the pairs of participating cameras (at least two are needed). Costs are
 aggregated (box filter or semi-global matching along ERP rows and columns), then winner-take-all with a
 parabola fit gives a sub-index estimate, a confidence map, and (optionally) a consistency check between
-two disjoint camera subsets.
+the estimates of two disjoint sets of camera pairs (the pairs share cameras, so the evidence is only
+partly independent).
 
 Everything runs in torch, on CPU or GPU, in chunks of hypotheses so that memory stays bounded:
 peak memory is about (N_cam * 6 + 4) * chunk * h * w * 4 bytes for the sampling and ZNCC, plus the
@@ -91,8 +92,9 @@ def zncc_cost(samples: torch.Tensor, seen: torch.Tensor, window: int, pairs: lis
     """Per-pixel photometric cost over camera pairs.
 
     samples, seen: (N_cam, D, h, w). Returns cost (D, h, w) = mean over usable pairs of 1 - ZNCC (in [0, 2]),
-    and the number of usable pairs (D, h, w). A pair is usable where both cameras saw the whole window
-    centre and both windows have texture.
+    and the number of usable pairs (D, h, w). A pair is usable where both cameras see the window centre
+    and both windows have texture; window pixels a camera does not see enter as zeros (a bias near the
+    edge of a camera's field of view).
     """
     seen_f = seen.to(samples.dtype)
     x = samples * seen_f
@@ -136,8 +138,9 @@ def sgm_aggregate(cost: torch.Tensor, p1: float, p2: float) -> torch.Tensor:
 
     # along rows (left->right and right->left): the row is circular, so start half a turn early
     ext = torch.cat([cost[..., w // 2:], cost, cost[..., : w // 2]], -1)
-    total += run(ext)[..., w // 2: w // 2 + w]
-    total += run(ext.flip(-1)).flip(-1)[..., w // 2: w // 2 + w]
+    o = w - w // 2  # where the original columns start in `ext` (also for odd widths)
+    total += run(ext)[..., o: o + w]
+    total += run(ext.flip(-1)).flip(-1)[..., o: o + w]
     # along columns (top->bottom and bottom->top): no wrap across the poles
     ct = cost.transpose(1, 2)  # (D, w, h)
     total += run(ct).transpose(1, 2)
@@ -182,8 +185,8 @@ class SphericalSweep:
         self.hyp_index = np.arange(0, index.num_invdepth, self.cfg.hypothesis_stride)
         self.hyp_invdepth = torch.from_numpy(index.hypotheses[self.hyp_index]).to(self.device)  # (D,) 1/m
         self.pairs = list(itertools.combinations(range(rig.num_cameras), 2))
-        # Consistency check (the omnidirectional analogue of a left-right check): two estimates from
-        # disjoint sets of camera pairs, i.e. independent photometric evidence, must agree.
+        # Consistency check (the omnidirectional analogue of a left-right check): the estimates from two
+        # disjoint sets of camera pairs (sharing cameras, so only partly independent) must agree.
         self.pair_sets = (self.pairs[0::2], self.pairs[1::2]) if len(self.pairs) >= 2 else None
 
     def cost_volume(self, images: torch.Tensor, invalid: torch.Tensor, pairs: list[tuple[int, int]] | None = None

@@ -310,11 +310,16 @@ def _fit_ocam_from_radial(cam: CameraModel, tol_px: float) -> OcamCamera:
     """Fit an OCam camera to a radially symmetric model (equidistant, KB, double sphere)."""
     fx, fy, cx, cy = cam._intrinsics()  # type: ignore[attr-defined]
     theta_max = cam.max_theta_rad + math.radians(1.0)
+    if hasattr(cam, "domain_theta_rad"):  # stay inside the model's projection domain (double sphere)
+        theta_max = min(theta_max, cam.domain_theta_rad() - 1e-3)
     theta = np.linspace(1e-5, theta_max, 3000)
     # rho in units of fx-pixels along the x axis (the affine term c = fy/fx carries the aspect).
     rays = np.stack([np.sin(theta), np.zeros_like(theta), np.cos(theta)], -1)
-    pix, valid = cam.ray_to_pixel(rays)
-    if not np.all(np.isfinite(pix)):
+    pix, _ = cam.ray_to_pixel(rays)
+    in_domain = np.isfinite(pix).all(-1) & (theta <= theta_max)
+    if hasattr(cam, "domain_theta_rad"):
+        in_domain &= theta < cam.domain_theta_rad()
+    if not in_domain.all():
         raise CameraError(f"{cam.model_name}: projection undefined inside the field of view; cannot fit OCam")
     rho = pix[:, 0] - cx
     # forward polynomial: ray (v, u, -f) at angle theta from the axis, so -f = rho / tan(theta)
@@ -323,7 +328,7 @@ def _fit_ocam_from_radial(cam: CameraModel, tol_px: float) -> OcamCamera:
     f_all = np.concatenate([[-fx * _axis_focal_factor(cam)], f])
     scale = rho_all.max()
     xs = rho_all / scale
-    best = None
+    best, best_err = None, np.inf
     for deg in range(2, 16):
         powers = [0] + list(range(2, deg + 1))
         design = np.stack([xs**p for p in powers], 1)
@@ -332,9 +337,13 @@ def _fit_ocam_from_radial(cam: CameraModel, tol_px: float) -> OcamCamera:
         for p, s in zip(powers, sol):
             poly[p] = s / scale**p
         err = np.max(np.abs(np.arctan2(rho, -np.polynomial.polynomial.polyval(rho, poly)) - theta) * fx)
-        best = poly
+        if err < best_err:
+            best, best_err = poly, err
         if err < tol_px * 0.1:
             break
+    if best_err > tol_px:
+        raise CameraError(f"{cam.model_name}: no OCam polynomial up to degree 15 fits within {tol_px} px "
+                          f"(best {best_err:.3g} px)")
     ocam_fov = math.degrees(2 * theta_max) - 2.0
     inv = fit_inv_poly(tuple(best), ocam_fov, tol_px=tol_px * 0.5, margin_deg=1.0)
     return OcamCamera(

@@ -7,7 +7,7 @@ what our own tools need beyond the reference (the GT ERP grid, the sky value, th
 Non-OCam cameras (equidistant, Kannala-Brandt, double sphere) are written with `model` set to their
 name and their exact parameters under `params`, and ALSO with fitted OCam `poly`/`inv_poly`/`center`/
 `affine`, because the reference loaders ignore `model` and always use OCam. Our reader uses the exact
-model; the fitted OCam round-trips to better than 1e-3 px.
+model; the fitted OCam agrees with it to better than 0.01 px.
 """
 
 from __future__ import annotations
@@ -77,9 +77,14 @@ class RigConfig:
 
     @property
     def index(self) -> InverseDepthIndex:
-        n = int(self.dataset.get("num_invdepth", self.config_extra.get("num_invdepth", 192)))
+        """The index scale with the loaders' option precedence (spec 2.1): dataset keys override config keys."""
+        def opt(key, default):
+            return self.dataset.get(key, self.config_extra.get(key, default))
+
+        n = int(opt("num_invdepth", 192))
         min_depth = float(self.dataset.get("min_depth", self.min_depth_m))
-        return InverseDepthIndex(min_depth, n)
+        max_depth = opt("max_depth", None)
+        return InverseDepthIndex(min_depth, n, max_depth_m=None if max_depth is None else float(max_depth))
 
     @property
     def img_fmt(self) -> str:
@@ -180,6 +185,8 @@ def parse_config(data: Any, path: str | os.PathLike = "<config>") -> RigConfig:
     for k in ("start", "step", "end"):
         if k in ds and (isinstance(ds[k], bool) or not isinstance(ds[k], int)):
             raise _err(path, f"dataset.{k}", "an integer", ds[k])
+    if "step" in ds and ds["step"] < 1:
+        raise _err(path, "dataset.step", "an integer >= 1", ds["step"])
     cams = data["cameras"]
     if not isinstance(cams, list) or len(cams) < 2:
         raise _err(path, "cameras", "a list of at least 2 camera entries", cams if not isinstance(cams, list) else f"{len(cams)} entries")
@@ -346,12 +353,22 @@ def dump_config(cfg: RigConfig) -> str:
     return header + "\n" + body
 
 
+def _read_umask() -> int:
+    old = os.umask(0)
+    os.umask(old)
+    return old
+
+
+_UMASK = _read_umask()
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Write to a temporary file in the same folder, fsync, then rename: never a half-written file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp creates 0600; give the file the usual permissions
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()

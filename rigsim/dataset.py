@@ -228,8 +228,10 @@ class OmniMVSDataset:
 
     @property
     def name(self) -> str:
-        """The lower-cased folder name, which selects the hard-coded split (spec 1.3)."""
-        return self.root.resolve().name.lower()
+        """The folder name as given (symlinks are not followed), which selects the hard-coded split
+        (spec 1.3: the loaders join the lower-cased name to the root, so only an exactly lower-case folder
+        named sunny, cloudy, sunset, omnithings or omnihouse gets the official split)."""
+        return Path(os.path.abspath(self.root)).name
 
     @property
     def rig(self):

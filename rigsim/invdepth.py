@@ -29,6 +29,7 @@ class InverseDepthIndex:
 
     min_depth_m: float
     num_invdepth: int = 192
+    max_depth_m: float | None = None  # None: the reference default 1/EPS, so min_invdepth = EPS exactly
 
     def __post_init__(self) -> None:
         if not self.min_depth_m > 0:
@@ -38,8 +39,8 @@ class InverseDepthIndex:
 
     @property
     def min_invdepth(self) -> float:
-        """1/max_depth = EPS exactly (spec 6.1)."""
-        return EPS
+        """1/max_depth: EPS exactly with the default max_depth = 1/EPS (spec 6.1)."""
+        return EPS if self.max_depth_m is None else 1.0 / self.max_depth_m
 
     @property
     def max_invdepth(self) -> float:
@@ -74,7 +75,8 @@ class InverseDepthIndex:
         return self.min_invdepth + inv_index * self.step
 
     def index_to_range(self, inv_index):
-        """Continuous index -> range along the ray in metres, and validity (index > 0: finite range)."""
+        """Continuous index -> range along the ray in metres, and validity (positive inverse depth; index 0
+        is EPS, i.e. about 4.5e15 m, and counts as valid)."""
         invd = self.index_to_invdepth(as_float(inv_index))
         return invdepth_to_range(invd)
 
@@ -131,6 +133,9 @@ def gt_index_and_valid(
     gt = np.asarray(gt_invdepth)
     if gt.ndim != 2:
         raise ValueError(f"GT inverse depth must be 2-D, got shape {gt.shape}")
+    if gt.dtype != np.float32:
+        raise ValueError(f"GT inverse depth must be float32 as stored in the TIFF (spec 6.3 computes in float32), "
+                         f"got {gt.dtype}")
     if erp_height is not None:
         gt = crop_gt_rows(gt, erp_height)
     g = index.invdepth_to_index(gt)

@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from rigsim import DatasetWriter, ErpGrid, gt_index_and_valid, load_rig
-from omnids.data import OmniFrames, PhotometricAugment, collate_frames, mixed_sampler, normalize_image, to_grey
+from omnids.data import OmniFrames, PhotometricAugment, collate_frames, normalize_image, to_grey
+from omnids.engine import StepSampler
 
 
 def _dataset(root, frames=(1, 2, 3), seed=0):
@@ -25,18 +26,23 @@ def _dataset(root, frames=(1, 2, 3), seed=0):
     return cfg
 
 
-def test_normalize_matches_spec_7_3():
+def test_normalize_matches_spec_7_3_bit_for_bit(sunny_config_path):
+    """The reference's operations on a real 768x800 image with its circular FOV mask, to the last bit."""
+    from rigsim import read_config
+
+    invalid = read_config(sunny_config_path).cameras[0].camera.invalid_mask()
     rng = np.random.default_rng(0)
-    img = rng.integers(0, 256, (20, 30), dtype=np.uint8)
-    invalid = np.zeros((20, 30), bool)
-    invalid[:5] = True
+    img = rng.integers(0, 256, invalid.shape, dtype=np.uint8)
     out = normalize_image(img, invalid, use_rgb=False)
-    ref = img.astype(np.float32).copy()
+    ref = img.astype(np.float32)
     ref[invalid] = np.nan
     ref = (ref - np.nanmean(ref)) / np.nanstd(ref)
     ref[invalid] = 0
-    np.testing.assert_allclose(out[0], ref, atol=1e-5)
-    assert out.shape == (1, 20, 30)
+    np.testing.assert_array_equal(out[0], ref)
+    assert out.shape == (1, *invalid.shape)
+    invalid = np.zeros((20, 30), bool)
+    invalid[:5] = True
+    img = img[:20, :30]
     rgb = normalize_image(np.stack([img, img // 2, 255 - img], -1), invalid, use_rgb=True)
     assert rgb.shape == (3, 20, 30)
     np.testing.assert_allclose(rgb[1][~invalid].std(), 1.0, atol=1e-5)  # per channel
@@ -85,16 +91,36 @@ def test_missing_gt(tmp_path):
     assert not s.gt_valid.any()
 
 
-def test_mixed_sampler_weights(tmp_path):
-    _dataset(tmp_path / "a", frames=(1, 2, 3))
-    _dataset(tmp_path / "b", frames=(1, 2, 3, 4, 5), seed=1)
-    da, db = OmniFrames(tmp_path / "a", "all"), OmniFrames(tmp_path / "b", "all")
-    concat, sampler = mixed_sampler([da, db], [3.0, 1.0], 4000, torch.Generator().manual_seed(0))
-    picks = np.array(list(sampler))
-    share_a = (picks < len(da)).mean()
-    assert abs(share_a - 0.75) < 0.03
+def test_step_sampler_dataset_weights():
+    sampler = StepSampler([3, 5], [3.0, 1.0], batch_size=4, steps=1000, seed=0)
+    keys = [k for batch in sampler for k in batch]
+    share_first = np.mean([d == 0 for d, _, _ in keys])
+    assert abs(share_first - 0.75) < 0.03
+    assert all(0 <= i < (3, 5)[d] for d, i, _ in keys)
     with pytest.raises(ValueError, match="weights"):
-        mixed_sampler([da, db], [1.0], 10, torch.Generator())
+        StepSampler([3, 5], [1.0], 1, 10, 0)
+
+
+def test_gt_on_a_grid_of_other_height_is_resampled_not_cropped(tmp_path):
+    """An 80x640 +-45 deg grid is not the central 80 rows of a 160-row GT: it is sampled by direction."""
+    from rigsim import write_invdepth_tiff
+
+    cfg = _dataset(tmp_path / "toy")
+    gt = np.repeat(np.linspace(0.05, 0.5, 160, dtype=np.float32)[:, None], 640, 1)  # varies with latitude
+    write_invdepth_tiff(tmp_path / "toy/omnidepth_gt_640/00001.tiff", gt)
+    import yaml
+
+    p = tmp_path / "toy/config.yaml"
+    doc = yaml.safe_load(p.read_text())
+    doc["rigsim"] = {"gt_erp": {"height": 160, "width": 640, "phi_max_deg": 45.0}}
+    p.write_text(yaml.safe_dump(doc))
+    ds = OmniFrames(tmp_path / "toy", "train", erp=ErpGrid(80, 640, 45.0))
+    g, valid = ds.gt_on_grid(1, 640)
+    src = ErpGrid(160, 640, 45.0)
+    pix, _ = src.dir_to_pixel(ErpGrid(80, 640, 45.0).directions())
+    expected = gt[np.rint(pix[..., 1]).astype(int), 0]
+    np.testing.assert_allclose(ds.index.index_to_invdepth(g[valid]), expected[valid], rtol=1e-5)
+    assert g[0, 0] < g[-1, 0] and abs(float(ds.index.index_to_invdepth(g[0, 0])) - 0.05) < 0.01  # the full range
 
 
 def test_image_scale_resamples_images_and_masks(tmp_path):

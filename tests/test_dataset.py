@@ -128,9 +128,14 @@ def test_official_split_names(tmp_path):
     assert len(OFFICIAL_SPLITS["omnithings"]["train"]) == 9216 and len(OFFICIAL_SPLITS["omnithings"]["test"]) == 1024
     assert OFFICIAL_SPLITS["sunny"]["test"] == list(range(701, 1001))
     assert len(OFFICIAL_SPLITS["omnihouse"]["test"]) == 512
-    root = tmp_path / "Sunny"  # the loaders lower-case the name
+    root = tmp_path / "sunny"
     _write_small(root, frames=(1,))
     assert OmniMVSDataset.open(root).frames("test") == list(range(701, 1001))
+    # The loaders join the lower-cased name to the root: a folder named 'Sunny' is never found by them,
+    # so it does not get the official split either (it keeps its own splits.yaml).
+    other = tmp_path / "Sunny"
+    _write_small(other, frames=(1, 2))
+    assert OmniMVSDataset.open(other).frames("test") == [2]
 
 
 def test_reads_the_real_sunny_sample(reference_dir):

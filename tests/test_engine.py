@@ -27,12 +27,13 @@ class ToyDepthNet(nn.Module):  # not an OmniDS: SupervisedTask.export writes not
     def __init__(self, erp_hw=(160, 640), n_cam=4):
         super().__init__()
         self.conv = nn.Conv2d(n_cam, 8, 3, padding=1)
+        self.drop = nn.Dropout(0.5)  # a random op: exact resume must restore the RNG stream too
         self.head = nn.Conv2d(8, 1, 1)
         self.erp_hw = erp_hw
 
     def forward(self, images, invalid, iters=None):
         x = images[:, :, 0]  # (B, N, H, W)
-        x = torch.relu(self.conv(x))
+        x = self.drop(torch.relu(self.conv(x)))
         x = nn.functional.interpolate(self.head(x), size=self.erp_hw, mode="bilinear", align_corners=False)
         out = 96 + 50 * torch.tanh(x[:, 0])
         return [out] * (iters or 2)
@@ -44,10 +45,11 @@ def toy_data(tmp_path):
     return OmniFrames(tmp_path / "toy", "train")
 
 
-def _run(toy_data, out, steps, resume=False, seed=0, stop_at_step=None):
+def _run(toy_data, out, steps, resume=False, seed=0, stop_at_step=None, log_every=1, batch_size=2):
     torch.manual_seed(0)
     task = SupervisedTask(ToyDepthNet())
-    cfg = TrainConfig(steps=steps, batch_size=2, lr=1e-3, ckpt_every=3, log_every=1, seed=seed, device="cpu")
+    cfg = TrainConfig(steps=steps, batch_size=batch_size, lr=1e-3, ckpt_every=3, log_every=log_every, seed=seed,
+                      device="cpu")
     return train(task, [toy_data], [1.0], cfg, out, {"test": True}, resume=resume, progress=False,
                  stop_at_step=stop_at_step), task
 
@@ -56,19 +58,33 @@ def test_loss_decreases(toy_data, tmp_path):
     res, _ = _run(toy_data, tmp_path / "run", 12)
     losses = [h["loss"] for h in res.history]
     assert np.mean(losses[-3:]) < np.mean(losses[:3])
-    assert (tmp_path / "run/train_log.csv").read_text().count("\n") == 13
+    assert (tmp_path / "run/train_log.csv").read_text().count("\n") == 13  # header + 12 steps
     assert (tmp_path / "run/last.pt").is_file() and (tmp_path / "run/run.json").is_file()
     assert any((tmp_path / "run/tb").iterdir())
 
 
 def test_resume_equals_uninterrupted(toy_data, tmp_path):
-    full, task_full = _run(toy_data, tmp_path / "full", 6)
-    _run(toy_data, tmp_path / "half", 6, stop_at_step=4)  # interrupted after step 4
-    resumed, task_res = _run(toy_data, tmp_path / "half", 6, resume=True)
+    full, task_full = _run(toy_data, tmp_path / "full", 12, log_every=5)
+    _run(toy_data, tmp_path / "half", 12, stop_at_step=7, log_every=5)  # interrupted after step 7
+    resumed, task_res = _run(toy_data, tmp_path / "half", 12, resume=True, log_every=5)
     for a, b in zip(task_full.model.state_dict().values(), task_res.model.state_dict().values()):
         assert torch.equal(a, b)
     assert [h["loss"] for h in full.history] == [h["loss"] for h in resumed.history]
-    assert load_checkpoint(tmp_path / "half/last.pt")["step"] == 6
+    assert load_checkpoint(tmp_path / "half/last.pt")["step"] == 12
+
+    def rows(p):  # the CSV minus the wall-clock column
+        import csv
+
+        return [{k: v for k, v in r.items() if k != "seconds"} for r in csv.DictReader(open(p))]
+
+    assert rows(tmp_path / "full/train_log.csv") == rows(tmp_path / "half/train_log.csv")
+    assert len(rows(tmp_path / "full/train_log.csv")) == 12
+
+
+def test_resume_with_another_config_is_refused(toy_data, tmp_path):
+    _run(toy_data, tmp_path / "run", 6, stop_at_step=3)
+    with pytest.raises(ValueError, match="batch_size"):
+        _run(toy_data, tmp_path / "run", 6, resume=True, batch_size=1)
 
 
 def test_refuses_to_overwrite_a_run(toy_data, tmp_path):
@@ -106,13 +122,26 @@ from omnids.engine import TrainConfig, train
 from omnids.tasks import SupervisedTask
 import torch.distributed as dist
 torch.manual_seed(0)
-task = SupervisedTask(ToyDepthNet())
+
+
+class Recording(SupervisedTask):
+    frames = []
+
+    def loss(self, module, batch, iters):
+        self.frames.extend(batch["frame"])
+        return super().loss(module, batch, iters)
+
+
+task = Recording(ToyDepthNet())
 res = train(task, [OmniFrames({data!r}, "train")], [1.0], TrainConfig(steps=3, batch_size=1, device="cpu"),
             {out!r}, {{}}, progress=False)
 flat = torch.cat([p.detach().flatten() for p in task.model.parameters()])
 gathered = [torch.zeros_like(flat) for _ in range(dist.get_world_size())]
 dist.all_gather(gathered, flat)
 assert all(torch.equal(gathered[0], g) for g in gathered), "ranks disagree"
+seen = [None] * dist.get_world_size()
+dist.all_gather_object(seen, task.frames)
+assert seen[0] != seen[1], "both ranks drew the same samples"
 print("RANK_OK", dist.get_rank(), res.step)
 dist.destroy_process_group()
 """

@@ -61,24 +61,36 @@ def test_sweep_chunks_give_identical_results(small_rig):
     torch.testing.assert_close(a.inv_index, b.inv_index)
 
 
-def test_sweep_memory_is_bounded_by_the_chunk(small_rig):
-    """Peak traced allocation grows with the chunk size, not with the number of hypotheses."""
-    import tracemalloc
+def test_sweep_samples_at_most_one_chunk_at_a_time(small_rig, monkeypatch):
+    """The large intermediates (samples, ZNCC terms) hold one chunk of hypotheses, whatever their total."""
+    import omnids.sweep as sw
 
     images = torch.from_numpy(render_sphere(small_rig.rig, 6.0))
     invalid = torch.from_numpy(np.stack([c.camera.invalid_mask() for c in small_rig.cameras]))
-    erp = ErpGrid(20, 80, 45.0)
-    peaks = {}
-    for stride in (4, 1):  # 48 vs 192 hypotheses, same chunk
-        sweep = SphericalSweep(small_rig.rig, erp, small_rig.index, SweepConfig(chunk=8, hypothesis_stride=stride,
-                                                                                aggregation="none"))
-        cost_bytes = len(sweep.hyp_index) * 20 * 80 * 4 * 2  # the cost and pair-count volumes
-        tracemalloc.start()
-        sweep.cost_volume(images, invalid)
-        _, peak = tracemalloc.get_traced_memory()
-        tracemalloc.stop()
-        peaks[stride] = peak - cost_bytes
-    assert peaks[1] < 1.5 * peaks[4]
+    seen_shapes = []
+    original = sw.sample_cameras
+
+    def spy(images_, usable, rig, points):
+        seen_shapes.append(tuple(points.shape))
+        return original(images_, usable, rig, points)
+
+    monkeypatch.setattr(sw, "sample_cameras", spy)
+    sweep = SphericalSweep(small_rig.rig, ErpGrid(20, 80, 45.0), small_rig.index, SweepConfig(chunk=8))
+    cost, _ = sweep.cost_volume(images, invalid)
+    assert cost.shape == (192, 20, 80)
+    assert len(seen_shapes) == 192 // 8 and all(s == (8, 20, 80, 3) for s in seen_shapes)
+
+
+def test_sgm_row_paths_wrap_around_at_odd_widths():
+    """A single low cost at one column must give the lowest aggregated cost exactly there (w = 5 and 6)."""
+    from omnids.sweep import sgm_aggregate
+
+    for w in (5, 6):
+        cost = torch.ones(3, 1, w)
+        cost[1, 0, 2] = -20.0
+        agg = sgm_aggregate(cost, p1=0.1, p2=1.0)
+        assert int(agg[1, 0].argmin()) == 2
+        assert agg[1, 0, 2] < agg[1, 0].sort().values[1] - 10
 
 
 def test_consistency_check_flags_disagreement(small_rig):
