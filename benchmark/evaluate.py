@@ -1,0 +1,456 @@
+"""Scoring: one function, `score_predictions`, for the benchmark CLI and for validation during training.
+
+    from benchmark.evaluate import score_predictions
+    res = score_predictions("data/sunny", "runs/x/pred", frames="test")             # folder of %05d.tiff
+    res = score_predictions(root, {701: inv_index_701, ...}, protocol="legacy", pred_kind="index")
+    res.legacy  # {'>1': ..., '>3': ..., '>5': ..., 'MAE': ..., 'RMS': ...}, the papers' numbers
+
+Per frame (spec 6.3-6.4): the GT is read (`rigsim.dataset.read_invdepth_tiff`), cropped to the evaluation
+rows and turned into an index map and validity (`rigsim.invdepth.gt_index_and_valid`, the reference's
+cleaning); the prediction is turned into the float32 inverse index (`benchmark.predictions`) and scored
+by `benchmark.metrics.legacy_metrics` (bit-exact). The `full` protocol adds per-pixel terms, summed per
+frame, over all frames, and per region label (`benchmark.metrics.label_stats`).
+
+Aggregation is explicit (docs/benchmark.md "Aggregation"): `summary.legacy` and `summary.frame_mean` are
+unweighted means over frames of per-frame values (the reference's way, spec 6.5), frames without any
+scored pixel left out; `summary.pooled` and every region number pool the pixels of all frames.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from rigsim.dataset import DatasetError, OmniMVSDataset, read_invdepth_tiff
+from rigsim.erp import ErpGrid
+from rigsim.invdepth import GT_FINITE_MIN_INVDEPTH, gt_index_and_valid, invdepth_to_range
+
+from .geometry import EvalGeometry
+from .metrics import (
+    FULL_METRICS,
+    LEGACY_METRICS,
+    ErrorStats,
+    LegacyMetrics,
+    label_stats,
+    label_stats_many,
+    legacy_metrics,
+    mean_over_frames,
+    pixel_terms,
+)
+from .predictions import (
+    MISSING_POLICIES,
+    RESIZE_POLICIES,
+    MissingPolicy,
+    PredictionDiagnostics,
+    PredictionSource,
+    PredKind,
+    ResizePolicy,
+    fit_to_grid,
+    to_inverse_index,
+)
+from .regions import (
+    REGION_DESCRIPTIONS,
+    RegionCache,
+    RegionComputer,
+    RegionConfig,
+    RegionMap,
+    default_cache_dir,
+)
+from .results import Results
+
+Protocol = Literal["legacy", "full"]
+PROTOCOLS: tuple[str, ...] = ("legacy", "full")
+
+
+class ScoreError(ValueError):
+    """Scoring cannot go on (missing predictions under the 'error' policy, frames without GT, ...)."""
+
+
+@dataclass(frozen=True)
+class ScoreConfig:
+    """How to score. Every field is recorded in the results (`settings`).
+
+    protocol: 'legacy' (the reference's five numbers only, spec 6) or 'full' (those plus coverage, solid-angle
+    weighting, the strict variant, the metric-depth family and regions).
+    grid: evaluation grid: 'legacy' (160x640 +-45 deg, the reference's), 'full', 'gt' (the GT's own grid) or
+    'HxW@PHI'. pred_kind: what .npy files and in-memory arrays hold ('invdepth' in 1/m or 'index');
+    missing / resize: the policies of `benchmark.predictions`; pred_grid: the predictions' ERP grid when it is
+    not the evaluation grid's latitude range ('HxW@PHI'); max_range_m: GT pixels farther than this are left
+    out of the metric-depth family and predicted ranges are clipped to [nearest valid GT range, max_range_m];
+    regions: which region sets and their parameters; cache / cache_dir: where derived region maps are kept
+    (None: `benchmark.regions.default_cache_dir()`); workers: threads reading and scoring frames;
+    progress: show a tqdm bar.
+    """
+
+    protocol: Protocol = "full"
+    grid: str = "legacy"
+    pred_kind: PredKind = "invdepth"
+    missing: MissingPolicy = "error"
+    resize: ResizePolicy = "error"
+    pred_grid: str | None = None
+    max_range_m: float = 1.0 / GT_FINITE_MIN_INVDEPTH
+    regions: RegionConfig = field(default_factory=RegionConfig)
+    cache: bool = True
+    cache_dir: str | None = None
+    workers: int = 2
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.protocol not in PROTOCOLS:
+            raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
+        if self.missing not in MISSING_POLICIES:
+            raise ValueError(f"missing policy must be one of {MISSING_POLICIES}, got {self.missing!r}")
+        if self.resize not in RESIZE_POLICIES:
+            raise ValueError(f"resize policy must be one of {RESIZE_POLICIES}, got {self.resize!r}")
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+        if not self.max_range_m > 0:
+            raise ValueError(f"max_range_m must be > 0, got {self.max_range_m}")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("regions", "progress",
+                                                                                            "workers", "cache_dir")}
+        d["regions"] = self.regions.to_dict()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], **overrides: Any) -> ScoreConfig:
+        """Inverse of `to_dict` (a results file's `settings`), with fields replaced by `overrides`."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        kw = {k: v for k, v in d.items() if k in known and k != "regions"}
+        if "regions" in d:
+            kw["regions"] = RegionConfig.from_dict(d["regions"])
+        kw.update(overrides)
+        return cls(**kw)
+
+
+@dataclass
+class FrameOutcome:
+    """What one frame contributed (kept until all frames are done, then summed in frame order)."""
+
+    frame: int
+    status: str
+    legacy: LegacyMetrics
+    diagnostics: PredictionDiagnostics
+    stats: ErrorStats | None = None
+    # (set name, source, labels, per-label statistics); the label maps themselves are not kept (memory).
+    regions: list[tuple[str, str, tuple[str, ...], ErrorStats]] = field(default_factory=list)
+
+
+@dataclass
+class FrameView:
+    """One frame on the evaluation grid: GT inverse depth (1/m) and index, validity (spec 6.3), the predicted
+    index (None when missing) and the region maps."""
+
+    frame: int
+    gt_invdepth: np.ndarray
+    gt_index: np.ndarray
+    valid: np.ndarray
+    pred_index: np.ndarray | None
+    regions: list[RegionMap]
+
+    def error_pct(self, num_invdepth: int) -> np.ndarray:
+        """(h, w) float32 |P - G| / N * 100 where scored; NaN elsewhere (for display only)."""
+        if self.pred_index is None:
+            return np.full(self.gt_index.shape, np.nan, np.float32)
+        with np.errstate(invalid="ignore"):
+            e = np.abs(self.pred_index - self.gt_index) / num_invdepth * 100
+        return np.where(self.valid & np.isfinite(self.pred_index), e, np.nan).astype(np.float32)
+
+
+class FrameInspector:
+    """Rebuilds the arrays of scored frames from a results file (or a config), for reports."""
+
+    def __init__(self, dataset: str | os.PathLike | OmniMVSDataset, predictions: Mapping[int, np.ndarray] | str |
+                 os.PathLike | None, config: ScoreConfig, first_frame: int) -> None:
+        ds = dataset if isinstance(dataset, OmniMVSDataset) else OmniMVSDataset.open(dataset)
+        source = PredictionSource.open(predictions if predictions is not None else {}, config.pred_kind)
+        self.scorer = _Scorer(ds, source, config)
+        self.scorer.setup(first_frame)
+        self.dataset = ds
+
+    def view(self, frame: int) -> FrameView:
+        return self.scorer.view(frame)
+
+
+class _Scorer:
+    """Per-dataset state shared by the frames: dataset, geometry, prediction source, region computer."""
+
+    def __init__(self, ds: OmniMVSDataset, source: PredictionSource, cfg: ScoreConfig) -> None:
+        self.ds, self.source, self.cfg = ds, source, cfg
+        self.index = ds.index
+        self.geometry: EvalGeometry | None = None
+        self.regions: RegionComputer | None = None
+        self.pred_grid = ErpGrid.parse(cfg.pred_grid) if cfg.pred_grid else None
+        self.want_regions = cfg.protocol == "full" and cfg.regions.sets != "none"
+        self.width = None
+
+    def setup(self, first_frame: int) -> None:
+        """Resolve the geometry from the first frame's GT shape."""
+        gt_width = _recorded_gt_width(self.ds)
+        width = ErpGrid.parse(self.cfg.grid).width if self.cfg.grid != "gt" else (gt_width or 640)
+        if gt_width is not None and width != gt_width:
+            raise DatasetError(f"{self.ds.root / 'config.yaml'}: the GT is {gt_width} columns wide (rigsim.gt_erp), "
+                               f"the evaluation grid {self.cfg.grid!r} is {width}: the reference never resamples the "
+                               f"GT (spec 5.3); use grid 'gt' or a grid {gt_width} wide")
+        gt = self.ds.read_gt_invdepth(first_frame, width)
+        self.width = width
+        self.geometry = EvalGeometry.resolve(self.ds, self.cfg.grid, gt.shape)
+        if self.want_regions:
+            cache = None
+            if self.cfg.cache:
+                cache = RegionCache(Path(self.cfg.cache_dir) if self.cfg.cache_dir else default_cache_dir())
+            self.regions = RegionComputer(self.ds, self.geometry, self.cfg.regions, cache)
+
+    def score(self, frame: int) -> FrameOutcome | None:
+        cfg, geo, index = self.cfg, self.geometry, self.index
+        assert geo is not None
+        path = self.ds.gt_path(frame, self.width)
+        if not path.is_file():
+            raise DatasetError(f"{path}: ground truth for frame {frame} is missing")
+        gt = read_invdepth_tiff(path)
+        if gt.shape != geo.gt_grid.shape:
+            raise DatasetError(f"{path}: GT is {gt.shape[0]}x{gt.shape[1]}, the other frames' GT is "
+                               f"{geo.gt_grid.height}x{geo.gt_grid.width}")
+        gt_index, valid = gt_index_and_valid(gt, index, erp_height=geo.eval_grid.height)
+        h, w = geo.shape
+        raw = self.source.load(frame)
+        if raw is None:
+            if cfg.missing == "skip":
+                return None
+            pred_index = np.full((h, w), np.nan, np.float32)  # 'empty': nothing covered
+            diag = dataclasses.replace(PredictionDiagnostics(), missing=True)
+            status = "missing_scored_empty"
+        else:
+            pred_index, resized = fit_to_grid(to_inverse_index(raw, index), geo.eval_grid, cfg.resize, raw.origin,
+                                              self.pred_grid)
+            diag = PredictionDiagnostics.of(pred_index, index.num_invdepth, resized)
+            status = "scored"
+            if diag.posinf or diag.neginf:
+                # Policy: every non-finite pixel is 'not covered'. The reference excludes only NaN and would
+                # make MAE and RMS infinite; the results carry a warning with the count.
+                pred_index = np.where(np.isinf(pred_index), np.float32(np.nan), pred_index)
+        leg = legacy_metrics(pred_index, gt_index, valid, index.num_invdepth)
+        if raw is not None and leg.count == 0:
+            status = "no_scored_pixels"
+        out = FrameOutcome(frame, status, leg, diag)
+        if cfg.protocol == "legacy":
+            return out
+        terms = self._terms(pred_index, gt_index, valid, geo.crop(gt))
+        out.stats = label_stats(terms, None, 1)
+        if self.regions is not None:
+            maps = self._region_maps(frame, path, gt, gt_index, valid)
+            stats = label_stats_many(terms, [(m.label_map, len(m.labels)) for m in maps])
+            out.regions = [(m.name, m.source, m.labels, st) for m, st in zip(maps, stats)]
+        return out
+
+    def view(self, frame: int) -> FrameView:
+        """The arrays behind one frame's numbers, for reports and inspection."""
+        geo, index = self.geometry, self.index
+        assert geo is not None
+        gt = self.ds.read_gt_invdepth(frame, self.width)
+        gt_index, valid = gt_index_and_valid(gt, index, erp_height=geo.eval_grid.height)
+        raw = self.source.load(frame)
+        pred_index = None
+        if raw is not None:
+            pred_index, _ = fit_to_grid(to_inverse_index(raw, index), geo.eval_grid, self.cfg.resize, raw.origin,
+                                        self.pred_grid)
+        maps = self._region_maps(frame, self.ds.gt_path(frame, self.width), gt, gt_index, valid) if self.regions else []
+        return FrameView(frame, geo.crop(gt), gt_index, valid, pred_index, maps)
+
+    def _region_maps(self, frame: int, gt_path: Path, gt: np.ndarray, gt_index: np.ndarray, valid: np.ndarray
+                     ) -> list[RegionMap]:
+        geo = self.geometry
+        digest = hashlib.sha256(gt_path.read_bytes()).hexdigest() if self.regions.cache else None
+        full = gt_index if geo.gt_grid.height == geo.eval_grid.height else None  # the same map: no 2nd closing
+        return self.regions.compute(frame, gt, valid, digest, full)
+
+    def _terms(self, pred_index, gt_index, valid, gt_crop):
+        index, geo = self.index, self.geometry
+        gt_range, gt_range_ok = invdepth_to_range(gt_crop.astype(np.float64))
+        with np.errstate(invalid="ignore"):
+            gt_range_ok &= gt_range <= self.cfg.max_range_m
+        # Predicted range clipped to the GT's valid range: [range at index N, max_range_m] (docs/benchmark.md).
+        nearest_m = 1.0 / float(index.index_to_invdepth(index.num_invdepth))
+        pred_inv = index.index_to_invdepth(np.nan_to_num(pred_index.astype(np.float64), nan=0.0, posinf=0.0,
+                                                         neginf=0.0))
+        pred_inv = np.clip(pred_inv, 1.0 / self.cfg.max_range_m, 1.0 / nearest_m)
+        pred_range, _ = invdepth_to_range(pred_inv)
+        return pixel_terms(pred_index, gt_index, valid, index.num_invdepth, geo.solid_angle_sr, pred_range,
+                           gt_range, gt_range_ok)
+
+
+def _recorded_gt_width(ds: OmniMVSDataset) -> int | None:
+    """The GT folder's ERP width recorded in config.yaml (rigsim.gt_erp), or None (official datasets: the GT
+    folder name carries the evaluation grid's width, 640 by default, spec 1.1)."""
+    rec = ds.config.rigsim.get("gt_erp")
+    return int(rec["width"]) if isinstance(rec, dict) and "width" in rec else None
+
+
+def resolve_frames(ds: OmniMVSDataset, source: PredictionSource, frames: str | Sequence[int] | None) -> list[int]:
+    """Frames to score: a split name or range ('test', '701-1000'), an explicit list, or None = every frame
+    the predictions hold."""
+    if frames is None:
+        found = source.frames()
+        if not found:
+            raise ScoreError(f"{source.description}: no predictions (%05d.tiff or %05d.npy) found")
+        return found
+    if isinstance(frames, str):
+        return ds.frames(frames)
+    return [int(f) for f in frames]
+
+
+def score_predictions(dataset: str | os.PathLike | OmniMVSDataset,
+                      predictions: Mapping[int, np.ndarray] | str | os.PathLike,
+                      frames: str | Sequence[int] | None = None,
+                      config: ScoreConfig | None = None, **overrides: Any) -> Results:
+    """Score predictions against a dataset's GT; THE scoring function of the project.
+
+    dataset: an OmniMVS-layout folder (or an opened OmniMVSDataset); predictions: a folder of %05d.tiff /
+    %05d.npy, or {frame: (h, w) array} (numpy, or CPU torch tensors) of inverse depth (1/m) or inverse index
+    (`pred_kind`); frames: split name, range, list, or None for every predicted frame; config / overrides:
+    ScoreConfig fields (e.g. protocol='legacy', pred_kind='index', regions=RegionConfig(sets='none')).
+    Returns `Results` (`.legacy` has the five reference numbers; `.write(path)` saves JSON and CSV).
+    """
+    cfg = dataclasses.replace(config or ScoreConfig(), **overrides)
+    ds = dataset if isinstance(dataset, OmniMVSDataset) else OmniMVSDataset.open(dataset)
+    source = PredictionSource.open(predictions, cfg.pred_kind)
+    frame_list = resolve_frames(ds, source, frames)
+    if not frame_list:
+        raise ScoreError(f"{ds.root}: no frames to score")
+    missing = [f for f in frame_list if not source.has(f)]
+    if missing and cfg.missing == "error":
+        shown = ", ".join(str(f) for f in missing[:10]) + (" ..." if len(missing) > 10 else "")
+        raise ScoreError(f"{source.description}: no prediction for {len(missing)} of {len(frame_list)} frames "
+                         f"({shown}); pass --missing skip|empty (missing=...) to score anyway")
+    scorer = _Scorer(ds, source, cfg)
+    scorer.setup(frame_list[0])
+    outcomes = _run(scorer, frame_list, cfg)
+    return _assemble(ds, source, scorer, cfg, frame_list, missing, outcomes)
+
+
+def _run(scorer: _Scorer, frames: list[int], cfg: ScoreConfig) -> list[FrameOutcome | None]:
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(frames), desc=f"omnibench {cfg.protocol}", unit="frame", disable=not cfg.progress,
+               leave=False)
+    try:
+        if cfg.workers == 1:
+            out = []
+            for f in frames:
+                out.append(scorer.score(f))
+                bar.update()
+            return out
+        with ThreadPoolExecutor(cfg.workers) as pool:
+            futures = [pool.submit(scorer.score, f) for f in frames]
+            out = []
+            for fut in futures:  # in frame order: the sums below do not depend on thread timing
+                out.append(fut.result())
+                bar.update()
+            return out
+    finally:
+        bar.close()
+
+
+def _frame_metrics(o: FrameOutcome, protocol: str) -> dict[str, Any]:
+    m: dict[str, Any] = dict(o.legacy.as_dict())
+    if protocol == "full" and o.stats is not None:
+        full = o.stats[0].metrics()
+        for k in FULL_METRICS:
+            if k not in LEGACY_METRICS:
+                m[k] = full[k]
+        m["valid"] = int(full["valid"])
+        m["count_md"] = int(full["count_md"])
+    m["count"] = o.legacy.count
+    return m
+
+
+def _assemble(ds: OmniMVSDataset, source: PredictionSource, scorer: _Scorer, cfg: ScoreConfig, frames: list[int],
+              missing: list[int], outcomes: list[FrameOutcome | None]) -> Results:
+    geo = scorer.geometry
+    assert geo is not None
+    done = [o for o in outcomes if o is not None]
+    per_frame = [{"frame": o.frame, "status": o.status, "metrics": _frame_metrics(o, cfg.protocol),
+                  "prediction": o.diagnostics.to_dict()} for o in done]
+    legacy_mean = mean_over_frames([o.legacy for o in done])
+    summary: dict[str, Any] = {"legacy": None if legacy_mean is None else
+                               {**legacy_mean, "frames": sum(1 for o in done if o.legacy.count > 0)}}
+    regions: dict[str, Any] = {}
+    if cfg.protocol == "full":
+        # Frame mean: the per-frame values of the rows above, averaged over the frames where each is defined.
+        fm: dict[str, Any] = {}
+        for k in FULL_METRICS:
+            vals = [row["metrics"][k] for row in per_frame if row["metrics"].get(k) is not None]
+            fm[k] = float(np.mean(np.asarray(vals, np.float64))) if vals else None
+        if legacy_mean is not None:
+            fm.update(legacy_mean)
+        summary["frame_mean"] = fm
+        total = ErrorStats.zeros((1,))
+        for o in done:
+            total = total + o.stats
+        pooled = total[0].metrics()
+        summary["pooled"] = {k: pooled[k] for k in (*FULL_METRICS, "count", "valid", "count_md")}
+        regions = _pool_regions(done, scorer, float(total.n_valid[0]))
+    warnings = []
+    if geo.gt_grid_assumed:
+        warnings.append(f"the GT grid ({geo.gt_grid.height}x{geo.gt_grid.width}) is not recorded in config.yaml "
+                        "(rigsim.gt_erp); a full sphere (+-90 deg) was assumed for solid angles, latitudes and "
+                        "3-D points")
+    if missing:
+        warnings.append(f"{len(missing)} frame(s) without prediction, policy '{cfg.missing}'")
+    n_nonfinite = sum(o.diagnostics.posinf + o.diagnostics.neginf for o in done)
+    if n_nonfinite:
+        warnings.append(f"{n_nonfinite} infinite prediction pixel(s) were counted as not covered (the reference "
+                        "would let them into MAE and RMS)")
+    n_resized = sum(o.diagnostics.resized for o in done)
+    if n_resized:
+        warnings.append(f"{n_resized} prediction(s) were resampled onto the evaluation grid ({cfg.resize})")
+    cfg_bytes = (ds.root / "config.yaml").read_bytes()
+    return Results(
+        protocol=cfg.protocol,
+        dataset={"root": str(ds.root.resolve()), "name": ds.name,
+                 "config_sha256": hashlib.sha256(cfg_bytes).hexdigest(), "min_depth_m": ds.index.min_depth_m,
+                 "num_invdepth": ds.index.num_invdepth, "num_cameras": ds.num_cameras},
+        predictions={"source": str(Path(source.folder).resolve()) if source.folder else "memory",
+                     "kind": cfg.pred_kind},
+        geometry=geo.to_dict(),
+        settings=cfg.to_dict(),
+        frames={"requested": list(frames), "scored": [o.frame for o in done if o.legacy.count > 0],
+                "missing": list(missing), "skipped": [f for f, o in zip(frames, outcomes) if o is None],
+                "without_scored_pixels": [o.frame for o in done if o.legacy.count == 0]},
+        summary=summary,
+        per_frame=per_frame,
+        regions=regions,
+        regions_unavailable=dict(scorer.regions.unavailable) if scorer.regions else {},
+        warnings=warnings,
+    )
+
+
+def _pool_regions(done: list[FrameOutcome], scorer: _Scorer, total_valid: float) -> dict[str, Any]:
+    """Sum each region label's statistics over frames (by label name, in first-seen order)."""
+    pooled: dict[str, dict[str, ErrorStats]] = {}
+    sources: dict[str, str] = {}
+    for o in done:
+        for name, source, labels, st in o.regions:
+            acc = pooled.setdefault(name, {})
+            sources[name] = source
+            for i, lab in enumerate(labels):
+                acc[lab] = acc[lab] + st[i] if lab in acc else st[i]
+    out: dict[str, Any] = {}
+    for name, labels in pooled.items():
+        rows = []
+        for lab, st in labels.items():
+            m = st.metrics()
+            rows.append({"label": lab, "count": int(m["valid"]),
+                         "share": float(m["valid"] / total_valid) if total_valid > 0 else 0.0,
+                         "metrics": {k: m[k] for k in (*FULL_METRICS, "count", "count_md")}})
+        out[name] = {"source": sources[name], "description": REGION_DESCRIPTIONS[name], "labels": rows}
+    return out

@@ -1,0 +1,211 @@
+"""Predictions: the folder format, in-memory predictions, and the policies for what does not fit.
+
+Folder format (one file per frame, frame numbers as in the dataset):
+
+* `%05d.tiff`: the OmniMVS two-page TIFF of the GT (uint8 thumbnail, float32 inverse depth in 1/m), read
+  with `rigsim.dataset.read_invdepth_tiff`. Always inverse depth.
+* `%05d.npy`: a 2-D float array, inverse depth in 1/m (`kind='invdepth'`) or the continuous inverse index
+  (`kind='index'`, spec 6.2); the caller says which.
+
+Both for one frame is an error (which one would be scored?). Everything is converted to the float32
+inverse index of the dataset (`InverseDepthIndex.invdepth_to_index`, float32 as the GT, spec 6.3), the
+quantity the reference scores.
+
+Policies (docs/benchmark.md "Predictions"):
+
+* missing frame: `error` (default for folders: a benchmark over fewer frames than asked is not the same
+  benchmark), `skip` (left out of every mean, listed in the results) or `empty` (scored as a prediction
+  with no finite pixel: 0 coverage, maximal error in the strict variant, no legacy numbers for that frame);
+* NaN or +-inf pixels: never scored, counted as not covered (NaN is exactly the reference; the reference
+  would let inf into MAE and RMS, making them inf, see docs/benchmark.md);
+* another size than the evaluation grid: `error` (default, as the reference, spec 5.3), or `nearest` /
+  `bilinear` resampling on the sphere, assuming the prediction is an ERP over the same latitude range
+  as the evaluation grid unless its grid is given.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from rigsim.dataset import DatasetError, read_invdepth_tiff
+from rigsim.erp import ErpGrid
+from rigsim.invdepth import InverseDepthIndex
+
+PredKind = Literal["invdepth", "index"]
+MissingPolicy = Literal["error", "skip", "empty"]
+ResizePolicy = Literal["error", "nearest", "bilinear"]
+PRED_KINDS: tuple[str, ...] = ("invdepth", "index")
+MISSING_POLICIES: tuple[str, ...] = ("error", "skip", "empty")
+RESIZE_POLICIES: tuple[str, ...] = ("error", "nearest", "bilinear")
+
+_NAME = re.compile(r"^(\d{5,})\.(tiff|npy)$")
+
+
+class PredictionError(ValueError):
+    """A prediction file or array that cannot be scored; the message names the file or frame."""
+
+
+@dataclass(frozen=True)
+class RawPrediction:
+    """One frame's prediction as read: the array, its kind, and where it came from (for messages)."""
+
+    array: np.ndarray
+    kind: PredKind
+    origin: str
+
+
+class PredictionSource:
+    """Predictions from a folder (`%05d.tiff` / `%05d.npy`) or from memory ({frame: array})."""
+
+    def __init__(self, arrays: Mapping[int, np.ndarray] | None = None, folder: Path | None = None,
+                 kind: PredKind = "invdepth") -> None:
+        if kind not in PRED_KINDS:
+            raise ValueError(f"prediction kind must be one of {PRED_KINDS}, got {kind!r}")
+        self.kind = kind
+        self.folder = folder
+        self._arrays = arrays
+        self._files: dict[int, Path] = {}
+        if folder is not None:
+            if not folder.is_dir():
+                raise PredictionError(f"{folder}: predictions folder does not exist")
+            for p in sorted(folder.iterdir()):
+                m = _NAME.match(p.name)
+                if not m:
+                    continue
+                frame = int(m.group(1))
+                if frame in self._files:
+                    raise PredictionError(f"{folder}: frame {frame} has both {self._files[frame].name} and {p.name}; "
+                                          "keep one")
+                self._files[frame] = p
+
+    @classmethod
+    def open(cls, predictions: Mapping[int, np.ndarray] | str | os.PathLike, kind: PredKind = "invdepth"
+             ) -> PredictionSource:
+        if isinstance(predictions, Mapping):
+            return cls(arrays=predictions, kind=kind)
+        return cls(folder=Path(predictions), kind=kind)
+
+    @property
+    def description(self) -> str:
+        return str(self.folder) if self.folder is not None else "memory"
+
+    def frames(self) -> list[int]:
+        """Frame numbers available, sorted."""
+        if self._arrays is not None:
+            return sorted(int(f) for f in self._arrays)
+        return sorted(self._files)
+
+    def has(self, frame: int) -> bool:
+        return frame in (self._arrays if self._arrays is not None else self._files)
+
+    def load(self, frame: int) -> RawPrediction | None:
+        """The frame's prediction, or None when there is none."""
+        if self._arrays is not None:
+            if frame not in self._arrays:
+                return None
+            # np.asarray also takes CPU torch tensors (through __array__).
+            return RawPrediction(np.asarray(self._arrays[frame]), self.kind, f"predictions[{frame}]")
+        p = self._files.get(frame)
+        if p is None:
+            return None
+        if p.suffix == ".tiff":
+            try:
+                arr = read_invdepth_tiff(p)
+            except DatasetError as exc:
+                raise PredictionError(str(exc)) from None
+            return RawPrediction(arr, "invdepth", str(p))
+        try:
+            arr = np.load(p, allow_pickle=False)
+        except (OSError, ValueError) as exc:
+            raise PredictionError(f"{p}: cannot read .npy: {exc}") from None
+        return RawPrediction(arr, self.kind, str(p))
+
+
+def to_inverse_index(pred: RawPrediction, index: InverseDepthIndex) -> np.ndarray:
+    """A prediction -> float32 (h, w) continuous inverse index of the dataset's index scale.
+
+    Inverse depth is converted with `index.invdepth_to_index` in float32 (as the GT, spec 6.3); an index is
+    cast to float32 (the networks' output dtype, which the reference scores).
+    """
+    arr = pred.array
+    if arr.ndim == 3 and arr.shape[0] == 1:
+        arr = arr[0]  # (1, h, w) as a network writes it
+    if arr.ndim != 2:
+        raise PredictionError(f"{pred.origin}: expected a 2-D (h, w) map, got shape {arr.shape}")
+    if not np.issubdtype(arr.dtype, np.floating):
+        raise PredictionError(f"{pred.origin}: expected floating-point {pred.kind}, got dtype {arr.dtype}")
+    arr32 = arr.astype(np.float32, copy=False)
+    if pred.kind == "invdepth":
+        return np.asarray(index.invdepth_to_index(arr32), dtype=np.float32)
+    return arr32
+
+
+def fit_to_grid(pred_index: np.ndarray, grid: ErpGrid, policy: ResizePolicy = "error", origin: str = "prediction",
+                pred_grid: ErpGrid | None = None) -> tuple[np.ndarray, bool]:
+    """Bring a (h', w') index map onto the evaluation grid; returns (h, w) float32 map and whether it was resampled.
+
+    policy 'error' raises on any size mismatch. 'nearest' / 'bilinear' resample on the sphere: every
+    evaluation pixel's direction is looked up in the prediction's grid (`pred_grid`, default: the
+    prediction's size over the evaluation grid's latitude range), columns wrapping around. Bilinear output
+    is not covered (NaN) wherever a non-finite prediction pixel contributes, and so is any pixel outside
+    the prediction's latitude range.
+    """
+    h, w = grid.shape
+    if pred_index.shape == (h, w):
+        return pred_index, False
+    if policy == "error":
+        raise PredictionError(f"{origin}: prediction is {pred_index.shape[0]}x{pred_index.shape[1]}, the evaluation "
+                              f"grid is {h}x{w}; resample it or pass --resize nearest|bilinear")
+    if policy not in RESIZE_POLICIES:
+        raise ValueError(f"resize policy must be one of {RESIZE_POLICIES}, got {policy!r}")
+    import cv2
+
+    ph, pw = pred_index.shape
+    src_grid = pred_grid or ErpGrid(ph, pw, grid.phi_max_deg)
+    if src_grid.shape != (ph, pw):
+        raise PredictionError(f"{origin}: prediction is {ph}x{pw}, its stated grid is {src_grid.height}x{src_grid.width}")
+    pix, inside = src_grid.dir_to_pixel(grid.directions(np.float64))
+    col = pix[..., 0] + 1.0  # +1: one wrapped column is padded on each side below
+    row = np.clip(pix[..., 1], 0.0, ph - 1.0)
+    finite = np.isfinite(pred_index)
+    data = np.where(finite, pred_index, 0.0).astype(np.float32)
+    padded = np.concatenate([data[:, -1:], data, data[:, :1]], axis=1)
+    weight = np.concatenate([finite[:, -1:], finite, finite[:, :1]], axis=1).astype(np.float32)
+    interp = cv2.INTER_NEAREST if policy == "nearest" else cv2.INTER_LINEAR
+    mx, my = col.astype(np.float32), row.astype(np.float32)
+    out = cv2.remap(padded, mx, my, interp, borderMode=cv2.BORDER_REPLICATE)
+    cover = cv2.remap(weight, mx, my, interp, borderMode=cv2.BORDER_REPLICATE)
+    ok = inside & (cover > 1 - 1e-6)
+    return np.where(ok, out, np.float32(np.nan)).astype(np.float32), True
+
+
+@dataclass(frozen=True)
+class PredictionDiagnostics:
+    """What was wrong with a frame's prediction, in pixel counts on the evaluation grid."""
+
+    nan: int = 0
+    posinf: int = 0
+    neginf: int = 0
+    below_zero: int = 0  # index < -0.001: farther than infinity (negative inverse depth; 0 itself is index -EPS/step)
+    above_n: int = 0  # index > N: closer than the dataset's nearest valid depth
+    resized: bool = False
+    missing: bool = False
+
+    @classmethod
+    def of(cls, pred_index: np.ndarray, num_invdepth: int, resized: bool) -> PredictionDiagnostics:
+        with np.errstate(invalid="ignore"):
+            return cls(nan=int(np.isnan(pred_index).sum()), posinf=int(np.isposinf(pred_index).sum()),
+                       neginf=int(np.isneginf(pred_index).sum()),
+                       below_zero=int((np.isfinite(pred_index) & (pred_index < -1e-3)).sum()),
+                       above_n=int((np.isfinite(pred_index) & (pred_index > num_invdepth)).sum()), resized=resized)
+
+    def to_dict(self) -> dict:
+        return {"nan": self.nan, "posinf": self.posinf, "neginf": self.neginf, "below_zero": self.below_zero,
+                "above_n": self.above_n, "resized": self.resized, "missing": self.missing}

@@ -1,0 +1,236 @@
+"""The results file: a versioned JSON schema, its CSV tables and its text tables.
+
+Schema `omnibench-results/1` (docs/benchmark.md "Results file" lists every field):
+
+    schema, protocol, dataset{root, name, config_sha256, min_depth_m, num_invdepth, num_cameras},
+    predictions{source, kind}, geometry{eval_grid, gt_grid, gt_grid_assumed, crop_start_row, ...},
+    settings{...the ScoreConfig...}, frames{requested, scored, missing, skipped, without_scored_pixels},
+    summary{legacy, frame_mean, pooled}, per_frame[{frame, status, metrics, prediction}],
+    regions{set: {source, description, labels[{label, count, share, metrics}]}}, regions_unavailable{set: why},
+    warnings[...], software{...}
+
+Metric values are floats or null (undefined: no pixel to average over). Keys are written in the order
+above and the file holds no time stamp, so the same scoring gives the same bytes.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import platform
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rigsim.config import atomic_write_bytes
+
+from .metrics import FULL_METRICS, LEGACY_METRICS
+
+SCHEMA = "omnibench-results/1"
+STATUSES = ("scored", "no_scored_pixels", "missing_scored_empty")
+
+
+class ResultsError(ValueError):
+    """A results file that cannot be used; the message names the file and the field."""
+
+
+def software_versions() -> dict[str, str]:
+    import numpy
+    import scipy
+
+    import rigsim
+
+    from . import __version__
+
+    return {"omnibench": __version__, "rigsim": rigsim.__version__, "numpy": numpy.__version__,
+            "scipy": scipy.__version__, "python": platform.python_version()}
+
+
+@dataclass
+class Results:
+    """Everything `score_predictions` measured; `to_dict` is the JSON document."""
+
+    protocol: str
+    dataset: dict[str, Any]
+    predictions: dict[str, Any]
+    geometry: dict[str, Any]
+    settings: dict[str, Any]
+    frames: dict[str, list[int]]
+    summary: dict[str, dict[str, Any] | None]
+    per_frame: list[dict[str, Any]]
+    regions: dict[str, dict[str, Any]] = field(default_factory=dict)
+    regions_unavailable: dict[str, str] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    software: dict[str, str] = field(default_factory=software_versions)
+
+    # -- convenience ---------------------------------------------------------------------------------
+    @property
+    def legacy(self) -> dict[str, float] | None:
+        """The five reference numbers (frame mean, spec 6.5): {'>1', '>3', '>5', 'MAE', 'RMS'}."""
+        leg = self.summary.get("legacy")
+        return None if leg is None else {k: leg[k] for k in LEGACY_METRICS}
+
+    def metric(self, name: str, block: str = "frame_mean") -> float | None:
+        """One summary number, e.g. metric('MAE'), metric('coverage'), metric('AbsRel', 'pooled')."""
+        if block == "legacy" or (name in LEGACY_METRICS and block == "frame_mean" and self.summary.get(block) is None):
+            return (self.summary.get("legacy") or {}).get(name)
+        return (self.summary.get(block) or {}).get(name)
+
+    # -- serialisation -------------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "schema": SCHEMA, "protocol": self.protocol, "dataset": self.dataset, "predictions": self.predictions,
+            "geometry": self.geometry, "settings": self.settings, "frames": self.frames, "summary": self.summary,
+            "per_frame": self.per_frame, "regions": self.regions, "regions_unavailable": self.regions_unavailable,
+            "warnings": self.warnings, "software": self.software,
+        }
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=1, allow_nan=False) + "\n"
+
+    @classmethod
+    def from_dict(cls, doc: Any, origin: str = "<results>") -> Results:
+        if not isinstance(doc, dict):
+            raise ResultsError(f"{origin}: expected a JSON object, got {type(doc).__name__}")
+        if doc.get("schema") != SCHEMA:
+            raise ResultsError(f"{origin}: field 'schema': expected {SCHEMA!r}, got {doc.get('schema')!r}")
+        required = {"protocol": str, "dataset": dict, "predictions": dict, "geometry": dict, "settings": dict,
+                    "frames": dict, "summary": dict, "per_frame": list}
+        for key, typ in required.items():
+            if not isinstance(doc.get(key), typ):
+                raise ResultsError(f"{origin}: field '{key}': expected a JSON {typ.__name__}, "
+                                   f"got {type(doc.get(key)).__name__}")
+        if doc["protocol"] not in ("legacy", "full"):
+            raise ResultsError(f"{origin}: field 'protocol': expected 'legacy' or 'full', got {doc['protocol']!r}")
+        leg = doc["summary"].get("legacy")
+        if leg is not None and (not isinstance(leg, dict) or any(k not in leg for k in LEGACY_METRICS)):
+            raise ResultsError(f"{origin}: field 'summary.legacy': expected the keys {list(LEGACY_METRICS)}")
+        for i, row in enumerate(doc["per_frame"]):
+            if not isinstance(row, dict) or "frame" not in row or "metrics" not in row:
+                raise ResultsError(f"{origin}: field 'per_frame[{i}]': expected an object with 'frame' and 'metrics'")
+        return cls(
+            protocol=doc["protocol"], dataset=doc["dataset"], predictions=doc["predictions"], geometry=doc["geometry"],
+            settings=doc["settings"], frames=doc["frames"], summary=doc["summary"], per_frame=doc["per_frame"],
+            regions=doc.get("regions") or {}, regions_unavailable=doc.get("regions_unavailable") or {},
+            warnings=list(doc.get("warnings") or []), software=doc.get("software") or {},
+        )
+
+    @classmethod
+    def read(cls, path: str | os.PathLike) -> Results:
+        path = Path(path)
+        try:
+            doc = json.loads(path.read_text())
+        except OSError as exc:
+            raise ResultsError(f"{path}: cannot read: {exc.strerror}") from None
+        except json.JSONDecodeError as exc:
+            raise ResultsError(f"{path}: not valid JSON: {exc}") from None
+        return cls.from_dict(doc, str(path))
+
+    def write(self, path: str | os.PathLike, csv_tables: bool = True) -> list[Path]:
+        """Write the JSON (atomically) and, beside it, `<stem>.summary.csv`, `<stem>.per_frame.csv` and
+        `<stem>.regions.csv`. Returns the paths written."""
+        path = Path(path)
+        atomic_write_bytes(path, self.to_json().encode())
+        written = [path]
+        if csv_tables:
+            for name, text in (("summary", self.summary_csv()), ("per_frame", self.per_frame_csv()),
+                               ("regions", self.regions_csv())):
+                p = path.with_name(f"{path.stem}.{name}.csv")
+                atomic_write_bytes(p, text.encode())
+                written.append(p)
+        return written
+
+    # -- CSV -----------------------------------------------------------------------------------------
+    def metric_names(self) -> tuple[str, ...]:
+        return LEGACY_METRICS if self.protocol == "legacy" else FULL_METRICS
+
+    def summary_csv(self) -> str:
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(["block", "metric", "value"])
+        for block, vals in self.summary.items():
+            for k, v in (vals or {}).items():
+                w.writerow([block, k, _fmt(v)])
+        return buf.getvalue()
+
+    def per_frame_csv(self) -> str:
+        names = self.metric_names()
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(["frame", "status", *names, "count"])
+        for row in self.per_frame:
+            m = row["metrics"]
+            w.writerow([row["frame"], row["status"], *(_fmt(m.get(k)) for k in names), _fmt(m.get("count"))])
+        return buf.getvalue()
+
+    def regions_csv(self) -> str:
+        names = self.metric_names()
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(["region_set", "label", "source", "count", "share", *names])
+        for set_name, rs in self.regions.items():
+            for lab in rs["labels"]:
+                w.writerow([set_name, lab["label"], rs["source"], lab["count"], _fmt(lab["share"]),
+                            *(_fmt(lab["metrics"].get(k)) for k in names)])
+        return buf.getvalue()
+
+    # -- text tables ---------------------------------------------------------------------------------
+    def format_table(self, regions: bool = True) -> str:
+        """Human-readable tables: the five reference numbers in the papers' column order first."""
+        ds, geo = self.dataset, self.geometry
+        eg = geo["eval_grid"]
+        lines = [f"omnibench {self.protocol} | {ds.get('name')} | {len(self.frames.get('scored', []))} frames | "
+                 f"eval grid {eg['height']}x{eg['width']} phi_max {eg['phi_max_deg']:g} deg | "
+                 f"predictions {self.predictions.get('source')} ({self.predictions.get('kind')})"]
+        head = "".join(f"{k:>9}" for k in LEGACY_METRICS)
+        lines.append(f"{'':24}{head}")
+        leg = self.summary.get("legacy")
+        lines.append(f"{'legacy (frame mean)':24}" + _row(leg, LEGACY_METRICS))
+        fm, pooled = self.summary.get("frame_mean"), self.summary.get("pooled")
+        if fm is not None:
+            for title, suffix in (("solid-angle weighted", "_sa"), ("strict (uncovered=100)", "_strict")):
+                lines.append(f"{title:24}" + _row(fm, [k + suffix for k in LEGACY_METRICS]))
+            lines.append(f"{'pooled pixels':24}" + _row(pooled, LEGACY_METRICS))
+            lines.append("")
+            md_names = ("coverage", "coverage_sa", "AbsRel", "RMSE_m", "d1", "d2", "d3")
+            lines.append(f"{'':24}" + "".join(f"{k:>12}" for k in md_names))
+            lines.append(f"{'frame mean':24}" + _row(fm, md_names, 12))
+            lines.append(f"{'pooled pixels':24}" + _row(pooled, md_names, 12))
+        if self.frames.get("missing"):
+            lines.append(f"missing predictions: {len(self.frames['missing'])} frame(s) "
+                         f"({self.settings.get('missing')} policy)")
+        if regions and self.regions:
+            cols = (">1", ">3", ">5", "MAE", "RMS", "coverage")
+            for set_name, rs in self.regions.items():
+                lines.append("")
+                lines.append(f"[{set_name}] ({rs['source']}) pooled over frames: {rs['description']}")
+                lines.append(f"  {'label':24}{'pixels':>12}{'share%':>8}" + "".join(f"{c:>9}" for c in cols))
+                for lab in rs["labels"]:
+                    lines.append(f"  {lab['label']:24}{lab['count']:>12d}{_num(lab['share'] * 100, 8)}"
+                                 + _row(lab["metrics"], cols))
+        if self.regions_unavailable:
+            lines.append("")
+            for k, why in self.regions_unavailable.items():
+                lines.append(f"region set {k} not computed: {why}")
+        for wmsg in self.warnings:
+            lines.append(f"warning: {wmsg}")
+        return "\n".join(lines)
+
+
+def _fmt(v: Any) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def _num(v: float | None, width: int = 9) -> str:
+    return f"{'-':>{width}}" if v is None else f"{v:>{width}.3f}"
+
+
+def _row(d: dict | None, keys, width: int = 9) -> str:
+    d = d or {}
+    return "".join(_num(d.get(k), width) for k in keys)

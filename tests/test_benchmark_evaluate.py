@@ -1,0 +1,206 @@
+"""benchmark.evaluate.score_predictions on tiny OmniMVS folders built in tmp_path: inputs, policies, exactness."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from benchmark import ScoreConfig, ScoreError, score_predictions
+from benchmark.predictions import PredictionError
+from benchmark.regions import RegionConfig
+from benchmark.results import Results
+from benchmark.synthetic import small_rig_config
+from rigsim.dataset import DatasetError, DatasetWriter, OmniMVSDataset, write_invdepth_tiff
+from rigsim.erp import ErpGrid
+from rigsim.invdepth import gt_index_and_valid
+
+GRID = "16x64@45"
+NO_REGIONS = dict(regions=RegionConfig(sets="none"), progress=False, cache=False)
+
+
+def analytic_gt(grid: ErpGrid, shift: float = 0.0) -> np.ndarray:
+    """A wall 4 m in front (cos-shaped range profile), sky (0) behind, a tiny positive sky band on top."""
+    d = grid.directions()
+    front = d[..., 2] > 0.2
+    inv = np.where(front, d[..., 2] / (4.0 + shift), 0.0).astype(np.float32)
+    inv[0, :] = 1e-10
+    return inv
+
+
+def make_dataset(root, frames=(1, 2, 3), grid=GRID, min_depth=1.65, recorded=False):
+    g = ErpGrid.parse(grid)
+    cfg = small_rig_config(16, min_depth)
+    rs = {"gt_erp": {"height": g.height, "width": g.width, "phi_max_deg": g.phi_max_deg}} if recorded else {}
+    cfg = dataclasses.replace(cfg, dataset={**cfg.dataset, "start": min(frames), "end": max(frames)}, rigsim=rs)
+    w = DatasetWriter(root, cfg)
+    w.write_config()
+    for f in frames:
+        w.write_gt(f, analytic_gt(g, shift=0.1 * f))
+    return OmniMVSDataset.open(root)
+
+
+def noisy_index(ds, frames, rng, grid=GRID, sigma=2.0):
+    g = ErpGrid.parse(grid)
+    out = {}
+    for f in frames:
+        gi, _ = gt_index_and_valid(ds.read_gt_invdepth(f, g.width), ds.index, erp_height=g.height)
+        out[f] = (gi + rng.normal(0, sigma, gi.shape)).astype(np.float32)
+    return out
+
+
+def test_legacy_bit_exact_through_the_pipeline(tmp_path):
+    ds = make_dataset(tmp_path / "ds")
+    preds = noisy_index(ds, (1, 2, 3), np.random.default_rng(0))
+    preds[2][3:5, 10:20] = np.nan
+    res = score_predictions(ds.root, preds, protocol="legacy", pred_kind="index", grid=GRID, **NO_REGIONS)
+    rows = []
+    for f in (1, 2, 3):  # spec 6.3 + 6.4 transcribed, then the float64 (frames, 5) mean of spec 6.5
+        gi, valid = gt_index_and_valid(ds.read_gt_invdepth(f, 64), ds.index, erp_height=16)
+        p, g, v = preds[f].flatten(), gi.flatten(), valid.flatten() & ~np.isnan(preds[f].flatten())
+        e = np.abs(p[v] - g[v]) / 192 * 100
+        n = float(v.sum())
+        rows.append([np.sum(e > 1) / n * 100, np.sum(e > 3) / n * 100, np.sum(e > 5) / n * 100, np.nanmean(e),
+                     np.sqrt(np.nanmean(e**2))])
+    expected = np.asarray(rows, np.float64).mean(axis=0)
+    assert [res.legacy[k] for k in (">1", ">3", ">5", "MAE", "RMS")] == expected.tolist()
+    assert "frame_mean" not in res.summary and not res.regions
+
+
+def test_folder_formats_and_memory_agree(tmp_path):
+    ds = make_dataset(tmp_path / "ds")
+    preds = noisy_index(ds, (1, 2, 3), np.random.default_rng(1))
+    for sub in ("idx", "inv"):
+        (tmp_path / sub).mkdir()
+    for f, p in preds.items():
+        np.save(tmp_path / "idx" / f"{f:05d}.npy", p)
+        inv = ds.index.index_to_invdepth(p.astype(np.float64)).astype(np.float32)
+        write_invdepth_tiff(tmp_path / "tiff" / f"{f:05d}.tiff", inv)
+        np.save(tmp_path / "inv" / f"{f:05d}.npy", inv)
+    kw = dict(grid=GRID, **NO_REGIONS)
+    mem = score_predictions(ds.root, preds, pred_kind="index", **kw)
+    idx = score_predictions(ds.root, tmp_path / "idx", pred_kind="index", **kw)
+    tif = score_predictions(ds.root, tmp_path / "tiff", **kw)
+    inv = score_predictions(ds.root, tmp_path / "inv", pred_kind="invdepth", **kw)
+    assert idx.legacy == mem.legacy  # same float32 arrays
+    assert tif.legacy == inv.legacy  # same inverse depths, two containers
+    for k, v in mem.legacy.items():  # float32 index -> inverse depth -> index round trip
+        assert tif.legacy[k] == pytest.approx(v, rel=1e-3, abs=1e-3)
+    assert tif.frames["scored"] == [1, 2, 3] and tif.summary["frame_mean"]["coverage"] == 100.0
+
+
+def test_perfect_and_shifted_predictions(tmp_path):
+    ds = make_dataset(tmp_path / "ds")
+    perfect = noisy_index(ds, (1, 2, 3), np.random.default_rng(0), sigma=0.0)
+    res = score_predictions(ds.root, perfect, pred_kind="index", grid=GRID, **NO_REGIONS)
+    assert res.legacy == {">1": 0.0, ">3": 0.0, ">5": 0.0, "MAE": 0.0, "RMS": 0.0}
+    assert res.summary["frame_mean"]["coverage"] == 100.0
+    # The index is float32 (as the reference): ranges rebuilt from it agree to float32 precision.
+    assert res.summary["pooled"]["AbsRel"] < 1e-6 and res.summary["pooled"]["d1"] == 100.0
+    shifted = {f: p + 5.0 for f, p in perfect.items()}  # e = 2.604 % of N
+    res = score_predictions(ds.root, shifted, pred_kind="index", grid=GRID, **NO_REGIONS)
+    assert res.legacy["MAE"] == pytest.approx(100 * 5 / 192, rel=1e-5)
+    assert res.legacy[">3"] == 0.0 and res.legacy[">1"] == 100.0
+
+
+def test_missing_frames_policies(tmp_path):
+    ds = make_dataset(tmp_path / "ds")
+    preds = noisy_index(ds, (1, 3), np.random.default_rng(2))
+    kw = dict(pred_kind="index", grid=GRID, **NO_REGIONS)
+    with pytest.raises(ScoreError, match="no prediction for 1 of 3 frames"):
+        score_predictions(ds.root, preds, frames=[1, 2, 3], **kw)
+    skip = score_predictions(ds.root, preds, frames=[1, 2, 3], missing="skip", **kw)
+    assert skip.frames["skipped"] == [2] and skip.frames["scored"] == [1, 3]
+    empty = score_predictions(ds.root, preds, frames=[1, 2, 3], missing="empty", **kw)
+    assert empty.legacy == skip.legacy  # the empty frame has no legacy numbers: left out of the mean
+    row = next(r for r in empty.per_frame if r["frame"] == 2)
+    assert row["status"] == "missing_scored_empty" and row["metrics"]["coverage"] == 0.0
+    assert row["metrics"]["MAE_strict"] == 100.0 and row["metrics"]["MAE"] is None
+    assert empty.summary["pooled"]["coverage"] < 100.0 and any("without prediction" in w for w in empty.warnings)
+    # With no frames given, the predictions decide.
+    assert score_predictions(ds.root, preds, **kw).frames["requested"] == [1, 3]
+
+
+def test_nonfinite_predictions_are_not_covered(tmp_path):
+    ds = make_dataset(tmp_path / "ds", frames=(1,))
+    p = noisy_index(ds, (1,), np.random.default_rng(3))
+    p[1][5, :] = np.inf
+    p[1][6, :] = np.nan
+    res = score_predictions(ds.root, p, pred_kind="index", grid=GRID, **NO_REGIONS)
+    row = res.per_frame[0]
+    assert row["prediction"]["posinf"] == 64 and row["prediction"]["nan"] == 64
+    assert np.isfinite(res.legacy["MAE"])
+    assert row["metrics"]["coverage"] < 100.0 and any("infinite" in w for w in res.warnings)
+
+
+def test_size_mismatch_policy(tmp_path):
+    ds = make_dataset(tmp_path / "ds", frames=(1,))
+    full = noisy_index(ds, (1,), np.random.default_rng(0), sigma=0.0)[1]
+    half = full[::2, ::2].copy()
+    with pytest.raises(PredictionError, match="prediction is 8x32, the evaluation grid is 16x64"):
+        score_predictions(ds.root, {1: half}, pred_kind="index", grid=GRID, **NO_REGIONS)
+    res = score_predictions(ds.root, {1: half}, pred_kind="index", grid=GRID, resize="bilinear", **NO_REGIONS)
+    assert res.per_frame[0]["prediction"]["resized"] and any("resampled" in w for w in res.warnings)
+    assert res.legacy["MAE"] < 2.0  # a smooth wall survives 2x resampling
+
+
+def test_malformed_predictions_give_clear_errors(tmp_path):
+    ds = make_dataset(tmp_path / "ds", frames=(1,))
+    kw = dict(grid=GRID, **NO_REGIONS)
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    np.save(bad / "00001.npy", np.zeros((2, 16, 64), np.float32))
+    with pytest.raises(PredictionError, match=r"00001.npy: expected a 2-D"):
+        score_predictions(ds.root, bad, **kw)
+    np.save(bad / "00001.npy", np.zeros((16, 64), np.int32))
+    with pytest.raises(PredictionError, match="floating-point"):
+        score_predictions(ds.root, bad, **kw)
+    write_invdepth_tiff(bad / "00001.tiff", np.zeros((16, 64), np.float32))
+    with pytest.raises(PredictionError, match="both 00001.npy and 00001.tiff"):
+        score_predictions(ds.root, bad, **kw)
+    (bad / "00001.npy").unlink()
+    import tifffile
+
+    tifffile.imwrite(bad / "00001.tiff", np.zeros((16, 64), np.float32))  # single page: not the GT container
+    with pytest.raises(PredictionError, match="two-page TIFF"):
+        score_predictions(ds.root, bad, **kw)
+    with pytest.raises(PredictionError, match="does not exist"):
+        score_predictions(ds.root, tmp_path / "nowhere", **kw)
+    with pytest.raises(ValueError, match="protocol must be one of"):
+        ScoreConfig(protocol="paper")
+
+
+def test_frames_from_split_and_missing_gt(tmp_path):
+    ds = make_dataset(tmp_path / "ds", frames=(1, 2, 3))
+    DatasetWriter(ds.root, ds.config).write_splits({"train": [1], "test": [2, 3]})
+    preds = noisy_index(ds, (1, 2, 3), np.random.default_rng(0))
+    res = score_predictions(ds.root, preds, frames="test", pred_kind="index", grid=GRID, **NO_REGIONS)
+    assert res.frames["scored"] == [2, 3]
+    res = score_predictions(ds.root, preds, frames="2-3", pred_kind="index", grid=GRID, **NO_REGIONS)
+    assert res.frames["scored"] == [2, 3]
+    with pytest.raises(DatasetError, match="00009.tiff: ground truth for frame 9 is missing"):
+        score_predictions(ds.root, {**preds, 9: preds[1]}, pred_kind="index", grid=GRID, **NO_REGIONS)
+
+
+def test_taller_gt_is_cropped_like_the_reference(tmp_path):
+    ds = make_dataset(tmp_path / "ds", frames=(1,), grid="32x64@90", recorded=True)
+    gi, valid = gt_index_and_valid(ds.read_gt_invdepth(1, 64), ds.index, erp_height=16)
+    res = score_predictions(ds.root, {1: gi}, pred_kind="index", grid=GRID, **NO_REGIONS)
+    geo = res.geometry
+    assert geo["crop_start_row"] == 8 and not geo["gt_grid_assumed"]
+    # The kept rows are where the 32-row full-sphere GT puts them, not +-45 deg.
+    assert geo["latitude_range_deg"][1] == pytest.approx(90 * 7.5 / 15.5)
+    assert res.legacy["MAE"] == 0.0 and res.summary["pooled"]["valid"] == valid.sum()
+
+
+def test_results_are_deterministic_and_round_trip(tmp_path):
+    ds = make_dataset(tmp_path / "ds", frames=(1, 2))
+    preds = noisy_index(ds, (1, 2), np.random.default_rng(4))
+    a = score_predictions(ds.root, preds, pred_kind="index", grid=GRID, **NO_REGIONS)
+    b = score_predictions(ds.root, preds, pred_kind="index", grid=GRID, **dict(NO_REGIONS, workers=1))
+    assert a.to_json() == b.to_json()
+    paths = a.write(tmp_path / "out" / "res.json")
+    assert [p.name for p in paths] == ["res.json", "res.summary.csv", "res.per_frame.csv", "res.regions.csv"]
+    back = Results.read(paths[0])
+    assert back.to_json() == a.to_json()
+    header = paths[2].read_text().splitlines()[0].split(",")
+    assert header[:4] == ["frame", "status", ">1", ">3"]
