@@ -31,8 +31,8 @@ from rigsim import ErpGrid, InverseDepthIndex, Rig
 class SweepConfig:
     """Parameters of the sweep baseline (the defaults are the `sweep` method of `omnids predict`)."""
 
-    window: int = 7  # ZNCC window in ERP pixels (odd)
-    hypothesis_stride: int = 1  # 1 = all N hypotheses; 2 = the 96 sweep spheres
+    window: int = 5  # ZNCC window in ERP pixels (odd)
+    hypothesis_stride: int = 2  # 2 = the 96 sweep spheres (spec 6.2), sub-index refined; 1 = all N
     aggregation: str = "sgm"  # "none" | "box" | "sgm"
     box_size: int = 5  # box aggregation window (ERP pixels)
     sgm_p1: float = 0.05  # SGM penalty for a change of one hypothesis (cost units: 1 - ZNCC in [0, 2])
