@@ -6,8 +6,10 @@ The surface is a triangle mesh built from the ERP inverse depth, one vertex per 
 foreground objects are open shells, not walls joined to the background. A point X is unoccluded from a
 camera centre C when the segment C -> X, shortened by the range tolerance, hits no triangle.
 
-Ray casting is Mitsuba 3's (`scene.ray_test`, Embree-class BVH) in its LLVM variant, imported only
-here and only when derived visibility is asked for; `rigsim` and the rest of `benchmark` never import it.
+The shadow rays are cast by the renderer package, `rigsim.render.raycast.MeshOcclusion` (Mitsuba 3's
+`scene.ray_test`, Embree-class BVH, in the variant `rigsim.render.variant` chooses: CUDA, else LLVM, else
+scalar). It is imported only inside `unoccluded`, i.e. only when derived visibility is asked for:
+`benchmark` itself never imports Mitsuba or Dr.Jit (tests/test_benchmark_imports.py).
 """
 
 from __future__ import annotations
@@ -15,8 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-MITSUBA_VARIANT = "llvm_ad_rgb"
 
 
 @dataclass(frozen=True)
@@ -66,30 +66,13 @@ def unoccluded(mesh: SurfaceMesh, origins_m: np.ndarray, targets_m: np.ndarray, 
     out = np.ones((len(origins_m), len(targets_m)), dtype=bool)
     if len(mesh.faces) == 0 or len(targets_m) == 0:
         return out
-    import contextlib
+    from rigsim.render.raycast import MeshOcclusion
 
-    import mitsuba as mi
-
-    if mi.variant() is None:
-        # variant_context cannot restore "no variant"; with none set yet, setting ours disturbs nobody.
-        mi.set_variant(MITSUBA_VARIANT)
-    scope = contextlib.nullcontext() if mi.variant() == MITSUBA_VARIANT else mi.variant_context(MITSUBA_VARIANT)
-    with scope:
-        m = mi.Mesh("gt_surface", vertex_count=len(mesh.vertices), face_count=len(mesh.faces),
-                    has_vertex_normals=False, has_vertex_texcoords=False)
-        params = mi.traverse(m)
-        params["vertex_positions"] = mi.Float(mesh.vertices.ravel())
-        params["faces"] = mi.UInt32(mesh.faces.ravel())
-        params.update()
-        scene = mi.load_dict({"type": "scene", "surface": m})
-        for k, origin in enumerate(origins_m):
-            d = targets_m - origin
-            length = np.linalg.norm(d, axis=1)
-            d = d / np.maximum(length, 1e-12)[:, None]
-            maxt = np.maximum(length - np.maximum(rel_tol * length, abs_tol_m), 0.0)
-            o = np.broadcast_to(origin, d.shape).astype(np.float32)
-            ray = mi.Ray3f(mi.Point3f(*(mi.Float(np.ascontiguousarray(o[:, i])) for i in range(3))),
-                           mi.Vector3f(*(mi.Float(np.ascontiguousarray(d[:, i].astype(np.float32))) for i in range(3))))
-            ray.maxt = mi.Float(maxt.astype(np.float32))
-            out[k] = ~np.asarray(scene.ray_test(ray), dtype=bool)
+    occluder = MeshOcclusion(mesh.vertices, mesh.faces)
+    for k, origin in enumerate(origins_m):
+        d = targets_m - origin
+        length = np.linalg.norm(d, axis=1)
+        d = d / np.maximum(length, 1e-12)[:, None]
+        maxt = np.maximum(length - np.maximum(rel_tol * length, abs_tol_m), 0.0)
+        out[k] = ~occluder.occluded(origin, d, maxt)
     return out

@@ -15,11 +15,17 @@ from rigsim.erp import ErpGrid
 GRID = ErpGrid(80, 320, 90.0)
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _no_user_cache(tmp_path_factory):
+    """Point the default region cache (~/.cache/omnibench) at a tmp folder for every test here."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("OMNIBENCH_CACHE", str(tmp_path_factory.mktemp("omnibench_cache")))
+        yield
+
+
 @pytest.fixture(scope="module")
 def workspace(tmp_path_factory):
     root = tmp_path_factory.mktemp("cli")
-    env = pytest.MonkeyPatch()
-    env.setenv("OMNIBENCH_CACHE", str(root / "cache"))  # the report's default cache: keep it in tmp
     ds = OmniMVSDataset.open(write_box_wall_dataset(root / "ds", small_rig_config(32), GRID, frames=2))
     rng = np.random.default_rng(7)
     for name, noise in (("good", 0.01), ("bad", 0.04)):
@@ -30,8 +36,7 @@ def workspace(tmp_path_factory):
     args = ["--dataset", str(ds.root), "--grid", "gt", "--quiet", "--cache-dir", str(root / "cache")]
     for name in ("good", "bad"):
         assert main(["score", *args, "--pred", str(root / name), "--out", str(root / f"{name}.json")]) == 0
-    yield root
-    env.undo()
+    return root
 
 
 def test_score_writes_json_and_csv(workspace):
@@ -88,14 +93,14 @@ def test_malformed_inputs_exit_2_with_the_file_named(workspace, tmp_path, capsys
     assert "field 'schema'" in capsys.readouterr().err
     legacy = tmp_path / "legacy.json"
     assert main(["score", "--dataset", str(workspace / "ds"), "--pred", str(workspace / "good"), "--grid", "gt",
-                 "--protocol", "legacy", "--quiet", "--out", str(legacy)]) == 0
+                 "--protocol", "legacy", "--quiet", "--no-cache", "--out", str(legacy)]) == 0
     assert main(["compare", str(legacy), str(workspace / "good.json")]) == 2
     assert "protocol differs" in capsys.readouterr().err
-    assert main(["score", "--dataset", str(tmp_path), "--pred", str(workspace / "good"), "--quiet",
+    assert main(["score", "--dataset", str(tmp_path), "--pred", str(workspace / "good"), "--quiet", "--no-cache",
                  "--out", str(tmp_path / "x.json")]) == 2
     assert "no config.yaml" in capsys.readouterr().err
     assert main(["score", "--dataset", str(workspace / "ds"), "--pred", str(workspace / "good"), "--quiet",
-                 "--out", str(tmp_path / "x.json")]) == 2  # 80x320 predictions on the default 160x640 grid
+                 "--no-cache", "--out", str(tmp_path / "x.json")]) == 2  # 80x320 predictions on the default 160x640 grid
     assert "evaluation grid" in capsys.readouterr().err
 
 

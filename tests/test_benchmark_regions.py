@@ -38,6 +38,14 @@ from rigsim.invdepth import gt_index_and_valid
 GRID = ErpGrid(160, 640, 90.0)
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _no_user_cache(tmp_path_factory):
+    """Point the default region cache (~/.cache/omnibench) at a tmp folder for every test here."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("OMNIBENCH_CACHE", str(tmp_path_factory.mktemp("omnibench_cache")))
+        yield
+
+
 @pytest.fixture(scope="module")
 def datasets(tmp_path_factory):
     root = tmp_path_factory.mktemp("regions")
@@ -217,3 +225,69 @@ def test_basic_and_cache(datasets, tmp_path):
         assert np.array_equal(first[name].label_map, again[name].label_map)
     with pytest.raises(ValueError, match="unknown region set"):
         RegionConfig(sets="visibility,nonsense")
+
+
+# Shadow rays through rigsim.render.raycast.MeshOcclusion (the benchmark never imports Mitsuba itself).
+# The same checks run in this process's variant and, in a child process, in scalar_rgb.
+MESH_OCCLUSION_CHECKS = '''
+import numpy as np
+import pytest
+from rigsim.render.raycast import MeshOcclusion
+
+# a 2 x 2 m square at z = 2 (two triangles), seen from the origin
+square = MeshOcclusion(np.array([[-1, -1, 2], [1, -1, 2], [1, 1, 2], [-1, 1, 2]], np.float64),
+                       np.array([[0, 1, 2], [0, 2, 3]], np.int64))
+z, x = np.array([0.0, 0, 1]), np.array([1.0, 0, 0])
+tilted = np.array([0.3, -0.2, 1.0]) / np.linalg.norm([0.3, -0.2, 1.0])  # meets z = 2 at t = 2.14
+dirs = np.stack([z, z, x, tilted, tilted, [np.nan, 0, 1], z, z])
+maxt = np.array([3.0, 1.9, 50.0, 2.2, 2.1, 3.0, 0.0, np.nan])
+assert square.occluded([0, 0, 0], dirs, maxt).tolist() == [True, False, False, True, False, False, False, False]
+assert square.occluded([0, 0, 4], -z, np.inf)  # the back side occludes too
+assert not square.occluded([0, 0, 4], z, np.inf)
+# per-ray origins, batch shape kept, scalar maxt broadcast
+origins = np.array([[[0, 0, 0], [5, 0, 0]], [[0, 0, 4], [0.5, 0.5, 1]]], np.float64)
+rays = np.array([[z, z], [-z, z]])
+hit = square.occluded(origins, rays, 10.0)
+assert hit.shape == (2, 2) and hit.tolist() == [[True, False], [True, True]]
+assert square.occluded([0, 0, 0], np.empty((0, 3)), 1.0).shape == (0,)
+# no faces: nothing is occluded; bad faces are refused
+empty = MeshOcclusion(np.zeros((0, 3)), np.zeros((0, 3), np.uint32))
+assert not empty.occluded([0, 0, 0], dirs, 10.0).any()
+with pytest.raises(ValueError, match="indices"):
+    MeshOcclusion(np.zeros((3, 3)), np.array([[0, 1, 3]]))
+with pytest.raises(ValueError, match="must be"):
+    MeshOcclusion(np.zeros((3, 2)), np.array([[0, 1, 2]]))
+'''
+
+
+def test_mesh_occlusion_known_answers():
+    exec(MESH_OCCLUSION_CHECKS, {})
+
+
+def test_mesh_occlusion_scalar_variant():
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith("RIGSIM_MI_VARIANT")}
+    env["RIGSIM_MI_VARIANT"] = "scalar_rgb"
+    code = MESH_OCCLUSION_CHECKS + "\nfrom rigsim.render.variant import active_choice\nprint(active_choice().variant)\n"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split()[-1] == "scalar_rgb"
+
+
+def test_unoccluded_segments_stop_short_of_their_target():
+    from benchmark.raycast import SurfaceMesh, unoccluded
+
+    mesh = SurfaceMesh(np.array([[-1, -1, 2], [1, -1, 2], [1, 1, 2], [-1, 1, 2]], np.float32),
+                       np.array([[0, 1, 2], [0, 2, 3]], np.uint32))
+    origins = np.array([[0.0, 0, 0], [0, 0, 5], [1.5, 0, 0]])
+    # behind the square, on it (its own surface must not occlude it), in front of it, beside it, the origin
+    targets = np.array([[0.0, 0, 4], [0.5, 0.5, 2], [0, 0, 1], [3, 0, 4], [0, 0, 0]])
+    free = unoccluded(mesh, origins, targets)
+    assert free.tolist() == [[False, True, True, True, True],
+                             [True, True, False, True, False],
+                             [False, True, True, True, True]]
+    no_faces = SurfaceMesh(mesh.vertices, np.zeros((0, 3), np.uint32))
+    assert unoccluded(no_faces, origins, targets).all()

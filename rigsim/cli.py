@@ -1,0 +1,370 @@
+"""`rigsim`: render multi-fisheye datasets in the OmniMVS layout, and inspect rigs.
+
+Thin command-line layer: every subcommand parses its options and calls a function of
+`rigsim.render` (or the rig contract). Run `rigsim <command> --help` for the details.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+EXAMPLES = """\
+first steps:
+  rigsim doctor                                   which Mitsuba variant will render, and why
+  rigsim scenes                                   the scene generators and their parameters
+  rigsim info omnimvs-urban                       cameras, fields of view, baselines of a rig
+  rigsim masks omnimvs-urban --out runs/masks     mask%d.png, config.yaml and an ERP coverage map
+  rigsim preview --scene things --rig omnimvs-urban --out runs/things.png
+  rigsim render --scene things --rig omnimvs-urban --frames 1-8 --out runs/things --seed 0 --scale 0.25
+
+The rendered folder is read unchanged by the OmniMVS / RomniStereo loaders (docs/dataset-format.md).
+"""
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class CliError(Exception):
+    """A usage problem reported as 'rigsim: error: ...' with exit status 2."""
+
+
+# --------------------------------------------------------------------------------------------------
+# option helpers
+# --------------------------------------------------------------------------------------------------
+def _add_rig_options(p: argparse.ArgumentParser, positional: bool = False) -> None:
+    help_rig = ("rig: a preset (omnimvs-urban, itbt, equidistant-220) or a path to an OmniMVS config.yaml "
+                "(or the folder holding it)")
+    if positional:
+        p.add_argument("rig", help=help_rig)
+    else:
+        p.add_argument("--rig", default="omnimvs-urban", help=help_rig + " (default: %(default)s)")
+    p.add_argument("--scale", type=float, default=1.0,
+                   help="resample every camera by this factor, e.g. 0.25 for 192x200 images from 768x800 "
+                        "(default: %(default)s)")
+
+
+def _add_scene_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--scene", metavar="NAME", help="a scene generator (list them with `rigsim scenes`)")
+    g.add_argument("--scene-file", metavar="FILE", type=Path, help="a YAML scene file (docs/scene-format.md)")
+    p.add_argument("-p", "--param", action="append", default=[], metavar="KEY=VALUE",
+                   help="generator parameter, repeatable; VALUE is YAML (e.g. -p weather=sunset, -p n_objects_max=60)")
+    p.add_argument("--allow-outside", action="store_true",
+                   help="let a scene file reference files outside its own folder")
+
+
+def _add_render_options(p: argparse.ArgumentParser, spp_default: int) -> None:
+    p.add_argument("--seed", type=int, default=0, help="base seed; frame k uses SeedSequence([seed, k]) (default: 0)")
+    p.add_argument("--spp", type=int, default=spp_default, help="samples per pixel (default: %(default)s)")
+    p.add_argument("--max-depth", type=int, default=8,
+                   help="longest light path, Mitsuba's convention (2 = direct light only; default: %(default)s)")
+    p.add_argument("--pixel-filter", default="box",
+                   help="'box' (area sampling) or 'gaussian[:SIGMA_PX]' (default: %(default)s)")
+    p.add_argument("--erp", default="full",
+                   help="ground-truth ERP grid: 'full' (320x640, +-90 deg), 'legacy' (160x640, +-45 deg), "
+                        "'HxW' or 'HxW@PHI_MAX_DEG' (default: %(default)s)")
+    p.add_argument("--min-depth", type=float, default=None,
+                   help="config.yaml omnimvs_sweep_min_depth in metres (default: the rig's)")
+    p.add_argument("--blackout-invalid", action="store_true",
+                   help="paint pixels beyond each camera's max_fov black (default: render the whole rectangle, "
+                        "as the OmniMVS data does)")
+    p.add_argument("--thin-width-px", type=int, default=4,
+                   help="instance regions narrower than this many ERP pixels are marked thin (default: %(default)s)")
+    p.add_argument("--visibility-tol", type=float, default=1e-3,
+                   help="relative range tolerance of the visibility shadow rays (default: %(default)s)")
+    p.add_argument("--mesh-only", action="store_true",
+                   help="render the meshes of objects that also have an exact analytic shape")
+    p.add_argument("--variant", default=None,
+                   help="force a Mitsuba variant (e.g. scalar_rgb); default: `rigsim doctor`'s choice")
+
+
+def _parse_params(items: list[str]) -> dict[str, Any]:
+    params: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise CliError(f"--param {item!r}: expected KEY=VALUE")
+        try:
+            params[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            raise CliError(f"--param {item!r}: VALUE is not valid YAML: {exc}") from None
+    return params
+
+
+def _scene_source(args):
+    from .render.generate import SceneSource
+
+    params = _parse_params(args.param)
+    if args.scene_file is not None:
+        if params:
+            raise CliError("--param applies to --scene generators, not to --scene-file")
+        return SceneSource(scene_file=str(args.scene_file), allow_outside=args.allow_outside)
+    from scenes import list_generators
+
+    if args.scene not in list_generators():
+        raise CliError(f"unknown scene generator {args.scene!r}; available: {', '.join(list_generators())}")
+    return SceneSource(generator=args.scene, params=params)
+
+
+def _render_settings(args, fisheye_maps: bool = True):
+    from .erp import ErpGrid
+    from .render.frame import RenderSettings
+    from .render.groundtruth import GroundTruthSettings
+    from .render.sensor import PixelFilter
+
+    erp = ErpGrid.parse(args.erp)
+    return RenderSettings(
+        spp=args.spp, max_depth=args.max_depth, pixel_filter=PixelFilter.parse(args.pixel_filter),
+        blackout_invalid=args.blackout_invalid, use_analytic=not args.mesh_only,
+        gt=GroundTruthSettings(erp, visibility_range_tol=args.visibility_tol, thin_width_px=args.thin_width_px,
+                               fisheye_maps=fisheye_maps),
+    )
+
+
+def _set_variant(args) -> None:
+    if getattr(args, "variant", None):
+        from .render.variant import VARIANT_ENV
+
+        os.environ[VARIANT_ENV] = args.variant
+
+
+def _load_cfg(spec: str, scale: float):
+    from .presets import load_rig
+
+    cfg = load_rig(spec)
+    return cfg.scaled(scale) if scale != 1.0 else cfg
+
+
+# --------------------------------------------------------------------------------------------------
+# subcommands
+# --------------------------------------------------------------------------------------------------
+def cmd_doctor(args) -> int:
+    from .render.variant import doctor_report
+
+    rep = doctor_report(try_cuda=not args.no_cuda)
+    if args.json:
+        print(json.dumps(rep, indent=2))
+        return EXIT_OK
+    d = rep["decision"]
+    print(f"Mitsuba {rep['mitsuba']}, Dr.Jit {rep['drjit']}, Python {rep['python']}, {rep['cpu_count']} CPU cores")
+    print(f"chosen variant: {d['variant']}")
+    print(f"  why: {d['reason']}")
+    if d.get("llvm_path"):
+        print(f"  DRJIT_LIBLLVM_PATH={d['llvm_path']}")
+    print("probes (each in a child process: a broken LLVM aborts instead of raising):")
+    for p in rep["probes"]:
+        lib = f" [{p['llvm_path']}]" if p["llvm_path"] else ""
+        print(f"  {'ok ' if p['ok'] else 'FAIL'} {p['variant']}{lib}: {p['message']}")
+    libs = rep["llvm_libraries"]
+    print("libLLVM on this system: " + (", ".join(libs) if libs else "none found"))
+    if d["variant"] == "scalar_rgb":
+        print("WARNING: scalar_rgb renders one ray at a time (minutes per small frame). Install LLVM >= 16 "
+              "(Debian/Ubuntu: apt-get install libllvm19) or point DRJIT_LIBLLVM_PATH at one.")
+    return EXIT_OK
+
+
+def cmd_scenes(args) -> int:
+    from scenes import list_generators
+
+    gens = list_generators()
+    if args.name and args.name not in gens:
+        raise CliError(f"unknown scene generator {args.name!r}; available: {', '.join(gens)}")
+    if args.json:
+        out = {n: {"description": g.description, "params": [vars(p) for p in g.params()]}
+               for n, g in gens.items() if not args.name or n == args.name}
+        print(json.dumps(out, indent=2, default=list))
+        return EXIT_OK
+    for name, g in gens.items():
+        if args.name and name != args.name:
+            continue
+        print(f"{name}: {g.description}")
+        if args.name or args.verbose:
+            for p in g.params():
+                extra = f" choices {list(p.choices)}" if p.choices else ""
+                if p.min is not None or p.max is not None:
+                    extra += f" range [{'' if p.min is None else p.min}, {'' if p.max is None else p.max}]"
+                print(f"    {p.name} ({p.type}, default {p.default!r}){extra}: {p.help}")
+    if not args.name and not args.verbose:
+        print("\n`rigsim scenes NAME` lists the parameters of one generator (set them with -p KEY=VALUE).")
+    return EXIT_OK
+
+
+def cmd_info(args) -> int:
+    from .render.riginfo import format_rig_summary, rig_summary
+
+    cfg = _load_cfg(args.rig, args.scale)
+    if args.json:
+        print(json.dumps(rig_summary(cfg), indent=2))
+    else:
+        print(format_rig_summary(cfg, args.rig + (f" x{args.scale:g}" if args.scale != 1.0 else "")))
+    return EXIT_OK
+
+
+def cmd_masks(args) -> int:
+    from .erp import ErpGrid
+    from .render.riginfo import write_masks_folder
+
+    cfg = _load_cfg(args.rig, args.scale)
+    if args.min_depth is not None:
+        cfg.min_depth_m = float(args.min_depth)
+    res = write_masks_folder(cfg, args.out, ErpGrid.parse(args.erp), args.distance)
+    for f in res["files"]:
+        print(f"wrote {f}")
+    cov = ", ".join(f"{n} cameras {100 * v:.1f}%" for n, v in res["coverage"].items())
+    print(f"coverage at {args.distance:g} m (fraction of the {'sphere' if res['full_sphere'] else 'ERP band'}): {cov}")
+    return EXIT_OK
+
+
+def cmd_render(args) -> int:
+    from .dataset import parse_frame_spec
+    from .render.generate import DatasetJob, render_dataset
+
+    _set_variant(args)
+    frames = tuple(parse_frame_spec(args.frames))
+    test = tuple(parse_frame_spec(args.test_frames)) if args.test_frames else ()
+    job = DatasetJob(
+        out=args.out, rig_source=args.rig, scene=_scene_source(args), frames=frames, seed=args.seed,
+        scale=args.scale, settings=_render_settings(args, fisheye_maps=not args.no_fisheye_gt),
+        min_depth_m=args.min_depth, test_frames=test, jobs=args.jobs, fail_fast=args.fail_fast,
+        progress=not args.no_progress,
+    )
+    summary = render_dataset(job, log=lambda msg: print(msg, file=sys.stderr))
+    n = len(summary.rendered)
+    rate = f", {summary.seconds / n:.2f} s/frame" if n else ""
+    print(f"{args.out}: {n} frame(s) rendered, {len(summary.skipped)} already done, {len(summary.failed)} failed "
+          f"({summary.variant}, {summary.seconds:.1f} s{rate})")
+    for f in summary.failed:
+        print(f"  {f.message}", file=sys.stderr)
+    if summary.interrupted:
+        return EXIT_INTERRUPTED
+    return EXIT_OK if not summary.failed else EXIT_FAILED
+
+
+def cmd_preview(args) -> int:
+    import dataclasses
+
+    from .dataset import write_png
+    from .render.frame import RigRenderer
+    from .render.generate import frame_seeds
+    from .render.preview import render_preview
+
+    _set_variant(args)
+    cfg = _load_cfg(args.rig, args.scale)
+    if args.min_depth is not None:
+        cfg.min_depth_m = float(args.min_depth)
+    settings = _render_settings(args, fisheye_maps=False)
+    source = _scene_source(args)
+    rng, mitsuba_seed = frame_seeds(args.seed, args.frame)
+    scene = source.build(rng, cfg.rig.radius_m())
+    renderer = RigRenderer(cfg.rig, dataclasses.replace(settings))
+    title = (f"{scene.name}: {source.describe()}, seed {args.seed}, frame {args.frame}, {args.spp} spp, "
+             f"rig {args.rig} x{args.scale:g}, {renderer.variant}")
+    sheet, result = render_preview(renderer, cfg, scene, mitsuba_seed, title)
+    write_png(args.out, sheet)
+    t = result.seconds
+    print(f"wrote {args.out} ({sheet.shape[1]}x{sheet.shape[0]}; radiance {t['radiance']:.1f} s, "
+          f"ground truth {t['gt_erp']:.1f} s)")
+    return EXIT_OK
+
+
+# --------------------------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="rigsim", description="Ray-traced multi-fisheye datasets with exact ground truth, in the OmniMVS layout.",
+        epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    p = sub.add_parser("doctor", help="show which Mitsuba variant renders here, and why",
+                       description="Probe CUDA and LLVM in child processes and print the Mitsuba variant rigsim "
+                                   "will use (cuda_ad_rgb > llvm_ad_rgb > scalar_rgb).")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.add_argument("--no-cuda", action="store_true", help="do not probe the CUDA variant")
+    p.set_defaults(func=cmd_doctor)
+
+    p = sub.add_parser("scenes", help="list the scene generators and their parameters",
+                       description="List the registered scene generators; with NAME, its parameters.")
+    p.add_argument("name", nargs="?", help="one generator")
+    p.add_argument("-v", "--verbose", action="store_true", help="parameters of every generator")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_scenes)
+
+    p = sub.add_parser("info", help="summarise a rig: cameras, FOV, invalid pixels, centres, axes, baselines",
+                       description="Print per camera: model, image size, max FOV, invalid-pixel count, centre and "
+                                   "optical axis in the rig frame (X right, Y down, Z front); then the baselines.")
+    _add_rig_options(p, positional=True)
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("masks", help="write a rig's mask%%d.png, config.yaml and an ERP coverage map",
+                       description="Write mask1.png ... maskN.png (255 = beyond max_fov, spec 3.6), config.yaml and "
+                                   "coverage_erp.png: how many cameras see each ERP direction at --distance.")
+    _add_rig_options(p, positional=True)
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--erp", default="full", help="ERP grid of the coverage map (default: %(default)s)")
+    p.add_argument("--distance", type=float, default=10.0, help="distance of the coverage points, m (default: 10)")
+    p.add_argument("--min-depth", type=float, default=None, help="config.yaml omnimvs_sweep_min_depth, m")
+    p.set_defaults(func=cmd_masks)
+
+    p = sub.add_parser("render", help="render a dataset folder (resumable, reproducible)",
+                       description="Render frames of a scene with a rig into an OmniMVS-layout folder with exact "
+                                   "ground truth. Frame k depends only on (--seed, k). Rerunning the same command "
+                                   "skips finished frames and redoes interrupted ones.",
+                       epilog="example: rigsim render --scene things --rig omnimvs-urban --frames 1-64 "
+                              "--out data/things --seed 0 --scale 0.25 --jobs 2",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    _add_scene_options(p)
+    _add_rig_options(p)
+    p.add_argument("--frames", required=True, help="frame numbers, 1-based: '1-64' or '1,3,10-20'")
+    p.add_argument("--out", type=Path, required=True, help="dataset folder (name it sunny/omnithings/... for the "
+                                                           "reference loaders to read its GT, spec 1.3)")
+    _add_render_options(p, spp_default=16)
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default: 1; each gets cores/jobs threads)")
+    p.add_argument("--test-frames", default="", help="frames of the 'test' split in splits.yaml (others: 'train')")
+    p.add_argument("--no-fisheye-gt", action="store_true", help="skip the per-camera range and instance maps")
+    p.add_argument("--fail-fast", action="store_true", help="stop at the first failing frame")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("preview", help="one low-spp contact sheet of a scene (fisheyes, ERP depth, visibility)",
+                       description="Render one frame quickly and write a single PNG: the fisheye images, the ERP "
+                                   "inverse depth and the number of cameras seeing each ERP point.")
+    _add_scene_options(p)
+    _add_rig_options(p)
+    p.add_argument("--out", type=Path, required=True, help="output PNG")
+    p.add_argument("--frame", type=int, default=1, help="which frame's scene (default: 1)")
+    _add_render_options(p, spp_default=4)
+    p.set_defaults(func=cmd_preview, scale=0.5)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from scenes import SceneError
+
+    from .config import ConfigError
+    from .dataset import DatasetError
+    from .render.variant import VariantError
+
+    try:
+        return int(args.func(args))
+    except (CliError, ConfigError, DatasetError, SceneError, VariantError, ValueError, FileNotFoundError) as exc:
+        print(f"rigsim {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("rigsim: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:  # `rigsim scenes -v | head`: the reader left; say nothing more
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())

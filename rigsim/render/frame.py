@@ -1,0 +1,260 @@
+"""One frame: scene -> radiance of every camera + exact ground truth -> encoded files.
+
+`RigRenderer` is built once per process for a rig and settings (it holds the rig sensor, the
+integrator and the cached rays) and renders any number of scenes. `encode_frame` turns a
+`FrameResult` into {relative path: bytes}; `rigsim.render.generate` writes those atomically, the
+frame record last.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import platform
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from scenes import Scene
+from scenes.textures import linear_to_srgb
+
+from ..config import RigConfig
+from ..dataset import encode_invdepth_tiff, encode_png
+from ..erp import ERP_PRESETS
+from ..rig import Rig
+from . import gt_io
+from .groundtruth import (
+    ErpGroundTruth,
+    FisheyeGroundTruth,
+    GroundTruthSettings,
+    RigRays,
+    erp_ground_truth,
+    fisheye_ground_truth,
+)
+from .raycast import RayCaster
+from .sensor import PixelFilter, RigSensor, make_rig_sensor
+from .translate import scene_to_mitsuba
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    """Everything that, with the scene and the seed, determines a frame's bytes.
+
+    spp: samples per pixel. max_depth: longest path (Mitsuba's convention: 1 = direct visibility of
+    emitters only, 2 = direct lighting, ...). rr_depth: depth where Russian roulette starts.
+    pixel_filter: see `sensor.PixelFilter`. blackout_invalid: write 0 beyond each camera's max_fov
+    (the OmniMVS data renders the full rectangle, spec 3.7; the mask marks it invalid either way).
+    use_analytic: use the scene's exact analytic shapes instead of their meshes.
+    gt: the ERP grid and the tolerances of the derived masks.
+    """
+
+    spp: int = 16
+    max_depth: int = 8
+    rr_depth: int = 5
+    pixel_filter: PixelFilter = PixelFilter()
+    blackout_invalid: bool = False
+    use_analytic: bool = True
+    gt: GroundTruthSettings = GroundTruthSettings(ERP_PRESETS["full"])
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.spp <= 1 << 16:
+            raise ValueError(f"spp must be in [1, 65536], got {self.spp}")
+        if not 1 <= self.max_depth <= 256:
+            raise ValueError(f"max_depth must be in [1, 256], got {self.max_depth}")
+        if self.rr_depth < 1:
+            raise ValueError(f"rr_depth must be >= 1, got {self.rr_depth}")
+
+    def to_dict(self) -> dict[str, Any]:
+        erp = self.gt.erp
+        return {
+            "spp": self.spp, "max_depth": self.max_depth, "rr_depth": self.rr_depth,
+            "pixel_filter": self.pixel_filter.describe(), "blackout_invalid": self.blackout_invalid,
+            "use_analytic": self.use_analytic,
+            "gt_erp": {"height": erp.height, "width": erp.width, "phi_max_deg": float(erp.phi_max_deg)},
+            "visibility_range_tol": self.gt.visibility_range_tol, "thin_width_px": self.gt.thin_width_px,
+            "fisheye_maps": self.gt.fisheye_maps,
+        }
+
+
+@dataclass
+class FrameResult:
+    """Everything one frame produces, in memory."""
+
+    images: list[np.ndarray]  # per camera (H, W, 3) uint8 sRGB
+    erp: ErpGroundTruth
+    fisheye: FisheyeGroundTruth | None
+    scene: Scene
+    mitsuba_seed: int
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+def package_versions() -> dict[str, str]:
+    """Versions that can change a frame's bytes (the scene generators depend on numpy, scipy and trimesh)."""
+    from importlib import metadata
+
+    import drjit
+    import mitsuba
+    import scipy
+    import trimesh
+
+    import rigsim
+
+    try:
+        project = metadata.version("omnirig")
+    except metadata.PackageNotFoundError:  # running from a source tree that is not installed
+        project = rigsim.__version__
+    return {
+        "omnirig": project, "rigsim": rigsim.__version__, "mitsuba": mitsuba.__version__, "drjit": drjit.__version__,
+        "numpy": np.__version__, "scipy": scipy.__version__, "trimesh": trimesh.__version__,
+        "python": platform.python_version(),
+    }
+
+
+MAX_PASS_SPP = 1024
+
+
+def spp_passes(spp: int, mitsuba_seed: int) -> list[tuple[int, int]]:
+    """(samples per pixel, Mitsuba seed) of each render pass: spp split into powers of two (at most
+    MAX_PASS_SPP each), largest first; the first pass uses `mitsuba_seed` itself.
+
+    Why: Dr.Jit's LLVM backend runs a kernel in blocks of a power-of-two number of samples, spread over
+    threads. A pixel's samples are consecutive, so with a power-of-two spp they never straddle two blocks
+    and each pixel is summed by one thread in sample order: bit-identical for any thread count. With
+    spp = 7, pixels at block boundaries got their samples from two threads in either order (measured:
+    1-ulp differences between 1 and 2 threads).
+    """
+    sizes = []
+    rest = int(spp)
+    while rest > 0:
+        n = min(1 << (rest.bit_length() - 1), MAX_PASS_SPP)
+        sizes.append(n)
+        rest -= n
+    seeds = [int(mitsuba_seed)]
+    for i in range(1, len(sizes)):
+        seeds.append(int(np.random.SeedSequence([int(mitsuba_seed), i]).generate_state(1, np.uint32)[0]))
+    return list(zip(sizes, seeds))
+
+
+def radiance_to_srgb8(linear: np.ndarray, film_gain: float) -> np.ndarray:
+    """Linear radiance (H, W, 3) times the scene's exposure -> 8-bit sRGB, clipped (no tone curve)."""
+    return linear_to_srgb(np.asarray(linear, np.float32) * np.float32(film_gain))
+
+
+class RigRenderer:
+    """Renders scenes with one rig and one `RenderSettings` (create once per process)."""
+
+    def __init__(self, rig: Rig, settings: RenderSettings) -> None:
+        from .variant import mitsuba
+
+        self.mi = mitsuba()
+        self.rig = rig
+        self.settings = settings
+        self.rig_sensor: RigSensor = make_rig_sensor(rig, settings.pixel_filter)
+        self.integrator = self.mi.load_dict({"type": "path", "max_depth": settings.max_depth,
+                                             "rr_depth": settings.rr_depth, "hide_emitters": False})
+        self.rays = RigRays.build(rig, settings.gt.erp, fisheye=settings.gt.fisheye_maps)
+        self._invalid = [cam.invalid_mask() for cam in rig.cameras] if settings.blackout_invalid else None
+
+    @property
+    def variant(self) -> str:
+        return self.mi.variant()
+
+    def render_radiance(self, mscene, mitsuba_seed: int) -> list[np.ndarray]:
+        """Linear float32 (H, W, 3) radiance per camera: `mi.render` of the whole rig at once, in one pass
+        per power of two of spp (see `spp_passes`), averaged in a fixed order."""
+        film = None
+        for n, seed in spp_passes(self.settings.spp, mitsuba_seed):
+            part = np.asarray(self.mi.render(mscene.scene, sensor=self.rig_sensor.sensor, integrator=self.integrator,
+                                             spp=n, seed=seed), dtype=np.float32)
+            weighted = part * np.float32(n / self.settings.spp)
+            film = weighted if film is None else film + weighted
+        return [np.array(img, dtype=np.float32) for img in self.rig_sensor.crop_all(film)]
+
+    def render(self, scene: Scene, mitsuba_seed: int, radiance: bool = True, ground_truth: bool = True) -> FrameResult:
+        """Translate `scene`, render every camera and cast the ground truth."""
+        t0 = time.perf_counter()
+        mscene = scene_to_mitsuba(scene, self.settings.use_analytic)
+        t1 = time.perf_counter()
+        images: list[np.ndarray] = []
+        if radiance:
+            for k, lin in enumerate(self.render_radiance(mscene, mitsuba_seed)):
+                img = radiance_to_srgb8(lin, mscene.film_gain)
+                if self._invalid is not None:
+                    img[self._invalid[k]] = 0
+                images.append(img)
+        t2 = time.perf_counter()
+        caster = RayCaster(mscene)
+        erp = erp_ground_truth(caster, self.rig, self.rays, self.settings.gt) if ground_truth else None
+        t3 = time.perf_counter()
+        fish = fisheye_ground_truth(caster, self.rays) if (ground_truth and self.settings.gt.fisheye_maps) else None
+        t4 = time.perf_counter()
+        return FrameResult(images, erp, fish, scene, int(mitsuba_seed),
+                           {"translate": t1 - t0, "radiance": t2 - t1, "gt_erp": t3 - t2, "gt_fisheye": t4 - t3})
+
+
+def encode_frame(result: FrameResult, config: RigConfig, frame: int) -> dict[str, bytes]:
+    """{path relative to the dataset root: file bytes} for every file of one frame (record excluded)."""
+    files: dict[str, bytes] = {}
+    for k, img in enumerate(result.images):
+        files[config.img_fmt % (k + 1, frame)] = encode_png(img)
+    erp = result.erp
+    files[config.gt_depth_fmt % (erp.invdepth.shape[1], frame)] = encode_invdepth_tiff(erp.invdepth)
+    files[gt_io.extra_relpath("instance_erp", frame)] = encode_png(erp.instance)
+    files[gt_io.extra_relpath("semantic_erp", frame)] = encode_png(erp.semantic)
+    files[gt_io.extra_relpath("normal_erp", frame)] = gt_io.encode_exr(erp.normal)
+    files[gt_io.extra_relpath("visibility_erp", frame)] = encode_png(erp.visibility)
+    files[gt_io.extra_relpath("backface_erp", frame)] = encode_png(erp.backface)
+    files[gt_io.extra_relpath("thin_erp", frame)] = encode_png(erp.thin)
+    if result.fisheye is not None:
+        for k, (rng, inst) in enumerate(zip(result.fisheye.range_m, result.fisheye.instance)):
+            files[gt_io.extra_relpath("range_cam%d", frame, k)] = gt_io.encode_exr(rng)
+            files[gt_io.extra_relpath("instance_cam%d", frame, k)] = encode_png(inst)
+    return files
+
+
+def frame_record(frame: int, files: dict[str, bytes], result: FrameResult, provenance: dict[str, Any],
+                 settings_sha256: str) -> bytes:
+    """The JSON record of a frame (bytes; deterministic: sorted keys, no time stamps, no timings)."""
+    scene = result.scene
+    rec = {
+        "format": gt_io.FRAME_FORMAT,
+        "frame": int(frame),
+        "settings_sha256": settings_sha256,
+        "scene": {
+            "name": scene.name,
+            "generator": scene.metadata.get("generator"),
+            "params": scene.metadata.get("params"),
+            "content_hash": scene.content_hash(),
+            "objects": len(scene.objects),
+            # what the ids of instance_erp / instance_cam%d mean
+            "instances": {str(iid): {"name": name, "class": cls, "code": code}
+                          for iid, (name, cls, code) in sorted(scene.instance_table().items())},
+        },
+        "seed": {"mitsuba": int(result.mitsuba_seed), **provenance.get("seed", {})},
+        **{k: v for k, v in provenance.items() if k != "seed"},
+        "files": {rel: gt_io.sha256_bytes(data) for rel, data in sorted(files.items())},
+    }
+    return (json.dumps(rec, indent=1, sort_keys=True, default=_json_default) + "\n").encode()
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, tuple | set | frozenset):
+        return list(o)
+    if dataclasses.is_dataclass(o):
+        return dataclasses.asdict(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def sha256_json(obj: Any) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=_json_default).encode()).hexdigest()
+
+
+__all__ = ["RenderSettings", "FrameResult", "RigRenderer", "encode_frame", "frame_record", "package_versions",
+           "radiance_to_srgb8", "sha256_json", "spp_passes"]

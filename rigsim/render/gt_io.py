@@ -1,0 +1,172 @@
+"""Files of the extra ground truth that `rigsim render` writes beside the OmniMVS layout.
+
+Plain numpy / OpenEXR / OpenCV I/O (no Mitsuba): readers for the benchmark and the network live here
+too. The layout is documented in docs/dataset-format.md; every path is relative to the dataset root
+and frame numbers are 5-digit, like the GT TIFFs:
+
+    rigsim_gt/instance_erp/%05d.png     uint16   object instance id, 0 = sky / miss
+    rigsim_gt/semantic_erp/%05d.png     uint16   semantic class code (scenes.SEMANTIC_CLASSES), 0 = none
+    rigsim_gt/normal_erp/%05d.exr       float32  R, G, B = unit normal (rig frame) facing the origin; 0 = miss
+    rigsim_gt/visibility_erp/%05d.png   uint8 (uint16 beyond 8 cameras) bit k: camera k+1 sees the point
+    rigsim_gt/backface_erp/%05d.png     same     bit k: camera k+1 sees the back of the surface
+    rigsim_gt/thin_erp/%05d.png         uint8    255 = thin structure
+    rigsim_gt/range_cam%d/%05d.exr      float32  Y = range (m) along the pixel-centre ray, 0 = miss
+    rigsim_gt/instance_cam%d/%05d.png   uint16   instance id per fisheye pixel
+    rigsim_gt/frames/%05d.json          per-frame record (provenance and SHA-256 of every file)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..dataset import DatasetError, read_png
+
+GT_ROOT = "rigsim_gt"
+ERP_EXTRAS = ("instance_erp", "semantic_erp", "normal_erp", "visibility_erp", "backface_erp", "thin_erp")
+CAMERA_EXTRAS = ("range_cam%d", "instance_cam%d")
+RECORDS = "frames"
+EXTENSIONS = {"normal_erp": "exr", "range_cam%d": "exr"}
+DATASET_FORMAT = "rigsim-dataset/1"
+FRAME_FORMAT = "rigsim-frame/1"
+
+
+def extra_relpath(kind: str, frame: int, cam_index: int | None = None) -> str:
+    """Relative path of one extra GT file. kind: a name of ERP_EXTRAS or CAMERA_EXTRAS; cam_index 0-based."""
+    if kind in CAMERA_EXTRAS:
+        if cam_index is None:
+            raise ValueError(f"{kind}: a camera index is needed")
+        folder = kind % (cam_index + 1)
+    elif kind in ERP_EXTRAS:
+        folder = kind
+    else:
+        raise ValueError(f"unknown extra ground truth {kind!r}; expected one of {ERP_EXTRAS + CAMERA_EXTRAS}")
+    return f"{GT_ROOT}/{folder}/{frame:05d}.{EXTENSIONS.get(kind, 'png')}"
+
+
+def record_relpath(frame: int) -> str:
+    return f"{GT_ROOT}/{RECORDS}/{frame:05d}.json"
+
+
+def extras_folders(num_cameras: int) -> list[str]:
+    """The folder names listed in config.yaml's rigsim.extras."""
+    return list(ERP_EXTRAS) + [k % (i + 1) for k in CAMERA_EXTRAS for i in range(num_cameras)] + [RECORDS]
+
+
+# -- EXR ---------------------------------------------------------------------------------------------
+def encode_exr(image: np.ndarray) -> bytes:
+    """float32 (H, W) -> single channel 'Y', or (H, W, 3) -> channels R, G, B; ZIP compressed, bytes.
+
+    The bytes depend only on the pixels (OpenEXR writes no time stamp), so identical data gives
+    identical files.
+    """
+    import OpenEXR
+
+    img = np.ascontiguousarray(image, dtype=np.float32)
+    if img.ndim == 2:
+        channels = {"Y": img}
+    elif img.ndim == 3 and img.shape[2] == 3:
+        channels = {"RGB": img}
+    else:
+        raise ValueError(f"EXR image must be (H, W) or (H, W, 3), got {img.shape}")
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    buf = io.BytesIO()
+    OpenEXR.File(header, channels).write(buf)
+    return buf.getvalue()
+
+
+def read_exr(path: str | os.PathLike) -> np.ndarray:
+    """float32 (H, W) for a 'Y' file, (H, W, 3) for an R, G, B file."""
+    import OpenEXR
+
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"{path}: missing EXR file")
+    try:
+        with OpenEXR.File(str(path)) as f:
+            ch = f.channels()
+            if "Y" in ch:
+                return np.asarray(ch["Y"].pixels, dtype=np.float32)
+            if "RGB" in ch:
+                return np.asarray(ch["RGB"].pixels, dtype=np.float32)
+            raise DatasetError(f"{path}: expected channel 'Y' or 'R', 'G', 'B', found {sorted(ch)}")
+    except (OSError, RuntimeError) as exc:
+        raise DatasetError(f"{path}: cannot read EXR: {exc}") from None
+
+
+# -- reading a frame's extras ------------------------------------------------------------------------
+def read_extra(root: str | os.PathLike, kind: str, frame: int, cam_index: int | None = None) -> np.ndarray:
+    """One extra GT map of a rendered dataset (see the module docstring for dtypes)."""
+    path = Path(root) / extra_relpath(kind, frame, cam_index)
+    if path.suffix == ".exr":
+        return read_exr(path)
+    return read_png(path)
+
+
+def bit_planes(bitmask: np.ndarray, num_cameras: int) -> np.ndarray:
+    """(h, w) bitmask -> (num_cameras, h, w) bool: plane k is bit k (camera k+1)."""
+    m = np.asarray(bitmask).astype(np.uint32)
+    return np.stack([((m >> k) & 1).astype(bool) for k in range(num_cameras)])
+
+
+def read_frame_record(root: str | os.PathLike, frame: int) -> dict[str, Any]:
+    path = Path(root) / record_relpath(frame)
+    try:
+        rec = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise DatasetError(f"{path}: no record for frame {frame} (not rendered, or interrupted)") from None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise DatasetError(f"{path}: unreadable frame record: {exc}") from None
+    if not isinstance(rec, dict) or rec.get("format") != FRAME_FORMAT:
+        raise DatasetError(f"{path}: field 'format': expected {FRAME_FORMAT!r}, got {rec.get('format') if isinstance(rec, dict) else rec!r}")
+    return rec
+
+
+def sha256_bytes(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def sha256_file(path: str | os.PathLike) -> str | None:
+    """Hex SHA-256 of a file, None if it does not exist."""
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                h.update(chunk)
+    except FileNotFoundError:
+        return None
+    return h.hexdigest()
+
+
+def verify_frame(root: str | os.PathLike, frame: int, settings_sha256: str | None = None) -> tuple[bool, str]:
+    """(True, 'ok') when frame's record exists, matches `settings_sha256` (if given) and every file it lists
+    is present with its recorded SHA-256; else (False, why)."""
+    try:
+        rec = read_frame_record(root, frame)
+    except DatasetError as exc:
+        return False, str(exc)
+    if settings_sha256 is not None and rec.get("settings_sha256") != settings_sha256:
+        return False, f"frame {frame} was rendered with other settings"
+    files = rec.get("files")
+    if not isinstance(files, dict) or not files:
+        return False, f"frame {frame}: record lists no files"
+    for rel, digest in files.items():
+        actual = sha256_file(Path(root) / rel)
+        if actual is None:
+            return False, f"frame {frame}: {rel} is missing"
+        if actual != digest:
+            return False, f"frame {frame}: {rel} does not match its recorded SHA-256"
+    return True, "ok"
+
+
+__all__ = [
+    "GT_ROOT", "ERP_EXTRAS", "CAMERA_EXTRAS", "RECORDS", "DATASET_FORMAT", "FRAME_FORMAT", "extra_relpath",
+    "record_relpath", "extras_folders", "encode_exr", "read_exr", "read_extra", "bit_planes", "read_frame_record",
+    "sha256_bytes", "sha256_file", "verify_frame",
+]

@@ -1,0 +1,82 @@
+"""Every registered scene generator translates, renders and yields consistent ground truth (tiny frames)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+import scenes
+from rigsim import ErpGrid, load_rig
+from rigsim.render.frame import RenderSettings, RigRenderer
+from rigsim.render.groundtruth import GroundTruthSettings
+
+pytestmark = pytest.mark.render
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    rig = load_rig("omnimvs-urban").scaled(0.0625).rig
+    return RigRenderer(rig, RenderSettings(spp=1, max_depth=3, gt=GroundTruthSettings(ErpGrid(40, 80, 90.0))))
+
+
+@pytest.mark.parametrize("name", sorted(scenes.list_generators()))
+def test_generator_renders_with_consistent_ground_truth(renderer, name):
+    scene = scenes.build_scene(name, None, np.random.default_rng(0))
+    res = renderer.render(scene, 1)
+    assert len(res.images) == 4 and all(img.shape == (48, 50, 3) and img.dtype == np.uint8 for img in res.images)
+    assert max(float(img.std()) for img in res.images) > 0, "black or constant images"
+    table = scene.instance_table()
+    erp = res.erp
+    assert erp.hit.mean() > 0.5
+    assert set(np.unique(erp.instance[erp.hit])) <= set(table)
+    assert np.all(erp.instance[~erp.hit] == 0) and np.all(erp.invdepth[~erp.hit] == 0)
+    codes = {code for _, _, code in table.values()}
+    assert set(np.unique(erp.semantic[erp.hit])) <= codes
+    # instance and semantic maps agree with the scene's table pixel by pixel
+    lut = {iid: code for iid, (_, _, code) in table.items()}
+    assert all(lut[int(i)] == int(s) for i, s in zip(erp.instance[erp.hit][::37], erp.semantic[erp.hit][::37]))
+    n = np.linalg.norm(erp.normal[erp.hit], axis=-1)
+    np.testing.assert_allclose(n, 1.0, atol=1e-4)
+    dirs = ErpGrid(40, 80, 90.0).directions()
+    assert np.all(np.einsum("...i,...i->...", erp.normal, dirs)[erp.hit] <= 1e-6)  # facing the origin
+    for k in range(4):
+        assert set(np.unique(res.fisheye.instance[k])) <= set(table) | {0}
+        assert np.all((res.fisheye.range_m[k] > 0) == (res.fisheye.instance[k] > 0))
+
+
+@pytest.mark.parametrize("use_analytic", [True, False])
+@pytest.mark.parametrize("two_sided", [True, False])
+def test_an_area_light_seen_from_behind_emits_only_when_two_sided(use_analytic, two_sided):
+    """A 2 m x 2 m light 2 m in front of the rig emitting away from it (+Z): camera 1 sees its back."""
+    from scenes import geometry as g
+
+    light = scenes.make_area_light("panel", 2.0, 2.0, g.translation((0.0, 0.0, 2.0)), (0.5, 0.5, 0.5), 1,
+                                   two_sided=two_sided)
+    scene = scenes.Scene("panel", objects=[light], lights=[])
+    rig = load_rig("omnimvs-urban").scaled(0.0625).rig
+    r = RigRenderer(rig, RenderSettings(spp=1, max_depth=1, use_analytic=use_analytic,
+                                        gt=GroundTruthSettings(ErpGrid(40, 80, 90.0))))
+    res = r.render(scene, 1)
+    on_light = res.fisheye.instance[0] == 1
+    assert on_light.sum() > 50  # the ground truth sees the panel from either side
+    inner = ndimage.binary_erosion(on_light)  # edge pixels are partly covered by the jittered samples
+    level = res.images[0][inner].mean()
+    srgb_half = 188  # sRGB encoding of radiance 0.5
+    assert abs(level - srgb_half) < 2 if two_sided else level == 0
+    assert np.all(res.erp.instance[res.erp.hit] == 1)
+
+
+@pytest.mark.parametrize("use_analytic", [True, False])
+def test_a_two_sided_emitter_is_two_shapes_of_one_object(use_analytic):
+    from rigsim.render.translate import BACK_OFFSET_M, scene_to_mitsuba
+    from scenes import geometry as g
+
+    light = scenes.make_area_light("panel", 2.0, 1.0, g.translation((0.0, 0.0, 2.0)), (1.0, 1.0, 1.0), 7,
+                                   two_sided=True)
+    ms = scene_to_mitsuba(scenes.Scene("panel", objects=[light], lights=[]), use_analytic=use_analytic)
+    shapes = {s.id(): s for s in ms.scene.shapes()}
+    assert sorted(shapes) == ["obj00000", "obj00000_back"]
+    assert all(s.is_emitter() for s in shapes.values())
+    front, back = (np.asarray(shapes[k].bbox().min) for k in ("obj00000", "obj00000_back"))
+    np.testing.assert_allclose(front - back, [0.0, 0.0, BACK_OFFSET_M], atol=2e-6)  # the back copy sits behind
