@@ -20,7 +20,7 @@ from .models.network import OmniDS
 
 
 class SupervisedTask:
-    """Sequence loss (paper eq. 6) on the upsampled inverse index over the valid GT pixels."""
+    """Sequence loss (paper eq. 8) on the upsampled inverse index over the valid GT pixels."""
 
     name = "train"
 
@@ -44,7 +44,7 @@ class SupervisedTask:
 
 
 class DistillTask:
-    """Feature-level MSE from the frozen dual-stream teacher encoder to the student (paper 3.6, eq. 7).
+    """Feature-level MSE from the frozen dual-stream teacher encoder to the student (paper 3.6, eq. 9).
     Only the student is optimised; the exported model is the teacher network with the student in place of
     both streams (factory.student_from_teacher), ready for end-to-end fine-tuning."""
 

@@ -1,0 +1,274 @@
+"""Benchmark the OmniDS network: parameters, FLOPs and peak memory per module, batch-1 forward latency.
+
+    .venv/bin/python bench/bench_model.py --preset small --variants full distilled
+    .venv/bin/python bench/bench_model.py --preset paper --device cuda --amp bf16 --out results.json
+
+Latency: `--warmup` untimed forwards per variant (burn-in), then `--repeats` timed forwards per variant,
+interleaved across the variants (torch.no_grad, eval mode, `all_iterations=False`, i.e. only the final
+upsampling, as at inference); median and min of the wall time and of the process CPU time.
+'distilled' is the same network with the MobileNetV2 student in place of CNN + DINO (paper 3.6).
+Module statistics come from one extra forward: FLOPs by torch.utils.flop_counter (per module, summed
+over calls), peak memory by torch.distributed._tools.mem_tracker (peak of the tracked tensors live while
+that module runs, parameters and inputs included; CPU and CUDA alike). Inputs are random normalised
+images with the rig's real invalid masks: timing does not depend on the image content.
+Results go to stdout as a Markdown table and, with --out, to a JSON file (written atomically).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import sys
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from omnids.config import PRESET_NAMES, load_config
+from omnids.factory import build_model, scaled_rig_config
+from rigsim import load_rig
+from rigsim.config import atomic_write_bytes
+
+MODULES = ("encoder", "sweep", "correlation", "consensus", "context", "update")
+
+
+def _build(preset: str, variant: str, rig: str, overrides: list[str]):
+    extra = ["model.encoder=student"] if variant == "distilled" else []
+    cfg = load_config(preset, overrides + extra)
+    rig_config = load_rig(rig)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # random-init DINO: timing does not depend on weights
+        model = build_model(cfg, rig_config)
+    masks = torch.from_numpy(np.stack([e.camera.invalid_mask() for e in scaled_rig_config(cfg, rig_config).cameras]))
+    return cfg, model.eval(), masks
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def _autocast(device: torch.device, amp: str):
+    if amp == "none":
+        return torch.autocast(device.type, enabled=False)
+    return torch.autocast(device.type, dtype=torch.bfloat16 if amp == "bf16" else torch.float16)
+
+
+def parameter_counts(model: torch.nn.Module) -> dict[str, dict[str, int]]:
+    out = {}
+    for name in MODULES:
+        mod = getattr(model, name, None)
+        if mod is None:
+            continue
+        params = list(mod.parameters())
+        out[name] = {"trainable": sum(p.numel() for p in params if p.requires_grad),
+                     "frozen": sum(p.numel() for p in params if not p.requires_grad)}
+    params = list(model.parameters())
+    out["total"] = {"trainable": sum(p.numel() for p in params if p.requires_grad),
+                    "frozen": sum(p.numel() for p in params if not p.requires_grad)}
+    return out
+
+
+def module_flops(model, images, masks, iters, amp, device) -> dict[str, int]:
+    from torch.utils.flop_counter import FlopCounterMode
+
+    counter = FlopCounterMode(display=False, depth=2)
+    with torch.no_grad(), _autocast(device, amp), counter:
+        model(images, masks, iters=iters, all_iterations=False)
+    counts = counter.get_flop_counts()
+    root = type(model).__name__
+    out = {name: int(sum(counts.get(f"{root}.{name}", {}).values())) for name in MODULES}
+    out["total"] = int(counter.get_total_flops())
+    return out
+
+
+def module_peak_memory(model, images, masks, iters, amp, device) -> dict[str, int]:
+    from torch.distributed._tools.mem_tracker import MemTracker
+
+    # MemTracker hooks the gradient of every parameter, which torch refuses for frozen ones (DINO): flag
+    # them trainable for this no_grad pass only (nothing is computed differently), then restore.
+    frozen = [p for p in model.parameters() if not p.requires_grad]
+    tracker = MemTracker()
+    try:
+        for p in frozen:
+            p.requires_grad_(True)
+        tracker.track_external(model, images, masks)
+        with torch.no_grad(), _autocast(device, amp), tracker:
+            model(images, masks, iters=iters, all_iterations=False)
+    finally:
+        for p in frozen:
+            p.requires_grad_(False)
+    by_name = {stats.mod_fqn: stats for stats in tracker.memory_tracking.values() if hasattr(stats, "mod_fqn")}
+    root = type(model).__name__
+    out = {}
+    for name in ("", *MODULES):
+        stats = by_name.get(f"{root}.{name}" if name else root)
+        if stats is not None:
+            out[name or "total"] = int(max(stats.local_peak.values()))
+    return out
+
+
+class ModuleTimer:
+    """Wall time spent inside each top-level module (forward pre/post hooks, device-synchronised), summed
+    over its calls in one forward (the context module runs once per iteration)."""
+
+    def __init__(self, model: torch.nn.Module, device: torch.device) -> None:
+        self.device, self.totals, self._start, self._handles = device, {}, {}, []
+        for name in MODULES:
+            mod = getattr(model, name, None)
+            if mod is not None:
+                self._handles.append(mod.register_forward_pre_hook(self._pre(name)))
+                self._handles.append(mod.register_forward_hook(self._post(name)))
+
+    def _pre(self, name):
+        def hook(mod, args):
+            _sync(self.device)
+            self._start[name] = time.perf_counter()
+        return hook
+
+    def _post(self, name):
+        def hook(mod, args, out):
+            _sync(self.device)
+            self.totals[name] = self.totals.get(name, 0.0) + (time.perf_counter() - self._start[name]) * 1e3
+        return hook
+
+    def remove(self) -> None:
+        for h in self._handles:
+            h.remove()
+
+
+def time_forward(model, images, masks, iters, amp, device) -> tuple[float, float]:
+    """Wall-clock and process-CPU time (ms, all threads) of one batch-1 forward."""
+    with torch.no_grad(), _autocast(device, amp):
+        _sync(device)
+        t0, c0 = time.perf_counter(), time.process_time()
+        model(images, masks, iters=iters, all_iterations=False)
+        _sync(device)
+    return (time.perf_counter() - t0) * 1e3, (time.process_time() - c0) * 1e3
+
+
+def module_wall_ms(model, images, masks, iters, amp, device) -> dict[str, float]:
+    timer = ModuleTimer(model, device)
+    try:
+        with torch.no_grad(), _autocast(device, amp):
+            model(images, masks, iters=iters, all_iterations=False)
+    finally:
+        timer.remove()
+    return timer.totals
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    device = torch.device(args.device)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    if args.flush_denormal:
+        torch.set_flush_denormal(True)
+    results: dict[str, Any] = {
+        "preset": args.preset, "rig": args.rig, "device": args.device, "amp": args.amp,
+        "torch": torch.__version__, "threads": torch.get_num_threads(), "platform": platform.platform(),
+        "cuda_device": torch.cuda.get_device_name(device) if device.type == "cuda" else None,
+        "overrides": args.override, "flush_denormal": args.flush_denormal, "variants": {},
+    }
+    setups = {}
+    for variant in args.variants:
+        cfg, model, masks = _build(args.preset, variant, args.rig, args.override)
+        g = torch.Generator().manual_seed(0)
+        images = torch.randn(1, model.num_cameras, model.in_channels, *model.image_hw, generator=g)
+        setups[variant] = (model.to(device), images.to(device), masks.to(device), args.iters or cfg.model.update.iters)
+    # Burn-in, then the variants' timed forwards interleaved (full, distilled, full, ...) so that a shared
+    # machine's load drifts affect both alike.
+    timings: dict[str, list[tuple[float, float]]] = {v: [] for v in setups}
+    steps = [(v, i) for i in range(args.warmup + args.repeats) for v in setups]
+    for variant, i in tqdm(steps, desc=f"{args.preset} forwards", leave=False):
+        model, images, masks, iters = setups[variant]
+        t = time_forward(model, images, masks, iters, args.amp, device)
+        if i >= args.warmup:
+            timings[variant].append(t)
+    for variant, (model, images, masks, iters) in setups.items():
+        wall = [t[0] for t in timings[variant]]
+        cpu = [t[1] for t in timings[variant]]
+        entry: dict[str, Any] = {"iters": iters, "image_hw": list(model.image_hw),
+                                 "output_erp": list(model.output_erp.shape), "params": parameter_counts(model),
+                                 "latency_ms": {"median": statistics.median(wall), "min": min(wall), "all": wall},
+                                 "cpu_time_ms": {"median": statistics.median(cpu), "min": min(cpu), "all": cpu},
+                                 "module_wall_ms": module_wall_ms(model, images, masks, iters, args.amp, device)}
+        if not args.skip_modules:
+            entry["flops"] = module_flops(model, images, masks, iters, args.amp, device)
+            entry["peak_memory_bytes"] = module_peak_memory(model, images, masks, iters, args.amp, device)
+        if device.type == "cuda":
+            torch.cuda.reset_peak_memory_stats(device)
+            with torch.no_grad(), _autocast(device, args.amp):
+                model(images, masks, iters=iters, all_iterations=False)
+            entry["cuda_max_allocated_bytes"] = int(torch.cuda.max_memory_allocated(device))
+        results["variants"][variant] = entry
+    v = results["variants"]
+    if "full" in v and "distilled" in v:
+        results["distilled_over_full"] = v["distilled"]["latency_ms"]["median"] / v["full"]["latency_ms"]["median"]
+        results["distilled_over_full_cpu_time"] = (v["distilled"]["cpu_time_ms"]["median"]
+                                                   / v["full"]["cpu_time_ms"]["median"])
+        if "flops" in v["full"] and "flops" in v["distilled"]:
+            results["distilled_over_full_flops"] = v["distilled"]["flops"]["total"] / v["full"]["flops"]["total"]
+    return results
+
+
+def markdown(results: dict[str, Any]) -> str:
+    lines = [f"preset `{results['preset']}`, rig `{results['rig']}`, device {results['cuda_device'] or results['device']}"
+             f" ({results['threads']} threads), amp {results['amp']}, torch {results['torch']}", ""]
+    for variant, e in results["variants"].items():
+        lat = e["latency_ms"]
+        cpu = e["cpu_time_ms"]
+        lines.append(f"**{variant}**: images {e['image_hw']}, ERP {e['output_erp']}, {e['iters']} iterations, "
+                     f"batch 1 forward {lat['median']:.1f} ms median wall (min {lat['min']:.1f}, n={len(lat['all'])}), "
+                     f"{cpu['median']:.1f} ms median process CPU time")
+        lines.append("")
+        lines.append("| module | trainable params | frozen params | GFLOP | peak memory (MiB) | wall time (ms) |")
+        lines.append("|---|---:|---:|---:|---:|---:|")
+        for name in (*MODULES, "total"):
+            p = e["params"].get(name)
+            if p is None:
+                continue
+            fl = e.get("flops", {}).get(name)
+            mem = e.get("peak_memory_bytes", {}).get(name)
+            ms = e["module_wall_ms"].get(name) if name != "total" else lat["median"]
+            lines.append(f"| {name} | {p['trainable']:,} | {p['frozen']:,} | "
+                         f"{'-' if fl is None else f'{fl / 1e9:.1f}'} | {'-' if mem is None else f'{mem / 2**20:.0f}'} | "
+                         f"{'-' if ms is None else f'{ms:.0f}'} |")
+        lines.append("")
+    for key, what in (("distilled_over_full", "latency (wall)"), ("distilled_over_full_cpu_time", "process CPU time"),
+                      ("distilled_over_full_flops", "FLOPs")):
+        if key in results:
+            lines.append(f"distilled / full {what}: **{results[key]:.3f}** (paper's latency ratio: 102 / 148 = 0.69)  ")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--preset", default="small", choices=PRESET_NAMES)
+    p.add_argument("--rig", default="omnimvs-urban", help="rigsim rig preset or config.yaml path")
+    p.add_argument("--variants", nargs="+", default=["full", "distilled"], choices=["full", "distilled"])
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--amp", default="none", choices=["none", "bf16", "fp16"])
+    p.add_argument("--iters", type=int, default=None, help="refinement iterations (default: the preset's)")
+    p.add_argument("--warmup", type=int, default=1)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    p.add_argument("--flush-denormal", action="store_true", help="torch.set_flush_denormal(True) (CPU)")
+    p.add_argument("--skip-modules", action="store_true", help="latency only (no FLOP / memory pass)")
+    p.add_argument("--override", nargs="*", default=[], help="dotted config overrides")
+    p.add_argument("--out", type=Path, default=None, help="write the results as JSON here")
+    args = p.parse_args(argv)
+    results = run(args)
+    print(markdown(results))
+    if args.out is not None:
+        atomic_write_bytes(args.out, json.dumps(results, indent=2).encode())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,455 @@
+"""The OmniDS configuration: typed nested dataclasses, YAML presets and dotted `key=value` overrides.
+
+The dataclass defaults are the paper's values (sections 3 and 4.2 of shared/paper/omnids-paper.tex);
+`presets/paper.yaml` spells every one of them out, `small.yaml` and `tiny.yaml` are CPU-sized variants.
+A config is built once, validated, and never mutated afterwards: overrides are applied to the plain
+mapping before the dataclasses are constructed. `config_to_dict` gives the resolved config that every
+checkpoint and prediction record stores; `config_from_dict` reads it back.
+
+Only `omnids.factory` turns a config into modules; nothing else reads it. docs/model.md has the table
+paper statement -> module -> config field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+
+from rigsim.config import atomic_write_bytes
+
+PRESET_NAMES = ("paper", "small", "tiny")
+
+
+class OmniDSConfigError(ValueError):
+    """A bad config: the message names the source (file or override), the dotted key and what was expected."""
+
+
+# ==================================================================================================
+# Sections
+# ==================================================================================================
+@dataclass(frozen=True)
+class InputConfig:
+    """What the network is fed. Images are normalised per camera as spec 7.3 by the data pipeline."""
+
+    image_scale: float = 1.0
+    """The model is built for `rig.scaled(image_scale)` (rigsim.CameraModel.scaled): 1.0 = the rig's own
+    image size (768x800 for the paper), 0.125 = 96x100. The data pipeline resizes images by the same factor."""
+    use_rgb: bool = False
+    """3-channel input (spec 7.3, per-channel normalisation) instead of grey (1 channel, the reference default)."""
+
+    def __post_init__(self) -> None:
+        _check(self.image_scale > 0, "input.image_scale", "a positive factor", self.image_scale)
+
+
+@dataclass(frozen=True)
+class ErpConfig:
+    grid: str = "legacy"
+    """The output / evaluation ERP grid: 'legacy' (160x640, +-45 deg), 'full', 'HxW' or 'HxW@PHI_DEG'
+    (rigsim.ErpGrid.parse)."""
+    inner_downsample: int = 2
+    """The refinement loop runs on the output grid downsampled by this factor (RomniStereo: 80x320)."""
+
+    def __post_init__(self) -> None:
+        _check(self.inner_downsample >= 1, "erp.inner_downsample", "an integer >= 1", self.inner_downsample)
+
+
+@dataclass(frozen=True)
+class CnnConfig:
+    """Geometric stream: the 18-layer residual CNN of OmniMVS/RomniStereo, shared across cameras (paper 3.2)."""
+
+    channels: int = 32
+    norm: Literal["batch", "instance", "none"] = "batch"
+
+    def __post_init__(self) -> None:
+        _check(self.channels >= 1, "cnn.channels", "an integer >= 1", self.channels)
+
+
+@dataclass(frozen=True)
+class DinoConfig:
+    """Semantic stream: a frozen DINOv3 ViT from timm plus a learnable projection head (paper 3.2)."""
+
+    model_name: str = "vit_small_patch16_dinov3"
+    weights: str | None = None
+    """Local weights file: Meta's DINOv3 .pth or a timm-format .safetensors/.pth. None: random init, with a
+    loud warning and 'dino_weights: none (random init)' in the model's provenance."""
+    depth: int | None = None
+    """CPU-ONLY SHORTCUT: keep only the first `depth` transformer blocks (timm kwarg `depth`). None = the
+    model's own depth (12 for ViT-S/16). Weights load into the kept blocks; the others are dropped."""
+    input_scale: float = 1.0
+    """Images are resized by this factor before DINO, then zero-padded (bottom/right) to a multiple of
+    the patch size."""
+    out_channels: int = 32
+    head_hidden: int = 128
+    """Hidden width of the 2-layer pointwise projection head; 0 = a single 1x1 conv."""
+    layer: int = -1
+    """Which block's output (negative = from the end) is taken, after the final norm."""
+
+    def __post_init__(self) -> None:
+        _check(self.depth is None or self.depth >= 1, "dino.depth", "None or an integer >= 1", self.depth)
+        _check(self.input_scale > 0, "dino.input_scale", "a positive factor", self.input_scale)
+        _check(self.out_channels >= 1, "dino.out_channels", "an integer >= 1", self.out_channels)
+        _check(self.head_hidden >= 0, "dino.head_hidden", "an integer >= 0", self.head_hidden)
+
+
+@dataclass(frozen=True)
+class StudentConfig:
+    """The distilled encoder: a U-Net-style MobileNetV2 with two 1x1 heads (paper 3.6)."""
+
+    backbone: str = "mobilenetv2_100"
+    decoder_channels: tuple[int, ...] = (96, 64, 48, 32)
+    """Decoder widths at strides 16, 8, 4, 2."""
+
+    def __post_init__(self) -> None:
+        _check(len(self.decoder_channels) == 4 and all(c >= 1 for c in self.decoder_channels),
+               "student.decoder_channels", "4 positive widths (strides 16, 8, 4, 2)", self.decoder_channels)
+
+
+@dataclass(frozen=True)
+class SimilarityConfig:
+    """Spherical sweep, correlation profile and multi-view consensus volume (paper 3.4)."""
+
+    features: Literal["cnn", "dino"] = "cnn"
+    """Which feature map is swept (Table 3, 'Similarity' CNN / DINO)."""
+    sweep_stride: int = 2
+    """Spheres at the indices 0, stride, ... of the N hypotheses (spec 6.2: 96 of 192)."""
+    reference_cameras: tuple[int, ...] = (0, 2)
+    """0-based cameras blended into the reference volume (RomniStereo: cameras 1 and 3). 1 or 2 cameras."""
+    target_cameras: tuple[int, ...] = (1, 3)
+    """0-based cameras blended into the target volume (cameras 2 and 4). 1 or 2 cameras."""
+    blend_hidden: int = 32
+    correlation: bool = True
+    """The correlation profile S = <ref, tgt> / sqrt(C) (Table 4, 'Corr')."""
+    spatial_aggregation: bool = True
+    """The 2-D spatial aggregator on S (Table 4, '2D Aggr.')."""
+    aggregator_layers: int = 3
+    aggregator_channels: int = 16
+    consensus: bool = True
+    """The multi-view consensus volume (Tables 3 and 4, 'MVC')."""
+    groups: int = 8
+    variance: Literal["group", "channel"] = "group"
+    """Cross-camera variance averaged within the correlation groups (G channels) or per channel (C)."""
+    unet_channels: tuple[int, ...] = (16, 32, 48)
+    """3-D U-Net widths at full, 1/2 and 1/4 volume resolution."""
+    norm3d: Literal["batch", "instance", "none"] = "batch"
+    pyramid_levels: int = 4
+    radius: int = 4
+
+    def __post_init__(self) -> None:
+        _check(self.sweep_stride >= 1, "similarity.sweep_stride", "an integer >= 1", self.sweep_stride)
+        for name in ("reference_cameras", "target_cameras"):
+            cams = getattr(self, name)
+            _check(1 <= len(cams) <= 2 and len(set(cams)) == len(cams) and all(c >= 0 for c in cams),
+                   f"similarity.{name}", "1 or 2 distinct 0-based camera indices", cams)
+        _check(self.correlation or self.consensus, "similarity.correlation / similarity.consensus",
+               "at least one similarity volume enabled", (self.correlation, self.consensus))
+        _check(not self.spatial_aggregation or self.correlation, "similarity.spatial_aggregation",
+               "false when similarity.correlation is false (it aggregates the correlation profile)",
+               self.spatial_aggregation)
+        _check(self.aggregator_layers >= 2, "similarity.aggregator_layers", "an integer >= 2", self.aggregator_layers)
+        _check(self.groups >= 1, "similarity.groups", "an integer >= 1", self.groups)
+        _check(len(self.unet_channels) == 3 and all(c >= 1 for c in self.unet_channels),
+               "similarity.unet_channels", "3 positive widths", self.unet_channels)
+        _check(self.pyramid_levels >= 1, "similarity.pyramid_levels", "an integer >= 1", self.pyramid_levels)
+        _check(self.radius >= 0, "similarity.radius", "an integer >= 0", self.radius)
+
+
+@dataclass(frozen=True)
+class ContextConfig:
+    """Dynamic context fusion, recomputed at every iteration (paper 3.3)."""
+
+    use_cnn: bool = True
+    """CNN features grid-sampled at the current estimate and fused by learned view weights (Table 3 'CNN')."""
+    use_dino: bool = True
+    """DINO features projected to the ERP (Table 3 'DINO')."""
+    deformable: bool = True
+    """Deformable cross-attention for the DINO features (Table 3 'Def.'); false = plain grid sampling with
+    learned view weights, as for the CNN."""
+    view_weight_mode: Literal["concat", "pooled"] = "concat"
+    """'concat': Cam_weight sees the concatenation of all views (paper eq. 1; its first layer depends on the
+    camera count). 'pooled': a scorer shared by the views sees [F_k; mean of the valid views], so the
+    same weights serve any camera count."""
+    view_weight_hidden: int = 64
+    heads: int = 4
+    points: int = 4
+    depth_encoding_frequencies: int = 8
+    bias_hidden: int = 16
+    """Hidden width of the distortion-bias MLP b(r) (paper eq. 4)."""
+    offset_init_px: float = 1.0
+    """Initial sampling offsets: a ring of this radius, in DINO feature cells (Deformable DETR's init)."""
+
+    def __post_init__(self) -> None:
+        _check(self.use_cnn or self.use_dino, "context.use_cnn / context.use_dino",
+               "at least one context stream enabled", (self.use_cnn, self.use_dino))
+        _check(not self.deformable or self.use_dino, "context.deformable",
+               "false when context.use_dino is false (it attends over DINO features)", self.deformable)
+        _check(self.heads >= 1 and self.points >= 1, "context.heads / context.points", "integers >= 1",
+               (self.heads, self.points))
+
+
+@dataclass(frozen=True)
+class UpdateConfig:
+    """Iterative refinement: motion encoder, ConvGRU, residual head, convex upsampling (paper 3.5)."""
+
+    iters: int = 12
+    """Default number of refinement iterations of `forward` (RomniStereo's 12; the paper does not say)."""
+    hidden_dim: int = 64
+    motion_dim: int = 128
+    head_hidden: int = 128
+    mask_hidden: int = 128
+    init_index: float | None = None
+    """Initial estimate in sweep-bin units; None = the midpoint D/2 (paper 4.2: 48 of 96)."""
+
+    def __post_init__(self) -> None:
+        _check(self.iters >= 1, "update.iters", "an integer >= 1", self.iters)
+        _check(self.motion_dim >= 2, "update.motion_dim", "an integer >= 2", self.motion_dim)
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    encoder: Literal["dual", "student"] = "dual"
+    """'dual': CNN + frozen DINOv3 (training, the full model). 'student': the distilled MobileNetV2."""
+    input: InputConfig = field(default_factory=InputConfig)
+    erp: ErpConfig = field(default_factory=ErpConfig)
+    cnn: CnnConfig = field(default_factory=CnnConfig)
+    dino: DinoConfig = field(default_factory=DinoConfig)
+    student: StudentConfig = field(default_factory=StudentConfig)
+    similarity: SimilarityConfig = field(default_factory=SimilarityConfig)
+    context: ContextConfig = field(default_factory=ContextConfig)
+    update: UpdateConfig = field(default_factory=UpdateConfig)
+
+    def __post_init__(self) -> None:
+        if self.encoder == "student":
+            _check(self.cnn.channels == self.dino.out_channels, "cnn.channels / dino.out_channels",
+                   "equal widths with the student encoder (one MobileNetV2 emits both maps)",
+                   (self.cnn.channels, self.dino.out_channels))
+        if self.context.use_cnn and self.context.use_dino:
+            _check(self.cnn.channels == self.dino.out_channels, "cnn.channels / dino.out_channels",
+                   "equal widths when both context streams are fused (F_dino + Fuse([F_dino; F_cnn]))",
+                   (self.cnn.channels, self.dino.out_channels))
+        swept = self.cnn.channels if self.similarity.features == "cnn" else self.dino.out_channels
+        _check(swept % self.similarity.groups == 0, "similarity.groups",
+               f"a divisor of the swept feature width {swept}", self.similarity.groups)
+        if self.context.deformable:
+            _check(self.dino.out_channels % self.context.heads == 0, "context.heads",
+                   f"a divisor of dino.out_channels {self.dino.out_channels}", self.context.heads)
+
+    # Which encoder streams the rest of the network reads: an ablation that needs no DINO builds none.
+    @property
+    def needs_cnn(self) -> bool:
+        return self.context.use_cnn or self.similarity.features == "cnn"
+
+    @property
+    def needs_dino(self) -> bool:
+        return self.context.use_dino or self.similarity.features == "dino"
+
+
+@dataclass(frozen=True)
+class LossConfig:
+    """Training losses (omnids.losses)."""
+
+    gamma: float = 0.9
+    """Sequence-loss decay: iteration t of T has weight gamma^(T - t) (paper eq. 8)."""
+    gamma_reference_iters: int | None = None
+    """RAFT-Stereo's variant: gamma^(ref/T) so the weights do not depend on T (15 there). None = paper eq. 8."""
+    distill_lambda_cnn: float = 1.0
+    distill_lambda_dino: float = 10.0
+
+    def __post_init__(self) -> None:
+        _check(0 < self.gamma <= 1, "loss.gamma", "a number in (0, 1]", self.gamma)
+
+
+@dataclass(frozen=True)
+class OmniDSConfig:
+    preset: str = "paper"
+    """Name of the preset this config was resolved from (informational)."""
+    model: ModelConfig = field(default_factory=ModelConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+
+
+def _check(ok: bool, key: str, expected: str, got: Any) -> None:
+    if not ok:
+        raise OmniDSConfigError(f"config key '{key}': expected {expected}, got {got!r}")
+
+
+# ==================================================================================================
+# dict <-> dataclass, with type checks
+# ==================================================================================================
+def config_to_dict(cfg: Any) -> dict[str, Any]:
+    """The resolved config as plain YAML/JSON-able values (tuples become lists)."""
+
+    def plain(v: Any) -> Any:
+        if dataclasses.is_dataclass(v):
+            return {f.name: plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
+        if isinstance(v, tuple | list):
+            return [plain(x) for x in v]
+        return v
+
+    return plain(cfg)
+
+
+def _coerce(value: Any, tp: Any, key: str, source: str) -> Any:
+    """Check `value` (from YAML) against the annotation `tp`; convert lists to tuples and ints to floats."""
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+
+    def bad(expected: str) -> OmniDSConfigError:
+        return OmniDSConfigError(f"{source}: config key '{key}': expected {expected}, got {value!r}")
+
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _coerce(value, a, key, source)
+            except OmniDSConfigError as e:
+                errors.append(e)
+        raise bad(" or ".join(_type_name(a) for a in args))
+    if origin is Literal:
+        if value not in args:
+            raise bad(f"one of {list(args)}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise bad(f"a list of {_type_name(args[0])}")
+        elem = args[0]
+        return tuple(_coerce(v, elem, f"{key}[{i}]", source) for i, v in enumerate(value))
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise bad("true or false")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad("an integer")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            hint = " (YAML reads '1e-5' as a string: write 1.0e-05)" if isinstance(value, str) else ""
+            raise bad("a number" + hint)
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise bad("a string")
+        return value
+    if dataclasses.is_dataclass(tp):
+        return _build(tp, value, key, source)
+    raise TypeError(f"unsupported config annotation {tp!r} for '{key}'")  # a bug in this module
+
+
+def _type_name(tp: Any) -> str:
+    if typing.get_origin(tp) is Literal:
+        return f"one of {list(typing.get_args(tp))}"
+    return getattr(tp, "__name__", str(tp))
+
+
+def _build(cls: type, data: Any, prefix: str, source: str) -> Any:
+    if not isinstance(data, dict):
+        raise OmniDSConfigError(f"{source}: config key '{prefix or '<root>'}': expected a mapping, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        where = f"'{prefix}'" if prefix else "the top level"
+        raise OmniDSConfigError(f"{source}: unknown config key(s) {unknown} under {where}; known: {sorted(names)}")
+    kwargs = {}
+    for name, value in data.items():
+        key = f"{prefix}.{name}" if prefix else name
+        kwargs[name] = _coerce(value, hints[name], key, source)
+    try:
+        return cls(**kwargs)
+    except OmniDSConfigError as e:
+        raise OmniDSConfigError(f"{source}: {e}") from None
+
+
+def config_from_dict(data: dict[str, Any], source: str = "<dict>") -> OmniDSConfig:
+    """Build and validate a config from a (possibly partial) mapping; missing keys take the defaults."""
+    return _build(OmniDSConfig, data, "", source)
+
+
+def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _deep_merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """'model.context.deformable=false' -> (['model', 'context', 'deformable'], False). The value is YAML."""
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise OmniDSConfigError(f"override {text!r}: expected 'dotted.key=value'")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError as e:
+        raise OmniDSConfigError(f"override {text!r}: the value is not valid YAML ({e})") from None
+    return key.strip().split("."), value
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """Apply dotted overrides to a config mapping (a new mapping; the key must exist in the schema)."""
+    data = _deep_merge(config_to_dict(OmniDSConfig()), data)
+    for text in overrides:
+        path, value = parse_override(text)
+        node = data
+        for i, part in enumerate(path):
+            if not isinstance(node, dict) or part not in node:
+                known = sorted(node) if isinstance(node, dict) else []
+                raise OmniDSConfigError(
+                    f"override {text!r}: unknown key '{'.'.join(path[: i + 1])}'; known at that level: {known}")
+            if i == len(path) - 1:
+                node[part] = value
+            else:
+                node[part] = dict(node[part]) if isinstance(node[part], dict) else node[part]
+                node = node[part]
+    return data
+
+
+def _preset_text(name: str) -> tuple[str, str]:
+    ref = resources.files("omnids") / "presets" / f"{name}.yaml"
+    return ref.read_text(), f"omnids/presets/{name}.yaml"
+
+
+def load_config(preset: str | Path = "paper", overrides: list[str] | tuple[str, ...] = ()) -> OmniDSConfig:
+    """A preset name (PRESET_NAMES) or a YAML file, then dotted `key=value` overrides.
+
+    Example: load_config("tiny", ["model.context.deformable=false", "model.dino.weights=/data/dinov3.pth"]).
+    """
+    if str(preset) in PRESET_NAMES:
+        text, source = _preset_text(str(preset))
+        name = str(preset)
+    else:
+        p = Path(preset)
+        if not p.is_file():
+            raise OmniDSConfigError(f"config {str(preset)!r}: not a preset ({list(PRESET_NAMES)}) nor a file")
+        text, source, name = p.read_text(), str(p), p.stem
+    try:
+        data = yaml.safe_load(text) or {}
+    except yaml.YAMLError as e:
+        raise OmniDSConfigError(f"{source}: not valid YAML ({e})") from None
+    if not isinstance(data, dict):
+        raise OmniDSConfigError(f"{source}: expected a mapping at the top level, got {type(data).__name__}")
+    data = dict(data)
+    data.setdefault("preset", name)
+    src = source + (f" with overrides {list(overrides)}" if overrides else "")
+    return config_from_dict(apply_overrides(data, list(overrides)), src)
+
+
+def dump_config(cfg: OmniDSConfig) -> str:
+    return yaml.safe_dump(config_to_dict(cfg), sort_keys=False, default_flow_style=None, width=110)
+
+
+def save_config(cfg: OmniDSConfig, path: str | Path) -> None:
+    """Write the resolved config as YAML, atomically; `load_config(path)` reads it back equal."""
+    atomic_write_bytes(path, dump_config(cfg).encode())

@@ -1,0 +1,153 @@
+"""Prediction: any method (the OmniDS network or the sweep baseline) over OmniMVS-layout frames, written
+in the format `omnibench score` reads, with colour-mapped PNGs and, for raw captures, point clouds.
+
+Output folder:
+    %05d.tiff        two-page TIFF (spec 5.1), float32 inverse depth in 1/m on the evaluation ERP grid;
+                     NaN where the method gives no estimate (the reference evaluator excludes NaN, spec 6.4)
+    %05d.png         colour-mapped inverse depth (magma, black = no estimate)
+    %05d.ply         (optional) coloured point cloud in the rig frame, metres
+    prediction.json  method, checkpoint, provenance (e.g. DINO weights), grid, frames, timings
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from rigsim import ErpGrid, InverseDepthIndex, Rig, write_invdepth_tiff
+from rigsim.config import atomic_write_bytes
+from rigsim.dataset import write_png
+
+from .data import FrameSample, OmniFrames
+
+Predictor = Callable[[FrameSample], tuple[np.ndarray, np.ndarray]]
+"""sample -> (inverse index (h, w) float32, valid (h, w) bool)."""
+
+
+def colorize_invdepth(invdepth: np.ndarray, valid: np.ndarray, vmax: float | None = None) -> np.ndarray:
+    """(h, w) inverse depth (1/m) -> uint8 RGB with the magma map; invalid pixels black."""
+    from matplotlib import colormaps
+
+    v = np.where(valid, invdepth, 0.0)
+    top = vmax if vmax else (float(np.percentile(v[valid], 99)) if valid.any() else 1.0)
+    rgb = colormaps["magma"](np.clip(v / max(top, 1e-9), 0, 1))[..., :3]
+    rgb[~valid] = 0
+    return (rgb * 255).astype(np.uint8)
+
+
+def sweep_predictor(rig: Rig, erp: ErpGrid, index: InverseDepthIndex, config=None, device: str = "cpu") -> Predictor:
+    """The classical spherical sweep (omnids.sweep) as a predictor; uses the grey normalised images."""
+    from .sweep import SphericalSweep
+
+    sweep = SphericalSweep(rig, erp, index, config, device=device)
+
+    def run(sample: FrameSample) -> tuple[np.ndarray, np.ndarray]:
+        res = sweep(sample.images[:, 0], sample.invalid)
+        return res.inv_index.numpy().astype(np.float32), res.valid.numpy()
+
+    return run
+
+
+def model_predictor(model: torch.nn.Module, device: str | torch.device = "cpu", iters: int | None = None,
+                    num_invdepth: int = 192) -> Predictor:
+    """An OmniDS model as a predictor: the last iteration's inverse index, clamped to [0, N-1] as
+    RomniStereo does in test mode (spec 6.2)."""
+    device = torch.device(device)
+    model = model.to(device).eval()
+
+    def run(sample: FrameSample) -> tuple[np.ndarray, np.ndarray]:
+        with torch.no_grad():
+            preds = model(sample.images[None].to(device), sample.invalid.to(device), iters=iters)
+        idx = preds[-1][0].clamp(0, num_invdepth - 1).float().cpu().numpy()
+        return idx, np.isfinite(idx)
+
+    return run
+
+
+@dataclass
+class PredictionSummary:
+    out_dir: Path
+    frames: list[int]
+    seconds_per_frame: float
+
+
+def point_cloud(erp: ErpGrid, invdepth: np.ndarray, valid: np.ndarray, rig: Rig, images: list[np.ndarray],
+                max_range_m: float = 100.0) -> tuple[np.ndarray, np.ndarray]:
+    """ERP inverse depth -> rig-frame points (P, 3) in metres and colours (P, 3) uint8, each point coloured
+    from the camera that sees it closest to its optical axis (the sharpest part of a fisheye)."""
+    dirs = erp.directions()
+    ok = valid & (invdepth > 1.0 / max_range_m)
+    pts = dirs[ok] / invdepth[ok, None].astype(np.float64)
+    colours = np.zeros((len(pts), 3), np.uint8)
+    best = np.full(len(pts), np.inf)
+    for k, cam in enumerate(rig.cameras):
+        pix, vis = rig.project(pts, k)
+        cam_pts = rig.poses[k].rig_to_cam(pts)
+        angle = np.arccos(np.clip(cam_pts[:, 2] / np.linalg.norm(cam_pts, axis=1), -1, 1))
+        inside = vis & cam.in_image(pix)
+        take = inside & (angle < best)
+        img = images[k] if images[k].ndim == 3 else np.repeat(images[k][..., None], 3, axis=2)
+        c = np.clip(np.rint(pix[take]).astype(int), 0, [cam.width - 1, cam.height - 1])
+        colours[take] = img[c[:, 1], c[:, 0]]
+        best[take] = angle[take]
+    return pts, colours
+
+
+def write_ply(path: Path, points: np.ndarray, colours: np.ndarray) -> None:
+    import trimesh
+
+    cloud = trimesh.PointCloud(points, colors=np.concatenate([colours, np.full((len(colours), 1), 255, np.uint8)], 1))
+    atomic_write_bytes(path, cloud.export(file_type="ply"))
+
+
+def predict_frames(predictor: Predictor, data: OmniFrames, out_dir: str | Path, record: dict[str, Any],
+                   point_clouds: bool = False, progress: bool = True, out_grid: ErpGrid | None = None
+                   ) -> PredictionSummary:
+    """Run `predictor` on every frame of `data` and write the output folder described in the module doc.
+
+    Predictions are written on `out_grid` (default: the reference evaluation grid, 160x640 +-45 deg); a
+    method working on another grid is resampled on the sphere (bilinear, NaN-aware: benchmark.predictions).
+    """
+    from tqdm import tqdm
+
+    from benchmark.predictions import fit_to_grid
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    index, erp = data.index, out_grid or ErpGrid(160, 640, 45.0)
+    times = []
+    for i in tqdm(range(len(data)), desc="predict", unit="frame", disable=not progress, dynamic_ncols=True):
+        sample = data.get(i, 0)
+        t0 = time.perf_counter()
+        inv_index, valid = predictor(sample)
+        times.append(time.perf_counter() - t0)
+        if data.erp != erp:
+            inv_index, _ = fit_to_grid(np.where(valid, inv_index, np.nan).astype(np.float32), erp, "bilinear",
+                                       pred_grid=data.erp)
+            valid = np.isfinite(inv_index)
+        invdepth = np.where(valid, index.index_to_invdepth(inv_index), np.nan).astype(np.float32)
+        write_invdepth_tiff(out / f"{sample.frame:05d}.tiff", invdepth)
+        write_png(out / f"{sample.frame:05d}.png", colorize_invdepth(np.nan_to_num(invdepth), valid,
+                                                                   vmax=index.max_invdepth))
+        if point_clouds:
+            raw = [data._resize(data.ds.read_image(k, sample.frame), k) for k in range(data.ds.num_cameras)]
+            pts, cols = point_cloud(erp, np.nan_to_num(invdepth), valid, data.rig, raw)
+            write_ply(out / f"{sample.frame:05d}.ply", pts, cols)
+    summary = PredictionSummary(out, list(data.frames), float(np.mean(times)) if times else float("nan"))
+    doc = {
+        "format": "omnids-predictions/1", **record, "dataset": str(data.ds.root), "frames": summary.frames,
+        "erp": {"height": erp.height, "width": erp.width, "phi_max_deg": erp.phi_max_deg},
+        "method_erp": {"height": data.erp.height, "width": data.erp.width, "phi_max_deg": data.erp.phi_max_deg},
+        "quantity": "inverse depth (1/m) along the ERP ray from the rig origin; NaN = no estimate",
+        "min_depth_m": index.min_depth_m, "num_invdepth": index.num_invdepth,
+        "seconds_per_frame": summary.seconds_per_frame,
+    }
+    atomic_write_bytes(out / "prediction.json", json.dumps(doc, indent=2, default=str).encode())
+    return summary

@@ -1,0 +1,93 @@
+"""omnids training, distillation and prediction on the real OmniDS network (tiny, CPU)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from omnids import factory
+from omnids.config import load_config
+from omnids.data import OmniFrames, collate_frames
+from omnids.run import run_predict
+from omnids.tasks import DistillTask, SupervisedTask
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_data import _dataset  # noqa: E402
+
+# tiny at the 96x100 images of the 1/8-scale test datasets, output 32x128
+TINY = ["model.input.image_scale=1.0"]
+
+
+@pytest.fixture(scope="module")
+def tiny_setup(tmp_path_factory):
+    root = tmp_path_factory.mktemp("train") / "toy"
+    rig_config = _dataset(root, frames=(1, 2, 3))
+    cfg = load_config("tiny", TINY)
+    torch.manual_seed(0)
+    with pytest.warns(UserWarning, match="(?i)random"):
+        model = factory.build_model(cfg, rig_config)
+    data = OmniFrames(root, "train", erp=__import__("rigsim").ErpGrid.parse(cfg.model.erp.grid))
+    return root, rig_config, cfg, model, data
+
+
+def test_two_optimiser_steps_lower_the_loss(tiny_setup):
+    _, _, cfg, model, data = tiny_setup
+    batch = collate_frames([data[0], data[1]])
+    task = SupervisedTask(model, gamma=cfg.loss.gamma)
+    model.train()
+    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=2e-3)
+    losses = []
+    for _ in range(3):
+        loss, _ = task.loss(model, batch, iters=2)
+        assert torch.isfinite(loss)
+        losses.append(loss.item())
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert losses[2] < losses[0]
+
+
+def test_distillation_with_teacher_as_student_is_zero(tiny_setup):
+    _, rig_config, _, model, data = tiny_setup
+    task = DistillTask(model, model.encoder, rig_config)
+    batch = collate_frames([data[0]])
+    loss, logs = task.loss(model.encoder, batch, None)
+    assert float(loss) == 0.0 and logs["mse_cnn"] == 0.0 and logs["mse_dino"] == 0.0
+
+
+def test_predict_writes_what_omnibench_scores(tiny_setup, tmp_path):
+    from benchmark.evaluate import score_predictions
+    from rigsim import read_invdepth_tiff
+
+    root, _, _, model, _ = tiny_setup
+    ckpt = tmp_path / "tiny.pt"
+    factory.save_checkpoint(ckpt, model)
+    out = tmp_path / "pred"
+    summary = run_predict(str(root), str(out), method="omnids", checkpoint=str(ckpt), frames="test", progress=False)
+    assert summary.frames == [3]
+    pred = read_invdepth_tiff(out / "00003.tiff")
+    assert pred.shape == (160, 640) and np.isfinite(pred).mean() > 0.99  # resampled to the reference grid
+    assert (out / "00003.png").is_file() and (out / "prediction.json").is_file()
+    res = score_predictions(root, out, frames="test", protocol="legacy", progress=False, cache=False)
+    assert res.legacy["MAE"] is not None and res.frames["scored"] == [3]
+    # the same numbers from the in-memory index maps
+    idx = OmniFrames(root, "test").index
+    res2 = score_predictions(root, {3: idx.invdepth_to_index(pred)}, frames="test", protocol="legacy",
+                             pred_kind="index", progress=False, cache=False)
+    assert res2.legacy["MAE"] == pytest.approx(res.legacy["MAE"], rel=1e-5)
+
+
+def test_predict_on_a_raw_capture_with_point_cloud(reference_dir, tmp_path):
+    """The real itbt rig (1532x1600, other poses, no GT): sweep baseline, panorama and a coloured PLY."""
+    import trimesh
+
+    out = tmp_path / "itbt"
+    summary = run_predict(str(reference_dir / "itbt_sample"), str(out), method="sweep", frames="1", image_scale=0.25,
+                          point_clouds=True, progress=False, sweep_overrides={"grid": "20x80@45", "chunk": 48})
+    assert summary.frames == [1]
+    cloud = trimesh.load(out / "00001.ply")
+    assert len(cloud.vertices) > 100 and cloud.colors.shape[1] == 4
