@@ -1,0 +1,43 @@
+"""The demo pipeline end to end in a reduced form: render two tiny frames, run both methods, score, report."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from omnids import factory
+from omnids.config import load_config
+from omnids.demo import DemoConfig, run_demo
+
+
+@pytest.mark.render
+def test_demo_pipeline_end_to_end(tmp_path):
+    from rigsim import load_rig
+
+    # a tiny OmniDS for the 96x100 images of a 1/8-scale urban rig (random weights: the pipeline is tested)
+    cfg = load_config("tiny", ["model.input.image_scale=1.0", "model.context.use_dino=false",
+                               "model.context.deformable=false"])
+    torch.manual_seed(0)
+    model = factory.build_model(cfg, load_rig("omnimvs-urban").scaled(0.125))
+    ckpt = tmp_path / "tiny.pt"
+    factory.save_checkpoint(ckpt, model)
+
+    out = tmp_path / "demo"
+    report = run_demo(DemoConfig(out=str(out), frames=1, stress_frames=1, scale=0.125, spp=2, checkpoint=str(ckpt),
+                                 progress=False, report_frames=1))
+    assert report == out / "index.html" and report.stat().st_size > 10_000
+    html = report.read_text()
+    assert "things" in html and "stress" in html and "sweep" in html and "omnids" in html
+    summary = json.loads((out / "summary.json").read_text())
+
+    # the report's numbers are exactly what `omnibench score` gives on the same files
+    from benchmark.evaluate import score_predictions
+
+    for scene in ("things", "stress"):
+        for method in ("sweep", "omnids"):
+            res = score_predictions(out / "data" / scene, out / "pred" / scene / method, frames="test",
+                                    protocol="full", progress=False, cache=False)
+            assert summary["results"][scene][method]["legacy"] == res.legacy
+            assert (out / "reports" / scene / method / "index.html").is_file()
