@@ -29,7 +29,13 @@ from .dataset import (
     write_invdepth_tiff,
 )
 from .erp import ERP_PRESETS, ErpGrid
-from .invdepth import InverseDepthIndex, crop_gt_rows, gt_index_and_valid, invdepth_to_range, range_to_invdepth
+from .invdepth import (
+    InverseDepthIndex,
+    crop_gt_rows,
+    gt_index_and_valid,
+    invdepth_to_range,
+    range_to_invdepth,
+)
 from .presets import PRESET_NAMES, equidistant_ring, load_rig
 from .rig import Pose, Rig
 

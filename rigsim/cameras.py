@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -90,7 +90,6 @@ class CameraModel(ABC):
 
     def in_image(self, pix) -> Any:
         """True where (col, row) lies within the image rectangle [-0.5, W-0.5] x [-0.5, H-0.5]."""
-        xp = namespace(pix)
         col, row = pix[..., 0], pix[..., 1]
         return (col >= -0.5) & (col <= self.width - 0.5) & (row >= -0.5) & (row <= self.height - 0.5)
 
@@ -209,6 +208,18 @@ class OcamCamera(CameraModel):
         back, _ = self.ray_to_pixel(rays)
         err = np.hypot(*(back - grid).transpose(2, 0, 1))
         return float(err[valid].max()) if valid.any() else 0.0
+
+
+def _scaled_pinhole_like(cam, factor: float):
+    """Resample a model with focal length(s) in pixels and a (col, row) principal point: focal * s, and a
+    continuous position x -> s (x + 0.5) - 0.5 (pixel centres at integers)."""
+    s = float(factor)
+    if s <= 0:
+        raise CameraError(f"scale factor must be > 0, got {factor}")
+    cx, cy = cam.principal_point
+    focal = tuple(f * s for f in cam.focal_px) if isinstance(cam.focal_px, tuple) else cam.focal_px * s
+    return replace(cam, image_size=_scaled_size(cam.image_size, s), focal_px=focal,
+                   principal_point=(s * (cx + 0.5) - 0.5, s * (cy + 0.5) - 0.5))
 
 
 def _scaled_size(size: tuple[int, int], s: float) -> tuple[int, int]:
@@ -411,10 +422,7 @@ class EquidistantCamera(CameraModel):
         return pix, theta <= self.max_theta_rad
 
     def scaled(self, factor: float) -> EquidistantCamera:
-        s = float(factor)
-        cx, cy = self.principal_point
-        return replace(self, image_size=_scaled_size(self.image_size, s), focal_px=self.focal_px * s,
-                       principal_point=(s * (cx + 0.5) - 0.5, s * (cy + 0.5) - 0.5))
+        return _scaled_pinhole_like(self, factor)
 
     def params_dict(self) -> dict[str, Any]:
         return {"focal_px": self.focal_px, "principal_point": list(self.principal_point)}
@@ -490,11 +498,7 @@ class KannalaBrandtCamera(CameraModel):
         return rays, valid
 
     def scaled(self, factor: float) -> KannalaBrandtCamera:
-        s = float(factor)
-        cx, cy = self.principal_point
-        return replace(self, image_size=_scaled_size(self.image_size, s),
-                       focal_px=(self.focal_px[0] * s, self.focal_px[1] * s),
-                       principal_point=(s * (cx + 0.5) - 0.5, s * (cy + 0.5) - 0.5))
+        return _scaled_pinhole_like(self, factor)
 
     def params_dict(self) -> dict[str, Any]:
         return {"focal_px": list(self.focal_px), "principal_point": list(self.principal_point), "k": list(self.k)}
@@ -572,11 +576,7 @@ class DoubleSphereCamera(CameraModel):
         return rays, ok & (theta <= self.max_theta_rad)
 
     def scaled(self, factor: float) -> DoubleSphereCamera:
-        s = float(factor)
-        cx, cy = self.principal_point
-        return replace(self, image_size=_scaled_size(self.image_size, s),
-                       focal_px=(self.focal_px[0] * s, self.focal_px[1] * s),
-                       principal_point=(s * (cx + 0.5) - 0.5, s * (cy + 0.5) - 0.5))
+        return _scaled_pinhole_like(self, factor)
 
     def params_dict(self) -> dict[str, Any]:
         return {"focal_px": list(self.focal_px), "principal_point": list(self.principal_point),

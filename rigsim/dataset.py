@@ -337,7 +337,7 @@ class DatasetWriter:
 
     def write_masks(self) -> list[Path]:
         paths = []
-        for i, e in enumerate(self.config.cameras):
+        for e in self.config.cameras:
             p = self.root / e.invalid_mask
             write_png(p, mask_png_array(e.camera.invalid_mask()))
             paths.append(p)

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from rigsim import DatasetWriter, ErpGrid, gt_index_and_valid, load_rig
 from omnids.data import OmniFrames, PhotometricAugment, collate_frames, normalize_image, to_grey
 from omnids.engine import StepSampler
+from rigsim import DatasetWriter, ErpGrid, gt_index_and_valid, load_rig
 
 
 def _dataset(root, frames=(1, 2, 3), seed=0):
@@ -105,7 +105,7 @@ def test_gt_on_a_grid_of_other_height_is_resampled_not_cropped(tmp_path):
     """An 80x640 +-45 deg grid is not the central 80 rows of a 160-row GT: it is sampled by direction."""
     from rigsim import write_invdepth_tiff
 
-    cfg = _dataset(tmp_path / "toy")
+    _dataset(tmp_path / "toy")
     gt = np.repeat(np.linspace(0.05, 0.5, 160, dtype=np.float32)[:, None], 640, 1)  # varies with latitude
     write_invdepth_tiff(tmp_path / "toy/omnidepth_gt_640/00001.tiff", gt)
     import yaml

@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 import tifffile
 
-from rigsim import DatasetError, DatasetWriter, OmniMVSDataset, load_rig, read_invdepth_tiff, write_invdepth_tiff
+from rigsim import (
+    DatasetError,
+    DatasetWriter,
+    OmniMVSDataset,
+    load_rig,
+    read_invdepth_tiff,
+    write_invdepth_tiff,
+)
 from rigsim.dataset import OFFICIAL_SPLITS, encode_invdepth_tiff, parse_frame_spec, read_png
 
 

@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rigsim import EPS, InverseDepthIndex, crop_gt_rows, gt_index_and_valid, invdepth_to_range, range_to_invdepth
+from rigsim import (
+    EPS,
+    InverseDepthIndex,
+    crop_gt_rows,
+    gt_index_and_valid,
+    invdepth_to_range,
+    range_to_invdepth,
+)
 
 
 @pytest.mark.parametrize("min_depth, step, n", [(1.65, 0.0031730921783277794, 192), (0.5, 0.010471204188481674, 192),

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from rigsim import ErpGrid, load_rig
 from omnids.sweep import SphericalSweep, SweepConfig
+from rigsim import ErpGrid, load_rig
 
 
 def _texture(points: np.ndarray) -> np.ndarray:

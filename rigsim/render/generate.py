@@ -12,6 +12,9 @@
 * Ctrl-C: the main process stops, terminates the workers and returns a summary marked `interrupted`
   (exit status 130 from the CLI). Final files are always complete; a worker killed mid-write can leave a
   temporary file, which the next run deletes before it starts.
+* `executor`: another way to run `_run_frame` on the frames still to do, e.g. a Ray cluster
+  (`rigsim.render.ray_executor.RayExecutor`, docs/scale-out.md). Everything else (lock, settings check,
+  skipping verified frames, the progress bar, the summary) is this module's, whatever the executor.
 """
 
 from __future__ import annotations
@@ -23,9 +26,10 @@ import signal
 import sys
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -141,6 +145,7 @@ class FrameOutcome:
     message: str = ""
     seconds: float = 0.0
     timings: dict[str, float] = field(default_factory=dict)
+    attempts: int = 1  # > 1 only with an executor that retries (ray)
 
 
 @dataclass
@@ -151,6 +156,8 @@ class RenderSummary:
     seconds: float = 0.0
     variant: str = ""
     interrupted: bool = False
+    retried: list[int] = field(default_factory=list)  # frames that needed more than one attempt
+    executor: str = "local"
 
     @property
     def ok(self) -> bool:
@@ -348,6 +355,12 @@ def write_frame_files(out: Path, files: dict[str, bytes]) -> None:
         atomic_write_bytes(out / rel, data)
 
 
+def frame_failure_message(job: DatasetJob, frame: int, cause: str) -> str:
+    """'frame N failed: <scene>, base seed S (Mitsuba seed M): <cause>', what a user needs to redo it."""
+    _, seed = frame_seeds(job.seed, frame)
+    return f"frame {frame} failed: {job.scene.describe()}, base seed {job.seed} (Mitsuba seed {seed}): {cause}"
+
+
 def _run_frame(frame: int) -> FrameOutcome:
     ctx = _CTX
     if ctx is None:
@@ -361,13 +374,11 @@ def _run_frame(frame: int) -> FrameOutcome:
     except (KeyboardInterrupt, SystemExit):
         raise
     except Exception as exc:  # a failing frame must not stop the others (issue 4)
-        _, seed = frame_seeds(ctx.job.seed, frame)
         where = traceback.extract_tb(exc.__traceback__)[-1]
         cause = f"{type(exc).__name__}: {exc} (at {Path(where.filename).name}:{where.lineno})"
         if isinstance(exc, SceneError):
             cause = f"scene error: {exc}"
-        return FrameOutcome(frame, False, f"frame {frame} failed: {ctx.job.scene.describe()}, base seed "
-                            f"{ctx.job.seed} (Mitsuba seed {seed}): {cause}", time.perf_counter() - t0)
+        return FrameOutcome(frame, False, frame_failure_message(ctx.job, frame, cause), time.perf_counter() - t0)
     return FrameOutcome(frame, True, "", time.perf_counter() - t0, timings)
 
 
@@ -404,20 +415,39 @@ def available_cores() -> int:
 # ==================================================================================================
 # The loop
 # ==================================================================================================
-def render_dataset(job: DatasetJob, log=print) -> RenderSummary:
+class FrameExecutor(Protocol):
+    """Runs the frames of a dataset elsewhere than in this process or its `--jobs` pool.
+
+    `driver_variant()` decides the Mitsuba variant in this process (it is part of the settings
+    fingerprint). `run` renders `frames` (none of them verified yet) with `_run_frame`'s machinery and
+    calls `handle(outcome)` once per frame with its final outcome, stopping as soon as it returns False;
+    `note(text)` prints above the progress bar. KeyboardInterrupt must propagate.
+    """
+
+    name: str
+
+    def driver_variant(self) -> str: ...
+
+    def run(self, job: DatasetJob, cfg: RigConfig, fingerprint: str, variant: str, frames: list[int],
+            handle: Callable[[FrameOutcome], bool], note: Callable[[str], None]) -> None: ...
+
+
+def render_dataset(job: DatasetJob, log=print, executor: FrameExecutor | None = None) -> RenderSummary:
     """Render `job` (see the module docstring). Returns a summary; raises DatasetError for unusable
-    inputs (another dataset in the folder, a locked folder) before any frame is rendered."""
+    inputs (another dataset in the folder, a locked folder) before any frame is rendered.
+
+    executor: None renders here (`job.jobs` processes); else e.g. a `ray_executor.RayExecutor`.
+    """
     global _CTX
     from tqdm import tqdm
 
     from .variant import INHERITED_ENV, LLVM_ENV, mitsuba
 
     t_start = time.perf_counter()
-    mi = mitsuba()
-    variant = mi.variant()
+    variant = executor.driver_variant() if executor is not None else mitsuba().variant()
     cfg = job.rig_config()
     job.out.mkdir(parents=True, exist_ok=True)
-    summary = RenderSummary(variant=variant)
+    summary = RenderSummary(variant=variant, executor="local" if executor is None else executor.name)
     with DatasetLock(job.out):
         stale = remove_stale_temporaries(job.out)
         if stale:
@@ -439,6 +469,8 @@ def render_dataset(job: DatasetJob, log=print) -> RenderSummary:
 
         def handle(outcome: FrameOutcome) -> bool:
             bar.update(1)
+            if outcome.attempts > 1:
+                summary.retried.append(outcome.frame)
             if outcome.ok:
                 summary.rendered.append(outcome.frame)
                 return True
@@ -447,7 +479,10 @@ def render_dataset(job: DatasetJob, log=print) -> RenderSummary:
             return not job.fail_fast
 
         try:
-            if jobs <= 1:
+            if executor is not None:
+                if todo:  # frames already verified are never scheduled
+                    executor.run(job, cfg, fingerprint, variant, todo, handle, bar.write)
+            elif jobs <= 1:
                 _CTX = _Context(job, cfg, fingerprint)
                 for f in todo:
                     if not handle(_run_frame(f)):
@@ -480,5 +515,6 @@ def render_dataset(job: DatasetJob, log=print) -> RenderSummary:
 
 
 __all__ = ["SceneSource", "DatasetJob", "FrameOutcome", "RenderSummary", "frame_seeds", "render_dataset",
+           "FrameExecutor", "frame_failure_message",
            "prepare_dataset", "settings_fingerprint", "rig_fingerprint", "remove_stale_temporaries", "render_frame_files",
            "write_frame_files", "available_cores"]
