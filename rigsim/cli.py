@@ -221,11 +221,37 @@ def cmd_masks(args) -> int:
     return EXIT_OK
 
 
+_RAY_ONLY = {"address": "--address", "retries": "--retries", "cpus_per_task": "--cpus-per-task",
+             "gpus_per_task": "--gpus-per-task", "frames_per_task": "--frames-per-task"}
+
+
+def _executor(args):
+    """None (local) or a RayExecutor built from the --executor ray options."""
+    given = [flag for key, flag in _RAY_ONLY.items() if getattr(args, key) is not None]
+    if args.executor == "local":
+        if given:
+            raise CliError(f"{', '.join(given)} apply to --executor ray only")
+        return None
+    if args.jobs != 1:
+        raise CliError("--jobs is for --executor local; with --executor ray use --cpus-per-task (Ray runs as many "
+                       "tasks at a time as the cluster has room for)")
+    from .render.ray_executor import RayExecutor, RayExecutorError, RayOptions, import_ray
+
+    try:
+        import_ray()
+    except RayExecutorError as exc:
+        raise CliError(str(exc)) from None
+    opts = RayOptions(address=args.address, **{k: getattr(args, k) for k in _RAY_ONLY
+                                               if k != "address" and getattr(args, k) is not None})
+    return RayExecutor(opts)
+
+
 def cmd_render(args) -> int:
     from .dataset import parse_frame_spec
     from .render.generate import DatasetJob, render_dataset
 
     _set_variant(args)
+    executor = _executor(args)
     frames = tuple(parse_frame_spec(args.frames))
     test = tuple(parse_frame_spec(args.test_frames)) if args.test_frames else ()
     job = DatasetJob(
@@ -234,11 +260,20 @@ def cmd_render(args) -> int:
         min_depth_m=args.min_depth, test_frames=test, jobs=args.jobs, fail_fast=args.fail_fast,
         progress=not args.no_progress,
     )
-    summary = render_dataset(job, log=lambda msg: print(msg, file=sys.stderr))
+    if executor is None:
+        summary = render_dataset(job, log=lambda msg: print(msg, file=sys.stderr))
+    else:
+        from .render.ray_executor import RayExecutorError
+
+        try:
+            summary = render_dataset(job, log=lambda msg: print(msg, file=sys.stderr), executor=executor)
+        except RayExecutorError as exc:
+            raise CliError(str(exc)) from None
     n = len(summary.rendered)
     rate = f", {summary.seconds / n:.2f} s/frame" if n else ""
+    where = "" if executor is None else f", ray, {len(summary.retried)} retried"
     print(f"{args.out}: {n} frame(s) rendered, {len(summary.skipped)} already done, {len(summary.failed)} failed "
-          f"({summary.variant}, {summary.seconds:.1f} s{rate})")
+          f"({summary.variant}{where}, {summary.seconds:.1f} s{rate})")
     for f in summary.failed:
         print(f"  {f.message}", file=sys.stderr)
     if summary.interrupted:
@@ -330,6 +365,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-fisheye-gt", action="store_true", help="skip the per-camera range and instance maps")
     p.add_argument("--fail-fast", action="store_true", help="stop at the first failing frame")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    g = p.add_argument_group("scale-out (docs/scale-out.md; needs the 'distributed' extra)")
+    g.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="'local': this machine, --jobs processes; 'ray': one Ray task per frame on a cluster, "
+                        "same bytes (default: %(default)s)")
+    g.add_argument("--address", default=None, metavar="auto|HOST:PORT",
+                   help="Ray cluster: 'auto' (the one this machine belongs to), HOST:PORT of the head node, or "
+                        "ray://HOST:10001 (default: $RAY_ADDRESS, else a new Ray on this machine)")
+    g.add_argument("--retries", type=int, default=None, metavar="N",
+                   help="attempts after the first for a failing frame or a lost worker (default: 2)")
+    g.add_argument("--cpus-per-task", type=float, default=None, metavar="N",
+                   help="Ray CPUs per task, also its Dr.Jit threads (default: 1)")
+    g.add_argument("--gpus-per-task", type=float, default=None, metavar="N",
+                   help="Ray GPUs per task; > 0 renders with cuda_ad_rgb unless --variant says otherwise (default: 0)")
+    g.add_argument("--frames-per-task", type=int, default=None, metavar="N",
+                   help="consecutive frames per Ray task, to amortise worker start-up, e.g. on GPUs (default: 1)")
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("preview", help="one low-spp contact sheet of a scene (fisheyes, ERP depth, visibility)",

@@ -98,7 +98,7 @@ def test_consistency_check_flags_disagreement(small_rig):
     cameras both sets see only part of the sphere (about a third at this scale), so the check is partial."""
     images = torch.from_numpy(render_sphere(small_rig.rig, 4.0))
     invalid = torch.from_numpy(np.stack([c.camera.invalid_mask() for c in small_rig.cameras]))
-    sweep = SphericalSweep(small_rig.rig, ErpGrid(40, 160, 45.0), small_rig.index, SweepConfig(consistency=True, window=5))
+    sweep = SphericalSweep(small_rig.rig, ErpGrid(40, 160, 45.0), small_rig.index, SweepConfig(consistency=True, window=5, aggregation="box"))
     res = sweep(images, invalid)
     noise = torch.from_numpy(np.random.default_rng(0).uniform(size=images.shape).astype(np.float32))
     res_noise = sweep(noise, invalid)
