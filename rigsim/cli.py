@@ -377,7 +377,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--cpus-per-task", type=float, default=None, metavar="N",
                    help="Ray CPUs per task, also its Dr.Jit threads (default: 1)")
     g.add_argument("--gpus-per-task", type=float, default=None, metavar="N",
-                   help="Ray GPUs per task; > 0 renders with cuda_ad_rgb unless --variant says otherwise (default: 0)")
+                   help="Ray GPUs per task; > 0 renders with cuda_ad_rgb, or the CUDA --variant given (default: 0)")
     g.add_argument("--frames-per-task", type=int, default=None, metavar="N",
                    help="consecutive frames per Ray task, to amortise worker start-up, e.g. on GPUs (default: 1)")
     p.set_defaults(func=cmd_render)

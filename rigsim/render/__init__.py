@@ -31,6 +31,7 @@ _EXPORTS = {
     "scene_to_mitsuba": "translate", "MitsubaScene": "translate", "ShapeTable": "translate",
     "PixelFilter": "sensor", "FilmLayout": "sensor", "make_rig_sensor": "sensor", "build_ray_table": "sensor",
     "RayCaster": "raycast", "RayHits": "raycast", "MeshOcclusion": "raycast",
+    "RayExecutor": "ray_executor", "RayOptions": "ray_executor",
     "GroundTruthSettings": "groundtruth", "ErpGroundTruth": "groundtruth", "FisheyeGroundTruth": "groundtruth",
     "RigRays": "groundtruth", "erp_ground_truth": "groundtruth", "fisheye_ground_truth": "groundtruth",
     "narrow_regions": "groundtruth",
