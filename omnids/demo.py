@@ -17,7 +17,7 @@ import io
 import json
 import logging
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -45,13 +45,17 @@ class DemoConfig:
     rig: str = "omnimvs-urban"
     progress: bool = True
     report_frames: int = 2  # frames shown per dataset in the report
+    # The stress cube sits outside the baseline: at the rig centre (the generator's default) it hides the whole
+    # sphere from the rig origin at ~0.3 m, closer than the index range, so no GT pixel would be scored.
+    stress_params: dict[str, Any] = field(default_factory=lambda: {"faces_object_distance_m": 2.0})
 
 
-def _render(cfg: DemoConfig, scene: str, frames: int, out: Path) -> Path:
+def _render(cfg: DemoConfig, scene: str, frames: int, out: Path, params: dict[str, Any] | None = None) -> Path:
     from rigsim.render.frame import RenderSettings
     from rigsim.render.generate import DatasetJob, SceneSource, render_dataset
 
-    job = DatasetJob(out=out, rig_source=cfg.rig, scene=SceneSource(generator=scene), frames=tuple(range(1, frames + 1)),
+    job = DatasetJob(out=out, rig_source=cfg.rig, scene=SceneSource(generator=scene, params=dict(params or {})),
+                     frames=tuple(range(1, frames + 1)),
                      seed=cfg.seed, scale=cfg.scale, settings=RenderSettings(spp=cfg.spp),
                      test_frames=tuple(range(1, frames + 1)), jobs=cfg.jobs, progress=cfg.progress)
     summary = render_dataset(job, log=log.info)
@@ -180,7 +184,8 @@ def run_demo(cfg: DemoConfig) -> Path:
     scenes = {cfg.scene: cfg.frames}
     if cfg.stress_frames:
         scenes["stress"] = cfg.stress_frames
-    data = {s: _render(cfg, s, n, out / "data" / s) for s, n in scenes.items()}
+    data = {s: _render(cfg, s, n, out / "data" / s, cfg.stress_params if s == "stress" else None)
+            for s, n in scenes.items()}
     methods = list(cfg.methods)
     if "omnids" in methods and cfg.checkpoint is None and default_checkpoint() is None:
         methods.remove("omnids")
