@@ -91,3 +91,29 @@ def test_predict_on_a_raw_capture_with_point_cloud(reference_dir, tmp_path):
     assert summary.frames == [1]
     cloud = trimesh.load(out / "00001.ply")
     assert len(cloud.vertices) > 100 and cloud.colors.shape[1] == 4
+
+
+def test_shipped_model_is_the_default_and_says_so(tmp_path, caplog):
+    """`omnids predict` without --checkpoint uses omnids/weights/omnids-cpu.pt, whose record matches it."""
+    import hashlib
+    import json
+
+    from omnids.run import default_checkpoint
+    from rigsim import DatasetWriter, load_rig
+
+    ckpt = default_checkpoint()
+    assert ckpt is not None and ckpt.is_file()
+    record = json.loads((ckpt.parent / "omnids-cpu.record.json").read_text())
+    assert record["sha256"] == hashlib.sha256(ckpt.read_bytes()).hexdigest()
+    cfg = load_rig("omnimvs-urban").scaled(0.25)  # the shipped model's data scale (192x200)
+    cfg.dataset.update(img_fmt="cam%d/%05d.png", start=1, end=1)
+    w = DatasetWriter(tmp_path / "d", cfg)
+    w.write_config()
+    rng = np.random.default_rng(0)
+    for k in range(4):
+        w.write_image(k, 1, rng.integers(0, 256, (192, 200, 3), dtype=np.uint8))
+    with caplog.at_level("WARNING", logger="omnids"):
+        run_predict(str(tmp_path / "d"), str(tmp_path / "p"), progress=False)
+    assert "shipped" in caplog.text
+    doc = json.loads((tmp_path / "p/prediction.json").read_text())
+    assert doc["checkpoint"] == str(ckpt) and doc["provenance"]["dino_weights"].startswith("not used")
