@@ -27,3 +27,12 @@ def sunny_config_path(reference_dir: Path) -> Path:
 @pytest.fixture(scope="session")
 def itbt_config_path(reference_dir: Path) -> Path:
     return reference_dir / "itbt_sample" / "config.yaml"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _no_user_cache(tmp_path_factory):
+    """No test writes to the user's ~/.cache/omnibench: the benchmark's default region cache points at a
+    temporary folder for the whole session."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("OMNIBENCH_CACHE", str(tmp_path_factory.mktemp("omnibench_cache")))
+        yield

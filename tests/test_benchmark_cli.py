@@ -15,13 +15,6 @@ from rigsim.erp import ErpGrid
 GRID = ErpGrid(80, 320, 90.0)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _no_user_cache(tmp_path_factory):
-    """Point the default region cache (~/.cache/omnibench) at a tmp folder for every test here."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("OMNIBENCH_CACHE", str(tmp_path_factory.mktemp("omnibench_cache")))
-        yield
-
 
 @pytest.fixture(scope="module")
 def workspace(tmp_path_factory):

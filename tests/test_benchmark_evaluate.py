@@ -18,13 +18,6 @@ GRID = "16x64@45"
 NO_REGIONS = dict(regions=RegionConfig(sets="none"), progress=False, cache=False)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _no_user_cache(tmp_path_factory):
-    """Point the default region cache (~/.cache/omnibench) at a tmp folder for every test here."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("OMNIBENCH_CACHE", str(tmp_path_factory.mktemp("omnibench_cache")))
-        yield
-
 
 def analytic_gt(grid: ErpGrid, shift: float = 0.0) -> np.ndarray:
     """A wall 4 m in front (cos-shaped range profile), sky (0) behind, a tiny positive sky band on top."""

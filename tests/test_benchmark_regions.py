@@ -38,13 +38,6 @@ from rigsim.invdepth import gt_index_and_valid
 GRID = ErpGrid(160, 640, 90.0)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _no_user_cache(tmp_path_factory):
-    """Point the default region cache (~/.cache/omnibench) at a tmp folder for every test here."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("OMNIBENCH_CACHE", str(tmp_path_factory.mktemp("omnibench_cache")))
-        yield
-
 
 @pytest.fixture(scope="module")
 def datasets(tmp_path_factory):

@@ -456,15 +456,15 @@ def render_dataset(job: DatasetJob, log=print, executor: FrameExecutor | None = 
         if Path(os.path.abspath(job.out)).name not in OFFICIAL_SPLITS:
             log(f"note: the reference loaders read GT only for folders named {sorted(OFFICIAL_SPLITS)} "
                 f"(spec 1.3); rigsim's own loaders use {SPLIT_FILE}")
-        todo = []
+        pending = []
         for f in sorted(set(job.frames)):
             ok, _ = gt_io.verify_frame(job.out, f, fingerprint)
-            (summary.skipped if ok else todo).append(f)
+            (summary.skipped if ok else pending).append(f)
         if summary.skipped:
             log(f"{len(summary.skipped)} frame(s) already rendered and verified: skipped")
-        jobs = min(job.jobs, max(1, len(todo)))
+        jobs = min(job.jobs, max(1, len(pending)))
         cores = available_cores()
-        bar = tqdm(total=len(todo), unit="frame", desc=f"render {job.out.name}", disable=not job.progress,
+        bar = tqdm(total=len(pending), unit="frame", desc=f"render {job.out.name}", disable=not job.progress,
                    dynamic_ncols=True, file=sys.stderr)
 
         def handle(outcome: FrameOutcome) -> bool:
@@ -480,11 +480,11 @@ def render_dataset(job: DatasetJob, log=print, executor: FrameExecutor | None = 
 
         try:
             if executor is not None:
-                if todo:  # frames already verified are never scheduled
-                    executor.run(job, cfg, fingerprint, variant, todo, handle, bar.write)
+                if pending:  # frames already verified are never scheduled
+                    executor.run(job, cfg, fingerprint, variant, pending, handle, bar.write)
             elif jobs <= 1:
                 _CTX = _Context(job, cfg, fingerprint)
-                for f in todo:
+                for f in pending:
                     if not handle(_run_frame(f)):
                         break
             else:
@@ -495,7 +495,7 @@ def render_dataset(job: DatasetJob, log=print, executor: FrameExecutor | None = 
                 pool = mp.get_context("spawn").Pool(jobs, initializer=_init_worker,
                                                     initargs=(job, cfg, fingerprint, env, threads))
                 try:
-                    for outcome in pool.imap_unordered(_run_frame, todo):
+                    for outcome in pool.imap_unordered(_run_frame, pending):
                         if not handle(outcome):
                             break
                     pool.close()
