@@ -89,12 +89,12 @@ def main(argv: list[str] | None = None) -> int:
     frame_s: list[float] = []
 
     class Timed(RayExecutor):  # the frames' own seconds, as the workers measured them
-        def run(self, job, cfg, fingerprint, variant, todo, handle, note):
+        def run(self, job, cfg, fingerprint, variant, pending, handle, note):
             def keep(outcome):
                 frame_s.append(outcome.seconds)
                 return handle(outcome)
 
-            return super().run(job, cfg, fingerprint, variant, todo, keep, note)
+            return super().run(job, cfg, fingerprint, variant, pending, keep, note)
 
     real_run_frame = gen._run_frame
 
