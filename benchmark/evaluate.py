@@ -31,6 +31,7 @@ import numpy as np
 
 from rigsim.dataset import DatasetError, OmniMVSDataset, read_invdepth_tiff
 from rigsim.erp import ErpGrid
+from rigsim.errors import UserError
 from rigsim.invdepth import GT_FINITE_MIN_INVDEPTH, gt_index_and_valid, invdepth_to_range
 
 from .geometry import EvalGeometry
@@ -70,7 +71,7 @@ Protocol = Literal["legacy", "full"]
 PROTOCOLS: tuple[str, ...] = ("legacy", "full")
 
 
-class ScoreError(ValueError):
+class ScoreError(UserError, ValueError):
     """Scoring cannot go on (missing predictions under the 'error' policy, frames without GT, ...)."""
 
 

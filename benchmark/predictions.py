@@ -35,7 +35,8 @@ from typing import Literal
 import numpy as np
 
 from rigsim.dataset import DatasetError, read_invdepth_tiff
-from rigsim.erp import ErpGrid
+from rigsim.erp import ErpGrid, resample
+from rigsim.errors import UserError
 from rigsim.invdepth import InverseDepthIndex
 
 PredKind = Literal["invdepth", "index"]
@@ -48,7 +49,7 @@ RESIZE_POLICIES: tuple[str, ...] = ("error", "nearest", "bilinear")
 _NAME = re.compile(r"^(\d{5,})\.(tiff|npy)$")
 
 
-class PredictionError(ValueError):
+class PredictionError(UserError, ValueError):
     """A prediction file or array that cannot be scored; the message names the file or frame."""
 
 
@@ -165,25 +166,11 @@ def fit_to_grid(pred_index: np.ndarray, grid: ErpGrid, policy: ResizePolicy = "e
                               f"grid is {h}x{w}; resample it or pass --resize nearest|bilinear")
     if policy not in RESIZE_POLICIES:
         raise ValueError(f"resize policy must be one of {RESIZE_POLICIES}, got {policy!r}")
-    import cv2
-
     ph, pw = pred_index.shape
     src_grid = pred_grid or ErpGrid(ph, pw, grid.phi_max_deg)
     if src_grid.shape != (ph, pw):
         raise PredictionError(f"{origin}: prediction is {ph}x{pw}, its stated grid is {src_grid.height}x{src_grid.width}")
-    pix, inside = src_grid.dir_to_pixel(grid.directions(np.float64))
-    col = pix[..., 0] + 1.0  # +1: one wrapped column is padded on each side below
-    row = np.clip(pix[..., 1], 0.0, ph - 1.0)
-    finite = np.isfinite(pred_index)
-    data = np.where(finite, pred_index, 0.0).astype(np.float32)
-    padded = np.concatenate([data[:, -1:], data, data[:, :1]], axis=1)
-    weight = np.concatenate([finite[:, -1:], finite, finite[:, :1]], axis=1).astype(np.float32)
-    interp = cv2.INTER_NEAREST if policy == "nearest" else cv2.INTER_LINEAR
-    mx, my = col.astype(np.float32), row.astype(np.float32)
-    out = cv2.remap(padded, mx, my, interp, borderMode=cv2.BORDER_REPLICATE)
-    cover = cv2.remap(weight, mx, my, interp, borderMode=cv2.BORDER_REPLICATE)
-    ok = inside & (cover > 1 - 1e-6)
-    return np.where(ok, out, np.float32(np.nan)).astype(np.float32), True
+    return resample(pred_index, src_grid, grid, policy), True
 
 
 @dataclass(frozen=True)

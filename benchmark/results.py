@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from rigsim.config import atomic_write_bytes
+from rigsim.errors import UserError
 
 from .metrics import FULL_METRICS, LEGACY_METRICS
 
@@ -32,7 +33,7 @@ SCHEMA = "omnibench-results/1"
 STATUSES = ("scored", "no_scored_pixels", "missing_scored_empty")
 
 
-class ResultsError(ValueError):
+class ResultsError(UserError, ValueError):
     """A results file that cannot be used; the message names the file and the field."""
 
 

@@ -12,9 +12,6 @@ paper statement -> module -> config field.
 
 from __future__ import annotations
 
-import dataclasses
-import types
-import typing
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -22,12 +19,14 @@ from typing import Any, Literal
 
 import yaml
 
+from rigsim import typed
 from rigsim.config import atomic_write_bytes
+from rigsim.errors import UserError
 
 PRESET_NAMES = ("paper", "small", "tiny")
 
 
-class OmniDSConfigError(ValueError):
+class OmniDSConfigError(UserError, ValueError):
     """A bad config: the message names the source (file or override), the dotted key and what was expected."""
 
 
@@ -283,137 +282,22 @@ def _check(ok: bool, key: str, expected: str, got: Any) -> None:
 # ==================================================================================================
 def config_to_dict(cfg: Any) -> dict[str, Any]:
     """The resolved config as plain YAML/JSON-able values (tuples become lists)."""
-
-    def plain(v: Any) -> Any:
-        if dataclasses.is_dataclass(v):
-            return {f.name: plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
-        if isinstance(v, tuple | list):
-            return [plain(x) for x in v]
-        return v
-
-    return plain(cfg)
-
-
-def _coerce(value: Any, tp: Any, key: str, source: str) -> Any:
-    """Check `value` (from YAML) against the annotation `tp`; convert lists to tuples and ints to floats."""
-    origin = typing.get_origin(tp)
-    args = typing.get_args(tp)
-
-    def bad(expected: str) -> OmniDSConfigError:
-        return OmniDSConfigError(f"{source}: config key '{key}': expected {expected}, got {value!r}")
-
-    if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        errors = []
-        for a in args:
-            if a is type(None):
-                continue
-            try:
-                return _coerce(value, a, key, source)
-            except OmniDSConfigError as e:
-                errors.append(e)
-        raise bad(" or ".join(_type_name(a) for a in args))
-    if origin is Literal:
-        if value not in args:
-            raise bad(f"one of {list(args)}")
-        return value
-    if origin is tuple:
-        if not isinstance(value, list | tuple):
-            raise bad(f"a list of {_type_name(args[0])}")
-        elem = args[0]
-        return tuple(_coerce(v, elem, f"{key}[{i}]", source) for i, v in enumerate(value))
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise bad("true or false")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise bad("an integer")
-        return value
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            hint = " (YAML reads '1e-5' as a string: write 1.0e-05)" if isinstance(value, str) else ""
-            raise bad("a number" + hint)
-        return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise bad("a string")
-        return value
-    if dataclasses.is_dataclass(tp):
-        return _build(tp, value, key, source)
-    raise TypeError(f"unsupported config annotation {tp!r} for '{key}'")  # a bug in this module
-
-
-def _type_name(tp: Any) -> str:
-    if typing.get_origin(tp) is Literal:
-        return f"one of {list(typing.get_args(tp))}"
-    return getattr(tp, "__name__", str(tp))
-
-
-def _build(cls: type, data: Any, prefix: str, source: str) -> Any:
-    if not isinstance(data, dict):
-        raise OmniDSConfigError(f"{source}: config key '{prefix or '<root>'}': expected a mapping, got {data!r}")
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - names)
-    if unknown:
-        where = f"'{prefix}'" if prefix else "the top level"
-        raise OmniDSConfigError(f"{source}: unknown config key(s) {unknown} under {where}; known: {sorted(names)}")
-    kwargs = {}
-    for name, value in data.items():
-        key = f"{prefix}.{name}" if prefix else name
-        kwargs[name] = _coerce(value, hints[name], key, source)
-    try:
-        return cls(**kwargs)
-    except OmniDSConfigError as e:
-        raise OmniDSConfigError(f"{source}: {e}") from None
+    return typed.to_plain(cfg)
 
 
 def config_from_dict(data: dict[str, Any], source: str = "<dict>") -> OmniDSConfig:
     """Build and validate a config from a (possibly partial) mapping; missing keys take the defaults."""
-    return _build(OmniDSConfig, data, "", source)
-
-
-def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for k, v in over.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = _deep_merge(out[k], v)
-        else:
-            out[k] = v
-    return out
+    return typed.from_mapping(OmniDSConfig, data, source=source, error=OmniDSConfigError)
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
     """'model.context.deformable=false' -> (['model', 'context', 'deformable'], False). The value is YAML."""
-    key, sep, raw = text.partition("=")
-    if not sep or not key.strip():
-        raise OmniDSConfigError(f"override {text!r}: expected 'dotted.key=value'")
-    try:
-        value = yaml.safe_load(raw) if raw.strip() else None
-    except yaml.YAMLError as e:
-        raise OmniDSConfigError(f"override {text!r}: the value is not valid YAML ({e})") from None
-    return key.strip().split("."), value
+    return typed.parse_override(text, OmniDSConfigError)
 
 
 def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
     """Apply dotted overrides to a config mapping (a new mapping; the key must exist in the schema)."""
-    data = _deep_merge(config_to_dict(OmniDSConfig()), data)
-    for text in overrides:
-        path, value = parse_override(text)
-        node = data
-        for i, part in enumerate(path):
-            if not isinstance(node, dict) or part not in node:
-                known = sorted(node) if isinstance(node, dict) else []
-                raise OmniDSConfigError(
-                    f"override {text!r}: unknown key '{'.'.join(path[: i + 1])}'; known at that level: {known}")
-            if i == len(path) - 1:
-                node[part] = value
-            else:
-                node[part] = dict(node[part]) if isinstance(node[part], dict) else node[part]
-                node = node[part]
-    return data
+    return typed.apply_overrides(config_to_dict(OmniDSConfig()), data, overrides, OmniDSConfigError)
 
 
 def _preset_text(name: str) -> tuple[str, str]:

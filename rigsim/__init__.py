@@ -29,6 +29,7 @@ from .dataset import (
     write_invdepth_tiff,
 )
 from .erp import ERP_PRESETS, ErpGrid
+from .errors import UnsafePathError, UserError
 from .invdepth import (
     InverseDepthIndex,
     crop_gt_rows,
@@ -47,5 +48,5 @@ __all__ = [
     "ConfigError", "RigConfig", "read_config", "write_config", "OFFICIAL_SPLITS", "DatasetError", "DatasetWriter",
     "OmniMVSDataset", "parse_frame_spec", "read_invdepth_tiff", "write_invdepth_tiff", "ERP_PRESETS", "ErpGrid",
     "InverseDepthIndex", "crop_gt_rows", "gt_index_and_valid", "invdepth_to_range", "range_to_invdepth",
-    "PRESET_NAMES", "equidistant_ring", "load_rig", "Pose", "Rig",
+    "PRESET_NAMES", "equidistant_ring", "load_rig", "Pose", "Rig", "UserError", "UnsafePathError",
 ]

@@ -25,9 +25,10 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ._xp import EPS, as_float, namespace, polyval_ascending
+from .errors import UserError
 
 
-class CameraError(ValueError):
+class CameraError(UserError, ValueError):
     """A camera description that cannot be used (bad parameters, failed fit)."""
 
 

@@ -15,6 +15,8 @@ from typing import Any
 
 import yaml
 
+from .errors import UserError
+
 EXAMPLES = """\
 first steps:
   rigsim doctor                                   which Mitsuba variant will render, and why
@@ -30,7 +32,7 @@ The rendered folder is read unchanged by the OmniMVS / RomniStereo loaders (docs
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
-class CliError(Exception):
+class CliError(UserError):
     """A usage problem reported as 'rigsim: error: ...' with exit status 2."""
 
 

@@ -23,11 +23,12 @@ from typing import Any
 import yaml
 
 from .cameras import CAMERA_MODELS, CameraError, CameraModel, OcamCamera, camera_from_params
+from .errors import UserError
 from .invdepth import InverseDepthIndex
 from .rig import Pose, Rig
 
 
-class ConfigError(ValueError):
+class ConfigError(UserError, ValueError):
     """A malformed config.yaml: the message names the file, the field and what was expected."""
 
 

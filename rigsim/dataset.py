@@ -23,10 +23,11 @@ import tifffile
 import yaml
 
 from .config import ConfigError, RigConfig, atomic_write_bytes, read_config, write_config
+from .errors import UserError
 from .invdepth import InverseDepthIndex, gt_index_and_valid
 
 
-class DatasetError(ValueError):
+class DatasetError(UserError, ValueError):
     """A dataset file that is missing or malformed; the message names the file."""
 
 

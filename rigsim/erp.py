@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -119,3 +120,41 @@ ERP_PRESETS: dict[str, ErpGrid] = {
     "legacy": ErpGrid(160, 640, 45.0),  # the reference evaluation grid (spec 4.4)
     "full": ErpGrid(320, 640, 90.0),  # full sphere, first and last rows on the poles
 }
+
+
+RESAMPLE_METHODS = ("nearest", "bilinear")
+ResampleMethod = Literal["nearest", "bilinear"]
+
+
+def resample(values: np.ndarray, src: ErpGrid, dst: ErpGrid, method: ResampleMethod = "bilinear") -> np.ndarray:
+    """Resample a (h, w) map given on ERP grid `src` onto grid `dst`, on the sphere.
+
+    The one ERP resampler of the suite (predictions onto the evaluation grid, GT onto a model's coarser
+    grid). Every `dst` pixel looks up its direction in `src` (columns wrap around the 0/360 degree seam).
+    'nearest' takes the closest `src` pixel (depth edges stay sharp); 'bilinear' interpolates. The result
+    is float32 and NaN (not covered) wherever a non-finite `src` pixel contributes and wherever the
+    direction lies outside `src`'s latitude range. The quantity is whatever `values` holds (inverse index,
+    inverse depth in 1/m): resampling does not convert it.
+    """
+    if method not in RESAMPLE_METHODS:
+        raise ValueError(f"resample method must be one of {RESAMPLE_METHODS}, got {method!r}")  # a caller's bug
+    values = np.asarray(values)
+    if values.shape != src.shape:
+        raise ValueError(f"values are {values.shape[0]}x{values.shape[1]}, the source grid is "
+                         f"{src.height}x{src.width}")
+    import cv2
+
+    h, w = src.shape
+    pix, inside = src.dir_to_pixel(dst.directions(np.float64))
+    col = pix[..., 0] + 1.0  # +1: one wrapped column is padded on each side below
+    row = np.clip(pix[..., 1], 0.0, h - 1.0)
+    finite = np.isfinite(values)
+    data = np.where(finite, values, 0.0).astype(np.float32)
+    padded = np.concatenate([data[:, -1:], data, data[:, :1]], axis=1)
+    weight = np.concatenate([finite[:, -1:], finite, finite[:, :1]], axis=1).astype(np.float32)
+    interp = cv2.INTER_NEAREST if method == "nearest" else cv2.INTER_LINEAR
+    mx, my = col.astype(np.float32), row.astype(np.float32)
+    out = cv2.remap(padded, mx, my, interp, borderMode=cv2.BORDER_REPLICATE)
+    cover = cv2.remap(weight, mx, my, interp, borderMode=cv2.BORDER_REPLICATE)
+    ok = inside & (cover > 1 - 1e-6)
+    return np.where(ok, out, np.float32(np.nan)).astype(np.float32)

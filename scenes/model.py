@@ -59,6 +59,8 @@ from typing import Any, Union
 import numpy as np
 import trimesh
 
+from rigsim.errors import UserError
+
 __all__ = [
     "SEMANTIC_CLASSES",
     "MATERIAL_KINDS",
@@ -75,7 +77,7 @@ __all__ = [
 ]
 
 
-class SceneError(ValueError):
+class SceneError(UserError, ValueError):
     """A scene, scene file, generator parameter or object is invalid.
 
     The message always names the offending object / file / field and says what was

@@ -36,6 +36,8 @@ import torch.nn.functional as F
 from timm.models import eva as timm_eva
 from torch import Tensor, nn
 
+from rigsim.errors import UserError
+
 from .geometry import FeatureGrid
 
 _log = logging.getLogger(__name__)
@@ -43,7 +45,7 @@ _log = logging.getLogger(__name__)
 RANDOM_INIT = "none (random init)"
 
 
-class DinoWeightsError(ValueError):
+class DinoWeightsError(UserError, ValueError):
     """A DINO weights file that cannot be used: the message names the file and what was expected."""
 
 

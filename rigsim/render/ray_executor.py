@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from ..config import RigConfig, read_config
+from ..errors import UserError
 from . import generate as gen
 from . import gt_io
 from .generate import DatasetJob, FrameOutcome, frame_failure_message
@@ -49,7 +50,7 @@ TASK_NAME = "rigsim-render"
 """Ray task name prefix (the dashboard and the worker's process title show `ray::rigsim-render-<frames>`)."""
 
 
-class RayExecutorError(RuntimeError):
+class RayExecutorError(UserError, RuntimeError):
     """Ray is missing, the cluster cannot be reached, or a worker's environment does not match the driver's."""
 
 

@@ -28,6 +28,8 @@ import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
+from ..errors import UserError
+
 VARIANT_ENV = "RIGSIM_MI_VARIANT"
 """Set by the user to force a variant."""
 INHERITED_ENV = "RIGSIM_MI_VARIANT_INHERITED"
@@ -47,7 +49,7 @@ LLVM_SEARCH_GLOBS = (
 PROBE_TIMEOUT_S = 120.0
 
 
-class VariantError(RuntimeError):
+class VariantError(UserError, RuntimeError):
     """Mitsuba cannot be used in the requested variant (or at all)."""
 
 
