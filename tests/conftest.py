@@ -36,3 +36,46 @@ def _no_user_cache(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("OMNIBENCH_CACHE", str(tmp_path_factory.mktemp("omnibench_cache")))
         yield
+
+
+def _tree_state(root: Path) -> dict[str, tuple[int, int]]:
+    """Every file under `root` with its size and mtime (ns): a snapshot to diff against."""
+    state = {}
+    for p in root.rglob("*"):
+        if p.is_file() or p.is_symlink():
+            st = p.lstat()
+            state[str(p.relative_to(root))] = (st.st_size, st.st_mtime_ns)
+    return state
+
+
+@pytest.fixture
+def user_error(capsys, tmp_path):
+    """Run a CLI `main(argv)` that must fail on bad input, and check how it fails.
+
+    `user_error(main, argv, names=("config.yaml", "img_fmt"), may_write=("out",))` asserts: exit status 2,
+    exactly one non-empty line on stderr, no traceback, every string of `names` in that line, and that
+    nothing under `tmp_path` was created or changed except below the relative folders in `may_write`
+    (and even there nothing half-written: no temp files left behind). Returns the message.
+    """
+
+    def run(main, argv, names=(), may_write=(), code=2) -> str:
+        before = _tree_state(tmp_path)
+        capsys.readouterr()
+        rc = main([str(a) for a in argv])
+        err = capsys.readouterr().err
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert rc == code, f"exit {rc}, expected {code}; stderr: {err}"
+        assert "Traceback" not in err, err
+        assert len(lines) == 1, f"expected a one-line message, got: {err}"
+        for name in names:
+            assert str(name) in lines[0], f"{name!r} not named in: {lines[0]}"
+        after = _tree_state(tmp_path)
+        changed = {k for k in after if before.get(k) != after[k]}
+        allowed = tuple(str(Path(d)) + os.sep for d in may_write)
+        outside = sorted(k for k in changed if not k.startswith(allowed))
+        assert not outside, f"written outside {list(may_write)}: {outside}"
+        leftovers = sorted(k for k in changed if k.endswith(".tmp") or "/.tmp" in k or Path(k).name.startswith(".tmp"))
+        assert not leftovers, f"temp files left behind: {leftovers}"
+        return lines[0]
+
+    return run
