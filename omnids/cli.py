@@ -126,11 +126,12 @@ def main(argv: list[str] | None = None) -> int:
             from rigsim import load_rig
 
             from . import factory
+            from .checkpoint import load_checkpoint
             from .config import config_from_dict
 
             rig_config = load_rig(args.rig)
             if args.checkpoint:
-                model, ckpt = factory.load_checkpoint(args.checkpoint, rig_config)
+                model, ckpt = load_checkpoint(args.checkpoint, rig_config)
                 cfg = config_from_dict(ckpt["config"])
             else:
                 cfg, _ = run.load_run_config(args.config, list(args.overrides))

@@ -23,6 +23,7 @@ import yaml
 from rigsim import ErpGrid, OmniMVSDataset, RigConfig
 
 from . import factory
+from .checkpoint import load_checkpoint
 from .config import (
     OmniDSConfig,
     OmniDSConfigError,
@@ -157,7 +158,7 @@ def run_train(config: str, data: list[str], out: str, overrides: list[str] = (),
     torch.manual_seed(train_cfg.seed)
     if init:
         # fine-tuning: the checkpoint's model config decides the data (scale, grid, channels), not --config
-        model, ckpt = factory.load_checkpoint(init, OmniMVSDataset.open(data[0]).config)
+        model, ckpt = load_checkpoint(init, OmniMVSDataset.open(data[0]).config)
         model_o, _ = split_overrides(overrides)
         if model_o:
             raise OmniDSConfigError(f"--init {init}: the model config comes from the checkpoint; model overrides "
@@ -186,7 +187,7 @@ def run_distill(teacher: str, data: list[str], out: str, overrides: list[str] = 
     from .tasks import DistillTask
 
     first = OmniMVSDataset.open(data[0])
-    teacher_model, ckpt = factory.load_checkpoint(teacher, first.config)
+    teacher_model, ckpt = load_checkpoint(teacher, first.config)
     model_cfg = config_from_dict(ckpt["config"], f"{teacher} config")
     model_o, train_o = split_overrides(list(overrides))
     if model_o:
@@ -244,7 +245,7 @@ def run_predict(data: str, out: str, method: str = "omnids", checkpoint: str | N
         if checkpoint is None:
             log.warning("using the shipped CPU-trained model %s (see docs/results.md)", ckpt_path)
         rig_config = ds.config
-        model, ckpt = factory.load_checkpoint(ckpt_path, rig_config) if image_scale is None else _load_rescaled(
+        model, ckpt = load_checkpoint(ckpt_path, rig_config) if image_scale is None else _load_rescaled(
             ckpt_path, rig_config, image_scale)
         m = config_from_dict(model.config, "checkpoint config").model
         frames_ds = OmniFrames(data, frames_sel, erp=ErpGrid.parse(m.erp.grid), use_rgb=m.input.use_rgb,
@@ -271,7 +272,7 @@ def _load_rescaled(ckpt_path, rig_config: RigConfig, image_scale: float):
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "rescaled.pt"
         torch.save({**ckpt, "config": config_to_dict(cfg)}, path)
-        return factory.load_checkpoint(path, rig_config)
+        return load_checkpoint(path, rig_config)
 
 
 def measure_latency(model: torch.nn.Module, rig_config: RigConfig, model_cfg: OmniDSConfig, device: str = "cpu",

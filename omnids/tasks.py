@@ -1,7 +1,7 @@
 """The two training tasks that share one loop (omnids.engine): supervised training and distillation.
 
 A task says what is trained, the loss of a batch, and how its result is exported as a model checkpoint
-that `omnids predict` and `omnids train --init` read (omnids.factory.save_checkpoint format).
+that `omnids predict` and `omnids train --init` read (omnids.checkpoint.save_checkpoint format).
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from torch import nn
 from rigsim import RigConfig
 
 from . import factory
+from .checkpoint import save_checkpoint
 from .losses import distillation_loss, sequence_loss
 from .models.network import OmniDS
 
@@ -40,7 +41,7 @@ class SupervisedTask:
 
     def export(self, path: Path, **extra: Any) -> None:
         if isinstance(self.model, OmniDS):
-            factory.save_checkpoint(path, self.model, **extra)
+            save_checkpoint(path, self.model, **extra)
 
 
 class DistillTask:
@@ -72,4 +73,4 @@ class DistillTask:
 
     def export(self, path: Path, **extra: Any) -> None:
         model = factory.student_from_teacher(self.teacher, self.student, self.rig_config)
-        factory.save_checkpoint(path, model, **extra)
+        save_checkpoint(path, model, **extra)

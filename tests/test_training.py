@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from omnids import factory
+from omnids.checkpoint import save_checkpoint
 from omnids.config import load_config
 from omnids.data import OmniFrames, collate_frames
 from omnids.run import run_predict
@@ -65,7 +66,7 @@ def test_predict_writes_what_omnibench_scores(tiny_setup, tmp_path):
 
     root, _, _, model, _ = tiny_setup
     ckpt = tmp_path / "tiny.pt"
-    factory.save_checkpoint(ckpt, model)
+    save_checkpoint(ckpt, model)
     out = tmp_path / "pred"
     summary = run_predict(str(root), str(out), method="omnids", checkpoint=str(ckpt), frames="test", progress=False)
     assert summary.frames == [3]
