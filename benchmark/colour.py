@@ -1,0 +1,121 @@
+"""The one inverse-depth colouriser of the suite (prediction PNGs, the omnibench report, the demo page).
+
+Inverse depth (1/m) or the continuous inverse index (both grow towards the camera) is drawn with the
+`magma` colour map from 0 to the top of the scale; pixels without a value (not valid, NaN or +-inf) get
+one fixed colour. The top of the scale is either given or the 99th percentile of the valid values, so
+that a few very close pixels do not wash out the rest.
+
+    from benchmark.colour import InvDepthScale, colourise_invdepth
+    rgb = colourise_invdepth(invdepth_per_m, valid)          # (h, w, 3) uint8, invalid pixels black
+    scale = InvDepthScale.fit(gt_index, valid)               # one scale for GT and every prediction
+    ax.imshow(scale.rgb(pred_index, pred_valid)); fig.colorbar(scale.mappable(), ax=ax)
+
+Error maps (|index error| in percent of N) use `ErrorScale` (viridis, saturating at a fixed percentage).
+Library code only: no pyplot, no global matplotlib state.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+INVDEPTH_CMAP = "magma"
+"""Colour map of inverse depth and inverse index (dark = far, bright = near)."""
+ERROR_CMAP = "viridis"
+"""Colour map of error maps."""
+SCALE_PERCENTILE = 99.0
+"""Default top of the inverse-depth scale: this percentile of the valid values."""
+INVALID_RGB = (0, 0, 0)
+"""Colour of pixels without a value in PNGs (black, as the prediction PNGs have always been)."""
+INVALID_DISPLAY = (0.75, 0.75, 0.75)
+"""Colour of pixels without a value in report figures (light grey, so that black stays 'far')."""
+
+
+def _colormap(name: str):
+    from matplotlib import colormaps
+
+    return colormaps[name]
+
+
+def _as_float(values: np.ndarray) -> np.ndarray:
+    """Floating arrays keep their dtype (float32 maps give the same bytes as they always did), others float64."""
+    v = np.asarray(values)
+    return v if np.issubdtype(v.dtype, np.floating) else v.astype(np.float64)
+
+
+def _value_mask(values: np.ndarray, valid: np.ndarray | None) -> np.ndarray:
+    finite = np.isfinite(values)
+    return finite if valid is None else (np.asarray(valid, bool) & finite)
+
+
+@dataclass(frozen=True)
+class _Scale:
+    vmax: float
+    vmin: float
+    cmap: str
+
+    def normalised(self, values: np.ndarray, valid: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(values - vmin) / (vmax - vmin) clipped to [0, 1] (0 where no value), and the value mask."""
+        v = _as_float(values)
+        ok = _value_mask(v, valid)
+        span = max(self.vmax - self.vmin, 1e-9)
+        return np.clip(np.where(ok, v - self.vmin, 0.0) / span, 0, 1), ok
+
+    def rgb_float(self, values: np.ndarray, valid: np.ndarray | None = None,
+                  invalid: tuple[float, float, float] = INVALID_DISPLAY) -> np.ndarray:
+        """(h, w, 3) float RGB in [0, 1]; pixels without a value get `invalid` (floats in [0, 1])."""
+        t, ok = self.normalised(values, valid)
+        rgb = _colormap(self.cmap)(t)[..., :3]
+        rgb[~ok] = invalid
+        return rgb
+
+    def rgb(self, values: np.ndarray, valid: np.ndarray | None = None,
+            invalid: tuple[int, int, int] = INVALID_RGB) -> np.ndarray:
+        """(h, w, 3) uint8 RGB; pixels without a value (not valid, NaN, +-inf) get `invalid` (0..255)."""
+        rgb = self.rgb_float(values, valid, tuple(c / 255 for c in invalid))
+        return (rgb * 255).astype(np.uint8)
+
+    def mappable(self):
+        """A matplotlib ScalarMappable with this scale, for `fig.colorbar(scale.mappable(), ax=...)`."""
+        from matplotlib.cm import ScalarMappable
+        from matplotlib.colors import Normalize
+
+        return ScalarMappable(Normalize(self.vmin, self.vmax), _colormap(self.cmap))
+
+
+@dataclass(frozen=True)
+class InvDepthScale(_Scale):
+    """A colour scale for inverse depth (1/m) or the inverse index: `magma` from vmin to vmax."""
+
+    vmax: float = 1.0
+    vmin: float = 0.0
+    cmap: str = INVDEPTH_CMAP
+
+    @classmethod
+    def fit(cls, values: np.ndarray, valid: np.ndarray | None = None, vmax: float | None = None,
+            percentile: float = SCALE_PERCENTILE) -> InvDepthScale:
+        """The scale from 0 to `vmax`, or (vmax None or 0) to the `percentile` of the valid finite values
+        (1.0 when there is none)."""
+        if vmax:
+            return cls(float(vmax))
+        v = _as_float(values)
+        ok = _value_mask(v, valid)
+        return cls(float(np.percentile(v[ok], percentile)) if ok.any() else 1.0)
+
+
+@dataclass(frozen=True)
+class ErrorScale(_Scale):
+    """A colour scale for |index error| in percent of N: `viridis` from 0 to `vmax` (saturating there)."""
+
+    vmax: float = 5.0
+    vmin: float = 0.0
+    cmap: str = ERROR_CMAP
+
+
+def colourise_invdepth(invdepth: np.ndarray, valid: np.ndarray | None = None, vmax: float | None = None,
+                       invalid: tuple[int, int, int] = INVALID_RGB) -> np.ndarray:
+    """(h, w) inverse depth (1/m) or inverse index -> (h, w, 3) uint8 RGB (magma); pixels that are not
+    valid or not finite get `invalid` (black). vmax: top of the scale (default: 99th percentile of the
+    valid values)."""
+    return InvDepthScale.fit(invdepth, valid, vmax).rgb(invdepth, valid, invalid)
