@@ -21,6 +21,8 @@ from collections.abc import Sequence
 
 import numpy as np
 import trimesh
+import trimesh.transformations as tf
+from scipy.spatial.transform import Rotation
 from trimesh.geometry import align_vectors
 
 from .model import Material, SceneError, SceneObject
@@ -67,9 +69,7 @@ _AXES = {"x": 0, "y": 1, "z": 2}
 # --------------------------------------------------------------------------- transforms
 def translation(t: Sequence[float]) -> np.ndarray:
     """4x4 translation by ``t`` (metres)."""
-    m = np.eye(4)
-    m[:3, 3] = np.asarray(t, dtype=np.float64)
-    return m
+    return tf.translation_matrix(np.asarray(t, dtype=np.float64))
 
 
 def scaling(s: float | Sequence[float]) -> np.ndarray:
@@ -78,54 +78,42 @@ def scaling(s: float | Sequence[float]) -> np.ndarray:
     return np.diag([s[0], s[1], s[2], 1.0])
 
 
-def _rot(axis: int, a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    i, j = [(1, 2), (2, 0), (0, 1)][axis]
-    m = np.eye(4)
-    m[i, i], m[i, j], m[j, i], m[j, j] = c, -s, s, c
-    return m
-
-
 def rotation_x(a: float) -> np.ndarray:
     """4x4 right-handed rotation about +X by ``a`` radians."""
-    return _rot(0, a)
+    return tf.rotation_matrix(a, [1.0, 0.0, 0.0])
 
 
 def rotation_y(a: float) -> np.ndarray:
     """4x4 rotation about +Y (down) by ``a`` radians: +Z turns towards +X for a > 0."""
-    return _rot(1, a)
+    return tf.rotation_matrix(a, [0.0, 1.0, 0.0])
 
 
 def rotation_z(a: float) -> np.ndarray:
     """4x4 rotation about +Z by ``a`` radians."""
-    return _rot(2, a)
+    return tf.rotation_matrix(a, [0.0, 0.0, 1.0])
+
+
+def _homogeneous(r: Rotation) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, :3] = r.as_matrix()
+    return m
 
 
 def euler_deg(rx: float = 0.0, ry: float = 0.0, rz: float = 0.0) -> np.ndarray:
     """Rotation by extrinsic X, then Y, then Z angles in degrees (``Rz @ Ry @ Rx``)."""
-    return rotation_z(np.radians(rz)) @ rotation_y(np.radians(ry)) @ rotation_x(np.radians(rx))
+    return _homogeneous(Rotation.from_euler("xyz", [rx, ry, rz], degrees=True))
 
 
 def compose(*ms: np.ndarray) -> np.ndarray:
     """Matrix product ``ms[0] @ ms[1] @ ...`` (the last one is applied first)."""
-    out = np.eye(4)
-    for m in ms:
-        out = out @ m
-    return out
+    return tf.concatenate_matrices(np.eye(4), *ms)
 
 
 def random_rotation(rng: np.random.Generator) -> np.ndarray:
-    """A uniformly distributed random 4x4 rotation (from a normalised Gaussian quaternion)."""
-    q = rng.normal(size=4)
-    q /= np.linalg.norm(q)
-    w, x, y, z = q
-    m = np.eye(4)
-    m[:3, :3] = [
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ]
-    return m
+    """A uniformly distributed random 4x4 rotation (from a normalised Gaussian quaternion
+    ``(w, x, y, z)`` drawn from ``rng``)."""
+    w, x, y, z = rng.normal(size=4)
+    return _homogeneous(Rotation.from_quat([x, y, z, w]))
 
 
 def rotation_from_z(direction: Sequence[float]) -> np.ndarray:

@@ -27,6 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from rigsim.typed import coerce
+
 from .model import Scene, SceneError
 
 __all__ = [
@@ -148,42 +150,19 @@ def get_generator(name: str) -> GeneratorInfo:
 
 
 def _coerce(gen: str, fname: str, hint: Any, value: Any, md: Mapping[str, Any]) -> Any:
+    """Type-check one parameter with the suite's one mechanism (``rigsim.typed.coerce``),
+    then the declared choices and range; messages name the generator and the parameter."""
     where = f"generator {gen!r}: parameter {fname!r}"
-    origin = typing.get_origin(hint)
-    if hint is bool:
-        if not isinstance(value, (bool, np.bool_)):
-            raise SceneError(f"{where}: expected a bool (true/false), got {value!r}")
-        value = bool(value)
-    elif hint is int:
-        if (
-            isinstance(value, (bool, np.bool_))
-            or not isinstance(value, (int, np.integer, float, np.floating))
-            or (isinstance(value, (float, np.floating)) and not float(value).is_integer())
-        ):
-            raise SceneError(f"{where}: expected an integer, got {value!r}")
-        value = int(value)
-    elif hint is float:
-        if isinstance(value, (bool, np.bool_)) or not isinstance(
-            value, (int, float, np.integer, np.floating)
-        ):
-            raise SceneError(f"{where}: expected a number, got {value!r}")
-        value = float(value)
-        if not np.isfinite(value):
-            raise SceneError(f"{where}: expected a finite number, got {value!r}")
-    elif hint is str:
-        if not isinstance(value, str):
-            raise SceneError(f"{where}: expected a string, got {value!r}")
-    elif origin is tuple:
-        args = typing.get_args(hint)
-        if not isinstance(value, (list, tuple, np.ndarray)):
-            raise SceneError(f"{where}: expected a list of numbers, got {value!r}")
-        value = list(value)
-        if not (len(args) == 2 and args[1] is Ellipsis) and len(value) != len(args):
-            raise SceneError(f"{where}: expected {len(args)} numbers, got {len(value)}")
-        try:
-            value = tuple(float(x) for x in value)
-        except (TypeError, ValueError):
-            raise SceneError(f"{where}: expected a list of numbers, got {value!r}") from None
+    if isinstance(value, np.generic):
+        value = value.item()
+    elif isinstance(value, np.ndarray):
+        value = value.tolist()
+    try:
+        value = coerce(value, hint, fname, f"generator {gen!r}", SceneError)
+    except SceneError as e:
+        raise SceneError(str(e).replace(f"config key {fname!r}", f"parameter {fname!r}")) from None
+    if isinstance(value, float) and not np.isfinite(value):
+        raise SceneError(f"{where}: expected a finite number, got {value!r}")
     choices = md.get("choices")
     if choices is not None and value not in choices:
         raise SceneError(f"{where}: expected one of {list(choices)}, got {value!r}")
@@ -191,6 +170,8 @@ def _coerce(gen: str, fname: str, hint: Any, value: Any, md: Mapping[str, Any]) 
     vals = value if isinstance(value, tuple) else (value,)
     for v in vals:
         if isinstance(v, (int, float)) and not isinstance(v, bool):
+            if not np.isfinite(v):
+                raise SceneError(f"{where}: expected finite numbers, got {value!r}")
             if lo is not None and v < lo:
                 raise SceneError(f"{where}: must be >= {lo}, got {value!r}")
             if hi is not None and v > hi:

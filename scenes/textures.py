@@ -23,10 +23,12 @@ Colours passed to texture functions are sRGB triples in [0, 1] (or ``"#rrggbb"``
 
 from __future__ import annotations
 
+import colorsys
 import inspect
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import matplotlib.colors as mcolors
 import numpy as np
 
 from .model import SceneError, Texture
@@ -65,33 +67,31 @@ def linear_to_srgb(img: np.ndarray) -> np.ndarray:
 
 
 def parse_color(c: _ColorLike, what: str = "colour") -> np.ndarray:
-    """``"#rrggbb"`` or an (r, g, b) sequence in [0, 1] -> float64 (3,) sRGB."""
+    """A matplotlib colour (``"#rrggbb"``, a name such as ``"tan"``, or an (r, g, b)
+    sequence in [0, 1]) -> float64 (3,) sRGB."""
     if isinstance(c, str):
-        s = c.strip().lstrip("#")
-        if len(s) != 6:
-            raise SceneError(f"{what}: expected '#rrggbb', got {c!r}")
         try:
-            return np.array([int(s[i : i + 2], 16) / 255.0 for i in (0, 2, 4)])
+            return np.array(mcolors.to_rgb(c.strip()), dtype=np.float64)
         except ValueError:
-            raise SceneError(f"{what}: expected '#rrggbb', got {c!r}") from None
-    arr = np.asarray(c, dtype=np.float64)
+            raise SceneError(f"{what}: expected '#rrggbb' or a colour name, got {c!r}") from None
+    try:
+        arr = np.asarray(c, dtype=np.float64)
+    except (TypeError, ValueError):
+        arr = np.zeros(0)
     if arr.shape != (3,) or not np.all(np.isfinite(arr)) or arr.min() < 0 or arr.max() > 1:
         raise SceneError(f"{what}: expected an RGB triple in [0, 1] or '#rrggbb', got {c!r}")
     return arr
 
 
-def _hsv_to_rgb(h: float, s: float, v: float) -> np.ndarray:
-    i = int(h * 6.0) % 6
-    f = h * 6.0 - int(h * 6.0)
-    p, q, t = v * (1 - s), v * (1 - f * s), v * (1 - (1 - f) * s)
-    return np.array([(v, t, p), (q, v, p), (p, v, t), (p, q, v), (t, p, v), (v, p, q)][i])
+def _hsv(h: float, s: float, v: float) -> np.ndarray:
+    return np.array(colorsys.hsv_to_rgb(h, s, v))
 
 
 def random_color(
     rng: np.random.Generator, sat: tuple[float, float] = (0.15, 0.85), val: tuple[float, float] = (0.2, 0.95)
 ) -> np.ndarray:
     """A random sRGB colour (float64 (3,)) from uniform hue / saturation / value ranges."""
-    return _hsv_to_rgb(float(rng.random()), float(rng.uniform(*sat)), float(rng.uniform(*val)))
+    return _hsv(float(rng.random()), float(rng.uniform(*sat)), float(rng.uniform(*val)))
 
 
 def _contrasting(rng: np.random.Generator, c: np.ndarray, min_dv: float = 0.25) -> np.ndarray:
@@ -102,7 +102,7 @@ def _contrasting(rng: np.random.Generator, c: np.ndarray, min_dv: float = 0.25) 
     h = float(rng.random()) if rng.random() < 0.5 else None
     if h is None:  # same hue family, different brightness
         return np.clip(c * (v2 / max(v, 1e-3)), 0, 1)
-    return _hsv_to_rgb(h, float(rng.uniform(0.1, 0.9)), v2)
+    return _hsv(h, float(rng.uniform(0.1, 0.9)), v2)
 
 
 def _colourise(s: np.ndarray, colors: Sequence[_ColorLike]) -> np.ndarray:
@@ -467,7 +467,7 @@ def random_texture(
     elif kind == "tiles":
         p = {"colors": cols, "n": int(rng.integers(2, 9)), "grout": float(rng.uniform(0.02, 0.08))}
     elif kind == "wood":
-        base = _hsv_to_rgb(
+        base = _hsv(
             float(rng.uniform(0.04, 0.11)), float(rng.uniform(0.4, 0.8)), float(rng.uniform(0.25, 0.5))
         )
         light = np.clip(base * rng.uniform(1.6, 2.4), 0, 1)

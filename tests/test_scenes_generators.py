@@ -62,11 +62,11 @@ def test_unknown_generator_and_params():
         scenes.build_scene("urban", {"weather": "rainy"}, 0)
     with pytest.raises(scenes.SceneError, match=r"parameter 'thin_fraction': must be <= 1"):
         scenes.build_scene("things", {"thin_fraction": 2.0}, 0)
-    with pytest.raises(scenes.SceneError, match=r"expected a bool"):
+    with pytest.raises(scenes.SceneError, match=r"parameter .poles.: expected true or false"):
         scenes.build_scene("stress", {"poles": 1}, 0)
     with pytest.raises(scenes.SceneError, match=r"n_objects_min must be <= n_objects_max"):
         scenes.build_scene("things", {"n_objects_min": 5, "n_objects_max": 2}, 0)
-    with pytest.raises(scenes.SceneError, match=r"expected 2 numbers"):
+    with pytest.raises(scenes.SceneError, match=r"parameter .mirror_size_m.: expected a list of 2 values"):
         scenes.build_scene("stress", {"mirror_size_m": [1, 2, 3]}, 0)
     # ints are accepted for floats, params dataclass instances too
     p = scenes.make_params("things", {"distance_max_m": 10})
