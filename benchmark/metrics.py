@@ -22,6 +22,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from rigsim.refmath import ref_nanmean_f32
+
 LEGACY_METRICS: tuple[str, ...] = (">1", ">3", ">5", "MAE", "RMS")
 """The five reference metrics in the papers' column order (OmniMVS, RomniStereo, OmniDS tables)."""
 
@@ -83,7 +85,8 @@ def legacy_metrics(pred_index: np.ndarray, gt_index: np.ndarray, valid: np.ndarr
     pred_index: (h, w) predicted continuous inverse index, float32 (cast if not: the networks output float32);
     gt_index: (h, w) float32 GT index map and valid: (h, w) bool, as `rigsim.invdepth.gt_index_and_valid` gives.
     Scored pixels: valid and prediction not NaN. The error array is float32, the `>k` ratios float64
-    (integer count / float count), MAE and RMS `np.nanmean` on float32 data (spec 6.6).
+    (integer count / float count), MAE and RMS `np.nanmean` on float32 data (spec 6.6), summed as the
+    reference's numpy (< 2.3) summed float32 (`rigsim.refmath`), so the bits do not depend on the installed numpy.
     """
     pred = np.asarray(pred_index, dtype=np.float32).ravel()
     gt = np.asarray(gt_index).ravel()
@@ -96,8 +99,8 @@ def legacy_metrics(pred_index: np.ndarray, gt_index: np.ndarray, valid: np.ndarr
     n = float(count)
     err = index_error_pct(pred[mask], gt[mask], num_invdepth)
     ratios = [float(np.sum(err > t) / n * 100) for t in THRESHOLDS_PCT]
-    mae = float(np.nanmean(err))
-    rms = float(np.sqrt(np.nanmean(err**2)))
+    mae = float(ref_nanmean_f32(err))
+    rms = float(np.sqrt(ref_nanmean_f32(err**2)))
     return LegacyMetrics(ratios[0], ratios[1], ratios[2], mae, rms, count)
 
 

@@ -56,6 +56,8 @@ def normalize_image(image: np.ndarray, invalid: np.ndarray, use_rgb: bool) -> np
     """Spec 7.3: float32; masked pixels excluded; subtract the mean and divide by the population std of the
     valid pixels (per channel for RGB); masked pixels set to 0. Returns (C, H, W) float32, C = 3 if
     use_rgb else 1 (a grey image is replicated to 3 channels when use_rgb)."""
+    from rigsim.refmath import ref_nanmean_f32, ref_nanstd_f32
+
     img = np.asarray(image, np.float32)
     if img.ndim == 2:
         img = img[..., None]
@@ -66,12 +68,13 @@ def normalize_image(image: np.ndarray, invalid: np.ndarray, use_rgb: bool) -> np
         raise ValueError("normalize_image: every pixel is masked")
     out = np.zeros((img.shape[2], *img.shape[:2]), np.float32)
     for c in range(img.shape[2]):
-        # the reference's own operations (NaN at masked pixels, nanmean / nanstd over the whole image),
-        # so that float32 summation order, and thus every bit, is the same
+        # the reference's own operations (NaN at masked pixels, nanmean / nanstd over the whole image) with
+        # the float32 summation of the reference's numpy (< 2.3, rigsim.refmath): every bit is the same
+        # under any installed numpy
         x = img[..., c].copy()
         x[invalid] = np.nan
-        std = np.nanstd(x)
-        x = (x - np.nanmean(x)) / (std if std > 0 else np.float32(1))
+        std = ref_nanstd_f32(x)
+        x = (x - ref_nanmean_f32(x)) / (std if std > 0 else np.float32(1))
         x[invalid] = 0
         out[c] = x
     if use_rgb and out.shape[0] == 1:

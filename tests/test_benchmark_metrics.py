@@ -255,3 +255,140 @@ def test_label_stats_many_equals_one_partition_at_a_time(monkeypatch, dense_limi
             assert st.sum_err[label] == pytest.approx(t.err_pct[m].sum(), rel=1e-12)
             assert st.w_err2[label] == pytest.approx((t.weight_sr * t.err_pct**2)[m].sum(), rel=1e-12)
         assert st.n_valid.sum() == valid.sum()
+
+
+# ==================================================================================================
+# The reference's float32 summation (rigsim.refmath), independent of the installed numpy
+# ==================================================================================================
+NUMPY_SUMS_CHANGED = tuple(int(p) for p in np.__version__.split(".")[:2]) >= (2, 3)
+
+# Measured with numpy 2.2.6 and 1.26.4 (identical), the float32 bit patterns of
+# [np.sum(err), np.nanmean(err), np.sqrt(np.nanmean(err**2)), np.nanmean(img), np.nanstd(img)]
+# for the arrays of `_golden_arrays(seed)`.
+GOLDEN_PRE_2_3 = {
+    4: (0x4887A943, 0x4043F7E4, 0x410B9DAA, 0x42FF8662, 0x4293BB2F),
+    5: (0x4888BE13, 0x404587C2, 0x4118941E, 0x42FE9CBE, 0x42937A86),
+}
+
+
+def _golden_arrays(seed):
+    rng = np.random.default_rng(seed)
+    err = rng.lognormal(0.0, 1.5, 90736).astype(np.float32)  # as many values as the issue's example frame
+    img = rng.integers(0, 256, (240, 320)).astype(np.float32)
+    img[rng.random(img.shape) < 0.25] = np.nan
+    return err, img
+
+
+def _bits(values):
+    return tuple(int(np.float32(v).view(np.uint32)) for v in values)
+
+
+def _literal_pairwise(a):
+    """numpy's pairwise_sum (loops_utils.h.src, numpy < 2.3) transcribed line by line, one float32 at a time."""
+    f = np.float32
+    n = len(a)
+    if n < 8:
+        res = f(0.0)
+        for v in a:
+            res = f(res + v)
+        return res
+    if n <= 128:
+        r = [f(a[j]) for j in range(8)]
+        i = 8
+        while i < n - n % 8:
+            for j in range(8):
+                r[j] = f(r[j] + a[i + j])
+            i += 8
+        res = f(f(f(r[0] + r[1]) + f(r[2] + r[3])) + f(f(r[4] + r[5]) + f(r[6] + r[7])))
+        for k in range(i, n):
+            res = f(res + a[k])
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return f(_literal_pairwise(a[:n2]) + _literal_pairwise(a[n2:]))
+
+
+def _literal_sum(a):
+    """np.sum of numpy < 2.3: chunks of 8192 (the reduction buffer) added in turn to the running total from 0."""
+    res = np.float32(0.0)
+    for s in range(0, len(a), 8192):
+        res = np.float32(res + _literal_pairwise(a[s:s + 8192]))
+    return res
+
+
+def test_refmath_hand_computed_sums():
+    from rigsim.refmath import ref_sum_f32
+
+    big = np.float32(2.0**24)  # float32 spacing is 2 above 2^24
+    # 9 values: accumulators [2^24, 1 x7], then the ninth added last:
+    # ((2^24 + 1) + (1 + 1)) + ((1 + 1) + (1 + 1)) = 2^24 + 6 (2^24 + 1 rounds to even, 2^24), + 1 -> tie -> 2^24 + 8
+    a = np.array([big] + [1.0] * 8, np.float32)
+    assert ref_sum_f32(a) == np.float32(2.0**24 + 8)
+    # a plain left-to-right loop would lose every 1: 2^24
+    seq = np.float32(0)
+    for v in a:
+        seq = np.float32(seq + v)
+    assert seq == big
+    # under 8 values: a plain loop from 0
+    assert ref_sum_f32(np.array([big, 1, 1, 1], np.float32)) == big
+    # 136 values split at 64 (68 rounded down to a multiple of 8): the 2^24 in the second half
+    b = np.ones(136, np.float32)
+    b[64] = big
+    # first half: 64 ones = 64 exactly; second half (72 values): accumulators r0 = 2^24 + 8 ones (each lost:
+    # 2^24 + 1 -> 2^24), r1..r7 = 9 each; ((2^24 + 9) + 18) + 36 -> 2^24 + 8 + 18 + 36 = 2^24 + 62; total + 64
+    assert ref_sum_f32(b) == np.float32(2.0**24 + 126)
+    assert ref_sum_f32(np.zeros(0, np.float32)) == 0.0
+
+
+@pytest.mark.parametrize("n", [1, 7, 8, 9, 15, 16, 17, 127, 128, 129, 136, 255, 257, 1000, 8191, 8192, 8193, 20001])
+def test_refmath_equals_the_literal_transcription(n):
+    from rigsim.refmath import ref_sum_f32
+
+    rng = np.random.default_rng(n)
+    a = (rng.random(n) * 10.0 ** rng.uniform(-3, 4, n)).astype(np.float32)
+    assert _bits([ref_sum_f32(a)]) == _bits([_literal_sum(list(a))])
+
+
+@pytest.mark.parametrize("seed", sorted(GOLDEN_PRE_2_3))
+def test_refmath_reproduces_numpy_before_2_3(seed):
+    from rigsim.refmath import ref_nanmean_f32, ref_nanstd_f32, ref_sum_f32
+
+    err, img = _golden_arrays(seed)
+    ours = (ref_sum_f32(err), ref_nanmean_f32(err), np.sqrt(ref_nanmean_f32(err**2)), ref_nanmean_f32(img),
+            ref_nanstd_f32(img))
+    assert _bits(ours) == GOLDEN_PRE_2_3[seed]
+    installed = (np.sum(err), np.nanmean(err), np.sqrt(np.nanmean(err**2)), np.nanmean(img), np.nanstd(img))
+    if NUMPY_SUMS_CHANGED:
+        # the test is not vacuous: the installed numpy gives other bits on these arrays
+        assert _bits(installed) != GOLDEN_PRE_2_3[seed]
+    else:
+        assert _bits(installed) == GOLDEN_PRE_2_3[seed]
+
+
+def test_legacy_mae_rms_use_the_reference_summation():
+    from rigsim.refmath import ref_nanmean_f32
+
+    rng = np.random.default_rng(0)  # a frame on which the installed numpy's RMS differs (numpy >= 2.3)
+    gt = rng.uniform(0, 192, (160, 640)).astype(np.float32)
+    pred = (gt + rng.lognormal(0, 1.5, gt.shape) * rng.choice([-1, 1], gt.shape)).astype(np.float32)
+    valid = rng.random(gt.shape) > 0.1
+    m = legacy_metrics(pred, gt, valid)
+    err = index_error_pct(pred[valid], gt[valid], 192)
+    assert m.mae_pct == float(ref_nanmean_f32(err))
+    assert m.rms_pct == float(np.sqrt(ref_nanmean_f32(err**2)))
+    if NUMPY_SUMS_CHANGED:
+        assert (m.mae_pct, m.rms_pct) != (float(np.nanmean(err)), float(np.sqrt(np.nanmean(err**2))))
+
+
+def test_normalize_image_uses_the_reference_summation():
+    from omnids.data import normalize_image
+
+    _, img = _golden_arrays(4)
+    invalid = np.isnan(img)
+    mean, std = (np.uint32(b).view(np.float32) for b in GOLDEN_PRE_2_3[4][3:])
+    out = normalize_image(np.nan_to_num(img), invalid, use_rgb=False)[0]
+    expected = (img - mean) / std
+    expected[invalid] = 0
+    assert np.array_equal(out, expected)
+    if NUMPY_SUMS_CHANGED:
+        assert np.nanstd(img) != std
