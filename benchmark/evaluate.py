@@ -65,7 +65,7 @@ from .regions import (
     RegionMap,
     default_cache_dir,
 )
-from .results import Results
+from .results import Results, frame_mean_from_rows, pooled_from_rows
 
 Protocol = Literal["legacy", "full"]
 PROTOCOLS: tuple[str, ...] = ("legacy", "full")
@@ -374,32 +374,43 @@ def _frame_metrics(o: FrameOutcome, protocol: str) -> dict[str, Any]:
     return m
 
 
+def _region_row(frame: int, set_name: str, label: str, st: ErrorStats) -> dict[str, Any]:
+    """One frame x region label row: every metric of the label's pixels in that frame and their statistics."""
+    m = st.metrics()
+    metrics = {k: m[k] for k in FULL_METRICS}
+    metrics.update({"count": int(m["count"]), "valid": int(m["valid"]), "count_md": int(m["count_md"])})
+    return {"frame": frame, "region_set": set_name, "label": label, "metrics": metrics, "stats": st.to_dict()}
+
+
 def _assemble(ds: OmniMVSDataset, source: PredictionSource, scorer: _Scorer, cfg: ScoreConfig, frames: list[int],
               missing: list[int], outcomes: list[FrameOutcome | None]) -> Results:
     geo = scorer.geometry
     assert geo is not None
     done = [o for o in outcomes if o is not None]
-    per_frame = [{"frame": o.frame, "status": o.status, "metrics": _frame_metrics(o, cfg.protocol),
-                  "prediction": o.diagnostics.to_dict()} for o in done]
+    per_frame = []
+    for o in done:
+        row = {"frame": o.frame, "status": o.status, "metrics": _frame_metrics(o, cfg.protocol),
+               "prediction": o.diagnostics.to_dict()}
+        if o.stats is not None:
+            row["stats"] = o.stats[0].to_dict()
+        per_frame.append(row)
     legacy_mean = mean_over_frames([o.legacy for o in done])
     summary: dict[str, Any] = {"legacy": None if legacy_mean is None else
                                {**legacy_mean, "frames": sum(1 for o in done if o.legacy.count > 0)}}
     regions: dict[str, Any] = {}
+    region_rows: list[dict[str, Any]] = []
     if cfg.protocol == "full":
-        # Frame mean: the per-frame values of the rows above, averaged over the frames where each is defined.
-        fm: dict[str, Any] = {}
-        for k in FULL_METRICS:
-            vals = [row["metrics"][k] for row in per_frame if row["metrics"].get(k) is not None]
-            fm[k] = float(np.mean(np.asarray(vals, np.float64))) if vals else None
+        # Frame mean: the per-frame values of the rows above, averaged over the frames where each is defined;
+        # pooled: the metrics of the summed statistics of the same rows.
+        fm: dict[str, Any] = frame_mean_from_rows(per_frame)
         if legacy_mean is not None:
             fm.update(legacy_mean)
         summary["frame_mean"] = fm
-        total = ErrorStats.zeros((1,))
-        for o in done:
-            total = total + o.stats
-        pooled = total[0].metrics()
-        summary["pooled"] = {k: pooled[k] for k in (*FULL_METRICS, "count", "valid", "count_md")}
-        regions = _pool_regions(done, scorer, float(total.n_valid[0]))
+        summary["pooled"] = pooled_from_rows(per_frame)
+        region_rows = [_region_row(o.frame, name, lab, st[i]) for o in done for name, _, labels, st in o.regions
+                       for i, lab in enumerate(labels)]
+        sources = {name: source for o in done for name, source, _, _ in o.regions}
+        regions = _pool_regions(region_rows, sources, float(summary["pooled"]["valid"]))
     warnings = []
     if geo.gt_grid_assumed:
         warnings.append(f"the GT grid ({geo.gt_grid.height}x{geo.gt_grid.width}) is not recorded in config.yaml "
@@ -430,28 +441,29 @@ def _assemble(ds: OmniMVSDataset, source: PredictionSource, scorer: _Scorer, cfg
         summary=summary,
         per_frame=per_frame,
         regions=regions,
+        per_frame_regions=region_rows,
         regions_unavailable=dict(scorer.regions.unavailable) if scorer.regions else {},
         warnings=warnings,
     )
 
 
-def _pool_regions(done: list[FrameOutcome], scorer: _Scorer, total_valid: float) -> dict[str, Any]:
-    """Sum each region label's statistics over frames (by label name, in first-seen order)."""
-    pooled: dict[str, dict[str, ErrorStats]] = {}
-    sources: dict[str, str] = {}
-    for o in done:
-        for name, source, labels, st in o.regions:
-            acc = pooled.setdefault(name, {})
-            sources[name] = source
-            for i, lab in enumerate(labels):
-                acc[lab] = acc[lab] + st[i] if lab in acc else st[i]
+def _pool_regions(rows: list[dict[str, Any]], sources: dict[str, str], total_valid: float) -> dict[str, Any]:
+    """Each region label over all frames, derived from its frame x label rows (labels in first-seen order):
+    `metrics` pools the pixels (`pooled_from_rows`), `frame_mean` averages each metric over the frames where
+    the label has valid pixels and the metric is defined (`frame_mean_from_rows`), `frames` counts those frames."""
+    grouped: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    for row in rows:
+        grouped.setdefault(row["region_set"], {}).setdefault(row["label"], []).append(row)
     out: dict[str, Any] = {}
-    for name, labels in pooled.items():
-        rows = []
-        for lab, st in labels.items():
-            m = st.metrics()
-            rows.append({"label": lab, "count": int(m["valid"]),
-                         "share": float(m["valid"] / total_valid) if total_valid > 0 else 0.0,
-                         "metrics": {k: m[k] for k in (*FULL_METRICS, "count", "count_md")}})
-        out[name] = {"source": sources[name], "description": REGION_DESCRIPTIONS[name], "labels": rows}
+    for name, labels in grouped.items():
+        entries = []
+        for lab, lab_rows in labels.items():
+            m = pooled_from_rows(lab_rows)
+            present = [r for r in lab_rows if r["metrics"]["valid"] > 0]
+            entries.append({"label": lab, "count": int(m["valid"]),
+                            "share": float(m["valid"] / total_valid) if total_valid > 0 else 0.0,
+                            "frames": len(present),
+                            "metrics": {k: m[k] for k in (*FULL_METRICS, "count", "count_md")},
+                            "frame_mean": frame_mean_from_rows(present)})
+        out[name] = {"source": sources[name], "description": REGION_DESCRIPTIONS[name], "labels": entries}
     return out

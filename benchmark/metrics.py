@@ -157,6 +157,15 @@ class ErrorStats:
     def __add__(self, other: ErrorStats) -> ErrorStats:
         return ErrorStats(**{f.name: getattr(self, f.name) + getattr(other, f.name) for f in fields(self)})
 
+    def to_dict(self) -> dict[str, float]:
+        """A scalar statistics set as {field: float} (the `stats` of the results' per-frame rows)."""
+        return {f.name: float(np.asarray(getattr(self, f.name)).reshape(())) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, float]) -> ErrorStats:
+        """Inverse of `to_dict` (scalar arrays)."""
+        return cls(**{f.name: np.asarray(float(d[f.name]), np.float64) for f in fields(cls)})
+
     def __getitem__(self, i) -> ErrorStats:
         """The statistics of one label (or a slice of labels)."""
         return ErrorStats(**{f.name: np.asarray(getattr(self, f.name)[i]) for f in fields(self)})

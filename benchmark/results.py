@@ -5,9 +5,14 @@ Schema `omnibench-results/1` (docs/benchmark.md "Results file" lists every field
     schema, protocol, dataset{root, name, config_sha256, min_depth_m, num_invdepth, num_cameras},
     predictions{source, kind}, geometry{eval_grid, gt_grid, gt_grid_assumed, crop_start_row, ...},
     settings{...the ScoreConfig...}, frames{requested, scored, missing, skipped, without_scored_pixels},
-    summary{legacy, frame_mean, pooled}, per_frame[{frame, status, metrics, prediction}],
-    regions{set: {source, description, labels[{label, count, share, metrics}]}}, regions_unavailable{set: why},
+    summary{legacy, frame_mean, pooled}, per_frame[{frame, status, metrics, prediction, stats}],
+    regions{set: {source, description, labels[{label, count, share, frames, metrics (pooled), frame_mean}]}},
+    per_frame_regions[{frame, region_set, label, metrics, stats}], regions_unavailable{set: why},
     warnings[...], software{...}
+
+`stats` are the additive sufficient statistics of a row (`benchmark.metrics.ErrorStats`): every pooled
+number is derived from the rows (`pooled_from_rows`), every frame mean is the mean of the rows' values
+(`frame_mean_from_rows`).
 
 Metric values are floats or null (undefined: no pixel to average over). Keys are written in the order
 above and the file holds no time stamp, so the same scoring gives the same bytes.
@@ -27,7 +32,7 @@ from typing import Any
 from rigsim.config import atomic_write_bytes
 from rigsim.errors import UserError
 
-from .metrics import FULL_METRICS, LEGACY_METRICS
+from .metrics import FULL_METRICS, LEGACY_METRICS, ErrorStats
 
 SCHEMA = "omnibench-results/1"
 STATUSES = ("scored", "no_scored_pixels", "missing_scored_empty")
@@ -35,6 +40,34 @@ STATUSES = ("scored", "no_scored_pixels", "missing_scored_empty")
 
 class ResultsError(UserError, ValueError):
     """A results file that cannot be used; the message names the file and the field."""
+
+
+ROW_METRIC_KEYS: tuple[str, ...] = (*FULL_METRICS, "count", "valid", "count_md")
+"""Keys of a full-protocol row's `metrics` (every metric and the three pixel counts)."""
+
+
+def pooled_from_rows(rows: list[dict[str, Any]]) -> dict[str, float | None]:
+    """Pool rows' pixels: the metrics of the sum of their additive statistics (`stats`), summed in row order.
+
+    The results' `summary.pooled` is this over `per_frame`, and each region label's pooled `metrics` this
+    over the label's rows of `per_frame_regions`."""
+    total = ErrorStats.zeros()
+    for row in rows:
+        total = total + ErrorStats.from_dict(row["stats"])
+    m = total.metrics()
+    return {k: m[k] for k in ROW_METRIC_KEYS}
+
+
+def frame_mean_from_rows(rows: list[dict[str, Any]], names: tuple[str, ...] = FULL_METRICS
+                         ) -> dict[str, float | None]:
+    """Unweighted mean over rows (frames) of each metric, over the rows where it is defined (None if none)."""
+    import numpy as np
+
+    out: dict[str, float | None] = {}
+    for k in names:
+        vals = [row["metrics"][k] for row in rows if row["metrics"].get(k) is not None]
+        out[k] = float(np.mean(np.asarray(vals, np.float64))) if vals else None
+    return out
 
 
 def software_versions() -> dict[str, str]:
@@ -62,6 +95,7 @@ class Results:
     summary: dict[str, dict[str, Any] | None]
     per_frame: list[dict[str, Any]]
     regions: dict[str, dict[str, Any]] = field(default_factory=dict)
+    per_frame_regions: list[dict[str, Any]] = field(default_factory=list)
     regions_unavailable: dict[str, str] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     software: dict[str, str] = field(default_factory=software_versions)
@@ -84,7 +118,8 @@ class Results:
         return {
             "schema": SCHEMA, "protocol": self.protocol, "dataset": self.dataset, "predictions": self.predictions,
             "geometry": self.geometry, "settings": self.settings, "frames": self.frames, "summary": self.summary,
-            "per_frame": self.per_frame, "regions": self.regions, "regions_unavailable": self.regions_unavailable,
+            "per_frame": self.per_frame, "regions": self.regions, "per_frame_regions": self.per_frame_regions,
+            "regions_unavailable": self.regions_unavailable,
             "warnings": self.warnings, "software": self.software,
         }
 
@@ -114,7 +149,8 @@ class Results:
         return cls(
             protocol=doc["protocol"], dataset=doc["dataset"], predictions=doc["predictions"], geometry=doc["geometry"],
             settings=doc["settings"], frames=doc["frames"], summary=doc["summary"], per_frame=doc["per_frame"],
-            regions=doc.get("regions") or {}, regions_unavailable=doc.get("regions_unavailable") or {},
+            regions=doc.get("regions") or {}, per_frame_regions=list(doc.get("per_frame_regions") or []),
+            regions_unavailable=doc.get("regions_unavailable") or {},
             warnings=list(doc.get("warnings") or []), software=doc.get("software") or {},
         )
 
@@ -130,14 +166,14 @@ class Results:
         return cls.from_dict(doc, str(path))
 
     def write(self, path: str | os.PathLike, csv_tables: bool = True) -> list[Path]:
-        """Write the JSON (atomically) and, beside it, `<stem>.summary.csv`, `<stem>.per_frame.csv` and
-        `<stem>.regions.csv`. Returns the paths written."""
+        """Write the JSON (atomically) and, beside it, `<stem>.summary.csv`, `<stem>.per_frame.csv`,
+        `<stem>.regions.csv` and `<stem>.frame_regions.csv`. Returns the paths written."""
         path = Path(path)
         atomic_write_bytes(path, self.to_json().encode())
         written = [path]
         if csv_tables:
             for name, text in (("summary", self.summary_csv()), ("per_frame", self.per_frame_csv()),
-                               ("regions", self.regions_csv())):
+                               ("regions", self.regions_csv()), ("frame_regions", self.frame_regions_csv())):
                 p = path.with_name(f"{path.stem}.{name}.csv")
                 atomic_write_bytes(p, text.encode())
                 written.append(p)
@@ -167,14 +203,29 @@ class Results:
         return buf.getvalue()
 
     def regions_csv(self) -> str:
+        """One row per region label and aggregation: `pooled` (the pixels of all frames together) and
+        `frame_mean` (the unweighted mean over the frames where the label has scored pixels)."""
         names = self.metric_names()
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
-        w.writerow(["region_set", "label", "source", "count", "share", *names])
+        w.writerow(["region_set", "label", "source", "aggregation", "count", "share", "frames", *names])
         for set_name, rs in self.regions.items():
             for lab in rs["labels"]:
-                w.writerow([set_name, lab["label"], rs["source"], lab["count"], _fmt(lab["share"]),
-                            *(_fmt(lab["metrics"].get(k)) for k in names)])
+                for agg, vals in (("pooled", lab["metrics"]), ("frame_mean", lab.get("frame_mean") or {})):
+                    w.writerow([set_name, lab["label"], rs["source"], agg, lab["count"], _fmt(lab["share"]),
+                                _fmt(lab.get("frames")), *(_fmt(vals.get(k)) for k in names)])
+        return buf.getvalue()
+
+    def frame_regions_csv(self) -> str:
+        """One row per frame x region label: every metric and the pixel counts (find the frames that regress)."""
+        names = self.metric_names()
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(["frame", "region_set", "label", "valid", "count", *names])
+        for row in self.per_frame_regions:
+            m = row["metrics"]
+            w.writerow([row["frame"], row["region_set"], row["label"], _fmt(m.get("valid")), _fmt(m.get("count")),
+                        *(_fmt(m.get(k)) for k in names)])
         return buf.getvalue()
 
     # -- text tables ---------------------------------------------------------------------------------

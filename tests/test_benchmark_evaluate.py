@@ -1,6 +1,8 @@
 """benchmark.evaluate.score_predictions on tiny OmniMVS folders built in tmp_path: inputs, policies, exactness."""
 
 import dataclasses
+import json
+import math
 
 import numpy as np
 import pytest
@@ -10,7 +12,13 @@ from benchmark.predictions import PredictionError
 from benchmark.regions import RegionConfig
 from benchmark.results import Results
 from benchmark.synthetic import small_rig_config
-from rigsim.dataset import DatasetError, DatasetWriter, OmniMVSDataset, write_invdepth_tiff
+from rigsim.dataset import (
+    DatasetError,
+    DatasetWriter,
+    OmniMVSDataset,
+    read_invdepth_tiff,
+    write_invdepth_tiff,
+)
 from rigsim.erp import ErpGrid
 from rigsim.invdepth import gt_index_and_valid
 
@@ -200,8 +208,103 @@ def test_results_are_deterministic_and_round_trip(tmp_path):
     b = score_predictions(ds.root, preds, pred_kind="index", grid=GRID, **dict(NO_REGIONS, workers=1))
     assert a.to_json() == b.to_json()
     paths = a.write(tmp_path / "out" / "res.json")
-    assert [p.name for p in paths] == ["res.json", "res.summary.csv", "res.per_frame.csv", "res.regions.csv"]
+    assert [p.name for p in paths] == ["res.json", "res.summary.csv", "res.per_frame.csv", "res.regions.csv",
+                                      "res.frame_regions.csv"]
     back = Results.read(paths[0])
     assert back.to_json() == a.to_json()
     header = paths[2].read_text().splitlines()[0].split(",")
     assert header[:4] == ["frame", "status", ">1", ">3"]
+
+
+# ==================================================================================================
+# Per-frame x per-region rows; scoring from files equals scoring in memory for every region set
+# ==================================================================================================
+BOX_GRID = ErpGrid.parse("32x128@90")
+
+
+@pytest.fixture(scope="module")
+def box(tmp_path_factory):
+    """A box-and-wall dataset with every rigsim extra (3 frames) and noisy index predictions with holes,
+    in memory and as files (.npy index and .tiff inverse depth)."""
+    from benchmark.synthetic import write_box_wall_dataset
+
+    root = tmp_path_factory.mktemp("box")
+    write_box_wall_dataset(root / "ds", small_rig_config(32), BOX_GRID, frames=3, images=False)
+    ds = OmniMVSDataset.open(root / "ds")
+    rng = np.random.default_rng(11)
+    preds = {}
+    for f in ds.frames(None):
+        gi, _ = gt_index_and_valid(ds.read_gt_invdepth(f, BOX_GRID.width), ds.index, erp_height=BOX_GRID.height)
+        p = (gi + rng.normal(0, 3, gi.shape)).astype(np.float32)
+        p[rng.random(p.shape) < 0.05] = np.nan
+        preds[f] = p
+        (root / "npy").mkdir(exist_ok=True)
+        np.save(root / "npy" / f"{f:05d}.npy", p)
+        write_invdepth_tiff(root / "tiff" / f"{f:05d}.tiff", ds.index.index_to_invdepth(p).astype(np.float32))
+    tiff_mem = {f: read_invdepth_tiff(root / "tiff" / f"{f:05d}.tiff") for f in preds}
+    return ds, preds, root, tiff_mem
+
+
+def test_pooled_and_frame_means_are_derived_from_the_rows(box):
+    ds, preds, _, _ = box
+    res = score_predictions(ds.root, preds, pred_kind="index", grid="gt", progress=False, cache=False)
+    rows = res.per_frame_regions
+    assert rows and {r["frame"] for r in rows} == set(preds)
+    # Summary pooled numbers from the per-frame statistics, by hand.
+    st = {k: sum(r["stats"][k] for r in res.per_frame) for k in res.per_frame[0]["stats"]}
+    pooled = res.summary["pooled"]
+    assert pooled["valid"] == st["n_valid"] and pooled["count"] == st["n_scored"]
+    assert pooled["MAE"] == pytest.approx(st["sum_err"] / st["n_scored"], rel=1e-12)
+    assert pooled["RMS"] == pytest.approx(math.sqrt(st["sum_err2"] / st["n_scored"]), rel=1e-12)
+    assert pooled[">3"] == pytest.approx(100 * st["n_gt3"] / st["n_scored"], rel=1e-12)
+    assert pooled["coverage_sa"] == pytest.approx(100 * st["w_scored"] / st["w_valid"], rel=1e-12)
+    assert res.summary["frame_mean"]["coverage"] == pytest.approx(
+        np.mean([r["metrics"]["coverage"] for r in res.per_frame]), rel=1e-12)
+    for set_name, rs in res.regions.items():
+        for lab in rs["labels"]:
+            mine = [r for r in rows if r["region_set"] == set_name and r["label"] == lab["label"]]
+            assert len(mine) == 3  # one row per frame
+            n = sum(r["stats"]["n_scored"] for r in mine)
+            assert lab["count"] == sum(r["metrics"]["valid"] for r in mine)
+            if n:
+                # pooled MAE re-derived from the rows' own metric values and pixel counts
+                assert lab["metrics"]["MAE"] == pytest.approx(
+                    sum(r["metrics"]["MAE"] * r["metrics"]["count"] for r in mine if r["metrics"]["count"]) / n,
+                    rel=1e-9)
+                assert lab["metrics"]["RMS"] == pytest.approx(math.sqrt(
+                    sum(r["metrics"]["RMS"] ** 2 * r["metrics"]["count"] for r in mine if r["metrics"]["count"]) / n),
+                    rel=1e-9)
+                maes = [r["metrics"]["MAE"] for r in mine if r["metrics"]["MAE"] is not None]
+                assert lab["frame_mean"]["MAE"] == pytest.approx(np.mean(maes), rel=1e-12)
+            assert lab["frames"] == sum(r["metrics"]["valid"] > 0 for r in mine)
+        # each frame's labels partition that frame's valid pixels
+        for f_row in res.per_frame:
+            part = [r for r in rows if r["region_set"] == set_name and r["frame"] == f_row["frame"]]
+            assert sum(r["metrics"]["valid"] for r in part) == f_row["metrics"]["valid"], set_name
+    # the CSV has one line per row (plus the header), every metric a column
+    text = res.frame_regions_csv().splitlines()
+    assert len(text) == len(rows) + 1 and text[0].split(",")[:5] == ["frame", "region_set", "label", "valid", "count"]
+    assert Results.from_dict(json.loads(res.to_json())).per_frame_regions == json.loads(res.to_json())["per_frame_regions"]
+
+
+def _region_set_names():
+    from benchmark.regions import REGION_DESCRIPTIONS
+
+    return sorted(REGION_DESCRIPTIONS)
+
+
+@pytest.mark.parametrize("sets", ["all", *_region_set_names()])
+def test_scoring_from_files_equals_scoring_in_memory(box, sets):
+    ds, preds, root, tiff_mem = box
+    kw = dict(grid="gt", progress=False, cache=False, regions=RegionConfig(sets=sets))
+    pairs = [(score_predictions(ds.root, preds, pred_kind="index", **kw),
+              score_predictions(ds.root, root / "npy", pred_kind="index", **kw)),
+             (score_predictions(ds.root, tiff_mem, pred_kind="invdepth", **kw),
+              score_predictions(ds.root, root / "tiff", **kw))]
+    for mem, files in pairs:
+        a, b = mem.to_dict(), files.to_dict()
+        assert a["predictions"]["source"] == "memory" and b["predictions"]["source"] != "memory"
+        a.pop("predictions"), b.pop("predictions")
+        assert a == b
+        if sets != "all" and sets not in mem.regions_unavailable:
+            assert set(mem.regions) == {sets}
