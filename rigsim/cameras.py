@@ -139,6 +139,20 @@ class OcamCamera(CameraModel):
         c, d, e = self.affine
         if abs(c - d * e) < 1e-12:
             raise CameraError(f"ocam: affine {self.affine} is singular (c - d*e = 0)")
+        if not all(math.isfinite(v) for v in (*self.poly, *self.inv_poly, *self.center_rc, *self.affine)):
+            raise CameraError("ocam: poly, inv_poly, center and affine must be finite numbers")
+        # OCamCalib's f(rho) starts at a0 < 0 (-focal length in pixels): a0 = 0 is a zero focal length (all
+        # rays through one point), a0 > 0 a sign-flipped polynomial (every ray points backwards).
+        if not self.poly[0] < 0:
+            what = "zero (a zero focal length)" if self.poly[0] == 0 else "positive (a sign-flipped polynomial)"
+            raise CameraError(f"ocam: poly a0 is {what}; OCamCalib's a0 is minus the focal length in pixels, "
+                              f"a negative number, got {self.poly[0]}")
+        edge = math.radians(min(self.max_fov_deg, 359.0)) / 2 - math.pi / 2
+        rho_edge = sum(b * edge**k for k, b in enumerate(self.inv_poly))
+        if not rho_edge > 0:
+            raise CameraError(f"ocam: inv_poly gives a radius of {rho_edge:.4g} px at the edge of max_fov "
+                              f"({self.max_fov_deg:g} deg); expected a positive radius (all-zero or sign-flipped "
+                              "inv_poly?)")
 
     def pixel_to_ray(self, pix):
         """Spec 3.3: (col, row) -> unit ray; invalid where alpha = atan2(rho, -f) > max_fov/2."""
@@ -523,6 +537,8 @@ class DoubleSphereCamera(CameraModel):
     model_name: ClassVar[str] = "double_sphere"
 
     def __post_init__(self) -> None:
+        if not (self.focal_px[0] > 0 and self.focal_px[1] > 0):
+            raise CameraError(f"double_sphere: focal_px must be > 0, got {self.focal_px}")
         if not 0.0 <= self.alpha <= 1.0:
             raise CameraError(f"double_sphere: alpha must be in [0, 1], got {self.alpha}")
         if self.max_theta_rad > self.domain_theta_rad() + 1e-12:
@@ -596,7 +612,16 @@ def camera_from_params(model: str, image_size, max_fov_deg: float, params: dict[
         raise CameraError(f"unknown camera model {model!r}; expected one of {sorted(CAMERA_MODELS)}")
     kwargs: dict[str, Any] = {}
     for key, value in params.items():
-        kwargs[key] = tuple(float(v) for v in value) if isinstance(value, list | tuple) else float(value)
+        try:
+            kwargs[key] = tuple(float(v) for v in value) if isinstance(value, list | tuple) else float(value)
+        except (TypeError, ValueError):
+            raise CameraError(f"{model}: parameter {key!r}: expected a number or a list of numbers, "
+                              f"got {value!r}") from None
+        vals = kwargs[key] if isinstance(kwargs[key], tuple) else (kwargs[key],)
+        if not all(math.isfinite(v) for v in vals):
+            raise CameraError(f"{model}: parameter {key!r}: expected finite numbers, got {value!r}")
+        if key == "newton_iters":
+            kwargs[key] = int(kwargs[key])
     if cls is OcamCamera and "center" in kwargs:
         kwargs["center_rc"] = kwargs.pop("center")
     try:

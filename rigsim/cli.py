@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -115,18 +117,62 @@ def _scene_source(args):
 
 
 def _render_settings(args, fisheye_maps: bool = True):
-    from .erp import ErpGrid
     from .render.frame import RenderSettings
     from .render.groundtruth import GroundTruthSettings
     from .render.sensor import PixelFilter
 
-    erp = ErpGrid.parse(args.erp)
-    return RenderSettings(
-        spp=args.spp, max_depth=args.max_depth, pixel_filter=PixelFilter.parse(args.pixel_filter),
-        blackout_invalid=args.blackout_invalid, use_analytic=not args.mesh_only,
-        gt=GroundTruthSettings(erp, visibility_range_tol=args.visibility_tol, thin_width_px=args.thin_width_px,
-                               fisheye_maps=fisheye_maps),
-    )
+    erp = _parse_erp(args.erp)
+    try:
+        pixel_filter = PixelFilter.parse(args.pixel_filter)
+    except ValueError as exc:
+        raise CliError(f"--pixel-filter {args.pixel_filter!r}: {exc}") from None
+    checks = (("--spp", args.spp, 1 <= args.spp <= 1 << 16, "an integer in [1, 65536]"),
+              ("--max-depth", args.max_depth, 1 <= args.max_depth <= 256, "an integer in [1, 256]"),
+              ("--thin-width-px", args.thin_width_px, args.thin_width_px >= 1, "a width >= 1 pixel"),
+              ("--visibility-tol", args.visibility_tol, 0 < args.visibility_tol < 1, "a relative tolerance in (0, 1)"))
+    for flag, value, ok, expected in checks:
+        if not ok:
+            raise CliError(f"{flag}: expected {expected}, got {value}")
+    try:
+        return RenderSettings(
+            spp=args.spp, max_depth=args.max_depth, pixel_filter=pixel_filter,
+            blackout_invalid=args.blackout_invalid, use_analytic=not args.mesh_only,
+            gt=GroundTruthSettings(erp, visibility_range_tol=args.visibility_tol, thin_width_px=args.thin_width_px,
+                                   fisheye_maps=fisheye_maps),
+        )
+    except ValueError as exc:  # the settings' own checks: an option out of range
+        raise CliError(f"render settings: {exc}") from None
+
+
+def _parse_erp(text: str):
+    from .erp import ErpGrid
+
+    try:
+        return ErpGrid.parse(text)
+    except ValueError as exc:
+        raise CliError(f"--erp: {exc}") from None
+
+
+def _check_seed(seed: int) -> None:
+    if not 0 <= seed < 2**63:
+        raise CliError(f"--seed: expected an integer in [0, 2**63), got {seed}")
+
+
+MASKS_FILES = ("config.yaml", "coverage_erp.png")
+
+
+def _check_masks_out(out: Path, cfg, force: bool) -> None:
+    """`rigsim masks --out` must be new, empty or hold only what `rigsim masks` writes (unless --force)."""
+    if out.exists() and not out.is_dir():
+        raise CliError(f"--out {out}: is a file; give a folder")
+    if not out.is_dir() or force:
+        return
+    mine = set(MASKS_FILES) | {e.invalid_mask for e in cfg.cameras}
+    foreign = sorted(p.name for p in out.iterdir() if p.name not in mine)
+    if foreign:
+        shown = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
+        raise CliError(f"--out {out}: holds files that `rigsim masks` does not write ({shown}); give a new or empty "
+                       "folder, or pass --force")
 
 
 def _set_variant(args) -> None:
@@ -136,11 +182,19 @@ def _set_variant(args) -> None:
         os.environ[VARIANT_ENV] = args.variant
 
 
-def _load_cfg(spec: str, scale: float):
+def _load_cfg(spec: str, scale: float, min_depth_m: float | None = None):
+    """The rig as the command uses it: loaded, scaled, overrides applied once (rigsim.config.with_overrides);
+    implausible things about it are printed as warnings."""
     from .presets import load_rig
+    from .riginfo import rig_warnings
 
+    if not (scale > 0 and scale == scale and scale != float("inf")):
+        raise CliError(f"--scale: expected a positive factor such as 0.25, got {scale}")
     cfg = load_rig(spec)
-    return cfg.scaled(scale) if scale != 1.0 else cfg
+    cfg = (cfg.scaled(scale) if scale != 1.0 else cfg).with_overrides(min_depth_m=min_depth_m)
+    for line in rig_warnings(cfg, source=spec):
+        print(f"rigsim: warning: {line}", file=sys.stderr)
+    return cfg
 
 
 # --------------------------------------------------------------------------------------------------
@@ -198,7 +252,7 @@ def cmd_scenes(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from .render.riginfo import format_rig_summary, rig_summary
+    from .riginfo import format_rig_summary, rig_summary
 
     cfg = _load_cfg(args.rig, args.scale)
     if args.json:
@@ -209,13 +263,14 @@ def cmd_info(args) -> int:
 
 
 def cmd_masks(args) -> int:
-    from .erp import ErpGrid
-    from .render.riginfo import write_masks_folder
+    from .riginfo import write_masks_folder
 
-    cfg = _load_cfg(args.rig, args.scale)
-    if args.min_depth is not None:
-        cfg.min_depth_m = float(args.min_depth)
-    res = write_masks_folder(cfg, args.out, ErpGrid.parse(args.erp), args.distance)
+    cfg = _load_cfg(args.rig, args.scale, args.min_depth)
+    erp = _parse_erp(args.erp)
+    if not args.distance > 0:
+        raise CliError(f"--distance: expected a positive distance in metres, got {args.distance}")
+    _check_masks_out(args.out, cfg, args.force)
+    res = write_masks_folder(cfg, args.out, erp, args.distance)
     for f in res["files"]:
         print(f"wrote {f}")
     cov = ", ".join(f"{n} cameras {100 * v:.1f}%" for n, v in res["coverage"].items())
@@ -253,15 +308,17 @@ def cmd_render(args) -> int:
     from .render.generate import DatasetJob, render_dataset
 
     _set_variant(args)
-    executor = _executor(args)
-    frames = tuple(parse_frame_spec(args.frames))
-    test = tuple(parse_frame_spec(args.test_frames)) if args.test_frames else ()
+    frames = tuple(parse_frame_spec(args.frames, "--frames"))
+    test = tuple(parse_frame_spec(args.test_frames, "--test-frames")) if args.test_frames else ()
+    _check_seed(args.seed)
+    _load_cfg(args.rig, args.scale, args.min_depth)  # refuse a bad rig (and warn) before anything else
+    settings = _render_settings(args, fisheye_maps=not args.no_fisheye_gt)
     job = DatasetJob(
         out=args.out, rig_source=args.rig, scene=_scene_source(args), frames=frames, seed=args.seed,
-        scale=args.scale, settings=_render_settings(args, fisheye_maps=not args.no_fisheye_gt),
-        min_depth_m=args.min_depth, test_frames=test, jobs=args.jobs, fail_fast=args.fail_fast,
-        progress=not args.no_progress,
+        scale=args.scale, settings=settings, min_depth_m=args.min_depth, test_frames=test, jobs=args.jobs,
+        fail_fast=args.fail_fast, progress=not args.no_progress, force=args.force,
     )
+    executor = _executor(args)
     if executor is None:
         summary = render_dataset(job, log=lambda msg: print(msg, file=sys.stderr))
     else:
@@ -284,22 +341,21 @@ def cmd_render(args) -> int:
 
 
 def cmd_preview(args) -> int:
-    import dataclasses
-
     from .dataset import write_png
     from .render.frame import RigRenderer
     from .render.generate import frame_seeds
     from .render.preview import render_preview
 
     _set_variant(args)
-    cfg = _load_cfg(args.rig, args.scale)
-    if args.min_depth is not None:
-        cfg.min_depth_m = float(args.min_depth)
+    _check_seed(args.seed)
+    if args.frame < 0:
+        raise CliError(f"--frame: expected a frame number >= 0, got {args.frame}")
+    cfg = _load_cfg(args.rig, args.scale, args.min_depth)
     settings = _render_settings(args, fisheye_maps=False)
     source = _scene_source(args)
     rng, mitsuba_seed = frame_seeds(args.seed, args.frame)
     scene = source.build(rng, cfg.rig.radius_m())
-    renderer = RigRenderer(cfg.rig, dataclasses.replace(settings))
+    renderer = RigRenderer(cfg.rig, settings)
     title = (f"{scene.name}: {source.describe()}, seed {args.seed}, frame {args.frame}, {args.spp} spp, "
              f"rig {args.rig} x{args.scale:g}, {renderer.variant}")
     sheet, result = render_preview(renderer, cfg, scene, mitsuba_seed, title)
@@ -347,6 +403,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--erp", default="full", help="ERP grid of the coverage map (default: %(default)s)")
     p.add_argument("--distance", type=float, default=10.0, help="distance of the coverage points, m (default: 10)")
     p.add_argument("--min-depth", type=float, default=None, help="config.yaml omnimvs_sweep_min_depth, m")
+    p.add_argument("--force", action="store_true",
+                   help="write into a folder that also holds other files (default: refuse)")
     p.set_defaults(func=cmd_masks)
 
     p = sub.add_parser("render", help="render a dataset folder (resumable, reproducible)",
@@ -367,6 +425,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-fisheye-gt", action="store_true", help="skip the per-camera range and instance maps")
     p.add_argument("--fail-fast", action="store_true", help="stop at the first failing frame")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--force", action="store_true",
+                   help="render into a non-empty folder that is not a rigsim dataset (default: refuse, so that "
+                        "dataset files are never mixed into a folder of yours)")
     g = p.add_argument_group("scale-out (docs/scale-out.md; needs the 'distributed' extra)")
     g.add_argument("--executor", choices=("local", "ray"), default="local",
                    help="'local': this machine, --jobs processes; 'ray': one Ray task per frame on a cluster, "
@@ -396,19 +457,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _sigterm_as_interrupt(signum, frame):
+    """SIGTERM (a scheduler or `kill` stopping us) takes the Ctrl-C path: complete files, exit 130."""
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Bad input (a `UserError`: config, option, file) -> one line on stderr naming it, exit 2. Any other
+    exception is a bug: it keeps its traceback (exit 1). Ctrl-C or SIGTERM -> exit 130."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    from scenes import SceneError
-
-    from .config import ConfigError
-    from .dataset import DatasetError
-    from .render.variant import VariantError
-
+    logging.basicConfig(level=logging.WARNING, format="rigsim: %(levelname)s: %(message)s")
+    previous = None
+    if threading_main():
+        previous = signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     try:
         return int(args.func(args))
-    except (CliError, ConfigError, DatasetError, SceneError, VariantError, ValueError, FileNotFoundError) as exc:
-        print(f"rigsim {args.command}: error: {exc}", file=sys.stderr)
+    except UserError as exc:
+        text = " ".join(str(exc).split("\n"))
+        print(f"rigsim {args.command}: error: {text}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("rigsim: interrupted", file=sys.stderr)
@@ -416,6 +483,15 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # `rigsim scenes -v | head`: the reader left; say nothing more
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_OK
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def threading_main() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
 
 
 if __name__ == "__main__":

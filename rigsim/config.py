@@ -12,20 +12,24 @@ model; the fitted OCam agrees with it to better than 0.01 px.
 
 from __future__ import annotations
 
-import copy
+import contextlib
+import contextvars
 import math
 import os
+import re
 import tempfile
 from dataclasses import dataclass, field, replace
-from pathlib import Path
+from pathlib import Path, PurePosixPath, PureWindowsPath
 from typing import Any
 
 import yaml
 
 from .cameras import CAMERA_MODELS, CameraError, CameraModel, OcamCamera, camera_from_params
-from .errors import UserError
+from .erp import ErpGrid
+from .errors import UnsafePathError, UserError
 from .invdepth import InverseDepthIndex
 from .rig import Pose, Rig
+from .section import RigsimSection, parse_rigsim_section
 
 
 class ConfigError(UserError, ValueError):
@@ -42,6 +46,10 @@ DATASET_DEFAULTS: dict[str, Any] = {
     "end": 1,
 }
 GT_DEPTH_FMT_DEFAULT = "omnidepth_gt_%d/%05d.tiff"
+MAX_IMAGE_SIDE_PX = 16384
+"""Largest image height or width accepted in a config (a 16384 x 16384 RGB image is 800 MB)."""
+MAX_POLY_COEFFS = 64
+"""Most polynomial coefficients accepted (OCamCalib writes 5 to 20; rigsim's fits stay below 26)."""
 
 
 @dataclass
@@ -95,11 +103,35 @@ class RigConfig:
     def gt_depth_fmt(self) -> str:
         return str(self.dataset.get("gt_depth_fmt", GT_DEPTH_FMT_DEFAULT))
 
+    @property
+    def rigsim_section(self) -> RigsimSection:
+        """The typed `rigsim:` section (validated when the config was read; see rigsim.section)."""
+        return parse_rigsim_section(self.rigsim, "config.yaml", error=ConfigError)
+
+    @property
+    def gt_grid(self) -> ErpGrid | None:
+        """The GT grid recorded in `rigsim.gt_erp`, or None (the one accessor: rigsim.section)."""
+        return self.rigsim_section.gt_grid
+
     def frame_list(self) -> list[int]:
         """range(start, end + step, step) exactly as the loaders (spec 2.3)."""
         d = self.dataset
         start, step, end = int(d.get("start", 1)), int(d.get("step", 1)), int(d.get("end", 1000))
         return list(range(start, end + step, step))
+
+    def with_overrides(self, min_depth_m: float | None = None) -> RigConfig:
+        """A new config with the command-line overrides applied; this one is not touched.
+
+        min_depth_m replaces `config.omnimvs_sweep_min_depth` and drops a `dataset.min_depth` (which the
+        loaders would otherwise prefer, spec 2.1): the one place where `--min-depth` is applied.
+        """
+        if min_depth_m is None:
+            return self
+        if isinstance(min_depth_m, bool) or not (isinstance(min_depth_m, int | float) and math.isfinite(min_depth_m)
+                                                 and min_depth_m > 0):
+            raise ConfigError(f"--min-depth: expected a positive distance in metres, got {min_depth_m!r}")
+        dataset = {k: v for k, v in self.dataset.items() if k != "min_depth"}
+        return replace(self, min_depth_m=float(min_depth_m), dataset=dataset)
 
     @classmethod
     def from_rig(cls, rig: Rig, min_depth_m: float, img_fmt: str = "cam%d/%05d.png", frames: tuple[int, int] = (1, 1),
@@ -113,13 +145,11 @@ class RigConfig:
         return cls(min_depth_m=float(min_depth_m), cameras=entries, dataset=ds, rigsim=dict(rigsim or {}))
 
     def scaled(self, factor: float) -> RigConfig:
-        """Every camera resampled by `factor` (see CameraModel.scaled); OCam compat refitted."""
-        new = copy.deepcopy(self)
-        for e in new.cameras:
-            e.camera = e.camera.scaled(factor)
-            e.ocam_compat = None
-            e.poly_count = e.inv_poly_count = None
-        return new
+        """Every camera resampled by `factor` (see CameraModel.scaled); OCam compat refitted. A new config."""
+        cams = [replace(e, camera=e.camera.scaled(factor), ocam_compat=None, poly_count=None, inv_poly_count=None,
+                        extra=dict(e.extra)) for e in self.cameras]
+        return replace(self, cameras=cams, dataset=dict(self.dataset), config_extra=dict(self.config_extra),
+                       rigsim=dict(self.rigsim), extra_sections=dict(self.extra_sections))
 
 
 # ==================================================================================================
@@ -149,6 +179,8 @@ def _num_list(path, name: str, value: Any, length: int | None = None, min_length
 
 
 def _coeffs(path, name: str, value: Any) -> tuple[Any, tuple[float, ...]]:
+    if isinstance(value, list) and len(value) > MAX_POLY_COEFFS + 1:  # refuse before looking at each element
+        raise _err(path, name, f"at most {MAX_POLY_COEFFS} coefficients after the count", f"{len(value) - 1} values")
     vals = _num_list(path, name, value, min_length=2)
     count = value[0]
     if float(count) != int(float(count)) or int(float(count)) < 1:
@@ -159,6 +191,67 @@ def _coeffs(path, name: str, value: Any) -> tuple[Any, tuple[float, ...]]:
         raise _err(path, name, f"{int(float(count))} coefficients after the count (the first element)",
                    f"{len(vals) - 1} coefficients")
     return count, tuple(vals[1:])
+
+
+def check_relpath(path, name: str, value: Any) -> str:
+    """A path from a config field: a non-empty relative path that stays inside the dataset folder
+    (no absolute path, no drive, no '..' part, no NUL). Symlinks are checked when the file is opened
+    (`confined_path`)."""
+    if not isinstance(value, str) or not value.strip():
+        raise _err(path, name, "a relative file name inside the dataset folder", value)
+    if "\0" in value or PurePosixPath(value).is_absolute() or PureWindowsPath(value).is_absolute() \
+            or PureWindowsPath(value).drive or ".." in PurePosixPath(value.replace("\\", "/")).parts:
+        raise UnsafePathError(f"{path}: field '{name}': expected a relative path inside the dataset folder "
+                              f"(no absolute path, no '..'), got {value!r}")
+    return value
+
+
+def confined_path(root: str | os.PathLike, rel: str, source: str | os.PathLike | None = None,
+                  field_name: str | None = None) -> Path:
+    """`root / rel`, refused (UnsafePathError naming `source` and `field_name`) unless it resolves inside
+    `root` after following symlinks (of the folders that exist so far and of the file itself)."""
+    root_p = Path(root)
+    target = root_p / rel
+    base = root_p.resolve()
+    resolved = target.resolve()
+    if resolved != base and base not in resolved.parents:
+        where = ": ".join(str(x) for x in (source, field_name) if x)
+        raise UnsafePathError(f"{where + ': ' if where else ''}{rel!r} resolves to {resolved}, outside the dataset "
+                              f"folder {base} (through '..', an absolute path or a symlink)")
+    return target
+
+
+_CONVERSION = re.compile(r"%(?:%|0?\d*d)")
+_ANY_CONVERSION = re.compile(r"%[^%]?")
+
+
+def check_pattern(path, name: str, value: Any, fields: tuple[str, ...]) -> str:
+    """A file-name pattern with one integer field per name in `fields` (e.g. camera, frame), each written
+    %d / %04d / %05d: nothing else is accepted (no other conversion, no path outside the folder), and
+    different values must give different names."""
+    expected = f"a relative path pattern with {len(fields)} %d fields ({', '.join(fields)}), e.g. 'cam%d/%05d.png'"
+    if not isinstance(value, str):
+        raise _err(path, name, expected, value)
+    stripped = _CONVERSION.sub(lambda m: "" if m.group() == "%%" else "#", value)
+    if "%" in stripped:
+        bad = _ANY_CONVERSION.search(value.replace("%%", "")).group()
+        raise _err(path, name, expected + f"; '{bad}' is not an integer field", value)
+    n = stripped.count("#")
+    if n != len(fields):
+        raise _err(path, name, expected, value)
+    samples = [value % tuple(1 for _ in fields)]
+    for i in range(len(fields)):
+        samples.append(value % tuple(12345 if j == i else 1 for j in range(len(fields))))
+    for text in samples:
+        check_relpath(path, name, text)
+    if len(set(samples)) != len(samples):
+        raise _err(path, name, expected + " (every field must change the file name)", value)
+    return value
+
+
+_PATH_FIELDS = {"trajectory_file": None, "frame_index_file": None}
+_PATTERN_FIELDS = {"img_fmt": ("camera", "frame"), "gt_depth_fmt": ("ERP width", "frame"),
+                   "lut_fmt": ("camera", "a", "b")}
 
 
 def parse_config(data: Any, path: str | os.PathLike = "<config>") -> RigConfig:
@@ -179,10 +272,12 @@ def parse_config(data: Any, path: str | os.PathLike = "<config>") -> RigConfig:
     ds = data["dataset"]
     if not isinstance(ds, dict):
         raise _err(path, "dataset", "a mapping", ds)
-    if "img_fmt" in ds:
-        fmt = ds["img_fmt"]
-        if not isinstance(fmt, str) or fmt.count("%") != 2:
-            raise _err(path, "dataset.img_fmt", "a pattern with two %d fields (camera, frame)", fmt)
+    for key, fields in _PATTERN_FIELDS.items():
+        if key in ds:
+            check_pattern(path, f"dataset.{key}", ds[key], fields)
+    for key in _PATH_FIELDS:
+        if key in ds:
+            check_relpath(path, f"dataset.{key}", ds[key])
     for k in ("start", "step", "end"):
         if k in ds and (isinstance(ds[k], bool) or not isinstance(ds[k], int)):
             raise _err(path, f"dataset.{k}", "an integer", ds[k])
@@ -195,6 +290,7 @@ def parse_config(data: Any, path: str | os.PathLike = "<config>") -> RigConfig:
     rigsim = data.get("rigsim", {}) or {}
     if not isinstance(rigsim, dict):
         raise _err(path, "rigsim", "a mapping", rigsim)
+    parse_rigsim_section(rigsim, path, error=ConfigError)
     extra = {k: v for k, v in data.items() if k not in ("config", "dataset", "cameras", "rigsim")}
     return RigConfig(
         min_depth_m=min_depth,
@@ -223,12 +319,15 @@ def _parse_camera(path, i: int, c: Any) -> CameraEntry:
     size = _num_list(path, f"{p}.image_size", c["image_size"], length=2)
     if any(v <= 0 or v != int(v) for v in size):
         raise _err(path, f"{p}.image_size", "[height, width] as positive integers", c["image_size"])
+    if any(v > MAX_IMAGE_SIDE_PX for v in size):
+        raise _err(path, f"{p}.image_size", f"[height, width] of at most {MAX_IMAGE_SIDE_PX} pixels each", c["image_size"])
     pose = Pose.from_vector(_num_list(path, f"{p}.pose", c["pose"], length=6))
     max_fov = _num(path, f"{p}.max_fov", c["max_fov"])
     if not 0 < max_fov < 360:
         raise _err(path, f"{p}.max_fov", "a full field of view in degrees, in (0, 360)", c["max_fov"])
-    if not isinstance(c["invalid_mask"], str):
-        raise _err(path, f"{p}.invalid_mask", "a file name", c["invalid_mask"])
+    check_relpath(path, f"{p}.invalid_mask", c["invalid_mask"])
+    if "img_dir" in c:
+        check_relpath(path, f"{p}.img_dir", c["img_dir"])
     ocam = None
     poly_count = inv_count = None
     if model == "ocam" or "poly" in c:
@@ -255,6 +354,8 @@ def _parse_camera(path, i: int, c: Any) -> CameraEntry:
         except CameraError as exc:
             raise ConfigError(f"{path}: {p}.params: {exc}") from None
     cam_id = c.get("cam_id", i + 1)
+    if isinstance(cam_id, bool) or not isinstance(cam_id, int):
+        raise _err(path, f"{p}.cam_id", "an integer", cam_id)
     return CameraEntry(
         camera=camera, pose=pose, cam_id=cam_id, invalid_mask=c["invalid_mask"], img_dir=c.get("img_dir", f"cam{i + 1}"),
         poly_count=poly_count, inv_poly_count=inv_count, ocam_compat=ocam if model != "ocam" else None,
@@ -266,9 +367,14 @@ def read_config(path: str | os.PathLike) -> RigConfig:
     """Read and validate an OmniMVS config.yaml (yaml.safe_load). Raises ConfigError naming the field."""
     path = Path(path)
     try:
-        text = path.read_text()
+        raw = path.read_bytes()
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}: {raw[exc.start:exc.start + 1]!r}); "
+                          "save config.yaml as UTF-8") from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -363,11 +469,41 @@ def _read_umask() -> int:
 _UMASK = _read_umask()
 
 
+class WriteError(UserError, OSError):
+    """An output file that cannot be written (read-only folder, full disk, a file where a folder must be):
+    the message names the file and the system's reason. Still an OSError for existing `except` clauses."""
+
+
+TEMP_TAG: contextvars.ContextVar[str] = contextvars.ContextVar("rigsim_temp_tag", default="")
+"""A tag put into the name of every temporary file `atomic_write_bytes` creates while it is set
+(`.NAME.XXXXXXXX.TAG.tmp`): a process that records its tag before writing can later remove exactly the
+temporaries it left, and never a user's file that merely looks like one (rigsim.render.generate)."""
+
+
+@contextlib.contextmanager
+def temp_tag(tag: str):
+    """Within this block, temporary files carry `tag` (letters and digits only)."""
+    if not re.fullmatch(r"[A-Za-z0-9]*", tag):
+        raise ValueError(f"temporary-file tag must be letters and digits, got {tag!r}")  # a caller's bug
+    token = TEMP_TAG.set(tag)
+    try:
+        yield
+    finally:
+        TEMP_TAG.reset(token)
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write to a temporary file in the same folder, fsync, then rename: never a half-written file."""
+    """Write to a temporary file in the same folder, fsync, then rename: never a half-written file.
+
+    An OSError (no space, read-only, not a folder) becomes a `WriteError` naming the file.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tag = TEMP_TAG.get()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".{tag}.tmp" if tag else ".tmp", dir=path.parent)
+    except OSError as exc:
+        raise WriteError(f"{path}: cannot write: {exc.strerror or exc}") from None
     try:
         os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp creates 0600; give the file the usual permissions
         with os.fdopen(fd, "wb") as f:
@@ -375,11 +511,13 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(exc, OSError) and not isinstance(exc, WriteError):
+            raise WriteError(f"{path}: cannot write: {exc.strerror or exc}") from None
         raise
 
 

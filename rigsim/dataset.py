@@ -22,9 +22,11 @@ import numpy as np
 import tifffile
 import yaml
 
-from .config import ConfigError, RigConfig, atomic_write_bytes, read_config, write_config
+from .config import ConfigError, RigConfig, atomic_write_bytes, confined_path, read_config, write_config
+from .erp import ERP_PRESETS, ErpGrid
 from .errors import UserError
 from .invdepth import InverseDepthIndex, gt_index_and_valid
+from .section import resolve_gt_grid
 
 
 class DatasetError(UserError, ValueError):
@@ -49,9 +51,19 @@ GT_PHI_LABEL = {"sunny": 45, "cloudy": 45, "sunset": 45, "omnithings": 90, "omni
 SPLIT_FILE = "splits.yaml"
 
 
-def parse_frame_spec(text: str) -> list[int]:
-    """'701-1000', '1,3,5-7' -> frame numbers (inclusive ranges)."""
-    frames: list[int] = []
+MAX_FRAMES = 1_000_000
+"""Most frames a frame list may hold (the official OmniThings has 10240): a larger list is refused at once
+instead of being built (`--frames 1-100000000` used to grow to gigabytes before anything happened)."""
+
+
+class FrameSpecError(UserError, ValueError):
+    """A frame list that cannot be parsed or is too long; the message names where it came from."""
+
+
+def frame_spec_ranges(text: str, source: str = "frame list") -> list[range]:
+    """'701-1000', '1,3,5-7' -> inclusive ranges as `range`s (nothing expanded), checked against MAX_FRAMES."""
+    ranges: list[range] = []
+    total = 0
     for part in str(text).split(","):
         part = part.strip()
         if not part:
@@ -60,11 +72,20 @@ def parse_frame_spec(text: str) -> list[int]:
         try:
             lo, hi = int(a), int(b) if sep else int(a)
         except ValueError:
-            raise ValueError(f"bad frame list {text!r}: expected e.g. '701-1000' or '1,3,5-7'") from None
+            raise FrameSpecError(f"{source} {text!r}: expected frame numbers such as '701-1000' or '1,3,5-7'") from None
         if hi < lo:
-            raise ValueError(f"bad frame range {part!r}: end before start")
-        frames.extend(range(lo, hi + 1))
-    return frames
+            raise FrameSpecError(f"{source} {text!r}: range {part!r} ends before it starts")
+        total += hi - lo + 1
+        if total > MAX_FRAMES:
+            raise FrameSpecError(f"{source} {text!r}: more than {MAX_FRAMES:,} frames; split the work into smaller "
+                                 "frame lists")
+        ranges.append(range(lo, hi + 1))
+    return ranges
+
+
+def parse_frame_spec(text: str, source: str = "frame list") -> list[int]:
+    """'701-1000', '1,3,5-7' -> frame numbers (inclusive ranges), at most MAX_FRAMES of them."""
+    return [f for r in frame_spec_ranges(text, source) for f in r]
 
 
 def _ranges(frames: list[int]) -> list[str]:
@@ -99,9 +120,9 @@ def read_split_file(path: str | os.PathLike) -> dict[str, list[int]]:
         if not isinstance(ranges, list):
             raise DatasetError(f"{path}: field 'splits.{name}': expected a list of 'a-b' ranges, got {ranges!r}")
         try:
-            out[str(name)] = [f for r in ranges for f in parse_frame_spec(str(r))]
-        except ValueError as exc:
-            raise DatasetError(f"{path}: field 'splits.{name}': {exc}") from None
+            out[str(name)] = [f for r in ranges for f in parse_frame_spec(str(r), f"{path}: field 'splits.{name}':")]
+        except FrameSpecError as exc:
+            raise DatasetError(str(exc)) from None
     return out
 
 
@@ -271,15 +292,32 @@ class OmniMVSDataset:
             raise DatasetError(f"{self.root}: unknown split {selection!r}; known: {sorted(splits)} "
                                "(or give a range such as 701-1000)") from None
 
+    @property
+    def config_path(self) -> Path:
+        return self.root / "config.yaml"
+
     def image_path(self, cam_index: int, frame: int) -> Path:
         """Path of camera `cam_index` (0-based) for `frame` (1-based): img_fmt % (cam_index + 1, frame)."""
-        return self.root / (self.config.img_fmt % (cam_index + 1, frame))
+        return confined_path(self.root, self.config.img_fmt % (cam_index + 1, frame), self.config_path,
+                             "dataset.img_fmt")
 
     def gt_path(self, frame: int, erp_width: int = 640) -> Path:
-        return self.root / (self.config.gt_depth_fmt % (erp_width, frame))
+        return confined_path(self.root, self.config.gt_depth_fmt % (erp_width, frame), self.config_path,
+                             "dataset.gt_depth_fmt")
 
     def mask_path(self, cam_index: int) -> Path:
-        return self.root / self.config.cameras[cam_index].invalid_mask
+        return confined_path(self.root, self.config.cameras[cam_index].invalid_mask, self.config_path,
+                             f"cameras[{cam_index}].invalid_mask")
+
+    def recorded_gt_grid(self) -> ErpGrid | None:
+        """The GT grid recorded in config.yaml (`rigsim.gt_erp`), or None (official datasets)."""
+        return self.config.gt_grid
+
+    def gt_grid(self, gt_shape: tuple[int, int], same_shape: ErpGrid | None = None) -> tuple[ErpGrid, bool]:
+        """(grid of this dataset's GT maps of shape (H_gt, W), assumed): the one rule of the suite
+        (`rigsim.section.resolve_gt_grid`): recorded, else `same_shape` if it fits, else legacy for 160x640,
+        else a full sphere (assumed=True)."""
+        return resolve_gt_grid(self.recorded_gt_grid(), gt_shape, self.config_path, same_shape, error=DatasetError)
 
     def read_image(self, cam_index: int, frame: int, grey: bool = False) -> np.ndarray:
         img = read_png(self.image_path(cam_index, frame), grey=grey)
@@ -318,7 +356,8 @@ class OmniMVSDataset:
             raise DatasetError(f"{p}: GT is {gt.shape[1]} columns wide, expected {erp_width} (the folder name)")
         return gt
 
-    def gt_index(self, frame: int, erp_height: int = 160, erp_width: int = 640) -> tuple[np.ndarray, np.ndarray]:
+    def gt_index(self, frame: int, erp_height: int = ERP_PRESETS["legacy"].height,
+                 erp_width: int = ERP_PRESETS["legacy"].width) -> tuple[np.ndarray, np.ndarray]:
         """GT inverse index map and validity on the central `erp_height` rows, exactly spec 6.3."""
         gt = self.read_gt_invdepth(frame, erp_width)
         if gt.shape[0] < erp_height:
@@ -336,22 +375,27 @@ class DatasetWriter:
     def write_config(self) -> None:
         write_config(self.config, self.root / "config.yaml")
 
+    def mask_paths(self) -> list[Path]:
+        """Every camera's mask file, each checked to stay inside the folder (before anything is written)."""
+        return [confined_path(self.root, e.invalid_mask, self.root / "config.yaml", f"cameras[{i}].invalid_mask")
+                for i, e in enumerate(self.config.cameras)]
+
     def write_masks(self) -> list[Path]:
-        paths = []
-        for e in self.config.cameras:
-            p = self.root / e.invalid_mask
+        paths = self.mask_paths()
+        for e, p in zip(self.config.cameras, paths):
             write_png(p, mask_png_array(e.camera.invalid_mask()))
-            paths.append(p)
         return paths
 
     def write_splits(self, splits: dict[str, list[int]]) -> None:
         write_split_file(self.root, splits)
 
     def image_path(self, cam_index: int, frame: int) -> Path:
-        return self.root / (self.config.img_fmt % (cam_index + 1, frame))
+        return confined_path(self.root, self.config.img_fmt % (cam_index + 1, frame), self.root / "config.yaml",
+                             "dataset.img_fmt")
 
     def gt_path(self, frame: int, erp_width: int) -> Path:
-        return self.root / (self.config.gt_depth_fmt % (erp_width, frame))
+        return confined_path(self.root, self.config.gt_depth_fmt % (erp_width, frame), self.root / "config.yaml",
+                             "dataset.gt_depth_fmt")
 
     def write_image(self, cam_index: int, frame: int, image: np.ndarray) -> Path:
         cam = self.config.cameras[cam_index].camera

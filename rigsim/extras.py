@@ -1,8 +1,10 @@
-"""Files of the extra ground truth that `rigsim render` writes beside the OmniMVS layout.
+"""The one reader and writer of a dataset's extra ground truth (the files beside the OmniMVS layout).
 
-Plain numpy / OpenEXR / OpenCV I/O (no Mitsuba): readers for the benchmark and the network live here
-too. The layout is documented in docs/dataset-format.md; every path is relative to the dataset root
-and frame numbers are 5-digit, like the GT TIFFs:
+Every package goes through this module for the extras: `rigsim render` encodes them here, the analytic
+box datasets of `benchmark.synthetic` write them here, the benchmark's region sets and the network's data
+read them here. Plain numpy / OpenEXR / OpenCV I/O: no Mitsuba, no scenes package. The layout is
+documented in docs/dataset-format.md; every path is relative to the dataset root and frame numbers are
+5-digit, like the GT TIFFs:
 
     rigsim_gt/instance_erp/%05d.png     uint16   object instance id, 0 = sky / miss
     rigsim_gt/semantic_erp/%05d.png     uint16   semantic class code (scenes.SEMANTIC_CLASSES), 0 = none
@@ -26,7 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from ..dataset import DatasetError, read_png
+from .config import atomic_write_bytes
+from .dataset import DatasetError, encode_png, read_png
 
 GT_ROOT = "rigsim_gt"
 ERP_EXTRAS = ("instance_erp", "semantic_erp", "normal_erp", "visibility_erp", "backface_erp", "thin_erp")
@@ -35,6 +38,12 @@ RECORDS = "frames"
 EXTENSIONS = {"normal_erp": "exr", "range_cam%d": "exr"}
 DATASET_FORMAT = "rigsim-dataset/1"
 FRAME_FORMAT = "rigsim-frame/1"
+EXTRA_DTYPES = {
+    "instance_erp": ("uint16",), "semantic_erp": ("uint16",), "normal_erp": ("float32",),
+    "visibility_erp": ("uint8", "uint16"), "backface_erp": ("uint8", "uint16"), "thin_erp": ("uint8",),
+    "range_cam%d": ("float32",), "instance_cam%d": ("uint16",),
+}
+"""The dtypes each kind is stored with (the bitmasks are uint16 beyond 8 cameras)."""
 
 
 def extra_relpath(kind: str, frame: int, cam_index: int | None = None) -> str:
@@ -48,6 +57,21 @@ def extra_relpath(kind: str, frame: int, cam_index: int | None = None) -> str:
     else:
         raise ValueError(f"unknown extra ground truth {kind!r}; expected one of {ERP_EXTRAS + CAMERA_EXTRAS}")
     return f"{GT_ROOT}/{folder}/{frame:05d}.{EXTENSIONS.get(kind, 'png')}"
+
+
+def extra_path(root: str | os.PathLike, kind: str, frame: int, cam_index: int | None = None) -> Path:
+    """Absolute-or-relative path of one extra GT file under the dataset `root` (see `extra_relpath`)."""
+    return Path(root) / extra_relpath(kind, frame, cam_index)
+
+
+def extra_folder(root: str | os.PathLike, kind: str, cam_index: int | None = None) -> Path:
+    """The folder holding every frame of one kind of extra, e.g. ROOT/rigsim_gt/visibility_erp."""
+    return extra_path(root, kind, 0, cam_index).parent
+
+
+def has_extra(root: str | os.PathLike, kind: str, cam_index: int | None = None) -> bool:
+    """Whether the dataset has this kind of extra at all (its folder exists)."""
+    return extra_folder(root, kind, cam_index).is_dir()
 
 
 def record_relpath(frame: int) -> str:
@@ -100,13 +124,45 @@ def read_exr(path: str | os.PathLike) -> np.ndarray:
         raise DatasetError(f"{path}: cannot read EXR: {exc}") from None
 
 
-# -- reading a frame's extras ------------------------------------------------------------------------
-def read_extra(root: str | os.PathLike, kind: str, frame: int, cam_index: int | None = None) -> np.ndarray:
-    """One extra GT map of a rendered dataset (see the module docstring for dtypes)."""
-    path = Path(root) / extra_relpath(kind, frame, cam_index)
+# -- writing and reading a frame's extras ------------------------------------------------------------
+def encode_extra(kind: str, image: np.ndarray) -> bytes:
+    """The file bytes of one extra map: EXR for the float kinds, PNG otherwise (dtype checked)."""
+    img = np.asarray(image)
+    allowed = EXTRA_DTYPES.get(kind)
+    if allowed is None:
+        raise ValueError(f"unknown extra ground truth {kind!r}; expected one of {ERP_EXTRAS + CAMERA_EXTRAS}")
+    if img.dtype.name not in allowed:
+        raise ValueError(f"{kind}: expected a {' or '.join(allowed)} map, got {img.dtype}")  # a caller's bug
+    if EXTENSIONS.get(kind) == "exr":
+        return encode_exr(img)
+    return encode_png(img)
+
+
+def write_extra(root: str | os.PathLike, kind: str, frame: int, image: np.ndarray,
+                cam_index: int | None = None) -> Path:
+    """Write one extra map of a frame atomically; returns its path."""
+    path = extra_path(root, kind, frame, cam_index)
+    atomic_write_bytes(path, encode_extra(kind, image))
+    return path
+
+
+def read_extra(root: str | os.PathLike, kind: str, frame: int, cam_index: int | None = None,
+               shape: tuple[int, int] | None = None) -> np.ndarray:
+    """One extra GT map of a dataset (see the module docstring for dtypes).
+
+    `shape`: the (h, w) the map must have (the GT grid for the ERP kinds); a single-channel map of another
+    shape is refused with the file named.
+    """
+    path = extra_path(root, kind, frame, cam_index)
     if path.suffix == ".exr":
-        return read_exr(path)
-    return read_png(path)
+        data = read_exr(path)
+    else:
+        data = read_png(path)
+    channels_ok = data.ndim == (3 if kind == "normal_erp" else 2)
+    if shape is not None and (data.shape[:2] != tuple(shape) or not channels_ok):
+        what = "an RGB" if kind == "normal_erp" else "a single-channel"
+        raise DatasetError(f"{path}: expected {what} {shape[1]}x{shape[0]} map on the GT grid, found shape {data.shape}")
+    return data
 
 
 def bit_planes(bitmask: np.ndarray, num_cameras: int) -> np.ndarray:
@@ -166,7 +222,8 @@ def verify_frame(root: str | os.PathLike, frame: int, settings_sha256: str | Non
 
 
 __all__ = [
-    "GT_ROOT", "ERP_EXTRAS", "CAMERA_EXTRAS", "RECORDS", "DATASET_FORMAT", "FRAME_FORMAT", "extra_relpath",
-    "record_relpath", "extras_folders", "encode_exr", "read_exr", "read_extra", "bit_planes", "read_frame_record",
-    "sha256_bytes", "sha256_file", "verify_frame",
+    "GT_ROOT", "ERP_EXTRAS", "CAMERA_EXTRAS", "RECORDS", "DATASET_FORMAT", "FRAME_FORMAT", "EXTRA_DTYPES",
+    "extra_relpath", "extra_path", "extra_folder", "has_extra", "record_relpath", "extras_folders", "encode_exr",
+    "read_exr", "encode_extra", "write_extra", "read_extra", "bit_planes", "read_frame_record", "sha256_bytes",
+    "sha256_file", "verify_frame",
 ]

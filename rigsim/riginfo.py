@@ -1,4 +1,6 @@
-"""Rig summaries, coverage maps and mask folders (`rigsim info`, `rigsim masks`). No Mitsuba here.
+"""Rig summaries, plausibility warnings, coverage maps and mask folders (`rigsim info`, `rigsim masks`).
+
+Part of the rigsim core: no Mitsuba here.
 
 Everything is computed through the contract (`CameraModel.invalid_mask`, `Rig.project`,
 `ErpGrid.directions`); nothing re-derives a projection.
@@ -6,7 +8,6 @@ Everything is computed through the contract (`CameraModel.invalid_mask`, `Rig.pr
 
 from __future__ import annotations
 
-import copy
 import itertools
 import math
 from dataclasses import dataclass
@@ -15,10 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from ..config import RigConfig
-from ..dataset import DatasetWriter, write_png
-from ..erp import ErpGrid
-from ..rig import Rig
+from .config import RigConfig
+from .dataset import DatasetWriter, write_png
+from .erp import ErpGrid
+from .rig import Rig
 
 
 @dataclass
@@ -90,6 +91,46 @@ def format_rig_summary(cfg: RigConfig, source: str = "") -> str:
     return "\n".join(lines)
 
 
+COINCIDENT_CENTRES_M = 1e-3
+"""Camera centres closer than this are reported as coincident (no baseline between them)."""
+
+
+def rig_warnings(cfg: RigConfig, source: str = "config.yaml") -> list[str]:
+    """Implausible but usable things about a rig, one line each (the CLIs print them; nothing is refused):
+    duplicate cam_id or mask names, coincident camera centres, a distortion centre / principal point outside
+    the image, a camera whose pixels are all beyond max_fov, dataset.start after dataset.end."""
+    out = []
+    ids = [e.cam_id for e in cfg.cameras]
+    dups = sorted({i for i in ids if ids.count(i) > 1})
+    if dups:
+        out.append(f"{source}: field 'cameras[*].cam_id': duplicate camera ids {dups}")
+    masks = [e.invalid_mask for e in cfg.cameras]
+    dup_masks = sorted({m for m in masks if masks.count(m) > 1})
+    if dup_masks:
+        out.append(f"{source}: field 'cameras[*].invalid_mask': several cameras share {dup_masks} (each mask "
+                   "file is written once per camera: the last one wins)")
+    rig = cfg.rig
+    b = baselines_m(rig)
+    for i, j in itertools.combinations(range(rig.num_cameras), 2):
+        if b[i, j] < COINCIDENT_CENTRES_M:
+            out.append(f"{source}: fields 'cameras[{i}].pose', 'cameras[{j}].pose': the camera centres coincide "
+                       f"({1000 * b[i, j]:.3g} mm apart): no baseline, no depth from this pair")
+    for k, cam in enumerate(rig.cameras):
+        centre, _ = cam.ray_to_pixel(np.array([0.0, 0.0, 1.0]))
+        if not bool(cam.in_image(np.asarray(centre))):
+            out.append(f"{source}: field 'cameras[{k}]': the optical axis projects to pixel (col {centre[0]:.1f}, "
+                       f"row {centre[1]:.1f}), outside the {cam.width}x{cam.height} image (centre / principal point "
+                       "in the wrong units or order?)")
+        if cam.invalid_mask().all():
+            out.append(f"{source}: field 'cameras[{k}]': every pixel is beyond max_fov ({cam.max_fov_deg:g} deg): "
+                       "this camera sees nothing")
+    start, end = cfg.dataset.get("start", 1), cfg.dataset.get("end", 1)
+    if isinstance(start, int) and isinstance(end, int) and start > end:
+        out.append(f"{source}: fields 'dataset.start', 'dataset.end': start {start} is after end {end}: the frame "
+                   "list is empty")
+    return out
+
+
 def camera_coverage(rig: Rig, erp: ErpGrid, distance_m: float = 10.0) -> np.ndarray:
     """(N, h, w) bool: camera k sees the point at `distance_m` along each ERP direction (inside its
     max_fov and on its image rectangle; occlusion by the rig itself is not modelled)."""
@@ -116,8 +157,8 @@ def write_masks_folder(cfg: RigConfig, out: str | Path, erp: ErpGrid, distance_m
     """Write mask%d.png, config.yaml and coverage_erp.png (cameras seeing each ERP direction at
     `distance_m`) to `out`; returns {'files': [...], 'coverage': {count: fraction of the sphere}}."""
     out = Path(out)
-    cfg = copy.deepcopy(cfg)
     writer = DatasetWriter(out, cfg)
+    writer.mask_paths()  # every path checked before the first file is written
     writer.write_config()
     masks = writer.write_masks()
     count = camera_coverage(cfg.rig, erp, distance_m).sum(axis=0)
@@ -131,5 +172,5 @@ def write_masks_folder(cfg: RigConfig, out: str | Path, erp: ErpGrid, distance_m
             "solid_angle_sr": float(total), "full_sphere": math.isclose(total, 4 * math.pi, rel_tol=1e-6)}
 
 
-__all__ = ["CameraSummary", "camera_summaries", "baselines_m", "rig_summary", "format_rig_summary",
+__all__ = ["CameraSummary", "camera_summaries", "baselines_m", "rig_summary", "format_rig_summary", "rig_warnings",
            "camera_coverage", "coverage_image", "write_masks_folder", "azimuth_elevation_deg"]

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..cameras import EquidistantCamera
-from ..config import RigConfig, read_config
+from ..config import ConfigError, RigConfig, read_config
 from ..rig import Pose, Rig
 
 PRESET_NAMES = ("omnimvs-urban", "itbt", "equidistant-220")
@@ -60,7 +60,7 @@ def load_rig(spec: str, **kwargs) -> RigConfig:
     """A preset name (see PRESET_NAMES) or a path to an OmniMVS config.yaml."""
     if spec in ("omnimvs-urban", "itbt"):
         if kwargs:
-            raise ValueError(f"rig preset {spec!r} takes no parameters, got {sorted(kwargs)}")
+            raise ConfigError(f"rig preset {spec!r} takes no parameters, got {sorted(kwargs)}")
         return _packaged(spec)
     if spec == "equidistant-220":
         return equidistant_ring(**kwargs)
@@ -69,4 +69,5 @@ def load_rig(spec: str, **kwargs) -> RigConfig:
         p = p / "config.yaml"
     if p.is_file():
         return read_config(p)
-    raise ValueError(f"unknown rig {spec!r}: expected one of {list(PRESET_NAMES)} or a path to a config.yaml")
+    raise ConfigError(f"--rig: unknown rig {spec!r}: expected one of {list(PRESET_NAMES)} or a path to a config.yaml (or the "
+                      "folder holding it); no such preset or file")

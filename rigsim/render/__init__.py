@@ -10,8 +10,10 @@ Modules (imported lazily: `import rigsim.render` imports neither Mitsuba nor the
     frame       RenderSettings, RigRenderer (one frame), encode_frame, frame_record
     generate    `rigsim render`: datasets, resumable, reproducible, --jobs
     preview     `rigsim preview` contact sheet
-    riginfo     `rigsim info` / `rigsim masks` (no Mitsuba)
-    gt_io       file layout, EXR I/O, readers and verification of the extra ground truth (no Mitsuba)
+
+The Mitsuba-free parts live in the core and are re-exported here: `rigsim.riginfo` (`rigsim info` /
+`rigsim masks`) and `rigsim.extras` (file layout, EXR I/O, reader, writer and verification of the extra
+ground truth).
 
 Typical use::
 
@@ -25,6 +27,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+_CORE = {"riginfo", "extras"}
 _EXPORTS = {
     "mitsuba": "variant", "choose_variant": "variant", "doctor_report": "variant", "VariantChoice": "variant",
     "VariantError": "variant", "ScalarFallbackWarning": "variant",
@@ -41,8 +44,8 @@ _EXPORTS = {
     "contact_sheet": "preview", "render_preview": "preview",
     "rig_summary": "riginfo", "format_rig_summary": "riginfo", "camera_coverage": "riginfo",
     "write_masks_folder": "riginfo",
-    "read_extra": "gt_io", "read_exr": "gt_io", "read_frame_record": "gt_io", "verify_frame": "gt_io",
-    "bit_planes": "gt_io", "extra_relpath": "gt_io",
+    "read_extra": "extras", "read_exr": "extras", "read_frame_record": "extras", "verify_frame": "extras",
+    "bit_planes": "extras", "extra_relpath": "extras", "write_extra": "extras",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -52,4 +55,5 @@ def __getattr__(name: str) -> Any:
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'rigsim.render' has no attribute {name!r}")
-    return getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    package = "rigsim" if module in _CORE else __name__
+    return getattr(importlib.import_module(f"{package}.{module}"), name)

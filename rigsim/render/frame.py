@@ -21,11 +21,11 @@ import numpy as np
 from scenes import Scene
 from scenes.textures import linear_to_srgb
 
+from .. import extras as gt_io
 from ..config import RigConfig
 from ..dataset import encode_invdepth_tiff, encode_png
 from ..erp import ERP_PRESETS
 from ..rig import Rig
-from . import gt_io
 from .groundtruth import (
     ErpGroundTruth,
     FisheyeGroundTruth,

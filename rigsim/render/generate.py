@@ -9,9 +9,14 @@
   settings, and renders every other frame again (including a frame interrupted half way).
 * `jobs > 1` uses spawned processes (Dr.Jit is not fork-safe), each with cores / jobs Dr.Jit threads.
   A failing frame is reported with its scene, seed and cause; the others go on unless `fail_fast`.
-* Ctrl-C: the main process stops, terminates the workers and returns a summary marked `interrupted`
-  (exit status 130 from the CLI). Final files are always complete; a worker killed mid-write can leave a
-  temporary file, which the next run deletes before it starts.
+* Ctrl-C (and SIGTERM, which the CLI turns into the same interrupt): the main process stops, terminates the
+  workers and returns a summary marked `interrupted` (exit status 130 from the CLI). Final files are always
+  complete. Every temporary file of a run carries the run's tag, recorded in `rigsim_gt/.rigsim-runs` before
+  the first write; a process killed mid-write can leave such a file, and the next run deletes exactly the
+  temporaries of the recorded tags (never a user's file that merely looks like one).
+* One render at a time per folder: the dataset folder itself is locked with `fcntl.flock` (the kernel
+  releases it when the holder dies, however it dies). `--out` must be empty, new, or a rigsim dataset;
+  anything else is refused unless `force`.
 * `executor`: another way to run `_run_frame` on the frames still to do, e.g. a Ray cluster
   (`rigsim.render.ray_executor.RayExecutor`, docs/scale-out.md). Everything else (lock, settings check,
   skipping verified frames, the progress bar, the summary) is this module's, whatever the executor.
@@ -19,9 +24,12 @@
 
 from __future__ import annotations
 
-import copy
+import dataclasses
+import errno
+import fcntl
 import os
 import re
+import secrets
 import signal
 import sys
 import time
@@ -35,7 +43,16 @@ import numpy as np
 
 from scenes import Scene, SceneError, build_scene, list_generators, load_scene_file
 
-from ..config import RigConfig, atomic_write_bytes, config_to_dict, read_config
+from .. import extras as gt_io
+from ..config import (
+    RigConfig,
+    WriteError,
+    atomic_write_bytes,
+    config_to_dict,
+    confined_path,
+    read_config,
+    temp_tag,
+)
 from ..dataset import (
     OFFICIAL_SPLITS,
     SPLIT_FILE,
@@ -43,8 +60,9 @@ from ..dataset import (
     DatasetWriter,
     read_split_file,
 )
+from ..errors import UserError
 from ..presets import load_rig
-from . import gt_io
+from ..section import DATASET_FORMAT
 from .frame import RenderSettings, RigRenderer, encode_frame, frame_record, package_versions, sha256_json
 
 
@@ -116,26 +134,28 @@ class DatasetJob:
     jobs: int = 1
     fail_fast: bool = False
     progress: bool = True
+    force: bool = False  # render into a non-empty folder that is not a rigsim dataset
+    run_tag: str = ""  # set by render_dataset: the tag of this run's temporary files
 
     def __post_init__(self) -> None:
         if not self.frames:
-            raise ValueError("no frames to render")
+            raise DatasetError("--frames: no frames to render")
         if min(self.frames) < 1:
-            raise ValueError(f"frame numbers are 1-based (spec 1.1), got {min(self.frames)}")
+            raise DatasetError(f"--frames: frame numbers are 1-based (spec 1.1), got {min(self.frames)}")
         if self.jobs < 1:
-            raise ValueError(f"jobs must be >= 1, got {self.jobs}")
+            raise DatasetError(f"--jobs: expected a number of processes >= 1, got {self.jobs}")
+        outside = sorted(set(self.test_frames) - set(self.frames))
+        if outside:
+            shown = ", ".join(map(str, outside[:5])) + (", ..." if len(outside) > 5 else "")
+            raise DatasetError(f"--test-frames: {len(outside)} frame(s) are not among --frames ({shown}); the test "
+                               "split can only hold rendered frames")
 
     def rig_config(self) -> RigConfig:
+        """The rig as rendered: loaded, scaled, with the overrides applied once (a new config every call)."""
         cfg = load_rig(self.rig_source)
         if self.scale != 1.0:
             cfg = cfg.scaled(self.scale)
-        cfg = copy.deepcopy(cfg)
-        if self.min_depth_m is not None:
-            if not self.min_depth_m > 0:
-                raise ValueError(f"min depth must be > 0 m, got {self.min_depth_m}")
-            cfg.min_depth_m = float(self.min_depth_m)
-            cfg.dataset.pop("min_depth", None)
-        return cfg
+        return cfg.with_overrides(min_depth_m=self.min_depth_m)
 
 
 @dataclass
@@ -191,8 +211,9 @@ def _rigsim_section(job: DatasetJob, cfg: RigConfig, variant: str, settings_sha2
 
 
 def rig_fingerprint(cfg: RigConfig) -> str:
-    """SHA-256 of the rig part of a config (cameras, min depth), without the frame range and rigsim: section."""
-    rig_dict = config_to_dict(copy.deepcopy(cfg))
+    """SHA-256 of the rig part of a config (cameras, min depth), without the frame range and rigsim: section.
+    (`config_to_dict` builds new mappings; the config is not touched.)"""
+    rig_dict = config_to_dict(cfg)
     rig_dict.pop("dataset", None)
     rig_dict.pop("rigsim", None)
     return sha256_json(rig_dict)
@@ -209,6 +230,28 @@ def settings_fingerprint(job: DatasetJob, cfg: RigConfig, variant: str) -> str:
 def _existing_config(out: Path) -> RigConfig | None:
     p = out / "config.yaml"
     return read_config(p) if p.is_file() else None
+
+
+def check_output_folder(out: Path, force: bool = False) -> None:
+    """Refuse an --out that is a file, or a non-empty folder that is not a rigsim dataset (unless `force`):
+    dataset files must not be mixed into a folder of the user's."""
+    if out.exists() and not out.is_dir():
+        raise DatasetError(f"{out}: --out is a file; give a folder (new, empty, or a rigsim dataset)")
+    if not out.is_dir() or not any(out.iterdir()):
+        return
+    cfg_path = out / "config.yaml"
+    fmt = None
+    if cfg_path.is_file():
+        try:
+            fmt = read_config(cfg_path).rigsim.get("format")
+        except UserError as exc:  # a foreign config.yaml, unreadable as ours
+            if not force:
+                raise DatasetError(f"{cfg_path}: --out holds a config.yaml that is not a rigsim dataset's "
+                                   f"({exc}); render into a new folder, or pass --force") from None
+    if fmt != DATASET_FORMAT and not force:
+        raise DatasetError(f"{out}: --out is a non-empty folder that is not a rigsim dataset (no config.yaml with "
+                           f"rigsim.format {DATASET_FORMAT!r}); render into a new or empty folder, or pass --force "
+                           "to add the dataset's files to it")
 
 
 def prepare_dataset(job: DatasetJob, cfg: RigConfig, variant: str) -> str:
@@ -230,11 +273,14 @@ def prepare_dataset(job: DatasetJob, cfg: RigConfig, variant: str) -> str:
             raise DatasetError(f"{out}: already holds a dataset rendered with other settings ({why}); "
                                "render into another --out folder, or delete this one")
         frames |= set(existing.frame_list())
-    cfg = copy.deepcopy(cfg)
-    cfg.dataset.update(start=min(frames), step=1, end=max(frames))
-    cfg.rigsim = _rigsim_section(job, cfg, variant, fingerprint)
-    cfg.header = "# OmniMVS-layout dataset written by `rigsim render` (docs/dataset-format.md)\n"
+    cfg = dataclasses.replace(cfg, dataset={**cfg.dataset, "start": min(frames), "step": 1, "end": max(frames)},
+                              rigsim=_rigsim_section(job, cfg, variant, fingerprint),
+                              header="# OmniMVS-layout dataset written by `rigsim render` (docs/dataset-format.md)\n")
     writer = DatasetWriter(out, cfg)
+    writer.mask_paths()  # every path a config names is checked before the first file is written
+    for k in range(len(cfg.cameras)):
+        for f in (min(frames), max(frames)):
+            writer.image_path(k, f)
     writer.write_config()
     writer.write_masks()
     splits: dict[str, set[int]] = {"train": set(), "test": set()}
@@ -250,59 +296,90 @@ def prepare_dataset(job: DatasetJob, cfg: RigConfig, variant: str) -> str:
     return fingerprint
 
 
-_TMP_RE = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.tmp$")
+RUNS_FILE = f"{gt_io.GT_ROOT}/.rigsim-runs"
+"""The tags of the runs that may have left temporary files (one per line; removed after a clean run)."""
+_TAG_RE = re.compile(r"^[0-9a-f]{16}$")
 
 
-def remove_stale_temporaries(out: Path) -> list[Path]:
-    """Delete temporary files left by a process killed while writing (names of atomic_write_bytes)."""
+def new_run_tag() -> str:
+    return secrets.token_hex(8)
+
+
+def record_run_tag(out: Path, tag: str) -> None:
+    """Append `tag` to the runs file (flushed to disk) before the run writes any temporary file."""
+    path = out / RUNS_FILE
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "a", encoding="ascii") as f:
+            f.write(tag + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+    except OSError as exc:
+        raise WriteError(f"{path}: cannot write: {exc.strerror or exc}") from None
+
+
+def recorded_run_tags(out: Path) -> list[str]:
+    try:
+        lines = (out / RUNS_FILE).read_text(encoding="ascii", errors="replace").splitlines()
+    except FileNotFoundError:
+        return []
+    return [t for t in dict.fromkeys(ln.strip() for ln in lines) if _TAG_RE.match(t)]
+
+
+def remove_stale_temporaries(out: Path, tags: list[str] | None = None) -> list[Path]:
+    """Delete the temporary files that runs with these tags (default: every recorded tag) left behind:
+    `.NAME.XXXXXXXX.TAG.tmp` exactly, nothing else. Returns what was removed."""
+    tags = recorded_run_tags(out) if tags is None else [t for t in tags if t]
+    if not tags:
+        return []
+    pattern = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.(" + "|".join(map(re.escape, tags)) + r")\.tmp$")
     removed = []
     for dirpath, _, names in os.walk(out):
         for name in names:
-            if _TMP_RE.match(name):
+            if pattern.match(name):
                 p = Path(dirpath) / name
                 p.unlink(missing_ok=True)
                 removed.append(p)
     return removed
 
 
+def forget_run_tags(out: Path) -> None:
+    """After a run that left nothing behind: the runs file is no longer needed."""
+    (out / RUNS_FILE).unlink(missing_ok=True)
+
+
 class DatasetLock:
-    """`rigsim_gt/render.lock` holding the writer's pid: two renders into one folder would race."""
+    """An exclusive `fcntl.flock` on the dataset folder itself: one `rigsim render` per folder at a time.
+
+    The kernel releases the lock when the holder's process ends, however it ends (kill -9 included), so
+    there is no stale lock to clean up, and no file is created: taking the lock is atomic.
+    """
 
     def __init__(self, out: Path) -> None:
-        self.path = out / gt_io.GT_ROOT / "render.lock"
+        self.out = out
+        self._fd: int | None = None
 
     def __enter__(self) -> DatasetLock:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        for _ in range(2):
-            try:
-                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-            except FileExistsError:
-                try:
-                    pid = int(self.path.read_text().strip() or "0")
-                except (OSError, ValueError):
-                    pid = 0
-                if pid > 0 and pid != os.getpid() and _pid_alive(pid):
-                    raise DatasetError(f"{self.path.parent.parent}: another `rigsim render` (pid {pid}) is writing "
-                                       f"this dataset; wait for it, or delete {self.path} if it is gone") from None
-                self.path.unlink(missing_ok=True)
-                continue
-            with os.fdopen(fd, "w") as f:
-                f.write(f"{os.getpid()}\n")
-            return self
-        raise DatasetError(f"{self.path}: cannot take the dataset lock")
+        try:
+            fd = os.open(self.out, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+        except OSError as exc:
+            raise DatasetError(f"{self.out}: cannot open the output folder: {exc.strerror}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            os.close(fd)
+            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                raise DatasetError(f"{self.out}: another `rigsim render` is writing this dataset; wait for it to "
+                                   "finish (the lock goes with its process)") from None
+            raise DatasetError(f"{self.out}: cannot lock the output folder: {exc.strerror}") from None
+        self._fd = fd
+        return self
 
     def __exit__(self, *exc) -> None:
-        self.path.unlink(missing_ok=True)
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+        if self._fd is not None:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+            os.close(self._fd)
+            self._fd = None
 
 
 # ==================================================================================================
@@ -314,6 +391,14 @@ class _Context:
     cfg: RigConfig
     fingerprint: str
     renderer: RigRenderer | None = None
+    _rig_sha256: str | None = None
+
+    @property
+    def rig_sha256(self) -> str:
+        """`rig_fingerprint(cfg)`, computed once per context (it refits OCam for non-OCam cameras)."""
+        if self._rig_sha256 is None:
+            self._rig_sha256 = rig_fingerprint(self.cfg)
+        return self._rig_sha256
 
 
 _CTX: _Context | None = None
@@ -325,7 +410,7 @@ def _provenance(ctx: _Context, frame: int, variant: str) -> dict[str, Any]:
         "seed": {"base": int(job.seed), "frame": int(frame)},
         "scene_source": job.scene.to_dict(ctx.cfg.rig.radius_m()),
         "rig": {"source": str(job.rig_source), "scale": float(job.scale), "num_cameras": len(ctx.cfg.cameras),
-                "rig_sha256": rig_fingerprint(ctx.cfg)},
+                "rig_sha256": ctx.rig_sha256},
         "render": {**job.settings.to_dict(), "variant": variant},
         "versions": package_versions(),
     }
@@ -349,10 +434,12 @@ def render_frame_files(ctx: _Context, frame: int) -> tuple[dict[str, bytes], dic
     return files, timings
 
 
-def write_frame_files(out: Path, files: dict[str, bytes]) -> None:
-    """Write every file atomically, in order (the record, last in `files`, marks the frame complete)."""
-    for rel, data in files.items():
-        atomic_write_bytes(out / rel, data)
+def write_frame_files(out: Path, files: dict[str, bytes], run_tag: str = "") -> None:
+    """Write every file atomically, in order (the record, last in `files`, marks the frame complete); each
+    path must stay inside `out` (symlinks followed); temporaries carry `run_tag`."""
+    with temp_tag(run_tag):
+        for rel, data in files.items():
+            atomic_write_bytes(confined_path(out, rel, out / "config.yaml", "dataset.img_fmt / extras"), data)
 
 
 def frame_failure_message(job: DatasetJob, frame: int, cause: str) -> str:
@@ -369,7 +456,7 @@ def _run_frame(frame: int) -> FrameOutcome:
     try:
         files, timings = render_frame_files(ctx, frame)
         t_w = time.perf_counter()
-        write_frame_files(ctx.job.out, files)
+        write_frame_files(ctx.job.out, files, ctx.job.run_tag)
         timings["write"] = time.perf_counter() - t_w
     except (KeyboardInterrupt, SystemExit):
         raise
@@ -444,15 +531,24 @@ def render_dataset(job: DatasetJob, log=print, executor: FrameExecutor | None = 
     from .variant import INHERITED_ENV, LLVM_ENV, mitsuba
 
     t_start = time.perf_counter()
-    variant = executor.driver_variant() if executor is not None else mitsuba().variant()
     cfg = job.rig_config()
-    job.out.mkdir(parents=True, exist_ok=True)
+    check_output_folder(job.out, job.force)
+    variant = executor.driver_variant() if executor is not None else mitsuba().variant()
+    try:
+        job.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise WriteError(f"{job.out}: cannot create the output folder: {exc.strerror or exc}") from None
     summary = RenderSummary(variant=variant, executor="local" if executor is None else executor.name)
     with DatasetLock(job.out):
+        check_output_folder(job.out, job.force)  # again, now that no other render can change it
         stale = remove_stale_temporaries(job.out)
         if stale:
             log(f"removed {len(stale)} temporary file(s) left by an interrupted run")
-        fingerprint = prepare_dataset(job, cfg, variant)
+        forget_run_tags(job.out)
+        job = dataclasses.replace(job, run_tag=new_run_tag())
+        record_run_tag(job.out, job.run_tag)
+        with temp_tag(job.run_tag):
+            fingerprint = prepare_dataset(job, cfg, variant)
         if Path(os.path.abspath(job.out)).name not in OFFICIAL_SPLITS:
             log(f"note: the reference loaders read GT only for folders named {sorted(OFFICIAL_SPLITS)} "
                 f"(spec 1.3); rigsim's own loaders use {SPLIT_FILE}")
@@ -510,11 +606,14 @@ def render_dataset(job: DatasetJob, log=print, executor: FrameExecutor | None = 
         finally:
             bar.close()
             _CTX = None
+        # Every process of this run has stopped: its temporaries (of killed workers) can go, and the tag too.
+        remove_stale_temporaries(job.out, [job.run_tag])
+        forget_run_tags(job.out)
     summary.seconds = time.perf_counter() - t_start
     return summary
 
 
 __all__ = ["SceneSource", "DatasetJob", "FrameOutcome", "RenderSummary", "frame_seeds", "render_dataset",
-           "FrameExecutor", "frame_failure_message",
+           "FrameExecutor", "frame_failure_message", "check_output_folder", "DatasetLock", "RUNS_FILE",
            "prepare_dataset", "settings_fingerprint", "rig_fingerprint", "remove_stale_temporaries", "render_frame_files",
-           "write_frame_files", "available_cores"]
+           "write_frame_files", "available_cores", "record_run_tag", "recorded_run_tags", "forget_run_tags"]

@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..config import RigConfig
+from ..riginfo import coverage_image
 from .frame import FrameResult, RigRenderer
 from .groundtruth import ErpGroundTruth
-from .riginfo import coverage_image
 
 PANEL_HEIGHT_PX = 240
 LABEL_HEIGHT_PX = 22

@@ -39,10 +39,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from .. import extras as gt_io
 from ..config import RigConfig, read_config
 from ..errors import UserError
 from . import generate as gen
-from . import gt_io
 from .generate import DatasetJob, FrameOutcome, frame_failure_message
 
 INSTALL_HINT = "pip install 'omnirig[distributed]' (or `pip install -e '.[distributed]'` in a checkout)"
@@ -221,7 +221,7 @@ def _batches(frames: list[int], size: int) -> list[tuple[int, ...]]:
     return [tuple(frames[i : i + size]) for i in range(0, len(frames), size)]
 
 
-_TMP_NAME = re.compile(r"\.[^/\s'\"]+\.[A-Za-z0-9_]{8}\.tmp")
+_TMP_NAME = re.compile(r"\.[^/\s'\"]+\.[A-Za-z0-9_]{8}(\.[0-9a-f]{16})?\.tmp")
 """A temporary file name of `atomic_write_bytes` inside an error message."""
 
 
@@ -415,7 +415,7 @@ class RayExecutor:
         if crashed:
             # Every task of this run has ended; a killed worker may have left a temporary file (never a
             # final one): delete them now rather than at the next run.
-            removed = gen.remove_stale_temporaries(job.out)
+            removed = gen.remove_stale_temporaries(job.out, [job.run_tag])
             if removed:
                 note(f"removed {len(removed)} temporary file(s) left by lost workers")
 

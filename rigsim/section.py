@@ -1,0 +1,122 @@
+"""The typed `rigsim:` section of a dataset's config.yaml, and the one accessor of the recorded GT grid.
+
+The reference loaders read only `config`, `dataset` and `cameras`; `rigsim render` (and the analytic box
+datasets of `benchmark.synthetic`) add a `rigsim:` mapping with what our own tools need. Its schema is
+`RigsimSection` (built with `rigsim.typed`: wrong types and unknown keys are refused with the file and the
+dotted key named). Every package asks this module for the GT grid instead of reading `rigsim.gt_erp`
+itself: `recorded_gt_grid(cfg)` is the strict recorded value, `resolve_gt_grid` adds the one rule for
+datasets that record nothing (the official ones).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any
+
+from .erp import ERP_PRESETS, ErpGrid
+from .errors import UserError
+from .typed import from_mapping
+
+DATASET_FORMAT = "rigsim-dataset/1"
+
+
+@dataclass(frozen=True)
+class GtErpSection:
+    """`rigsim.gt_erp`: the ERP grid the GT TIFFs and the ERP extras are on (spec 4.3)."""
+
+    height: int
+    width: int
+    phi_max_deg: float
+
+    def __post_init__(self) -> None:
+        try:
+            ErpGrid(self.height, self.width, self.phi_max_deg)
+        except ValueError as exc:
+            raise SectionError(f"config key 'rigsim.gt_erp': {exc}") from None
+
+    @property
+    def grid(self) -> ErpGrid:
+        return ErpGrid(self.height, self.width, float(self.phi_max_deg))
+
+
+@dataclass(frozen=True)
+class RigsimSection:
+    """The `rigsim:` mapping of config.yaml. Every field is optional (a dataset may record only some).
+
+    format: 'rigsim-dataset/1'. gt_erp: the GT grid. sky_invdepth: the GT value of sky pixels (1/m).
+    num_cameras: N. extras: the extra GT folders present (rigsim.extras). thin_width_px /
+    visibility_range_tol: the parameters of the thin and visibility maps. scene, seed, rig, render,
+    settings_sha256: how `rigsim render` made the frames (kept as written; the settings SHA-256 decides
+    whether a rerun may resume).
+    """
+
+    format: str | None = None
+    gt_erp: GtErpSection | None = None
+    sky_invdepth: float = 0.0
+    num_cameras: int | None = None
+    extras: tuple[str, ...] = ()
+    thin_width_px: int | None = None
+    visibility_range_tol: float | None = None
+    scene: dict[str, Any] | None = None
+    seed: int | None = None
+    rig: dict[str, Any] | None = None
+    render: dict[str, Any] | None = None
+    settings_sha256: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.format is not None and self.format != DATASET_FORMAT:
+            raise SectionError(f"config key 'rigsim.format': expected {DATASET_FORMAT!r}, got {self.format!r}")
+        if self.num_cameras is not None and self.num_cameras < 1:
+            raise SectionError(f"config key 'rigsim.num_cameras': expected a positive integer, got {self.num_cameras}")
+        if self.thin_width_px is not None and self.thin_width_px < 1:
+            raise SectionError(f"config key 'rigsim.thin_width_px': expected a positive integer, "
+                               f"got {self.thin_width_px}")
+
+    @property
+    def gt_grid(self) -> ErpGrid | None:
+        return None if self.gt_erp is None else self.gt_erp.grid
+
+
+class SectionError(UserError, ValueError):
+    """A `rigsim:` section that does not fit `RigsimSection` (the config reader re-raises it as ConfigError)."""
+
+
+def parse_rigsim_section(data: Any, source: str | os.PathLike = "<config>",
+                         error: type[UserError] = SectionError) -> RigsimSection:
+    """Validate a loaded `rigsim:` mapping (None or {} -> an empty section)."""
+    if data is None:
+        return RigsimSection()
+    return from_mapping(RigsimSection, data, source=str(source), prefix="rigsim", error=error)
+
+
+def recorded_gt_grid(cfg) -> ErpGrid | None:
+    """The GT grid recorded in a config's `rigsim.gt_erp` (a `RigConfig` or an `OmniMVSDataset`), or None."""
+    cfg = getattr(cfg, "config", cfg)
+    return cfg.rigsim_section.gt_grid
+
+
+def resolve_gt_grid(recorded: ErpGrid | None, gt_shape: tuple[int, int], source: str | os.PathLike,
+                    same_shape: ErpGrid | None = None, error: type[UserError] = SectionError) -> tuple[ErpGrid, bool]:
+    """(grid of GT maps of shape `gt_shape`, assumed) by the one rule of the suite.
+
+    The recorded grid when there is one (it must have that shape, else `error` naming `source`); else the
+    grid `same_shape` when the shape is its own (e.g. the evaluation grid); else the legacy grid for
+    160x640 maps; else a full sphere with both end rows on the poles, and `assumed` is True (an official
+    dataset with a taller GT, spec 11 question 1).
+    """
+    h, w = (int(v) for v in gt_shape)
+    if recorded is not None:
+        if recorded.shape != (h, w):
+            raise error(f"{source}: field 'rigsim.gt_erp' says {recorded.height}x{recorded.width}, "
+                        f"but the GT files are {h}x{w}")
+        return recorded, False
+    if same_shape is not None and same_shape.shape == (h, w):
+        return same_shape, False
+    if ERP_PRESETS["legacy"].shape == (h, w):
+        return ERP_PRESETS["legacy"], False
+    return ErpGrid(h, w, 90.0), True
+
+
+__all__ = ["DATASET_FORMAT", "GtErpSection", "RigsimSection", "SectionError", "parse_rigsim_section",
+           "recorded_gt_grid", "resolve_gt_grid"]
