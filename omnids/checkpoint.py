@@ -1,15 +1,31 @@
 """The one pair of checkpoint functions of omnids: `save_checkpoint` and `load_checkpoint`.
 
-A model checkpoint holds the weights, the resolved config and the provenance (DINO weight source), plus
-any extra entries of the caller (the training state of a run, its record, the step).
+A model checkpoint (`model.pt`, the shipped weights, what `omnids predict`, `eval`, `train --init` and
+`distill --teacher` read) holds the weights (`state_dict`), the resolved model config (`config`) and the
+provenance (DINO weight source), plus any extra entries of the caller (step, run record). The training
+state of a run (`last.pt`, omnids.engine) is written and read by the same two primitives,
+`write_checkpoint` and `read_checkpoint`.
+
+Safety: a checkpoint is untrusted input. It is only ever read with `torch.load(weights_only=True)`,
+which restores tensors and plain values (dicts, lists, tuples, numbers, strings, None) and refuses
+anything that would run code while unpickling. Every writer stores only such values, and
+`write_checkpoint` proves it before the file exists by reading its own bytes back the same way. A file
+that cannot be used (missing, empty, truncated, not a torch file, not a mapping, missing fields, weights
+that do not fit the config, non-finite weights) raises `CheckpointError`, naming the file and what is
+wrong. Writes are atomic (`rigsim.config.atomic_write_bytes`): a crash or a full disk leaves the
+previous file as it was.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import io
+import logging
+import math
 import os
+import pickle
 import warnings
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -17,42 +33,170 @@ import torch
 
 from rigsim import RigConfig
 from rigsim.config import atomic_write_bytes
+from rigsim.errors import UserError
 
-from .config import config_from_dict
+from .config import config_from_dict, config_to_dict
 from .factory import build_model
 from .models.encoders import DualStreamEncoder
 from .models.network import OmniDS
 
+log = logging.getLogger("omnids")
 
+MODEL_KEYS = ("state_dict", "config", "provenance")
+
+
+class CheckpointError(UserError, ValueError):
+    """A checkpoint file that cannot be used; the message names the file, the field and what is wrong."""
+
+
+class CheckpointWriteError(UserError, OSError):
+    """A checkpoint could not be written (e.g. a full disk); the previous file at that path is untouched."""
+
+
+# --------------------------------------------------------------------------------------------------
+# The two primitives: bytes <-> a mapping of tensors and plain values
+# --------------------------------------------------------------------------------------------------
+def write_checkpoint(path: str | os.PathLike, payload: Mapping[str, Any]) -> None:
+    """torch.save `payload` to memory, check that `torch.load(weights_only=True)` reads it back, then
+    write it atomically. A payload holding anything but tensors and plain values is a bug (TypeError)."""
+    buf = io.BytesIO()
+    torch.save(dict(payload), buf)
+    data = buf.getvalue()
+    try:
+        torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        raise TypeError(f"checkpoint payload for {path} holds a value weights_only loading refuses "
+                        f"(store tensors and plain values only): {exc}") from None
+    try:
+        atomic_write_bytes(path, data)
+    except OSError as exc:
+        raise CheckpointWriteError(f"{path}: cannot write the checkpoint ({exc.strerror or exc}); the previous "
+                                   "file, if any, is intact") from exc
+
+
+def read_checkpoint(path: str | os.PathLike, required: Iterable[str] = (),
+                    map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """The mapping stored in `path`, read with weights_only=True, with the `required` top-level fields.
+
+    Raises CheckpointError for a missing, empty, truncated or corrupt file, a file that needs arbitrary
+    code to load (a pickle of Python objects), a non-mapping, or a missing field.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: checkpoint not found" + (" (it is a folder)" if path.is_dir() else ""))
+    if path.stat().st_size == 0:
+        raise CheckpointError(f"{path}: empty file (0 bytes), not a checkpoint")
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if "weights only" in str(exc).lower() or "weights_only" in str(exc):
+            raise CheckpointError(f"{path}: refused: it holds Python objects that only an unsafe pickle load could "
+                                  "restore (omnids loads checkpoints with weights_only=True: tensors and plain "
+                                  "values only)") from None
+        raise CheckpointError(f"{path}: not a readable torch checkpoint ({first})") from None
+    except (RuntimeError, EOFError, OSError, ValueError, KeyError, AttributeError, ImportError) as exc:
+        # torch raises these for truncated zips, foreign files and damaged records
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CheckpointError(f"{path}: not a readable torch checkpoint (truncated or corrupt: {first})") from None
+    if not isinstance(ckpt, dict):
+        raise CheckpointError(f"{path}: expected a mapping of fields at the top level, got {type(ckpt).__name__}")
+    missing = [k for k in required if k not in ckpt]
+    if missing:
+        raise CheckpointError(f"{path}: missing field(s) {missing} (have {sorted(map(str, ckpt))[:8]})")
+    return ckpt
+
+
+def check_state_dict(path: str | os.PathLike, field: str, given: Any, expected: Mapping[str, torch.Tensor]) -> None:
+    """Refuse weights that do not fit the module they are loaded into (names, shapes, finiteness).
+
+    `expected` is the module's own state_dict; `given` the checkpoint's `field`.
+    """
+    if not isinstance(given, Mapping) or not all(isinstance(v, torch.Tensor) for v in given.values()):
+        raise CheckpointError(f"{path}: field '{field}': expected a mapping of parameter names to tensors")
+    missing = [k for k in expected if k not in given]
+    unexpected = [k for k in given if k not in expected]
+    if missing or unexpected:
+        raise CheckpointError(f"{path}: field '{field}': the weights do not fit the model of its config: "
+                              f"{len(missing)} missing (e.g. {missing[:3]}), {len(unexpected)} unexpected "
+                              f"(e.g. {unexpected[:3]})")
+    for k, v in given.items():
+        if tuple(v.shape) != tuple(expected[k].shape):
+            raise CheckpointError(f"{path}: field '{field}.{k}': shape {tuple(v.shape)} does not fit the model of "
+                                  f"its config, which expects {tuple(expected[k].shape)}")
+    check_finite(path, field, given)
+
+
+def check_finite(path: str | os.PathLike, field: str, tensors: Mapping[str, Any]) -> None:
+    """Every floating-point tensor in `tensors` (nested mappings and lists too) must be finite."""
+
+    def walk(prefix: str, value: Any) -> None:
+        if isinstance(value, torch.Tensor):
+            if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+                bad = int((~torch.isfinite(value)).sum())
+                raise CheckpointError(f"{path}: field '{prefix}': {bad} of {value.numel()} values are NaN or "
+                                      "infinite (a diverged or damaged model)")
+        elif isinstance(value, Mapping):
+            for k, v in value.items():
+                walk(f"{prefix}.{k}", v)
+        elif isinstance(value, list | tuple):
+            for i, v in enumerate(value):
+                walk(f"{prefix}[{i}]", v)
+        elif isinstance(value, float) and not math.isfinite(value):
+            raise CheckpointError(f"{path}: field '{prefix}': {value} is not finite")
+
+    walk(field, tensors)
+
+
+# --------------------------------------------------------------------------------------------------
+# Model checkpoints
+# --------------------------------------------------------------------------------------------------
 def checkpoint_dict(model: OmniDS, **extra: Any) -> dict[str, Any]:
-    """What a checkpoint holds: weights, the resolved config and the provenance (DINO weight source)."""
+    """What a model checkpoint holds: weights, the resolved config and the provenance (DINO weight
+    source), plus `extra` (tensors and plain values only)."""
     return {"state_dict": model.state_dict(), "config": model.config, "provenance": model.provenance, **extra}
 
 
 def save_checkpoint(path: str | os.PathLike, model: OmniDS, **extra: Any) -> None:
-    """torch.save of `checkpoint_dict`, written atomically."""
-    buf = io.BytesIO()
-    torch.save(checkpoint_dict(model, **extra), buf)
-    atomic_write_bytes(path, buf.getvalue())
+    """Write the model checkpoint of `model` (checkpoint_dict) atomically, in a weights_only-safe form."""
+    write_checkpoint(path, checkpoint_dict(model, **extra))
 
 
-def load_checkpoint(path: str | os.PathLike, rig_config: RigConfig, map_location: str | torch.device = "cpu"
-                    ) -> tuple[OmniDS, dict[str, Any]]:
-    """Rebuild the model of a checkpoint for `rig_config` and load its weights (the DINO weights come from
-    the checkpoint itself, so the original weights file is not needed). Returns (model, checkpoint)."""
+def load_checkpoint(path: str | os.PathLike, rig_config: RigConfig, map_location: str | torch.device = "cpu",
+                    image_scale: float | None = None) -> tuple[OmniDS, dict[str, Any]]:
+    """Rebuild the model of a checkpoint for `rig_config` and load its weights. Returns (model, checkpoint).
+
+    The DINO weights come from the checkpoint itself, so the original weights file is not needed.
+    `image_scale` replaces the stored model.input.image_scale (e.g. for a rig whose image size the
+    stored scale does not divide); the geometry buffers are rebuilt for the rig, the weights are the same.
+    Raises CheckpointError (or OmniDSConfigError for a bad stored config) naming the file.
+    """
     path = Path(path)
-    ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    for key in ("state_dict", "config", "provenance"):
-        if key not in ckpt:
-            raise ValueError(f"checkpoint {str(path)!r}: missing '{key}' (expected a file of omnids.checkpoint.save_checkpoint)")
-    cfg = config_from_dict(ckpt["config"], f"{path} config")
-    cfg = dataclasses.replace(cfg, model=dataclasses.replace(
-        cfg.model, dino=dataclasses.replace(cfg.model.dino, weights=None)))
+    ckpt = read_checkpoint(path, MODEL_KEYS, map_location)
+    if not isinstance(ckpt["config"], dict):
+        raise CheckpointError(f"{path}: field 'config': expected the resolved model config mapping, got "
+                              f"{type(ckpt['config']).__name__}")
+    if not isinstance(ckpt["provenance"], dict):
+        raise CheckpointError(f"{path}: field 'provenance': expected a mapping, got {type(ckpt['provenance']).__name__}")
+    stored = config_from_dict(ckpt["config"], f"{path}: field 'config'")
+    model_cfg = stored.model
+    if image_scale is not None:
+        model_cfg = dataclasses.replace(model_cfg, input=dataclasses.replace(model_cfg.input,
+                                                                             image_scale=float(image_scale)))
+    build_cfg = dataclasses.replace(stored, model=dataclasses.replace(
+        model_cfg, dino=dataclasses.replace(model_cfg.dino, weights=None)))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # the random init is overwritten just below
-        model = build_model(cfg, rig_config)
+        model = build_model(build_cfg, rig_config)
+    check_state_dict(path, "state_dict", ckpt["state_dict"], model.state_dict())
     model.load_state_dict(ckpt["state_dict"], strict=True)
     if isinstance(model.encoder, DualStreamEncoder) and model.encoder.dino is not None:
-        model.encoder.dino.backbone.provenance = ckpt["provenance"].get("dino_weights", "unknown")
-    model.config = dict(ckpt["config"])
+        model.encoder.dino.backbone.provenance = str(ckpt["provenance"].get("dino_weights", "unknown"))
+    model.config = dict(ckpt["config"]) if image_scale is None else config_to_dict(
+        dataclasses.replace(stored, model=model_cfg))
+    log.debug("loaded model checkpoint %s", path)
     return model, ckpt
+
+
+__all__ = ["CheckpointError", "CheckpointWriteError", "write_checkpoint", "read_checkpoint", "check_state_dict",
+           "check_finite", "checkpoint_dict", "save_checkpoint", "load_checkpoint"]

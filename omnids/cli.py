@@ -12,6 +12,9 @@ import sys
 
 EPILOG = """examples:
   omnids train --config tiny --data runs/things --val runs/things_test --out runs/tiny1 train.steps=500
+  omnids train --config tiny --data runs/things --out runs/tiny1 --resume      # after Ctrl-C / SIGTERM
+  omnids train --config paper-things --data OMNITHINGS --val OMNITHINGS --out runs/paper --dino-weights W.pth
+  omnids train --config sunny-ablation --variant t3b --data SUNNY --val SUNNY --out runs/ablation-t3b
   omnids predict --checkpoint runs/tiny1/model.pt --data runs/things_test --out runs/pred
   omnids predict --method sweep --data runs/things_test --out runs/pred_sweep
   omnids eval --method sweep --data runs/things_test --out runs/eval_sweep
@@ -30,7 +33,9 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     t = sub.add_parser("train", help="train OmniDS on OmniMVS-layout datasets (or fine-tune with --init)")
-    t.add_argument("--config", default="tiny", help="preset (paper, small, tiny) or a YAML file [tiny]")
+    t.add_argument("--config", default="tiny", help="training preset (tiny, small, paper, paper-things, paper-finetune, "
+                   "sunny-ablation, ...; omnids/presets/train/) or a YAML run config [tiny]")
+    t.add_argument("--variant", help="a named model variant of the config (e.g. t3b of sunny-ablation: a Table 3 row)")
     t.add_argument("--data", nargs="+", required=True, help="dataset folder(s), mixed by --weights")
     t.add_argument("--weights", nargs="+", type=float, help="relative sampling weight per dataset [equal]")
     t.add_argument("--split", default="train", help="training split of each dataset [train]")
@@ -38,7 +43,8 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--val-split", default="test", help="split of --val [test]")
     t.add_argument("--val-frames", type=int, default=0, help="validate on at most this many frames [all]")
     t.add_argument("--out", required=True, help="run folder (checkpoints, logs, run.json)")
-    t.add_argument("--resume", action="store_true", help="continue the run in --out exactly where it stopped")
+    t.add_argument("--resume", action="store_true", help="continue the run in --out exactly where it stopped (also "
+                   "after Ctrl-C or SIGTERM, which write RUN/last.pt before exiting 130 / 143)")
     t.add_argument("--init", help="start from this model checkpoint (e.g. a distilled student) and its config")
     t.add_argument("--dino-weights", help="local DINOv3 weights file (Meta .pth, timm or HF safetensors)")
     t.add_argument("--no-augment", action="store_true", help="no photometric augmentation")
@@ -48,23 +54,25 @@ def _parser() -> argparse.ArgumentParser:
     d = sub.add_parser("distill", help="distil the dual-stream encoder into the MobileNetV2 student (paper 3.6)")
     d.add_argument("--teacher", required=True, help="model checkpoint of the trained dual-stream network")
     d.add_argument("--data", nargs="+", required=True, help="dataset folder(s)")
-    d.add_argument("--split", default="train")
-    d.add_argument("--out", required=True)
-    d.add_argument("--resume", action="store_true")
-    d.add_argument("--seed", type=int)
+    d.add_argument("--config", default="distill", help="training preset or YAML run config whose train section is "
+                   "used (the model is the teacher's) [distill: 1 epoch, AdamW lr 5e-4, wd 1e-5]")
+    d.add_argument("--split", default="train", help="training split of each dataset [train]")
+    d.add_argument("--out", required=True, help="run folder of the student (checkpoints, logs, model.pt)")
+    d.add_argument("--resume", action="store_true", help="continue the run in --out exactly where it stopped")
+    d.add_argument("--seed", type=int, help="seed (same as train.seed=N)")
     d.add_argument("overrides", nargs="*", help="train.steps=..., train.lr=...")
 
     for name, helptext in (("predict", "write predictions that `omnibench score` reads"),
                            ("eval", "predict, then score with omnibench (results.json)")):
         q = sub.add_parser(name, help=helptext)
         q.add_argument("--data", required=True, help="OmniMVS-layout folder, or a raw capture (config.yaml + cam*/)")
-        q.add_argument("--out", required=True)
+        q.add_argument("--out", required=True, help="output folder (never inside the dataset's own folders)")
         q.add_argument("--method", default="omnids", choices=["omnids", "sweep"], help="[omnids]")
         q.add_argument("--checkpoint", help="model checkpoint [the shipped CPU model]")
         q.add_argument("--frames", help="split name or range, e.g. test or 701-1000 [test if present, else the "
                        "config's frame list]")
         q.add_argument("--iters", type=int, help="refinement iterations [the model's]")
-        q.add_argument("--device", default="cpu")
+        q.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N [cpu]")
         q.add_argument("--image-scale", type=float, help="resample images by this factor (model or sweep)")
         q.add_argument("--point-cloud", action="store_true", help="also write coloured PLY point clouds")
         if name == "eval":
@@ -96,7 +104,10 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    from rigsim.errors import UserError
+
     from . import run
+    from .engine import TrainingInterrupted
 
     try:
         if args.command == "train":
@@ -104,13 +115,14 @@ def main(argv: list[str] | None = None) -> int:
             res = run.run_train(args.config, args.data, args.out, overrides, weights=args.weights, split=args.split,
                                 val=args.val, val_split=args.val_split, val_frames=args.val_frames,
                                 resume=args.resume, init=args.init, dino_weights=args.dino_weights,
-                                augment=not args.no_augment)
+                                augment=not args.no_augment, variant=args.variant)
             print(f"trained to step {res.step}, last loss {res.last_loss:.4f}; model: {args.out}/model.pt")
             if res.validation:
                 print("validation:", json.dumps(res.validation[-1]))
         elif args.command == "distill":
             overrides = list(args.overrides) + ([f"train.seed={args.seed}"] if args.seed is not None else [])
-            res = run.run_distill(args.teacher, args.data, args.out, overrides, split=args.split, resume=args.resume)
+            res = run.run_distill(args.teacher, args.data, args.out, overrides, split=args.split, resume=args.resume,
+                                  config=args.config)
             print(f"distilled to step {res.step}, last loss {res.last_loss:.5f}; student model: {args.out}/model.pt")
         elif args.command in ("predict", "eval"):
             kw = dict(method=args.method, checkpoint=args.checkpoint, frames=args.frames, iters=args.iters,
@@ -134,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
                 model, ckpt = load_checkpoint(args.checkpoint, rig_config)
                 cfg = config_from_dict(ckpt["config"])
             else:
-                cfg, _ = run.load_run_config(args.config, list(args.overrides))
+                cfg = run.load_run_config(args.config, list(args.overrides)).model
                 model = factory.build_model(cfg, rig_config)
             print(json.dumps(run.measure_latency(model, rig_config, cfg, args.device, args.runs, args.burn_in)))
         elif args.command == "demo":
@@ -145,8 +157,11 @@ def main(argv: list[str] | None = None) -> int:
                              checkpoint=args.checkpoint, seed=args.seed, jobs=args.jobs)
             report = run_demo(cfg)
             print(f"report: {report}")
-    except (FileNotFoundError, FileExistsError, ValueError) as exc:
-        print(f"omnids {args.command}: error: {exc}", file=sys.stderr)
+    except TrainingInterrupted as exc:
+        print(f"omnids {args.command}: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except UserError as exc:
+        print(f"omnids {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     return 0
 

@@ -3,9 +3,16 @@
 Determinism and exact resume: the sample drawn at global position p (step * batch * world + rank *
 batch + j) is a pure function of (seed, p) (`StepSampler`), its augmentation a pure function of
 (seed, dataset, p) (omnids.data), the DataLoader has its own seeded generator, and a checkpoint stores
-the model, optimiser, scheduler, step, loss history and the torch (and CUDA) RNG states. Resuming with
+the model, optimiser, scheduler, step, loss history and the torch (and CUDA) RNG states, all as tensors
+and plain values (read back with `torch.load(weights_only=True)`, omnids.checkpoint). Resuming with
 another training config is refused. A resumed run therefore continues exactly as the uninterrupted one
-(bit-identical on CPU, dropout included; a test checks weights, losses and the CSV log).
+(bit-identical on CPU, dropout included; tests check weights, losses and the CSV log, also after
+SIGINT, SIGTERM, kill -9 and a full disk).
+
+Stopping: SIGINT (Ctrl-C) and SIGTERM finish the current step, write `last.pt` (atomically) and raise
+`TrainingInterrupted` (the CLI exits 130 / 143); a second signal stops at once, leaving the previous
+checkpoint. The run's events (start, "resumed from step N", checkpoints, stop) go to the `omnids.train`
+logger and to RUN/train.log.
 """
 
 from __future__ import annotations
@@ -13,11 +20,14 @@ from __future__ import annotations
 import csv
 import io
 import json
+import logging
 import math
 import os
+import signal
+import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -27,43 +37,121 @@ import torch.distributed as dist
 from torch.utils.data import DataLoader, Dataset, Sampler
 from tqdm import tqdm
 
+from rigsim import typed
 from rigsim.config import atomic_write_bytes
+from rigsim.errors import UserError
 
+from .checkpoint import CheckpointError, check_finite, check_state_dict, read_checkpoint, write_checkpoint
+from .config import OmniDSConfigError
 from .data import FrameSample, OmniFrames, collate_frames
 
 CHECKPOINT_FORMAT = "omnids-checkpoint/1"
+TRAINING_STATE_KEYS = ("format", "task", "step", "model", "optimizer", "scheduler", "rng", "train_config", "history")
+
+log = logging.getLogger("omnids.train")
 
 
 class TrainingDiverged(RuntimeError):
     """The loss or the gradients became NaN/inf; the message names the step and the batch."""
 
 
-@dataclass
+class RunFolderError(UserError, FileExistsError):
+    """The run folder cannot be used as asked (holds another run, is a file, or its run differs)."""
+
+
+class TrainingInterrupted(Exception):
+    """SIGINT or SIGTERM stopped the run after `step`, with a checkpoint at `checkpoint`."""
+
+    def __init__(self, signum: int, step: int, checkpoint: Path) -> None:
+        self.signum, self.step, self.checkpoint = signum, step, checkpoint
+        super().__init__(f"stopped by {signal.Signals(signum).name} after step {step}; checkpoint {checkpoint} "
+                         "(continue with --resume)")
+
+    @property
+    def exit_code(self) -> int:
+        """The shell convention: 128 + the signal number (130 for SIGINT, 143 for SIGTERM)."""
+        return 128 + self.signum
+
+
+def _check(ok: bool, key: str, expected: str, got: Any) -> None:
+    if not ok:
+        raise OmniDSConfigError(f"config key 'train.{key}': expected {expected}, got {got!r}")
+
+
+@dataclass(frozen=True)
 class TrainConfig:
-    """Optimisation and bookkeeping of one run (defaults: RAFT-Stereo / RomniStereo-like, see docs/training.md)."""
+    """Optimisation and bookkeeping of one run (defaults: RAFT-Stereo / RomniStereo-like, docs/training.md).
+
+    Typed through rigsim.typed (`train_config_from_mapping`): `steps=1.5` or `amp=1` are refused with
+    the key named. The presets are YAML files in omnids/presets/train/.
+    """
 
     steps: int = 1000
+    """Optimiser steps of the run (the one-cycle schedule spans steps + 100, RAFT-Stereo)."""
+    epochs: float | None = None
+    """If set, the run's steps are ceil(epochs * training frames / (batch_size * ranks)) instead of `steps`
+    (the resolved value is what run.json, config.yaml and last.pt record)."""
     batch_size: int = 1
+    """Samples per step and rank."""
     lr: float = 2e-4
+    """Peak learning rate of the one-cycle schedule (AdamW)."""
     weight_decay: float = 1e-5
-    pct_start: float = 0.01  # one-cycle warm-up share (RAFT-Stereo)
+    pct_start: float = 0.01
+    """One-cycle warm-up share (RAFT-Stereo)."""
     grad_clip: float = 1.0
-    amp: bool = True  # bf16 autocast, only on CUDA
-    iters: int | None = None  # refinement iterations while training (None: the model's default)
-    val_every: int = 0  # validate every K steps (0: only at the end)
+    """Gradient-norm clipping threshold."""
+    amp: bool = True
+    """bf16 autocast, only on CUDA."""
+    iters: int | None = None
+    """Refinement iterations while training (None: the model's default)."""
+    val_every: int = 0
+    """Validate every K steps (0: only at the end)."""
     ckpt_every: int = 100
     log_every: int = 10
     seed: int = 0
     num_workers: int = 0
-    device: str = "auto"  # auto | cpu | cuda | cuda:N
-    time_limit_s: float = 0.0  # stop (with a checkpoint) after this wall time; 0 = no limit. Resume continues.
+    device: str = "auto"
+    """auto | cpu | cuda | cuda:N"""
+    time_limit_s: float = 0.0
+    """Stop (with a checkpoint) after this wall time; 0 = no limit. Resume continues."""
 
     def __post_init__(self) -> None:
         for name in ("steps", "batch_size", "ckpt_every", "log_every"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"train.{name} must be >= 1, got {getattr(self, name)}")
-        if not self.lr > 0:
-            raise ValueError(f"train.lr must be > 0, got {self.lr}")
+            _check(getattr(self, name) >= 1, name, "an integer >= 1", getattr(self, name))
+        _check(self.epochs is None or (math.isfinite(self.epochs) and self.epochs > 0), "epochs",
+               "null or a positive number", self.epochs)
+        _check(math.isfinite(self.lr) and self.lr > 0, "lr", "a positive finite number", self.lr)
+        _check(math.isfinite(self.weight_decay) and self.weight_decay >= 0, "weight_decay", "a number >= 0",
+               self.weight_decay)
+        _check(0 < self.pct_start < 1, "pct_start", "a number in (0, 1)", self.pct_start)
+        _check(math.isfinite(self.grad_clip) and self.grad_clip > 0, "grad_clip", "a positive finite number",
+               self.grad_clip)
+        _check(self.iters is None or self.iters >= 1, "iters", "null or an integer >= 1", self.iters)
+        for name in ("val_every", "num_workers", "seed"):
+            _check(getattr(self, name) >= 0, name, "an integer >= 0", getattr(self, name))
+        _check(math.isfinite(self.time_limit_s) and self.time_limit_s >= 0, "time_limit_s", "a number of seconds >= 0",
+               self.time_limit_s)
+        _check(self.device in ("auto", "cpu", "cuda") or self.device.startswith("cuda:") and
+               self.device[5:].isdigit(), "device", "auto, cpu, cuda or cuda:N", self.device)
+
+    def resolved(self, num_samples: int, world: int = 1) -> TrainConfig:
+        """The config with `steps` computed from `epochs` for `num_samples` training samples and `world` ranks."""
+        if self.epochs is None:
+            return self
+        return replace(self, steps=max(1, math.ceil(self.epochs * num_samples / (self.batch_size * world))))
+
+
+def train_config_from_mapping(data: Any, source: str, overrides: Sequence[str] = ()) -> TrainConfig:
+    """A TrainConfig from a (partial) mapping and dotted `train.KEY=VALUE` overrides, type-checked by
+    rigsim.typed; every error names `source` and the dotted key."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise OmniDSConfigError(f"{source}: config key 'train': expected a mapping, got {data!r}")
+    plain = typed.apply_overrides({"train": typed.to_plain(TrainConfig())}, {"train": data}, overrides,
+                                  OmniDSConfigError)
+    src = source + (f" with overrides {list(overrides)}" if overrides else "")
+    return typed.from_mapping(TrainConfig, plain["train"], source=src, prefix="train", error=OmniDSConfigError)
 
 
 class Task(Protocol):
@@ -133,26 +221,73 @@ class StepSampler(Sampler):
 
 
 # --------------------------------------------------------------------------------------------------
-# Checkpoints
+# The training state (RUN/last.pt): tensors and plain values only, through omnids.checkpoint
 # --------------------------------------------------------------------------------------------------
-def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
-    """torch.save to memory, then an atomic write: a crash never leaves a truncated checkpoint."""
-    buf = io.BytesIO()
-    torch.save(payload, buf)
-    atomic_write_bytes(path, buf.getvalue())
-
-
-def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: checkpoint not found")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # torch raises many types for a corrupt file
-        raise ValueError(f"{path}: not a readable checkpoint ({exc})") from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: not an omnids checkpoint (field 'format' must be {CHECKPOINT_FORMAT!r})")
+def read_training_state(path: str | Path) -> dict[str, Any]:
+    """The training state of a run, read safely (weights_only) and checked: format, fields, types, finiteness."""
+    ckpt = read_checkpoint(path, TRAINING_STATE_KEYS)
+    if ckpt["format"] != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path}: field 'format': expected {CHECKPOINT_FORMAT!r}, got {ckpt['format']!r}")
+    if isinstance(ckpt["step"], bool) or not isinstance(ckpt["step"], int) or ckpt["step"] < 0:
+        raise CheckpointError(f"{path}: field 'step': expected an integer >= 0, got {ckpt['step']!r}")
+    for key in ("optimizer", "scheduler", "rng", "train_config"):
+        if not isinstance(ckpt[key], dict):
+            raise CheckpointError(f"{path}: field '{key}': expected a mapping, got {type(ckpt[key]).__name__}")
+    rng = ckpt["rng"].get("torch")
+    if not isinstance(rng, torch.Tensor) or rng.dtype != torch.uint8:
+        raise CheckpointError(f"{path}: field 'rng.torch': expected a uint8 tensor (torch.get_rng_state())")
+    hist = ckpt["history"]
+    if not isinstance(hist, list) or not all(isinstance(r, dict) and "step" in r and "loss" in r for r in hist):
+        raise CheckpointError(f"{path}: field 'history': expected a list of rows with 'step' and 'loss'")
+    check_finite(path, "optimizer", ckpt["optimizer"].get("state", {}))
     return ckpt
+
+
+def _plain_record(record: dict[str, Any]) -> dict[str, Any]:
+    """The run record as JSON values (paths and other objects as strings), fit for weights_only loading."""
+    return json.loads(json.dumps(record, default=str))
+
+
+def check_run_folder(out: str | Path, resume: bool) -> None:
+    """Refuse a run folder that is a file, or that already holds checkpoints when not resuming."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise RunFolderError(f"{out}: --out is a file, expected a run folder")
+    if not resume and out.is_dir() and any(out.glob("*.pt")):
+        raise RunFolderError(f"{out}: --out already holds checkpoints; pass --resume to continue or choose another "
+                             "--out")
+
+
+class _StopOnSignal:
+    """SIGINT / SIGTERM set a flag the loop checks after each step; a second signal acts at once."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.previous: dict[int, Any] = {}
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.signum is not None:  # the second one: the default action now, the last checkpoint stays
+            signal.signal(signum, self.previous.get(signum, signal.SIG_DFL))
+            os.kill(os.getpid(), signum)
+            return
+        self.signum = signum
+        log.warning("%s received: stopping after this step with a checkpoint (send it again to stop at once)",
+                    signal.Signals(signum).name)
+
+    def __enter__(self) -> _StopOnSignal:
+        if threading.current_thread() is threading.main_thread():
+            for s in (signal.SIGINT, signal.SIGTERM):
+                self.previous[s] = signal.signal(s, self._handle)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for s, h in self.previous.items():
+            signal.signal(s, h)
+
+
+def _ignore_sigint(worker_id: int) -> None:
+    """DataLoader workers leave Ctrl-C to the main process, which stops with a checkpoint."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -219,17 +354,47 @@ def train(
     validate: Callable[[torch.nn.Module], dict[str, Any]] | None = None,
     progress: bool = True,
     stop_at_step: int | None = None,
+    files: dict[str, bytes] | None = None,
 ) -> TrainResult:
-    """Train `task` for cfg.steps steps, writing checkpoints, CSV and TensorBoard logs to `out_dir`.
+    """Train `task` for cfg.steps steps (or cfg.epochs), writing checkpoints, CSV and TensorBoard logs and
+    RUN/train.log to `out_dir`.
 
-    `run_record` (resolved configs, data, provenance) is stored in every checkpoint and in run.json.
-    With `resume`, training continues from out_dir/last.pt (or starts if there is none). The run stops
-    early, with a checkpoint, at `stop_at_step` or after cfg.time_limit_s seconds (the schedule still
-    spans cfg.steps, so a resumed run continues it exactly).
+    `run_record` (resolved configs, data, provenance) is stored in every checkpoint and in run.json, with
+    the resolved training config under "train_config". With `resume`, training continues from
+    out_dir/last.pt (or starts if there is none). The run stops early, with a checkpoint, at
+    `stop_at_step`, after cfg.time_limit_s seconds or on SIGINT/SIGTERM (then `TrainingInterrupted` is
+    raised); the schedule still spans cfg.steps, so a resumed run continues it exactly. `files` (name ->
+    bytes, e.g. the resolved config.yaml) are written into `out_dir` with run.json, after the resume check.
     """
     out = Path(out_dir)
+    check_run_folder(out, resume)
     device = resolve_device(cfg.device, int(os.environ.get("LOCAL_RANK", "0")))
     dinfo = init_distributed(device)
+    cfg = cfg.resolved(sum(len(d) for d in datasets), dinfo.world)
+    run_record = _plain_record({**run_record, "train_config": typed.to_plain(cfg)})
+    handler = None
+    if dinfo.main:
+        out.mkdir(parents=True, exist_ok=True)
+        handler = logging.FileHandler(out / "train.log", encoding="utf-8")
+        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+        log.addHandler(handler)
+    level = log.level
+    log.setLevel(logging.INFO)
+    try:
+        with _StopOnSignal() as stop:
+            return _train(task, datasets, weights, cfg, out, run_record, resume, validate, progress, stop_at_step,
+                          device, dinfo, stop, files or {})
+    finally:
+        log.setLevel(level)
+        if handler is not None:
+            log.removeHandler(handler)
+            handler.close()
+
+
+def _train(task: Task, datasets: Sequence[OmniFrames], weights: Sequence[float], cfg: TrainConfig, out: Path,
+           run_record: dict[str, Any], resume: bool, validate: Callable[[torch.nn.Module], dict[str, Any]] | None,
+           progress: bool, stop_at_step: int | None, device: torch.device, dinfo: DistInfo, stop: _StopOnSignal,
+           files: dict[str, bytes]) -> TrainResult:
     module = task.trainable().to(device)
     params = [p for p in module.parameters() if p.requires_grad]
     optimizer = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay, eps=1e-8)
@@ -239,29 +404,38 @@ def train(
     start = 0
     history: list[dict[str, float]] = []
     last = out / "last.pt"
+    csv_path = out / "train_log.csv"
     if resume and last.is_file():
-        ckpt = load_checkpoint(last)
-        stored = {k: v for k, v in ckpt.get("train_config", {}).items() if k != "time_limit_s"}
-        now = {k: v for k, v in asdict(cfg).items() if k != "time_limit_s"}
-        changed = sorted(k for k in now if stored.get(k) != now[k])
+        ckpt = read_training_state(last)
+        defaults = typed.to_plain(TrainConfig())
+        stored = {**defaults, **ckpt["train_config"]}
+        now = typed.to_plain(cfg)
+        changed = sorted(k for k in now if k != "time_limit_s" and stored.get(k) != now[k])
         if changed:
-            raise ValueError(f"{last}: cannot resume with a different training config ({', '.join(changed)} "
-                             "changed); an exact resume needs the same settings (only train.time_limit_s may change)")
+            raise RunFolderError(f"{last}: cannot resume with a different training config ({', '.join(changed)} "
+                                 "changed); an exact resume needs the same settings (only train.time_limit_s may "
+                                 "change)")
+        check_state_dict(last, "model", ckpt["model"], module.state_dict())
         module.load_state_dict(ckpt["model"])
-        optimizer.load_state_dict(ckpt["optimizer"])
-        scheduler.load_state_dict(ckpt["scheduler"])
+        try:
+            optimizer.load_state_dict(ckpt["optimizer"])
+            scheduler.load_state_dict(ckpt["scheduler"])
+        except (ValueError, KeyError, TypeError) as exc:
+            raise CheckpointError(f"{last}: field 'optimizer'/'scheduler': does not fit this run ({exc})") from None
         torch.set_rng_state(ckpt["rng"]["torch"])
         if torch.cuda.is_available() and ckpt["rng"].get("cuda") is not None:
             torch.cuda.set_rng_state_all(ckpt["rng"]["cuda"])
         start = int(ckpt["step"])
-        history = list(ckpt.get("history", []))
+        history = list(ckpt["history"])
+        log.info("resumed from step %d (%s)", start, last)
         if dinfo.main:  # drop log rows written after the checkpoint by the interrupted run
-            (out / "train_log.csv").unlink(missing_ok=True)
-            _append_csv(out / "train_log.csv", history)
+            atomic_write_bytes(csv_path, _csv_bytes(history))
         if start >= cfg.steps:
             return TrainResult(start, history[-1]["loss"] if history else math.nan, history)
-    elif out.exists() and any(out.glob("*.pt")) and not resume:
-        raise FileExistsError(f"{out}: already holds checkpoints; pass --resume to continue or choose another --out")
+    elif resume:
+        log.info("no checkpoint in %s: starting at step 0", out)
+    if start == 0:
+        log.info("%s: %d steps of batch %d on %s (%s)", task.name, cfg.steps, cfg.batch_size, device, out)
     train_module = module
     if dinfo.world > 1:
         train_module = torch.nn.parallel.DistributedDataParallel(
@@ -273,30 +447,31 @@ def train(
     # RNG, which would shift the RNG stream of a resumed run against the uninterrupted one.
     loader = DataLoader(MixedFrames(datasets), batch_sampler=sampler, num_workers=cfg.num_workers,
                         collate_fn=collate_frames, persistent_workers=False,
+                        worker_init_fn=_ignore_sigint if cfg.num_workers else None,
                         generator=torch.Generator().manual_seed(cfg.seed))
     writer = None
     if dinfo.main:
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_bytes(out / "run.json", json.dumps(run_record, indent=2, default=str).encode())
+        atomic_write_bytes(out / "run.json", json.dumps(run_record, indent=2).encode())
+        for name, data in files.items():
+            atomic_write_bytes(out / name, data)
         from torch.utils.tensorboard import SummaryWriter
 
         writer = SummaryWriter(str(out / "tb"), purge_step=start)
-    csv_path = out / "train_log.csv"
     use_amp = cfg.amp and device.type == "cuda"
     validation: list[dict[str, Any]] = []
 
-    def checkpoint(step: int, name: str = "last.pt") -> None:
+    def checkpoint(step: int) -> None:
         if not dinfo.main:
             return
-        save_checkpoint(out / name, {
+        write_checkpoint(last, {
             "format": CHECKPOINT_FORMAT, "task": task.name, "step": step, "model": module.state_dict(),
             "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
             "rng": {"torch": torch.get_rng_state(),
                     "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None},
-            "train_config": asdict(cfg), "record": run_record,
-            "history": history,
+            "train_config": typed.to_plain(cfg), "record": run_record, "history": history,
         })
         task.export(out / "model.pt", step=step, record=run_record)
+        log.info("checkpoint at step %d: %s", step, last)
 
     bar = tqdm(total=cfg.steps, initial=start, desc=f"{task.name}", unit="step", disable=not (progress and dinfo.main),
                dynamic_ncols=True)
@@ -305,67 +480,90 @@ def train(
     t0 = time.perf_counter()
     loss_value = math.nan
     train_module.train()
-    for batch in loader:
-        batch = _to_device(batch, device)
-        with torch.autocast(device_type=device.type, dtype=torch.bfloat16, enabled=use_amp):
-            loss, logs = task.loss(train_module, batch, cfg.iters)
-        if not torch.isfinite(loss):
-            raise TrainingDiverged(f"step {step}: loss is {loss.item()} on batch frames {batch['frame']} of "
-                                   f"datasets {batch['dataset']}")
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
-        if not torch.isfinite(grad_norm):
-            raise TrainingDiverged(f"step {step}: gradient norm is {grad_norm.item()} on batch frames {batch['frame']}")
-        optimizer.step()
-        scheduler.step()
-        step += 1
-        loss_value = float(loss.detach())
-        if dinfo.world > 1:  # report the mean loss over ranks
-            t = torch.tensor([loss_value], device=device)
-            dist.all_reduce(t)
-            loss_value = float(t) / dinfo.world
-        row = {"step": step, "loss": loss_value, "lr": scheduler.get_last_lr()[0], "grad_norm": float(grad_norm),
-               "seconds": time.perf_counter() - t0, **logs}
-        history.append(row)
-        bar.update(1)
-        bar.set_postfix(loss=f"{loss_value:.4f}")
-        if dinfo.main and (step % cfg.log_every == 0 or step == cfg.steps):
-            _append_csv(csv_path, [r for r in history if r["step"] > logged_step])
-            logged_step = step
-            for k, v in row.items():
-                if k != "step" and isinstance(v, float):
-                    writer.add_scalar(f"train/{k}", v, step)
-        do_val = validate is not None and ((cfg.val_every and step % cfg.val_every == 0) or step == cfg.steps)
-        if do_val and dinfo.main:  # the other ranks wait at the barrier below
-            module.eval()
-            with torch.no_grad():
-                metrics = validate(module)
-            module.train()
-            validation.append({"step": step, **metrics})
-            for k, v in metrics.items():
-                if isinstance(v, int | float):
-                    writer.add_scalar(f"val/{k}", v, step)
-            _append_csv(out / "val_log.csv", [{"step": step, **{k: v for k, v in metrics.items()
-                                                                 if isinstance(v, int | float)}}])
-        if do_val and dinfo.world > 1:
-            dist.barrier()
-        out_of_time = cfg.time_limit_s > 0 and time.perf_counter() - t0 > cfg.time_limit_s
-        if dinfo.world > 1 and cfg.time_limit_s > 0:  # every rank must stop at the same step
-            flag = torch.tensor([float(out_of_time)], device=device)
-            dist.all_reduce(flag, op=dist.ReduceOp.MAX)
-            out_of_time = bool(flag.item())
-        early = out_of_time or (stop_at_step is not None and step >= stop_at_step)
-        if step % cfg.ckpt_every == 0 or step == cfg.steps or early:
-            checkpoint(step)
-        if early:
-            break
-    bar.close()
-    if writer is not None:
-        writer.close()
+    try:
+        for batch in loader:
+            batch = _to_device(batch, device)
+            with torch.autocast(device_type=device.type, dtype=torch.bfloat16, enabled=use_amp):
+                loss, logs = task.loss(train_module, batch, cfg.iters)
+            if not torch.isfinite(loss):
+                raise TrainingDiverged(f"step {step}: loss is {loss.item()} on batch frames {batch['frame']} of "
+                                       f"datasets {batch['dataset']}")
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
+            if not torch.isfinite(grad_norm):
+                raise TrainingDiverged(f"step {step}: gradient norm is {grad_norm.item()} on batch frames "
+                                       f"{batch['frame']}")
+            optimizer.step()
+            scheduler.step()
+            step += 1
+            loss_value = float(loss.detach())
+            if dinfo.world > 1:  # report the mean loss over ranks
+                t = torch.tensor([loss_value], device=device)
+                dist.all_reduce(t)
+                loss_value = float(t) / dinfo.world
+            row = {"step": step, "loss": loss_value, "lr": scheduler.get_last_lr()[0], "grad_norm": float(grad_norm),
+                   "seconds": time.perf_counter() - t0, **logs}
+            history.append(row)
+            bar.update(1)
+            bar.set_postfix(loss=f"{loss_value:.4f}")
+            if dinfo.main and (step % cfg.log_every == 0 or step == cfg.steps):
+                _append_csv(csv_path, [r for r in history if r["step"] > logged_step])
+                logged_step = step
+                for k, v in row.items():
+                    if k != "step" and isinstance(v, float):
+                        writer.add_scalar(f"train/{k}", v, step)
+            do_val = validate is not None and ((cfg.val_every and step % cfg.val_every == 0) or step == cfg.steps)
+            if do_val and dinfo.main:  # the other ranks wait at the barrier below
+                module.eval()
+                with torch.no_grad():
+                    metrics = validate(module)
+                module.train()
+                validation.append({"step": step, **metrics})
+                for k, v in metrics.items():
+                    if isinstance(v, int | float):
+                        writer.add_scalar(f"val/{k}", v, step)
+                _append_csv(out / "val_log.csv", [{"step": step, **{k: v for k, v in metrics.items()
+                                                                     if isinstance(v, int | float)}}])
+            if do_val and dinfo.world > 1:
+                dist.barrier()
+            out_of_time = cfg.time_limit_s > 0 and time.perf_counter() - t0 > cfg.time_limit_s
+            signum = stop.signum or 0
+            if dinfo.world > 1:  # every rank must stop at the same step
+                flags = torch.tensor([float(out_of_time), float(signum)], device=device)
+                dist.all_reduce(flags, op=dist.ReduceOp.MAX)
+                out_of_time, signum = bool(flags[0].item()), int(flags[1].item())
+            early = out_of_time or bool(signum) or (stop_at_step is not None and step >= stop_at_step)
+            if step % cfg.ckpt_every == 0 or step == cfg.steps or early:
+                if dinfo.main and step % cfg.log_every and step != cfg.steps:  # the CSV matches the checkpoint
+                    _append_csv(csv_path, [r for r in history if r["step"] > logged_step])
+                    logged_step = step
+                checkpoint(step)
+            if signum:
+                log.warning("stopped by %s after step %d", signal.Signals(signum).name, step)
+                raise TrainingInterrupted(signum, step, last)
+            if early:
+                log.info("stopped early after step %d (%s)", step, "time limit" if out_of_time else "stop_at_step")
+                break
+    finally:
+        bar.close()
+        if writer is not None:
+            writer.close()
     if dinfo.world > 1:
         dist.barrier()
+    if step >= cfg.steps:
+        log.info("finished at step %d, last loss %.6g", step, loss_value)
     return TrainResult(step, loss_value, history, validation)
+
+
+def _csv_bytes(rows: list[dict[str, Any]]) -> bytes:
+    """The CSV log of `rows` (header from the first row), as written by _append_csv."""
+    buf = io.StringIO(newline="")
+    if rows:
+        w = csv.DictWriter(buf, fieldnames=list(rows[0].keys()), extrasaction="ignore", lineterminator="\r\n")
+        w.writeheader()
+        w.writerows(rows)
+    return buf.getvalue().encode()
 
 
 def _append_csv(path: Path, rows: list[dict[str, Any]]) -> None:

@@ -1,18 +1,31 @@
 """The omnids workflows behind the CLI, as importable functions: train, distill, predict, evaluate, latency.
 
-Configs: a run is configured by an OmniDS model config (a preset `paper`, `small`, `tiny` or a YAML file,
-omnids.config) plus a `train:` section (omnids.engine.TrainConfig). Dotted overrides starting with
-`train.` go to the training config, all others to the model config (e.g. `model.update.iters=4`).
-The resolved configs are stored in every checkpoint and in the run's run.json.
+Configs: a run is configured by a run config, a training preset (omnids/presets/train/NAME.yaml) or a
+YAML file of the same form:
+
+    description: text                    # optional
+    model_preset: tiny                   # optional: the model preset the model/loss sections start from
+    base: tiny                           # optional: the training preset whose train section this one extends
+    requires_init: false                 # optional: the recipe fine-tunes a checkpoint given with --init
+    variants: {NAME: [model overrides]}  # optional: named model variants (`omnids train --variant NAME`)
+    preset: NAME                         # informational; model: ..., loss: ...  (omnids.config sections)
+    train: {steps: ..., ...}             # omnids.engine.TrainConfig, typed through rigsim.typed
+
+Dotted overrides starting with `train.` go to the training config, all others to the model config (e.g.
+`model.update.iters=4`); `train.steps=N` replaces a recipe's `epochs`. The resolved configs are stored in
+every checkpoint, in the run's run.json and in RUN/config.yaml (which `--config` accepts as it is).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import logging
+import math
+import os
 import platform
 import time
-from dataclasses import asdict
+from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -20,10 +33,11 @@ import numpy as np
 import torch
 import yaml
 
-from rigsim import ErpGrid, OmniMVSDataset, RigConfig
+from rigsim import ErpGrid, OmniMVSDataset, RigConfig, typed
+from rigsim.dataset import DatasetError
 
 from . import factory
-from .checkpoint import load_checkpoint
+from .checkpoint import CheckpointError, load_checkpoint
 from .config import (
     OmniDSConfig,
     OmniDSConfigError,
@@ -33,64 +47,123 @@ from .config import (
     load_config,
 )
 from .data import OmniFrames, PhotometricAugment
-from .engine import TrainConfig, TrainResult, train
+from .engine import TrainConfig, TrainResult, check_run_folder, train, train_config_from_mapping
 
 log = logging.getLogger("omnids")
 
-TRAIN_PRESETS: dict[str, dict[str, Any]] = {
-    # The paper trains 30 epochs on OmniThings (9216 frames); batch and learning rate follow RAFT-Stereo /
-    # RomniStereo practice (AdamW, one-cycle). See docs/training.md.
-    "paper": {"steps": 30 * 9216 // 4, "batch_size": 4, "lr": 2e-4, "ckpt_every": 2000, "val_every": 10000,
-              "num_workers": 4},
-    "small": {"steps": 20000, "batch_size": 2, "lr": 2e-4, "ckpt_every": 500, "val_every": 2000},
-    "tiny": {"steps": 2000, "batch_size": 2, "lr": 1e-3, "ckpt_every": 100, "val_every": 250},
-}
+TRAIN_PRESET_DIR = "presets/train"
+
+
+def train_preset_names() -> list[str]:
+    """The training presets shipped in omnids/presets/train/ (tiny, small, paper, paper-things, ...)."""
+    folder = resources.files("omnids") / TRAIN_PRESET_DIR
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".yaml"))
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """The keys of a run config beside the model config sections and `train` (see the module doc)."""
+
+    description: str = ""
+    model_preset: str | None = None
+    base: str | None = None
+    requires_init: bool = False
+    variants: dict[str, tuple[str, ...]] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """A resolved run config: the model config, the training config and the recipe they came from."""
+
+    model: OmniDSConfig
+    train: TrainConfig
+    recipe: Recipe
+    source: str
+
+
+RECIPE_KEYS = tuple(f.name for f in dataclasses.fields(Recipe))
+
+
+def _read_run_document(config: str) -> tuple[dict[str, Any], str, str]:
+    """(mapping, source, name) of a training preset name or a YAML file."""
+    if config in train_preset_names():
+        ref = resources.files("omnids") / TRAIN_PRESET_DIR / f"{config}.yaml"
+        text, source, name = ref.read_text(), f"omnids/{TRAIN_PRESET_DIR}/{config}.yaml", config
+    else:
+        p = Path(config)
+        if not p.is_file():
+            raise OmniDSConfigError(f"--config {config!r}: not a training preset ({train_preset_names()}) nor a file")
+        try:
+            text = p.read_text(encoding="utf-8")
+        except UnicodeDecodeError as e:
+            raise OmniDSConfigError(f"{p}: not UTF-8 text ({e.reason} at byte {e.start})") from None
+        source, name = str(p), p.stem
+    try:
+        data = yaml.safe_load(text) or {}
+    except yaml.YAMLError as e:
+        raise OmniDSConfigError(f"{source}: not valid YAML ({str(e).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise OmniDSConfigError(f"{source}: expected a mapping at the top level, got {type(data).__name__}")
+    return dict(data), source, name
+
+
+def _train_section(data: dict[str, Any], source: str, seen: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The plain train section of a run document, on top of its `base` preset's (recursively)."""
+    base = data.get("base")
+    own = data.get("train") or {}
+    if not isinstance(own, dict):
+        raise OmniDSConfigError(f"{source}: config key 'train': expected a mapping, got {own!r}")
+    if base is None:
+        return dict(own)
+    if base not in train_preset_names() or base in seen:
+        raise OmniDSConfigError(f"{source}: config key 'base': expected one of {train_preset_names()} (no cycles), "
+                                f"got {base!r}")
+    parent, parent_source, _ = _read_run_document(base)
+    return typed.deep_merge(_train_section(parent, parent_source, (*seen, base)), own)
+
+
+def load_run_config(config: str, overrides: list[str] = (), variant: str | None = None) -> RunConfig:
+    """A training preset name or a YAML run config (module doc), then `variant` and dotted overrides."""
+    model_o, train_o = split_overrides(list(overrides))
+    data, source, name = _read_run_document(config)
+    recipe = typed.from_mapping(Recipe, {k: data.pop(k) for k in RECIPE_KEYS if k in data}, source=source,
+                                error=OmniDSConfigError)
+    train_data = _train_section({"base": recipe.base, "train": data.pop("train", None)}, source)
+    if variant is not None:
+        if variant not in recipe.variants:
+            raise OmniDSConfigError(f"{source}: --variant {variant!r}: not in config key 'variants' "
+                                    f"(known: {sorted(recipe.variants)})")
+        model_o = [*recipe.variants[variant], *model_o]
+    data.setdefault("preset", name if variant is None else f"{name}:{variant}")
+    if recipe.model_preset is not None:
+        data = typed.deep_merge(config_to_dict(load_config(recipe.model_preset)), data)
+    model_cfg = config_from_dict(apply_overrides(data, model_o), source + (f" with overrides {model_o}" if model_o
+                                                                           else ""))
+    return RunConfig(model_cfg, train_config_from_mapping(_steps_over_epochs(train_data, train_o), source, train_o),
+                     recipe, source)
+
+
+def _steps_over_epochs(train_data: dict[str, Any], train_o: list[str]) -> dict[str, Any]:
+    """An explicit `train.steps=N` override replaces the recipe's epochs (unless train.epochs is given too)."""
+    keys = {o.split("=", 1)[0].strip() for o in train_o}
+    return {**train_data, "epochs": None} if "train.steps" in keys and "train.epochs" not in keys else train_data
 
 
 def split_overrides(overrides: list[str]) -> tuple[list[str], list[str]]:
-    train_o = [o[len("train."):] for o in overrides if o.startswith("train.")]
+    """(model overrides, train overrides), both as given (train ones keep their 'train.' prefix)."""
+    train_o = [o for o in overrides if o.startswith("train.")]
     model_o = [o for o in overrides if not o.startswith("train.")]
     return model_o, train_o
 
 
-def train_config_from(data: dict[str, Any], overrides: list[str], source: str) -> TrainConfig:
-    from .config import parse_override
-
-    d = dict(data)
-    known = {f.name for f in dataclasses.fields(TrainConfig)}
-    for text in overrides:
-        path, value = parse_override(text)
-        if len(path) != 1 or path[0] not in known:
-            raise OmniDSConfigError(f"override 'train.{text}': unknown key; known: {sorted(known)}")
-        d[path[0]] = value
-    unknown = sorted(set(d) - known)
-    if unknown:
-        raise OmniDSConfigError(f"{source}: unknown train key(s) {unknown}; known: {sorted(known)}")
-    try:
-        return TrainConfig(**d)
-    except (TypeError, ValueError) as exc:
-        raise OmniDSConfigError(f"{source}: train: {exc}") from None
+def world_size() -> int:
+    return int(os.environ.get("WORLD_SIZE", "1"))
 
 
-def load_run_config(config: str, overrides: list[str]) -> tuple[OmniDSConfig, TrainConfig]:
-    """A preset name or a YAML file with model/loss sections and an optional train section."""
-    model_o, train_o = split_overrides(overrides)
-    if config in TRAIN_PRESETS:
-        return load_config(config, model_o), train_config_from(TRAIN_PRESETS[config], train_o, f"preset {config}")
-    p = Path(config)
-    if not p.is_file():
-        raise OmniDSConfigError(f"config {config!r}: not a preset ({sorted(TRAIN_PRESETS)}) nor a file")
-    data = yaml.safe_load(p.read_text()) or {}
-    if not isinstance(data, dict):
-        raise OmniDSConfigError(f"{p}: expected a mapping at the top level")
-    train_data = data.pop("train", {}) or {}
-    base = data.pop("base", None)  # optional: start from a preset's training defaults
-    if base is not None and base not in TRAIN_PRESETS:
-        raise OmniDSConfigError(f"{p}: field 'base': expected one of {sorted(TRAIN_PRESETS)}, got {base!r}")
-    data.setdefault("preset", p.stem)
-    model_cfg = config_from_dict(apply_overrides(data, model_o), str(p))
-    train_cfg = train_config_from({**TRAIN_PRESETS.get(base or "", {}), **train_data}, train_o, str(p))
-    return model_cfg, train_cfg
+def resolved_config_yaml(model_cfg: OmniDSConfig, train_cfg: TrainConfig) -> bytes:
+    """RUN/config.yaml: the resolved model and training configs, which `--config` accepts as they are."""
+    doc = {**config_to_dict(model_cfg), "train": typed.to_plain(train_cfg)}
+    return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=110).encode()
 
 
 def rig_of(datasets: list[OmniFrames]) -> RigConfig:
@@ -98,10 +171,10 @@ def rig_of(datasets: list[OmniFrames]) -> RigConfig:
     first = datasets[0].ds
     for d in datasets[1:]:
         if d.ds.config.rig != first.config.rig:
-            raise ValueError(f"{d.ds.root}: its rig differs from {first.root}'s; one run trains on one rig "
+            raise DatasetError(f"{d.ds.root}: its rig differs from {first.root}'s; one run trains on one rig "
                              "(the sweep grids are built for it)")
         if not np.array_equal(d.invalid, datasets[0].invalid):
-            raise ValueError(f"{d.ds.root}: its invalid masks differ from {first.root}'s; a batch needs one set of "
+            raise DatasetError(f"{d.ds.root}: its invalid masks differ from {first.root}'s; a batch needs one set of "
                              "masks (delete stale mask%d.png files or train on one dataset)")
     return first.config
 
@@ -144,67 +217,87 @@ def make_validator(model_cfg: OmniDSConfig, root: str, split: str, iters: int | 
     return validate
 
 
+def _check_weights(weights: list[float] | None, data: list[str]) -> list[float]:
+    if weights is None:
+        return [1.0] * len(data)
+    if len(weights) != len(data) or not all(math.isfinite(w) and w > 0 for w in weights):
+        raise OmniDSConfigError(f"--weights {weights}: expected one positive finite weight per --data folder "
+                                f"({len(data)})")
+    return list(weights)
+
+
 def run_train(config: str, data: list[str], out: str, overrides: list[str] = (), weights: list[float] | None = None,
               split: str = "train", val: str | None = None, val_split: str = "test", val_frames: int = 0,
               resume: bool = False, init: str | None = None, dino_weights: str | None = None,
-              augment: bool = True, progress: bool = True) -> TrainResult:
+              augment: bool = True, progress: bool = True, variant: str | None = None) -> TrainResult:
     """`omnids train`: supervised training (paper: OmniThings, 30 epochs), or fine-tuning with --init."""
     from .tasks import SupervisedTask
 
     overrides = list(overrides)
     if dino_weights:
         overrides.append(f"model.dino.weights={dino_weights}")
-    model_cfg, train_cfg = load_run_config(config, overrides)
+    weights = _check_weights(weights, data)
+    check_run_folder(out, resume)
+    run_cfg = load_run_config(config, overrides, variant)
+    model_cfg, train_cfg = run_cfg.model, run_cfg.train
+    if run_cfg.recipe.requires_init and not init:
+        raise OmniDSConfigError(f"{run_cfg.source}: this recipe fine-tunes a trained model: give it with --init "
+                                "(e.g. the distilled student STUDENT/model.pt, paper 3.6)")
     torch.manual_seed(train_cfg.seed)
     if init:
         # fine-tuning: the checkpoint's model config decides the data (scale, grid, channels), not --config
         model, ckpt = load_checkpoint(init, OmniMVSDataset.open(data[0]).config)
         model_o, _ = split_overrides(overrides)
-        if model_o:
+        if model_o or variant:
             raise OmniDSConfigError(f"--init {init}: the model config comes from the checkpoint; model overrides "
-                                    f"{model_o} are not allowed (only train.* ones)")
-        model_cfg = config_from_dict(ckpt["config"], f"{init} config")
+                                    f"{model_o} and --variant are not allowed (only train.* overrides)")
+        model_cfg = config_from_dict(ckpt["config"], f"{init}: field 'config'")
     datasets = [_frames_for(model_cfg, d, split, augment, train_cfg.seed) for d in data]
     rig_config = rig_of(datasets)
     if not init:
         model = factory.build_model(model_cfg, rig_config)
+    train_cfg = train_cfg.resolved(sum(len(d) for d in datasets), world_size())
     task = SupervisedTask(model, gamma=model_cfg.loss.gamma, reference_iters=model_cfg.loss.gamma_reference_iters)
     record = {
-        "task": "train", "model_config": config_to_dict(model_cfg), "train_config": asdict(train_cfg),
-        "data": [{"root": str(Path(d).resolve()), "split": split} for d in data], "weights": weights or [1.0] * len(data),
+        "task": "train", "config": run_cfg.source, "variant": variant, "model_config": config_to_dict(model_cfg),
+        "train_config": typed.to_plain(train_cfg),
+        "data": [{"root": str(Path(d).resolve()), "split": split} for d in data], "weights": weights,
         "init": init, "provenance": model.provenance, "environment": environment(),
     }
     _warn_random_dino(model.provenance)
     validate = make_validator(model_cfg, val, val_split, None, val_frames) if val else None
-    return train(task, datasets, weights or [1.0] * len(data), train_cfg, out, record, resume=resume,
-                 validate=validate, progress=progress)
+    return train(task, datasets, weights, train_cfg, out, record, resume=resume, validate=validate,
+                 progress=progress, files={"config.yaml": resolved_config_yaml(model_cfg, train_cfg)})
 
 
 def run_distill(teacher: str, data: list[str], out: str, overrides: list[str] = (), split: str = "train",
-                resume: bool = False, progress: bool = True) -> TrainResult:
+                resume: bool = False, progress: bool = True, config: str = "distill") -> TrainResult:
     """`omnids distill`: train the MobileNetV2 student on the frozen teacher's features (paper 3.6:
-    AdamW lr 5e-4, wd 1e-5, 1 epoch on OmniThings, lambda_cnn 1, lambda_dino 10)."""
+    AdamW lr 5e-4, wd 1e-5, 1 epoch on OmniThings, lambda_cnn 1, lambda_dino 10; the `distill` preset).
+    Only the `train` section of `config` is used: the model is the teacher's, with model overrides."""
     from .tasks import DistillTask
 
+    check_run_folder(out, resume)
     first = OmniMVSDataset.open(data[0])
     teacher_model, ckpt = load_checkpoint(teacher, first.config)
-    model_cfg = config_from_dict(ckpt["config"], f"{teacher} config")
+    model_cfg = config_from_dict(ckpt["config"], f"{teacher}: field 'config'")
     model_o, train_o = split_overrides(list(overrides))
     if model_o:
-        model_cfg = config_from_dict(apply_overrides(config_to_dict(model_cfg), model_o), "overrides")
-    n_frames = sum(len(OmniMVSDataset.open(d).frames(split)) for d in data)
-    train_cfg = train_config_from({"steps": max(1, n_frames), "batch_size": 1, "lr": 5e-4, "weight_decay": 1e-5,
-                                   "ckpt_every": 200}, train_o, "distill defaults")
+        model_cfg = config_from_dict(apply_overrides(config_to_dict(model_cfg), model_o), f"overrides {model_o}")
+    doc, source, _ = _read_run_document(config)
+    train_cfg = train_config_from_mapping(_steps_over_epochs(_train_section(doc, source), train_o), source, train_o)
     datasets = [_frames_for(model_cfg, d, split, False, train_cfg.seed) for d in data]
     rig_config = rig_of(datasets)
+    train_cfg = train_cfg.resolved(sum(len(d) for d in datasets), world_size())
     torch.manual_seed(train_cfg.seed)
     student = factory.build_student_encoder(model_cfg, rig_config)
     task = DistillTask(teacher_model, student, rig_config, model_cfg.loss.distill_lambda_cnn,
                        model_cfg.loss.distill_lambda_dino)
-    record = {"task": "distill", "teacher": str(teacher), "model_config": config_to_dict(model_cfg),
-              "train_config": asdict(train_cfg), "data": [str(Path(d).resolve()) for d in data],
+    record = {"task": "distill", "teacher": str(teacher), "config": source, "model_config": config_to_dict(model_cfg),
+              "train_config": typed.to_plain(train_cfg), "data": [str(Path(d).resolve()) for d in data],
               "provenance": teacher_model.provenance, "environment": environment()}
-    return train(task, datasets, [1.0] * len(data), train_cfg, out, record, resume=resume, progress=progress)
+    return train(task, datasets, [1.0] * len(data), train_cfg, out, record, resume=resume, progress=progress,
+                 files={"config.yaml": resolved_config_yaml(model_cfg, train_cfg)})
 
 
 def _warn_random_dino(provenance: dict[str, str]) -> None:
@@ -220,6 +313,31 @@ def default_checkpoint() -> Path | None:
     return p if p.is_file() else None
 
 
+def check_prediction_out(ds: OmniMVSDataset, out: str | Path) -> None:
+    """Refuse to write predictions into a dataset: its root, or a folder of its images, GT or masks (they
+    would overwrite ground truth or inputs), or any folder that is itself a dataset (holds a config.yaml)."""
+    root = ds.root.resolve()
+    target = Path(out).resolve()
+    if (target / "config.yaml").is_file():
+        raise DatasetError(f"--out {out}: holds a config.yaml (a dataset folder); predictions need their own folder")
+    if target == root or root not in target.parents:
+        if target == root:
+            raise DatasetError(f"--out {out}: is the dataset folder {ds.root} itself; predictions need their own "
+                               "folder")
+        return
+    own = {p.resolve() for p in root.glob("omnidepth_gt*") if p.is_dir()}
+    frames = ds.config.frame_list()
+    for k in range(ds.num_cameras):
+        own.add(ds.mask_path(k).parent.resolve())
+        if frames:
+            own.add(ds.image_path(k, frames[0]).parent.resolve())
+    own.discard(root)
+    hit = sorted(str(p) for p in own if p == target or p in target.parents)
+    if hit:
+        raise DatasetError(f"--out {out}: is inside the dataset's own folder {hit[0]} (images, ground truth or "
+                           "masks); write predictions to a folder of their own")
+
+
 def run_predict(data: str, out: str, method: str = "omnids", checkpoint: str | None = None, frames: str | None = None,
                 iters: int | None = None, device: str = "cpu", point_clouds: bool = False,
                 image_scale: float | None = None, progress: bool = True, sweep_overrides: dict | None = None):
@@ -228,6 +346,11 @@ def run_predict(data: str, out: str, method: str = "omnids", checkpoint: str | N
     from .sweep import SweepConfig
 
     ds = OmniMVSDataset.open(data)
+    check_prediction_out(ds, out)
+    if image_scale is not None and not (math.isfinite(image_scale) and image_scale > 0):
+        raise OmniDSConfigError(f"--image-scale {image_scale}: expected a positive factor")
+    if iters is not None and iters < 1:
+        raise OmniDSConfigError(f"--iters {iters}: expected an integer >= 1")
     frames_sel = frames if frames is not None else ("test" if "test" in ds.splits() else None)
     if method == "sweep":
         scale = image_scale or 1.0
@@ -236,18 +359,16 @@ def run_predict(data: str, out: str, method: str = "omnids", checkpoint: str | N
         frames_ds = OmniFrames(data, frames_sel, erp=erp, require_gt=False, image_scale=scale)
         scfg = SweepConfig(**(sweep_overrides or {}))
         predictor = sweep_predictor(frames_ds.rig, erp, frames_ds.index, scfg, device)
-        record = {"method": "sweep", "sweep_config": asdict(scfg), "image_scale": scale}
+        record = {"method": "sweep", "sweep_config": dataclasses.asdict(scfg), "image_scale": scale}
     elif method == "omnids":
         ckpt_path = checkpoint or default_checkpoint()
         if ckpt_path is None:
-            raise FileNotFoundError("no --checkpoint given and no shipped model found (omnids/weights/omnids-cpu.pt); "
-                                    "train one with `omnids train` or use --method sweep")
+            raise CheckpointError("--checkpoint: none given and no shipped model found (omnids/weights/omnids-cpu.pt); "
+                                  "train one with `omnids train` or use --method sweep")
         if checkpoint is None:
             log.warning("using the shipped CPU-trained model %s (see docs/results.md)", ckpt_path)
-        rig_config = ds.config
-        model, ckpt = load_checkpoint(ckpt_path, rig_config) if image_scale is None else _load_rescaled(
-            ckpt_path, rig_config, image_scale)
-        m = config_from_dict(model.config, "checkpoint config").model
+        model, ckpt = load_checkpoint(ckpt_path, ds.config, image_scale=image_scale)
+        m = config_from_dict(model.config, f"{ckpt_path}: field 'config'").model
         frames_ds = OmniFrames(data, frames_sel, erp=ErpGrid.parse(m.erp.grid), use_rgb=m.input.use_rgb,
                                require_gt=False, image_scale=m.input.image_scale)
         predictor = model_predictor(model, device, iters, frames_ds.index.num_invdepth)
@@ -255,24 +376,9 @@ def run_predict(data: str, out: str, method: str = "omnids", checkpoint: str | N
                   "model_config": model.config, "iters": iters or m.update.iters}
         _warn_random_dino(model.provenance)
     else:
-        raise ValueError(f"unknown method {method!r}: expected 'omnids' or 'sweep'")
+        raise OmniDSConfigError(f"--method {method!r}: expected 'omnids' or 'sweep'")
     record["environment"] = environment()
     return predict_frames(predictor, frames_ds, out, record, point_clouds=point_clouds, progress=progress)
-
-
-def _load_rescaled(ckpt_path, rig_config: RigConfig, image_scale: float):
-    """Load a checkpoint with another input.image_scale (e.g. for a rig whose size does not divide)."""
-    ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
-    cfg = config_from_dict(ckpt["config"], "checkpoint config")
-    cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, input=dataclasses.replace(
-        cfg.model.input, image_scale=float(image_scale))))
-    import tempfile
-
-    # The geometry buffers are not persistent (rebuilt for the rig and scale), so the weights load as they are.
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "rescaled.pt"
-        torch.save({**ckpt, "config": config_to_dict(cfg)}, path)
-        return load_checkpoint(path, rig_config)
 
 
 def measure_latency(model: torch.nn.Module, rig_config: RigConfig, model_cfg: OmniDSConfig, device: str = "cpu",

@@ -11,45 +11,30 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from torch import nn
+from _training_support import ToyDepthNet, make_toy_dataset, toy_config
 
 from omnids.data import OmniFrames
-from omnids.engine import StepSampler, TrainConfig, TrainingDiverged, load_checkpoint, train
+from omnids.engine import (
+    CHECKPOINT_FORMAT,
+    RunFolderError,
+    StepSampler,
+    TrainingDiverged,
+    read_training_state,
+    train,
+)
 from omnids.tasks import SupervisedTask
-
-sys.path.insert(0, str(Path(__file__).parent))
-from test_data import _dataset  # noqa: E402
-
-
-class ToyDepthNet(nn.Module):  # not an OmniDS: SupervisedTask.export writes nothing for it
-    """images (B, N, C, H, W) -> [inverse index (B, h, w)] * iters: pooled features -> a per-pixel map."""
-
-    def __init__(self, erp_hw=(160, 640), n_cam=4):
-        super().__init__()
-        self.conv = nn.Conv2d(n_cam, 8, 3, padding=1)
-        self.drop = nn.Dropout(0.5)  # a random op: exact resume must restore the RNG stream too
-        self.head = nn.Conv2d(8, 1, 1)
-        self.erp_hw = erp_hw
-
-    def forward(self, images, invalid, iters=None):
-        x = images[:, :, 0]  # (B, N, H, W)
-        x = self.drop(torch.relu(self.conv(x)))
-        x = nn.functional.interpolate(self.head(x), size=self.erp_hw, mode="bilinear", align_corners=False)
-        out = 96 + 50 * torch.tanh(x[:, 0])
-        return [out] * (iters or 2)
 
 
 @pytest.fixture()
 def toy_data(tmp_path):
-    _dataset(tmp_path / "toy", frames=(1, 2, 3, 4))
+    make_toy_dataset(tmp_path / "toy", frames=(1, 2, 3, 4))
     return OmniFrames(tmp_path / "toy", "train")
 
 
 def _run(toy_data, out, steps, resume=False, seed=0, stop_at_step=None, log_every=1, batch_size=2):
     torch.manual_seed(0)
     task = SupervisedTask(ToyDepthNet())
-    cfg = TrainConfig(steps=steps, batch_size=batch_size, lr=1e-3, ckpt_every=3, log_every=log_every, seed=seed,
-                      device="cpu")
+    cfg = toy_config(steps, batch_size=batch_size, log_every=log_every, seed=seed)
     return train(task, [toy_data], [1.0], cfg, out, {"test": True}, resume=resume, progress=False,
                  stop_at_step=stop_at_step), task
 
@@ -70,7 +55,8 @@ def test_resume_equals_uninterrupted(toy_data, tmp_path):
     for a, b in zip(task_full.model.state_dict().values(), task_res.model.state_dict().values()):
         assert torch.equal(a, b)
     assert [h["loss"] for h in full.history] == [h["loss"] for h in resumed.history]
-    assert load_checkpoint(tmp_path / "half/last.pt")["step"] == 12
+    assert read_training_state(tmp_path / "half/last.pt")["step"] == 12
+    assert "resumed from step 7" in (tmp_path / "half/train.log").read_text()
 
     def rows(p):  # the CSV minus the wall-clock column
         import csv
@@ -83,13 +69,13 @@ def test_resume_equals_uninterrupted(toy_data, tmp_path):
 
 def test_resume_with_another_config_is_refused(toy_data, tmp_path):
     _run(toy_data, tmp_path / "run", 6, stop_at_step=3)
-    with pytest.raises(ValueError, match="batch_size"):
+    with pytest.raises(RunFolderError, match="batch_size"):
         _run(toy_data, tmp_path / "run", 6, resume=True, batch_size=1)
 
 
 def test_refuses_to_overwrite_a_run(toy_data, tmp_path):
     _run(toy_data, tmp_path / "run", 2)
-    with pytest.raises(FileExistsError, match="--resume"):
+    with pytest.raises(RunFolderError, match="--resume"):
         _run(toy_data, tmp_path / "run", 2)
 
 
@@ -99,7 +85,7 @@ def test_nan_guard_names_step_and_batch(toy_data, tmp_path):
             return [o * float("nan") for o in super().forward(images, invalid, iters)]
 
     task = SupervisedTask(NanNet())
-    cfg = TrainConfig(steps=3, batch_size=1, device="cpu")
+    cfg = toy_config(3, batch_size=1)
     with pytest.raises(TrainingDiverged, match=r"step 0: loss is nan on batch frames \[\d\]"):
         train(task, [toy_data], [1.0], cfg, tmp_path / "nan", {}, progress=False)
 
@@ -114,9 +100,8 @@ def test_step_sampler_is_stateless():
 
 
 DDP_SCRIPT = r"""
-import sys, torch
-sys.path.insert(0, {tests!r})
-from test_engine import ToyDepthNet
+import torch
+from _training_support import ToyDepthNet
 from omnids.data import OmniFrames
 from omnids.engine import TrainConfig, train
 from omnids.tasks import SupervisedTask
@@ -147,12 +132,68 @@ dist.destroy_process_group()
 """
 
 
+@pytest.mark.slow  # two torch processes: ~25 s on 2 shared cores; test_step_sampler_is_stateless covers the ranks' draws
 def test_two_process_gloo_run_agrees(toy_data, tmp_path):
     script = tmp_path / "ddp.py"
-    script.write_text(DDP_SCRIPT.format(tests=str(Path(__file__).parent), data=str(toy_data.ds.root),
-                                        out=str(tmp_path / "ddp")))
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    script.write_text(DDP_SCRIPT.format(data=str(toy_data.ds.root), out=str(tmp_path / "ddp")))
+    env = {**os.environ, "OMP_NUM_THREADS": "1",
+           "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")])}
     proc = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node=2",
                            str(script)], capture_output=True, text=True, timeout=300, env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert proc.stdout.count("RANK_OK") == 2
+
+
+class _Planted:
+    """What an attacker pickles into RUN/last.pt: unpickling it would create the marker file."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def test_planted_pickle_last_pt_is_refused_without_running(toy_data, tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    marker = tmp_path / "PWNED"
+    torch.save({"format": CHECKPOINT_FORMAT, "step": 1, "payload": _Planted(marker)}, run / "last.pt")
+    with pytest.raises(Exception, match=r"last\.pt: refused: .*weights_only=True"):
+        _run(toy_data, run, 4, resume=True)
+    assert not marker.exists()
+    import pickle
+
+    (run / "last.pt").write_bytes(pickle.dumps(_Planted(marker)))  # a bare pickle, not a torch zip
+    with pytest.raises(Exception, match=r"last\.pt"):
+        _run(toy_data, run, 4, resume=True)
+    assert not marker.exists()
+
+
+def test_training_state_is_weights_only_and_plain(toy_data, tmp_path):
+    _run(toy_data, tmp_path / "run", 4, stop_at_step=3)
+    ckpt = torch.load(tmp_path / "run/last.pt", weights_only=True)  # would raise on any Python object
+    assert ckpt["step"] == 3 and ckpt["rng"]["torch"].dtype == torch.uint8
+    assert ckpt["train_config"] == toy_config(4).__dict__ | {"epochs": None}
+    from omnids.checkpoint import write_checkpoint
+
+    with pytest.raises(TypeError, match="weights_only"):
+        write_checkpoint(tmp_path / "bad.pt", {"path": Path("/x")})
+    assert not (tmp_path / "bad.pt").exists()
+
+
+def test_epochs_resolve_the_step_count(toy_data, tmp_path):
+    """3 epochs of the 3 training frames at batch 2: ceil(9 / 2) = 5 steps, recorded in run.json."""
+    import json
+
+    torch.manual_seed(0)
+    cfg = toy_config(100, epochs=3.0)
+    res = train(SupervisedTask(ToyDepthNet()), [toy_data], [1.0], cfg, tmp_path / "run", {}, progress=False)
+    assert res.step == 5
+    assert json.loads((tmp_path / "run/run.json").read_text())["train_config"]["steps"] == 5
+
+
+def test_run_folder_that_is_a_file_is_refused(toy_data, tmp_path):
+    (tmp_path / "run").write_text("not a folder")
+    with pytest.raises(RunFolderError, match="is a file"):
+        _run(toy_data, tmp_path / "run", 2)

@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 import torch
+from _training_support import make_toy_dataset
 
 from omnids import factory
 from omnids.checkpoint import save_checkpoint
@@ -16,9 +14,6 @@ from omnids.data import OmniFrames, collate_frames
 from omnids.run import run_predict
 from omnids.tasks import DistillTask, SupervisedTask
 
-sys.path.insert(0, str(Path(__file__).parent))
-from test_data import _dataset  # noqa: E402
-
 # tiny at the 96x100 images of the 1/8-scale test datasets, output 32x128
 TINY = ["model.input.image_scale=1.0"]
 
@@ -26,7 +21,7 @@ TINY = ["model.input.image_scale=1.0"]
 @pytest.fixture(scope="module")
 def tiny_setup(tmp_path_factory):
     root = tmp_path_factory.mktemp("train") / "toy"
-    rig_config = _dataset(root, frames=(1, 2, 3))
+    rig_config = make_toy_dataset(root, frames=(1, 2, 3))
     cfg = load_config("tiny", TINY)
     torch.manual_seed(0)
     with pytest.warns(UserWarning, match="(?i)random"):
@@ -35,7 +30,8 @@ def tiny_setup(tmp_path_factory):
     return root, rig_config, cfg, model, data
 
 
-def test_two_optimiser_steps_lower_the_loss(tiny_setup):
+@pytest.mark.parametrize("iters", [1, pytest.param(2, marks=pytest.mark.slow)])
+def test_two_optimiser_steps_lower_the_loss(tiny_setup, iters):
     _, _, cfg, model, data = tiny_setup
     batch = collate_frames([data[0], data[1]])
     task = SupervisedTask(model, gamma=cfg.loss.gamma)
@@ -43,7 +39,7 @@ def test_two_optimiser_steps_lower_the_loss(tiny_setup):
     opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=2e-3)
     losses = []
     for _ in range(3):
-        loss, _ = task.loss(model, batch, iters=2)
+        loss, _ = task.loss(model, batch, iters=iters)
         assert torch.isfinite(loss)
         losses.append(loss.item())
         opt.zero_grad()
