@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from benchmark.colour import colourise_invdepth
 from rigsim import ErpGrid, InverseDepthIndex, Rig, write_invdepth_tiff
 from rigsim.config import atomic_write_bytes
 from rigsim.dataset import write_png
@@ -29,17 +30,6 @@ from .data import FrameSample, OmniFrames
 
 Predictor = Callable[[FrameSample], tuple[np.ndarray, np.ndarray]]
 """sample -> (inverse index (h, w) float32, valid (h, w) bool)."""
-
-
-def colorize_invdepth(invdepth: np.ndarray, valid: np.ndarray, vmax: float | None = None) -> np.ndarray:
-    """(h, w) inverse depth (1/m) -> uint8 RGB with the magma map; invalid pixels black."""
-    from matplotlib import colormaps
-
-    v = np.where(valid, invdepth, 0.0)
-    top = vmax if vmax else (float(np.percentile(v[valid], 99)) if valid.any() else 1.0)
-    rgb = colormaps["magma"](np.clip(v / max(top, 1e-9), 0, 1))[..., :3]
-    rgb[~valid] = 0
-    return (rgb * 255).astype(np.uint8)
 
 
 def sweep_predictor(rig: Rig, erp: ErpGrid, index: InverseDepthIndex, config=None, device: str = "cpu") -> Predictor:
@@ -134,8 +124,8 @@ def predict_frames(predictor: Predictor, data: OmniFrames, out_dir: str | Path, 
             valid = np.isfinite(inv_index)
         invdepth = np.where(valid, index.index_to_invdepth(inv_index), np.nan).astype(np.float32)
         write_invdepth_tiff(out / f"{sample.frame:05d}.tiff", invdepth)
-        write_png(out / f"{sample.frame:05d}.png", colorize_invdepth(np.nan_to_num(invdepth), valid,
-                                                                   vmax=index.max_invdepth))
+        write_png(out / f"{sample.frame:05d}.png", colourise_invdepth(np.nan_to_num(invdepth), valid,
+                                                                    vmax=index.max_invdepth))
         if point_clouds:
             raw = [data._resize(data.ds.read_image(k, sample.frame), k) for k in range(data.ds.num_cameras)]
             pts, cols = point_cloud(erp, np.nan_to_num(invdepth), valid, data.rig, raw)
