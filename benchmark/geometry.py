@@ -6,8 +6,9 @@ Nothing is resampled. The GT pixels therefore keep the directions of the GT file
 full-sphere GT cropped to 160 rows covers +-44.86 deg, not +-45. Everything geometric in the benchmark
 (solid angles, latitude bands, 3-D points for the visibility regions) uses those true GT directions.
 
-The GT grid is known when the dataset's config.yaml records it (`rigsim: gt_erp: {height, width,
-phi_max_deg}`, written by `rigsim render`) or when the GT has exactly the evaluation grid's rows. Otherwise
+The GT grid comes from the one accessor of the suite, `OmniMVSDataset.gt_grid` (`rigsim.section`): the
+grid recorded in config.yaml (`rigsim: gt_erp: {height, width, phi_max_deg}`, written by `rigsim render`),
+else the evaluation grid when the GT has exactly its shape, else the legacy grid for 160x640 GT. Otherwise
 (an official dataset with a taller GT, spec 11 question 1) a full-sphere grid with both end rows on the
 poles is assumed, and `EvalGeometry.gt_grid_assumed` says so in the results.
 """
@@ -20,7 +21,7 @@ from functools import cached_property
 import numpy as np
 
 from rigsim.dataset import DatasetError, OmniMVSDataset
-from rigsim.erp import ERP_PRESETS, ErpGrid
+from rigsim.erp import ErpGrid
 from rigsim.invdepth import crop_gt_rows
 
 
@@ -30,15 +31,9 @@ def parse_grid(text: str) -> ErpGrid:
 
 
 def recorded_gt_grid(ds: OmniMVSDataset) -> ErpGrid | None:
-    """The GT grid recorded in config.yaml's `rigsim.gt_erp`, or None."""
-    rec = ds.config.rigsim.get("gt_erp")
-    if rec is None:
-        return None
-    try:
-        return ErpGrid(int(rec["height"]), int(rec["width"]), float(rec["phi_max_deg"]))
-    except (KeyError, TypeError, ValueError) as exc:
-        raise DatasetError(f"{ds.root / 'config.yaml'}: field 'rigsim.gt_erp': expected a mapping with height, "
-                           f"width and phi_max_deg, got {rec!r} ({exc})") from None
+    """The GT grid recorded in config.yaml's `rigsim.gt_erp`, or None (`OmniMVSDataset.recorded_gt_grid`;
+    the typed section was validated when config.yaml was read)."""
+    return ds.recorded_gt_grid()
 
 
 @dataclass(frozen=True)
@@ -62,29 +57,15 @@ class EvalGeometry:
         `eval_grid` may be an ErpGrid, a preset / 'HxW@PHI' string, or 'gt' (evaluate on the GT grid itself).
         """
         h_gt, w_gt = (int(v) for v in gt_shape)
-        recorded = recorded_gt_grid(ds)
-        if recorded is not None and recorded.shape != (h_gt, w_gt):
-            raise DatasetError(f"{ds.root / 'config.yaml'}: field 'rigsim.gt_erp' says {recorded.height}x"
-                               f"{recorded.width}, but the GT files are {h_gt}x{w_gt}")
         if isinstance(eval_grid, str):
-            if eval_grid == "gt":
-                eval_grid = recorded or (ERP_PRESETS["legacy"] if h_gt == 160 and w_gt == 640 else
-                                         ErpGrid(h_gt, w_gt, 90.0))
-            else:
-                eval_grid = parse_grid(eval_grid)
+            eval_grid = ds.gt_grid((h_gt, w_gt))[0] if eval_grid == "gt" else parse_grid(eval_grid)
         if w_gt != eval_grid.width:
             raise DatasetError(f"{ds.root}: GT maps are {w_gt} columns wide, the evaluation grid "
                                f"{eval_grid.height}x{eval_grid.width} needs {eval_grid.width} (spec 5.3: no resampling)")
         if h_gt < eval_grid.height:
             raise DatasetError(f"{ds.root}: GT maps have {h_gt} rows, fewer than the evaluation grid's "
                                f"{eval_grid.height} (spec 5.3)")
-        assumed = False
-        if recorded is not None:
-            gt_grid = recorded
-        elif h_gt == eval_grid.height:
-            gt_grid = eval_grid
-        else:
-            gt_grid, assumed = ErpGrid(h_gt, w_gt, 90.0), True
+        gt_grid, assumed = ds.gt_grid((h_gt, w_gt), same_shape=eval_grid)
         return cls(eval_grid, gt_grid, round((h_gt - eval_grid.height) / 2), assumed)
 
     @property

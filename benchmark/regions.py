@@ -39,8 +39,9 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
+from rigsim import extras
 from rigsim.config import atomic_write_bytes
-from rigsim.dataset import DatasetError, OmniMVSDataset, read_png
+from rigsim.dataset import DatasetError, OmniMVSDataset
 from rigsim.invdepth import GT_FINITE_MIN_INVDEPTH, gt_index_and_valid, invdepth_to_range
 from rigsim.rig import Rig
 
@@ -65,12 +66,15 @@ REGION_DESCRIPTIONS: dict[str, str] = {
     "distance": "GT range along the ray from the rig origin",
 }
 
-EXTRA_DIRS: dict[str, str] = {
-    "visibility": "rigsim_gt/visibility_erp",
-    "backface": "rigsim_gt/backface_erp",
-    "thin": "rigsim_gt/thin_erp",
-    "semantic": "rigsim_gt/semantic_erp",
+EXTRA_KINDS: dict[str, str] = {
+    "visibility": "visibility_erp",
+    "backface": "backface_erp",
+    "thin": "thin_erp",
+    "semantic": "semantic_erp",
 }
+"""The rigsim extras (`rigsim.extras` kinds) the region sets read."""
+EXTRA_DIRS: dict[str, str] = {k: f"{extras.GT_ROOT}/{kind}" for k, kind in EXTRA_KINDS.items()}
+"""Their folders relative to the dataset root, for messages (the layout itself is `rigsim.extras`'s)."""
 DEFAULT_THIN_WIDTH_PX = 4
 """Thin-structure width when neither the caller nor config.yaml says (rigsim render's default k)."""
 DERIVED_VERSION = 1
@@ -414,7 +418,7 @@ class RegionComputer:
     source: dict[str, str] = field(init=False)  # set name -> 'rigsim' | 'derived' | 'geometry'
 
     def __post_init__(self) -> None:
-        self.extras = {k for k, d in EXTRA_DIRS.items() if (self.ds.root / d).is_dir()}
+        self.extras = {k for k, kind in EXTRA_KINDS.items() if extras.has_extra(self.ds.root, kind)}
         self.source = {}
         want = self.config.sets
         names = REGION_SET_NAMES if want in ("all", "basic") else (() if want == "none" else want)
@@ -447,33 +451,29 @@ class RegionComputer:
             avail.append(name)
         self.available = tuple(avail)
         self.unavailable = why
-        self.thin_width_px = int(self.config.thin_width_px or self.ds.config.rigsim.get("thin_width_px", DEFAULT_THIN_WIDTH_PX))
+        self.thin_width_px = int(self.config.thin_width_px or self.ds.config.rigsim_section.thin_width_px
+                                 or DEFAULT_THIN_WIDTH_PX)
         self._class_names = semantic_class_names() if "semantic" in self.available else {}
         self._config_digest = hashlib.sha256((self.ds.root / "config.yaml").read_bytes()).hexdigest()
         self._raycast_lock = threading.Lock()
 
     # -- extras ------------------------------------------------------------------------------------
     def _extra(self, kind: str, frame: int) -> np.ndarray:
-        p = self.ds.root / EXTRA_DIRS[kind] / f"{frame:05d}.png"
+        p = extras.extra_path(self.ds.root, EXTRA_KINDS[kind], frame)
         if not p.is_file():
             raise DatasetError(f"{p}: missing ({EXTRA_DIRS[kind]} exists for other frames)")
-        m = read_png(p)
-        if m.ndim != 2 or m.shape != self.geometry.gt_grid.shape:
-            raise DatasetError(f"{p}: expected a single-channel {self.geometry.gt_grid.width}x"
-                               f"{self.geometry.gt_grid.height} map on the GT grid, found shape {m.shape}")
-        return m
+        return extras.read_extra(self.ds.root, EXTRA_KINDS[kind], frame, shape=self.geometry.gt_grid.shape)
 
     # -- cache ---------------------------------------------------------------------------------------
     def _cache_key(self, frame: int, gt_digest: str) -> str:
         """Everything the maps depend on: GT bytes, rigsim extras bytes, config, grid, parameters, code version."""
-        extras = {}
+        maps = {}
         for name in self.available:
             if self.source[name] == "rigsim":
                 kind = {"cams_seeing": "visibility", "visibility": "visibility", "self_occlusion": "backface"}.get(
                     name, name)
-                p = self.ds.root / EXTRA_DIRS[kind] / f"{frame:05d}.png"
-                extras[kind] = hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else None
-        doc = {"v": DERIVED_VERSION, "gt": gt_digest, "extras": extras, "config": self._config_digest,
+                maps[kind] = extras.sha256_file(extras.extra_path(self.ds.root, EXTRA_KINDS[kind], frame))
+        doc = {"v": DERIVED_VERSION, "gt": gt_digest, "extras": maps, "config": self._config_digest,
                "frame": frame, "geometry": self.geometry.to_dict(), "params": self.config.to_dict(),
                "thin": self.thin_width_px, "sets": list(self.available), "sources": self.source}
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()

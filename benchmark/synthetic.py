@@ -17,10 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
+from rigsim import extras as rigsim_extras
 from rigsim.config import RigConfig
-from rigsim.dataset import DatasetWriter, write_png
+from rigsim.dataset import DatasetWriter
 from rigsim.erp import ErpGrid
 from rigsim.rig import Rig
+from rigsim.section import DATASET_FORMAT, GtErpSection, RigsimSection
+from rigsim.typed import to_plain
 
 SEMANTIC = {"none": 0, "wall": 1, "pole": 12, "sign": 13, "ground": 16, "object": 17}
 """Codes of scenes.SEMANTIC_CLASSES for the names used here (kept literal: tests must not need `scenes`)."""
@@ -160,10 +163,10 @@ def write_box_wall_dataset(root: str | os.PathLike, config: RigConfig, grid: Erp
     rng = rng or np.random.default_rng(0)
     root = Path(root)
     rig = config.rig
-    names = ["instance_erp", "semantic_erp", "visibility_erp", "backface_erp", "thin_erp"] if extras else []
-    rs = {"format": "rigsim-dataset/1", "gt_erp": {"height": grid.height, "width": grid.width,
-                                                   "phi_max_deg": float(grid.phi_max_deg)},
-          "sky_invdepth": 0.0, "num_cameras": rig.num_cameras, "extras": names, "thin_width_px": 5}
+    names = ("instance_erp", "semantic_erp", "visibility_erp", "backface_erp", "thin_erp") if extras else ()
+    section = RigsimSection(format=DATASET_FORMAT, gt_erp=GtErpSection(grid.height, grid.width, float(grid.phi_max_deg)),
+                            sky_invdepth=0.0, num_cameras=rig.num_cameras, extras=names, thin_width_px=5)
+    rs = {k: v for k, v in to_plain(section).items() if v is not None}
     cfg = replace(config, rigsim=rs, dataset={**config.dataset, "start": 1, "step": 1, "end": frames})
     w = DatasetWriter(root, cfg)
     w.write_config()
@@ -180,12 +183,10 @@ def write_box_wall_dataset(root: str | os.PathLike, config: RigConfig, grid: Erp
             bits_dtype = np.uint8 if rig.num_cameras <= 8 else np.uint16
             bits = sum((sees[k].astype(np.uint32) << k) for k in range(rig.num_cameras)).astype(bits_dtype)
             bback = sum((back[k].astype(np.uint32) << k) for k in range(rig.num_cameras)).astype(bits_dtype)
-            gt = root / "rigsim_gt"
-            write_png(gt / "instance_erp" / f"{frame:05d}.png", truth.instance)
-            write_png(gt / "semantic_erp" / f"{frame:05d}.png", truth.semantic)
-            write_png(gt / "visibility_erp" / f"{frame:05d}.png", bits)
-            write_png(gt / "backface_erp" / f"{frame:05d}.png", bback)
-            write_png(gt / "thin_erp" / f"{frame:05d}.png", np.where(thin_truth(scene, truth), 255, 0).astype(np.uint8))
+            maps = {"instance_erp": truth.instance, "semantic_erp": truth.semantic, "visibility_erp": bits,
+                    "backface_erp": bback, "thin_erp": np.where(thin_truth(scene, truth), 255, 0).astype(np.uint8)}
+            for kind, image in maps.items():
+                rigsim_extras.write_extra(root, kind, frame, image)
     return root
 
 

@@ -21,7 +21,11 @@ import torch
 from scipy import ndimage
 from torch.utils.data import Dataset
 
-from rigsim import ErpGrid, OmniMVSDataset
+from rigsim import DatasetError, ErpGrid, OmniMVSDataset, gt_index_and_valid
+from rigsim.erp import ERP_PRESETS, resample
+
+LEGACY_GRID = ERP_PRESETS["legacy"]
+"""The reference evaluation grid (160 x 640, +-45 deg, spec 4.4): the default output grid."""
 
 
 @dataclass
@@ -119,8 +123,8 @@ class OmniFrames(Dataset):
         self.ds = OmniMVSDataset.open(root)
         self.frames = list(frames) if isinstance(frames, Sequence) and not isinstance(frames, str) else self.ds.frames(frames)
         if not self.frames:
-            raise ValueError(f"{root}: no frames selected by {frames!r}")
-        self.erp = erp or ErpGrid(160, 640, 45.0)
+            raise DatasetError(f"{root}: no frames selected by {frames!r}")
+        self.erp = erp or LEGACY_GRID
         self.use_rgb = use_rgb
         self.augment = augment or PhotometricAugment()
         self.seed = seed
@@ -161,7 +165,7 @@ class OmniFrames(Dataset):
         for k in range(self.ds.num_cameras):
             raw = self.ds.read_image(k, frame)
             if raw.dtype != np.uint8:
-                raise ValueError(f"{self.ds.image_path(k, frame)}: expected 8-bit images, got {raw.dtype}")
+                raise DatasetError(f"{self.ds.image_path(k, frame)}: expected 8-bit images, got {raw.dtype}")
             img = self._resize(raw if self.use_rgb else to_grey(raw), k)
             if rng is not None and self.augment.enabled:
                 img = self.augment(img.astype(np.float32) / 255.0, rng) * 255.0
@@ -182,7 +186,7 @@ class OmniFrames(Dataset):
         if gt_width is not None:
             g, valid = self.gt_on_grid(frame, gt_width)
         elif self.require_gt:
-            raise FileNotFoundError(f"{self.ds.gt_path(frame, 640)}: no ground truth for frame {frame}")
+            raise DatasetError(f"{self.ds.gt_path(frame, LEGACY_GRID.width)}: no ground truth for frame {frame}")
         else:
             g, valid = np.zeros((h, w), np.float32), np.zeros((h, w), bool)
         return FrameSample(torch.from_numpy(images), torch.from_numpy(self.invalid.copy()),
@@ -191,7 +195,7 @@ class OmniFrames(Dataset):
 
 
     def _gt_width(self, frame: int) -> int | None:
-        for width in dict.fromkeys((self.erp.width, 640)):
+        for width in dict.fromkeys((self.erp.width, LEGACY_GRID.width)):
             if self.ds.has_gt(frame, width):
                 return width
         return None
@@ -200,25 +204,17 @@ class OmniFrames(Dataset):
         """GT inverse index and validity on this dataset's ERP grid.
 
         Same width as the GT: the reference path exactly (central-row crop, spec 5.3 and 6.3). Another grid
-        (a CPU-sized model's coarser output, say): every target pixel takes the GT value at its direction
-        (nearest GT pixel, so depth edges stay sharp), then the spec 6.3 cleaning runs on the result.
+        (a CPU-sized model's coarser output, say): the GT inverse depth is resampled onto it by the one ERP
+        resampler (`rigsim.erp.resample`, 'nearest', so depth edges stay sharp; NaN = not covered), then the
+        spec 6.3 cleaning runs on the result. The GT's own grid comes from `OmniMVSDataset.gt_grid`.
         """
         h, w = self.erp.shape
-        from benchmark.geometry import recorded_gt_grid
-
         gt = self.ds.read_gt_invdepth(frame, gt_width)
-        src = recorded_gt_grid(self.ds) or (ErpGrid(gt.shape[0], gt.shape[1], 45.0) if gt.shape[0] == 160
-                                            else ErpGrid(gt.shape[0], gt.shape[1], 90.0))
-        if gt.shape == (h, w) or (gt_width == w and self.erp == ErpGrid(160, 640, 45.0) and gt.shape[0] > h):
+        if gt.shape == (h, w) or (gt_width == w and self.erp == LEGACY_GRID and gt.shape[0] > h):
             # the reference path: identical grid, or the reference evaluation grid cut from a taller GT (5.3)
             return self.ds.gt_index(frame, erp_height=h, erp_width=w)
-        pix, inside = src.dir_to_pixel(self.erp.directions())
-        col = np.clip(np.rint(pix[..., 0]).astype(int) % src.width, 0, src.width - 1)
-        row = np.clip(np.rint(pix[..., 1]).astype(int), 0, src.height - 1)
-        sampled = np.where(inside, gt[row, col], np.float32(np.nan)).astype(np.float32)
-        from rigsim import gt_index_and_valid
-
-        return gt_index_and_valid(sampled, self.index)
+        src, _ = self.ds.gt_grid(gt.shape)
+        return gt_index_and_valid(resample(gt, src, self.erp, "nearest"), self.index)
 
 
 def collate_frames(samples: list[FrameSample]) -> dict[str, torch.Tensor | list]:

@@ -8,7 +8,7 @@ import torch
 
 from omnids.data import OmniFrames, PhotometricAugment, collate_frames, normalize_image, to_grey
 from omnids.engine import StepSampler
-from rigsim import DatasetWriter, ErpGrid, gt_index_and_valid, load_rig
+from rigsim import DatasetError, DatasetWriter, ErpGrid, gt_index_and_valid, load_rig
 
 
 def _dataset(root, frames=(1, 2, 3), seed=0):
@@ -34,9 +34,13 @@ def test_normalize_matches_spec_7_3_bit_for_bit(sunny_config_path):
     rng = np.random.default_rng(0)
     img = rng.integers(0, 256, invalid.shape, dtype=np.uint8)
     out = normalize_image(img, invalid, use_rgb=False)
+    # the reference's operations with the reference numpy's float32 summation (rigsim.refmath, tested on its
+    # own against a literal transcription): same bits under any installed numpy
+    from rigsim.refmath import ref_nanmean_f32, ref_nanstd_f32
+
     ref = img.astype(np.float32)
     ref[invalid] = np.nan
-    ref = (ref - np.nanmean(ref)) / np.nanstd(ref)
+    ref = (ref - ref_nanmean_f32(ref)) / ref_nanstd_f32(ref)
     ref[invalid] = 0
     np.testing.assert_array_equal(out[0], ref)
     assert out.shape == (1, *invalid.shape)
@@ -85,7 +89,7 @@ def test_augmentation_is_deterministic_and_per_camera(tmp_path):
 def test_missing_gt(tmp_path):
     _dataset(tmp_path / "toy")
     (tmp_path / "toy/omnidepth_gt_640/00003.tiff").unlink()
-    with pytest.raises(FileNotFoundError, match="00003.tiff"):
+    with pytest.raises(DatasetError, match="00003.tiff"):
         OmniFrames(tmp_path / "toy", "test")[0]
     s = OmniFrames(tmp_path / "toy", "test", require_gt=False)[0]
     assert not s.gt_valid.any()
