@@ -1,11 +1,25 @@
-"""Regression gate: compare two results files metric by metric, region by region.
+"""Regression gate: compare two results files metric by metric, region by region, with paired bootstrap
+confidence intervals over frames.
 
-A metric regresses when it is worse than the baseline by more than its tolerance,
+A metric is *worse beyond tolerance* when it is worse than the baseline by more than
 max(absolute tolerance of that metric, relative tolerance * |baseline|); "worse" is larger for errors
-and smaller for coverage and the delta accuracies (`benchmark.metrics.HIGHER_IS_BETTER`). A metric that
-the baseline has and the new results lack (or that became undefined) also fails the gate. Region labels
-with fewer valid pixels than `min_region_pixels` (in either file) are shown but not gated: a handful of
-pixels is noise.
+and smaller for coverage and the delta accuracies (`benchmark.metrics.HIGHER_IS_BETTER`). Two gates:
+
+* `mean` (the default, the rule omnibench has always applied): a gated number regresses when it is worse
+  beyond tolerance;
+* `significant`: it must also be worse with the bootstrap interval of the change excluding zero, so that
+  noise on a few test frames does not fire the gate while a real change confined to a few frames or one
+  region does.
+
+A metric that the baseline has and the new results lack (or that became undefined) fails either gate.
+Region labels with fewer valid pixels than `min_region_pixels` (in either file) are shown but not gated.
+
+The interval: frames are resampled with replacement (`Bootstrap.resamples` times, seeded, the same
+resamples for every number of a comparison: paired, since both files scored the same frames). A summary
+number (a mean over frames) is recomputed as the mean of the resampled frames' per-frame changes; a
+region number (pooled over the pixels of all frames) from the resampled frames' additive statistics
+(`per_frame_regions`), new and baseline on the same resample. The interval is the central `confidence`
+range of the resampled changes (percentile bootstrap).
 
 Results are only comparable when they scored the same thing: same protocol, dataset config, index scale,
 evaluation grid and frames (else `ResultsError`, unless told otherwise).
@@ -15,31 +29,80 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
-from .metrics import FULL_METRICS, HIGHER_IS_BETTER, LEGACY_METRICS
+import numpy as np
+
+from rigsim.errors import UserError
+
+from .metrics import FULL_METRICS, HIGHER_IS_BETTER, LEGACY_METRICS, ErrorStats
 from .results import Results, ResultsError
 
 DEFAULT_REGION_METRICS: tuple[str, ...] = (*LEGACY_METRICS, "coverage")
 NUMERIC_SLACK = 1e-12
 """Differences below this are float noise, never a regression."""
+GATES: tuple[str, ...] = ("mean", "significant")
+Gate = Literal["mean", "significant"]
+KNOWN_METRICS: frozenset[str] = frozenset(FULL_METRICS)
+
+
+class CompareError(UserError, ValueError):
+    """A comparison option that cannot be used (tolerance, gate, bootstrap settings); names the option."""
+
+
+def _check_tolerance(option: str, value: float) -> float:
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or math.isnan(value) or math.isinf(value):
+        raise CompareError(f"{option}: expected a finite number >= 0, got {value!r}")
+    if value < 0:
+        raise CompareError(f"{option}: expected a number >= 0 (the allowed worsening), got {value!r}")
+    return float(value)
 
 
 @dataclass(frozen=True)
 class Tolerance:
     """abs_tol: allowed worsening in the metric's own unit (percent for the index metrics); rel_tol: as a
-    fraction of the baseline value; per_metric: absolute tolerances by metric name, overriding abs_tol."""
+    fraction of the baseline value; per_metric: absolute tolerances by metric name, overriding abs_tol.
+    Every value must be finite and >= 0, every name a metric of `benchmark.metrics.FULL_METRICS`."""
 
     abs_tol: float = 0.0
     rel_tol: float = 0.0
     per_metric: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        _check_tolerance("--tolerance", self.abs_tol)
+        _check_tolerance("--rel-tolerance", self.rel_tol)
+        for name, value in self.per_metric.items():
+            if name not in KNOWN_METRICS:
+                raise CompareError(f"--metric-tolerance {name}={value}: unknown metric {name!r}; expected one of "
+                                   f"{', '.join(FULL_METRICS)}")
+            _check_tolerance(f"--metric-tolerance {name}", value)
 
     def allowed(self, metric: str, baseline: float) -> float:
         return max(self.per_metric.get(metric, self.abs_tol), self.rel_tol * abs(baseline)) + NUMERIC_SLACK
 
 
 @dataclass(frozen=True)
+class Bootstrap:
+    """Paired bootstrap over frames: `resamples` draws (0: no intervals), seeded by `seed`, central
+    `confidence` interval."""
+
+    resamples: int = 2000
+    seed: int = 0
+    confidence: float = 0.95
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.resamples, int) or isinstance(self.resamples, bool) or self.resamples < 0:
+            raise CompareError(f"--resamples: expected an integer >= 0, got {self.resamples!r}")
+        if self.resamples > 1_000_000:
+            raise CompareError(f"--resamples: expected at most 1000000, got {self.resamples}")
+        if not (isinstance(self.confidence, (int, float)) and 0 < self.confidence < 1):
+            raise CompareError(f"--confidence: expected a number between 0 and 1, got {self.confidence!r}")
+
+
+@dataclass(frozen=True)
 class Delta:
-    """One compared number. where: 'summary' or 'region_set=label'; worse_by > 0 means worse."""
+    """One compared number. where: 'summary' or 'region_set=label'; ci: bootstrap interval of new - baseline
+    (None when not available); worse_beyond_tolerance: the mean rule's verdict; regressed: the gate's."""
 
     where: str
     metric: str
@@ -48,6 +111,8 @@ class Delta:
     gated: bool
     regressed: bool
     note: str = ""
+    ci: tuple[float, float] | None = None
+    worse_beyond_tolerance: bool = False
 
     @property
     def delta(self) -> float | None:
@@ -55,11 +120,22 @@ class Delta:
             return None
         return self.new - self.baseline
 
+    @property
+    def significant(self) -> bool | None:
+        """Whether the interval excludes zero on the worse side (None without an interval)."""
+        if self.ci is None:
+            return None
+        lo, hi = self.ci
+        return hi < 0 if self.metric in HIGHER_IS_BETTER else lo > 0
+
 
 @dataclass
 class Comparison:
     deltas: list[Delta]
     notes: list[str]
+    gate: str = "mean"
+    bootstrap: Bootstrap | None = None
+    frames: int = 0
 
     @property
     def regressions(self) -> list[Delta]:
@@ -84,38 +160,142 @@ def _check_comparable(new: Results, base: Results, allow_frame_mismatch: bool) -
         msg = f"scored frames differ (new {len(fa)}, baseline {len(fb)})"
         if not allow_frame_mismatch:
             raise ResultsError(f"results are not comparable: {msg}; pass --allow-frame-mismatch to compare anyway")
-        notes.append(msg)
+        notes.append(msg + "; intervals use the frames both scored")
     if new.dataset.get("name") != base.dataset.get("name"):
         notes.append(f"dataset folder names differ: {new.dataset.get('name')} vs {base.dataset.get('name')}")
     return notes
 
 
-def _judge(where: str, metric: str, b, n, tol: Tolerance, gated: bool) -> Delta:
+class _Resampler:
+    """The bootstrap draws of one comparison: counts (B, F) of how often each common frame is drawn."""
+
+    def __init__(self, new: Results, base: Results, boot: Bootstrap) -> None:
+        nf = {r["frame"]: r for r in new.per_frame}
+        bf = {r["frame"]: r for r in base.per_frame}
+        self.frames = [f for f in bf if f in nf]
+        self.new_rows, self.base_rows = nf, bf
+        self.boot = boot
+        n = len(self.frames)
+        self.counts = None
+        if boot.resamples > 0 and n >= 2:
+            rng = np.random.default_rng(boot.seed)
+            idx = rng.integers(0, n, size=(boot.resamples, n))
+            self.counts = np.stack([np.bincount(row, minlength=n) for row in idx]).astype(np.float64)
+        self._region_stats: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] | None = None
+        self._resampled: dict[tuple[str, str], list[dict[str, np.ndarray]]] = {}
+        self._new, self._base = new, base
+
+    def _interval(self, samples: np.ndarray) -> tuple[float, float] | None:
+        samples = samples[np.isfinite(samples)]
+        if samples.size < max(10, self.boot.resamples // 2):
+            return None
+        a = (1 - self.boot.confidence) / 2
+        lo, hi = np.quantile(samples, [a, 1 - a])
+        return float(lo), float(hi)
+
+    def summary_ci(self, metric: str) -> tuple[float, float] | None:
+        """Interval of the change of a frame mean: resampled weighted mean of per-frame changes."""
+        if self.counts is None:
+            return None
+        d = np.full(len(self.frames), np.nan)
+        for i, f in enumerate(self.frames):
+            a, b = self.new_rows[f]["metrics"].get(metric), self.base_rows[f]["metrics"].get(metric)
+            if a is not None and b is not None:
+                d[i] = float(a) - float(b)
+        ok = np.isfinite(d)
+        if ok.sum() < 2:
+            return None
+        c = self.counts[:, ok]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            means = (c @ d[ok]) / c.sum(axis=1)
+        return self._interval(means)
+
+    def _stats(self) -> dict[tuple[str, str], tuple[np.ndarray, np.ndarray]]:
+        """(set, label) -> ((F, 20) new statistics, (F, 20) baseline statistics) over the common frames."""
+        if self._region_stats is None:
+            pos = {f: i for i, f in enumerate(self.frames)}
+            names = ErrorStats.zeros().to_dict().keys()
+            out: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}
+            for which, res in ((0, self._new), (1, self._base)):
+                for row in res.per_frame_regions:
+                    i = pos.get(row["frame"])
+                    if i is None:
+                        continue
+                    key = (row["region_set"], row["label"])
+                    if key not in out:
+                        out[key] = (np.zeros((len(self.frames), len(names))), np.zeros((len(self.frames), len(names))))
+                    out[key][which][i] = [row["stats"][k] for k in names]
+            self._region_stats = out
+        return self._region_stats
+
+    def region_ci(self, set_name: str, label: str, metric: str) -> tuple[float, float] | None:
+        """Interval of the change of a pooled region number: both files' statistics summed over each resample."""
+        if self.counts is None or not self._new.per_frame_regions or not self._base.per_frame_regions:
+            return None
+        pair = self._stats().get((set_name, label))
+        if pair is None:
+            return None
+        key = (set_name, label)
+        if key not in self._resampled:
+            names = list(ErrorStats.zeros().to_dict())
+            arrays = []
+            for s in pair:
+                sums = self.counts @ s  # (B, 20): each resample's summed statistics
+                arrays.append(ErrorStats(**{k: sums[:, j] for j, k in enumerate(names)}).metric_arrays())
+            self._resampled = {key: arrays}  # one label at a time: the caller asks its metrics in a row
+        new_m, base_m = self._resampled[key]
+        return self._interval(new_m[metric] - base_m[metric])
+
+
+def _judge(where: str, metric: str, b, n, tol: Tolerance, gated: bool, gate: str,
+           ci: tuple[float, float] | None) -> Delta:
     if b is None:
-        return Delta(where, metric, None, n, False, False, "undefined in baseline")
+        return Delta(where, metric, None, n, False, False, "undefined in baseline", ci)
     if n is None:
-        return Delta(where, metric, b, None, gated, gated, "undefined or missing in new results")
+        return Delta(where, metric, b, None, gated, gated, "undefined or missing in new results", ci, gated)
     worse = (b - n) if metric in HIGHER_IS_BETTER else (n - b)
     if math.isnan(worse):
-        return Delta(where, metric, b, n, gated, gated, "not a number")
-    return Delta(where, metric, b, n, gated, gated and worse > tol.allowed(metric, b))
+        return Delta(where, metric, b, n, gated, gated, "not a number", ci, gated)
+    beyond = gated and worse > tol.allowed(metric, b)
+    d = Delta(where, metric, b, n, gated, beyond, "", ci, beyond)
+    if gate == "significant" and beyond:
+        if ci is None:
+            return Delta(where, metric, b, n, gated, True, "no interval (too few frames): mean rule", ci, beyond)
+        return Delta(where, metric, b, n, gated, bool(d.significant), "" if d.significant else "not significant",
+                     ci, beyond)
+    return d
 
 
 def compare_results(new: Results, base: Results, tol: Tolerance | None = None,
                     region_metrics: tuple[str, ...] = DEFAULT_REGION_METRICS, min_region_pixels: int = 1000,
-                    gate_regions: bool = True, allow_frame_mismatch: bool = False) -> Comparison:
-    """Every summary metric, and `region_metrics` of every region label, new vs baseline."""
+                    gate_regions: bool = True, allow_frame_mismatch: bool = False, gate: Gate = "mean",
+                    bootstrap: Bootstrap | None = None) -> Comparison:
+    """Every summary metric, and `region_metrics` of every region label, new vs baseline, with bootstrap
+    intervals (`bootstrap`, default 2000 resamples, seed 0; Bootstrap(resamples=0) for none)."""
     tol = tol or Tolerance()
+    boot = bootstrap or Bootstrap()
+    if gate not in GATES:
+        raise CompareError(f"--gate: expected one of {', '.join(GATES)}, got {gate!r}")
+    if min_region_pixels < 0:
+        raise CompareError(f"--min-region-pixels: expected an integer >= 0, got {min_region_pixels}")
+    unknown = [k for k in region_metrics if k not in KNOWN_METRICS]
+    if unknown:
+        raise CompareError(f"region metrics: unknown metric(s) {unknown}; expected names of {', '.join(FULL_METRICS)}")
     notes = _check_comparable(new, base, allow_frame_mismatch)
+    rs = _Resampler(new, base, boot)
+    if gate == "significant" and base.regions and gate_regions and not (new.per_frame_regions and
+                                                                      base.per_frame_regions):
+        notes.append("a results file has no per-frame region rows (scored before omnibench 0.2): region "
+                     "numbers are gated by the mean rule")
     deltas: list[Delta] = []
     # Summary: the five reference numbers, then (full protocol) every other frame-mean metric.
     bl, nl = base.summary.get("legacy") or {}, new.summary.get("legacy") or {}
     for k in LEGACY_METRICS:
-        deltas.append(_judge("summary", k, bl.get(k), nl.get(k), tol, True))
+        deltas.append(_judge("summary", k, bl.get(k), nl.get(k), tol, True, gate, rs.summary_ci(k)))
     bf, nf = base.summary.get("frame_mean") or {}, new.summary.get("frame_mean") or {}
     for k in FULL_METRICS:
         if k not in LEGACY_METRICS and (k in bf or k in nf):
-            deltas.append(_judge("summary", k, bf.get(k), nf.get(k), tol, True))
+            deltas.append(_judge("summary", k, bf.get(k), nf.get(k), tol, True, gate, rs.summary_ci(k)))
     for set_name, brs in base.regions.items():
         nrs = new.regions.get(set_name)
         new_labels = {lab["label"]: lab for lab in (nrs or {}).get("labels", [])}
@@ -125,16 +305,18 @@ def compare_results(new: Results, base: Results, tol: Tolerance | None = None,
             big = blab["count"] >= min_region_pixels and (nlab is None or nlab["count"] >= min_region_pixels)
             for k in region_metrics:
                 nval = None if nlab is None else nlab["metrics"].get(k)
-                deltas.append(_judge(where, k, blab["metrics"].get(k), nval, tol, gate_regions and big))
+                ci = rs.region_ci(set_name, blab["label"], k) if nlab is not None else None
+                deltas.append(_judge(where, k, blab["metrics"].get(k), nval, tol, gate_regions and big, gate, ci))
     extra = sorted(set(new.regions) - set(base.regions))
     if extra:
         notes.append(f"region sets only in the new results (not gated): {extra}")
-    return Comparison(deltas, notes)
+    return Comparison(deltas, notes, gate, boot, len(rs.frames))
 
 
 def format_comparison(cmp: Comparison, show_all: bool = False) -> str:
     """A table of deltas: all summary rows; region rows that regressed, or all of them with show_all."""
-    lines = [f"{'where':34}{'metric':>12}{'baseline':>12}{'new':>12}{'delta':>12}  status"]
+    conf = f"{cmp.bootstrap.confidence * 100:g}% CI" if cmp.bootstrap else "CI"
+    lines = [f"{'where':34}{'metric':>12}{'baseline':>12}{'new':>12}{'delta':>12}{conf:>22}  status"]
 
     def fmt(v):
         return f"{'-':>12}" if v is None else f"{v:>12.4f}"
@@ -145,9 +327,24 @@ def format_comparison(cmp: Comparison, show_all: bool = False) -> str:
         status = "REGRESSED" if d.regressed else ("ok" if d.gated else "not gated")
         if d.note:
             status += f" ({d.note})"
-        lines.append(f"{d.where[:34]:34}{d.metric:>12}{fmt(d.baseline)}{fmt(d.new)}{fmt(d.delta)}  {status}")
+        ci = f"{'-':>22}" if d.ci is None else f"{f'[{d.ci[0]:+.4f}, {d.ci[1]:+.4f}]':>22}"
+        lines.append(f"{d.where[:34]:34}{d.metric:>12}{fmt(d.baseline)}{fmt(d.new)}{fmt(d.delta)}{ci}  {status}")
     n_reg = len(cmp.regressions)
     n_gated = sum(d.gated for d in cmp.deltas)
     lines += [f"note: {n}" for n in cmp.notes]
-    lines.append(f"{n_reg} regression(s) among {n_gated} gated numbers ({len(cmp.deltas)} compared)")
+    if cmp.bootstrap and cmp.bootstrap.resamples:
+        lines.append(f"intervals: paired bootstrap over {cmp.frames} frames, {cmp.bootstrap.resamples} resamples, "
+                     f"seed {cmp.bootstrap.seed}")
+    lines.append(f"{n_reg} regression(s) among {n_gated} gated numbers ({len(cmp.deltas)} compared, gate {cmp.gate})")
     return "\n".join(lines)
+
+
+def comparison_to_dict(cmp: Comparison) -> dict:
+    """The comparison as plain data (for the HTML report and scripts)."""
+    return {"gate": cmp.gate, "frames": cmp.frames, "notes": list(cmp.notes),
+            "bootstrap": None if cmp.bootstrap is None else {"resamples": cmp.bootstrap.resamples,
+                                                             "seed": cmp.bootstrap.seed,
+                                                             "confidence": cmp.bootstrap.confidence},
+            "deltas": [{"where": d.where, "metric": d.metric, "baseline": d.baseline, "new": d.new, "delta": d.delta,
+                        "ci": None if d.ci is None else list(d.ci), "gated": d.gated, "regressed": d.regressed,
+                        "significant": d.significant, "note": d.note} for d in cmp.deltas]}

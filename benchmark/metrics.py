@@ -171,22 +171,20 @@ class ErrorStats:
         return ErrorStats(**{f.name: np.asarray(getattr(self, f.name)[i]) for f in fields(self)})
 
     # -- derived metrics (one scalar statistics set) ----------------------------------------------
-    def metrics(self) -> dict[str, float | None]:
-        """All metrics of a scalar statistics set; None where the denominator is zero.
+    def metric_arrays(self) -> dict[str, np.ndarray]:
+        """Every metric of `metrics` as float64 arrays of the statistics' shape (NaN where the denominator is
+        zero): one statistics set, or many at once (e.g. bootstrap resamples, shape (B,))."""
+        s = {f.name: np.asarray(getattr(self, f.name), np.float64) for f in fields(self)}
 
-        Keys: `>1`..`RMS` (pixel means over scored pixels), `coverage` (percent of valid pixels scored),
-        `>1_sa`..`RMS_sa` and `coverage_sa` (solid-angle-weighted), `>1_strict`..`RMS_strict` (uncovered
-        valid pixels count as STRICT_ERROR_PCT), AbsRel, RMSE_m, d1..d3 (percent), and the counts
-        `count` (scored pixels), `valid` (valid pixels), `count_md` (pixels of the metric-depth family).
-        """
         def ratio(a, b, scale=1.0):
-            return float(a / b * scale) if b > 0 else None
+            with np.errstate(divide="ignore", invalid="ignore"):
+                return np.where(b > 0, a / b * scale, np.nan)
 
         def rms(a, b):
-            return float(np.sqrt(a / b)) if b > 0 else None
+            with np.errstate(divide="ignore", invalid="ignore"):
+                return np.where(b > 0, np.sqrt(a / b), np.nan)
 
-        s = {f.name: float(np.asarray(getattr(self, f.name)).reshape(())) for f in fields(self)}
-        out: dict[str, float | None] = {
+        out = {
             ">1": ratio(s["n_gt1"], s["n_scored"], 100), ">3": ratio(s["n_gt3"], s["n_scored"], 100),
             ">5": ratio(s["n_gt5"], s["n_scored"], 100), "MAE": ratio(s["sum_err"], s["n_scored"]),
             "RMS": rms(s["sum_err2"], s["n_scored"]),
@@ -211,6 +209,20 @@ class ErrorStats:
             "d3": ratio(s["n_d3"], s["n_md"], 100),
         })
         out.update({"count": s["n_scored"], "valid": s["n_valid"], "count_md": s["n_md"]})
+        return out
+
+    def metrics(self) -> dict[str, float | None]:
+        """All metrics of a scalar statistics set; None where the denominator is zero.
+
+        Keys: `>1`..`RMS` (pixel means over scored pixels), `coverage` (percent of valid pixels scored),
+        `>1_sa`..`RMS_sa` and `coverage_sa` (solid-angle-weighted), `>1_strict`..`RMS_strict` (uncovered
+        valid pixels count as STRICT_ERROR_PCT), AbsRel, RMSE_m, d1..d3 (percent), and the counts
+        `count` (scored pixels), `valid` (valid pixels), `count_md` (pixels of the metric-depth family).
+        """
+        out: dict[str, float | None] = {}
+        for k, v in self.metric_arrays().items():
+            x = float(np.asarray(v).reshape(()))
+            out[k] = None if np.isnan(x) else x
         return out
 
 
