@@ -1,0 +1,884 @@
+"""`rigsim study`: compare candidate rigs on the same scenes.
+
+Every rig renders the same scene seeds and frame numbers (the same world: the scene content hashes in
+the per-frame records are checked equal), the methods (the classical sweep, OmniDS where a checkpoint
+for the rig exists) predict, `benchmark.evaluate` scores (legacy and full protocol, regions and
+latitude bands), and one report compares the rigs: what the cameras see (coverage from the GT
+visibility bitmasks), how well they triangulate (best-pair triangulation angle and the inverse-depth
+sensitivity per ERP direction, from the rig poses and the GT range), the index resolution that
+geometry predicts against distance, the measured metrics and the rig cost.
+
+Layout of --out:
+    study_config.yaml          the resolved configuration (rerun with the same options to resume)
+    rigs/<label>/config.yaml   derived rigs (rings, changed lenses) as OmniMVS configs
+    data/<label>/              one rendered dataset per rig (resumes per frame, like `rigsim render`)
+    pred/<label>/<method>/     predictions (`omnids predict` format)
+    results/<label>/<method>.<protocol>.json   `omnibench score` results
+    figures/*.png              the report's figures
+    index.html, study.json     the comparison report and its numbers
+
+Rig specifications (`--rig`), optionally prefixed by `LABEL=`:
+    omnimvs-urban | itbt | path/to/config.yaml     a preset or any OmniMVS config
+    SPEC:fov=190                                   the same rig with every lens cut to 190 deg max_fov
+    ring:n=6[,radius=0.6][,fov=220]                equidistant ring of n fisheyes (rigsim.equidistant_ring)
+    back-to-back[:fov=220][,separation=0.3]        two fisheyes facing front and back, stacked vertically
+                                                   (the front one above), `separation` m apart
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import copy
+import dataclasses
+import hashlib
+import itertools
+import json
+import logging
+import math
+import re
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+
+from rigsim.config import RigConfig, atomic_write_bytes, write_config
+from rigsim.errors import UserError
+from rigsim.typed import from_mapping, to_plain
+
+log = logging.getLogger("omnirig.study")
+
+METHODS = ("sweep", "omnids")
+PROTOCOLS = ("legacy", "full")
+HEADLINE = (">1", ">3", ">5", "MAE", "RMS")
+FULL_KEYS = ("coverage", "MAE", ">3", "AbsRel", "MAE_w")
+REGION_SETS = ("cams_seeing", "visibility", "latitude", "distance")
+DISTANCES_M = tuple(float(d) for d in np.geomspace(2.0, 100.0, 24))
+SHIPPED_RIG = ("omnimvs-urban", 0.25)  # the rig and scale the shipped OmniDS model was trained for
+
+
+class StudyError(UserError, ValueError):
+    """A study that cannot run as asked (bad rig specification, option, or inconsistent folder)."""
+
+
+# ==================================================================================================
+# Configuration
+# ==================================================================================================
+@dataclass(frozen=True)
+class StudyConfig:
+    """Everything that determines a study's outputs (saved as study_config.yaml).
+
+    rigs: rig specifications (module docstring); scene: a scene generator; params: its KEY=VALUE
+    parameters (VALUE is YAML); frames: '1-4' or '1,3,5'; methods: 'sweep' and/or 'omnids';
+    checkpoints: OmniDS checkpoints, 'PATH' for every rig or 'LABEL=PATH' for one; scale: image scale of
+    every rig; spp: samples per pixel; seed: base scene seed; executor / address: where frames render;
+    jobs: local render processes; gt_erp: the GT grid of the geometry analysis.
+    """
+
+    rigs: tuple[str, ...]
+    scene: str
+    out: str
+    frames: str = "1-2"
+    params: tuple[str, ...] = ()
+    methods: tuple[str, ...] = METHODS
+    checkpoints: tuple[str, ...] = ()
+    scale: float = 0.25
+    spp: int = 16
+    seed: int = 0
+    executor: Literal["local", "ray"] = "local"
+    address: str | None = None
+    jobs: int = 1
+    gt_erp: str = "full"
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if len(self.rigs) < 1:
+            raise StudyError("--rig: expected at least one rig")
+        bad = [m for m in self.methods if m not in METHODS]
+        if bad or not self.methods:
+            raise StudyError(f"--methods: expected a comma list of {list(METHODS)}, got {list(self.methods)}")
+        if not 0 < self.scale <= 1:
+            raise StudyError(f"--scale: expected a factor in (0, 1], got {self.scale}")
+        if self.executor == "local" and self.address is not None:
+            raise StudyError("--address: applies to --executor ray only")
+
+
+@dataclass
+class RigSpec:
+    label: str
+    spec: str
+    source: str  # what DatasetJob.rig_source gets: a preset name or a config.yaml path
+    config: RigConfig  # at full resolution (the study's scale is applied by the render job)
+    derived: bool = False  # built here (ring, back-to-back, changed lenses): its config.yaml is written under --out
+
+
+_LABEL_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
+
+
+def _spec_options(text: str, spec: str, allowed: dict[str, type]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in filter(None, (s.strip() for s in text.split(","))):
+        key, sep, value = item.partition("=")
+        if not sep or key not in allowed:
+            raise StudyError(f"--rig {spec!r}: option {item!r}: expected KEY=VALUE with KEY one of {sorted(allowed)}")
+        try:
+            out[key] = allowed[key](value)
+        except ValueError:
+            raise StudyError(f"--rig {spec!r}: option {key!r}: expected a {allowed[key].__name__}, got {value!r}") from None
+    return out
+
+
+def _with_fov(cfg: RigConfig, fov_deg: float, spec: str) -> RigConfig:
+    """Every camera of `cfg` with max_fov cut (or widened) to `fov_deg`: the lens's own model, another stop."""
+    if not 0 < fov_deg < 360:
+        raise StudyError(f"--rig {spec!r}: fov: expected degrees in (0, 360), got {fov_deg}")
+    new = copy.deepcopy(cfg)
+    for e in new.cameras:
+        e.camera = dataclasses.replace(e.camera, max_fov_deg=float(fov_deg))
+        e.ocam_compat = None
+        e.poly_count = e.inv_poly_count = None
+    return new
+
+
+def back_to_back(fov_deg: float = 220.0, separation_m: float = 0.3, min_depth_m: float = 1.65,
+                 image_size: tuple[int, int] = (768, 800)) -> RigConfig:
+    """Two equidistant fisheyes of `rigsim.equidistant_ring`'s lens, one facing front (+Z) `separation_m / 2`
+    above the rig centre, one facing back below it: the vertical baseline triangulates the side band that
+    both lenses see (|angle from the Z = 0 plane| < fov/2 - 90 deg)."""
+    from rigsim import Pose, Rig, equidistant_ring
+
+    lens = equidistant_ring(num_cameras=2, fov_deg=fov_deg, image_size=image_size).rig.cameras[0]
+    h = separation_m / 2  # rig frame: Y down, so "above" is -Y
+    poses = (Pose((0.0, 0.0, 0.0), (0.0, -h, 0.0)), Pose((0.0, math.pi, 0.0), (0.0, h, 0.0)))
+    return RigConfig.from_rig(Rig((lens, lens), poses), min_depth_m=min_depth_m)
+
+
+def parse_rig_spec(text: str, out: Path) -> RigSpec:
+    """A `--rig` specification (module docstring) -> its label, render source and full-resolution config."""
+    from rigsim import equidistant_ring, load_rig
+
+    label, sep, spec = text.partition("=")
+    if not sep or ":" in label or "/" in label:
+        label, spec = "", text
+    base, _, opts = spec.partition(":")
+    if base == "ring":
+        o = _spec_options(opts, text, {"n": int, "radius": float, "fov": float})
+        if "n" not in o:
+            raise StudyError(f"--rig {text!r}: ring: expected n=NUMBER_OF_CAMERAS")
+        try:
+            cfg = equidistant_ring(radius_m=o.get("radius", 0.6), num_cameras=o["n"], fov_deg=o.get("fov", 220.0))
+        except ValueError as exc:
+            raise StudyError(f"--rig {text!r}: {exc}") from None
+        default = f"ring{o['n']}" + (f"-r{o['radius']:g}" if "radius" in o else "") + (
+            f"-fov{o['fov']:g}" if "fov" in o else "")
+        derived = True
+    elif base == "back-to-back":
+        o = _spec_options(opts, text, {"fov": float, "separation": float})
+        cfg = back_to_back(o.get("fov", 220.0), o.get("separation", 0.3))
+        default = "b2b" + (f"-fov{o['fov']:g}" if "fov" in o else "") + (
+            f"-s{o['separation']:g}" if "separation" in o else "")
+        derived = True
+    else:
+        o = _spec_options(opts, text, {"fov": float})
+        try:
+            cfg = load_rig(base)
+        except ValueError as exc:
+            raise StudyError(f"--rig {text!r}: {exc}") from None
+        default = (Path(base).parent.name or Path(base).stem) if ("/" in base or base.endswith(".yaml")) else base
+        if "fov" in o:
+            cfg = _with_fov(cfg, o["fov"], text)
+            default += f"-fov{o['fov']:g}"
+        derived = "fov" in o
+    label = label or default
+    if not _LABEL_RE.match(label):
+        raise StudyError(f"--rig {text!r}: label {label!r}: expected letters, digits and _.+- only")
+    source = str(out / "rigs" / label / "config.yaml") if derived else base
+    return RigSpec(label, text, source, cfg, derived)
+
+
+def write_rig_config(rig: RigSpec) -> None:
+    """Write a derived rig's config.yaml where its `source` says (presets and given configs are read as they are)."""
+    if rig.derived:
+        Path(rig.source).parent.mkdir(parents=True, exist_ok=True)
+        write_config(rig.config, rig.source)
+
+
+def _parse_params(items: tuple[str, ...]) -> dict[str, Any]:
+    params: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise StudyError(f"-p {item!r}: expected KEY=VALUE")
+        try:
+            params[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            raise StudyError(f"-p {item!r}: VALUE is not valid YAML: {exc}") from None
+    return params
+
+
+def _sha256(path: Path) -> str:
+    from rigsim.extras import sha256_file
+
+    return sha256_file(path) or ""
+
+
+def _stamp_key(obj: Any) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _fresh(stamp: Path, key: str, *outputs: Path) -> bool:
+    """True when `stamp` records `key` and every output exists: the step was done with these inputs."""
+    try:
+        ok = json.loads(stamp.read_text()).get("key") == key
+    except (OSError, ValueError):
+        return False
+    return ok and all(p.exists() for p in outputs)
+
+
+def _write_stamp(stamp: Path, key: str, what: dict[str, Any]) -> None:
+    atomic_write_bytes(stamp, json.dumps({"key": key, **what}, indent=1, default=str).encode())
+
+
+# ==================================================================================================
+# Geometry from the GT: coverage, triangulation, index resolution
+# ==================================================================================================
+def pixel_angle_rad(cfg: RigConfig) -> np.ndarray:
+    """(N,) median angle between the rays of horizontally adjacent valid pixels of each camera, radians."""
+    out = []
+    for cam in cfg.rig.cameras:
+        rays, valid = cam.pixel_rays()
+        dot = np.clip(np.sum(rays[:, 1:] * rays[:, :-1], axis=-1), -1.0, 1.0)
+        ok = valid[:, 1:] & valid[:, :-1]
+        out.append(float(np.median(np.arccos(dot[ok]))))
+    return np.asarray(out)
+
+
+def pair_geometry(centres_m: np.ndarray, dirs: np.ndarray, invdepth_per_m: np.ndarray, pairs: list[tuple[int, int]]
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Per camera pair and direction: triangulation angle (rad) and inverse-depth sensitivity (m).
+
+    The point is P = d / rho (rho = inverse depth along the ERP ray from the rig origin). Camera k sees it
+    along u_k = (P - c_k) / |P - c_k|; the triangulation angle alpha of pair (i, j) is the angle between u_i
+    and u_j. The sensitivity is |d alpha / d rho| (radians per 1/m of inverse depth): one pixel (delta_theta
+    rad) of disparity is an inverse-depth step of delta_theta / sensitivity. With du_k/drho =
+    -(I - u_k u_k^T) d / (rho^2 |P - c_k|) and e_i the unit tangent at u_i towards u_j,
+    d alpha / d rho = -(du_i/drho . e_i + du_j/drho . e_j); where alpha = 0 the tangents coincide and it is
+    |du_i/drho - du_j/drho|. Far away the sensitivity tends to the baseline component perpendicular to d.
+
+    centres_m (N, 3); dirs (..., 3) unit; invdepth_per_m (...) > 0. Returns two (P, ...) arrays.
+    """
+    rho = np.asarray(invdepth_per_m, np.float64)[..., None]
+    p = dirs / rho
+    u, du = [], []
+    for c in centres_m:
+        v = p - c
+        dist = np.linalg.norm(v, axis=-1, keepdims=True)
+        uk = v / dist
+        proj = dirs - np.sum(uk * dirs, axis=-1, keepdims=True) * uk
+        u.append(uk)
+        du.append(-proj / (rho * rho * dist))
+    angles, sens = [], []
+    for i, j in pairs:
+        c = np.clip(np.sum(u[i] * u[j], axis=-1, keepdims=True), -1.0, 1.0)
+        s = np.linalg.norm(np.cross(u[i], u[j]), axis=-1, keepdims=True)
+        safe = np.maximum(s, 1e-300)
+        e_i, e_j = (u[j] - c * u[i]) / safe, (u[i] - c * u[j]) / safe
+        rate = np.abs(np.sum(du[i] * e_i, axis=-1) + np.sum(du[j] * e_j, axis=-1))
+        angles.append(np.arctan2(s[..., 0], c[..., 0]))
+        sens.append(np.where(s[..., 0] > 1e-12, rate, np.linalg.norm(du[i] - du[j], axis=-1)))
+    return np.stack(angles), np.stack(sens)
+
+
+@dataclass
+class FrameGeometry:
+    """One frame's per-direction maps on the GT grid (NaN where undefined)."""
+
+    cams_seeing: np.ndarray  # (h, w) int: cameras seeing the GT point unoccluded (visibility bitmask)
+    surface: np.ndarray  # (h, w) bool: a GT surface (not sky)
+    best_angle_deg: np.ndarray  # (h, w) largest triangulation angle over the pairs that both see the point
+    index_per_px: np.ndarray  # (h, w) inverse-index units per pixel of disparity, best pair
+
+
+def gt_grid(root: Path):
+    """The ERP grid of a rendered dataset's GT (config.yaml rigsim.gt_erp)."""
+    from rigsim import ErpGrid, OmniMVSDataset
+
+    g = OmniMVSDataset.open(root).config.rigsim.get("gt_erp")
+    if not isinstance(g, dict):
+        raise StudyError(f"{Path(root) / 'config.yaml'}: field 'rigsim.gt_erp': expected the GT grid of a rigsim dataset")
+    return ErpGrid(int(g["height"]), int(g["width"]), float(g["phi_max_deg"]))
+
+
+def frame_geometry(root: Path, frame: int, pixel_rad: np.ndarray) -> FrameGeometry:
+    """Coverage and triangulation maps of one rendered frame, from its GT range and visibility bitmask."""
+    from rigsim import OmniMVSDataset
+    from rigsim.extras import bit_planes, read_extra
+
+    ds = OmniMVSDataset.open(root)
+    erp = gt_grid(root)
+    rig, index = ds.rig, ds.index
+    n = rig.num_cameras
+    sees = bit_planes(read_extra(root, "visibility_erp", frame), n)
+    inv = ds.read_gt_invdepth(frame, erp.width).astype(np.float64)
+    surface = np.isfinite(inv) & (inv > 0)
+    count = np.where(surface, sees.sum(0), 0)
+    pairs = list(itertools.combinations(range(n), 2))
+    angle, sens = pair_geometry(rig.centres_m(), erp.directions(), np.where(surface, inv, 1.0), pairs)
+    both = np.stack([sees[i] & sees[j] for i, j in pairs]) & surface
+    best_angle = np.where(both, angle, -np.inf).max(0)
+    px = np.asarray([(pixel_rad[i] + pixel_rad[j]) / 2 for i, j in pairs])[:, None, None]
+    idx_per_px = np.where(both, px / np.maximum(sens, 1e-12) / index.step, np.inf).min(0)
+    stereo = both.any(0)
+    return FrameGeometry(count, surface, np.where(stereo, np.degrees(best_angle), np.nan),
+                         np.where(stereo, idx_per_px, np.nan))
+
+
+def _wquantile(values: np.ndarray, weights: np.ndarray, q: float) -> float | None:
+    ok = np.isfinite(values) & (weights > 0)
+    if not ok.any():
+        return None
+    v, w = values[ok], weights[ok]
+    order = np.argsort(v)
+    cw = np.cumsum(w[order])
+    return float(v[order][np.searchsorted(cw, q * cw[-1])])
+
+
+def geometry_stats(frames: list[FrameGeometry], solid_angle_sr: np.ndarray, num_cameras: int) -> dict[str, Any]:
+    """Solid-angle weighted statistics over every frame's directions."""
+    w = np.broadcast_to(solid_angle_sr, frames[0].surface.shape)
+    surf = np.stack([f.surface for f in frames])
+    ws = np.where(surf, w, 0.0)
+    total = float(w.sum() * len(frames))
+    count = np.stack([f.cams_seeing for f in frames])
+    share = {str(k): float(ws[count == k].sum() / max(ws.sum(), 1e-30)) for k in range(num_cameras + 1)}
+    ang = np.stack([f.best_angle_deg for f in frames])
+    res = np.stack([f.index_per_px for f in frames])
+    stereo = np.isfinite(ang)
+    return {
+        "surface_share": float(ws.sum() / total),
+        "cams_seeing_share": share,  # of the surface directions
+        "stereo_share": float(np.where(stereo, w, 0).sum() / max(ws.sum(), 1e-30)),
+        "mean_cams_seeing": float((count * ws).sum() / max(ws.sum(), 1e-30)),
+        "best_angle_deg": {"p10": _wquantile(ang, ws, 0.1), "median": _wquantile(ang, ws, 0.5),
+                           "p90": _wquantile(ang, ws, 0.9),
+                           "share_below_1deg": float(np.where(stereo & (ang < 1.0), w, 0).sum()
+                                                     / max(np.where(stereo, w, 0).sum(), 1e-30))},
+        "index_per_px": {"p10": _wquantile(res, ws, 0.1), "median": _wquantile(res, ws, 0.5),
+                         "p90": _wquantile(res, ws, 0.9)},
+    }
+
+
+def resolution_vs_distance(cfg: RigConfig, distances_m: tuple[float, ...], pixel_rad: np.ndarray,
+                           erp_spec: str = "80x160@90") -> dict[str, Any]:
+    """The index resolution the geometry predicts on spheres of radius d (no occlusion): per distance, the
+    solid-angle median over directions in the view of >= 2 cameras of the best pair's inverse-index units
+    per pixel of disparity, and the range error (m) that one pixel of disparity and one index unit are."""
+    from rigsim import ErpGrid
+    from rigsim.riginfo import camera_coverage
+
+    erp = ErpGrid.parse(erp_spec)
+    rig, index = cfg.rig, cfg.index
+    dirs, w = erp.directions(), erp.solid_angle_sr()
+    pairs = list(itertools.combinations(range(rig.num_cameras), 2))
+    px = np.asarray([(pixel_rad[i] + pixel_rad[j]) / 2 for i, j in pairs])[:, None, None]
+    rows = []
+    for d in distances_m:
+        inview = camera_coverage(rig, erp, d)
+        both = np.stack([inview[i] & inview[j] for i, j in pairs])
+        _, sens = pair_geometry(rig.centres_m(), dirs, np.full(erp.shape, 1.0 / d), pairs)
+        res = np.where(both, px / np.maximum(sens, 1e-12) / index.step, np.inf).min(0)
+        res = np.where(np.isfinite(res), res, np.nan)
+        med = _wquantile(res, w, 0.5)
+        idx = float(index.range_to_index(np.float64(d))[0])
+        one_index_m = float(index.index_to_range(np.float64(idx - 0.5))[0] - index.index_to_range(np.float64(idx + 0.5))[0])
+        rows.append({"distance_m": d, "index_per_px_median": med, "stereo_share": float(w[np.isfinite(res)].sum() / w.sum()),
+                     "one_index_m": one_index_m, "range_error_per_px_m": None if med is None else med * one_index_m})
+    return {"grid": erp_spec, "rows": rows}
+
+
+def rig_cost(cfg: RigConfig) -> dict[str, Any]:
+    cams = cfg.rig.cameras
+    return {"cameras": len(cams), "pixels": int(sum(c.height * c.width for c in cams)),
+            "valid_pixels": int(sum(c.height * c.width - int(c.invalid_mask().sum()) for c in cams)),
+            "image_sizes": sorted({f"{c.height}x{c.width}" for c in cams}),
+            "max_fov_deg": sorted({float(c.max_fov_deg) for c in cams}), "radius_m": cfg.rig.radius_m(),
+            "min_depth_m": float(cfg.min_depth_m)}
+
+
+# ==================================================================================================
+# The steps
+# ==================================================================================================
+def _executor(cfg: StudyConfig):
+    if cfg.executor == "local":
+        return None
+    from rigsim.render.ray_executor import RayExecutor, RayOptions, import_ray
+
+    import_ray()
+    return RayExecutor(RayOptions(address=cfg.address))
+
+
+def render_rig(cfg: StudyConfig, rig: RigSpec, scene, frames: tuple[int, ...], executor) -> Path:
+    """Render (or resume) one rig's dataset with `rigsim render`'s machinery."""
+    from rigsim.erp import ErpGrid
+    from rigsim.render.frame import RenderSettings
+    from rigsim.render.generate import DatasetJob, render_dataset
+    from rigsim.render.groundtruth import GroundTruthSettings
+
+    out = Path(cfg.out) / "data" / rig.label
+    settings = RenderSettings(spp=cfg.spp, gt=GroundTruthSettings(ErpGrid.parse(cfg.gt_erp), fisheye_maps=False))
+    job = DatasetJob(out=out, rig_source=rig.source, scene=scene, frames=frames, seed=cfg.seed, scale=cfg.scale,
+                     settings=settings, test_frames=frames, jobs=cfg.jobs, progress=cfg.progress)
+    summary = render_dataset(job, log=log.info, executor=executor)
+    if summary.interrupted:
+        raise KeyboardInterrupt
+    if not summary.ok:
+        raise StudyError(f"{out}: rendering failed: " + "; ".join(f.message for f in summary.failed))
+    log.info("%s: %d frame(s) rendered, %d already done (%.1f s)", rig.label, len(summary.rendered),
+             len(summary.skipped), summary.seconds)
+    return out
+
+
+def scene_hashes(root: Path, frames: tuple[int, ...]) -> dict[int, str]:
+    from rigsim.extras import read_frame_record
+
+    return {f: read_frame_record(root, f)["scene"]["content_hash"] for f in frames}
+
+
+def _checkpoint_for(cfg: StudyConfig, rig: RigSpec) -> tuple[str | None, str]:
+    """(checkpoint path or None, why) for OmniDS on this rig."""
+    given = {}
+    for item in cfg.checkpoints:
+        label, sep, path = item.partition("=")
+        given[label if sep else "*"] = path if sep else item
+    if rig.label in given:
+        return given[rig.label], f"checkpoint given for {rig.label}"
+    if "*" in given:
+        return given["*"], "checkpoint given for every rig"
+    from omnids.run import default_checkpoint
+    from rigsim import load_rig
+    from rigsim.render.generate import rig_fingerprint
+
+    shipped = default_checkpoint()
+    name, scale = SHIPPED_RIG
+    if shipped is not None and rig_fingerprint(rig.config.scaled(cfg.scale)) == rig_fingerprint(load_rig(name).scaled(scale)):
+        return str(shipped), f"the shipped model ({name} at {scale:g} scale)"
+    return None, (f"OmniDS not run on {rig.label}: the shipped model is trained for the {name} rig at {scale:g} "
+                  f"scale only; give --checkpoint {rig.label}=PATH for this rig")
+
+
+def predict(cfg: StudyConfig, rig: RigSpec, method: str, data: Path, checkpoint: str | None) -> Path:
+    """Run `omnids predict`'s function for one rig and method, unless done with the same inputs."""
+    from omnids.run import run_predict
+    from rigsim.extras import record_relpath
+
+    pdir = Path(cfg.out) / "pred" / rig.label / method
+    frames = tuple(sorted(_frames(cfg)))
+    key = _stamp_key({"method": method, "checkpoint": _sha256(Path(checkpoint)) if checkpoint else None,
+                      "records": [_sha256(data / record_relpath(f)) for f in frames]})
+    stamp = pdir / "study_stamp.json"
+    if _fresh(stamp, key, pdir / "prediction.json", *(pdir / f"{f:05d}.tiff" for f in frames)):
+        log.info("%s %s: predictions up to date", rig.label, method)
+        return pdir
+    run_predict(str(data), str(pdir), method=method, checkpoint=checkpoint, frames="test", progress=cfg.progress)
+    _write_stamp(stamp, key, {"method": method, "checkpoint": checkpoint})
+    return pdir
+
+
+def score(cfg: StudyConfig, rig: RigSpec, method: str, data: Path, pdir: Path, protocol: str):
+    """`omnibench score` (benchmark.evaluate) with its defaults; results written under results/."""
+    from benchmark.evaluate import score_predictions
+    from benchmark.results import Results
+
+    path = Path(cfg.out) / "results" / rig.label / f"{method}.{protocol}.json"
+    key = _stamp_key({"pred": _sha256(pdir / "study_stamp.json"), "protocol": protocol,
+                      "config": _sha256(data / "config.yaml")})
+    stamp = path.with_suffix(".stamp.json")
+    if _fresh(stamp, key, path):
+        return Results.read(path)
+    res = score_predictions(data, pdir, frames="test", protocol=protocol, progress=cfg.progress,
+                            cache_dir=str(Path(cfg.out) / "cache"))
+    res.write(path)
+    _write_stamp(stamp, key, {"protocol": protocol})
+    return res
+
+
+def _frames(cfg: StudyConfig) -> list[int]:
+    from rigsim.dataset import parse_frame_spec
+
+    try:
+        frames = list(parse_frame_spec(cfg.frames))
+    except ValueError as exc:
+        raise StudyError(f"--frames {cfg.frames!r}: {exc}") from None
+    if not frames or min(frames) < 1:
+        raise StudyError(f"--frames {cfg.frames!r}: expected 1-based frame numbers, e.g. 1-4")
+    return frames
+
+
+def _method_numbers(legacy_res, full_res) -> dict[str, Any]:
+    regions = {}
+    for name, reg in full_res.regions.items():
+        regions[name] = [{"label": lab["label"], "share": lab["share"], "count": lab["count"],
+                          "metrics": lab["metrics"]} for lab in reg["labels"]]
+    return {"legacy": legacy_res.summary.get("legacy"), "full": {"legacy": full_res.summary.get("legacy"),
+            "frame_mean": full_res.summary.get("frame_mean"), "pooled": full_res.summary.get("pooled")},
+            "regions": regions, "frames_scored": full_res.frames.get("scored")}
+
+
+# ==================================================================================================
+# Figures
+# ==================================================================================================
+def _save(fig, path: Path) -> str:
+    import io
+
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=72, bbox_inches="tight")
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode()
+
+
+def geometry_figure(label: str, geo: FrameGeometry, num_cameras: int, path: Path) -> str:
+    """Coverage, best triangulation angle and index resolution maps of one frame."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import BoundaryNorm, ListedColormap, LogNorm
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 2.9))
+    colours = [(0.45, 0, 0)] + [plt.get_cmap("viridis")(v) for v in np.linspace(0, 1, max(num_cameras, 1))]
+    cmap = ListedColormap(colours[: num_cameras + 1])
+    count = np.where(geo.surface, geo.cams_seeing, -1).astype(float)
+    count[count < 0] = np.nan
+    im = axes[0].imshow(count, cmap=cmap, norm=BoundaryNorm(np.arange(-0.5, num_cameras + 1), num_cameras + 1),
+                        interpolation="nearest")
+    fig.colorbar(im, ax=axes[0], ticks=range(num_cameras + 1), fraction=0.025, label="cameras")
+    axes[0].set_title(f"{label}: cameras seeing the GT point (white: sky)", fontsize=9)
+    # Fixed logarithmic scales, the same for every rig, so that the maps compare across rigs.
+    im = axes[1].imshow(geo.best_angle_deg, cmap="viridis", norm=LogNorm(0.3, 30.0))
+    fig.colorbar(im, ax=axes[1], fraction=0.025, label="deg")
+    axes[1].set_title("best triangulation angle", fontsize=9)
+    im = axes[2].imshow(geo.index_per_px, cmap="magma_r", norm=LogNorm(0.5, 50.0))
+    fig.colorbar(im, ax=axes[2], fraction=0.025, label="index / px")
+    axes[2].set_title("inverse-index units per pixel of disparity (best pair)", fontsize=9)
+    for ax in axes:
+        ax.set_xticks([0, count.shape[1] // 2, count.shape[1] - 1], ["-180", "0", "180"])
+        ax.set_yticks([0, count.shape[0] // 2, count.shape[0] - 1], ["up", "0", "down"])
+    return _save(fig, path)
+
+
+def resolution_figure(curves: dict[str, dict[str, Any]], path: Path) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 3.6))
+    for label, c in curves.items():
+        d = [r["distance_m"] for r in c["rows"]]
+        axes[0].plot(d, [np.nan if r["index_per_px_median"] is None else r["index_per_px_median"] for r in c["rows"]],
+                     label=label)
+        axes[1].plot(d, [np.nan if r["range_error_per_px_m"] is None else r["range_error_per_px_m"] for r in c["rows"]],
+                     label=label)
+    first = next(iter(curves.values()))["rows"]
+    axes[1].plot([r["distance_m"] for r in first], [r["one_index_m"] for r in first], "k--", label="1 index unit")
+    axes[0].set(xscale="log", xlabel="distance (m)", ylabel="index units per pixel (median)",
+                title="inverse-index resolution of one pixel of disparity")
+    axes[1].set(xscale="log", yscale="log", xlabel="distance (m)", ylabel="range error (m)",
+                title="range error of one pixel of disparity")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def metrics_figure(rows: list[dict[str, Any]], path: Path) -> str | None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [r for r in rows if r.get("MAE") is not None]
+    if not rows:
+        return None
+    fig, axes = plt.subplots(1, 2, figsize=(12, 0.5 + 0.35 * len(rows)))
+    names = [f"{r['scene']} {r['rig']} {r['method']}" for r in rows]
+    y = np.arange(len(rows))
+    axes[0].barh(y, [r["MAE"] for r in rows], color="#4a7")
+    axes[0].set(yticks=y, yticklabels=names, xlabel="MAE (% of N, legacy)")
+    axes[1].barh(y, [r[">3"] for r in rows], color="#a74")
+    axes[1].set(yticks=y, yticklabels=[""] * len(rows), xlabel=">3 (% of pixels, legacy)")
+    for ax in axes:
+        ax.invert_yaxis()
+        ax.grid(axis="x", alpha=0.3)
+    return _save(fig, path)
+
+
+# ==================================================================================================
+# The study
+# ==================================================================================================
+@dataclass
+class StudyResult:
+    out: Path
+    report: Path
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+def run_study(cfg: StudyConfig) -> StudyResult:
+    """Render, predict, score and report (module docstring). Rerunning resumes every step."""
+    from tqdm import tqdm
+
+    from rigsim.render.generate import SceneSource
+
+    t0 = time.perf_counter()
+    out = Path(cfg.out)
+    frames = tuple(_frames(cfg))
+    rigs = [parse_rig_spec(s, out) for s in cfg.rigs]
+    labels = [r.label for r in rigs]
+    if len(set(labels)) != len(labels):
+        raise StudyError(f"--rig: two rigs have the same label ({labels}); name them LABEL=SPEC")
+    from scenes import list_generators
+
+    if cfg.scene not in list_generators():
+        raise StudyError(f"--scene {cfg.scene!r}: unknown generator; available: {', '.join(list_generators())}")
+    params = _parse_params(cfg.params)
+    # One world for every rig: the generators keep their clearance from `rig_radius_m`, which render sets
+    # to each rig's own radius unless given; give them all the largest.
+    gen = list_generators()[cfg.scene]
+    if "rig_radius_m" not in params and any(p.name == "rig_radius_m" for p in gen.params()):
+        params["rig_radius_m"] = round(max(r.config.rig.radius_m() for r in rigs), 6)
+    scene = SceneSource(generator=cfg.scene, params=params)
+    min_depths = {r.label: r.config.min_depth_m for r in rigs}
+    notes: list[str] = []
+    if len(set(min_depths.values())) > 1:
+        notes.append(f"the rigs have different min depths {min_depths}: index errors (% of N) are on different "
+                     "scales; compare AbsRel and the metric-depth family instead")
+    executor = _executor(cfg)
+    # Everything is checked: now write.
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(out / "study_config.yaml", yaml.safe_dump(to_plain(cfg), sort_keys=False).encode())
+    for rig in rigs:
+        write_rig_config(rig)
+    data: dict[str, Path] = {}
+    for rig in rigs:
+        data[rig.label] = render_rig(cfg, rig, scene, frames, executor)
+    hashes = {r.label: scene_hashes(data[r.label], frames) for r in rigs}
+    ref = hashes[labels[0]]
+    for label, h in hashes.items():
+        if h != ref:
+            bad = [f for f in frames if h[f] != ref[f]]
+            raise RuntimeError(f"rig {label} saw another world than {labels[0]} in frames {bad} (scene content hashes "
+                               "differ): the scene generator depends on the rig")
+    summary: dict[str, Any] = {"format": "omnirig-study/1", "config": to_plain(cfg), "scene": scene.to_dict(0.0),
+                               "frames": list(frames), "rigs": {}, "notes": notes}
+    fig_dir = out / "figures"
+    images: dict[str, Any] = {"geometry": {}}
+    curves = {}
+    for rig in tqdm(rigs, desc="geometry", unit="rig", disable=not cfg.progress):
+        scaled = rig.config.scaled(cfg.scale)
+        px = pixel_angle_rad(scaled)
+        root = data[rig.label]
+        geos = [frame_geometry(root, f, px) for f in frames]
+        stats = geometry_stats(geos, gt_grid(root).solid_angle_sr(), scaled.rig.num_cameras)
+        curves[rig.label] = resolution_vs_distance(scaled, DISTANCES_M, px)
+        images["geometry"][rig.label] = geometry_figure(rig.label, geos[0], scaled.rig.num_cameras,
+                                                        fig_dir / f"geometry_{rig.label}.png")
+        summary["rigs"][rig.label] = {"spec": rig.spec, "source": rig.source, "dataset": str(root),
+                                      "cost": rig_cost(scaled), "pixel_angle_deg": np.degrees(px).tolist(),
+                                      "scene_hashes": {str(k): v for k, v in hashes[rig.label].items()},
+                                      "geometry": stats, "resolution_vs_distance": curves[rig.label],
+                                      "methods": {}, "skipped": {}}
+    images["resolution"] = resolution_figure(curves, fig_dir / "resolution.png")
+    for rig in rigs:
+        entry = summary["rigs"][rig.label]
+        for method in cfg.methods:
+            ckpt, why = (None, "")
+            if method == "omnids":
+                ckpt, why = _checkpoint_for(cfg, rig)
+                if ckpt is None:
+                    entry["skipped"][method] = why
+                    notes.append(why)
+                    continue
+            try:
+                pdir = predict(cfg, rig, method, data[rig.label], ckpt)
+            except (UserError, NotImplementedError) as exc:
+                msg = f"{method} failed on {rig.label} ({rig.spec}): {exc}"
+                entry["skipped"][method] = msg
+                notes.append(msg)
+                continue
+            res = {p: score(cfg, rig, method, data[rig.label], pdir, p) for p in PROTOCOLS}
+            entry["methods"][method] = {**_method_numbers(res["legacy"], res["full"]), "predictions": str(pdir),
+                                        "checkpoint": ckpt, "checkpoint_why": why or None,
+                                        "results": {p: str(out / "results" / rig.label / f"{method}.{p}.json")
+                                                    for p in PROTOCOLS}}
+    bars = [{"scene": cfg.scene, "rig": label, "method": m, **(v["legacy"] or {})}
+            for label, e in summary["rigs"].items() for m, v in e["methods"].items()]
+    images["metrics"] = metrics_figure(bars, fig_dir / "metrics.png")
+    summary["seconds"] = time.perf_counter() - t0
+    atomic_write_bytes(out / "study.json", json.dumps(summary, indent=1, default=_json_default).encode())
+    report = write_report(out, summary, images)
+    return StudyResult(out, report, summary)
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def _fmt(v: Any, digits: int = 2) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, float):
+        return "–" if not math.isfinite(v) else f"{v:.{digits}f}"
+    return str(v)
+
+
+def region_tables(summary: dict[str, Any]) -> list[dict[str, Any]]:
+    """Per region set: labels as rows, (rig, method) as columns, MAE and >3 of the full protocol."""
+    cols = [(label, m) for label, e in summary["rigs"].items() for m in e["methods"]]
+    tables = []
+    for name in REGION_SETS:
+        labels: list[str] = []
+        cells: dict[tuple[str, str, str], dict[str, Any]] = {}
+        for label, m in cols:
+            for row in summary["rigs"][label]["methods"][m]["regions"].get(name, []):
+                if row["label"] not in labels:
+                    labels.append(row["label"])
+                cells[(row["label"], label, m)] = row
+        if not labels:
+            continue
+        rows = []
+        for lab in labels:
+            vals = []
+            for label, m in cols:
+                r = cells.get((lab, label, m))
+                met = (r or {}).get("metrics") or {}
+                vals.append({"share": _fmt(100 * r["share"], 1) if r else "–", "MAE": _fmt(met.get("MAE")),
+                             "gt3": _fmt(met.get(">3"))})
+            rows.append({"label": lab, "cells": vals})
+        tables.append({"name": name, "columns": [f"{a} / {b}" for a, b in cols], "rows": rows})
+    return tables
+
+
+def write_report(out: Path, summary: dict[str, Any], images: dict[str, Any]) -> Path:
+    """index.html from templates/study.html.j2 (Jinja2, autoescaped)."""
+    import jinja2
+
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(Path(__file__).parent / "templates"),
+                             autoescape=True, undefined=jinja2.StrictUndefined)
+    env.filters["f"] = _fmt
+    page = env.get_template("study.html.j2").render(s=summary, images=images, tables=region_tables(summary),
+                                                    headline=HEADLINE, full_keys=FULL_KEYS)
+    path = out / "index.html"
+    atomic_write_bytes(path, page.encode())
+    return path
+
+
+# ==================================================================================================
+# CLI
+# ==================================================================================================
+EPILOG = """\
+rig specifications (optionally LABEL=SPEC):
+  omnimvs-urban, itbt, path/to/config.yaml   a preset or any OmniMVS config
+  omnimvs-urban:fov=190                      the same rig with every lens cut to a 190 deg field of view
+  ring:n=6[,radius=0.6][,fov=220]            an equidistant ring of n fisheyes
+  back-to-back[:fov=220][,separation=0.3]    two fisheyes facing front and back, stacked vertically
+
+example:
+  rigsim study --rig omnimvs-urban --rig urban190=omnimvs-urban:fov=190 --rig ring:n=3 --rig ring:n=6 \\
+      --rig back-to-back --scene things --frames 1-2 --scale 0.25 --out runs/study-things
+
+Rerunning the same command resumes: finished frames, predictions and scores are kept.
+"""
+
+
+def configure_parser(p: argparse.ArgumentParser) -> None:
+    p.description = ("Render the same scene frames with every candidate rig, run the depth methods, score them "
+                     "with omnibench and write one comparison report (index.html, study.json) with per rig: what "
+                     "the cameras see, how well they triangulate, the predicted index resolution against "
+                     "distance, the measured metrics and the rig cost.")
+    p.epilog = EPILOG
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.add_argument("--rig", action="append", required=True, metavar="SPEC",
+                   help="a candidate rig (repeat for each; see below)")
+    p.add_argument("--scene", required=True, metavar="NAME", help="scene generator (list them with `rigsim scenes`)")
+    p.add_argument("-p", "--param", action="append", default=[], metavar="KEY=VALUE",
+                   help="generator parameter, repeatable; VALUE is YAML")
+    p.add_argument("--frames", default="1-2", help="frame numbers, 1-based: '1-4' or '1,3' (default: %(default)s)")
+    p.add_argument("--out", required=True, help="study folder (everything is written under it)")
+    p.add_argument("--methods", default="sweep,omnids",
+                   help="comma list of sweep, omnids (default: %(default)s)")
+    p.add_argument("--checkpoint", action="append", default=[], metavar="[LABEL=]PATH",
+                   help="OmniDS checkpoint for every rig (PATH) or one rig (LABEL=PATH); without one, OmniDS runs "
+                        "only on the rig of the shipped model (omnimvs-urban at 0.25 scale)")
+    p.add_argument("--scale", type=float, default=0.25,
+                   help="image scale of every rig, e.g. 0.25 for 192x200 from 768x800 (default: %(default)s)")
+    p.add_argument("--spp", type=int, default=16, help="samples per pixel (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="base scene seed; frame k uses SeedSequence([seed, k]) (default: 0)")
+    p.add_argument("--jobs", type=int, default=1, help="local render processes (default: %(default)s)")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="render frames here or as Ray tasks, as `rigsim render --executor` (default: %(default)s)")
+    p.add_argument("--address", default=None, help="Ray cluster address (with --executor ray)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def config_from_args(args: argparse.Namespace) -> StudyConfig:
+    data = {"rigs": list(args.rig), "scene": args.scene, "out": str(args.out), "frames": args.frames,
+            "params": list(args.param), "methods": [m.strip() for m in args.methods.split(",") if m.strip()],
+            "checkpoints": list(args.checkpoint), "scale": args.scale, "spp": args.spp, "seed": args.seed,
+            "executor": args.executor, "address": args.address, "jobs": args.jobs, "progress": not args.no_progress}
+    return from_mapping(StudyConfig, data, source="rigsim study options", error=StudyError)
+
+
+def print_summary(summary: dict[str, Any]) -> str:
+    lines = [f"{'rig':16} {'cams':>4} {'Mpx':>6} {'stereo%':>7} {'angle°':>7} {'idx/px':>6} {'method':8} "
+             + " ".join(f"{k:>6}" for k in HEADLINE)]
+    for label, e in summary["rigs"].items():
+        g = e["geometry"]
+        head = (f"{label:16} {e['cost']['cameras']:>4} {e['cost']['pixels'] / 1e6:>6.3f} "
+                f"{100 * g['stereo_share']:>7.1f} {_fmt(g['best_angle_deg']['median'], 1):>7} "
+                f"{_fmt(g['index_per_px']['median']):>6}")
+        methods = e["methods"] or {"–": {"legacy": None}}
+        for m, v in methods.items():
+            leg = v["legacy"] or {}
+            lines.append(f"{head} {m:8} " + " ".join(f"{_fmt(leg.get(k)):>6}" for k in HEADLINE))
+            head = " " * len(head)
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = config_from_args(args)
+    res = run_study(cfg)
+    print(print_summary(res.summary))
+    for note in res.summary["notes"]:
+        print(f"note: {note}")
+    print(f"wrote {res.report} and {res.out / 'study.json'}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="rigsim study")
+    configure_parser(parser)
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    try:
+        return run(args)
+    except UserError as exc:
+        print(f"rigsim study: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("rigsim study: interrupted; rerun the same command to resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
