@@ -70,8 +70,8 @@ def write_checkpoint(path: str | os.PathLike, payload: Mapping[str, Any]) -> Non
     try:
         atomic_write_bytes(path, data)
     except OSError as exc:
-        raise CheckpointWriteError(f"{path}: cannot write the checkpoint ({exc.strerror or exc}); the previous "
-                                   "file, if any, is intact") from exc
+        reason = str(exc) if isinstance(exc, UserError) else f"{path}: cannot write: {exc.strerror or exc}"
+        raise CheckpointWriteError(f"{reason}; the previous checkpoint there, if any, is intact") from None
 
 
 def read_checkpoint(path: str | os.PathLike, required: Iterable[str] = (),
