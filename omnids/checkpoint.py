@@ -24,6 +24,7 @@ import logging
 import math
 import os
 import pickle
+import re
 import warnings
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -87,14 +88,19 @@ def read_checkpoint(path: str | os.PathLike, required: Iterable[str] = (),
     if path.stat().st_size == 0:
         raise CheckpointError(f"{path}: empty file (0 bytes), not a checkpoint")
     try:
-        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # e.g. torch's note on foreign pickle protocols
+            ckpt = torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        if "weights only" in str(exc).lower() or "weights_only" in str(exc):
-            raise CheckpointError(f"{path}: refused: it holds Python objects that only an unsafe pickle load could "
-                                  "restore (omnids loads checkpoints with weights_only=True: tensors and plain "
-                                  "values only)") from None
-        raise CheckpointError(f"{path}: not a readable torch checkpoint ({first})") from None
+        text = str(exc)
+        found = re.search(r"GLOBAL (\S+)", text)
+        if found:
+            raise CheckpointError(f"{path}: refused: it holds Python objects ({found.group(1)}) that only an unsafe "
+                                  "pickle load could restore (omnids loads checkpoints with weights_only=True: tensors "
+                                  "and plain values only)") from None
+        reason = re.search(r"(Unsupported [^\n.]*)", text)
+        raise CheckpointError(f"{path}: not a readable torch checkpoint (the safe weights_only loader refused it: "
+                              f"{reason.group(1) if reason else type(exc).__name__})") from None
     except (RuntimeError, EOFError, OSError, ValueError, KeyError, AttributeError, ImportError) as exc:
         # torch raises these for truncated zips, foreign files and damaged records
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
