@@ -1,11 +1,15 @@
-"""`omnibench`: score, compare, report, regions. A thin layer over `benchmark.*` (docs/benchmark.md).
+"""`omnibench`: score, compare, report, regions, record, history. A thin layer over `benchmark.*`
+(docs/benchmark.md).
 
-    omnibench score --dataset DIR --pred DIR [--protocol legacy|full] [--frames test|701-1000] --out results.json
-    omnibench compare NEW.json BASELINE.json [--tolerance 0.05] [--record]
-    omnibench report RESULTS.json --out DIR
+    omnibench score --dataset DIR --pred DIR [--protocol legacy|full] [--frames test|701-1000] --out results.json [--record]
+    omnibench compare NEW.json BASELINE.json [--tolerance 0.05] [--gate mean|significant] [--resamples 2000]
+    omnibench report RESULTS.json --out DIR [--baseline BASELINE.json]
     omnibench regions --dataset DIR [--frames 1-3] --out DIR
+    omnibench record RESULTS.json [--db URL] [--tag TAG]
+    omnibench history [--db URL] [--dataset NAME] [--metric MAE] [--region SET=LABEL] [--out DIR]
 
-Exit status: 0 success; 1 `compare` found a regression; 2 bad input (the message names the file and field).
+Exit status: 0 success; 1 `compare` found a regression; 2 bad input (one line naming the file and field).
+Anything else is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
@@ -19,9 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from rigsim.config import ConfigError, atomic_write_bytes
-from rigsim.dataset import DatasetError, OmniMVSDataset, write_png
+from rigsim.config import atomic_write_bytes
+from rigsim.dataset import OmniMVSDataset, write_png
 from rigsim.erp import ErpGrid
+from rigsim.errors import UserError
 
 EXIT_OK, EXIT_REGRESSION, EXIT_ERROR = 0, 1, 2
 
@@ -64,28 +69,70 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--pred-grid", default=None, help="the predictions' ERP grid HxW@PHI, if not the grid's range")
     s.add_argument("--workers", type=int, default=2)
     s.add_argument("--quiet", action="store_true", help="no progress bar and no table")
+    s.add_argument("--record", action="store_true", help="also record the results in the history database")
+    s.add_argument("--db", default=None, help="history database URL for --record (default: $OMNIBENCH_DB, else "
+                   "SQLite in the user data folder)")
+    s.add_argument("--tag", default=None, help="tag of the recorded run (with --record), e.g. nightly or a branch")
     _add_region_args(s)
 
-    c = sub.add_parser("compare", help="regression gate: exit 1 when NEW is worse than BASELINE beyond tolerance")
-    c.add_argument("new")
-    c.add_argument("baseline")
-    c.add_argument("--tolerance", type=float, default=0.0, help="allowed worsening, in each metric's unit")
-    c.add_argument("--rel-tolerance", type=float, default=0.0, help="allowed worsening as a fraction of the baseline")
+    c = sub.add_parser("compare", help="regression gate: exit 1 when NEW is worse than BASELINE beyond tolerance",
+                       description="Compare two results files of the same dataset and frames. Every summary "
+                       "number and every region label is compared, with a paired bootstrap confidence interval "
+                       "over frames. Gate 'mean' (default): a number regresses when it is worse beyond its "
+                       "tolerance. Gate 'significant': it must also be worse with the interval excluding zero.")
+    c.add_argument("new", help="results JSON to check")
+    c.add_argument("baseline", help="results JSON to compare against")
+    c.add_argument("--tolerance", type=float, default=0.0, help="allowed worsening, in each metric's unit (>= 0)")
+    c.add_argument("--rel-tolerance", type=float, default=0.0,
+                   help="allowed worsening as a fraction of the baseline (>= 0)")
     c.add_argument("--metric-tolerance", action="append", default=[], metavar="NAME=TOL",
-                   help="per-metric absolute tolerance, e.g. MAE=0.01 (repeatable)")
+                   help="per-metric absolute tolerance, e.g. MAE=0.01 (repeatable; NAME a metric of the results)")
+    c.add_argument("--gate", choices=("mean", "significant"), default="mean",
+                   help="mean: worse beyond tolerance; significant: and the interval excludes zero")
+    c.add_argument("--resamples", type=int, default=2000, help="bootstrap resamples (0: no intervals)")
+    c.add_argument("--confidence", type=float, default=0.95, help="confidence of the intervals")
+    c.add_argument("--seed", type=int, default=0, help="seed of the bootstrap resampling")
     c.add_argument("--min-region-pixels", type=int, default=1000, help="smaller region labels are not gated")
     c.add_argument("--no-regions", action="store_true", help="gate the summary only")
-    c.add_argument("--allow-frame-mismatch", action="store_true")
+    c.add_argument("--allow-frame-mismatch", action="store_true",
+                   help="compare results of different frame lists (intervals use the common frames)")
     c.add_argument("--all", action="store_true", help="print every region row, not only regressions")
     c.add_argument("--record", action="store_true", help="then write NEW as the baseline (exit 0)")
 
     r = sub.add_parser("report", help="self-contained HTML report of a results file")
     r.add_argument("results")
-    r.add_argument("--out", required=True, help="output folder (index.html)")
+    r.add_argument("--out", required=True, help="output folder (index.html); an existing file there is refused")
     r.add_argument("--frames", default=None, help="frames to show (default: worst, median and best by MAE)")
     r.add_argument("--num-frames", type=int, default=3)
     r.add_argument("--dataset", default=None, help="dataset folder, if moved since scoring")
     r.add_argument("--pred", default=None, help="predictions folder, if moved since scoring")
+    r.add_argument("--baseline", default=None, help="a baseline results JSON: adds the comparison with intervals")
+    r.add_argument("--db", default=None, help="history database: links the run to its history (default: "
+                   "$OMNIBENCH_DB, else the user data folder's SQLite file, if it exists)")
+    r.add_argument("--seed", type=int, default=0, help="seed of the comparison's bootstrap")
+
+    rec = sub.add_parser("record", help="record a results file in the history database",
+                         description="Store a results file's numbers with their provenance (dataset config "
+                         "SHA-256, grids, protocol, prediction source, checkpoint SHA-256 and model config "
+                         "from prediction.json, git commit, software versions, time) in a database.")
+    rec.add_argument("results", help="results JSON written by omnibench score")
+    rec.add_argument("--db", default=None, help="SQLAlchemy URL (default: $OMNIBENCH_DB, else SQLite in the user "
+                     "data folder), e.g. sqlite:///runs/history.sqlite or postgresql+psycopg://user@host/omnibench")
+    rec.add_argument("--tag", default=None, help="a label for the run, e.g. nightly, a branch or an experiment")
+
+    h = sub.add_parser("history", help="table and trend plots of recorded runs",
+                       description="Print one metric of every recorded run (oldest first) and, with --out, "
+                       "write a trend plot history_<metric>.png per metric.")
+    h.add_argument("--db", default=None, help="database URL (default: $OMNIBENCH_DB, else the user data folder)")
+    h.add_argument("--dataset", default=None, help="only runs on this dataset (its folder name)")
+    h.add_argument("--metric", action="append", default=None,
+                   help="metric to show (repeatable; default MAE), e.g. MAE, '>3', coverage, AbsRel")
+    h.add_argument("--region", default=None, help="a region label SET=LABEL instead of the summary, "
+                   "e.g. 'visibility=conflict'")
+    h.add_argument("--aggregation", choices=("legacy", "frame_mean", "pooled"), default=None,
+                   help="which number: legacy/frame_mean (summary default) or pooled (region default)")
+    h.add_argument("--tag", default=None, help="only runs with this tag")
+    h.add_argument("--out", default=None, help="folder for the trend plots (history_<metric>.png)")
 
     g = sub.add_parser("regions", help="write the region maps of a dataset for inspection")
     g.add_argument("--dataset", required=True)
@@ -103,18 +150,47 @@ def _score(a: argparse.Namespace) -> int:
     cfg = ScoreConfig(protocol=a.protocol, grid=a.grid, pred_kind=a.pred_kind, missing=a.missing, resize=a.resize,
                       pred_grid=a.pred_grid, regions=_region_config(a), cache=not a.no_cache, cache_dir=a.cache_dir,
                       workers=a.workers, progress=not a.quiet)
-    res = score_predictions(a.dataset, a.pred, frames=a.frames, config=cfg)
-    paths = res.write(a.out)
-    if not a.quiet:
-        print(res.format_table())
-        print("wrote " + ", ".join(str(p) for p in paths))
+    history = None
+    if a.record:  # open (and migrate) the database first: a bad --db fails before the scoring
+        from .history import History
+
+        history = History(a.db)
+    try:
+        res = score_predictions(a.dataset, a.pred, frames=a.frames, config=cfg)
+        paths = res.write(a.out)
+        if not a.quiet:
+            print(res.format_table())
+            print("wrote " + ", ".join(str(p) for p in paths))
+        if history is not None:
+            run_id = history.record(res, paths[0].read_bytes(), str(paths[0].resolve()), a.tag)
+            print(f"recorded as run {run_id} in {history.url}")
+    finally:
+        if history is not None:
+            history.close()
     return EXIT_OK
 
 
-def _compare(a: argparse.Namespace) -> int:
-    from .compare import Tolerance, compare_results, format_comparison
-    from .results import Results
+def _metric_tolerances(items: list[str]) -> dict[str, float]:
+    from .compare import CompareError
 
+    per = {}
+    for item in items:
+        name, sep, val = item.partition("=")
+        try:
+            per[name.strip()] = float(val)
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip():
+            raise CompareError(f"--metric-tolerance {item!r}: expected NAME=TOL, e.g. MAE=0.01")
+    return per
+
+
+def _compare(a: argparse.Namespace) -> int:
+    from .compare import Bootstrap, Tolerance, compare_results, format_comparison
+    from .results import Results, ResultsError
+
+    tol = Tolerance(a.tolerance, a.rel_tolerance, _metric_tolerances(a.metric_tolerance))
+    boot = Bootstrap(a.resamples, a.seed, a.confidence)
     new = Results.read(a.new)
     base_path = Path(a.baseline)
     if not base_path.exists():
@@ -122,19 +198,10 @@ def _compare(a: argparse.Namespace) -> int:
             atomic_write_bytes(base_path, Path(a.new).read_bytes())
             print(f"no baseline yet: recorded {a.new} as {base_path}")
             return EXIT_OK
-        raise FileNotFoundError(f"{base_path}: baseline does not exist (pass --record to create it)")
-    per = {}
-    for item in a.metric_tolerance:
-        name, sep, val = item.partition("=")
-        try:
-            per[name.strip()] = float(val)
-        except ValueError:
-            sep = ""
-        if not sep:
-            raise ValueError(f"--metric-tolerance {item!r}: expected NAME=TOL, e.g. MAE=0.01")
-    cmp = compare_results(new, Results.read(base_path), Tolerance(a.tolerance, a.rel_tolerance, per),
-                          min_region_pixels=a.min_region_pixels, gate_regions=not a.no_regions,
-                          allow_frame_mismatch=a.allow_frame_mismatch)
+        raise ResultsError(f"{base_path}: baseline does not exist (pass --record to create it)")
+    cmp = compare_results(new, Results.read(base_path), tol, min_region_pixels=a.min_region_pixels,
+                          gate_regions=not a.no_regions, allow_frame_mismatch=a.allow_frame_mismatch, gate=a.gate,
+                          bootstrap=boot)
     print(format_comparison(cmp, show_all=a.all))
     if a.record:
         atomic_write_bytes(base_path, Path(a.new).read_bytes())
@@ -151,8 +218,37 @@ def _report(a: argparse.Namespace) -> int:
 
     res = Results.read(a.results)
     frames = parse_frame_spec(a.frames) if a.frames else None
-    path = build_report(res, a.out, frames=frames, num_frames=a.num_frames, dataset=a.dataset, predictions=a.pred)
+    baseline = Results.read(a.baseline) if a.baseline else None
+    path = build_report(res, a.out, frames=frames, num_frames=a.num_frames, dataset=a.dataset, predictions=a.pred,
+                        baseline=baseline, results_bytes=Path(a.results).read_bytes(), db=a.db, seed=a.seed)
     print(f"wrote {path}")
+    return EXIT_OK
+
+
+def _record(a: argparse.Namespace) -> int:
+    from .history import record_results
+
+    run_id, url = record_results(a.results, a.db, a.tag)
+    print(f"recorded {a.results} as run {run_id} in {url}")
+    return EXIT_OK
+
+
+def _history(a: argparse.Namespace) -> int:
+    from .history import History, format_history, write_trend_plots
+    from .metrics import FULL_METRICS
+
+    metrics = a.metric or ["MAE"]
+    for m in metrics:
+        if m not in FULL_METRICS:
+            from .history import HistoryError
+
+            raise HistoryError(f"--metric {m!r}: unknown metric; expected one of {', '.join(FULL_METRICS)}")
+    with History(a.db, create=False) as h:
+        for m in metrics:
+            print(format_history(h.query(m, a.region, a.dataset, a.aggregation, a.tag)))
+        if a.out:
+            paths = write_trend_plots(h, a.out, metrics, a.region, a.dataset, a.tag)
+            print("wrote " + (", ".join(str(p) for p in paths) if paths else "no plot (no matching runs)"))
     return EXIT_OK
 
 
@@ -222,16 +318,14 @@ def _regions(a: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from .predictions import PredictionError
-    from .results import ResultsError
-
     a = build_parser().parse_args(argv)
-    handlers = {"score": _score, "compare": _compare, "report": _report, "regions": _regions}
+    handlers = {"score": _score, "compare": _compare, "report": _report, "regions": _regions, "record": _record,
+                "history": _history}
     try:
         return handlers[a.command](a)
-    except (DatasetError, ConfigError, PredictionError, ResultsError, ValueError, FileNotFoundError) as exc:
-        # Every expected failure is one line naming the file and field; a traceback means a bug.
-        print(f"omnibench {a.command}: error: {exc}", file=sys.stderr)
+    except UserError as exc:
+        # Bad input: one line naming the file and field. Anything else is a bug and keeps its traceback.
+        print(f"omnibench {a.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_ERROR
 
 

@@ -15,6 +15,11 @@ from rigsim.erp import ErpGrid
 GRID = ErpGrid(80, 320, 90.0)
 
 
+@pytest.fixture(autouse=True)
+def _private_history_db(tmp_path, monkeypatch):
+    """No test records into the user's data folder: the default history database is a temporary file."""
+    monkeypatch.setenv("OMNIBENCH_DB", f"sqlite:///{tmp_path / 'history.sqlite'}")
+
 
 @pytest.fixture(scope="module")
 def workspace(tmp_path_factory):
@@ -102,7 +107,7 @@ def test_report_is_self_contained_html(workspace, tmp_path):
     page = (tmp_path / "rep" / "index.html").read_text()
     assert page.startswith("<!DOCTYPE html>") and page.count("data:image/png;base64,") >= 3
     assert "src=\"http" not in page and "src='http" not in page  # nothing fetched from elsewhere
-    for text in ("cams_seeing", "<h2>Summary</h2>", "<h2>Frames</h2>", "alt='frame ", "&gt;1"):
+    for text in ("cams_seeing", "<h2>Summary</h2>", "<h2>Frames</h2>", "GT inverse index", "&gt;1", "cam1"):
         assert text in page
 
 

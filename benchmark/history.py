@@ -1,0 +1,502 @@
+"""Results history: every recorded run of `omnibench` in a database, with its provenance.
+
+    omnibench record results.json [--db URL] [--tag nightly]      # or: omnibench score ... --record
+    omnibench history [--db URL] [--dataset sunny] [--metric MAE] [--region latitude=+60..+90 deg] [--out DIR]
+
+The database is any SQLAlchemy URL (a team's PostgreSQL server: `postgresql+psycopg://user@host/omnibench`);
+the default is an SQLite file in the user's data folder (`platformdirs.user_data_dir("omnibench")`, or the
+URL in the environment variable `OMNIBENCH_DB`). SQLite runs in WAL mode with a busy timeout, and every
+write is one `BEGIN IMMEDIATE` transaction, so several processes can record at once.
+
+Schema (version `SCHEMA_VERSION`, kept in the table `omnibench_schema`; `open_history` migrates an older
+database step by step inside a transaction and refuses a newer one):
+
+* `runs`: one row per recorded results file: when, tag, dataset name and config SHA-256, GT grid, evaluation
+  grid, protocol, prediction source and kind, checkpoint SHA-256 and model config (when the predictions
+  came from `omnids predict`: read from the folder's prediction.json), git commit of the project at record
+  time, software versions, frames scored, the results file's SHA-256 and path;
+* `run_metrics`: one row per (run, region set, label, aggregation, metric) with its value (NULL when
+  undefined): the summary blocks (`legacy`, `frame_mean`, `pooled`; region set and label '') and every
+  region label (`pooled` and `frame_mean`).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import logging
+import os
+import subprocess
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rigsim.errors import UserError
+
+from .results import Results
+
+log = logging.getLogger(__name__)
+
+SCHEMA_VERSION = 1
+DB_ENV = "OMNIBENCH_DB"
+"""Environment variable with the default database URL (tests point it at a temporary folder)."""
+SQLITE_BUSY_TIMEOUT_MS = 60_000
+SUMMARY = ""
+"""Region set and label of the summary rows."""
+
+
+class HistoryError(UserError, ValueError):
+    """A database or query that cannot be used; the message names the URL or option."""
+
+
+def default_db_url() -> str:
+    """`$OMNIBENCH_DB`, else SQLite in the user's data folder."""
+    env = os.environ.get(DB_ENV)
+    if env:
+        return env
+    from platformdirs import user_data_dir
+
+    return "sqlite:///" + str(Path(user_data_dir("omnibench", appauthor=False)) / "history.sqlite")
+
+
+def _sqlite_path(url) -> Path | None:
+    if url.get_backend_name() != "sqlite":
+        return None
+    db = url.database
+    return None if not db or db == ":memory:" else Path(db)
+
+
+# ==================================================================================================
+# Schema and migrations
+# ==================================================================================================
+def _tables(metadata):
+    from sqlalchemy import Column, Float, ForeignKey, Index, Integer, String, Table, Text
+
+    runs = Table(
+        "runs", metadata,
+        Column("id", Integer, primary_key=True, autoincrement=True),
+        Column("recorded_at", String(40), nullable=False),
+        Column("tag", String(200)),
+        Column("dataset_name", String(500)),
+        Column("dataset_config_sha256", String(64)),
+        Column("gt_grid", String(100)),
+        Column("eval_grid", String(100)),
+        Column("protocol", String(20), nullable=False),
+        Column("prediction_source", Text),
+        Column("prediction_kind", String(20)),
+        Column("method", String(100)),
+        Column("checkpoint_sha256", String(64)),
+        Column("model_config", Text),
+        Column("git_commit", String(64)),
+        Column("software", Text),
+        Column("frames_scored", Integer),
+        Column("results_sha256", String(64), nullable=False),
+        Column("results_path", Text),
+    )
+    metrics = Table(
+        "run_metrics", metadata,
+        Column("run_id", Integer, ForeignKey("runs.id", ondelete="CASCADE"), nullable=False),
+        Column("region_set", String(100), nullable=False),
+        Column("label", String(200), nullable=False),
+        Column("aggregation", String(20), nullable=False),
+        Column("metric", String(40), nullable=False),
+        Column("value", Float),
+        Index("ix_run_metrics_lookup", "metric", "region_set", "label", "aggregation"),
+        Index("ix_run_metrics_run", "run_id"),
+    )
+    version = Table("omnibench_schema", metadata, Column("version", Integer, nullable=False))
+    return runs, metrics, version
+
+
+def _migrate_0_to_1(conn, tables) -> None:
+    """The first schema: runs and run_metrics."""
+    runs, metrics, _ = tables
+    runs.create(conn, checkfirst=True)
+    metrics.create(conn, checkfirst=True)
+
+
+MIGRATIONS = {1: _migrate_0_to_1}
+"""version -> function(connection, tables) bringing a database from version - 1 to version."""
+
+
+class History:
+    """An open results database. Use as a context manager, or call `close()`."""
+
+    def __init__(self, url: str | None = None, create: bool = True) -> None:
+        from sqlalchemy import MetaData, create_engine, event
+        from sqlalchemy.engine import make_url
+        from sqlalchemy.exc import ArgumentError, NoSuchModuleError
+
+        text = url or default_db_url()
+        try:
+            parsed = make_url(text)
+        except ArgumentError:
+            raise HistoryError(f"--db {text!r}: not a database URL (e.g. sqlite:///path/history.sqlite or "
+                               "postgresql+psycopg://user@host/db)") from None
+        self.url = parsed.render_as_string(hide_password=True)
+        path = _sqlite_path(parsed)
+        if path is not None:
+            if not create and not path.exists():
+                raise HistoryError(f"{path}: no results database here (record a run first: omnibench record)")
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise HistoryError(f"--db {self.url}: cannot create {path.parent}: {exc.strerror}") from None
+        kw: dict[str, Any] = {}
+        if parsed.get_backend_name() == "sqlite":
+            kw["connect_args"] = {"timeout": SQLITE_BUSY_TIMEOUT_MS / 1000}
+        try:
+            self.engine = create_engine(parsed, **kw)
+        except (NoSuchModuleError, ImportError) as exc:
+            raise HistoryError(f"--db {self.url}: no driver for this database ({exc})") from None
+        self.sqlite = parsed.get_backend_name() == "sqlite"
+        if self.sqlite:
+            @event.listens_for(self.engine, "connect")
+            def _on_connect(dbapi_conn, _record):
+                dbapi_conn.isolation_level = None  # let SQLAlchemy's BEGIN below start every transaction
+                cur = dbapi_conn.cursor()
+                cur.execute(f"PRAGMA busy_timeout={SQLITE_BUSY_TIMEOUT_MS}")
+                cur.execute("PRAGMA journal_mode=WAL")
+                cur.execute("PRAGMA foreign_keys=ON")
+                cur.close()
+
+            @event.listens_for(self.engine, "begin")
+            def _on_begin(conn):
+                conn.exec_driver_sql("BEGIN IMMEDIATE")  # take the write lock first: no deadlocked upgrades
+        self.metadata = MetaData()
+        self.tables = _tables(self.metadata)
+        self.runs, self.metrics, self.version_table = self.tables
+        self._migrate()
+
+    # -- lifecycle -------------------------------------------------------------------------------------
+    def close(self) -> None:
+        self.engine.dispose()
+
+    def __enter__(self) -> History:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _connect_error(self, exc) -> HistoryError:
+        return HistoryError(f"--db {self.url}: cannot use the database: {str(exc).splitlines()[0]}")
+
+    def _migrate(self) -> None:
+        from sqlalchemy import func, insert, select, update
+        from sqlalchemy.exc import OperationalError
+
+        try:
+            with self.engine.begin() as conn:
+                if conn.dialect.name == "postgresql":  # one migrating process at a time
+                    conn.exec_driver_sql("SELECT pg_advisory_xact_lock(727274)")
+                self.version_table.create(conn, checkfirst=True)
+                rows = conn.execute(select(self.version_table.c.version)).all()
+                if len(rows) > 1:
+                    raise HistoryError(f"--db {self.url}: table omnibench_schema holds {len(rows)} rows, expected one")
+                current = rows[0][0] if rows else 0
+                if current > SCHEMA_VERSION:
+                    raise HistoryError(f"--db {self.url}: table omnibench_schema: version {current} is newer than "
+                                       f"this omnibench's {SCHEMA_VERSION}; upgrade omnibench")
+                for v in range(current + 1, SCHEMA_VERSION + 1):
+                    log.info("results database %s: migrating to schema version %d", self.url, v)
+                    MIGRATIONS[v](conn, self.tables)
+                if not rows:
+                    conn.execute(insert(self.version_table).values(version=SCHEMA_VERSION))
+                elif current != SCHEMA_VERSION:
+                    conn.execute(update(self.version_table).values(version=SCHEMA_VERSION))
+                conn.execute(select(func.count()).select_from(self.runs))
+        except OperationalError as exc:
+            raise self._connect_error(exc) from None
+
+    def schema_version(self) -> int:
+        from sqlalchemy import select
+
+        with self.engine.connect() as conn:
+            return int(conn.execute(select(self.version_table.c.version)).scalar_one())
+
+    # -- writing ---------------------------------------------------------------------------------------
+    def record(self, results: Results, results_bytes: bytes, results_path: str | None = None,
+               tag: str | None = None, recorded_at: str | None = None) -> int:
+        """Store one results document and its provenance in one transaction; returns the run id."""
+        from sqlalchemy import insert
+        from sqlalchemy.exc import OperationalError
+
+        prov = provenance(results, results_bytes)
+        row = {**prov, "recorded_at": recorded_at or _now(), "tag": tag, "results_path": results_path}
+        metric_rows = list(metric_rows_of(results))
+        try:
+            with self.engine.begin() as conn:
+                run_id = int(conn.execute(insert(self.runs).values(**row)).inserted_primary_key[0])
+                if metric_rows:
+                    conn.execute(insert(self.metrics), [{"run_id": run_id, **m} for m in metric_rows])
+        except OperationalError as exc:
+            raise self._connect_error(exc) from None
+        return run_id
+
+    # -- reading ---------------------------------------------------------------------------------------
+    def query(self, metric: str = "MAE", region: str | None = None, dataset: str | None = None,
+              aggregation: str | None = None, tag: str | None = None) -> list[HistoryRow]:
+        """One row per run (oldest first) with the value of `metric` for the summary (region None) or one
+        region label ('set=label'). aggregation: 'legacy' (default for the five reference metrics of the
+        summary), 'frame_mean' (default otherwise for the summary) or 'pooled' (default for regions)."""
+        from sqlalchemy import and_, select
+
+        set_name, label = SUMMARY, SUMMARY
+        if region:
+            set_name, sep, label = region.partition("=")
+            if not sep or not set_name or not label:
+                raise HistoryError(f"--region {region!r}: expected SET=LABEL, e.g. 'latitude=+60..+90 deg'")
+        if aggregation is None:
+            from .metrics import LEGACY_METRICS
+
+            aggregation = "pooled" if region else ("legacy" if metric in LEGACY_METRICS else "frame_mean")
+        r, m = self.runs, self.metrics
+        cond = [m.c.metric == metric, m.c.region_set == set_name, m.c.label == label, m.c.aggregation == aggregation]
+        stmt = (select(r.c.id, r.c.recorded_at, r.c.tag, r.c.dataset_name, r.c.protocol, r.c.method,
+                       r.c.prediction_source, r.c.git_commit, r.c.results_sha256, r.c.frames_scored, m.c.value)
+                .join(m, and_(m.c.run_id == r.c.id, *cond)).order_by(r.c.recorded_at, r.c.id))
+        if dataset:
+            stmt = stmt.where(r.c.dataset_name == dataset)
+        if tag:
+            stmt = stmt.where(r.c.tag == tag)
+        with self.engine.connect() as conn:
+            return [HistoryRow(*row, metric=metric, region=region or "", aggregation=aggregation)
+                    for row in conn.execute(stmt)]
+
+    def run(self, run_id: int) -> dict[str, Any]:
+        """Every stored field of one run."""
+        from sqlalchemy import select
+
+        with self.engine.connect() as conn:
+            row = conn.execute(select(self.runs).where(self.runs.c.id == run_id)).mappings().first()
+        if row is None:
+            raise HistoryError(f"--db {self.url}: no run {run_id}")
+        return dict(row)
+
+    def find(self, results_sha256: str) -> list[int]:
+        """Run ids of the runs that recorded exactly these results bytes."""
+        from sqlalchemy import select
+
+        with self.engine.connect() as conn:
+            return [int(r[0]) for r in conn.execute(select(self.runs.c.id).where(
+                self.runs.c.results_sha256 == results_sha256).order_by(self.runs.c.id))]
+
+    def count_runs(self) -> int:
+        from sqlalchemy import func, select
+
+        with self.engine.connect() as conn:
+            return int(conn.execute(select(func.count()).select_from(self.runs)).scalar_one())
+
+
+@dataclass(frozen=True)
+class HistoryRow:
+    run_id: int
+    recorded_at: str
+    tag: str | None
+    dataset: str | None
+    protocol: str
+    method: str | None
+    prediction_source: str | None
+    git_commit: str | None
+    results_sha256: str
+    frames: int | None
+    value: float | None
+    metric: str = "MAE"
+    region: str = ""
+    aggregation: str = "legacy"
+
+
+# ==================================================================================================
+# Provenance and metric rows
+# ==================================================================================================
+def _now() -> str:
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="microseconds")
+
+
+def git_commit(start: Path | None = None) -> str | None:
+    """The git commit of the project's checkout (with '-dirty' when files differ), or None (no git, not a
+    checkout: an installed package)."""
+    here = start or Path(__file__).resolve().parents[1]
+    try:
+        out = subprocess.run(["git", "-C", str(here), "rev-parse", "--show-toplevel", "HEAD"], capture_output=True,
+                             text=True, timeout=10)
+        if out.returncode != 0:
+            return None
+        top, commit = out.stdout.split()
+        if Path(top).resolve() != here.resolve():
+            return None  # the package sits inside some other repository
+        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=10)
+        return commit + ("-dirty" if dirty.returncode == 0 and dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError, ValueError):
+        return None
+
+
+def _grid_text(g: Any) -> str | None:
+    if not isinstance(g, dict):
+        return None
+    try:
+        return f"{int(g['height'])}x{int(g['width'])}@{float(g['phi_max_deg']):g}"
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def _sha256_file(path: Path) -> str | None:
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    except OSError:
+        return None
+    return h.hexdigest()
+
+
+def prediction_record(source: str | None) -> dict[str, Any]:
+    """What `omnids predict` recorded beside the predictions (prediction.json), or {}."""
+    if not source or source == "memory":
+        return {}
+    path = Path(source) / "prediction.json"
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return doc if isinstance(doc, dict) else {}
+
+
+def provenance(results: Results, results_bytes: bytes) -> dict[str, Any]:
+    """The `runs` columns of a results document (everything but time, tag and path)."""
+    pred = prediction_record(results.predictions.get("source"))
+    ckpt_sha = pred.get("checkpoint_sha256")
+    if not ckpt_sha and isinstance(pred.get("checkpoint"), str):
+        ckpt_sha = _sha256_file(Path(pred["checkpoint"]))
+    model_config = pred.get("model_config")
+    return {
+        "dataset_name": results.dataset.get("name"),
+        "dataset_config_sha256": results.dataset.get("config_sha256"),
+        "gt_grid": _grid_text(results.geometry.get("gt_grid")),
+        "eval_grid": _grid_text(results.geometry.get("eval_grid")),
+        "protocol": results.protocol,
+        "prediction_source": results.predictions.get("source"),
+        "prediction_kind": results.predictions.get("kind"),
+        "method": pred.get("method") if isinstance(pred.get("method"), str) else None,
+        "checkpoint_sha256": ckpt_sha if isinstance(ckpt_sha, str) else None,
+        "model_config": None if model_config is None else json.dumps(model_config, sort_keys=True, default=str),
+        "git_commit": git_commit(),
+        "software": json.dumps(results.software, sort_keys=True),
+        "frames_scored": len(results.frames.get("scored", [])),
+        "results_sha256": hashlib.sha256(results_bytes).hexdigest(),
+    }
+
+
+def metric_rows_of(results: Results):
+    """(region_set, label, aggregation, metric, value) rows of a results document."""
+    for block in ("legacy", "frame_mean", "pooled"):
+        for k, v in (results.summary.get(block) or {}).items():
+            if k != "frames" and (v is None or isinstance(v, (int, float))):
+                yield {"region_set": SUMMARY, "label": SUMMARY, "aggregation": block, "metric": k,
+                       "value": None if v is None else float(v)}
+    for set_name, rs in results.regions.items():
+        for lab in rs.get("labels", []):
+            for agg, vals in (("pooled", lab.get("metrics") or {}), ("frame_mean", lab.get("frame_mean") or {})):
+                for k, v in vals.items():
+                    if v is None or isinstance(v, (int, float)):
+                        yield {"region_set": set_name, "label": str(lab["label"]), "aggregation": agg, "metric": k,
+                               "value": None if v is None else float(v)}
+
+
+def record_results(path: str | os.PathLike, db: str | None = None, tag: str | None = None) -> tuple[int, str]:
+    """Read a results file and record it; returns (run id, database URL)."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        from .results import ResultsError
+
+        raise ResultsError(f"{path}: cannot read: {exc.strerror}") from None
+    try:
+        doc = json.loads(data)
+    except ValueError as exc:
+        from .results import ResultsError
+
+        raise ResultsError(f"{path}: not valid JSON: {exc}") from None
+    res = Results.from_dict(doc, str(path))
+    with History(db) as h:
+        return h.record(res, data, str(path.resolve()), tag), h.url
+
+
+# ==================================================================================================
+# Table and trend plots
+# ==================================================================================================
+def format_history(rows: Sequence[HistoryRow]) -> str:
+    if not rows:
+        return "no recorded runs match"
+    r0 = rows[0]
+    where = r0.region or "summary"
+    lines = [f"{r0.metric} ({r0.aggregation}, {where}), {len(rows)} run(s), oldest first",
+             f"{'run':>5}  {'recorded (UTC)':19}  {'dataset':14} {'protocol':8} {'method':8} {'tag':12} "
+             f"{'commit':10} {'frames':>6} {r0.metric:>10}"]
+    for r in rows:
+        v = "-" if r.value is None else f"{r.value:.4f}"
+        lines.append(f"{r.run_id:>5}  {r.recorded_at[:19]:19}  {str(r.dataset)[:14]:14} {r.protocol:8} "
+                     f"{str(r.method or '-')[:8]:8} {str(r.tag or '-')[:12]:12} {str(r.git_commit or '-')[:10]:10} "
+                     f"{r.frames if r.frames is not None else '-':>6} {v:>10}")
+    return "\n".join(lines)
+
+
+def trend_png(rows: Sequence[HistoryRow], highlight: int | None = None, width_in: float = 9.0) -> bytes:
+    """A trend plot (PNG bytes) of one metric over the runs: one line per dataset, run order on x,
+    the run `highlight` marked."""
+    import io
+
+    import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width_in, 3.0), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    order = {r.run_id: i for i, r in enumerate(rows)}
+    for name in dict.fromkeys(str(r.dataset) for r in rows):
+        mine = [r for r in rows if str(r.dataset) == name]
+        x = [order[r.run_id] for r in mine]
+        y = [np.nan if r.value is None else r.value for r in mine]
+        ax.plot(x, y, ".-", lw=1.2, ms=6, label=name)
+    if highlight is not None and highlight in order:
+        r = rows[order[highlight]]
+        if r.value is not None:
+            ax.plot([order[highlight]], [r.value], "o", ms=12, mfc="none", mec="#c00", mew=2, label=f"run {highlight}")
+    ticks = list(range(len(rows)))
+    step = max(1, len(ticks) // 12)
+    ax.set_xticks(ticks[::step], [f"#{rows[i].run_id}" for i in ticks[::step]], fontsize=8)
+    ax.set_xlabel("run (oldest first)")
+    r0 = rows[0] if rows else None
+    ax.set_ylabel(f"{r0.metric if r0 else ''}")
+    ax.set_title(f"{r0.metric} ({r0.aggregation}, {r0.region or 'summary'})" if r0 else "no runs", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=fig.dpi, metadata={"Software": None})
+    return buf.getvalue()
+
+
+def write_trend_plots(h: History, out_dir: str | os.PathLike, metrics: Sequence[str], region: str | None,
+                      dataset: str | None, tag: str | None = None) -> list[Path]:
+    """`history_<metric>.png` per metric under out_dir; returns the paths written."""
+    import re
+
+    from rigsim.config import atomic_write_bytes
+
+    out = Path(out_dir)
+    written = []
+    for metric in metrics:
+        rows = h.query(metric, region, dataset, tag=tag)
+        if not rows:
+            continue
+        safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", metric.replace(">", "gt"))
+        p = out / f"history_{safe}.png"
+        atomic_write_bytes(p, trend_png(rows))
+        written.append(p)
+    return written
