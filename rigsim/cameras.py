@@ -17,6 +17,7 @@ allows (OCam evaluates its polynomials everywhere), so the renderer can still tr
 
 from __future__ import annotations
 
+import functools
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, replace
@@ -95,8 +96,9 @@ class CameraModel(ABC):
         return (col >= -0.5) & (col <= self.width - 0.5) & (row >= -0.5) & (row <= self.height - 0.5)
 
     def to_ocam(self, tol_px: float = 1e-3) -> OcamCamera:
-        """An OCamCalib camera equivalent to this one (fitted), for loaders that only know OCam."""
-        return _fit_ocam_from_radial(self, tol_px=tol_px)
+        """An OCamCalib camera equivalent to this one (fitted), for loaders that only know OCam. The fit
+        (about 0.1 s) is cached per camera: cameras are frozen, so equal cameras give equal fits."""
+        return _fit_ocam_from_radial(self, float(tol_px))
 
     def radial_profile(self, theta_rad: np.ndarray) -> np.ndarray:
         """Distance in pixels from the distortion centre for rays at `theta_rad` from the axis (x-axis)."""
@@ -332,6 +334,7 @@ def fit_poly(
     raise CameraError(f"fit_poly: no polynomial up to degree {max_degree} reaches {tol_px} px (best {err:.4g})")
 
 
+@functools.lru_cache(maxsize=64)
 def _fit_ocam_from_radial(cam: CameraModel, tol_px: float) -> OcamCamera:
     """Fit an OCam camera to a radially symmetric model (equidistant, KB, double sphere)."""
     fx, fy, cx, cy = cam._intrinsics()  # type: ignore[attr-defined]

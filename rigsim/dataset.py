@@ -12,6 +12,8 @@ docs/dataset-format.md) that the reference loaders never look at.
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import io
 import os
 from dataclasses import dataclass
@@ -409,6 +411,40 @@ class DatasetWriter:
         p = self.gt_path(frame, invdepth.shape[1])
         write_invdepth_tiff(p, invdepth)
         return p
+
+
+class DatasetLock:
+    """An exclusive `fcntl.flock` on the dataset folder itself: one `rigsim render` per folder at a time.
+
+    The kernel releases the lock when the holder's process ends, however it ends (kill -9 included), so
+    there is no stale lock to clean up, and no file is created: taking the lock is atomic.
+    """
+
+    def __init__(self, out: Path) -> None:
+        self.out = out
+        self._fd: int | None = None
+
+    def __enter__(self) -> DatasetLock:
+        try:
+            fd = os.open(self.out, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+        except OSError as exc:
+            raise DatasetError(f"{self.out}: cannot open the output folder: {exc.strerror}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            os.close(fd)
+            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                raise DatasetError(f"{self.out}: another `rigsim render` is writing this dataset; wait for it to "
+                                   "finish (the lock goes with its process)") from None
+            raise DatasetError(f"{self.out}: cannot lock the output folder: {exc.strerror}") from None
+        self._fd = fd
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._fd is not None:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+            os.close(self._fd)
+            self._fd = None
 
 
 def dataset_summary(ds: OmniMVSDataset) -> dict[str, Any]:

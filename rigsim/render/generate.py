@@ -25,8 +25,6 @@
 from __future__ import annotations
 
 import dataclasses
-import errno
-import fcntl
 import os
 import re
 import secrets
@@ -57,6 +55,7 @@ from ..dataset import (
     OFFICIAL_SPLITS,
     SPLIT_FILE,
     DatasetError,
+    DatasetLock,
     DatasetWriter,
     read_split_file,
 )
@@ -237,7 +236,7 @@ def check_output_folder(out: Path, force: bool = False) -> None:
     dataset files must not be mixed into a folder of the user's."""
     if out.exists() and not out.is_dir():
         raise DatasetError(f"{out}: --out is a file; give a folder (new, empty, or a rigsim dataset)")
-    if not out.is_dir() or not any(out.iterdir()):
+    if not out.is_dir() or not any(out.iterdir()) or _only_our_leftovers(out):
         return
     cfg_path = out / "config.yaml"
     fmt = None
@@ -326,13 +325,31 @@ def recorded_run_tags(out: Path) -> list[str]:
     return [t for t in dict.fromkeys(ln.strip() for ln in lines) if _TAG_RE.match(t)]
 
 
+def _temporary_pattern(tags: list[str]) -> re.Pattern:
+    """Names `atomic_write_bytes` gives temporaries under `rigsim.config.temp_tag(tag)`, for these tags only."""
+    return re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.(" + "|".join(map(re.escape, tags)) + r")\.tmp$")
+
+
+def _only_our_leftovers(out: Path) -> bool:
+    """True when `out` holds no file but what a run stopped before config.yaml leaves: the runs file and
+    the temporaries of its recorded tags (folders, empty, do not count)."""
+    tags = recorded_run_tags(out)
+    pattern = _temporary_pattern(tags) if tags else None
+    for dirpath, _, names in os.walk(out):
+        for name in names:
+            rel = (Path(dirpath) / name).relative_to(out).as_posix()
+            if rel != RUNS_FILE and not (pattern and pattern.match(name)):
+                return False
+    return True
+
+
 def remove_stale_temporaries(out: Path, tags: list[str] | None = None) -> list[Path]:
     """Delete the temporary files that runs with these tags (default: every recorded tag) left behind:
     `.NAME.XXXXXXXX.TAG.tmp` exactly, nothing else. Returns what was removed."""
     tags = recorded_run_tags(out) if tags is None else [t for t in tags if t]
     if not tags:
         return []
-    pattern = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.(" + "|".join(map(re.escape, tags)) + r")\.tmp$")
+    pattern = _temporary_pattern(tags)
     removed = []
     for dirpath, _, names in os.walk(out):
         for name in names:
@@ -346,40 +363,6 @@ def remove_stale_temporaries(out: Path, tags: list[str] | None = None) -> list[P
 def forget_run_tags(out: Path) -> None:
     """After a run that left nothing behind: the runs file is no longer needed."""
     (out / RUNS_FILE).unlink(missing_ok=True)
-
-
-class DatasetLock:
-    """An exclusive `fcntl.flock` on the dataset folder itself: one `rigsim render` per folder at a time.
-
-    The kernel releases the lock when the holder's process ends, however it ends (kill -9 included), so
-    there is no stale lock to clean up, and no file is created: taking the lock is atomic.
-    """
-
-    def __init__(self, out: Path) -> None:
-        self.out = out
-        self._fd: int | None = None
-
-    def __enter__(self) -> DatasetLock:
-        try:
-            fd = os.open(self.out, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
-        except OSError as exc:
-            raise DatasetError(f"{self.out}: cannot open the output folder: {exc.strerror}") from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as exc:
-            os.close(fd)
-            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-                raise DatasetError(f"{self.out}: another `rigsim render` is writing this dataset; wait for it to "
-                                   "finish (the lock goes with its process)") from None
-            raise DatasetError(f"{self.out}: cannot lock the output folder: {exc.strerror}") from None
-        self._fd = fd
-        return self
-
-    def __exit__(self, *exc) -> None:
-        if self._fd is not None:
-            fcntl.flock(self._fd, fcntl.LOCK_UN)
-            os.close(self._fd)
-            self._fd = None
 
 
 # ==================================================================================================
@@ -525,10 +508,7 @@ def render_dataset(job: DatasetJob, log=print, executor: FrameExecutor | None = 
 
     executor: None renders here (`job.jobs` processes); else e.g. a `ray_executor.RayExecutor`.
     """
-    global _CTX
-    from tqdm import tqdm
-
-    from .variant import INHERITED_ENV, LLVM_ENV, mitsuba
+    from .variant import mitsuba
 
     t_start = time.perf_counter()
     cfg = job.rig_config()
@@ -547,70 +527,84 @@ def render_dataset(job: DatasetJob, log=print, executor: FrameExecutor | None = 
         forget_run_tags(job.out)
         job = dataclasses.replace(job, run_tag=new_run_tag())
         record_run_tag(job.out, job.run_tag)
-        with temp_tag(job.run_tag):
-            fingerprint = prepare_dataset(job, cfg, variant)
-        if Path(os.path.abspath(job.out)).name not in OFFICIAL_SPLITS:
-            log(f"note: the reference loaders read GT only for folders named {sorted(OFFICIAL_SPLITS)} "
-                f"(spec 1.3); rigsim's own loaders use {SPLIT_FILE}")
-        pending = []
-        for f in sorted(set(job.frames)):
-            ok, _ = gt_io.verify_frame(job.out, f, fingerprint)
-            (summary.skipped if ok else pending).append(f)
-        if summary.skipped:
-            log(f"{len(summary.skipped)} frame(s) already rendered and verified: skipped")
-        jobs = min(job.jobs, max(1, len(pending)))
-        cores = available_cores()
-        bar = tqdm(total=len(pending), unit="frame", desc=f"render {job.out.name}", disable=not job.progress,
-                   dynamic_ncols=True, file=sys.stderr)
-
-        def handle(outcome: FrameOutcome) -> bool:
-            bar.update(1)
-            if outcome.attempts > 1:
-                summary.retried.append(outcome.frame)
-            if outcome.ok:
-                summary.rendered.append(outcome.frame)
-                return True
-            summary.failed.append(outcome)
-            bar.write(outcome.message)
-            return not job.fail_fast
-
         try:
-            if executor is not None:
-                if pending:  # frames already verified are never scheduled
-                    executor.run(job, cfg, fingerprint, variant, pending, handle, bar.write)
-            elif jobs <= 1:
-                _CTX = _Context(job, cfg, fingerprint)
-                for f in pending:
-                    if not handle(_run_frame(f)):
-                        break
-            else:
-                import multiprocessing as mp
-
-                env = {k: os.environ[k] for k in (INHERITED_ENV, LLVM_ENV) if k in os.environ}
-                threads = max(1, cores // jobs)
-                pool = mp.get_context("spawn").Pool(jobs, initializer=_init_worker,
-                                                    initargs=(job, cfg, fingerprint, env, threads))
-                try:
-                    for outcome in pool.imap_unordered(_run_frame, pending):
-                        if not handle(outcome):
-                            break
-                    pool.close()
-                except BaseException:
-                    pool.terminate()
-                    raise
-                finally:
-                    pool.join()
-        except KeyboardInterrupt:
-            summary.interrupted = True
-            bar.write("interrupted: every file written so far is complete; rerun the same command to resume")
+            _render_pending(job, cfg, variant, executor, summary, log)
         finally:
-            bar.close()
-            _CTX = None
-        # Every process of this run has stopped: its temporaries (of killed workers) can go, and the tag too.
-        remove_stale_temporaries(job.out, [job.run_tag])
-        forget_run_tags(job.out)
+            # Every process of this run has stopped: its temporaries (of killed workers) can go, and the tag.
+            remove_stale_temporaries(job.out, [job.run_tag])
+            forget_run_tags(job.out)
     summary.seconds = time.perf_counter() - t_start
     return summary
+
+
+
+def _render_pending(job: DatasetJob, cfg: RigConfig, variant: str, executor: FrameExecutor | None,
+                    summary: RenderSummary, log) -> None:
+    """Inside the lock, with the run's tag recorded: write the dataset files, then every frame not yet done."""
+    global _CTX
+    from tqdm import tqdm
+
+    from .variant import INHERITED_ENV, LLVM_ENV
+
+    with temp_tag(job.run_tag):
+        fingerprint = prepare_dataset(job, cfg, variant)
+    if Path(os.path.abspath(job.out)).name not in OFFICIAL_SPLITS:
+        log(f"note: the reference loaders read GT only for folders named {sorted(OFFICIAL_SPLITS)} "
+            f"(spec 1.3); rigsim's own loaders use {SPLIT_FILE}")
+    pending = []
+    for f in sorted(set(job.frames)):
+        ok, _ = gt_io.verify_frame(job.out, f, fingerprint)
+        (summary.skipped if ok else pending).append(f)
+    if summary.skipped:
+        log(f"{len(summary.skipped)} frame(s) already rendered and verified: skipped")
+    jobs = min(job.jobs, max(1, len(pending)))
+    cores = available_cores()
+    bar = tqdm(total=len(pending), unit="frame", desc=f"render {job.out.name}", disable=not job.progress,
+               dynamic_ncols=True, file=sys.stderr)
+
+    def handle(outcome: FrameOutcome) -> bool:
+        bar.update(1)
+        if outcome.attempts > 1:
+            summary.retried.append(outcome.frame)
+        if outcome.ok:
+            summary.rendered.append(outcome.frame)
+            return True
+        summary.failed.append(outcome)
+        bar.write(outcome.message)
+        return not job.fail_fast
+
+    try:
+        if executor is not None:
+            if pending:  # frames already verified are never scheduled
+                executor.run(job, cfg, fingerprint, variant, pending, handle, bar.write)
+        elif jobs <= 1:
+            _CTX = _Context(job, cfg, fingerprint)
+            for f in pending:
+                if not handle(_run_frame(f)):
+                    break
+        else:
+            import multiprocessing as mp
+
+            env = {k: os.environ[k] for k in (INHERITED_ENV, LLVM_ENV) if k in os.environ}
+            threads = max(1, cores // jobs)
+            pool = mp.get_context("spawn").Pool(jobs, initializer=_init_worker,
+                                                initargs=(job, cfg, fingerprint, env, threads))
+            try:
+                for outcome in pool.imap_unordered(_run_frame, pending):
+                    if not handle(outcome):
+                        break
+                pool.close()
+            except BaseException:
+                pool.terminate()
+                raise
+            finally:
+                pool.join()
+    except KeyboardInterrupt:
+        summary.interrupted = True
+        bar.write("interrupted: every file written so far is complete; rerun the same command to resume")
+    finally:
+        bar.close()
+        _CTX = None
 
 
 __all__ = ["SceneSource", "DatasetJob", "FrameOutcome", "RenderSummary", "frame_seeds", "render_dataset",
