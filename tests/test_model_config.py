@@ -79,3 +79,68 @@ def test_config_is_frozen():
     cfg = load_config("tiny")
     with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.model.update.iters = 3  # type: ignore[misc]
+
+
+# -- the training config (omnids.engine.TrainConfig, omnids/presets/train/*.yaml) ---------------------
+from omnids.engine import TrainConfig  # noqa: E402
+from omnids.run import load_run_config, resolved_config_yaml, train_preset_names  # noqa: E402
+
+
+def test_training_presets_load_and_are_typed():
+    names = train_preset_names()
+    assert {"tiny", "small", "paper", "paper-things", "paper-finetune", "distill", "sunny-ablation"} <= set(names)
+    for name in names:
+        run = load_run_config(name)
+        assert isinstance(run.train, TrainConfig) and run.source.endswith(f"train/{name}.yaml")
+    tiny = load_run_config("tiny")
+    assert tiny.model == load_config("tiny") and (tiny.train.steps, tiny.train.batch_size, tiny.train.lr) == (2000, 2, 1e-3)
+    paper = load_run_config("paper-things")
+    assert paper.model.model == load_config("paper").model and paper.train.epochs == 30
+    # 30 epochs of OmniThings' 9216 training frames at batch 4 on one GPU: the 69,120 steps of before
+    assert paper.train.resolved(9216).steps == 69120 and paper.train.resolved(9216, world=4).steps == 17280
+    assert load_run_config("paper-finetune").recipe.requires_init
+    assert load_run_config("distill").train.epochs == 1 and load_run_config("distill").train.lr == 5e-4
+
+
+def test_train_overrides_are_typed_and_named():
+    run = load_run_config("tiny", ["train.steps=500", "train.amp=false", "train.lr=3.0e-4", "model.update.iters=3"])
+    assert (run.train.steps, run.train.amp, run.train.lr, run.model.model.update.iters) == (500, False, 3e-4, 3)
+    for bad, match in (("train.steps=1.5", r"'train.steps': expected an integer, got 1.5"),
+                       ("train.amp=1", r"'train.amp': expected true or false, got 1"),
+                       ("train.stepz=1", r"unknown key 'train.stepz'"),
+                       ("train.epochs=-2", r"'train.epochs': expected null or a positive number"),
+                       ("train.pct_start=1", r"'train.pct_start'")):
+        with pytest.raises(OmniDSConfigError, match=match):
+            load_run_config("tiny", [bad])
+    # an explicit step count replaces a recipe's epochs, unless epochs are given too
+    assert load_run_config("paper", ["train.steps=10"]).train.resolved(9216).steps == 10
+    assert load_run_config("paper", ["train.steps=10", "train.epochs=2"]).train.resolved(8).steps == 4
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        run.train.steps = 3  # type: ignore[misc]
+
+
+def test_sunny_ablation_variants_are_the_table_rows():
+    rows = load_run_config("sunny-ablation").recipe.variants
+    assert sorted(rows) == ["t3a", "t3b", "t3c", "t3d", "t3e", "t3f", "t4a", "t4b", "t4c"]
+    full = load_run_config("sunny-ablation").model.model
+    models = {name: load_run_config("sunny-ablation", variant=name).model.model for name in rows}
+    assert models["t3f"] == models["t4c"] == full
+    assert models["t3a"].similarity.features == "dino" and not models["t3a"].context.use_cnn
+    assert not models["t3b"].context.use_dino and not models["t3b"].similarity.consensus
+    assert models["t3e"].similarity.consensus and not models["t3e"].context.deformable
+    assert not models["t4a"].similarity.spatial_aggregation and not models["t4a"].similarity.consensus
+    assert load_run_config("sunny-ablation", variant="t3b").model.preset == "sunny-ablation:t3b"
+
+
+def test_run_config_files_base_and_resolved_round_trip(tmp_path):
+    p = tmp_path / "mine.yaml"
+    p.write_text("base: tiny\nmodel_preset: tiny\nmodel: {update: {iters: 2}}\ntrain: {batch_size: 1}\n")
+    run = load_run_config(str(p))
+    assert run.train.steps == 2000 and run.train.batch_size == 1 and run.model.model.update.iters == 2
+    assert run.model.model.cnn == load_config("tiny").model.cnn and run.model.preset == "mine"
+    (tmp_path / "config.yaml").write_bytes(resolved_config_yaml(run.model, run.train))
+    again = load_run_config(str(tmp_path / "config.yaml"))
+    assert again.train == run.train and again.model.model == run.model.model
+    # the shipped model's training file (base: tiny, model sections from the defaults) still resolves
+    shipped = load_run_config("omnids/weights/omnids-cpu.train.yaml", ["train.steps=400"])
+    assert (shipped.train.steps, shipped.train.lr, shipped.train.batch_size) == (400, 5e-4, 2)
