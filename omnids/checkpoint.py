@@ -123,13 +123,13 @@ def check_state_dict(path: str | os.PathLike, field: str, given: Any, expected: 
     missing = [k for k in expected if k not in given]
     unexpected = [k for k in given if k not in expected]
     if missing or unexpected:
-        raise CheckpointError(f"{path}: field '{field}': the weights do not fit the model of its config: "
+        raise CheckpointError(f"{path}: field '{field}': the weights do not fit the model its config builds: "
                               f"{len(missing)} missing (e.g. {missing[:3]}), {len(unexpected)} unexpected "
                               f"(e.g. {unexpected[:3]})")
     for k, v in given.items():
         if tuple(v.shape) != tuple(expected[k].shape):
-            raise CheckpointError(f"{path}: field '{field}.{k}': shape {tuple(v.shape)} does not fit the model of "
-                                  f"its config, which expects {tuple(expected[k].shape)}")
+            raise CheckpointError(f"{path}: field '{field}.{k}': shape {tuple(v.shape)} does not fit the model its "
+                                  f"config builds for this rig, which expects {tuple(expected[k].shape)}")
     check_finite(path, field, given)
 
 
