@@ -3,10 +3,10 @@ volumes, dynamic context fusion, ConvGRU refinement), its distilled MobileNetV2 
 sweep baseline, training, distillation, prediction and the demo pipeline. See docs/model.md and
 docs/training.md."""
 
-from .checkpoint import load_checkpoint, save_checkpoint
+from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from .config import OmniDSConfig, OmniDSConfigError, load_config
 from .factory import build_model
 from .losses import distillation_loss, sequence_loss
 
-__all__ = ["OmniDSConfig", "OmniDSConfigError", "load_config", "build_model", "load_checkpoint", "save_checkpoint",
-           "distillation_loss", "sequence_loss"]
+__all__ = ["OmniDSConfig", "OmniDSConfigError", "load_config", "build_model", "CheckpointError", "load_checkpoint",
+           "save_checkpoint", "distillation_loss", "sequence_loss"]
