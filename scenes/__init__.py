@@ -40,6 +40,7 @@ from .model import (
     SceneError,
     SceneObject,
     SunLight,
+    SunSkyLight,
     Texture,
 )
 from .registry import GeneratorInfo, ParamInfo, build_scene, list_generators, make_params
@@ -63,6 +64,7 @@ __all__ = [
     "SceneError",
     "SceneObject",
     "SunLight",
+    "SunSkyLight",
     "Texture",
     "build_scene",
     "default_rig_centres",

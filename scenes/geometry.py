@@ -38,6 +38,7 @@ __all__ = [
     "random_rotation",
     "rotation_from_z",
     "box",
+    "boxes",
     "sphere",
     "cylinder",
     "capsule",
@@ -165,6 +166,18 @@ def box(extents: Sequence[float], center: Sequence[float] = (0.0, 0.0, 0.0)) -> 
         raise SceneError(f"box: extents must be three positive lengths, got {extents!r}")
     v = _UNIT_BOX_V * e + np.asarray(center, dtype=np.float64)
     return trimesh.Trimesh(v, _UNIT_BOX_F.copy(), process=False)
+
+
+def boxes(mins: np.ndarray, maxs: np.ndarray) -> trimesh.Trimesh:
+    """Many axis-aligned boxes at once, as one mesh (each box a closed component, same topology
+    as :func:`box`): ``mins``, ``maxs`` are ``(N, 3)`` corner arrays in metres."""
+    lo, hi = np.asarray(mins, dtype=np.float64).reshape(-1, 3), np.asarray(maxs, dtype=np.float64).reshape(-1, 3)
+    ext = hi - lo
+    if len(lo) == 0 or lo.shape != hi.shape or np.any(ext <= 0) or not np.all(np.isfinite(ext)):
+        raise SceneError("boxes: need one or more boxes with finite, positive extents")
+    v = (_UNIT_BOX_V[None] * ext[:, None] + ((lo + hi) / 2)[:, None]).reshape(-1, 3)
+    f = (_UNIT_BOX_F[None] + 8 * np.arange(len(lo))[:, None, None]).reshape(-1, 3)
+    return trimesh.Trimesh(v, f, process=False)
 
 
 def sphere(radius: float, subdivisions: int = 3) -> trimesh.Trimesh:

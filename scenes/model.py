@@ -71,6 +71,7 @@ __all__ = [
     "SunLight",
     "EnvironmentLight",
     "PointLight",
+    "SunSkyLight",
     "Light",
     "SceneObject",
     "Scene",
@@ -116,7 +117,7 @@ SEMANTIC_CLASSES: dict[str, int] = {
 }
 
 #: Material kinds understood by the renderer.
-MATERIAL_KINDS = ("diffuse", "plastic", "conductor", "dielectric", "emissive")
+MATERIAL_KINDS = ("diffuse", "plastic", "conductor", "dielectric", "emissive", "principled", "thindielectric")
 
 #: Tags with a defined meaning (objects may carry others; unknown tags are kept as-is).
 KNOWN_TAGS = frozenset(
@@ -242,7 +243,11 @@ class Material:
             roughness, ior),
             ``conductor`` (rough metal: ``metal`` preset, roughness, specular_tint),
             ``dielectric`` (glass: ior, roughness; needs a closed mesh),
-            ``emissive`` (area light: ``emission`` radiance; albedo is ignored).
+            ``emissive`` (area light: ``emission`` radiance; albedo is ignored),
+            ``principled`` (Disney-style principled BSDF: albedo / texture as base colour,
+            roughness or ``roughness_texture``, ``metallic``, ``specular``),
+            ``thindielectric`` (a thin glass sheet such as a window pane: reflects like
+            glass of ``ior`` and lets light through undeflected; works on open sheets).
         albedo: linear RGB diffuse reflectance in [0, 1] (diffuse, plastic), used when
             ``texture`` is None.
         texture: diffuse reflectance texture (sRGB uint8); replaces ``albedo``.  The object
@@ -255,6 +260,13 @@ class Material:
         emission: linear RGB radiance (W m^-2 sr^-1) emitted by ``emissive`` surfaces,
             from the front side (or both sides if ``two_sided``).
         two_sided: shade / emit on both sides of the surface (open sheets, area lights).
+        metallic: principled only: 0 = dielectric base, 1 = metal.
+        specular: principled only: strength of the dielectric specular lobe (0.5 = ior 1.5).
+        roughness_texture: principled only: per-texel roughness (the texture's red channel
+            read as raw values / 255, not sRGB-decoded); replaces ``roughness``.
+        bump: optional height texture (red channel, raw / 255) perturbing the shading
+            normal (Mitsuba ``bumpmap``); needs UVs like ``texture``.
+        bump_scale: strength of ``bump`` (Mitsuba's ``scale``; 0 disables it).
     """
 
     name: str = "default"
@@ -267,6 +279,11 @@ class Material:
     specular_tint: _RGB = (1.0, 1.0, 1.0)
     emission: _RGB = (0.0, 0.0, 0.0)
     two_sided: bool = False
+    metallic: float = 0.0
+    specular: float = 0.5
+    roughness_texture: Texture | None = None
+    bump: Texture | None = None
+    bump_scale: float = 0.0
 
     def __post_init__(self) -> None:
         if self.kind not in MATERIAL_KINDS:
@@ -280,8 +297,18 @@ class Material:
         object.__setattr__(self, "emission", _rgb(self.emission, f"material {self.name!r}: emission"))
         if max(self.albedo) > 1.0:
             raise SceneError(f"material {self.name!r}: albedo must be in [0, 1], got {self.albedo}")
-        if self.texture is not None and not isinstance(self.texture, Texture):
-            raise SceneError(f"material {self.name!r}: texture must be a scenes.Texture")
+        for tname in ("texture", "roughness_texture", "bump"):
+            t = getattr(self, tname)
+            if t is not None and not isinstance(t, Texture):
+                raise SceneError(f"material {self.name!r}: {tname} must be a scenes.Texture")
+        for fname in ("metallic", "specular"):
+            v = getattr(self, fname)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and 0.0 <= v <= 1.0):
+                raise SceneError(f"material {self.name!r}: {fname} must be in [0, 1], got {v!r}")
+            object.__setattr__(self, fname, float(v))
+        if not (isinstance(self.bump_scale, (int, float)) and np.isfinite(self.bump_scale) and self.bump_scale >= 0):
+            raise SceneError(f"material {self.name!r}: bump_scale must be >= 0, got {self.bump_scale!r}")
+        object.__setattr__(self, "bump_scale", float(self.bump_scale))
         if not (np.isfinite(self.roughness) and 0.0 <= self.roughness <= 1.0):
             raise SceneError(f"material {self.name!r}: roughness must be in [0, 1], got {self.roughness}")
         if not (np.isfinite(self.ior) and 1.0 <= self.ior <= 4.0):
@@ -294,10 +321,26 @@ class Material:
 
     @property
     def is_textured(self) -> bool:
-        return self.texture is not None
+        """True when any texture (colour, roughness or bump) needs UVs."""
+        return self.texture is not None or self.roughness_texture is not None or (
+            self.bump is not None and self.bump_scale > 0
+        )
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain-data view (texture replaced by its digest and shape)."""
+        """Plain-data view (textures replaced by digest and shape).  The fields added with the
+        principled kind appear only when they differ from their defaults, so the digests of
+        materials that do not use them are unchanged."""
+        d = self._base_dict()
+        for fname, default in (("metallic", 0.0), ("specular", 0.5), ("bump_scale", 0.0)):
+            if getattr(self, fname) != default:
+                d[fname] = getattr(self, fname)
+        for tname in ("roughness_texture", "bump"):
+            t = getattr(self, tname)
+            if t is not None:
+                d[tname] = {"digest": t.digest(), "shape": list(t.image.shape)}
+        return d
+
+    def _base_dict(self) -> dict[str, Any]:
         return {
             "name": self.name,
             "kind": self.kind,
@@ -417,7 +460,60 @@ class PointLight:
         return {"kind": self.kind, "position": self.position, "intensity": self.intensity}
 
 
-Light = Union[SunLight, EnvironmentLight, PointLight]  # noqa: UP007  (a runtime alias)
+@dataclass(frozen=True)
+class SunSkyLight:
+    """A physically based sun and clear sky (Hosek-Wilkie sky with a sun disc, Mitsuba's
+    ``sunsky``): the sky's colour and brightness follow the sun's elevation and the haze.
+
+    Attributes:
+        sun_direction: world-frame unit vector pointing **towards** the sun (above the
+            horizon: its -Y component must be > 0).
+        turbidity: haze, 1 (very clear) .. 10 (hazy).
+        ground_albedo: linear RGB albedo of the ground assumed by the sky model.
+        sun_scale, sky_scale: multipliers of the sun's and the sky's radiance.
+    """
+
+    sun_direction: tuple[float, float, float]
+    turbidity: float = 3.0
+    ground_albedo: _RGB = (0.3, 0.3, 0.3)
+    sun_scale: float = 1.0
+    sky_scale: float = 1.0
+    kind: str = field(default="sunsky", init=False)
+
+    def __post_init__(self) -> None:
+        d = np.asarray(self.sun_direction, dtype=np.float64)
+        n = float(np.linalg.norm(d)) if d.shape == (3,) else 0.0
+        if d.shape != (3,) or not np.isfinite(n) or n < 1e-9:
+            raise SceneError(f"sunsky light: sun_direction must be a non-zero 3-vector, got {self.sun_direction!r}")
+        d = d / n
+        if -d[1] <= 0:
+            raise SceneError(f"sunsky light: the sun must be above the horizon (up is -Y), got {self.sun_direction!r}")
+        object.__setattr__(self, "sun_direction", (float(d[0]), float(d[1]), float(d[2])))
+        if not (np.isfinite(self.turbidity) and 1.0 <= self.turbidity <= 10.0):
+            raise SceneError(f"sunsky light: turbidity must be in [1, 10], got {self.turbidity!r}")
+        for f in ("sun_scale", "sky_scale"):
+            v = getattr(self, f)
+            if not (np.isfinite(v) and v >= 0):
+                raise SceneError(f"sunsky light: {f} must be >= 0, got {v!r}")
+            object.__setattr__(self, f, float(v))
+        alb = _rgb(self.ground_albedo, "sunsky light: ground_albedo")
+        if max(alb) > 1:
+            raise SceneError(f"sunsky light: ground_albedo must be in [0, 1], got {self.ground_albedo!r}")
+        object.__setattr__(self, "ground_albedo", alb)
+        object.__setattr__(self, "turbidity", float(self.turbidity))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "kind": self.kind,
+            "sun_direction": self.sun_direction,
+            "turbidity": self.turbidity,
+            "ground_albedo": self.ground_albedo,
+            "sun_scale": self.sun_scale,
+            "sky_scale": self.sky_scale,
+        }
+
+
+Light = Union[SunLight, EnvironmentLight, PointLight, SunSkyLight]  # noqa: UP007  (a runtime alias)
 
 
 @dataclass(eq=False)
@@ -585,9 +681,9 @@ class Scene:
         """Distinct texture objects used by the scene (shared arrays counted once)."""
         seen: dict[int, Texture] = {}
         for o in self.objects:
-            t = o.material.texture
-            if t is not None:
-                seen.setdefault(id(t), t)
+            for t in (o.material.texture, o.material.roughness_texture, o.material.bump):
+                if t is not None:
+                    seen.setdefault(id(t), t)
         return list(seen.values())
 
     def memory_bytes(self) -> int:

@@ -149,20 +149,29 @@ def _lattice(res: int, cells: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def value_noise(
-    res: int, rng: np.random.Generator, cells: int = 4, octaves: int = 4, persistence: float = 0.5
+    res: int,
+    rng: np.random.Generator,
+    cells: int | tuple[int, int] = 4,
+    octaves: int = 4,
+    persistence: float = 0.5,
 ) -> np.ndarray:
-    """Tileable multi-octave value noise, ``(res, res) float32`` normalised to [0, 1]."""
+    """Tileable multi-octave value noise, ``(res, res) float32`` normalised to [0, 1].
+
+    ``cells`` is the lattice size of the first octave, or ``(rows, cols)`` for anisotropic
+    noise (e.g. ``(64, 4)``: fine across, stretched along the rows, like wood grain)."""
+    cy0, cx0 = (int(cells), int(cells)) if np.isscalar(cells) else (int(cells[0]), int(cells[1]))
     total = np.zeros((res, res), dtype=np.float32)
     amp = 1.0
     for o in range(max(1, octaves)):
-        c = int(cells) * 2**o
-        if c > res:
+        cy, cx = cy0 * 2**o, cx0 * 2**o
+        if max(cy, cx) > res:
             break
-        g = rng.random((c, c)).astype(np.float32)
-        i0, i1, f = _lattice(res, c)
-        w = _fade(f).astype(np.float32)
-        rows = g[:, i0] * (1 - w)[None, :] + g[:, i1] * w[None, :]  # (c, res): separable interpolation
-        total += amp * (rows[i0] * (1 - w)[:, None] + rows[i1] * w[:, None])
+        g = rng.random((cy, cx)).astype(np.float32)
+        iy0, iy1, fy = _lattice(res, cy)
+        ix0, ix1, fx = _lattice(res, cx)
+        wy, wx = _fade(fy).astype(np.float32), _fade(fx).astype(np.float32)
+        rows = g[:, ix0] * (1 - wx)[None, :] + g[:, ix1] * wx[None, :]  # (cy, res): separable interpolation
+        total += amp * (rows[iy0] * (1 - wy)[:, None] + rows[iy1] * wy[:, None])
         amp *= persistence
     return _normalise(total)
 

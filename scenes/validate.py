@@ -26,7 +26,16 @@ import numpy as np
 import trimesh
 
 from .geometry import weld
-from .model import SEMANTIC_CLASSES, EnvironmentLight, PointLight, Scene, SceneError, SceneObject, SunLight
+from .model import (
+    SEMANTIC_CLASSES,
+    EnvironmentLight,
+    PointLight,
+    Scene,
+    SceneError,
+    SceneObject,
+    SunLight,
+    SunSkyLight,
+)
 
 __all__ = [
     "default_rig_centres",
@@ -118,7 +127,7 @@ def _object_problems(o: SceneObject, check_topology: bool) -> list[str]:
         probs.append(f"{who}: to_world must be a finite affine 4x4 matrix with last row (0, 0, 0, 1)")
     elif np.linalg.det(m[:3, :3]) <= 0:
         probs.append(f"{who}: to_world has determinant <= 0 (mirroring or singular); expected det > 0")
-    if o.material.texture is not None and o.uv is None:
+    if o.material.is_textured and o.uv is None:
         probs.append(f"{who}: material {o.material.name!r} is textured but the object has no UVs")
     if o.uv is not None and (o.uv.shape != (len(v), 2) or not np.all(np.isfinite(o.uv))):
         probs.append(f"{who}: uv must be a finite ({len(v)}, 2) array, got shape {o.uv.shape}")
@@ -188,7 +197,7 @@ def find_problems(
     if not (np.isfinite(scene.film_gain) and scene.film_gain > 0):
         probs.append(f"scene film_gain must be > 0, got {scene.film_gain}")
     for i, li in enumerate(scene.lights):
-        if not isinstance(li, (SunLight, EnvironmentLight, PointLight)):
+        if not isinstance(li, (SunLight, EnvironmentLight, PointLight, SunSkyLight)):
             probs.append(f"light {i}: unknown light type {type(li).__name__}")
     seen_names: set[str] = set()
     seen_ids: dict[int, str] = {}
@@ -239,15 +248,14 @@ def validate_scene(
     clearance_m: float = 0.3,
     check_topology: bool = True,
 ) -> Scene:
-    """Raise :class:`SceneError` listing every problem; return the scene if valid.
+    """Raise :class:`SceneError` listing every problem on one line (the first 20, separated by
+    "; "); return the scene if valid.
 
     Arguments as for :func:`find_problems`.
     """
     probs = find_problems(scene, camera_centres, clearance_m, check_topology)
     if probs:
         shown = probs[:20]
-        more = f"\n  ... and {len(probs) - 20} more" if len(probs) > 20 else ""
-        raise SceneError(
-            f"scene {scene.name!r} is invalid ({len(probs)} problems):\n  - " + "\n  - ".join(shown) + more
-        )
+        more = f"; ... and {len(probs) - 20} more" if len(probs) > 20 else ""
+        raise SceneError(f"scene {scene.name!r} is invalid ({len(probs)} problems): " + "; ".join(shown) + more)
     return scene

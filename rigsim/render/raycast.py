@@ -162,6 +162,8 @@ class RayCaster:
         In JIT variants the whole computation is one fused Dr.Jit kernel over all cameras.
         """
         n_cam = len(centres)
+        if len(points) == 0:  # nothing was hit (an empty scene, an all-sky frame): no bits to set
+            return np.zeros(0, np.uint32), np.zeros(0, np.uint32)
         if self.scalar:
             vis = np.zeros(len(points), np.uint32)
             back = np.zeros(len(points), np.uint32)

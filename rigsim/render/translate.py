@@ -11,14 +11,20 @@ Translation rules (scenes.model documents the source conventions):
   Mitsuba's exact `sphere` / `rectangle` / `cube` (its `to_world` = world_to_rig @ to_world @ matrix);
 * materials: diffuse -> `diffuse`; plastic -> `plastic` / `roughplastic` (GGX); conductor ->
   `conductor` / `roughconductor` (metal preset, tint); dielectric -> `dielectric` / `roughdielectric`;
-  emissive -> black `diffuse` plus an `area` emitter. `two_sided` wraps the BSDF in `twosided`;
+  principled -> `principled` (base colour, roughness or a raw roughness bitmap, metallic, specular);
+  thindielectric -> `thindielectric` (window panes); emissive -> black `diffuse` plus an `area`
+  emitter. A material with a `bump` texture (and bump_scale > 0) wraps its BSDF in `bumpmap`
+  (height = the texture's red channel, raw). `two_sided` wraps the BSDF in `twosided`;
   for an emissive two-sided object (Mitsuba's area lights emit from the front only) a second,
   flipped copy of the shape, BACK_OFFSET_M behind it, carries the back emitter (same object in the
   ground truth);
 * textures: sRGB uint8 -> linear float32 (`scenes.textures.srgb_to_linear`) in a `bitmap` with
   `raw: true`, bilinear, wrap 'repeat'; a Texture shared by several materials is uploaded once;
 * lights: sun -> `directional` (direction of travel = -direction towards the sun); environment image ->
-  `envmap` (image x radiance), orientation below; constant environment -> `constant`; point -> `point`.
+  `envmap` (image x radiance), orientation below; constant environment -> `constant`; point -> `point`;
+  sunsky -> `sunsky` (its local frame has +Z up, measured: zenith deep blue, black below the horizon;
+  to_world = rig rotation @ SUNSKY_LOCAL_TO_SCENE, and its `sun_direction` is given in the rig frame,
+  which Mitsuba maps into that local frame).
 
 Environment orientation: Mitsuba's envmap looks up uv = (atan2(x, -z) / 2pi, acos(y) / pi) in its
 local frame; the scene ERP convention has u = (lambda + pi) / 2pi with lambda from +Z towards +X and
@@ -33,11 +39,24 @@ from typing import Any
 import numpy as np
 import trimesh
 
-from scenes import EnvironmentLight, Material, PointLight, Scene, SceneError, SceneObject, SunLight
+from scenes import (
+    EnvironmentLight,
+    Material,
+    PointLight,
+    Scene,
+    SceneError,
+    SceneObject,
+    SunLight,
+    SunSkyLight,
+    Texture,
+)
 from scenes.textures import srgb_to_linear
 
 ENVMAP_LOCAL_TO_SCENE = np.diag([-1.0, -1.0, 1.0, 1.0])
 """Mitsuba envmap local frame -> scene ERP frame (see the module docstring)."""
+
+SUNSKY_LOCAL_TO_SCENE = np.array([[1.0, 0, 0, 0], [0, 0, -1.0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]])
+"""Mitsuba sunsky local frame (+Z up) -> scene frame (up is -Y): a quarter turn about X (+Z -> -Y)."""
 
 BACK_OFFSET_M = 1e-4
 """Distance between a two-sided emitter and its flipped back copy (0.1 mm). Coincident copies z-fight:
@@ -114,23 +133,53 @@ class _Translator:
         self.scene = scene
         self.use_analytic = use_analytic
         self.world_to_rig = np.linalg.inv(scene.rig_to_world)
-        self._textures: dict[int, Any] = {}
+        self._textures: dict[tuple[int, bool], Any] = {}
         self._bsdfs: dict[str, Any] = {}
+        self._normal_maps: dict[tuple[int, float], Any] = {}
 
     # -- materials ---------------------------------------------------------------------------------
     def reflectance(self, mat: Material, obj: SceneObject) -> Any:
         if mat.texture is None:
             return _rgb(mat.albedo)
-        if obj.uv is None and not (self.use_analytic and obj.analytic):
-            raise SceneError(f"object {obj.name!r}: material {mat.name!r} is textured but the object has no UVs")
-        key = id(mat.texture)
+        self._needs_uv(obj, mat)
+        return self.bitmap(mat.texture, colour=True)
+
+    def bitmap(self, tex: Texture, colour: bool) -> Any:
+        """A Mitsuba bitmap of `tex`, uploaded once: colour textures sRGB-decoded to linear RGB, data
+        textures (roughness, height) as the raw red channel / 255."""
+        key = (id(tex), colour)
         if key not in self._textures:
-            linear = np.ascontiguousarray(srgb_to_linear(mat.texture.image), dtype=np.float32)
+            if colour:
+                data = np.ascontiguousarray(srgb_to_linear(tex.image), dtype=np.float32)
+            else:
+                data = np.ascontiguousarray(tex.image[..., :1], dtype=np.float32) / np.float32(255.0)
             self._textures[key] = self.mi.load_dict({
-                "type": "bitmap", "bitmap": self.mi.Bitmap(linear), "raw": True,
+                "type": "bitmap", "bitmap": self.mi.Bitmap(data), "raw": True,
                 "filter_type": "bilinear", "wrap_mode": "repeat",
             })
         return self._textures[key]
+
+    def normal_map(self, height: Texture, scale: float) -> Any:
+        """A tangent-space normal map (raw bitmap, uploaded once) from a height texture: the slope along
+        each texture axis is scale * resolution / 2 times the height difference per texel (wrapping)."""
+        key = (id(height), scale)
+        if key not in self._normal_maps:
+            h = height.image[..., 0].astype(np.float32) / np.float32(255.0)
+            k = np.float32(scale * h.shape[1] / 2.0)
+            du = (np.roll(h, -1, axis=1) - np.roll(h, 1, axis=1)) * np.float32(0.5) * k
+            dv = (np.roll(h, -1, axis=0) - np.roll(h, 1, axis=0)) * np.float32(0.5) * k
+            n = np.stack([-du, dv, np.ones_like(h)], axis=-1)
+            n /= np.linalg.norm(n, axis=-1, keepdims=True)
+            data = np.ascontiguousarray(n * np.float32(0.5) + np.float32(0.5), dtype=np.float32)
+            self._normal_maps[key] = self.mi.load_dict({
+                "type": "bitmap", "bitmap": self.mi.Bitmap(data), "raw": True,
+                "filter_type": "bilinear", "wrap_mode": "repeat",
+            })
+        return self._normal_maps[key]
+
+    def _needs_uv(self, obj: SceneObject, mat: Material) -> None:
+        if obj.uv is None and not (self.use_analytic and obj.analytic):
+            raise SceneError(f"object {obj.name!r}: material {mat.name!r} is textured but the object has no UVs")
 
     def bsdf(self, obj: SceneObject) -> dict[str, Any]:
         mat = obj.material
@@ -152,10 +201,23 @@ class _Translator:
             if rough:
                 d.update(distribution="ggx", alpha=mat.roughness)
             return d  # a dielectric is two-sided by nature
+        elif mat.kind == "principled":
+            if mat.roughness_texture is not None:
+                self._needs_uv(obj, mat)
+                roughness: Any = self.bitmap(mat.roughness_texture, colour=False)
+            else:
+                roughness = mat.roughness
+            d = {"type": "principled", "base_color": self.reflectance(mat, obj), "roughness": roughness,
+                 "metallic": mat.metallic, "specular": mat.specular}
+        elif mat.kind == "thindielectric":
+            return {"type": "thindielectric", "int_ior": mat.ior, "ext_ior": 1.0}
         elif mat.kind == "emissive":
             d = {"type": "diffuse", "reflectance": _rgb((0.0, 0.0, 0.0))}
         else:  # scenes.Material validates kind; this guards a future kind the renderer does not know
             raise SceneError(f"object {obj.name!r}: material kind {mat.kind!r} is not supported by rigsim.render")
+        if mat.bump is not None and mat.bump_scale > 0 and mat.kind != "emissive":
+            self._needs_uv(obj, mat)
+            d = {"type": "normalmap", "normalmap": self.normal_map(mat.bump, mat.bump_scale), "bsdf": d}
         if mat.two_sided and mat.kind != "emissive":
             d = {"type": "twosided", "bsdf": d}
         return d
@@ -225,6 +287,13 @@ class _Translator:
         if isinstance(light, SunLight):
             travel = -(r @ np.asarray(light.direction, np.float64))
             return {"type": "directional", "direction": travel.tolist(), "irradiance": _rgb(light.irradiance)}
+        if isinstance(light, SunSkyLight):
+            rot = np.eye(4)
+            rot[:3, :3] = r
+            return {"type": "sunsky", "sun_direction": (r @ np.asarray(light.sun_direction, np.float64)).tolist(),
+                    "turbidity": light.turbidity, "albedo": _rgb(light.ground_albedo),
+                    "sun_scale": light.sun_scale, "sky_scale": light.sky_scale,
+                    "to_world": self.mi.ScalarTransform4f((rot @ SUNSKY_LOCAL_TO_SCENE).tolist())}
         if isinstance(light, PointLight):
             pos = self.world_to_rig[:3, :3] @ np.asarray(light.position) + self.world_to_rig[:3, 3]
             return {"type": "point", "position": pos.tolist(), "intensity": _rgb(light.intensity)}
@@ -248,9 +317,10 @@ class _Translator:
                 if shape is not None:
                     d[_shape_key(i, back)] = shape
                     keys.append((_shape_key(i, back), i))
-        envs = [li for li in self.scene.lights if isinstance(li, EnvironmentLight)]
+        envs = [li for li in self.scene.lights if isinstance(li, (EnvironmentLight, SunSkyLight))]
         if len(envs) > 1:
-            raise SceneError(f"scene {self.scene.name!r}: Mitsuba allows one environment light, got {len(envs)}")
+            raise SceneError(f"scene {self.scene.name!r}: Mitsuba allows one environment light (an environment "
+                             f"or a sunsky), got {len(envs)}")
         for j, light in enumerate(self.scene.lights):
             d[f"light{j:03d}"] = self.light(light)
         return d, keys
@@ -283,4 +353,4 @@ def scene_to_mitsuba(scene: Scene, use_analytic: bool = True) -> MitsubaScene:
     return MitsubaScene(mi_scene, table, tr.world_to_rig, scene.film_gain, scene)
 
 
-__all__ = ["MitsubaScene", "ShapeTable", "scene_to_mitsuba", "ENVMAP_LOCAL_TO_SCENE"]
+__all__ = ["MitsubaScene", "ShapeTable", "scene_to_mitsuba", "ENVMAP_LOCAL_TO_SCENE", "SUNSKY_LOCAL_TO_SCENE"]

@@ -95,11 +95,11 @@ class SceneBuilder:
             mesh = flip(mesh)
             tags.add("enclosure")
         uv = normals = None
-        if material.texture is not None:
+        if material.is_textured:
             mesh, uv, normals = textured(mesh, mapping, tile_m, axis, smooth)
         elif smooth:
             normals = np.asarray(mesh.vertex_normals, dtype=np.float32)
-        if material.kind in ("diffuse", "plastic") and material.texture is None:
+        if material.kind in ("diffuse", "plastic", "principled") and not material.is_textured:
             tags.add("textureless")
         if material.kind == "emissive":
             tags.add("emissive")
