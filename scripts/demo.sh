@@ -5,4 +5,4 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-runs/demo}"
-exec .venv/bin/omnids demo --out "$out"
+exec .venv/bin/python -m omnirig.demo --out "$out"

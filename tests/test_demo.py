@@ -9,7 +9,7 @@ import torch
 
 from omnids import factory
 from omnids.config import load_config
-from omnids.demo import DemoConfig, run_demo
+from omnirig.demo import DemoConfig, main, run_demo
 
 
 @pytest.mark.render
@@ -30,6 +30,7 @@ def test_demo_pipeline_end_to_end(tmp_path):
     assert report == out / "index.html" and report.stat().st_size > 10_000
     html = report.read_text()
     assert "things" in html and "stress" in html and "sweep" in html and "omnids" in html
+    assert "sweep: |index error|" in html and "omnids: |index error|" in html  # captions as text, not in a figure
     summary = json.loads((out / "summary.json").read_text())
 
     # the report's numbers are exactly what `omnibench score` gives on the same files
@@ -41,3 +42,9 @@ def test_demo_pipeline_end_to_end(tmp_path):
                                     protocol="full", progress=False, cache=False)
             assert summary["results"][scene][method]["legacy"] == res.legacy
             assert (out / "reports" / scene / method / "index.html").is_file()
+
+
+def test_demo_options_are_checked(user_error, tmp_path):
+    user_error(main, ["--out", tmp_path / "demo", "--methods", "sweep,nonsense"], names=("--methods", "nonsense"))
+    user_error(main, ["--out", tmp_path / "demo", "--scale", "0"], names=("--scale",))
+    user_error(main, ["--out", tmp_path / "demo", "--frames", "0"], names=("--frames",))

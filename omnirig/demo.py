@@ -1,0 +1,287 @@
+"""The main job end to end (`make demo`, `omnids demo`, `python -m omnirig.demo`): render a small dataset
+with rigsim, run the methods (the classical sweep and the shipped OmniDS model), score them with omnibench
+(full protocol, regions) and write one HTML report that compares them.
+
+Layout of the output folder:
+    data/<scene>/          the rendered OmniMVS-layout datasets (resumable: a rerun skips done frames)
+    pred/<scene>/<method>/ predictions (omnids.predict format)
+    results/<scene>/<method>.json   omnibench results;  reports/<scene>/<method>/index.html  per-method reports
+    index.html             the demo report (omnirig/templates/demo.html.j2);  summary.json  its numbers (the
+                           same as the results files) and the resolved config
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rigsim.config import atomic_write_bytes
+from rigsim.errors import UserError
+from rigsim.typed import from_mapping, to_plain
+
+log = logging.getLogger("omnirig.demo")
+
+HEADLINE = (">1", ">3", ">5", "MAE", "RMS")
+METHODS = ("sweep", "omnids")
+DEMO_ERROR_MAX_PCT = 20.0
+"""The demo's error maps saturate at 20 % of N: the untrained-looking errors of a 6-frame demo stay visible."""
+
+
+class DemoError(UserError, ValueError):
+    """A demo setting that cannot be used; names the option."""
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """Settings of the demo (saved in summary.json). out: output folder; frames: frames of the main scene;
+    scene: its generator; stress_frames: frames of the stress generator (0: none); scale: image scale of the
+    urban rig; spp: samples per pixel; methods: of METHODS; checkpoint: OmniDS checkpoint (None: the
+    shipped model); seed; jobs: render processes; rig: rig preset; progress: progress bars; report_frames:
+    frames shown per dataset; stress_params: parameters of the stress generator."""
+
+    out: str = "runs/demo"
+    frames: int = 6
+    scene: str = "things"
+    stress_frames: int = 2
+    scale: float = 0.25
+    spp: int = 16
+    methods: tuple[str, ...] = METHODS
+    checkpoint: str | None = None
+    seed: int = 0
+    jobs: int = 1
+    rig: str = "omnimvs-urban"
+    progress: bool = True
+    report_frames: int = 2
+    # The stress cube sits outside the baseline: at the rig centre (the generator's default) it hides the whole
+    # sphere from the rig origin at ~0.3 m, closer than the index range, so no GT pixel would be scored.
+    stress_params: dict[str, float] = field(default_factory=lambda: {"faces_object_distance_m": 2.0})
+
+    def __post_init__(self) -> None:
+        if self.frames < 1:
+            raise DemoError(f"--frames: expected an integer >= 1, got {self.frames}")
+        if self.stress_frames < 0:
+            raise DemoError(f"--stress-frames: expected an integer >= 0, got {self.stress_frames}")
+        if not 0 < self.scale <= 1:
+            raise DemoError(f"--scale: expected a number in (0, 1], got {self.scale}")
+        for option, value, least in (("--spp", self.spp, 1), ("--jobs", self.jobs, 1),
+                                     ("--report-frames", self.report_frames, 0)):
+            if value < least:
+                raise DemoError(f"{option}: expected an integer >= {least}, got {value}")
+        unknown = [m for m in self.methods if m not in METHODS]
+        if unknown or not self.methods:
+            raise DemoError(f"--methods: expected a comma list of {', '.join(METHODS)}, got {','.join(self.methods)}")
+
+
+def _render(cfg: DemoConfig, scene: str, frames: int, out: Path, params: dict[str, Any] | None = None) -> Path:
+    from rigsim.render.frame import RenderSettings
+    from rigsim.render.generate import DatasetJob, SceneSource, render_dataset
+
+    job = DatasetJob(out=out, rig_source=cfg.rig, scene=SceneSource(generator=scene, params=dict(params or {})),
+                     frames=tuple(range(1, frames + 1)),
+                     seed=cfg.seed, scale=cfg.scale, settings=RenderSettings(spp=cfg.spp),
+                     test_frames=tuple(range(1, frames + 1)), jobs=cfg.jobs, progress=cfg.progress)
+    summary = render_dataset(job, log=log.info)
+    if not summary.ok:
+        raise RuntimeError(f"{out}: rendering failed for frames {[f.frame for f in summary.failed]}")
+    return out
+
+
+# ==================================================================================================
+# The comparison page
+# ==================================================================================================
+def _fmt(v: Any) -> str:
+    return "–" if v is None else (f"{v:.2f}" if isinstance(v, float) else str(v))
+
+
+def frame_section(data_root: Path, frame: int, preds: dict[str, Path], results: dict[str, Any]) -> dict[str, Any]:
+    """One frame: the fisheyes; GT and every method's inverse depth on one colour scale; every method's
+    |index error| (percent of N), each panel at the page width with its caption (the frame's MAE as scored)."""
+    import numpy as np
+
+    from benchmark.colour import ErrorScale, InvDepthScale
+    from benchmark.report import camera_images, colourbar_uri, erp_panel
+    from rigsim import OmniMVSDataset, read_invdepth_tiff
+
+    ds = OmniMVSDataset.open(data_root)
+    g, valid = ds.gt_index(frame)
+    idx = ds.index
+    scale = InvDepthScale(idx.max_invdepth * 0.6)
+    err_scale = ErrorScale(DEMO_ERROR_MAX_PCT)
+    inv_bar = colourbar_uri(scale, "inverse depth (1/m)")
+    err_bar = colourbar_uri(err_scale, "|index error|, % of N")
+    gt_inv = idx.index_to_invdepth(g)
+    panels = [erp_panel("GT inverse depth (1/m); grey: not scored", scale.rgb_float(gt_inv, valid), inv_bar)]
+    for method, folder in preds.items():
+        p = read_invdepth_tiff(folder / f"{frame:05d}.tiff")
+        row = next((r for r in results[method].per_frame if r["frame"] == frame), None)
+        mae = None if row is None else row["metrics"].get("MAE")
+        panels.append(erp_panel(f"{method}: predicted inverse depth (1/m); grey: no estimate", scale.rgb_float(p),
+                                inv_bar))
+        with np.errstate(invalid="ignore"):
+            err = 100 * np.abs(idx.invdepth_to_index(p) - g) / idx.num_invdepth
+        panels.append(erp_panel(f"{method}: |index error| (% of N, saturating at {DEMO_ERROR_MAX_PCT:g}), "
+                                f"frame MAE {_fmt(mae)}", err_scale.rgb_float(err, valid & np.isfinite(p)), err_bar))
+    return {"title": f"frame {frame}", "cams": camera_images(ds, frame), "panels": panels}
+
+
+def write_demo_report(out: Path, results: dict[str, dict[str, Path]], preds: dict[str, dict[str, Path]],
+                      data: dict[str, Path], notes: list[str], report_frames: int) -> Path:
+    """The comparison page: headline table, per-region tables (methods side by side), per-frame figures."""
+    from benchmark.report import template_env
+    from benchmark.results import Results
+
+    loaded = {s: {m: Results.read(p) for m, p in by.items()} for s, by in results.items()}
+    rows = []
+    for scene, by in loaded.items():
+        for method, res in by.items():
+            fm = res.summary.get("frame_mean") or {}
+            leg = res.legacy or {}
+            rows.append({"cells": [scene, method, *(_fmt(leg.get(k)) for k in HEADLINE), _fmt(fm.get("coverage")),
+                                   _fmt(fm.get("AbsRel"))], "href": f"reports/{scene}/{method}/index.html"})
+    scenes = []
+    for scene, by in loaded.items():
+        methods = list(by)
+        first = next(iter(by.values()))
+        region_tables = []
+        for set_name, reg in first.regions.items():
+            per = {m: {lab["label"]: lab for lab in by[m].regions.get(set_name, {}).get("labels", [])} for m in methods}
+            trs = []
+            for lab in reg["labels"]:
+                cells = [str(lab["label"]), _fmt(100 * lab["share"])]
+                for key in ("MAE", ">3"):
+                    cells += [_fmt((per[m].get(lab["label"]) or {}).get("metrics", {}).get(key)) for m in methods]
+                trs.append(cells)
+            region_tables.append({"name": set_name, "description": reg.get("description", ""),
+                                  "header": ["label", "share %", *(f"MAE {m}" for m in methods),
+                                             *(f">3 {m}" for m in methods)], "rows": trs})
+        frames = sorted(first.frames.get("scored", []))[:report_frames]
+        scenes.append({"name": scene, "regions": region_tables,
+                       "frames": [frame_section(data[scene], f, preds[scene], by) for f in frames]})
+    page = template_env("omnirig").get_template("demo.html.j2").render(
+        notes=notes, headline_header=["dataset", "method", *HEADLINE, "coverage %", "AbsRel", ""], headline=rows,
+        scenes=scenes)
+    path = out / "index.html"
+    atomic_write_bytes(path, page.encode())
+    return path
+
+
+# ==================================================================================================
+# The workflow
+# ==================================================================================================
+def run_demo(cfg: DemoConfig) -> Path:
+    """Render, predict, score, report (see the module docstring); returns the path of the demo page."""
+    from benchmark.evaluate import score_predictions
+    from benchmark.report import build_report
+    from omnids.run import default_checkpoint, run_predict
+
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    notes: list[str] = []
+    scenes = {cfg.scene: cfg.frames}
+    if cfg.stress_frames:
+        scenes["stress"] = cfg.stress_frames
+    data = {s: _render(cfg, s, n, out / "data" / s, cfg.stress_params if s == "stress" else None)
+            for s, n in scenes.items()}
+    methods = list(cfg.methods)
+    if "omnids" in methods and cfg.checkpoint is None and default_checkpoint() is None:
+        methods.remove("omnids")
+        notes.append("no OmniDS checkpoint given and none shipped: only the sweep baseline was run")
+    preds: dict[str, dict[str, Path]] = {s: {} for s in scenes}
+    results: dict[str, dict[str, Path]] = {s: {} for s in scenes}
+    summary: dict[str, Any] = {"config": to_plain(cfg), "results": {}}
+    for scene, root in data.items():
+        for method in methods:
+            pdir = out / "pred" / scene / method
+            log.info("demo: %s on %s", method, scene)
+            run_predict(str(root), str(pdir), method=method, checkpoint=cfg.checkpoint, frames="test",
+                        progress=cfg.progress)
+            res = score_predictions(root, pdir, frames="test", protocol="full", progress=cfg.progress,
+                                    cache_dir=str(out / "cache"))
+            rpath = out / "results" / scene / f"{method}.json"
+            res.write(rpath)
+            build_report(res, out / "reports" / scene / method, num_frames=cfg.report_frames)
+            preds[scene][method] = pdir
+            results[scene][method] = rpath
+            summary["results"].setdefault(scene, {})[method] = {"legacy": res.legacy, "file": str(rpath)}
+    if any("random" in str(json.loads((p / "prediction.json").read_text()).get("provenance", {}))
+           for by in preds.values() for p in by.values()):
+        notes.append("the OmniDS model uses a randomly initialised DINOv3 stream (no pretrained weights here)")
+    report = write_demo_report(out, results, preds, data, notes, cfg.report_frames)
+    summary["seconds"] = time.perf_counter() - t0
+    atomic_write_bytes(out / "summary.json", json.dumps(summary, indent=2, default=str).encode())
+    return report
+
+
+def headline_table(summary: dict[str, Any]) -> str:
+    lines = [f"{'dataset':10} {'method':8} " + " ".join(f"{k:>7}" for k in HEADLINE)]
+    for scene, by in summary["results"].items():
+        for method, r in by.items():
+            leg = r["legacy"] or {}
+            lines.append(f"{scene:10} {method:8} " + " ".join(
+                f"{leg[k]:7.2f}" if leg.get(k) is not None else f"{'-':>7}" for k in HEADLINE))
+    return "\n".join(lines)
+
+
+# ==================================================================================================
+# CLI (`python -m omnirig.demo`, scripts/demo.sh; `omnids demo` calls configure_parser and run)
+# ==================================================================================================
+def configure_parser(p: argparse.ArgumentParser) -> None:
+    """The demo's options on `p` (shared by `omnids demo` and `python -m omnirig.demo`)."""
+    d = DemoConfig()
+    p.add_argument("--out", default=d.out, help=f"output folder; everything is written below it [{d.out}]")
+    p.add_argument("--frames", type=int, default=d.frames, help=f"frames of the main scene [{d.frames}]")
+    p.add_argument("--scene", default=d.scene, help=f"main scene generator [{d.scene}]")
+    p.add_argument("--stress-frames", type=int, default=d.stress_frames,
+                   help=f"extra frames of the stress generator, 0 for none [{d.stress_frames}]")
+    p.add_argument("--scale", type=float, default=d.scale, help=f"image scale of the urban rig [{d.scale}]")
+    p.add_argument("--spp", type=int, default=d.spp, help=f"render samples per pixel [{d.spp}]")
+    p.add_argument("--methods", default=",".join(d.methods), help=f"comma list of {', '.join(METHODS)} "
+                   f"[{','.join(d.methods)}]")
+    p.add_argument("--checkpoint", help="OmniDS checkpoint [the shipped CPU model]")
+    p.add_argument("--seed", type=int, default=d.seed, help=f"seed of the scenes and the renderer [{d.seed}]")
+    p.add_argument("--jobs", type=int, default=d.jobs, help=f"render processes [{d.jobs}]")
+    p.add_argument("--report-frames", type=int, default=d.report_frames,
+                   help=f"frames shown per dataset on the page [{d.report_frames}]")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def config_from_args(args: argparse.Namespace) -> DemoConfig:
+    data = {"out": args.out, "frames": args.frames, "scene": args.scene, "stress_frames": args.stress_frames,
+            "scale": args.scale, "spp": args.spp, "methods": [m.strip() for m in args.methods.split(",") if m.strip()],
+            "checkpoint": args.checkpoint, "seed": args.seed, "jobs": args.jobs,
+            "report_frames": args.report_frames, "progress": not getattr(args, "quiet", False)}
+    return from_mapping(DemoConfig, data, source="demo options", error=DemoError)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the demo from parsed options; prints the headline table and the report path."""
+    report = run_demo(config_from_args(args))
+    print(headline_table(json.loads((report.parent / "summary.json").read_text())))
+    print(f"report: {report}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m omnirig.demo", description="Render a small dataset with rigsim, "
+                                "run the sweep baseline and the shipped OmniDS model, score both with omnibench "
+                                "and write an HTML report comparing them (about a minute on 2 CPU cores).")
+    configure_parser(p)
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    try:
+        return run(args)
+    except UserError as exc:
+        print(f"demo: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
