@@ -48,6 +48,9 @@ DATASET_DEFAULTS: dict[str, Any] = {
 GT_DEPTH_FMT_DEFAULT = "omnidepth_gt_%d/%05d.tiff"
 MAX_IMAGE_SIDE_PX = 16384
 """Largest image height or width accepted in a config (a 16384 x 16384 RGB image is 800 MB)."""
+MAX_CONFIG_BYTES = 256 * 1024
+"""Largest config.yaml read (a 4-camera OCam config is about 5 kB): a bigger file is refused before parsing
+(PyYAML needs tens of seconds for a megabyte of numbers)."""
 MAX_POLY_COEFFS = 64
 """Most polynomial coefficients accepted (OCamCalib writes 5 to 20; rigsim's fits stay below 26)."""
 
@@ -367,9 +370,13 @@ def read_config(path: str | os.PathLike) -> RigConfig:
     """Read and validate an OmniMVS config.yaml (yaml.safe_load). Raises ConfigError naming the field."""
     path = Path(path)
     try:
-        raw = path.read_bytes()
+        with open(path, "rb") as f:
+            raw = f.read(MAX_CONFIG_BYTES + 1)
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise ConfigError(f"{path}: larger than {MAX_CONFIG_BYTES // 1024} kB; a rig config.yaml is a few kB "
+                          "(thousands of polynomial coefficients?)")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:

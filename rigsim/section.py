@@ -87,6 +87,15 @@ def parse_rigsim_section(data: Any, source: str | os.PathLike = "<config>",
     """Validate a loaded `rigsim:` mapping (None or {} -> an empty section)."""
     if data is None:
         return RigsimSection()
+    if isinstance(data, dict) and data.get("gt_erp") is not None:
+        # checked on its own first so that the message names the inner key (rigsim.typed reports an
+        # `X | None` field that does not fit as a whole)
+        rec = data["gt_erp"]
+        missing = [k for k in ("height", "width", "phi_max_deg") if isinstance(rec, dict) and k not in rec]
+        if missing:  # rigsim.typed would fail inside the dataclass constructor
+            raise error(f"{source}: config key 'rigsim.gt_erp': missing {missing}; expected height, width and "
+                        "phi_max_deg")
+        from_mapping(GtErpSection, rec, source=str(source), prefix="rigsim.gt_erp", error=error)
     return from_mapping(RigsimSection, data, source=str(source), prefix="rigsim", error=error)
 
 

@@ -106,3 +106,40 @@ def test_parser_defaults():
                                                                                      "omnimvs-urban", "box")
     args = build_parser().parse_args(["preview", "--scene", "things", "--out", "p.png"])
     assert (args.spp, args.scale) == (4, 0.5)
+
+
+def test_min_depth_override_is_the_same_for_masks_preview_and_render(tmp_path):
+    """Issue 13 bug: with dataset.min_depth: 3 in the rig, `--min-depth 2` gave 3.0 in masks/preview but
+    2.0 in render. The override is applied once (RigConfig.with_overrides) and the loaded config is untouched."""
+    import yaml
+
+    from rigsim import read_config
+    from rigsim.cli import _load_cfg
+    from rigsim.render.generate import DatasetJob, SceneSource
+
+    src = load_rig("omnimvs-urban")
+    rig = tmp_path / "rig"
+    rig.mkdir()
+    data = yaml.safe_load(_preset_path().read_text())
+    data["dataset"]["min_depth"] = 3
+    (rig / "config.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+    loaded = read_config(rig / "config.yaml")
+    assert loaded.index.min_depth_m == 3.0
+    over = loaded.with_overrides(min_depth_m=2.0)
+    assert over.index.min_depth_m == 2.0 and over.min_depth_m == 2.0 and "min_depth" not in over.dataset
+    assert loaded.index.min_depth_m == 3.0 and loaded.dataset["min_depth"] == 3  # not mutated
+    # masks and preview (_load_cfg) and render (DatasetJob.rig_config) give the same config
+    cli_cfg = _load_cfg(str(rig), 0.0625, 2.0)
+    job = DatasetJob(out=tmp_path / "o", rig_source=str(rig), scene=SceneSource("analytic"), frames=(1,),
+                     scale=0.0625, min_depth_m=2.0)
+    assert cli_cfg.index == job.rig_config().index and cli_cfg.index.min_depth_m == 2.0
+    assert main(["masks", str(rig), "--scale", "0.0625", "--min-depth", "2", "--out", str(tmp_path / "m")]) == 0
+    written = read_config(tmp_path / "m" / "config.yaml")
+    assert written.index.min_depth_m == 2.0 and written.min_depth_m == 2.0
+    assert src.index.min_depth_m == 1.65
+
+
+def _preset_path():
+    from importlib import resources
+
+    return resources.files("rigsim.presets") / "omnimvs-urban.yaml"
