@@ -38,10 +38,34 @@ from rigsim.config import atomic_write_bytes
 MODULES = ("encoder", "sweep", "correlation", "consensus", "context", "update")
 
 
+def rig_from_spec(spec: str):
+    """A rigsim rig preset or config.yaml path, or 'ring-N': an equidistant ring of N 220 deg fisheyes
+    (rigsim.presets.equidistant_ring, 768 x 800 images like the OmniMVS rig)."""
+    if spec.startswith("ring-"):
+        from rigsim.presets import equidistant_ring
+
+        return equidistant_ring(num_cameras=int(spec[5:]), image_size=(768, 800))
+    return load_rig(spec)
+
+
+def parse_extra(text: str) -> tuple[str, str | None, list[str]]:
+    """'NAME=OVR,OVR,rig=SPEC' -> (NAME, rig or None, overrides) for --extra."""
+    name, sep, rest = text.partition("=")
+    if not sep or not name:
+        raise SystemExit(f"--extra {text!r}: expected NAME=OVERRIDE[,OVERRIDE...] (rig=SPEC switches the rig)")
+    rig, overrides = None, []
+    for item in filter(None, rest.split(",")):
+        if item.startswith("rig="):
+            rig = item[4:]
+        else:
+            overrides.append(item)
+    return name, rig, overrides
+
+
 def _build(preset: str, variant: str, rig: str, overrides: list[str]):
     extra = ["model.encoder=student"] if variant == "distilled" else []
     cfg = load_config(preset, overrides + extra)
-    rig_config = load_rig(rig)
+    rig_config = rig_from_spec(rig)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # random-init DINO: timing does not depend on weights
         model = build_model(cfg, rig_config)
@@ -176,8 +200,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "overrides": args.override, "flush_denormal": args.flush_denormal, "variants": {},
     }
     setups = {}
-    for variant in args.variants:
-        cfg, model, masks = _build(args.preset, variant, args.rig, args.override)
+    builds = [(v, v, args.rig, args.override) for v in args.variants]
+    for text in args.extra:
+        name, rig, extra = parse_extra(text)
+        builds.append((name, "full", rig or args.rig, args.override + extra))
+        results.setdefault("extra_variants", {})[name] = {"rig": rig or args.rig, "overrides": extra}
+    for variant, kind, rig, overrides in builds:
+        cfg, model, masks = _build(args.preset, kind, rig, overrides)
         g = torch.Generator().manual_seed(0)
         images = torch.randn(1, model.num_cameras, model.in_channels, *model.image_hw, generator=g)
         setups[variant] = (model.to(device), images.to(device), masks.to(device), args.iters or cfg.model.update.iters)
@@ -208,6 +237,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             entry["cuda_max_allocated_bytes"] = int(torch.cuda.max_memory_allocated(device))
         results["variants"][variant] = entry
     v = results["variants"]
+    if "full" in v:
+        results["over_full"] = {name: e["latency_ms"]["median"] / v["full"]["latency_ms"]["median"]
+                                for name, e in v.items() if name != "full"}
+        results["over_full_cpu_time"] = {name: e["cpu_time_ms"]["median"] / v["full"]["cpu_time_ms"]["median"]
+                                         for name, e in v.items() if name != "full"}
     if "full" in v and "distilled" in v:
         results["distilled_over_full"] = v["distilled"]["latency_ms"]["median"] / v["full"]["latency_ms"]["median"]
         results["distilled_over_full_cpu_time"] = (v["distilled"]["cpu_time_ms"]["median"]
@@ -240,6 +274,8 @@ def markdown(results: dict[str, Any]) -> str:
                          f"{'-' if fl is None else f'{fl / 1e9:.1f}'} | {'-' if mem is None else f'{mem / 2**20:.0f}'} | "
                          f"{'-' if ms is None else f'{ms:.0f}'} |")
         lines.append("")
+    for name, ratio in results.get("over_full_cpu_time", {}).items():
+        lines.append(f"{name} / full process CPU time: **{ratio:.3f}** (wall {results['over_full'][name]:.3f})  ")
     for key, what in (("distilled_over_full", "latency (wall)"), ("distilled_over_full_cpu_time", "process CPU time"),
                       ("distilled_over_full_flops", "FLOPs")):
         if key in results:
@@ -247,10 +283,152 @@ def markdown(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+# -- fidelity study (docs/model.md "Fidelity decisions"): not a speed measurement --------------------
+V1 = ["model.similarity.blend=both_valid", "model.similarity.lookup=bin_centred", "model.erp.seam=zeros"]
+FIDELITY_VARIANTS = {
+    "version 1 (all three old)": V1,
+    "blend both_valid only": ["model.similarity.blend=both_valid"],
+    "lookup bin_centred only": ["model.similarity.lookup=bin_centred"],
+    "seam zeros only": ["model.erp.seam=zeros"],
+    "version 2 (defaults)": [],
+}
+
+
+def blend_coverage(rig_config, cfg) -> dict[str, float]:
+    """Of the voxels a reference or target blend sees, the fraction seen by exactly one of its members
+    (where version 1 passes the feature through unchanged), from the sweep's FOV/image validity."""
+    model = _build_cfg(cfg, rig_config)[0]
+    valid = model.sweep.fov_valid  # (N, D, h, w)
+    out = {}
+    for side in ("reference", "target"):
+        cams = list(getattr(model.correlation, side).cameras)
+        count = valid[cams].sum(0)
+        out[side] = float((count == 1).sum() / (count >= 1).sum())
+    return out
+
+
+def _build_cfg(cfg, rig_config):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        model = build_model(cfg, rig_config)
+    masks = torch.from_numpy(np.stack([e.camera.invalid_mask() for e in scaled_rig_config(cfg, rig_config).cameras]))
+    return model, masks
+
+
+def _render_sphere_frames(rig, radii_m, seed: int) -> np.ndarray:
+    """Grey images (F, N, H, W) of textured spheres around the rig origin (exact ray casts)."""
+    rng = np.random.default_rng(seed)
+    freqs = rng.normal(size=(32, 3)) * 9.0
+    phases = rng.uniform(0, 2 * np.pi, 32)
+    frames = []
+    for r in radii_m:
+        cams = []
+        for k in range(rig.num_cameras):
+            c, dirs, _ = rig.pixel_rays_rig(k)
+            b = dirs @ c
+            t = -b + np.sqrt(b * b - (c @ c - r**2))
+            p = c + t[..., None] * dirs
+            d = p / np.linalg.norm(p, axis=-1, keepdims=True)
+            cams.append((0.5 + np.sin(d @ freqs.T + phases).mean(-1)).astype(np.float32))
+        frames.append(np.stack(cams))
+    return np.stack(frames)
+
+
+def _evaluate(model, masks, imgs, gts, seam_cols) -> dict[str, float]:
+    """First-iteration and final errors (index units) at the seam columns and elsewhere."""
+    model.eval()
+    with torch.no_grad():
+        first = torch.cat([model(imgs[i:i + 1], masks, iters=1)[-1] for i in range(len(imgs))])
+        final = torch.cat([model.predict(imgs[i:i + 1], masks) for i in range(len(imgs))])
+    err0 = (first - gts[:, None, None]).abs()
+    err = (final - gts[:, None, None]).abs()
+    return {"first_iteration_seam_mae": float(err0[..., seam_cols].mean()),
+            "first_iteration_interior_mae": float(err0[..., ~seam_cols].mean()),
+            "first_iteration_border_mean_index": float(first[..., seam_cols].mean()),
+            "first_iteration_interior_mean_index": float(first[..., ~seam_cols].mean()),
+            "seam_mae": float(err[..., seam_cols].mean()), "interior_mae": float(err[..., ~seam_cols].mean()),
+            "mae": float(err.mean())}
+
+
+def fidelity_study(args: argparse.Namespace) -> dict[str, Any]:
+    """Seam error before/after and a short training comparison of the fidelity switches on the `tiny`
+    preset (CNN context), on analytically rendered textured spheres of several radii (known GT)."""
+    from omnids.data import normalize_image
+    from omnids.losses import sequence_loss
+
+    torch.set_num_threads(args.threads or torch.get_num_threads())
+    rig_config = rig_from_spec(args.rig)
+    base = ["model.context.use_dino=false", "model.context.deformable=false", *args.override]
+    paper = load_config("paper")
+    results: dict[str, Any] = {"rig": args.rig, "steps": args.fidelity_steps, "seed": args.seed,
+                               "blend_single_member_fraction_paper": blend_coverage(rig_config, paper),
+                               "variants": {}}
+    radii = np.random.default_rng(args.seed).uniform(2.0, 20.0, 6)
+    cfg0 = load_config("tiny", base)
+    rc = scaled_rig_config(cfg0, rig_config)
+    grey = _render_sphere_frames(rc.rig, radii, args.seed)
+    invalid = np.stack([e.camera.invalid_mask() for e in rc.cameras])
+    images = torch.from_numpy(np.stack([[normalize_image(g, m, use_rgb=False) for g, m in zip(f, invalid)] for f in grey]))
+    gt_index = torch.from_numpy(rc.index.invdepth_to_index(1.0 / radii).astype(np.float32))
+    test_radii = np.random.default_rng(args.seed + 1).uniform(2.0, 20.0, 2)
+    test_images = torch.from_numpy(np.stack([[normalize_image(g, m, use_rgb=False) for g, m in zip(f, invalid)]
+                                             for f in _render_sphere_frames(rc.rig, test_radii, args.seed + 1)]))
+    test_gt = torch.from_numpy(rc.index.invdepth_to_index(1.0 / test_radii).astype(np.float32))
+    for name, extra in tqdm(FIDELITY_VARIANTS.items(), desc="fidelity variants"):
+        cfg = load_config("tiny", base + extra)
+        torch.manual_seed(args.seed)
+        model, masks = _build_cfg(cfg, rig_config)
+        h, w = model.output_erp.shape
+        seam_cols = torch.zeros(w, dtype=torch.bool)
+        seam_cols[:4] = seam_cols[-4:] = True
+
+        entry = {"overrides": extra, "untrained": _evaluate(model, masks, test_images, test_gt, seam_cols)}
+        opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=2e-3)
+        g = torch.Generator().manual_seed(args.seed)
+        losses = []
+        for _ in tqdm(range(args.fidelity_steps), desc=name, leave=False):
+            model.train()
+            i = torch.randint(len(images), (2,), generator=g)
+            gt = gt_index[i][:, None, None].expand(-1, h, w)
+            loss = sequence_loss(model(images[i], masks, iters=cfg.model.update.iters), gt,
+                                 torch.ones_like(gt, dtype=torch.bool), gamma=cfg.loss.gamma).loss
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(loss.item())
+        entry["train_loss_first_last10"] = [float(np.mean(losses[:10])), float(np.mean(losses[-10:]))]
+        entry["trained"] = _evaluate(model, masks, test_images, test_gt, seam_cols)
+        results["variants"][name] = entry
+    return results
+
+
+def fidelity_markdown(r: dict[str, Any]) -> str:
+    b = r["blend_single_member_fraction_paper"]
+    lines = [f"rig `{r['rig']}`, `tiny` preset with CNN context, {r['steps']} AdamW steps (batch 2, lr 2e-3) on 6 "
+             f"rendered textured spheres, evaluated on 2 held-out spheres; seam = the 4 output columns on each "
+             f"side of 0/360 deg (of 128)", "",
+             f"paper preset: voxels seen by only one member of the blend: reference {100 * b['reference']:.1f} %, "
+             f"target {100 * b['target']:.1f} %", "",
+             "| variant | untrained 1st-iter border / interior mean index | untrained 1st-iter seam / interior MAE "
+             "| trained seam / interior MAE | trained MAE | train loss first10 -> last10 |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for name, e in r["variants"].items():
+        u, t = e["untrained"], e["trained"]
+        lines.append(f"| {name} | {u['first_iteration_border_mean_index']:.1f} / {u['first_iteration_interior_mean_index']:.1f} "
+                     f"| {u['first_iteration_seam_mae']:.1f} / {u['first_iteration_interior_mae']:.1f} "
+                     f"| {t['seam_mae']:.2f} / {t['interior_mae']:.2f} | {t['mae']:.2f} "
+                     f"| {e['train_loss_first_last10'][0]:.2f} -> {e['train_loss_first_last10'][1]:.2f} |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--preset", default="small", choices=PRESET_NAMES)
-    p.add_argument("--rig", default="omnimvs-urban", help="rigsim rig preset or config.yaml path")
+    p.add_argument("--rig", default="omnimvs-urban",
+                   help="rigsim rig preset, config.yaml path, or ring-N (equidistant ring of N cameras)")
+    p.add_argument("--extra", action="append", default=[], metavar="NAME=OVR[,OVR]",
+                   help="another variant timed in the same run, interleaved: the full model with these overrides "
+                        "(rig=SPEC switches its rig), e.g. 'seam-zeros=model.erp.seam=zeros' or 'ring6=rig=ring-6'")
     p.add_argument("--variants", nargs="+", default=["full", "distilled"], choices=["full", "distilled"])
     p.add_argument("--device", default="cpu")
     p.add_argument("--amp", default="none", choices=["none", "bf16", "fp16"])
@@ -262,7 +440,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--skip-modules", action="store_true", help="latency only (no FLOP / memory pass)")
     p.add_argument("--override", nargs="*", default=[], help="dotted config overrides")
     p.add_argument("--out", type=Path, default=None, help="write the results as JSON here")
+    p.add_argument("--fidelity", action="store_true",
+                   help="instead of timing: the fidelity study of docs/model.md (seam error, short training of "
+                        "the version-1 / version-2 switches on rendered spheres, tiny preset)")
+    p.add_argument("--fidelity-steps", type=int, default=60, help="training steps per variant of --fidelity")
+    p.add_argument("--seed", type=int, default=0, help="seed of --fidelity (scenes, init, batches)")
     args = p.parse_args(argv)
+    if args.fidelity:
+        results = fidelity_study(args)
+        print(fidelity_markdown(results))
+        if args.out is not None:
+            atomic_write_bytes(args.out, json.dumps(results, indent=2).encode())
+        return 0
     results = run(args)
     print(markdown(results))
     if args.out is not None:

@@ -12,6 +12,7 @@ paper statement -> module -> config field.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -24,6 +25,20 @@ from rigsim.config import atomic_write_bytes
 from rigsim.errors import UserError
 
 PRESET_NAMES = ("paper", "small", "tiny")
+
+CONFIG_VERSION = 2
+"""Version of the config schema. Version 2 added the fidelity fields (similarity.blend, similarity.lookup,
+erp.seam, dino.input_norm) whose defaults follow RomniStereo / RAFT-Stereo / DINOv3. A stored mapping
+without `version` is a version-1 config (every checkpoint written before): its missing fidelity fields
+take the version-1 behaviour (`LEGACY_V1`), so old checkpoints load and predict exactly as before."""
+
+LEGACY_V1: dict[tuple[str, ...], Any] = {
+    ("model", "similarity", "blend"): "both_valid",
+    ("model", "similarity", "lookup"): "bin_centred",
+    ("model", "erp", "seam"): "zeros",
+    ("model", "dino", "input_norm"): "spec",
+}
+"""The version-1 value of every field added in version 2 (applied only where a version-1 mapping lacks it)."""
 
 
 class OmniDSConfigError(UserError, ValueError):
@@ -54,6 +69,10 @@ class ErpConfig:
     (rigsim.ErpGrid.parse)."""
     inner_downsample: int = 2
     """The refinement loop runs on the output grid downsampled by this factor (RomniStereo: 80x320)."""
+    seam: Literal["circular", "zeros"] = "circular"
+    """Padding of the 2-D/3-D convolutions and of the convex upsampling on ERP maps at the 0/360 deg seam:
+    'circular' wraps in longitude (zeros in latitude for convolutions, replicate for the upsampling);
+    'zeros' = version-1 behaviour (zero padding on every side)."""
 
     def __post_init__(self) -> None:
         _check(self.inner_downsample >= 1, "erp.inner_downsample", "an integer >= 1", self.inner_downsample)
@@ -89,6 +108,11 @@ class DinoConfig:
     """Hidden width of the 2-layer pointwise projection head; 0 = a single 1x1 conv."""
     layer: int = -1
     """Which block's output (negative = from the end) is taken, after the final norm."""
+    input_norm: Literal["imagenet", "spec"] = "imagenet"
+    """What the ViT is fed: 'imagenet' = the camera intensities in [0, 1] passed as `OmniDS.forward(...,
+    dino_images=)` (RGB where the data has it, grey replicated to 3 channels), normalised with the ImageNet
+    mean/std DINOv3 was trained with; without them the spec-7.3 network input as it is. 'spec' = version 1:
+    always the spec-7.3 normalised input."""
 
     def __post_init__(self) -> None:
         _check(self.depth is None or self.depth >= 1, "dino.depth", "None or an integer >= 1", self.depth)
@@ -118,10 +142,17 @@ class SimilarityConfig:
     """Which feature map is swept (Table 3, 'Similarity' CNN / DINO)."""
     sweep_stride: int = 2
     """Spheres at the indices 0, stride, ... of the N hypotheses (spec 6.2: 96 of 192)."""
-    reference_cameras: tuple[int, ...] = (0, 2)
-    """0-based cameras blended into the reference volume (RomniStereo: cameras 1 and 3). 1 or 2 cameras."""
-    target_cameras: tuple[int, ...] = (1, 3)
-    """0-based cameras blended into the target volume (cameras 2 and 4). 1 or 2 cameras."""
+    reference_cameras: tuple[int, ...] | None = None
+    """0-based cameras blended into the reference volume. None = automatic: the cameras ordered by azimuth
+    around the rig's vertical axis starting at camera 0, every other one (0, 2, ... of that order); for the
+    four-camera OmniMVS rig that is [0, 2], RomniStereo's cameras 1 and 3 (docs/model.md, N cameras)."""
+    target_cameras: tuple[int, ...] | None = None
+    """0-based cameras blended into the target volume. None = automatic: the other half of the azimuth
+    order (1, 3, ...); [1, 3] on the four-camera rig. Give both or neither."""
+    blend: Literal["everywhere", "both_valid"] = "everywhere"
+    """How the learned per-voxel member weights act: 'everywhere' (RomniStereo) = the softmax over all
+    members' logits weights every voxel, an invalid member contributing 0; 'both_valid' = version 1: the
+    softmax runs over the valid members only, so a voxel seen by one member passes through unchanged."""
     blend_hidden: int = 32
     correlation: bool = True
     """The correlation profile S = <ref, tgt> / sqrt(C) (Table 4, 'Corr')."""
@@ -139,13 +170,24 @@ class SimilarityConfig:
     norm3d: Literal["batch", "instance", "none"] = "batch"
     pyramid_levels: int = 4
     radius: int = 4
+    lookup: Literal["reference", "bin_centred"] = "reference"
+    """Where the estimate x (sweep bins) reads pyramid level l: 'reference' = x / 2^l (RAFT-Stereo's
+    CorrBlock1D, RomniStereo); 'bin_centred' = version 1: (x - (2^l - 1) / 2) / 2^l, the centre of the
+    pooled bin that contains x."""
 
     def __post_init__(self) -> None:
         _check(self.sweep_stride >= 1, "similarity.sweep_stride", "an integer >= 1", self.sweep_stride)
         for name in ("reference_cameras", "target_cameras"):
             cams = getattr(self, name)
-            _check(1 <= len(cams) <= 2 and len(set(cams)) == len(cams) and all(c >= 0 for c in cams),
-                   f"similarity.{name}", "1 or 2 distinct 0-based camera indices", cams)
+            _check(cams is None or (len(cams) >= 1 and len(set(cams)) == len(cams) and all(c >= 0 for c in cams)),
+                   f"similarity.{name}", "null (automatic) or distinct 0-based camera indices", cams)
+        _check((self.reference_cameras is None) == (self.target_cameras is None),
+               "similarity.reference_cameras / similarity.target_cameras", "both given or both null",
+               (self.reference_cameras, self.target_cameras))
+        if self.reference_cameras is not None:
+            _check(not set(self.reference_cameras) & set(self.target_cameras),
+                   "similarity.reference_cameras / similarity.target_cameras", "disjoint camera sets",
+                   (self.reference_cameras, self.target_cameras))
         _check(self.correlation or self.consensus, "similarity.correlation / similarity.consensus",
                "at least one similarity volume enabled", (self.correlation, self.consensus))
         _check(not self.spatial_aggregation or self.correlation, "similarity.spatial_aggregation",
@@ -266,6 +308,8 @@ class LossConfig:
 
 @dataclass(frozen=True)
 class OmniDSConfig:
+    version: int = CONFIG_VERSION
+    """Schema version (CONFIG_VERSION); a stored mapping without it is version 1 (see LEGACY_V1)."""
     preset: str = "paper"
     """Name of the preset this config was resolved from (informational)."""
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -285,9 +329,37 @@ def config_to_dict(cfg: Any) -> dict[str, Any]:
     return typed.to_plain(cfg)
 
 
+def with_version_defaults(data: dict[str, Any]) -> dict[str, Any]:
+    """A copy of `data` in which a version-1 mapping (no `version` key) gets the version-1 value of every
+    field added later that it lacks (LEGACY_V1), and `version: 1`. A mapping with a version is unchanged."""
+    if not isinstance(data, dict) or "version" in data:
+        return data
+    out = copy.deepcopy(data)
+    for path, value in LEGACY_V1.items():
+        node = out
+        for key in path[:-1]:
+            child = node.get(key)
+            if child is None:
+                child = node[key] = {}
+            if not isinstance(child, dict):
+                break  # a malformed section: the schema check below reports it
+            node = child
+        else:
+            node.setdefault(path[-1], value)
+    out["version"] = 1
+    return out
+
+
 def config_from_dict(data: dict[str, Any], source: str = "<dict>") -> OmniDSConfig:
-    """Build and validate a config from a (possibly partial) mapping; missing keys take the defaults."""
-    return typed.from_mapping(OmniDSConfig, data, source=source, error=OmniDSConfigError)
+    """Build and validate a config from a (possibly partial) mapping; missing keys take the defaults.
+
+    A mapping without `version` is read as a version-1 config (what every checkpoint written before the
+    fidelity fields stores): see `with_version_defaults`. Presets and `load_config` files get the current
+    version when they do not name one.
+    """
+    _check(not isinstance(data, dict) or data.get("version", 1) in (1, CONFIG_VERSION), "version",
+           f"1 or {CONFIG_VERSION}", data.get("version") if isinstance(data, dict) else None)
+    return typed.from_mapping(OmniDSConfig, with_version_defaults(data), source=source, error=OmniDSConfigError)
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
@@ -326,6 +398,7 @@ def load_config(preset: str | Path = "paper", overrides: list[str] | tuple[str, 
         raise OmniDSConfigError(f"{source}: expected a mapping at the top level, got {type(data).__name__}")
     data = dict(data)
     data.setdefault("preset", name)
+    data.setdefault("version", CONFIG_VERSION)
     src = source + (f" with overrides {list(overrides)}" if overrides else "")
     return config_from_dict(apply_overrides(data, list(overrides)), src)
 

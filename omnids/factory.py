@@ -16,6 +16,7 @@ from .config import ModelConfig, OmniDSConfig, config_from_dict, config_to_dict
 from .models.context import ContextFusion, DeformableViewAttention, ErpProjector, ViewWeighting
 from .models.dino import DinoBackbone, DinoStream, dino_input_geometry, patch_size_of
 from .models.encoders import DualStreamEncoder, ResidualCNN
+from .models.geometry import interleaved_camera_sets
 from .models.network import OmniDS
 from .models.student import StudentEncoder
 from .models.update import UpdateBlock
@@ -23,8 +24,8 @@ from .models.volumes import (
     CameraBlend,
     ConsensusVolume,
     CorrelationVolume,
+    FeatureSweep,
     SpatialAggregator,
-    SphericalSweep,
     UNet3D,
 )
 
@@ -45,6 +46,21 @@ def _image_hw(rig_config: RigConfig) -> tuple[int, int]:
         raise ValueError(f"OmniDS needs the same image size for every camera (one shared encoder batch), got "
                          f"{sorted(sizes)}")
     return sizes.pop()
+
+
+def camera_sets(cfg: OmniDSConfig | ModelConfig, rig) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """The reference and target camera sets of the correlation profile for `rig` (a rigsim Rig): the
+    configured ones (checked against the camera count) or, when null, `interleaved_camera_sets`."""
+    sim = _model_cfg(cfg).similarity
+    n_cam = rig.num_cameras
+    if sim.reference_cameras is None:
+        return interleaved_camera_sets(rig)
+    for name in ("reference_cameras", "target_cameras"):
+        if any(k >= n_cam for k in getattr(sim, name)):
+            raise ValueError(f"config key 'model.similarity.{name}' = {list(getattr(sim, name))}: the rig has only "
+                             f"{n_cam} cameras (0-based indices); set both to null for the automatic sets "
+                             "(docs/model.md, N cameras)")
+    return tuple(sim.reference_cameras), tuple(sim.target_cameras)
 
 
 def build_student_encoder(cfg: OmniDSConfig | ModelConfig, rig_config: RigConfig) -> StudentEncoder:
@@ -68,7 +84,8 @@ def build_encoder(cfg: OmniDSConfig | ModelConfig, rig_config: RigConfig) -> Dua
     dino = None
     if m.needs_dino:
         backbone = DinoBackbone(model_name=m.dino.model_name, image_hw=image_hw, weights=m.dino.weights,
-                                depth=m.dino.depth, input_scale=m.dino.input_scale, layer=m.dino.layer)
+                                depth=m.dino.depth, input_scale=m.dino.input_scale, layer=m.dino.layer,
+                                input_norm=m.dino.input_norm)
         dino = DinoStream(backbone=backbone, out_channels=m.dino.out_channels, head_hidden=m.dino.head_hidden)
     return DualStreamEncoder(cnn=cnn, dino=dino, image_hw=image_hw)
 
@@ -86,10 +103,8 @@ def build_model(cfg: OmniDSConfig | ModelConfig, rig_config: RigConfig,
     n_cam = rig.num_cameras
     image_hw = _image_hw(rc)
     sim, ctx, upd = m.similarity, m.context, m.update
-    for name in ("reference_cameras", "target_cameras"):
-        if any(k >= n_cam for k in getattr(sim, name)):
-            raise ValueError(f"config key 'model.similarity.{name}' = {list(getattr(sim, name))}: the rig has only "
-                             f"{n_cam} cameras (0-based indices); see docs/model.md for rigs with != 4 cameras")
+    reference_cameras, target_cameras = camera_sets(m, rig)
+    seam = m.erp.seam
 
     output_erp = ErpGrid.parse(m.erp.grid)
     inner_erp = output_erp.downsampled(m.erp.inner_downsample)
@@ -100,19 +115,21 @@ def build_model(cfg: OmniDSConfig | ModelConfig, rig_config: RigConfig,
     swept_width = encoder.cnn_channels if sim.features == "cnn" else encoder.dino_channels
     if swept_grid is None:
         raise ValueError(f"model.similarity.features = {sim.features!r} but the encoder has no such stream")
-    sweep = SphericalSweep(rig=rig, erp=inner_erp, index=index, stride=sim.sweep_stride, feature_grid=swept_grid)
+    sweep = FeatureSweep(rig=rig, erp=inner_erp, index=index, stride=sim.sweep_stride, feature_grid=swept_grid)
     correlation = None
     if sim.correlation:
         correlation = CorrelationVolume(
-            reference=CameraBlend(cameras=sim.reference_cameras, channels=swept_width, hidden=sim.blend_hidden),
-            target=CameraBlend(cameras=sim.target_cameras, channels=swept_width, hidden=sim.blend_hidden),
-            aggregator=SpatialAggregator(layers=sim.aggregator_layers, channels=sim.aggregator_channels)
+            reference=CameraBlend(cameras=reference_cameras, channels=swept_width, hidden=sim.blend_hidden,
+                                  mode=sim.blend),
+            target=CameraBlend(cameras=target_cameras, channels=swept_width, hidden=sim.blend_hidden, mode=sim.blend),
+            aggregator=SpatialAggregator(layers=sim.aggregator_layers, channels=sim.aggregator_channels, seam=seam)
             if sim.spatial_aggregation else None)
     consensus = None
     if sim.consensus:
         in_ch = 2 * sim.groups + 1 if sim.variance == "group" else sim.groups + swept_width + 1
         consensus = ConsensusVolume(channels=swept_width, groups=sim.groups, variance=sim.variance,
-                                    unet=UNet3D(in_channels=in_ch, channels=sim.unet_channels, norm=sim.norm3d))
+                                    unet=UNet3D(in_channels=in_ch, channels=sim.unet_channels, norm=sim.norm3d,
+                                                seam=seam))
 
     # -- context ------------------------------------------------------------------------------------
     projector = ErpProjector(rig=rig, erp=inner_erp, index=index, stride=sim.sweep_stride, image_hw=image_hw)
@@ -136,7 +153,8 @@ def build_model(cfg: OmniDSConfig | ModelConfig, rig_config: RigConfig,
     num_volumes = int(sim.correlation) + int(sim.consensus)
     update = UpdateBlock(lookup_channels=num_volumes * sim.pyramid_levels * (2 * sim.radius + 1),
                          context_dim=context_dim, hidden_dim=upd.hidden_dim, motion_dim=upd.motion_dim,
-                         head_hidden=upd.head_hidden, mask_hidden=upd.mask_hidden, upsample=m.erp.inner_downsample)
+                         head_hidden=upd.head_hidden, mask_hidden=upd.mask_hidden, upsample=m.erp.inner_downsample,
+                         seam=seam)
     state_conv = nn.Conv2d(context_dim, upd.hidden_dim, 1)
     num_spheres = sweep.num_spheres
     init_index = num_spheres / 2 if upd.init_index is None else upd.init_index
@@ -145,7 +163,7 @@ def build_model(cfg: OmniDSConfig | ModelConfig, rig_config: RigConfig,
                   consensus=consensus, context=context, state_conv=state_conv, update=update, index=index,
                   output_erp=output_erp, inner_erp=inner_erp, num_cameras=n_cam, image_hw=image_hw,
                   in_channels=3 if m.input.use_rgb else 1, levels=sim.pyramid_levels, radius=sim.radius,
-                  iters=upd.iters, init_index=init_index, config=config_to_dict(full))
+                  iters=upd.iters, init_index=init_index, lookup=sim.lookup, seam=seam, config=config_to_dict(full))
 
 
 def student_from_teacher(teacher: OmniDS, student: StudentEncoder, rig_config: RigConfig) -> OmniDS:

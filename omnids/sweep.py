@@ -4,7 +4,9 @@ For every ERP pixel and hypothesis k, the 3-D point at inverse depth `hypotheses
 ray (from the rig origin, spec 5.2) is projected into every camera through the rig contract and the
 images are sampled there (bilinear, align_corners=True, spec 3.2). A camera takes part only where the
 point is inside its max_fov, inside the image and not masked. The photometric cost is 1 - ZNCC over a
-small ERP window, averaged over the pairs of participating cameras (at least two are needed). Costs are
+small ERP window, averaged over the pairs of participating cameras (at least two are needed). Any rig of
+N >= 2 cameras works: the camera pairs are every pair whose views share a point of the sweep spheres
+(`overlapping_pairs`; all 6 on the four-camera OmniMVS rig, a pair that never overlaps adds only cost). Costs are
 aggregated (box filter or semi-global matching along ERP rows and columns), then winner-take-all with a
 parabola fit gives a sub-index estimate, a confidence map, and (optionally) a consistency check between
 the estimates of two disjoint sets of camera pairs (the pairs share cameras, so the evidence is only
@@ -169,8 +171,24 @@ def _wta(cost: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return best.to(cost.dtype) + offset, conf
 
 
+def overlapping_pairs(rig: Rig, erp: ErpGrid, invdepths_per_m: np.ndarray) -> list[tuple[int, int]]:
+    """The camera pairs (a < b) that both see some ERP point on some of the given spheres (inverse depths
+    in 1/m): inside both max_fov and both images (rigsim.Rig.project_all)."""
+    dirs = erp.directions(np.float64)
+    points = dirs[None] / np.asarray(invdepths_per_m, np.float64)[:, None, None, None]  # (d, h, w, 3) m
+    pix, valid = rig.project_all(points)  # (N, d, h, w, 2), (N, d, h, w)
+    for k, cam in enumerate(rig.cameras):
+        p = pix[k]
+        valid[k] &= np.isfinite(p).all(-1) & (p[..., 0] >= 0) & (p[..., 0] <= cam.width - 1) \
+            & (p[..., 1] >= 0) & (p[..., 1] <= cam.height - 1)
+    n = rig.num_cameras
+    return [(a, b) for a, b in itertools.combinations(range(n), 2) if (valid[a] & valid[b]).any()]
+
+
 class SphericalSweep:
-    """The sweep baseline for one rig, ERP grid and index scale. Sampling points are built once."""
+    """The photometric sweep baseline for one rig of N >= 2 cameras, ERP grid and index scale. Sampling
+    points are built once. `pairs`: the overlapping camera pairs; `pair_sets`: two disjoint halves of
+    them for the consistency check (None with fewer than two pairs, e.g. a two-camera rig)."""
 
     def __init__(self, rig: Rig, erp: ErpGrid, index: InverseDepthIndex, config: SweepConfig | None = None,
                  device: str | torch.device = "cpu") -> None:
@@ -184,10 +202,18 @@ class SphericalSweep:
         self.dirs = torch.from_numpy(erp.directions()).to(self.device)  # (h, w, 3) float64 unit rays
         self.hyp_index = np.arange(0, index.num_invdepth, self.cfg.hypothesis_stride)
         self.hyp_invdepth = torch.from_numpy(index.hypotheses[self.hyp_index]).to(self.device)  # (D,) 1/m
-        self.pairs = list(itertools.combinations(range(rig.num_cameras), 2))
+        probe = self.hyp_invdepth.cpu().numpy()
+        probe = probe[np.unique(np.linspace(0, len(probe) - 1, 5).round().astype(int))]  # near .. far spheres
+        self.pairs = overlapping_pairs(rig, erp, probe)
+        if not self.pairs:
+            raise ValueError(f"SphericalSweep: no two of the rig's {rig.num_cameras} cameras see a common point "
+                             f"of the {erp.height}x{erp.width} ERP grid")
         # Consistency check (the omnidirectional analogue of a left-right check): the estimates from two
         # disjoint sets of camera pairs (sharing cameras, so only partly independent) must agree.
         self.pair_sets = (self.pairs[0::2], self.pairs[1::2]) if len(self.pairs) >= 2 else None
+        if self.cfg.consistency and self.pair_sets is None:
+            raise ValueError(f"SweepConfig.consistency needs two disjoint sets of camera pairs; this rig has "
+                             f"{len(self.pairs)} overlapping pair(s): {self.pairs}")
 
     def cost_volume(self, images: torch.Tensor, invalid: torch.Tensor, pairs: list[tuple[int, int]] | None = None
                     ) -> tuple[torch.Tensor, torch.Tensor]:

@@ -140,3 +140,53 @@ def test_frozen_in_train_mode_and_after_an_optimiser_step():
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in stream.head.parameters())
     for k, v in stream.backbone.state_dict().items():
         assert torch.equal(v, before[k]), k
+
+
+def test_imagenet_normalised_input():
+    """dino.input_norm 'imagenet': intensities in [0, 1] (grey replicated) are normalised with DINOv3's
+    ImageNet mean / std; the spec-7.3 network input is fed as it is; 'spec' refuses intensities."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        backbone = DinoBackbone(model_name=NAME, image_hw=(32, 32), depth=1)
+        spec = DinoBackbone(model_name=NAME, image_hw=(32, 32), depth=1, input_norm="spec")
+    assert backbone.input_norm == "imagenet"
+    # timm's own record of how DINOv3 was trained
+    assert tuple(backbone.vit.pretrained_cfg["mean"]) == pytest.approx((0.485, 0.456, 0.406))
+    assert tuple(backbone.vit.pretrained_cfg["std"]) == pytest.approx((0.229, 0.224, 0.225))
+    rgb = torch.rand(2, 3, 32, 32, generator=torch.Generator().manual_seed(0))
+    prepared = backbone.prepare(rgb, intensities=True)
+    mean = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
+    std = torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
+    torch.testing.assert_close(prepared, (rgb - mean) / std)
+    grey = rgb[:, :1]
+    torch.testing.assert_close(backbone.prepare(grey, intensities=True), (grey.expand(-1, 3, -1, -1) - mean) / std)
+    normalised = torch.randn(2, 1, 32, 32)
+    assert torch.equal(backbone.prepare(normalised), spec.prepare(normalised))  # no intensities: as before
+    with pytest.raises(ValueError, match="input_norm"):
+        spec.prepare(rgb, intensities=True)
+
+
+def test_network_feeds_dino_the_intensities():
+    import numpy as np
+
+    from omnids.config import load_config
+    from omnids.factory import build_model, scaled_rig_config
+    from rigsim import load_rig
+
+    rc = load_rig("omnimvs-urban")
+    cfg = load_config("tiny", ["model.similarity.consensus=false"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.manual_seed(0)
+        model = build_model(cfg, rc).eval()
+    masks = torch.from_numpy(np.stack([e.camera.invalid_mask() for e in scaled_rig_config(cfg, rc).cameras]))
+    g = torch.Generator().manual_seed(0)
+    raw = torch.rand(1, 4, 3, *model.image_hw, generator=g)
+    x = torch.randn(1, 4, 1, *model.image_hw, generator=g)
+    stream = model.encoder.dino
+    with torch.no_grad():
+        feats = model.encode(x, dino_images=raw)
+        ref = stream(raw.flatten(0, 1), intensities=True).unflatten(0, (1, 4))
+        torch.testing.assert_close(feats.dino, ref)
+        assert not torch.allclose(model.encode(x).dino, ref)
+        assert model(x, masks, iters=1, dino_images=raw)[-1].shape == (1, 32, 128)

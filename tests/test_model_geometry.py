@@ -9,7 +9,7 @@ import torch.nn.functional as F
 
 from omnids.models.context import ErpProjector
 from omnids.models.geometry import FeatureGrid, mask_lookup, masked_softmax, radial_distance
-from omnids.models.volumes import SphericalSweep
+from omnids.models.volumes import FeatureSweep
 from rigsim import ErpGrid, load_rig
 
 
@@ -52,7 +52,7 @@ def test_sweep_grids_equal_the_contract_projection(rig_config):
     rig, index = rig_config.rig, rig_config.index
     erp = ErpGrid(16, 64, 45.0)
     h_img, w_img = rig_config.cameras[0].camera.image_size
-    sweep = SphericalSweep(rig=rig, erp=erp, index=index, stride=2,
+    sweep = FeatureSweep(rig=rig, erp=erp, index=index, stride=2,
                            feature_grid=FeatureGrid.image_aligned((h_img, w_img), (48, 50)))
     assert sweep.grid.shape == (4, 96, 16, 64, 2) and sweep.num_spheres == 96
     rng = np.random.default_rng(0)
@@ -79,7 +79,7 @@ def test_sweep_samples_the_projected_pixel(rig_config):
     rig, index = rig_config.rig, rig_config.index
     erp = ErpGrid(8, 32, 45.0)
     h, w = rig_config.cameras[0].camera.image_size
-    sweep = SphericalSweep(rig=rig, erp=erp, index=index, stride=2, feature_grid=FeatureGrid.image_aligned((h, w), (h, w)))
+    sweep = FeatureSweep(rig=rig, erp=erp, index=index, stride=2, feature_grid=FeatureGrid.image_aligned((h, w), (h, w)))
     cols = torch.arange(w, dtype=torch.float32).view(1, 1, 1, 1, w).expand(1, 4, 1, h, w).contiguous()
     valid_image = torch.ones(1, 4, h, w, dtype=torch.bool)
     vol = sweep(cols, valid_image)
@@ -93,7 +93,7 @@ def test_sweep_samples_the_projected_pixel(rig_config):
 def test_sweep_validity_includes_the_invalid_mask(rig_config):
     rig, index = rig_config.rig, rig_config.index
     h, w = rig_config.cameras[0].camera.image_size
-    sweep = SphericalSweep(rig=rig, erp=ErpGrid(8, 32, 45.0), index=index, stride=2,
+    sweep = FeatureSweep(rig=rig, erp=ErpGrid(8, 32, 45.0), index=index, stride=2,
                            feature_grid=FeatureGrid.image_aligned((h, w), (h, w)))
     valid_image = torch.ones(1, 4, h, w, dtype=torch.bool)
     valid_image[0, 1] = False  # camera 2 fully masked

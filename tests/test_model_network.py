@@ -8,12 +8,11 @@ import numpy as np
 import pytest
 import torch
 
+from omnids.checkpoint import load_checkpoint, save_checkpoint
 from omnids.config import load_config
 from omnids.factory import (
     build_model,
     build_student_encoder,
-    load_checkpoint,
-    save_checkpoint,
     scaled_rig_config,
     student_from_teacher,
 )
@@ -212,8 +211,11 @@ def test_other_camera_counts():
     four, _ = _build(["model.context.view_weight_mode=pooled"])
     assert [p.shape for p in model.context.cnn_weighting.parameters()] == \
            [p.shape for p in four.context.cnn_weighting.parameters()]
+    # Explicit sets must exist on the rig; the automatic ones (null, the default) always do.
     with pytest.raises(ValueError, match="only 3 cameras"):
-        _build(rig=rig3)
+        _build(["model.similarity.reference_cameras=[0, 2]", "model.similarity.target_cameras=[1, 3]"], rig=rig3)
+    auto, _ = _build(rig=rig3)
+    assert (auto.correlation.reference.cameras, auto.correlation.target.cameras) == ((0, 2), (1,))
 
 
 # -- module-level checks ----------------------------------------------------------------------------
@@ -242,19 +244,59 @@ def test_consensus_signals_match_brute_force():
                 assert out[0, -1, di, y, x] == pytest.approx(len(ks) / n)
 
 
-def test_depth_pyramid_lookup_is_linear_and_centred():
+def test_depth_pyramid_lookup_bin_centred_option_is_linear_and_centred():
     d, levels, r = 16, 3, 2
     profile = torch.arange(d, dtype=torch.float64).view(1, 1, d, 1, 1) * 2.0  # value = 2 * bin
     pyr = build_depth_pyramid(profile, levels)
     assert [p.shape[-1] for p in pyr] == [16, 8, 4]
     est = torch.tensor([[[[5.25]]]], dtype=torch.float64)
-    out = lookup_depth_pyramid(pyr, est, r)
+    out = lookup_depth_pyramid(pyr, est, r, "bin_centred")
     assert out.shape == (1, levels * (2 * r + 1), 1, 1)
     # Level 0 reads 2 (5.25 + k); level 1 bins average pairs, so it also reads 2 * (5.25 + 2 k) inside.
     assert out[0, :5, 0, 0].tolist() == pytest.approx([2 * (5.25 + k) for k in range(-2, 3)])
     assert out[0, 5:10, 0, 0].tolist() == pytest.approx([2 * (5.25 + 2 * k) for k in range(-2, 3)])
-    far = lookup_depth_pyramid(pyr, torch.full((1, 1, 1, 1), -10.0, dtype=torch.float64), r)
+    far = lookup_depth_pyramid(pyr, torch.full((1, 1, 1, 1), -10.0, dtype=torch.float64), r, "bin_centred")
     assert (far[0, :5] == 0).all()  # outside the profile: zeros
+
+
+def _raft_stereo_corr_lookup(pyramid, coords, radius):
+    """RAFT-Stereo's CorrBlock1D.__call__ (core/corr.py) with its bilinear_sampler (core/utils/utils.py),
+    transcribed: level i is read at coords / 2**i + linspace(-r, r, 2r + 1), xgrid = 2 x / (W - 1) - 1,
+    grid_sample(align_corners=True), zeros outside."""
+    b, _, h, w = coords.shape
+    coords = coords.permute(0, 2, 3, 1)
+    out = []
+    for i, corr in enumerate(pyramid):
+        dx = torch.linspace(-radius, radius, 2 * radius + 1, dtype=coords.dtype).view(1, 1, 2 * radius + 1, 1)
+        x0 = dx + coords.reshape(b * h * w, 1, 1, 1) / 2**i
+        y0 = torch.zeros_like(x0)
+        xgrid = 2 * x0 / (corr.shape[-1] - 1) - 1
+        ygrid = 2 * y0 / (corr.shape[-2] - 1) - 1 if corr.shape[-2] > 1 else y0
+        grid = torch.cat([xgrid, ygrid], -1)
+        sampled = torch.nn.functional.grid_sample(corr, grid, align_corners=True)
+        out.append(sampled.view(b, h, w, -1))
+    return torch.cat(out, -1).permute(0, 3, 1, 2)
+
+
+def test_depth_pyramid_lookup_defaults_to_the_reference_positions():
+    """Equality with RAFT-Stereo's look-up at x / 2^l (RomniStereo uses the same CorrBlock1D)."""
+    g = torch.Generator().manual_seed(5)
+    d, levels, r = 24, 4, 3
+    volume = torch.randn(2, 1, d, 3, 5, generator=g, dtype=torch.float64)
+    pyr = build_depth_pyramid(volume, levels)
+    est = torch.rand(2, 1, 3, 5, generator=g, dtype=torch.float64) * (d + 6) - 3  # also past both ends
+    ours = lookup_depth_pyramid(pyr, est, r)
+    ref = _raft_stereo_corr_lookup(pyr, est, r)
+    torch.testing.assert_close(ours, ref, rtol=0, atol=1e-12)
+    # The version-1 option reads other positions on the coarse levels only.
+    old = lookup_depth_pyramid(pyr, est, r, "bin_centred")
+    k = 2 * r + 1
+    torch.testing.assert_close(old[:, :k], ours[:, :k], rtol=0, atol=0)
+    assert (old[:, k:] - ours[:, k:]).abs().max() > 1e-3
+    # A linear profile shows the shift: level l reads (2^l - 1) / 2 fine bins further along.
+    lin = torch.arange(d, dtype=torch.float64).view(1, 1, d, 1, 1)
+    out = lookup_depth_pyramid(build_depth_pyramid(lin, 3), torch.full((1, 1, 1, 1), 9.0, dtype=torch.float64), 1)
+    assert out[0, :, 0, 0].tolist() == pytest.approx([8, 9, 10, 7.5, 9.5, 11.5, 6.5, 10.5, 14.5])
 
 
 def test_convex_upsampling_of_a_constant_scales_the_index():
@@ -322,3 +364,127 @@ def test_module_value_ranges(tiny):
         assert torch.isfinite(loc).all()
         ctx = model.context(est, feats.cnn, feats.dino, valid_image)
         assert ctx.shape == (1, 8, 16, 64) and torch.isfinite(ctx).all()
+
+
+# -- fidelity switches (docs/model.md) and the version-1 behaviour of stored configs ------------------
+CNN_CONTEXT = ["model.context.use_dino=false", "model.context.deformable=false"]
+
+
+def _yaw_rotated(rig_config, theta_rad: float):
+    """The same rig turned by `theta_rad` about the vertical axis (rig frame Y down)."""
+    from scipy.spatial.transform import Rotation
+
+    from rigsim import Pose, Rig, RigConfig
+
+    r = Rotation.from_rotvec([0.0, theta_rad, 0.0]).as_matrix()
+    rig = rig_config.rig
+    poses = tuple(Pose.from_matrix(r @ p.rotation, r @ p.centre_m) for p in rig.poses)
+    return RigConfig.from_rig(Rig(rig.cameras, poses), min_depth_m=rig_config.min_depth_m, img_fmt="cam%d/%05d.png")
+
+
+@pytest.mark.parametrize("seam", ["circular", pytest.param("zeros", marks=pytest.mark.slow)])
+def test_turning_the_rig_by_whole_erp_columns_rolls_the_output(seam):
+    """Equivariance at the seam: the rig turned by k inner ERP columns (k = 4: a multiple of the 3-D
+    U-Net's two stride-2 levels) with the same images and weights predicts the same panorama rolled by
+    2k output columns, to float precision with circular padding; zero padding breaks it near the seam.
+    (CNN context: the deformable attention's learnable ERP query embedding is tied to absolute columns.)"""
+    import math
+
+    rc = load_rig("omnimvs-urban")
+    k = 4
+    a, masks = _build([*CNN_CONTEXT, f"model.erp.seam={seam}"], rig=rc)
+    b, _ = _build([*CNN_CONTEXT, f"model.erp.seam={seam}"], rig=_yaw_rotated(rc, k * 2 * math.pi / a.inner_erp.width))
+    b.load_state_dict(a.state_dict())
+    a.eval(), b.eval()
+    x = _images(a)
+    with torch.no_grad():
+        pa, pb = a(x, masks, iters=2)[-1], b(x, masks, iters=2)[-1]
+    diff = (pb - torch.roll(pa, 2 * k, dims=-1)).abs()
+    if seam == "circular":
+        assert float(diff.max()) < 1e-3
+    else:
+        assert float(diff.max()) > 1.0
+        by_column = diff.amax((0, 1))
+        w = by_column.shape[0]
+        seam_cols = torch.cat([by_column[:12], by_column[w - 12:]])
+        assert float(seam_cols.max()) == float(by_column.max())  # the error sits at the seam
+
+
+@pytest.mark.parametrize("seam", ["circular", "zeros"])
+def test_first_iteration_border_values(seam):
+    """Convex upsampling at init: with zero padding the border reads about 2/3 of the midpoint index and
+    the corners about 4/9; with circular longitude / replicated latitude padding every pixel is a convex
+    combination of real estimates."""
+    from omnids.models.update import convex_upsample
+
+    idx = torch.full((1, 1, 16, 64), 48.0)  # the initial estimate, sweep bins
+    logits = torch.zeros(1, 9 * 4, 16, 64)  # uniform convex weights
+    up = convex_upsample(idx, logits, spatial=2, depth=2.0, seam=seam)[0, 0]
+    if seam == "circular":
+        assert torch.allclose(up, torch.full_like(up, 96.0))
+    else:
+        assert up[0, 0] == pytest.approx(96 * 4 / 9) and up[0, 10] == pytest.approx(64.0)
+        assert up[10, 0] == pytest.approx(64.0) and up[10, 10] == pytest.approx(96.0)
+
+
+def test_circular_padding_wraps_only_longitude():
+    from omnids.models.seam import ErpConv2d, ErpConv3d
+
+    torch.manual_seed(0)
+    conv = ErpConv2d(2, 3, 3, padding=1, seam="circular")
+    plain = torch.nn.Conv2d(2, 3, 3, padding=1)
+    plain.load_state_dict(conv.state_dict())  # same parameter names as nn.Conv2d
+    x = torch.randn(1, 2, 5, 8)
+    # reference: wrap explicitly by tiling the columns, zero rows
+    tiled = torch.cat([x[..., -1:], x, x[..., :1]], -1)
+    ref = torch.nn.functional.conv2d(torch.nn.functional.pad(tiled, (0, 0, 1, 1)), conv.weight, conv.bias)
+    torch.testing.assert_close(conv(x), ref)
+    torch.testing.assert_close(conv(x)[..., 1:-1], plain(x)[..., 1:-1])  # identical away from the seam
+    zeros = ErpConv2d(2, 3, 3, padding=1, seam="zeros")
+    zeros.load_state_dict(conv.state_dict())
+    assert torch.equal(zeros(x), plain(x))  # version 1: nn.Conv2d exactly
+    c3 = ErpConv3d(2, 1, 3, padding=1, seam="circular")
+    v = torch.randn(1, 2, 4, 5, 8)
+    out = c3(v.contiguous(memory_format=torch.channels_last_3d))
+    torch.testing.assert_close(torch.roll(c3(v), 3, -1), c3(torch.roll(v, 3, -1)))  # equivariant in w
+    torch.testing.assert_close(out, c3(v))
+
+
+def test_version1_configs_keep_the_version1_behaviour():
+    from omnids.config import CONFIG_VERSION, LEGACY_V1, config_from_dict, config_to_dict
+
+    cfg = load_config("tiny")
+    assert cfg.version == CONFIG_VERSION == 2
+    m = cfg.model
+    assert (m.similarity.blend, m.similarity.lookup, m.erp.seam, m.dino.input_norm) == \
+           ("everywhere", "reference", "circular", "imagenet")
+    old = config_to_dict(cfg)
+    del old["version"]
+    for section, key in [(p[1], p[2]) for p in LEGACY_V1]:
+        del old["model"][section][key]
+    v1 = config_from_dict(old)
+    assert v1.version == 1
+    assert (v1.model.similarity.blend, v1.model.similarity.lookup, v1.model.erp.seam, v1.model.dino.input_norm) == \
+           ("both_valid", "bin_centred", "zeros", "spec")
+    assert config_from_dict(config_to_dict(v1)) == v1  # a re-stored version-1 config stays version 1
+    assert "version" not in old  # the caller's mapping is not modified
+
+
+def test_the_shipped_model_predicts_as_before():
+    """omnids-cpu.pt (a version-1 config) predicts bit for bit what it predicted before the fidelity and
+    N-camera changes (prediction on a seeded random input recorded with the version-1 code)."""
+    from pathlib import Path
+
+    from omnids.config import config_from_dict
+
+    rc = load_rig("omnimvs-urban")
+    model, ckpt = load_checkpoint(Path(__file__).parents[1] / "omnids/weights/omnids-cpu.pt", rc)
+    assert "version" not in ckpt["config"]
+    cfg = config_from_dict(ckpt["config"])
+    masks = torch.from_numpy(np.stack([e.camera.invalid_mask() for e in scaled_rig_config(cfg, rc).cameras]))
+    model.eval()
+    x = torch.randn(1, model.num_cameras, model.in_channels, *model.image_hw, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        pred = model.predict(x, masks)[0].numpy()
+    expected = np.load(Path(__file__).parent / "golden/shipped_model_prediction.npz")["inv_index"]
+    np.testing.assert_array_equal(pred, expected)

@@ -12,11 +12,18 @@ Without a file the ViT is randomly initialised, a loud warning is emitted and th
 'none (random init)'. Frozen means: no parameter requires a gradient, the forward runs under no_grad,
 and the module stays in eval mode even inside a `model.train()` call.
 
-Images enter the ViT as follows (documented in docs/model.md): a 1-channel (grey) image is replicated
-to 3 channels; the spec-7.3 normalised values (zero mean, unit variance over the valid pixels) are fed
-as they are, which matches the statistics of ImageNet-normalised input closely enough for a frozen
-backbone; the image is resized by `input_scale` (bilinear, antialiased) and zero-padded at the bottom
-and right to a multiple of the patch size.
+Images enter the ViT as follows (documented in docs/model.md, dino.input_norm):
+
+* 'imagenet' (the default of new configs): DINOv3 was trained on RGB in [0, 1] normalised with the
+  ImageNet mean (0.485, 0.456, 0.406) and std (0.229, 0.224, 0.225); the stream is fed exactly that when
+  it is given the camera intensities in [0, 1] (mean / std from timm's `pretrained_cfg`) (`OmniDS.forward(..., dino_images=)`: RGB where the data
+  has it, a grey image replicated to 3 channels). Given only the spec-7.3 network input (zero mean, unit
+  variance per camera) there are no intensities to normalise, and the stream reads that input as it is
+  (the 'spec' behaviour);
+* 'spec' (version 1): the spec-7.3 normalised values, a grey image replicated to 3 channels.
+
+Then the image is resized by `input_scale` (bilinear, antialiased) and zero-padded at the bottom and
+right to a multiple of the patch size.
 """
 
 from __future__ import annotations
@@ -43,6 +50,8 @@ from .geometry import FeatureGrid
 _log = logging.getLogger(__name__)
 
 RANDOM_INIT = "none (random init)"
+
+INPUT_NORMS = ("imagenet", "spec")
 
 
 class DinoWeightsError(UserError, ValueError):
@@ -147,11 +156,16 @@ class DinoBackbone(nn.Module):
         depth: keep only this many blocks (CPU-only shortcut) or None.
         input_scale: resize factor before the ViT.
         layer: block whose (normed) output is returned, negative from the end.
+        input_norm: 'imagenet' or 'spec' (module docstring).
     """
 
     def __init__(self, *, model_name: str, image_hw: tuple[int, int], weights: str | None = None,
-                 depth: int | None = None, input_scale: float = 1.0, layer: int = -1) -> None:
+                 depth: int | None = None, input_scale: float = 1.0, layer: int = -1,
+                 input_norm: str = "imagenet") -> None:
         super().__init__()
+        if input_norm not in INPUT_NORMS:
+            raise ValueError(f"dino.input_norm {input_norm!r}: expected one of {INPUT_NORMS}")
+        self.input_norm = input_norm
         if model_name not in timm.list_models("*dinov3*"):
             raise ValueError(f"dino.model_name {model_name!r}: expected one of timm's DINOv3 models "
                              f"{timm.list_models('*dinov3*')}")
@@ -171,6 +185,10 @@ class DinoBackbone(nn.Module):
             self.provenance = load_dino_weights(self.vit, weights)
         self.vit.requires_grad_(False)
         self.vit.eval()
+        # The normalisation DINOv3 was trained with, as timm records it (ImageNet mean / std).
+        cfg = self.vit.pretrained_cfg
+        self.register_buffer("imagenet_mean", torch.tensor(cfg["mean"]).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("imagenet_std", torch.tensor(cfg["std"]).view(1, 3, 1, 1), persistent=False)
 
         self.patch = int(self.vit.patch_embed.patch_size[0])
         self.image_hw = (int(image_hw[0]), int(image_hw[1]))
@@ -186,10 +204,17 @@ class DinoBackbone(nn.Module):
         self.vit.eval()
         return self
 
-    def prepare(self, images: Tensor) -> Tensor:
-        """(M, 1 or 3, H, W) normalised images -> (M, 3, H_pad, W_pad) ViT input (see module docstring)."""
+    def prepare(self, images: Tensor, intensities: bool = False) -> Tensor:
+        """(M, 1 or 3, H, W) images -> (M, 3, H_pad, W_pad) ViT input (see module docstring).
+
+        intensities=False: spec-7.3 normalised images, fed as they are; True: intensities in [0, 1], which
+        are ImageNet-normalised (only with input_norm 'imagenet')."""
         if images.shape[1] == 1:
             images = images.expand(-1, 3, -1, -1)
+        if intensities:
+            if self.input_norm != "imagenet":
+                raise ValueError("DinoBackbone: intensities are only read with dino.input_norm 'imagenet'")
+            images = (images - self.imagenet_mean.to(images.dtype)) / self.imagenet_std.to(images.dtype)
         if tuple(images.shape[-2:]) != self.resized_hw:
             images = F.interpolate(images, size=self.resized_hw, mode="bilinear", align_corners=False,
                                    antialias=True)
@@ -197,9 +222,10 @@ class DinoBackbone(nn.Module):
         pad_w = self.padded_hw[1] - self.resized_hw[1]
         return F.pad(images, (0, pad_w, 0, pad_h)) if pad_h or pad_w else images
 
-    def forward(self, images: Tensor) -> Tensor:
-        """(M, C, H, W) -> (M, embed_dim, H_pad / p, W_pad / p) normed patch features, no gradient."""
-        x = self.prepare(images)
+    def forward(self, images: Tensor, intensities: bool = False) -> Tensor:
+        """(M, C, H, W) -> (M, embed_dim, H_pad / p, W_pad / p) normed patch features, no gradient
+        (`intensities`: see `prepare`)."""
+        x = self.prepare(images, intensities)
         index = self.layer % len(self.vit.blocks)
         with torch.no_grad():
             feats = self.vit.forward_intermediates(x, indices=[index], norm=True, output_fmt="NCHW",
@@ -224,5 +250,5 @@ class DinoStream(nn.Module):
     def feature_grid(self) -> FeatureGrid:
         return self.backbone.feature_grid
 
-    def forward(self, images: Tensor) -> Tensor:
-        return self.head(self.backbone(images))
+    def forward(self, images: Tensor, intensities: bool = False) -> Tensor:
+        return self.head(self.backbone(images, intensities))

@@ -123,8 +123,14 @@ class DualStreamEncoder(nn.Module):
         return {"encoder": "dual", "dino_model": self.dino.backbone.model_name,
                 "dino_weights": self.dino.backbone.provenance}
 
-    def forward(self, images: Tensor) -> EncoderFeatures:
-        """images (B, N_cam, C, H, W) -> EncoderFeatures."""
+    def forward(self, images: Tensor, dino_images: Tensor | None = None) -> EncoderFeatures:
+        """images (B, N_cam, C, H, W) spec-7.3 normalised -> EncoderFeatures. dino_images: optional
+        (B, N_cam, 1 or 3, H, W) intensities in [0, 1] for the DINO stream (dino.py, input_norm)."""
         cnn = _per_camera(self.cnn, images) if self.cnn is not None else None
-        dino = _per_camera(self.dino, images) if self.dino is not None else None
+        dino = None
+        if self.dino is not None:
+            if dino_images is not None and self.dino.backbone.input_norm == "imagenet":
+                dino = _per_camera(lambda x: self.dino(x, intensities=True), dino_images)
+            else:
+                dino = _per_camera(self.dino, images)
         return EncoderFeatures(cnn, dino)

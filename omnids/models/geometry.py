@@ -153,3 +153,32 @@ def sinusoidal_encoding(x: Tensor, num_frequencies: int) -> Tensor:
     freqs = (2.0 ** torch.arange(num_frequencies, device=x.device, dtype=x.dtype)) * math.pi
     arg = x * freqs.view(1, -1, 1, 1)
     return torch.cat([torch.sin(arg), torch.cos(arg)], 1)
+
+
+def camera_azimuths_deg(rig: Rig) -> np.ndarray:
+    """Azimuth of every camera around the rig's vertical axis (rig frame: Y down), in degrees clockwise
+    seen from above, 0 = front (+Z), 90 = right (+X): the direction of the camera centre from the rig
+    axis, or of its optical axis where the centre lies on the vertical axis (e.g. cameras stacked
+    vertically). Returns (N,) in [0, 360)."""
+    out = []
+    scale = max(rig.radius_m(), 1e-9)
+    for pose in rig.poses:
+        c = pose.centre_m
+        v = c if math.hypot(c[0], c[2]) > 1e-6 * scale else pose.rotation[:, 2]
+        out.append(math.degrees(math.atan2(v[0], v[2])) % 360.0 if math.hypot(v[0], v[2]) > 1e-12 else 0.0)
+    return np.asarray(out)
+
+
+def interleaved_camera_sets(rig: Rig) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """The automatic reference / target camera sets of the correlation profile for N >= 2 cameras: the
+    cameras ordered by azimuth (`camera_azimuths_deg`) relative to camera 0, ties by index, then every
+    other one: reference = positions 0, 2, 4, ..., target = positions 1, 3, 5, ... Neighbours around the
+    rig (which share the most field of view) always fall in different sets. Four cameras front / right /
+    back / left give ([0, 2], [1, 3]), RomniStereo's arrangement; two cameras give ([0], [1])."""
+    n = rig.num_cameras
+    if n < 2:
+        raise ValueError(f"interleaved_camera_sets: the correlation profile needs >= 2 cameras, the rig has {n}")
+    az = camera_azimuths_deg(rig)
+    rel = np.round((az - az[0]) % 360.0, 6) % 360.0
+    order = sorted(range(n), key=lambda k: (rel[k], k))
+    return tuple(sorted(order[0::2])), tuple(sorted(order[1::2]))

@@ -27,7 +27,7 @@ from .update import UpdateBlock, convex_upsample
 from .volumes import (
     ConsensusVolume,
     CorrelationVolume,
-    SphericalSweep,
+    FeatureSweep,
     build_depth_pyramid,
     lookup_depth_pyramid,
 )
@@ -36,20 +36,24 @@ from .volumes import (
 class OmniDS(nn.Module):
     """Keyword-only parts:
 
-    encoder: DualStreamEncoder or StudentEncoder; sweep: SphericalSweep of the swept stream;
+    encoder: DualStreamEncoder or StudentEncoder; sweep: FeatureSweep of the swept stream;
     similarity_stream: 'cnn' or 'dino' (which encoder output is swept); correlation / consensus:
     CorrelationVolume / ConsensusVolume or None (ablations, at least one); context: ContextFusion;
     state_conv: context -> initial hidden state; update: UpdateBlock; index: InverseDepthIndex of the rig;
     output_erp / inner_erp: ErpGrid of the output and of the refinement loop; num_cameras; image_hw;
     in_channels; levels / radius of the depth pyramids; iters: default iteration count;
-    init_index: initial estimate in sweep bins; config: the resolved config mapping (stored as is).
+    init_index: initial estimate in sweep bins; lookup: pyramid look-up positions ('reference' x / 2^l or
+    'bin_centred', volumes.lookup_depth_pyramid); seam: ERP seam padding of the convex upsampling
+    ('circular' or 'zeros', seam.py; the convolutions get theirs at construction); config: the resolved
+    config mapping (stored as is).
     """
 
-    def __init__(self, *, encoder: DualStreamEncoder | StudentEncoder, sweep: SphericalSweep, similarity_stream: str,
+    def __init__(self, *, encoder: DualStreamEncoder | StudentEncoder, sweep: FeatureSweep, similarity_stream: str,
                  correlation: CorrelationVolume | None, consensus: ConsensusVolume | None, context: ContextFusion,
                  state_conv: nn.Module, update: UpdateBlock, index: InverseDepthIndex, output_erp: ErpGrid,
                  inner_erp: ErpGrid, num_cameras: int, image_hw: tuple[int, int], in_channels: int, levels: int,
-                 radius: int, iters: int, init_index: float, config: dict[str, Any] | None = None) -> None:
+                 radius: int, iters: int, init_index: float, lookup: str = "reference", seam: str = "circular",
+                 config: dict[str, Any] | None = None) -> None:
         super().__init__()
         if correlation is None and consensus is None:
             raise ValueError("OmniDS: at least one of correlation / consensus volumes is required")
@@ -85,6 +89,7 @@ class OmniDS(nn.Module):
         self.levels, self.radius = levels, radius
         self.iters = iters
         self.init_index = float(init_index)
+        self.lookup, self.seam = lookup, seam
         self.num_spheres = sweep.num_spheres
         self.depth_factor = index.num_invdepth / sweep.num_spheres  # 192 / 96 = 2 (spec 6.2)
         self.config = dict(config or {})
@@ -112,10 +117,10 @@ class OmniDS(nn.Module):
                              f"{h}, {w}) bool, got {tuple(masks.shape)}")
         return (~masks).expand(images.shape[0], -1, -1, -1).to(images.device)
 
-    def encode(self, images: Tensor) -> EncoderFeatures:
+    def encode(self, images: Tensor, dino_images: Tensor | None = None) -> EncoderFeatures:
         """Encoder features for distillation: cnn (B, N, C, H/2, W/2) and dino (B, N, C, H/16, W/16)
         (the projected DINO features, after the head); a student returns the same shapes."""
-        return self.encoder(images)
+        return self.encoder(images, dino_images)
 
     def to_invdepth(self, inv_index: Tensor) -> Tensor:
         """Predicted index (any shape) -> inverse depth in 1/m (rigsim.InverseDepthIndex.index_to_invdepth),
@@ -123,8 +128,13 @@ class OmniDS(nn.Module):
         return self.index.index_to_invdepth(inv_index.clamp(0, self.index.num_invdepth - 1))
 
     # -- forward -----------------------------------------------------------------------------------
-    def forward(self, images: Tensor, masks: Tensor, iters: int | None = None, all_iterations: bool = True) -> list[Tensor]:
+    def forward(self, images: Tensor, masks: Tensor, iters: int | None = None, all_iterations: bool = True,
+                dino_images: Tensor | None = None) -> list[Tensor]:
         """Run `iters` refinement steps (default cfg.model.update.iters).
+
+        dino_images: optional (B, N_cam, 1 or 3, H, W) intensities in [0, 1] before the spec-7.3
+        normalisation, for a DINO stream with dino.input_norm 'imagenet' (see dino.py); without them the
+        DINO stream reads `images`.
 
         Returns the list of upsampled predictions (B, H_erp, W_erp), one per iteration (torchvision RAFT);
         with all_iterations=False only the final one is upsampled and returned (a list of length 1), which
@@ -135,7 +145,7 @@ class OmniDS(nn.Module):
         if iters < 1:
             raise ValueError(f"OmniDS: iters must be >= 1, got {iters}")
         valid_image = self._check_inputs(images, masks)
-        feats = self.encoder(images)
+        feats = self.encoder(images, dino_images)
         swept = feats.cnn if self.similarity_stream == "cnn" else feats.dino
         sweep = self.sweep(swept, valid_image)
 
@@ -157,18 +167,19 @@ class OmniDS(nn.Module):
             inv_index = inv_index.detach()  # RAFT: no gradient through the estimate between iterations
             if t > 0:
                 context = self.context(inv_index, feats.cnn, feats.dino, valid_image)
-            lookups = torch.cat([lookup_depth_pyramid(p, inv_index, self.radius) for p in pyramids], 1)
+            lookups = torch.cat([lookup_depth_pyramid(p, inv_index, self.radius, self.lookup) for p in pyramids], 1)
             last = t == iters - 1
             hidden, delta, mask = self.update(hidden, torch.relu(context), lookups, inv_index,
                                               with_mask=all_iterations or last)
             inv_index = inv_index + delta
             if mask is not None:
-                up = convex_upsample(inv_index, mask, self.update.upsample, self.depth_factor)
+                up = convex_upsample(inv_index, mask, self.update.upsample, self.depth_factor, self.seam)
                 predictions.append(up[:, 0])
         return predictions
 
     @torch.no_grad()
-    def predict(self, images: Tensor, masks: Tensor, iters: int | None = None) -> Tensor:
+    def predict(self, images: Tensor, masks: Tensor, iters: int | None = None,
+                dino_images: Tensor | None = None) -> Tensor:
         """Inference: final index (B, H_erp, W_erp) clamped to [0, N - 1] (RomniStereo test mode)."""
-        pred = self.forward(images, masks, iters=iters, all_iterations=False)[-1]
+        pred = self.forward(images, masks, iters=iters, all_iterations=False, dino_images=dino_images)[-1]
         return pred.clamp(0, self.index.num_invdepth - 1)

@@ -98,7 +98,9 @@ class StudentEncoder(nn.Module):
                 dino = F.interpolate(dino, size=target, mode="bilinear", align_corners=True)
         return cnn, dino
 
-    def forward(self, images: Tensor) -> EncoderFeatures:
+    def forward(self, images: Tensor, dino_images: Tensor | None = None) -> EncoderFeatures:
+        """images (B, N_cam, C, H, W) spec-7.3 normalised; `dino_images` is accepted for the teacher's
+        signature and not used (the student reads the network input only)."""
         b, n = images.shape[:2]
         cnn, dino = self._single(images.flatten(0, 1))
         return EncoderFeatures(cnn.unflatten(0, (b, n)), dino.unflatten(0, (b, n)))

@@ -15,7 +15,8 @@ from torch import Tensor, nn
 
 from rigsim import ErpGrid, InverseDepthIndex, Rig
 
-from .geometry import FeatureGrid, mask_lookup, sweep_pixels
+from .geometry import FeatureGrid, mask_lookup, masked_softmax, sweep_pixels
+from .seam import ErpConv2d, ErpConv3d, erp_interpolate
 
 
 class SweepVolume(NamedTuple):
@@ -27,13 +28,14 @@ class SweepVolume(NamedTuple):
     """(N_cam, D, h, w, 2) grid_sample coordinates used (0 where invalid)."""
 
 
-class SphericalSweep(nn.Module):
+class FeatureSweep(nn.Module):
     """Samples per-camera feature maps onto D concentric spheres around the rig origin (spec 8.1).
 
-    The sampling grids are computed once from the contract at construction (rigsim projection in
-    float64, `sweep_pixels`) and registered as non-persistent buffers (they follow from the rig, so
-    checkpoints need not carry them): grid (N, D, h, w, 2) in the feature map's grid_sample coordinates
-    and FOV/image validity (N, D, h, w).
+    (The classical photometric sweep baseline is `omnids.sweep.SphericalSweep`.) The sampling grids are
+    computed once from the contract at construction (rigsim projection in float64, `sweep_pixels`) and
+    registered as non-persistent buffers (they follow from the rig, so checkpoints need not carry them):
+    grid (N, D, h, w, 2) in the feature map's grid_sample coordinates and FOV/image validity (N, D, h, w).
+    Any number of cameras N >= 1.
     """
 
     def __init__(self, *, rig: Rig, erp: ErpGrid, index: InverseDepthIndex, stride: int,
@@ -70,39 +72,78 @@ class SphericalSweep(nn.Module):
         return SweepVolume(vol, valid, self.grid)
 
 
-class CameraBlend(nn.Module):
-    """Blend one or two cameras' sweep volumes into one volume with learned per-voxel weights
-    (RomniStereo's reference/target mapping): w = sigmoid(MLP([V_a; V_b; g_a; m_a; g_b; m_b])) from the two
-    features, their sampling coordinates g and validity m; V = w V_a + (1 - w) V_b where both are valid,
-    else the valid one, else 0. With one camera the volume is that camera's."""
+BLEND_MODES = ("everywhere", "both_valid")
 
-    def __init__(self, *, cameras: tuple[int, ...], channels: int, hidden: int) -> None:
+
+class CameraBlend(nn.Module):
+    """Blend the sweep volumes of K >= 1 member cameras into one volume with learned per-voxel weights
+    (RomniStereo's reference/target mapping, generalised to K members).
+
+    Logits: l = MLP([V_1; ..; V_K; g_1; m_1; ..; g_K; m_K]) (features, sampling coordinates g, validity m
+    of every member; 1x1x1 convolutions) gives K - 1 logits, the last member's logit is 0; weights
+    w = softmax(l) over the members and V = sum_k w_k V_k (an invalid V_k is 0).
+    * mode 'everywhere' (RomniStereo): the softmax runs over all members at every voxel;
+    * mode 'both_valid' (version 1): only over the valid members, so a voxel that one member sees passes
+      its feature through unchanged.
+    For K = 2 the softmax of (l, 0) is sigmoid(l) and the code computes it as such: V = w V_a + (1 - w) V_b,
+    exactly the two-camera blend of RomniStereo (and of version 1 in 'both_valid' mode). With K = 1 there
+    is nothing to learn and the volume is that camera's. Valid: where any member is valid.
+    """
+
+    def __init__(self, *, cameras: tuple[int, ...], channels: int, hidden: int, mode: str = "everywhere") -> None:
         super().__init__()
-        self.cameras = tuple(cameras)
-        if len(self.cameras) == 2:
-            self.mlp = nn.Sequential(nn.Conv3d(2 * channels + 6, hidden, 1), nn.ReLU(inplace=True),
-                                     nn.Conv3d(hidden, 1, 1))
+        if mode not in BLEND_MODES:
+            raise ValueError(f"CameraBlend: mode {mode!r}: expected one of {BLEND_MODES}")
+        self.cameras = tuple(int(k) for k in cameras)
+        if not self.cameras or len(set(self.cameras)) != len(self.cameras):
+            raise ValueError(f"CameraBlend: expected distinct member cameras, got {cameras}")
+        self.mode = mode
+        k = len(self.cameras)
+        if k >= 2:
+            self.mlp = nn.Sequential(nn.Conv3d(k * channels + 3 * k, hidden, 1), nn.ReLU(inplace=True),
+                                     nn.Conv3d(hidden, k - 1, 1))
         else:
             self.mlp = None
 
+    def weights(self, sweep: SweepVolume) -> Tensor:
+        """Member weights (B, K, D, h, w) (they sum to 1 over K, or to 0 where no member is valid in mode
+        'both_valid')."""
+        cams = self.cameras
+        m = sweep.valid[:, list(cams)]  # (B, K, D, h, w)
+        if self.mlp is None:
+            return m.to(sweep.features.dtype) if self.mode == "both_valid" else torch.ones_like(m, dtype=sweep.features.dtype)
+        bs = m.shape[0]
+
+        def coords(k: int, mk: Tensor) -> Tensor:  # (B, 3, D, h, w): grid coordinates (0 where invalid) + validity
+            g = sweep.grid[k].permute(3, 0, 1, 2)[None].expand(bs, -1, -1, -1, -1)
+            return torch.cat([g * mk[:, None], mk[:, None].to(g.dtype)], 1)
+
+        feats = [sweep.features[:, k] for k in cams]
+        logits = self.mlp(torch.cat(feats + [coords(k, m[:, i]) for i, k in enumerate(cams)], 1))  # (B, K-1, ...)
+        if len(cams) == 2:
+            wa = torch.sigmoid(logits[:, 0])
+            if self.mode == "both_valid":
+                wa = torch.where(m[:, 0] & m[:, 1], wa, m[:, 0].to(wa.dtype))
+            return torch.stack([wa, 1 - wa], 1)
+        logits = torch.cat([logits, torch.zeros_like(logits[:, :1])], 1)  # (B, K, D, h, w)
+        if self.mode == "both_valid":
+            return masked_softmax(logits, m, dim=1)
+        return torch.softmax(logits, dim=1)
+
     def forward(self, sweep: SweepVolume) -> tuple[Tensor, Tensor]:
         """-> volume (B, C, D, h, w), valid (B, D, h, w)."""
+        cams = self.cameras
+        valid = sweep.valid[:, list(cams)].any(1)
         if self.mlp is None:
-            k = self.cameras[0]
-            return sweep.features[:, k], sweep.valid[:, k]
-        a, b_ = self.cameras
-        va, vb = sweep.features[:, a], sweep.features[:, b_]
-        ma, mb = sweep.valid[:, a], sweep.valid[:, b_]
-        bs = va.shape[0]
-
-        def coords(k: int, m: Tensor) -> Tensor:  # (B, 3, D, h, w): grid coordinates (0 where invalid) + validity
-            g = sweep.grid[k].permute(3, 0, 1, 2)[None].expand(bs, -1, -1, -1, -1)
-            return torch.cat([g * m[:, None], m[:, None].to(g.dtype)], 1)
-
-        logit = self.mlp(torch.cat([va, vb, coords(a, ma), coords(b_, mb)], 1))[:, 0]  # (B, D, h, w)
-        wa = torch.where(ma & mb, torch.sigmoid(logit), ma.to(logit.dtype))
-        wa = wa[:, None]
-        return wa * va + (1 - wa) * vb, ma | mb
+            return sweep.features[:, cams[0]], valid
+        w = self.weights(sweep)
+        if len(cams) == 2:  # the version-1 expression, kept for bit-identical results
+            wa = w[:, :1]
+            return wa * sweep.features[:, cams[0]] + (1 - wa) * sweep.features[:, cams[1]], valid
+        out = w[:, 0, None] * sweep.features[:, cams[0]]
+        for i, k in enumerate(cams[1:], 1):
+            out = out + w[:, i, None] * sweep.features[:, k]
+        return out, valid
 
 
 def correlation_profile(reference: Tensor, target: Tensor, valid: Tensor) -> Tensor:
@@ -114,14 +155,14 @@ def correlation_profile(reference: Tensor, target: Tensor, valid: Tensor) -> Ten
 
 class SpatialAggregator(nn.Module):
     """Several 3x3 convolutions over (h, w), shared by all depth slices, as a residual on S (paper 3.4):
-    S + f(S), with f: 1 -> c -> ... -> 1 channels. (B, D, h, w) -> (B, D, h, w)."""
+    S + f(S), with f: 1 -> c -> ... -> 1 channels; padding per `seam` (seam.py). (B, D, h, w) -> (B, D, h, w)."""
 
-    def __init__(self, *, layers: int = 3, channels: int = 16) -> None:
+    def __init__(self, *, layers: int = 3, channels: int = 16, seam: str = "circular") -> None:
         super().__init__()
-        mods: list[nn.Module] = [nn.Conv2d(1, channels, 3, padding=1), nn.ReLU(inplace=True)]
+        mods: list[nn.Module] = [ErpConv2d(1, channels, 3, padding=1, seam=seam), nn.ReLU(inplace=True)]
         for _ in range(layers - 2):
-            mods += [nn.Conv2d(channels, channels, 3, padding=1), nn.ReLU(inplace=True)]
-        mods.append(nn.Conv2d(channels, 1, 3, padding=1))
+            mods += [ErpConv2d(channels, channels, 3, padding=1, seam=seam), nn.ReLU(inplace=True)]
+        mods.append(ErpConv2d(channels, 1, 3, padding=1, seam=seam))
         self.net = nn.Sequential(*mods)
 
     def forward(self, corr: Tensor) -> Tensor:
@@ -183,8 +224,8 @@ def _norm3d(kind: str, ch: int) -> nn.Module:
 
 
 class _Conv3d(nn.Sequential):
-    def __init__(self, cin: int, cout: int, stride: int = 1, norm: str = "batch") -> None:
-        super().__init__(nn.Conv3d(cin, cout, 3, stride, 1, bias=norm == "none"), _norm3d(norm, cout),
+    def __init__(self, cin: int, cout: int, stride: int = 1, norm: str = "batch", seam: str = "circular") -> None:
+        super().__init__(ErpConv3d(cin, cout, 3, stride, 1, bias=norm == "none", seam=seam), _norm3d(norm, cout),
                          nn.ReLU(inplace=True))
 
 
@@ -192,20 +233,24 @@ class UNet3D(nn.Module):
     """A 3-level 3-D U-Net over (D, h, w) (paper 3.4; IGEV-style hourglass). (B, C_in, D, h, w) -> (B, 1, D, h, w).
 
     Down: stride-2 3x3x3 convs; up: trilinear upsampling to the skip's size (any volume size works) +
-    3x3x3 conv + skip addition.
+    3x3x3 conv + skip addition. w is longitude: with seam 'circular' the convolutions and the upsampling
+    wrap around it (seam.py).
     """
 
-    def __init__(self, *, in_channels: int, channels: tuple[int, ...] = (16, 32, 48), norm: str = "batch") -> None:
+    def __init__(self, *, in_channels: int, channels: tuple[int, ...] = (16, 32, 48), norm: str = "batch",
+                 seam: str = "circular") -> None:
         super().__init__()
         c0, c1, c2 = channels
-        self.stem = nn.Sequential(_Conv3d(in_channels, c0, norm=norm), _Conv3d(c0, c0, norm=norm))
-        self.down1 = nn.Sequential(_Conv3d(c0, c1, 2, norm), _Conv3d(c1, c1, norm=norm))
-        self.down2 = nn.Sequential(_Conv3d(c1, c2, 2, norm), _Conv3d(c2, c2, norm=norm))
-        self.up2 = _Conv3d(c2, c1, norm=norm)
-        self.fuse1 = _Conv3d(c1, c1, norm=norm)
-        self.up1 = _Conv3d(c1, c0, norm=norm)
-        self.fuse0 = _Conv3d(c0, c0, norm=norm)
-        self.head = nn.Conv3d(c0, 1, 3, padding=1)
+        kw = {"norm": norm, "seam": seam}
+        self.stem = nn.Sequential(_Conv3d(in_channels, c0, **kw), _Conv3d(c0, c0, **kw))
+        self.down1 = nn.Sequential(_Conv3d(c0, c1, 2, **kw), _Conv3d(c1, c1, **kw))
+        self.down2 = nn.Sequential(_Conv3d(c1, c2, 2, **kw), _Conv3d(c2, c2, **kw))
+        self.up2 = _Conv3d(c2, c1, **kw)
+        self.fuse1 = _Conv3d(c1, c1, **kw)
+        self.up1 = _Conv3d(c1, c0, **kw)
+        self.fuse0 = _Conv3d(c0, c0, **kw)
+        self.head = ErpConv3d(c0, 1, 3, padding=1, seam=seam)
+        self.seam = seam
 
     def forward(self, x: Tensor) -> Tensor:
         if x.device.type == "cpu":
@@ -215,8 +260,8 @@ class UNet3D(nn.Module):
         x0 = self.stem(x)
         x1 = self.down1(x0)
         x2 = self.down2(x1)
-        y1 = self.fuse1(self.up2(F.interpolate(x2, size=x1.shape[-3:], mode="trilinear", align_corners=False)) + x1)
-        y0 = self.fuse0(self.up1(F.interpolate(y1, size=x0.shape[-3:], mode="trilinear", align_corners=False)) + x0)
+        y1 = self.fuse1(self.up2(erp_interpolate(x2, x1.shape[-3:], self.seam)) + x1)
+        y0 = self.fuse0(self.up1(erp_interpolate(y1, x0.shape[-3:], self.seam)) + x0)
         return self.head(y0)
 
 
@@ -247,14 +292,20 @@ def build_depth_pyramid(volume: Tensor, levels: int) -> list[Tensor]:
     return out
 
 
-def lookup_depth_pyramid(pyramid: list[Tensor], inv_index: Tensor, radius: int) -> Tensor:
+LOOKUP_POSITIONS = ("reference", "bin_centred")
+
+
+def lookup_depth_pyramid(pyramid: list[Tensor], inv_index: Tensor, radius: int, positions: str = "reference") -> Tensor:
     """Linear look-up of every level at the current estimate +- radius bins of that level.
 
-    inv_index: (B, 1, h, w) in sweep-bin units (0..D-1). Level l bin j averages bins [2^l j, 2^l (j+1))
-    and is centred at 2^l j + (2^l - 1) / 2, so the estimate x reads level-l position
-    (x - (2^l - 1) / 2) / 2^l + k, k = -r..r. Positions outside the profile read 0.
-    Returns (B, levels * (2r + 1), h, w).
+    inv_index: (B, 1, h, w) in sweep-bin units (0..D-1). Level l bin j averages bins [2^l j, 2^l (j+1)).
+    positions 'reference' (RAFT-Stereo's CorrBlock1D, RomniStereo): the estimate x reads level-l
+    positions x / 2^l + k, k = -r..r. 'bin_centred' (version 1): bin j is centred at 2^l j + (2^l - 1) / 2,
+    so x reads (x - (2^l - 1) / 2) / 2^l + k, 0.25 to 0.44 coarse bins from the reference positions on
+    levels 1-3. Positions outside the profile read 0. Returns (B, levels * (2r + 1), h, w).
     """
+    if positions not in LOOKUP_POSITIONS:
+        raise ValueError(f"lookup positions {positions!r}: expected one of {LOOKUP_POSITIONS}")
     b, _, h, w = inv_index.shape
     x = inv_index.permute(0, 2, 3, 1).reshape(b * h * w, 1, 1, 1)
     offsets = torch.arange(-radius, radius + 1, device=x.device, dtype=x.dtype).view(1, 1, -1, 1)
@@ -262,7 +313,8 @@ def lookup_depth_pyramid(pyramid: list[Tensor], inv_index: Tensor, radius: int) 
     for lvl, prof in enumerate(pyramid):
         n = prof.shape[-1]
         scale = 2.0**lvl
-        pos = (x - (scale - 1) / 2) / scale + offsets  # (BHW, 1, 2r+1, 1)
+        centre = (scale - 1) / 2 if positions == "bin_centred" else 0.0
+        pos = (x - centre) / scale + offsets  # (BHW, 1, 2r+1, 1)
         gx = pos * 2 / max(n - 1, 1) - 1
         grid = torch.cat([gx, torch.zeros_like(gx)], -1)  # (BHW, 1, 2r+1, 2)
         s = F.grid_sample(prof, grid, mode="bilinear", padding_mode="zeros", align_corners=True)

@@ -2,6 +2,7 @@
 # output on the legacy 160x640 ERP (inner loop at 80x320), 96 sweep spheres -> N = 192.
 # Every value is stated explicitly (they equal the dataclass defaults of omnids/config.py).
 # Where the paper is silent the value follows RomniStereo / RAFT-Stereo: see docs/model.md.
+version: 2                       # config schema (omnids/config.py CONFIG_VERSION)
 model:
   encoder: dual                  # CNN + frozen DINOv3; 'student' = distilled MobileNetV2 (paper 3.6)
   input:
@@ -10,6 +11,7 @@ model:
   erp:
     grid: legacy                 # 160x640, +-45 deg (spec 4.4)
     inner_downsample: 2          # refinement at 80x320; convex upsampling x2
+    seam: circular               # convolutions / convex upsampling wrap at the 0/360 deg seam
   cnn:
     channels: 32                 # "32-channel features at 1/2 input resolution"
     norm: batch
@@ -21,14 +23,16 @@ model:
     out_channels: 32             # projection head to 32 channels at 1/16
     head_hidden: 128
     layer: -1
+    input_norm: imagenet         # RGB in [0, 1] (grey replicated), ImageNet mean/std
   student:
     backbone: mobilenetv2_100
     decoder_channels: [96, 64, 48, 32]
   similarity:
     features: cnn
     sweep_stride: 2              # 96 spheres at the even indices of 192 (spec 6.2)
-    reference_cameras: [0, 2]    # cameras 1 and 3
-    target_cameras: [1, 3]       # cameras 2 and 4
+    reference_cameras: null      # automatic: every other camera by azimuth -> [0, 2] (cameras 1 and 3)
+    target_cameras: null         # the others -> [1, 3] (cameras 2 and 4) on the four-camera rig
+    blend: everywhere            # RomniStereo: the learned member weight acts on every voxel
     blend_hidden: 32
     correlation: true
     spatial_aggregation: true
@@ -41,6 +45,7 @@ model:
     norm3d: batch
     pyramid_levels: 4            # "4-level pyramids"
     radius: 4                    # "lookup radius of 4 -> 36-dimensional feature vectors"
+    lookup: reference            # level l read at x / 2^l (RAFT-Stereo / RomniStereo)
   context:
     use_cnn: true
     use_dino: true

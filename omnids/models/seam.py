@@ -1,0 +1,88 @@
+"""Padding of ERP maps at the 0/360 deg seam (docs/model.md, "ERP seam").
+
+An ERP map (..., h, w) covers the full circle of longitude: column w - 1 is the neighbour of column 0.
+With `seam="circular"` every spatial operation on ERP maps wraps in longitude: convolutions pad the
+columns circularly and the rows (the +-phi_max latitude limits, not a seam) with zeros, the convex
+upsampling pads columns circularly and rows by replication (it combines index values, for which a zero
+is a wrong depth). `seam="zeros"` is the version-1 behaviour: zero padding on every side.
+
+The convolution classes subclass nn.Conv2d / nn.Conv3d and keep their parameter names, so a state dict
+is the same for either seam mode.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+SEAM_MODES = ("circular", "zeros")
+
+
+def _check_seam(seam: str) -> str:
+    if seam not in SEAM_MODES:
+        raise ValueError(f"seam {seam!r}: expected one of {SEAM_MODES}")
+    return seam
+
+
+class ErpConv2d(nn.Conv2d):
+    """nn.Conv2d over ERP maps (B, C, h, w): with seam 'circular' the `padding` columns wrap around and
+    the rows are zero-padded; with 'zeros' it is nn.Conv2d."""
+
+    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int = 1, padding: int = 0,
+                 dilation: int = 1, bias: bool = True, *, seam: str = "circular") -> None:
+        self.seam = _check_seam(seam)
+        self.erp_padding = int(padding)
+        super().__init__(in_channels, out_channels, kernel_size, stride,
+                         padding=padding if seam == "zeros" else 0, dilation=dilation, bias=bias)
+
+    def forward(self, x: Tensor) -> Tensor:
+        if self.seam == "circular" and self.erp_padding:
+            p = self.erp_padding
+            x = F.pad(F.pad(x, (p, p, 0, 0), mode="circular"), (0, 0, p, p))
+        return super().forward(x)
+
+
+class ErpConv3d(nn.Conv3d):
+    """nn.Conv3d over volumes (B, C, D, h, w) on an ERP grid: with seam 'circular' the w axis (longitude)
+    wraps around, D and h are zero-padded; with 'zeros' it is nn.Conv3d."""
+
+    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int = 1, padding: int = 0,
+                 bias: bool = True, *, seam: str = "circular") -> None:
+        self.seam = _check_seam(seam)
+        self.erp_padding = int(padding)
+        super().__init__(in_channels, out_channels, kernel_size, stride,
+                         padding=padding if seam == "zeros" else 0, bias=bias)
+
+    def forward(self, x: Tensor) -> Tensor:
+        if self.seam == "circular" and self.erp_padding:
+            p = self.erp_padding
+            fmt = x.is_contiguous(memory_format=torch.channels_last_3d) and not x.is_contiguous()
+            x = F.pad(F.pad(x, (p, p, 0, 0, 0, 0), mode="circular"), (0, 0, p, p, p, p))
+            if fmt:  # keep the channels-last-3d layout of the CPU fast path (volumes.UNet3D)
+                x = x.contiguous(memory_format=torch.channels_last_3d)
+        return super().forward(x)
+
+
+def erp_interpolate(x: Tensor, size: tuple[int, ...], seam: str) -> Tensor:
+    """Trilinear (5-D) or bilinear (4-D) resize of an ERP map to `size` (align_corners=False). With seam
+    'circular' and an exact integer factor along w, the last axis interpolates across the seam (one
+    wrapped column on each side, cropped after the resize)."""
+    mode = "trilinear" if x.ndim == 5 else "bilinear"
+    w_in, w_out = x.shape[-1], size[-1]
+    if seam != "circular" or w_out % w_in:
+        return F.interpolate(x, size=size, mode=mode, align_corners=False)
+    f = w_out // w_in
+    pad = (1, 1) + (0, 0) * (x.ndim - 3)
+    y = F.interpolate(F.pad(x, pad, mode="circular"), size=(*size[:-1], w_out + 2 * f), mode=mode,
+                      align_corners=False)
+    return y[..., f: f + w_out]
+
+
+def unfold3x3(x: Tensor, seam: str) -> Tensor:
+    """The 3x3 neighbourhoods of an ERP map (B, C, h, w) -> (B, 9 C, h * w) (F.unfold order). Seam
+    'circular': columns wrap, rows replicate the border; 'zeros': zero padding (version 1)."""
+    if seam == "zeros":
+        return F.unfold(x, [3, 3], padding=1)
+    x = F.pad(F.pad(x, (1, 1, 0, 0), mode="circular"), (0, 0, 1, 1), mode="replicate")
+    return F.unfold(x, [3, 3])
