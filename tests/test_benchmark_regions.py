@@ -5,6 +5,8 @@ point is known in closed form; the derived regions (from the GT depth and the ri
 rigsim-extras regions are both checked against it.
 """
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy import ndimage
@@ -222,39 +224,36 @@ def test_basic_and_cache(datasets, tmp_path):
 
 # Shadow rays through rigsim.render.raycast.MeshOcclusion (the benchmark never imports Mitsuba itself).
 # The same checks run in this process's variant and, in a child process, in scalar_rgb.
-MESH_OCCLUSION_CHECKS = '''
-import numpy as np
-import pytest
-from rigsim.render.raycast import MeshOcclusion
+def check_mesh_occlusion_known_answers() -> None:
+    from rigsim.render.raycast import MeshOcclusion
 
-# a 2 x 2 m square at z = 2 (two triangles), seen from the origin
-square = MeshOcclusion(np.array([[-1, -1, 2], [1, -1, 2], [1, 1, 2], [-1, 1, 2]], np.float64),
-                       np.array([[0, 1, 2], [0, 2, 3]], np.int64))
-z, x = np.array([0.0, 0, 1]), np.array([1.0, 0, 0])
-tilted = np.array([0.3, -0.2, 1.0]) / np.linalg.norm([0.3, -0.2, 1.0])  # meets z = 2 at t = 2.14
-dirs = np.stack([z, z, x, tilted, tilted, [np.nan, 0, 1], z, z])
-maxt = np.array([3.0, 1.9, 50.0, 2.2, 2.1, 3.0, 0.0, np.nan])
-assert square.occluded([0, 0, 0], dirs, maxt).tolist() == [True, False, False, True, False, False, False, False]
-assert square.occluded([0, 0, 4], -z, np.inf)  # the back side occludes too
-assert not square.occluded([0, 0, 4], z, np.inf)
-# per-ray origins, batch shape kept, scalar maxt broadcast
-origins = np.array([[[0, 0, 0], [5, 0, 0]], [[0, 0, 4], [0.5, 0.5, 1]]], np.float64)
-rays = np.array([[z, z], [-z, z]])
-hit = square.occluded(origins, rays, 10.0)
-assert hit.shape == (2, 2) and hit.tolist() == [[True, False], [True, True]]
-assert square.occluded([0, 0, 0], np.empty((0, 3)), 1.0).shape == (0,)
-# no faces: nothing is occluded; bad faces are refused
-empty = MeshOcclusion(np.zeros((0, 3)), np.zeros((0, 3), np.uint32))
-assert not empty.occluded([0, 0, 0], dirs, 10.0).any()
-with pytest.raises(ValueError, match="indices"):
-    MeshOcclusion(np.zeros((3, 3)), np.array([[0, 1, 3]]))
-with pytest.raises(ValueError, match="must be"):
-    MeshOcclusion(np.zeros((3, 2)), np.array([[0, 1, 2]]))
-'''
+    # a 2 x 2 m square at z = 2 (two triangles), seen from the origin
+    square = MeshOcclusion(np.array([[-1, -1, 2], [1, -1, 2], [1, 1, 2], [-1, 1, 2]], np.float64),
+                           np.array([[0, 1, 2], [0, 2, 3]], np.int64))
+    z, x = np.array([0.0, 0, 1]), np.array([1.0, 0, 0])
+    tilted = np.array([0.3, -0.2, 1.0]) / np.linalg.norm([0.3, -0.2, 1.0])  # meets z = 2 at t = 2.14
+    dirs = np.stack([z, z, x, tilted, tilted, [np.nan, 0, 1], z, z])
+    maxt = np.array([3.0, 1.9, 50.0, 2.2, 2.1, 3.0, 0.0, np.nan])
+    assert square.occluded([0, 0, 0], dirs, maxt).tolist() == [True, False, False, True, False, False, False, False]
+    assert square.occluded([0, 0, 4], -z, np.inf)  # the back side occludes too
+    assert not square.occluded([0, 0, 4], z, np.inf)
+    # per-ray origins, batch shape kept, scalar maxt broadcast
+    origins = np.array([[[0, 0, 0], [5, 0, 0]], [[0, 0, 4], [0.5, 0.5, 1]]], np.float64)
+    rays = np.array([[z, z], [-z, z]])
+    hit = square.occluded(origins, rays, 10.0)
+    assert hit.shape == (2, 2) and hit.tolist() == [[True, False], [True, True]]
+    assert square.occluded([0, 0, 0], np.empty((0, 3)), 1.0).shape == (0,)
+    # no faces: nothing is occluded; bad faces are refused
+    empty = MeshOcclusion(np.zeros((0, 3)), np.zeros((0, 3), np.uint32))
+    assert not empty.occluded([0, 0, 0], dirs, 10.0).any()
+    with pytest.raises(ValueError, match="indices"):
+        MeshOcclusion(np.zeros((3, 3)), np.array([[0, 1, 3]]))
+    with pytest.raises(ValueError, match="must be"):
+        MeshOcclusion(np.zeros((3, 2)), np.array([[0, 1, 2]]))
 
 
 def test_mesh_occlusion_known_answers():
-    exec(MESH_OCCLUSION_CHECKS, {})
+    check_mesh_occlusion_known_answers()
 
 
 def test_mesh_occlusion_scalar_variant():
@@ -264,7 +263,10 @@ def test_mesh_occlusion_scalar_variant():
 
     env = {k: v for k, v in os.environ.items() if not k.startswith("RIGSIM_MI_VARIANT")}
     env["RIGSIM_MI_VARIANT"] = "scalar_rgb"
-    code = MESH_OCCLUSION_CHECKS + "\nfrom rigsim.render.variant import active_choice\nprint(active_choice().variant)\n"
+    here = Path(__file__).resolve().parent
+    env["PYTHONPATH"] = os.pathsep.join([str(here), str(here.parent), env.get("PYTHONPATH", "")])
+    code = ("import test_benchmark_regions as t; t.check_mesh_occlusion_known_answers(); "
+            "from rigsim.render.variant import active_choice; print(active_choice().variant)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.split()[-1] == "scalar_rgb"

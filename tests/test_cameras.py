@@ -240,3 +240,52 @@ def test_bad_models_are_rejected():
         KannalaBrandtCamera((100, 100), 220.0, focal_px=(30.0, 30.0), principal_point=(50.0, 50.0), k=(-0.5, 0, 0, 0))
     with pytest.raises(CameraError, match="singular"):
         OcamCamera((10, 10), 180.0, poly=(-5.0, 0.0, 0.01), inv_poly=(5.0, 3.0), affine=(0.0, 0.0, 0.0))
+
+
+def test_kannala_brandt_matches_opencv_fisheye():
+    """Our Kannala-Brandt is OpenCV's `cv2.fisheye` model: same pixels from cv2.fisheye.projectPoints and
+    the same normalised rays from cv2.fisheye.undistortPoints. OpenCV works with x/z, y/z, so the check
+    stays in front of the camera (theta < 90 deg); beyond, our model continues the same theta_d(theta)."""
+    import cv2
+
+    cam = KannalaBrandtCamera(image_size=(480, 640), max_fov_deg=200.0, focal_px=(210.5, 208.25),
+                              principal_point=(321.3, 238.7), k=(0.05, -0.012, 0.003, -0.0004))
+    rng = np.random.default_rng(0)
+    theta = rng.uniform(0.0, math.radians(85.0), 400)
+    phi = rng.uniform(-math.pi, math.pi, 400)
+    dist = rng.uniform(0.5, 20.0, 400)[:, None]
+    points = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], -1) * dist
+    fx, fy = cam.focal_px
+    cx, cy = cam.principal_point
+    K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+    D = np.array(cam.k, np.float64)
+    cv_pix, _ = cv2.fisheye.projectPoints(points.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, D)
+    ours, valid = cam.ray_to_pixel(points)
+    assert valid.all()
+    np.testing.assert_allclose(ours, cv_pix.reshape(-1, 2), atol=1e-7)
+    criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-14)
+    cv_norm = cv2.fisheye.undistortPoints(cv_pix, K, D, criteria=criteria).reshape(-1, 2)
+    rays, valid = cam.pixel_to_ray(cv_pix.reshape(-1, 2))
+    assert valid.all()
+    # OpenCV's iterative undistortion stops converging above about 84 deg (measured: 7 of 400 points off by
+    # up to 1 normalised unit, ours exact to 1e-13): compare there only up to 80 deg, and everything to the truth
+    front = theta < math.radians(80.0)
+    np.testing.assert_allclose((rays[:, :2] / rays[:, 2:3])[front], cv_norm[front], rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(rays, points / np.linalg.norm(points, axis=-1, keepdims=True), atol=1e-9)
+
+
+def test_degenerate_ocam_polynomials_are_refused():
+    """All-zero (zero focal) and sign-flipped OCam polynomials used to render a bogus dataset with exit 0."""
+    from rigsim import CameraError, OcamCamera
+
+    good = dict(image_size=(100, 100), max_fov_deg=200.0, poly=(-30.0, 0.0, 0.001), inv_poly=(40.0, 25.0, 2.0),
+                center_rc=(49.5, 49.5))
+    OcamCamera(**good)
+    with pytest.raises(CameraError, match="zero focal length"):
+        OcamCamera(**{**good, "poly": (0.0, 0.0, 0.0)})
+    with pytest.raises(CameraError, match="sign-flipped"):
+        OcamCamera(**{**good, "poly": (30.0, 0.0, -0.001)})
+    with pytest.raises(CameraError, match="inv_poly"):
+        OcamCamera(**{**good, "inv_poly": (0.0, 0.0, 0.0)})
+    with pytest.raises(CameraError, match="finite"):
+        OcamCamera(**{**good, "center_rc": (float("nan"), 49.5)})

@@ -85,3 +85,62 @@ def test_parse():
     assert ErpGrid.parse("100x400@30") == ErpGrid(100, 400, 30.0)
     with pytest.raises(ValueError, match="HxW"):
         ErpGrid.parse("big")
+
+
+# -- rigsim.erp.resample: values on known fields --------------------------------------------------------
+RESAMPLE_GRIDS = [(ErpGrid(64, 128, 90.0), ErpGrid(32, 64, 45.0)), (ErpGrid(40, 80, 45.0), ErpGrid(160, 640, 45.0)),
+                  (ERP_PRESETS["full"], ERP_PRESETS["legacy"]), (ErpGrid(33, 90, 60.0), ErpGrid(20, 77, 59.0))]
+
+
+@pytest.mark.parametrize("method", ["nearest", "bilinear"])
+@pytest.mark.parametrize("src, dst", RESAMPLE_GRIDS)
+def test_resample_keeps_a_constant_field(src, dst, method):
+    from rigsim.erp import resample
+
+    out = resample(np.full(src.shape, 0.25, np.float32), src, dst, method)
+    assert out.dtype == np.float32 and out.shape == dst.shape
+    np.testing.assert_array_equal(out, np.float32(0.25))  # dst lies inside src's latitudes here
+
+
+def test_resample_linear_in_longitude_across_the_seam():
+    """A field linear in longitude, f = cos(lambda) + 2 sin(lambda), is smooth across the 0/360 seam; bilinear
+    resampling reproduces it to the interpolation error, including at the columns next to the seam."""
+    from rigsim.erp import resample
+
+    src, dst = ErpGrid(32, 256, 90.0), ErpGrid(16, 100, 45.0)
+    lam = src.longitudes_rad()
+    field = np.broadcast_to(np.cos(lam) + 2 * np.sin(lam), src.shape).astype(np.float32)
+    out = resample(field, src, dst, "bilinear")
+    want = np.broadcast_to(np.cos(dst.longitudes_rad()) + 2 * np.sin(dst.longitudes_rad()), dst.shape)
+    step = 2 * math.pi / src.width
+    np.testing.assert_allclose(out, want, atol=3 * step**2)  # 0.5 * |f''| (<= sqrt 5) * step^2 / 4, with margin
+    # a field that is exactly the column index modulo the seam: nearest gives the nearest source column
+    cols = np.broadcast_to(np.arange(src.width, dtype=np.float32), src.shape)
+    nearest = resample(cols, src, ErpGrid(16, 256, 45.0), "nearest")
+    np.testing.assert_array_equal(nearest, cols[:16])  # same longitudes: every column maps onto itself
+
+
+def test_resample_propagates_nan_and_marks_uncovered_latitudes():
+    """Rows of src and dst are both 4.5 deg apart (dst row 10 + j is src row j); dst has twice the columns
+    (dst column 2c is src column c, 2c + 1 lies half-way, and column 79 half-way across the seam)."""
+    from rigsim.erp import resample
+
+    src, dst = ErpGrid(21, 40, 45.0), ErpGrid(41, 80, 90.0)
+    values = np.ones(src.shape, np.float32)
+    values[10, 5] = np.nan
+    values[4, 0] = np.inf  # any non-finite source value makes the pixels it feeds NaN (column 0: the seam)
+    lat = np.degrees(dst.latitudes_rad())
+    covered = (np.abs(lat) <= 45.0 + 0.5 * 90.0 / 20)[:, None]  # src's rows and their half-pixel margin
+    assert covered.sum() == 21
+    for method in ("nearest", "bilinear"):
+        out = resample(values, src, dst, method)
+        assert np.isnan(out[~covered[:, 0]]).all(), method
+        bad = np.zeros(dst.shape, bool)
+        if method == "nearest":  # the nearest source column of a half-way column is either neighbour
+            bad[20, 10] = bad[14, 0] = True
+            got = np.isnan(out) & covered
+            assert got[20, 10] and got[14, 0] and got.sum() <= 6, np.argwhere(got)
+        else:  # half-way columns mix both neighbours, across the seam too
+            bad[20, 9:12] = bad[14, [79, 0, 1]] = True
+            np.testing.assert_array_equal(np.isnan(out) & covered, bad)
+        np.testing.assert_array_equal(out[covered & ~np.isnan(out)], np.float32(1.0))
