@@ -8,10 +8,25 @@ import pytest
 import torch
 
 from omnids import factory
+from omnids.checkpoint import save_checkpoint
 from omnids.config import load_config
 from omnirig.demo import DemoConfig, main, run_demo
 
 
+@pytest.mark.render
+def test_demo_reduced_end_to_end(tmp_path):
+    """The default-suite variant: one frame, the sweep only, through render, predict, score and both pages."""
+    out = tmp_path / "demo"
+    report = run_demo(DemoConfig(out=str(out), frames=1, stress_frames=0, scale=0.125, spp=1, methods=("sweep",),
+                                 progress=False, report_frames=1))
+    html = report.read_text()
+    assert "sweep: |index error|" in html and "things frame 1" in html and 'href="reports/things/sweep/index.html"' in html
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["config"]["methods"] == ["sweep"] and summary["results"]["things"]["sweep"]["legacy"]["MAE"] > 0
+    assert (out / "reports" / "things" / "sweep" / "index.html").is_file()
+
+
+@pytest.mark.slow
 @pytest.mark.render
 def test_demo_pipeline_end_to_end(tmp_path):
     from rigsim import load_rig
@@ -22,7 +37,7 @@ def test_demo_pipeline_end_to_end(tmp_path):
     torch.manual_seed(0)
     model = factory.build_model(cfg, load_rig("omnimvs-urban").scaled(0.125))
     ckpt = tmp_path / "tiny.pt"
-    factory.save_checkpoint(ckpt, model)
+    save_checkpoint(ckpt, model)
 
     out = tmp_path / "demo"
     report = run_demo(DemoConfig(out=str(out), frames=1, stress_frames=1, scale=0.125, spp=2, checkpoint=str(ckpt),
