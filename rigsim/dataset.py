@@ -303,7 +303,7 @@ class OmniMVSDataset:
         return confined_path(self.root, self.config.img_fmt % (cam_index + 1, frame), self.config_path,
                              "dataset.img_fmt")
 
-    def gt_path(self, frame: int, erp_width: int = 640) -> Path:
+    def gt_path(self, frame: int, erp_width: int = ERP_PRESETS["legacy"].width) -> Path:
         return confined_path(self.root, self.config.gt_depth_fmt % (erp_width, frame), self.config_path,
                              "dataset.gt_depth_fmt")
 
@@ -345,10 +345,10 @@ class OmniMVSDataset:
             return m != 0
         return cam.invalid_mask()
 
-    def has_gt(self, frame: int, erp_width: int = 640) -> bool:
+    def has_gt(self, frame: int, erp_width: int = ERP_PRESETS["legacy"].width) -> bool:
         return self.gt_path(frame, erp_width).is_file()
 
-    def read_gt_invdepth(self, frame: int, erp_width: int = 640) -> np.ndarray:
+    def read_gt_invdepth(self, frame: int, erp_width: int = ERP_PRESETS["legacy"].width) -> np.ndarray:
         """Raw GT inverse depth (1/m), float32 (H_gt, W); uncropped."""
         p = self.gt_path(frame, erp_width)
         if not p.is_file():
