@@ -167,7 +167,7 @@ class Task(Protocol):
         ...
 
     def export(self, path: Path, **extra: Any) -> None:
-        """Write the trained model as an omnids.factory checkpoint (for predict and --init)."""
+        """Write the trained model as an omnids.checkpoint model checkpoint (for predict and --init)."""
         ...
 
 

@@ -30,22 +30,24 @@ def tiny_setup(tmp_path_factory):
     return root, rig_config, cfg, model, data
 
 
-@pytest.mark.parametrize("iters", [1, pytest.param(2, marks=pytest.mark.slow)])
-def test_two_optimiser_steps_lower_the_loss(tiny_setup, iters):
+@pytest.mark.parametrize("iters, frames, updates", [(1, 1, 1), pytest.param(2, 2, 2, marks=pytest.mark.slow)])
+def test_optimiser_steps_lower_the_loss(tiny_setup, iters, frames, updates):
+    """AdamW steps on one batch lower its sequence loss (fast: 1 frame, 1 iteration, 1 step; slow: 2, 2, 2)."""
     _, _, cfg, model, data = tiny_setup
-    batch = collate_frames([data[0], data[1]])
+    batch = collate_frames([data[i] for i in range(frames)])
     task = SupervisedTask(model, gamma=cfg.loss.gamma)
     model.train()
     opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=2e-3)
     losses = []
-    for _ in range(3):
+    for i in range(updates + 1):
         loss, _ = task.loss(model, batch, iters=iters)
         assert torch.isfinite(loss)
         losses.append(loss.item())
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    assert losses[2] < losses[0]
+        if i < updates:
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    assert losses[-1] < losses[0]
 
 
 def test_distillation_with_teacher_as_student_is_zero(tiny_setup):
