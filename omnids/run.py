@@ -237,6 +237,8 @@ def run_train(config: str, data: list[str], out: str, overrides: list[str] = (),
     if dino_weights:
         overrides.append(f"model.dino.weights={dino_weights}")
     weights = _check_weights(weights, data)
+    if val_frames < 0:
+        raise OmniDSConfigError(f"--val-frames {val_frames}: expected a number of frames >= 0 (0 = all)")
     check_run_folder(out, resume)
     run_cfg = load_run_config(config, overrides, variant)
     model_cfg, train_cfg = run_cfg.model, run_cfg.train
@@ -416,6 +418,7 @@ def run_eval(data: str, out: str, protocol: str = "full", **predict_kwargs) -> d
     from benchmark.evaluate import score_predictions
 
     out_p = Path(out)
+    check_prediction_out(OmniMVSDataset.open(data), out_p)  # results.json must not land in the dataset either
     summary = run_predict(data, str(out_p / "predictions"), **predict_kwargs)
     res = score_predictions(data, out_p / "predictions", frames=summary.frames, protocol=protocol,
                             progress=predict_kwargs.get("progress", True))

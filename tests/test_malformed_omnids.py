@@ -172,6 +172,8 @@ def test_train_refuses_bad_options(good, tmp_path, user_error):
                names=("--weights",))
     user_error(main, ["train", "--config", "tiny", "--data", root, "--weights", "nan", "--out", tmp_path / "run"],
                names=("--weights",))
+    user_error(main, ["train", "--config", "tiny", "--data", root, "--val-frames", "-2", "--out", tmp_path / "run"],
+               names=("--val-frames",))
     (tmp_path / "afile").write_text("x")
     user_error(main, ["train", "--config", "tiny", "--data", root, "--out", tmp_path / "afile"],
                names=("afile", "is a file"))
@@ -185,6 +187,7 @@ def test_predict_refuses_to_write_into_the_dataset(good, tmp_path, user_error):
     root, path, _ = good
     for out in (root / "omnidepth_gt_640", root, root / "cam1" / "sub"):
         user_error(main, ["predict", "--data", root, "--out", out, "--checkpoint", path], names=(str(out), "--out"))
+    user_error(main, ["eval", "--data", root, "--out", root, "--checkpoint", path], names=(str(root), "--out"))
     assert sorted(p.name for p in (root / "omnidepth_gt_640").iterdir()) == ["00001.tiff", "00002.tiff"]
 
 
