@@ -151,3 +151,27 @@ def test_full_disk_keeps_the_previous_checkpoint_and_resume_is_exact(toy_root, r
     assert not [p.name for p in out.iterdir() if p.name.endswith(".tmp")]
     assert _in_process([str(toy_root), str(out), str(STEPS), "--resume"]) == 0
     _assert_same_run(reference, out)
+
+
+def test_cli_exit_status_after_a_signal_and_for_a_bug(monkeypatch, capsys, tmp_path):
+    """`omnids train` exits 128 + signal with one line after a stop by a signal; a bug (not a UserError)
+    keeps its traceback instead of becoming an exit-2 message."""
+    from omnids import cli, run
+    from omnids.engine import TrainingInterrupted
+
+    def stopped(*args, **kw):
+        raise TrainingInterrupted(signal.SIGTERM, 5, tmp_path / "run/last.pt")
+
+    monkeypatch.setattr(run, "run_train", stopped)
+    argv = ["train", "--data", str(tmp_path), "--out", str(tmp_path / "run")]
+    assert cli.main(argv) == 143
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"omnids train: stopped by SIGTERM after step 5; checkpoint {tmp_path}/run/last.pt "
+                   "(continue with --resume)"]
+
+    def bug(*args, **kw):
+        raise ValueError("an internal inconsistency")
+
+    monkeypatch.setattr(run, "run_train", bug)
+    with pytest.raises(ValueError, match="internal inconsistency"):
+        cli.main(argv)
