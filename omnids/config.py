@@ -377,6 +377,18 @@ def _preset_text(name: str) -> tuple[str, str]:
     return ref.read_text(), f"omnids/presets/{name}.yaml"
 
 
+def read_yaml_mapping(text: str, source: str) -> dict[str, Any]:
+    """YAML text (safe_load) that must be a mapping at the top level -> a new dict; an empty text is {}.
+    A bad text raises OmniDSConfigError naming `source` in one line."""
+    try:
+        data = yaml.safe_load(text) or {}
+    except yaml.YAMLError as e:
+        raise OmniDSConfigError(f"{source}: not valid YAML ({str(e).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise OmniDSConfigError(f"{source}: expected a mapping at the top level, got {type(data).__name__}")
+    return dict(data)
+
+
 def load_config(preset: str | Path = "paper", overrides: list[str] | tuple[str, ...] = ()) -> OmniDSConfig:
     """A preset name (PRESET_NAMES) or a YAML file, then dotted `key=value` overrides.
 
@@ -390,13 +402,7 @@ def load_config(preset: str | Path = "paper", overrides: list[str] | tuple[str, 
         if not p.is_file():
             raise OmniDSConfigError(f"config {str(preset)!r}: not a preset ({list(PRESET_NAMES)}) nor a file")
         text, source, name = p.read_text(), str(p), p.stem
-    try:
-        data = yaml.safe_load(text) or {}
-    except yaml.YAMLError as e:
-        raise OmniDSConfigError(f"{source}: not valid YAML ({e})") from None
-    if not isinstance(data, dict):
-        raise OmniDSConfigError(f"{source}: expected a mapping at the top level, got {type(data).__name__}")
-    data = dict(data)
+    data = read_yaml_mapping(text, source)
     data.setdefault("preset", name)
     data.setdefault("version", CONFIG_VERSION)
     src = source + (f" with overrides {list(overrides)}" if overrides else "")

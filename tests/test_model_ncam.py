@@ -253,8 +253,8 @@ def _train_steps(name: str, steps: int) -> list[float]:
     model.train()
     losses = []
     for _ in range(steps):
-        loss = sequence_loss(model(x, masks, iters=2), gt, valid, gamma=0.9).loss
-        losses.append(float(loss))
+        loss = sequence_loss(model(x, masks, iters=1), gt, valid, gamma=0.9).loss
+        losses.append(loss.item())
         opt.zero_grad()
         loss.backward()
         opt.step()
