@@ -47,7 +47,9 @@ from .metrics import (
     pixel_terms,
 )
 from .predictions import (
+    HUGE_INDEX_FACTOR,
     MISSING_POLICIES,
+    PRED_KINDS,
     RESIZE_POLICIES,
     MissingPolicy,
     PredictionDiagnostics,
@@ -55,6 +57,7 @@ from .predictions import (
     PredKind,
     ResizePolicy,
     fit_to_grid,
+    huge_count,
     to_inverse_index,
 )
 from .regions import (
@@ -106,15 +109,24 @@ class ScoreConfig:
 
     def __post_init__(self) -> None:
         if self.protocol not in PROTOCOLS:
-            raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
+            raise ScoreError(f"--protocol: expected one of {PROTOCOLS}, got {self.protocol!r}")
         if self.missing not in MISSING_POLICIES:
-            raise ValueError(f"missing policy must be one of {MISSING_POLICIES}, got {self.missing!r}")
+            raise ScoreError(f"--missing: expected one of {MISSING_POLICIES}, got {self.missing!r}")
         if self.resize not in RESIZE_POLICIES:
-            raise ValueError(f"resize policy must be one of {RESIZE_POLICIES}, got {self.resize!r}")
-        if self.workers < 1:
-            raise ValueError(f"workers must be >= 1, got {self.workers}")
+            raise ScoreError(f"--resize: expected one of {RESIZE_POLICIES}, got {self.resize!r}")
+        if self.pred_kind not in PRED_KINDS:
+            raise ScoreError(f"--pred-kind: expected one of {PRED_KINDS}, got {self.pred_kind!r}")
+        if not isinstance(self.workers, int) or self.workers < 1:
+            raise ScoreError(f"--workers: expected an integer >= 1, got {self.workers}")
         if not self.max_range_m > 0:
-            raise ValueError(f"max_range_m must be > 0, got {self.max_range_m}")
+            raise ScoreError(f"max_range_m: expected a number > 0, got {self.max_range_m}")
+        for option, text in (("--grid", self.grid), ("--pred-grid", self.pred_grid)):
+            if text is None or (option == "--grid" and text == "gt"):
+                continue
+            try:
+                ErpGrid.parse(text)
+            except ValueError as exc:
+                raise ScoreError(f"{option}: {exc}") from None
 
     def to_dict(self) -> dict[str, Any]:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("regions", "progress",
@@ -231,9 +243,10 @@ class _Scorer:
             diag = dataclasses.replace(PredictionDiagnostics(), missing=True)
             status = "missing_scored_empty"
         else:
-            pred_index, resized = fit_to_grid(to_inverse_index(raw, index), geo.eval_grid, cfg.resize, raw.origin,
-                                              self.pred_grid)
-            diag = PredictionDiagnostics.of(pred_index, index.num_invdepth, resized)
+            converted = to_inverse_index(raw, index)
+            huge = huge_count(raw, converted, index.num_invdepth)
+            pred_index, resized = fit_to_grid(converted, geo.eval_grid, cfg.resize, raw.origin, self.pred_grid)
+            diag = PredictionDiagnostics.of(pred_index, index.num_invdepth, resized, huge)
             status = "scored"
             if diag.posinf or diag.neginf:
                 # Policy: every non-finite pixel is 'not covered'. The reference excludes only NaN and would
@@ -335,7 +348,7 @@ def score_predictions(dataset: str | os.PathLike | OmniMVSDataset,
     scorer = _Scorer(ds, source, cfg)
     scorer.setup(frame_list[0])
     outcomes = _run(scorer, frame_list, cfg)
-    return _assemble(ds, source, scorer, cfg, frame_list, missing, outcomes)
+    return _assemble(ds, source, scorer, cfg, frame_list, missing, outcomes, requested_all=frames is None)
 
 
 def _run(scorer: _Scorer, frames: list[int], cfg: ScoreConfig) -> list[FrameOutcome | None]:
@@ -383,7 +396,7 @@ def _region_row(frame: int, set_name: str, label: str, st: ErrorStats) -> dict[s
 
 
 def _assemble(ds: OmniMVSDataset, source: PredictionSource, scorer: _Scorer, cfg: ScoreConfig, frames: list[int],
-              missing: list[int], outcomes: list[FrameOutcome | None]) -> Results:
+              missing: list[int], outcomes: list[FrameOutcome | None], requested_all: bool = False) -> Results:
     geo = scorer.geometry
     assert geo is not None
     done = [o for o in outcomes if o is not None]
@@ -422,6 +435,25 @@ def _assemble(ds: OmniMVSDataset, source: PredictionSource, scorer: _Scorer, cfg
     if n_nonfinite:
         warnings.append(f"{n_nonfinite} infinite prediction pixel(s) were counted as not covered (the reference "
                         "would let them into MAE and RMS)")
+    n_below = sum(o.diagnostics.below_zero for o in done)
+    if n_below:
+        warnings.append(f"{n_below} prediction pixel(s) in {sum(o.diagnostics.below_zero > 0 for o in done)} frame(s) "
+                        "are negative inverse depth (farther than infinity); they are scored as predicted")
+    n_huge = sum(o.diagnostics.huge for o in done)
+    if n_huge:
+        warnings.append(f"{n_huge} finite prediction pixel(s) were too large for a float32 inverse index and were "
+                        f"clamped to +-{HUGE_INDEX_FACTOR:g} N (scored, with an enormous error)")
+    empty = [o.frame for o in done if o.status == "no_scored_pixels"]
+    if empty:
+        shown = ", ".join(str(f) for f in empty[:10]) + (" ..." if len(empty) > 10 else "")
+        warnings.append(f"{len(empty)} frame(s) have a prediction without a single scored pixel (no finite "
+                        f"value where the GT is valid): {shown}; they are left out of the frame means")
+    if requested_all:
+        known = set(ds.frames(None))
+        more = len(known - set(frames))
+        if more:
+            warnings.append(f"scored the {len(frames)} frame(s) that have predictions; the dataset lists {more} "
+                            "more: pass --frames (e.g. test) to score a split")
     n_resized = sum(o.diagnostics.resized for o in done)
     if n_resized:
         warnings.append(f"{n_resized} prediction(s) were resampled onto the evaluation grid ({cfg.resize})")

@@ -17,7 +17,9 @@ Policies (docs/benchmark.md "Predictions"):
   benchmark), `skip` (left out of every mean, listed in the results) or `empty` (scored as a prediction
   with no finite pixel: 0 coverage, maximal error in the strict variant, no legacy numbers for that frame);
 * NaN or +-inf pixels: never scored, counted as not covered (NaN is exactly the reference; the reference
-  would let inf into MAE and RMS, making them inf, see docs/benchmark.md);
+  would let inf into MAE and RMS, making them inf, see docs/benchmark.md); finite values too large for a
+  float32 index are clamped (`HUGE_INDEX_FACTOR`) and scored;
+* a `%05d.png` without a `.tiff` / `.npy` of its frame is refused (a colour picture is not a prediction);
 * another size than the evaluation grid: `error` (default, as the reference, spec 5.3), or `nearest` /
   `bilinear` resampling on the sphere, assuming the prediction is an ERP over the same latitude range
   as the evaluation grid unless its grid is given.
@@ -47,6 +49,12 @@ MISSING_POLICIES: tuple[str, ...] = ("error", "skip", "empty")
 RESIZE_POLICIES: tuple[str, ...] = ("error", "nearest", "bilinear")
 
 _NAME = re.compile(r"^(\d{5,})\.(tiff|npy)$")
+_PICTURE = re.compile(r"^(\d{5,})\.png$")
+
+HUGE_INDEX_FACTOR = 1e6
+"""Finite predictions whose inverse index exceeds this many times N in magnitude (e.g. an inverse depth of 3e38
+1/m, whose float32 index would overflow to infinity) are clamped to +-HUGE_INDEX_FACTOR * N: they stay
+scored, with an enormous error, instead of turning into 'not covered'; the results warn with the count."""
 
 
 class PredictionError(UserError, ValueError):
@@ -85,6 +93,12 @@ class PredictionSource:
                     raise PredictionError(f"{folder}: frame {frame} has both {self._files[frame].name} and {p.name}; "
                                           "keep one")
                 self._files[frame] = p
+            pictures = [p for p in sorted(folder.iterdir()) if _PICTURE.match(p.name)
+                        and int(_PICTURE.match(p.name).group(1)) not in self._files]
+            if pictures:
+                raise PredictionError(f"{pictures[0]}: a PNG without a %05d.tiff or %05d.npy of the same frame "
+                                      f"({len(pictures)} such file(s)); PNGs are colour pictures, omnibench scores "
+                                      "the inverse depth (.tiff) or .npy arrays")
 
     @classmethod
     def open(cls, predictions: Mapping[int, np.ndarray] | str | os.PathLike, kind: PredKind = "invdepth"
@@ -142,10 +156,26 @@ def to_inverse_index(pred: RawPrediction, index: InverseDepthIndex) -> np.ndarra
         raise PredictionError(f"{pred.origin}: expected a 2-D (h, w) map, got shape {arr.shape}")
     if not np.issubdtype(arr.dtype, np.floating):
         raise PredictionError(f"{pred.origin}: expected floating-point {pred.kind}, got dtype {arr.dtype}")
-    arr32 = arr.astype(np.float32, copy=False)
-    if pred.kind == "invdepth":
-        return np.asarray(index.invdepth_to_index(arr32), dtype=np.float32)
-    return arr32
+    with np.errstate(over="ignore", invalid="ignore"):
+        arr32 = arr.astype(np.float32, copy=False)
+        out = np.asarray(index.invdepth_to_index(arr32), dtype=np.float32) if pred.kind == "invdepth" else arr32
+    finite = np.isfinite(arr)
+    limit = np.float32(HUGE_INDEX_FACTOR * index.num_invdepth)
+    huge = finite & ~(np.abs(out) <= limit)  # also catches overflow to +-inf and NaN from inf - inf
+    if huge.any():
+        out = out.copy() if out is arr else out
+        out[huge] = np.where(np.isnan(out[huge]), limit, np.clip(np.nan_to_num(out[huge]), -limit, limit))
+    return out
+
+
+def huge_count(pred: RawPrediction, pred_index: np.ndarray, num_invdepth: int) -> int:
+    """How many finite prediction pixels were clamped by `to_inverse_index` (|index| at the limit)."""
+    limit = np.float32(HUGE_INDEX_FACTOR * num_invdepth)
+    arr = pred.array[0] if pred.array.ndim == 3 and pred.array.shape[0] == 1 else pred.array
+    if arr.shape != pred_index.shape:
+        return 0
+    with np.errstate(invalid="ignore"):
+        return int(np.count_nonzero(np.isfinite(arr) & (np.abs(pred_index) >= limit)))
 
 
 def fit_to_grid(pred_index: np.ndarray, grid: ErpGrid, policy: ResizePolicy = "error", origin: str = "prediction",
@@ -182,17 +212,19 @@ class PredictionDiagnostics:
     neginf: int = 0
     below_zero: int = 0  # index < -0.001: farther than infinity (negative inverse depth; 0 itself is index -EPS/step)
     above_n: int = 0  # index > N: closer than the dataset's nearest valid depth
+    huge: int = 0  # finite values clamped to +-HUGE_INDEX_FACTOR * N (see to_inverse_index)
     resized: bool = False
     missing: bool = False
 
     @classmethod
-    def of(cls, pred_index: np.ndarray, num_invdepth: int, resized: bool) -> PredictionDiagnostics:
+    def of(cls, pred_index: np.ndarray, num_invdepth: int, resized: bool, huge: int = 0) -> PredictionDiagnostics:
         with np.errstate(invalid="ignore"):
             return cls(nan=int(np.isnan(pred_index).sum()), posinf=int(np.isposinf(pred_index).sum()),
                        neginf=int(np.isneginf(pred_index).sum()),
                        below_zero=int((np.isfinite(pred_index) & (pred_index < -1e-3)).sum()),
-                       above_n=int((np.isfinite(pred_index) & (pred_index > num_invdepth)).sum()), resized=resized)
+                       above_n=int((np.isfinite(pred_index) & (pred_index > num_invdepth)).sum()), huge=huge,
+                       resized=resized)
 
     def to_dict(self) -> dict:
         return {"nan": self.nan, "posinf": self.posinf, "neginf": self.neginf, "below_zero": self.below_zero,
-                "above_n": self.above_n, "resized": self.resized, "missing": self.missing}
+                "above_n": self.above_n, "huge": self.huge, "resized": self.resized, "missing": self.missing}

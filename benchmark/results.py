@@ -144,8 +144,44 @@ class Results:
         if leg is not None and (not isinstance(leg, dict) or any(k not in leg for k in LEGACY_METRICS)):
             raise ResultsError(f"{origin}: field 'summary.legacy': expected the keys {list(LEGACY_METRICS)}")
         for i, row in enumerate(doc["per_frame"]):
-            if not isinstance(row, dict) or "frame" not in row or "metrics" not in row:
-                raise ResultsError(f"{origin}: field 'per_frame[{i}]': expected an object with 'frame' and 'metrics'")
+            if not isinstance(row, dict) or not _is_int(row.get("frame")) or not isinstance(row.get("metrics"), dict):
+                raise ResultsError(f"{origin}: field 'per_frame[{i}]': expected an object with an integer 'frame' and "
+                                   "a 'metrics' object")
+            _check_numbers(row["metrics"], f"{origin}: field 'per_frame[{i}].metrics'")
+        for key in ("scored", "requested", "missing"):
+            vals = doc["frames"].get(key, [])
+            if not isinstance(vals, list) or not all(_is_int(v) for v in vals):
+                raise ResultsError(f"{origin}: field 'frames.{key}': expected a list of frame numbers")
+        for block in ("legacy", "frame_mean", "pooled"):
+            vals = doc["summary"].get(block)
+            if vals is not None:
+                if not isinstance(vals, dict):
+                    raise ResultsError(f"{origin}: field 'summary.{block}': expected an object or null")
+                _check_numbers(vals, f"{origin}: field 'summary.{block}'")
+        regions = doc.get("regions") or {}
+        if not isinstance(regions, dict):
+            raise ResultsError(f"{origin}: field 'regions': expected an object")
+        for name, rs in regions.items():
+            labels = rs.get("labels") if isinstance(rs, dict) else None
+            if not isinstance(labels, list):
+                raise ResultsError(f"{origin}: field 'regions.{name}.labels': expected a list")
+            for j, lab in enumerate(labels):
+                if (not isinstance(lab, dict) or not isinstance(lab.get("label"), str) or not _is_int(lab.get("count"))
+                        or not isinstance(lab.get("metrics"), dict)):
+                    raise ResultsError(f"{origin}: field 'regions.{name}.labels[{j}]': expected an object with "
+                                       "'label' (text), 'count' (integer) and 'metrics'")
+                _check_numbers(lab["metrics"], f"{origin}: field 'regions.{name}.labels[{j}].metrics'")
+        rows = doc.get("per_frame_regions") or []
+        if not isinstance(rows, list):
+            raise ResultsError(f"{origin}: field 'per_frame_regions': expected a list")
+        stat_keys = set(ErrorStats.zeros().to_dict())
+        for i, row in enumerate(rows):
+            if (not isinstance(row, dict) or not _is_int(row.get("frame")) or not isinstance(row.get("metrics"), dict)
+                    or not isinstance(row.get("stats"), dict) or set(row["stats"]) != stat_keys
+                    or not isinstance(row.get("region_set"), str) or not isinstance(row.get("label"), str)):
+                raise ResultsError(f"{origin}: field 'per_frame_regions[{i}]': expected an object with frame, "
+                                   "region_set, label, metrics and the 20 additive stats")
+            _check_numbers(row["stats"], f"{origin}: field 'per_frame_regions[{i}].stats'", allow_null=False)
         return cls(
             protocol=doc["protocol"], dataset=doc["dataset"], predictions=doc["predictions"], geometry=doc["geometry"],
             settings=doc["settings"], frames=doc["frames"], summary=doc["summary"], per_frame=doc["per_frame"],
@@ -169,14 +205,22 @@ class Results:
         """Write the JSON (atomically) and, beside it, `<stem>.summary.csv`, `<stem>.per_frame.csv`,
         `<stem>.regions.csv` and `<stem>.frame_regions.csv`. Returns the paths written."""
         path = Path(path)
-        atomic_write_bytes(path, self.to_json().encode())
-        written = [path]
+        if path.is_dir():
+            raise ResultsError(f"{path}: --out is a folder; expected the results file's name, e.g. {path / 'results.json'}")
+        if path.suffix.lower() != ".json":
+            raise ResultsError(f"{path}: --out: expected a .json file name (CSV tables are written beside it)")
+        outputs = [(path, self.to_json())]
         if csv_tables:
-            for name, text in (("summary", self.summary_csv()), ("per_frame", self.per_frame_csv()),
-                               ("regions", self.regions_csv()), ("frame_regions", self.frame_regions_csv())):
-                p = path.with_name(f"{path.stem}.{name}.csv")
+            outputs += [(path.with_name(f"{path.stem}.{name}.csv"), text) for name, text in (
+                ("summary", self.summary_csv()), ("per_frame", self.per_frame_csv()), ("regions", self.regions_csv()),
+                ("frame_regions", self.frame_regions_csv()))]
+        written = []
+        for p, text in outputs:
+            try:
                 atomic_write_bytes(p, text.encode())
-                written.append(p)
+            except OSError as exc:
+                raise ResultsError(f"{p}: cannot write: {exc.strerror or exc}") from None
+            written.append(p)
         return written
 
     # -- CSV -----------------------------------------------------------------------------------------
@@ -269,6 +313,21 @@ class Results:
         for wmsg in self.warnings:
             lines.append(f"warning: {wmsg}")
         return "\n".join(lines)
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _check_numbers(values: dict, where: str, allow_null: bool = True) -> None:
+    """Every value a finite number (or null where allowed)."""
+    import math
+
+    for k, v in values.items():
+        ok = (v is None and allow_null) or (isinstance(v, (int, float)) and not isinstance(v, bool)
+                                            and math.isfinite(v))
+        if not ok:
+            raise ResultsError(f"{where}: key {k!r}: expected a number{' or null' if allow_null else ''}, got {v!r}")
 
 
 def _fmt(v: Any) -> str:

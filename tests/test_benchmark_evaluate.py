@@ -174,7 +174,7 @@ def test_malformed_predictions_give_clear_errors(tmp_path):
         score_predictions(ds.root, bad, **kw)
     with pytest.raises(PredictionError, match="does not exist"):
         score_predictions(ds.root, tmp_path / "nowhere", **kw)
-    with pytest.raises(ValueError, match="protocol must be one of"):
+    with pytest.raises(ScoreError, match="--protocol: expected one of"):
         ScoreConfig(protocol="paper")
 
 
