@@ -387,6 +387,8 @@ def measure_latency(model: torch.nn.Module, rig_config: RigConfig, model_cfg: Om
                     runs: int = 10, burn_in: int = 3, iters: int | None = None) -> dict[str, float]:
     """Batch-1 forward latency in ms (inference path: only the last iteration upsampled), after `burn_in`
     untimed runs, with device synchronisation around each timed run."""
+    if runs < 1 or burn_in < 0:
+        raise OmniDSConfigError(f"--runs {runs} / --burn-in {burn_in}: expected runs >= 1 and burn-in >= 0")
     dev = torch.device(device)
     model = model.to(dev).eval()
     rc = factory.scaled_rig_config(model_cfg, rig_config)

@@ -199,3 +199,9 @@ def test_predict_refuses_bad_options(good, tmp_path, user_error):
                       "-1"], names=("--image-scale",))
     user_error(main, ["predict", "--data", tmp_path / "nodata", "--out", tmp_path / "p", "--checkpoint", path],
                names=("nodata", "config.yaml"))
+
+
+def test_latency_refuses_bad_options(good, user_error):
+    _, path, _ = good
+    user_error(main, ["latency", "--checkpoint", path, "--rig", "omnimvs-urban", "--runs", "0"], names=("--runs",))
+    user_error(main, ["latency", "--config", "tiny", "model.update.iters=0.5"], names=("model.update.iters",))
