@@ -39,6 +39,7 @@ from rigsim.dataset import DatasetError
 from . import factory
 from .checkpoint import CheckpointError, load_checkpoint
 from .config import (
+    PRESET_NAMES,
     OmniDSConfig,
     OmniDSConfigError,
     apply_overrides,
@@ -136,6 +137,9 @@ def load_run_config(config: str, overrides: list[str] = (), variant: str | None 
         model_o = [*recipe.variants[variant], *model_o]
     data.setdefault("preset", name if variant is None else f"{name}:{variant}")
     if recipe.model_preset is not None:
+        if recipe.model_preset not in PRESET_NAMES:
+            raise OmniDSConfigError(f"{source}: config key 'model_preset': expected one of {list(PRESET_NAMES)}, got "
+                                    f"{recipe.model_preset!r}")
         data = typed.deep_merge(config_to_dict(load_config(recipe.model_preset)), data)
     model_cfg = config_from_dict(apply_overrides(data, model_o), source + (f" with overrides {model_o}" if model_o
                                                                            else ""))
@@ -172,10 +176,10 @@ def rig_of(datasets: list[OmniFrames]) -> RigConfig:
     for d in datasets[1:]:
         if d.ds.config.rig != first.config.rig:
             raise DatasetError(f"{d.ds.root}: its rig differs from {first.root}'s; one run trains on one rig "
-                             "(the sweep grids are built for it)")
+                               "(the sweep grids are built for it)")
         if not np.array_equal(d.invalid, datasets[0].invalid):
             raise DatasetError(f"{d.ds.root}: its invalid masks differ from {first.root}'s; a batch needs one set of "
-                             "masks (delete stale mask%d.png files or train on one dataset)")
+                               "masks (delete stale mask%d.png files or train on one dataset)")
     return first.config
 
 

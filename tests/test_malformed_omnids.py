@@ -151,6 +151,7 @@ def test_train_refuses_bad_overrides(override, names, good, tmp_path, user_error
     ("base: nope\n", ("run.yaml", "'base'")),
     ("train: {amp: yes please}\n", ("run.yaml", "train.amp")),
     ("model_preset: 3\n", ("run.yaml", "model_preset")),
+    ("model_preset: huge\n", ("run.yaml", "model_preset", "tiny")),
     ("variants: {a: 1}\n", ("run.yaml", "variants.a")),
 ])
 def test_train_refuses_bad_run_config_files(text, names, good, tmp_path, user_error):
