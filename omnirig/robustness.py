@@ -1,0 +1,799 @@
+"""`omnibench robustness`: how a depth method degrades under the faults real rigs have (issue 19).
+
+For every selected corruption and severity the runner builds a corrupted copy of the dataset, runs the
+method (and the baseline method) on it, scores it with the benchmark and reports the numbers against
+the clean run. The corruptions are `benchmark.corruptions`; prediction is `omnids.run.run_predict` (as
+`omnids predict`); scoring is `benchmark.evaluate.score_predictions` (as `omnibench score`, full
+protocol: the legacy numbers, coverage, solid-angle weighting, metric depth and regions).
+
+Layout of --out (everything the runner writes is below it):
+
+    config.json                     the resolved run configuration
+    data/<corruption>/s<k>/         corrupted OmniMVS-layout datasets: the clean config.yaml, masks,
+                                    splits.yaml and GT files copied byte for byte, the corrupted images;
+                                    robustness_cell.json (written last) marks a finished folder
+    render/calibration_drift/s<k>/  the drifted rig rendered by rigsim (same scene seeds and frames)
+    pred/<method>/<cell>/           predictions (omnids.predict format); cell = clean or <corruption>/s<k>
+    scores/<method>/<cell>.json     omnibench results (+ CSV tables); <cell>.cell.json (written last)
+                                    marks a finished prediction + score
+    robustness.json / .csv          every metric per method, corruption and severity; mCE
+    robustness_regions.csv          region metrics per cell
+    robustness.html, img/*.png      the report with its degradation curves
+
+A rerun with the same settings skips every finished cell (its marker verifies against the settings
+fingerprint) and rebuilds every other one, including one interrupted half way; changed settings rebuild
+the cells they affect. Every file is written atomically (temporary name, then rename).
+
+Calibration drift is rendered, not warped: the dataset's `rigsim:` section says how its frames were made
+(scene generator and parameters, seed, render settings); the runner renders the same frames with the
+drifted rig (`benchmark.corruptions.drift_rig_config`) through `rigsim.render.generate.render_dataset`,
+locally or on Ray (`--executor ray`, the executor `rigsim render` uses), and gives the method the
+nominal config.yaml and the clean GT.
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import hashlib
+import io
+import json
+import logging
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from benchmark.corruptions import (
+    CORRUPTION_NAMES,
+    CORRUPTIONS,
+    RENDERED,
+    SEVERITIES,
+    CorruptionError,
+    apply_corruption,
+    drift_rig_config,
+    parse_corruptions,
+)
+from benchmark.metrics import FULL_METRICS, LEGACY_METRICS
+from rigsim.config import atomic_write_bytes, write_config
+from rigsim.dataset import DatasetWriter, OmniMVSDataset, parse_frame_spec
+from rigsim.errors import UnsafePathError, UserError
+from rigsim.typed import from_mapping, to_plain
+
+log = logging.getLogger("omnirig.robustness")
+
+FORMAT = "omnirig-robustness/1"
+CELL_VERSION = 1  # bump when the bytes of a corrupted dataset would change for the same settings
+CELL_MARKER = "robustness_cell.json"
+ERROR_METRICS: tuple[str, ...] = (*LEGACY_METRICS, "MAE_sa", ">3_sa", "MAE_strict", "AbsRel", "RMSE_m")
+"""Metrics where lower is better: relative degradation and corruption errors are computed for these."""
+CURVE_METRICS: tuple[str, ...] = ("MAE", ">3")
+METHODS = ("sweep", "omnids")
+
+
+class RobustnessError(UserError, ValueError):
+    """Unusable robustness-run input (a dataset the drift cannot be rendered for, bad options, ...)."""
+
+
+@dataclass(frozen=True)
+class RobustnessConfig:
+    """One robustness run (see `--help`). Saved as config.json with every output."""
+
+    dataset: str
+    out: str
+    method: Literal["sweep", "omnids"] = "sweep"
+    baseline: Literal["sweep", "omnids", "none"] = "sweep"
+    checkpoint: str | None = None
+    corruptions: tuple[str, ...] = CORRUPTION_NAMES
+    severities: tuple[int, ...] = SEVERITIES
+    frames: tuple[int, ...] = ()
+    seed: int = 0
+    sweep_window: int | None = None
+    sweep_aggregation: Literal["none", "box", "sgm"] | None = None
+    sweep_grid: str | None = None
+    executor: Literal["local", "ray"] = "local"
+    ray_address: str | None = None
+    render_jobs: int = 1
+    device: str = "cpu"
+    sheets: bool = False
+    progress: bool = True
+
+    @property
+    def methods(self) -> tuple[str, ...]:
+        return (self.method,) if self.baseline in ("none", self.method) else (self.method, self.baseline)
+
+    def sweep_overrides(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        if self.sweep_window is not None:
+            out["window"] = self.sweep_window
+        if self.sweep_aggregation is not None:
+            out["aggregation"] = self.sweep_aggregation
+        if self.sweep_grid is not None:
+            out["grid"] = self.sweep_grid
+        return out
+
+
+# ==================================================================================================
+# Fingerprints and markers
+# ==================================================================================================
+def _sha256_json(doc: Any) -> str:
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _file_sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def dataset_fingerprint(ds: OmniMVSDataset, frames: list[int]) -> str:
+    """What the clean inputs are: config.yaml bytes and every selected image and GT file's bytes."""
+    files = {"config.yaml": _file_sha256(ds.root / "config.yaml")}
+    for f in frames:
+        for k in range(ds.num_cameras):
+            p = ds.image_path(k, f)
+            files[str(p.relative_to(ds.root))] = _file_sha256(p)
+    return _sha256_json(files)
+
+
+def _read_marker(path: Path) -> dict[str, Any] | None:
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return doc if isinstance(doc, dict) else None
+
+
+def _write_json(path: Path, doc: Any) -> None:
+    atomic_write_bytes(path, (json.dumps(doc, indent=1, default=str, allow_nan=False) + "\n").encode())
+
+
+def _inside(out: Path, path: Path) -> Path:
+    """`path`, refused unless it is below `out` (nothing is written outside --out)."""
+    root, p = out.resolve(), path.resolve()
+    if root != p and root not in p.parents:
+        raise UnsafePathError(f"{path}: would be written outside --out {out}")
+    return path
+
+
+# ==================================================================================================
+# Building the corrupted datasets
+# ==================================================================================================
+def _copy_file(src: Path, dst: Path) -> None:
+    atomic_write_bytes(dst, src.read_bytes())
+
+
+def _gt_files(ds: OmniMVSDataset, frame: int) -> list[Path]:
+    widths = {640}
+    gt = (ds.config.rigsim or {}).get("gt_erp")
+    if isinstance(gt, dict) and isinstance(gt.get("width"), int):
+        widths.add(gt["width"])
+    return [ds.gt_path(frame, w) for w in sorted(widths) if ds.gt_path(frame, w).is_file()]
+
+
+def _copy_dataset_files(ds: OmniMVSDataset, dst: Path, frames: list[int]) -> None:
+    """config.yaml, the masks, splits.yaml and the GT of `frames`, byte for byte."""
+    _copy_file(ds.root / "config.yaml", dst / "config.yaml")
+    for k in range(ds.num_cameras):
+        if ds.mask_path(k).is_file():
+            _copy_file(ds.mask_path(k), dst / ds.config.cameras[k].invalid_mask)
+    if (ds.root / "splits.yaml").is_file():
+        _copy_file(ds.root / "splits.yaml", dst / "splits.yaml")
+    for f in frames:
+        for p in _gt_files(ds, f):
+            _copy_file(p, dst / p.relative_to(ds.root))
+
+
+def old_frame(ds: OmniMVSDataset, frame: int) -> int:
+    """The frame a frozen camera is stuck at: the nearest earlier frame of the dataset with images, else the
+    nearest later one."""
+    have = [f for f in ds.config.frame_list() if f != frame and ds.image_path(0, f).is_file()]
+    if not have:
+        raise RobustnessError(f"{ds.root}: camera_frozen needs a second frame with images besides frame {frame} "
+                              "(the old frame the camera is stuck at); leave camera_frozen out with --corruptions")
+    earlier = [f for f in have if f < frame]
+    return max(earlier) if earlier else min(have)
+
+
+def build_image_cell(ds: OmniMVSDataset, dst: Path, name: str, severity: int, frames: list[int], seed: int) -> None:
+    """A corrupted copy of `frames` of `ds` in `dst` (no marker; see `ensure_cell`)."""
+    writer = DatasetWriter(dst, ds.config)
+    _copy_dataset_files(ds, dst, frames)
+    invalid = [ds.invalid_mask(k) for k in range(ds.num_cameras)]
+    for f in frames:
+        images = ds.read_images(f)
+        old = ds.read_images(old_frame(ds, f)) if name == "camera_frozen" else None
+        for k, img in enumerate(apply_corruption(name, images, invalid, ds.rig, severity, seed, f, old_images=old)):
+            writer.write_image(k, f, img)
+
+
+def _render_settings(record: dict[str, Any], source: str):
+    """RenderSettings of the image pass as `rigsim render` recorded it in config.yaml (rigsim.render); the GT
+    pass is not needed (the clean GT is used) and runs on a small grid without fisheye maps."""
+    import re
+
+    from rigsim.erp import ErpGrid
+    from rigsim.render.frame import RenderSettings
+    from rigsim.render.groundtruth import GroundTruthSettings
+    from rigsim.render.sensor import PixelFilter
+
+    try:
+        pf = str(record["pixel_filter"])
+        m = re.fullmatch(r"gaussian\(sigma=([0-9.eE+-]+)px\)", pf)
+        return RenderSettings(
+            spp=int(record["spp"]), max_depth=int(record["max_depth"]), rr_depth=int(record["rr_depth"]),
+            pixel_filter=PixelFilter("gaussian", float(m.group(1))) if m else PixelFilter.parse(pf),
+            blackout_invalid=bool(record["blackout_invalid"]), use_analytic=bool(record["use_analytic"]),
+            gt=GroundTruthSettings(ErpGrid(16, 64, 90.0), fisheye_maps=False))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise RobustnessError(f"{source}: field 'rigsim.render': cannot rebuild the render settings ({exc}); "
+                              "expected the section `rigsim render` writes") from None
+
+
+def drift_job(ds: OmniMVSDataset, render_dir: Path, severity: int, frames: list[int], seed: int, jobs: int,
+              progress: bool):
+    """The `rigsim render` job of the drifted rig: the clean dataset's scene source, seed, frames and image
+    settings, the rig of `drift_rig_config` written next to render_dir (<render_dir>.rig.yaml). Severity 0
+    renders the nominal rig (the clean images again: how the tests check that nothing else changed)."""
+    import copy
+
+    from rigsim.render.generate import DatasetJob, SceneSource
+
+    src = ds.root / "config.yaml"
+    rs = ds.config.rigsim or {}
+    scene, render, base_seed = rs.get("scene"), rs.get("render"), rs.get("seed")
+    if not isinstance(scene, dict) or not isinstance(render, dict) or not isinstance(base_seed, int):
+        raise RobustnessError(f"{src}: field 'rigsim' (scene, seed, render): calibration_drift re-renders the frames "
+                              "and needs a dataset made by `rigsim render`; leave it out with --corruptions")
+    if scene.get("generator"):
+        source = SceneSource(generator=str(scene["generator"]), params=dict(scene.get("params") or {}))
+    else:
+        path = Path(str(scene.get("scene_file", "")))
+        if not path.is_file():
+            raise RobustnessError(f"{src}: field 'rigsim.scene.scene_file': {path} is not a file here; run from the "
+                                  "folder the dataset was rendered from")
+        source = SceneSource(scene_file=str(path))
+    nominal = copy.deepcopy(ds.config)
+    nominal.rigsim = {}
+    rig = nominal if severity == 0 else drift_rig_config(nominal, severity, seed)
+    rig_file = render_dir.parent / f"{render_dir.name}.rig.yaml"
+    write_config(rig, rig_file)
+    return DatasetJob(out=render_dir, rig_source=str(rig_file), scene=source, frames=tuple(frames), seed=base_seed,
+                      scale=1.0, settings=_render_settings(render, str(src)), jobs=jobs, progress=progress)
+
+
+def _executor(cfg: RobustnessConfig):
+    if cfg.executor != "ray":
+        return None
+    from rigsim.render.ray_executor import RayExecutor, RayOptions, import_ray
+
+    import_ray()
+    return RayExecutor(RayOptions(address=cfg.ray_address))
+
+
+FRAME_RECORD = "rigsim_gt/frames/%05d.json"
+
+
+def check_same_scene(clean_root: Path, render_dir: Path, frame: int) -> None:
+    """The drifted render must show the clean frame's scene: the scene content hashes of the two frame
+    records must agree (they differ when the scene generators changed since the clean dataset was rendered)."""
+    a = _read_marker(clean_root / (FRAME_RECORD % frame))
+    b = _read_marker(render_dir / (FRAME_RECORD % frame))
+    ha = ((a or {}).get("scene") or {}).get("content_hash")
+    hb = ((b or {}).get("scene") or {}).get("content_hash")
+    if ha is None:
+        log.warning("%s: no frame record with a scene hash; cannot check that the drift render shows the same scene",
+                    clean_root / (FRAME_RECORD % frame))
+    elif ha != hb:
+        raise RobustnessError(f"{clean_root / (FRAME_RECORD % frame)}: field 'scene.content_hash': the drifted render "
+                              f"of frame {frame} built another scene ({hb}, expected {ha}); the scene generators changed "
+                              "since the dataset was rendered: render it again with this version")
+
+
+def build_drift_cell(ds: OmniMVSDataset, dst: Path, render_dir: Path, severity: int, frames: list[int],
+                     cfg: RobustnessConfig) -> None:
+    """Render the drifted rig (resumable: rigsim skips verified frames) and assemble the dataset the method
+    sees: nominal config.yaml, clean masks and GT, the drifted images."""
+    from rigsim.render.generate import render_dataset
+
+    job = drift_job(ds, render_dir, severity, frames, cfg.seed, cfg.render_jobs, cfg.progress)
+    summary = render_dataset(job, log=log.info, executor=_executor(cfg))
+    if summary.interrupted:
+        raise KeyboardInterrupt
+    if not summary.ok:
+        raise RuntimeError(f"{render_dir}: rendering the drifted rig failed: "
+                           + "; ".join(f.message for f in summary.failed))
+    rendered = OmniMVSDataset.open(render_dir)
+    for f in frames:
+        check_same_scene(ds.root, render_dir, f)
+    _copy_dataset_files(ds, dst, frames)
+    for f in frames:
+        for k in range(ds.num_cameras):
+            _copy_file(rendered.image_path(k, f), dst / ds.image_path(k, f).relative_to(ds.root))
+
+
+def cell_id(name: str, severity: int) -> str:
+    return f"{name}/s{severity}"
+
+
+def ensure_cell(ds: OmniMVSDataset, out: Path, name: str, severity: int, frames: list[int],
+                cfg: RobustnessConfig, clean_fp: str) -> Path:
+    """The corrupted dataset of one (corruption, severity), built unless its marker verifies. The marker
+    records the SHA-256 of what was built (config and images), which the prediction cells depend on."""
+    dst = _inside(out, out / "data" / name / f"s{severity}")
+    fp = _sha256_json({"v": CELL_VERSION, "clean": clean_fp, "corruption": name, "severity": severity,
+                       "frames": frames, "seed": cfg.seed})
+    marker = _read_marker(dst / CELL_MARKER)
+    if marker is not None and marker.get("fingerprint") == fp:
+        return dst
+    t0 = time.perf_counter()
+    if name in RENDERED:
+        build_drift_cell(ds, dst, _inside(out, out / "render" / name / f"s{severity}"), severity, frames, cfg)
+    else:
+        build_image_cell(ds, dst, name, severity, frames, cfg.seed)
+    content = dataset_fingerprint(OmniMVSDataset.open(dst), frames)
+    _write_json(dst / CELL_MARKER, {"format": FORMAT, "fingerprint": fp, "content_sha256": content,
+                                    "corruption": name, "severity": severity,
+                                    "frames": frames, "seed": cfg.seed, "clean_dataset": str(ds.root),
+                                    "seconds": time.perf_counter() - t0})
+    return dst
+
+
+# ==================================================================================================
+# Predicting and scoring one cell
+# ==================================================================================================
+def _frames_arg(frames: list[int]) -> str:
+    return ",".join(str(f) for f in frames)
+
+
+def method_fingerprint(cfg: RobustnessConfig, method: str) -> dict[str, Any]:
+    if method == "sweep":
+        return {"method": "sweep", "sweep": cfg.sweep_overrides()}
+    from omnids.run import default_checkpoint
+
+    ckpt = Path(cfg.checkpoint) if cfg.checkpoint else default_checkpoint()
+    if ckpt is None or not ckpt.is_file():
+        raise RobustnessError(f"--checkpoint {cfg.checkpoint or '(the shipped model)'}: expected an OmniDS checkpoint "
+                              "file (train one with `omnids train`, or use --method sweep)")
+    return {"method": "omnids", "checkpoint_sha256": _file_sha256(ckpt), "checkpoint": str(ckpt)}
+
+
+def cell_metrics(res) -> dict[str, Any]:
+    """The numbers of one scored cell: legacy (frame mean, the reference's), full (frame mean) and regions."""
+    full = res.summary.get("frame_mean") or {}
+    regions: dict[str, dict[str, Any]] = {}
+    for set_name, reg in (res.regions or {}).items():
+        regions[set_name] = {str(lab["label"]): {"share": lab.get("share"),
+                                                  **{k: (lab.get("metrics") or {}).get(k) for k in ("MAE", ">3")}}
+                             for lab in reg.get("labels", [])}
+    return {"legacy": res.legacy, "full": {k: full.get(k) for k in FULL_METRICS if k in full},
+            "regions": regions, "frames_scored": len(res.frames.get("scored", []))}
+
+
+def ensure_scored(out: Path, data_root: Path, clean: OmniMVSDataset, frames: list[int], method: str, cell: str,
+                  cfg: RobustnessConfig, data_fp: str, mfp: dict[str, Any]) -> dict[str, Any]:
+    """Predict `frames` of `data_root` with `method`, score them against the clean GT; skipped when the
+    cell's marker verifies."""
+    from benchmark.evaluate import score_predictions
+    from omnids.run import run_predict
+
+    pred = _inside(out, out / "pred" / method / cell)
+    result = _inside(out, out / "scores" / method / f"{cell}.json")
+    marker_path = result.with_suffix(".cell.json")
+    fp = _sha256_json({"data": data_fp, "method": mfp, "frames": frames, "device": cfg.device})
+    marker = _read_marker(marker_path)
+    if marker is not None and marker.get("fingerprint") == fp and isinstance(marker.get("metrics"), dict):
+        return marker["metrics"]
+    t0 = time.perf_counter()
+    run_predict(str(data_root), str(pred), method=method, checkpoint=cfg.checkpoint, frames=_frames_arg(frames),
+                device=cfg.device, progress=False, sweep_overrides=cfg.sweep_overrides() if method == "sweep" else None)
+    t1 = time.perf_counter()
+    # Scored against the clean dataset: the GT is the same bytes, and the clean folder has rigsim's region extras.
+    res = score_predictions(clean, pred, frames=frames, protocol="full", progress=False,
+                            cache_dir=str(out / "cache" / "regions"))
+    res.write(result)
+    metrics = cell_metrics(res)
+    _write_json(marker_path, {"format": FORMAT, "fingerprint": fp, "method": method, "cell": cell,
+                              "metrics": metrics, "seconds_predict": t1 - t0,
+                              "seconds_score": time.perf_counter() - t1})
+    return metrics
+
+
+# ==================================================================================================
+# Aggregation: degradation and mean corruption error
+# ==================================================================================================
+def _metric(m: dict[str, Any] | None, key: str) -> float | None:
+    if not m:
+        return None
+    v = (m.get("legacy") or {}).get(key) if key in LEGACY_METRICS else (m.get("full") or {}).get(key)
+    return None if v is None or not math.isfinite(v) else float(v)
+
+
+def relative_degradation(cell: dict[str, Any], clean: dict[str, Any]) -> dict[str, float | None]:
+    """(E_cell - E_clean) / E_clean for every error metric (positive = worse); None when E_clean is 0."""
+    out = {}
+    for k in ERROR_METRICS:
+        a, b = _metric(cell, k), _metric(clean, k)
+        out[k] = None if a is None or b is None or b == 0 else (a - b) / b
+    return out
+
+
+def corruption_errors(cells: dict[str, dict[int, dict]], base_cells: dict[str, dict[int, dict]],
+                      clean: dict, base_clean: dict, metric: str) -> dict[str, Any]:
+    """ImageNet-C's corruption error for one metric: CE_c = sum_s E_{c,s} / sum_s E^base_{c,s} and the relative
+    CE_c = sum_s (E_{c,s} - E_clean) / sum_s (E^base_{c,s} - E^base_clean); mCE = mean over corruptions.
+    A corruption whose baseline sum is 0 (or, for the relative CE, whose baseline did not degrade) gets None
+    and is left out of the mean."""
+    ce, rce = {}, {}
+    e0, b0 = _metric(clean, metric), _metric(base_clean, metric)
+    for name, by_sev in cells.items():
+        sev = sorted(s for s in by_sev if s in base_cells.get(name, {}))
+        e = [_metric(by_sev[s], metric) for s in sev]
+        b = [_metric(base_cells[name][s], metric) for s in sev]
+        if not sev or any(v is None for v in e + b):
+            ce[name] = rce[name] = None
+            continue
+        ce[name] = sum(e) / sum(b) if sum(b) > 0 else None
+        db = sum(v - b0 for v in b) if b0 is not None else None
+        rce[name] = (sum(v - e0 for v in e) / db) if db is not None and e0 is not None and db > 0 else None
+    mean = [v for v in ce.values() if v is not None]
+    rmean = [v for v in rce.values() if v is not None]
+    return {"metric": metric, "ce": ce, "relative_ce": rce,
+            "mce": float(np.mean(mean)) if mean else None, "relative_mce": float(np.mean(rmean)) if rmean else None}
+
+
+def regions_mean(clean: dict[str, Any], cells: dict[str, dict[int, dict]]) -> dict[str, dict[str, dict]]:
+    """Per region set and label: share and MAE of the clean run, and the MAE averaged over every corrupted cell."""
+    out: dict[str, dict[str, dict]] = {}
+    for set_name, labels in (clean.get("regions") or {}).items():
+        out[set_name] = {}
+        for label, v in labels.items():
+            vals = [c["regions"][set_name][label]["MAE"] for sev in cells.values() for c in sev.values()
+                    if (c.get("regions") or {}).get(set_name, {}).get(label, {}).get("MAE") is not None]
+            out[set_name][label] = {"share": v.get("share"), "clean": v.get("MAE"),
+                                    "corrupted": float(np.mean(vals)) if vals else None}
+    return out
+
+
+def summarise(cfg: RobustnessConfig, clean: dict[str, dict], cells: dict[str, dict[str, dict[int, dict]]]) -> dict:
+    """The robustness.json document."""
+    methods = {}
+    for method in cfg.methods:
+        by = cells[method]
+        methods[method] = {
+            "clean": clean[method],
+            "cells": {name: {str(s): {**m, "relative_degradation": relative_degradation(m, clean[method])}
+                             for s, m in sorted(sev.items())} for name, sev in by.items()},
+        }
+        methods[method]["regions_mean"] = regions_mean(clean[method], by)
+        if cfg.baseline != "none":
+            b = cfg.baseline
+            methods[method]["corruption_error"] = {
+                k: corruption_errors(by, cells[b], clean[method], clean[b], k) for k in LEGACY_METRICS}
+    return {"format": FORMAT, "config": to_plain(cfg), "baseline": cfg.baseline, "methods": methods,
+            "corruptions": {n: {"group": CORRUPTIONS[n].group, "description": CORRUPTIONS[n].description,
+                                "levels": CORRUPTIONS[n].levels} for n in cfg.corruptions}}
+
+
+def _fmt_csv(v: Any) -> str:
+    return "" if v is None else (f"{v:.6g}" if isinstance(v, float) else str(v))
+
+
+def summary_csv(doc: dict[str, Any]) -> str:
+    full_keys = [k for k in FULL_METRICS if k not in LEGACY_METRICS]
+    head = ["method", "corruption", "severity", *LEGACY_METRICS, *full_keys,
+            *[f"rel_{k}" for k in ERROR_METRICS]]
+    lines = [",".join(head)]
+    for method, md in doc["methods"].items():
+        rows = [("clean", "0", md["clean"], {})]
+        rows += [(name, s, m, m["relative_degradation"]) for name, sev in md["cells"].items() for s, m in sev.items()]
+        for name, s, m, rel in rows:
+            vals = [_metric(m, k) for k in LEGACY_METRICS] + [(m.get("full") or {}).get(k) for k in full_keys]
+            lines.append(",".join([method, name, str(s)] + [_fmt_csv(v) for v in vals]
+                                  + [_fmt_csv(rel.get(k)) for k in ERROR_METRICS]))
+    return "\n".join(lines) + "\n"
+
+
+def regions_csv(doc: dict[str, Any]) -> str:
+    lines = ["method,corruption,severity,region_set,label,share,MAE,>3"]
+    for method, md in doc["methods"].items():
+        rows = [("clean", "0", md["clean"])] + [(n, s, m) for n, sev in md["cells"].items() for s, m in sev.items()]
+        for name, s, m in rows:
+            for set_name, labels in (m.get("regions") or {}).items():
+                for label, v in labels.items():
+                    lines.append(",".join([method, name, str(s), set_name, f'"{label}"', _fmt_csv(v.get("share")),
+                                           _fmt_csv(v.get("MAE")), _fmt_csv(v.get(">3"))]))
+    return "\n".join(lines) + "\n"
+
+
+# ==================================================================================================
+# Figures and the HTML page
+# ==================================================================================================
+def _png(fig) -> bytes:
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=80, bbox_inches="tight")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def curves_figure(doc: dict[str, Any], metric: str, relative: bool = False) -> bytes:
+    """One panel per corruption: `metric` (or its relative degradation, %) against severity, one line per
+    method, the clean value dashed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(doc["corruptions"])
+    cols = min(5, len(names))
+    rows = math.ceil(len(names) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(2.7 * cols, 2.3 * rows), squeeze=False, sharex=True)
+    for ax in axes.ravel()[len(names):]:
+        ax.axis("off")
+    colours = {"sweep": "tab:blue", "omnids": "tab:orange"}
+    for ax, name in zip(axes.ravel(), names):
+        for method, md in doc["methods"].items():
+            sev = md["cells"].get(name, {})
+            xs = [int(s) for s in sev]
+            if relative:
+                ys = [100 * v if (v := sev[s]["relative_degradation"].get(metric)) is not None else np.nan for s in sev]
+            else:
+                ys = [_metric(sev[s], metric) for s in sev]
+                c = _metric(md["clean"], metric)
+                if c is not None:
+                    ax.axhline(c, color=colours.get(method, "k"), ls="--", lw=0.8)
+            ax.plot(xs, [np.nan if y is None else y for y in ys], "o-", ms=3, color=colours.get(method), label=method)
+        ax.set_title(name.replace("_", " "), fontsize=9)
+        ax.set_xticks(list(SEVERITIES))
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7)
+    label = f"{metric} change (%)" if relative else f"{metric} (% of N)"
+    fig.supxlabel("severity", fontsize=9)
+    fig.supylabel(label, fontsize=9)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _data_uri(png: bytes) -> str:
+    return "data:image/png;base64," + base64.b64encode(png).decode()
+
+
+def render_html(doc: dict[str, Any], figures: dict[str, bytes]) -> str:
+    from importlib import resources
+
+    import jinja2
+
+    text = (resources.files("omnirig") / "templates" / "robustness.html.j2").read_text(encoding="utf-8")
+    env = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined)
+
+    def num(v, digits=2):
+        return "–" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.{digits}f}"
+
+    env.filters["num"] = num
+    env.globals["metric"] = _metric
+    return env.from_string(text).render(doc=doc, figures={k: _data_uri(v) for k, v in figures.items()},
+                                        legacy=LEGACY_METRICS, curve_metrics=CURVE_METRICS)
+
+
+def contact_sheet(ds: OmniMVSDataset, frame: int, name: str, seed: int, out_path: Path, render_root: Path | None,
+                  camera: int | None = None, width_px: int = 160) -> None:
+    """clean + severities 1-5 of one corruption on one camera of `frame`, side by side (PNG)."""
+    import cv2
+
+    from benchmark.corruptions import failing_camera
+    from rigsim.dataset import encode_png, read_png
+
+    k = camera if camera is not None else (failing_camera(seed, name, ds.num_cameras)
+                                           if name in ("camera_black", "camera_frozen") else 0)
+    images = ds.read_images(frame)
+    invalid = [ds.invalid_mask(i) for i in range(ds.num_cameras)]
+    panels, labels = [images[k]], ["clean"]
+    for s in SEVERITIES:
+        if name in RENDERED:  # the severities that were rendered
+            p = None if render_root is None else render_root / f"s{s}" / (ds.config.img_fmt % (k + 1, frame))
+            if p is None or not p.is_file():
+                continue
+            panels.append(read_png(p))
+        else:
+            old = ds.read_images(old_frame(ds, frame)) if name == "camera_frozen" else None
+            panels.append(apply_corruption(name, images, invalid, ds.rig, s, seed, frame, old_images=old)[k])
+        labels.append(f"severity {s}")
+    if len(panels) == 1:
+        return
+    h, w = panels[0].shape[:2]
+    size = (width_px, round(h * width_px / w))
+    small = []
+    for p, text in zip(panels, labels):
+        q = cv2.resize(p, size, interpolation=cv2.INTER_AREA)
+        q = np.ascontiguousarray(q if q.ndim == 3 else np.repeat(q[..., None], 3, axis=2))
+        cv2.putText(q, text, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(q, text, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+        small.append(q)
+    atomic_write_bytes(out_path, encode_png(np.concatenate(small, axis=1)))
+
+
+# ==================================================================================================
+# The run
+# ==================================================================================================
+def run_robustness(cfg: RobustnessConfig) -> dict[str, Any]:
+    """Build, predict, score and report (see the module docstring); returns the robustness.json document."""
+    from tqdm import tqdm
+
+    out = Path(cfg.out)
+    ds = OmniMVSDataset.open(cfg.dataset)
+    if out.resolve() == ds.root.resolve() or ds.root.resolve() in out.resolve().parents:
+        raise RobustnessError(f"--out {out}: must not be inside the dataset {ds.root} (the dataset is never written)")
+    frames = list(cfg.frames) or ds.frames("test" if "test" in ds.splits() else None)
+    missing = [f for f in frames if not ds.image_path(0, f).is_file() or not ds.has_gt(f)]
+    if missing:
+        raise RobustnessError(f"{ds.root}: --frames: no images or GT for frame(s) {missing[:10]}; expected frames the "
+                              "dataset holds")
+    out.mkdir(parents=True, exist_ok=True)
+    _write_json(out / "config.json", to_plain(cfg))
+    clean_fp = dataset_fingerprint(ds, frames)
+    mfps = {m: method_fingerprint(cfg, m) for m in cfg.methods}
+    todo = [(n, s) for n in cfg.corruptions for s in cfg.severities]
+    clean: dict[str, dict] = {}
+    cells: dict[str, dict[str, dict[int, dict]]] = {m: {} for m in cfg.methods}
+    bar = tqdm(total=len(todo) * len(cfg.methods) + len(cfg.methods), unit="cell", desc="robustness",
+               disable=not cfg.progress, dynamic_ncols=True, file=sys.stderr)
+    try:
+        for m in cfg.methods:
+            clean[m] = ensure_scored(out, ds.root, ds, frames, m, "clean", cfg, clean_fp, mfps[m])
+            bar.update(1)
+        for name, sev in todo:
+            bar.set_postfix_str(cell_id(name, sev))
+            root = ensure_cell(ds, out, name, sev, frames, cfg, clean_fp)
+            data_fp = _read_marker(root / CELL_MARKER)["content_sha256"]  # a rebuilt cell is predicted again
+            for m in cfg.methods:
+                cells[m].setdefault(name, {})[sev] = ensure_scored(out, root, ds, frames, m, cell_id(name, sev), cfg,
+                                                                   data_fp, mfps[m])
+                bar.update(1)
+    finally:
+        bar.close()
+    doc = summarise(cfg, clean, cells)
+    write_report(out, doc)
+    if cfg.sheets:
+        for name in cfg.corruptions:
+            contact_sheet(ds, frames[0], name, cfg.seed, out / "img" / f"sheet_{name}.png", out / "render" / name)
+    return doc
+
+
+def write_report(out: Path, doc: dict[str, Any]) -> None:
+    figures = {}
+    for metric in CURVE_METRICS:
+        figures[f"curves_{metric}"] = curves_figure(doc, metric)
+        figures[f"relative_{metric}"] = curves_figure(doc, metric, relative=True)
+    for key, png in figures.items():
+        safe = key.replace(">", "gt")
+        atomic_write_bytes(out / "img" / f"{safe}.png", png)
+    _write_json(out / "robustness.json", doc)
+    atomic_write_bytes(out / "robustness.csv", summary_csv(doc).encode())
+    atomic_write_bytes(out / "robustness_regions.csv", regions_csv(doc).encode())
+    atomic_write_bytes(out / "robustness.html", render_html(doc, figures).encode())
+
+
+# ==================================================================================================
+# CLI
+# ==================================================================================================
+EPILOG = """\
+corruptions (5 severities each; docs/robustness.md shows them):
+  """ + "\n  ".join(f"{n:23s} {c.description}" for n, c in CORRUPTIONS.items()) + """
+
+examples:
+  omnibench robustness --dataset runs/urban --method sweep --out runs/rob_urban
+  omnibench robustness --dataset runs/urban --method omnids --corruptions gaussian_noise,calibration_drift \\
+      --severities 1,3,5 --out runs/rob_urban
+A rerun of the same command skips the finished (corruption, severity) cells.
+"""
+
+
+def _severities(text: str) -> tuple[int, ...]:
+    try:
+        sev = tuple(sorted(set(parse_frame_spec(text))))
+    except ValueError:
+        sev = ()
+    if not sev or any(s not in SEVERITIES for s in sev):
+        raise CorruptionError(f"--severities {text!r}: expected severities in 1-5, e.g. 1-5 or 1,3,5")
+    return sev
+
+
+def configure_parser(p: argparse.ArgumentParser) -> None:
+    """The options of `omnibench robustness` (also `python -m omnirig.robustness`)."""
+    p.description = ("Corrupt a dataset's images (noise, blur, JPEG, light, dirt, flare, exposure and white-balance "
+                     "mismatch, a black or frozen camera) and its calibration (drift, re-rendered), run a depth "
+                     "method on every corruption and severity, score it, and report how much it degrades.")
+    p.epilog = EPILOG
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.add_argument("--dataset", required=True, help="clean OmniMVS-layout dataset folder (never written)")
+    p.add_argument("--out", required=True, help="output folder (resumable; everything is written below it)")
+    p.add_argument("--method", default="sweep", choices=METHODS, help="method to test [sweep]")
+    p.add_argument("--checkpoint", help="OmniDS checkpoint for --method/--baseline omnids [the shipped model]")
+    p.add_argument("--baseline", default="sweep", choices=(*METHODS, "none"),
+                   help="method the mean corruption error is normalised by [sweep]; 'none' skips it")
+    p.add_argument("--corruptions", default="all", help="'all' or a comma list of names (see below) [all]")
+    p.add_argument("--severities", default="1-5", help="severities, e.g. 1-5 or 1,3,5 [1-5]")
+    p.add_argument("--frames", help="split name or frame range [test if the dataset has a test split, else all]")
+    p.add_argument("--seed", type=int, default=0, help="seed of every corruption [0]")
+    p.add_argument("--sweep-window", type=int, help="sweep ZNCC window (odd) [the sweep's default]")
+    p.add_argument("--sweep-aggregation", choices=("none", "box", "sgm"), help="sweep cost aggregation [sgm]")
+    p.add_argument("--sweep-grid", help="ERP grid the sweep works on, HxW@PHI (resampled to the evaluation grid) "
+                   "[80x320@45]")
+    p.add_argument("--executor", default="local", choices=("local", "ray"),
+                   help="where the calibration-drift frames render: here, or as Ray tasks [local]")
+    p.add_argument("--ray-address", help="Ray cluster address for --executor ray (as rigsim render --address)")
+    p.add_argument("--render-jobs", type=int, default=1, help="local render processes for the drift [1]")
+    p.add_argument("--device", default="cpu", help="torch device of the methods [cpu]")
+    p.add_argument("--sheets", action="store_true", help="also write a contact sheet per corruption (img/sheet_*.png)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def config_from_args(args: argparse.Namespace) -> RobustnessConfig:
+    ds = OmniMVSDataset.open(args.dataset)
+    frames = tuple(ds.frames(args.frames if args.frames else ("test" if "test" in ds.splits() else None)))
+    data = {"dataset": str(args.dataset), "out": str(args.out), "method": args.method, "baseline": args.baseline,
+            "checkpoint": args.checkpoint, "corruptions": parse_corruptions(args.corruptions),
+            "severities": list(_severities(args.severities)), "frames": list(frames), "seed": args.seed,
+            "sweep_window": args.sweep_window, "sweep_aggregation": args.sweep_aggregation,
+            "sweep_grid": args.sweep_grid,
+            "executor": args.executor, "ray_address": args.ray_address, "render_jobs": args.render_jobs,
+            "device": args.device, "sheets": args.sheets, "progress": not args.no_progress}
+    if args.sweep_window is not None and (args.sweep_window < 1 or args.sweep_window % 2 == 0):
+        raise RobustnessError(f"--sweep-window {args.sweep_window}: expected a positive odd number of pixels")
+    if args.sweep_grid is not None:
+        from rigsim.erp import ErpGrid
+
+        try:
+            ErpGrid.parse(args.sweep_grid)
+        except ValueError as exc:
+            raise RobustnessError(f"--sweep-grid {args.sweep_grid!r}: expected HxW@PHI, e.g. 40x160@45 ({exc})") from None
+    if args.render_jobs < 1:
+        raise RobustnessError(f"--render-jobs {args.render_jobs}: expected at least 1")
+    return from_mapping(RobustnessConfig, data, source="command line")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run a parsed `robustness` command; 0 ok, 2 bad input (one line on stderr), 130 interrupted."""
+    try:
+        cfg = config_from_args(args)
+        doc = run_robustness(cfg)
+    except UserError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted: finished cells are kept; rerun the same command to resume", file=sys.stderr)
+        return 130
+    print(headline(doc))
+    print(f"report: {Path(cfg.out) / 'robustness.html'}")
+    return 0
+
+
+def headline(doc: dict[str, Any]) -> str:
+    lines = []
+    for method, md in doc["methods"].items():
+        c = _metric(md["clean"], "MAE")
+        line = f"{method}: clean MAE {c:.2f}" if c is not None else f"{method}: clean MAE –"
+        ce = (md.get("corruption_error") or {}).get("MAE")
+        if ce and ce["mce"] is not None:
+            line += f", mCE (MAE, vs {doc['baseline']}) {ce['mce']:.3f}"
+            if ce["relative_mce"] is not None:
+                line += f", relative mCE {ce['relative_mce']:.3f}"
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="omnibench robustness")
+    configure_parser(p)
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    return run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
