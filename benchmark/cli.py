@@ -41,10 +41,17 @@ def _add_region_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-cache", action="store_true", help="do not read or write the region cache")
 
 
+class OptionError(UserError, ValueError):
+    """A command-line option with a value that cannot be used; the message names the option."""
+
+
 def _region_config(a: argparse.Namespace):
     from .regions import RegionConfig
 
-    return RegionConfig(sets=a.regions, edge_band_px=a.edge_band_px, thin_width_px=a.thin_width_px)
+    try:
+        return RegionConfig(sets=a.regions, edge_band_px=a.edge_band_px, thin_width_px=a.thin_width_px)
+    except ValueError as exc:  # RegionConfig validates its fields with ValueError: here they are options
+        raise OptionError(f"--regions {a.regions!r} / --edge-band-px / --thin-width-px: {exc}") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -243,6 +250,10 @@ def _history(a: argparse.Namespace) -> int:
             from .history import HistoryError
 
             raise HistoryError(f"--metric {m!r}: unknown metric; expected one of {', '.join(FULL_METRICS)}")
+    if a.region is not None and (a.region.count("=") < 1 or not all(a.region.partition("=")[::2])):
+        from .history import HistoryError
+
+        raise HistoryError(f"--region {a.region!r}: expected SET=LABEL, e.g. 'latitude=+60..+90 deg'")
     with History(a.db, create=False) as h:
         for m in metrics:
             print(format_history(h.query(m, a.region, a.dataset, a.aggregation, a.tag)))
