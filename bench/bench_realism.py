@@ -22,13 +22,26 @@ as the relative difference to the reference.
         [--frame 1] [--names sunny,urban,...] [--json out.json] [--montage out.jpg]
 
 ``--montage`` writes a side-by-side JPEG: one row per dataset, its four fisheyes left to right.
+
+``--render-scenes things,urban,house --render-out DIR`` first renders frame ``--frame`` of each
+generator at full resolution (``rigsim render --seed --spp``, one after the other in this process's
+children) into ``DIR/<name>``, reporting the wall-clock and CPU seconds of each and their ratios to
+the first scene (CPU seconds are the fairer measure on a shared machine), and then compares the
+rendered folders too:
+
+    .venv/bin/python bench/bench_realism.py SUNNY_DIR --render-scenes things,urban,house \
+        --render-out runs/realism --spp 16 --seed 0 --json runs/realism.json --montage runs/realism.jpg
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
+import subprocess
 import sys
+import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -150,13 +163,42 @@ def montage(rows: list[list[np.ndarray]], width_px: int) -> np.ndarray:
     return np.concatenate(lines, axis=0)
 
 
+def render_scenes(names: list[str], out: Path, frame: int, seed: int, spp: int) -> dict[str, dict[str, float]]:
+    """Render `frame` of each generator at full resolution into out/<name>; wall and CPU seconds each."""
+    times = {}
+    for name in names:
+        dest = out / name
+        cmd = [sys.executable, "-m", "rigsim.cli", "render", "--scene", name, "--frames", str(frame), "--out",
+               str(dest), "--seed", str(seed), "--spp", str(spp), "--no-progress"]
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
+        wall = time.perf_counter() - t0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+        times[name] = {"wall_s": wall, "cpu_s": cpu}
+        print(f"rendered {name}: {wall:.1f} s wall, {cpu:.1f} s CPU", flush=True)
+    first = names[0]
+    for name in names:
+        times[name]["wall_ratio"] = times[name]["wall_s"] / times[first]["wall_s"]
+        times[name]["cpu_ratio"] = times[name]["cpu_s"] / times[first]["cpu_s"]
+        print(f"{name:<10} wall {times[name]['wall_ratio']:.2f}x, CPU {times[name]['cpu_ratio']:.2f}x {first}")
+    return times
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description="Image statistics (saturation, luminance, gradients, spectrum slope, textureless "
         "share) of the fisheye images of one frame of each dataset, compared with the first "
         "(reference) dataset, e.g. a real Sunny frame.")
     ap.add_argument("reference", type=Path, help="reference dataset folder (config.yaml + cam%%d/%%04d.png)")
-    ap.add_argument("datasets", type=Path, nargs="+", help="dataset folders to compare with it")
+    ap.add_argument("datasets", type=Path, nargs="*", help="dataset folders to compare with it")
+    ap.add_argument("--render-scenes", default=None,
+                    help="comma-separated generators to render first at full resolution and compare too")
+    ap.add_argument("--render-out", type=Path, default=Path("runs/realism"),
+                    help="where --render-scenes writes (default runs/realism)")
+    ap.add_argument("--seed", type=int, default=0, help="--render-scenes seed (default 0)")
+    ap.add_argument("--spp", type=int, default=16, help="--render-scenes samples per pixel (default 16)")
     ap.add_argument("--frame", type=int, default=1, help="frame number in every folder (default: 1)")
     ap.add_argument("--reference-frame", type=int, default=None, help="frame of the reference (default: --frame)")
     ap.add_argument("--names", default=None, help="comma-separated labels, reference first (default: folder names)")
@@ -164,7 +206,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--montage", type=Path, default=None, help="write a side-by-side JPEG of all the frames")
     ap.add_argument("--montage-width", type=int, default=1600, help="montage width in pixels (default: 1600)")
     args = ap.parse_args(argv)
-    roots = [args.reference, *args.datasets]
+    timing = None
+    rendered: list[Path] = []
+    if args.render_scenes:
+        names_r = [n for n in args.render_scenes.split(",") if n]
+        timing = render_scenes(names_r, args.render_out, args.frame, args.seed, args.spp)
+        rendered = [args.render_out / n for n in names_r]
+    roots = [args.reference, *args.datasets, *rendered]
+    if len(roots) < 2:
+        print("error: give at least one dataset folder or --render-scenes", file=sys.stderr)
+        return 2
     names = args.names.split(",") if args.names else [r.name for r in roots]
     if len(names) != len(roots):
         print(f"error: --names: expected {len(roots)} labels, got {len(names)}", file=sys.stderr)
@@ -179,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    report = {"reference": names[0], "frame": args.frame, "stats": {}, "vs_reference": {}}
+    report = {"reference": names[0], "frame": args.frame, "stats": {}, "vs_reference": {}, "render_times": timing}
     head = f"{'':<18}" + "".join(f"{n:>14}" for n in names)
     print(head)
     for k in SCALARS:

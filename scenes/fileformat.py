@@ -27,6 +27,7 @@ import trimesh
 import yaml
 
 from . import geometry as g
+from .materials import MATERIALS, make_material
 from .model import (
     MATERIAL_KINDS,
     SEMANTIC_CLASSES,
@@ -37,6 +38,7 @@ from .model import (
     SceneError,
     SceneObject,
     SunLight,
+    SunSkyLight,
     Texture,
 )
 from .textures import TEXTURE_KINDS, make_texture, parse_color, sky_image, srgb_to_linear
@@ -109,11 +111,17 @@ _MATERIAL_KEYS = (
     "specular_tint",
     "emission",
     "two_sided",
+    "metallic",
+    "specular",
+    "library",
+    "resolution",
 )
 _LIGHT_KEYS = {
     "sun": ("type", "direction", "elevation_deg", "azimuth_deg", "irradiance", "angular_diameter_deg"),
     "environment": ("type", "radiance", "sky"),
     "point": ("type", "position", "intensity"),
+    "sunsky": ("type", "direction", "elevation_deg", "azimuth_deg", "turbidity", "ground_albedo", "sun_scale",
+               "sky_scale"),
     "area": ("type", "name", "size", "transform", "radiance", "two_sided", "instance_id", "probability"),
 }
 _SKY_KEYS = ("zenith", "horizon", "ground", "sun_direction", "glow", "glow_exponent", "resolution")
@@ -397,6 +405,13 @@ def _material(spec: Any, ctx: _Ctx, where: str, name: str) -> Material:
             ctx.materials[spec] = _material(ctx.material_specs[spec], ctx, f"materials.{spec}", spec)
         return ctx.materials[spec]
     d = ctx.keys(spec, _MATERIAL_KEYS, where)
+    if "library" in d:  # a procedural material of scenes.materials, drawn from the file's random stream
+        extra = sorted(set(d) - {"library", "resolution"})
+        if extra:
+            raise ctx.err(where, f"a 'library' material takes only 'resolution', got {extra}")
+        lib = ctx.string(d["library"], f"{where}.library", MATERIALS)
+        res = int(ctx.num(d.get("resolution", 512), f"{where}.resolution", lo=64, hi=4096, integer=True))
+        return make_material(lib, ctx.rng, res, label=name)
     kind = ctx.string(d.get("type", "diffuse"), f"{where}.type", MATERIAL_KINDS)
     kw: dict[str, Any] = {"name": name, "kind": kind}
     if "albedo" in d:
@@ -405,7 +420,7 @@ def _material(spec: Any, ctx: _Ctx, where: str, name: str) -> Material:
             raise ctx.err(f"{where}.albedo", "albedo must be in [0, 1]")
     if "texture" in d:
         kw["texture"] = _texture(d["texture"], ctx, f"{where}.texture")
-    for k, lo, hi in (("roughness", 0.0, 1.0), ("ior", 1.0, 4.0)):
+    for k, lo, hi in (("roughness", 0.0, 1.0), ("ior", 1.0, 4.0), ("metallic", 0.0, 1.0), ("specular", 0.0, 1.0)):
         if k in d:
             kw[k] = ctx.num(d[k], f"{where}.{k}", lo=lo, hi=hi)
     if "metal" in d:
@@ -675,6 +690,21 @@ class _Ids:
 
 
 # ---------------------------------------------------------------------- lights
+def _sun_direction(d: dict, ctx: _Ctx, where: str) -> np.ndarray:
+    """The direction towards the sun of a sun / sunsky light: 'direction' (file frame) or
+    'elevation_deg' / 'azimuth_deg' (always the project frame, azimuth from +Z towards +X)."""
+    if "direction" in d:
+        if "elevation_deg" in d or "azimuth_deg" in d:
+            raise ctx.err(where, "give either 'direction' or 'elevation_deg'/'azimuth_deg', not both")
+        direction = ctx.A[:3, :3] @ ctx.vec(d["direction"], 3, f"{where}.direction")
+        if np.linalg.norm(direction) < 1e-9:
+            raise ctx.err(f"{where}.direction", "must not be the zero vector")
+        return direction
+    el = np.radians(ctx.num(d.get("elevation_deg", 45.0), f"{where}.elevation_deg", lo=-90, hi=90))
+    az = np.radians(ctx.num(d.get("azimuth_deg", 0.0), f"{where}.azimuth_deg"))
+    return np.array([np.cos(el) * np.sin(az), -np.sin(el), np.cos(el) * np.cos(az)])
+
+
 def _light(
     d: Any, ctx: _Ctx, where: str, ids: _Ids, objects: list[SceneObject], lights: list, n_area: list[int]
 ) -> None:
@@ -686,17 +716,7 @@ def _light(
     d = ctx.keys(d, _LIGHT_KEYS[typ], where)
     R = ctx.A[:3, :3]
     if typ == "sun":
-        if "direction" in d:
-            if "elevation_deg" in d or "azimuth_deg" in d:
-                raise ctx.err(where, "give either 'direction' or 'elevation_deg'/'azimuth_deg', not both")
-            direction = R @ ctx.vec(d["direction"], 3, f"{where}.direction")
-            if np.linalg.norm(direction) < 1e-9:
-                raise ctx.err(f"{where}.direction", "must not be the zero vector")
-        else:
-            el = np.radians(ctx.num(d.get("elevation_deg", 45.0), f"{where}.elevation_deg", lo=-90, hi=90))
-            az = np.radians(ctx.num(d.get("azimuth_deg", 0.0), f"{where}.azimuth_deg"))
-            # elevation / azimuth are always in the project frame (azimuth from +Z towards +X)
-            direction = np.array([np.cos(el) * np.sin(az), -np.sin(el), np.cos(el) * np.cos(az)])
+        direction = _sun_direction(d, ctx, where)
         irr = ctx.rgb(d.get("irradiance", np.pi), f"{where}.irradiance")
         ang = ctx.num(d.get("angular_diameter_deg", 0.53), f"{where}.angular_diameter_deg", lo=0, hi=90)
         lights.append(SunLight(tuple(direction), irr, ang))
@@ -718,6 +738,17 @@ def _light(
             )
             img = sky_image(res, **kw)
         lights.append(EnvironmentLight(rad, img, name="sky" if img is not None else "constant"))
+    elif typ == "sunsky":
+        direction = _sun_direction(d, ctx, where)
+        kw = {"turbidity": ctx.num(d.get("turbidity", 3.0), f"{where}.turbidity", lo=1, hi=10),
+              "sun_scale": ctx.num(d.get("sun_scale", 1.0), f"{where}.sun_scale", lo=0),
+              "sky_scale": ctx.num(d.get("sky_scale", 1.0), f"{where}.sky_scale", lo=0)}
+        if "ground_albedo" in d:
+            kw["ground_albedo"] = ctx.rgb(d["ground_albedo"], f"{where}.ground_albedo")
+        try:
+            lights.append(SunSkyLight(tuple(direction), **kw))
+        except SceneError as e:
+            raise ctx.err(where, str(e)) from None
     elif typ == "point":
         pos = R @ ctx.vec(d.get("position", [0, 0, 0]), 3, f"{where}.position")
         lights.append(PointLight(tuple(pos), ctx.rgb(d.get("intensity", 1.0), f"{where}.intensity")))

@@ -40,7 +40,8 @@ from collections.abc import Callable
 import numpy as np
 
 from .model import Material, SceneError, Texture
-from .textures import parse_color, value_noise
+from .textures import parse_color
+from .textures import value_noise as _value_noise
 
 __all__ = ["MATERIALS", "TILE_M", "make_material", "palette_colour"]
 
@@ -86,6 +87,15 @@ def palette_colour(group: str, rng: np.random.Generator) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- helpers
+def value_noise(res: int, rng: np.random.Generator, cells, octaves: int = 4, persistence: float = 0.5) -> np.ndarray:
+    """:func:`scenes.textures.value_noise` with the lattice clamped to half the resolution, so that
+    low-resolution textures keep their finest octave instead of coming out blank."""
+    cy, cx = (cells, cells) if np.isscalar(cells) else cells
+    lim = max(1, res // 2)
+    return _value_noise(res, rng, (min(int(cy), lim), min(int(cx), lim)), octaves, persistence)
+
+
+
 def _u8(img: np.ndarray) -> np.ndarray:
     return (np.clip(img, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
 

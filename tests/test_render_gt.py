@@ -260,3 +260,32 @@ def test_near_vertical_rays_with_mixed_sign_components_all_hit(mi):
     hits = RayCaster(scene_to_mitsuba(scene)).cast(np.zeros(3), dirs)
     assert hits.hit.all()
     np.testing.assert_allclose(hits.range_m, 5.0, rtol=1e-6)
+
+
+def test_an_empty_scene_is_all_sky_with_zero_inverse_depth(mi):
+    """No objects at all: every ERP pixel and every fisheye pixel sees the sky (the contract's 0)."""
+    gt, fish, _ = _ground_truth(_scene(), fisheye=True)
+    assert gt.invdepth.dtype == np.float32 and np.all(gt.invdepth == 0.0)
+    assert not gt.hit.any() and not gt.instance.any() and not gt.semantic.any()
+    assert not gt.visibility.any() and not gt.backface.any() and not gt.thin.any()
+    for range_m, instance in zip(fish.range_m, fish.instance):
+        assert np.all(range_m == 0.0) and not instance.any()
+
+
+def test_a_sunsky_scene_translates_with_its_sun_above_the_horizon(mi):
+    """The sunsky emitter's local frame (+Z up) is turned onto the scene's up (-Y): the radiance
+    towards the sun is the sun disc's, straight up is dimmer sky and below the horizon is black."""
+    from rigsim.render.translate import scene_to_mitsuba
+
+    sdir = np.array([0.3, -0.8, 0.5]) / np.linalg.norm([0.3, -0.8, 0.5])
+    scene = scenes.Scene("sky", lights=[scenes.SunSkyLight(tuple(sdir), turbidity=3.0)])
+    emitter = scene_to_mitsuba(scene).scene.environment()
+
+    def radiance(d):
+        si = mi.SurfaceInteraction3f()
+        si.wi = mi.Vector3f(*(float(v) for v in -np.asarray(d, np.float64) / np.linalg.norm(d)))
+        return float(np.asarray(emitter.eval(si)).ravel()[0])
+
+    sun, zenith, below = radiance(sdir), radiance([0, -1, 0]), radiance([0.2, 1.0, 0.1])
+    assert sun > 100 * zenith > 0
+    assert below == 0.0

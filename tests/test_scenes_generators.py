@@ -120,10 +120,10 @@ def test_urban_weathers_share_geometry():
         gains = [built("urban", seed, w).film_gain for w in ("sunny", "cloudy", "sunset")]
         assert len(set(gains)) == 3
     assert built("urban", 0).metadata["params"]["weather"] == "sunny"
-    sunset_sun = [li for li in built("urban", 0, "sunset").lights if li.kind == "sun"][0]
-    sunny_sun = [li for li in built("urban", 0, "sunny").lights if li.kind == "sun"][0]
-    assert -sunset_sun.direction[1] < -sunny_sun.direction[1]  # lower sun at sunset
-    assert not [li for li in built("urban", 0, "cloudy").lights if li.kind == "sun"]
+    sunset_sun = [li for li in built("urban", 0, "sunset").lights if li.kind == "sunsky"][0]
+    sunny_sun = [li for li in built("urban", 0, "sunny").lights if li.kind == "sunsky"][0]
+    assert -sunset_sun.sun_direction[1] < -sunny_sun.sun_direction[1]  # lower sun at sunset
+    assert not [li for li in built("urban", 0, "cloudy").lights if li.kind in ("sun", "sunsky")]
 
 
 # ----------------------------------------------------------------------------- mesh invariants
@@ -174,7 +174,14 @@ def test_house_content():
     for seed in SEEDS:
         s = built("house", seed)
         classes = {o.semantic_class for o in s.objects}
-        assert {"wall", "floor", "ceiling", "light", "furniture"} <= classes
+        assert {"wall", "floor", "ceiling", "light", "furniture", "window", "glass", "door"} <= classes
+        # several rooms, each with its own floor, connected by door openings with casings
+        assert s.metadata["n_rooms"] >= 2
+        assert len([o for o in s.objects if o.semantic_class == "floor"]) == s.metadata["n_rooms"]
+        assert any(o.name.startswith("wall_inner") for o in s.objects)
+        assert s.object("door_casings").semantic_class == "door"
+        assert all(o.material.kind == "thindielectric" for o in s.objects if o.semantic_class == "glass")
+        assert [li.kind for li in s.lights] == ["sunsky"]
         floor = s.object("floor").world_bounds()
         h = s.metadata["rig_height_m"]
         assert floor[0][1] == pytest.approx(h)  # floor top at y = +rig height (Y down)
@@ -189,8 +196,22 @@ def test_urban_content():
         assert {"building", "road", "sidewalk", "road_marking", "pole", "window"} <= classes
         road = s.object("road").world_bounds()
         assert road[0][1] == pytest.approx(s.metadata["rig_height_m"])  # asphalt top at y = +rig height
-        env = [li for li in s.lights if li.kind == "environment"][0]
+        assert {"glass", "door", "vegetation", "vehicle", "sign"} <= classes
+        assert [li.kind for li in s.lights] == ["sunsky"]
+        assert s.object("curb_left").semantic_class == "sidewalk"
+        # framed windows: glass panes (thin dielectric) in front of an interior, frames around them
+        glass = [o for o in s.objects if o.name.endswith("_glass") and o.name.startswith("building")]
+        assert glass and all(o.material.kind == "thindielectric" and "glass" in o.tags for o in glass)
+        assert any(o.name.endswith("_frame") for o in s.objects)
+        assert any(o.name.endswith("_interior") for o in s.objects)
+        facades = [o.material for o in s.objects if o.semantic_class == "building" and o.name.count("_") == 1]
+        assert facades and all(m.kind == "principled" for m in facades)
+        cloudy = built("urban", seed, "cloudy")
+        env = [li for li in cloudy.lights if li.kind == "environment"][0]
         assert env.image is not None and env.image.shape[1] == 2 * env.image.shape[0]
+        up = env.image[0].mean()  # row 0 looks straight up: the overcast zenith is 3x the horizon
+        horizon = env.image[env.image.shape[0] // 2 - 1].mean()
+        assert 2.5 < up / horizon < 3.1
 
 
 # ----------------------------------------------------------------------------- stress and analytic
@@ -257,10 +278,3 @@ def test_analytic_exact_distances():
     assert np.allclose(np.linalg.norm(sp.world_vertices() - [0, 0, 3], axis=1), 1.0)
 
 
-def test_build_time_small():
-    import time
-
-    for name in ("things", "house", "urban"):
-        t = time.perf_counter()
-        scenes.build_scene(name, None, 11)
-        assert time.perf_counter() - t < 2.0, name

@@ -1,18 +1,24 @@
 """``urban``: a street canyon under three weathers (Sunny / Cloudy / Sunset).
 
-A straight street along Z: asphalt road with road markings (dashed centre line, edge or
-parking lines, sometimes a zebra crossing), raised sidewalks, rows of box buildings on
-both sides (random widths / heights / set-backs, textured facades with a grid of glossy
-windows, occasional alleys), cross buildings closing both ends, street lamps, signs,
-trees (trunk + noisy canopy), parked cars along the curbs and a few cars in the lanes.
-The rig stands in the road at ``rig_height`` above the asphalt (world = rig frame, so
-the road surface is at ``y = +rig height``).
+A straight street along Z: worn asphalt with patches and cracks, lane markings (dashed centre
+line, edge or parking lines, sometimes a zebra crossing), concrete curbs and paved sidewalks,
+rows of buildings on both sides (brick, concrete-panel or plaster facades from
+:mod:`scenes.materials`; a grid of framed windows with sills whose glass panes reflect the sky and
+show a dim interior behind them, a door, shop windows on some ground floors, floor ledges and a
+roof cornice; occasional alleys), cross buildings closing both ends, street furniture (lamp posts,
+signs on poles, traffic lights at the crossing, bins, benches, bollards), trees (bark trunk, leaf
+canopy of several clumps, grass pit) and parked cars with glass cabins along the curbs plus a few
+cars in the lanes. The rig stands in the road at ``rig_height`` above the asphalt (world = rig
+frame, so the road surface is at ``y = +rig height``).
 
-``weather`` changes **only** the sun, the sky and ``film_gain``: the layout, materials
-and textures are drawn before the lights, and the lights use a separate random stream,
-so the three weathers of one seed share the geometry exactly (like OmniMVS's
-Sunny / Cloudy / Sunset).  Street furniture that would come within ``clearance_m`` of a
-camera is left out.
+Lighting: ``sunny`` and ``sunset`` use a physically based sun and sky (Mitsuba's ``sunsky``: the
+sky's colour follows the sun's elevation, 35-65 degrees for sunny, 3-10 for sunset, with soft sky
+shadows); ``cloudy`` uses an overcast sky (CIE overcast luminance, grey) with no sun.
+
+``weather`` changes **only** the lights and ``film_gain``: the layout, materials and textures are
+drawn before the lights, and the lights use a separate random stream, so the three weathers of one
+seed share the geometry and materials exactly (like OmniMVS's Sunny / Cloudy / Sunset). Street
+furniture that would come within ``clearance_m`` of a camera is left out.
 """
 
 from __future__ import annotations
@@ -22,14 +28,22 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import geometry as g
-from ..model import EnvironmentLight, Material, Scene, SceneError, SunLight
+from ..materials import TILE_M, make_material, palette_colour
+from ..model import EnvironmentLight, Material, Scene, SceneError, SunSkyLight
 from ..registry import param, register_generator
-from ..textures import make_texture, sky_image
+from ..textures import parse_color, sky_image, srgb_to_linear
 from ..validate import default_rig_centres, min_distance_to_points
 from ._common import SceneBuilder, bounds_around, sun_direction
 
 WEATHERS = ("sunny", "cloudy", "sunset")
 CURB = 0.15  # sidewalk height above the road, m
+CURB_W = 0.2  # width of the curb stones, m
+
+#: film gain per weather: maps the sunsky's physical radiance (and the overcast sky's) to the
+#: exposure of the OmniMVS frames (measured: mean sRGB luma of the valid pixels near the Sunny frame's)
+FILM_GAIN = {"sunny": 9.0, "cloudy": 1.6, "sunset": 16.0}
+
+_CAR_COLOURS = ("#d9d9d6", "#a7a9ab", "#1f2124", "#5b5e62", "#23324a", "#7a1e1e", "#e3e0d8", "#3b4d3c")
 
 
 @dataclass
@@ -53,10 +67,13 @@ class UrbanParams:
     )
     lane_cars_max: int = param(3, "maximum number of cars in the driving lanes", min=0, max=50)
     n_signs_max: int = param(4, "maximum number of traffic signs", min=0, max=50)
+    n_furniture_max: int = param(12, "maximum number of bins, benches and bollard rows", min=0, max=100)
     rig_height_min_m: float = param(1.5, "minimum rig height above the road, m", min=0.2)
     rig_height_max_m: float = param(2.2, "maximum rig height above the road, m", min=0.2)
-    textureless_fraction: float = param(0.1, "share of deliberately textureless surfaces", min=0.0, max=1.0)
-    texture_res: int = param(256, "procedural texture resolution, texels per side", min=8, max=2048)
+    textureless_fraction: float = param(
+        0.1, "share of facades painted in one flat colour (deliberately textureless)", min=0.0, max=1.0
+    )
+    texture_res: int = param(512, "procedural texture resolution, texels per side", min=64, max=2048)
     rig_radius_m: float = param(0.6, "radius of the camera square around the rig centre, m", min=0.0)
     clearance_m: float = param(0.3, "minimum distance from any camera centre to geometry, m", min=0.0)
 
@@ -68,52 +85,95 @@ class UrbanParams:
             raise SceneError("generator 'urban': rig_height_min_m must exceed clearance_m + 0.05 (the road)")
 
 
+def _lin(srgb) -> tuple[float, float, float]:
+    """Linear RGB albedo of an sRGB colour."""
+    c = srgb_to_linear(np.asarray(srgb, dtype=np.float32))
+    return (float(c[0]), float(c[1]), float(c[2]))
+
+
 def _bx(x0, x1, v0, v1, z0, z1):
     """Box spanning x0..x1, heights v0..v1 above the road (y = -v), z0..z1."""
     return g.box([x1 - x0, v1 - v0, z1 - z0], [(x0 + x1) / 2, -(v0 + v1) / 2, (z0 + z1) / 2])
 
 
-def _windows_on_facade(rng, u0, u1, height, plane, side, axis):
-    """Grid of window boxes on a vertical facade.
+class _Facade:
+    """Collects boxes given in facade coordinates (u along the facade, v up from the road, w out of
+    the wall) and turns them into street-frame boxes. The facade lies at ``plane`` on the axis
+    across ``axis`` ("z": a facade along the street, "x": a facade across it), facing ``side``."""
 
-    The facade spans ``u0..u1`` along the horizontal ``axis`` ("z" or "x") at
-    ``plane`` (the other horizontal coordinate); ``side`` = -1/+1 is the direction the
-    facade faces.  Windows protrude 3 cm and sink 5 cm into the wall.
-    """
-    fh = rng.uniform(3.0, 3.6)
-    cs = rng.uniform(2.2, 4.0)
-    ww = rng.uniform(0.8, cs - 0.7)
-    wh = rng.uniform(1.1, min(1.8, fh - 0.6))
+    def __init__(self, plane: float, side: int, axis: str) -> None:
+        self.plane, self.side, self.axis = plane, side, axis
+        self.groups: dict[str, list[tuple[float, ...]]] = {}
+
+    def add(self, group: str, u0, u1, v0, v1, w0, w1) -> None:
+        self.groups.setdefault(group, []).append((u0, u1, v0, v1, w0, w1))
+
+    def mesh(self, group: str):
+        b = np.asarray(self.groups.get(group, []), dtype=np.float64)
+        if len(b) == 0:
+            return None
+        p = self.plane + self.side * b[:, 4:6]
+        across = np.stack([p.min(axis=1), p.max(axis=1)], axis=1)
+        along = b[:, 0:2]
+        x = along if self.axis == "x" else across
+        z = across if self.axis == "x" else along
+        mins = np.stack([x[:, 0], -b[:, 3], z[:, 0]], axis=1)
+        maxs = np.stack([x[:, 1], -b[:, 2], z[:, 1]], axis=1)
+        return g.boxes(mins, maxs)
+
+
+def _dress_facade(rng, f: _Facade, u0: float, u1: float, height: float, shop: bool) -> None:
+    """Windows (frame, mullion, sill, glass, interior), door, ledges and cornice of one facade."""
+    fh = rng.uniform(3.0, 3.6)  # floor height
+    cs = rng.uniform(2.2, 4.0)  # window column spacing
+    ww = rng.uniform(0.9, cs - 0.7)
+    wh = rng.uniform(1.2, min(1.9, fh - 0.7))
+    fr = rng.uniform(0.05, 0.09)  # frame width
+    depth = rng.uniform(0.06, 0.12)  # frame protrudes this far; glass sits 3 cm out of the wall
+    ledges = rng.random() < 0.5
     n_cols = int((u1 - u0 - 0.6) // cs)
     n_rows = int((height - 1.0) // fh)
-    if n_cols < 1 or n_rows < 1:
-        return None
-    off = u0 + (u1 - u0 - n_cols * cs) / 2
-    a, bb = plane + side * 0.03, plane - side * 0.05
-    lo, hi = min(a, bb), max(a, bb)
-    boxes = []
+    off = u0 + (u1 - u0 - n_cols * cs) / 2 if n_cols > 0 else u0
+    door_col = int(rng.integers(n_cols)) if n_cols > 0 else -1
     for r in range(n_rows):
-        v0 = 0.9 + r * fh
-        if v0 + wh > height - 0.5:
+        base = (r * fh + 0.9) if r > 0 or not shop else 0.35
+        top = base + (wh if r > 0 or not shop else min(fh - 0.6, 2.9))
+        if top > height - 0.5:
             break
         for c in range(n_cols):
-            c0 = off + c * cs + (cs - ww) / 2
-            if axis == "z":
-                boxes.append(_bx(lo, hi, v0, v0 + wh, c0, c0 + ww))
+            a0 = off + c * cs + (cs - ww) / 2
+            a1 = a0 + ww
+            b0, b1 = base, top
+            if r == 0 and c == door_col:  # the door: a recessed leaf with its own frame
+                a0, a1 = off + c * cs + cs / 2 - 0.55, off + c * cs + cs / 2 + 0.55
+                b0, b1 = CURB, CURB + 2.3
+                f.add("door", a0 + fr, a1 - fr, b0, b1 - fr, 0.0, 0.03)
             else:
-                boxes.append(_bx(c0, c0 + ww, v0, v0 + wh, lo, hi))
-    return g.concat(boxes) if boxes else None
+                f.add("interior", a0 + fr, a1 - fr, b0 + fr, b1 - fr, 0.0, 0.01)
+                f.add("glass", a0 + fr, a1 - fr, b0 + fr, b1 - fr, 0.03, 0.035)
+                f.add("trim", a0 - 0.05, a1 + 0.05, b0 - 0.07, b0, 0.0, depth + 0.06)  # sill
+                if a1 - a0 > 1.5:  # mullion
+                    mid = (a0 + a1) / 2
+                    f.add("frame", mid - fr / 2, mid + fr / 2, b0 + fr, b1 - fr, 0.0, depth * 0.8)
+            f.add("frame", a0, a0 + fr, b0, b1, 0.0, depth)
+            f.add("frame", a1 - fr, a1, b0, b1, 0.0, depth)
+            # horizontal bars 1 mm short of the uprights, so no two bars share a corner vertex
+            f.add("frame", a0 + fr + 0.001, a1 - fr - 0.001, b1 - fr, b1, 0.0, depth)
+            if not (r == 0 and c == door_col):
+                f.add("frame", a0 + fr + 0.001, a1 - fr - 0.001, b0, b0 + fr, 0.0, depth)
+        if ledges and r > 0:
+            f.add("trim", u0, u1, r * fh - 0.12, r * fh, 0.0, 0.07)
+    f.add("trim", u0, u1, height - 0.35, height, 0.0, 0.3)  # cornice at the roof line
+    f.add("trim", u0, u1, CURB - 0.05, CURB + 0.4, 0.0, 0.04)  # plinth
 
 
 def _car(rng):
     L, W = rng.uniform(3.8, 4.8), rng.uniform(1.7, 1.9)
-    top = rng.uniform(1.0, 1.15)
-    body = g.concat(
-        [
-            _bx(-W / 2, W / 2, 0.3, top, -L / 2, L / 2),
-            _bx(-W / 2 + 0.06, W / 2 - 0.06, top - 0.02, top + rng.uniform(0.4, 0.55), -L * 0.27, L * 0.22),
-        ]
-    )
+    top = rng.uniform(0.95, 1.1)
+    hc = rng.uniform(0.42, 0.55)
+    body = g.concat([_bx(-W / 2, W / 2, 0.3, top, -L / 2, L / 2),
+                     _bx(-W / 2 + 0.12, W / 2 - 0.12, top + hc - 0.06, top + hc, -L * 0.22, L * 0.17)])
+    cabin = _bx(-W / 2 + 0.08, W / 2 - 0.08, top - 0.02, top + hc - 0.055, -L * 0.27, L * 0.22)
     r = rng.uniform(0.3, 0.35)
     wheels = [
         g.transformed(
@@ -122,7 +182,7 @@ def _car(rng):
         for sx in (-1, 1)
         for sz in (-1, 1)
     ]
-    return body, g.concat(wheels), L
+    return body, cabin, g.concat(wheels)
 
 
 def _tree(rng):
@@ -131,13 +191,15 @@ def _tree(rng):
         g.cylinder(rng.uniform(0.12, 0.2), th + 0.3, 12), g.translation([0, -(th + 0.3) / 2 + 0.1, 0])
     )
     R = rng.uniform(1.2, 2.2)
-    canopy = g.sphere(1.0, 2)
-    v = np.asarray(canopy.vertices) * R * rng.uniform(0.8, 1.2, (len(canopy.vertices), 1))
-    v[:, 1] *= rng.uniform(0.7, 1.0)
-    canopy = g.transformed(
-        type(canopy)(v, canopy.faces, process=False), g.translation([0, -(th + 0.7 * R), 0])
-    )
-    return trunk, canopy
+    blobs = []
+    for _ in range(int(rng.integers(3, 6))):
+        s = g.sphere(1.0, 2)
+        r = R * rng.uniform(0.55, 0.8)
+        v = np.asarray(s.vertices) * r * rng.uniform(0.85, 1.15, (len(s.vertices), 1))
+        off = rng.normal(0, 0.35 * R, 3) * np.array([1.0, 0.5, 1.0])
+        v = v + off + np.array([0.0, -(th + 0.6 * R), 0.0])
+        blobs.append(type(s)(v, s.faces, process=False))
+    return trunk, g.concat(blobs)
 
 
 def _lamp(rng, side):
@@ -146,21 +208,54 @@ def _lamp(rng, side):
     h = rng.uniform(5.0, 8.0)
     hx = -side * rng.uniform(1.0, 2.0)
     pole = g.transformed(g.cylinder(0.07, h, 12), g.translation([0, -h / 2 + 0.1, 0]))
+    base = g.transformed(g.cylinder(0.13, 0.5, 12), g.translation([0, -0.25 + 0.05, 0]))
     arm = _bx(min(0.0, hx) - 0.02, max(0.0, hx) + 0.02, h - 0.35, h - 0.25, -0.04, 0.04)
-    head = _bx(hx - 0.25, hx + 0.25, h - 0.45, h - 0.3, -0.12, 0.12)
-    return g.concat([pole, arm, head])
+    head = _bx(hx - 0.3, hx + 0.3, h - 0.45, h - 0.3, -0.13, 0.13)
+    return g.concat([pole, base, arm, head])
+
+
+def _traffic_light(rng, side):
+    h = rng.uniform(2.6, 3.2)
+    pole = g.transformed(g.cylinder(0.06, h, 12), g.translation([0, -h / 2 + 0.1, 0]))
+    box = _bx(-0.16, 0.16, h - 0.9, h, -0.15, 0.15)
+    lamps = g.concat([g.transformed(g.cylinder(0.09, 0.04, 16, axis="z"),
+                                    g.translation([0, -(h - 0.15 - 0.3 * k), -side * 0.0 - 0.17]))
+                      for k in range(3)])
+    return g.concat([pole, box]), lamps
+
+
+def _bench(rng):
+    L = rng.uniform(1.5, 2.2)
+    seat = g.concat([_bx(-0.22, 0.22, 0.42, 0.46, -L / 2, L / 2), _bx(-0.24, -0.2, 0.46, 0.85, -L / 2, L / 2)])
+    legs = g.concat([_bx(-0.2, 0.2, 0.0, 0.42, z - 0.03, z + 0.03) for z in (-L / 2 + 0.15, L / 2 - 0.15)])
+    return seat, legs
+
+
+def _sign_texture(rng, res):
+    """A traffic-sign face: white with a red or blue border and a dark symbol bar (sRGB uint8)."""
+    from ..model import Texture
+
+    y, x = (np.arange(res) + 0.5) / res, (np.arange(res) + 0.5) / res
+    d = np.maximum(np.abs(y[:, None] - 0.5), np.abs(x[None, :] - 0.5))
+    border = np.array([0.7, 0.08, 0.08]) if rng.random() < 0.6 else np.array([0.05, 0.25, 0.6])
+    img = np.ones((res, res, 3)) * 0.92
+    img[d > 0.38] = border
+    bar = (np.abs(y[:, None] - 0.5) < 0.08) & (np.abs(x[None, :] - 0.5) < 0.25)
+    img[bar] = 0.1 if rng.random() < 0.5 else border
+    return Texture((img * 255 + 0.5).astype(np.uint8), name="sign")
 
 
 @register_generator(
     "urban",
     UrbanParams,
-    "street canyon with buildings, sidewalks, markings, poles, signs, trees, "
-    "cars; weather=sunny|cloudy|sunset shares the layout",
+    "street canyon: brick/concrete/plaster facades with framed glass windows, worn asphalt, curbs, "
+    "paving, street furniture, trees, cars; weather=sunny|cloudy|sunset shares the layout",
 )
 def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
     # A separate stream for the lights, drawn first, so the weather cannot perturb the layout.
     light_rng = np.random.default_rng(int(rng.integers(2**63)))
     b = SceneBuilder(f"urban_{p.weather}", rng, p.texture_res, p.textureless_fraction)
+    res = p.texture_res
     L = p.street_length_m
     Wr = float(rng.uniform(p.road_width_min_m, p.road_width_max_m))
     Ws = float(rng.uniform(p.sidewalk_width_min_m, p.sidewalk_width_max_m))
@@ -180,110 +275,77 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
 
     end = L / 2 + 10.0  # cross street of 10 m before the end buildings
     deep = 30.0
-    # realistic palettes for the large surfaces (random palettes elsewhere)
-    grey = float(rng.uniform(0.12, 0.3))
-    road_mat = Material(
-        "asphalt",
-        texture=make_texture(
-            "noise",
-            p.texture_res,
-            rng,
-            name="asphalt",
-            cells=int(rng.integers(8, 33)),
-            octaves=4,
-            colors=([grey * 0.6] * 3, [min(1.0, grey * 1.8)] * 3),
-        ),
-    )
-    pave = float(rng.uniform(0.45, 0.75))
-    side_mat = Material(
-        "pavement",
-        texture=make_texture(
-            ("tiles", "bricks")[int(rng.integers(2))],
-            p.texture_res,
-            rng,
-            name="pavement",
-            colors=([pave, pave * 0.97, pave * 0.93], [pave * 0.55] * 3),
-        ),
-    )
-    b.add(
-        "road",
-        _bx(-Wr / 2, Wr / 2, -0.3, 0.0, -end, end),
-        road_mat,
-        "road",
-        T,
-        tile_m=float(rng.uniform(2, 5)),
-    )
-    for s, nm in ((-1, "left"), (1, "right")):
-        x0, x1 = sorted((s * Wr / 2, s * (Wr / 2 + Ws + deep)))
-        b.add(
-            f"sidewalk_{nm}",
-            _bx(x0, x1, -0.3, CURB, -end - deep, end + deep),
-            side_mat,
-            "sidewalk",
-            T,
-            tile_m=float(rng.uniform(1, 3)),
-        )
-    b.add(
-        "crossing_street",
-        _bx(-Wr / 2 + 0.001, Wr / 2 - 0.001, -0.3, CURB, end, end + deep),
-        side_mat,
-        "sidewalk",
-        T,
-        tile_m=2.0,
-    )
-    b.add(
-        "crossing_street_back",
-        _bx(-Wr / 2 + 0.001, Wr / 2 - 0.001, -0.3, CURB, -end - deep, -end),
-        side_mat,
-        "sidewalk",
-        T,
-        tile_m=2.0,
-    )
 
-    # ---- road markings (one object, white, 4 mm proud of the asphalt)
+    # ---- ground: asphalt, curbs, paving
+    big = min(2 * res, 1024)
+    road_mat = make_material("asphalt", rng, big, "asphalt")
+    side_mat = make_material("paving", rng, big, "paving")
+    curb_mat = make_material("concrete", rng, res, "curb_concrete", tint=(1.08, 1.08, 1.08))
+    b.add("road", _bx(-Wr / 2, Wr / 2, -0.3, 0.0, -end, end), road_mat, "road", T, tile_m=TILE_M["asphalt"])
+    for s, nm in ((-1, "left"), (1, "right")):
+        x0, x1 = sorted((s * (Wr / 2 + CURB_W), s * (Wr / 2 + Ws + deep)))
+        b.add(f"sidewalk_{nm}", _bx(x0, x1, -0.3, CURB, -end - deep, end + deep), side_mat, "sidewalk", T,
+              tile_m=TILE_M["paving"])
+        c0, c1 = sorted((s * Wr / 2, s * (Wr / 2 + CURB_W)))
+        b.add(f"curb_{nm}", _bx(c0, c1, -0.3, CURB + 0.005, -end, end), curb_mat, "sidewalk", T, tile_m=1.0)
+    for nm, z0, z1 in (("crossing_street", end, end + deep), ("crossing_street_back", -end - deep, -end)):
+        b.add(nm, _bx(-Wr / 2 + 0.001, Wr / 2 - 0.001, -0.3, CURB, z0, z1), side_mat, "sidewalk", T,
+              tile_m=TILE_M["paving"])
+
+    # ---- road markings (one object, worn white paint, 4 mm proud of the asphalt)
     marks = []
     z = -end + float(rng.uniform(0, 6))
     while z + 3 < end:
-        marks.append(_bx(-0.06, 0.06, -0.005, 0.004, z, z + 3.0))
+        marks.append(((-0.06, -0.005, z), (0.06, 0.004, z + 3.0)))
         z += 9.0
     line_x = Wr / 2 - (park_w if parking else 0.3)
     for s in (-1, 1):
-        marks.append(_bx(s * line_x - 0.06, s * line_x + 0.06, -0.005, 0.004, -end, end))
-    if rng.random() < 0.5:
+        marks.append(((s * line_x - 0.06, -0.005, -end), (s * line_x + 0.06, 0.004, end)))
+    zc = None
+    if rng.random() < 0.6:
         zc = float(rng.uniform(6, max(6.0, L / 3))) * (1 if rng.random() < 0.5 else -1)
         x = -Wr / 2 + 0.5
         while x + 0.5 < Wr / 2 - 0.4:
-            marks.append(_bx(x, x + 0.5, -0.004, 0.005, zc, zc + 3.0))
+            marks.append(((x, -0.004, zc), (x + 0.5, 0.005, zc + 3.0)))
             x += 1.0
-    b.add(
-        "road_markings", g.concat(marks), Material("road_paint", albedo=(0.8, 0.8, 0.78)), "road_marking", T
-    )
+    lo_m = np.array([[m[0][0], -m[1][1], m[0][2]] for m in marks])
+    hi_m = np.array([[m[1][0], -m[0][1], m[1][2]] for m in marks])
+    paint = make_material("plaster", rng, res, "road_paint", tint=(1.25, 1.25, 1.25))
+    b.add("road_markings", g.boxes(lo_m, hi_m), paint, "road_marking", T, tile_m=2.0)
 
-    # ---- buildings along both sides, with window grids
-    win_mat = Material("window_glass", kind="plastic", albedo=(0.02, 0.025, 0.03), roughness=0.02, ior=1.5)
+    # ---- buildings: a pool of facade styles shared by the buildings keeps build time and memory low
+    styles = []
+    for k in range(6):
+        kind = ("brick", "concrete", "plaster", "brick", "plaster", "concrete")[k]
+        if rng.random() < p.textureless_fraction:
+            wall = Material(f"facade_{k}_paint", kind="principled", roughness=0.8,
+                            albedo=_lin(palette_colour("plaster", rng)))
+        else:
+            wall = make_material(kind, rng, res, f"facade_{k}")
+        frame = Material(f"frame_{k}", kind="principled", roughness=0.4,
+                         albedo=_lin(palette_colour("painted_metal" if rng.random() < 0.5 else "tiles", rng)))
+        interior = make_material(("fabric", "plaster")[int(rng.integers(2))], rng, 256, f"interior_{k}",
+                                 tint=(0.3, 0.28, 0.26))
+        trim = make_material("concrete", rng, 256, f"trim_{k}", tint=(1.1, 1.1, 1.1))
+        door = make_material("painted_metal", rng, 256, f"door_{k}")
+        styles.append((kind, wall, frame, interior, trim, door))
+    glass = make_material("glass", rng)
     nb = 0
-
-    # a pool of facade materials shared by the buildings keeps build time and memory low
-    facades = [
-        b.material(f"facade_{k}", kinds=("bricks", "noise", "perlin", "tiles", "stripes", "marble"))
-        for k in range(8)
-    ]
 
     def building(x0, x1, z0, z1, height, facade_axis, plane, side):
         nonlocal nb
-        mat = facades[int(rng.integers(len(facades)))]
-        b.add(
-            f"building_{nb}",
-            _bx(x0, x1, CURB - 0.05, height, z0, z1),
-            mat,
-            "building",
-            T,
-            tile_m=float(rng.uniform(2.0, 5.0)),
-        )
+        kind, wall, frame, interior, trim, door = styles[int(rng.integers(len(styles)))]
+        b.add(f"building_{nb}", _bx(x0, x1, CURB - 0.05, height, z0, z1), wall, "building", T,
+              tile_m=TILE_M[kind] * float(rng.uniform(0.9, 1.2)))
         u0, u1 = (z0, z1) if facade_axis == "z" else (x0, x1)
-        wins = _windows_on_facade(rng, u0, u1, height, plane, side, facade_axis)
-        if wins is not None:
-            b.add(f"building_{nb}_windows", wins, win_mat, "window", T, tags={"glossy"})
+        f = _Facade(plane, side, facade_axis)
+        _dress_facade(rng, f, u0, u1, height, shop=bool(rng.random() < 0.35))
+        for group, mat, cls, tags in (("frame", frame, "window", ()), ("glass", glass, "glass", {"glass"}),
+                                      ("interior", interior, "window", ()), ("trim", trim, "building", ()),
+                                      ("door", door, "door", ())):
+            m = f.mesh(group)
+            if m is not None:
+                b.add(f"building_{nb}_{group}", m, mat, cls, T, tags=tags, tile_m=1.5)
         nb += 1
 
     for s in (-1, 1):
@@ -306,60 +368,39 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
             w = min(float(rng.uniform(p.building_width_min_m, p.building_width_max_m)), span - x)
             zf = s * (end + float(rng.uniform(0, 0.5)))
             z0, z1 = sorted((zf, zf + s * float(rng.uniform(8, 16))))
-            building(
-                x,
-                x + w,
-                z0,
-                z1,
-                float(rng.uniform(p.building_height_min_m, p.building_height_max_m)),
-                "x",
-                zf,
-                -s,
-            )
+            building(x, x + w, z0, z1, float(rng.uniform(p.building_height_min_m, p.building_height_max_m)),
+                     "x", zf, -s)
             x += w
 
-    # ---- street lamps, trees, signs
-    pole_mat = b.material(
-        "lamp_paint", kind="plastic", textured=False, roughness=0.3, albedo=(0.05, 0.06, 0.06)
-    )
+    # ---- street lamps, trees
+    pole_mat = make_material("painted_metal", rng, 256, "pole_paint")
+    bark = make_material("bark", rng, res, "bark")
+    leaves = make_material("leaves", rng, res, "leaves")
+    grass = make_material("grass", rng, 256, "grass")
     n_lamp = n_tree = 0
-    bark = Material(
-        "bark",
-        texture=make_texture(
-            "wood", p.texture_res, rng, name="bark", rings=12, colors=("#2e2118", "#6b5443")
-        ),
-    )
-    leaves = Material(
-        "leaves",
-        texture=make_texture(
-            "noise", p.texture_res, rng, name="leaves", cells=16, colors=("#1f3d14", "#7da346")
-        ),
-    )
     for s in (-1, 1):
         z0 = -L / 2 + float(rng.uniform(0, p.lamp_spacing_m))
-        zs = np.arange(z0, L / 2, p.lamp_spacing_m)
-        for zl in zs:
-            m = g.transformed(_lamp(rng, s), g.translation([s * (Wr / 2 + 0.4), -CURB, zl]))
+        for zl in np.arange(z0, L / 2, p.lamp_spacing_m):
+            m = g.transformed(_lamp(rng, s), g.translation([s * (Wr / 2 + 0.5), -CURB, zl]))
             if clear(m):
-                b.add(f"lamp_{n_lamp}", m, pole_mat, "pole", T, tags={"thin"})
+                b.add(f"lamp_{n_lamp}", m, pole_mat, "pole", T, tags={"thin"}, tile_m=1.0)
                 n_lamp += 1
             if Ws >= 2.4 and rng.random() < p.tree_probability and zl + p.lamp_spacing_m / 2 < L / 2:
                 trunk, canopy = _tree(rng)
-                mt = g.translation([s * (Wr / 2 + Ws / 2), -CURB, zl + p.lamp_spacing_m / 2])
+                xt, zt = s * (Wr / 2 + CURB_W + Ws / 2), zl + p.lamp_spacing_m / 2
+                mt = g.translation([xt, -CURB, zt])
                 trunk, canopy = g.transformed(trunk, mt), g.transformed(canopy, mt)
+                pit = _bx(xt - 0.6, xt + 0.6, CURB, CURB + 0.02, zt - 0.6, zt + 0.6)
                 if clear(trunk) and clear(canopy):
-                    b.add(
-                        f"tree_{n_tree}_trunk",
-                        trunk,
-                        bark,
-                        "vegetation",
-                        T,
-                        mapping="cylindrical",
-                        tile_m=0.5,
-                    )
-                    b.add(f"tree_{n_tree}_canopy", canopy, leaves, "vegetation", T, tile_m=1.0)
+                    b.add(f"tree_{n_tree}_trunk", trunk, bark, "vegetation", T, mapping="cylindrical",
+                          tile_m=TILE_M["bark"])
+                    b.add(f"tree_{n_tree}_canopy", canopy, leaves, "vegetation", T, tile_m=TILE_M["leaves"])
+                    b.add(f"tree_{n_tree}_pit", pit, grass, "vegetation", T, tile_m=TILE_M["grass"])
                     n_tree += 1
-    sign_mat = b.material("signs", kinds=("stripes", "checker"), textured=True)
+
+    # ---- signs, traffic lights, bins, benches, bollards
+    sign_face = Material("sign_face", kind="principled", roughness=0.3, texture=_sign_texture(rng, 128))
+    steel = Material("steel", kind="conductor", metal="Al", roughness=0.25)
     for k in range(int(rng.integers(0, p.n_signs_max + 1))):
         s = 1 if rng.random() < 0.5 else -1
         zs = float(rng.uniform(-L / 2 + 5, L / 2 - 5))
@@ -371,89 +412,94 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
             plate = g.transformed(g.cylinder(0.3, 0.03, 24, axis="z"), g.translation([0, -hs + 0.05, 0.045]))
         else:
             plate = _bx(-0.3, 0.3, hs - 0.35, hs + 0.25, 0.03, 0.06)
-        m = g.transformed(g.concat([pole, plate]), g.translation([s * (Wr / 2 + 0.3), -CURB, zs]))
-        if clear(m):
-            b.add(f"sign_{k}", m, sign_mat, "sign", T, tags={"thin"}, mapping="planar", axis="z", tile_m=0.6)
+        mt = g.translation([s * (Wr / 2 + 0.35), -CURB, zs])
+        pole, plate = g.transformed(pole, mt), g.transformed(plate, mt)
+        if clear(pole) and clear(plate):
+            b.add(f"sign_{k}_pole", pole, steel, "pole", T, tags={"thin"})
+            b.add(f"sign_{k}", plate, sign_face, "sign", T, tags={"thin"}, mapping="fit", axis="z")
+    if zc is not None:
+        lamp_mat = Material("signal_lamps", kind="principled", roughness=0.2, albedo=(0.6, 0.3, 0.05))
+        for k, s in enumerate((-1, 1)):
+            body, lamps = _traffic_light(rng, s)
+            mt = g.translation([s * (Wr / 2 + 0.4), -CURB, zc - s * 1.0]) @ g.rotation_y(0.0 if s > 0 else np.pi)
+            body, lamps = g.transformed(body, mt), g.transformed(lamps, mt)
+            if clear(body) and clear(lamps):
+                b.add(f"traffic_light_{k}", body, pole_mat, "pole", T, tags={"thin"}, tile_m=1.0)
+                b.add(f"traffic_light_{k}_lamps", lamps, lamp_mat, "pole", T, tags={"thin"})
+    bin_mat = make_material("painted_metal", rng, 256, "bin_paint")
+    wood = make_material("wood_floor", rng, 256, "bench_wood")
+    for k in range(int(rng.integers(0, p.n_furniture_max + 1))):
+        s = 1 if rng.random() < 0.5 else -1
+        zf = float(rng.uniform(-L / 2 + 3, L / 2 - 3))
+        kind = ("bin", "bench", "bollards")[int(rng.integers(3))]
+        if kind == "bin":
+            m = g.transformed(g.cylinder(0.25, 0.9, 20), g.translation([s * (Wr / 2 + 0.6), -CURB - 0.45, zf]))
+            if clear(m):
+                b.add(f"bin_{k}", m, bin_mat, "object", T, mapping="cylindrical", tile_m=1.0)
+        elif kind == "bench" and Ws > 2.0:
+            seat, legs = _bench(rng)
+            mt = g.translation([s * (Wr / 2 + CURB_W + Ws - 0.6), -CURB, zf]) @ g.rotation_y(0.0 if s > 0 else np.pi)
+            seat, legs = g.transformed(seat, mt), g.transformed(legs, mt)
+            if clear(seat) and clear(legs):
+                b.add(f"bench_{k}", seat, wood, "object", T, tile_m=1.0)
+                b.add(f"bench_{k}_legs", legs, pole_mat, "object", T, tile_m=1.0)
+        elif kind == "bollards":
+            row = [g.transformed(g.cylinder(0.09, 0.9, 16), g.translation([s * (Wr / 2 + 0.45), -CURB - 0.45, zf + 1.5 * i]))
+                   for i in range(int(rng.integers(2, 6)))]
+            m = g.concat(row)
+            if clear(m):
+                b.add(f"bollards_{k}", m, steel, "pole", T, tags={"thin"})
 
     # ---- cars
-    rubber = Material("tyre_rubber", albedo=(0.03, 0.03, 0.03))
+    rubber = Material("tyre_rubber", kind="principled", albedo=(0.025, 0.025, 0.025), roughness=0.7)
     n_car = 0
 
     def car(cx, cz, yaw):
         nonlocal n_car
-        body, wheels, _ = _car(rng)
+        body, cabin, wheels = _car(rng)
         m = g.translation([cx, 0, cz]) @ g.rotation_y(yaw)
-        body, wheels = g.transformed(body, m), g.transformed(wheels, m)
-        paint = b.material(
-            f"car_paint_{n_car}",
-            kind="plastic",
-            textured=bool(rng.random() < 0.15),
-            kinds=("stripes", "noise"),
-            roughness=float(rng.uniform(0.03, 0.2)),
-        )
-        if clear(body) and clear(wheels):
+        body, cabin, wheels = g.transformed(body, m), g.transformed(cabin, m), g.transformed(wheels, m)
+        col = _CAR_COLOURS[int(rng.integers(len(_CAR_COLOURS)))]
+        paint = Material(f"car_paint_{n_car}", kind="principled", metallic=float(rng.uniform(0.0, 0.6)),
+                         roughness=float(rng.uniform(0.15, 0.35)),
+                         albedo=_lin(parse_color(col)))
+        if clear(body) and clear(cabin) and clear(wheels):
             b.add(f"car_{n_car}_body", body, paint, "vehicle", T, tags={"glossy"})
+            b.add(f"car_{n_car}_glass", cabin, glass, "vehicle", T, tags={"glass"})
             b.add(f"car_{n_car}_wheels", wheels, rubber, "vehicle", T)
             n_car += 1
 
     if parking:
         for s in (-1, 1):
-            zc = -L / 2 + float(rng.uniform(2, 6))
-            while zc < L / 2 - 3:
+            zc2 = -L / 2 + float(rng.uniform(2, 6))
+            while zc2 < L / 2 - 3:
                 if rng.random() < p.parked_car_probability:
-                    car(s * (Wr / 2 - 1.1), zc, 0.0 if rng.random() < 0.5 else np.pi)
-                zc += float(rng.uniform(5.5, 7.0))
+                    car(s * (Wr / 2 - 1.1), zc2, 0.0 if rng.random() < 0.5 else np.pi)
+                zc2 += float(rng.uniform(5.5, 7.0))
     lane_lo, lane_hi = -Wr / 2 + park_w + 1.0, Wr / 2 - park_w - 1.0
     for _ in range(int(rng.integers(0, p.lane_cars_max + 1))):
-        zc = float(rng.uniform(8, max(8.0, L / 2 - 5))) * (1 if rng.random() < 0.5 else -1)
+        zc2 = float(rng.uniform(8, max(8.0, L / 2 - 5))) * (1 if rng.random() < 0.5 else -1)
         cx = float(rng.uniform(lane_lo, lane_hi)) if lane_hi > lane_lo else 0.0
-        car(cx, zc, float(rng.normal(0, 0.05)) + (0 if cx > 0 else np.pi))
+        car(cx, zc2, float(rng.normal(0, 0.05)) + (0 if cx > 0 else np.pi))
 
     # ---- weather: only lights and exposure (from the separate light stream)
     azimuth, u = float(light_rng.uniform(0, 360)), float(light_rng.random())
+    haze = float(light_rng.uniform(0, 1))
     if p.weather == "sunny":
         sdir = sun_direction(35 + 30 * u, azimuth)
-        b.lights.append(SunLight(tuple(sdir), (np.pi * 1.0, np.pi * 0.96, np.pi * 0.9)))
-        sky = sky_image(
-            64,
-            zenith=(0.08, 0.16, 0.45),
-            horizon=(0.4, 0.5, 0.7),
-            ground=(0.12, 0.11, 0.1),
-            sun_direction=sdir,
-            glow=(0.6, 0.55, 0.45),
-            glow_exponent=32,
-        )
-        gain = 1.0
+        b.lights.append(SunSkyLight(tuple(sdir), turbidity=5.5 + 2.5 * haze, ground_albedo=(0.25, 0.25, 0.25)))
     elif p.weather == "cloudy":
-        sdir = sun_direction(35 + 30 * u, azimuth)
-        sky = sky_image(
-            64,
-            zenith=(0.7, 0.72, 0.76),
-            horizon=(0.55, 0.57, 0.6),
-            ground=(0.12, 0.12, 0.12),
-            sun_direction=sdir,
-            glow=(0.15, 0.15, 0.15),
-            glow_exponent=4,
-            horizon_sharpness=0.8,
-        )
-        gain = 1.4
+        # CIE overcast sky: L(elevation) = L_zenith (1 + 2 sin(elevation)) / 3, neutral grey
+        zen = np.array([1.0, 1.0, 1.04]) * (0.9 + 0.2 * haze)
+        sky = sky_image(64, zenith=tuple(zen), horizon=tuple(zen / 3), ground=(0.1, 0.1, 0.1),
+                        horizon_sharpness=1.0)
+        b.lights.append(EnvironmentLight(radiance=(1.0, 1.0, 1.0), image=sky, name="sky_cloudy"))
     else:  # sunset
-        sdir = sun_direction(2 + 8 * u, azimuth)
-        b.lights.append(SunLight(tuple(sdir), (np.pi * 0.75, np.pi * 0.38, np.pi * 0.14)))
-        sky = sky_image(
-            64,
-            zenith=(0.05, 0.07, 0.18),
-            horizon=(0.7, 0.38, 0.18),
-            ground=(0.06, 0.05, 0.05),
-            sun_direction=sdir,
-            glow=(2.5, 1.1, 0.35),
-            glow_exponent=12,
-        )
-        gain = 2.2
-    b.lights.append(EnvironmentLight(radiance=(1.0, 1.0, 1.0), image=sky, name=f"sky_{p.weather}"))
+        sdir = sun_direction(3 + 7 * u, azimuth)
+        b.lights.append(SunSkyLight(tuple(sdir), turbidity=3.5 + 2.0 * haze, ground_albedo=(0.25, 0.25, 0.25)))
     return b.build(
         bounds_around(b.objects, 1.0),
-        gain,
+        FILM_GAIN[p.weather],
         {
             "rig_radius_m": p.rig_radius_m,
             "clearance_m": p.clearance_m,
