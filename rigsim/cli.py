@@ -15,8 +15,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from .errors import UserError
 
 EXAMPLES = """\
@@ -89,15 +87,16 @@ def _add_render_options(p: argparse.ArgumentParser, spp_default: int) -> None:
 
 
 def _parse_params(items: list[str]) -> dict[str, Any]:
+    """`-p KEY=VALUE` items -> {KEY: VALUE read as YAML} (rigsim.typed.parse_override does the parsing)."""
+    from .typed import parse_override
+
     params: dict[str, Any] = {}
     for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise CliError(f"--param {item!r}: expected KEY=VALUE")
         try:
-            params[key.strip()] = yaml.safe_load(value)
-        except yaml.YAMLError as exc:
-            raise CliError(f"--param {item!r}: VALUE is not valid YAML: {exc}") from None
+            keys, value = parse_override(item, error=CliError)
+        except CliError as exc:
+            raise CliError(f"--param: {exc} (KEY=VALUE, VALUE is YAML)") from None
+        params[".".join(keys)] = value
     return params
 
 

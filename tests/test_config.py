@@ -142,3 +142,47 @@ def test_scaled_config(sunny_config_path):
     cfg = read_config(sunny_config_path).scaled(0.25)
     assert cfg.cameras[0].camera.image_size == (192, 200)
     assert copy.deepcopy(cfg).cameras[0].camera.center_rc == (95.375, 99.375)  # 0.25 * (383 + 0.5) - 0.5
+
+
+def test_implausible_rigs_are_warned_about_not_refused():
+    """rig_warnings: duplicate ids and mask names, coincident centres, optical axis outside the image, a
+    camera that sees nothing, start after end; a plausible rig gets none."""
+    import dataclasses
+
+    from rigsim.rig import Pose
+    from rigsim.riginfo import rig_warnings
+
+    good = equidistant_ring(image_size=(32, 32))
+    assert rig_warnings(good) == []
+    cams = list(good.cameras)
+    cams[1] = dataclasses.replace(cams[1], cam_id=1, invalid_mask="mask1.png")
+    cams[2] = dataclasses.replace(cams[2], pose=cams[1].pose)
+    cam0 = cams[0].camera
+    cams[0] = dataclasses.replace(cams[0], camera=dataclasses.replace(cam0, principal_point=(400.0, 15.5)))
+    blind = EquidistantCamera(image_size=(32, 32), max_fov_deg=0.01, focal_px=1000.0, principal_point=(15.5, 15.5))
+    cams[3] = dataclasses.replace(cams[3], camera=blind, pose=Pose(rotvec=(0.0, 0.0, 0.0), translation_m=(0.0, 0.0, 5.0)))
+    bad = dataclasses.replace(good, cameras=cams, dataset={**good.dataset, "start": 9, "end": 3})
+    text = "\n".join(rig_warnings(bad, "rig.yaml"))
+    for expected in ("duplicate camera ids [1]", "share ['mask1.png']", "'cameras[1].pose', 'cameras[2].pose'",
+                     "cameras[0]': the optical axis projects", "cameras[3]': every pixel is beyond max_fov",
+                     "start 9 is after end 3"):
+        assert expected in text, expected
+    assert text.count("rig.yaml:") == 7  # cameras[0] also sees nothing: its circle lies outside the image
+
+
+def test_overrides_and_scaling_make_new_configs(sunny_config_path):
+    cfg = read_config(sunny_config_path)
+    before = dump_config(cfg)
+    over = cfg.with_overrides(min_depth_m=2.5)
+    scaled = cfg.scaled(0.25)
+    assert over is not cfg and over.min_depth_m == 2.5 and cfg.min_depth_m == 1.65
+    assert scaled.dataset is not cfg.dataset and scaled.cameras[0] is not cfg.cameras[0]
+    assert dump_config(cfg) == before  # the loaded config is never changed
+    assert cfg.with_overrides() is cfg
+    with pytest.raises(ConfigError, match="--min-depth"):
+        cfg.with_overrides(min_depth_m=float("nan"))
+
+
+def test_the_ocam_refit_is_cached():
+    cam = equidistant_ring(image_size=(64, 64)).cameras[0].camera
+    assert cam.to_ocam() is cam.to_ocam()

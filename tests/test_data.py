@@ -5,25 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from _training_support import make_toy_dataset
 
 from omnids.data import OmniFrames, PhotometricAugment, collate_frames, normalize_image, to_grey
 from omnids.engine import StepSampler
-from rigsim import DatasetError, DatasetWriter, ErpGrid, gt_index_and_valid, load_rig
-
-
-def _dataset(root, frames=(1, 2, 3), seed=0):
-    cfg = load_rig("omnimvs-urban").scaled(0.125)
-    cfg.dataset.update(img_fmt="cam%d/%05d.png", start=frames[0], end=frames[-1])
-    w = DatasetWriter(root, cfg)
-    w.write_config()
-    w.write_masks()
-    w.write_splits({"train": list(frames[:-1]), "test": [frames[-1]]})
-    rng = np.random.default_rng(seed)
-    for f in frames:
-        for k in range(4):
-            w.write_image(k, f, rng.integers(0, 256, (96, 100, 3), dtype=np.uint8))
-        w.write_gt(f, rng.uniform(0.01, 0.6, (320, 640)).astype(np.float32))
-    return cfg
+from rigsim import DatasetError, ErpGrid, gt_index_and_valid
 
 
 def test_normalize_matches_spec_7_3_bit_for_bit(sunny_config_path):
@@ -58,8 +44,8 @@ def test_grey_is_the_truncated_mean():
     np.testing.assert_array_equal(to_grey(rgb), [[1, 254]])
 
 
-def test_frames_dataset(tmp_path):
-    _dataset(tmp_path / "toy")
+def test_framesmake_toy_dataset(tmp_path):
+    make_toy_dataset(tmp_path / "toy")
     ds = OmniFrames(tmp_path / "toy", "train", erp=ErpGrid(160, 640, 45.0))
     assert len(ds) == 2
     s = ds[0]
@@ -74,7 +60,7 @@ def test_frames_dataset(tmp_path):
 
 
 def test_augmentation_is_deterministic_and_per_camera(tmp_path):
-    _dataset(tmp_path / "toy")
+    make_toy_dataset(tmp_path / "toy")
     aug = PhotometricAugment(enabled=True)
     a = OmniFrames(tmp_path / "toy", "train", augment=aug, seed=5)
     b = OmniFrames(tmp_path / "toy", "train", augment=aug, seed=5)
@@ -87,7 +73,7 @@ def test_augmentation_is_deterministic_and_per_camera(tmp_path):
 
 
 def test_missing_gt(tmp_path):
-    _dataset(tmp_path / "toy")
+    make_toy_dataset(tmp_path / "toy")
     (tmp_path / "toy/omnidepth_gt_640/00003.tiff").unlink()
     with pytest.raises(DatasetError, match="00003.tiff"):
         OmniFrames(tmp_path / "toy", "test")[0]
@@ -109,7 +95,7 @@ def test_gt_on_a_grid_of_other_height_is_resampled_not_cropped(tmp_path):
     """An 80x640 +-45 deg grid is not the central 80 rows of a 160-row GT: it is sampled by direction."""
     from rigsim import write_invdepth_tiff
 
-    _dataset(tmp_path / "toy")
+    make_toy_dataset(tmp_path / "toy")
     gt = np.repeat(np.linspace(0.05, 0.5, 160, dtype=np.float32)[:, None], 640, 1)  # varies with latitude
     write_invdepth_tiff(tmp_path / "toy/omnidepth_gt_640/00001.tiff", gt)
     import yaml
@@ -128,7 +114,7 @@ def test_gt_on_a_grid_of_other_height_is_resampled_not_cropped(tmp_path):
 
 
 def test_image_scale_resamples_images_and_masks(tmp_path):
-    cfg = _dataset(tmp_path / "toy")
+    cfg = make_toy_dataset(tmp_path / "toy")
     ds = OmniFrames(tmp_path / "toy", "train", image_scale=0.5)
     s = ds[0]
     assert s.images.shape == (4, 1, 48, 50) and s.invalid.shape == (4, 48, 50)

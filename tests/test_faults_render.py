@@ -155,8 +155,8 @@ def _contender(root: str, trials: int, start, done, results) -> None:
             lock.__exit__(None, None, None)
 
 
-def test_many_simultaneous_starters_exactly_one_proceeds(tmp_path):
-    trials, n = 40, 6
+@pytest.mark.parametrize("trials, n", [(30, 4), pytest.param(200, 8, marks=pytest.mark.slow)])
+def test_many_simultaneous_starters_exactly_one_proceeds(tmp_path, trials, n):
     for t in range(trials):
         (tmp_path / f"t{t}").mkdir()
     ctx = mp.get_context("spawn")

@@ -23,6 +23,16 @@ def _base() -> dict:
         return yaml.safe_load(p.read_text())
 
 
+def _write_config(tmp_path, edit):
+    """tmp_path/rig/config.yaml: the urban preset with `edit` applied to its mapping."""
+    data = _base()
+    edit(data)
+    cfg = tmp_path / "rig" / "config.yaml"
+    cfg.parent.mkdir()
+    cfg.write_text(yaml.safe_dump(data, sort_keys=False))
+    return cfg
+
+
 def _cam(i=0, **changes):
     def edit(d):
         d["cameras"][i].update(changes)
@@ -110,21 +120,13 @@ CONFIG_CASES = [
 
 @pytest.mark.parametrize("edit, names", [c[1:] for c in CONFIG_CASES], ids=[c[0] for c in CONFIG_CASES])
 def test_malformed_config_is_refused_by_info(tmp_path, user_error, edit, names):
-    data = _base()
-    edit(data)
-    cfg = tmp_path / "rig" / "config.yaml"
-    cfg.parent.mkdir()
-    cfg.write_text(yaml.safe_dump(data, sort_keys=False))
+    cfg = _write_config(tmp_path, edit)
     user_error(main, ["info", cfg], names=[str(cfg), *names])
 
 
 @pytest.mark.parametrize("edit, names", [c[1:] for c in CONFIG_CASES[:12]], ids=[c[0] for c in CONFIG_CASES[:12]])
 def test_unsafe_or_bad_paths_refused_before_masks_or_render_write_anything(tmp_path, user_error, edit, names):
-    data = _base()
-    edit(data)
-    cfg = tmp_path / "rig" / "config.yaml"
-    cfg.parent.mkdir()
-    cfg.write_text(yaml.safe_dump(data, sort_keys=False))
+    cfg = _write_config(tmp_path, edit)
     user_error(main, ["masks", cfg, "--out", tmp_path / "out"], names=[str(cfg), *names], may_write=("out",))
     user_error(main, [*RENDER, "--rig", cfg, "--frames", "1", "--out", tmp_path / "out"], names=names,
                may_write=("out",))

@@ -93,11 +93,17 @@ def test_scaled_dataset_loads_through_the_foundation_reader(tmp_path):
     assert gt_io.verify_frame(out, 1) == (True, "ok")
 
 
-def test_same_seed_same_bytes_in_any_order_and_process_count(reference, tmp_path):
+def test_same_seed_same_bytes_in_any_order(reference, tmp_path):
     other = tmp_path / "reference"  # same folder name: the name is not part of the data
     assert render_dataset(_job(other, (3,)), log=lambda m: None).ok
     assert render_dataset(_job(other, (2, 1)), log=lambda m: None).ok
     assert _hashes(other) == _hashes(reference)
+
+
+@pytest.mark.slow
+def test_same_seed_same_bytes_in_spawned_processes(reference, tmp_path):
+    """The --jobs 2 pool (two spawned processes importing Mitsuba: the slow part; the Ray tests and the fast
+    test above cover other processes and frame orders)."""
     spawned = tmp_path / "spawned" / "reference"
     summary = render_dataset(_job(spawned, (1, 2, 3), jobs=2), log=lambda m: None)
     assert summary.ok, [f.message for f in summary.failed]
@@ -198,3 +204,15 @@ def test_legacy_erp_option_writes_160_rows(tmp_path):
     ds = OmniMVSDataset.open(out)
     assert ds.read_gt_invdepth(1).shape == (160, 640)
     assert "range_cam1" not in ds.config.rigsim["extras"]
+
+
+def test_rig_fingerprint_is_computed_once_per_run_not_per_frame(reference, tmp_path, monkeypatch):
+    """It serialises the rig and, for non-OCam cameras, refits OCam (about 0.1-0.4 s): once for the settings
+    fingerprint and once for the frames' provenance, whatever the number of frames."""
+    calls = []
+    real = gen.rig_fingerprint
+    monkeypatch.setattr(gen, "rig_fingerprint", lambda cfg: calls.append(1) or real(cfg))
+    out = tmp_path / "reference"
+    assert render_dataset(_job(out, (1, 2, 3)), log=lambda m: None).ok
+    assert len(calls) == 2
+    assert _hashes(out) == _hashes(reference)

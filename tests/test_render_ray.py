@@ -154,7 +154,7 @@ def test_a_failing_frame_is_retried_reported_and_then_resumed_locally(ray_cluste
     assert [f.frame for f in summary.failed] == [2] and summary.retried == [2]
     msg = summary.failed[0].message
     assert msg.startswith("frame 2 failed: generator 'analytic', base seed 7 (Mitsuba seed ")
-    assert "IsADirectoryError" in msg and "2 attempts, each failing the same way" in msg and "on node " in msg
+    assert "cannot write: Is a directory" in msg and "2 attempts, each failing the same way" in msg and "on node " in msg
     assert summary.failed[0].attempts == 2
     # --fail-fast: the first frame out of attempts stops the run and cancels the tasks still queued or running
     other = tmp_path / "fail_fast"
@@ -176,7 +176,7 @@ def test_cli_ray_then_local(ray_cluster, reference, tmp_path, capsys):
     assert main([*argv, "--executor", "ray", "--retries", "0", "--cpus-per-task", "1"]) == 1
     cap = capsys.readouterr()
     assert "2 frame(s) rendered, 0 already done, 1 failed (" in cap.out and ", ray, 0 retried, " in cap.out
-    assert "frame 3 failed" in cap.err and "base seed 7" in cap.err and "IsADirectoryError" in cap.err
+    assert "frame 3 failed" in cap.err and "base seed 7" in cap.err and "cannot write: Is a directory" in cap.err
     (out / "cam3" / "0003.png").rmdir()
     assert main(argv) == 0
     assert "1 frame(s) rendered, 2 already done, 0 failed" in capsys.readouterr().out
@@ -193,7 +193,7 @@ def test_cli_rejects_options_of_the_other_executor(tmp_path, capsys, monkeypatch
     assert main([*base, "--executor", "ray", "--gpus-per-task", "1", "--variant", "llvm_ad_rgb"]) == 2
     assert "not a CUDA variant" in capsys.readouterr().err
     assert main([*base, "--executor", "ray", "--cpus-per-task", "0"]) == 2
-    assert "cpus per task must be > 0" in capsys.readouterr().err
+    assert "--cpus-per-task: expected a number > 0" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
 
 
@@ -208,7 +208,7 @@ def test_gpu_tasks_name_a_cuda_variant_without_setting_it_here(monkeypatch):
     with pytest.raises(RayExecutorError, match="--gpus-per-task"):
         RayExecutor(RayOptions()).driver_variant()
     assert "num_gpus" not in RayExecutor(RayOptions()).task_options()
-    with pytest.raises(ValueError, match="retries"):
+    with pytest.raises(RayExecutorError, match="--retries"):
         RayOptions(retries=-1)
 
 

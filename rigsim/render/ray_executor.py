@@ -76,13 +76,13 @@ class RayOptions:
 
     def __post_init__(self) -> None:
         if self.retries < 0:
-            raise ValueError(f"retries must be >= 0, got {self.retries}")
+            raise RayExecutorError(f"--retries: expected a count >= 0, got {self.retries}")
         if not self.cpus_per_task > 0:
-            raise ValueError(f"cpus per task must be > 0, got {self.cpus_per_task}")
+            raise RayExecutorError(f"--cpus-per-task: expected a number > 0, got {self.cpus_per_task}")
         if self.gpus_per_task < 0:
-            raise ValueError(f"gpus per task must be >= 0, got {self.gpus_per_task}")
+            raise RayExecutorError(f"--gpus-per-task: expected a number >= 0, got {self.gpus_per_task}")
         if self.frames_per_task < 1:
-            raise ValueError(f"frames per task must be >= 1, got {self.frames_per_task}")
+            raise RayExecutorError(f"--frames-per-task: expected a count >= 1, got {self.frames_per_task}")
 
     @property
     def threads_per_task(self) -> int:
