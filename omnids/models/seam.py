@@ -25,43 +25,40 @@ def _check_seam(seam: str) -> str:
     return seam
 
 
+def wrap_longitude(x: Tensor, pad: int) -> Tensor:
+    """`pad` columns of the other side of the seam on each side of the last axis (longitude): one copy,
+    memory format kept (torch.cat)."""
+    return torch.cat([x[..., -pad:], x, x[..., :pad]], -1) if pad else x
+
+
 class ErpConv2d(nn.Conv2d):
     """nn.Conv2d over ERP maps (B, C, h, w): with seam 'circular' the `padding` columns wrap around and
-    the rows are zero-padded; with 'zeros' it is nn.Conv2d."""
+    the rows are zero-padded (by the convolution itself); with 'zeros' it is nn.Conv2d."""
 
     def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int = 1, padding: int = 0,
                  dilation: int = 1, bias: bool = True, *, seam: str = "circular") -> None:
         self.seam = _check_seam(seam)
-        self.erp_padding = int(padding)
+        self.erp_padding = int(padding) if seam == "circular" else 0
         super().__init__(in_channels, out_channels, kernel_size, stride,
-                         padding=padding if seam == "zeros" else 0, dilation=dilation, bias=bias)
+                         padding=padding if seam == "zeros" else (padding, 0), dilation=dilation, bias=bias)
 
     def forward(self, x: Tensor) -> Tensor:
-        if self.seam == "circular" and self.erp_padding:
-            p = self.erp_padding
-            x = F.pad(F.pad(x, (p, p, 0, 0), mode="circular"), (0, 0, p, p))
-        return super().forward(x)
+        return super().forward(wrap_longitude(x, self.erp_padding))
 
 
 class ErpConv3d(nn.Conv3d):
     """nn.Conv3d over volumes (B, C, D, h, w) on an ERP grid: with seam 'circular' the w axis (longitude)
-    wraps around, D and h are zero-padded; with 'zeros' it is nn.Conv3d."""
+    wraps around, D and h are zero-padded (by the convolution itself); with 'zeros' it is nn.Conv3d."""
 
     def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int = 1, padding: int = 0,
                  bias: bool = True, *, seam: str = "circular") -> None:
         self.seam = _check_seam(seam)
-        self.erp_padding = int(padding)
+        self.erp_padding = int(padding) if seam == "circular" else 0
         super().__init__(in_channels, out_channels, kernel_size, stride,
-                         padding=padding if seam == "zeros" else 0, bias=bias)
+                         padding=padding if seam == "zeros" else (padding, padding, 0), bias=bias)
 
     def forward(self, x: Tensor) -> Tensor:
-        if self.seam == "circular" and self.erp_padding:
-            p = self.erp_padding
-            fmt = x.is_contiguous(memory_format=torch.channels_last_3d) and not x.is_contiguous()
-            x = F.pad(F.pad(x, (p, p, 0, 0, 0, 0), mode="circular"), (0, 0, p, p, p, p))
-            if fmt:  # keep the channels-last-3d layout of the CPU fast path (volumes.UNet3D)
-                x = x.contiguous(memory_format=torch.channels_last_3d)
-        return super().forward(x)
+        return super().forward(wrap_longitude(x, self.erp_padding))
 
 
 def erp_interpolate(x: Tensor, size: tuple[int, ...], seam: str) -> Tensor:
