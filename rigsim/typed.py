@@ -15,6 +15,7 @@ dict[str, X] and nested dataclasses.
 from __future__ import annotations
 
 import dataclasses
+import re
 import types
 import typing
 from collections.abc import Iterable, Mapping
@@ -25,6 +26,25 @@ import yaml
 from .errors import UserError
 
 T = TypeVar("T")
+
+
+class _Yaml12Loader(yaml.SafeLoader):
+    """SafeLoader that also reads YAML 1.2 floats such as `3e-4` (YAML 1.1 needs `3.0e-4`) as numbers."""
+
+
+_Yaml12Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?(?:[eE][-+]?[0-9]+)
+    |[-+]?(?:[0-9][0-9_]*)\.[0-9_]*
+    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+    |[-+]?\.(?:inf|Inf|INF)
+    |\.(?:nan|NaN|NAN))$""", re.X),
+    list("-+0123456789."))
+
+
+def safe_load_yaml(text: str) -> Any:
+    """`yaml.safe_load` with YAML 1.2 floats (`1e-5` is a number, not a string). Never constructs objects."""
+    return yaml.load(text, Loader=_Yaml12Loader)  # noqa: S506 - a SafeLoader subclass
 
 
 class TypedConfigError(UserError, ValueError):
@@ -165,7 +185,7 @@ def parse_override(text: str, error: type[UserError] = TypedConfigError) -> tupl
     if not sep or not key.strip():
         raise error(f"override {text!r}: expected 'dotted.key=value'")
     try:
-        value = yaml.safe_load(raw) if raw.strip() else None
+        value = safe_load_yaml(raw) if raw.strip() else None
     except yaml.YAMLError as e:
         raise error(f"override {text!r}: the value is not valid YAML ({e})") from None
     return key.strip().split("."), value
@@ -194,4 +214,4 @@ def apply_overrides(defaults: Mapping[str, Any], data: Mapping[str, Any], overri
 
 
 __all__ = ["TypedConfigError", "to_plain", "type_name", "coerce", "from_mapping", "deep_merge",
-           "parse_override", "apply_overrides"]
+           "parse_override", "apply_overrides", "safe_load_yaml"]

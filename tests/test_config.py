@@ -186,3 +186,12 @@ def test_overrides_and_scaling_make_new_configs(sunny_config_path):
 def test_the_ocam_refit_is_cached():
     cam = equidistant_ring(image_size=(64, 64)).cameras[0].camera
     assert cam.to_ocam() is cam.to_ocam()
+
+
+def test_typed_overrides_read_yaml12_floats():
+    """`train.lr=3e-4` is a number (YAML 1.1 alone would read a string); ints, bools and strings stay."""
+    from rigsim.typed import parse_override
+
+    assert parse_override("train.lr=3e-4") == (["train", "lr"], 3e-4)
+    assert parse_override("a=-2E+3")[1] == -2000.0 and isinstance(parse_override("a=7")[1], int)
+    assert parse_override("a=true")[1] is True and parse_override("a=3e")[1] == "3e"
