@@ -278,7 +278,11 @@ def write_region_maps(dataset: str, out: str, frames: str | None, grid: str, reg
 
     ds = OmniMVSDataset.open(dataset)
     frame_list = ds.frames(frames)
-    width = ErpGrid.parse(grid).width if grid != "gt" else int(ds.config.rigsim.get("gt_erp", {}).get("width", 640))
+    recorded = ds.recorded_gt_grid()
+    try:
+        width = ErpGrid.parse(grid).width if grid != "gt" else (recorded.width if recorded is not None else 640)
+    except ValueError as exc:
+        raise OptionError(f"--grid: {exc}") from None
     out_dir = Path(out)
     written: list[Path] = []
     labels_doc: dict[str, dict] = {}

@@ -305,8 +305,8 @@ class _Scorer:
 def _recorded_gt_width(ds: OmniMVSDataset) -> int | None:
     """The GT folder's ERP width recorded in config.yaml (rigsim.gt_erp), or None (official datasets: the GT
     folder name carries the evaluation grid's width, 640 by default, spec 1.1)."""
-    rec = ds.config.rigsim.get("gt_erp")
-    return int(rec["width"]) if isinstance(rec, dict) and "width" in rec else None
+    grid = ds.recorded_gt_grid()
+    return None if grid is None else int(grid.width)
 
 
 def resolve_frames(ds: OmniMVSDataset, source: PredictionSource, frames: str | Sequence[int] | None) -> list[int]:

@@ -344,14 +344,13 @@ def _grid_text(g: Any) -> str | None:
 
 
 def _sha256_file(path: Path) -> str | None:
-    h = hashlib.sha256()
+    """The checkpoint's SHA-256, None when it cannot be read (moved, deleted, not permitted)."""
+    from rigsim.extras import sha256_file
+
     try:
-        with open(path, "rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                h.update(block)
+        return sha256_file(path)
     except OSError:
         return None
-    return h.hexdigest()
 
 
 def prediction_record(source: str | None) -> dict[str, Any]:
