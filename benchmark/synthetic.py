@@ -22,7 +22,7 @@ from rigsim.config import RigConfig
 from rigsim.dataset import DatasetWriter
 from rigsim.erp import ErpGrid
 from rigsim.rig import Rig
-from rigsim.section import DATASET_FORMAT, GtErpSection, RigsimSection
+from rigsim.section import DATASET_FORMAT, RigsimSection
 from rigsim.typed import to_plain
 
 SEMANTIC = {"none": 0, "wall": 1, "pole": 12, "sign": 13, "ground": 16, "object": 17}
@@ -164,7 +164,7 @@ def write_box_wall_dataset(root: str | os.PathLike, config: RigConfig, grid: Erp
     root = Path(root)
     rig = config.rig
     names = ("instance_erp", "semantic_erp", "visibility_erp", "backface_erp", "thin_erp") if extras else ()
-    section = RigsimSection(format=DATASET_FORMAT, gt_erp=GtErpSection(grid.height, grid.width, float(grid.phi_max_deg)),
+    section = RigsimSection(format=DATASET_FORMAT, gt_erp=ErpGrid(grid.height, grid.width, float(grid.phi_max_deg)),
                             sky_invdepth=0.0, num_cameras=rig.num_cameras, extras=names, thin_width_px=5)
     rs = {k: v for k, v in to_plain(section).items() if v is not None}
     cfg = replace(config, rigsim=rs, dataset={**config.dataset, "start": 1, "step": 1, "end": frames})

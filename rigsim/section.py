@@ -22,25 +22,6 @@ DATASET_FORMAT = "rigsim-dataset/1"
 
 
 @dataclass(frozen=True)
-class GtErpSection:
-    """`rigsim.gt_erp`: the ERP grid the GT TIFFs and the ERP extras are on (spec 4.3)."""
-
-    height: int
-    width: int
-    phi_max_deg: float
-
-    def __post_init__(self) -> None:
-        try:
-            ErpGrid(self.height, self.width, self.phi_max_deg)
-        except ValueError as exc:
-            raise SectionError(f"config key 'rigsim.gt_erp': {exc}") from None
-
-    @property
-    def grid(self) -> ErpGrid:
-        return ErpGrid(self.height, self.width, float(self.phi_max_deg))
-
-
-@dataclass(frozen=True)
 class RigsimSection:
     """The `rigsim:` mapping of config.yaml. Every field is optional (a dataset may record only some).
 
@@ -52,7 +33,7 @@ class RigsimSection:
     """
 
     format: str | None = None
-    gt_erp: GtErpSection | None = None
+    gt_erp: ErpGrid | None = None  # {height, width, phi_max_deg}: the grid of the GT TIFFs and *_erp maps
     sky_invdepth: float = 0.0
     num_cameras: int | None = None
     extras: tuple[str, ...] = ()
@@ -75,7 +56,7 @@ class RigsimSection:
 
     @property
     def gt_grid(self) -> ErpGrid | None:
-        return None if self.gt_erp is None else self.gt_erp.grid
+        return self.gt_erp
 
 
 class SectionError(UserError, ValueError):
@@ -95,7 +76,12 @@ def parse_rigsim_section(data: Any, source: str | os.PathLike = "<config>",
         if missing:  # rigsim.typed would fail inside the dataclass constructor
             raise error(f"{source}: config key 'rigsim.gt_erp': missing {missing}; expected height, width and "
                         "phi_max_deg")
-        from_mapping(GtErpSection, rec, source=str(source), prefix="rigsim.gt_erp", error=error)
+        try:
+            from_mapping(ErpGrid, rec, source=str(source), prefix="rigsim.gt_erp", error=error)
+        except ValueError as exc:
+            if isinstance(exc, UserError):
+                raise
+            raise error(f"{source}: config key 'rigsim.gt_erp': {exc}") from None  # ErpGrid's own check
     return from_mapping(RigsimSection, data, source=str(source), prefix="rigsim", error=error)
 
 
@@ -127,5 +113,5 @@ def resolve_gt_grid(recorded: ErpGrid | None, gt_shape: tuple[int, int], source:
     return ErpGrid(h, w, 90.0), True
 
 
-__all__ = ["DATASET_FORMAT", "GtErpSection", "RigsimSection", "SectionError", "parse_rigsim_section",
+__all__ = ["DATASET_FORMAT", "RigsimSection", "SectionError", "parse_rigsim_section",
            "recorded_gt_grid", "resolve_gt_grid"]

@@ -12,7 +12,7 @@ from rigsim import DatasetError, DatasetWriter, OmniMVSDataset, UnsafePathError,
 from rigsim import extras as ex
 from rigsim.config import ConfigError
 from rigsim.erp import ERP_PRESETS, ErpGrid, resample
-from rigsim.section import GtErpSection, RigsimSection, parse_rigsim_section, resolve_gt_grid
+from rigsim.section import RigsimSection, parse_rigsim_section, resolve_gt_grid
 from rigsim.typed import to_plain
 
 GRID = ErpGrid(32, 64, 90.0)
@@ -26,7 +26,7 @@ def box_dataset(tmp_path_factory) -> OmniMVSDataset:
 
 def test_the_rigsim_section_is_typed_and_round_trips(box_dataset):
     section = box_dataset.config.rigsim_section
-    assert isinstance(section, RigsimSection) and section.gt_erp == GtErpSection(32, 64, 90.0)
+    assert isinstance(section, RigsimSection) and section.gt_erp == GRID
     assert section.extras == ("instance_erp", "semantic_erp", "visibility_erp", "backface_erp", "thin_erp")
     assert section.thin_width_px == 5 and section.num_cameras == 4 and section.sky_invdepth == 0.0
     plain = {k: v for k, v in to_plain(section).items() if v is not None}
