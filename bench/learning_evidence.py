@@ -32,6 +32,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from benchmark.evaluate import score_predictions
     from omnids import factory
+    from omnids.checkpoint import load_checkpoint
     from omnids.config import config_from_dict
     from omnids.data import OmniFrames
     from omnids.predict import model_predictor, predict_frames
@@ -42,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     run = Path(args.run)
     ds = OmniMVSDataset.open(args.data)
-    trained, ckpt = factory.load_checkpoint(run / "model.pt", ds.config)
+    trained, ckpt = load_checkpoint(run / "model.pt", ds.config)
     cfg = config_from_dict(ckpt["config"])
     torch.manual_seed(0)
     untrained = factory.build_model(cfg, ds.config)
