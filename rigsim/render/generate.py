@@ -59,9 +59,11 @@ from ..dataset import (
     DatasetWriter,
     read_split_file,
 )
+from ..erp import ErpGrid
 from ..errors import UserError
 from ..presets import load_rig
-from ..section import DATASET_FORMAT
+from ..section import DATASET_FORMAT, RigsimSection
+from ..typed import to_plain
 from .frame import RenderSettings, RigRenderer, encode_frame, frame_record, package_versions, sha256_json
 
 
@@ -187,26 +189,21 @@ class RenderSummary:
 # Dataset-level files
 # ==================================================================================================
 def _rigsim_section(job: DatasetJob, cfg: RigConfig, variant: str, settings_sha256: str) -> dict[str, Any]:
+    """The `rigsim:` mapping of config.yaml, built through its one schema (rigsim.section.RigsimSection)."""
     s = job.settings
     erp = s.gt.erp
     extras = list(gt_io.ERP_EXTRAS)
     if s.gt.fisheye_maps:
         extras += [k % (i + 1) for k in gt_io.CAMERA_EXTRAS for i in range(len(cfg.cameras))]
     extras.append(gt_io.RECORDS)
-    return {
-        "format": gt_io.DATASET_FORMAT,
-        "gt_erp": {"height": erp.height, "width": erp.width, "phi_max_deg": float(erp.phi_max_deg)},
-        "sky_invdepth": 0.0,
-        "num_cameras": len(cfg.cameras),
-        "extras": extras,
-        "thin_width_px": s.gt.thin_width_px,
-        "visibility_range_tol": float(s.gt.visibility_range_tol),
-        "scene": job.scene.to_dict(cfg.rig.radius_m()),
-        "seed": int(job.seed),
-        "rig": {"source": str(job.rig_source), "scale": float(job.scale)},
-        "render": {**s.to_dict(), "variant": variant},
-        "settings_sha256": settings_sha256,
-    }
+    section = RigsimSection(
+        format=DATASET_FORMAT, gt_erp=ErpGrid(erp.height, erp.width, float(erp.phi_max_deg)), sky_invdepth=0.0,
+        num_cameras=len(cfg.cameras), extras=tuple(extras), thin_width_px=s.gt.thin_width_px,
+        visibility_range_tol=float(s.gt.visibility_range_tol), scene=job.scene.to_dict(cfg.rig.radius_m()),
+        seed=int(job.seed), rig={"source": str(job.rig_source), "scale": float(job.scale)},
+        render={**s.to_dict(), "variant": variant}, settings_sha256=settings_sha256,
+    )
+    return {k: v for k, v in to_plain(section).items() if v is not None}
 
 
 def rig_fingerprint(cfg: RigConfig) -> str:
