@@ -73,33 +73,42 @@ def _plan(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple]:
     return row_idx, tail_idx, m, tree
 
 
-def _gather(values: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """values[idx] with -0.0 where idx is -1."""
-    padded = np.concatenate([values, np.array([-0.0], np.float32)])
-    return padded[np.where(idx < 0, values.size, idx)]
-
-
-def _pairwise(values: np.ndarray) -> np.float32:
-    n = values.size
+def _pairwise_rows(values: np.ndarray) -> np.ndarray:
+    """The pairwise sum of each row of a (k, n) float32 array: (k,) float32 (the same n for every row, so the
+    same recursion: every step is one vectorised float32 operation over the k rows)."""
+    k, n = values.shape
+    leaves = n // PW_BLOCKSIZE
+    if n % PW_BLOCKSIZE == 0 and leaves & (leaves - 1) == 0:
+        # n = 128 * 2^p (every full chunk of 8192): the recursion is a perfect binary tree over contiguous
+        # leaves of 128 values (16 full rows of 8), so no gather is needed and the levels pair neighbours.
+        rows = values.reshape(k, leaves, _MAX_ROWS, _UNROLL)
+        r = rows[:, :, 0, :].copy()
+        for j in range(1, _MAX_ROWS):
+            r += rows[:, :, j, :]
+        leaf = ((r[..., 0] + r[..., 1]) + (r[..., 2] + r[..., 3])) + ((r[..., 4] + r[..., 5]) + (r[..., 6] + r[..., 7]))
+        while leaf.shape[1] > 1:
+            leaf = leaf[:, 0::2] + leaf[:, 1::2]
+        return leaf[:, 0]
     if n < _UNROLL:
-        res = np.float32(0.0)
-        for v in values:
-            res = np.float32(res + v)
+        res = np.zeros(k, np.float32)
+        for j in range(n):
+            res = res + values[:, j]
         return res
     row_idx, tail_idx, _, tree = _plan(n)
-    rows = _gather(values, row_idx)  # (leaves, 16, 8)
-    r = rows[:, 0, :].copy()
-    for k in range(1, _MAX_ROWS):
-        r += rows[:, k, :]  # float32 in place: one rounding per addition, as the C loop
-    leaf = ((r[:, 0] + r[:, 1]) + (r[:, 2] + r[:, 3])) + ((r[:, 4] + r[:, 5]) + (r[:, 6] + r[:, 7]))
-    tails = _gather(values, tail_idx)
-    for k in range(tails.shape[1]):
-        leaf = leaf + tails[:, k]
+    padded = np.concatenate([values, np.full((k, 1), -0.0, np.float32)], axis=1)  # index -1: the -0.0 column
+    rows = padded[:, row_idx]  # (k, leaves, 16, 8)
+    r = rows[:, :, 0, :].copy()
+    for j in range(1, _MAX_ROWS):
+        r += rows[:, :, j, :]  # float32 in place: one rounding per addition, as the C loop
+    leaf = ((r[..., 0] + r[..., 1]) + (r[..., 2] + r[..., 3])) + ((r[..., 4] + r[..., 5]) + (r[..., 6] + r[..., 7]))
+    tails = padded[:, tail_idx]  # (k, leaves, 7)
+    for j in range(tails.shape[2]):
+        leaf = leaf + tails[:, :, j]
 
-    def combine(node) -> np.float32:
+    def combine(node) -> np.ndarray:
         if isinstance(node, int):
-            return leaf[node]
-        return np.float32(combine(node[0]) + combine(node[1]))
+            return leaf[:, node]
+        return combine(node[0]) + combine(node[1])
 
     return combine(tree)
 
@@ -109,9 +118,15 @@ def ref_sum_f32(values: np.ndarray) -> np.float32:
     array is reduced): from 0, add the pairwise sum of each chunk of REDUCE_CHUNK values in turn.
     values: any shape, cast to float32."""
     flat = np.ascontiguousarray(values, dtype=np.float32).ravel()
+    full = flat.size // REDUCE_CHUNK
+    parts = []
+    if full:
+        parts.extend(_pairwise_rows(flat[: full * REDUCE_CHUNK].reshape(full, REDUCE_CHUNK)))
+    if flat.size % REDUCE_CHUNK:
+        parts.extend(_pairwise_rows(flat[full * REDUCE_CHUNK:][None, :]))
     res = np.float32(0.0)
-    for start in range(0, flat.size, REDUCE_CHUNK):
-        res = np.float32(res + _pairwise(flat[start:start + REDUCE_CHUNK]))
+    for part in parts:  # the running total over the chunks, one float32 addition each
+        res = np.float32(res + part)
     return res
 
 
