@@ -55,7 +55,7 @@ log = logging.getLogger("omnirig.study")
 METHODS = ("sweep", "omnids")
 PROTOCOLS = ("legacy", "full")
 HEADLINE = (">1", ">3", ">5", "MAE", "RMS")
-FULL_KEYS = ("coverage", "MAE", ">3", "AbsRel", "MAE_w")
+FULL_KEYS = ("coverage", "MAE", ">3", "MAE_sa", "MAE_strict", "AbsRel")
 REGION_SETS = ("cams_seeing", "visibility", "latitude", "distance")
 DISTANCES_M = tuple(float(d) for d in np.geomspace(2.0, 100.0, 24))
 SHIPPED_RIG = ("omnimvs-urban", 0.25)  # the rig and scale the shipped OmniDS model was trained for
@@ -856,8 +856,15 @@ def print_summary(summary: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    cfg = config_from_args(args)
-    res = run_study(cfg)
+    """Run a parsed `rigsim study`: 0 done, 2 bad input (one line on stderr), 130 interrupted (rerun resumes)."""
+    try:
+        res = run_study(config_from_args(args))
+    except UserError as exc:
+        print(f"rigsim study: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("rigsim study: interrupted; rerun the same command to resume", file=sys.stderr)
+        return 130
     print(print_summary(res.summary))
     for note in res.summary["notes"]:
         print(f"note: {note}")
@@ -870,14 +877,7 @@ def main(argv: list[str] | None = None) -> int:
     configure_parser(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    try:
-        return run(args)
-    except UserError as exc:
-        print(f"rigsim study: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("rigsim study: interrupted; rerun the same command to resume", file=sys.stderr)
-        return 130
+    return run(args)
 
 
 if __name__ == "__main__":

@@ -134,3 +134,17 @@ def test_back_to_back_and_fov_specs(tmp_path):
 def test_bad_rig_specs(user_error, tmp_path, spec, field):
     msg = user_error(study.main, ["--rig", spec, "--scene", "things", "--out", str(tmp_path / "o")], names=(field,))
     assert spec in msg
+
+
+def test_ray_executor_is_the_render_one(tmp_path):
+    """--executor ray hands rigsim render's RayExecutor (built, not started) to the same render call."""
+    pytest.importorskip("ray")
+    from rigsim.render.ray_executor import RayExecutor
+
+    cfg = study.StudyConfig(rigs=("omnimvs-urban",), scene="things", out=str(tmp_path), executor="ray",
+                            address="ray://head:10001")
+    ex = study._executor(cfg)
+    assert isinstance(ex, RayExecutor) and ex.name == "ray" and ex.options.address == "ray://head:10001"
+    assert study._executor(study.StudyConfig(rigs=("omnimvs-urban",), scene="things", out=str(tmp_path))) is None
+    with pytest.raises(study.StudyError, match="--address"):
+        study.StudyConfig(rigs=("omnimvs-urban",), scene="things", out=str(tmp_path), address="auto")
