@@ -183,6 +183,7 @@ class _Resampler:
             self.counts = np.stack([np.bincount(row, minlength=n) for row in idx]).astype(np.float64)
         self._region_stats: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] | None = None
         self._resampled: dict[tuple[str, str], list[dict[str, np.ndarray]]] = {}
+        self._sums: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] | None = None
         self._new, self._base = new, base
 
     def _interval(self, samples: np.ndarray) -> tuple[float, float] | None:
@@ -228,20 +229,31 @@ class _Resampler:
             self._region_stats = out
         return self._region_stats
 
+    def _resampled_sums(self) -> dict[tuple[str, str], tuple[np.ndarray, np.ndarray]]:
+        """(set, label) -> the (B, 20) summed statistics of each resample, new and baseline: one matrix product
+        for every label of both files."""
+        if self._sums is None:
+            stats = self._stats()
+            keys = list(stats)
+            if keys:
+                stacked = np.concatenate([np.concatenate(stats[k], axis=1) for k in keys], axis=1)  # (F, L * 40)
+                sums = (self.counts @ stacked).reshape(self.counts.shape[0], len(keys), 2, -1)
+                self._sums = {k: (sums[:, i, 0, :], sums[:, i, 1, :]) for i, k in enumerate(keys)}
+            else:
+                self._sums = {}
+        return self._sums
+
     def region_ci(self, set_name: str, label: str, metric: str) -> tuple[float, float] | None:
         """Interval of the change of a pooled region number: both files' statistics summed over each resample."""
         if self.counts is None or not self._new.per_frame_regions or not self._base.per_frame_regions:
             return None
-        pair = self._stats().get((set_name, label))
+        key = (set_name, label)
+        pair = self._resampled_sums().get(key)
         if pair is None:
             return None
-        key = (set_name, label)
         if key not in self._resampled:
             names = list(ErrorStats.zeros().to_dict())
-            arrays = []
-            for s in pair:
-                sums = self.counts @ s  # (B, 20): each resample's summed statistics
-                arrays.append(ErrorStats(**{k: sums[:, j] for j, k in enumerate(names)}).metric_arrays())
+            arrays = [ErrorStats(**{k: sums[:, j] for j, k in enumerate(names)}).metric_arrays() for sums in pair]
             self._resampled = {key: arrays}  # one label at a time: the caller asks its metrics in a row
         new_m, base_m = self._resampled[key]
         return self._interval(new_m[metric] - base_m[metric])
