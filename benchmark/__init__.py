@@ -5,9 +5,14 @@
 * `benchmark.regions`: region sets that partition the valid GT pixels (visibility, occlusion, thin
   structures, semantic classes, depth edges, latitude, distance);
 * `benchmark.evaluate.score_predictions`: THE scoring function (benchmark CLI and training validation);
-* `benchmark.results`: the versioned results JSON and its CSV tables;
-* `benchmark.compare`: regression gate; `benchmark.report`: self-contained HTML report;
-* `benchmark.cli`: the `omnibench` command (`score`, `compare`, `report`, `regions`).
+* `benchmark.results`: the versioned results JSON (per-frame and per-frame x region rows, pooled and
+  frame-mean numbers derived from them) and its CSV tables;
+* `benchmark.compare`: regression gate with paired bootstrap intervals; `benchmark.report`: self-contained
+  HTML report from the Jinja2 templates in benchmark/templates; `benchmark.colour`: the one inverse-depth
+  colouriser; `benchmark.history`: the results database (`record`, `history`);
+* `benchmark.cli`: the `omnibench` command (`score`, `compare`, `report`, `regions`, `record`, `history`).
+
+The legacy MAE/RMS use the reference's float32 summation (`rigsim.refmath`), whatever numpy is installed.
 
 Importing `benchmark` imports neither torch nor Mitsuba (Mitsuba only for ray-cast regions).
 Docs: docs/benchmark.md, docs/regions.md.

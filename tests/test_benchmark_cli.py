@@ -119,3 +119,26 @@ def test_regions_command_writes_maps(workspace, tmp_path):
         assert z["depth_edge"].shape == (GRID.height, GRID.width)
     doc = json.loads((out / "regions.json").read_text())
     assert doc["cams_seeing"]["source"] == "rigsim" and (out / "00001_thin.png").is_file()
+
+
+def test_the_one_colouriser():
+    from matplotlib import colormaps
+
+    from benchmark.colour import ErrorScale, InvDepthScale, colourise_invdepth
+
+    inv = np.array([[0.0, 0.25, 0.5, 1.0, np.nan, np.inf]], np.float32)
+    valid = np.array([[True, True, True, True, True, False]])
+    rgb = colourise_invdepth(inv, valid, vmax=0.5)
+    magma = (colormaps["magma"](np.array([0.0, 0.5, 1.0, 1.0]))[:, :3] * 255).astype(np.uint8)
+    assert rgb.dtype == np.uint8 and rgb.shape == (1, 6, 3)
+    assert np.array_equal(rgb[0, :4], magma)  # 0 .. vmax on magma, saturating above
+    assert not rgb[0, 4:].any()  # NaN and invalid: black
+    # the default top of the scale: the 99th percentile of the valid finite values
+    vals = np.linspace(0, 1, 101, dtype=np.float32)[None]
+    assert InvDepthScale.fit(vals).vmax == pytest.approx(np.percentile(vals, 99))
+    assert InvDepthScale.fit(np.full((2, 2), np.nan)).vmax == 1.0
+    # report figures: grey where there is no value; the error scale saturates at its top
+    grey = InvDepthScale(1.0).rgb_float(np.array([[np.nan]]))
+    assert np.allclose(grey, 0.75)
+    err = ErrorScale(5.0).rgb(np.array([[0.0, 5.0, 50.0]]))
+    assert np.array_equal(err[0, 1], err[0, 2]) and not np.array_equal(err[0, 0], err[0, 1])
