@@ -36,6 +36,11 @@ class ConfigError(UserError, ValueError):
     """A malformed config.yaml: the message names the file, the field and what was expected."""
 
 
+class ConfigPathError(ConfigError, UnsafePathError):
+    """A path field of config.yaml that would leave the dataset folder (both a ConfigError and an
+    UnsafePathError, for either kind of `except`)."""
+
+
 DATASET_DEFAULTS: dict[str, Any] = {
     "img_fmt": "cam%d/%04d.png",
     "lut_fmt": "lt_(%d,%d,%d).hwd",
@@ -204,7 +209,7 @@ def check_relpath(path, name: str, value: Any) -> str:
         raise _err(path, name, "a relative file name inside the dataset folder", value)
     if "\0" in value or PurePosixPath(value).is_absolute() or PureWindowsPath(value).is_absolute() \
             or PureWindowsPath(value).drive or ".." in PurePosixPath(value.replace("\\", "/")).parts:
-        raise UnsafePathError(f"{path}: field '{name}': expected a relative path inside the dataset folder "
+        raise ConfigPathError(f"{path}: field '{name}': expected a relative path inside the dataset folder "
                               f"(no absolute path, no '..'), got {value!r}")
     return value
 

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from rigsim import OmniMVSDataset, gt_index_and_valid
+from rigsim import extras as gt_io
 from rigsim.dataset import DatasetError, read_png
 from rigsim.erp import ERP_PRESETS, ErpGrid
 from rigsim.render import generate as gen
-from rigsim.render import gt_io
 from rigsim.render.frame import RenderSettings
 from rigsim.render.generate import DatasetJob, SceneSource, render_dataset
 from rigsim.render.groundtruth import GroundTruthSettings
@@ -145,7 +145,7 @@ def test_resume_after_a_crash_mid_frame(reference, tmp_path, monkeypatch):
     assert not [p for p in out.rglob("*.tmp")], "a temporary file survived the interruption"
     assert not (out / gt_io.record_relpath(2)).exists()
     assert gt_io.verify_frame(out, 2)[0] is False
-    assert not (out / gt_io.GT_ROOT / "render.lock").exists()
+    assert not (out / gen.RUNS_FILE).exists()  # the interrupted run forgot its tag: nothing of it is left
     resumed = render_dataset(_job(out, (1, 2, 3)), log=lambda m: None)
     assert resumed.ok and resumed.skipped == [1] and resumed.rendered == [2, 3]
     assert _hashes(out) == _hashes(reference)

@@ -16,10 +16,11 @@ from pathlib import Path
 
 import pytest
 
+from rigsim import extras as gt_io
 from rigsim.cli import main
 from rigsim.erp import ErpGrid
 from rigsim.render import generate as gen
-from rigsim.render import gt_io, ray_executor
+from rigsim.render import ray_executor
 from rigsim.render.frame import RenderSettings, package_versions
 from rigsim.render.generate import DatasetJob, SceneSource, render_dataset
 from rigsim.render.groundtruth import GroundTruthSettings
@@ -162,7 +163,7 @@ def test_a_failing_frame_is_retried_reported_and_then_resumed_locally(ray_cluste
     stopped = render_dataset(_job(other, range(1, 7), fail_fast=True), log=_quiet,
                              executor=RayExecutor(RayOptions(retries=0)))
     assert [f.frame for f in stopped.failed] == [1] and stopped.failed[0].attempts == 1
-    assert set(stopped.rendered) <= {2, 3, 4, 5, 6} and not (other / gt_io.GT_ROOT / "render.lock").exists()
+    assert set(stopped.rendered) <= {2, 3, 4, 5, 6} and not (other / gen.RUNS_FILE).exists()
     blocker.rmdir()
     resumed = render_dataset(_job(out), log=_quiet)
     assert resumed.ok and resumed.skipped == [1, 3] and resumed.rendered == [2]
