@@ -272,3 +272,13 @@ def test_corpus_size():
     """Issue 12 asks for at least 30 rig-config and rigsim-option cases in this file."""
     assert len(CONFIG_CASES) + len(OPTION_CASES) >= 30
     assert len({c[0] for c in CONFIG_CASES}) == len(CONFIG_CASES)
+
+
+def test_bad_preview_and_info_options(tmp_path, user_error):
+    base = ["preview", "--scene", "analytic", "--scale", "0.0625", "--out", tmp_path / "sheet.png"]
+    user_error(main, [*base, "--frame", "-1"], names=["--frame"])
+    user_error(main, [*base, "--erp", "12by3"], names=["--erp"])
+    user_error(main, [*base, "--seed", "-5"], names=["--seed"])
+    user_error(main, ["info", "omnimvs-urban", "--scale", "-1"], names=["--scale"])
+    user_error(main, ["info", tmp_path / "missing" / "config.yaml"], names=["missing", "--rig"])
+    assert not (tmp_path / "sheet.png").exists()
