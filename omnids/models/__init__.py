@@ -1,9 +1,11 @@
 """OmniDS network modules. One concept per file:
 
-* `geometry`: contract pixels -> grid_sample coordinates, ERP-point projection, masked softmax;
+* `geometry`: contract pixels -> grid_sample coordinates, ERP-point projection, masked softmax, the
+  automatic reference/target camera sets of an N-camera rig;
 * `encoders`: the 18-layer residual CNN and the dual-stream encoder; `dino`: the frozen DINOv3 wrapper;
   `student`: the distilled MobileNetV2;
-* `volumes`: spherical sweep, correlation profile, consensus volume, depth pyramids;
+* `volumes`: feature sweep, reference/target blending of any number of cameras, correlation profile,
+  consensus volume, depth pyramids; `seam`: padding of ERP maps at the 0/360 deg seam;
 * `context`: dynamic context fusion (view weighting, deformable cross-attention);
 * `update`: motion encoder, ConvGRU, heads, convex upsampling; `network`: OmniDS.
 
