@@ -308,3 +308,30 @@ def test_scoring_from_files_equals_scoring_in_memory(box, sets):
         assert a == b
         if sets != "all" and sets not in mem.regions_unavailable:
             assert set(mem.regions) == {sets}
+
+
+def test_negative_huge_all_nan_predictions_and_unscored_frames_are_warned_about(tmp_path):
+    ds = make_dataset(tmp_path / "ds", frames=(1, 2, 3))
+    gi = {f: gt_index_and_valid(ds.read_gt_invdepth(f, 64), ds.index, erp_height=16) for f in (1, 2)}
+    inv = {f: ds.index.index_to_invdepth(g.astype(np.float64)).astype(np.float32) for f, (g, _) in gi.items()}
+    where = np.flatnonzero(gi[1][1])  # valid GT pixels of frame 1
+    inv[1].flat[where[:10]] = -0.5  # negative inverse depth: farther than infinity
+    inv[1].flat[where[10:17]] = 3e38  # finite, but its float32 index overflows
+    inv[2][:] = np.nan  # nothing predicted
+    res = score_predictions(ds.root, inv, grid=GRID, **NO_REGIONS)  # frames 1-2 of 1-3 predicted
+    row1 = res.per_frame[0]["prediction"]
+    assert row1["below_zero"] == 10 and row1["huge"] == 7 and row1["posinf"] == 0
+    m1 = res.per_frame[0]["metrics"]
+    assert m1["count"] == int(gi[1][1].sum())  # the huge pixels are scored, not dropped
+    assert math.isfinite(m1["MAE"]) and m1["MAE"] > 1e5  # with an enormous (clamped) error
+    assert res.frames["scored"] == [1] and res.frames["without_scored_pixels"] == [2]
+    text = " | ".join(res.warnings)
+    for expected in ("10 prediction pixel(s) in 1 frame(s) are negative", "7 finite prediction pixel(s) were too large",
+                     "1 frame(s) have a prediction without a single scored pixel", "the dataset lists 1 more"):
+        assert expected in text, text
+    json.loads(res.to_json())  # finite numbers only
+    png = tmp_path / "png"
+    png.mkdir()
+    (png / "00001.png").write_bytes(b"\x89PNG\r\n\x1a\n")
+    with pytest.raises(PredictionError, match="00001.png: a PNG without"):
+        score_predictions(ds.root, png, grid=GRID, **NO_REGIONS)
