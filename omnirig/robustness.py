@@ -100,6 +100,7 @@ class RobustnessConfig:
     render_jobs: int = 1
     device: str = "cpu"
     sheets: bool = False
+    report_only: bool = False
     progress: bool = True
 
     @property
@@ -319,7 +320,7 @@ def cell_id(name: str, severity: int) -> str:
 
 
 def ensure_cell(ds: OmniMVSDataset, out: Path, name: str, severity: int, frames: list[int],
-                cfg: RobustnessConfig, clean_fp: str) -> Path:
+                cfg: RobustnessConfig, clean_fp: str) -> Path | None:
     """The corrupted dataset of one (corruption, severity), built unless its marker verifies. The marker
     records the SHA-256 of what was built (config and images), which the prediction cells depend on."""
     dst = _inside(out, out / "data" / name / f"s{severity}")
@@ -328,6 +329,8 @@ def ensure_cell(ds: OmniMVSDataset, out: Path, name: str, severity: int, frames:
     marker = _read_marker(dst / CELL_MARKER)
     if marker is not None and marker.get("fingerprint") == fp:
         return dst
+    if cfg.report_only:
+        return None
     t0 = time.perf_counter()
     if name in RENDERED:
         build_drift_cell(ds, dst, _inside(out, out / "render" / name / f"s{severity}"), severity, frames, cfg)
@@ -373,7 +376,7 @@ def cell_metrics(res) -> dict[str, Any]:
 
 
 def ensure_scored(out: Path, data_root: Path, clean: OmniMVSDataset, frames: list[int], method: str, cell: str,
-                  cfg: RobustnessConfig, data_fp: str, mfp: dict[str, Any]) -> dict[str, Any]:
+                  cfg: RobustnessConfig, data_fp: str, mfp: dict[str, Any]) -> dict[str, Any] | None:
     """Predict `frames` of `data_root` with `method`, score them against the clean GT; skipped when the
     cell's marker verifies."""
     from benchmark.evaluate import score_predictions
@@ -386,6 +389,8 @@ def ensure_scored(out: Path, data_root: Path, clean: OmniMVSDataset, frames: lis
     marker = _read_marker(marker_path)
     if marker is not None and marker.get("fingerprint") == fp and isinstance(marker.get("metrics"), dict):
         return marker["metrics"]
+    if cfg.report_only:
+        return None
     t0 = time.perf_counter()
     run_predict(str(data_root), str(pred), method=method, checkpoint=cfg.checkpoint, frames=_frames_arg(frames),
                 device=cfg.device, progress=False, sweep_overrides=cfg.sweep_overrides() if method == "sweep" else None)
@@ -474,7 +479,7 @@ def summarise(cfg: RobustnessConfig, clean: dict[str, dict], cells: dict[str, di
                 k: corruption_errors(by, cells[b], clean[method], clean[b], k) for k in LEGACY_METRICS}
     return {"format": FORMAT, "config": to_plain(cfg), "baseline": cfg.baseline, "methods": methods,
             "corruptions": {n: {"group": CORRUPTIONS[n].group, "description": CORRUPTIONS[n].description,
-                                "levels": CORRUPTIONS[n].levels} for n in cfg.corruptions}}
+                                "levels": CORRUPTIONS[n].levels} for n in cfg.corruptions if n in cells[cfg.method]}}
 
 
 def _fmt_csv(v: Any) -> str:
@@ -581,7 +586,7 @@ def render_html(doc: dict[str, Any], figures: dict[str, bytes]) -> str:
 
 
 def contact_sheet(ds: OmniMVSDataset, frame: int, name: str, seed: int, out_path: Path, render_root: Path | None,
-                  camera: int | None = None, width_px: int = 160) -> None:
+                  camera: int | None = None, width_px: int = 128) -> None:
     """clean + severities 1-5 of one corruption on one camera of `frame`, side by side (PNG)."""
     import cv2
 
@@ -611,8 +616,9 @@ def contact_sheet(ds: OmniMVSDataset, frame: int, name: str, seed: int, out_path
     for p, text in zip(panels, labels):
         q = cv2.resize(p, size, interpolation=cv2.INTER_AREA)
         q = np.ascontiguousarray(q if q.ndim == 3 else np.repeat(q[..., None], 3, axis=2))
-        cv2.putText(q, text, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 3, cv2.LINE_AA)
-        cv2.putText(q, text, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+        (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.38, 1)
+        cv2.rectangle(q, (0, 0), (tw + 6, th + 8), (0, 0, 0), -1)
+        cv2.putText(q, text, (3, th + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.38, (255, 255, 255), 1, cv2.LINE_AA)
         small.append(q)
     atomic_write_bytes(out_path, encode_png(np.concatenate(small, axis=1)))
 
@@ -634,7 +640,8 @@ def run_robustness(cfg: RobustnessConfig) -> dict[str, Any]:
         raise RobustnessError(f"{ds.root}: --frames: no images or GT for frame(s) {missing[:10]}; expected frames the "
                               "dataset holds")
     out.mkdir(parents=True, exist_ok=True)
-    _write_json(out / "config.json", to_plain(cfg))
+    if not cfg.report_only:
+        _write_json(out / "config.json", to_plain(cfg))
     clean_fp = dataset_fingerprint(ds, frames)
     mfps = {m: method_fingerprint(cfg, m) for m in cfg.methods}
     todo = [(n, s) for n in cfg.corruptions for s in cfg.severities]
@@ -646,17 +653,25 @@ def run_robustness(cfg: RobustnessConfig) -> dict[str, Any]:
         for m in cfg.methods:
             clean[m] = ensure_scored(out, ds.root, ds, frames, m, "clean", cfg, clean_fp, mfps[m])
             bar.update(1)
+        if any(v is None for v in clean.values()):
+            raise RobustnessError(f"{out}: --report-only: the clean run is not finished; run without --report-only")
+        missing = []
         for name, sev in todo:
             bar.set_postfix_str(cell_id(name, sev))
             root = ensure_cell(ds, out, name, sev, frames, cfg, clean_fp)
-            data_fp = _read_marker(root / CELL_MARKER)["content_sha256"]  # a rebuilt cell is predicted again
-            for m in cfg.methods:
-                cells[m].setdefault(name, {})[sev] = ensure_scored(out, root, ds, frames, m, cell_id(name, sev), cfg,
-                                                                   data_fp, mfps[m])
-                bar.update(1)
+            data_fp = None if root is None else _read_marker(root / CELL_MARKER)["content_sha256"]
+            got = {m: None if root is None else ensure_scored(out, root, ds, frames, m, cell_id(name, sev), cfg,
+                                                              data_fp, mfps[m]) for m in cfg.methods}
+            bar.update(len(cfg.methods))
+            if any(v is None for v in got.values()):  # only with --report-only
+                missing.append(cell_id(name, sev))
+                continue
+            for m, v in got.items():
+                cells[m].setdefault(name, {})[sev] = v
     finally:
         bar.close()
     doc = summarise(cfg, clean, cells)
+    doc["unfinished_cells"] = missing
     write_report(out, doc)
     if cfg.sheets:
         for name in cfg.corruptions:
@@ -730,6 +745,8 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--render-jobs", type=int, default=1, help="local render processes for the drift [1]")
     p.add_argument("--device", default="cpu", help="torch device of the methods [cpu]")
     p.add_argument("--sheets", action="store_true", help="also write a contact sheet per corruption (img/sheet_*.png)")
+    p.add_argument("--report-only", action="store_true",
+                   help="compute nothing: report the cells already finished in --out (e.g. while a run goes on)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -742,7 +759,8 @@ def config_from_args(args: argparse.Namespace) -> RobustnessConfig:
             "sweep_window": args.sweep_window, "sweep_aggregation": args.sweep_aggregation,
             "sweep_grid": args.sweep_grid,
             "executor": args.executor, "ray_address": args.ray_address, "render_jobs": args.render_jobs,
-            "device": args.device, "sheets": args.sheets, "progress": not args.no_progress}
+            "device": args.device, "sheets": args.sheets, "report_only": args.report_only,
+            "progress": not args.no_progress}
     if args.sweep_window is not None and (args.sweep_window < 1 or args.sweep_window % 2 == 0):
         raise RobustnessError(f"--sweep-window {args.sweep_window}: expected a positive odd number of pixels")
     if args.sweep_grid is not None:

@@ -109,6 +109,14 @@ def test_end_to_end_resume_and_gt_untouched(tiny, tmp_path):
         assert again[k] == after[k], k
     assert json.loads((out / "robustness.json").read_text())["methods"]["sweep"] == md
 
+    # --report-only computes nothing: a cell not run yet is listed as unfinished and left out
+    plus = [a if a != "gaussian_noise,calibration_drift" else "gaussian_noise,jpeg" for a in argv]
+    assert rb.main([*plus, "--report-only"]) == 0
+    doc = json.loads((out / "robustness.json").read_text())
+    assert doc["unfinished_cells"] == ["jpeg/s1", "jpeg/s2"] and list(doc["corruptions"]) == ["gaussian_noise"]
+    assert not (out / "data" / "jpeg").exists()
+    assert json.loads((out / "config.json").read_text())["report_only"] is False
+
 
 def test_nominal_rig_render_reproduces_the_clean_images(tiny, tmp_path):
     """The drift render rebuilds scene, seeds and image settings from config.yaml: with the nominal rig
