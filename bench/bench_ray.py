@@ -58,8 +58,8 @@ def main(argv: list[str] | None = None) -> int:
     import ray
 
     import rigsim.render.generate as gen
+    from rigsim import extras as gt_io
     from rigsim.erp import ErpGrid
-    from rigsim.render import gt_io
     from rigsim.render.frame import RenderSettings
     from rigsim.render.generate import DatasetJob, SceneSource, available_cores, render_dataset
     from rigsim.render.groundtruth import GroundTruthSettings

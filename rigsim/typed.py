@@ -93,9 +93,10 @@ def coerce(value: Any, tp: Any, key: str, source: str, error: type[UserError] = 
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None
-        for a in args:
-            if a is type(None):
-                continue
+        options = [a for a in args if a is not type(None)]
+        if len(options) == 1:  # `X | None` with a value: X's own message says more than "X or null"
+            return coerce(value, options[0], key, source, error)
+        for a in options:
             try:
                 return coerce(value, a, key, source, error)
             except UserError:
@@ -156,16 +157,23 @@ def from_mapping(cls: type[T], data: Any, *, source: str = "<dict>", prefix: str
     if unknown:
         where = f"'{prefix}'" if prefix else "the top level"
         raise error(f"{source}: unknown config key(s) {unknown} under {where}; known: {sorted(names)}")
+    required = [f.name for f in dataclasses.fields(cls) if f.init and f.default is dataclasses.MISSING
+                and f.default_factory is dataclasses.MISSING]
+    missing = [n for n in required if n not in data]
+    if missing:
+        where = f" under '{prefix}'" if prefix else ""
+        raise error(f"{source}: missing config key(s) {missing}{where}")
     kwargs = {}
     for name, value in data.items():
         key = f"{prefix}.{name}" if prefix else str(name)
         kwargs[name] = coerce(value, hints[name], key, source, error)
     try:
         return cls(**kwargs)
-    except UserError as e:
+    except (UserError, ValueError) as e:  # the dataclass's own __post_init__ checks: a value the user gave
         if str(e).startswith(source):
             raise
-        raise error(f"{source}: {e}") from None
+        where = f"config key '{prefix}': " if prefix else ""
+        raise error(f"{source}: {where}{e}") from None
 
 
 def deep_merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:

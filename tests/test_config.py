@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 
 import numpy as np
@@ -195,3 +196,32 @@ def test_typed_overrides_read_yaml12_floats():
     assert parse_override("train.lr=3e-4") == (["train", "lr"], 3e-4)
     assert parse_override("a=-2E+3")[1] == -2000.0 and isinstance(parse_override("a=7")[1], int)
     assert parse_override("a=true")[1] is True and parse_override("a=3e")[1] == "3e"
+
+
+@dataclasses.dataclass(frozen=True)
+class _Inner:
+    width: int = 4
+
+    def __post_init__(self):
+        if self.width <= 0:
+            raise ValueError(f"width must be > 0, got {self.width}")
+
+
+@dataclasses.dataclass(frozen=True)
+class _Outer:
+    name: str
+    inner: _Inner | None = None
+
+
+def test_typed_from_mapping_names_the_key_in_every_failure():
+    """Missing required keys, an optional nested section with a bad value, and a nested __post_init__
+    ValueError all become the mechanism's error naming source and key (no TypeError / bare ValueError)."""
+    from rigsim.typed import TypedConfigError, from_mapping
+
+    with pytest.raises(TypedConfigError, match=r"f.yaml: missing config key\(s\) \['name'\]"):
+        from_mapping(_Outer, {}, source="f.yaml")
+    with pytest.raises(TypedConfigError, match=r"f.yaml: config key 'inner.width': expected an integer"):
+        from_mapping(_Outer, {"name": "a", "inner": {"width": 1.5}}, source="f.yaml")
+    with pytest.raises(TypedConfigError, match=r"f.yaml: config key 'inner': width must be > 0"):
+        from_mapping(_Outer, {"name": "a", "inner": {"width": 0}}, source="f.yaml")
+    assert from_mapping(_Outer, {"name": "a", "inner": None}) == _Outer("a")
