@@ -88,16 +88,9 @@ def _parser() -> argparse.ArgumentParser:
     lat.add_argument("overrides", nargs="*", help="dotted model overrides, e.g. model.update.iters=4")
 
     dm = sub.add_parser("demo", help="render a small dataset, run the methods, benchmark them, write a report")
-    dm.add_argument("--out", default="runs/demo")
-    dm.add_argument("--frames", type=int, default=6, help="frames of the main scene [6]")
-    dm.add_argument("--scene", default="things", help="main scene generator [things]")
-    dm.add_argument("--stress-frames", type=int, default=2, help="extra frames of the stress generator [2]")
-    dm.add_argument("--scale", type=float, default=0.25, help="image scale of the urban rig [0.25]")
-    dm.add_argument("--spp", type=int, default=16)
-    dm.add_argument("--methods", default="sweep,omnids", help="comma list of sweep, omnids [sweep,omnids]")
-    dm.add_argument("--checkpoint", help="OmniDS checkpoint [the shipped CPU model]")
-    dm.add_argument("--seed", type=int, default=0)
-    dm.add_argument("--jobs", type=int, default=1, help="render processes [1]")
+    from omnirig.demo import configure_parser as configure_demo  # the workflow package, one level up
+
+    configure_demo(dm)
     return p
 
 
@@ -150,13 +143,9 @@ def main(argv: list[str] | None = None) -> int:
                 model = factory.build_model(cfg, rig_config)
             print(json.dumps(run.measure_latency(model, rig_config, cfg, args.device, args.runs, args.burn_in)))
         elif args.command == "demo":
-            from .demo import DemoConfig, run_demo
+            from omnirig.demo import run as run_demo
 
-            cfg = DemoConfig(out=args.out, frames=args.frames, scene=args.scene, stress_frames=args.stress_frames,
-                             scale=args.scale, spp=args.spp, methods=tuple(args.methods.split(",")),
-                             checkpoint=args.checkpoint, seed=args.seed, jobs=args.jobs)
-            report = run_demo(cfg)
-            print(f"report: {report}")
+            return run_demo(args)
     except TrainingInterrupted as exc:
         print(f"omnids {args.command}: {exc}", file=sys.stderr)
         return exc.exit_code

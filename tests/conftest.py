@@ -31,10 +31,11 @@ def itbt_config_path(reference_dir: Path) -> Path:
 
 @pytest.fixture(scope="session", autouse=True)
 def _no_user_cache(tmp_path_factory):
-    """No test writes to the user's ~/.cache/omnibench: the benchmark's default region cache points at a
-    temporary folder for the whole session."""
+    """No test writes to the user's ~/.cache/omnibench or the results database in the user data folder: the
+    region cache and the default history database point at temporary folders for the whole session."""
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("OMNIBENCH_CACHE", str(tmp_path_factory.mktemp("omnibench_cache")))
+        mp.setenv("OMNIBENCH_DB", f"sqlite:///{tmp_path_factory.mktemp('omnibench_db')}/history.sqlite")
         yield
 
 
