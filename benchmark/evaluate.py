@@ -30,7 +30,7 @@ from typing import Any, Literal
 import numpy as np
 
 from rigsim.dataset import DatasetError, OmniMVSDataset, read_invdepth_tiff
-from rigsim.erp import ErpGrid
+from rigsim.erp import ERP_PRESETS, ErpGrid
 from rigsim.errors import UserError
 from rigsim.invdepth import GT_FINITE_MIN_INVDEPTH, gt_index_and_valid, invdepth_to_range
 
@@ -209,7 +209,7 @@ class _Scorer:
     def setup(self, first_frame: int) -> None:
         """Resolve the geometry from the first frame's GT shape."""
         gt_width = _recorded_gt_width(self.ds)
-        width = ErpGrid.parse(self.cfg.grid).width if self.cfg.grid != "gt" else (gt_width or 640)
+        width = ErpGrid.parse(self.cfg.grid).width if self.cfg.grid != "gt" else (gt_width or ERP_PRESETS["legacy"].width)
         if gt_width is not None and width != gt_width:
             raise DatasetError(f"{self.ds.root / 'config.yaml'}: the GT is {gt_width} columns wide (rigsim.gt_erp), "
                                f"the evaluation grid {self.cfg.grid!r} is {width}: the reference never resamples the "

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from benchmark.colour import colourise_invdepth
-from rigsim import ErpGrid, InverseDepthIndex, Rig, write_invdepth_tiff
+from rigsim import ERP_PRESETS, ErpGrid, InverseDepthIndex, Rig, write_invdepth_tiff
 from rigsim.config import atomic_write_bytes
 from rigsim.dataset import write_png
 
@@ -111,7 +111,7 @@ def predict_frames(predictor: Predictor, data: OmniFrames, out_dir: str | Path, 
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    index, erp = data.index, out_grid or ErpGrid(160, 640, 45.0)
+    index, erp = data.index, out_grid or ERP_PRESETS["legacy"]
     times = []
     for i in tqdm(range(len(data)), desc="predict", unit="frame", disable=not progress, dynamic_ncols=True):
         sample = data.get(i, 0)
