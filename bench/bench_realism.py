@@ -12,7 +12,8 @@ fisheye images of one frame:
   averaged spectrum of each image's luma (Hann-windowed central 512x512 crop), averaged over the
   cameras (natural images: about -2);
 * textureless share: share of valid pixels whose luma standard deviation over a 7x7 window is
-  below 0.01 (nothing for stereo matching to hold on to).
+  below 0.01 (nothing for stereo matching to hold on to); for rendered folders (which carry
+  rigsim_gt/instance_cam%d maps) also the share among the pixels that see geometry, not sky.
 
 The histograms of each dataset are compared with the reference (the first folder given, normally
 a real frame) by the Jensen-Shannon distance (0 = same, 1 = disjoint, scipy). Scalars are also given
@@ -69,6 +70,7 @@ class FrameStats:
     luminance_std: float
     spectrum_slope: float
     textureless_share: float
+    textureless_share_no_sky: float
     luminance_hist: list[float]
     gradient_hist: list[float]
 
@@ -101,10 +103,11 @@ def spectrum_slope(y: np.ndarray) -> float:
     return float(slope)
 
 
-def frame_stats(images: list[np.ndarray], valid: list[np.ndarray]) -> FrameStats:
-    """Statistics of uint8 RGB `images` over their `valid` (bool) pixels."""
-    sats, lums, grads, flat, slopes = [], [], [], [], []
-    for img, ok in zip(images, valid):
+def frame_stats(images: list[np.ndarray], valid: list[np.ndarray], sky: list[np.ndarray] | None = None) -> FrameStats:
+    """Statistics of uint8 RGB `images` over their `valid` (bool) pixels; `sky` (bool, optional): pixels
+    that see no geometry, left out of textureless_share_no_sky (NaN without it)."""
+    sats, lums, grads, flat, slopes, flat_geo = [], [], [], [], [], []
+    for k, (img, ok) in enumerate(zip(images, valid)):
         rgb = img[..., :3].astype(np.float64) / 255.0
         y = luma(rgb)
         # erode the field-of-view mask so filters do not straddle its edge
@@ -116,6 +119,8 @@ def frame_stats(images: list[np.ndarray], valid: list[np.ndarray]) -> FrameStats
         m = ndimage.uniform_filter(y, TEXTURELESS_WIN)
         var = np.maximum(ndimage.uniform_filter(y * y, TEXTURELESS_WIN) - m * m, 0.0)
         flat.append(np.sqrt(var)[inner] < TEXTURELESS_STD)
+        if sky is not None:
+            flat_geo.append(np.sqrt(var)[inner & ~sky[k]] < TEXTURELESS_STD)
         slopes.append(spectrum_slope(y))
     s, lu, gr, fl = (np.concatenate(a) for a in (sats, lums, grads, flat))
     lh, _ = np.histogram(lu, HIST_BINS, (0.0, 1.0))
@@ -124,6 +129,7 @@ def frame_stats(images: list[np.ndarray], valid: list[np.ndarray]) -> FrameStats
         saturation_mean=float(s.mean()), saturation_std=float(s.std()),
         luminance_mean=float(lu.mean()), luminance_std=float(lu.std()),
         spectrum_slope=float(np.mean(slopes)), textureless_share=float(fl.mean()),
+        textureless_share_no_sky=float(np.concatenate(flat_geo).mean()) if sky is not None else float("nan"),
         luminance_hist=(lh / lh.sum()).tolist(), gradient_hist=(gh / gh.sum()).tolist(),
     )
 
@@ -136,8 +142,18 @@ def read_frame(root: Path, frame: int) -> tuple[list[np.ndarray], list[np.ndarra
     return images, valid
 
 
+def read_sky(root: Path, frame: int, n_cameras: int) -> list[np.ndarray] | None:
+    """Per-camera sky masks (instance 0) from a rendered folder's rigsim_gt/instance_cam%d maps, or None."""
+    from PIL import Image
+
+    paths = [root / "rigsim_gt" / f"instance_cam{k + 1}" / f"{frame:05d}.png" for k in range(n_cameras)]
+    if not all(p.is_file() for p in paths):
+        return None
+    return [np.asarray(Image.open(p)) == 0 for p in paths]
+
+
 SCALARS = ("saturation_mean", "saturation_std", "luminance_mean", "luminance_std", "spectrum_slope",
-           "textureless_share")
+           "textureless_share", "textureless_share_no_sky")
 
 
 def compare(ref: FrameStats, other: FrameStats) -> dict[str, float]:
@@ -145,7 +161,7 @@ def compare(ref: FrameStats, other: FrameStats) -> dict[str, float]:
     out = {}
     for k in SCALARS:
         r, o = getattr(ref, k), getattr(other, k)
-        out[f"{k}_rel"] = float((o - r) / abs(r)) if r != 0 else float("nan")
+        out[f"{k}_rel"] = float((o - r) / abs(r)) if r != 0 and np.isfinite(r) else float("nan")
     out["luminance_hist_js"] = float(jensenshannon(ref.luminance_hist, other.luminance_hist, base=2))
     out["gradient_hist_js"] = float(jensenshannon(ref.gradient_hist, other.gradient_hist, base=2))
     return out
@@ -226,21 +242,21 @@ def main(argv: list[str] | None = None) -> int:
             frame = args.reference_frame if (i == 0 and args.reference_frame) else args.frame
             images, valid = read_frame(root, frame)
             frames.append(images)
-            stats.append(frame_stats(images, valid))
+            stats.append(frame_stats(images, valid, read_sky(root, frame, len(images))))
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     report = {"reference": names[0], "frame": args.frame, "stats": {}, "vs_reference": {}, "render_times": timing}
-    head = f"{'':<18}" + "".join(f"{n:>14}" for n in names)
+    head = f"{'':<26}" + "".join(f"{n:>14}" for n in names)
     print(head)
     for k in SCALARS:
-        print(f"{k:<18}" + "".join(f"{getattr(s, k):>14.4f}" for s in stats))
+        print(f"{k:<26}" + "".join(f"{getattr(s, k):>14.4f}" for s in stats))
     for n, s in zip(names, stats):
         report["stats"][n] = asdict(s)
     print("relative to", names[0])
     cmp = [compare(stats[0], s) for s in stats[1:]]
     for k in [*(f"{k}_rel" for k in SCALARS), "luminance_hist_js", "gradient_hist_js"]:
-        print(f"{k:<24}" + " " * 8 + "".join(f"{c[k]:>14.3f}" for c in cmp))
+        print(f"{k:<30}" + " " * 10 + "".join(f"{c[k]:>14.3f}" for c in cmp))
     for n, c in zip(names[1:], cmp):
         report["vs_reference"][n] = c
     if args.json:

@@ -69,7 +69,7 @@ _PALETTES: dict[str, list[str]] = {
     "concrete": ["#a7a49d", "#b6b2a9", "#9a978f", "#aeaba6", "#c0bab0"],
     "plaster": ["#d8cdb6", "#e2dccf", "#c9b99c", "#cfc2ae", "#b9b3a7", "#d4bfa6", "#c2c6bf"],
     "painted_metal": ["#2f4a3a", "#4b5054", "#25282b", "#5d6266", "#3b4a5c", "#6b5d4f"],
-    "asphalt": ["#454543", "#3d3e3d", "#4d4c49"],
+    "asphalt": ["#5e5e5b", "#575856", "#64625e"],
     "paving": ["#a19b91", "#9a958e", "#b0a99c", "#8f8a83", "#aaa59f"],
     "grass": ["#4b6a2d", "#5b7a35", "#6e8240"],
     "bark": ["#4b4038", "#5a5047", "#3f362f", "#6a6057"],
