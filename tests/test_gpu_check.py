@@ -1,0 +1,56 @@
+"""bench/gpu_check.py --smoke: the GPU check at tiny sizes on CPU, so that the script cannot rot before a
+GPU run (docs/perf/gpu.md). Every section must run; CUDA-only parts must be recorded as skipped."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[1] / "bench" / "gpu_check.py"
+
+
+def _load():
+    spec = importlib.util.spec_from_file_location("gpu_check", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_smoke_runs_every_section(tmp_path, capsys):
+    pytest.importorskip("mitsuba")
+    gpu_check = _load()
+    out = tmp_path / "smoke"
+    rc = gpu_check.main(["--smoke", "--out", str(out)])
+    res = json.loads((out / "gpu_check.json").read_text())
+    failed = {k: res[k].get("error") for k in ("render", "forward", "train") if not res[k].get("passed")}
+    assert rc == 0 and res["passed"], failed
+    assert res["smoke"] and res["environment"]["device"] == "cpu"
+    # render: the CUDA half is skipped with a reason; the GT comparison ran (against a second LLVM render:
+    # identical bytes, so every difference is exactly zero)
+    r = res["render"]
+    assert "cuda_ad_rgb" in r["skipped"] and set(r["scenes"]) == {"things", "urban"}
+    assert all(s["llvm_ad_rgb"]["seconds_per_frame"] > 0 for s in r["scenes"].values())
+    c = r["scenes"]["things"]["comparison"]
+    assert c["invdepth_max_abs"] == 0.0 and c["visibility_diff_share"] == 0.0 and c["image_max_abs_z"] == 0.0
+    # forward: both variants, both dtypes, against the paper's numbers
+    lat = res["forward"]["latency"]
+    assert set(lat) == {"full/fp32", "full/bf16", "distilled/fp32", "distilled/bf16"}
+    assert all(v["median_ms"] > 0 and v["runs"] == 1 for v in lat.values())
+    assert res["forward"]["sweep"]["seconds_per_frame"] > 0
+    # training: loss falls and the resumed run repeats the uninterrupted one exactly
+    assert "paper" in res["train"]["skipped"]
+    for run in res["train"]["runs"].values():
+        assert run["resume_same_losses"] and run["resume_first_differing_step"] is None
+        assert run["loss_falls"]
+    md = (out / "gpu_check.md").read_text()
+    assert "GPU check (smoke, CPU)" in md and "148" in md and "102" in md
+
+
+def test_bad_options_exit_2(tmp_path, capsys):
+    gpu_check = _load()
+    assert gpu_check.main(["--out", str(tmp_path / "x"), "--sections", "render,nonsense"]) == 2
+    assert "--sections" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
