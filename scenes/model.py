@@ -149,6 +149,16 @@ def _rgb(value: Any, what: str, *, nonneg: bool = True) -> _RGB:
     return (float(arr[0]), float(arr[1]), float(arr[2]))
 
 
+def _unit3(value: Any, what: str) -> tuple[float, float, float]:
+    """A non-zero finite 3-vector normalised to unit length, or SceneError naming ``what``."""
+    d = np.asarray(value, dtype=np.float64)
+    n = float(np.linalg.norm(d)) if d.shape == (3,) else 0.0
+    if d.shape != (3,) or not np.isfinite(n) or n < 1e-9:
+        raise SceneError(f"{what} must be a non-zero 3-vector, got {value!r}")
+    d = d / n
+    return (float(d[0]), float(d[1]), float(d[2]))
+
+
 def _sha(*chunks: bytes) -> str:
     h = hashlib.sha256()
     for c in chunks:
@@ -376,12 +386,7 @@ class SunLight:
     kind: str = field(default="sun", init=False)
 
     def __post_init__(self) -> None:
-        d = np.asarray(self.direction, dtype=np.float64)
-        n = float(np.linalg.norm(d)) if d.shape == (3,) else 0.0
-        if d.shape != (3,) or not np.isfinite(n) or n < 1e-9:
-            raise SceneError(f"sun light: direction must be a non-zero 3-vector, got {self.direction!r}")
-        d = d / n
-        object.__setattr__(self, "direction", (float(d[0]), float(d[1]), float(d[2])))
+        object.__setattr__(self, "direction", _unit3(self.direction, "sun light: direction"))
         object.__setattr__(self, "irradiance", _rgb(self.irradiance, "sun light: irradiance"))
 
     def to_dict(self) -> dict[str, Any]:
@@ -481,14 +486,10 @@ class SunSkyLight:
     kind: str = field(default="sunsky", init=False)
 
     def __post_init__(self) -> None:
-        d = np.asarray(self.sun_direction, dtype=np.float64)
-        n = float(np.linalg.norm(d)) if d.shape == (3,) else 0.0
-        if d.shape != (3,) or not np.isfinite(n) or n < 1e-9:
-            raise SceneError(f"sunsky light: sun_direction must be a non-zero 3-vector, got {self.sun_direction!r}")
-        d = d / n
+        d = _unit3(self.sun_direction, "sunsky light: sun_direction")
         if -d[1] <= 0:
             raise SceneError(f"sunsky light: the sun must be above the horizon (up is -Y), got {self.sun_direction!r}")
-        object.__setattr__(self, "sun_direction", (float(d[0]), float(d[1]), float(d[2])))
+        object.__setattr__(self, "sun_direction", d)
         if not (np.isfinite(self.turbidity) and 1.0 <= self.turbidity <= 10.0):
             raise SceneError(f"sunsky light: turbidity must be in [1, 10], got {self.turbidity!r}")
         for f in ("sun_scale", "sky_scale"):
