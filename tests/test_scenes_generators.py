@@ -141,11 +141,11 @@ def _check_weathers(seeds: range) -> None:
 
 @pytest.mark.slow
 def test_urban_weathers_share_geometry_for_more_seeds():
-    _check_weathers(seeds_for("urban", slow=True))
+    _check_weathers(range(2, 10))
 
 
 def test_urban_weathers_share_geometry():
-    _check_weathers(FAST_SEEDS)
+    _check_weathers(range(2))
     assert built("urban", 0).metadata["params"]["weather"] == "sunny"
     sunset_sun = [li for li in built("urban", 0, "sunset").lights if li.kind == "sunsky"][0]
     sunny_sun = [li for li in built("urban", 0, "sunny").lights if li.kind == "sunsky"][0]
