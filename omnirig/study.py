@@ -157,6 +157,19 @@ def back_to_back(fov_deg: float = 220.0, separation_m: float = 0.3, min_depth_m:
     return RigConfig.from_rig(Rig((lens, lens), poses), min_depth_m=min_depth_m)
 
 
+def _path_label(base: str) -> str:
+    """The default label of a preset or config path: the preset name, the folder's name, or the file's stem
+    (its folder's name for a file called config.yaml)."""
+    from rigsim import PRESET_NAMES
+
+    p = Path(base)
+    if base in PRESET_NAMES:
+        return base
+    if p.is_dir() or p.name == "config.yaml":
+        return (p if p.is_dir() else p.parent).resolve().name or "rig"
+    return p.stem
+
+
 def parse_rig_spec(text: str, out: Path) -> RigSpec:
     """A `--rig` specification (module docstring) -> its label, render source and full-resolution config."""
     from rigsim import equidistant_ring, load_rig
@@ -188,7 +201,7 @@ def parse_rig_spec(text: str, out: Path) -> RigSpec:
             cfg = load_rig(base)
         except ValueError as exc:
             raise StudyError(f"--rig {text!r}: {exc}") from None
-        default = (Path(base).parent.name or Path(base).stem) if ("/" in base or base.endswith(".yaml")) else base
+        default = _path_label(base)
         if "fov" in o:
             cfg = _with_fov(cfg, o["fov"], text)
             default += f"-fov{o['fov']:g}"
@@ -707,8 +720,10 @@ def run_study(cfg: StudyConfig) -> StudyResult:
                     continue
             try:
                 pdir = predict(cfg, rig, method, data[rig.label], ckpt)
-            except (UserError, NotImplementedError) as exc:
-                msg = f"{method} failed on {rig.label} ({rig.spec}): {exc}"
+            except (UserError, NotImplementedError, ValueError) as exc:
+                # e.g. a checkpoint whose camera arrangement does not fit this rig: the other rigs go on
+                log.warning("%s on %s failed", method, rig.label, exc_info=not isinstance(exc, UserError))
+                msg = f"{method} failed on {rig.label} ({rig.spec}): {' '.join(str(exc).split())}"
                 entry["skipped"][method] = msg
                 notes.append(msg)
                 continue

@@ -148,3 +148,15 @@ def test_ray_executor_is_the_render_one(tmp_path):
     assert study._executor(study.StudyConfig(rigs=("omnimvs-urban",), scene="things", out=str(tmp_path))) is None
     with pytest.raises(study.StudyError, match="--address"):
         study.StudyConfig(rigs=("omnimvs-urban",), scene="things", out=str(tmp_path), address="auto")
+
+
+def test_config_path_labels(tmp_path):
+    from rigsim import load_rig, write_config
+
+    folder = tmp_path / "myrig"
+    folder.mkdir()
+    write_config(load_rig("omnimvs-urban"), folder / "config.yaml")
+    assert study.parse_rig_spec(str(folder), tmp_path).label == "myrig"
+    assert study.parse_rig_spec(str(folder / "config.yaml"), tmp_path).label == "myrig"
+    assert study.parse_rig_spec(f"{folder}/config.yaml:fov=200", tmp_path).label == "myrig-fov200"
+    assert study.parse_rig_spec(str(folder), tmp_path).source == str(folder)
