@@ -41,7 +41,7 @@ CURB_W = 0.2  # width of the curb stones, m
 
 #: film gain per weather: maps the sunsky's physical radiance (and the overcast sky's) to the
 #: exposure of the OmniMVS frames (measured: mean sRGB luma of the valid pixels near the Sunny frame's)
-FILM_GAIN = {"sunny": 9.0, "cloudy": 1.6, "sunset": 16.0}
+FILM_GAIN = {"sunny": 9.0, "cloudy": 1.2, "sunset": 16.0}
 
 _CAR_COLOURS = ("#d9d9d6", "#a7a9ab", "#1f2124", "#5b5e62", "#23324a", "#7a1e1e", "#e3e0d8", "#3b4d3c")
 
