@@ -290,6 +290,12 @@ class ModelConfig:
     def needs_dino(self) -> bool:
         return self.context.use_dino or self.similarity.features == "dino"
 
+    @property
+    def dino_reads_intensities(self) -> bool:
+        """The DINO stream wants the raw intensities in [0, 1] (RGB where the data has it) to normalise
+        them the ImageNet way itself, next to the spec-7.3 network input (`OmniFrames(with_intensities=)`)."""
+        return self.needs_dino and self.dino.input_norm == "imagenet"
+
 
 @dataclass(frozen=True)
 class LossConfig:

@@ -101,6 +101,7 @@ class FrameSample:
     gt_valid: torch.Tensor  # (h, w) bool
     frame: int
     dataset: str
+    intensities: torch.Tensor | None = None  # (N_cam, 1 or 3, H, W) float32 in [0, 1], RGB where the data has it
 
 
 class OmniFrames(Dataset):
@@ -115,11 +116,15 @@ class OmniFrames(Dataset):
         require_gt: raise if a frame has no GT (training); else GT maps are all-invalid.
         image_scale: resample the images by this factor (cv2.INTER_AREA) to feed a model built for
             `rig.scaled(image_scale)`; the masks are the scaled calibration's OR the resampled mask files.
+        with_intensities: also return each camera's augmented intensities in [0, 1] (RGB where the data
+            has colour, else grey) for a DINO stream that normalises them itself
+            (`ModelConfig.dino_reads_intensities`); the network input is then the grey of the augmented
+            colour image (spec 7.2), so both see the same augmentation draw.
     """
 
     def __init__(self, root: str | Path, frames: str | Sequence[int] | None = "train", erp: ErpGrid | None = None,
                  use_rgb: bool = False, augment: PhotometricAugment | None = None, seed: int = 0,
-                 require_gt: bool = True, image_scale: float = 1.0) -> None:
+                 require_gt: bool = True, image_scale: float = 1.0, with_intensities: bool = False) -> None:
         self.ds = OmniMVSDataset.open(root)
         self.frames = list(frames) if isinstance(frames, Sequence) and not isinstance(frames, str) else self.ds.frames(frames)
         if not self.frames:
@@ -131,6 +136,7 @@ class OmniFrames(Dataset):
         self.epoch = 0
         self.require_gt = require_gt
         self.image_scale = float(image_scale)
+        self.with_intensities = bool(with_intensities)
         self.rig = self.ds.rig.scaled(self.image_scale) if self.image_scale != 1.0 else self.ds.rig
         self.invalid = np.stack([self._mask(k) for k in range(self.ds.num_cameras)])
         self.index = self.ds.index
@@ -161,16 +167,29 @@ class OmniFrames(Dataset):
 
     def load_images(self, frame: int, rng: np.random.Generator | None = None) -> np.ndarray:
         """(N_cam, C, H, W) normalised float32 images of a frame."""
-        out = []
+        return self._load(frame, rng)[0]
+
+    def _load(self, frame: int, rng: np.random.Generator | None) -> tuple[np.ndarray, np.ndarray | None]:
+        """Normalised network input and, with `with_intensities`, the (N_cam, 1 or 3, H, W) intensities."""
+        out, raw_out = [], []
         for k in range(self.ds.num_cameras):
             raw = self.ds.read_image(k, frame)
             if raw.dtype != np.uint8:
                 raise DatasetError(f"{self.ds.image_path(k, frame)}: expected 8-bit images, got {raw.dtype}")
+            if self.with_intensities:
+                img = self._resize(raw, k)
+                if rng is not None and self.augment.enabled:
+                    img = self.augment(img.astype(np.float32) / 255.0, rng) * 255.0
+                colour = np.clip(img, 0, 255).astype(np.float32) / 255.0
+                raw_out.append(colour.transpose(2, 0, 1) if colour.ndim == 3 else colour[None])
+                net = img if self.use_rgb else to_grey(img)  # spec 7.2 on the (augmented) colour image
+                out.append(normalize_image(net, self.invalid[k], self.use_rgb))
+                continue
             img = self._resize(raw if self.use_rgb else to_grey(raw), k)
             if rng is not None and self.augment.enabled:
                 img = self.augment(img.astype(np.float32) / 255.0, rng) * 255.0
             out.append(normalize_image(img, self.invalid[k], self.use_rgb))
-        return np.stack(out)
+        return np.stack(out), (np.stack(raw_out).astype(np.float32) if self.with_intensities else None)
 
     def __getitem__(self, i: int) -> FrameSample:
         return self.get(i, (self.epoch, i))
@@ -180,7 +199,7 @@ class OmniFrames(Dataset):
         training loop passes (dataset number, global sample position), so every draw of a frame differs."""
         frame = self.frames[i]
         rng = np.random.default_rng([self.seed, *draw]) if self.augment.enabled else None
-        images = self.load_images(frame, rng)
+        images, intensities = self._load(frame, rng)
         h, w = self.erp.shape
         gt_width = self._gt_width(frame)
         if gt_width is not None:
@@ -191,7 +210,7 @@ class OmniFrames(Dataset):
             g, valid = np.zeros((h, w), np.float32), np.zeros((h, w), bool)
         return FrameSample(torch.from_numpy(images), torch.from_numpy(self.invalid.copy()),
                            torch.from_numpy(np.ascontiguousarray(g, np.float32)), torch.from_numpy(valid), frame,
-                           self.ds.name)
+                           self.ds.name, None if intensities is None else torch.from_numpy(intensities))
 
 
     def _gt_width(self, frame: int) -> int | None:
@@ -223,7 +242,7 @@ def collate_frames(samples: list[FrameSample]) -> dict[str, torch.Tensor | list]
     for s in samples[1:]:
         if s.invalid.shape != inv.shape or not torch.equal(s.invalid, inv):
             raise ValueError("collate_frames: a batch must come from one rig (same masks)")
-    return {
+    batch = {
         "images": torch.stack([s.images for s in samples]),
         "invalid": inv,
         "gt_index": torch.stack([s.gt_index for s in samples]),
@@ -231,3 +250,6 @@ def collate_frames(samples: list[FrameSample]) -> dict[str, torch.Tensor | list]
         "frame": [s.frame for s in samples],
         "dataset": [s.dataset for s in samples],
     }
+    if all(s.intensities is not None for s in samples):
+        batch["intensities"] = torch.stack([s.intensities for s in samples])  # (B, N, 1 or 3, H, W) in [0, 1]
+    return batch

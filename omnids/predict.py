@@ -54,7 +54,8 @@ def model_predictor(model: torch.nn.Module, device: str | torch.device = "cpu", 
 
     def run(sample: FrameSample) -> tuple[np.ndarray, np.ndarray]:
         with torch.no_grad():
-            preds = model(sample.images[None].to(device), sample.invalid.to(device), iters=iters)
+            dino = None if sample.intensities is None else sample.intensities[None].to(device)
+            preds = model(sample.images[None].to(device), sample.invalid.to(device), iters=iters, dino_images=dino)
         idx = preds[-1][0].clamp(0, num_invdepth - 1).float().cpu().numpy()
         return idx, np.isfinite(idx)
 

@@ -46,6 +46,7 @@ from .config import (
     config_from_dict,
     config_to_dict,
     load_config,
+    read_yaml_mapping,
 )
 from .data import OmniFrames, PhotometricAugment
 from .engine import TrainConfig, TrainResult, check_run_folder, train, train_config_from_mapping
@@ -99,13 +100,7 @@ def _read_run_document(config: str) -> tuple[dict[str, Any], str, str]:
         except UnicodeDecodeError as e:
             raise OmniDSConfigError(f"{p}: not UTF-8 text ({e.reason} at byte {e.start})") from None
         source, name = str(p), p.stem
-    try:
-        data = yaml.safe_load(text) or {}
-    except yaml.YAMLError as e:
-        raise OmniDSConfigError(f"{source}: not valid YAML ({str(e).splitlines()[0]})") from None
-    if not isinstance(data, dict):
-        raise OmniDSConfigError(f"{source}: expected a mapping at the top level, got {type(data).__name__}")
-    return dict(data), source, name
+    return read_yaml_mapping(text, source), source, name
 
 
 def _train_section(data: dict[str, Any], source: str, seen: tuple[str, ...] = ()) -> dict[str, Any]:
@@ -195,7 +190,7 @@ def _frames_for(model_cfg: OmniDSConfig, root: str, split: str, augment: bool, s
     m = model_cfg.model
     return OmniFrames(root, split, erp=ErpGrid.parse(m.erp.grid), use_rgb=m.input.use_rgb,
                       augment=PhotometricAugment(enabled=augment), seed=seed, require_gt=require_gt,
-                      image_scale=m.input.image_scale)
+                      image_scale=m.input.image_scale, with_intensities=m.dino_reads_intensities)
 
 
 def make_validator(model_cfg: OmniDSConfig, root: str, split: str, iters: int | None, max_frames: int = 0):
@@ -376,7 +371,8 @@ def run_predict(data: str, out: str, method: str = "omnids", checkpoint: str | N
         model, ckpt = load_checkpoint(ckpt_path, ds.config, image_scale=image_scale)
         m = config_from_dict(model.config, f"{ckpt_path}: field 'config'").model
         frames_ds = OmniFrames(data, frames_sel, erp=ErpGrid.parse(m.erp.grid), use_rgb=m.input.use_rgb,
-                               require_gt=False, image_scale=m.input.image_scale)
+                               require_gt=False, image_scale=m.input.image_scale,
+                               with_intensities=m.dino_reads_intensities)
         predictor = model_predictor(model, device, iters, frames_ds.index.num_invdepth)
         record = {"method": "omnids", "checkpoint": str(ckpt_path), "provenance": model.provenance,
                   "model_config": model.config, "iters": iters or m.update.iters}

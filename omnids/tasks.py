@@ -34,7 +34,7 @@ class SupervisedTask:
         return self.model
 
     def loss(self, module: nn.Module, batch: dict[str, Any], iters: int | None) -> tuple[torch.Tensor, dict[str, float]]:
-        preds = module(batch["images"], batch["invalid"], iters=iters)  # list of (B, h, w) inverse index
+        preds = module(batch["images"], batch["invalid"], iters=iters, dino_images=batch.get("intensities"))  # list of (B, h, w) inverse index
         out = sequence_loss(preds, batch["gt_index"], batch["gt_valid"], gamma=self.gamma,
                             reference_iters=self.reference_iters)
         return out.loss, {"l1_last_index": float(out.per_iteration[-1])}
@@ -67,7 +67,7 @@ class DistillTask:
         images = batch["images"]
         self.teacher.to(images.device).eval()
         with torch.no_grad():
-            target = self.teacher.encode(images)
+            target = self.teacher.encode(images, batch.get("intensities"))
         out = distillation_loss(module(images), target, self.lambda_cnn, self.lambda_dino)
         return out.loss, {"mse_cnn": float(out.cnn_mse), "mse_dino": float(out.dino_mse)}
 

@@ -121,3 +121,28 @@ def test_image_scale_resamples_images_and_masks(tmp_path):
     expected = cfg.cameras[0].camera.scaled(0.5).invalid_mask()
     assert (s.invalid[0].numpy() >= expected).all()  # at least the scaled calibration's mask
     assert abs(s.invalid[0].float().mean().item() - expected.mean()) < 0.02
+
+
+def test_intensities_for_an_imagenet_dino_stream(tmp_path):
+    """with_intensities: (N, 1 or 3, H, W) values in [0, 1] of the image the network input was made from
+    (colour kept where the data has it); without augmentation the network input is unchanged."""
+    make_toy_dataset(tmp_path / "toy")
+    plain = OmniFrames(tmp_path / "toy", "train")
+    both = OmniFrames(tmp_path / "toy", "train", with_intensities=True)
+    s, p = both[0], plain[0]
+    raw = both.ds.read_image(0, s.frame)
+    channels = 3 if raw.ndim == 3 else 1
+    assert s.intensities.shape == (4, channels, 96, 100) and s.intensities.dtype == torch.float32
+    assert float(s.intensities.min()) >= 0.0 and float(s.intensities.max()) <= 1.0
+    expect = raw.transpose(2, 0, 1) if raw.ndim == 3 else raw[None]
+    np.testing.assert_allclose(s.intensities[0].numpy(), expect / 255.0, atol=1e-6)
+    torch.testing.assert_close(s.images, p.images, atol=1e-5, rtol=0)
+    assert p.intensities is None and "intensities" not in collate_frames([p])
+    assert collate_frames([s, both[1]])["intensities"].shape == (2, 4, channels, 96, 100)
+
+
+def test_model_config_asks_for_intensities_only_for_an_imagenet_dino_stream():
+    from omnids.config import load_config
+
+    assert load_config("tiny").model.dino_reads_intensities == load_config("tiny").model.needs_dino
+    assert not load_config("tiny", ["model.dino.input_norm=spec"]).model.dino_reads_intensities
