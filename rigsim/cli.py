@@ -453,6 +453,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frame", type=int, default=1, help="which frame's scene (default: 1)")
     _add_render_options(p, spp_default=4)
     p.set_defaults(func=cmd_preview, scale=0.5)
+
+    # The rig-design study renders, predicts (omnids) and scores (benchmark): a workflow of the omnirig
+    # package one level up, reached only here, when the parser is built (it imports neither torch nor Mitsuba).
+    from omnirig import study
+
+    p = sub.add_parser("study", help="compare candidate rigs on the same scenes: coverage, triangulation, metrics, cost")
+    study.configure_parser(p)  # its description, options and examples
+    p.set_defaults(func=study.run)
     return parser
 
 
