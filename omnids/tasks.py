@@ -34,7 +34,8 @@ class SupervisedTask:
         return self.model
 
     def loss(self, module: nn.Module, batch: dict[str, Any], iters: int | None) -> tuple[torch.Tensor, dict[str, float]]:
-        preds = module(batch["images"], batch["invalid"], iters=iters, dino_images=batch.get("intensities"))  # list of (B, h, w) inverse index
+        extra = {"dino_images": batch["intensities"]} if "intensities" in batch else {}  # an ImageNet DINO stream
+        preds = module(batch["images"], batch["invalid"], iters=iters, **extra)  # list of (B, h, w) inverse index
         out = sequence_loss(preds, batch["gt_index"], batch["gt_valid"], gamma=self.gamma,
                             reference_iters=self.reference_iters)
         return out.loss, {"l1_last_index": float(out.per_iteration[-1])}

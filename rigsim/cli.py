@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from . import interrupt
 from .errors import UserError
 
 EXAMPLES = """\
@@ -464,8 +465,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _sigterm_as_interrupt(signum, frame):
-    """SIGTERM (a scheduler or `kill` stopping us) takes the Ctrl-C path: complete files, exit 130."""
+def _stop_signal(signum, frame):
+    """Ctrl-C and SIGTERM (a scheduler or `kill` stopping us) take one path: complete files, exit 130. The
+    request is also recorded, for loops to honour it where a library swallowed the KeyboardInterrupt."""
+    interrupt.request_stop()
     raise KeyboardInterrupt
 
 
@@ -475,9 +478,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="rigsim: %(levelname)s: %(message)s")
-    previous = None
+    previous = {}
+    interrupt.clear()
     if threading_main():
-        previous = signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+        previous = {sig: signal.signal(sig, _stop_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         return int(args.func(args))
     except UserError as exc:
@@ -491,8 +495,8 @@ def main(argv: list[str] | None = None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_OK
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def threading_main() -> bool:

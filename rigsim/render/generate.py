@@ -42,6 +42,7 @@ import numpy as np
 from scenes import Scene, SceneError, build_scene, list_generators, load_scene_file
 
 from .. import extras as gt_io
+from .. import interrupt
 from ..config import (
     RigConfig,
     WriteError,
@@ -579,6 +580,7 @@ def _render_pending(job: DatasetJob, cfg: RigConfig, variant: str, executor: Fra
             for f in pending:
                 if not handle(_run_frame(f)):
                     break
+                interrupt.raise_if_requested()  # a Ctrl-C / SIGTERM that a library swallowed mid-frame
         else:
             import multiprocessing as mp
 
@@ -590,6 +592,7 @@ def _render_pending(job: DatasetJob, cfg: RigConfig, variant: str, executor: Fra
                 for outcome in pool.imap_unordered(_run_frame, pending):
                     if not handle(outcome):
                         break
+                    interrupt.raise_if_requested()
                 pool.close()
             except BaseException:
                 pool.terminate()
