@@ -170,15 +170,20 @@ def section_forward(opts, out: Path) -> dict[str, Any]:
     preset = "tiny" if opts.smoke else "paper"
     res: dict[str, Any] = {"preset": preset, "device": opts.device, "runs": opts.runs, "burn_in": opts.burn_in,
                            "paper_ms_rtx4070super": PAPER_MS, "latency": {}}
+    dtypes = ("fp32", "bf16")
     if not opts.device.startswith("cuda"):
         res["note"] = "CPU run: the paper's GPU latencies are not comparable"
+        # CPU bf16 autocast runs other kernels than the CUDA path this checks (and the MobileNet student took
+        # over a minute per forward in it): time fp32 only, and say so
+        dtypes = ("fp32",)
+        res["skipped"] = "bf16 latency: timed on CUDA only (CPU bf16 autocast is not the path under test)"
     for variant in ("full", "distilled"):
         cfg = load_config(preset, ["model.encoder=student"] if variant == "distilled" else [])
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # random-init DINO: timing does not depend on weights
             torch.manual_seed(0)
             model = build_model(cfg, rig)
-        for dtype in ("fp32", "bf16"):
+        for dtype in dtypes:
             ctx = torch.autocast(torch.device(opts.device).type, dtype=torch.bfloat16, enabled=dtype == "bf16")
             with ctx:
                 lat = measure_latency(model, rig, cfg, device=opts.device, runs=opts.runs, burn_in=opts.burn_in)
@@ -324,7 +329,9 @@ def markdown(results: dict[str, Any]) -> str:
              f"{env['cpu_count']} CPU cores; {results['seconds']:.0f} s in all; "
              f"overall: {'PASSED' if results['passed'] else 'FAILED'}", ""]
     for name in ("render", "forward", "train"):
-        r = results.get(name, {})
+        if name not in results:  # not among --sections
+            continue
+        r = results[name]
         if "error" in r:
             lines += [f"## {name}: FAILED", "", f"`{r['error']}`", ""]
             continue

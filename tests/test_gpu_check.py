@@ -35,9 +35,9 @@ def test_smoke_runs_every_section(tmp_path, capsys):
     assert all(s["llvm_ad_rgb"]["seconds_per_frame"] > 0 for s in r["scenes"].values())
     c = r["scenes"]["things"]["comparison"]
     assert c["invdepth_max_abs"] == 0.0 and c["visibility_diff_share"] == 0.0 and c["image_max_abs_z"] == 0.0
-    # forward: both variants, both dtypes, against the paper's numbers
+    # forward: both variants against the paper's numbers; bf16 latency is a CUDA-only measurement
     lat = res["forward"]["latency"]
-    assert set(lat) == {"full/fp32", "full/bf16", "distilled/fp32", "distilled/bf16"}
+    assert set(lat) == {"full/fp32", "distilled/fp32"} and "bf16" in res["forward"]["skipped"]
     assert all(v["median_ms"] > 0 and v["runs"] == 1 for v in lat.values())
     assert res["forward"]["sweep"]["seconds_per_frame"] > 0
     # training: loss falls and the resumed run repeats the uninterrupted one exactly
