@@ -148,6 +148,13 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--grid", default="legacy")
     g.add_argument("--figures", action="store_true", help="also draw each set over the GT: %%05d_<set>_overlay.png")
     _add_region_args(g)
+
+    # The robustness benchmark corrupts inputs, runs depth methods (omnids) and scores them: a workflow of the
+    # omnirig package one level up, reached only here, when the parser is built.
+    from omnirig import robustness
+
+    rb = sub.add_parser("robustness", help="how a method degrades under rig faults: corruptions x severities, mCE")
+    robustness.configure_parser(rb)
     return ap
 
 
@@ -332,10 +339,16 @@ def _regions(a: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _robustness(a: argparse.Namespace) -> int:
+    from omnirig import robustness
+
+    return robustness.run(a)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     handlers = {"score": _score, "compare": _compare, "report": _report, "regions": _regions, "record": _record,
-                "history": _history}
+                "history": _history, "robustness": _robustness}
     try:
         return handlers[a.command](a)
     except UserError as exc:
