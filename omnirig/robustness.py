@@ -72,6 +72,8 @@ CELL_MARKER = "robustness_cell.json"
 ERROR_METRICS: tuple[str, ...] = (*LEGACY_METRICS, "MAE_sa", ">3_sa", "MAE_strict", "AbsRel", "RMSE_m")
 """Metrics where lower is better: relative degradation and corruption errors are computed for these."""
 CURVE_METRICS: tuple[str, ...] = ("MAE", ">3")
+MIN_BASELINE_DEGRADATION = 0.01
+"""Relative CE only where the baseline's error grew by more than 1 % of its clean error per severity."""
 METHODS = ("sweep", "omnids")
 
 
@@ -429,8 +431,9 @@ def corruption_errors(cells: dict[str, dict[int, dict]], base_cells: dict[str, d
                       clean: dict, base_clean: dict, metric: str) -> dict[str, Any]:
     """ImageNet-C's corruption error for one metric: CE_c = sum_s E_{c,s} / sum_s E^base_{c,s} and the relative
     CE_c = sum_s (E_{c,s} - E_clean) / sum_s (E^base_{c,s} - E^base_clean); mCE = mean over corruptions.
-    A corruption whose baseline sum is 0 (or, for the relative CE, whose baseline did not degrade) gets None
-    and is left out of the mean."""
+    A corruption whose baseline sum is 0 gets None and is left out of the mean; so does, for the relative CE,
+    one the baseline does not degrade on (its summed increase at most MIN_BASELINE_DEGRADATION of its clean
+    error per severity), where the ratio would divide by noise."""
     ce, rce = {}, {}
     e0, b0 = _metric(clean, metric), _metric(base_clean, metric)
     for name, by_sev in cells.items():
@@ -442,7 +445,8 @@ def corruption_errors(cells: dict[str, dict[int, dict]], base_cells: dict[str, d
             continue
         ce[name] = sum(e) / sum(b) if sum(b) > 0 else None
         db = sum(v - b0 for v in b) if b0 is not None else None
-        rce[name] = (sum(v - e0 for v in e) / db) if db is not None and e0 is not None and db > 0 else None
+        degraded = db is not None and db > MIN_BASELINE_DEGRADATION * len(sev) * b0
+        rce[name] = (sum(v - e0 for v in e) / db) if degraded and e0 is not None else None
     mean = [v for v in ce.values() if v is not None]
     rmean = [v for v in rce.values() if v is not None]
     return {"metric": metric, "ce": ce, "relative_ce": rce,

@@ -35,6 +35,7 @@ def _state(root: Path) -> dict[str, int]:
     return {str(p.relative_to(root)): p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file()}
 
 
+@pytest.mark.render
 def test_end_to_end_resume_and_gt_untouched(tiny, tmp_path):
     out = tmp_path / "rob"
     clean_before = _state(tiny)
@@ -118,6 +119,7 @@ def test_end_to_end_resume_and_gt_untouched(tiny, tmp_path):
     assert json.loads((out / "config.json").read_text())["report_only"] is False
 
 
+@pytest.mark.render
 def test_nominal_rig_render_reproduces_the_clean_images(tiny, tmp_path):
     """The drift render rebuilds scene, seeds and image settings from config.yaml: with the nominal rig
     (severity 0) it gives the clean images byte for byte, so the drift cells differ only by the drift."""
@@ -143,8 +145,12 @@ def test_mean_corruption_error_by_hand():
     # relative: sum (E - E_clean) / sum (E_base - E_base_clean): a: (2 + 4) / (4 + 8); b: (1 + 1) / (-2 + 0) -> None
     assert ce["relative_ce"]["a"] == pytest.approx(0.5) and ce["relative_ce"]["b"] is None
     assert ce["relative_mce"] == pytest.approx(0.5)
+    # a baseline that hardly degrades (sum of increases 0.05 <= 1 % x 2 severities x 4.0) gives no relative CE
+    flat = rb.corruption_errors({"a": {1: m(3.0), 2: m(3.0)}}, {"a": {1: m(4.0), 2: m(4.05)}}, m(2.0), m(4.0), "MAE")
+    assert flat["relative_ce"]["a"] is None and flat["ce"]["a"] == pytest.approx(6 / 8.05)
 
 
+@pytest.mark.render
 @pytest.mark.parametrize("args,names", [
     (["--corruptions", "jpeg,frost"], ["--corruptions", "frost"]),
     (["--severities", "0-7"], ["--severities", "1-5"]),
@@ -159,6 +165,7 @@ def test_not_a_dataset(tmp_path, user_error):
     user_error(rb.main, ["--dataset", tmp_path / "d", "--out", tmp_path / "o"], names=["config.yaml"])
 
 
+@pytest.mark.render
 def test_drift_needs_a_rendered_dataset(tiny, tmp_path, user_error):
     """A dataset without the rigsim: section (e.g. an official one) cannot be re-rendered: exit 2 naming it."""
     import shutil
