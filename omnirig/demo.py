@@ -26,6 +26,8 @@ from rigsim.config import atomic_write_bytes
 from rigsim.errors import UserError
 from rigsim.typed import from_mapping, to_plain
 
+from ._cli import workflow_main
+
 log = logging.getLogger("omnirig.demo")
 
 HEADLINE = (">1", ">3", ">5", "MAE", "RMS")
@@ -270,17 +272,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m omnirig.demo", description="Render a small dataset with rigsim, "
-                                "run the sweep baseline and the shipped OmniDS model, score both with omnibench "
-                                "and write an HTML report comparing them (about a minute on 2 CPU cores).")
-    configure_parser(p)
-    args = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    try:
-        return run(args)
-    except UserError as exc:
-        print(f"demo: error: {' '.join(str(exc).split())}", file=sys.stderr)
-        return 2
+    return workflow_main("python -m omnirig.demo", configure_parser, run, argv)
 
 
 if __name__ == "__main__":

@@ -64,6 +64,8 @@ from rigsim.dataset import DatasetWriter, OmniMVSDataset, parse_frame_spec
 from rigsim.errors import UnsafePathError, UserError
 from rigsim.typed import from_mapping, to_plain
 
+from ._cli import workflow_main
+
 log = logging.getLogger("omnirig.robustness")
 
 FORMAT = "omnirig-robustness/1"
@@ -810,11 +812,7 @@ def headline(doc: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="omnibench robustness")
-    configure_parser(p)
-    args = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    return run(args)
+    return workflow_main("omnibench robustness", configure_parser, run, argv)
 
 
 if __name__ == "__main__":

@@ -50,6 +50,8 @@ from rigsim.config import RigConfig, atomic_write_bytes, write_config
 from rigsim.errors import UserError
 from rigsim.typed import from_mapping, to_plain
 
+from ._cli import workflow_main
+
 log = logging.getLogger("omnirig.study")
 
 METHODS = ("sweep", "omnids")
@@ -888,11 +890,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="rigsim study")
-    configure_parser(parser)
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    return run(args)
+    return workflow_main("rigsim study", configure_parser, run, argv)
 
 
 if __name__ == "__main__":

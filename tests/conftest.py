@@ -31,12 +31,18 @@ def itbt_config_path(reference_dir: Path) -> Path:
 
 @pytest.fixture(scope="session", autouse=True)
 def _no_user_cache(tmp_path_factory):
-    """No test writes to the user's ~/.cache/omnibench or the results database in the user data folder: the
-    region cache and the default history database point at temporary folders for the whole session."""
+    """No test writes to the user's ~/.cache/omnibench: the benchmark's default region cache points at a
+    temporary folder for the whole session."""
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("OMNIBENCH_CACHE", str(tmp_path_factory.mktemp("omnibench_cache")))
-        mp.setenv("OMNIBENCH_DB", f"sqlite:///{tmp_path_factory.mktemp('omnibench_db')}/history.sqlite")
         yield
+
+
+@pytest.fixture(autouse=True)
+def _private_history_db(tmp_path, monkeypatch):
+    """No test records into the user's data folder: every test's default results database (`omnibench record`,
+    `score --record`) is a fresh temporary file, so run numbers start at 1 in each test."""
+    monkeypatch.setenv("OMNIBENCH_DB", f"sqlite:///{tmp_path / 'omnibench-history.sqlite'}")
 
 
 def _tree_state(root: Path) -> dict[str, tuple[int, int]]:

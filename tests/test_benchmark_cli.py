@@ -15,12 +15,6 @@ from rigsim.erp import ErpGrid
 GRID = ErpGrid(80, 320, 90.0)
 
 
-@pytest.fixture(autouse=True)
-def _private_history_db(tmp_path, monkeypatch):
-    """No test records into the user's data folder: the default history database is a temporary file."""
-    monkeypatch.setenv("OMNIBENCH_DB", f"sqlite:///{tmp_path / 'history.sqlite'}")
-
-
 @pytest.fixture(scope="module")
 def workspace(tmp_path_factory):
     root = tmp_path_factory.mktemp("cli")

@@ -28,12 +28,6 @@ from rigsim.invdepth import gt_index_and_valid
 GRID = ErpGrid.parse("16x64@90")
 
 
-@pytest.fixture(autouse=True)
-def _private_history_db(tmp_path, monkeypatch):
-    """The default database of every test here is a temporary file, never the user's data folder."""
-    monkeypatch.setenv("OMNIBENCH_DB", f"sqlite:///{tmp_path / 'default.sqlite'}")
-
-
 @pytest.fixture(scope="module")
 def results(tmp_path_factory):
     """Two results files (sigma 1 and 3 index noise) of a 3-frame dataset; the noisier one as if predicted by

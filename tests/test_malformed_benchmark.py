@@ -17,11 +17,6 @@ from rigsim.invdepth import gt_index_and_valid
 GRID = ErpGrid.parse("16x64@90")
 
 
-@pytest.fixture(autouse=True)
-def _private_history_db(tmp_path, monkeypatch):
-    monkeypatch.setenv("OMNIBENCH_DB", f"sqlite:///{tmp_path / 'never-created.sqlite'}")
-
-
 @pytest.fixture(scope="module")
 def ws(tmp_path_factory):
     """A 2-frame dataset, good .npy index predictions and their results (full and legacy protocol)."""
