@@ -369,11 +369,13 @@ def semantic_class_names() -> dict[int, str]:
 # Cache of derived maps
 # ==================================================================================================
 def default_cache_dir() -> Path:
-    """$OMNIBENCH_CACHE, else $XDG_CACHE_HOME/omnibench, else ~/.cache/omnibench."""
+    """$OMNIBENCH_CACHE, else the user's cache folder (platformdirs: $XDG_CACHE_HOME/omnibench or
+    ~/.cache/omnibench on Linux)."""
     if os.environ.get("OMNIBENCH_CACHE"):
         return Path(os.environ["OMNIBENCH_CACHE"])
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "omnibench"
+    from platformdirs import user_cache_dir
+
+    return Path(user_cache_dir("omnibench", appauthor=False))
 
 
 @dataclass

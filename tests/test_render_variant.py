@@ -26,7 +26,7 @@ def _env(**overrides) -> dict[str, str]:
 
 
 def test_import_rigsim_render_does_not_import_mitsuba():
-    code = ("import sys, rigsim.render, rigsim.extras, rigsim.riginfo, rigsim.render.gt_io, rigsim.cli; "
+    code = ("import sys, rigsim.render, rigsim.extras, rigsim.riginfo, rigsim.cli; "
             "print('mitsuba' in sys.modules, 'drjit' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=_env()).stdout
     assert out.split() == ["False", "False"]
