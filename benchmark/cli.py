@@ -25,7 +25,7 @@ import numpy as np
 
 from rigsim.config import atomic_write_bytes
 from rigsim.dataset import OmniMVSDataset, write_png
-from rigsim.erp import ErpGrid
+from rigsim.erp import ERP_PRESETS, ErpGrid
 from rigsim.errors import UserError
 
 EXIT_OK, EXIT_REGRESSION, EXIT_ERROR = 0, 1, 2
@@ -287,7 +287,7 @@ def write_region_maps(dataset: str, out: str, frames: str | None, grid: str, reg
     frame_list = ds.frames(frames)
     recorded = ds.recorded_gt_grid()
     try:
-        width = ErpGrid.parse(grid).width if grid != "gt" else (recorded.width if recorded is not None else 640)
+        width = ErpGrid.parse(grid).width if grid != "gt" else (recorded.width if recorded is not None else ERP_PRESETS["legacy"].width)
     except ValueError as exc:
         raise OptionError(f"--grid: {exc}") from None
     out_dir = Path(out)

@@ -120,13 +120,28 @@ class ScoreConfig:
             raise ScoreError(f"--workers: expected an integer >= 1, got {self.workers}")
         if not self.max_range_m > 0:
             raise ScoreError(f"max_range_m: expected a number > 0, got {self.max_range_m}")
+        parsed: dict[str, ErpGrid | None] = {}
         for option, text in (("--grid", self.grid), ("--pred-grid", self.pred_grid)):
+            parsed[option] = None
             if text is None or (option == "--grid" and text == "gt"):
                 continue
             try:
-                ErpGrid.parse(text)
+                parsed[option] = ErpGrid.parse(text)
             except ValueError as exc:
                 raise ScoreError(f"{option}: {exc}") from None
+        # parsed once, here; the scorer reads these (the string fields stay what the results record)
+        object.__setattr__(self, "_eval_erp", parsed["--grid"])
+        object.__setattr__(self, "_pred_erp", parsed["--pred-grid"])
+
+    @property
+    def eval_erp(self) -> ErpGrid | None:
+        """The evaluation grid, None for 'gt' (the GT file's own grid)."""
+        return self._eval_erp
+
+    @property
+    def pred_erp(self) -> ErpGrid | None:
+        """The predictions' stated grid, None when not given."""
+        return self._pred_erp
 
     def to_dict(self) -> dict[str, Any]:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("regions", "progress",
@@ -202,21 +217,22 @@ class _Scorer:
         self.index = ds.index
         self.geometry: EvalGeometry | None = None
         self.regions: RegionComputer | None = None
-        self.pred_grid = ErpGrid.parse(cfg.pred_grid) if cfg.pred_grid else None
+        self.pred_grid = cfg.pred_erp
         self.want_regions = cfg.protocol == "full" and cfg.regions.sets != "none"
         self.width = None
 
     def setup(self, first_frame: int) -> None:
         """Resolve the geometry from the first frame's GT shape."""
         gt_width = _recorded_gt_width(self.ds)
-        width = ErpGrid.parse(self.cfg.grid).width if self.cfg.grid != "gt" else (gt_width or ERP_PRESETS["legacy"].width)
+        eval_erp = self.cfg.eval_erp
+        width = eval_erp.width if eval_erp is not None else (gt_width or ERP_PRESETS["legacy"].width)
         if gt_width is not None and width != gt_width:
             raise DatasetError(f"{self.ds.root / 'config.yaml'}: the GT is {gt_width} columns wide (rigsim.gt_erp), "
                                f"the evaluation grid {self.cfg.grid!r} is {width}: the reference never resamples the "
                                f"GT (spec 5.3); use grid 'gt' or a grid {gt_width} wide")
         gt = self.ds.read_gt_invdepth(first_frame, width)
         self.width = width
-        self.geometry = EvalGeometry.resolve(self.ds, self.cfg.grid, gt.shape)
+        self.geometry = EvalGeometry.resolve(self.ds, eval_erp if eval_erp is not None else "gt", gt.shape)
         if self.want_regions:
             cache = None
             if self.cfg.cache:
