@@ -650,10 +650,10 @@ def run_robustness(cfg: RobustnessConfig) -> dict[str, Any]:
         _write_json(out / "config.json", to_plain(cfg))
     clean_fp = dataset_fingerprint(ds, frames)
     mfps = {m: method_fingerprint(cfg, m) for m in cfg.methods}
-    todo = [(n, s) for n in cfg.corruptions for s in cfg.severities]
+    pending = [(n, s) for n in cfg.corruptions for s in cfg.severities]
     clean: dict[str, dict] = {}
     cells: dict[str, dict[str, dict[int, dict]]] = {m: {} for m in cfg.methods}
-    bar = tqdm(total=len(todo) * len(cfg.methods) + len(cfg.methods), unit="cell", desc="robustness",
+    bar = tqdm(total=len(pending) * len(cfg.methods) + len(cfg.methods), unit="cell", desc="robustness",
                disable=not cfg.progress, dynamic_ncols=True, file=sys.stderr)
     try:
         for m in cfg.methods:
@@ -662,7 +662,7 @@ def run_robustness(cfg: RobustnessConfig) -> dict[str, Any]:
         if any(v is None for v in clean.values()):
             raise RobustnessError(f"{out}: --report-only: the clean run is not finished; run without --report-only")
         missing = []
-        for name, sev in todo:
+        for name, sev in pending:
             bar.set_postfix_str(cell_id(name, sev))
             root = ensure_cell(ds, out, name, sev, frames, cfg, clean_fp)
             data_fp = None if root is None else _read_marker(root / CELL_MARKER)["content_sha256"]

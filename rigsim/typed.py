@@ -44,7 +44,11 @@ _Yaml12Loader.add_implicit_resolver(
 
 def safe_load_yaml(text: str) -> Any:
     """`yaml.safe_load` with YAML 1.2 floats (`1e-5` is a number, not a string). Never constructs objects."""
-    return yaml.load(text, Loader=_Yaml12Loader)  # noqa: S506 - a SafeLoader subclass
+    loader = _Yaml12Loader(text)  # a SafeLoader: plain values only
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
 
 
 class TypedConfigError(UserError, ValueError):
