@@ -12,7 +12,7 @@ from torch import nn
 
 from rigsim import ErpGrid, RigConfig
 
-from .config import ModelConfig, OmniDSConfig, config_from_dict, config_to_dict
+from .config import ModelConfig, OmniDSConfig, OmniDSConfigError, config_from_dict, config_to_dict
 from .models.context import ContextFusion, DeformableViewAttention, ErpProjector, ViewWeighting
 from .models.dino import DinoBackbone, DinoStream, dino_input_geometry, patch_size_of
 from .models.encoders import DualStreamEncoder, ResidualCNN
@@ -40,10 +40,14 @@ def scaled_rig_config(cfg: OmniDSConfig | ModelConfig, rig_config: RigConfig) ->
     return rig_config if s == 1.0 else rig_config.scaled(s)
 
 
+class RigMismatchError(OmniDSConfigError):
+    """The model config (a preset, or a checkpoint's stored config) does not fit the rig it is built for."""
+
+
 def _image_hw(rig_config: RigConfig) -> tuple[int, int]:
     sizes = {tuple(e.camera.image_size) for e in rig_config.cameras}
     if len(sizes) != 1:
-        raise ValueError(f"OmniDS needs the same image size for every camera (one shared encoder batch), got "
+        raise RigMismatchError(f"OmniDS needs the same image size for every camera (one shared encoder batch), got "
                          f"{sorted(sizes)}")
     return sizes.pop()
 
@@ -57,7 +61,7 @@ def camera_sets(cfg: OmniDSConfig | ModelConfig, rig) -> tuple[tuple[int, ...], 
         return interleaved_camera_sets(rig)
     for name in ("reference_cameras", "target_cameras"):
         if any(k >= n_cam for k in getattr(sim, name)):
-            raise ValueError(f"config key 'model.similarity.{name}' = {list(getattr(sim, name))}: the rig has only "
+            raise RigMismatchError(f"config key 'model.similarity.{name}' = {list(getattr(sim, name))}: the rig has only "
                              f"{n_cam} cameras (0-based indices); set both to null for the automatic sets "
                              "(docs/model.md, N cameras)")
     return tuple(sim.reference_cameras), tuple(sim.target_cameras)

@@ -722,9 +722,9 @@ def run_study(cfg: StudyConfig) -> StudyResult:
                     continue
             try:
                 pdir = predict(cfg, rig, method, data[rig.label], ckpt)
-            except (UserError, NotImplementedError, ValueError) as exc:
+            except UserError as exc:
                 # e.g. a checkpoint whose camera arrangement does not fit this rig: the other rigs go on
-                log.warning("%s on %s failed", method, rig.label, exc_info=not isinstance(exc, UserError))
+                log.warning("%s on %s failed: %s", method, rig.label, exc)
                 msg = f"{method} failed on {rig.label} ({rig.spec}): {' '.join(str(exc).split())}"
                 entry["skipped"][method] = msg
                 notes.append(msg)

@@ -211,8 +211,11 @@ def test_other_camera_counts():
     four, _ = _build(["model.context.view_weight_mode=pooled"])
     assert [p.shape for p in model.context.cnn_weighting.parameters()] == \
            [p.shape for p in four.context.cnn_weighting.parameters()]
-    # Explicit sets must exist on the rig; the automatic ones (null, the default) always do.
-    with pytest.raises(ValueError, match="only 3 cameras"):
+    # Explicit sets must exist on the rig (a user error naming the key, not a bug); the automatic ones
+    # (null, the default) always do (a rig has at least 2 cameras by construction).
+    from rigsim.errors import UserError
+
+    with pytest.raises(UserError, match=r"model\.similarity\.target_cameras.* only 3 cameras"):
         _build(["model.similarity.reference_cameras=[0, 2]", "model.similarity.target_cameras=[1, 3]"], rig=rig3)
     auto, _ = _build(rig=rig3)
     assert (auto.correlation.reference.cameras, auto.correlation.target.cameras) == ((0, 2), (1,))
