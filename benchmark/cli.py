@@ -355,6 +355,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         # Bad input: one line naming the file and field. Anything else is a bug and keeps its traceback.
         print(f"omnibench {a.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_ERROR
+    except KeyboardInterrupt:
+        print(f"omnibench {a.command}: interrupted; what was written is complete, rerun the same command to resume",
+              file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

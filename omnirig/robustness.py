@@ -782,16 +782,11 @@ def config_from_args(args: argparse.Namespace) -> RobustnessConfig:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run a parsed `robustness` command; 0 ok, 2 bad input (one line on stderr), 130 interrupted."""
-    try:
-        cfg = config_from_args(args)
-        doc = run_robustness(cfg)
-    except UserError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted: finished cells are kept; rerun the same command to resume", file=sys.stderr)
-        return 130
+    """Run a parsed `robustness` command (0 when done). Bad input raises a UserError and Ctrl-C a
+    KeyboardInterrupt: the calling CLI (`omnibench`, or `workflow_main`) turns them into exit 2 / 130;
+    finished cells are kept and a rerun resumes."""
+    cfg = config_from_args(args)
+    doc = run_robustness(cfg)
     print(headline(doc))
     print(f"report: {Path(cfg.out) / 'robustness.html'}")
     return 0

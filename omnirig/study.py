@@ -873,15 +873,9 @@ def print_summary(summary: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run a parsed `rigsim study`: 0 done, 2 bad input (one line on stderr), 130 interrupted (rerun resumes)."""
-    try:
-        res = run_study(config_from_args(args))
-    except UserError as exc:
-        print(f"rigsim study: error: {' '.join(str(exc).split())}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("rigsim study: interrupted; rerun the same command to resume", file=sys.stderr)
-        return 130
+    """Run a parsed `rigsim study` (0 when done). Bad input raises a UserError and Ctrl-C a KeyboardInterrupt:
+    the calling CLI (`rigsim`, or `workflow_main`) turns them into exit 2 / 130; a rerun resumes."""
+    res = run_study(config_from_args(args))
     print(print_summary(res.summary))
     for note in res.summary["notes"]:
         print(f"note: {note}")

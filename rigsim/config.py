@@ -488,7 +488,7 @@ class WriteError(UserError, OSError):
 
 TEMP_TAG: contextvars.ContextVar[str] = contextvars.ContextVar("rigsim_temp_tag", default="")
 """A tag put into the name of every temporary file `atomic_write_bytes` creates while it is set
-(`.NAME.XXXXXXXX.TAG.tmp`): a process that records its tag before writing can later remove exactly the
+(`.NAME.<8 random characters>.TAG.tmp`): a process that records its tag before writing can later remove exactly the
 temporaries it left, and never a user's file that merely looks like one (rigsim.render.generate)."""
 
 

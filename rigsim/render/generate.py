@@ -343,7 +343,7 @@ def _only_our_leftovers(out: Path) -> bool:
 
 def remove_stale_temporaries(out: Path, tags: list[str] | None = None) -> list[Path]:
     """Delete the temporary files that runs with these tags (default: every recorded tag) left behind:
-    `.NAME.XXXXXXXX.TAG.tmp` exactly, nothing else. Returns what was removed."""
+    `.NAME.<8 random characters>.TAG.tmp` exactly, nothing else. Returns what was removed."""
     tags = recorded_run_tags(out) if tags is None else [t for t in tags if t]
     if not tags:
         return []
