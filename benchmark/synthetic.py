@@ -195,3 +195,19 @@ def small_rig_config(image_px: int = 64, min_depth_m: float = 0.55) -> RigConfig
     from rigsim.presets import equidistant_ring
 
     return equidistant_ring(radius_m=0.6, num_cameras=4, image_size=(image_px, image_px), min_depth_m=min_depth_m)
+
+
+def write_gt_only_dataset(root: str | os.PathLike, grid: ErpGrid, gt_invdepth_per_m: dict[int, np.ndarray],
+                          image_px: int = 16, min_depth_m: float = 1.65) -> Path:
+    """A dataset holding ground truth only (no images): `small_rig_config(image_px, min_depth_m)`, frames
+    min..max of `gt_invdepth_per_m` (frame -> (h, w) inverse depth in 1/m on `grid`), the grid recorded in the
+    `rigsim:` section. For scoring tests that bring their own predictions."""
+    frames = sorted(gt_invdepth_per_m)
+    cfg = small_rig_config(image_px, min_depth_m)
+    rigsim = {"gt_erp": {"height": grid.height, "width": grid.width, "phi_max_deg": grid.phi_max_deg}}
+    cfg = replace(cfg, dataset={**cfg.dataset, "start": frames[0], "end": frames[-1]}, rigsim=rigsim)
+    w = DatasetWriter(root, cfg)
+    w.write_config()
+    for f in frames:
+        w.write_gt(f, np.asarray(gt_invdepth_per_m[f], np.float32))
+    return Path(root)

@@ -335,3 +335,18 @@ def test_negative_huge_all_nan_predictions_and_unscored_frames_are_warned_about(
     (png / "00001.png").write_bytes(b"\x89PNG\r\n\x1a\n")
     with pytest.raises(PredictionError, match="00001.png: a PNG without"):
         score_predictions(ds.root, png, grid=GRID, **NO_REGIONS)
+
+
+def test_gt_only_dataset_helper_records_its_grid(tmp_path):
+    """benchmark.synthetic.write_gt_only_dataset: frames, values and the recorded GT grid read back."""
+    import numpy as np
+
+    from benchmark.synthetic import write_gt_only_dataset
+    from rigsim.dataset import OmniMVSDataset
+    from rigsim.erp import ErpGrid
+
+    grid = ErpGrid.parse("16x64@90")
+    gt = {3: np.full(grid.shape, 0.25, np.float32), 4: np.full(grid.shape, 0.5, np.float32)}
+    ds = OmniMVSDataset.open(write_gt_only_dataset(tmp_path / "ds", grid, gt))
+    assert ds.frames(None) == [3, 4] and ds.recorded_gt_grid() == grid
+    np.testing.assert_array_equal(ds.read_gt_invdepth(4, grid.width), gt[4])

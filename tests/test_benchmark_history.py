@@ -1,6 +1,5 @@
 """omnibench record/history: SQLite round trip, provenance, concurrent writers, schema versions, PostgreSQL."""
 
-import dataclasses
 import hashlib
 import json
 import multiprocessing
@@ -20,8 +19,8 @@ from benchmark.evaluate import score_predictions
 from benchmark.history import SCHEMA_VERSION, History, HistoryError, record_results
 from benchmark.regions import RegionConfig
 from benchmark.results import Results
-from benchmark.synthetic import small_rig_config
-from rigsim.dataset import DatasetWriter, OmniMVSDataset
+from benchmark.synthetic import write_gt_only_dataset
+from rigsim.dataset import OmniMVSDataset
 from rigsim.erp import ErpGrid
 from rigsim.invdepth import gt_index_and_valid
 
@@ -33,14 +32,9 @@ def results(tmp_path_factory):
     """Two results files (sigma 1 and 3 index noise) of a 3-frame dataset; the noisier one as if predicted by
     omnids (prediction.json naming a checkpoint file and a model config)."""
     root = tmp_path_factory.mktemp("history")
-    cfg = small_rig_config(16, 1.65)
-    cfg = dataclasses.replace(cfg, dataset={**cfg.dataset, "start": 1, "end": 3},
-                              rigsim={"gt_erp": {"height": GRID.height, "width": GRID.width, "phi_max_deg": 90.0}})
-    w = DatasetWriter(root / "ds", cfg)
-    w.write_config()
     lon = np.linspace(0, 2 * np.pi, GRID.width, endpoint=False)
-    for f in (1, 2, 3):
-        w.write_gt(f, np.broadcast_to(0.2 + 0.1 * np.cos(lon + f), GRID.shape).astype(np.float32))
+    write_gt_only_dataset(root / "ds", GRID, {f: np.broadcast_to(0.2 + 0.1 * np.cos(lon + f), GRID.shape)
+                                             for f in (1, 2, 3)})
     ds = OmniMVSDataset.open(root / "ds")
     rng = np.random.default_rng(3)
     paths = {}

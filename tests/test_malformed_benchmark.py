@@ -2,15 +2,14 @@
 path gives exit 2 with one line naming the file or option, no traceback, nothing written (conftest
 `user_error`)."""
 
-import dataclasses
 import json
 
 import numpy as np
 import pytest
 
 from benchmark.cli import main
-from benchmark.synthetic import small_rig_config
-from rigsim.dataset import DatasetWriter, OmniMVSDataset, write_invdepth_tiff
+from benchmark.synthetic import write_gt_only_dataset
+from rigsim.dataset import OmniMVSDataset, write_invdepth_tiff
 from rigsim.erp import ErpGrid
 from rigsim.invdepth import gt_index_and_valid
 
@@ -21,13 +20,7 @@ GRID = ErpGrid.parse("16x64@90")
 def ws(tmp_path_factory):
     """A 2-frame dataset, good .npy index predictions and their results (full and legacy protocol)."""
     root = tmp_path_factory.mktemp("malformed")
-    cfg = small_rig_config(16, 1.65)
-    cfg = dataclasses.replace(cfg, dataset={**cfg.dataset, "start": 1, "end": 2},
-                              rigsim={"gt_erp": {"height": GRID.height, "width": GRID.width, "phi_max_deg": 90.0}})
-    w = DatasetWriter(root / "ds", cfg)
-    w.write_config()
-    for f in (1, 2):
-        w.write_gt(f, np.full(GRID.shape, 0.25, np.float32))
+    write_gt_only_dataset(root / "ds", GRID, {f: np.full(GRID.shape, 0.25, np.float32) for f in (1, 2)})
     ds = OmniMVSDataset.open(root / "ds")
     (root / "pred").mkdir()
     for f in (1, 2):
