@@ -11,6 +11,7 @@ are printed as a Markdown table (docs/perf/benchmark.md) and optionally written 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -80,7 +81,7 @@ def main(argv=None) -> int:
              dict(cache=False, regions=RegionConfig(sets="basic")), a.repeats),
         ]
         for name, ds, pred, over, rep in cases:
-            cfg = ScoreConfig(**{**base.__dict__, **over})
+            cfg = dataclasses.replace(base, **over)
             secs, n = timed(ds, pred, cfg, rep)
             rows.append({"case": name, "frames": n, "seconds": round(secs, 3), "frames_per_s": round(n / secs, 1)})
             print(f"{name:55s} {n:4d} frames {secs:7.2f} s {n / secs:7.1f} frames/s", flush=True)
