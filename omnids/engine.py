@@ -108,6 +108,9 @@ class TrainConfig:
     """Validate every K steps (0: only at the end)."""
     ckpt_every: int = 100
     log_every: int = 10
+    snapshot_every: int = 0
+    """Also keep the exported model of every K-th step as RUN/snapshots/step_NNNNNN.pt (0: none), so a
+    learning curve can be measured afterwards on any data."""
     seed: int = 0
     num_workers: int = 0
     device: str = "auto"
@@ -127,7 +130,7 @@ class TrainConfig:
         _check(math.isfinite(self.grad_clip) and self.grad_clip > 0, "grad_clip", "a positive finite number",
                self.grad_clip)
         _check(self.iters is None or self.iters >= 1, "iters", "null or an integer >= 1", self.iters)
-        for name in ("val_every", "num_workers", "seed"):
+        for name in ("val_every", "snapshot_every", "num_workers", "seed"):
             _check(getattr(self, name) >= 0, name, "an integer >= 0", getattr(self, name))
         _check(math.isfinite(self.time_limit_s) and self.time_limit_s >= 0, "time_limit_s", "a number of seconds >= 0",
                self.time_limit_s)
@@ -539,6 +542,8 @@ def _train(task: Task, datasets: Sequence[OmniFrames], weights: Sequence[float],
                     _append_csv(csv_path, [r for r in history if r["step"] > logged_step])
                     logged_step = step
                 checkpoint(step)
+            if cfg.snapshot_every and step % cfg.snapshot_every == 0 and dinfo.main:
+                task.export(out / "snapshots" / f"step_{step:06d}.pt", step=step, record=run_record)
             if signum:
                 log.warning("stopped by %s after step %d", signal.Signals(signum).name, step)
                 raise TrainingInterrupted(signum, step, last)

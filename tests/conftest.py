@@ -13,6 +13,20 @@ REFERENCE = SHARED / "reference"
 
 
 @pytest.fixture(scope="session")
+def bench_script():
+    """load(name) -> the module of bench/NAME.py (the scripts are not a package)."""
+    import importlib.util
+
+    def load(name: str):
+        spec = importlib.util.spec_from_file_location(name, REPO / "bench" / f"{name}.py")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        return mod
+
+    return load
+
+
+@pytest.fixture(scope="session")
 def reference_dir() -> Path:
     if not REFERENCE.is_dir():
         pytest.skip(f"reference samples not found at {REFERENCE} (set OMNIRIG_SHARED)")

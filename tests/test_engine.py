@@ -197,3 +197,25 @@ def test_run_folder_that_is_a_file_is_refused(toy_data, tmp_path):
     (tmp_path / "run").write_text("not a folder")
     with pytest.raises(RunFolderError, match="is a file"):
         _run(toy_data, tmp_path / "run", 2)
+
+
+def test_snapshots_keep_the_exported_model_of_every_kth_step(toy_data, tmp_path):
+    """train.snapshot_every=K exports the model after steps K, 2K, ... under RUN/snapshots (learning curves)."""
+    import dataclasses
+
+    exported: list[tuple[Path, int]] = []
+
+    class Recording(SupervisedTask):
+        def export(self, path, **extra):
+            exported.append((Path(path), extra["step"]))
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+            Path(path).write_bytes(b"model")
+
+    torch.manual_seed(0)
+    cfg = dataclasses.replace(toy_config(7, batch_size=1, log_every=1), snapshot_every=3, ckpt_every=5)
+    train(Recording(ToyDepthNet()), [toy_data], [1.0], cfg, tmp_path / "run", {"test": True}, progress=False)
+    snaps = sorted(p.name for p in (tmp_path / "run/snapshots").iterdir())
+    assert snaps == ["step_000003.pt", "step_000006.pt"]
+    assert [s for p, s in exported if p.parent.name == "snapshots"] == [3, 6]
+    with pytest.raises(ValueError, match="snapshot_every"):
+        dataclasses.replace(cfg, snapshot_every=-1)

@@ -3,25 +3,14 @@ GPU run (docs/perf/gpu.md). Every section must run; CUDA-only parts must be reco
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[1] / "bench" / "gpu_check.py"
 
-
-def _load():
-    spec = importlib.util.spec_from_file_location("gpu_check", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_smoke_runs_every_section(tmp_path, capsys):
+def test_smoke_runs_every_section(tmp_path, capsys, bench_script):
     pytest.importorskip("mitsuba")
-    gpu_check = _load()
+    gpu_check = bench_script("gpu_check")
     out = tmp_path / "smoke"
     rc = gpu_check.main(["--smoke", "--out", str(out)])
     res = json.loads((out / "gpu_check.json").read_text())
@@ -49,8 +38,8 @@ def test_smoke_runs_every_section(tmp_path, capsys):
     assert "GPU check (smoke, CPU)" in md and "148" in md and "102" in md
 
 
-def test_bad_options_exit_2(tmp_path, capsys):
-    gpu_check = _load()
+def test_bad_options_exit_2(tmp_path, capsys, bench_script):
+    gpu_check = bench_script("gpu_check")
     assert gpu_check.main(["--out", str(tmp_path / "x"), "--sections", "render,nonsense"]) == 2
     assert "--sections" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()

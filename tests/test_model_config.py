@@ -99,6 +99,10 @@ def test_training_presets_load_and_are_typed():
     # 30 epochs of OmniThings' 9216 training frames at batch 4 on one GPU: the 69,120 steps of before
     assert paper.train.resolved(9216).steps == 69120 and paper.train.resolved(9216, world=4).steps == 17280
     assert load_run_config("paper-finetune").recipe.requires_init
+    # the CPU recipes of docs/results.md fine-tune a checkpoint (block 2, and the shipped model on every family)
+    for name, steps, lr in (("cpu-finetune", 300, 1e-4), ("cpu-mix", 1500, 2e-4)):
+        run = load_run_config(name)
+        assert run.recipe.requires_init and (run.train.steps, run.train.batch_size, run.train.lr) == (steps, 2, lr)
     assert load_run_config("distill").train.epochs == 1 and load_run_config("distill").train.lr == 5e-4
 
 
@@ -142,5 +146,5 @@ def test_run_config_files_base_and_resolved_round_trip(tmp_path):
     again = load_run_config(str(tmp_path / "config.yaml"))
     assert again.train == run.train and again.model.model == run.model.model
     # the shipped model's training file (base: tiny, model sections from the defaults) still resolves
-    shipped = load_run_config("omnids/weights/omnids-cpu.train.yaml", ["train.steps=400"])
+    shipped = load_run_config("omnids/weights/omnids-cpu-things.train.yaml", ["train.steps=400"])
     assert (shipped.train.steps, shipped.train.lr, shipped.train.batch_size) == (400, 5e-4, 2)

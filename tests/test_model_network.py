@@ -473,15 +473,15 @@ def test_version1_configs_keep_the_version1_behaviour():
     assert "version" not in old  # the caller's mapping is not modified
 
 
-def test_the_shipped_model_predicts_as_before():
-    """omnids-cpu.pt (a version-1 config) predicts bit for bit what it predicted before the fidelity and
+def test_the_things_only_model_predicts_as_before():
+    """omnids-cpu-things.pt (the shipped model until it was trained further on every family; a version-1 config) predicts bit for bit what it predicted before the fidelity and
     N-camera changes (prediction on a seeded random input recorded with the version-1 code)."""
     from pathlib import Path
 
     from omnids.config import config_from_dict
 
     rc = load_rig("omnimvs-urban")
-    model, ckpt = load_checkpoint(Path(__file__).parents[1] / "omnids/weights/omnids-cpu.pt", rc)
+    model, ckpt = load_checkpoint(Path(__file__).parents[1] / "omnids/weights/omnids-cpu-things.pt", rc)
     assert "version" not in ckpt["config"]
     cfg = config_from_dict(ckpt["config"])
     masks = torch.from_numpy(np.stack([e.camera.invalid_mask() for e in scaled_rig_config(cfg, rc).cameras]))
@@ -489,5 +489,5 @@ def test_the_shipped_model_predicts_as_before():
     x = torch.randn(1, model.num_cameras, model.in_channels, *model.image_hw, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
         pred = model.predict(x, masks)[0].numpy()
-    expected = np.load(Path(__file__).parent / "golden/shipped_model_prediction.npz")["inv_index"]
+    expected = np.load(Path(__file__).parent / "golden/things_model_prediction.npz")["inv_index"]
     np.testing.assert_array_equal(pred, expected)

@@ -1,4 +1,4 @@
-# The CPU-trained OmniDS shipped with the package (omnids/weights/omnids-cpu.pt; docs/results.md).
+# The things-only CPU OmniDS (omnids/weights/omnids-cpu-things.pt; docs/results.md, block 1), the start of the shipped model.
 # Row (b) of the paper's Table 3: CNN-only context. No DINOv3 weights can be downloaded here, and a
 # randomly initialised frozen ViT would only add noise, so the DINO stream is not built at all.
 # Trained on `rigsim render --scene things --scale 0.25` data (192x200 images): image_scale 0.5 feeds

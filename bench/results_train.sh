@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# The training runs of docs/results.md, on the data of bench/results_data.sh (ROOT, default runs/r16).
+#   bash bench/results_train.sh finetune   # block 2: the things-only model fine-tuned on house + urban sunny
+#   bash bench/results_train.sh mix        # the shipped model: the things-only model trained on every family
+# Both resume exactly when rerun after a stop (Ctrl-C or a time limit writes a checkpoint first).
+set -euo pipefail
+ROOT=${ROOT:-runs/r16}
+OMNIDS=${OMNIDS:-.venv/bin/omnids}
+INIT=omnids/weights/omnids-cpu-things.pt
+resume=()
+run() {  # out, then the rest of the arguments
+    local out=$1; shift
+    [ -f "$out/last.pt" ] && resume=(--resume)
+    nice -n 5 "$OMNIDS" train --init "$INIT" --out "$out" --seed 0 "${resume[@]}" "$@"
+}
+case ${1:-} in
+  finetune)
+    run "$ROOT/finetune" --config cpu-finetune --data "$ROOT/house" "$ROOT/urban-sunny" --weights 1 1 \
+        --split train --val "$ROOT/urban-sunny" --val-split test --val-frames 5 train.snapshot_every=100 ;;
+  mix)
+    run "$ROOT/mix" --config cpu-mix --data "$ROOT/things" "$ROOT/house" "$ROOT/urban-sunny" "$ROOT/urban-cloudy" \
+        "$ROOT/urban-sunset" "$ROOT/stress" --weights 2 2 1 1 1 1 --split train \
+        --val "$ROOT/urban-sunny" --val-split test --val-frames 5 train.snapshot_every=100 ;;
+  *) echo "usage: bash bench/results_train.sh finetune|mix" >&2; exit 2 ;;
+esac
