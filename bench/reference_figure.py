@@ -7,7 +7,8 @@ on one real frame (no GT), as one PNG per capture.
 
 --image-scale is what the models need to see about 96 x 100 pixels per camera (0.125 for 768 x 800 images,
 0.0625 for itbt's 1532 x 1600); the sweep runs at twice that (about 192 x 200 pixels, as in `make demo`).
-All panoramas share one colour scale (inverse depth in 1/m, magma; black = no estimate).
+All panoramas share one colour scale (inverse depth in 1/m, magma, 0 to the 99th percentile of the sweep's
+values; brighter is nearer; black = no estimate).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--data", required=True, help="an OmniMVS-layout capture (GT not needed)")
     p.add_argument("--frame", type=int, default=1)
     p.add_argument("--image-scale", type=float, required=True, help="image scale for the models")
+    p.add_argument("--sweep-scale", type=float, default=None, help="image scale for the sweep [2 x --image-scale]")
     p.add_argument("--model", action="append", default=[], metavar="NAME=CHECKPOINT")
     p.add_argument("--title", default=None)
     p.add_argument("--out", required=True, help="folder for the predictions")
@@ -45,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     panels: list[tuple[str, Path]] = []
     sweep_dir = out / "sweep"
     if not (sweep_dir / "prediction.json").is_file():
-        run_predict(args.data, str(sweep_dir), method="sweep", frames=frames, image_scale=2 * args.image_scale,
+        run_predict(args.data, str(sweep_dir), method="sweep", frames=frames, image_scale=args.sweep_scale or 2 * args.image_scale,
                     progress=False)
     panels.append(("classical sweep", sweep_dir))
     for spec in args.model:
@@ -56,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
                         image_scale=args.image_scale, progress=False)
         panels.append((f"OmniDS {name}", folder))
     maps = [read_invdepth_tiff(folder / f"{args.frame:05d}.tiff") for _, folder in panels]
-    scale = InvDepthScale.fit(np.concatenate([m[np.isfinite(m)] for m in maps]), None)
+    scale = InvDepthScale.fit(maps[0], np.isfinite(maps[0]))  # the sweep's 99th percentile, for every panel
     images = ds.read_images(args.frame)
     n_cam = len(images)
     fig = plt.figure(figsize=(12, 2.6 + 2.0 * len(panels)))

@@ -100,7 +100,7 @@ def test_training_presets_load_and_are_typed():
     assert paper.train.resolved(9216).steps == 69120 and paper.train.resolved(9216, world=4).steps == 17280
     assert load_run_config("paper-finetune").recipe.requires_init
     # the CPU recipes of docs/results.md fine-tune a checkpoint (block 2, and the shipped model on every family)
-    for name, steps, lr in (("cpu-finetune", 300, 1e-4), ("cpu-mix", 1500, 2e-4)):
+    for name, steps, lr in (("cpu-finetune", 300, 1e-4), ("cpu-mix", 2000, 2e-4)):
         run = load_run_config(name)
         assert run.recipe.requires_init and (run.train.steps, run.train.batch_size, run.train.lr) == (steps, 2, lr)
     assert load_run_config("distill").train.epochs == 1 and load_run_config("distill").train.lr == 5e-4

@@ -474,8 +474,11 @@ def test_version1_configs_keep_the_version1_behaviour():
 
 
 def test_the_things_only_model_predicts_as_before():
-    """omnids-cpu-things.pt (the shipped model until it was trained further on every family; a version-1 config) predicts bit for bit what it predicted before the fidelity and
-    N-camera changes (prediction on a seeded random input recorded with the version-1 code)."""
+    """omnids-cpu-things.pt (the shipped model until it was trained further on every family; a version-1
+    config) predicts what it predicted before the fidelity and N-camera changes (prediction on a seeded random
+    input recorded with the version-1 code), to float rounding: the summation order of CPU kernels depends on
+    the thread count and the instruction set (one thread differs from two by up to 6e-5 index units), while
+    any change of behaviour moves predictions by whole index units (a seam change: 33)."""
     from pathlib import Path
 
     from omnids.config import config_from_dict
@@ -490,4 +493,4 @@ def test_the_things_only_model_predicts_as_before():
     with torch.no_grad():
         pred = model.predict(x, masks)[0].numpy()
     expected = np.load(Path(__file__).parent / "golden/things_model_prediction.npz")["inv_index"]
-    np.testing.assert_array_equal(pred, expected)
+    np.testing.assert_allclose(pred, expected, rtol=0, atol=2e-3)
