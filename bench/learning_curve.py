@@ -44,7 +44,9 @@ def main(argv: list[str] | None = None) -> int:
         if not args.every or step % args.every == 0:
             points.append((step, snap))
     final_step = record["train_config"]["steps"]
-    if (run / "model.pt").is_file() and all(s != final_step for s, _ in points):
+    log_rows = (run / "train_log.csv").read_text().strip().splitlines()
+    finished = len(log_rows) > 1 and int(log_rows[-1].split(",", 1)[0]) >= final_step
+    if finished and (run / "model.pt").is_file() and all(s != final_step for s, _ in points):
         points.append((final_step, run / "model.pt"))
     families = [f.split("=", 1) for f in args.family]
     curve: dict[str, list[tuple[int, float]]] = {name: [] for name, _ in families}
