@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     grid = fig.add_gridspec(1 + len(panels), n_cam, height_ratios=[1.35] + [1.0] * len(panels))
     for k, img in enumerate(images):
         ax = fig.add_subplot(grid[0, k])
-        ax.imshow(img if img.ndim == 3 else img, cmap=None if img.ndim == 3 else "gray")
+        ax.imshow(img, cmap=None if img.ndim == 3 else "gray")
         ax.set_title(f"cam{k + 1}", fontsize=9)
         ax.axis("off")
     for i, ((name, _), m) in enumerate(zip(panels, maps)):

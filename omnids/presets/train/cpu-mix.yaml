@@ -4,8 +4,8 @@
 #   omnids train --config cpu-mix --init omnids/weights/omnids-cpu-things.pt \
 #       --data runs/r16/things runs/r16/house runs/r16/urban-sunny runs/r16/urban-cloudy \
 #              runs/r16/urban-sunset runs/r16/stress --weights 2 2 1 1 1 1 --split train --out runs/r16/mix
-# The step count is what two CPU cores run in about 85 minutes (one thread, beside another job); a machine with more
-# time should raise train.steps (the one-cycle schedule anneals over the steps given).
+# The step count fits a CPU session: 88 minutes on one thread of the 2-core development machine, beside
+# other jobs. A machine with more time should raise train.steps (the one-cycle schedule anneals over the steps given).
 description: "CPU model trained further on a mix of all scene families (the shipped model)"
 requires_init: true
 base: tiny
