@@ -30,10 +30,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from omnicore.files import atomic_write_bytes
 from omnids.config import PRESET_NAMES, load_config
 from omnids.factory import build_model, scaled_rig_config
 from rigsim import load_rig
-from rigsim.config import atomic_write_bytes
 
 MODULES = ("encoder", "sweep", "correlation", "consensus", "context", "update")
 

@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     import ray
 
     import rigsim.render.generate as gen
-    from rigsim import extras as gt_io
+    from rigsim import extras
     from rigsim.erp import ErpGrid
     from rigsim.render.frame import RenderSettings
     from rigsim.render.generate import DatasetJob, SceneSource, available_cores, render_dataset
@@ -132,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
             identical &= all(d == digests["local"] for d in digests.values())
             for f in frames[:3]:
                 t = time.perf_counter()
-                gt_io.verify_frame(Path(tmp) / f"r{rnd}" / "local" / "ds", f)
+                extras.verify_frame(Path(tmp) / f"r{rnd}" / "local" / "ds", f)
                 verify_s.append(time.perf_counter() - t)
     ray.shutdown()
 

@@ -50,8 +50,8 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial.distance import jensenshannon
 
+from omnicore.errors import UserError
 from rigsim.dataset import OmniMVSDataset
-from rigsim.errors import UserError
 
 HIST_BINS = 64
 GRAD_CLIP = 0.5
@@ -184,7 +184,7 @@ def render_scenes(names: list[str], out: Path, frame: int, seed: int, spp: int) 
     times = {}
     for name in names:
         dest = out / name
-        cmd = [sys.executable, "-m", "rigsim.cli", "render", "--scene", name, "--frames", str(frame), "--out",
+        cmd = [sys.executable, "-m", "omnirig.cli.rigsim", "render", "--scene", name, "--frames", str(frame), "--out",
                str(dest), "--seed", str(seed), "--spp", str(spp), "--no-progress"]
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()

@@ -24,7 +24,7 @@ import numpy as np
 from benchmark import ScoreConfig, score_predictions
 from benchmark.regions import RegionConfig
 from benchmark.synthetic import small_rig_config, write_box_wall_dataset
-from rigsim.config import atomic_write_bytes
+from omnicore.files import atomic_write_bytes
 from rigsim.dataset import OmniMVSDataset, write_invdepth_tiff
 from rigsim.erp import ERP_PRESETS
 

@@ -85,7 +85,7 @@ _RATE = re.compile(r"([0-9.]+) s/frame")
 
 def render_variant(scene: str, variant: str, out: Path, frames: int, scale: float, spp: int, seed: int) -> dict:
     """`rigsim render --variant VARIANT` in a child process (a process holds one Mitsuba variant)."""
-    cmd = [sys.executable, "-m", "rigsim.cli", "render", "--scene", scene, "--rig", "omnimvs-urban",
+    cmd = [sys.executable, "-m", "omnirig.cli.rigsim", "render", "--scene", scene, "--rig", "omnimvs-urban",
            "--frames", f"1-{frames}", "--out", str(out), "--seed", str(seed), "--scale", str(scale),
            "--spp", str(spp), "--variant", variant, "--no-fisheye-gt", "--no-progress"]
     t0 = time.perf_counter()
@@ -431,7 +431,7 @@ def main(argv: list[str] | None = None) -> int:
         _section(results, name, fns[name], opts, out)
     results["seconds"] = time.perf_counter() - t0
     results["passed"] = all(results[s].get("passed") for s in sections)
-    from rigsim.config import atomic_write_bytes
+    from omnicore.files import atomic_write_bytes
 
     atomic_write_bytes(out / "gpu_check.json", json.dumps(results, indent=1, default=str).encode())
     atomic_write_bytes(out / "gpu_check.md", markdown(results).encode())

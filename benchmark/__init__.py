@@ -10,7 +10,7 @@
 * `benchmark.compare`: regression gate with paired bootstrap intervals; `benchmark.report`: self-contained
   HTML report from the Jinja2 templates in benchmark/templates; `benchmark.colour`: the one inverse-depth
   colouriser; `benchmark.history`: the results database (`record`, `history`);
-* `benchmark.cli`: the `omnibench` command (`score`, `compare`, `report`, `regions`, `record`, `history`).
+* `omnirig.cli.omnibench`: the `omnibench` command (`score`, `compare`, `report`, `regions`, `record`, `history`).
 
 The legacy MAE/RMS use the reference's float32 summation (`rigsim.refmath`), whatever numpy is installed.
 

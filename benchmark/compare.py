@@ -33,7 +33,7 @@ from typing import Literal
 
 import numpy as np
 
-from rigsim.errors import UserError
+from omnicore.errors import UserError
 
 from .metrics import FULL_METRICS, HIGHER_IS_BETTER, LEGACY_METRICS, ErrorStats
 from .results import Results, ResultsError

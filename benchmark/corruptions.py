@@ -37,8 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from omnicore.errors import UserError
 from rigsim.config import RigConfig
-from rigsim.errors import UserError
 from rigsim.rig import Pose, Rig
 
 SEVERITIES: tuple[int, ...] = (1, 2, 3, 4, 5)

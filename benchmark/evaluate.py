@@ -29,9 +29,9 @@ from typing import Any, Literal
 
 import numpy as np
 
+from omnicore.errors import UserError
 from rigsim.dataset import DatasetError, OmniMVSDataset, read_invdepth_tiff
 from rigsim.erp import ERP_PRESETS, ErpGrid
-from rigsim.errors import UserError
 from rigsim.invdepth import GT_FINITE_MIN_INVDEPTH, gt_index_and_valid, invdepth_to_range
 
 from .geometry import EvalGeometry

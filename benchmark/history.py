@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from rigsim.errors import UserError
+from omnicore.errors import UserError
 
 from .results import Results
 
@@ -345,7 +345,7 @@ def _grid_text(g: Any) -> str | None:
 
 def _sha256_file(path: Path) -> str | None:
     """The checkpoint's SHA-256, None when it cannot be read (moved, deleted, not permitted)."""
-    from rigsim.extras import sha256_file
+    from omnicore.files import sha256_file
 
     try:
         return sha256_file(path)
@@ -486,7 +486,7 @@ def write_trend_plots(h: History, out_dir: str | os.PathLike, metrics: Sequence[
     """`history_<metric>.png` per metric under out_dir; returns the paths written."""
     import re
 
-    from rigsim.config import atomic_write_bytes
+    from omnicore.files import atomic_write_bytes
 
     out = Path(out_dir)
     written = []

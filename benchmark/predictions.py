@@ -36,9 +36,9 @@ from typing import Literal
 
 import numpy as np
 
+from omnicore.errors import UserError
 from rigsim.dataset import DatasetError, read_invdepth_tiff
 from rigsim.erp import ErpGrid, resample
-from rigsim.errors import UserError
 from rigsim.invdepth import InverseDepthIndex
 
 PredKind = Literal["invdepth", "index"]

@@ -9,7 +9,7 @@ camera centre C when the segment C -> X, shortened by the range tolerance, hits 
 The shadow rays are cast by the renderer package, `rigsim.render.raycast.MeshOcclusion` (Mitsuba 3's
 `scene.ray_test`, Embree-class BVH, in the variant `rigsim.render.variant` chooses: CUDA, else LLVM, else
 scalar). It is imported only inside `unoccluded`, i.e. only when derived visibility is asked for:
-`benchmark` itself never imports Mitsuba or Dr.Jit (tests/test_benchmark_imports.py).
+`benchmark` itself never imports Mitsuba or Dr.Jit (tests/test_imports.py).
 """
 
 from __future__ import annotations

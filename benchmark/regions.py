@@ -39,8 +39,8 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
+from omnicore.files import atomic_write_bytes, sha256_file
 from rigsim import extras
-from rigsim.config import atomic_write_bytes
 from rigsim.dataset import DatasetError, OmniMVSDataset
 from rigsim.invdepth import GT_FINITE_MIN_INVDEPTH, gt_index_and_valid, invdepth_to_range
 from rigsim.rig import Rig
@@ -474,7 +474,7 @@ class RegionComputer:
             if self.source[name] == "rigsim":
                 kind = {"cams_seeing": "visibility", "visibility": "visibility", "self_occlusion": "backface"}.get(
                     name, name)
-                maps[kind] = extras.sha256_file(extras.extra_path(self.ds.root, EXTRA_KINDS[kind], frame))
+                maps[kind] = sha256_file(extras.extra_path(self.ds.root, EXTRA_KINDS[kind], frame))
         doc = {"v": DERIVED_VERSION, "gt": gt_digest, "extras": maps, "config": self._config_digest,
                "frame": frame, "geometry": self.geometry.to_dict(), "params": self.config.to_dict(),
                "thin": self.thin_width_px, "sets": list(self.available), "sources": self.source}

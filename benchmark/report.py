@@ -26,9 +26,9 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from rigsim.config import atomic_write_bytes
+from omnicore.errors import UserError
+from omnicore.files import atomic_write_bytes
 from rigsim.dataset import DatasetError
-from rigsim.errors import UserError
 
 from .colour import ErrorScale, InvDepthScale
 from .evaluate import FrameInspector, FrameView, ScoreConfig

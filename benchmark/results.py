@@ -29,8 +29,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rigsim.config import atomic_write_bytes
-from rigsim.errors import UserError
+from omnicore.errors import UserError
+from omnicore.files import atomic_write_bytes
 
 from .metrics import FULL_METRICS, LEGACY_METRICS, ErrorStats
 

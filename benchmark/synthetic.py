@@ -17,13 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
+from omnicore.typed import to_plain
 from rigsim import extras as rigsim_extras
 from rigsim.config import RigConfig
 from rigsim.dataset import DatasetWriter
 from rigsim.erp import ErpGrid
 from rigsim.rig import Rig
 from rigsim.section import DATASET_FORMAT, RigsimSection
-from rigsim.typed import to_plain
 
 SEMANTIC = {"none": 0, "wall": 1, "pole": 12, "sign": 13, "ground": 16, "object": 17}
 """Codes of scenes.SEMANTIC_CLASSES for the names used here (kept literal: tests must not need `scenes`)."""

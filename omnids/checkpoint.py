@@ -32,9 +32,9 @@ from typing import Any
 
 import torch
 
+from omnicore.errors import UserError
+from omnicore.files import atomic_write_bytes
 from rigsim import RigConfig
-from rigsim.config import atomic_write_bytes
-from rigsim.errors import UserError
 
 from .config import config_from_dict, config_to_dict
 from .factory import build_model

@@ -20,9 +20,9 @@ from typing import Any, Literal
 
 import yaml
 
-from rigsim import typed
-from rigsim.config import atomic_write_bytes
-from rigsim.errors import UserError
+from omnicore import typed
+from omnicore.errors import UserError
+from omnicore.files import atomic_write_bytes
 
 PRESET_NAMES = ("paper", "small", "tiny")
 

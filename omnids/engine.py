@@ -37,9 +37,9 @@ import torch.distributed as dist
 from torch.utils.data import DataLoader, Dataset, Sampler
 from tqdm import tqdm
 
-from rigsim import typed
-from rigsim.config import atomic_write_bytes
-from rigsim.errors import UserError
+from omnicore import typed
+from omnicore.errors import UserError
+from omnicore.files import atomic_write_bytes
 
 from .checkpoint import CheckpointError, check_finite, check_state_dict, read_checkpoint, write_checkpoint
 from .config import OmniDSConfigError
@@ -82,7 +82,7 @@ def _check(ok: bool, key: str, expected: str, got: Any) -> None:
 class TrainConfig:
     """Optimisation and bookkeeping of one run (defaults: RAFT-Stereo / RomniStereo-like, docs/training.md).
 
-    Typed through rigsim.typed (`train_config_from_mapping`): `steps=1.5` or `amp=1` are refused with
+    Typed through omnicore.typed (`train_config_from_mapping`): `steps=1.5` or `amp=1` are refused with
     the key named. The presets are YAML files in omnids/presets/train/.
     """
 
@@ -146,7 +146,7 @@ class TrainConfig:
 
 def train_config_from_mapping(data: Any, source: str, overrides: Sequence[str] = ()) -> TrainConfig:
     """A TrainConfig from a (partial) mapping and dotted `train.KEY=VALUE` overrides, type-checked by
-    rigsim.typed; every error names `source` and the dotted key."""
+    omnicore.typed; every error names `source` and the dotted key."""
     if data is None:
         data = {}
     if not isinstance(data, dict):

@@ -22,8 +22,8 @@ import numpy as np
 import torch
 
 from benchmark.colour import colourise_invdepth
+from omnicore.files import atomic_write_bytes
 from rigsim import ERP_PRESETS, ErpGrid, InverseDepthIndex, Rig, write_invdepth_tiff
-from rigsim.config import atomic_write_bytes
 from rigsim.dataset import write_png
 
 from .data import FrameSample, OmniFrames

@@ -9,7 +9,7 @@ YAML file of the same form:
     requires_init: false                 # optional: the recipe fine-tunes a checkpoint given with --init
     variants: {NAME: [model overrides]}  # optional: named model variants (`omnids train --variant NAME`)
     preset: NAME                         # informational; model: ..., loss: ...  (omnids.config sections)
-    train: {steps: ..., ...}             # omnids.engine.TrainConfig, typed through rigsim.typed
+    train: {steps: ..., ...}             # omnids.engine.TrainConfig, typed through omnicore.typed
 
 Dotted overrides starting with `train.` go to the training config, all others to the model config (e.g.
 `model.update.iters=4`); `train.steps=N` replaces a recipe's `epochs`. The resolved configs are stored in
@@ -33,7 +33,8 @@ import numpy as np
 import torch
 import yaml
 
-from rigsim import ErpGrid, OmniMVSDataset, RigConfig, typed
+from omnicore import typed
+from rigsim import ErpGrid, OmniMVSDataset, RigConfig
 from rigsim.dataset import DatasetError
 
 from . import factory

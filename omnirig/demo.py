@@ -22,11 +22,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rigsim.config import atomic_write_bytes
-from rigsim.errors import UserError
-from rigsim.typed import from_mapping, to_plain
+from omnicore.errors import UserError
+from omnicore.files import atomic_write_bytes
+from omnicore.typed import from_mapping, to_plain
 
-from ._cli import workflow_main
+from .cli import workflow_main
 
 log = logging.getLogger("omnirig.demo")
 

@@ -59,12 +59,13 @@ from benchmark.corruptions import (
     parse_corruptions,
 )
 from benchmark.metrics import FULL_METRICS, LEGACY_METRICS
-from rigsim.config import atomic_write_bytes, write_config
+from omnicore.errors import UnsafePathError, UserError
+from omnicore.files import atomic_write_bytes
+from omnicore.typed import from_mapping, to_plain
+from rigsim.config import write_config
 from rigsim.dataset import DatasetWriter, OmniMVSDataset, parse_frame_spec
-from rigsim.errors import UnsafePathError, UserError
-from rigsim.typed import from_mapping, to_plain
 
-from ._cli import workflow_main
+from .cli import workflow_main
 
 log = logging.getLogger("omnirig.robustness")
 

@@ -46,11 +46,12 @@ from typing import Any, Literal
 import numpy as np
 import yaml
 
-from rigsim.config import RigConfig, atomic_write_bytes, write_config
-from rigsim.errors import UserError
-from rigsim.typed import from_mapping, to_plain
+from omnicore.errors import UserError
+from omnicore.files import atomic_write_bytes
+from omnicore.typed import from_mapping, to_plain
+from rigsim.config import RigConfig, write_config
 
-from ._cli import workflow_main
+from .cli import workflow_main
 
 log = logging.getLogger("omnirig.study")
 
@@ -236,7 +237,7 @@ def _parse_params(items: tuple[str, ...]) -> dict[str, Any]:
 
 
 def _sha256(path: Path) -> str:
-    from rigsim.extras import sha256_file
+    from omnicore.files import sha256_file
 
     return sha256_file(path) or ""
 

@@ -6,6 +6,8 @@ config and dataset layout, the typed `rigsim:` section (`rigsim.section`), the e
 the network and the benchmark. Spec: shared/spec/omnimvs-format.md.
 """
 
+from omnicore.errors import UnsafePathError, UserError
+
 from ._xp import EPS
 from .cameras import (
     CAMERA_MODELS,
@@ -33,7 +35,6 @@ from .dataset import (
     write_invdepth_tiff,
 )
 from .erp import ERP_PRESETS, ErpGrid
-from .errors import UnsafePathError, UserError
 from .invdepth import (
     InverseDepthIndex,
     crop_gt_rows,

@@ -25,8 +25,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from omnicore.errors import UserError
+
 from ._xp import EPS, as_float, namespace, polyval_ascending
-from .errors import UserError
 
 
 class CameraError(UserError, ValueError):

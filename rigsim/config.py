@@ -12,21 +12,20 @@ model; the fitted OCam agrees with it to better than 0.01 px.
 
 from __future__ import annotations
 
-import contextlib
-import contextvars
 import math
 import os
 import re
-import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path, PurePosixPath, PureWindowsPath
 from typing import Any
 
 import yaml
 
+from omnicore.errors import UnsafePathError, UserError
+from omnicore.files import atomic_write_bytes
+
 from .cameras import CAMERA_MODELS, CameraError, CameraModel, OcamCamera, camera_from_params
 from .erp import ErpGrid
-from .errors import UnsafePathError, UserError
 from .invdepth import InverseDepthIndex
 from .rig import Pose, Rig
 from .section import RigsimSection, parse_rigsim_section
@@ -214,19 +213,6 @@ def check_relpath(path, name: str, value: Any) -> str:
     return value
 
 
-def confined_path(root: str | os.PathLike, rel: str, source: str | os.PathLike | None = None,
-                  field_name: str | None = None) -> Path:
-    """`root / rel`, refused (UnsafePathError naming `source` and `field_name`) unless it resolves inside
-    `root` after following symlinks (of the folders that exist so far and of the file itself)."""
-    root_p = Path(root)
-    target = root_p / rel
-    base = root_p.resolve()
-    resolved = target.resolve()
-    if resolved != base and base not in resolved.parents:
-        where = ": ".join(str(x) for x in (source, field_name) if x)
-        raise UnsafePathError(f"{where + ': ' if where else ''}{rel!r} resolves to {resolved}, outside the dataset "
-                              f"folder {base} (through '..', an absolute path or a symlink)")
-    return target
 
 
 _CONVERSION = re.compile(r"%(?:%|0?\d*d)")
@@ -470,67 +456,6 @@ def dump_config(cfg: RigConfig) -> str:
     body = yaml.dump(config_to_dict(cfg), Dumper=_Dumper, sort_keys=False, default_flow_style=False, width=100)
     header = cfg.header or "# OmniMVS-layout config.yaml written by rigsim\n"
     return header + "\n" + body
-
-
-def _read_umask() -> int:
-    old = os.umask(0)
-    os.umask(old)
-    return old
-
-
-_UMASK = _read_umask()
-
-
-class WriteError(UserError, OSError):
-    """An output file that cannot be written (read-only folder, full disk, a file where a folder must be):
-    the message names the file and the system's reason. Still an OSError for existing `except` clauses."""
-
-
-TEMP_TAG: contextvars.ContextVar[str] = contextvars.ContextVar("rigsim_temp_tag", default="")
-"""A tag put into the name of every temporary file `atomic_write_bytes` creates while it is set
-(`.NAME.<8 random characters>.TAG.tmp`): a process that records its tag before writing can later remove exactly the
-temporaries it left, and never a user's file that merely looks like one (rigsim.render.generate)."""
-
-
-@contextlib.contextmanager
-def temp_tag(tag: str):
-    """Within this block, temporary files carry `tag` (letters and digits only)."""
-    if not re.fullmatch(r"[A-Za-z0-9]*", tag):
-        raise ValueError(f"temporary-file tag must be letters and digits, got {tag!r}")  # a caller's bug
-    token = TEMP_TAG.set(tag)
-    try:
-        yield
-    finally:
-        TEMP_TAG.reset(token)
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write to a temporary file in the same folder, fsync, then rename: never a half-written file.
-
-    An OSError (no space, read-only, not a folder) becomes a `WriteError` naming the file.
-    """
-    path = Path(path)
-    tag = TEMP_TAG.get()
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".{tag}.tmp" if tag else ".tmp", dir=path.parent)
-    except OSError as exc:
-        raise WriteError(f"{path}: cannot write: {exc.strerror or exc}") from None
-    try:
-        os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp creates 0600; give the file the usual permissions
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException as exc:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        if isinstance(exc, OSError) and not isinstance(exc, WriteError):
-            raise WriteError(f"{path}: cannot write: {exc.strerror or exc}") from None
-        raise
 
 
 def write_config(cfg: RigConfig, path: str | os.PathLike) -> None:

@@ -24,9 +24,11 @@ import numpy as np
 import tifffile
 import yaml
 
-from .config import ConfigError, RigConfig, atomic_write_bytes, confined_path, read_config, write_config
+from omnicore.errors import UserError
+from omnicore.files import atomic_write_bytes, confined_path
+
+from .config import ConfigError, RigConfig, read_config, write_config
 from .erp import ERP_PRESETS, ErpGrid
-from .errors import UserError
 from .invdepth import InverseDepthIndex, gt_index_and_valid
 from .section import resolve_gt_grid
 

@@ -19,7 +19,6 @@ documented in docs/dataset-format.md; every path is relative to the dataset root
 
 from __future__ import annotations
 
-import hashlib
 import io
 import json
 import os
@@ -28,7 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from .config import atomic_write_bytes
+from omnicore.files import atomic_write_bytes, sha256_file
+
 from .dataset import DatasetError, encode_png, read_png
 
 GT_ROOT = "rigsim_gt"
@@ -184,20 +184,6 @@ def read_frame_record(root: str | os.PathLike, frame: int) -> dict[str, Any]:
     return rec
 
 
-def sha256_bytes(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()
-
-
-def sha256_file(path: str | os.PathLike) -> str | None:
-    """Hex SHA-256 of a file, None if it does not exist."""
-    h = hashlib.sha256()
-    try:
-        with open(path, "rb") as f:
-            for chunk in iter(lambda: f.read(1 << 20), b""):
-                h.update(chunk)
-    except FileNotFoundError:
-        return None
-    return h.hexdigest()
 
 
 def verify_frame(root: str | os.PathLike, frame: int, settings_sha256: str | None = None) -> tuple[bool, str]:
@@ -224,6 +210,5 @@ def verify_frame(root: str | os.PathLike, frame: int, settings_sha256: str | Non
 __all__ = [
     "GT_ROOT", "ERP_EXTRAS", "CAMERA_EXTRAS", "RECORDS", "DATASET_FORMAT", "FRAME_FORMAT", "EXTRA_DTYPES",
     "extra_relpath", "extra_path", "extra_folder", "has_extra", "record_relpath", "extras_folders", "encode_exr",
-    "read_exr", "encode_extra", "write_extra", "read_extra", "bit_planes", "read_frame_record", "sha256_bytes",
-    "sha256_file", "verify_frame",
+    "read_exr", "encode_extra", "write_extra", "read_extra", "bit_planes", "read_frame_record", "verify_frame",
 ]

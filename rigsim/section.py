@@ -2,7 +2,7 @@
 
 The reference loaders read only `config`, `dataset` and `cameras`; `rigsim render` (and the analytic box
 datasets of `benchmark.synthetic`) add a `rigsim:` mapping with what our own tools need. Its schema is
-`RigsimSection` (built with `rigsim.typed`: wrong types and unknown keys are refused with the file and the
+`RigsimSection` (built with `omnicore.typed`: wrong types and unknown keys are refused with the file and the
 dotted key named). Every package asks this module for the GT grid instead of reading `rigsim.gt_erp`
 itself: `recorded_gt_grid(cfg)` is the strict recorded value, `resolve_gt_grid` adds the one rule for
 datasets that record nothing (the official ones).
@@ -14,9 +14,10 @@ import os
 from dataclasses import dataclass
 from typing import Any
 
+from omnicore.errors import UserError
+from omnicore.typed import from_mapping
+
 from .erp import ERP_PRESETS, ErpGrid
-from .errors import UserError
-from .typed import from_mapping
 
 DATASET_FORMAT = "rigsim-dataset/1"
 
@@ -69,11 +70,11 @@ def parse_rigsim_section(data: Any, source: str | os.PathLike = "<config>",
     if data is None:
         return RigsimSection()
     if isinstance(data, dict) and data.get("gt_erp") is not None:
-        # checked on its own first so that the message names the inner key (rigsim.typed reports an
+        # checked on its own first so that the message names the inner key (omnicore.typed reports an
         # `X | None` field that does not fit as a whole)
         rec = data["gt_erp"]
         missing = [k for k in ("height", "width", "phi_max_deg") if isinstance(rec, dict) and k not in rec]
-        if missing:  # rigsim.typed would fail inside the dataclass constructor
+        if missing:  # omnicore.typed would fail inside the dataclass constructor
             raise error(f"{source}: config key 'rigsim.gt_erp': missing {missing}; expected height, width and "
                         "phi_max_deg")
         try:

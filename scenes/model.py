@@ -59,7 +59,7 @@ from typing import Any, Union
 import numpy as np
 import trimesh
 
-from rigsim.errors import UserError
+from omnicore.errors import UserError
 
 __all__ = [
     "SEMANTIC_CLASSES",

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from rigsim.typed import coerce
+from omnicore.typed import coerce
 
 from .model import Scene, SceneError
 
@@ -150,7 +150,7 @@ def get_generator(name: str) -> GeneratorInfo:
 
 
 def _coerce(gen: str, fname: str, hint: Any, value: Any, md: Mapping[str, Any]) -> Any:
-    """Type-check one parameter with the suite's one mechanism (``rigsim.typed.coerce``),
+    """Type-check one parameter with the suite's one mechanism (``omnicore.typed.coerce``),
     then the declared choices and range; messages name the generator and the parameter."""
     where = f"generator {gen!r}: parameter {fname!r}"
     if isinstance(value, np.generic):

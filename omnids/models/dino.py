@@ -43,7 +43,7 @@ import torch.nn.functional as F
 from timm.models import eva as timm_eva
 from torch import Tensor, nn
 
-from rigsim.errors import UserError
+from omnicore.errors import UserError
 
 from .geometry import FeatureGrid
 

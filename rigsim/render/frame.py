@@ -8,8 +8,6 @@ frame record last.
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
 import json
 import platform
 import time
@@ -18,10 +16,11 @@ from typing import Any
 
 import numpy as np
 
+from omnicore.files import json_default, sha256_bytes
 from scenes import Scene
 from scenes.textures import linear_to_srgb
 
-from .. import extras as gt_io
+from .. import extras
 from ..config import RigConfig
 from ..dataset import encode_invdepth_tiff, encode_png
 from ..erp import ERP_PRESETS
@@ -202,16 +201,16 @@ def encode_frame(result: FrameResult, config: RigConfig, frame: int) -> dict[str
         files[config.img_fmt % (k + 1, frame)] = encode_png(img)
     erp = result.erp
     files[config.gt_depth_fmt % (erp.invdepth.shape[1], frame)] = encode_invdepth_tiff(erp.invdepth)
-    files[gt_io.extra_relpath("instance_erp", frame)] = encode_png(erp.instance)
-    files[gt_io.extra_relpath("semantic_erp", frame)] = encode_png(erp.semantic)
-    files[gt_io.extra_relpath("normal_erp", frame)] = gt_io.encode_exr(erp.normal)
-    files[gt_io.extra_relpath("visibility_erp", frame)] = encode_png(erp.visibility)
-    files[gt_io.extra_relpath("backface_erp", frame)] = encode_png(erp.backface)
-    files[gt_io.extra_relpath("thin_erp", frame)] = encode_png(erp.thin)
+    files[extras.extra_relpath("instance_erp", frame)] = encode_png(erp.instance)
+    files[extras.extra_relpath("semantic_erp", frame)] = encode_png(erp.semantic)
+    files[extras.extra_relpath("normal_erp", frame)] = extras.encode_exr(erp.normal)
+    files[extras.extra_relpath("visibility_erp", frame)] = encode_png(erp.visibility)
+    files[extras.extra_relpath("backface_erp", frame)] = encode_png(erp.backface)
+    files[extras.extra_relpath("thin_erp", frame)] = encode_png(erp.thin)
     if result.fisheye is not None:
         for k, (rng, inst) in enumerate(zip(result.fisheye.range_m, result.fisheye.instance)):
-            files[gt_io.extra_relpath("range_cam%d", frame, k)] = gt_io.encode_exr(rng)
-            files[gt_io.extra_relpath("instance_cam%d", frame, k)] = encode_png(inst)
+            files[extras.extra_relpath("range_cam%d", frame, k)] = extras.encode_exr(rng)
+            files[extras.extra_relpath("instance_cam%d", frame, k)] = encode_png(inst)
     return files
 
 
@@ -220,7 +219,7 @@ def frame_record(frame: int, files: dict[str, bytes], result: FrameResult, prove
     """The JSON record of a frame (bytes; deterministic: sorted keys, no time stamps, no timings)."""
     scene = result.scene
     rec = {
-        "format": gt_io.FRAME_FORMAT,
+        "format": extras.FRAME_FORMAT,
         "frame": int(frame),
         "settings_sha256": settings_sha256,
         "scene": {
@@ -235,26 +234,10 @@ def frame_record(frame: int, files: dict[str, bytes], result: FrameResult, prove
         },
         "seed": {"mitsuba": int(result.mitsuba_seed), **provenance.get("seed", {})},
         **{k: v for k, v in provenance.items() if k != "seed"},
-        "files": {rel: gt_io.sha256_bytes(data) for rel, data in sorted(files.items())},
+        "files": {rel: sha256_bytes(data) for rel, data in sorted(files.items())},
     }
-    return (json.dumps(rec, indent=1, sort_keys=True, default=_json_default) + "\n").encode()
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, tuple | set | frozenset):
-        return list(o)
-    if dataclasses.is_dataclass(o):
-        return dataclasses.asdict(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
-
-def sha256_json(obj: Any) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=_json_default).encode()).hexdigest()
+    return (json.dumps(rec, indent=1, sort_keys=True, default=json_default) + "\n").encode()
 
 
 __all__ = ["RenderSettings", "FrameResult", "RigRenderer", "encode_frame", "frame_record", "package_versions",
-           "radiance_to_srgb8", "sha256_json", "spp_passes"]
+           "radiance_to_srgb8", "spp_passes"]

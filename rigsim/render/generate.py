@@ -39,19 +39,14 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from omnicore import interrupt
+from omnicore.errors import UserError
+from omnicore.files import WriteError, atomic_write_bytes, confined_path, sha256_bytes, sha256_json, temp_tag
+from omnicore.typed import to_plain
 from scenes import Scene, SceneError, build_scene, list_generators, load_scene_file
 
-from .. import extras as gt_io
-from .. import interrupt
-from ..config import (
-    RigConfig,
-    WriteError,
-    atomic_write_bytes,
-    config_to_dict,
-    confined_path,
-    read_config,
-    temp_tag,
-)
+from .. import extras
+from ..config import RigConfig, config_to_dict, read_config
 from ..dataset import (
     OFFICIAL_SPLITS,
     SPLIT_FILE,
@@ -61,11 +56,9 @@ from ..dataset import (
     read_split_file,
 )
 from ..erp import ErpGrid
-from ..errors import UserError
 from ..presets import load_rig
 from ..section import DATASET_FORMAT, RigsimSection
-from ..typed import to_plain
-from .frame import RenderSettings, RigRenderer, encode_frame, frame_record, package_versions, sha256_json
+from .frame import RenderSettings, RigRenderer, encode_frame, frame_record, package_versions
 
 
 # ==================================================================================================
@@ -109,7 +102,7 @@ class SceneSource:
         if self.generator is not None:
             return {"generator": self.generator, "params": self.effective_params(rig_radius_m)}
         text = Path(self.scene_file).read_bytes()
-        return {"scene_file": str(self.scene_file), "scene_file_sha256": gt_io.sha256_bytes(text)}
+        return {"scene_file": str(self.scene_file), "scene_file_sha256": sha256_bytes(text)}
 
 
 def frame_seeds(seed: int, frame: int) -> tuple[np.random.Generator, int]:
@@ -193,13 +186,13 @@ def _rigsim_section(job: DatasetJob, cfg: RigConfig, variant: str, settings_sha2
     """The `rigsim:` mapping of config.yaml, built through its one schema (rigsim.section.RigsimSection)."""
     s = job.settings
     erp = s.gt.erp
-    extras = list(gt_io.ERP_EXTRAS)
+    extra_kinds = list(extras.ERP_EXTRAS)
     if s.gt.fisheye_maps:
-        extras += [k % (i + 1) for k in gt_io.CAMERA_EXTRAS for i in range(len(cfg.cameras))]
-    extras.append(gt_io.RECORDS)
+        extra_kinds += [k % (i + 1) for k in extras.CAMERA_EXTRAS for i in range(len(cfg.cameras))]
+    extra_kinds.append(extras.RECORDS)
     section = RigsimSection(
         format=DATASET_FORMAT, gt_erp=ErpGrid(erp.height, erp.width, float(erp.phi_max_deg)), sky_invdepth=0.0,
-        num_cameras=len(cfg.cameras), extras=tuple(extras), thin_width_px=s.gt.thin_width_px,
+        num_cameras=len(cfg.cameras), extras=tuple(extra_kinds), thin_width_px=s.gt.thin_width_px,
         visibility_range_tol=float(s.gt.visibility_range_tol), scene=job.scene.to_dict(cfg.rig.radius_m()),
         seed=int(job.seed), rig={"source": str(job.rig_source), "scale": float(job.scale)},
         render={**s.to_dict(), "variant": variant}, settings_sha256=settings_sha256,
@@ -293,7 +286,7 @@ def prepare_dataset(job: DatasetJob, cfg: RigConfig, variant: str) -> str:
     return fingerprint
 
 
-RUNS_FILE = f"{gt_io.GT_ROOT}/.rigsim-runs"
+RUNS_FILE = f"{extras.GT_ROOT}/.rigsim-runs"
 """The tags of the runs that may have left temporary files (one per line; removed after a clean run)."""
 _TAG_RE = re.compile(r"^[0-9a-f]{16}$")
 
@@ -410,7 +403,7 @@ def render_frame_files(ctx: _Context, frame: int) -> tuple[dict[str, bytes], dic
     t1 = time.perf_counter()
     files = encode_frame(result, ctx.cfg, frame)
     record = frame_record(frame, files, result, _provenance(ctx, frame, renderer.variant), ctx.fingerprint)
-    files[gt_io.record_relpath(frame)] = record  # dicts keep order: the record is written last
+    files[extras.record_relpath(frame)] = record  # dicts keep order: the record is written last
     timings = {"scene": t_scene, **result.seconds, "encode": time.perf_counter() - t1}
     return files, timings
 
@@ -551,7 +544,7 @@ def _render_pending(job: DatasetJob, cfg: RigConfig, variant: str, executor: Fra
             f"(spec 1.3); rigsim's own loaders use {SPLIT_FILE}")
     pending = []
     for f in sorted(set(job.frames)):
-        ok, _ = gt_io.verify_frame(job.out, f, fingerprint)
+        ok, _ = extras.verify_frame(job.out, f, fingerprint)
         (summary.skipped if ok else pending).append(f)
     if summary.skipped:
         log(f"{len(summary.skipped)} frame(s) already rendered and verified: skipped")

@@ -39,9 +39,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from .. import extras as gt_io
+from omnicore.errors import UserError
+
+from .. import extras
 from ..config import RigConfig, read_config
-from ..errors import UserError
 from . import generate as gen
 from .generate import DatasetJob, FrameOutcome, frame_failure_message
 
@@ -385,10 +386,10 @@ class RayExecutor:
                         outcome = by_frame.get(f)
                         if outcome is None:
                             # a batch task that died may have finished some of its frames before
-                            ok, _ = gt_io.verify_frame(job.out, f, fingerprint)
+                            ok, _ = extras.verify_frame(job.out, f, fingerprint)
                             outcome = FrameOutcome(f, True) if ok else FrameOutcome(f, False, prefix(f) + lost)
                         elif outcome.ok:
-                            ok, why = gt_io.verify_frame(job.out, f, fingerprint)
+                            ok, why = extras.verify_frame(job.out, f, fingerprint)
                             if not ok:
                                 outcome = FrameOutcome(f, False, prefix(f) + "the worker wrote it, but it does not "
                                                        f"verify on the driver's storage ({why})", outcome.seconds)

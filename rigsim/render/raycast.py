@@ -3,7 +3,7 @@
 Ground truth is never read from a filtered film: each value comes from one `scene.ray_intersect`
 (or `scene.ray_test`) along an exact contract ray (float64 in numpy, float32 in Mitsuba). Measured on
 analytic scenes, Mitsuba's float32 hit distance is within ~1.2e-7 relative of the exact one
-(tests/test_render_gt.py), which is the precision of the float32 TIFF anyway.
+(tests/rigsim/render/test_groundtruth.py), which is the precision of the float32 TIFF anyway.
 """
 
 from __future__ import annotations

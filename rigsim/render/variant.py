@@ -28,7 +28,7 @@ import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..errors import UserError
+from omnicore.errors import UserError
 
 VARIANT_ENV = "RIGSIM_MI_VARIANT"
 """Set by the user to force a variant."""

@@ -1,0 +1,143 @@
+"""Files written whole, paths that stay inside their folder, content hashes.
+
+The ground floor of the suite (standard library and numpy only): every package writes its outputs through
+`atomic_write_bytes` (never a half-written file), resolves every path read from a config or a scene with
+`confined_path`, and hashes files and JSON-able records with the functions here.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import contextvars
+import dataclasses
+import hashlib
+import json
+import os
+import re
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import UnsafePathError, UserError
+
+
+def _read_umask() -> int:
+    old = os.umask(0)
+    os.umask(old)
+    return old
+
+
+_UMASK = _read_umask()
+
+
+class WriteError(UserError, OSError):
+    """An output file that cannot be written (read-only folder, full disk, a file where a folder must be):
+    the message names the file and the system's reason. Still an OSError for existing `except` clauses."""
+
+
+TEMP_TAG: contextvars.ContextVar[str] = contextvars.ContextVar("rigsim_temp_tag", default="")
+"""A tag put into the name of every temporary file `atomic_write_bytes` creates while it is set
+(`.NAME.<8 random characters>.TAG.tmp`): a process that records its tag before writing can later remove exactly the
+temporaries it left, and never a user's file that merely looks like one (rigsim.render.generate)."""
+
+
+@contextlib.contextmanager
+def temp_tag(tag: str):
+    """Within this block, temporary files carry `tag` (letters and digits only)."""
+    if not re.fullmatch(r"[A-Za-z0-9]*", tag):
+        raise ValueError(f"temporary-file tag must be letters and digits, got {tag!r}")  # a caller's bug
+    token = TEMP_TAG.set(tag)
+    try:
+        yield
+    finally:
+        TEMP_TAG.reset(token)
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write to a temporary file in the same folder, fsync, then rename: never a half-written file.
+
+    An OSError (no space, read-only, not a folder) becomes a `WriteError` naming the file.
+    """
+    path = Path(path)
+    tag = TEMP_TAG.get()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".{tag}.tmp" if tag else ".tmp", dir=path.parent)
+    except OSError as exc:
+        raise WriteError(f"{path}: cannot write: {exc.strerror or exc}") from None
+    try:
+        os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp creates 0600; give the file the usual permissions
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException as exc:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        if isinstance(exc, OSError) and not isinstance(exc, WriteError):
+            raise WriteError(f"{path}: cannot write: {exc.strerror or exc}") from None
+        raise
+
+
+def confined_path(root: str | os.PathLike, rel: str, source: str | os.PathLike | None = None,
+                  field_name: str | None = None) -> Path:
+    """`root / rel`, refused (UnsafePathError naming `source` and `field_name`) unless it resolves inside
+    `root` after following symlinks (of the folders that exist so far and of the file itself)."""
+    root_p = Path(root)
+    target = root_p / rel
+    base = root_p.resolve()
+    resolved = target.resolve()
+    if resolved != base and base not in resolved.parents:
+        where = ": ".join(str(x) for x in (source, field_name) if x)
+        raise UnsafePathError(f"{where + ': ' if where else ''}{rel!r} resolves to {resolved}, outside the dataset "
+                              f"folder {base} (through '..', an absolute path or a symlink)")
+    return target
+
+
+def sha256_bytes(data: bytes) -> str:
+    """Hex SHA-256 of bytes."""
+    return hashlib.sha256(data).hexdigest()
+
+
+def sha256_file(path: str | os.PathLike) -> str | None:
+    """Hex SHA-256 of a file, None if it does not exist."""
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                h.update(chunk)
+    except FileNotFoundError:
+        return None
+    return h.hexdigest()
+
+
+def json_default(o: Any) -> Any:
+    """`json.dumps(default=...)` for numpy scalars and arrays, tuples, sets and dataclasses."""
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, tuple | set | frozenset):
+        return list(o)
+    if dataclasses.is_dataclass(o):
+        return dataclasses.asdict(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def canonical_json(obj: Any) -> str:
+    """Compact JSON with sorted keys: the same value always gives the same text (what `sha256_json` hashes)."""
+    return json.dumps(obj, sort_keys=True, default=json_default)
+
+
+def sha256_json(obj: Any) -> str:
+    """Hex SHA-256 of `canonical_json(obj)`."""
+    return hashlib.sha256(canonical_json(obj).encode()).hexdigest()
+
+
+__all__ = ["TEMP_TAG", "WriteError", "atomic_write_bytes", "canonical_json", "confined_path", "json_default",
+           "sha256_bytes", "sha256_file", "sha256_json", "temp_tag"]

@@ -1,0 +1,159 @@
+"""`omnids`: train, distill, predict, evaluate and time the OmniDS network (and the sweep baseline).
+
+Thin wrappers over omnids.run; every command prints what it wrote. `omnids COMMAND --help` explains each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+
+from omnicore.cli import run_main
+
+EPILOG = """examples:
+  omnids train --config tiny --data runs/things --val runs/things_test --out runs/tiny1 train.steps=500
+  omnids train --config tiny --data runs/things --out runs/tiny1 --resume      # after Ctrl-C / SIGTERM
+  omnids train --config paper-things --data OMNITHINGS --val OMNITHINGS --out runs/paper --dino-weights W.pth
+  omnids train --config sunny-ablation --variant t3b --data SUNNY --val SUNNY --out runs/ablation-t3b
+  omnids predict --checkpoint runs/tiny1/model.pt --data runs/things_test --out runs/pred
+  omnids predict --method sweep --data runs/things_test --out runs/pred_sweep
+  omnids eval --method sweep --data runs/things_test --out runs/eval_sweep
+  omnids distill --teacher runs/tiny1/model.pt --data runs/things --out runs/student
+  omnids train --config tiny --init runs/student/model.pt --data runs/house --out runs/finetune
+  omnids latency --config small
+  omnids demo --out runs/demo
+"""
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="omnids", description="OmniDS omnidirectional depth network: training, "
+                                "distillation, prediction, evaluation.", epilog=EPILOG,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    t = sub.add_parser("train", help="train OmniDS on OmniMVS-layout datasets (or fine-tune with --init)")
+    t.add_argument("--config", default="tiny", help="training preset (tiny, small, paper, paper-things, paper-finetune, "
+                   "sunny-ablation, ...; omnids/presets/train/) or a YAML run config [tiny]")
+    t.add_argument("--variant", help="a named model variant of the config (e.g. t3b of sunny-ablation: a Table 3 row)")
+    t.add_argument("--data", nargs="+", required=True, help="dataset folder(s), mixed by --weights")
+    t.add_argument("--weights", nargs="+", type=float, help="relative sampling weight per dataset [equal]")
+    t.add_argument("--split", default="train", help="training split of each dataset [train]")
+    t.add_argument("--val", help="dataset folder to validate on with the benchmark's scoring")
+    t.add_argument("--val-split", default="test", help="split of --val [test]")
+    t.add_argument("--val-frames", type=int, default=0, help="validate on at most this many frames [all]")
+    t.add_argument("--out", required=True, help="run folder (checkpoints, logs, run.json)")
+    t.add_argument("--resume", action="store_true", help="continue the run in --out exactly where it stopped (also "
+                   "after Ctrl-C or SIGTERM, which write RUN/last.pt before exiting 130 / 143)")
+    t.add_argument("--init", help="start from this model checkpoint (e.g. a distilled student) and its config")
+    t.add_argument("--dino-weights", help="local DINOv3 weights file (Meta .pth, timm or HF safetensors)")
+    t.add_argument("--no-augment", action="store_true", help="no photometric augmentation")
+    t.add_argument("--seed", type=int, help="seed (same as train.seed=N)")
+    t.add_argument("overrides", nargs="*", help="dotted key=value, e.g. model.update.iters=4 train.steps=100")
+
+    d = sub.add_parser("distill", help="distil the dual-stream encoder into the MobileNetV2 student (paper 3.6)")
+    d.add_argument("--teacher", required=True, help="model checkpoint of the trained dual-stream network")
+    d.add_argument("--data", nargs="+", required=True, help="dataset folder(s)")
+    d.add_argument("--config", default="distill", help="training preset or YAML run config whose train section is "
+                   "used (the model is the teacher's) [distill: 1 epoch, AdamW lr 5e-4, wd 1e-5]")
+    d.add_argument("--split", default="train", help="training split of each dataset [train]")
+    d.add_argument("--out", required=True, help="run folder of the student (checkpoints, logs, model.pt)")
+    d.add_argument("--resume", action="store_true", help="continue the run in --out exactly where it stopped")
+    d.add_argument("--seed", type=int, help="seed (same as train.seed=N)")
+    d.add_argument("overrides", nargs="*", help="train.steps=..., train.lr=...")
+
+    for name, helptext in (("predict", "write predictions that `omnibench score` reads"),
+                           ("eval", "predict, then score with omnibench (results.json)")):
+        q = sub.add_parser(name, help=helptext)
+        q.add_argument("--data", required=True, help="OmniMVS-layout folder, or a raw capture (config.yaml + cam*/)")
+        q.add_argument("--out", required=True, help="output folder (never inside the dataset's own folders)")
+        q.add_argument("--method", default="omnids", choices=["omnids", "sweep"], help="[omnids]")
+        q.add_argument("--checkpoint", help="model checkpoint [the shipped CPU model]")
+        q.add_argument("--frames", help="split name or range, e.g. test or 701-1000 [test if present, else the "
+                       "config's frame list]")
+        q.add_argument("--iters", type=int, help="refinement iterations [the model's]")
+        q.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N [cpu]")
+        q.add_argument("--image-scale", type=float, help="resample images by this factor (model or sweep)")
+        q.add_argument("--point-cloud", action="store_true", help="also write coloured PLY point clouds")
+        if name == "eval":
+            q.add_argument("--protocol", default="full", choices=["legacy", "full"])
+
+    lat = sub.add_parser("latency", help="batch-1 forward latency with burn-in and device synchronisation")
+    lat.add_argument("--config", default="small", help="preset or YAML (random weights) [small]")
+    lat.add_argument("--checkpoint", help="time this checkpoint instead")
+    lat.add_argument("--rig", default="omnimvs-urban", help="rig preset or config.yaml [omnimvs-urban]")
+    lat.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N [cpu]")
+    lat.add_argument("--runs", type=int, default=10, help="timed runs [10]")
+    lat.add_argument("--burn-in", type=int, default=3, help="untimed runs first [3]")
+    lat.add_argument("overrides", nargs="*", help="dotted model overrides, e.g. model.update.iters=4")
+
+    dm = sub.add_parser("demo", help="render a small dataset, run the methods, benchmark them, write a report")
+    from omnirig.demo import configure_parser as configure_demo  # the workflow package, one level up
+
+    configure_demo(dm)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    return run_main(f"omnids {args.command}", lambda: _dispatch(args))
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    from omnids import run
+    from omnids.engine import TrainingInterrupted
+
+    try:
+        if args.command == "train":
+            overrides = list(args.overrides) + ([f"train.seed={args.seed}"] if args.seed is not None else [])
+            res = run.run_train(args.config, args.data, args.out, overrides, weights=args.weights, split=args.split,
+                                val=args.val, val_split=args.val_split, val_frames=args.val_frames,
+                                resume=args.resume, init=args.init, dino_weights=args.dino_weights,
+                                augment=not args.no_augment, variant=args.variant)
+            print(f"trained to step {res.step}, last loss {res.last_loss:.4f}; model: {args.out}/model.pt")
+            if res.validation:
+                print("validation:", json.dumps(res.validation[-1]))
+        elif args.command == "distill":
+            overrides = list(args.overrides) + ([f"train.seed={args.seed}"] if args.seed is not None else [])
+            res = run.run_distill(args.teacher, args.data, args.out, overrides, split=args.split, resume=args.resume,
+                                  config=args.config)
+            print(f"distilled to step {res.step}, last loss {res.last_loss:.5f}; student model: {args.out}/model.pt")
+        elif args.command in ("predict", "eval"):
+            kw = dict(method=args.method, checkpoint=args.checkpoint, frames=args.frames, iters=args.iters,
+                      device=args.device, point_clouds=args.point_cloud, image_scale=args.image_scale)
+            if args.command == "predict":
+                s = run.run_predict(args.data, args.out, **kw)
+                print(f"wrote {len(s.frames)} predictions to {s.out_dir} ({s.seconds_per_frame:.2f} s/frame)")
+            else:
+                r = run.run_eval(args.data, args.out, protocol=args.protocol, **kw)
+                print(json.dumps(r["legacy"], indent=1))
+                print(f"results: {r['results']}")
+        elif args.command == "latency":
+            from omnids import factory
+            from omnids.checkpoint import load_checkpoint
+            from omnids.config import config_from_dict
+            from rigsim import load_rig
+
+            rig_config = load_rig(args.rig)
+            if args.checkpoint:
+                model, ckpt = load_checkpoint(args.checkpoint, rig_config)
+                cfg = config_from_dict(ckpt["config"])
+            else:
+                cfg = run.load_run_config(args.config, list(args.overrides)).model
+                model = factory.build_model(cfg, rig_config)
+            print(json.dumps(run.measure_latency(model, rig_config, cfg, args.device, args.runs, args.burn_in)))
+        elif args.command == "demo":
+            from omnirig.demo import run as run_demo
+
+            return run_demo(args)
+    except TrainingInterrupted as exc:
+        print(f"omnids {args.command}: {exc}", file=sys.stderr)
+        return exc.exit_code
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

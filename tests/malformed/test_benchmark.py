@@ -1,0 +1,169 @@
+"""The omnibench malformed-input corpus: every bad prediction file, results file, compare option and output
+path gives exit 2 with one line naming the file or option, no traceback, nothing written (conftest
+`user_error`)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from benchmark.synthetic import write_gt_only_dataset
+from omnirig.cli.omnibench import main
+from rigsim.dataset import OmniMVSDataset, write_invdepth_tiff
+from rigsim.erp import ErpGrid
+from rigsim.invdepth import gt_index_and_valid
+
+GRID = ErpGrid.parse("16x64@90")
+
+
+@pytest.fixture(scope="module")
+def ws(tmp_path_factory):
+    """A 2-frame dataset, good .npy index predictions and their results (full and legacy protocol)."""
+    root = tmp_path_factory.mktemp("malformed")
+    write_gt_only_dataset(root / "ds", GRID, {f: np.full(GRID.shape, 0.25, np.float32) for f in (1, 2)})
+    ds = OmniMVSDataset.open(root / "ds")
+    (root / "pred").mkdir()
+    for f in (1, 2):
+        gi, _ = gt_index_and_valid(ds.read_gt_invdepth(f, GRID.width), ds.index, erp_height=GRID.height)
+        np.save(root / "pred" / f"{f:05d}.npy", gi + np.float32(0.5))
+    base = ["--dataset", str(root / "ds"), "--pred-kind", "index", "--grid", "gt", "--quiet", "--no-cache",
+            "--regions", "latitude"]
+    assert main(["score", *base, "--pred", str(root / "pred"), "--out", str(root / "full.json")]) == 0
+    assert main(["score", *base, "--pred", str(root / "pred"), "--protocol", "legacy",
+                 "--out", str(root / "legacy.json")]) == 0
+    return {"root": root, "score": ["score", *base[:2], *base[2:]], "full": root / "full.json",
+            "legacy": root / "legacy.json"}
+
+
+def _pred_dir(tmp_path, files: dict) -> str:
+    d = tmp_path / "p"
+    d.mkdir()
+    for name, content in files.items():
+        if isinstance(content, bytes):
+            (d / name).write_bytes(content)
+        elif name.endswith(".tiff"):
+            write_invdepth_tiff(d / name, content)
+        else:
+            np.save(d / name, content, allow_pickle=True)
+    return str(d)
+
+
+def _score(ws, pred, out, *extra):
+    return [*ws["score"], "--pred", pred, "--out", str(out), *extra]
+
+
+good = np.full(GRID.shape, 60.0, np.float32)
+PREDICTION_CASES = {
+    "three-d": ({"00001.npy": np.zeros((2, 16, 64), np.float32)}, ("00001.npy", "2-D")),
+    "integer": ({"00001.npy": np.zeros((16, 64), np.int32)}, ("00001.npy", "floating-point")),
+    "both": ({"00001.npy": good, "00001.tiff": good}, ("00001.npy", "00001.tiff")),
+    "truncated-npy": ({"00001.npy": b"\x93NUMPY\x01\x00v\x00{'descr': '<f4', 'fortran_order'"}, ("00001.npy",)),
+    "pickled-npy": ({"00001.npy": np.array([{"a": 1}], dtype=object)}, ("00001.npy", "cannot read")),
+    "garbage-tiff": ({"00001.tiff": b"II*\x00garbage"}, ("00001.tiff",)),
+    "png-only": ({"00001.png": b"\x89PNG\r\n\x1a\n", "00002.npy": good}, ("00001.png", "PNG")),
+    "wrong-size": ({"00001.npy": np.zeros((8, 32), np.float32), "00002.npy": good}, ("00001.npy", "evaluation grid")),
+}
+
+
+@pytest.mark.parametrize("case", sorted(PREDICTION_CASES))
+def test_bad_prediction_files(ws, tmp_path, user_error, case):
+    files, names = PREDICTION_CASES[case]
+    pred = _pred_dir(tmp_path, files)  # "pickled-npy" holds a pickle: np.load(allow_pickle=False) refuses it
+    user_error(main, _score(ws, pred, tmp_path / "out" / "r.json"), names=names)
+
+
+def test_missing_predictions_and_folders(ws, tmp_path, user_error):
+    pred = _pred_dir(tmp_path, {"00001.npy": good})
+    user_error(main, _score(ws, pred, tmp_path / "r.json", "--frames", "1-2"), names=("no prediction for 1 of 2",))
+    user_error(main, _score(ws, str(tmp_path / "nowhere"), tmp_path / "r.json"), names=("nowhere", "does not exist"))
+
+
+@pytest.mark.parametrize("extra, names", [
+    (["--grid", "12by40"], ("--grid", "12by40")),
+    (["--pred-grid", "huge"], ("--pred-grid",)),
+    (["--workers", "0"], ("--workers",)),
+    (["--regions", "latitude,nonsense"], ("--regions", "nonsense")),
+])
+def test_bad_score_options(ws, tmp_path, user_error, extra, names):
+    user_error(main, _score(ws, str(ws["root"] / "pred"), tmp_path / "r.json", *extra), names=names)
+
+
+def test_bad_score_outputs(ws, tmp_path, user_error):
+    (tmp_path / "afile").write_text("keep me")
+    user_error(main, _score(ws, str(ws["root"] / "pred"), tmp_path / "afile" / "r.json"), names=("afile",))
+    (tmp_path / "folder").mkdir()
+    user_error(main, _score(ws, str(ws["root"] / "pred"), tmp_path / "folder"), names=("folder", "--out"))
+    user_error(main, _score(ws, str(ws["root"] / "pred"), tmp_path / "r.txt"), names=("r.txt", ".json"))
+    assert (tmp_path / "afile").read_text() == "keep me"
+
+
+def _mutated(ws, tmp_path, name, mutate):
+    doc = json.loads(ws["full"].read_text())
+    mutate(doc)
+    p = tmp_path / name
+    p.write_text(json.dumps(doc))
+    return p
+
+
+RESULTS_CASES = {
+    "per-frame-row": (lambda d: d["per_frame"].__setitem__(0, "frame one"), "per_frame[0]"),
+    "per-frame-frame": (lambda d: d["per_frame"][0].__setitem__("frame", "1"), "per_frame[0]"),
+    "nan-metric": (lambda d: d["summary"]["legacy"].__setitem__("MAE", float("nan")), "summary.legacy"),
+    "text-metric": (lambda d: d["summary"]["pooled"].__setitem__("RMS", "low"), "summary.pooled"),
+    "region-count": (lambda d: d["regions"]["latitude"]["labels"][0].pop("count"), "regions.latitude.labels[0]"),
+    "frames-list": (lambda d: d["frames"].__setitem__("scored", "1-2"), "frames.scored"),
+    "region-row-stats": (lambda d: d["per_frame_regions"][0]["stats"].pop("n_valid"), "per_frame_regions[0]"),
+    "schema": (lambda d: d.__setitem__("schema", "omnibench-results/99"), "schema"),
+    "protocol": (lambda d: d.__setitem__("protocol", "paper"), "protocol"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(RESULTS_CASES))
+def test_bad_results_files(ws, tmp_path, user_error, case):
+    mutate, field = RESULTS_CASES[case]
+    bad = _mutated(ws, tmp_path, f"{case}.json", mutate)
+    msg = user_error(main, ["compare", bad, ws["full"]], names=(f"{case}.json", field))
+    assert "field" in msg
+    user_error(main, ["report", bad, "--out", tmp_path / "rep"], names=(f"{case}.json", field))
+    user_error(main, ["record", bad, "--db", f"sqlite:///{tmp_path / 'h.sqlite'}"], names=(f"{case}.json", field))
+
+
+def test_unreadable_results_files(ws, tmp_path, user_error):
+    (tmp_path / "broken.json").write_text("{not json")
+    user_error(main, ["compare", tmp_path / "broken.json", ws["full"]], names=("broken.json", "not valid JSON"))
+    (tmp_path / "list.json").write_text("[1, 2]")
+    user_error(main, ["compare", tmp_path / "list.json", ws["full"]], names=("list.json", "JSON object"))
+    user_error(main, ["compare", tmp_path / "missing.json", ws["full"]], names=("missing.json",))
+    user_error(main, ["compare", ws["full"], tmp_path / "nobase.json"], names=("nobase.json", "--record"))
+    user_error(main, ["compare", ws["legacy"], ws["full"]], names=("protocol differs",))
+
+
+@pytest.mark.parametrize("extra, names", [
+    (["--tolerance", "nan"], ("--tolerance", "nan")),
+    (["--tolerance", "-0.1"], ("--tolerance", "-0.1")),
+    (["--rel-tolerance", "inf"], ("--rel-tolerance",)),
+    (["--metric-tolerance", "coverage=nan"], ("--metric-tolerance coverage",)),
+    (["--metric-tolerance", "MAE=-1"], ("--metric-tolerance MAE",)),
+    (["--metric-tolerance", "MAEE=0.1"], ("MAEE", "unknown metric")),
+    (["--metric-tolerance", "MAE"], ("--metric-tolerance", "NAME=TOL")),
+    (["--resamples", "-5"], ("--resamples",)),
+    (["--confidence", "2"], ("--confidence",)),
+    (["--min-region-pixels", "-1"], ("--min-region-pixels",)),
+])
+def test_bad_compare_options(ws, tmp_path, user_error, extra, names):
+    user_error(main, ["compare", ws["full"], ws["full"], *extra], names=names)
+
+
+def test_report_out_on_an_existing_file(ws, tmp_path, user_error):
+    (tmp_path / "index.html").write_text("someone's page")
+    user_error(main, ["report", ws["full"], "--out", tmp_path / "index.html"], names=("index.html", "--out"))
+    assert (tmp_path / "index.html").read_text() == "someone's page"
+    user_error(main, ["report", ws["full"], "--out", tmp_path / "r", "--frames", "x-y"], names=("x-y",))
+
+
+def test_bad_history_inputs(ws, tmp_path, user_error):
+    user_error(main, ["record", ws["full"], "--db", "not a url"], names=("--db", "not a url"))
+    user_error(main, ["record", ws["full"], "--db", "nosuchdialect://host/db"], names=("--db",))
+    user_error(main, ["history", "--db", f"sqlite:///{tmp_path / 'none.sqlite'}"], names=("none.sqlite",))
+    user_error(main, ["history", "--metric", "MAEE"], names=("--metric", "MAEE"))
+    user_error(main, ["history", "--region", "latitude"], names=("--region", "SET=LABEL"))

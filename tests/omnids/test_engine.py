@@ -1,0 +1,221 @@
+"""The training loop: exact resume, NaN guard, checkpoints, logs, 2-process gloo (with a toy network, so the
+loop is tested on its own; tests/omnids/test_training.py runs it on the real OmniDS tiny preset)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from _training_support import ToyDepthNet, make_toy_dataset, toy_config
+
+from omnids.data import OmniFrames
+from omnids.engine import (
+    CHECKPOINT_FORMAT,
+    RunFolderError,
+    StepSampler,
+    TrainingDiverged,
+    read_training_state,
+    train,
+)
+from omnids.tasks import SupervisedTask
+
+
+@pytest.fixture()
+def toy_data(tmp_path):
+    make_toy_dataset(tmp_path / "toy", frames=(1, 2, 3, 4))
+    return OmniFrames(tmp_path / "toy", "train")
+
+
+def _run(toy_data, out, steps, resume=False, seed=0, stop_at_step=None, log_every=1, batch_size=2):
+    torch.manual_seed(0)
+    task = SupervisedTask(ToyDepthNet())
+    cfg = toy_config(steps, batch_size=batch_size, log_every=log_every, seed=seed)
+    return train(task, [toy_data], [1.0], cfg, out, {"test": True}, resume=resume, progress=False,
+                 stop_at_step=stop_at_step), task
+
+
+def test_loss_decreases(toy_data, tmp_path):
+    res, _ = _run(toy_data, tmp_path / "run", 12)
+    losses = [h["loss"] for h in res.history]
+    assert np.mean(losses[-3:]) < np.mean(losses[:3])
+    assert (tmp_path / "run/train_log.csv").read_text().count("\n") == 13  # header + 12 steps
+    assert (tmp_path / "run/last.pt").is_file() and (tmp_path / "run/run.json").is_file()
+    assert any((tmp_path / "run/tb").iterdir())
+
+
+def test_resume_equals_uninterrupted(toy_data, tmp_path):
+    full, task_full = _run(toy_data, tmp_path / "full", 12, log_every=5)
+    _run(toy_data, tmp_path / "half", 12, stop_at_step=7, log_every=5)  # interrupted after step 7
+    resumed, task_res = _run(toy_data, tmp_path / "half", 12, resume=True, log_every=5)
+    for a, b in zip(task_full.model.state_dict().values(), task_res.model.state_dict().values()):
+        assert torch.equal(a, b)
+    assert [h["loss"] for h in full.history] == [h["loss"] for h in resumed.history]
+    assert read_training_state(tmp_path / "half/last.pt")["step"] == 12
+    assert "resumed from step 7" in (tmp_path / "half/train.log").read_text()
+
+    def rows(p):  # the CSV minus the wall-clock column
+        import csv
+
+        return [{k: v for k, v in r.items() if k != "seconds"} for r in csv.DictReader(open(p))]
+
+    assert rows(tmp_path / "full/train_log.csv") == rows(tmp_path / "half/train_log.csv")
+    assert len(rows(tmp_path / "full/train_log.csv")) == 12
+
+
+def test_resume_with_another_config_is_refused(toy_data, tmp_path):
+    _run(toy_data, tmp_path / "run", 6, stop_at_step=3)
+    with pytest.raises(RunFolderError, match="batch_size"):
+        _run(toy_data, tmp_path / "run", 6, resume=True, batch_size=1)
+
+
+def test_refuses_to_overwrite_a_run(toy_data, tmp_path):
+    _run(toy_data, tmp_path / "run", 2)
+    with pytest.raises(RunFolderError, match="--resume"):
+        _run(toy_data, tmp_path / "run", 2)
+
+
+def test_nan_guard_names_step_and_batch(toy_data, tmp_path):
+    class NanNet(ToyDepthNet):
+        def forward(self, images, invalid, iters=None):
+            return [o * float("nan") for o in super().forward(images, invalid, iters)]
+
+    task = SupervisedTask(NanNet())
+    cfg = toy_config(3, batch_size=1)
+    with pytest.raises(TrainingDiverged, match=r"step 0: loss is nan on batch frames \[\d\]"):
+        train(task, [toy_data], [1.0], cfg, tmp_path / "nan", {}, progress=False)
+
+
+def test_step_sampler_is_stateless():
+    a = StepSampler([5, 3], [1.0, 1.0], 2, steps=10, seed=3)
+    b = StepSampler([5, 3], [1.0, 1.0], 2, steps=10, seed=3, start_step=6)
+    assert list(a)[6:] == list(b)
+    r0 = list(StepSampler([5], [1.0], 2, steps=4, seed=0, rank=0, world=2))
+    r1 = list(StepSampler([5], [1.0], 2, steps=4, seed=0, rank=1, world=2))
+    assert r0 != r1
+
+
+DDP_SCRIPT = r"""
+import torch
+from _training_support import ToyDepthNet
+from omnids.data import OmniFrames
+from omnids.engine import TrainConfig, train
+from omnids.tasks import SupervisedTask
+import torch.distributed as dist
+torch.manual_seed(0)
+
+
+class Recording(SupervisedTask):
+    frames = []
+
+    def loss(self, module, batch, iters):
+        self.frames.extend(batch["frame"])
+        return super().loss(module, batch, iters)
+
+
+task = Recording(ToyDepthNet())
+res = train(task, [OmniFrames({data!r}, "train")], [1.0], TrainConfig(steps=3, batch_size=1, device="cpu"),
+            {out!r}, {{}}, progress=False)
+flat = torch.cat([p.detach().flatten() for p in task.model.parameters()])
+gathered = [torch.zeros_like(flat) for _ in range(dist.get_world_size())]
+dist.all_gather(gathered, flat)
+assert all(torch.equal(gathered[0], g) for g in gathered), "ranks disagree"
+seen = [None] * dist.get_world_size()
+dist.all_gather_object(seen, task.frames)
+assert seen[0] != seen[1], "both ranks drew the same samples"
+print("RANK_OK", dist.get_rank(), res.step)
+dist.destroy_process_group()
+"""
+
+
+@pytest.mark.slow  # two torch processes: ~25 s on 2 shared cores; test_step_sampler_is_stateless covers the ranks' draws
+def test_two_process_gloo_run_agrees(toy_data, tmp_path):
+    script = tmp_path / "ddp.py"
+    script.write_text(DDP_SCRIPT.format(data=str(toy_data.ds.root), out=str(tmp_path / "ddp")))
+    env = {**os.environ, "OMP_NUM_THREADS": "1",
+           "PYTHONPATH": os.pathsep.join([str(Path(__file__).parents[1] / "support"), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node=2",
+                           str(script)], capture_output=True, text=True, timeout=300, env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.count("RANK_OK") == 2
+
+
+class _Planted:
+    """What an attacker pickles into RUN/last.pt: unpickling it would create the marker file."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def test_planted_pickle_last_pt_is_refused_without_running(toy_data, tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    marker = tmp_path / "PWNED"
+    torch.save({"format": CHECKPOINT_FORMAT, "step": 1, "payload": _Planted(marker)}, run / "last.pt")
+    with pytest.raises(Exception, match=r"last\.pt: refused: .*weights_only=True"):
+        _run(toy_data, run, 4, resume=True)
+    assert not marker.exists()
+    import pickle
+
+    (run / "last.pt").write_bytes(pickle.dumps(_Planted(marker)))  # a bare pickle, not a torch zip
+    with pytest.raises(Exception, match=r"last\.pt"):
+        _run(toy_data, run, 4, resume=True)
+    assert not marker.exists()
+
+
+def test_training_state_is_weights_only_and_plain(toy_data, tmp_path):
+    _run(toy_data, tmp_path / "run", 4, stop_at_step=3)
+    ckpt = torch.load(tmp_path / "run/last.pt", weights_only=True)  # would raise on any Python object
+    assert ckpt["step"] == 3 and ckpt["rng"]["torch"].dtype == torch.uint8
+    assert ckpt["train_config"] == toy_config(4).__dict__ | {"epochs": None}
+    from omnids.checkpoint import write_checkpoint
+
+    with pytest.raises(TypeError, match="weights_only"):
+        write_checkpoint(tmp_path / "bad.pt", {"path": Path("/x")})
+    assert not (tmp_path / "bad.pt").exists()
+
+
+def test_epochs_resolve_the_step_count(toy_data, tmp_path):
+    """3 epochs of the 3 training frames at batch 2: ceil(9 / 2) = 5 steps, recorded in run.json."""
+    import json
+
+    torch.manual_seed(0)
+    cfg = toy_config(100, epochs=3.0)
+    res = train(SupervisedTask(ToyDepthNet()), [toy_data], [1.0], cfg, tmp_path / "run", {}, progress=False)
+    assert res.step == 5
+    assert json.loads((tmp_path / "run/run.json").read_text())["train_config"]["steps"] == 5
+
+
+def test_run_folder_that_is_a_file_is_refused(toy_data, tmp_path):
+    (tmp_path / "run").write_text("not a folder")
+    with pytest.raises(RunFolderError, match="is a file"):
+        _run(toy_data, tmp_path / "run", 2)
+
+
+def test_snapshots_keep_the_exported_model_of_every_kth_step(toy_data, tmp_path):
+    """train.snapshot_every=K exports the model after steps K, 2K, ... under RUN/snapshots (learning curves)."""
+    import dataclasses
+
+    exported: list[tuple[Path, int]] = []
+
+    class Recording(SupervisedTask):
+        def export(self, path, **extra):
+            exported.append((Path(path), extra["step"]))
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+            Path(path).write_bytes(b"model")
+
+    torch.manual_seed(0)
+    cfg = dataclasses.replace(toy_config(7, batch_size=1, log_every=1), snapshot_every=3, ckpt_every=5)
+    train(Recording(ToyDepthNet()), [toy_data], [1.0], cfg, tmp_path / "run", {"test": True}, progress=False)
+    snaps = sorted(p.name for p in (tmp_path / "run/snapshots").iterdir())
+    assert snaps == ["step_000003.pt", "step_000006.pt"]
+    assert [s for p, s in exported if p.parent.name == "snapshots"] == [3, 6]
+    with pytest.raises(ValueError, match="snapshot_every"):
+        dataclasses.replace(cfg, snapshot_every=-1)

@@ -1,0 +1,309 @@
+"""Tests of the built-in scene generators and the registry (scenes/)."""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import scenes
+from scenes.geometry import weld
+from scenes.validate import default_rig_centres, min_distance_to_points
+
+ROOT = Path(__file__).resolve().parents[2]
+GENERATORS = ("things", "house", "urban", "stress", "analytic")
+SEEDS = range(10)
+#: urban and house take 1-2 s per build: the default suite checks seeds 0-3, the slow one 4-9 too
+FAST_SEEDS = range(4)
+
+
+def seeds_for(name: str, slow: bool = False) -> range:
+    if name in ("urban", "house"):
+        return range(4, 10) if slow else FAST_SEEDS
+    return range(0) if slow else SEEDS
+
+
+@cache
+def built(name: str, seed: int, weather: str | None = None) -> scenes.Scene:
+    """Each (generator, seed) is built (and validated by build_scene) once per session.
+
+    The cloudy / sunset variants skip validation: their geometry is asserted to equal the
+    (validated) sunny one's."""
+    params = {"weather": weather} if weather else None
+    return scenes.build_scene(name, params, np.random.default_rng(seed), validate=weather in (None, "sunny"))
+
+
+# ----------------------------------------------------------------------------- registry
+def test_list_generators():
+    gens = scenes.list_generators()
+    assert set(GENERATORS) <= set(gens)
+    for name, info in gens.items():
+        assert info.name == name and info.description and "\n" not in info.description
+        assert dataclasses.is_dataclass(info.params_type)
+        params = {p.name: p for p in info.params()}
+        assert {"rig_radius_m", "clearance_m"} <= set(params)
+        assert params["rig_radius_m"].default == 0.6 and params["clearance_m"].default == 0.3
+        for p in params.values():
+            assert p.help, f"{name}.{p.name} has no help text"
+            assert p.type
+        assert info.defaults() == dataclasses.asdict(info.params_type())
+    assert {p.name: p for p in gens["urban"].params()}["weather"].choices == ("sunny", "cloudy", "sunset")
+
+
+def test_unknown_generator_and_params():
+    with pytest.raises(scenes.SceneError, match=r"unknown scene generator 'thing'.*did you mean 'things'"):
+        scenes.build_scene("thing", None, 0)
+    with pytest.raises(
+        scenes.SceneError, match=r"generator 'things': unknown parameter 'n_object_max'.*n_objects_max"
+    ):
+        scenes.build_scene("things", {"n_object_max": 3}, 0)
+    with pytest.raises(
+        scenes.SceneError, match=r"generator 'things': parameter 'n_objects_max': expected an integer"
+    ):
+        scenes.build_scene("things", {"n_objects_max": "many"}, 0)
+    with pytest.raises(scenes.SceneError, match=r"parameter 'weather': expected one of"):
+        scenes.build_scene("urban", {"weather": "rainy"}, 0)
+    with pytest.raises(scenes.SceneError, match=r"parameter 'thin_fraction': must be <= 1"):
+        scenes.build_scene("things", {"thin_fraction": 2.0}, 0)
+    with pytest.raises(scenes.SceneError, match=r"parameter .poles.: expected true or false"):
+        scenes.build_scene("stress", {"poles": 1}, 0)
+    with pytest.raises(scenes.SceneError, match=r"n_objects_min must be <= n_objects_max"):
+        scenes.build_scene("things", {"n_objects_min": 5, "n_objects_max": 2}, 0)
+    with pytest.raises(scenes.SceneError, match=r"parameter .mirror_size_m.: expected a list of 2 values"):
+        scenes.build_scene("stress", {"mirror_size_m": [1, 2, 3]}, 0)
+    # ints are accepted for floats, params dataclass instances too
+    p = scenes.make_params("things", {"distance_max_m": 10})
+    assert p.distance_max_m == 10.0 and isinstance(p.distance_max_m, float)
+    assert scenes.make_params("things", p) == p
+
+
+# ----------------------------------------------------------------------------- every generator, seeds 0..9
+def _check_builds(name: str, seeds: range) -> None:
+    hashes = []
+    for seed in seeds:
+        s = built(name, seed)
+        assert s.objects, f"{name} seed {seed}: empty scene"
+        # build_scene validated already; re-check the geometry clearance independently
+        centres = default_rig_centres(0.6)
+        for o in s.objects:
+            d = min_distance_to_points(o.world_vertices(), o.mesh.faces, centres, cutoff=0.3)
+            assert d.min() >= 0.3, f"{name} seed {seed}: {o.name} within {d.min():.3f} m of a camera"
+        assert s.memory_bytes() < 200 * 2**20
+        assert s.metadata["generator"] == name and s.metadata["params"]["rig_radius_m"] == 0.6
+        hashes.append(s.content_hash())
+    if name == "analytic":
+        # exact geometry, independent of the seed; only the checker colours vary
+        assert len({built(name, k).geometry_hash() for k in seeds}) == 1
+    assert len(set(hashes)) == len(hashes), f"{name}: two seeds gave the same scene"
+
+
+@pytest.mark.parametrize("name", GENERATORS)
+def test_generator_builds_valid_for_seeds(name):
+    _check_builds(name, seeds_for(name))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ("urban", "house"))
+def test_generator_builds_valid_for_more_seeds(name):
+    _check_builds(name, seeds_for(name, slow=True))
+
+
+@pytest.mark.parametrize("name", GENERATORS)
+def test_same_seed_same_hash(name):
+    for seed in (0, 7):
+        again = scenes.build_scene(name, None, np.random.default_rng(seed), validate=False)
+        assert again.content_hash() == built(name, seed).content_hash()
+        # identical bytes, not only the rounded hash
+        for a, b in zip(again.objects, built(name, seed).objects):
+            assert np.array_equal(a.mesh.vertices, b.mesh.vertices) and np.array_equal(a.to_world, b.to_world)
+
+
+def test_hash_stable_across_processes():
+    code = "import scenes; print(scenes.build_scene('things', None, 3).content_hash())"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
+    assert out.stdout.strip() == scenes.build_scene("things", None, 3).content_hash()
+
+
+def _check_weathers(seeds: range) -> None:
+    for seed in seeds:
+        parts = {w: built("urban", seed, w).hash_parts() for w in ("sunny", "cloudy", "sunset")}
+        assert parts["sunny"]["geometry"] == parts["cloudy"]["geometry"] == parts["sunset"]["geometry"]
+        assert parts["sunny"]["materials"] == parts["cloudy"]["materials"] == parts["sunset"]["materials"]
+        assert len({p["lights"] for p in parts.values()}) == 3
+        gains = [built("urban", seed, w).film_gain for w in ("sunny", "cloudy", "sunset")]
+        assert len(set(gains)) == 3
+
+
+@pytest.mark.slow
+def test_urban_weathers_share_geometry_for_more_seeds():
+    _check_weathers(range(2, 10))
+
+
+def test_urban_weathers_share_geometry():
+    _check_weathers(range(2))
+    assert built("urban", 0).metadata["params"]["weather"] == "sunny"
+    sunset_sun = [li for li in built("urban", 0, "sunset").lights if li.kind == "sunsky"][0]
+    sunny_sun = [li for li in built("urban", 0, "sunny").lights if li.kind == "sunsky"][0]
+    assert -sunset_sun.sun_direction[1] < -sunny_sun.sun_direction[1]  # lower sun at sunset
+    assert not [li for li in built("urban", 0, "cloudy").lights if li.kind in ("sun", "sunsky")]
+
+
+# ----------------------------------------------------------------------------- mesh invariants
+@pytest.mark.parametrize("name", GENERATORS)
+def test_mesh_invariants(name):
+    for seed in (0, 1, 2):
+        s = built(name, seed)
+        ids = [o.instance_id for o in s.objects]
+        assert len(set(ids)) == len(ids) and min(ids) >= 1 and max(ids) <= 65535
+        assert len({o.name for o in s.objects}) == len(s.objects)
+        lo, hi = s.bounds
+        for o in s.objects:
+            v = np.asarray(o.mesh.vertices)
+            assert np.all(np.isfinite(v)) and o.mesh.faces.max() < len(v)
+            assert o.semantic_class in scenes.SEMANTIC_CLASSES
+            assert isinstance(o.tags, frozenset)
+            wb = o.world_bounds()
+            assert np.all(wb[0] >= lo - 1e-6) and np.all(wb[1] <= hi + 1e-6)
+            w = weld(o.mesh)
+            assert w.is_winding_consistent, f"{name}/{seed}/{o.name}"
+            if o.watertight:
+                assert w.is_watertight, f"{name}/{seed}/{o.name}"
+                inward = "enclosure" in o.tags
+                assert (w.volume < 0) == inward, f"{name}/{seed}/{o.name}"
+            if o.material.texture is not None:
+                assert o.uv is not None and o.uv.shape == (len(v), 2) and o.uv.dtype == np.float32
+                img = o.material.texture.image
+                assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3
+            if o.normals is not None:
+                assert o.normals.shape == (len(v), 3)
+                assert np.allclose(np.linalg.norm(o.normals, axis=1), 1, atol=1e-3)
+            if o.material.kind == "dielectric":
+                assert o.watertight, "glass needs a closed mesh"
+
+
+def test_thin_and_textureless_content():
+    things = [built("things", k) for k in SEEDS]
+    assert any(o.semantic_class == "thin" and "thin" in o.tags for s in things for o in s.objects)
+    assert any("textureless" in o.tags for s in things for o in s.objects)
+    assert all(any(o.semantic_class == "enclosure" for o in s.objects) for s in things)
+    assert all(10 <= sum(o.semantic_class != "enclosure" for o in s.objects) <= 40 for s in things)
+    for s in things:
+        centres = [np.linalg.norm(o.to_world[:3, 3]) for o in s.objects if o.semantic_class != "enclosure"]
+        assert max(centres) <= 30 and min(centres) >= 0.5
+
+
+def test_house_content():
+    for seed in FAST_SEEDS:
+        s = built("house", seed)
+        classes = {o.semantic_class for o in s.objects}
+        assert {"wall", "floor", "ceiling", "light", "furniture", "window", "glass", "door"} <= classes
+        # several rooms, each with its own floor, connected by door openings with casings
+        assert s.metadata["n_rooms"] >= 2
+        assert len([o for o in s.objects if o.semantic_class == "floor"]) == s.metadata["n_rooms"]
+        assert any(o.name.startswith("wall_inner") for o in s.objects)
+        assert s.object("door_casings").semantic_class == "door"
+        assert all(o.material.kind == "thindielectric" for o in s.objects if o.semantic_class == "glass")
+        assert [li.kind for li in s.lights] == ["sunsky"]
+        floor = s.object("floor").world_bounds()
+        h = s.metadata["rig_height_m"]
+        assert floor[0][1] == pytest.approx(h)  # floor top at y = +rig height (Y down)
+        assert 1.0 <= h <= 1.7
+        assert s.area_lights()
+
+
+def test_urban_content():
+    seen: set[str] = set()
+    for seed in (0, 1, 2):
+        s = built("urban", seed)
+        classes = {o.semantic_class for o in s.objects}
+        seen |= classes
+        assert {"building", "road", "sidewalk", "road_marking", "pole", "window", "glass", "door"} <= classes
+        road = s.object("road").world_bounds()
+        assert road[0][1] == pytest.approx(s.metadata["rig_height_m"])  # asphalt top at y = +rig height
+        assert [li.kind for li in s.lights] == ["sunsky"]
+        assert s.object("curb_left").semantic_class == "sidewalk"
+        # framed windows: glass panes (thin dielectric) in front of an interior, frames around them
+        glass = [o for o in s.objects if o.name.endswith("_glass") and o.name.startswith("building")]
+        assert glass and all(o.material.kind == "thindielectric" and "glass" in o.tags for o in glass)
+        assert any(o.name.endswith("_frame") for o in s.objects)
+        assert any(o.name.endswith("_interior") for o in s.objects)
+        facades = [o.material for o in s.objects if o.semantic_class == "building" and o.name.count("_") == 1]
+        assert facades and all(m.kind == "principled" for m in facades)
+        cloudy = built("urban", seed, "cloudy")
+        env = [li for li in cloudy.lights if li.kind == "environment"][0]
+        assert env.image is not None and env.image.shape[1] == 2 * env.image.shape[0]
+        up = env.image[0].mean()  # row 0 looks straight up: the overcast zenith is 3x the horizon
+        horizon = env.image[env.image.shape[0] // 2 - 1].mean()
+        assert 2.5 < up / horizon < 3.1
+    assert {"vegetation", "vehicle", "sign"} <= seen  # trees, cars and signs appear (not in every street)
+
+
+# ----------------------------------------------------------------------------- stress and analytic
+def test_stress_features_and_sweeps():
+    s = built("stress", 0)
+    names = {o.name for o in s.objects}
+    assert {"room", "pole_0", "faces_cube", "fence", "near_occluder", "mirror", "glass_pane"} <= names
+    pole = s.object("pole_0")
+    c = pole.to_world[:3, 3]
+    assert np.hypot(c[0], c[2]) == pytest.approx(2.0)
+    assert c[0] == pytest.approx(c[2])  # on the bisector of cameras 0 (front) and 1 (right)
+    assert np.ptp(pole.mesh.vertices[:, 0]) == pytest.approx(0.02, rel=0.01)
+    # the cube inside the baseline keeps the clearance to every camera
+    cube = s.object("faces_cube")
+    d = min_distance_to_points(cube.world_vertices(), cube.mesh.faces, default_rig_centres())
+    assert d.min() >= 0.3 and np.allclose(cube.to_world[:3, 3], 0)
+    assert cube.material.texture.image.shape[:2] == (512, 768)  # 2x3 atlas of six textures
+    assert s.object("mirror").material.kind == "conductor" and "mirror" in s.object("mirror").tags
+    assert s.object("glass_pane").material.kind == "dielectric"
+    occ = s.object("near_occluder")
+    d = min_distance_to_points(occ.world_vertices(), occ.mesh.faces, default_rig_centres())
+    assert d[3] == pytest.approx(0.45, abs=1e-6) and d[3] < d[[0, 1, 2]].min()
+    # sweeping parameters
+    for dist in (1.0, 3.0, 6.0):
+        for thick in (0.005, 0.05):
+            t = scenes.build_scene(
+                "stress",
+                {
+                    "pole_distance_m": dist,
+                    "pole_diameter_m": thick,
+                    "pole_pairs": "0,1,2,3",
+                    "fence": False,
+                    "mirror": False,
+                    "glass": False,
+                    "near_occluder": False,
+                },
+                1,
+            )
+            assert len([o for o in t.objects if o.semantic_class == "pole"]) == 4
+    out = scenes.build_scene("stress", {"faces_object_distance_m": 1.2, "faces_object_azimuth_deg": 45.0}, 1)
+    assert np.linalg.norm(out.object("faces_cube").to_world[:3, 3]) == pytest.approx(1.2)
+    with pytest.raises(scenes.SceneError, match="'near_occluder'.*camera 3"):
+        scenes.build_scene("stress", {"occluder_distance_m": 0.1}, 1)
+    with pytest.raises(scenes.SceneError, match="no cube fits"):
+        scenes.build_scene("stress", {"rig_radius_m": 0.3, "clearance_m": 0.3}, 1)
+
+
+def test_analytic_exact_distances():
+    s = built("analytic", 0)
+    sph = s.object("sphere")
+    r = np.linalg.norm(sph.world_vertices(), axis=1)
+    assert np.allclose(r, 5.0)
+    assert sph.analytic["type"] == "sphere" and sph.analytic["flip_normals"]
+    assert np.allclose(np.asarray(sph.analytic["matrix"]), np.diag([5, 5, 5, 1]))
+    box = scenes.build_scene("analytic", {"shape": "box", "box_half_extents_m": [3, 2, 4]}, 0).object("box")
+    assert np.allclose(box.world_bounds(), [[-3, -2, -4], [3, 2, 4]])
+    planes = scenes.build_scene(
+        "analytic", {"shape": "planes", "floor_distance_m": 1.25, "wall_distance_m": 2.5}, 0
+    )
+    fl, wa = planes.object("floor_plane").world_mesh(), planes.object("wall_plane").world_mesh()
+    assert np.allclose(fl.vertices[:, 1], 1.25) and np.allclose(fl.face_normals, [0, -1, 0])
+    assert np.allclose(wa.vertices[:, 2], 2.5) and np.allclose(wa.face_normals, [0, 0, -1])
+    sp = scenes.build_scene("analytic", {"shape": "spheres"}, 0).object("object_sphere")
+    assert np.allclose(np.linalg.norm(sp.world_vertices() - [0, 0, 3], axis=1), 1.0)
+
+
