@@ -91,11 +91,15 @@ def parameter_counts(model: torch.nn.Module) -> dict[str, dict[str, int]]:
         if mod is None:
             continue
         params = list(mod.parameters())
-        out[name] = {"trainable": sum(p.numel() for p in params if p.requires_grad),
-                     "frozen": sum(p.numel() for p in params if not p.requires_grad)}
+        out[name] = {
+            "trainable": sum(p.numel() for p in params if p.requires_grad),
+            "frozen": sum(p.numel() for p in params if not p.requires_grad),
+        }
     params = list(model.parameters())
-    out["total"] = {"trainable": sum(p.numel() for p in params if p.requires_grad),
-                    "frozen": sum(p.numel() for p in params if not p.requires_grad)}
+    out["total"] = {
+        "trainable": sum(p.numel() for p in params if p.requires_grad),
+        "frozen": sum(p.numel() for p in params if not p.requires_grad),
+    }
     return out
 
 
@@ -154,12 +158,14 @@ class ModuleTimer:
         def hook(mod, args):
             _sync(self.device)
             self._start[name] = time.perf_counter()
+
         return hook
 
     def _post(self, name):
         def hook(mod, args, out):
             _sync(self.device)
             self.totals[name] = self.totals.get(name, 0.0) + (time.perf_counter() - self._start[name]) * 1e3
+
         return hook
 
     def remove(self) -> None:
@@ -194,10 +200,17 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.flush_denormal:
         torch.set_flush_denormal(True)
     results: dict[str, Any] = {
-        "preset": args.preset, "rig": args.rig, "device": args.device, "amp": args.amp,
-        "torch": torch.__version__, "threads": torch.get_num_threads(), "platform": platform.platform(),
+        "preset": args.preset,
+        "rig": args.rig,
+        "device": args.device,
+        "amp": args.amp,
+        "torch": torch.__version__,
+        "threads": torch.get_num_threads(),
+        "platform": platform.platform(),
         "cuda_device": torch.cuda.get_device_name(device) if device.type == "cuda" else None,
-        "overrides": args.override, "flush_denormal": args.flush_denormal, "variants": {},
+        "overrides": args.override,
+        "flush_denormal": args.flush_denormal,
+        "variants": {},
     }
     setups = {}
     builds = [(v, v, args.rig, args.override) for v in args.variants]
@@ -222,11 +235,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     for variant, (model, images, masks, iters) in setups.items():
         wall = [t[0] for t in timings[variant]]
         cpu = [t[1] for t in timings[variant]]
-        entry: dict[str, Any] = {"iters": iters, "image_hw": list(model.image_hw),
-                                 "output_erp": list(model.output_erp.shape), "params": parameter_counts(model),
-                                 "latency_ms": {"median": statistics.median(wall), "min": min(wall), "all": wall},
-                                 "cpu_time_ms": {"median": statistics.median(cpu), "min": min(cpu), "all": cpu},
-                                 "module_wall_ms": module_wall_ms(model, images, masks, iters, args.amp, device)}
+        entry: dict[str, Any] = {
+            "iters": iters,
+            "image_hw": list(model.image_hw),
+            "output_erp": list(model.output_erp.shape),
+            "params": parameter_counts(model),
+            "latency_ms": {"median": statistics.median(wall), "min": min(wall), "all": wall},
+            "cpu_time_ms": {"median": statistics.median(cpu), "min": min(cpu), "all": cpu},
+            "module_wall_ms": module_wall_ms(model, images, masks, iters, args.amp, device),
+        }
         if not args.skip_modules:
             entry["flops"] = module_flops(model, images, masks, iters, args.amp, device)
             entry["peak_memory_bytes"] = module_peak_memory(model, images, masks, iters, args.amp, device)
@@ -238,28 +255,40 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         results["variants"][variant] = entry
     v = results["variants"]
     if "full" in v:
-        results["over_full"] = {name: e["latency_ms"]["median"] / v["full"]["latency_ms"]["median"]
-                                for name, e in v.items() if name != "full"}
-        results["over_full_cpu_time"] = {name: e["cpu_time_ms"]["median"] / v["full"]["cpu_time_ms"]["median"]
-                                         for name, e in v.items() if name != "full"}
+        results["over_full"] = {
+            name: e["latency_ms"]["median"] / v["full"]["latency_ms"]["median"]
+            for name, e in v.items()
+            if name != "full"
+        }
+        results["over_full_cpu_time"] = {
+            name: e["cpu_time_ms"]["median"] / v["full"]["cpu_time_ms"]["median"]
+            for name, e in v.items()
+            if name != "full"
+        }
     if "full" in v and "distilled" in v:
         results["distilled_over_full"] = v["distilled"]["latency_ms"]["median"] / v["full"]["latency_ms"]["median"]
-        results["distilled_over_full_cpu_time"] = (v["distilled"]["cpu_time_ms"]["median"]
-                                                   / v["full"]["cpu_time_ms"]["median"])
+        results["distilled_over_full_cpu_time"] = (
+            v["distilled"]["cpu_time_ms"]["median"] / v["full"]["cpu_time_ms"]["median"]
+        )
         if "flops" in v["full"] and "flops" in v["distilled"]:
             results["distilled_over_full_flops"] = v["distilled"]["flops"]["total"] / v["full"]["flops"]["total"]
     return results
 
 
 def markdown(results: dict[str, Any]) -> str:
-    lines = [f"preset `{results['preset']}`, rig `{results['rig']}`, device {results['cuda_device'] or results['device']}"
-             f" ({results['threads']} threads), amp {results['amp']}, torch {results['torch']}", ""]
+    lines = [
+        f"preset `{results['preset']}`, rig `{results['rig']}`, device {results['cuda_device'] or results['device']}"
+        f" ({results['threads']} threads), amp {results['amp']}, torch {results['torch']}",
+        "",
+    ]
     for variant, e in results["variants"].items():
         lat = e["latency_ms"]
         cpu = e["cpu_time_ms"]
-        lines.append(f"**{variant}**: images {e['image_hw']}, ERP {e['output_erp']}, {e['iters']} iterations, "
-                     f"batch 1 forward {lat['median']:.1f} ms median wall (min {lat['min']:.1f}, n={len(lat['all'])}), "
-                     f"{cpu['median']:.1f} ms median process CPU time")
+        lines.append(
+            f"**{variant}**: images {e['image_hw']}, ERP {e['output_erp']}, {e['iters']} iterations, "
+            f"batch 1 forward {lat['median']:.1f} ms median wall (min {lat['min']:.1f}, n={len(lat['all'])}), "
+            f"{cpu['median']:.1f} ms median process CPU time"
+        )
         lines.append("")
         lines.append("| module | trainable params | frozen params | GFLOP | peak memory (MiB) | wall time (ms) |")
         lines.append("|---|---:|---:|---:|---:|---:|")
@@ -270,14 +299,19 @@ def markdown(results: dict[str, Any]) -> str:
             fl = e.get("flops", {}).get(name)
             mem = e.get("peak_memory_bytes", {}).get(name)
             ms = e["module_wall_ms"].get(name) if name != "total" else lat["median"]
-            lines.append(f"| {name} | {p['trainable']:,} | {p['frozen']:,} | "
-                         f"{'-' if fl is None else f'{fl / 1e9:.1f}'} | {'-' if mem is None else f'{mem / 2**20:.0f}'} | "
-                         f"{'-' if ms is None else f'{ms:.0f}'} |")
+            lines.append(
+                f"| {name} | {p['trainable']:,} | {p['frozen']:,} | "
+                f"{'-' if fl is None else f'{fl / 1e9:.1f}'} | {'-' if mem is None else f'{mem / 2**20:.0f}'} | "
+                f"{'-' if ms is None else f'{ms:.0f}'} |"
+            )
         lines.append("")
     for name, ratio in results.get("over_full_cpu_time", {}).items():
         lines.append(f"{name} / full process CPU time: **{ratio:.3f}** (wall {results['over_full'][name]:.3f})  ")
-    for key, what in (("distilled_over_full", "latency (wall)"), ("distilled_over_full_cpu_time", "process CPU time"),
-                      ("distilled_over_full_flops", "FLOPs")):
+    for key, what in (
+        ("distilled_over_full", "latency (wall)"),
+        ("distilled_over_full_cpu_time", "process CPU time"),
+        ("distilled_over_full_flops", "FLOPs"),
+    ):
         if key in results:
             lines.append(f"distilled / full {what}: **{results[key]:.3f}** (paper's latency ratio: 102 / 148 = 0.69)  ")
     return "\n".join(lines)
@@ -338,16 +372,19 @@ def _evaluate(model, masks, imgs, gts, seam_cols) -> dict[str, float]:
     """First-iteration and final errors (index units) at the seam columns and elsewhere."""
     model.eval()
     with torch.no_grad():
-        first = torch.cat([model(imgs[i:i + 1], masks, iters=1)[-1] for i in range(len(imgs))])
-        final = torch.cat([model.predict(imgs[i:i + 1], masks) for i in range(len(imgs))])
+        first = torch.cat([model(imgs[i : i + 1], masks, iters=1)[-1] for i in range(len(imgs))])
+        final = torch.cat([model.predict(imgs[i : i + 1], masks) for i in range(len(imgs))])
     err0 = (first - gts[:, None, None]).abs()
     err = (final - gts[:, None, None]).abs()
-    return {"first_iteration_seam_mae": float(err0[..., seam_cols].mean()),
-            "first_iteration_interior_mae": float(err0[..., ~seam_cols].mean()),
-            "first_iteration_border_mean_index": float(first[..., seam_cols].mean()),
-            "first_iteration_interior_mean_index": float(first[..., ~seam_cols].mean()),
-            "seam_mae": float(err[..., seam_cols].mean()), "interior_mae": float(err[..., ~seam_cols].mean()),
-            "mae": float(err.mean())}
+    return {
+        "first_iteration_seam_mae": float(err0[..., seam_cols].mean()),
+        "first_iteration_interior_mae": float(err0[..., ~seam_cols].mean()),
+        "first_iteration_border_mean_index": float(first[..., seam_cols].mean()),
+        "first_iteration_interior_mean_index": float(first[..., ~seam_cols].mean()),
+        "seam_mae": float(err[..., seam_cols].mean()),
+        "interior_mae": float(err[..., ~seam_cols].mean()),
+        "mae": float(err.mean()),
+    }
 
 
 def fidelity_study(args: argparse.Namespace) -> dict[str, Any]:
@@ -360,19 +397,31 @@ def fidelity_study(args: argparse.Namespace) -> dict[str, Any]:
     rig_config = rig_from_spec(args.rig)
     base = ["model.context.use_dino=false", "model.context.deformable=false", *args.override]
     paper = load_config("paper")
-    results: dict[str, Any] = {"rig": args.rig, "steps": args.fidelity_steps, "seed": args.seed,
-                               "blend_single_member_fraction_paper": blend_coverage(rig_config, paper),
-                               "variants": {}}
+    results: dict[str, Any] = {
+        "rig": args.rig,
+        "steps": args.fidelity_steps,
+        "seed": args.seed,
+        "blend_single_member_fraction_paper": blend_coverage(rig_config, paper),
+        "variants": {},
+    }
     radii = np.random.default_rng(args.seed).uniform(2.0, 20.0, 6)
     cfg0 = load_config("tiny", base)
     rc = scaled_rig_config(cfg0, rig_config)
     grey = _render_sphere_frames(rc.rig, radii, args.seed)
     invalid = np.stack([e.camera.invalid_mask() for e in rc.cameras])
-    images = torch.from_numpy(np.stack([[normalize_image(g, m, use_rgb=False) for g, m in zip(f, invalid)] for f in grey]))
+    images = torch.from_numpy(
+        np.stack([[normalize_image(g, m, use_rgb=False) for g, m in zip(f, invalid)] for f in grey])
+    )
     gt_index = torch.from_numpy(rc.index.invdepth_to_index(1.0 / radii).astype(np.float32))
     test_radii = np.random.default_rng(args.seed + 1).uniform(2.0, 20.0, 2)
-    test_images = torch.from_numpy(np.stack([[normalize_image(g, m, use_rgb=False) for g, m in zip(f, invalid)]
-                                             for f in _render_sphere_frames(rc.rig, test_radii, args.seed + 1)]))
+    test_images = torch.from_numpy(
+        np.stack(
+            [
+                [normalize_image(g, m, use_rgb=False) for g, m in zip(f, invalid)]
+                for f in _render_sphere_frames(rc.rig, test_radii, args.seed + 1)
+            ]
+        )
+    )
     test_gt = torch.from_numpy(rc.index.invdepth_to_index(1.0 / test_radii).astype(np.float32))
     for name, extra in tqdm(FIDELITY_VARIANTS.items(), desc="fidelity variants"):
         cfg = load_config("tiny", base + extra)
@@ -390,8 +439,12 @@ def fidelity_study(args: argparse.Namespace) -> dict[str, Any]:
             model.train()
             i = torch.randint(len(images), (2,), generator=g)
             gt = gt_index[i][:, None, None].expand(-1, h, w)
-            loss = sequence_loss(model(images[i], masks, iters=cfg.model.update.iters), gt,
-                                 torch.ones_like(gt, dtype=torch.bool), gamma=cfg.loss.gamma).loss
+            loss = sequence_loss(
+                model(images[i], masks, iters=cfg.model.update.iters),
+                gt,
+                torch.ones_like(gt, dtype=torch.bool),
+                gamma=cfg.loss.gamma,
+            ).loss
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -404,31 +457,45 @@ def fidelity_study(args: argparse.Namespace) -> dict[str, Any]:
 
 def fidelity_markdown(r: dict[str, Any]) -> str:
     b = r["blend_single_member_fraction_paper"]
-    lines = [f"rig `{r['rig']}`, `tiny` preset with CNN context, {r['steps']} AdamW steps (batch 2, lr 2e-3) on 6 "
-             f"rendered textured spheres, evaluated on 2 held-out spheres; seam = the 4 output columns on each "
-             f"side of 0/360 deg (of 128)", "",
-             f"paper preset: voxels seen by only one member of the blend: reference {100 * b['reference']:.1f} %, "
-             f"target {100 * b['target']:.1f} %", "",
-             "| variant | untrained 1st-iter border / interior mean index | untrained 1st-iter seam / interior MAE "
-             "| trained seam / interior MAE | trained MAE | train loss first10 -> last10 |",
-             "|---|---:|---:|---:|---:|---:|"]
+    lines = [
+        f"rig `{r['rig']}`, `tiny` preset with CNN context, {r['steps']} AdamW steps (batch 2, lr 2e-3) on 6 "
+        f"rendered textured spheres, evaluated on 2 held-out spheres; seam = the 4 output columns on each "
+        f"side of 0/360 deg (of 128)",
+        "",
+        f"paper preset: voxels seen by only one member of the blend: reference {100 * b['reference']:.1f} %, "
+        f"target {100 * b['target']:.1f} %",
+        "",
+        "| variant | untrained 1st-iter border / interior mean index | untrained 1st-iter seam / interior MAE "
+        "| trained seam / interior MAE | trained MAE | train loss first10 -> last10 |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
     for name, e in r["variants"].items():
         u, t = e["untrained"], e["trained"]
-        lines.append(f"| {name} | {u['first_iteration_border_mean_index']:.1f} / {u['first_iteration_interior_mean_index']:.1f} "
-                     f"| {u['first_iteration_seam_mae']:.1f} / {u['first_iteration_interior_mae']:.1f} "
-                     f"| {t['seam_mae']:.2f} / {t['interior_mae']:.2f} | {t['mae']:.2f} "
-                     f"| {e['train_loss_first_last10'][0]:.2f} -> {e['train_loss_first_last10'][1]:.2f} |")
+        lines.append(
+            f"| {name} | {u['first_iteration_border_mean_index']:.1f} / {u['first_iteration_interior_mean_index']:.1f} "
+            f"| {u['first_iteration_seam_mae']:.1f} / {u['first_iteration_interior_mae']:.1f} "
+            f"| {t['seam_mae']:.2f} / {t['interior_mae']:.2f} | {t['mae']:.2f} "
+            f"| {e['train_loss_first_last10'][0]:.2f} -> {e['train_loss_first_last10'][1]:.2f} |"
+        )
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--preset", default="small", choices=PRESET_NAMES)
-    p.add_argument("--rig", default="omnimvs-urban",
-                   help="rigsim rig preset, config.yaml path, or ring-N (equidistant ring of N cameras)")
-    p.add_argument("--extra", action="append", default=[], metavar="NAME=OVR[,OVR]",
-                   help="another variant timed in the same run, interleaved: the full model with these overrides "
-                        "(rig=SPEC switches its rig), e.g. 'seam-zeros=model.erp.seam=zeros' or 'ring6=rig=ring-6'")
+    p.add_argument(
+        "--rig",
+        default="omnimvs-urban",
+        help="rigsim rig preset, config.yaml path, or ring-N (equidistant ring of N cameras)",
+    )
+    p.add_argument(
+        "--extra",
+        action="append",
+        default=[],
+        metavar="NAME=OVR[,OVR]",
+        help="another variant timed in the same run, interleaved: the full model with these overrides "
+        "(rig=SPEC switches its rig), e.g. 'seam-zeros=model.erp.seam=zeros' or 'ring6=rig=ring-6'",
+    )
     p.add_argument("--variants", nargs="+", default=["full", "distilled"], choices=["full", "distilled"])
     p.add_argument("--device", default="cpu")
     p.add_argument("--amp", default="none", choices=["none", "bf16", "fp16"])
@@ -440,9 +507,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--skip-modules", action="store_true", help="latency only (no FLOP / memory pass)")
     p.add_argument("--override", nargs="*", default=[], help="dotted config overrides")
     p.add_argument("--out", type=Path, default=None, help="write the results as JSON here")
-    p.add_argument("--fidelity", action="store_true",
-                   help="instead of timing: the fidelity study of docs/model.md (seam error, short training of "
-                        "the version-1 / version-2 switches on rendered spheres, tiny preset)")
+    p.add_argument(
+        "--fidelity",
+        action="store_true",
+        help="instead of timing: the fidelity study of docs/model.md (seam error, short training of "
+        "the version-1 / version-2 switches on rendered spheres, tiny preset)",
+    )
     p.add_argument("--fidelity-steps", type=int, default=60, help="training steps per variant of --fidelity")
     p.add_argument("--seed", type=int, default=0, help="seed of --fidelity (scenes, init, batches)")
     args = p.parse_args(argv)

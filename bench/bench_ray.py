@@ -39,8 +39,11 @@ sys.path.insert(0, str(REPO))
 
 
 def _hashes(root: Path) -> dict[str, str]:
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -66,8 +69,9 @@ def main(argv: list[str] | None = None) -> int:
     from rigsim.render.ray_executor import RayExecutor, RayOptions
 
     cpus = args.cpus or available_cores()
-    settings = RenderSettings(spp=args.spp, max_depth=3 if args.scene == "analytic" else 8,
-                              gt=GroundTruthSettings(ErpGrid.parse(args.erp)))
+    settings = RenderSettings(
+        spp=args.spp, max_depth=3 if args.scene == "analytic" else 8, gt=GroundTruthSettings(ErpGrid.parse(args.erp))
+    )
     scene = SceneSource(args.scene, {"shape": "spheres", "texture_res": 32} if args.scene == "analytic" else {})
     frames = tuple(range(1, args.frames + 1))
     load0 = os.getloadavg()
@@ -104,7 +108,11 @@ def main(argv: list[str] | None = None) -> int:
         return outcome
 
     gen._run_frame = timed_run_frame
-    cases = {"local": None, "ray-1": RayOptions(cpus_per_task=float(cpus)), f"ray-{cpus}": RayOptions(cpus_per_task=1.0)}
+    cases = {
+        "local": None,
+        "ray-1": RayOptions(cpus_per_task=float(cpus)),
+        f"ray-{cpus}": RayOptions(cpus_per_task=1.0),
+    }
     walls: dict[str, list[float]] = {k: [] for k in cases}
     outside: dict[str, list[float]] = {k: [] for k in cases}
     warm: dict[str, float] = {}
@@ -115,8 +123,16 @@ def main(argv: list[str] | None = None) -> int:
             digests = {}
             for name, opts in cases.items():
                 out = Path(tmp) / f"r{rnd}" / name / "ds"
-                job = DatasetJob(out=out, rig_source="omnimvs-urban", scene=scene, frames=frames, seed=0,
-                                 scale=args.scale, settings=settings, progress=False)
+                job = DatasetJob(
+                    out=out,
+                    rig_source="omnimvs-urban",
+                    scene=scene,
+                    frames=frames,
+                    seed=0,
+                    scale=args.scale,
+                    settings=settings,
+                    progress=False,
+                )
                 frame_s.clear()
                 t = time.perf_counter()
                 summary = render_dataset(job, log=lambda m: None, executor=None if opts is None else Timed(opts))
@@ -127,8 +143,11 @@ def main(argv: list[str] | None = None) -> int:
                     raise SystemExit(f"{name}: {[f.message for f in summary.failed]}")
                 (walls[name].append(wall) if rnd else warm.__setitem__(name, wall))
                 digests[name] = _hashes(out)
-                print(f"round {rnd}{' (warm-up)' if rnd == 0 else ''} {name}: {wall:.2f} s, "
-                      f"{len(frames) / wall:.2f} frames/s", flush=True)
+                print(
+                    f"round {rnd}{' (warm-up)' if rnd == 0 else ''} {name}: {wall:.2f} s, "
+                    f"{len(frames) / wall:.2f} frames/s",
+                    flush=True,
+                )
             identical &= all(d == digests["local"] for d in digests.values())
             for f in frames[:3]:
                 t = time.perf_counter()
@@ -141,9 +160,12 @@ def main(argv: list[str] | None = None) -> int:
     res = {
         "machine": {"cpus": os.cpu_count(), "ray_cpus": cpus, "load_avg_start": load0, "load_avg_end": os.getloadavg()},
         "config": vars(args) | {"json": str(args.json) if args.json else None},
-        "ray_init_s": t_ray_init, "empty_task_round_trip_ms_median": 1e3 * statistics.median(trips),
+        "ray_init_s": t_ray_init,
+        "empty_task_round_trip_ms_median": 1e3 * statistics.median(trips),
         "verify_frame_ms_median": 1e3 * statistics.median(verify_s),
-        "warm_up_wall_s": warm, "wall_s": walls, "wall_s_median": med,
+        "warm_up_wall_s": warm,
+        "wall_s": walls,
+        "wall_s_median": med,
         "frames_per_s": {k: n / v for k, v in med.items()},
         "outside_frame_s_per_frame_median": {k: statistics.median(outside[k]) for k in ("local", "ray-1")},
         "ray_overhead_per_frame_s": statistics.median(outside["ray-1"]) - statistics.median(outside["local"]),

@@ -126,11 +126,15 @@ def frame_stats(images: list[np.ndarray], valid: list[np.ndarray], sky: list[np.
     lh, _ = np.histogram(lu, HIST_BINS, (0.0, 1.0))
     gh, _ = np.histogram(np.minimum(gr, GRAD_CLIP), HIST_BINS, (0.0, GRAD_CLIP))
     return FrameStats(
-        saturation_mean=float(s.mean()), saturation_std=float(s.std()),
-        luminance_mean=float(lu.mean()), luminance_std=float(lu.std()),
-        spectrum_slope=float(np.mean(slopes)), textureless_share=float(fl.mean()),
+        saturation_mean=float(s.mean()),
+        saturation_std=float(s.std()),
+        luminance_mean=float(lu.mean()),
+        luminance_std=float(lu.std()),
+        spectrum_slope=float(np.mean(slopes)),
+        textureless_share=float(fl.mean()),
         textureless_share_no_sky=float(np.concatenate(flat_geo).mean()) if sky is not None else float("nan"),
-        luminance_hist=(lh / lh.sum()).tolist(), gradient_hist=(gh / gh.sum()).tolist(),
+        luminance_hist=(lh / lh.sum()).tolist(),
+        gradient_hist=(gh / gh.sum()).tolist(),
     )
 
 
@@ -152,8 +156,15 @@ def read_sky(root: Path, frame: int, n_cameras: int) -> list[np.ndarray] | None:
     return [np.asarray(Image.open(p)) == 0 for p in paths]
 
 
-SCALARS = ("saturation_mean", "saturation_std", "luminance_mean", "luminance_std", "spectrum_slope",
-           "textureless_share", "textureless_share_no_sky")
+SCALARS = (
+    "saturation_mean",
+    "saturation_std",
+    "luminance_mean",
+    "luminance_std",
+    "spectrum_slope",
+    "textureless_share",
+    "textureless_share_no_sky",
+)
 
 
 def compare(ref: FrameStats, other: FrameStats) -> dict[str, float]:
@@ -184,8 +195,23 @@ def render_scenes(names: list[str], out: Path, frame: int, seed: int, spp: int) 
     times = {}
     for name in names:
         dest = out / name
-        cmd = [sys.executable, "-m", "omnirig.cli.rigsim", "render", "--scene", name, "--frames", str(frame), "--out",
-               str(dest), "--seed", str(seed), "--spp", str(spp), "--no-progress"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "omnirig.cli.rigsim",
+            "render",
+            "--scene",
+            name,
+            "--frames",
+            str(frame),
+            "--out",
+            str(dest),
+            "--seed",
+            str(seed),
+            "--spp",
+            str(spp),
+            "--no-progress",
+        ]
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         subprocess.run(cmd, check=True, env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
@@ -206,13 +232,21 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         description="Image statistics (saturation, luminance, gradients, spectrum slope, textureless "
         "share) of the fisheye images of one frame of each dataset, compared with the first "
-        "(reference) dataset, e.g. a real Sunny frame.")
+        "(reference) dataset, e.g. a real Sunny frame."
+    )
     ap.add_argument("reference", type=Path, help="reference dataset folder (config.yaml + cam%%d/%%04d.png)")
     ap.add_argument("datasets", type=Path, nargs="*", help="dataset folders to compare with it")
-    ap.add_argument("--render-scenes", default=None,
-                    help="comma-separated generators to render first at full resolution and compare too")
-    ap.add_argument("--render-out", type=Path, default=Path("runs/realism"),
-                    help="where --render-scenes writes (default runs/realism)")
+    ap.add_argument(
+        "--render-scenes",
+        default=None,
+        help="comma-separated generators to render first at full resolution and compare too",
+    )
+    ap.add_argument(
+        "--render-out",
+        type=Path,
+        default=Path("runs/realism"),
+        help="where --render-scenes writes (default runs/realism)",
+    )
     ap.add_argument("--seed", type=int, default=0, help="--render-scenes seed (default 0)")
     ap.add_argument("--spp", type=int, default=16, help="--render-scenes samples per pixel (default 16)")
     ap.add_argument("--frame", type=int, default=1, help="frame number in every folder (default: 1)")

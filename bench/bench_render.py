@@ -59,20 +59,40 @@ def _pinhole_sensor(mi, height: int, width: int, fov_x_deg: float):
     d = np.stack([(cols + 0.5 - width / 2) / f, (rows + 0.5 - height / 2) / f, np.ones_like(cols, float)], -1)
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
     table = np.concatenate([d, np.ones(d.shape[:2] + (1,))], -1).astype(np.float32)
-    s = mi.load_dict({"type": SENSOR_PLUGIN, "film": {"type": "hdrfilm", "width": layout.film_width,
-                      "height": layout.film_height, "pixel_format": "rgb", "rfilter": {"type": "box"}},
-                      "sampler": {"type": "independent"}})
+    s = mi.load_dict(
+        {
+            "type": SENSOR_PLUGIN,
+            "film": {
+                "type": "hdrfilm",
+                "width": layout.film_width,
+                "height": layout.film_height,
+                "pixel_format": "rgb",
+                "rfilter": {"type": "box"},
+            },
+            "sampler": {"type": "independent"},
+        }
+    )
     s.configure(layout, table, np.zeros((1, 3)), PixelFilter())
     return s
 
 
 def _perspective_sensor(mi, height: int, width: int, fov_x_deg: float):
-    return mi.load_dict({
-        "type": "perspective", "fov": fov_x_deg, "fov_axis": "x",
-        "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, 0], target=[0, 0, 1], up=[0, -1, 0]),
-        "film": {"type": "hdrfilm", "width": width, "height": height, "pixel_format": "rgb", "rfilter": {"type": "box"}},
-        "sampler": {"type": "independent"},
-    })
+    return mi.load_dict(
+        {
+            "type": "perspective",
+            "fov": fov_x_deg,
+            "fov_axis": "x",
+            "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, 0], target=[0, 0, 1], up=[0, -1, 0]),
+            "film": {
+                "type": "hdrfilm",
+                "width": width,
+                "height": height,
+                "pixel_format": "rgb",
+                "rfilter": {"type": "box"},
+            },
+            "sampler": {"type": "independent"},
+        }
+    )
 
 
 def _camera_sensors(mi, rig, pixel_filter):
@@ -86,10 +106,16 @@ def _camera_sensors(mi, rig, pixel_filter):
     for k, (h, w) in enumerate(full.sizes):
         layout = FilmLayout(((h, w),), gap_px=1, margin_px=m)
         x0 = full.table_x0[k]
-        s = mi.load_dict({"type": SENSOR_PLUGIN, "film": {"type": "hdrfilm", "width": w, "height": h,
-                          "pixel_format": "rgb", "rfilter": {"type": "box"}}, "sampler": {"type": "independent"}})
-        s.configure(layout, np.ascontiguousarray(table[: h + 2 * m, x0 : x0 + w + 2 * m]), origins[k : k + 1],
-                    pixel_filter)
+        s = mi.load_dict(
+            {
+                "type": SENSOR_PLUGIN,
+                "film": {"type": "hdrfilm", "width": w, "height": h, "pixel_format": "rgb", "rfilter": {"type": "box"}},
+                "sampler": {"type": "independent"},
+            }
+        )
+        s.configure(
+            layout, np.ascontiguousarray(table[: h + 2 * m, x0 : x0 + w + 2 * m]), origins[k : k + 1], pixel_filter
+        )
         out.append(s)
     return out
 
@@ -123,14 +149,26 @@ def bench_radiance(mi, rig, scene, spp: int, repeats: int, label: str) -> dict:
         for k, fn in cases.items():
             times[k] += _timed(fn, 1)
     samples = pixels * spp
-    res = {k: {"seconds_median": statistics.median(v), "seconds": v, "msamples_per_s": samples / statistics.median(v) / 1e6}
-           for k, v in times.items()}
+    res = {
+        k: {
+            "seconds_median": statistics.median(v),
+            "seconds": v,
+            "msamples_per_s": samples / statistics.median(v) / 1e6,
+        }
+        for k, v in times.items()
+    }
     res["ratio_rig_to_perspective"] = res["rig"]["msamples_per_s"] / res["perspective"]["msamples_per_s"]
-    res["ratio_pinhole_table_to_perspective"] = (res["pinhole_table"]["msamples_per_s"]
-                                                 / res["perspective"]["msamples_per_s"])
+    res["ratio_pinhole_table_to_perspective"] = (
+        res["pinhole_table"]["msamples_per_s"] / res["perspective"]["msamples_per_s"]
+    )
     res["ratio_per_camera_to_rig"] = res["per_camera"]["msamples_per_s"] / res["rig"]["msamples_per_s"]
-    res.update(scene=label, pixels=pixels, spp=spp, film=f"{rs.layout.film_width}x{rs.layout.film_height}",
-               wasted_film_fraction=1 - pixels / rs.layout.film_pixels())
+    res.update(
+        scene=label,
+        pixels=pixels,
+        spp=spp,
+        film=f"{rs.layout.film_width}x{rs.layout.film_height}",
+        wasted_film_fraction=1 - pixels / rs.layout.film_pixels(),
+    )
     return res
 
 
@@ -157,7 +195,9 @@ def bench_ground_truth(mi, rig, scene, erp, repeats: int) -> dict:
         vis_rays.append((c, d / np.linalg.norm(d, axis=1, keepdims=True)))
 
     def intersect(o, d):
-        ray = mi.Ray3f(mi.Point3f(np.broadcast_to(o, d.shape).T.astype(np.float32)), mi.Vector3f(d.T.astype(np.float32)))
+        ray = mi.Ray3f(
+            mi.Point3f(np.broadcast_to(o, d.shape).T.astype(np.float32)), mi.Vector3f(d.T.astype(np.float32))
+        )
         si = ms.scene.ray_intersect(ray, ray_flags=mi.RayFlags.Minimal, coherent=False)
         t, shape = si.t, dr.reinterpret_array(mi.UInt32, si.shape)
         dr.eval(t, shape, si.n)
@@ -189,8 +229,13 @@ def bench_ground_truth(mi, rig, scene, erp, repeats: int) -> dict:
     def ours_fisheye():
         fisheye_ground_truth(caster, rays)
 
-    cases = {"ours_erp": ours, "bare_intersect": bare_intersect, "bare_intersect_plus_test": bare_test,
-             "ours_fisheye": ours_fisheye, "bare_fisheye": bare_fisheye}
+    cases = {
+        "ours_erp": ours,
+        "bare_intersect": bare_intersect,
+        "bare_intersect_plus_test": bare_test,
+        "ours_fisheye": ours_fisheye,
+        "bare_fisheye": bare_fisheye,
+    }
     for fn in cases.values():
         fn()
     times: dict[str, list[float]] = {k: [] for k in cases}
@@ -200,8 +245,12 @@ def bench_ground_truth(mi, rig, scene, erp, repeats: int) -> dict:
     med = {k: statistics.median(v) for k, v in times.items()}
     n_vis = sum(len(d) for _, d in vis_rays)
     return {
-        "erp": f"{erp.height}x{erp.width}", "erp_rays": len(dirs), "visibility_rays": n_vis,
-        "fisheye_rays": sum(len(d) for _, d in fish_dirs), "seconds_median": med, "seconds": times,
+        "erp": f"{erp.height}x{erp.width}",
+        "erp_rays": len(dirs),
+        "visibility_rays": n_vis,
+        "fisheye_rays": sum(len(d) for _, d in fish_dirs),
+        "seconds_median": med,
+        "seconds": times,
         "ratio_bare_intersect_to_ours": med["bare_intersect"] / med["ours_erp"],
         "ratio_bare_intersect_plus_test_to_ours": med["bare_intersect_plus_test"] / med["ours_erp"],
         "ratio_bare_to_ours_fisheye": med["bare_fisheye"] / med["ours_fisheye"],
@@ -213,8 +262,15 @@ def bench_full_frame(scene_name: str, spp: int, seed: int) -> dict:
     from rigsim.render.generate import DatasetJob, SceneSource, render_dataset
 
     with tempfile.TemporaryDirectory() as tmp:
-        job = DatasetJob(out=Path(tmp) / "frame", rig_source="omnimvs-urban", scene=SceneSource(scene_name),
-                         frames=(1, 2), seed=seed, settings=RenderSettings(spp=spp), progress=False)
+        job = DatasetJob(
+            out=Path(tmp) / "frame",
+            rig_source="omnimvs-urban",
+            scene=SceneSource(scene_name),
+            frames=(1, 2),
+            seed=seed,
+            settings=RenderSettings(spp=spp),
+            progress=False,
+        )
         import rigsim.render.generate as gen
 
         timings = []
@@ -233,8 +289,15 @@ def bench_full_frame(scene_name: str, spp: int, seed: int) -> dict:
         finally:
             gen._run_frame = real
         size = sum(p.stat().st_size for p in (Path(tmp) / "frame").rglob("*") if p.is_file())
-    return {"scene": scene_name, "spp": spp, "frames": timings, "total_seconds_incl_setup": total,
-            "ok": summary.ok, "bytes_written": size, "variant": summary.variant}
+    return {
+        "scene": scene_name,
+        "spp": spp,
+        "frames": timings,
+        "total_seconds_incl_setup": total,
+        "ok": summary.ok,
+        "bytes_written": size,
+        "variant": summary.variant,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -257,33 +320,58 @@ def main(argv: list[str] | None = None) -> int:
     rig = load_rig("omnimvs-urban").scaled(args.scale).rig
     iso = scenes.build_scene("analytic", {"shape": "sphere", "sphere_radius_m": 6.0}, np.random.default_rng(0))
     gen_scene = scenes.build_scene(args.scene, None, np.random.default_rng(0))
-    out = {"machine": {"cpus": os.cpu_count(), "load_avg_start": os.getloadavg(), "python": platform.python_version(),
-                       "variant": mi.variant()}, "scale": args.scale}
-    print(f"variant {mi.variant()}, rig omnimvs-urban x{args.scale}, {args.spp} spp, load {os.getloadavg()[0]:.1f}",
-          flush=True)
-    out["radiance"] = [] if args.only == "gt" else [
-        bench_radiance(mi, rig, iso, args.spp, args.repeats, "analytic sphere (isotropic)"),
-        bench_radiance(mi, rig, gen_scene, args.spp, args.repeats, args.scene)]
+    out = {
+        "machine": {
+            "cpus": os.cpu_count(),
+            "load_avg_start": os.getloadavg(),
+            "python": platform.python_version(),
+            "variant": mi.variant(),
+        },
+        "scale": args.scale,
+    }
+    print(
+        f"variant {mi.variant()}, rig omnimvs-urban x{args.scale}, {args.spp} spp, load {os.getloadavg()[0]:.1f}",
+        flush=True,
+    )
+    out["radiance"] = (
+        []
+        if args.only == "gt"
+        else [
+            bench_radiance(mi, rig, iso, args.spp, args.repeats, "analytic sphere (isotropic)"),
+            bench_radiance(mi, rig, gen_scene, args.spp, args.repeats, args.scene),
+        ]
+    )
     for r in out["radiance"]:
-        print(f"radiance [{r['scene']}] {r['pixels']} px x {r['spp']} spp: " + ", ".join(
-            f"{k} {r[k]['msamples_per_s']:.2f} Ms/s" for k in ("rig", "per_camera", "pinhole_table", "perspective"))
+        print(
+            f"radiance [{r['scene']}] {r['pixels']} px x {r['spp']} spp: "
+            + ", ".join(
+                f"{k} {r[k]['msamples_per_s']:.2f} Ms/s" for k in ("rig", "per_camera", "pinhole_table", "perspective")
+            )
             + f"; rig/perspective {r['ratio_rig_to_perspective']:.3f}, pinhole_table/perspective "
-              f"{r['ratio_pinhole_table_to_perspective']:.3f}", flush=True)
+            f"{r['ratio_pinhole_table_to_perspective']:.3f}",
+            flush=True,
+        )
     if args.only == "radiance":
         args.json and args.json.write_text(json.dumps(out, indent=1))
         return 0
     out["ground_truth"] = bench_ground_truth(mi, rig, gen_scene, ERP_PRESETS["full"], args.repeats)
     g = out["ground_truth"]
-    print(f"ground truth [{args.scene}] ERP {g['erp']} + {g['visibility_rays']} visibility rays: ours "
-          f"{g['seconds_median']['ours_erp']:.3f} s, bare intersect {g['seconds_median']['bare_intersect']:.3f} s "
-          f"(ratio {g['ratio_bare_intersect_to_ours']:.2f}), bare intersect+test "
-          f"{g['seconds_median']['bare_intersect_plus_test']:.3f} s (ratio {g['ratio_bare_intersect_plus_test_to_ours']:.2f}); "
-          f"fisheye maps {g['fisheye_rays']} rays: ratio {g['ratio_bare_to_ours_fisheye']:.2f}", flush=True)
+    print(
+        f"ground truth [{args.scene}] ERP {g['erp']} + {g['visibility_rays']} visibility rays: ours "
+        f"{g['seconds_median']['ours_erp']:.3f} s, bare intersect {g['seconds_median']['bare_intersect']:.3f} s "
+        f"(ratio {g['ratio_bare_intersect_to_ours']:.2f}), bare intersect+test "
+        f"{g['seconds_median']['bare_intersect_plus_test']:.3f} s (ratio {g['ratio_bare_intersect_plus_test_to_ours']:.2f}); "
+        f"fisheye maps {g['fisheye_rays']} rays: ratio {g['ratio_bare_to_ours_fisheye']:.2f}",
+        flush=True,
+    )
     if args.full_frame:
         out["full_frame"] = bench_full_frame(args.scene, args.full_spp, 0)
         for f in out["full_frame"]["frames"]:
-            print(f"full frame {f['frame']} [{args.scene}, 4x768x800, {args.full_spp} spp]: {f['seconds']:.1f} s = "
-                  + ", ".join(f"{k} {v:.2f}" for k, v in f.items() if k not in ("frame", "seconds")), flush=True)
+            print(
+                f"full frame {f['frame']} [{args.scene}, 4x768x800, {args.full_spp} spp]: {f['seconds']:.1f} s = "
+                + ", ".join(f"{k} {v:.2f}" for k, v in f.items() if k not in ("frame", "seconds")),
+                flush=True,
+            )
     out["machine"]["load_avg_end"] = os.getloadavg()
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -31,8 +31,15 @@ from rigsim.erp import ERP_PRESETS
 
 def build(root: Path, frames: int, extras: bool, seed: int) -> tuple[Path, Path]:
     rng = np.random.default_rng(seed)
-    ds_root = write_box_wall_dataset(root / ("extras" if extras else "plain"), small_rig_config(32),
-                                     ERP_PRESETS["legacy"], frames=frames, rng=rng, extras=extras, images=False)
+    ds_root = write_box_wall_dataset(
+        root / ("extras" if extras else "plain"),
+        small_rig_config(32),
+        ERP_PRESETS["legacy"],
+        frames=frames,
+        rng=rng,
+        extras=extras,
+        images=False,
+    )
     ds = OmniMVSDataset.open(ds_root)
     pred = root / ("pred_extras" if extras else "pred_plain")
     for f in range(1, frames + 1):
@@ -77,16 +84,27 @@ def main(argv=None) -> int:
             ("full, all regions, derived (ray casting), no cache", plain, pred_plain, dict(cache=False), 1),
             ("full, all regions, derived, first run (fills cache)", plain, pred_plain, {}, 1),
             ("full, all regions, derived, warm cache", plain, pred_plain, {}, a.repeats),
-            ("full, basic regions (no ray casting), no cache", plain, pred_plain,
-             dict(cache=False, regions=RegionConfig(sets="basic")), a.repeats),
+            (
+                "full, basic regions (no ray casting), no cache",
+                plain,
+                pred_plain,
+                dict(cache=False, regions=RegionConfig(sets="basic")),
+                a.repeats,
+            ),
         ]
         for name, ds, pred, over, rep in cases:
             cfg = dataclasses.replace(base, **over)
             secs, n = timed(ds, pred, cfg, rep)
             rows.append({"case": name, "frames": n, "seconds": round(secs, 3), "frames_per_s": round(n / secs, 1)})
             print(f"{name:55s} {n:4d} frames {secs:7.2f} s {n / secs:7.1f} frames/s", flush=True)
-    env = {"cpus": os.cpu_count(), "python": platform.python_version(), "machine": platform.machine(),
-           "workers": a.workers, "grid": "160x640 +-45 deg", "frames": a.frames}
+    env = {
+        "cpus": os.cpu_count(),
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "workers": a.workers,
+        "grid": "160x640 +-45 deg",
+        "frames": a.frames,
+    }
     print("\n| case | frames/s | seconds |\n|---|---:|---:|")
     for r in rows:
         print(f"| {r['case']} | {r['frames_per_s']} | {r['seconds']} |")

@@ -63,11 +63,15 @@ def _section(results: dict[str, Any], name: str, fn, *args) -> None:
     try:
         results[name] = fn(*args)
     except Exception as exc:  # the check reports every failure it meets, it does not stop at the first
-        results[name] = {"passed": False, "error": f"{type(exc).__name__}: {exc}",
-                         "traceback": traceback.format_exc(limit=8)}
+        results[name] = {
+            "passed": False,
+            "error": f"{type(exc).__name__}: {exc}",
+            "traceback": traceback.format_exc(limit=8),
+        }
     results[name]["seconds"] = time.perf_counter() - t0
-    print(f"[{name}] {'ok' if results[name].get('passed') else 'FAILED'} in {results[name]['seconds']:.1f} s",
-          flush=True)
+    print(
+        f"[{name}] {'ok' if results[name].get('passed') else 'FAILED'} in {results[name]['seconds']:.1f} s", flush=True
+    )
 
 
 def _sync(device: str) -> None:
@@ -85,17 +89,42 @@ _RATE = re.compile(r"([0-9.]+) s/frame")
 
 def render_variant(scene: str, variant: str, out: Path, frames: int, scale: float, spp: int, seed: int) -> dict:
     """`rigsim render --variant VARIANT` in a child process (a process holds one Mitsuba variant)."""
-    cmd = [sys.executable, "-m", "omnirig.cli.rigsim", "render", "--scene", scene, "--rig", "omnimvs-urban",
-           "--frames", f"1-{frames}", "--out", str(out), "--seed", str(seed), "--scale", str(scale),
-           "--spp", str(spp), "--variant", variant, "--no-fisheye-gt", "--no-progress"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "omnirig.cli.rigsim",
+        "render",
+        "--scene",
+        scene,
+        "--rig",
+        "omnimvs-urban",
+        "--frames",
+        f"1-{frames}",
+        "--out",
+        str(out),
+        "--seed",
+        str(seed),
+        "--scale",
+        str(scale),
+        "--spp",
+        str(spp),
+        "--variant",
+        variant,
+        "--no-fisheye-gt",
+        "--no-progress",
+    ]
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} exited {proc.returncode}: {proc.stderr.strip()[-800:]}")
     m = _RATE.search(proc.stdout)
-    return {"variant": variant, "seconds_per_frame": float(m.group(1)) if m else None, "wall_s": wall,
-            "stdout": proc.stdout.strip()}
+    return {
+        "variant": variant,
+        "seconds_per_frame": float(m.group(1)) if m else None,
+        "wall_s": wall,
+        "stdout": proc.stdout.strip(),
+    }
 
 
 def compare_gt(a: Path, b: Path, frames: int) -> dict[str, Any]:
@@ -105,8 +134,14 @@ def compare_gt(a: Path, b: Path, frames: int) -> dict[str, Any]:
 
     da, db = OmniMVSDataset.open(a), OmniMVSDataset.open(b)
     width = int(da.config.rigsim["gt_erp"]["width"])
-    worst = {"invdepth_max_abs": 0.0, "invdepth_max_rel": 0.0, "invdepth_finite_mismatch": 0,
-             "visibility_diff_share": 0.0, "instance_diff_share": 0.0, "image_max_abs_z": 0.0}
+    worst = {
+        "invdepth_max_abs": 0.0,
+        "invdepth_max_rel": 0.0,
+        "invdepth_finite_mismatch": 0,
+        "visibility_diff_share": 0.0,
+        "instance_diff_share": 0.0,
+        "image_max_abs_z": 0.0,
+    }
     for f in range(1, frames + 1):
         ia, ib = da.read_gt_invdepth(f, width), db.read_gt_invdepth(f, width)
         both = np.isfinite(ia) & np.isfinite(ib)
@@ -125,9 +160,13 @@ def compare_gt(a: Path, b: Path, frames: int) -> dict[str, Any]:
             se = d.std(axis=0) / math.sqrt(len(d))
             z = np.where(se > 0, np.abs(d.mean(axis=0)) / np.maximum(se, 1e-30), 0.0)
             worst["image_max_abs_z"] = max(worst["image_max_abs_z"], float(z.max()))
-    worst["passed"] = bool(worst["invdepth_max_rel"] <= GT_REL_TOL and worst["invdepth_finite_mismatch"] == 0
-                           and worst["visibility_diff_share"] <= ID_SHARE_TOL
-                           and worst["instance_diff_share"] <= ID_SHARE_TOL and worst["image_max_abs_z"] <= IMAGE_Z_TOL)
+    worst["passed"] = bool(
+        worst["invdepth_max_rel"] <= GT_REL_TOL
+        and worst["invdepth_finite_mismatch"] == 0
+        and worst["visibility_diff_share"] <= ID_SHARE_TOL
+        and worst["instance_diff_share"] <= ID_SHARE_TOL
+        and worst["image_max_abs_z"] <= IMAGE_Z_TOL
+    )
     return worst
 
 
@@ -135,20 +174,26 @@ def section_render(opts, out: Path) -> dict[str, Any]:
     cuda = opts.device.startswith("cuda")
     res: dict[str, Any] = {"scale": opts.scale, "spp": opts.spp, "frames": opts.frames, "scenes": {}}
     if not cuda:
-        res["skipped"] = (f"cuda_ad_rgb: no CUDA device in this run (device {opts.device}); the comparison code ran "
-                          f"on {SCENES[0]} against a second llvm_ad_rgb render instead")
+        res["skipped"] = (
+            f"cuda_ad_rgb: no CUDA device in this run (device {opts.device}); the comparison code ran "
+            f"on {SCENES[0]} against a second llvm_ad_rgb render instead"
+        )
     ok = True
     for scene in SCENES:
-        entry = res["scenes"][scene] = {"llvm_ad_rgb": render_variant(
-            scene, "llvm_ad_rgb", out / "data" / f"{scene}_llvm", opts.frames, opts.scale, opts.spp, opts.seed)}
+        entry = res["scenes"][scene] = {
+            "llvm_ad_rgb": render_variant(
+                scene, "llvm_ad_rgb", out / "data" / f"{scene}_llvm", opts.frames, opts.scale, opts.spp, opts.seed
+            )
+        }
         if cuda:
             other, folder = "cuda_ad_rgb", f"{scene}_cuda"
         elif scene == SCENES[0]:
             other, folder = "llvm_ad_rgb (second)", f"{scene}_llvm2"
         else:
             continue
-        entry[other] = render_variant(scene, other.split()[0], out / "data" / folder, opts.frames, opts.scale,
-                                      opts.spp, opts.seed)
+        entry[other] = render_variant(
+            scene, other.split()[0], out / "data" / folder, opts.frames, opts.scale, opts.spp, opts.seed
+        )
         entry["comparison"] = compare_gt(out / "data" / f"{scene}_llvm", out / "data" / folder, opts.frames)
         ok &= entry["comparison"]["passed"]
     res["passed"] = bool(ok)
@@ -168,8 +213,14 @@ def section_forward(opts, out: Path) -> dict[str, Any]:
 
     rig = load_rig("omnimvs-urban")
     preset = "tiny" if opts.smoke else "paper"
-    res: dict[str, Any] = {"preset": preset, "device": opts.device, "runs": opts.runs, "burn_in": opts.burn_in,
-                           "paper_ms_rtx4070super": PAPER_MS, "latency": {}}
+    res: dict[str, Any] = {
+        "preset": preset,
+        "device": opts.device,
+        "runs": opts.runs,
+        "burn_in": opts.burn_in,
+        "paper_ms_rtx4070super": PAPER_MS,
+        "latency": {},
+    }
     dtypes = ("fp32", "bf16")
     if not opts.device.startswith("cuda"):
         res["note"] = "CPU run: the paper's GPU latencies are not comparable"
@@ -193,8 +244,7 @@ def section_forward(opts, out: Path) -> dict[str, Any]:
         if opts.device.startswith("cuda"):
             torch.cuda.empty_cache()
     res["sweep"] = section_sweep(opts, out)
-    res["passed"] = bool(all(math.isfinite(v["median_ms"]) for v in res["latency"].values())
-                         and res["sweep"]["passed"])
+    res["passed"] = bool(all(math.isfinite(v["median_ms"]) for v in res["latency"].values()) and res["sweep"]["passed"])
     return res
 
 
@@ -208,18 +258,31 @@ def section_sweep(opts, out: Path) -> dict[str, Any]:
     pred = out / "pred" / "sweep"
     _sync(opts.device)
     # smoke: a 40x160 grid and box aggregation instead of SGM (the same code on any device, the slow part on CPU)
-    summary = run_predict(str(data), str(pred), method="sweep", device=opts.device, frames="train", progress=False,
-                          sweep_overrides={"aggregation": "box", "grid": "40x160@45"} if opts.smoke else None)
+    summary = run_predict(
+        str(data),
+        str(pred),
+        method="sweep",
+        device=opts.device,
+        frames="train",
+        progress=False,
+        sweep_overrides={"aggregation": "box", "grid": "40x160@45"} if opts.smoke else None,
+    )
     res = score_predictions(data, pred, protocol="legacy", progress=False)
-    return {"seconds_per_frame": summary.seconds_per_frame, "frames": summary.frames, "legacy": res.legacy,
-            "device": opts.device, "passed": bool(res.legacy and math.isfinite(res.legacy["MAE"]))}
+    return {
+        "seconds_per_frame": summary.seconds_per_frame,
+        "frames": summary.frames,
+        "legacy": res.legacy,
+        "device": opts.device,
+        "passed": bool(res.legacy and math.isfinite(res.legacy["MAE"])),
+    }
 
 
 # --------------------------------------------------------------------------------------------------
 # 3. training: loss falls, exact resume
 # --------------------------------------------------------------------------------------------------
-def _train(preset: str, data: Path, out: Path, overrides: list[str], stop_at_step: int | None = None,
-           resume: bool = False):
+def _train(
+    preset: str, data: Path, out: Path, overrides: list[str], stop_at_step: int | None = None, resume: bool = False
+):
     """`omnids train`'s supervised run (omnids.run.run_train) through the engine, so that it can stop at
     `stop_at_step` like an interrupted run."""
     import torch
@@ -233,21 +296,45 @@ def _train(preset: str, data: Path, out: Path, overrides: list[str], stop_at_ste
 
     run_cfg = load_run_config(preset, overrides)
     m = run_cfg.model.model
-    frames = OmniFrames(data, "train", erp=ErpGrid.parse(m.erp.grid), use_rgb=m.input.use_rgb,
-                        augment=PhotometricAugment(enabled=True), seed=run_cfg.train.seed,
-                        image_scale=m.input.image_scale)
+    frames = OmniFrames(
+        data,
+        "train",
+        erp=ErpGrid.parse(m.erp.grid),
+        use_rgb=m.input.use_rgb,
+        augment=PhotometricAugment(enabled=True),
+        seed=run_cfg.train.seed,
+        image_scale=m.input.image_scale,
+    )
     torch.manual_seed(run_cfg.train.seed)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
         model = factory.build_model(run_cfg.model, frames.ds.config)
-    task = SupervisedTask(model, gamma=run_cfg.model.loss.gamma, reference_iters=run_cfg.model.loss.gamma_reference_iters)
-    return train(task, [frames], [1.0], run_cfg.train, out, {"task": "gpu_check", "preset": preset}, resume=resume,
-                 progress=False, stop_at_step=stop_at_step)
+    task = SupervisedTask(
+        model, gamma=run_cfg.model.loss.gamma, reference_iters=run_cfg.model.loss.gamma_reference_iters
+    )
+    return train(
+        task,
+        [frames],
+        [1.0],
+        run_cfg.train,
+        out,
+        {"task": "gpu_check", "preset": preset},
+        resume=resume,
+        progress=False,
+        stop_at_step=stop_at_step,
+    )
 
 
 def train_check(preset: str, steps: int, data: Path, out: Path, device: str, extra: list[str]) -> dict[str, Any]:
-    overrides = [f"train.steps={steps}", f"train.ckpt_every={max(1, steps // 2)}", "train.log_every=1",
-                 "train.amp=true", f"train.device={device}", "train.num_workers=0", *extra]
+    overrides = [
+        f"train.steps={steps}",
+        f"train.ckpt_every={max(1, steps // 2)}",
+        "train.log_every=1",
+        "train.amp=true",
+        f"train.device={device}",
+        "train.num_workers=0",
+        *extra,
+    ]
     _sync(device)
     t0 = time.perf_counter()
     full = _train(preset, data, out / "full", overrides)
@@ -262,12 +349,21 @@ def train_check(preset: str, steps: int, data: Path, out: Path, device: str, ext
     again = [float(h["loss"]) for h in resumed.history]
     diffs = [abs(a - b) for a, b in zip(losses, again)]
     first_diff = next((i + 1 for i, d in enumerate(diffs) if d != 0.0), None)
-    res = {"preset": preset, "steps": steps, "overrides": overrides, "seconds": seconds,
-           "seconds_per_step": seconds / max(1, steps), "loss_first_fifth": first, "loss_last_fifth": last,
-           "loss_falls": bool(last < first), "resume_stopped_at": half,
-           "resume_same_losses": bool(len(again) == len(losses) and first_diff is None),
-           "resume_first_differing_step": first_diff, "resume_max_loss_diff": max(diffs) if diffs else None,
-           "checkpoints": sorted(p.name for p in (out / "full").glob("*.pt"))}
+    res = {
+        "preset": preset,
+        "steps": steps,
+        "overrides": overrides,
+        "seconds": seconds,
+        "seconds_per_step": seconds / max(1, steps),
+        "loss_first_fifth": first,
+        "loss_last_fifth": last,
+        "loss_falls": bool(last < first),
+        "resume_stopped_at": half,
+        "resume_same_losses": bool(len(again) == len(losses) and first_diff is None),
+        "resume_first_differing_step": first_diff,
+        "resume_max_loss_diff": max(diffs) if diffs else None,
+        "checkpoints": sorted(p.name for p in (out / "full").glob("*.pt")),
+    }
     res["passed"] = bool(res["loss_falls"] and res["resume_same_losses"])
     return res
 
@@ -298,8 +394,13 @@ def section_train(opts, out: Path) -> dict[str, Any]:
 def environment(device: str) -> dict[str, Any]:
     import torch
 
-    env = {"python": platform.python_version(), "torch": torch.__version__, "platform": platform.platform(),
-           "cpu_count": os.cpu_count(), "device": device}
+    env = {
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "platform": platform.platform(),
+        "cpu_count": os.cpu_count(),
+        "device": device,
+    }
     if device.startswith("cuda") and torch.cuda.is_available():
         env["gpu"] = torch.cuda.get_device_name()
         env["cuda"] = torch.version.cuda
@@ -324,10 +425,14 @@ def _f(v: Any, digits: int = 2) -> str:
 
 def markdown(results: dict[str, Any]) -> str:
     env = results["environment"]
-    lines = [f"# GPU check ({'smoke, CPU' if results['smoke'] else env.get('gpu', env['device'])})", "",
-             f"torch {env['torch']}, mitsuba {env.get('mitsuba', '?')}, Python {env['python']}, "
-             f"{env['cpu_count']} CPU cores; {results['seconds']:.0f} s in all; "
-             f"overall: {'PASSED' if results['passed'] else 'FAILED'}", ""]
+    lines = [
+        f"# GPU check ({'smoke, CPU' if results['smoke'] else env.get('gpu', env['device'])})",
+        "",
+        f"torch {env['torch']}, mitsuba {env.get('mitsuba', '?')}, Python {env['python']}, "
+        f"{env['cpu_count']} CPU cores; {results['seconds']:.0f} s in all; "
+        f"overall: {'PASSED' if results['passed'] else 'FAILED'}",
+        "",
+    ]
     for name in ("render", "forward", "train"):
         if name not in results:  # not among --sections
             continue
@@ -345,45 +450,69 @@ def markdown(results: dict[str, Any]) -> str:
                 for v, t in s.items():
                     if v != "comparison":
                         lines.append(f"| {scene} | {v} | {_f(t['seconds_per_frame'])} | {_f(t['wall_s'], 1)} |")
-            lines += ["", "| scene | invdepth max abs | max rel | finite mismatch | visibility diff | ids diff | "
-                      "image max abs z | passed |", "|---|---|---|---|---|---|---|---|"]
+            lines += [
+                "",
+                "| scene | invdepth max abs | max rel | finite mismatch | visibility diff | ids diff | "
+                "image max abs z | passed |",
+                "|---|---|---|---|---|---|---|---|",
+            ]
             for scene, s in r["scenes"].items():
                 if "comparison" not in s:
                     continue
                 c = s["comparison"]
-                lines.append(f"| {scene} | {_f(c['invdepth_max_abs'], 3)} | {_f(c['invdepth_max_rel'], 3)} | "
-                             f"{c['invdepth_finite_mismatch']} | {_f(c['visibility_diff_share'], 3)} | "
-                             f"{_f(c['instance_diff_share'], 3)} | {_f(c['image_max_abs_z'])} | {_f(c['passed'])} |")
+                lines.append(
+                    f"| {scene} | {_f(c['invdepth_max_abs'], 3)} | {_f(c['invdepth_max_rel'], 3)} | "
+                    f"{c['invdepth_finite_mismatch']} | {_f(c['visibility_diff_share'], 3)} | "
+                    f"{_f(c['instance_diff_share'], 3)} | {_f(c['image_max_abs_z'])} | {_f(c['passed'])} |"
+                )
         elif name == "forward":
-            lines += [f"preset `{r['preset']}`, batch 1, {r['burn_in']} burn-in + {r['runs']} timed runs, synchronised", "",
-                      "| variant | median ms | min ms | paper ms (RTX 4070 SUPER) | ratio |", "|---|---|---|---|---|"]
+            lines += [
+                f"preset `{r['preset']}`, batch 1, {r['burn_in']} burn-in + {r['runs']} timed runs, synchronised",
+                "",
+                "| variant | median ms | min ms | paper ms (RTX 4070 SUPER) | ratio |",
+                "|---|---|---|---|---|",
+            ]
             for k, v in r["latency"].items():
-                lines.append(f"| {k} | {_f(v['median_ms'], 1)} | {_f(v['min_ms'], 1)} | {PAPER_MS[k.split('/')[0]]:.0f} | "
-                             f"{_f(v['ratio_to_paper'])} |")
+                lines.append(
+                    f"| {k} | {_f(v['median_ms'], 1)} | {_f(v['min_ms'], 1)} | {PAPER_MS[k.split('/')[0]]:.0f} | "
+                    f"{_f(v['ratio_to_paper'])} |"
+                )
             sw = r.get("sweep", {})
             if "error" in sw:
                 lines += ["", f"sweep: FAILED `{sw['error']}`"]
             else:
-                lines += ["", f"sweep baseline: {_f(sw['seconds_per_frame'])} s/frame on {sw['device']}, legacy MAE "
-                              f"{_f((sw['legacy'] or {}).get('MAE'))} over frames {sw['frames']}"]
+                lines += [
+                    "",
+                    f"sweep baseline: {_f(sw['seconds_per_frame'])} s/frame on {sw['device']}, legacy MAE "
+                    f"{_f((sw['legacy'] or {}).get('MAE'))} over frames {sw['frames']}",
+                ]
         elif name == "train":
-            lines += ["| run | preset | steps | s/step | loss first 1/5 | last 1/5 | falls | resume equal | "
-                      "first differing step | max diff |", "|---|---|---|---|---|---|---|---|---|---|"]
+            lines += [
+                "| run | preset | steps | s/step | loss first 1/5 | last 1/5 | falls | resume equal | "
+                "first differing step | max diff |",
+                "|---|---|---|---|---|---|---|---|---|---|",
+            ]
             for k, v in r["runs"].items():
                 if "error" in v:
                     lines.append(f"| {k} | FAILED: {v['error']} |")
                     continue
-                lines.append(f"| {k} | {v['preset']} | {v['steps']} | {_f(v['seconds_per_step'], 3)} | "
-                             f"{_f(v['loss_first_fifth'], 4)} | {_f(v['loss_last_fifth'], 4)} | {_f(v['loss_falls'])} | "
-                             f"{_f(v['resume_same_losses'])} | {_f(v['resume_first_differing_step'])} | "
-                             f"{_f(v['resume_max_loss_diff'], 3)} |")
+                lines.append(
+                    f"| {k} | {v['preset']} | {v['steps']} | {_f(v['seconds_per_step'], 3)} | "
+                    f"{_f(v['loss_first_fifth'], 4)} | {_f(v['loss_last_fifth'], 4)} | {_f(v['loss_falls'])} | "
+                    f"{_f(v['resume_same_losses'])} | {_f(v['resume_first_differing_step'])} | "
+                    f"{_f(v['resume_max_loss_diff'], 3)} |"
+                )
         lines.append("")
     return "\n".join(lines)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="gpu_check.py", description=__doc__.split("\n\n")[0],
-                                epilog="See docs/perf/gpu.md.", formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="gpu_check.py",
+        description=__doc__.split("\n\n")[0],
+        epilog="See docs/perf/gpu.md.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--out", required=True, type=Path, help="output folder (data, runs, gpu_check.json, gpu_check.md)")
     p.add_argument("--smoke", action="store_true", help="tiny sizes on CPU (what the test suite runs)")
     p.add_argument("--device", default=None, help="cuda (default) or cpu (default with --smoke)")
@@ -402,30 +531,45 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     opts = build_parser().parse_args(argv)
     smoke = opts.smoke
-    defaults = {"device": "cpu" if smoke else "cuda", "frames": 1 if smoke else 2, "scale": 0.125 if smoke else 1.0, "spp": 2 if smoke else 16,
-                "runs": 1 if smoke else 20, "burn_in": 0 if smoke else 5, "small_steps": 4 if smoke else 200,
-                "paper_steps": 4 if smoke else 50}
+    defaults = {
+        "device": "cpu" if smoke else "cuda",
+        "frames": 1 if smoke else 2,
+        "scale": 0.125 if smoke else 1.0,
+        "spp": 2 if smoke else 16,
+        "runs": 1 if smoke else 20,
+        "burn_in": 0 if smoke else 5,
+        "small_steps": 4 if smoke else 200,
+        "paper_steps": 4 if smoke else 50,
+    }
     for k, v in defaults.items():
         if getattr(opts, k) is None:
             setattr(opts, k, v)
     sections = [s.strip() for s in opts.sections.split(",") if s.strip()]
     bad = [s for s in sections if s not in ("render", "forward", "train")]
     if bad or opts.frames < 1 or opts.small_steps < 2 or opts.paper_steps < 2:
-        print("gpu_check.py: error: --sections must list render, forward, train; --frames >= 1; steps >= 2",
-              file=sys.stderr)
+        print(
+            "gpu_check.py: error: --sections must list render, forward, train; --frames >= 1; steps >= 2",
+            file=sys.stderr,
+        )
         return 2
     if opts.device.startswith("cuda"):
         import torch
 
         if not torch.cuda.is_available():
-            print("gpu_check.py: error: --device cuda: no CUDA device here (use --smoke on a CPU machine)",
-                  file=sys.stderr)
+            print(
+                "gpu_check.py: error: --device cuda: no CUDA device here (use --smoke on a CPU machine)",
+                file=sys.stderr,
+            )
             return 2
     out: Path = opts.out
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    results: dict[str, Any] = {"format": "omnirig-gpu-check/1", "smoke": smoke, "options": {
-        k: (str(v) if isinstance(v, Path) else v) for k, v in vars(opts).items()}, "environment": environment(opts.device)}
+    results: dict[str, Any] = {
+        "format": "omnirig-gpu-check/1",
+        "smoke": smoke,
+        "options": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(opts).items()},
+        "environment": environment(opts.device),
+    }
     fns = {"render": section_render, "forward": section_forward, "train": section_train}
     for name in sections:
         _section(results, name, fns[name], opts, out)

@@ -56,10 +56,12 @@ def main(argv: list[str] | None = None) -> int:
             if not scored.is_file():
                 pred = out / f"step_{step:06d}" / name
                 if not (pred / "prediction.json").is_file():
-                    run_predict(data, str(pred), method="omnids", checkpoint=str(ckpt), frames=args.frames,
-                                progress=False)
-                res = score_predictions(data, pred, frames=args.frames, protocol="legacy", progress=False,
-                                        regions=RegionConfig(sets="none"))
+                    run_predict(
+                        data, str(pred), method="omnids", checkpoint=str(ckpt), frames=args.frames, progress=False
+                    )
+                res = score_predictions(
+                    data, pred, frames=args.frames, protocol="legacy", progress=False, regions=RegionConfig(sets="none")
+                )
                 scored.write_text(json.dumps(res.legacy))
             curve[name].append((step, json.loads(scored.read_text())["MAE"]))
             print(f"step {step:6d} {name:14s} MAE {curve[name][-1][1]:.2f}", flush=True)

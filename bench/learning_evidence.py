@@ -48,12 +48,23 @@ def main(argv: list[str] | None = None) -> int:
     torch.manual_seed(0)
     untrained = factory.build_model(cfg, ds.config)
     m = cfg.model
-    frames = OmniFrames(args.data, args.frames, erp=ErpGrid.parse(m.erp.grid), use_rgb=m.input.use_rgb,
-                        require_gt=True, image_scale=m.input.image_scale)
+    frames = OmniFrames(
+        args.data,
+        args.frames,
+        erp=ErpGrid.parse(m.erp.grid),
+        use_rgb=m.input.use_rgb,
+        require_gt=True,
+        image_scale=m.input.image_scale,
+    )
     methods: dict[str, Path] = {}
     for name, model in (("trained", trained), ("untrained", untrained)):
-        predict_frames(model_predictor(model, "cpu", None, frames.index.num_invdepth), frames, out / name,
-                       {"method": f"omnids {name}"}, progress=True)
+        predict_frames(
+            model_predictor(model, "cpu", None, frames.index.num_invdepth),
+            frames,
+            out / name,
+            {"method": f"omnids {name}"},
+            progress=True,
+        )
         methods[f"OmniDS {name}"] = out / name
 
     def midpoint(sample):  # the network's own initial estimate: the midpoint bin, 48 of 96 = index 96 of 192
@@ -71,11 +82,26 @@ def main(argv: list[str] | None = None) -> int:
         res = score_predictions(args.data, folder, frames=args.frames, protocol="full", progress=False, cache=False)
         res.write(out / f"{folder.name}.json")
         fm = res.summary["frame_mean"]
-        table[name] = {"legacy": res.legacy, "coverage": fm.get("coverage"), "AbsRel": fm.get("AbsRel"),
-                       "d1": fm.get("d1"), "MAE_sa": fm.get("MAE_sa")}
-    (out / "evidence.json").write_text(json.dumps({"run": str(run), "data": args.data, "frames": args.frames,
-                                                   "record": json.loads((run / "run.json").read_text()),
-                                                   "table": table}, indent=2, default=str))
+        table[name] = {
+            "legacy": res.legacy,
+            "coverage": fm.get("coverage"),
+            "AbsRel": fm.get("AbsRel"),
+            "d1": fm.get("d1"),
+            "MAE_sa": fm.get("MAE_sa"),
+        }
+    (out / "evidence.json").write_text(
+        json.dumps(
+            {
+                "run": str(run),
+                "data": args.data,
+                "frames": args.frames,
+                "record": json.loads((run / "run.json").read_text()),
+                "table": table,
+            },
+            indent=2,
+            default=str,
+        )
+    )
     rows = list(csv.DictReader(open(run / "train_log.csv")))
     steps = [int(r["step"]) for r in rows]
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))

@@ -22,9 +22,12 @@ from pathlib import Path
 import numpy as np
 
 LEGACY = (">1", ">3", ">5", "MAE", "RMS")
-REGIONS = (("visibility", "conflict", "visibility conflict"), ("thin", "thin", "thin"),
-           ("depth_edge", "edge_near_side", "depth edge (near side)"),
-           ("depth_edge", "edge_far_side", "depth edge (far side)"))
+REGIONS = (
+    ("visibility", "conflict", "visibility conflict"),
+    ("thin", "thin", "thin"),
+    ("depth_edge", "edge_near_side", "depth edge (near side)"),
+    ("depth_edge", "edge_far_side", "depth edge (far side)"),
+)
 
 
 def _pairs(values: list[str], what: str) -> list[tuple[str, str]]:
@@ -97,20 +100,28 @@ def main(argv: list[str] | None = None) -> int:
                 if not (folder / "prediction.json").is_file():
                     print(f"predict {mname} on {fname}", flush=True)
                     _predict(spec, data, folder, args.frames)
-                res = score_predictions(data, folder, frames=args.frames, protocol="full", regions=regions,
-                                        progress=False)
+                res = score_predictions(
+                    data, folder, frames=args.frames, protocol="full", regions=regions, progress=False
+                )
                 scored.parent.mkdir(parents=True, exist_ok=True)
                 res.write(scored)
             full = json.loads(scored.read_text())
-            cell = {"legacy": full["summary"]["legacy"], "frames": len(full["frames"]),
-                    "AbsRel": (full["summary"].get("frame_mean") or {}).get("AbsRel"),
-                    "d1": (full["summary"].get("frame_mean") or {}).get("d1")}
+            cell = {
+                "legacy": full["summary"]["legacy"],
+                "frames": len(full["frames"]),
+                "AbsRel": (full["summary"].get("frame_mean") or {}).get("AbsRel"),
+                "d1": (full["summary"].get("frame_mean") or {}).get("d1"),
+            }
             for set_name, label, title in REGIONS:
                 mae, share = _region_metric(full, set_name, label)
                 cell[title] = {"MAE": mae, "share": share}
             table.setdefault(mname, {})[fname] = cell
-    record = {"families": dict(families), "frames": args.frames,
-              "methods": {m: {"spec": s, "block": b} for m, s, b in methods}, "table": table}
+    record = {
+        "families": dict(families),
+        "frames": args.frames,
+        "methods": {m: {"spec": s, "block": b} for m, s, b in methods},
+        "table": table,
+    }
     (out / "protocol.json").write_text(json.dumps(record, indent=2))
     md = markdown(record)
     (out / "tables.md").write_text(md)
@@ -154,10 +165,16 @@ def markdown(record: dict) -> str:
     for f in fams:
         for m in record["methods"]:
             c = table[m][f]
-            lines.append(f"| {f} | {m} | " + " | ".join(_fmt(c["legacy"][k]) for k in LEGACY)
-                         + f" | {_fmt(c['AbsRel'])} | {_fmt(c['d1'])} |")
-    lines += ["", "Per region (MAE pooled over the region's pixels, % of N; the region's share of the valid pixels "
-              "in brackets):", ""]
+            lines.append(
+                f"| {f} | {m} | "
+                + " | ".join(_fmt(c["legacy"][k]) for k in LEGACY)
+                + f" | {_fmt(c['AbsRel'])} | {_fmt(c['d1'])} |"
+            )
+    lines += [
+        "",
+        "Per region (MAE pooled over the region's pixels, % of N; the region's share of the valid pixels in brackets):",
+        "",
+    ]
     titles = [t for _, _, t in REGIONS]
     lines += ["| family | method | " + " | ".join(titles) + " |", "|---|---|" + "---:|" * len(titles)]
     for f in fams:

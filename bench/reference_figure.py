@@ -47,15 +47,28 @@ def main(argv: list[str] | None = None) -> int:
     panels: list[tuple[str, Path]] = []
     sweep_dir = out / "sweep"
     if not (sweep_dir / "prediction.json").is_file():
-        run_predict(args.data, str(sweep_dir), method="sweep", frames=frames, image_scale=args.sweep_scale or 2 * args.image_scale,
-                    progress=False)
+        run_predict(
+            args.data,
+            str(sweep_dir),
+            method="sweep",
+            frames=frames,
+            image_scale=args.sweep_scale or 2 * args.image_scale,
+            progress=False,
+        )
     panels.append(("classical sweep", sweep_dir))
     for spec in args.model:
         name, _, ckpt = spec.partition("=")
         folder = out / "".join(c if c.isalnum() else "_" for c in name)
         if not (folder / "prediction.json").is_file():
-            run_predict(args.data, str(folder), method="omnids", checkpoint=ckpt, frames=frames,
-                        image_scale=args.image_scale, progress=False)
+            run_predict(
+                args.data,
+                str(folder),
+                method="omnids",
+                checkpoint=ckpt,
+                frames=frames,
+                image_scale=args.image_scale,
+                progress=False,
+            )
         panels.append((f"OmniDS {name}", folder))
     maps = [read_invdepth_tiff(folder / f"{args.frame:05d}.tiff") for _, folder in panels]
     scale = InvDepthScale.fit(maps[0], np.isfinite(maps[0]))  # the sweep's 99th percentile, for every panel
@@ -76,8 +89,11 @@ def main(argv: list[str] | None = None) -> int:
         ax.set_xticklabels(["-180°", "-90°", "0°", "90°", "180°"], fontsize=8)
         ax.set_yticks([0, m.shape[0] / 2, m.shape[0]])
         ax.set_yticklabels(["up 45°", "0°", "down 45°"], fontsize=8)
-    fig.suptitle(args.title or f"{Path(args.data).name}, frame {args.frame}: inverse depth (1/m), "
-                 f"shared scale 0-{scale.vmax:.2f}", fontsize=11)
+    fig.suptitle(
+        args.title
+        or f"{Path(args.data).name}, frame {args.frame}: inverse depth (1/m), shared scale 0-{scale.vmax:.2f}",
+        fontsize=11,
+    )
     fig.tight_layout()
     Path(args.png).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.png, dpi=80)

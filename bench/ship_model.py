@@ -37,8 +37,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--run", required=True)
     p.add_argument("--protocol", required=True, help="protocol.json of bench/paper_protocol.py")
     p.add_argument("--method", required=True, help="the run's row in the protocol table")
-    p.add_argument("--what", default="OmniDS, CNN-only context (paper Table 3 row b), trained on CPU on every rigsim "
-                                     "scene family at 1/4 scale, starting from the things-only model")
+    p.add_argument(
+        "--what",
+        default="OmniDS, CNN-only context (paper Table 3 row b), trained on CPU on every rigsim "
+        "scene family at 1/4 scale, starting from the things-only model",
+    )
     args = p.parse_args(argv)
 
     run = Path(args.run)
@@ -57,7 +60,8 @@ def main(argv: list[str] | None = None) -> int:
         "what": args.what,
         "data": {
             "render_commands": ["bash bench/results_data.sh test", "bash bench/results_data.sh train"],
-            "datasets": record["data"], "weights": record["weights"],
+            "datasets": record["data"],
+            "weights": record["weights"],
             "held_out": {"frames": protocol["frames"], "families": protocol["families"]},
         },
         "train_command": "bash bench/results_train.sh mix",

@@ -62,16 +62,18 @@ class _Scale:
         span = max(self.vmax - self.vmin, 1e-9)
         return np.clip(np.where(ok, v - self.vmin, 0.0) / span, 0, 1), ok
 
-    def rgb_float(self, values: np.ndarray, valid: np.ndarray | None = None,
-                  invalid: tuple[float, float, float] = INVALID_DISPLAY) -> np.ndarray:
+    def rgb_float(
+        self, values: np.ndarray, valid: np.ndarray | None = None, invalid: tuple[float, float, float] = INVALID_DISPLAY
+    ) -> np.ndarray:
         """(h, w, 3) float RGB in [0, 1]; pixels without a value get `invalid` (floats in [0, 1])."""
         t, ok = self.normalised(values, valid)
         rgb = _colormap(self.cmap)(t)[..., :3]
         rgb[~ok] = invalid
         return rgb
 
-    def rgb(self, values: np.ndarray, valid: np.ndarray | None = None,
-            invalid: tuple[int, int, int] = INVALID_RGB) -> np.ndarray:
+    def rgb(
+        self, values: np.ndarray, valid: np.ndarray | None = None, invalid: tuple[int, int, int] = INVALID_RGB
+    ) -> np.ndarray:
         """(h, w, 3) uint8 RGB; pixels without a value (not valid, NaN, +-inf) get `invalid` (0..255)."""
         rgb = self.rgb_float(values, valid, tuple(c / 255 for c in invalid))
         return (rgb * 255).astype(np.uint8)
@@ -93,8 +95,13 @@ class InvDepthScale(_Scale):
     cmap: str = INVDEPTH_CMAP
 
     @classmethod
-    def fit(cls, values: np.ndarray, valid: np.ndarray | None = None, vmax: float | None = None,
-            percentile: float = SCALE_PERCENTILE) -> InvDepthScale:
+    def fit(
+        cls,
+        values: np.ndarray,
+        valid: np.ndarray | None = None,
+        vmax: float | None = None,
+        percentile: float = SCALE_PERCENTILE,
+    ) -> InvDepthScale:
         """The scale from 0 to `vmax`, or (vmax None or 0) to the `percentile` of the valid finite values
         (1.0 when there is none)."""
         if vmax:
@@ -113,8 +120,12 @@ class ErrorScale(_Scale):
     cmap: str = ERROR_CMAP
 
 
-def colourise_invdepth(invdepth: np.ndarray, valid: np.ndarray | None = None, vmax: float | None = None,
-                       invalid: tuple[int, int, int] = INVALID_RGB) -> np.ndarray:
+def colourise_invdepth(
+    invdepth: np.ndarray,
+    valid: np.ndarray | None = None,
+    vmax: float | None = None,
+    invalid: tuple[int, int, int] = INVALID_RGB,
+) -> np.ndarray:
     """(h, w) inverse depth (1/m) or inverse index -> (h, w, 3) uint8 RGB (magma); pixels that are not
     valid or not finite get `invalid` (black). vmax: top of the scale (default: 99th percentile of the
     valid values)."""

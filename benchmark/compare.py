@@ -73,8 +73,10 @@ class Tolerance:
         _check_tolerance("--rel-tolerance", self.rel_tol)
         for name, value in self.per_metric.items():
             if name not in KNOWN_METRICS:
-                raise CompareError(f"--metric-tolerance {name}={value}: unknown metric {name!r}; expected one of "
-                                   f"{', '.join(FULL_METRICS)}")
+                raise CompareError(
+                    f"--metric-tolerance {name}={value}: unknown metric {name!r}; expected one of "
+                    f"{', '.join(FULL_METRICS)}"
+                )
             _check_tolerance(f"--metric-tolerance {name}", value)
 
     def allowed(self, metric: str, baseline: float) -> float:
@@ -148,10 +150,12 @@ class Comparison:
 
 def _check_comparable(new: Results, base: Results, allow_frame_mismatch: bool) -> list[str]:
     notes = []
-    pairs = [("protocol", new.protocol, base.protocol),
-             ("dataset config", new.dataset.get("config_sha256"), base.dataset.get("config_sha256")),
-             ("index scale (num_invdepth)", new.dataset.get("num_invdepth"), base.dataset.get("num_invdepth")),
-             ("evaluation grid", new.geometry.get("eval_grid"), base.geometry.get("eval_grid"))]
+    pairs = [
+        ("protocol", new.protocol, base.protocol),
+        ("dataset config", new.dataset.get("config_sha256"), base.dataset.get("config_sha256")),
+        ("index scale (num_invdepth)", new.dataset.get("num_invdepth"), base.dataset.get("num_invdepth")),
+        ("evaluation grid", new.geometry.get("eval_grid"), base.geometry.get("eval_grid")),
+    ]
     for what, a, b in pairs:
         if a != b:
             raise ResultsError(f"results are not comparable: {what} differs (new {a!r}, baseline {b!r})")
@@ -259,8 +263,9 @@ class _Resampler:
         return self._interval(new_m[metric] - base_m[metric])
 
 
-def _judge(where: str, metric: str, b, n, tol: Tolerance, gated: bool, gate: str,
-           ci: tuple[float, float] | None) -> Delta:
+def _judge(
+    where: str, metric: str, b, n, tol: Tolerance, gated: bool, gate: str, ci: tuple[float, float] | None
+) -> Delta:
     if b is None:
         return Delta(where, metric, None, n, False, False, "undefined in baseline", ci)
     if n is None:
@@ -273,15 +278,23 @@ def _judge(where: str, metric: str, b, n, tol: Tolerance, gated: bool, gate: str
     if gate == "significant" and beyond:
         if ci is None:
             return Delta(where, metric, b, n, gated, True, "no interval (too few frames): mean rule", ci, beyond)
-        return Delta(where, metric, b, n, gated, bool(d.significant), "" if d.significant else "not significant",
-                     ci, beyond)
+        return Delta(
+            where, metric, b, n, gated, bool(d.significant), "" if d.significant else "not significant", ci, beyond
+        )
     return d
 
 
-def compare_results(new: Results, base: Results, tol: Tolerance | None = None,
-                    region_metrics: tuple[str, ...] = DEFAULT_REGION_METRICS, min_region_pixels: int = 1000,
-                    gate_regions: bool = True, allow_frame_mismatch: bool = False, gate: Gate = "mean",
-                    bootstrap: Bootstrap | None = None) -> Comparison:
+def compare_results(
+    new: Results,
+    base: Results,
+    tol: Tolerance | None = None,
+    region_metrics: tuple[str, ...] = DEFAULT_REGION_METRICS,
+    min_region_pixels: int = 1000,
+    gate_regions: bool = True,
+    allow_frame_mismatch: bool = False,
+    gate: Gate = "mean",
+    bootstrap: Bootstrap | None = None,
+) -> Comparison:
     """Every summary metric, and `region_metrics` of every region label, new vs baseline, with bootstrap
     intervals (`bootstrap`, default 2000 resamples, seed 0; Bootstrap(resamples=0) for none)."""
     tol = tol or Tolerance()
@@ -295,10 +308,16 @@ def compare_results(new: Results, base: Results, tol: Tolerance | None = None,
         raise CompareError(f"region metrics: unknown metric(s) {unknown}; expected names of {', '.join(FULL_METRICS)}")
     notes = _check_comparable(new, base, allow_frame_mismatch)
     rs = _Resampler(new, base, boot)
-    if gate == "significant" and base.regions and gate_regions and not (new.per_frame_regions and
-                                                                      base.per_frame_regions):
-        notes.append("a results file has no per-frame region rows (scored before omnibench 0.2): region "
-                     "numbers are gated by the mean rule")
+    if (
+        gate == "significant"
+        and base.regions
+        and gate_regions
+        and not (new.per_frame_regions and base.per_frame_regions)
+    ):
+        notes.append(
+            "a results file has no per-frame region rows (scored before omnibench 0.2): region "
+            "numbers are gated by the mean rule"
+        )
     deltas: list[Delta] = []
     # Summary: the five reference numbers, then (full protocol) every other frame-mean metric.
     bl, nl = base.summary.get("legacy") or {}, new.summary.get("legacy") or {}
@@ -345,18 +364,36 @@ def format_comparison(cmp: Comparison, show_all: bool = False) -> str:
     n_gated = sum(d.gated for d in cmp.deltas)
     lines += [f"note: {n}" for n in cmp.notes]
     if cmp.bootstrap and cmp.bootstrap.resamples:
-        lines.append(f"intervals: paired bootstrap over {cmp.frames} frames, {cmp.bootstrap.resamples} resamples, "
-                     f"seed {cmp.bootstrap.seed}")
+        lines.append(
+            f"intervals: paired bootstrap over {cmp.frames} frames, {cmp.bootstrap.resamples} resamples, "
+            f"seed {cmp.bootstrap.seed}"
+        )
     lines.append(f"{n_reg} regression(s) among {n_gated} gated numbers ({len(cmp.deltas)} compared, gate {cmp.gate})")
     return "\n".join(lines)
 
 
 def comparison_to_dict(cmp: Comparison) -> dict:
     """The comparison as plain data (for the HTML report and scripts)."""
-    return {"gate": cmp.gate, "frames": cmp.frames, "notes": list(cmp.notes),
-            "bootstrap": None if cmp.bootstrap is None else {"resamples": cmp.bootstrap.resamples,
-                                                             "seed": cmp.bootstrap.seed,
-                                                             "confidence": cmp.bootstrap.confidence},
-            "deltas": [{"where": d.where, "metric": d.metric, "baseline": d.baseline, "new": d.new, "delta": d.delta,
-                        "ci": None if d.ci is None else list(d.ci), "gated": d.gated, "regressed": d.regressed,
-                        "significant": d.significant, "note": d.note} for d in cmp.deltas]}
+    return {
+        "gate": cmp.gate,
+        "frames": cmp.frames,
+        "notes": list(cmp.notes),
+        "bootstrap": None
+        if cmp.bootstrap is None
+        else {"resamples": cmp.bootstrap.resamples, "seed": cmp.bootstrap.seed, "confidence": cmp.bootstrap.confidence},
+        "deltas": [
+            {
+                "where": d.where,
+                "metric": d.metric,
+                "baseline": d.baseline,
+                "new": d.new,
+                "delta": d.delta,
+                "ci": None if d.ci is None else list(d.ci),
+                "gated": d.gated,
+                "regressed": d.regressed,
+                "significant": d.significant,
+                "note": d.note,
+            }
+            for d in cmp.deltas
+        ],
+    }

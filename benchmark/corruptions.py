@@ -190,7 +190,7 @@ def defocus_blur(x, invalid, severity, rng, ctx):
     ss = 4
     g = (np.arange(size * ss) + 0.5) / ss - size / 2
     yy, xx = np.meshgrid(g, g, indexing="ij")
-    disc = (xx ** 2 + yy ** 2 <= r ** 2).astype(np.float32)
+    disc = (xx**2 + yy**2 <= r**2).astype(np.float32)
     kernel = disc.reshape(size, ss, size, ss).mean(axis=(1, 3))
     kernel /= kernel.sum()
     return _filter(x, kernel)
@@ -234,8 +234,16 @@ def lens_soiling(x, invalid, severity, rng, ctx):
     scale = _scale_px(invalid)
     n = SOILING_BLOBS[severity - 1]
     lay = ctx.layout  # blobs of severity s are the first SOILING_BLOBS[s - 1] of one sequence
-    blobs = [(_random_valid_points(lay, invalid, 1)[0], lay.uniform(0.5, 1.3), lay.uniform(0.7, 1.0),
-              lay.uniform(0.7, 1.3), lay.uniform(0.7, 1.3)) for _ in range(max(SOILING_BLOBS))][:n]
+    blobs = [
+        (
+            _random_valid_points(lay, invalid, 1)[0],
+            lay.uniform(0.5, 1.3),
+            lay.uniform(0.7, 1.0),
+            lay.uniform(0.7, 1.3),
+            lay.uniform(0.7, 1.3),
+        )
+        for _ in range(max(SOILING_BLOBS))
+    ][:n]
     alpha = np.zeros((h, w), np.float32)
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
     for (r0, c0), size, opac, ex, ey in blobs:
@@ -259,7 +267,7 @@ def sun_flare(x, invalid, severity, rng, ctx):
     sun = _random_valid_points(ctx.layout, invalid, 1)[0]
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
     d = np.hypot(yy - sun[0], xx - sun[1]) / radius
-    glow = FLARE_GLOW[severity - 1] * (np.exp(-(d / 0.08) ** 2) + 0.35 * np.exp(-d / 0.35))
+    glow = FLARE_GLOW[severity - 1] * (np.exp(-((d / 0.08) ** 2)) + 0.35 * np.exp(-d / 0.35))
     ghosts = np.zeros((h, w), np.float32)
     for t, size in zip((0.5, -0.3, -0.8), (0.06, 0.1, 0.045)):  # positions along the line sun -> centre
         gr, gc = r0 + t * (sun[0] - r0), c0 + t * (sun[1] - c0)
@@ -286,7 +294,7 @@ def vignetting(x, invalid, severity, rng, ctx):
 def exposure_mismatch(x, invalid, severity, rng, ctx):
     """Each camera's exposure off by a seeded EV: sign random, size in [0.5, 1] x EXPOSURE_MISMATCH_EV[s]."""
     ev = EXPOSURE_MISMATCH_EV[severity - 1] * ctx.layout.uniform(0.5, 1.0) * ctx.layout.choice([-1.0, 1.0])
-    return linear_to_srgb(srgb_to_linear(np.clip(x, 0, 1)) * np.float32(2.0 ** ev))
+    return linear_to_srgb(srgb_to_linear(np.clip(x, 0, 1)) * np.float32(2.0**ev))
 
 
 def white_balance_mismatch(x, invalid, severity, rng, ctx):
@@ -302,10 +310,18 @@ def white_balance_mismatch(x, invalid, severity, rng, ctx):
 
 
 IMAGE_CORRUPTIONS: dict[str, Callable] = {
-    "gaussian_noise": gaussian_noise, "shot_noise": shot_noise, "motion_blur": motion_blur,
-    "defocus_blur": defocus_blur, "jpeg": jpeg, "low_light": low_light, "over_exposure": over_exposure,
-    "lens_soiling": lens_soiling, "sun_flare": sun_flare, "vignetting": vignetting,
-    "exposure_mismatch": exposure_mismatch, "white_balance_mismatch": white_balance_mismatch,
+    "gaussian_noise": gaussian_noise,
+    "shot_noise": shot_noise,
+    "motion_blur": motion_blur,
+    "defocus_blur": defocus_blur,
+    "jpeg": jpeg,
+    "low_light": low_light,
+    "over_exposure": over_exposure,
+    "lens_soiling": lens_soiling,
+    "sun_flare": sun_flare,
+    "vignetting": vignetting,
+    "exposure_mismatch": exposure_mismatch,
+    "white_balance_mismatch": white_balance_mismatch,
 }
 
 
@@ -324,7 +340,7 @@ def sector_mask(shape: tuple[int, int], invalid: np.ndarray, share: float, start
     if share >= 1.0:
         return np.ones(shape, bool)
     r0, c0, _ = _valid_centre_radius(invalid)
-    yy, xx = np.mgrid[0:shape[0], 0:shape[1]]
+    yy, xx = np.mgrid[0 : shape[0], 0 : shape[1]]
     ang = np.mod(np.arctan2(yy - r0, xx - c0) - start_rad, 2 * np.pi)
     return ang < share * 2 * np.pi
 
@@ -402,36 +418,82 @@ def _levels(label: str, values: Sequence) -> str:
     return f"{label}: " + ", ".join(f"{v:g}" for v in values)
 
 
-CORRUPTIONS: dict[str, CorruptionInfo] = {c.name: c for c in (
-    CorruptionInfo("gaussian_noise", "image", "additive Gaussian noise per pixel and channel",
-                   _levels("sigma (full range 1)", GAUSSIAN_SIGMA)),
-    CorruptionInfo("shot_noise", "image", "Poisson photon noise", _levels("photons at full scale", SHOT_PHOTONS)),
-    CorruptionInfo("motion_blur", "image", "linear motion blur, seeded direction per camera",
-                   _levels("length / image-circle radius", MOTION_LENGTH)),
-    CorruptionInfo("defocus_blur", "image", "disc (out-of-focus) blur",
-                   _levels("disc radius / image-circle radius", DEFOCUS_RADIUS)),
-    CorruptionInfo("jpeg", "image", "JPEG compression artefacts (OpenCV)", _levels("quality", JPEG_QUALITY)),
-    CorruptionInfo("low_light", "image", "less light, with the photon and read noise of the dim exposure",
-                   _levels("linear gain", LOW_LIGHT_GAIN)),
-    CorruptionInfo("over_exposure", "image", "too much light, highlights clipped",
-                   _levels("linear gain", OVER_EXPOSURE_GAIN)),
-    CorruptionInfo("lens_soiling", "image", "dirt / water drops: blurred translucent blobs on the lens",
-                   _levels("blobs", SOILING_BLOBS)),
-    CorruptionInfo("sun_flare", "image", "sun glow, lens ghosts and veiling glare",
-                   _levels("veiling glare share", FLARE_VEIL)),
-    CorruptionInfo("vignetting", "image", "radial light fall-off", _levels("light lost at the edge", VIGNETTING_STRENGTH)),
-    CorruptionInfo("exposure_mismatch", "rig", "each camera's exposure off by a seeded EV",
-                   _levels("|EV| up to", EXPOSURE_MISMATCH_EV)),
-    CorruptionInfo("white_balance_mismatch", "rig", "each camera's red/blue gains off by seeded factors",
-                   _levels("|log gain| up to", WB_MISMATCH)),
-    CorruptionInfo("camera_black", "rig", "one camera (seeded) delivers black over a growing sector",
-                   _levels("share of its image", SECTOR_SHARE)),
-    CorruptionInfo("camera_frozen", "rig", "one camera (seeded) shows an old frame over a growing sector",
-                   _levels("share of its image", SECTOR_SHARE)),
-    CorruptionInfo("calibration_drift", "render", "cameras rotated and shifted (rendered); method gets the "
-                   "nominal calibration", _levels("rotation up to (deg)", DRIFT_ROTATION_DEG) + "; "
-                   + _levels("shift up to (m)", DRIFT_SHIFT_M)),
-)}
+CORRUPTIONS: dict[str, CorruptionInfo] = {
+    c.name: c
+    for c in (
+        CorruptionInfo(
+            "gaussian_noise",
+            "image",
+            "additive Gaussian noise per pixel and channel",
+            _levels("sigma (full range 1)", GAUSSIAN_SIGMA),
+        ),
+        CorruptionInfo("shot_noise", "image", "Poisson photon noise", _levels("photons at full scale", SHOT_PHOTONS)),
+        CorruptionInfo(
+            "motion_blur",
+            "image",
+            "linear motion blur, seeded direction per camera",
+            _levels("length / image-circle radius", MOTION_LENGTH),
+        ),
+        CorruptionInfo(
+            "defocus_blur",
+            "image",
+            "disc (out-of-focus) blur",
+            _levels("disc radius / image-circle radius", DEFOCUS_RADIUS),
+        ),
+        CorruptionInfo("jpeg", "image", "JPEG compression artefacts (OpenCV)", _levels("quality", JPEG_QUALITY)),
+        CorruptionInfo(
+            "low_light",
+            "image",
+            "less light, with the photon and read noise of the dim exposure",
+            _levels("linear gain", LOW_LIGHT_GAIN),
+        ),
+        CorruptionInfo(
+            "over_exposure", "image", "too much light, highlights clipped", _levels("linear gain", OVER_EXPOSURE_GAIN)
+        ),
+        CorruptionInfo(
+            "lens_soiling",
+            "image",
+            "dirt / water drops: blurred translucent blobs on the lens",
+            _levels("blobs", SOILING_BLOBS),
+        ),
+        CorruptionInfo(
+            "sun_flare", "image", "sun glow, lens ghosts and veiling glare", _levels("veiling glare share", FLARE_VEIL)
+        ),
+        CorruptionInfo(
+            "vignetting", "image", "radial light fall-off", _levels("light lost at the edge", VIGNETTING_STRENGTH)
+        ),
+        CorruptionInfo(
+            "exposure_mismatch",
+            "rig",
+            "each camera's exposure off by a seeded EV",
+            _levels("|EV| up to", EXPOSURE_MISMATCH_EV),
+        ),
+        CorruptionInfo(
+            "white_balance_mismatch",
+            "rig",
+            "each camera's red/blue gains off by seeded factors",
+            _levels("|log gain| up to", WB_MISMATCH),
+        ),
+        CorruptionInfo(
+            "camera_black",
+            "rig",
+            "one camera (seeded) delivers black over a growing sector",
+            _levels("share of its image", SECTOR_SHARE),
+        ),
+        CorruptionInfo(
+            "camera_frozen",
+            "rig",
+            "one camera (seeded) shows an old frame over a growing sector",
+            _levels("share of its image", SECTOR_SHARE),
+        ),
+        CorruptionInfo(
+            "calibration_drift",
+            "render",
+            "cameras rotated and shifted (rendered); method gets the nominal calibration",
+            _levels("rotation up to (deg)", DRIFT_ROTATION_DEG) + "; " + _levels("shift up to (m)", DRIFT_SHIFT_M),
+        ),
+    )
+}
 CORRUPTION_NAMES: tuple[str, ...] = tuple(CORRUPTIONS)
 RENDERED: tuple[str, ...] = tuple(n for n, c in CORRUPTIONS.items() if c.group == "render")
 
@@ -448,14 +510,23 @@ def parse_corruptions(text: str) -> list[str]:
     names = [t.strip() for t in text.split(",") if t.strip()]
     bad = [n for n in names if n not in CORRUPTIONS]
     if bad or not names:
-        raise CorruptionError(f"--corruptions {text!r}: unknown {bad or 'empty list'}; expected 'all' or a comma list "
-                              f"of {', '.join(CORRUPTION_NAMES)}")
+        raise CorruptionError(
+            f"--corruptions {text!r}: unknown {bad or 'empty list'}; expected 'all' or a comma list "
+            f"of {', '.join(CORRUPTION_NAMES)}"
+        )
     return list(dict.fromkeys(names))
 
 
-def apply_corruption(name: str, images: Sequence[np.ndarray], invalid: Sequence[np.ndarray], rig: Rig | None,
-                     severity: int, seed: int, frame: int, old_images: Sequence[np.ndarray] | None = None
-                     ) -> list[np.ndarray]:
+def apply_corruption(
+    name: str,
+    images: Sequence[np.ndarray],
+    invalid: Sequence[np.ndarray],
+    rig: Rig | None,
+    severity: int,
+    seed: int,
+    frame: int,
+    old_images: Sequence[np.ndarray] | None = None,
+) -> list[np.ndarray]:
     """Corrupt one frame's images (see the module docstring). `old_images`: the images of an earlier
     frame, needed by `camera_frozen` only. Calibration drift is rendered, not applied here."""
     if name not in CORRUPTIONS:
@@ -490,8 +561,11 @@ def apply_corruption(name: str, images: Sequence[np.ndarray], invalid: Sequence[
     return out
 
 
-def psnr(a: np.ndarray | Sequence[np.ndarray], b: np.ndarray | Sequence[np.ndarray],
-         valid: np.ndarray | Sequence[np.ndarray] | None = None) -> float:
+def psnr(
+    a: np.ndarray | Sequence[np.ndarray],
+    b: np.ndarray | Sequence[np.ndarray],
+    valid: np.ndarray | Sequence[np.ndarray] | None = None,
+) -> float:
     """PSNR (dB) of uint8 images over their `valid` pixels (inf when equal). Lists (one array per camera)
     are pooled: the mean squared error over every valid pixel of every camera."""
     a_list, b_list = (list(a), list(b)) if isinstance(a, (list, tuple)) else ([a], [b])
@@ -501,9 +575,25 @@ def psnr(a: np.ndarray | Sequence[np.ndarray], b: np.ndarray | Sequence[np.ndarr
         d = np.asarray(x, np.float64) - np.asarray(y, np.float64)
         sq.append((d[np.asarray(v, bool)] if v is not None else d).ravel() ** 2)
     mse = float(np.mean(np.concatenate(sq)))
-    return float("inf") if mse == 0 else 10 * np.log10(255.0 ** 2 / mse)
+    return float("inf") if mse == 0 else 10 * np.log10(255.0**2 / mse)
 
 
-__all__ = ["SEVERITIES", "CORRUPTIONS", "CORRUPTION_NAMES", "RENDERED", "CorruptionInfo", "CorruptionError",
-           "corruption_rng", "apply_corruption", "parse_corruptions", "drift_poses", "drift_rig_config",
-           "drift_magnitudes", "failing_camera", "sector_mask", "psnr", "srgb_to_linear", "linear_to_srgb"]
+__all__ = [
+    "SEVERITIES",
+    "CORRUPTIONS",
+    "CORRUPTION_NAMES",
+    "RENDERED",
+    "CorruptionInfo",
+    "CorruptionError",
+    "corruption_rng",
+    "apply_corruption",
+    "parse_corruptions",
+    "drift_poses",
+    "drift_rig_config",
+    "drift_magnitudes",
+    "failing_camera",
+    "sector_mask",
+    "psnr",
+    "srgb_to_linear",
+    "linear_to_srgb",
+]

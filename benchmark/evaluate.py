@@ -144,8 +144,11 @@ class ScoreConfig:
         return self._pred_erp
 
     def to_dict(self) -> dict[str, Any]:
-        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("regions", "progress",
-                                                                                            "workers", "cache_dir")}
+        d = {
+            f.name: getattr(self, f.name)
+            for f in dataclasses.fields(self)
+            if f.name not in ("regions", "progress", "workers", "cache_dir")
+        }
         d["regions"] = self.regions.to_dict()
         return d
 
@@ -197,8 +200,13 @@ class FrameView:
 class FrameInspector:
     """Rebuilds the arrays of scored frames from a results file (or a config), for reports."""
 
-    def __init__(self, dataset: str | os.PathLike | OmniMVSDataset, predictions: Mapping[int, np.ndarray] | str |
-                 os.PathLike | None, config: ScoreConfig, first_frame: int) -> None:
+    def __init__(
+        self,
+        dataset: str | os.PathLike | OmniMVSDataset,
+        predictions: Mapping[int, np.ndarray] | str | os.PathLike | None,
+        config: ScoreConfig,
+        first_frame: int,
+    ) -> None:
         ds = dataset if isinstance(dataset, OmniMVSDataset) else OmniMVSDataset.open(dataset)
         source = PredictionSource.open(predictions if predictions is not None else {}, config.pred_kind)
         self.scorer = _Scorer(ds, source, config)
@@ -227,9 +235,11 @@ class _Scorer:
         eval_erp = self.cfg.eval_erp
         width = eval_erp.width if eval_erp is not None else (gt_width or ERP_PRESETS["legacy"].width)
         if gt_width is not None and width != gt_width:
-            raise DatasetError(f"{self.ds.root / 'config.yaml'}: the GT is {gt_width} columns wide (rigsim.gt_erp), "
-                               f"the evaluation grid {self.cfg.grid!r} is {width}: the reference never resamples the "
-                               f"GT (spec 5.3); use grid 'gt' or a grid {gt_width} wide")
+            raise DatasetError(
+                f"{self.ds.root / 'config.yaml'}: the GT is {gt_width} columns wide (rigsim.gt_erp), "
+                f"the evaluation grid {self.cfg.grid!r} is {width}: the reference never resamples the "
+                f"GT (spec 5.3); use grid 'gt' or a grid {gt_width} wide"
+            )
         gt = self.ds.read_gt_invdepth(first_frame, width)
         self.width = width
         self.geometry = EvalGeometry.resolve(self.ds, eval_erp if eval_erp is not None else "gt", gt.shape)
@@ -247,8 +257,10 @@ class _Scorer:
             raise DatasetError(f"{path}: ground truth for frame {frame} is missing")
         gt = read_invdepth_tiff(path)
         if gt.shape != geo.gt_grid.shape:
-            raise DatasetError(f"{path}: GT is {gt.shape[0]}x{gt.shape[1]}, the other frames' GT is "
-                               f"{geo.gt_grid.height}x{geo.gt_grid.width}")
+            raise DatasetError(
+                f"{path}: GT is {gt.shape[0]}x{gt.shape[1]}, the other frames' GT is "
+                f"{geo.gt_grid.height}x{geo.gt_grid.width}"
+            )
         gt_index, valid = gt_index_and_valid(gt, index, erp_height=geo.eval_grid.height)
         h, w = geo.shape
         raw = self.source.load(frame)
@@ -291,13 +303,15 @@ class _Scorer:
         raw = self.source.load(frame)
         pred_index = None
         if raw is not None:
-            pred_index, _ = fit_to_grid(to_inverse_index(raw, index), geo.eval_grid, self.cfg.resize, raw.origin,
-                                        self.pred_grid)
+            pred_index, _ = fit_to_grid(
+                to_inverse_index(raw, index), geo.eval_grid, self.cfg.resize, raw.origin, self.pred_grid
+            )
         maps = self._region_maps(frame, self.ds.gt_path(frame, self.width), gt, gt_index, valid) if self.regions else []
         return FrameView(frame, geo.crop(gt), gt_index, valid, pred_index, maps)
 
-    def _region_maps(self, frame: int, gt_path: Path, gt: np.ndarray, gt_index: np.ndarray, valid: np.ndarray
-                     ) -> list[RegionMap]:
+    def _region_maps(
+        self, frame: int, gt_path: Path, gt: np.ndarray, gt_index: np.ndarray, valid: np.ndarray
+    ) -> list[RegionMap]:
         geo = self.geometry
         digest = hashlib.sha256(gt_path.read_bytes()).hexdigest() if self.regions.cache else None
         full = gt_index if geo.gt_grid.height == geo.eval_grid.height else None  # the same map: no 2nd closing
@@ -310,12 +324,14 @@ class _Scorer:
             gt_range_ok &= gt_range <= self.cfg.max_range_m
         # Predicted range clipped to the GT's valid range: [range at index N, max_range_m] (docs/benchmark.md).
         nearest_m = 1.0 / float(index.index_to_invdepth(index.num_invdepth))
-        pred_inv = index.index_to_invdepth(np.nan_to_num(pred_index.astype(np.float64), nan=0.0, posinf=0.0,
-                                                         neginf=0.0))
+        pred_inv = index.index_to_invdepth(
+            np.nan_to_num(pred_index.astype(np.float64), nan=0.0, posinf=0.0, neginf=0.0)
+        )
         pred_inv = np.clip(pred_inv, 1.0 / self.cfg.max_range_m, 1.0 / nearest_m)
         pred_range, _ = invdepth_to_range(pred_inv)
-        return pixel_terms(pred_index, gt_index, valid, index.num_invdepth, geo.solid_angle_sr, pred_range,
-                           gt_range, gt_range_ok)
+        return pixel_terms(
+            pred_index, gt_index, valid, index.num_invdepth, geo.solid_angle_sr, pred_range, gt_range, gt_range_ok
+        )
 
 
 def _recorded_gt_width(ds: OmniMVSDataset) -> int | None:
@@ -338,10 +354,13 @@ def resolve_frames(ds: OmniMVSDataset, source: PredictionSource, frames: str | S
     return [int(f) for f in frames]
 
 
-def score_predictions(dataset: str | os.PathLike | OmniMVSDataset,
-                      predictions: Mapping[int, np.ndarray] | str | os.PathLike,
-                      frames: str | Sequence[int] | None = None,
-                      config: ScoreConfig | None = None, **overrides: Any) -> Results:
+def score_predictions(
+    dataset: str | os.PathLike | OmniMVSDataset,
+    predictions: Mapping[int, np.ndarray] | str | os.PathLike,
+    frames: str | Sequence[int] | None = None,
+    config: ScoreConfig | None = None,
+    **overrides: Any,
+) -> Results:
     """Score predictions against a dataset's GT; THE scoring function of the project.
 
     dataset: an OmniMVS-layout folder (or an opened OmniMVSDataset); predictions: a folder of %05d.tiff /
@@ -359,8 +378,10 @@ def score_predictions(dataset: str | os.PathLike | OmniMVSDataset,
     missing = [f for f in frame_list if not source.has(f)]
     if missing and cfg.missing == "error":
         shown = ", ".join(str(f) for f in missing[:10]) + (" ..." if len(missing) > 10 else "")
-        raise ScoreError(f"{source.description}: no prediction for {len(missing)} of {len(frame_list)} frames "
-                         f"({shown}); pass --missing skip|empty (missing=...) to score anyway")
+        raise ScoreError(
+            f"{source.description}: no prediction for {len(missing)} of {len(frame_list)} frames "
+            f"({shown}); pass --missing skip|empty (missing=...) to score anyway"
+        )
     scorer = _Scorer(ds, source, cfg)
     scorer.setup(frame_list[0])
     outcomes = _run(scorer, frame_list, cfg)
@@ -370,8 +391,7 @@ def score_predictions(dataset: str | os.PathLike | OmniMVSDataset,
 def _run(scorer: _Scorer, frames: list[int], cfg: ScoreConfig) -> list[FrameOutcome | None]:
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=len(frames), desc=f"omnibench {cfg.protocol}", unit="frame", disable=not cfg.progress,
-               leave=False)
+    bar = tqdm(total=len(frames), desc=f"omnibench {cfg.protocol}", unit="frame", disable=not cfg.progress, leave=False)
     try:
         if cfg.workers == 1:
             out = []
@@ -411,21 +431,34 @@ def _region_row(frame: int, set_name: str, label: str, st: ErrorStats) -> dict[s
     return {"frame": frame, "region_set": set_name, "label": label, "metrics": metrics, "stats": st.to_dict()}
 
 
-def _assemble(ds: OmniMVSDataset, source: PredictionSource, scorer: _Scorer, cfg: ScoreConfig, frames: list[int],
-              missing: list[int], outcomes: list[FrameOutcome | None], requested_all: bool = False) -> Results:
+def _assemble(
+    ds: OmniMVSDataset,
+    source: PredictionSource,
+    scorer: _Scorer,
+    cfg: ScoreConfig,
+    frames: list[int],
+    missing: list[int],
+    outcomes: list[FrameOutcome | None],
+    requested_all: bool = False,
+) -> Results:
     geo = scorer.geometry
     assert geo is not None
     done = [o for o in outcomes if o is not None]
     per_frame = []
     for o in done:
-        row = {"frame": o.frame, "status": o.status, "metrics": _frame_metrics(o, cfg.protocol),
-               "prediction": o.diagnostics.to_dict()}
+        row = {
+            "frame": o.frame,
+            "status": o.status,
+            "metrics": _frame_metrics(o, cfg.protocol),
+            "prediction": o.diagnostics.to_dict(),
+        }
         if o.stats is not None:
             row["stats"] = o.stats[0].to_dict()
         per_frame.append(row)
     legacy_mean = mean_over_frames([o.legacy for o in done])
-    summary: dict[str, Any] = {"legacy": None if legacy_mean is None else
-                               {**legacy_mean, "frames": sum(1 for o in done if o.legacy.count > 0)}}
+    summary: dict[str, Any] = {
+        "legacy": None if legacy_mean is None else {**legacy_mean, "frames": sum(1 for o in done if o.legacy.count > 0)}
+    }
     regions: dict[str, Any] = {}
     region_rows: list[dict[str, Any]] = []
     if cfg.protocol == "full":
@@ -436,56 +469,83 @@ def _assemble(ds: OmniMVSDataset, source: PredictionSource, scorer: _Scorer, cfg
             fm.update(legacy_mean)
         summary["frame_mean"] = fm
         summary["pooled"] = pooled_from_rows(per_frame)
-        region_rows = [_region_row(o.frame, name, lab, st[i]) for o in done for name, _, labels, st in o.regions
-                       for i, lab in enumerate(labels)]
+        region_rows = [
+            _region_row(o.frame, name, lab, st[i])
+            for o in done
+            for name, _, labels, st in o.regions
+            for i, lab in enumerate(labels)
+        ]
         sources = {name: source for o in done for name, source, _, _ in o.regions}
         regions = _pool_regions(region_rows, sources, float(summary["pooled"]["valid"]))
     warnings = []
     if geo.gt_grid_assumed:
-        warnings.append(f"the GT grid ({geo.gt_grid.height}x{geo.gt_grid.width}) is not recorded in config.yaml "
-                        "(rigsim.gt_erp); a full sphere (+-90 deg) was assumed for solid angles, latitudes and "
-                        "3-D points")
+        warnings.append(
+            f"the GT grid ({geo.gt_grid.height}x{geo.gt_grid.width}) is not recorded in config.yaml "
+            "(rigsim.gt_erp); a full sphere (+-90 deg) was assumed for solid angles, latitudes and "
+            "3-D points"
+        )
     if missing:
         warnings.append(f"{len(missing)} frame(s) without prediction, policy '{cfg.missing}'")
     n_nonfinite = sum(o.diagnostics.posinf + o.diagnostics.neginf for o in done)
     if n_nonfinite:
-        warnings.append(f"{n_nonfinite} infinite prediction pixel(s) were counted as not covered (the reference "
-                        "would let them into MAE and RMS)")
+        warnings.append(
+            f"{n_nonfinite} infinite prediction pixel(s) were counted as not covered (the reference "
+            "would let them into MAE and RMS)"
+        )
     n_below = sum(o.diagnostics.below_zero for o in done)
     if n_below:
-        warnings.append(f"{n_below} prediction pixel(s) in {sum(o.diagnostics.below_zero > 0 for o in done)} frame(s) "
-                        "are negative inverse depth (farther than infinity); they are scored as predicted")
+        warnings.append(
+            f"{n_below} prediction pixel(s) in {sum(o.diagnostics.below_zero > 0 for o in done)} frame(s) "
+            "are negative inverse depth (farther than infinity); they are scored as predicted"
+        )
     n_huge = sum(o.diagnostics.huge for o in done)
     if n_huge:
-        warnings.append(f"{n_huge} finite prediction pixel(s) were too large for a float32 inverse index and were "
-                        f"clamped to +-{HUGE_INDEX_FACTOR:g} N (scored, with an enormous error)")
+        warnings.append(
+            f"{n_huge} finite prediction pixel(s) were too large for a float32 inverse index and were "
+            f"clamped to +-{HUGE_INDEX_FACTOR:g} N (scored, with an enormous error)"
+        )
     empty = [o.frame for o in done if o.status == "no_scored_pixels"]
     if empty:
         shown = ", ".join(str(f) for f in empty[:10]) + (" ..." if len(empty) > 10 else "")
-        warnings.append(f"{len(empty)} frame(s) have a prediction without a single scored pixel (no finite "
-                        f"value where the GT is valid): {shown}; they are left out of the frame means")
+        warnings.append(
+            f"{len(empty)} frame(s) have a prediction without a single scored pixel (no finite "
+            f"value where the GT is valid): {shown}; they are left out of the frame means"
+        )
     if requested_all:
         known = set(ds.frames(None))
         more = len(known - set(frames))
         if more:
-            warnings.append(f"scored the {len(frames)} frame(s) that have predictions; the dataset lists {more} "
-                            "more: pass --frames (e.g. test) to score a split")
+            warnings.append(
+                f"scored the {len(frames)} frame(s) that have predictions; the dataset lists {more} "
+                "more: pass --frames (e.g. test) to score a split"
+            )
     n_resized = sum(o.diagnostics.resized for o in done)
     if n_resized:
         warnings.append(f"{n_resized} prediction(s) were resampled onto the evaluation grid ({cfg.resize})")
     cfg_bytes = (ds.root / "config.yaml").read_bytes()
     return Results(
         protocol=cfg.protocol,
-        dataset={"root": str(ds.root.resolve()), "name": ds.name,
-                 "config_sha256": hashlib.sha256(cfg_bytes).hexdigest(), "min_depth_m": ds.index.min_depth_m,
-                 "num_invdepth": ds.index.num_invdepth, "num_cameras": ds.num_cameras},
-        predictions={"source": str(Path(source.folder).resolve()) if source.folder else "memory",
-                     "kind": cfg.pred_kind},
+        dataset={
+            "root": str(ds.root.resolve()),
+            "name": ds.name,
+            "config_sha256": hashlib.sha256(cfg_bytes).hexdigest(),
+            "min_depth_m": ds.index.min_depth_m,
+            "num_invdepth": ds.index.num_invdepth,
+            "num_cameras": ds.num_cameras,
+        },
+        predictions={
+            "source": str(Path(source.folder).resolve()) if source.folder else "memory",
+            "kind": cfg.pred_kind,
+        },
         geometry=geo.to_dict(),
         settings=cfg.to_dict(),
-        frames={"requested": list(frames), "scored": [o.frame for o in done if o.legacy.count > 0],
-                "missing": list(missing), "skipped": [f for f, o in zip(frames, outcomes) if o is None],
-                "without_scored_pixels": [o.frame for o in done if o.legacy.count == 0]},
+        frames={
+            "requested": list(frames),
+            "scored": [o.frame for o in done if o.legacy.count > 0],
+            "missing": list(missing),
+            "skipped": [f for f, o in zip(frames, outcomes) if o is None],
+            "without_scored_pixels": [o.frame for o in done if o.legacy.count == 0],
+        },
         summary=summary,
         per_frame=per_frame,
         regions=regions,
@@ -508,10 +568,15 @@ def _pool_regions(rows: list[dict[str, Any]], sources: dict[str, str], total_val
         for lab, lab_rows in labels.items():
             m = pooled_from_rows(lab_rows)
             present = [r for r in lab_rows if r["metrics"]["valid"] > 0]
-            entries.append({"label": lab, "count": int(m["valid"]),
-                            "share": float(m["valid"] / total_valid) if total_valid > 0 else 0.0,
-                            "frames": len(present),
-                            "metrics": {k: m[k] for k in (*FULL_METRICS, "count", "count_md")},
-                            "frame_mean": frame_mean_from_rows(present)})
+            entries.append(
+                {
+                    "label": lab,
+                    "count": int(m["valid"]),
+                    "share": float(m["valid"] / total_valid) if total_valid > 0 else 0.0,
+                    "frames": len(present),
+                    "metrics": {k: m[k] for k in (*FULL_METRICS, "count", "count_md")},
+                    "frame_mean": frame_mean_from_rows(present),
+                }
+            )
         out[name] = {"source": sources[name], "description": REGION_DESCRIPTIONS[name], "labels": entries}
     return out

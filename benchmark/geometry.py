@@ -60,11 +60,14 @@ class EvalGeometry:
         if isinstance(eval_grid, str):
             eval_grid = ds.gt_grid((h_gt, w_gt))[0] if eval_grid == "gt" else parse_grid(eval_grid)
         if w_gt != eval_grid.width:
-            raise DatasetError(f"{ds.root}: GT maps are {w_gt} columns wide, the evaluation grid "
-                               f"{eval_grid.height}x{eval_grid.width} needs {eval_grid.width} (spec 5.3: no resampling)")
+            raise DatasetError(
+                f"{ds.root}: GT maps are {w_gt} columns wide, the evaluation grid "
+                f"{eval_grid.height}x{eval_grid.width} needs {eval_grid.width} (spec 5.3: no resampling)"
+            )
         if h_gt < eval_grid.height:
-            raise DatasetError(f"{ds.root}: GT maps have {h_gt} rows, fewer than the evaluation grid's "
-                               f"{eval_grid.height} (spec 5.3)")
+            raise DatasetError(
+                f"{ds.root}: GT maps have {h_gt} rows, fewer than the evaluation grid's {eval_grid.height} (spec 5.3)"
+            )
         gt_grid, assumed = ds.gt_grid((h_gt, w_gt), same_shape=eval_grid)
         return cls(eval_grid, gt_grid, round((h_gt - eval_grid.height) / 2), assumed)
 
@@ -109,6 +112,7 @@ class EvalGeometry:
         return {
             "eval_grid": {"height": e.height, "width": e.width, "phi_max_deg": e.phi_max_deg},
             "gt_grid": {"height": g.height, "width": g.width, "phi_max_deg": g.phi_max_deg},
-            "gt_grid_assumed": self.gt_grid_assumed, "crop_start_row": self.crop_start,
+            "gt_grid_assumed": self.gt_grid_assumed,
+            "crop_start_row": self.crop_start,
             "latitude_range_deg": [float(np.degrees(self.latitudes_rad[0])), float(np.degrees(self.latitudes_rad[-1]))],
         }

@@ -75,7 +75,8 @@ def _tables(metadata):
     from sqlalchemy import Column, Float, ForeignKey, Index, Integer, String, Table, Text
 
     runs = Table(
-        "runs", metadata,
+        "runs",
+        metadata,
         Column("id", Integer, primary_key=True, autoincrement=True),
         Column("recorded_at", String(40), nullable=False),
         Column("tag", String(200)),
@@ -96,7 +97,8 @@ def _tables(metadata):
         Column("results_path", Text),
     )
     metrics = Table(
-        "run_metrics", metadata,
+        "run_metrics",
+        metadata,
         Column("run_id", Integer, ForeignKey("runs.id", ondelete="CASCADE"), nullable=False),
         Column("region_set", String(100), nullable=False),
         Column("label", String(200), nullable=False),
@@ -133,8 +135,10 @@ class History:
         try:
             parsed = make_url(text)
         except ArgumentError:
-            raise HistoryError(f"--db {text!r}: not a database URL (e.g. sqlite:///path/history.sqlite or "
-                               "postgresql+psycopg://user@host/db)") from None
+            raise HistoryError(
+                f"--db {text!r}: not a database URL (e.g. sqlite:///path/history.sqlite or "
+                "postgresql+psycopg://user@host/db)"
+            ) from None
         self.url = parsed.render_as_string(hide_password=True)
         path = _sqlite_path(parsed)
         if path is not None:
@@ -153,6 +157,7 @@ class History:
             raise HistoryError(f"--db {self.url}: no driver for this database ({exc})") from None
         self.sqlite = parsed.get_backend_name() == "sqlite"
         if self.sqlite:
+
             @event.listens_for(self.engine, "connect")
             def _on_connect(dbapi_conn, _record):
                 dbapi_conn.isolation_level = None  # let SQLAlchemy's BEGIN below start every transaction
@@ -165,6 +170,7 @@ class History:
             @event.listens_for(self.engine, "begin")
             def _on_begin(conn):
                 conn.exec_driver_sql("BEGIN IMMEDIATE")  # take the write lock first: no deadlocked upgrades
+
         self.metadata = MetaData()
         self.tables = _tables(self.metadata)
         self.runs, self.metrics, self.version_table = self.tables
@@ -197,8 +203,10 @@ class History:
                     raise HistoryError(f"--db {self.url}: table omnibench_schema holds {len(rows)} rows, expected one")
                 current = rows[0][0] if rows else 0
                 if current > SCHEMA_VERSION:
-                    raise HistoryError(f"--db {self.url}: table omnibench_schema: version {current} is newer than "
-                                       f"this omnibench's {SCHEMA_VERSION}; upgrade omnibench")
+                    raise HistoryError(
+                        f"--db {self.url}: table omnibench_schema: version {current} is newer than "
+                        f"this omnibench's {SCHEMA_VERSION}; upgrade omnibench"
+                    )
                 for v in range(current + 1, SCHEMA_VERSION + 1):
                     log.info("results database %s: migrating to schema version %d", self.url, v)
                     MIGRATIONS[v](conn, self.tables)
@@ -217,8 +225,14 @@ class History:
             return int(conn.execute(select(self.version_table.c.version)).scalar_one())
 
     # -- writing ---------------------------------------------------------------------------------------
-    def record(self, results: Results, results_bytes: bytes, results_path: str | None = None,
-               tag: str | None = None, recorded_at: str | None = None) -> int:
+    def record(
+        self,
+        results: Results,
+        results_bytes: bytes,
+        results_path: str | None = None,
+        tag: str | None = None,
+        recorded_at: str | None = None,
+    ) -> int:
         """Store one results document and its provenance in one transaction; returns the run id."""
         from sqlalchemy import insert
         from sqlalchemy.exc import OperationalError
@@ -236,8 +250,14 @@ class History:
         return run_id
 
     # -- reading ---------------------------------------------------------------------------------------
-    def query(self, metric: str = "MAE", region: str | None = None, dataset: str | None = None,
-              aggregation: str | None = None, tag: str | None = None) -> list[HistoryRow]:
+    def query(
+        self,
+        metric: str = "MAE",
+        region: str | None = None,
+        dataset: str | None = None,
+        aggregation: str | None = None,
+        tag: str | None = None,
+    ) -> list[HistoryRow]:
         """One row per run (oldest first) with the value of `metric` for the summary (region None) or one
         region label ('set=label'). aggregation: 'legacy' (default for the five reference metrics of the
         summary), 'frame_mean' (default otherwise for the summary) or 'pooled' (default for regions)."""
@@ -254,16 +274,32 @@ class History:
             aggregation = "pooled" if region else ("legacy" if metric in LEGACY_METRICS else "frame_mean")
         r, m = self.runs, self.metrics
         cond = [m.c.metric == metric, m.c.region_set == set_name, m.c.label == label, m.c.aggregation == aggregation]
-        stmt = (select(r.c.id, r.c.recorded_at, r.c.tag, r.c.dataset_name, r.c.protocol, r.c.method,
-                       r.c.prediction_source, r.c.git_commit, r.c.results_sha256, r.c.frames_scored, m.c.value)
-                .join(m, and_(m.c.run_id == r.c.id, *cond)).order_by(r.c.recorded_at, r.c.id))
+        stmt = (
+            select(
+                r.c.id,
+                r.c.recorded_at,
+                r.c.tag,
+                r.c.dataset_name,
+                r.c.protocol,
+                r.c.method,
+                r.c.prediction_source,
+                r.c.git_commit,
+                r.c.results_sha256,
+                r.c.frames_scored,
+                m.c.value,
+            )
+            .join(m, and_(m.c.run_id == r.c.id, *cond))
+            .order_by(r.c.recorded_at, r.c.id)
+        )
         if dataset:
             stmt = stmt.where(r.c.dataset_name == dataset)
         if tag:
             stmt = stmt.where(r.c.tag == tag)
         with self.engine.connect() as conn:
-            return [HistoryRow(*row, metric=metric, region=region or "", aggregation=aggregation)
-                    for row in conn.execute(stmt)]
+            return [
+                HistoryRow(*row, metric=metric, region=region or "", aggregation=aggregation)
+                for row in conn.execute(stmt)
+            ]
 
     def run(self, run_id: int) -> dict[str, Any]:
         """Every stored field of one run."""
@@ -280,8 +316,12 @@ class History:
         from sqlalchemy import select
 
         with self.engine.connect() as conn:
-            return [int(r[0]) for r in conn.execute(select(self.runs.c.id).where(
-                self.runs.c.results_sha256 == results_sha256).order_by(self.runs.c.id))]
+            return [
+                int(r[0])
+                for r in conn.execute(
+                    select(self.runs.c.id).where(self.runs.c.results_sha256 == results_sha256).order_by(self.runs.c.id)
+                )
+            ]
 
     def count_runs(self) -> int:
         from sqlalchemy import func, select
@@ -320,15 +360,20 @@ def git_commit(start: Path | None = None) -> str | None:
     checkout: an installed package)."""
     here = start or Path(__file__).resolve().parents[1]
     try:
-        out = subprocess.run(["git", "-C", str(here), "rev-parse", "--show-toplevel", "HEAD"], capture_output=True,
-                             text=True, timeout=10)
+        out = subprocess.run(
+            ["git", "-C", str(here), "rev-parse", "--show-toplevel", "HEAD"], capture_output=True, text=True, timeout=10
+        )
         if out.returncode != 0:
             return None
         top, commit = out.stdout.split()
         if Path(top).resolve() != here.resolve():
             return None  # the package sits inside some other repository
-        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, timeout=10)
+        dirty = subprocess.run(
+            ["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
         return commit + ("-dirty" if dirty.returncode == 0 and dirty.stdout.strip() else "")
     except (OSError, subprocess.SubprocessError, ValueError):
         return None
@@ -395,15 +440,25 @@ def metric_rows_of(results: Results):
     for block in ("legacy", "frame_mean", "pooled"):
         for k, v in (results.summary.get(block) or {}).items():
             if k != "frames" and (v is None or isinstance(v, (int, float))):
-                yield {"region_set": SUMMARY, "label": SUMMARY, "aggregation": block, "metric": k,
-                       "value": None if v is None else float(v)}
+                yield {
+                    "region_set": SUMMARY,
+                    "label": SUMMARY,
+                    "aggregation": block,
+                    "metric": k,
+                    "value": None if v is None else float(v),
+                }
     for set_name, rs in results.regions.items():
         for lab in rs.get("labels", []):
             for agg, vals in (("pooled", lab.get("metrics") or {}), ("frame_mean", lab.get("frame_mean") or {})):
                 for k, v in vals.items():
                     if v is None or isinstance(v, (int, float)):
-                        yield {"region_set": set_name, "label": str(lab["label"]), "aggregation": agg, "metric": k,
-                               "value": None if v is None else float(v)}
+                        yield {
+                            "region_set": set_name,
+                            "label": str(lab["label"]),
+                            "aggregation": agg,
+                            "metric": k,
+                            "value": None if v is None else float(v),
+                        }
 
 
 def record_results(path: str | os.PathLike, db: str | None = None, tag: str | None = None) -> tuple[int, str]:
@@ -434,14 +489,18 @@ def format_history(rows: Sequence[HistoryRow]) -> str:
         return "no recorded runs match"
     r0 = rows[0]
     where = r0.region or "summary"
-    lines = [f"{r0.metric} ({r0.aggregation}, {where}), {len(rows)} run(s), oldest first",
-             f"{'run':>5}  {'recorded (UTC)':19}  {'dataset':14} {'protocol':8} {'method':8} {'tag':12} "
-             f"{'commit':10} {'frames':>6} {r0.metric:>10}"]
+    lines = [
+        f"{r0.metric} ({r0.aggregation}, {where}), {len(rows)} run(s), oldest first",
+        f"{'run':>5}  {'recorded (UTC)':19}  {'dataset':14} {'protocol':8} {'method':8} {'tag':12} "
+        f"{'commit':10} {'frames':>6} {r0.metric:>10}",
+    ]
     for r in rows:
         v = "-" if r.value is None else f"{r.value:.4f}"
-        lines.append(f"{r.run_id:>5}  {r.recorded_at[:19]:19}  {str(r.dataset)[:14]:14} {r.protocol:8} "
-                     f"{str(r.method or '-')[:8]:8} {str(r.tag or '-')[:12]:12} {str(r.git_commit or '-')[:10]:10} "
-                     f"{r.frames if r.frames is not None else '-':>6} {v:>10}")
+        lines.append(
+            f"{r.run_id:>5}  {r.recorded_at[:19]:19}  {str(r.dataset)[:14]:14} {r.protocol:8} "
+            f"{str(r.method or '-')[:8]:8} {str(r.tag or '-')[:12]:12} {str(r.git_commit or '-')[:10]:10} "
+            f"{r.frames if r.frames is not None else '-':>6} {v:>10}"
+        )
     return "\n".join(lines)
 
 
@@ -481,8 +540,14 @@ def trend_png(rows: Sequence[HistoryRow], highlight: int | None = None, width_in
     return buf.getvalue()
 
 
-def write_trend_plots(h: History, out_dir: str | os.PathLike, metrics: Sequence[str], region: str | None,
-                      dataset: str | None, tag: str | None = None) -> list[Path]:
+def write_trend_plots(
+    h: History,
+    out_dir: str | os.PathLike,
+    metrics: Sequence[str],
+    region: str | None,
+    dataset: str | None,
+    tag: str | None = None,
+) -> list[Path]:
     """`history_<metric>.png` per metric under out_dir; returns the paths written."""
     import re
 

@@ -78,8 +78,9 @@ def index_error_pct(pred_index: np.ndarray, gt_index: np.ndarray, num_invdepth: 
     return np.abs(pred_index - gt_index) / num_invdepth * 100
 
 
-def legacy_metrics(pred_index: np.ndarray, gt_index: np.ndarray, valid: np.ndarray,
-                   num_invdepth: int = 192) -> LegacyMetrics:
+def legacy_metrics(
+    pred_index: np.ndarray, gt_index: np.ndarray, valid: np.ndarray, num_invdepth: int = 192
+) -> LegacyMetrics:
     """Per-frame reference metrics (spec 6.4), bit-exact with the reference evaluation.
 
     pred_index: (h, w) predicted continuous inverse index, float32 (cast if not: the networks output float32);
@@ -185,29 +186,39 @@ class ErrorStats:
                 return np.where(b > 0, np.sqrt(a / b), np.nan)
 
         out = {
-            ">1": ratio(s["n_gt1"], s["n_scored"], 100), ">3": ratio(s["n_gt3"], s["n_scored"], 100),
-            ">5": ratio(s["n_gt5"], s["n_scored"], 100), "MAE": ratio(s["sum_err"], s["n_scored"]),
+            ">1": ratio(s["n_gt1"], s["n_scored"], 100),
+            ">3": ratio(s["n_gt3"], s["n_scored"], 100),
+            ">5": ratio(s["n_gt5"], s["n_scored"], 100),
+            "MAE": ratio(s["sum_err"], s["n_scored"]),
             "RMS": rms(s["sum_err2"], s["n_scored"]),
             "coverage": ratio(s["n_scored"], s["n_valid"], 100),
-            ">1_sa": ratio(s["w_gt1"], s["w_scored"], 100), ">3_sa": ratio(s["w_gt3"], s["w_scored"], 100),
-            ">5_sa": ratio(s["w_gt5"], s["w_scored"], 100), "MAE_sa": ratio(s["w_err"], s["w_scored"]),
+            ">1_sa": ratio(s["w_gt1"], s["w_scored"], 100),
+            ">3_sa": ratio(s["w_gt3"], s["w_scored"], 100),
+            ">5_sa": ratio(s["w_gt5"], s["w_scored"], 100),
+            "MAE_sa": ratio(s["w_err"], s["w_scored"]),
             "RMS_sa": rms(s["w_err2"], s["w_scored"]),
             "coverage_sa": ratio(s["w_scored"], s["w_valid"], 100),
         }
         # Strict: every valid pixel counts; an uncovered one has the maximal error (exceeds every threshold).
         missing = s["n_valid"] - s["n_scored"]
-        out.update({
-            ">1_strict": ratio(s["n_gt1"] + missing, s["n_valid"], 100),
-            ">3_strict": ratio(s["n_gt3"] + missing, s["n_valid"], 100),
-            ">5_strict": ratio(s["n_gt5"] + missing, s["n_valid"], 100),
-            "MAE_strict": ratio(s["sum_err"] + missing * STRICT_ERROR_PCT, s["n_valid"]),
-            "RMS_strict": rms(s["sum_err2"] + missing * STRICT_ERROR_PCT**2, s["n_valid"]),
-        })
-        out.update({
-            "AbsRel": ratio(s["sum_absrel"], s["n_md"]), "RMSE_m": rms(s["sum_sqerr_m2"], s["n_md"]),
-            "d1": ratio(s["n_d1"], s["n_md"], 100), "d2": ratio(s["n_d2"], s["n_md"], 100),
-            "d3": ratio(s["n_d3"], s["n_md"], 100),
-        })
+        out.update(
+            {
+                ">1_strict": ratio(s["n_gt1"] + missing, s["n_valid"], 100),
+                ">3_strict": ratio(s["n_gt3"] + missing, s["n_valid"], 100),
+                ">5_strict": ratio(s["n_gt5"] + missing, s["n_valid"], 100),
+                "MAE_strict": ratio(s["sum_err"] + missing * STRICT_ERROR_PCT, s["n_valid"]),
+                "RMS_strict": rms(s["sum_err2"] + missing * STRICT_ERROR_PCT**2, s["n_valid"]),
+            }
+        )
+        out.update(
+            {
+                "AbsRel": ratio(s["sum_absrel"], s["n_md"]),
+                "RMSE_m": rms(s["sum_sqerr_m2"], s["n_md"]),
+                "d1": ratio(s["n_d1"], s["n_md"], 100),
+                "d2": ratio(s["n_d2"], s["n_md"], 100),
+                "d3": ratio(s["n_d3"], s["n_md"], 100),
+            }
+        )
         out.update({"count": s["n_scored"], "valid": s["n_valid"], "count_md": s["n_md"]})
         return out
 
@@ -227,8 +238,20 @@ class ErrorStats:
 
 
 FULL_METRICS: tuple[str, ...] = (
-    *LEGACY_METRICS, "coverage", ">1_sa", ">3_sa", ">5_sa", "MAE_sa", "RMS_sa", "coverage_sa",
-    ">1_strict", ">3_strict", ">5_strict", "MAE_strict", "RMS_strict", *METRIC_DEPTH_METRICS,
+    *LEGACY_METRICS,
+    "coverage",
+    ">1_sa",
+    ">3_sa",
+    ">5_sa",
+    "MAE_sa",
+    "RMS_sa",
+    "coverage_sa",
+    ">1_strict",
+    ">3_strict",
+    ">5_strict",
+    "MAE_strict",
+    "RMS_strict",
+    *METRIC_DEPTH_METRICS,
 )
 """Every metric name of `ErrorStats.metrics` (the counts excepted), in report order."""
 
@@ -250,9 +273,16 @@ class PixelTerms:
     ratio: np.ndarray  # (V,) float64 max(d/d*, d*/d) (1 where not md)
 
 
-def pixel_terms(pred_index: np.ndarray, gt_index: np.ndarray, valid: np.ndarray, num_invdepth: int,
-                weight_sr: np.ndarray, pred_range_m: np.ndarray, gt_range_m: np.ndarray,
-                gt_range_valid: np.ndarray) -> PixelTerms:
+def pixel_terms(
+    pred_index: np.ndarray,
+    gt_index: np.ndarray,
+    valid: np.ndarray,
+    num_invdepth: int,
+    weight_sr: np.ndarray,
+    pred_range_m: np.ndarray,
+    gt_range_m: np.ndarray,
+    gt_range_valid: np.ndarray,
+) -> PixelTerms:
     """Per-pixel error terms on the valid GT pixels of one frame.
 
     pred_index, gt_index: (h, w) continuous indices; valid: (h, w) bool GT validity (spec 6.3);
@@ -278,8 +308,9 @@ def pixel_terms(pred_index: np.ndarray, gt_index: np.ndarray, valid: np.ndarray,
     absrel[md] = np.abs(dp - dg) / dg
     sqerr[md] = (dp - dg) ** 2
     ratio[md] = np.maximum(dp / dg, dg / dp)
-    return PixelTerms(flat_valid, scored, err, np.asarray(weight_sr, np.float64).ravel()[flat_valid], md, absrel,
-                      sqerr, ratio)
+    return PixelTerms(
+        flat_valid, scored, err, np.asarray(weight_sr, np.float64).ravel()[flat_valid], md, absrel, sqerr, ratio
+    )
 
 
 def _columns(terms: PixelTerms) -> list[np.ndarray]:
@@ -287,9 +318,28 @@ def _columns(terms: PixelTerms) -> list[np.ndarray]:
     s, err, w = terms.scored, terms.err_pct, terms.weight_sr
     gt = [s & (err > t) for t in THRESHOLDS_PCT]
     delta = [terms.md & (terms.ratio < DELTA_BASE**k) for k in DELTA_POWERS]
-    return [np.ones(err.shape), s, gt[0], gt[1], gt[2], err, err * err,
-            w, w * s, w * gt[0], w * gt[1], w * gt[2], w * err, w * err * err,
-            terms.md, terms.absrel, terms.sqerr_m2, delta[0], delta[1], delta[2]]
+    return [
+        np.ones(err.shape),
+        s,
+        gt[0],
+        gt[1],
+        gt[2],
+        err,
+        err * err,
+        w,
+        w * s,
+        w * gt[0],
+        w * gt[1],
+        w * gt[2],
+        w * err,
+        w * err * err,
+        terms.md,
+        terms.absrel,
+        terms.sqerr_m2,
+        delta[0],
+        delta[1],
+        delta[2],
+    ]
 
 
 _FIELDS = tuple(f.name for f in fields(ErrorStats))
@@ -323,8 +373,9 @@ def label_stats_many(terms: PixelTerms, label_maps: Sequence[tuple[np.ndarray, i
     for labels, n in label_maps:
         lab = np.asarray(labels).ravel()[terms.valid_index].astype(np.int64)
         if lab.size and (lab.min() < 0 or lab.max() >= n):
-            raise ValueError(f"region labels must cover every valid pixel with a value in [0, {n}), "
-                             f"found [{lab.min()}, {lab.max()}]")
+            raise ValueError(
+                f"region labels must cover every valid pixel with a value in [0, {n}), found [{lab.min()}, {lab.max()}]"
+            )
         labs.append(lab)
     sizes = [int(n) for _, n in label_maps]
     if np.prod(np.asarray(sizes, dtype=np.float64)) < 2.0**62:
@@ -351,8 +402,9 @@ def label_stats_many(terms: PixelTerms, label_maps: Sequence[tuple[np.ndarray, i
         group_labels = [groups[:, i] for i in range(len(labs))]
         inverse = inverse.ravel()
     n_groups = len(group_labels[0])
-    sums = np.stack([np.bincount(inverse, weights=np.asarray(c, np.float64), minlength=n_groups)
-                     for c in _columns(terms)], axis=1)  # (groups, 20)
+    sums = np.stack(
+        [np.bincount(inverse, weights=np.asarray(c, np.float64), minlength=n_groups) for c in _columns(terms)], axis=1
+    )  # (groups, 20)
     out = []
     for gl, n in zip(group_labels, sizes):
         per = np.zeros((n, sums.shape[1]))

@@ -73,8 +73,9 @@ class RawPrediction:
 class PredictionSource:
     """Predictions from a folder (`%05d.tiff` / `%05d.npy`) or from memory ({frame: array})."""
 
-    def __init__(self, arrays: Mapping[int, np.ndarray] | None = None, folder: Path | None = None,
-                 kind: PredKind = "invdepth") -> None:
+    def __init__(
+        self, arrays: Mapping[int, np.ndarray] | None = None, folder: Path | None = None, kind: PredKind = "invdepth"
+    ) -> None:
         if kind not in PRED_KINDS:
             raise ValueError(f"prediction kind must be one of {PRED_KINDS}, got {kind!r}")
         self.kind = kind
@@ -90,19 +91,26 @@ class PredictionSource:
                     continue
                 frame = int(m.group(1))
                 if frame in self._files:
-                    raise PredictionError(f"{folder}: frame {frame} has both {self._files[frame].name} and {p.name}; "
-                                          "keep one")
+                    raise PredictionError(
+                        f"{folder}: frame {frame} has both {self._files[frame].name} and {p.name}; keep one"
+                    )
                 self._files[frame] = p
-            pictures = [p for p in sorted(folder.iterdir()) if _PICTURE.match(p.name)
-                        and int(_PICTURE.match(p.name).group(1)) not in self._files]
+            pictures = [
+                p
+                for p in sorted(folder.iterdir())
+                if _PICTURE.match(p.name) and int(_PICTURE.match(p.name).group(1)) not in self._files
+            ]
             if pictures:
-                raise PredictionError(f"{pictures[0]}: a PNG without a %05d.tiff or %05d.npy of the same frame "
-                                      f"({len(pictures)} such file(s)); PNGs are colour pictures, omnibench scores "
-                                      "the inverse depth (.tiff) or .npy arrays")
+                raise PredictionError(
+                    f"{pictures[0]}: a PNG without a %05d.tiff or %05d.npy of the same frame "
+                    f"({len(pictures)} such file(s)); PNGs are colour pictures, omnibench scores "
+                    "the inverse depth (.tiff) or .npy arrays"
+                )
 
     @classmethod
-    def open(cls, predictions: Mapping[int, np.ndarray] | str | os.PathLike, kind: PredKind = "invdepth"
-             ) -> PredictionSource:
+    def open(
+        cls, predictions: Mapping[int, np.ndarray] | str | os.PathLike, kind: PredKind = "invdepth"
+    ) -> PredictionSource:
         if isinstance(predictions, Mapping):
             return cls(arrays=predictions, kind=kind)
         return cls(folder=Path(predictions), kind=kind)
@@ -178,8 +186,13 @@ def huge_count(pred: RawPrediction, pred_index: np.ndarray, num_invdepth: int) -
         return int(np.count_nonzero(np.isfinite(arr) & (np.abs(pred_index) >= limit)))
 
 
-def fit_to_grid(pred_index: np.ndarray, grid: ErpGrid, policy: ResizePolicy = "error", origin: str = "prediction",
-                pred_grid: ErpGrid | None = None) -> tuple[np.ndarray, bool]:
+def fit_to_grid(
+    pred_index: np.ndarray,
+    grid: ErpGrid,
+    policy: ResizePolicy = "error",
+    origin: str = "prediction",
+    pred_grid: ErpGrid | None = None,
+) -> tuple[np.ndarray, bool]:
     """Bring a (h', w') index map onto the evaluation grid; returns (h, w) float32 map and whether it was resampled.
 
     policy 'error' raises on any size mismatch. 'nearest' / 'bilinear' resample on the sphere: every
@@ -192,14 +205,18 @@ def fit_to_grid(pred_index: np.ndarray, grid: ErpGrid, policy: ResizePolicy = "e
     if pred_index.shape == (h, w):
         return pred_index, False
     if policy == "error":
-        raise PredictionError(f"{origin}: prediction is {pred_index.shape[0]}x{pred_index.shape[1]}, the evaluation "
-                              f"grid is {h}x{w}; resample it or pass --resize nearest|bilinear")
+        raise PredictionError(
+            f"{origin}: prediction is {pred_index.shape[0]}x{pred_index.shape[1]}, the evaluation "
+            f"grid is {h}x{w}; resample it or pass --resize nearest|bilinear"
+        )
     if policy not in RESIZE_POLICIES:
         raise ValueError(f"resize policy must be one of {RESIZE_POLICIES}, got {policy!r}")
     ph, pw = pred_index.shape
     src_grid = pred_grid or ErpGrid(ph, pw, grid.phi_max_deg)
     if src_grid.shape != (ph, pw):
-        raise PredictionError(f"{origin}: prediction is {ph}x{pw}, its stated grid is {src_grid.height}x{src_grid.width}")
+        raise PredictionError(
+            f"{origin}: prediction is {ph}x{pw}, its stated grid is {src_grid.height}x{src_grid.width}"
+        )
     return resample(pred_index, src_grid, grid, policy), True
 
 
@@ -219,12 +236,24 @@ class PredictionDiagnostics:
     @classmethod
     def of(cls, pred_index: np.ndarray, num_invdepth: int, resized: bool, huge: int = 0) -> PredictionDiagnostics:
         with np.errstate(invalid="ignore"):
-            return cls(nan=int(np.isnan(pred_index).sum()), posinf=int(np.isposinf(pred_index).sum()),
-                       neginf=int(np.isneginf(pred_index).sum()),
-                       below_zero=int((np.isfinite(pred_index) & (pred_index < -1e-3)).sum()),
-                       above_n=int((np.isfinite(pred_index) & (pred_index > num_invdepth)).sum()), huge=huge,
-                       resized=resized)
+            return cls(
+                nan=int(np.isnan(pred_index).sum()),
+                posinf=int(np.isposinf(pred_index).sum()),
+                neginf=int(np.isneginf(pred_index).sum()),
+                below_zero=int((np.isfinite(pred_index) & (pred_index < -1e-3)).sum()),
+                above_n=int((np.isfinite(pred_index) & (pred_index > num_invdepth)).sum()),
+                huge=huge,
+                resized=resized,
+            )
 
     def to_dict(self) -> dict:
-        return {"nan": self.nan, "posinf": self.posinf, "neginf": self.neginf, "below_zero": self.below_zero,
-                "above_n": self.above_n, "huge": self.huge, "resized": self.resized, "missing": self.missing}
+        return {
+            "nan": self.nan,
+            "posinf": self.posinf,
+            "neginf": self.neginf,
+            "below_zero": self.below_zero,
+            "above_n": self.above_n,
+            "huge": self.huge,
+            "resized": self.resized,
+            "missing": self.missing,
+        }

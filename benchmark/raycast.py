@@ -46,16 +46,19 @@ def erp_surface_mesh(points_m: np.ndarray, surface: np.ndarray, cut_h: np.ndarra
     cut_v_r = np.roll(cut_v, -1, axis=1)
     keep_a = s_tl & s_tr & s_bl & ~cut_h[:-1] & ~cut_v
     keep_b = s_tr & s_br & s_bl & ~cut_v_r & ~cut_h[1:]
-    faces = np.concatenate([
-        np.stack([tl[keep_a], tr[keep_a], bl[keep_a]], -1),
-        np.stack([tr[keep_b], br[keep_b], bl[keep_b]], -1),
-    ]).astype(np.uint32)
+    faces = np.concatenate(
+        [
+            np.stack([tl[keep_a], tr[keep_a], bl[keep_a]], -1),
+            np.stack([tr[keep_b], br[keep_b], bl[keep_b]], -1),
+        ]
+    ).astype(np.uint32)
     verts = np.where(surface[..., None], points_m, 0.0).reshape(-1, 3).astype(np.float32)
     return SurfaceMesh(verts, faces)
 
 
-def unoccluded(mesh: SurfaceMesh, origins_m: np.ndarray, targets_m: np.ndarray, rel_tol: float = 0.01,
-               abs_tol_m: float = 0.01) -> np.ndarray:
+def unoccluded(
+    mesh: SurfaceMesh, origins_m: np.ndarray, targets_m: np.ndarray, rel_tol: float = 0.01, abs_tol_m: float = 0.01
+) -> np.ndarray:
     """(K, M) bool: True where the segment from origins_m[k] (K, 3) to targets_m[m] (M, 3) is free.
 
     The segment stops `max(rel_tol * length, abs_tol_m)` before the target, so the surface the target lies

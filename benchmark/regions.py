@@ -47,19 +47,27 @@ from rigsim.rig import Rig
 
 from .geometry import EvalGeometry
 
-REGION_SET_NAMES: tuple[str, ...] = ("cams_seeing", "visibility", "self_occlusion", "thin", "semantic",
-                                     "depth_edge", "latitude", "distance")
+REGION_SET_NAMES: tuple[str, ...] = (
+    "cams_seeing",
+    "visibility",
+    "self_occlusion",
+    "thin",
+    "semantic",
+    "depth_edge",
+    "latitude",
+    "distance",
+)
 RAYCAST_SETS: frozenset[str] = frozenset({"cams_seeing", "visibility"})
 """Sets that need shadow rays (Mitsuba) when the dataset has no rigsim visibility maps."""
 
 REGION_DESCRIPTIONS: dict[str, str] = {
     "cams_seeing": "number of cameras that see the GT point: inside max_fov, projecting onto the sensor, unoccluded",
     "visibility": "consistent: every camera with the point in view sees it; conflict: seen by some, occluded in "
-                  "others; occluded: in view of some camera but seen by none; no_view: in no camera's view",
+    "others; occluded: in view of some camera but seen by none; no_view: in no camera's view",
     "self_occlusion": "back_face_seen: some camera that sees the point sees the back of its surface "
-                      "(rigsim backface_erp)",
+    "(rigsim backface_erp)",
     "thin": "thin structures: narrower than the thin width (rigsim: tagged thin or narrow instances; derived: "
-            "depth segments removed by a morphological opening)",
+    "depth segments removed by a morphological opening)",
     "semantic": "semantic class of the GT surface (rigsim semantic_erp, scenes.SEMANTIC_CLASSES)",
     "depth_edge": "pixels within the band width of a depth discontinuity, on its near (foreground) or far side",
     "latitude": "elevation band of the pixel's direction (positive = up)",
@@ -116,13 +124,17 @@ class RegionConfig:
         if not isinstance(self.sets, str):
             unknown = [s for s in self.sets if s not in REGION_SET_NAMES]
             if unknown:
-                raise ValueError(f"unknown region set(s) {unknown}: expected 'all', 'basic', 'none' or names from "
-                                 f"{list(REGION_SET_NAMES)}")
+                raise ValueError(
+                    f"unknown region set(s) {unknown}: expected 'all', 'basic', 'none' or names from "
+                    f"{list(REGION_SET_NAMES)}"
+                )
         if self.edge_band_px < 0 or (self.thin_width_px is not None and self.thin_width_px < 2):
             raise ValueError("edge_band_px must be >= 0 and thin_width_px >= 2")
         # The bins must cover every valid pixel, or the set would not partition them.
-        for name, edges, lo, hi in (("latitude_edges_deg", self.latitude_edges_deg, -90.0, 90.0),
-                                    ("distance_edges_m", self.distance_edges_m, 0.0, math.inf)):
+        for name, edges, lo, hi in (
+            ("latitude_edges_deg", self.latitude_edges_deg, -90.0, 90.0),
+            ("distance_edges_m", self.distance_edges_m, 0.0, math.inf),
+        ):
             if len(edges) < 2 or any(b <= a for a, b in zip(edges, edges[1:])) or edges[0] > lo or edges[-1] < hi:
                 raise ValueError(f"{name} must be increasing values from {lo:g} or less to {hi:g} or more, got {edges}")
 
@@ -140,8 +152,9 @@ class RegionConfig:
         if isinstance(d.get("sets"), list):
             d["sets"] = tuple(d["sets"])
         d["latitude_edges_deg"] = tuple(float(v) for v in d.get("latitude_edges_deg", cls.latitude_edges_deg))
-        d["distance_edges_m"] = tuple(math.inf if v == "inf" else float(v)
-                                      for v in d.get("distance_edges_m", cls.distance_edges_m))
+        d["distance_edges_m"] = tuple(
+            math.inf if v == "inf" else float(v) for v in d.get("distance_edges_m", cls.distance_edges_m)
+        )
         known = {f for f in cls.__dataclass_fields__}
         return cls(**{k: v for k, v in d.items() if k in known})
 
@@ -200,7 +213,6 @@ class GtSurface:
         return np.nan_to_num(self.invdepth, nan=0.0) > 0
 
 
-
 def _axis_cuts(inv: np.ndarray, axis: int, wrap: bool, rel_jump: float, slope_factor: float) -> np.ndarray:
     """Discontinuities between each pixel and the next one along `axis`: (H, W) if wrap else one shorter."""
     a = np.moveaxis(inv, axis, 0)  # (L, ...) with the neighbour relation along axis 0
@@ -221,8 +233,9 @@ def _axis_cuts(inv: np.ndarray, axis: int, wrap: bool, rel_jump: float, slope_fa
     return np.moveaxis(cut, 0, axis)
 
 
-def depth_discontinuities(surf: GtSurface, rel_jump: float = 0.05, slope_factor: float = 3.0
-                          ) -> tuple[np.ndarray, np.ndarray]:
+def depth_discontinuities(
+    surf: GtSurface, rel_jump: float = 0.05, slope_factor: float = 3.0
+) -> tuple[np.ndarray, np.ndarray]:
     """(cut_h (H, W), cut_v (H-1, W)): True where neighbouring GT pixels lie on different surfaces.
 
     cut_h[i, j] is between (i, j) and (i, (j+1) % W) (the ERP columns wrap around); cut_v[i, j] between (i, j)
@@ -305,7 +318,7 @@ def thin_mask(surf: GtSurface, cut_h: np.ndarray, cut_v: np.ndarray, width_px: i
     fits[: h - k + 1] = bad == 0
     # Covered by a fitting window anchored at (r0, c0) with r - k < r0 <= r and c - k < c0 <= c:
     padded = np.concatenate([np.zeros((k - 1, w), np.int64), fits], axis=0)
-    padded = np.concatenate([padded[:, w - (k - 1):], padded], axis=1)
+    padded = np.concatenate([padded[:, w - (k - 1) :], padded], axis=1)
     c = np.zeros((padded.shape[0] + 1, padded.shape[1] + 1), np.int64)
     c[1:, 1:] = padded.cumsum(0).cumsum(1)
     covered = c[k:, k:] - c[:-k, k:] - c[k:, :-k] + c[:-k, :-k]
@@ -331,8 +344,9 @@ def cameras_in_view(rig: Rig, points_m: np.ndarray) -> np.ndarray:
     return np.asarray(valid, bool) & np.asarray(in_img, bool)
 
 
-def visibility_label_maps(sees: np.ndarray, in_view: np.ndarray, shape: tuple[int, int], valid_flat: np.ndarray,
-                          num_cameras: int) -> tuple[np.ndarray, np.ndarray]:
+def visibility_label_maps(
+    sees: np.ndarray, in_view: np.ndarray, shape: tuple[int, int], valid_flat: np.ndarray, num_cameras: int
+) -> tuple[np.ndarray, np.ndarray]:
     """cams_seeing and visibility label maps (h, w) int16 from per-camera (K, M) masks on the valid pixels."""
     n_see = sees.sum(axis=0)
     occluded = (in_view & ~sees).any(axis=0)
@@ -453,8 +467,9 @@ class RegionComputer:
             avail.append(name)
         self.available = tuple(avail)
         self.unavailable = why
-        self.thin_width_px = int(self.config.thin_width_px or self.ds.config.rigsim_section.thin_width_px
-                                 or DEFAULT_THIN_WIDTH_PX)
+        self.thin_width_px = int(
+            self.config.thin_width_px or self.ds.config.rigsim_section.thin_width_px or DEFAULT_THIN_WIDTH_PX
+        )
         self._class_names = semantic_class_names() if "semantic" in self.available else {}
         self._config_digest = hashlib.sha256((self.ds.root / "config.yaml").read_bytes()).hexdigest()
         self._raycast_lock = threading.Lock()
@@ -473,11 +488,21 @@ class RegionComputer:
         for name in self.available:
             if self.source[name] == "rigsim":
                 kind = {"cams_seeing": "visibility", "visibility": "visibility", "self_occlusion": "backface"}.get(
-                    name, name)
+                    name, name
+                )
                 maps[kind] = sha256_file(extras.extra_path(self.ds.root, EXTRA_KINDS[kind], frame))
-        doc = {"v": DERIVED_VERSION, "gt": gt_digest, "extras": maps, "config": self._config_digest,
-               "frame": frame, "geometry": self.geometry.to_dict(), "params": self.config.to_dict(),
-               "thin": self.thin_width_px, "sets": list(self.available), "sources": self.source}
+        doc = {
+            "v": DERIVED_VERSION,
+            "gt": gt_digest,
+            "extras": maps,
+            "config": self._config_digest,
+            "frame": frame,
+            "geometry": self.geometry.to_dict(),
+            "params": self.config.to_dict(),
+            "thin": self.thin_width_px,
+            "sets": list(self.available),
+            "sources": self.source,
+        }
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
     @staticmethod
@@ -495,8 +520,14 @@ class RegionComputer:
             return None
 
     # -- all sets of one frame -----------------------------------------------------------------------
-    def compute(self, frame: int, gt_invdepth: np.ndarray, valid: np.ndarray, gt_digest: str | None = None,
-                gt_index_full: np.ndarray | None = None) -> list[RegionMap]:
+    def compute(
+        self,
+        frame: int,
+        gt_invdepth: np.ndarray,
+        valid: np.ndarray,
+        gt_digest: str | None = None,
+        gt_index_full: np.ndarray | None = None,
+    ) -> list[RegionMap]:
         """Region maps of one frame. gt_invdepth: (H_gt, w) raw GT (1/m); valid: (h, w) GT validity (spec 6.3);
         gt_digest: SHA-256 of the GT file, which enables the cache (all maps of the frame are cached together);
         gt_index_full: the GT index map of the full GT grid, when the caller has it."""
@@ -511,8 +542,9 @@ class RegionComputer:
             self.cache.store(key, self._pack(maps))
         return maps
 
-    def _compute(self, frame: int, gt_invdepth: np.ndarray, valid: np.ndarray, gt_index_full: np.ndarray | None
-                 ) -> list[RegionMap]:
+    def _compute(
+        self, frame: int, gt_invdepth: np.ndarray, valid: np.ndarray, gt_index_full: np.ndarray | None
+    ) -> list[RegionMap]:
         geo = self.geometry
         h, w = geo.shape
         n_cam = self.ds.num_cameras
@@ -550,8 +582,9 @@ class RegionComputer:
             maps.append(RegionMap(name, src, labels, np.asarray(lab, np.int16)))
         return maps
 
-    def _derived(self, gt_invdepth: np.ndarray, valid: np.ndarray, gt_index_full: np.ndarray | None
-                 ) -> dict[str, np.ndarray]:
+    def _derived(
+        self, gt_invdepth: np.ndarray, valid: np.ndarray, gt_index_full: np.ndarray | None
+    ) -> dict[str, np.ndarray]:
         """The maps computed from the GT depth and the rig alone (full GT grid, then cropped)."""
         names = [n for n in self.available if self.source[n] == "derived"]
         if not names:
@@ -622,5 +655,7 @@ class RegionComputer:
         def fmt(v):
             return f"{v:g}"
 
-        labels = tuple(f"{fmt(a)}-{fmt(b_)} m" if math.isfinite(b_) else f">={fmt(a)} m" for a, b_ in zip(edges, edges[1:]))
+        labels = tuple(
+            f"{fmt(a)}-{fmt(b_)} m" if math.isfinite(b_) else f">={fmt(a)} m" for a, b_ in zip(edges, edges[1:])
+        )
         return b.astype(np.int16), labels

@@ -56,8 +56,13 @@ def template_env(*packages: str):
     import jinja2
 
     loaders = [jinja2.PackageLoader(p, "templates") for p in (*packages, "benchmark")]
-    return jinja2.Environment(loader=jinja2.ChoiceLoader(loaders), autoescape=True,
-                              undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True)
+    return jinja2.Environment(
+        loader=jinja2.ChoiceLoader(loaders),
+        autoescape=True,
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+    )
 
 
 def check_out_dir(out: str | os.PathLike) -> Path:
@@ -111,8 +116,9 @@ class Panel:
     legend: tuple[tuple[str, str], ...] = ()
 
 
-def erp_panel(title: str, rgb: np.ndarray, colourbar: str | None = None,
-              legend: Sequence[tuple[str, str]] = ()) -> Panel:
+def erp_panel(
+    title: str, rgb: np.ndarray, colourbar: str | None = None, legend: Sequence[tuple[str, str]] = ()
+) -> Panel:
     return Panel(title, rgb_uri(rgb), colourbar, tuple(legend))
 
 
@@ -147,7 +153,9 @@ def _label_colours(n: int) -> np.ndarray:
     return colormaps["tab10" if n <= 10 else "tab20"](np.arange(n) % (10 if n <= 10 else 20))[:, :3]
 
 
-def region_overlay_rgb(grey: np.ndarray, valid: np.ndarray, rmap: RegionMap) -> tuple[np.ndarray, list[tuple[str, str]]]:
+def region_overlay_rgb(
+    grey: np.ndarray, valid: np.ndarray, rmap: RegionMap
+) -> tuple[np.ndarray, list[tuple[str, str]]]:
     """A region set's labels in colour over a grey rendering of the GT (grey in [0, 1]; invalid pixels dark),
     and the legend [(label, css colour)] of the labels present."""
     cols = _label_colours(len(rmap.labels))
@@ -162,8 +170,16 @@ def draw_region_overlay(ax, grey: np.ndarray, valid: np.ndarray, rmap: RegionMap
     rgb, legend = region_overlay_rgb(grey, valid, rmap)
     ax.imshow(rgb, interpolation="nearest")
     handles = [ax.plot([], [], "s", color=c, label=name)[0] for name, c in legend[:12]]
-    ax.legend(handles=handles, fontsize=fontsize, loc="upper center", bbox_to_anchor=(0.5, 0.0), frameon=False,
-              ncol=min(len(handles), 6) or 1, handletextpad=0.2, columnspacing=0.8)
+    ax.legend(
+        handles=handles,
+        fontsize=fontsize,
+        loc="upper center",
+        bbox_to_anchor=(0.5, 0.0),
+        frameon=False,
+        ncol=min(len(handles), 6) or 1,
+        handletextpad=0.2,
+        columnspacing=0.8,
+    )
     ax.set_title(f"{rmap.name} ({rmap.source})", fontsize=fontsize + 2)
     ax.axis("off")
 
@@ -204,10 +220,24 @@ def summary_tables(res: Results) -> list[dict[str, Any]]:
     out = [{"header": ["inverse-index error, % of N", *LEGACY_METRICS], "rows": rows}]
     if fm is not None:
         names = ("coverage", "coverage_sa", "AbsRel", "RMSE_m", "d1", "d2", "d3")
-        out.append({"header": ["", "coverage %", "coverage (solid angle) %", "AbsRel", "RMSE (m)", "δ<1.25 %",
-                               "δ<1.25² %", "δ<1.25³ %"],
-                    "rows": [["frame mean", *(_fmt(fm.get(k)) for k in names)],
-                             ["all pixels pooled", *(_fmt(pooled.get(k)) for k in names)]]})
+        out.append(
+            {
+                "header": [
+                    "",
+                    "coverage %",
+                    "coverage (solid angle) %",
+                    "AbsRel",
+                    "RMSE (m)",
+                    "δ<1.25 %",
+                    "δ<1.25² %",
+                    "δ<1.25³ %",
+                ],
+                "rows": [
+                    ["frame mean", *(_fmt(fm.get(k)) for k in names)],
+                    ["all pixels pooled", *(_fmt(pooled.get(k)) for k in names)],
+                ],
+            }
+        )
     return out
 
 
@@ -265,11 +295,26 @@ def region_sections(res: Results) -> list[dict[str, Any]]:
         rows = []
         for lab in rs["labels"]:
             fm = lab.get("frame_mean") or {}
-            rows.append([lab["label"], lab["count"], _fmt(lab["share"] * 100, 2), lab.get("frames", "–"),
-                         *(_fmt(lab["metrics"].get(c)) for c in cols), _fmt(fm.get("MAE"))])
-        out.append({"name": name, "source": rs["source"], "description": rs["description"],
-                    "header": ["label", "pixels", "share %", "frames", *cols, "MAE frame mean"], "rows": rows,
-                    "chart": region_figure(name, rs, pooled)})
+            rows.append(
+                [
+                    lab["label"],
+                    lab["count"],
+                    _fmt(lab["share"] * 100, 2),
+                    lab.get("frames", "–"),
+                    *(_fmt(lab["metrics"].get(c)) for c in cols),
+                    _fmt(fm.get("MAE")),
+                ]
+            )
+        out.append(
+            {
+                "name": name,
+                "source": rs["source"],
+                "description": rs["description"],
+                "header": ["label", "pixels", "share %", "frames", *cols, "MAE frame mean"],
+                "rows": rows,
+                "chart": region_figure(name, rs, pooled),
+            }
+        )
     return out
 
 
@@ -283,17 +328,20 @@ def frame_section(view: FrameView, res: Results, inspector: FrameInspector) -> d
     if view.pred_index is not None:
         panels.append(erp_panel("predicted inverse index (grey: no estimate)", scale.rgb_float(view.pred_index), bar))
         err_scale = ErrorScale(ERROR_DISPLAY_MAX_PCT)
-        panels.append(erp_panel(f"|index error|, % of N, saturating at {ERROR_DISPLAY_MAX_PCT:g} (grey: not scored)",
-                                err_scale.rgb_float(view.error_pct(n)),
-                                colourbar_uri(err_scale, "|index error|, % of N")))
+        panels.append(
+            erp_panel(
+                f"|index error|, % of N, saturating at {ERROR_DISPLAY_MAX_PCT:g} (grey: not scored)",
+                err_scale.rgb_float(view.error_pct(n)),
+                colourbar_uri(err_scale, "|index error|, % of N"),
+            )
+        )
     grey = _grey(view.gt_index, view.valid, n)
     regions = []
     for rmap in view.regions:
         rgb, legend = region_overlay_rgb(grey, view.valid, rmap)
         regions.append(erp_panel(f"regions: {rmap.name} ({rmap.source})", rgb, legend=legend))
     m = next((r["metrics"] for r in res.per_frame if r["frame"] == view.frame), {})
-    title = (f"frame {view.frame}: MAE {_fmt(m.get('MAE'))}, >3 {_fmt(m.get('>3'))}, "
-             f"coverage {_fmt(m.get('coverage'))}")
+    title = f"frame {view.frame}: MAE {_fmt(m.get('MAE'))}, >3 {_fmt(m.get('>3'))}, coverage {_fmt(m.get('coverage'))}"
     return {"title": title, "cams": camera_images(ds, view.frame), "panels": panels, "regions": regions}
 
 
@@ -324,19 +372,43 @@ def comparison_section(res: Results, baseline: Results, seed: int = 0) -> dict[s
         ci = "–" if d.ci is None else f"[{d.ci[0]:+.4f}, {d.ci[1]:+.4f}]"
         sig = {True: "yes", False: "no", None: "–"}[d.significant]
         status = "REGRESSED" if d.regressed else ("ok" if d.gated else "not gated")
-        rows.append([d.where, d.metric, _fmt(d.baseline, 4), _fmt(d.new, 4), _fmt(d.delta, 4), ci, sig,
-                     status + (f" ({d.note})" if d.note else "")])
+        rows.append(
+            [
+                d.where,
+                d.metric,
+                _fmt(d.baseline, 4),
+                _fmt(d.new, 4),
+                _fmt(d.delta, 4),
+                ci,
+                sig,
+                status + (f" ({d.note})" if d.note else ""),
+            ]
+        )
     b = cmp.bootstrap
-    return {"meta": [f"baseline: {baseline.dataset.get('name')}, predictions {baseline.predictions.get('source')}",
-                     f"paired bootstrap over {cmp.frames} frames, {b.resamples} resamples, seed {b.seed}, "
-                     f"{b.confidence * 100:g}% intervals; gate: mean, tolerance 0"],
-            "notes": cmp.notes,
-            "header": ["where", "metric", "baseline", "new", "delta", f"{b.confidence * 100:g}% interval",
-                       "worse, interval excludes 0", "status"],
-            "rows": rows,
-            "verdict": (f"{len(cmp.regressions)} regression(s) by the mean rule; "
-                        f"{sum(bool(d.significant) for d in cmp.deltas if d.gated)} gated number(s) "
-                        "significantly worse. Gate with omnibench compare --gate significant.")}
+    return {
+        "meta": [
+            f"baseline: {baseline.dataset.get('name')}, predictions {baseline.predictions.get('source')}",
+            f"paired bootstrap over {cmp.frames} frames, {b.resamples} resamples, seed {b.seed}, "
+            f"{b.confidence * 100:g}% intervals; gate: mean, tolerance 0",
+        ],
+        "notes": cmp.notes,
+        "header": [
+            "where",
+            "metric",
+            "baseline",
+            "new",
+            "delta",
+            f"{b.confidence * 100:g}% interval",
+            "worse, interval excludes 0",
+            "status",
+        ],
+        "rows": rows,
+        "verdict": (
+            f"{len(cmp.regressions)} regression(s) by the mean rule; "
+            f"{sum(bool(d.significant) for d in cmp.deltas if d.gated)} gated number(s) "
+            "significantly worse. Gate with omnibench compare --gate significant."
+        ),
+    }
 
 
 def history_section(res: Results, results_bytes: bytes | None, db: str | None) -> dict[str, Any] | None:
@@ -359,16 +431,27 @@ def history_section(res: Results, results_bytes: bytes | None, db: str | None) -
         rows = [r for r in rows if r.protocol == res.protocol]
         if not rows:
             return None
-        return {"metric": "MAE", "chart": png_uri(trend_png(rows, highlight=ids[-1], width_in=11)),
-                "text": f"This run is run #{ids[-1]} of {len(rows)} recorded {res.protocol}-protocol run(s) on "
-                        f"{res.dataset.get('name')} in {h.url}.",
-                "command": f"omnibench history --db {h.url} --dataset {res.dataset.get('name')} --metric MAE"}
+        return {
+            "metric": "MAE",
+            "chart": png_uri(trend_png(rows, highlight=ids[-1], width_in=11)),
+            "text": f"This run is run #{ids[-1]} of {len(rows)} recorded {res.protocol}-protocol run(s) on "
+            f"{res.dataset.get('name')} in {h.url}.",
+            "command": f"omnibench history --db {h.url} --dataset {res.dataset.get('name')} --metric MAE",
+        }
 
 
-def build_report(res: Results, out_dir: str | os.PathLike, frames: Sequence[int] | None = None, num_frames: int = 3,
-                 dataset: str | os.PathLike | None = None, predictions: str | os.PathLike | None = None,
-                 baseline: Results | None = None, results_bytes: bytes | None = None, db: str | None = None,
-                 seed: int = 0) -> Path:
+def build_report(
+    res: Results,
+    out_dir: str | os.PathLike,
+    frames: Sequence[int] | None = None,
+    num_frames: int = 3,
+    dataset: str | os.PathLike | None = None,
+    predictions: str | os.PathLike | None = None,
+    baseline: Results | None = None,
+    results_bytes: bytes | None = None,
+    db: str | None = None,
+    seed: int = 0,
+) -> Path:
     """Write `out_dir/index.html`; returns its path. baseline: add the comparison; results_bytes (the
     results file's bytes) and db: add the run's history when the database holds it."""
     out = check_out_dir(out_dir)
@@ -399,11 +482,22 @@ def build_report(res: Results, out_dir: str | os.PathLike, frames: Sequence[int]
         f"({res.predictions.get('kind')})",
         "software " + ", ".join(f"{k} {v}" for k, v in res.software.items()),
     ]
-    page = template_env().get_template("report.html.j2").render(
-        dataset_name=str(ds.get("name")), meta=meta, notes=notes, summary_tables=summary_tables(res),
-        comparison=comparison_section(res, baseline, seed) if baseline is not None else None,
-        history=history_section(res, results_bytes, db), per_frame_chart=per_frame_figure(res),
-        regions=region_sections(res), unavailable=sorted(res.regions_unavailable.items()), frames=frame_parts)
+    page = (
+        template_env()
+        .get_template("report.html.j2")
+        .render(
+            dataset_name=str(ds.get("name")),
+            meta=meta,
+            notes=notes,
+            summary_tables=summary_tables(res),
+            comparison=comparison_section(res, baseline, seed) if baseline is not None else None,
+            history=history_section(res, results_bytes, db),
+            per_frame_chart=per_frame_figure(res),
+            regions=region_sections(res),
+            unavailable=sorted(res.regions_unavailable.items()),
+            frames=frame_parts,
+        )
+    )
     path = out / "index.html"
     atomic_write_bytes(path, page.encode())
     return path

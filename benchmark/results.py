@@ -58,8 +58,7 @@ def pooled_from_rows(rows: list[dict[str, Any]]) -> dict[str, float | None]:
     return {k: m[k] for k in ROW_METRIC_KEYS}
 
 
-def frame_mean_from_rows(rows: list[dict[str, Any]], names: tuple[str, ...] = FULL_METRICS
-                         ) -> dict[str, float | None]:
+def frame_mean_from_rows(rows: list[dict[str, Any]], names: tuple[str, ...] = FULL_METRICS) -> dict[str, float | None]:
     """Unweighted mean over rows (frames) of each metric, over the rows where it is defined (None if none)."""
     import numpy as np
 
@@ -78,8 +77,13 @@ def software_versions() -> dict[str, str]:
 
     from . import __version__
 
-    return {"omnibench": __version__, "rigsim": rigsim.__version__, "numpy": numpy.__version__,
-            "scipy": scipy.__version__, "python": platform.python_version()}
+    return {
+        "omnibench": __version__,
+        "rigsim": rigsim.__version__,
+        "numpy": numpy.__version__,
+        "scipy": scipy.__version__,
+        "python": platform.python_version(),
+    }
 
 
 @dataclass
@@ -116,11 +120,20 @@ class Results:
     # -- serialisation -------------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         return {
-            "schema": SCHEMA, "protocol": self.protocol, "dataset": self.dataset, "predictions": self.predictions,
-            "geometry": self.geometry, "settings": self.settings, "frames": self.frames, "summary": self.summary,
-            "per_frame": self.per_frame, "regions": self.regions, "per_frame_regions": self.per_frame_regions,
+            "schema": SCHEMA,
+            "protocol": self.protocol,
+            "dataset": self.dataset,
+            "predictions": self.predictions,
+            "geometry": self.geometry,
+            "settings": self.settings,
+            "frames": self.frames,
+            "summary": self.summary,
+            "per_frame": self.per_frame,
+            "regions": self.regions,
+            "per_frame_regions": self.per_frame_regions,
             "regions_unavailable": self.regions_unavailable,
-            "warnings": self.warnings, "software": self.software,
+            "warnings": self.warnings,
+            "software": self.software,
         }
 
     def to_json(self) -> str:
@@ -132,12 +145,21 @@ class Results:
             raise ResultsError(f"{origin}: expected a JSON object, got {type(doc).__name__}")
         if doc.get("schema") != SCHEMA:
             raise ResultsError(f"{origin}: field 'schema': expected {SCHEMA!r}, got {doc.get('schema')!r}")
-        required = {"protocol": str, "dataset": dict, "predictions": dict, "geometry": dict, "settings": dict,
-                    "frames": dict, "summary": dict, "per_frame": list}
+        required = {
+            "protocol": str,
+            "dataset": dict,
+            "predictions": dict,
+            "geometry": dict,
+            "settings": dict,
+            "frames": dict,
+            "summary": dict,
+            "per_frame": list,
+        }
         for key, typ in required.items():
             if not isinstance(doc.get(key), typ):
-                raise ResultsError(f"{origin}: field '{key}': expected a JSON {typ.__name__}, "
-                                   f"got {type(doc.get(key)).__name__}")
+                raise ResultsError(
+                    f"{origin}: field '{key}': expected a JSON {typ.__name__}, got {type(doc.get(key)).__name__}"
+                )
         if doc["protocol"] not in ("legacy", "full"):
             raise ResultsError(f"{origin}: field 'protocol': expected 'legacy' or 'full', got {doc['protocol']!r}")
         leg = doc["summary"].get("legacy")
@@ -145,8 +167,10 @@ class Results:
             raise ResultsError(f"{origin}: field 'summary.legacy': expected the keys {list(LEGACY_METRICS)}")
         for i, row in enumerate(doc["per_frame"]):
             if not isinstance(row, dict) or not _is_int(row.get("frame")) or not isinstance(row.get("metrics"), dict):
-                raise ResultsError(f"{origin}: field 'per_frame[{i}]': expected an object with an integer 'frame' and "
-                                   "a 'metrics' object")
+                raise ResultsError(
+                    f"{origin}: field 'per_frame[{i}]': expected an object with an integer 'frame' and "
+                    "a 'metrics' object"
+                )
             _check_numbers(row["metrics"], f"{origin}: field 'per_frame[{i}].metrics'")
         for key in ("scored", "requested", "missing"):
             vals = doc["frames"].get(key, [])
@@ -166,28 +190,50 @@ class Results:
             if not isinstance(labels, list):
                 raise ResultsError(f"{origin}: field 'regions.{name}.labels': expected a list")
             for j, lab in enumerate(labels):
-                if (not isinstance(lab, dict) or not isinstance(lab.get("label"), str) or not _is_int(lab.get("count"))
-                        or not isinstance(lab.get("metrics"), dict)):
-                    raise ResultsError(f"{origin}: field 'regions.{name}.labels[{j}]': expected an object with "
-                                       "'label' (text), 'count' (integer) and 'metrics'")
+                if (
+                    not isinstance(lab, dict)
+                    or not isinstance(lab.get("label"), str)
+                    or not _is_int(lab.get("count"))
+                    or not isinstance(lab.get("metrics"), dict)
+                ):
+                    raise ResultsError(
+                        f"{origin}: field 'regions.{name}.labels[{j}]': expected an object with "
+                        "'label' (text), 'count' (integer) and 'metrics'"
+                    )
                 _check_numbers(lab["metrics"], f"{origin}: field 'regions.{name}.labels[{j}].metrics'")
         rows = doc.get("per_frame_regions") or []
         if not isinstance(rows, list):
             raise ResultsError(f"{origin}: field 'per_frame_regions': expected a list")
         stat_keys = set(ErrorStats.zeros().to_dict())
         for i, row in enumerate(rows):
-            if (not isinstance(row, dict) or not _is_int(row.get("frame")) or not isinstance(row.get("metrics"), dict)
-                    or not isinstance(row.get("stats"), dict) or set(row["stats"]) != stat_keys
-                    or not isinstance(row.get("region_set"), str) or not isinstance(row.get("label"), str)):
-                raise ResultsError(f"{origin}: field 'per_frame_regions[{i}]': expected an object with frame, "
-                                   "region_set, label, metrics and the 20 additive stats")
+            if (
+                not isinstance(row, dict)
+                or not _is_int(row.get("frame"))
+                or not isinstance(row.get("metrics"), dict)
+                or not isinstance(row.get("stats"), dict)
+                or set(row["stats"]) != stat_keys
+                or not isinstance(row.get("region_set"), str)
+                or not isinstance(row.get("label"), str)
+            ):
+                raise ResultsError(
+                    f"{origin}: field 'per_frame_regions[{i}]': expected an object with frame, "
+                    "region_set, label, metrics and the 20 additive stats"
+                )
             _check_numbers(row["stats"], f"{origin}: field 'per_frame_regions[{i}].stats'", allow_null=False)
         return cls(
-            protocol=doc["protocol"], dataset=doc["dataset"], predictions=doc["predictions"], geometry=doc["geometry"],
-            settings=doc["settings"], frames=doc["frames"], summary=doc["summary"], per_frame=doc["per_frame"],
-            regions=doc.get("regions") or {}, per_frame_regions=list(doc.get("per_frame_regions") or []),
+            protocol=doc["protocol"],
+            dataset=doc["dataset"],
+            predictions=doc["predictions"],
+            geometry=doc["geometry"],
+            settings=doc["settings"],
+            frames=doc["frames"],
+            summary=doc["summary"],
+            per_frame=doc["per_frame"],
+            regions=doc.get("regions") or {},
+            per_frame_regions=list(doc.get("per_frame_regions") or []),
             regions_unavailable=doc.get("regions_unavailable") or {},
-            warnings=list(doc.get("warnings") or []), software=doc.get("software") or {},
+            warnings=list(doc.get("warnings") or []),
+            software=doc.get("software") or {},
         )
 
     @classmethod
@@ -206,14 +252,22 @@ class Results:
         `<stem>.regions.csv` and `<stem>.frame_regions.csv`. Returns the paths written."""
         path = Path(path)
         if path.is_dir():
-            raise ResultsError(f"{path}: --out is a folder; expected the results file's name, e.g. {path / 'results.json'}")
+            raise ResultsError(
+                f"{path}: --out is a folder; expected the results file's name, e.g. {path / 'results.json'}"
+            )
         if path.suffix.lower() != ".json":
             raise ResultsError(f"{path}: --out: expected a .json file name (CSV tables are written beside it)")
         outputs = [(path, self.to_json())]
         if csv_tables:
-            outputs += [(path.with_name(f"{path.stem}.{name}.csv"), text) for name, text in (
-                ("summary", self.summary_csv()), ("per_frame", self.per_frame_csv()), ("regions", self.regions_csv()),
-                ("frame_regions", self.frame_regions_csv()))]
+            outputs += [
+                (path.with_name(f"{path.stem}.{name}.csv"), text)
+                for name, text in (
+                    ("summary", self.summary_csv()),
+                    ("per_frame", self.per_frame_csv()),
+                    ("regions", self.regions_csv()),
+                    ("frame_regions", self.frame_regions_csv()),
+                )
+            ]
         written = []
         for p, text in outputs:
             try:
@@ -256,8 +310,18 @@ class Results:
         for set_name, rs in self.regions.items():
             for lab in rs["labels"]:
                 for agg, vals in (("pooled", lab["metrics"]), ("frame_mean", lab.get("frame_mean") or {})):
-                    w.writerow([set_name, lab["label"], rs["source"], agg, lab["count"], _fmt(lab["share"]),
-                                _fmt(lab.get("frames")), *(_fmt(vals.get(k)) for k in names)])
+                    w.writerow(
+                        [
+                            set_name,
+                            lab["label"],
+                            rs["source"],
+                            agg,
+                            lab["count"],
+                            _fmt(lab["share"]),
+                            _fmt(lab.get("frames")),
+                            *(_fmt(vals.get(k)) for k in names),
+                        ]
+                    )
         return buf.getvalue()
 
     def frame_regions_csv(self) -> str:
@@ -268,8 +332,16 @@ class Results:
         w.writerow(["frame", "region_set", "label", "valid", "count", *names])
         for row in self.per_frame_regions:
             m = row["metrics"]
-            w.writerow([row["frame"], row["region_set"], row["label"], _fmt(m.get("valid")), _fmt(m.get("count")),
-                        *(_fmt(m.get(k)) for k in names)])
+            w.writerow(
+                [
+                    row["frame"],
+                    row["region_set"],
+                    row["label"],
+                    _fmt(m.get("valid")),
+                    _fmt(m.get("count")),
+                    *(_fmt(m.get(k)) for k in names),
+                ]
+            )
         return buf.getvalue()
 
     # -- text tables ---------------------------------------------------------------------------------
@@ -277,9 +349,11 @@ class Results:
         """Human-readable tables: the five reference numbers in the papers' column order first."""
         ds, geo = self.dataset, self.geometry
         eg = geo["eval_grid"]
-        lines = [f"omnibench {self.protocol} | {ds.get('name')} | {len(self.frames.get('scored', []))} frames | "
-                 f"eval grid {eg['height']}x{eg['width']} phi_max {eg['phi_max_deg']:g} deg | "
-                 f"predictions {self.predictions.get('source')} ({self.predictions.get('kind')})"]
+        lines = [
+            f"omnibench {self.protocol} | {ds.get('name')} | {len(self.frames.get('scored', []))} frames | "
+            f"eval grid {eg['height']}x{eg['width']} phi_max {eg['phi_max_deg']:g} deg | "
+            f"predictions {self.predictions.get('source')} ({self.predictions.get('kind')})"
+        ]
         head = "".join(f"{k:>9}" for k in LEGACY_METRICS)
         lines.append(f"{'':24}{head}")
         leg = self.summary.get("legacy")
@@ -295,8 +369,9 @@ class Results:
             lines.append(f"{'frame mean':24}" + _row(fm, md_names, 12))
             lines.append(f"{'pooled pixels':24}" + _row(pooled, md_names, 12))
         if self.frames.get("missing"):
-            lines.append(f"missing predictions: {len(self.frames['missing'])} frame(s) "
-                         f"({self.settings.get('missing')} policy)")
+            lines.append(
+                f"missing predictions: {len(self.frames['missing'])} frame(s) ({self.settings.get('missing')} policy)"
+            )
         if regions and self.regions:
             cols = (">1", ">3", ">5", "MAE", "RMS", "coverage")
             for set_name, rs in self.regions.items():
@@ -304,8 +379,10 @@ class Results:
                 lines.append(f"[{set_name}] ({rs['source']}) pooled over frames: {rs['description']}")
                 lines.append(f"  {'label':24}{'pixels':>12}{'share%':>8}" + "".join(f"{c:>9}" for c in cols))
                 for lab in rs["labels"]:
-                    lines.append(f"  {lab['label']:24}{lab['count']:>12d}{_num(lab['share'] * 100, 8)}"
-                                 + _row(lab["metrics"], cols))
+                    lines.append(
+                        f"  {lab['label']:24}{lab['count']:>12d}{_num(lab['share'] * 100, 8)}"
+                        + _row(lab["metrics"], cols)
+                    )
         if self.regions_unavailable:
             lines.append("")
             for k, why in self.regions_unavailable.items():
@@ -324,8 +401,9 @@ def _check_numbers(values: dict, where: str, allow_null: bool = True) -> None:
     import math
 
     for k, v in values.items():
-        ok = (v is None and allow_null) or (isinstance(v, (int, float)) and not isinstance(v, bool)
-                                            and math.isfinite(v))
+        ok = (v is None and allow_null) or (
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+        )
         if not ok:
             raise ResultsError(f"{where}: key {k!r}: expected a number{' or null' if allow_null else ''}, got {v!r}")
 

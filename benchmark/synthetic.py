@@ -89,13 +89,15 @@ class BoxScene:
 def box_wall_scene(box_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> BoxScene:
     """The standard analytic scene. `box_offset_m` moves the cube (frames of a dataset differ by it)."""
     ox, oy, oz = box_offset_m
-    return BoxScene((
-        Box((-20.0, -6.0, 8.0), (20.0, 1.5, 9.0), 1, SEMANTIC["wall"]),  # wall in front, 8 m
-        Box((-20.0, 1.5, -20.0), (20.0, 1.6, 9.0), 2, SEMANTIC["ground"]),  # ground 1.5 m below the rig
-        Box((-0.6 + ox, -0.6 + oy, 2.5 + oz), (0.6 + ox, 0.6 + oy, 3.7 + oz), 3, SEMANTIC["object"]),  # cube
-        Box((1.5, -3.0, 2.95), (1.55, 1.5, 3.0), 4, SEMANTIC["pole"], thin=True),  # 5 cm pole at 3 m
-        Box((0.3, -0.3, 1.2), (0.3, 0.3, 2.2), 5, SEMANTIC["sign"]),  # plate edge-on, between origin and cam 2
-    ))
+    return BoxScene(
+        (
+            Box((-20.0, -6.0, 8.0), (20.0, 1.5, 9.0), 1, SEMANTIC["wall"]),  # wall in front, 8 m
+            Box((-20.0, 1.5, -20.0), (20.0, 1.6, 9.0), 2, SEMANTIC["ground"]),  # ground 1.5 m below the rig
+            Box((-0.6 + ox, -0.6 + oy, 2.5 + oz), (0.6 + ox, 0.6 + oy, 3.7 + oz), 3, SEMANTIC["object"]),  # cube
+            Box((1.5, -3.0, 2.95), (1.55, 1.5, 3.0), 4, SEMANTIC["pole"], thin=True),  # 5 cm pole at 3 m
+            Box((0.3, -0.3, 1.2), (0.3, 0.3, 2.2), 5, SEMANTIC["sign"]),  # plate edge-on, between origin and cam 2
+        )
+    )
 
 
 @dataclass(frozen=True)
@@ -155,8 +157,15 @@ def render_fisheye(scene: BoxScene, rig: Rig, cam_index: int) -> np.ndarray:
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
-def write_box_wall_dataset(root: str | os.PathLike, config: RigConfig, grid: ErpGrid, frames: int = 2,
-                           rng: np.random.Generator | None = None, extras: bool = True, images: bool = True) -> Path:
+def write_box_wall_dataset(
+    root: str | os.PathLike,
+    config: RigConfig,
+    grid: ErpGrid,
+    frames: int = 2,
+    rng: np.random.Generator | None = None,
+    extras: bool = True,
+    images: bool = True,
+) -> Path:
     """An OmniMVS-layout dataset of `frames` frames of `box_wall_scene` (the cube moved at random per frame,
     from `rng`), GT on `grid` recorded in config.yaml's rigsim section, and, if `extras`, the rigsim extra GT
     maps (visibility, back face, thin, semantic, instance) from the exact geometry."""
@@ -164,14 +173,22 @@ def write_box_wall_dataset(root: str | os.PathLike, config: RigConfig, grid: Erp
     root = Path(root)
     rig = config.rig
     names = ("instance_erp", "semantic_erp", "visibility_erp", "backface_erp", "thin_erp") if extras else ()
-    section = RigsimSection(format=DATASET_FORMAT, gt_erp=ErpGrid(grid.height, grid.width, float(grid.phi_max_deg)),
-                            sky_invdepth=0.0, num_cameras=rig.num_cameras, extras=names, thin_width_px=5)
+    section = RigsimSection(
+        format=DATASET_FORMAT,
+        gt_erp=ErpGrid(grid.height, grid.width, float(grid.phi_max_deg)),
+        sky_invdepth=0.0,
+        num_cameras=rig.num_cameras,
+        extras=names,
+        thin_width_px=5,
+    )
     rs = {k: v for k, v in to_plain(section).items() if v is not None}
     cfg = replace(config, rigsim=rs, dataset={**config.dataset, "start": 1, "step": 1, "end": frames})
     w = DatasetWriter(root, cfg)
     w.write_config()
     for frame in range(1, frames + 1):
-        offset = tuple(float(v) for v in rng.uniform(-0.3, 0.3, 3) * np.array([1.0, 0.5, 1.0])) if frame > 1 else (0, 0, 0)
+        offset = (
+            tuple(float(v) for v in rng.uniform(-0.3, 0.3, 3) * np.array([1.0, 0.5, 1.0])) if frame > 1 else (0, 0, 0)
+        )
         scene = box_wall_scene(offset)  # type: ignore[arg-type]
         truth = render_erp(scene, grid)
         w.write_gt(frame, truth.invdepth)
@@ -183,8 +200,13 @@ def write_box_wall_dataset(root: str | os.PathLike, config: RigConfig, grid: Erp
             bits_dtype = np.uint8 if rig.num_cameras <= 8 else np.uint16
             bits = sum((sees[k].astype(np.uint32) << k) for k in range(rig.num_cameras)).astype(bits_dtype)
             bback = sum((back[k].astype(np.uint32) << k) for k in range(rig.num_cameras)).astype(bits_dtype)
-            maps = {"instance_erp": truth.instance, "semantic_erp": truth.semantic, "visibility_erp": bits,
-                    "backface_erp": bback, "thin_erp": np.where(thin_truth(scene, truth), 255, 0).astype(np.uint8)}
+            maps = {
+                "instance_erp": truth.instance,
+                "semantic_erp": truth.semantic,
+                "visibility_erp": bits,
+                "backface_erp": bback,
+                "thin_erp": np.where(thin_truth(scene, truth), 255, 0).astype(np.uint8),
+            }
             for kind, image in maps.items():
                 rigsim_extras.write_extra(root, kind, frame, image)
     return root
@@ -197,8 +219,13 @@ def small_rig_config(image_px: int = 64, min_depth_m: float = 0.55) -> RigConfig
     return equidistant_ring(radius_m=0.6, num_cameras=4, image_size=(image_px, image_px), min_depth_m=min_depth_m)
 
 
-def write_gt_only_dataset(root: str | os.PathLike, grid: ErpGrid, gt_invdepth_per_m: dict[int, np.ndarray],
-                          image_px: int = 16, min_depth_m: float = 1.65) -> Path:
+def write_gt_only_dataset(
+    root: str | os.PathLike,
+    grid: ErpGrid,
+    gt_invdepth_per_m: dict[int, np.ndarray],
+    image_px: int = 16,
+    min_depth_m: float = 1.65,
+) -> Path:
     """A dataset holding ground truth only (no images): `small_rig_config(image_px, min_depth_m)`, frames
     min..max of `gt_invdepth_per_m` (frame -> (h, w) inverse depth in 1/m on `grid`), the grid recorded in the
     `rigsim:` section. For scoring tests that bring their own predictions."""

@@ -32,8 +32,11 @@ def one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())
 
 
-def run_main(prog: str, call: Callable[[], int],
-             interrupted: str = "interrupted; what was written is complete, rerun the same command to resume") -> int:
+def run_main(
+    prog: str,
+    call: Callable[[], int],
+    interrupted: str = "interrupted; what was written is complete, rerun the same command to resume",
+) -> int:
     """Run `call()` as the body of a command named `prog` and return its exit status (see the module doc)."""
     previous = {}
     interrupt.clear()

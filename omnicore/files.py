@@ -84,8 +84,9 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
         raise
 
 
-def confined_path(root: str | os.PathLike, rel: str, source: str | os.PathLike | None = None,
-                  field_name: str | None = None) -> Path:
+def confined_path(
+    root: str | os.PathLike, rel: str, source: str | os.PathLike | None = None, field_name: str | None = None
+) -> Path:
     """`root / rel`, refused (UnsafePathError naming `source` and `field_name`) unless it resolves inside
     `root` after following symlinks (of the folders that exist so far and of the file itself)."""
     root_p = Path(root)
@@ -94,8 +95,10 @@ def confined_path(root: str | os.PathLike, rel: str, source: str | os.PathLike |
     resolved = target.resolve()
     if resolved != base and base not in resolved.parents:
         where = ": ".join(str(x) for x in (source, field_name) if x)
-        raise UnsafePathError(f"{where + ': ' if where else ''}{rel!r} resolves to {resolved}, outside the dataset "
-                              f"folder {base} (through '..', an absolute path or a symlink)")
+        raise UnsafePathError(
+            f"{where + ': ' if where else ''}{rel!r} resolves to {resolved}, outside the dataset "
+            f"folder {base} (through '..', an absolute path or a symlink)"
+        )
     return target
 
 
@@ -139,5 +142,15 @@ def sha256_json(obj: Any) -> str:
     return hashlib.sha256(canonical_json(obj).encode()).hexdigest()
 
 
-__all__ = ["TEMP_TAG", "WriteError", "atomic_write_bytes", "canonical_json", "confined_path", "json_default",
-           "sha256_bytes", "sha256_file", "sha256_json", "temp_tag"]
+__all__ = [
+    "TEMP_TAG",
+    "WriteError",
+    "atomic_write_bytes",
+    "canonical_json",
+    "confined_path",
+    "json_default",
+    "sha256_bytes",
+    "sha256_file",
+    "sha256_json",
+    "temp_tag",
+]

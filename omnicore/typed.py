@@ -34,12 +34,16 @@ class _Yaml12Loader(yaml.SafeLoader):
 
 _Yaml12Loader.add_implicit_resolver(
     "tag:yaml.org,2002:float",
-    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?(?:[eE][-+]?[0-9]+)
+    re.compile(
+        r"""^(?:[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?(?:[eE][-+]?[0-9]+)
     |[-+]?(?:[0-9][0-9_]*)\.[0-9_]*
     |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
     |[-+]?\.(?:inf|Inf|INF)
-    |\.(?:nan|NaN|NAN))$""", re.X),
-    list("-+0123456789."))
+    |\.(?:nan|NaN|NAN))$""",
+        re.X,
+    ),
+    list("-+0123456789."),
+)
 
 
 def safe_load_yaml(text: str) -> Any:
@@ -122,8 +126,10 @@ def coerce(value: Any, tp: Any, key: str, source: str, error: type[UserError] = 
         if not isinstance(value, Mapping):
             raise bad("a mapping")
         kt, vt = args if args else (str, Any)
-        return {coerce(k, kt, f"{key}.<key>", source, error): coerce(v, vt, f"{key}.{k}", source, error)
-                for k, v in value.items()}
+        return {
+            coerce(k, kt, f"{key}.<key>", source, error): coerce(v, vt, f"{key}.{k}", source, error)
+            for k, v in value.items()
+        }
     if tp is bool:
         if not isinstance(value, bool):
             raise bad("true or false")
@@ -146,8 +152,9 @@ def coerce(value: Any, tp: Any, key: str, source: str, error: type[UserError] = 
     raise TypeError(f"unsupported config annotation {tp!r} for '{key}'")  # a bug in the dataclass
 
 
-def from_mapping(cls: type[T], data: Any, *, source: str = "<dict>", prefix: str = "",
-                 error: type[UserError] = TypedConfigError) -> T:
+def from_mapping(
+    cls: type[T], data: Any, *, source: str = "<dict>", prefix: str = "", error: type[UserError] = TypedConfigError
+) -> T:
     """Build dataclass `cls` from a (possibly partial) mapping; missing keys take the defaults.
 
     Errors raised by the dataclass's own `__post_init__` checks (a `UserError`) get the source
@@ -161,8 +168,11 @@ def from_mapping(cls: type[T], data: Any, *, source: str = "<dict>", prefix: str
     if unknown:
         where = f"'{prefix}'" if prefix else "the top level"
         raise error(f"{source}: unknown config key(s) {unknown} under {where}; known: {sorted(names)}")
-    required = [f.name for f in dataclasses.fields(cls) if f.init and f.default is dataclasses.MISSING
-                and f.default_factory is dataclasses.MISSING]
+    required = [
+        f.name
+        for f in dataclasses.fields(cls)
+        if f.init and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+    ]
     missing = [n for n in required if n not in data]
     if missing:
         where = f" under '{prefix}'" if prefix else ""
@@ -203,8 +213,12 @@ def parse_override(text: str, error: type[UserError] = TypedConfigError) -> tupl
     return key.strip().split("."), value
 
 
-def apply_overrides(defaults: Mapping[str, Any], data: Mapping[str, Any], overrides: Iterable[str],
-                    error: type[UserError] = TypedConfigError) -> dict[str, Any]:
+def apply_overrides(
+    defaults: Mapping[str, Any],
+    data: Mapping[str, Any],
+    overrides: Iterable[str],
+    error: type[UserError] = TypedConfigError,
+) -> dict[str, Any]:
     """`defaults` merged with `data`, then dotted overrides; every overridden key must exist in `defaults`.
 
     `defaults` is the plain form of the dataclass's defaults (`to_plain(Cls())`), which is the schema.
@@ -225,5 +239,14 @@ def apply_overrides(defaults: Mapping[str, Any], data: Mapping[str, Any], overri
     return out
 
 
-__all__ = ["TypedConfigError", "to_plain", "type_name", "coerce", "from_mapping", "deep_merge",
-           "parse_override", "apply_overrides", "safe_load_yaml"]
+__all__ = [
+    "TypedConfigError",
+    "to_plain",
+    "type_name",
+    "coerce",
+    "from_mapping",
+    "deep_merge",
+    "parse_override",
+    "apply_overrides",
+    "safe_load_yaml",
+]

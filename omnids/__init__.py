@@ -8,5 +8,14 @@ from .config import OmniDSConfig, OmniDSConfigError, load_config
 from .factory import build_model
 from .losses import distillation_loss, sequence_loss
 
-__all__ = ["OmniDSConfig", "OmniDSConfigError", "load_config", "build_model", "CheckpointError", "load_checkpoint",
-           "save_checkpoint", "distillation_loss", "sequence_loss"]
+__all__ = [
+    "OmniDSConfig",
+    "OmniDSConfigError",
+    "load_config",
+    "build_model",
+    "CheckpointError",
+    "load_checkpoint",
+    "save_checkpoint",
+    "distillation_loss",
+    "sequence_loss",
+]

@@ -66,8 +66,10 @@ def write_checkpoint(path: str | os.PathLike, payload: Mapping[str, Any]) -> Non
     try:
         torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
-        raise TypeError(f"checkpoint payload for {path} holds a value weights_only loading refuses "
-                        f"(store tensors and plain values only): {exc}") from None
+        raise TypeError(
+            f"checkpoint payload for {path} holds a value weights_only loading refuses "
+            f"(store tensors and plain values only): {exc}"
+        ) from None
     try:
         atomic_write_bytes(path, data)
     except OSError as exc:
@@ -75,8 +77,9 @@ def write_checkpoint(path: str | os.PathLike, payload: Mapping[str, Any]) -> Non
         raise CheckpointWriteError(f"{reason}; the previous checkpoint there, if any, is intact") from None
 
 
-def read_checkpoint(path: str | os.PathLike, required: Iterable[str] = (),
-                    map_location: str | torch.device = "cpu") -> dict[str, Any]:
+def read_checkpoint(
+    path: str | os.PathLike, required: Iterable[str] = (), map_location: str | torch.device = "cpu"
+) -> dict[str, Any]:
     """The mapping stored in `path`, read with weights_only=True, with the `required` top-level fields.
 
     Raises CheckpointError for a missing, empty, truncated or corrupt file, a file that needs arbitrary
@@ -95,12 +98,16 @@ def read_checkpoint(path: str | os.PathLike, required: Iterable[str] = (),
         text = str(exc)
         found = re.search(r"GLOBAL (\S+)", text)
         if found:
-            raise CheckpointError(f"{path}: refused: it holds Python objects ({found.group(1)}) that only an unsafe "
-                                  "pickle load could restore (omnids loads checkpoints with weights_only=True: tensors "
-                                  "and plain values only)") from None
+            raise CheckpointError(
+                f"{path}: refused: it holds Python objects ({found.group(1)}) that only an unsafe "
+                "pickle load could restore (omnids loads checkpoints with weights_only=True: tensors "
+                "and plain values only)"
+            ) from None
         reason = re.search(r"(Unsupported [^\n.]*)", text)
-        raise CheckpointError(f"{path}: not a readable torch checkpoint (the safe weights_only loader refused it: "
-                              f"{reason.group(1) if reason else type(exc).__name__})") from None
+        raise CheckpointError(
+            f"{path}: not a readable torch checkpoint (the safe weights_only loader refused it: "
+            f"{reason.group(1) if reason else type(exc).__name__})"
+        ) from None
     except (RuntimeError, EOFError, OSError, ValueError, KeyError, AttributeError, ImportError) as exc:
         # torch raises these for truncated zips, foreign files and damaged records
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
@@ -123,13 +130,17 @@ def check_state_dict(path: str | os.PathLike, field: str, given: Any, expected: 
     missing = [k for k in expected if k not in given]
     unexpected = [k for k in given if k not in expected]
     if missing or unexpected:
-        raise CheckpointError(f"{path}: field '{field}': the weights do not fit the model its config builds: "
-                              f"{len(missing)} missing (e.g. {missing[:3]}), {len(unexpected)} unexpected "
-                              f"(e.g. {unexpected[:3]})")
+        raise CheckpointError(
+            f"{path}: field '{field}': the weights do not fit the model its config builds: "
+            f"{len(missing)} missing (e.g. {missing[:3]}), {len(unexpected)} unexpected "
+            f"(e.g. {unexpected[:3]})"
+        )
     for k, v in given.items():
         if tuple(v.shape) != tuple(expected[k].shape):
-            raise CheckpointError(f"{path}: field '{field}.{k}': shape {tuple(v.shape)} does not fit the model its "
-                                  f"config builds for this rig, which expects {tuple(expected[k].shape)}")
+            raise CheckpointError(
+                f"{path}: field '{field}.{k}': shape {tuple(v.shape)} does not fit the model its "
+                f"config builds for this rig, which expects {tuple(expected[k].shape)}"
+            )
     check_finite(path, field, given)
 
 
@@ -140,8 +151,10 @@ def check_finite(path: str | os.PathLike, field: str, tensors: Mapping[str, Any]
         if isinstance(value, torch.Tensor):
             if value.is_floating_point() and not bool(torch.isfinite(value).all()):
                 bad = int((~torch.isfinite(value)).sum())
-                raise CheckpointError(f"{path}: field '{prefix}': {bad} of {value.numel()} values are NaN or "
-                                      "infinite (a diverged or damaged model)")
+                raise CheckpointError(
+                    f"{path}: field '{prefix}': {bad} of {value.numel()} values are NaN or "
+                    "infinite (a diverged or damaged model)"
+                )
         elif isinstance(value, Mapping):
             for k, v in value.items():
                 walk(f"{prefix}.{k}", v)
@@ -168,8 +181,12 @@ def save_checkpoint(path: str | os.PathLike, model: OmniDS, **extra: Any) -> Non
     write_checkpoint(path, checkpoint_dict(model, **extra))
 
 
-def load_checkpoint(path: str | os.PathLike, rig_config: RigConfig, map_location: str | torch.device = "cpu",
-                    image_scale: float | None = None) -> tuple[OmniDS, dict[str, Any]]:
+def load_checkpoint(
+    path: str | os.PathLike,
+    rig_config: RigConfig,
+    map_location: str | torch.device = "cpu",
+    image_scale: float | None = None,
+) -> tuple[OmniDS, dict[str, Any]]:
     """Rebuild the model of a checkpoint for `rig_config` and load its weights. Returns (model, checkpoint).
 
     The DINO weights come from the checkpoint itself, so the original weights file is not needed.
@@ -180,17 +197,22 @@ def load_checkpoint(path: str | os.PathLike, rig_config: RigConfig, map_location
     path = Path(path)
     ckpt = read_checkpoint(path, MODEL_KEYS, map_location)
     if not isinstance(ckpt["config"], dict):
-        raise CheckpointError(f"{path}: field 'config': expected the resolved model config mapping, got "
-                              f"{type(ckpt['config']).__name__}")
+        raise CheckpointError(
+            f"{path}: field 'config': expected the resolved model config mapping, got {type(ckpt['config']).__name__}"
+        )
     if not isinstance(ckpt["provenance"], dict):
-        raise CheckpointError(f"{path}: field 'provenance': expected a mapping, got {type(ckpt['provenance']).__name__}")
+        raise CheckpointError(
+            f"{path}: field 'provenance': expected a mapping, got {type(ckpt['provenance']).__name__}"
+        )
     stored = config_from_dict(ckpt["config"], f"{path}: field 'config'")
     model_cfg = stored.model
     if image_scale is not None:
-        model_cfg = dataclasses.replace(model_cfg, input=dataclasses.replace(model_cfg.input,
-                                                                             image_scale=float(image_scale)))
-    build_cfg = dataclasses.replace(stored, model=dataclasses.replace(
-        model_cfg, dino=dataclasses.replace(model_cfg.dino, weights=None)))
+        model_cfg = dataclasses.replace(
+            model_cfg, input=dataclasses.replace(model_cfg.input, image_scale=float(image_scale))
+        )
+    build_cfg = dataclasses.replace(
+        stored, model=dataclasses.replace(model_cfg, dino=dataclasses.replace(model_cfg.dino, weights=None))
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # the random init is overwritten just below
         model = build_model(build_cfg, rig_config)
@@ -198,11 +220,21 @@ def load_checkpoint(path: str | os.PathLike, rig_config: RigConfig, map_location
     model.load_state_dict(ckpt["state_dict"], strict=True)
     if isinstance(model.encoder, DualStreamEncoder) and model.encoder.dino is not None:
         model.encoder.dino.backbone.provenance = str(ckpt["provenance"].get("dino_weights", "unknown"))
-    model.config = dict(ckpt["config"]) if image_scale is None else config_to_dict(
-        dataclasses.replace(stored, model=model_cfg))
+    model.config = (
+        dict(ckpt["config"]) if image_scale is None else config_to_dict(dataclasses.replace(stored, model=model_cfg))
+    )
     log.debug("loaded model checkpoint %s", path)
     return model, ckpt
 
 
-__all__ = ["CheckpointError", "CheckpointWriteError", "write_checkpoint", "read_checkpoint", "check_state_dict",
-           "check_finite", "checkpoint_dict", "save_checkpoint", "load_checkpoint"]
+__all__ = [
+    "CheckpointError",
+    "CheckpointWriteError",
+    "write_checkpoint",
+    "read_checkpoint",
+    "check_state_dict",
+    "check_finite",
+    "checkpoint_dict",
+    "save_checkpoint",
+    "load_checkpoint",
+]

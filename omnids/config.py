@@ -130,8 +130,12 @@ class StudentConfig:
     """Decoder widths at strides 16, 8, 4, 2."""
 
     def __post_init__(self) -> None:
-        _check(len(self.decoder_channels) == 4 and all(c >= 1 for c in self.decoder_channels),
-               "student.decoder_channels", "4 positive widths (strides 16, 8, 4, 2)", self.decoder_channels)
+        _check(
+            len(self.decoder_channels) == 4 and all(c >= 1 for c in self.decoder_channels),
+            "student.decoder_channels",
+            "4 positive widths (strides 16, 8, 4, 2)",
+            self.decoder_channels,
+        )
 
 
 @dataclass(frozen=True)
@@ -179,24 +183,45 @@ class SimilarityConfig:
         _check(self.sweep_stride >= 1, "similarity.sweep_stride", "an integer >= 1", self.sweep_stride)
         for name in ("reference_cameras", "target_cameras"):
             cams = getattr(self, name)
-            _check(cams is None or (len(cams) >= 1 and len(set(cams)) == len(cams) and all(c >= 0 for c in cams)),
-                   f"similarity.{name}", "null (automatic) or distinct 0-based camera indices", cams)
-        _check((self.reference_cameras is None) == (self.target_cameras is None),
-               "similarity.reference_cameras / similarity.target_cameras", "both given or both null",
-               (self.reference_cameras, self.target_cameras))
+            _check(
+                cams is None or (len(cams) >= 1 and len(set(cams)) == len(cams) and all(c >= 0 for c in cams)),
+                f"similarity.{name}",
+                "null (automatic) or distinct 0-based camera indices",
+                cams,
+            )
+        _check(
+            (self.reference_cameras is None) == (self.target_cameras is None),
+            "similarity.reference_cameras / similarity.target_cameras",
+            "both given or both null",
+            (self.reference_cameras, self.target_cameras),
+        )
         if self.reference_cameras is not None:
-            _check(not set(self.reference_cameras) & set(self.target_cameras),
-                   "similarity.reference_cameras / similarity.target_cameras", "disjoint camera sets",
-                   (self.reference_cameras, self.target_cameras))
-        _check(self.correlation or self.consensus, "similarity.correlation / similarity.consensus",
-               "at least one similarity volume enabled", (self.correlation, self.consensus))
-        _check(not self.spatial_aggregation or self.correlation, "similarity.spatial_aggregation",
-               "false when similarity.correlation is false (it aggregates the correlation profile)",
-               self.spatial_aggregation)
+            _check(
+                not set(self.reference_cameras) & set(self.target_cameras),
+                "similarity.reference_cameras / similarity.target_cameras",
+                "disjoint camera sets",
+                (self.reference_cameras, self.target_cameras),
+            )
+        _check(
+            self.correlation or self.consensus,
+            "similarity.correlation / similarity.consensus",
+            "at least one similarity volume enabled",
+            (self.correlation, self.consensus),
+        )
+        _check(
+            not self.spatial_aggregation or self.correlation,
+            "similarity.spatial_aggregation",
+            "false when similarity.correlation is false (it aggregates the correlation profile)",
+            self.spatial_aggregation,
+        )
         _check(self.aggregator_layers >= 2, "similarity.aggregator_layers", "an integer >= 2", self.aggregator_layers)
         _check(self.groups >= 1, "similarity.groups", "an integer >= 1", self.groups)
-        _check(len(self.unet_channels) == 3 and all(c >= 1 for c in self.unet_channels),
-               "similarity.unet_channels", "3 positive widths", self.unet_channels)
+        _check(
+            len(self.unet_channels) == 3 and all(c >= 1 for c in self.unet_channels),
+            "similarity.unet_channels",
+            "3 positive widths",
+            self.unet_channels,
+        )
         _check(self.pyramid_levels >= 1, "similarity.pyramid_levels", "an integer >= 1", self.pyramid_levels)
         _check(self.radius >= 0, "similarity.radius", "an integer >= 0", self.radius)
 
@@ -226,12 +251,24 @@ class ContextConfig:
     """Initial sampling offsets: a ring of this radius, in DINO feature cells (Deformable DETR's init)."""
 
     def __post_init__(self) -> None:
-        _check(self.use_cnn or self.use_dino, "context.use_cnn / context.use_dino",
-               "at least one context stream enabled", (self.use_cnn, self.use_dino))
-        _check(not self.deformable or self.use_dino, "context.deformable",
-               "false when context.use_dino is false (it attends over DINO features)", self.deformable)
-        _check(self.heads >= 1 and self.points >= 1, "context.heads / context.points", "integers >= 1",
-               (self.heads, self.points))
+        _check(
+            self.use_cnn or self.use_dino,
+            "context.use_cnn / context.use_dino",
+            "at least one context stream enabled",
+            (self.use_cnn, self.use_dino),
+        )
+        _check(
+            not self.deformable or self.use_dino,
+            "context.deformable",
+            "false when context.use_dino is false (it attends over DINO features)",
+            self.deformable,
+        )
+        _check(
+            self.heads >= 1 and self.points >= 1,
+            "context.heads / context.points",
+            "integers >= 1",
+            (self.heads, self.points),
+        )
 
 
 @dataclass(frozen=True)
@@ -267,19 +304,33 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         if self.encoder == "student":
-            _check(self.cnn.channels == self.dino.out_channels, "cnn.channels / dino.out_channels",
-                   "equal widths with the student encoder (one MobileNetV2 emits both maps)",
-                   (self.cnn.channels, self.dino.out_channels))
+            _check(
+                self.cnn.channels == self.dino.out_channels,
+                "cnn.channels / dino.out_channels",
+                "equal widths with the student encoder (one MobileNetV2 emits both maps)",
+                (self.cnn.channels, self.dino.out_channels),
+            )
         if self.context.use_cnn and self.context.use_dino:
-            _check(self.cnn.channels == self.dino.out_channels, "cnn.channels / dino.out_channels",
-                   "equal widths when both context streams are fused (F_dino + Fuse([F_dino; F_cnn]))",
-                   (self.cnn.channels, self.dino.out_channels))
+            _check(
+                self.cnn.channels == self.dino.out_channels,
+                "cnn.channels / dino.out_channels",
+                "equal widths when both context streams are fused (F_dino + Fuse([F_dino; F_cnn]))",
+                (self.cnn.channels, self.dino.out_channels),
+            )
         swept = self.cnn.channels if self.similarity.features == "cnn" else self.dino.out_channels
-        _check(swept % self.similarity.groups == 0, "similarity.groups",
-               f"a divisor of the swept feature width {swept}", self.similarity.groups)
+        _check(
+            swept % self.similarity.groups == 0,
+            "similarity.groups",
+            f"a divisor of the swept feature width {swept}",
+            self.similarity.groups,
+        )
         if self.context.deformable:
-            _check(self.dino.out_channels % self.context.heads == 0, "context.heads",
-                   f"a divisor of dino.out_channels {self.dino.out_channels}", self.context.heads)
+            _check(
+                self.dino.out_channels % self.context.heads == 0,
+                "context.heads",
+                f"a divisor of dino.out_channels {self.dino.out_channels}",
+                self.context.heads,
+            )
 
     # Which encoder streams the rest of the network reads: an ablation that needs no DINO builds none.
     @property
@@ -363,8 +414,12 @@ def config_from_dict(data: dict[str, Any], source: str = "<dict>") -> OmniDSConf
     fidelity fields stores): see `with_version_defaults`. Presets and `load_config` files get the current
     version when they do not name one.
     """
-    _check(not isinstance(data, dict) or data.get("version", 1) in (1, CONFIG_VERSION), "version",
-           f"1 or {CONFIG_VERSION}", data.get("version") if isinstance(data, dict) else None)
+    _check(
+        not isinstance(data, dict) or data.get("version", 1) in (1, CONFIG_VERSION),
+        "version",
+        f"1 or {CONFIG_VERSION}",
+        data.get("version") if isinstance(data, dict) else None,
+    )
     return typed.from_mapping(OmniDSConfig, with_version_defaults(data), source=source, error=OmniDSConfigError)
 
 

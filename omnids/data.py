@@ -122,11 +122,22 @@ class OmniFrames(Dataset):
             colour image (spec 7.2), so both see the same augmentation draw.
     """
 
-    def __init__(self, root: str | Path, frames: str | Sequence[int] | None = "train", erp: ErpGrid | None = None,
-                 use_rgb: bool = False, augment: PhotometricAugment | None = None, seed: int = 0,
-                 require_gt: bool = True, image_scale: float = 1.0, with_intensities: bool = False) -> None:
+    def __init__(
+        self,
+        root: str | Path,
+        frames: str | Sequence[int] | None = "train",
+        erp: ErpGrid | None = None,
+        use_rgb: bool = False,
+        augment: PhotometricAugment | None = None,
+        seed: int = 0,
+        require_gt: bool = True,
+        image_scale: float = 1.0,
+        with_intensities: bool = False,
+    ) -> None:
         self.ds = OmniMVSDataset.open(root)
-        self.frames = list(frames) if isinstance(frames, Sequence) and not isinstance(frames, str) else self.ds.frames(frames)
+        self.frames = (
+            list(frames) if isinstance(frames, Sequence) and not isinstance(frames, str) else self.ds.frames(frames)
+        )
         if not self.frames:
             raise DatasetError(f"{root}: no frames selected by {frames!r}")
         self.erp = erp or LEGACY_GRID
@@ -208,10 +219,15 @@ class OmniFrames(Dataset):
             raise DatasetError(f"{self.ds.gt_path(frame, LEGACY_GRID.width)}: no ground truth for frame {frame}")
         else:
             g, valid = np.zeros((h, w), np.float32), np.zeros((h, w), bool)
-        return FrameSample(torch.from_numpy(images), torch.from_numpy(self.invalid.copy()),
-                           torch.from_numpy(np.ascontiguousarray(g, np.float32)), torch.from_numpy(valid), frame,
-                           self.ds.name, None if intensities is None else torch.from_numpy(intensities))
-
+        return FrameSample(
+            torch.from_numpy(images),
+            torch.from_numpy(self.invalid.copy()),
+            torch.from_numpy(np.ascontiguousarray(g, np.float32)),
+            torch.from_numpy(valid),
+            frame,
+            self.ds.name,
+            None if intensities is None else torch.from_numpy(intensities),
+        )
 
     def _gt_width(self, frame: int) -> int | None:
         for width in dict.fromkeys((self.erp.width, LEGACY_GRID.width)):

@@ -64,8 +64,10 @@ class TrainingInterrupted(Exception):
 
     def __init__(self, signum: int, step: int, checkpoint: Path) -> None:
         self.signum, self.step, self.checkpoint = signum, step, checkpoint
-        super().__init__(f"stopped by {signal.Signals(signum).name} after step {step}; checkpoint {checkpoint} "
-                         "(continue with --resume)")
+        super().__init__(
+            f"stopped by {signal.Signals(signum).name} after step {step}; checkpoint {checkpoint} "
+            "(continue with --resume)"
+        )
 
     @property
     def exit_code(self) -> int:
@@ -121,21 +123,41 @@ class TrainConfig:
     def __post_init__(self) -> None:
         for name in ("steps", "batch_size", "ckpt_every", "log_every"):
             _check(getattr(self, name) >= 1, name, "an integer >= 1", getattr(self, name))
-        _check(self.epochs is None or (math.isfinite(self.epochs) and self.epochs > 0), "epochs",
-               "null or a positive number", self.epochs)
+        _check(
+            self.epochs is None or (math.isfinite(self.epochs) and self.epochs > 0),
+            "epochs",
+            "null or a positive number",
+            self.epochs,
+        )
         _check(math.isfinite(self.lr) and self.lr > 0, "lr", "a positive finite number", self.lr)
-        _check(math.isfinite(self.weight_decay) and self.weight_decay >= 0, "weight_decay", "a number >= 0",
-               self.weight_decay)
+        _check(
+            math.isfinite(self.weight_decay) and self.weight_decay >= 0,
+            "weight_decay",
+            "a number >= 0",
+            self.weight_decay,
+        )
         _check(0 < self.pct_start < 1, "pct_start", "a number in (0, 1)", self.pct_start)
-        _check(math.isfinite(self.grad_clip) and self.grad_clip > 0, "grad_clip", "a positive finite number",
-               self.grad_clip)
+        _check(
+            math.isfinite(self.grad_clip) and self.grad_clip > 0,
+            "grad_clip",
+            "a positive finite number",
+            self.grad_clip,
+        )
         _check(self.iters is None or self.iters >= 1, "iters", "null or an integer >= 1", self.iters)
         for name in ("val_every", "snapshot_every", "num_workers", "seed"):
             _check(getattr(self, name) >= 0, name, "an integer >= 0", getattr(self, name))
-        _check(math.isfinite(self.time_limit_s) and self.time_limit_s >= 0, "time_limit_s", "a number of seconds >= 0",
-               self.time_limit_s)
-        _check(self.device in ("auto", "cpu", "cuda") or self.device.startswith("cuda:") and
-               self.device[5:].isdigit(), "device", "auto, cpu, cuda or cuda:N", self.device)
+        _check(
+            math.isfinite(self.time_limit_s) and self.time_limit_s >= 0,
+            "time_limit_s",
+            "a number of seconds >= 0",
+            self.time_limit_s,
+        )
+        _check(
+            self.device in ("auto", "cpu", "cuda") or self.device.startswith("cuda:") and self.device[5:].isdigit(),
+            "device",
+            "auto, cpu, cuda or cuda:N",
+            self.device,
+        )
 
     def resolved(self, num_samples: int, world: int = 1) -> TrainConfig:
         """The config with `steps` computed from `epochs` for `num_samples` training samples and `world` ranks."""
@@ -151,8 +173,9 @@ def train_config_from_mapping(data: Any, source: str, overrides: Sequence[str] =
         data = {}
     if not isinstance(data, dict):
         raise OmniDSConfigError(f"{source}: config key 'train': expected a mapping, got {data!r}")
-    plain = typed.apply_overrides({"train": typed.to_plain(TrainConfig())}, {"train": data}, overrides,
-                                  OmniDSConfigError)
+    plain = typed.apply_overrides(
+        {"train": typed.to_plain(TrainConfig())}, {"train": data}, overrides, OmniDSConfigError
+    )
     src = source + (f" with overrides {list(overrides)}" if overrides else "")
     return typed.from_mapping(TrainConfig, plain["train"], source=src, prefix="train", error=OmniDSConfigError)
 
@@ -164,8 +187,9 @@ class Task(Protocol):
 
     def trainable(self) -> torch.nn.Module: ...
 
-    def loss(self, module: torch.nn.Module, batch: dict[str, Any], iters: int | None
-             ) -> tuple[torch.Tensor, dict[str, float]]:
+    def loss(
+        self, module: torch.nn.Module, batch: dict[str, Any], iters: int | None
+    ) -> tuple[torch.Tensor, dict[str, float]]:
         """`module` is trainable() as the loop runs it (wrapped in DistributedDataParallel when distributed)."""
         ...
 
@@ -199,8 +223,17 @@ class StepSampler(Sampler):
     samples; the augmentation of a sample is keyed by (seed, d, p).
     """
 
-    def __init__(self, sizes: Sequence[int], weights: Sequence[float], batch_size: int, steps: int, seed: int,
-                 start_step: int = 0, rank: int = 0, world: int = 1) -> None:
+    def __init__(
+        self,
+        sizes: Sequence[int],
+        weights: Sequence[float],
+        batch_size: int,
+        steps: int,
+        seed: int,
+        start_step: int = 0,
+        rank: int = 0,
+        world: int = 1,
+    ) -> None:
         if len(sizes) != len(weights) or any(w <= 0 for w in weights) or any(n < 1 for n in sizes):
             raise ValueError(f"StepSampler: bad sizes {list(sizes)} / weights {list(weights)}")
         self.sizes, self.batch, self.steps, self.seed = list(sizes), batch_size, steps, seed
@@ -257,8 +290,9 @@ def check_run_folder(out: str | Path, resume: bool) -> None:
     if out.exists() and not out.is_dir():
         raise RunFolderError(f"{out}: --out is a file, expected a run folder")
     if not resume and out.is_dir() and any(out.glob("*.pt")):
-        raise RunFolderError(f"{out}: --out already holds checkpoints; pass --resume to continue or choose another "
-                             "--out")
+        raise RunFolderError(
+            f"{out}: --out already holds checkpoints; pass --resume to continue or choose another --out"
+        )
 
 
 class _StopOnSignal:
@@ -274,8 +308,10 @@ class _StopOnSignal:
             os.kill(os.getpid(), signum)
             return
         self.signum = signum
-        log.warning("%s received: stopping after this step with a checkpoint (send it again to stop at once)",
-                    signal.Signals(signum).name)
+        log.warning(
+            "%s received: stopping after this step with a checkpoint (send it again to stop at once)",
+            signal.Signals(signum).name,
+        )
 
     def __enter__(self) -> _StopOnSignal:
         if threading.current_thread() is threading.main_thread():
@@ -317,8 +353,9 @@ def init_distributed(device: torch.device) -> DistInfo:
         if device.type == "cuda":
             torch.cuda.set_device(device)
         # a long timeout: rank 0 validates while the others wait at the next collective
-        dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo",
-                                timeout=datetime.timedelta(hours=2))
+        dist.init_process_group(
+            backend="nccl" if device.type == "cuda" else "gloo", timeout=datetime.timedelta(hours=2)
+        )
     return DistInfo(dist.get_rank(), dist.get_world_size(), int(os.environ.get("LOCAL_RANK", "0")))
 
 
@@ -385,8 +422,22 @@ def train(
     log.setLevel(logging.INFO)
     try:
         with _StopOnSignal() as stop:
-            return _train(task, datasets, weights, cfg, out, run_record, resume, validate, progress, stop_at_step,
-                          device, dinfo, stop, files or {})
+            return _train(
+                task,
+                datasets,
+                weights,
+                cfg,
+                out,
+                run_record,
+                resume,
+                validate,
+                progress,
+                stop_at_step,
+                device,
+                dinfo,
+                stop,
+                files or {},
+            )
     finally:
         log.setLevel(level)
         if handler is not None:
@@ -394,16 +445,33 @@ def train(
             handler.close()
 
 
-def _train(task: Task, datasets: Sequence[OmniFrames], weights: Sequence[float], cfg: TrainConfig, out: Path,
-           run_record: dict[str, Any], resume: bool, validate: Callable[[torch.nn.Module], dict[str, Any]] | None,
-           progress: bool, stop_at_step: int | None, device: torch.device, dinfo: DistInfo, stop: _StopOnSignal,
-           files: dict[str, bytes]) -> TrainResult:
+def _train(
+    task: Task,
+    datasets: Sequence[OmniFrames],
+    weights: Sequence[float],
+    cfg: TrainConfig,
+    out: Path,
+    run_record: dict[str, Any],
+    resume: bool,
+    validate: Callable[[torch.nn.Module], dict[str, Any]] | None,
+    progress: bool,
+    stop_at_step: int | None,
+    device: torch.device,
+    dinfo: DistInfo,
+    stop: _StopOnSignal,
+    files: dict[str, bytes],
+) -> TrainResult:
     module = task.trainable().to(device)
     params = [p for p in module.parameters() if p.requires_grad]
     optimizer = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay, eps=1e-8)
-    scheduler = torch.optim.lr_scheduler.OneCycleLR(optimizer, cfg.lr, total_steps=cfg.steps + 100,
-                                                    pct_start=cfg.pct_start, cycle_momentum=False,
-                                                    anneal_strategy="linear")
+    scheduler = torch.optim.lr_scheduler.OneCycleLR(
+        optimizer,
+        cfg.lr,
+        total_steps=cfg.steps + 100,
+        pct_start=cfg.pct_start,
+        cycle_momentum=False,
+        anneal_strategy="linear",
+    )
     start = 0
     history: list[dict[str, float]] = []
     last = out / "last.pt"
@@ -415,9 +483,11 @@ def _train(task: Task, datasets: Sequence[OmniFrames], weights: Sequence[float],
         now = typed.to_plain(cfg)
         changed = sorted(k for k in now if k != "time_limit_s" and stored.get(k) != now[k])
         if changed:
-            raise RunFolderError(f"{last}: cannot resume with a different training config ({', '.join(changed)} "
-                                 "changed); an exact resume needs the same settings (only train.time_limit_s may "
-                                 "change)")
+            raise RunFolderError(
+                f"{last}: cannot resume with a different training config ({', '.join(changed)} "
+                "changed); an exact resume needs the same settings (only train.time_limit_s may "
+                "change)"
+            )
         check_state_dict(last, "model", ckpt["model"], module.state_dict())
         module.load_state_dict(ckpt["model"])
         try:
@@ -442,16 +512,23 @@ def _train(task: Task, datasets: Sequence[OmniFrames], weights: Sequence[float],
     train_module = module
     if dinfo.world > 1:
         train_module = torch.nn.parallel.DistributedDataParallel(
-            module, device_ids=[device.index] if device.type == "cuda" else None)
+            module, device_ids=[device.index] if device.type == "cuda" else None
+        )
 
-    sampler = StepSampler([len(d) for d in datasets], weights, cfg.batch_size, cfg.steps, cfg.seed, start,
-                          dinfo.rank, dinfo.world)
+    sampler = StepSampler(
+        [len(d) for d in datasets], weights, cfg.batch_size, cfg.steps, cfg.seed, start, dinfo.rank, dinfo.world
+    )
     # An explicit generator: iterating a DataLoader otherwise draws its base seed from the global torch
     # RNG, which would shift the RNG stream of a resumed run against the uninterrupted one.
-    loader = DataLoader(MixedFrames(datasets), batch_sampler=sampler, num_workers=cfg.num_workers,
-                        collate_fn=collate_frames, persistent_workers=False,
-                        worker_init_fn=_ignore_sigint if cfg.num_workers else None,
-                        generator=torch.Generator().manual_seed(cfg.seed))
+    loader = DataLoader(
+        MixedFrames(datasets),
+        batch_sampler=sampler,
+        num_workers=cfg.num_workers,
+        collate_fn=collate_frames,
+        persistent_workers=False,
+        worker_init_fn=_ignore_sigint if cfg.num_workers else None,
+        generator=torch.Generator().manual_seed(cfg.seed),
+    )
     writer = None
     if dinfo.main:
         atomic_write_bytes(out / "run.json", json.dumps(run_record, indent=2).encode())
@@ -466,18 +543,35 @@ def _train(task: Task, datasets: Sequence[OmniFrames], weights: Sequence[float],
     def checkpoint(step: int) -> None:
         if not dinfo.main:
             return
-        write_checkpoint(last, {
-            "format": CHECKPOINT_FORMAT, "task": task.name, "step": step, "model": module.state_dict(),
-            "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
-            "rng": {"torch": torch.get_rng_state(),
-                    "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None},
-            "train_config": typed.to_plain(cfg), "record": run_record, "history": history,
-        })
+        write_checkpoint(
+            last,
+            {
+                "format": CHECKPOINT_FORMAT,
+                "task": task.name,
+                "step": step,
+                "model": module.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "scheduler": scheduler.state_dict(),
+                "rng": {
+                    "torch": torch.get_rng_state(),
+                    "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
+                },
+                "train_config": typed.to_plain(cfg),
+                "record": run_record,
+                "history": history,
+            },
+        )
         task.export(out / "model.pt", step=step, record=run_record)
         log.info("checkpoint at step %d: %s", step, last)
 
-    bar = tqdm(total=cfg.steps, initial=start, desc=f"{task.name}", unit="step", disable=not (progress and dinfo.main),
-               dynamic_ncols=True)
+    bar = tqdm(
+        total=cfg.steps,
+        initial=start,
+        desc=f"{task.name}",
+        unit="step",
+        disable=not (progress and dinfo.main),
+        dynamic_ncols=True,
+    )
     step = start
     logged_step = start
     t0 = time.perf_counter()
@@ -489,14 +583,17 @@ def _train(task: Task, datasets: Sequence[OmniFrames], weights: Sequence[float],
             with torch.autocast(device_type=device.type, dtype=torch.bfloat16, enabled=use_amp):
                 loss, logs = task.loss(train_module, batch, cfg.iters)
             if not torch.isfinite(loss):
-                raise TrainingDiverged(f"step {step}: loss is {loss.item()} on batch frames {batch['frame']} of "
-                                       f"datasets {batch['dataset']}")
+                raise TrainingDiverged(
+                    f"step {step}: loss is {loss.item()} on batch frames {batch['frame']} of "
+                    f"datasets {batch['dataset']}"
+                )
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
             if not torch.isfinite(grad_norm):
-                raise TrainingDiverged(f"step {step}: gradient norm is {grad_norm.item()} on batch frames "
-                                       f"{batch['frame']}")
+                raise TrainingDiverged(
+                    f"step {step}: gradient norm is {grad_norm.item()} on batch frames {batch['frame']}"
+                )
             optimizer.step()
             scheduler.step()
             step += 1
@@ -505,8 +602,14 @@ def _train(task: Task, datasets: Sequence[OmniFrames], weights: Sequence[float],
                 t = torch.tensor([loss_value], device=device)
                 dist.all_reduce(t)
                 loss_value = float(t) / dinfo.world
-            row = {"step": step, "loss": loss_value, "lr": scheduler.get_last_lr()[0], "grad_norm": float(grad_norm),
-                   "seconds": time.perf_counter() - t0, **logs}
+            row = {
+                "step": step,
+                "loss": loss_value,
+                "lr": scheduler.get_last_lr()[0],
+                "grad_norm": float(grad_norm),
+                "seconds": time.perf_counter() - t0,
+                **logs,
+            }
             history.append(row)
             bar.update(1)
             bar.set_postfix(loss=f"{loss_value:.4f}")
@@ -526,8 +629,10 @@ def _train(task: Task, datasets: Sequence[OmniFrames], weights: Sequence[float],
                 for k, v in metrics.items():
                     if isinstance(v, int | float):
                         writer.add_scalar(f"val/{k}", v, step)
-                _append_csv(out / "val_log.csv", [{"step": step, **{k: v for k, v in metrics.items()
-                                                                     if isinstance(v, int | float)}}])
+                _append_csv(
+                    out / "val_log.csv",
+                    [{"step": step, **{k: v for k, v in metrics.items() if isinstance(v, int | float)}}],
+                )
             if do_val and dinfo.world > 1:
                 dist.barrier()
             out_of_time = cfg.time_limit_s > 0 and time.perf_counter() - t0 > cfg.time_limit_s

@@ -27,8 +27,9 @@ def sequence_weights(num_predictions: int, gamma: float = 0.9, reference_iters: 
     return g ** torch.arange(num_predictions - 1, -1, -1, dtype=torch.float64)
 
 
-def sequence_loss(predictions: list[Tensor], gt_index: Tensor, valid: Tensor, gamma: float = 0.9,
-                  reference_iters: int | None = None) -> SequenceLoss:
+def sequence_loss(
+    predictions: list[Tensor], gt_index: Tensor, valid: Tensor, gamma: float = 0.9, reference_iters: int | None = None
+) -> SequenceLoss:
     """L = sum_t gamma^(T - t) ||pred_t - gt||_1 over valid pixels (paper eq. 8, after RAFT-Stereo).
 
     predictions: list of (B, H, W) upsampled inverse indices (OmniDS.forward); gt_index (B, H, W) the GT
@@ -41,8 +42,10 @@ def sequence_loss(predictions: list[Tensor], gt_index: Tensor, valid: Tensor, ga
         raise ValueError(f"sequence_loss: valid must be bool, got {valid.dtype}")
     for t, p in enumerate(predictions):
         if p.shape != gt_index.shape or p.shape != valid.shape:
-            raise ValueError(f"sequence_loss: prediction {t} has shape {tuple(p.shape)}, gt {tuple(gt_index.shape)}, "
-                             f"valid {tuple(valid.shape)}: expected all (B, H, W) on the output ERP grid")
+            raise ValueError(
+                f"sequence_loss: prediction {t} has shape {tuple(p.shape)}, gt {tuple(gt_index.shape)}, "
+                f"valid {tuple(valid.shape)}: expected all (B, H, W) on the output ERP grid"
+            )
     weights = sequence_weights(len(predictions), gamma, reference_iters)
     num_valid = int(valid.sum())
     gt = torch.where(valid, gt_index, torch.zeros_like(gt_index))  # invalid GT (e.g. -1 holes) never enters
@@ -62,19 +65,23 @@ class DistillationLoss(NamedTuple):
     dino_mse: Tensor
 
 
-def distillation_loss(student: EncoderFeatures, teacher: EncoderFeatures, lambda_cnn: float = 1.0,
-                      lambda_dino: float = 10.0) -> DistillationLoss:
+def distillation_loss(
+    student: EncoderFeatures, teacher: EncoderFeatures, lambda_cnn: float = 1.0, lambda_dino: float = 10.0
+) -> DistillationLoss:
     """lambda_cnn MSE(F_cnn^s, F_cnn^t) + lambda_dino MSE(F_dino^s, F_dino^t) (paper 3.6, lambdas 1 and 10).
 
     Teacher features are detached (the teachers are frozen during distillation)."""
     for name in ("cnn", "dino"):
         s, t = getattr(student, name), getattr(teacher, name)
         if s is None or t is None:
-            raise ValueError(f"distillation_loss: the {name!r} features are missing from the "
-                             f"{'student' if s is None else 'teacher'} (the teacher must have both streams)")
+            raise ValueError(
+                f"distillation_loss: the {name!r} features are missing from the "
+                f"{'student' if s is None else 'teacher'} (the teacher must have both streams)"
+            )
         if s.shape != t.shape:
-            raise ValueError(f"distillation_loss: {name} shapes differ: student {tuple(s.shape)}, "
-                             f"teacher {tuple(t.shape)}")
+            raise ValueError(
+                f"distillation_loss: {name} shapes differ: student {tuple(s.shape)}, teacher {tuple(t.shape)}"
+            )
     cnn = F.mse_loss(student.cnn, teacher.cnn.detach())
     dino = F.mse_loss(student.dino, teacher.dino.detach())
     return DistillationLoss(lambda_cnn * cnn + lambda_dino * dino, cnn.detach(), dino.detach())

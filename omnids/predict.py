@@ -45,8 +45,9 @@ def sweep_predictor(rig: Rig, erp: ErpGrid, index: InverseDepthIndex, config=Non
     return run
 
 
-def model_predictor(model: torch.nn.Module, device: str | torch.device = "cpu", iters: int | None = None,
-                    num_invdepth: int = 192) -> Predictor:
+def model_predictor(
+    model: torch.nn.Module, device: str | torch.device = "cpu", iters: int | None = None, num_invdepth: int = 192
+) -> Predictor:
     """An OmniDS model as a predictor: the last iteration's inverse index, clamped to [0, N-1] as
     RomniStereo does in test mode (spec 6.2)."""
     device = torch.device(device)
@@ -69,8 +70,14 @@ class PredictionSummary:
     seconds_per_frame: float
 
 
-def point_cloud(erp: ErpGrid, invdepth: np.ndarray, valid: np.ndarray, rig: Rig, images: list[np.ndarray],
-                max_range_m: float = 100.0) -> tuple[np.ndarray, np.ndarray]:
+def point_cloud(
+    erp: ErpGrid,
+    invdepth: np.ndarray,
+    valid: np.ndarray,
+    rig: Rig,
+    images: list[np.ndarray],
+    max_range_m: float = 100.0,
+) -> tuple[np.ndarray, np.ndarray]:
     """ERP inverse depth -> rig-frame points (P, 3) in metres and colours (P, 3) uint8, each point coloured
     from the camera that sees it closest to its optical axis (the sharpest part of a fisheye)."""
     dirs = erp.directions()
@@ -98,9 +105,15 @@ def write_ply(path: Path, points: np.ndarray, colours: np.ndarray) -> None:
     atomic_write_bytes(path, cloud.export(file_type="ply"))
 
 
-def predict_frames(predictor: Predictor, data: OmniFrames, out_dir: str | Path, record: dict[str, Any],
-                   point_clouds: bool = False, progress: bool = True, out_grid: ErpGrid | None = None
-                   ) -> PredictionSummary:
+def predict_frames(
+    predictor: Predictor,
+    data: OmniFrames,
+    out_dir: str | Path,
+    record: dict[str, Any],
+    point_clouds: bool = False,
+    progress: bool = True,
+    out_grid: ErpGrid | None = None,
+) -> PredictionSummary:
     """Run `predictor` on every frame of `data` and write the output folder described in the module doc.
 
     Predictions are written on `out_grid` (default: the reference evaluation grid, 160x640 +-45 deg); a
@@ -120,24 +133,30 @@ def predict_frames(predictor: Predictor, data: OmniFrames, out_dir: str | Path, 
         inv_index, valid = predictor(sample)
         times.append(time.perf_counter() - t0)
         if data.erp != erp:
-            inv_index, _ = fit_to_grid(np.where(valid, inv_index, np.nan).astype(np.float32), erp, "bilinear",
-                                       pred_grid=data.erp)
+            inv_index, _ = fit_to_grid(
+                np.where(valid, inv_index, np.nan).astype(np.float32), erp, "bilinear", pred_grid=data.erp
+            )
             valid = np.isfinite(inv_index)
         invdepth = np.where(valid, index.index_to_invdepth(inv_index), np.nan).astype(np.float32)
         write_invdepth_tiff(out / f"{sample.frame:05d}.tiff", invdepth)
-        write_png(out / f"{sample.frame:05d}.png", colourise_invdepth(np.nan_to_num(invdepth), valid,
-                                                                    vmax=index.max_invdepth))
+        write_png(
+            out / f"{sample.frame:05d}.png", colourise_invdepth(np.nan_to_num(invdepth), valid, vmax=index.max_invdepth)
+        )
         if point_clouds:
             raw = [data._resize(data.ds.read_image(k, sample.frame), k) for k in range(data.ds.num_cameras)]
             pts, cols = point_cloud(erp, np.nan_to_num(invdepth), valid, data.rig, raw)
             write_ply(out / f"{sample.frame:05d}.ply", pts, cols)
     summary = PredictionSummary(out, list(data.frames), float(np.mean(times)) if times else float("nan"))
     doc = {
-        "format": "omnids-predictions/1", **record, "dataset": str(data.ds.root), "frames": summary.frames,
+        "format": "omnids-predictions/1",
+        **record,
+        "dataset": str(data.ds.root),
+        "frames": summary.frames,
         "erp": {"height": erp.height, "width": erp.width, "phi_max_deg": erp.phi_max_deg},
         "method_erp": {"height": data.erp.height, "width": data.erp.width, "phi_max_deg": data.erp.phi_max_deg},
         "quantity": "inverse depth (1/m) along the ERP ray from the rig origin; NaN = no estimate",
-        "min_depth_m": index.min_depth_m, "num_invdepth": index.num_invdepth,
+        "min_depth_m": index.min_depth_m,
+        "num_invdepth": index.num_invdepth,
         "seconds_per_frame": summary.seconds_per_frame,
     }
     atomic_write_bytes(out / "prediction.json", json.dumps(doc, indent=2, default=str).encode())

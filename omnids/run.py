@@ -113,8 +113,9 @@ def _train_section(data: dict[str, Any], source: str, seen: tuple[str, ...] = ()
     if base is None:
         return dict(own)
     if base not in train_preset_names() or base in seen:
-        raise OmniDSConfigError(f"{source}: config key 'base': expected one of {train_preset_names()} (no cycles), "
-                                f"got {base!r}")
+        raise OmniDSConfigError(
+            f"{source}: config key 'base': expected one of {train_preset_names()} (no cycles), got {base!r}"
+        )
     parent, parent_source, _ = _read_run_document(base)
     return typed.deep_merge(_train_section(parent, parent_source, (*seen, base)), own)
 
@@ -123,24 +124,30 @@ def load_run_config(config: str, overrides: list[str] = (), variant: str | None 
     """A training preset name or a YAML run config (module doc), then `variant` and dotted overrides."""
     model_o, train_o = split_overrides(list(overrides))
     data, source, name = _read_run_document(config)
-    recipe = typed.from_mapping(Recipe, {k: data.pop(k) for k in RECIPE_KEYS if k in data}, source=source,
-                                error=OmniDSConfigError)
+    recipe = typed.from_mapping(
+        Recipe, {k: data.pop(k) for k in RECIPE_KEYS if k in data}, source=source, error=OmniDSConfigError
+    )
     train_data = _train_section({"base": recipe.base, "train": data.pop("train", None)}, source)
     if variant is not None:
         if variant not in recipe.variants:
-            raise OmniDSConfigError(f"{source}: --variant {variant!r}: not in config key 'variants' "
-                                    f"(known: {sorted(recipe.variants)})")
+            raise OmniDSConfigError(
+                f"{source}: --variant {variant!r}: not in config key 'variants' (known: {sorted(recipe.variants)})"
+            )
         model_o = [*recipe.variants[variant], *model_o]
     data.setdefault("preset", name if variant is None else f"{name}:{variant}")
     if recipe.model_preset is not None:
         if recipe.model_preset not in PRESET_NAMES:
-            raise OmniDSConfigError(f"{source}: config key 'model_preset': expected one of {list(PRESET_NAMES)}, got "
-                                    f"{recipe.model_preset!r}")
+            raise OmniDSConfigError(
+                f"{source}: config key 'model_preset': expected one of {list(PRESET_NAMES)}, got "
+                f"{recipe.model_preset!r}"
+            )
         data = typed.deep_merge(config_to_dict(load_config(recipe.model_preset)), data)
-    model_cfg = config_from_dict(apply_overrides(data, model_o), source + (f" with overrides {model_o}" if model_o
-                                                                           else ""))
-    return RunConfig(model_cfg, train_config_from_mapping(_steps_over_epochs(train_data, train_o), source, train_o),
-                     recipe, source)
+    model_cfg = config_from_dict(
+        apply_overrides(data, model_o), source + (f" with overrides {model_o}" if model_o else "")
+    )
+    return RunConfig(
+        model_cfg, train_config_from_mapping(_steps_over_epochs(train_data, train_o), source, train_o), recipe, source
+    )
 
 
 def _steps_over_epochs(train_data: dict[str, Any], train_o: list[str]) -> dict[str, Any]:
@@ -171,27 +178,45 @@ def rig_of(datasets: list[OmniFrames]) -> RigConfig:
     first = datasets[0].ds
     for d in datasets[1:]:
         if d.ds.config.rig != first.config.rig:
-            raise DatasetError(f"{d.ds.root}: its rig differs from {first.root}'s; one run trains on one rig "
-                               "(the sweep grids are built for it)")
+            raise DatasetError(
+                f"{d.ds.root}: its rig differs from {first.root}'s; one run trains on one rig "
+                "(the sweep grids are built for it)"
+            )
         if not np.array_equal(d.invalid, datasets[0].invalid):
-            raise DatasetError(f"{d.ds.root}: its invalid masks differ from {first.root}'s; a batch needs one set of "
-                               "masks (delete stale mask%d.png files or train on one dataset)")
+            raise DatasetError(
+                f"{d.ds.root}: its invalid masks differ from {first.root}'s; a batch needs one set of "
+                "masks (delete stale mask%d.png files or train on one dataset)"
+            )
     return first.config
 
 
 def environment() -> dict[str, Any]:
     import rigsim
 
-    return {"python": platform.python_version(), "torch": str(torch.__version__), "numpy": str(np.__version__),
-            "omnirig": rigsim.__version__, "cuda": torch.cuda.is_available()}
+    return {
+        "python": platform.python_version(),
+        "torch": str(torch.__version__),
+        "numpy": str(np.__version__),
+        "omnirig": rigsim.__version__,
+        "cuda": torch.cuda.is_available(),
+    }
 
 
-def _frames_for(model_cfg: OmniDSConfig, root: str, split: str, augment: bool, seed: int,
-                require_gt: bool = True) -> OmniFrames:
+def _frames_for(
+    model_cfg: OmniDSConfig, root: str, split: str, augment: bool, seed: int, require_gt: bool = True
+) -> OmniFrames:
     m = model_cfg.model
-    return OmniFrames(root, split, erp=ErpGrid.parse(m.erp.grid), use_rgb=m.input.use_rgb,
-                      augment=PhotometricAugment(enabled=augment), seed=seed, require_gt=require_gt,
-                      image_scale=m.input.image_scale, with_intensities=m.dino_reads_intensities)
+    return OmniFrames(
+        root,
+        split,
+        erp=ErpGrid.parse(m.erp.grid),
+        use_rgb=m.input.use_rgb,
+        augment=PhotometricAugment(enabled=augment),
+        seed=seed,
+        require_gt=require_gt,
+        image_scale=m.input.image_scale,
+        with_intensities=m.dino_reads_intensities,
+    )
 
 
 def make_validator(model_cfg: OmniDSConfig, root: str, split: str, iters: int | None, max_frames: int = 0):
@@ -209,8 +234,17 @@ def make_validator(model_cfg: OmniDSConfig, root: str, split: str, iters: int | 
         predict = model_predictor(model, device, iters, data.index.num_invdepth)
         preds = {data.frames[i]: predict(data.get(i, 0))[0] for i in range(len(data))}
         # scored on the reference grid; a coarser model output is resampled on the sphere (benchmark policy)
-        res = score_predictions(data.ds, preds, frames=sorted(preds), protocol="legacy", pred_kind="index",
-                                grid="legacy", resize="bilinear", pred_grid=model_cfg.model.erp.grid, progress=False)
+        res = score_predictions(
+            data.ds,
+            preds,
+            frames=sorted(preds),
+            protocol="legacy",
+            pred_kind="index",
+            grid="legacy",
+            resize="bilinear",
+            pred_grid=model_cfg.model.erp.grid,
+            progress=False,
+        )
         model.train()
         return dict(res.legacy)
 
@@ -221,15 +255,29 @@ def _check_weights(weights: list[float] | None, data: list[str]) -> list[float]:
     if weights is None:
         return [1.0] * len(data)
     if len(weights) != len(data) or not all(math.isfinite(w) and w > 0 for w in weights):
-        raise OmniDSConfigError(f"--weights {weights}: expected one positive finite weight per --data folder "
-                                f"({len(data)})")
+        raise OmniDSConfigError(
+            f"--weights {weights}: expected one positive finite weight per --data folder ({len(data)})"
+        )
     return list(weights)
 
 
-def run_train(config: str, data: list[str], out: str, overrides: list[str] = (), weights: list[float] | None = None,
-              split: str = "train", val: str | None = None, val_split: str = "test", val_frames: int = 0,
-              resume: bool = False, init: str | None = None, dino_weights: str | None = None,
-              augment: bool = True, progress: bool = True, variant: str | None = None) -> TrainResult:
+def run_train(
+    config: str,
+    data: list[str],
+    out: str,
+    overrides: list[str] = (),
+    weights: list[float] | None = None,
+    split: str = "train",
+    val: str | None = None,
+    val_split: str = "test",
+    val_frames: int = 0,
+    resume: bool = False,
+    init: str | None = None,
+    dino_weights: str | None = None,
+    augment: bool = True,
+    progress: bool = True,
+    variant: str | None = None,
+) -> TrainResult:
     """`omnids train`: supervised training (paper: OmniThings, 30 epochs), or fine-tuning with --init."""
     from .tasks import SupervisedTask
 
@@ -243,16 +291,20 @@ def run_train(config: str, data: list[str], out: str, overrides: list[str] = (),
     run_cfg = load_run_config(config, overrides, variant)
     model_cfg, train_cfg = run_cfg.model, run_cfg.train
     if run_cfg.recipe.requires_init and not init:
-        raise OmniDSConfigError(f"{run_cfg.source}: this recipe fine-tunes a trained model: give it with --init "
-                                "(e.g. the distilled student STUDENT/model.pt, paper 3.6)")
+        raise OmniDSConfigError(
+            f"{run_cfg.source}: this recipe fine-tunes a trained model: give it with --init "
+            "(e.g. the distilled student STUDENT/model.pt, paper 3.6)"
+        )
     torch.manual_seed(train_cfg.seed)
     if init:
         # fine-tuning: the checkpoint's model config decides the data (scale, grid, channels), not --config
         model, ckpt = load_checkpoint(init, OmniMVSDataset.open(data[0]).config)
         model_o, _ = split_overrides(overrides)
         if model_o or variant:
-            raise OmniDSConfigError(f"--init {init}: the model config comes from the checkpoint; model overrides "
-                                    f"{model_o} and --variant are not allowed (only train.* overrides)")
+            raise OmniDSConfigError(
+                f"--init {init}: the model config comes from the checkpoint; model overrides "
+                f"{model_o} and --variant are not allowed (only train.* overrides)"
+            )
         model_cfg = config_from_dict(ckpt["config"], f"{init}: field 'config'")
     datasets = [_frames_for(model_cfg, d, split, augment, train_cfg.seed) for d in data]
     rig_config = rig_of(datasets)
@@ -261,19 +313,43 @@ def run_train(config: str, data: list[str], out: str, overrides: list[str] = (),
     train_cfg = train_cfg.resolved(sum(len(d) for d in datasets), world_size())
     task = SupervisedTask(model, gamma=model_cfg.loss.gamma, reference_iters=model_cfg.loss.gamma_reference_iters)
     record = {
-        "task": "train", "config": run_cfg.source, "variant": variant, "model_config": config_to_dict(model_cfg),
+        "task": "train",
+        "config": run_cfg.source,
+        "variant": variant,
+        "model_config": config_to_dict(model_cfg),
         "train_config": typed.to_plain(train_cfg),
-        "data": [{"root": str(Path(d).resolve()), "split": split} for d in data], "weights": weights,
-        "init": init, "provenance": model.provenance, "environment": environment(),
+        "data": [{"root": str(Path(d).resolve()), "split": split} for d in data],
+        "weights": weights,
+        "init": init,
+        "provenance": model.provenance,
+        "environment": environment(),
     }
     _warn_random_dino(model.provenance)
     validate = make_validator(model_cfg, val, val_split, None, val_frames) if val else None
-    return train(task, datasets, weights, train_cfg, out, record, resume=resume, validate=validate,
-                 progress=progress, files={"config.yaml": resolved_config_yaml(model_cfg, train_cfg)})
+    return train(
+        task,
+        datasets,
+        weights,
+        train_cfg,
+        out,
+        record,
+        resume=resume,
+        validate=validate,
+        progress=progress,
+        files={"config.yaml": resolved_config_yaml(model_cfg, train_cfg)},
+    )
 
 
-def run_distill(teacher: str, data: list[str], out: str, overrides: list[str] = (), split: str = "train",
-                resume: bool = False, progress: bool = True, config: str = "distill") -> TrainResult:
+def run_distill(
+    teacher: str,
+    data: list[str],
+    out: str,
+    overrides: list[str] = (),
+    split: str = "train",
+    resume: bool = False,
+    progress: bool = True,
+    config: str = "distill",
+) -> TrainResult:
     """`omnids distill`: train the MobileNetV2 student on the frozen teacher's features (paper 3.6:
     AdamW lr 5e-4, wd 1e-5, 1 epoch on OmniThings, lambda_cnn 1, lambda_dino 10; the `distill` preset).
     Only the `train` section of `config` is used: the model is the teacher's, with model overrides."""
@@ -293,20 +369,39 @@ def run_distill(teacher: str, data: list[str], out: str, overrides: list[str] = 
     train_cfg = train_cfg.resolved(sum(len(d) for d in datasets), world_size())
     torch.manual_seed(train_cfg.seed)
     student = factory.build_student_encoder(model_cfg, rig_config)
-    task = DistillTask(teacher_model, student, rig_config, model_cfg.loss.distill_lambda_cnn,
-                       model_cfg.loss.distill_lambda_dino)
-    record = {"task": "distill", "teacher": str(teacher), "config": source, "model_config": config_to_dict(model_cfg),
-              "train_config": typed.to_plain(train_cfg), "data": [str(Path(d).resolve()) for d in data],
-              "provenance": teacher_model.provenance, "environment": environment()}
-    return train(task, datasets, [1.0] * len(data), train_cfg, out, record, resume=resume, progress=progress,
-                 files={"config.yaml": resolved_config_yaml(model_cfg, train_cfg)})
+    task = DistillTask(
+        teacher_model, student, rig_config, model_cfg.loss.distill_lambda_cnn, model_cfg.loss.distill_lambda_dino
+    )
+    record = {
+        "task": "distill",
+        "teacher": str(teacher),
+        "config": source,
+        "model_config": config_to_dict(model_cfg),
+        "train_config": typed.to_plain(train_cfg),
+        "data": [str(Path(d).resolve()) for d in data],
+        "provenance": teacher_model.provenance,
+        "environment": environment(),
+    }
+    return train(
+        task,
+        datasets,
+        [1.0] * len(data),
+        train_cfg,
+        out,
+        record,
+        resume=resume,
+        progress=progress,
+        files={"config.yaml": resolved_config_yaml(model_cfg, train_cfg)},
+    )
 
 
 def _warn_random_dino(provenance: dict[str, str]) -> None:
     w = provenance.get("dino_weights", "")
     if "random" in w:
-        log.warning("THE DINOv3 STREAM IS RANDOMLY INITIALISED (no --dino-weights): results are not those of the "
-                    "paper's pretrained model. This is recorded in every checkpoint and prediction.")
+        log.warning(
+            "THE DINOv3 STREAM IS RANDOMLY INITIALISED (no --dino-weights): results are not those of the "
+            "paper's pretrained model. This is recorded in every checkpoint and prediction."
+        )
 
 
 def default_checkpoint() -> Path | None:
@@ -324,8 +419,9 @@ def check_prediction_out(ds: OmniMVSDataset, out: str | Path) -> None:
         raise DatasetError(f"--out {out}: holds a config.yaml (a dataset folder); predictions need their own folder")
     if target == root or root not in target.parents:
         if target == root:
-            raise DatasetError(f"--out {out}: is the dataset folder {ds.root} itself; predictions need their own "
-                               "folder")
+            raise DatasetError(
+                f"--out {out}: is the dataset folder {ds.root} itself; predictions need their own folder"
+            )
         return
     own = {p.resolve() for p in root.glob("omnidepth_gt*") if p.is_dir()}
     frames = ds.config.frame_list()
@@ -336,13 +432,25 @@ def check_prediction_out(ds: OmniMVSDataset, out: str | Path) -> None:
     own.discard(root)
     hit = sorted(str(p) for p in own if p == target or p in target.parents)
     if hit:
-        raise DatasetError(f"--out {out}: is inside the dataset's own folder {hit[0]} (images, ground truth or "
-                           "masks); write predictions to a folder of their own")
+        raise DatasetError(
+            f"--out {out}: is inside the dataset's own folder {hit[0]} (images, ground truth or "
+            "masks); write predictions to a folder of their own"
+        )
 
 
-def run_predict(data: str, out: str, method: str = "omnids", checkpoint: str | None = None, frames: str | None = None,
-                iters: int | None = None, device: str = "cpu", point_clouds: bool = False,
-                image_scale: float | None = None, progress: bool = True, sweep_overrides: dict | None = None):
+def run_predict(
+    data: str,
+    out: str,
+    method: str = "omnids",
+    checkpoint: str | None = None,
+    frames: str | None = None,
+    iters: int | None = None,
+    device: str = "cpu",
+    point_clouds: bool = False,
+    image_scale: float | None = None,
+    progress: bool = True,
+    sweep_overrides: dict | None = None,
+):
     """`omnids predict`: write predictions of `method` ('omnids' or 'sweep') for `frames` of `data`."""
     from .predict import model_predictor, predict_frames, sweep_predictor
     from .sweep import SweepConfig
@@ -365,18 +473,31 @@ def run_predict(data: str, out: str, method: str = "omnids", checkpoint: str | N
     elif method == "omnids":
         ckpt_path = checkpoint or default_checkpoint()
         if ckpt_path is None:
-            raise CheckpointError("--checkpoint: none given and no shipped model found (omnids/weights/omnids-cpu.pt); "
-                                  "train one with `omnids train` or use --method sweep")
+            raise CheckpointError(
+                "--checkpoint: none given and no shipped model found (omnids/weights/omnids-cpu.pt); "
+                "train one with `omnids train` or use --method sweep"
+            )
         if checkpoint is None:
             log.warning("using the shipped CPU-trained model %s (see docs/results.md)", ckpt_path)
         model, ckpt = load_checkpoint(ckpt_path, ds.config, image_scale=image_scale)
         m = config_from_dict(model.config, f"{ckpt_path}: field 'config'").model
-        frames_ds = OmniFrames(data, frames_sel, erp=ErpGrid.parse(m.erp.grid), use_rgb=m.input.use_rgb,
-                               require_gt=False, image_scale=m.input.image_scale,
-                               with_intensities=m.dino_reads_intensities)
+        frames_ds = OmniFrames(
+            data,
+            frames_sel,
+            erp=ErpGrid.parse(m.erp.grid),
+            use_rgb=m.input.use_rgb,
+            require_gt=False,
+            image_scale=m.input.image_scale,
+            with_intensities=m.dino_reads_intensities,
+        )
         predictor = model_predictor(model, device, iters, frames_ds.index.num_invdepth)
-        record = {"method": "omnids", "checkpoint": str(ckpt_path), "provenance": model.provenance,
-                  "model_config": model.config, "iters": iters or m.update.iters}
+        record = {
+            "method": "omnids",
+            "checkpoint": str(ckpt_path),
+            "provenance": model.provenance,
+            "model_config": model.config,
+            "iters": iters or m.update.iters,
+        }
         _warn_random_dino(model.provenance)
     else:
         raise OmniDSConfigError(f"--method {method!r}: expected 'omnids' or 'sweep'")
@@ -384,8 +505,15 @@ def run_predict(data: str, out: str, method: str = "omnids", checkpoint: str | N
     return predict_frames(predictor, frames_ds, out, record, point_clouds=point_clouds, progress=progress)
 
 
-def measure_latency(model: torch.nn.Module, rig_config: RigConfig, model_cfg: OmniDSConfig, device: str = "cpu",
-                    runs: int = 10, burn_in: int = 3, iters: int | None = None) -> dict[str, float]:
+def measure_latency(
+    model: torch.nn.Module,
+    rig_config: RigConfig,
+    model_cfg: OmniDSConfig,
+    device: str = "cpu",
+    runs: int = 10,
+    burn_in: int = 3,
+    iters: int | None = None,
+) -> dict[str, float]:
     """Batch-1 forward latency in ms (inference path: only the last iteration upsampled), after `burn_in`
     untimed runs, with device synchronisation around each timed run."""
     if runs < 1 or burn_in < 0:
@@ -412,8 +540,14 @@ def measure_latency(model: torch.nn.Module, rig_config: RigConfig, model_cfg: Om
             sync()
             if i >= burn_in:
                 times.append((time.perf_counter() - t0) * 1000)
-    return {"mean_ms": float(np.mean(times)), "median_ms": float(np.median(times)), "min_ms": float(np.min(times)),
-            "runs": runs, "burn_in": burn_in, "device": str(dev)}
+    return {
+        "mean_ms": float(np.mean(times)),
+        "median_ms": float(np.median(times)),
+        "min_ms": float(np.min(times)),
+        "runs": runs,
+        "burn_in": burn_in,
+        "device": str(dev),
+    }
 
 
 def run_eval(data: str, out: str, protocol: str = "full", **predict_kwargs) -> dict[str, Any]:
@@ -423,7 +557,12 @@ def run_eval(data: str, out: str, protocol: str = "full", **predict_kwargs) -> d
     out_p = Path(out)
     check_prediction_out(OmniMVSDataset.open(data), out_p)  # results.json must not land in the dataset either
     summary = run_predict(data, str(out_p / "predictions"), **predict_kwargs)
-    res = score_predictions(data, out_p / "predictions", frames=summary.frames, protocol=protocol,
-                            progress=predict_kwargs.get("progress", True))
+    res = score_predictions(
+        data,
+        out_p / "predictions",
+        frames=summary.frames,
+        protocol=protocol,
+        progress=predict_kwargs.get("progress", True),
+    )
     res.write(out_p / "results.json")
     return {"legacy": res.legacy, "results": str(out_p / "results.json")}

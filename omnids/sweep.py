@@ -65,8 +65,9 @@ def _box(x: torch.Tensor, k: int) -> torch.Tensor:
     return y.reshape(*lead, *x.shape[-2:])
 
 
-def sample_cameras(images: torch.Tensor, usable: torch.Tensor, rig: Rig, points_rig: torch.Tensor
-                   ) -> tuple[torch.Tensor, torch.Tensor]:
+def sample_cameras(
+    images: torch.Tensor, usable: torch.Tensor, rig: Rig, points_rig: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Sample every camera at rig-frame points.
 
     images: (N_cam, H, W) float; usable: (N_cam, H, W) bool (valid pixels); points_rig: (..., 3).
@@ -81,16 +82,18 @@ def sample_cameras(images: torch.Tensor, usable: torch.Tensor, rig: Rig, points_
         gy = pix[..., 1] / (H - 1) * 2 - 1
         grid = torch.stack([gx, gy], -1).reshape(1, 1, -1, 2).to(images.dtype)
         v = F.grid_sample(images[k][None, None], grid, mode="bilinear", padding_mode="zeros", align_corners=True)
-        u = F.grid_sample(usable[k][None, None].to(images.dtype), grid, mode="nearest", padding_mode="zeros",
-                          align_corners=True)
+        u = F.grid_sample(
+            usable[k][None, None].to(images.dtype), grid, mode="nearest", padding_mode="zeros", align_corners=True
+        )
         inside = (pix[..., 0] >= 0) & (pix[..., 0] <= W - 1) & (pix[..., 1] >= 0) & (pix[..., 1] <= H - 1)
         values.append(v.reshape(points_rig.shape[:-1]))
         seen.append(in_fov & inside & (u.reshape(points_rig.shape[:-1]) > 0.5))
     return torch.stack(values), torch.stack(seen)
 
 
-def zncc_cost(samples: torch.Tensor, seen: torch.Tensor, window: int, pairs: list[tuple[int, int]],
-              min_std: float) -> tuple[torch.Tensor, torch.Tensor]:
+def zncc_cost(
+    samples: torch.Tensor, seen: torch.Tensor, window: int, pairs: list[tuple[int, int]], min_std: float
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Per-pixel photometric cost over camera pairs.
 
     samples, seen: (N_cam, D, h, w). Returns cost (D, h, w) = mean over usable pairs of 1 - ZNCC (in [0, 2]),
@@ -139,10 +142,10 @@ def sgm_aggregate(cost: torch.Tensor, p1: float, p2: float) -> torch.Tensor:
         return out
 
     # along rows (left->right and right->left): the row is circular, so start half a turn early
-    ext = torch.cat([cost[..., w // 2:], cost, cost[..., : w // 2]], -1)
+    ext = torch.cat([cost[..., w // 2 :], cost, cost[..., : w // 2]], -1)
     o = w - w // 2  # where the original columns start in `ext` (also for odd widths)
-    total += run(ext)[..., o: o + w]
-    total += run(ext.flip(-1)).flip(-1)[..., o: o + w]
+    total += run(ext)[..., o : o + w]
+    total += run(ext.flip(-1)).flip(-1)[..., o : o + w]
     # along columns (top->bottom and bottom->top): no wrap across the poles
     ct = cost.transpose(1, 2)  # (D, w, h)
     total += run(ct).transpose(1, 2)
@@ -179,8 +182,13 @@ def overlapping_pairs(rig: Rig, erp: ErpGrid, invdepths_per_m: np.ndarray) -> li
     pix, valid = rig.project_all(points)  # (N, d, h, w, 2), (N, d, h, w)
     for k, cam in enumerate(rig.cameras):
         p = pix[k]
-        valid[k] &= np.isfinite(p).all(-1) & (p[..., 0] >= 0) & (p[..., 0] <= cam.width - 1) \
-            & (p[..., 1] >= 0) & (p[..., 1] <= cam.height - 1)
+        valid[k] &= (
+            np.isfinite(p).all(-1)
+            & (p[..., 0] >= 0)
+            & (p[..., 0] <= cam.width - 1)
+            & (p[..., 1] >= 0)
+            & (p[..., 1] <= cam.height - 1)
+        )
     n = rig.num_cameras
     return [(a, b) for a, b in itertools.combinations(range(n), 2) if (valid[a] & valid[b]).any()]
 
@@ -190,8 +198,14 @@ class SphericalSweep:
     points are built once. `pairs`: the overlapping camera pairs; `pair_sets`: two disjoint halves of
     them for the consistency check (None with fewer than two pairs, e.g. a two-camera rig)."""
 
-    def __init__(self, rig: Rig, erp: ErpGrid, index: InverseDepthIndex, config: SweepConfig | None = None,
-                 device: str | torch.device = "cpu") -> None:
+    def __init__(
+        self,
+        rig: Rig,
+        erp: ErpGrid,
+        index: InverseDepthIndex,
+        config: SweepConfig | None = None,
+        device: str | torch.device = "cpu",
+    ) -> None:
         self.rig, self.erp, self.index = rig, erp, index
         self.cfg = config or SweepConfig()
         if self.cfg.window % 2 != 1 or self.cfg.box_size % 2 != 1:
@@ -206,17 +220,22 @@ class SphericalSweep:
         probe = probe[np.unique(np.linspace(0, len(probe) - 1, 5).round().astype(int))]  # near .. far spheres
         self.pairs = overlapping_pairs(rig, erp, probe)
         if not self.pairs:
-            raise ValueError(f"SphericalSweep: no two of the rig's {rig.num_cameras} cameras see a common point "
-                             f"of the {erp.height}x{erp.width} ERP grid")
+            raise ValueError(
+                f"SphericalSweep: no two of the rig's {rig.num_cameras} cameras see a common point "
+                f"of the {erp.height}x{erp.width} ERP grid"
+            )
         # Consistency check (the omnidirectional analogue of a left-right check): the estimates from two
         # disjoint sets of camera pairs (sharing cameras, so only partly independent) must agree.
         self.pair_sets = (self.pairs[0::2], self.pairs[1::2]) if len(self.pairs) >= 2 else None
         if self.cfg.consistency and self.pair_sets is None:
-            raise ValueError(f"SweepConfig.consistency needs two disjoint sets of camera pairs; this rig has "
-                             f"{len(self.pairs)} overlapping pair(s): {self.pairs}")
+            raise ValueError(
+                f"SweepConfig.consistency needs two disjoint sets of camera pairs; this rig has "
+                f"{len(self.pairs)} overlapping pair(s): {self.pairs}"
+            )
 
-    def cost_volume(self, images: torch.Tensor, invalid: torch.Tensor, pairs: list[tuple[int, int]] | None = None
-                    ) -> tuple[torch.Tensor, torch.Tensor]:
+    def cost_volume(
+        self, images: torch.Tensor, invalid: torch.Tensor, pairs: list[tuple[int, int]] | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """images (N_cam, H, W) float (grey), invalid (N_cam, H, W) bool ->
         cost (D, h, w) float32 and camera-pair count (D, h, w)."""
         pairs = pairs or self.pairs
@@ -228,13 +247,13 @@ class SphericalSweep:
         npairs = torch.empty(D, h, w, dtype=torch.float32, device=self.device)
         with torch.no_grad():
             for s in range(0, D, self.cfg.chunk):
-                inv = self.hyp_invdepth[s: s + self.cfg.chunk]  # (d,)
+                inv = self.hyp_invdepth[s : s + self.cfg.chunk]  # (d,)
                 # point at inverse depth inv along each ray; index 0 (EPS) is "at infinity": 1/EPS m away
                 points = self.dirs[None] / inv[:, None, None, None]  # (d, h, w, 3) float64, metres
                 vals, seen = sample_cameras(images, usable, self.rig, points)
                 c, n = zncc_cost(vals, seen, self.cfg.window, pairs, self.cfg.min_texture_std)
-                cost[s: s + len(inv)] = c
-                npairs[s: s + len(inv)] = n
+                cost[s : s + len(inv)] = c
+                npairs[s : s + len(inv)] = n
         return cost, npairs
 
     def aggregate(self, cost: torch.Tensor) -> torch.Tensor:
@@ -263,5 +282,6 @@ class SphericalSweep:
             ib, vb, _ = self._estimate(images, invalid, self.pair_sets[1])
             consistent = va & vb & ((ia - ib).abs() <= self.cfg.consistency_tol)
             valid = valid & consistent
-        return SweepResult(inv_index.float().cpu(), valid.cpu(), conf.float().cpu(),
-                           None if consistent is None else consistent.cpu())
+        return SweepResult(
+            inv_index.float().cpu(), valid.cpu(), conf.float().cpu(), None if consistent is None else consistent.cpu()
+        )

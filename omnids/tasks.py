@@ -33,11 +33,14 @@ class SupervisedTask:
     def trainable(self) -> nn.Module:
         return self.model
 
-    def loss(self, module: nn.Module, batch: dict[str, Any], iters: int | None) -> tuple[torch.Tensor, dict[str, float]]:
+    def loss(
+        self, module: nn.Module, batch: dict[str, Any], iters: int | None
+    ) -> tuple[torch.Tensor, dict[str, float]]:
         extra = {"dino_images": batch["intensities"]} if "intensities" in batch else {}  # an ImageNet DINO stream
         preds = module(batch["images"], batch["invalid"], iters=iters, **extra)  # list of (B, h, w) inverse index
-        out = sequence_loss(preds, batch["gt_index"], batch["gt_valid"], gamma=self.gamma,
-                            reference_iters=self.reference_iters)
+        out = sequence_loss(
+            preds, batch["gt_index"], batch["gt_valid"], gamma=self.gamma, reference_iters=self.reference_iters
+        )
         return out.loss, {"l1_last_index": float(out.per_iteration[-1])}
 
     def export(self, path: Path, **extra: Any) -> None:
@@ -52,8 +55,14 @@ class DistillTask:
 
     name = "distill"
 
-    def __init__(self, teacher: OmniDS, student_encoder: nn.Module, rig_config: RigConfig, lambda_cnn: float = 1.0,
-                 lambda_dino: float = 10.0) -> None:
+    def __init__(
+        self,
+        teacher: OmniDS,
+        student_encoder: nn.Module,
+        rig_config: RigConfig,
+        lambda_cnn: float = 1.0,
+        lambda_dino: float = 10.0,
+    ) -> None:
         self.teacher = teacher.eval()
         for p in self.teacher.parameters():
             p.requires_grad_(False)
@@ -64,7 +73,9 @@ class DistillTask:
     def trainable(self) -> nn.Module:
         return self.student
 
-    def loss(self, module: nn.Module, batch: dict[str, Any], iters: int | None) -> tuple[torch.Tensor, dict[str, float]]:
+    def loss(
+        self, module: nn.Module, batch: dict[str, Any], iters: int | None
+    ) -> tuple[torch.Tensor, dict[str, float]]:
         images = batch["images"]
         self.teacher.to(images.device).eval()
         with torch.no_grad():

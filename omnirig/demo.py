@@ -72,8 +72,11 @@ class DemoConfig:
             raise DemoError(f"--stress-frames: expected an integer >= 0, got {self.stress_frames}")
         if not 0 < self.scale <= 1:
             raise DemoError(f"--scale: expected a number in (0, 1], got {self.scale}")
-        for option, value, least in (("--spp", self.spp, 1), ("--jobs", self.jobs, 1),
-                                     ("--report-frames", self.report_frames, 0)):
+        for option, value, least in (
+            ("--spp", self.spp, 1),
+            ("--jobs", self.jobs, 1),
+            ("--report-frames", self.report_frames, 0),
+        ):
             if value < least:
                 raise DemoError(f"{option}: expected an integer >= {least}, got {value}")
         unknown = [m for m in self.methods if m not in METHODS]
@@ -85,10 +88,18 @@ def _render(cfg: DemoConfig, scene: str, frames: int, out: Path, params: dict[st
     from rigsim.render.frame import RenderSettings
     from rigsim.render.generate import DatasetJob, SceneSource, render_dataset
 
-    job = DatasetJob(out=out, rig_source=cfg.rig, scene=SceneSource(generator=scene, params=dict(params or {})),
-                     frames=tuple(range(1, frames + 1)),
-                     seed=cfg.seed, scale=cfg.scale, settings=RenderSettings(spp=cfg.spp),
-                     test_frames=tuple(range(1, frames + 1)), jobs=cfg.jobs, progress=cfg.progress)
+    job = DatasetJob(
+        out=out,
+        rig_source=cfg.rig,
+        scene=SceneSource(generator=scene, params=dict(params or {})),
+        frames=tuple(range(1, frames + 1)),
+        seed=cfg.seed,
+        scale=cfg.scale,
+        settings=RenderSettings(spp=cfg.spp),
+        test_frames=tuple(range(1, frames + 1)),
+        jobs=cfg.jobs,
+        progress=cfg.progress,
+    )
     summary = render_dataset(job, log=log.info)
     if not summary.ok:
         raise RuntimeError(f"{out}: rendering failed for frames {[f.frame for f in summary.failed]}")
@@ -124,17 +135,29 @@ def frame_section(data_root: Path, frame: int, preds: dict[str, Path], results: 
         p = read_invdepth_tiff(folder / f"{frame:05d}.tiff")
         row = next((r for r in results[method].per_frame if r["frame"] == frame), None)
         mae = None if row is None else row["metrics"].get("MAE")
-        panels.append(erp_panel(f"{method}: predicted inverse depth (1/m); grey: no estimate", scale.rgb_float(p),
-                                inv_bar))
+        panels.append(
+            erp_panel(f"{method}: predicted inverse depth (1/m); grey: no estimate", scale.rgb_float(p), inv_bar)
+        )
         with np.errstate(invalid="ignore"):
             err = 100 * np.abs(idx.invdepth_to_index(p) - g) / idx.num_invdepth
-        panels.append(erp_panel(f"{method}: |index error| (% of N, saturating at {DEMO_ERROR_MAX_PCT:g}), "
-                                f"frame MAE {_fmt(mae)}", err_scale.rgb_float(err, valid & np.isfinite(p)), err_bar))
+        panels.append(
+            erp_panel(
+                f"{method}: |index error| (% of N, saturating at {DEMO_ERROR_MAX_PCT:g}), frame MAE {_fmt(mae)}",
+                err_scale.rgb_float(err, valid & np.isfinite(p)),
+                err_bar,
+            )
+        )
     return {"title": f"frame {frame}", "cams": camera_images(ds, frame), "panels": panels}
 
 
-def write_demo_report(out: Path, results: dict[str, dict[str, Path]], preds: dict[str, dict[str, Path]],
-                      data: dict[str, Path], notes: list[str], report_frames: int) -> Path:
+def write_demo_report(
+    out: Path,
+    results: dict[str, dict[str, Path]],
+    preds: dict[str, dict[str, Path]],
+    data: dict[str, Path],
+    notes: list[str],
+    report_frames: int,
+) -> Path:
     """The comparison page: headline table, per-region tables (methods side by side), per-frame figures."""
     from benchmark.report import template_env
     from benchmark.results import Results
@@ -145,8 +168,18 @@ def write_demo_report(out: Path, results: dict[str, dict[str, Path]], preds: dic
         for method, res in by.items():
             fm = res.summary.get("frame_mean") or {}
             leg = res.legacy or {}
-            rows.append({"cells": [scene, method, *(_fmt(leg.get(k)) for k in HEADLINE), _fmt(fm.get("coverage")),
-                                   _fmt(fm.get("AbsRel"))], "href": f"reports/{scene}/{method}/index.html"})
+            rows.append(
+                {
+                    "cells": [
+                        scene,
+                        method,
+                        *(_fmt(leg.get(k)) for k in HEADLINE),
+                        _fmt(fm.get("coverage")),
+                        _fmt(fm.get("AbsRel")),
+                    ],
+                    "href": f"reports/{scene}/{method}/index.html",
+                }
+            )
     scenes = []
     for scene, by in loaded.items():
         methods = list(by)
@@ -160,15 +193,32 @@ def write_demo_report(out: Path, results: dict[str, dict[str, Path]], preds: dic
                 for key in ("MAE", ">3"):
                     cells += [_fmt((per[m].get(lab["label"]) or {}).get("metrics", {}).get(key)) for m in methods]
                 trs.append(cells)
-            region_tables.append({"name": set_name, "description": reg.get("description", ""),
-                                  "header": ["label", "share %", *(f"MAE {m}" for m in methods),
-                                             *(f">3 {m}" for m in methods)], "rows": trs})
+            region_tables.append(
+                {
+                    "name": set_name,
+                    "description": reg.get("description", ""),
+                    "header": ["label", "share %", *(f"MAE {m}" for m in methods), *(f">3 {m}" for m in methods)],
+                    "rows": trs,
+                }
+            )
         frames = sorted(first.frames.get("scored", []))[:report_frames]
-        scenes.append({"name": scene, "regions": region_tables,
-                       "frames": [frame_section(data[scene], f, preds[scene], by) for f in frames]})
-    page = template_env("omnirig").get_template("demo.html.j2").render(
-        notes=notes, headline_header=["dataset", "method", *HEADLINE, "coverage %", "AbsRel", ""], headline=rows,
-        scenes=scenes)
+        scenes.append(
+            {
+                "name": scene,
+                "regions": region_tables,
+                "frames": [frame_section(data[scene], f, preds[scene], by) for f in frames],
+            }
+        )
+    page = (
+        template_env("omnirig")
+        .get_template("demo.html.j2")
+        .render(
+            notes=notes,
+            headline_header=["dataset", "method", *HEADLINE, "coverage %", "AbsRel", ""],
+            headline=rows,
+            scenes=scenes,
+        )
+    )
     path = out / "index.html"
     atomic_write_bytes(path, page.encode())
     return path
@@ -190,8 +240,9 @@ def run_demo(cfg: DemoConfig) -> Path:
     scenes = {cfg.scene: cfg.frames}
     if cfg.stress_frames:
         scenes["stress"] = cfg.stress_frames
-    data = {s: _render(cfg, s, n, out / "data" / s, cfg.stress_params if s == "stress" else None)
-            for s, n in scenes.items()}
+    data = {
+        s: _render(cfg, s, n, out / "data" / s, cfg.stress_params if s == "stress" else None) for s, n in scenes.items()
+    }
     methods = list(cfg.methods)
     if "omnids" in methods and cfg.checkpoint is None and default_checkpoint() is None:
         methods.remove("omnids")
@@ -203,18 +254,23 @@ def run_demo(cfg: DemoConfig) -> Path:
         for method in methods:
             pdir = out / "pred" / scene / method
             log.info("demo: %s on %s", method, scene)
-            run_predict(str(root), str(pdir), method=method, checkpoint=cfg.checkpoint, frames="test",
-                        progress=cfg.progress)
-            res = score_predictions(root, pdir, frames="test", protocol="full", progress=cfg.progress,
-                                    cache_dir=str(out / "cache"))
+            run_predict(
+                str(root), str(pdir), method=method, checkpoint=cfg.checkpoint, frames="test", progress=cfg.progress
+            )
+            res = score_predictions(
+                root, pdir, frames="test", protocol="full", progress=cfg.progress, cache_dir=str(out / "cache")
+            )
             rpath = out / "results" / scene / f"{method}.json"
             res.write(rpath)
             build_report(res, out / "reports" / scene / method, num_frames=cfg.report_frames)
             preds[scene][method] = pdir
             results[scene][method] = rpath
             summary["results"].setdefault(scene, {})[method] = {"legacy": res.legacy, "file": str(rpath)}
-    if any("random" in str(json.loads((p / "prediction.json").read_text()).get("provenance", {}))
-           for by in preds.values() for p in by.values()):
+    if any(
+        "random" in str(json.loads((p / "prediction.json").read_text()).get("provenance", {}))
+        for by in preds.values()
+        for p in by.values()
+    ):
         notes.append("the OmniDS model uses a randomly initialised DINOv3 stream (no pretrained weights here)")
     report = write_demo_report(out, results, preds, data, notes, cfg.report_frames)
     summary["seconds"] = time.perf_counter() - t0
@@ -227,8 +283,10 @@ def headline_table(summary: dict[str, Any]) -> str:
     for scene, by in summary["results"].items():
         for method, r in by.items():
             leg = r["legacy"] or {}
-            lines.append(f"{scene:10} {method:8} " + " ".join(
-                f"{leg[k]:7.2f}" if leg.get(k) is not None else f"{'-':>7}" for k in HEADLINE))
+            lines.append(
+                f"{scene:10} {method:8} "
+                + " ".join(f"{leg[k]:7.2f}" if leg.get(k) is not None else f"{'-':>7}" for k in HEADLINE)
+            )
     return "\n".join(lines)
 
 
@@ -241,25 +299,44 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default=d.out, help=f"output folder; everything is written below it [{d.out}]")
     p.add_argument("--frames", type=int, default=d.frames, help=f"frames of the main scene [{d.frames}]")
     p.add_argument("--scene", default=d.scene, help=f"main scene generator [{d.scene}]")
-    p.add_argument("--stress-frames", type=int, default=d.stress_frames,
-                   help=f"extra frames of the stress generator, 0 for none [{d.stress_frames}]")
+    p.add_argument(
+        "--stress-frames",
+        type=int,
+        default=d.stress_frames,
+        help=f"extra frames of the stress generator, 0 for none [{d.stress_frames}]",
+    )
     p.add_argument("--scale", type=float, default=d.scale, help=f"image scale of the urban rig [{d.scale}]")
     p.add_argument("--spp", type=int, default=d.spp, help=f"render samples per pixel [{d.spp}]")
-    p.add_argument("--methods", default=",".join(d.methods), help=f"comma list of {', '.join(METHODS)} "
-                   f"[{','.join(d.methods)}]")
+    p.add_argument(
+        "--methods", default=",".join(d.methods), help=f"comma list of {', '.join(METHODS)} [{','.join(d.methods)}]"
+    )
     p.add_argument("--checkpoint", help="OmniDS checkpoint [the shipped CPU model]")
     p.add_argument("--seed", type=int, default=d.seed, help=f"seed of the scenes and the renderer [{d.seed}]")
     p.add_argument("--jobs", type=int, default=d.jobs, help=f"render processes [{d.jobs}]")
-    p.add_argument("--report-frames", type=int, default=d.report_frames,
-                   help=f"frames shown per dataset on the page [{d.report_frames}]")
+    p.add_argument(
+        "--report-frames",
+        type=int,
+        default=d.report_frames,
+        help=f"frames shown per dataset on the page [{d.report_frames}]",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
 def config_from_args(args: argparse.Namespace) -> DemoConfig:
-    data = {"out": args.out, "frames": args.frames, "scene": args.scene, "stress_frames": args.stress_frames,
-            "scale": args.scale, "spp": args.spp, "methods": [m.strip() for m in args.methods.split(",") if m.strip()],
-            "checkpoint": args.checkpoint, "seed": args.seed, "jobs": args.jobs,
-            "report_frames": args.report_frames, "progress": not getattr(args, "quiet", False)}
+    data = {
+        "out": args.out,
+        "frames": args.frames,
+        "scene": args.scene,
+        "stress_frames": args.stress_frames,
+        "scale": args.scale,
+        "spp": args.spp,
+        "methods": [m.strip() for m in args.methods.split(",") if m.strip()],
+        "checkpoint": args.checkpoint,
+        "seed": args.seed,
+        "jobs": args.jobs,
+        "report_frames": args.report_frames,
+        "progress": not getattr(args, "quiet", False),
+    }
     return from_mapping(DemoConfig, data, source="demo options", error=DemoError)
 
 

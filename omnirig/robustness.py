@@ -197,8 +197,10 @@ def old_frame(ds: OmniMVSDataset, frame: int) -> int:
     nearest later one."""
     have = [f for f in ds.config.frame_list() if f != frame and ds.image_path(0, f).is_file()]
     if not have:
-        raise RobustnessError(f"{ds.root}: camera_frozen needs a second frame with images besides frame {frame} "
-                              "(the old frame the camera is stuck at); leave camera_frozen out with --corruptions")
+        raise RobustnessError(
+            f"{ds.root}: camera_frozen needs a second frame with images besides frame {frame} "
+            "(the old frame the camera is stuck at); leave camera_frozen out with --corruptions"
+        )
     earlier = [f for f in have if f < frame]
     return max(earlier) if earlier else min(have)
 
@@ -229,17 +231,24 @@ def _render_settings(record: dict[str, Any], source: str):
         pf = str(record["pixel_filter"])
         m = re.fullmatch(r"gaussian\(sigma=([0-9.eE+-]+)px\)", pf)
         return RenderSettings(
-            spp=int(record["spp"]), max_depth=int(record["max_depth"]), rr_depth=int(record["rr_depth"]),
+            spp=int(record["spp"]),
+            max_depth=int(record["max_depth"]),
+            rr_depth=int(record["rr_depth"]),
             pixel_filter=PixelFilter("gaussian", float(m.group(1))) if m else PixelFilter.parse(pf),
-            blackout_invalid=bool(record["blackout_invalid"]), use_analytic=bool(record["use_analytic"]),
-            gt=GroundTruthSettings(ErpGrid(16, 64, 90.0), fisheye_maps=False))
+            blackout_invalid=bool(record["blackout_invalid"]),
+            use_analytic=bool(record["use_analytic"]),
+            gt=GroundTruthSettings(ErpGrid(16, 64, 90.0), fisheye_maps=False),
+        )
     except (KeyError, TypeError, ValueError) as exc:
-        raise RobustnessError(f"{source}: field 'rigsim.render': cannot rebuild the render settings ({exc}); "
-                              "expected the section `rigsim render` writes") from None
+        raise RobustnessError(
+            f"{source}: field 'rigsim.render': cannot rebuild the render settings ({exc}); "
+            "expected the section `rigsim render` writes"
+        ) from None
 
 
-def drift_job(ds: OmniMVSDataset, render_dir: Path, severity: int, frames: list[int], seed: int, jobs: int,
-              progress: bool):
+def drift_job(
+    ds: OmniMVSDataset, render_dir: Path, severity: int, frames: list[int], seed: int, jobs: int, progress: bool
+):
     """The `rigsim render` job of the drifted rig: the clean dataset's scene source, seed, frames and image
     settings, the rig of `drift_rig_config` written next to render_dir (<render_dir>.rig.yaml). Severity 0
     renders the nominal rig (the clean images again: how the tests check that nothing else changed)."""
@@ -251,23 +260,36 @@ def drift_job(ds: OmniMVSDataset, render_dir: Path, severity: int, frames: list[
     rs = ds.config.rigsim or {}
     scene, render, base_seed = rs.get("scene"), rs.get("render"), rs.get("seed")
     if not isinstance(scene, dict) or not isinstance(render, dict) or not isinstance(base_seed, int):
-        raise RobustnessError(f"{src}: field 'rigsim' (scene, seed, render): calibration_drift re-renders the frames "
-                              "and needs a dataset made by `rigsim render`; leave it out with --corruptions")
+        raise RobustnessError(
+            f"{src}: field 'rigsim' (scene, seed, render): calibration_drift re-renders the frames "
+            "and needs a dataset made by `rigsim render`; leave it out with --corruptions"
+        )
     if scene.get("generator"):
         source = SceneSource(generator=str(scene["generator"]), params=dict(scene.get("params") or {}))
     else:
         path = Path(str(scene.get("scene_file", "")))
         if not path.is_file():
-            raise RobustnessError(f"{src}: field 'rigsim.scene.scene_file': {path} is not a file here; run from the "
-                                  "folder the dataset was rendered from")
+            raise RobustnessError(
+                f"{src}: field 'rigsim.scene.scene_file': {path} is not a file here; run from the "
+                "folder the dataset was rendered from"
+            )
         source = SceneSource(scene_file=str(path))
     nominal = copy.deepcopy(ds.config)
     nominal.rigsim = {}
     rig = nominal if severity == 0 else drift_rig_config(nominal, severity, seed)
     rig_file = render_dir.parent / f"{render_dir.name}.rig.yaml"
     write_config(rig, rig_file)
-    return DatasetJob(out=render_dir, rig_source=str(rig_file), scene=source, frames=tuple(frames), seed=base_seed,
-                      scale=1.0, settings=_render_settings(render, str(src)), jobs=jobs, progress=progress)
+    return DatasetJob(
+        out=render_dir,
+        rig_source=str(rig_file),
+        scene=source,
+        frames=tuple(frames),
+        seed=base_seed,
+        scale=1.0,
+        settings=_render_settings(render, str(src)),
+        jobs=jobs,
+        progress=progress,
+    )
 
 
 def _executor(cfg: RobustnessConfig):
@@ -290,16 +312,21 @@ def check_same_scene(clean_root: Path, render_dir: Path, frame: int) -> None:
     ha = ((a or {}).get("scene") or {}).get("content_hash")
     hb = ((b or {}).get("scene") or {}).get("content_hash")
     if ha is None:
-        log.warning("%s: no frame record with a scene hash; cannot check that the drift render shows the same scene",
-                    clean_root / (FRAME_RECORD % frame))
+        log.warning(
+            "%s: no frame record with a scene hash; cannot check that the drift render shows the same scene",
+            clean_root / (FRAME_RECORD % frame),
+        )
     elif ha != hb:
-        raise RobustnessError(f"{clean_root / (FRAME_RECORD % frame)}: field 'scene.content_hash': the drifted render "
-                              f"of frame {frame} built another scene ({hb}, expected {ha}); the scene generators changed "
-                              "since the dataset was rendered: render it again with this version")
+        raise RobustnessError(
+            f"{clean_root / (FRAME_RECORD % frame)}: field 'scene.content_hash': the drifted render "
+            f"of frame {frame} built another scene ({hb}, expected {ha}); the scene generators changed "
+            "since the dataset was rendered: render it again with this version"
+        )
 
 
-def build_drift_cell(ds: OmniMVSDataset, dst: Path, render_dir: Path, severity: int, frames: list[int],
-                     cfg: RobustnessConfig) -> None:
+def build_drift_cell(
+    ds: OmniMVSDataset, dst: Path, render_dir: Path, severity: int, frames: list[int], cfg: RobustnessConfig
+) -> None:
     """Render the drifted rig (resumable: rigsim skips verified frames) and assemble the dataset the method
     sees: nominal config.yaml, clean masks and GT, the drifted images."""
     from rigsim.render.generate import render_dataset
@@ -309,8 +336,9 @@ def build_drift_cell(ds: OmniMVSDataset, dst: Path, render_dir: Path, severity: 
     if summary.interrupted:
         raise KeyboardInterrupt
     if not summary.ok:
-        raise RuntimeError(f"{render_dir}: rendering the drifted rig failed: "
-                           + "; ".join(f.message for f in summary.failed))
+        raise RuntimeError(
+            f"{render_dir}: rendering the drifted rig failed: " + "; ".join(f.message for f in summary.failed)
+        )
     rendered = OmniMVSDataset.open(render_dir)
     for f in frames:
         check_same_scene(ds.root, render_dir, f)
@@ -324,13 +352,22 @@ def cell_id(name: str, severity: int) -> str:
     return f"{name}/s{severity}"
 
 
-def ensure_cell(ds: OmniMVSDataset, out: Path, name: str, severity: int, frames: list[int],
-                cfg: RobustnessConfig, clean_fp: str) -> Path | None:
+def ensure_cell(
+    ds: OmniMVSDataset, out: Path, name: str, severity: int, frames: list[int], cfg: RobustnessConfig, clean_fp: str
+) -> Path | None:
     """The corrupted dataset of one (corruption, severity), built unless its marker verifies. The marker
     records the SHA-256 of what was built (config and images), which the prediction cells depend on."""
     dst = _inside(out, out / "data" / name / f"s{severity}")
-    fp = _sha256_json({"v": CELL_VERSION, "clean": clean_fp, "corruption": name, "severity": severity,
-                       "frames": frames, "seed": cfg.seed})
+    fp = _sha256_json(
+        {
+            "v": CELL_VERSION,
+            "clean": clean_fp,
+            "corruption": name,
+            "severity": severity,
+            "frames": frames,
+            "seed": cfg.seed,
+        }
+    )
     marker = _read_marker(dst / CELL_MARKER)
     if marker is not None and marker.get("fingerprint") == fp:
         return dst
@@ -342,10 +379,20 @@ def ensure_cell(ds: OmniMVSDataset, out: Path, name: str, severity: int, frames:
     else:
         build_image_cell(ds, dst, name, severity, frames, cfg.seed)
     content = dataset_fingerprint(OmniMVSDataset.open(dst), frames)
-    _write_json(dst / CELL_MARKER, {"format": FORMAT, "fingerprint": fp, "content_sha256": content,
-                                    "corruption": name, "severity": severity,
-                                    "frames": frames, "seed": cfg.seed, "clean_dataset": str(ds.root),
-                                    "seconds": time.perf_counter() - t0})
+    _write_json(
+        dst / CELL_MARKER,
+        {
+            "format": FORMAT,
+            "fingerprint": fp,
+            "content_sha256": content,
+            "corruption": name,
+            "severity": severity,
+            "frames": frames,
+            "seed": cfg.seed,
+            "clean_dataset": str(ds.root),
+            "seconds": time.perf_counter() - t0,
+        },
+    )
     return dst
 
 
@@ -363,8 +410,10 @@ def method_fingerprint(cfg: RobustnessConfig, method: str) -> dict[str, Any]:
 
     ckpt = Path(cfg.checkpoint) if cfg.checkpoint else default_checkpoint()
     if ckpt is None or not ckpt.is_file():
-        raise RobustnessError(f"--checkpoint {cfg.checkpoint or '(the shipped model)'}: expected an OmniDS checkpoint "
-                              "file (train one with `omnids train`, or use --method sweep)")
+        raise RobustnessError(
+            f"--checkpoint {cfg.checkpoint or '(the shipped model)'}: expected an OmniDS checkpoint "
+            "file (train one with `omnids train`, or use --method sweep)"
+        )
     return {"method": "omnids", "checkpoint_sha256": _file_sha256(ckpt), "checkpoint": str(ckpt)}
 
 
@@ -373,15 +422,32 @@ def cell_metrics(res) -> dict[str, Any]:
     full = res.summary.get("frame_mean") or {}
     regions: dict[str, dict[str, Any]] = {}
     for set_name, reg in (res.regions or {}).items():
-        regions[set_name] = {str(lab["label"]): {"share": lab.get("share"),
-                                                  **{k: (lab.get("metrics") or {}).get(k) for k in ("MAE", ">3")}}
-                             for lab in reg.get("labels", [])}
-    return {"legacy": res.legacy, "full": {k: full.get(k) for k in FULL_METRICS if k in full},
-            "regions": regions, "frames_scored": len(res.frames.get("scored", []))}
+        regions[set_name] = {
+            str(lab["label"]): {
+                "share": lab.get("share"),
+                **{k: (lab.get("metrics") or {}).get(k) for k in ("MAE", ">3")},
+            }
+            for lab in reg.get("labels", [])
+        }
+    return {
+        "legacy": res.legacy,
+        "full": {k: full.get(k) for k in FULL_METRICS if k in full},
+        "regions": regions,
+        "frames_scored": len(res.frames.get("scored", [])),
+    }
 
 
-def ensure_scored(out: Path, data_root: Path, clean: OmniMVSDataset, frames: list[int], method: str, cell: str,
-                  cfg: RobustnessConfig, data_fp: str, mfp: dict[str, Any]) -> dict[str, Any] | None:
+def ensure_scored(
+    out: Path,
+    data_root: Path,
+    clean: OmniMVSDataset,
+    frames: list[int],
+    method: str,
+    cell: str,
+    cfg: RobustnessConfig,
+    data_fp: str,
+    mfp: dict[str, Any],
+) -> dict[str, Any] | None:
     """Predict `frames` of `data_root` with `method`, score them against the clean GT; skipped when the
     cell's marker verifies."""
     from benchmark.evaluate import score_predictions
@@ -397,17 +463,35 @@ def ensure_scored(out: Path, data_root: Path, clean: OmniMVSDataset, frames: lis
     if cfg.report_only:
         return None
     t0 = time.perf_counter()
-    run_predict(str(data_root), str(pred), method=method, checkpoint=cfg.checkpoint, frames=_frames_arg(frames),
-                device=cfg.device, progress=False, sweep_overrides=cfg.sweep_overrides() if method == "sweep" else None)
+    run_predict(
+        str(data_root),
+        str(pred),
+        method=method,
+        checkpoint=cfg.checkpoint,
+        frames=_frames_arg(frames),
+        device=cfg.device,
+        progress=False,
+        sweep_overrides=cfg.sweep_overrides() if method == "sweep" else None,
+    )
     t1 = time.perf_counter()
     # Scored against the clean dataset: the GT is the same bytes, and the clean folder has rigsim's region extras.
-    res = score_predictions(clean, pred, frames=frames, protocol="full", progress=False,
-                            cache_dir=str(out / "cache" / "regions"))
+    res = score_predictions(
+        clean, pred, frames=frames, protocol="full", progress=False, cache_dir=str(out / "cache" / "regions")
+    )
     res.write(result)
     metrics = cell_metrics(res)
-    _write_json(marker_path, {"format": FORMAT, "fingerprint": fp, "method": method, "cell": cell,
-                              "metrics": metrics, "seconds_predict": t1 - t0,
-                              "seconds_score": time.perf_counter() - t1})
+    _write_json(
+        marker_path,
+        {
+            "format": FORMAT,
+            "fingerprint": fp,
+            "method": method,
+            "cell": cell,
+            "metrics": metrics,
+            "seconds_predict": t1 - t0,
+            "seconds_score": time.perf_counter() - t1,
+        },
+    )
     return metrics
 
 
@@ -430,8 +514,13 @@ def relative_degradation(cell: dict[str, Any], clean: dict[str, Any]) -> dict[st
     return out
 
 
-def corruption_errors(cells: dict[str, dict[int, dict]], base_cells: dict[str, dict[int, dict]],
-                      clean: dict, base_clean: dict, metric: str) -> dict[str, Any]:
+def corruption_errors(
+    cells: dict[str, dict[int, dict]],
+    base_cells: dict[str, dict[int, dict]],
+    clean: dict,
+    base_clean: dict,
+    metric: str,
+) -> dict[str, Any]:
     """ImageNet-C's corruption error for one metric: CE_c = sum_s E_{c,s} / sum_s E^base_{c,s} and the relative
     CE_c = sum_s (E_{c,s} - E_clean) / sum_s (E^base_{c,s} - E^base_clean); mCE = mean over corruptions.
     A corruption whose baseline sum is 0 gets None and is left out of the mean; so does, for the relative CE,
@@ -452,8 +541,13 @@ def corruption_errors(cells: dict[str, dict[int, dict]], base_cells: dict[str, d
         rce[name] = (sum(v - e0 for v in e) / db) if degraded and e0 is not None else None
     mean = [v for v in ce.values() if v is not None]
     rmean = [v for v in rce.values() if v is not None]
-    return {"metric": metric, "ce": ce, "relative_ce": rce,
-            "mce": float(np.mean(mean)) if mean else None, "relative_mce": float(np.mean(rmean)) if rmean else None}
+    return {
+        "metric": metric,
+        "ce": ce,
+        "relative_ce": rce,
+        "mce": float(np.mean(mean)) if mean else None,
+        "relative_mce": float(np.mean(rmean)) if rmean else None,
+    }
 
 
 def regions_mean(clean: dict[str, Any], cells: dict[str, dict[int, dict]]) -> dict[str, dict[str, dict]]:
@@ -462,10 +556,17 @@ def regions_mean(clean: dict[str, Any], cells: dict[str, dict[int, dict]]) -> di
     for set_name, labels in (clean.get("regions") or {}).items():
         out[set_name] = {}
         for label, v in labels.items():
-            vals = [c["regions"][set_name][label]["MAE"] for sev in cells.values() for c in sev.values()
-                    if (c.get("regions") or {}).get(set_name, {}).get(label, {}).get("MAE") is not None]
-            out[set_name][label] = {"share": v.get("share"), "clean": v.get("MAE"),
-                                    "corrupted": float(np.mean(vals)) if vals else None}
+            vals = [
+                c["regions"][set_name][label]["MAE"]
+                for sev in cells.values()
+                for c in sev.values()
+                if (c.get("regions") or {}).get(set_name, {}).get(label, {}).get("MAE") is not None
+            ]
+            out[set_name][label] = {
+                "share": v.get("share"),
+                "clean": v.get("MAE"),
+                "corrupted": float(np.mean(vals)) if vals else None,
+            }
     return out
 
 
@@ -476,17 +577,35 @@ def summarise(cfg: RobustnessConfig, clean: dict[str, dict], cells: dict[str, di
         by = cells[method]
         methods[method] = {
             "clean": clean[method],
-            "cells": {name: {str(s): {**m, "relative_degradation": relative_degradation(m, clean[method])}
-                             for s, m in sorted(sev.items())} for name, sev in by.items()},
+            "cells": {
+                name: {
+                    str(s): {**m, "relative_degradation": relative_degradation(m, clean[method])}
+                    for s, m in sorted(sev.items())
+                }
+                for name, sev in by.items()
+            },
         }
         methods[method]["regions_mean"] = regions_mean(clean[method], by)
         if cfg.baseline != "none":
             b = cfg.baseline
             methods[method]["corruption_error"] = {
-                k: corruption_errors(by, cells[b], clean[method], clean[b], k) for k in LEGACY_METRICS}
-    return {"format": FORMAT, "config": to_plain(cfg), "baseline": cfg.baseline, "methods": methods,
-            "corruptions": {n: {"group": CORRUPTIONS[n].group, "description": CORRUPTIONS[n].description,
-                                "levels": CORRUPTIONS[n].levels} for n in cfg.corruptions if n in cells[cfg.method]}}
+                k: corruption_errors(by, cells[b], clean[method], clean[b], k) for k in LEGACY_METRICS
+            }
+    return {
+        "format": FORMAT,
+        "config": to_plain(cfg),
+        "baseline": cfg.baseline,
+        "methods": methods,
+        "corruptions": {
+            n: {
+                "group": CORRUPTIONS[n].group,
+                "description": CORRUPTIONS[n].description,
+                "levels": CORRUPTIONS[n].levels,
+            }
+            for n in cfg.corruptions
+            if n in cells[cfg.method]
+        },
+    }
 
 
 def _fmt_csv(v: Any) -> str:
@@ -495,16 +614,18 @@ def _fmt_csv(v: Any) -> str:
 
 def summary_csv(doc: dict[str, Any]) -> str:
     full_keys = [k for k in FULL_METRICS if k not in LEGACY_METRICS]
-    head = ["method", "corruption", "severity", *LEGACY_METRICS, *full_keys,
-            *[f"rel_{k}" for k in ERROR_METRICS]]
+    head = ["method", "corruption", "severity", *LEGACY_METRICS, *full_keys, *[f"rel_{k}" for k in ERROR_METRICS]]
     lines = [",".join(head)]
     for method, md in doc["methods"].items():
         rows = [("clean", "0", md["clean"], {})]
         rows += [(name, s, m, m["relative_degradation"]) for name, sev in md["cells"].items() for s, m in sev.items()]
         for name, s, m, rel in rows:
             vals = [_metric(m, k) for k in LEGACY_METRICS] + [(m.get("full") or {}).get(k) for k in full_keys]
-            lines.append(",".join([method, name, str(s)] + [_fmt_csv(v) for v in vals]
-                                  + [_fmt_csv(rel.get(k)) for k in ERROR_METRICS]))
+            lines.append(
+                ",".join(
+                    [method, name, str(s)] + [_fmt_csv(v) for v in vals] + [_fmt_csv(rel.get(k)) for k in ERROR_METRICS]
+                )
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -515,8 +636,20 @@ def regions_csv(doc: dict[str, Any]) -> str:
         for name, s, m in rows:
             for set_name, labels in (m.get("regions") or {}).items():
                 for label, v in labels.items():
-                    lines.append(",".join([method, name, str(s), set_name, f'"{label}"', _fmt_csv(v.get("share")),
-                                           _fmt_csv(v.get("MAE")), _fmt_csv(v.get(">3"))]))
+                    lines.append(
+                        ",".join(
+                            [
+                                method,
+                                name,
+                                str(s),
+                                set_name,
+                                f'"{label}"',
+                                _fmt_csv(v.get("share")),
+                                _fmt_csv(v.get("MAE")),
+                                _fmt_csv(v.get(">3")),
+                            ]
+                        )
+                    )
     return "\n".join(lines) + "\n"
 
 
@@ -544,7 +677,7 @@ def curves_figure(doc: dict[str, Any], metric: str, relative: bool = False) -> b
     cols = min(5, len(names))
     rows = math.ceil(len(names) / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(2.7 * cols, 2.3 * rows), squeeze=False, sharex=True)
-    for ax in axes.ravel()[len(names):]:
+    for ax in axes.ravel()[len(names) :]:
         ax.axis("off")
     colours = {"sweep": "tab:blue", "omnids": "tab:orange"}
     for ax, name in zip(axes.ravel(), names):
@@ -588,20 +721,35 @@ def render_html(doc: dict[str, Any], figures: dict[str, bytes]) -> str:
 
     env.filters["num"] = num
     env.globals["metric"] = _metric
-    return env.from_string(text).render(doc=doc, figures={k: _data_uri(v) for k, v in figures.items()},
-                                        legacy=LEGACY_METRICS, curve_metrics=CURVE_METRICS)
+    return env.from_string(text).render(
+        doc=doc,
+        figures={k: _data_uri(v) for k, v in figures.items()},
+        legacy=LEGACY_METRICS,
+        curve_metrics=CURVE_METRICS,
+    )
 
 
-def contact_sheet(ds: OmniMVSDataset, frame: int, name: str, seed: int, out_path: Path, render_root: Path | None,
-                  camera: int | None = None, width_px: int = 128) -> None:
+def contact_sheet(
+    ds: OmniMVSDataset,
+    frame: int,
+    name: str,
+    seed: int,
+    out_path: Path,
+    render_root: Path | None,
+    camera: int | None = None,
+    width_px: int = 128,
+) -> None:
     """clean + severities 1-5 of one corruption on one camera of `frame`, side by side (PNG)."""
     import cv2
 
     from benchmark.corruptions import failing_camera
     from rigsim.dataset import encode_png, read_png
 
-    k = camera if camera is not None else (failing_camera(seed, name, ds.num_cameras)
-                                           if name in ("camera_black", "camera_frozen") else 0)
+    k = (
+        camera
+        if camera is not None
+        else (failing_camera(seed, name, ds.num_cameras) if name in ("camera_black", "camera_frozen") else 0)
+    )
     images = ds.read_images(frame)
     invalid = [ds.invalid_mask(i) for i in range(ds.num_cameras)]
     panels, labels = [images[k]], ["clean"]
@@ -644,8 +792,9 @@ def run_robustness(cfg: RobustnessConfig) -> dict[str, Any]:
     frames = list(cfg.frames) or ds.frames("test" if "test" in ds.splits() else None)
     missing = [f for f in frames if not ds.image_path(0, f).is_file() or not ds.has_gt(f)]
     if missing:
-        raise RobustnessError(f"{ds.root}: --frames: no images or GT for frame(s) {missing[:10]}; expected frames the "
-                              "dataset holds")
+        raise RobustnessError(
+            f"{ds.root}: --frames: no images or GT for frame(s) {missing[:10]}; expected frames the dataset holds"
+        )
     out.mkdir(parents=True, exist_ok=True)
     if not cfg.report_only:
         _write_json(out / "config.json", to_plain(cfg))
@@ -654,8 +803,14 @@ def run_robustness(cfg: RobustnessConfig) -> dict[str, Any]:
     pending = [(n, s) for n in cfg.corruptions for s in cfg.severities]
     clean: dict[str, dict] = {}
     cells: dict[str, dict[str, dict[int, dict]]] = {m: {} for m in cfg.methods}
-    bar = tqdm(total=len(pending) * len(cfg.methods) + len(cfg.methods), unit="cell", desc="robustness",
-               disable=not cfg.progress, dynamic_ncols=True, file=sys.stderr)
+    bar = tqdm(
+        total=len(pending) * len(cfg.methods) + len(cfg.methods),
+        unit="cell",
+        desc="robustness",
+        disable=not cfg.progress,
+        dynamic_ncols=True,
+        file=sys.stderr,
+    )
     try:
         for m in cfg.methods:
             clean[m] = ensure_scored(out, ds.root, ds, frames, m, "clean", cfg, clean_fp, mfps[m])
@@ -667,8 +822,12 @@ def run_robustness(cfg: RobustnessConfig) -> dict[str, Any]:
             bar.set_postfix_str(cell_id(name, sev))
             root = ensure_cell(ds, out, name, sev, frames, cfg, clean_fp)
             data_fp = None if root is None else _read_marker(root / CELL_MARKER)["content_sha256"]
-            got = {m: None if root is None else ensure_scored(out, root, ds, frames, m, cell_id(name, sev), cfg,
-                                                              data_fp, mfps[m]) for m in cfg.methods}
+            got = {
+                m: None
+                if root is None
+                else ensure_scored(out, root, ds, frames, m, cell_id(name, sev), cfg, data_fp, mfps[m])
+                for m in cfg.methods
+            }
             bar.update(len(cfg.methods))
             if any(v is None for v in got.values()):  # only with --report-only
                 missing.append(cell_id(name, sev))
@@ -703,9 +862,12 @@ def write_report(out: Path, doc: dict[str, Any]) -> None:
 # ==================================================================================================
 # CLI
 # ==================================================================================================
-EPILOG = """\
+EPILOG = (
+    """\
 corruptions (5 severities each; docs/robustness.md shows them):
-  """ + "\n  ".join(f"{n:23s} {c.description}" for n, c in CORRUPTIONS.items()) + """
+  """
+    + "\n  ".join(f"{n:23s} {c.description}" for n, c in CORRUPTIONS.items())
+    + """
 
 examples:
   omnibench robustness --dataset runs/urban --method sweep --out runs/rob_urban
@@ -713,6 +875,7 @@ examples:
       --severities 1,3,5 --out runs/rob_urban
 A rerun of the same command skips the finished (corruption, severity) cells.
 """
+)
 
 
 def _severities(text: str) -> tuple[int, ...]:
@@ -727,47 +890,74 @@ def _severities(text: str) -> tuple[int, ...]:
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
     """The options of `omnibench robustness` (also `python -m omnirig.robustness`)."""
-    p.description = ("Corrupt a dataset's images (noise, blur, JPEG, light, dirt, flare, exposure and white-balance "
-                     "mismatch, a black or frozen camera) and its calibration (drift, re-rendered), run a depth "
-                     "method on every corruption and severity, score it, and report how much it degrades.")
+    p.description = (
+        "Corrupt a dataset's images (noise, blur, JPEG, light, dirt, flare, exposure and white-balance "
+        "mismatch, a black or frozen camera) and its calibration (drift, re-rendered), run a depth "
+        "method on every corruption and severity, score it, and report how much it degrades."
+    )
     p.epilog = EPILOG
     p.formatter_class = argparse.RawDescriptionHelpFormatter
     p.add_argument("--dataset", required=True, help="clean OmniMVS-layout dataset folder (never written)")
     p.add_argument("--out", required=True, help="output folder (resumable; everything is written below it)")
     p.add_argument("--method", default="sweep", choices=METHODS, help="method to test [sweep]")
     p.add_argument("--checkpoint", help="OmniDS checkpoint for --method/--baseline omnids [the shipped model]")
-    p.add_argument("--baseline", default="sweep", choices=(*METHODS, "none"),
-                   help="method the mean corruption error is normalised by [sweep]; 'none' skips it")
+    p.add_argument(
+        "--baseline",
+        default="sweep",
+        choices=(*METHODS, "none"),
+        help="method the mean corruption error is normalised by [sweep]; 'none' skips it",
+    )
     p.add_argument("--corruptions", default="all", help="'all' or a comma list of names (see below) [all]")
     p.add_argument("--severities", default="1-5", help="severities, e.g. 1-5 or 1,3,5 [1-5]")
     p.add_argument("--frames", help="split name or frame range [test if the dataset has a test split, else all]")
     p.add_argument("--seed", type=int, default=0, help="seed of every corruption [0]")
     p.add_argument("--sweep-window", type=int, help="sweep ZNCC window (odd) [the sweep's default]")
     p.add_argument("--sweep-aggregation", choices=("none", "box", "sgm"), help="sweep cost aggregation [sgm]")
-    p.add_argument("--sweep-grid", help="ERP grid the sweep works on, HxW@PHI (resampled to the evaluation grid) "
-                   "[80x320@45]")
-    p.add_argument("--executor", default="local", choices=("local", "ray"),
-                   help="where the calibration-drift frames render: here, or as Ray tasks [local]")
+    p.add_argument(
+        "--sweep-grid", help="ERP grid the sweep works on, HxW@PHI (resampled to the evaluation grid) [80x320@45]"
+    )
+    p.add_argument(
+        "--executor",
+        default="local",
+        choices=("local", "ray"),
+        help="where the calibration-drift frames render: here, or as Ray tasks [local]",
+    )
     p.add_argument("--ray-address", help="Ray cluster address for --executor ray (as rigsim render --address)")
     p.add_argument("--render-jobs", type=int, default=1, help="local render processes for the drift [1]")
     p.add_argument("--device", default="cpu", help="torch device of the methods [cpu]")
     p.add_argument("--sheets", action="store_true", help="also write a contact sheet per corruption (img/sheet_*.png)")
-    p.add_argument("--report-only", action="store_true",
-                   help="compute nothing: report the cells already finished in --out (e.g. while a run goes on)")
+    p.add_argument(
+        "--report-only",
+        action="store_true",
+        help="compute nothing: report the cells already finished in --out (e.g. while a run goes on)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def config_from_args(args: argparse.Namespace) -> RobustnessConfig:
     ds = OmniMVSDataset.open(args.dataset)
     frames = tuple(ds.frames(args.frames if args.frames else ("test" if "test" in ds.splits() else None)))
-    data = {"dataset": str(args.dataset), "out": str(args.out), "method": args.method, "baseline": args.baseline,
-            "checkpoint": args.checkpoint, "corruptions": parse_corruptions(args.corruptions),
-            "severities": list(_severities(args.severities)), "frames": list(frames), "seed": args.seed,
-            "sweep_window": args.sweep_window, "sweep_aggregation": args.sweep_aggregation,
-            "sweep_grid": args.sweep_grid,
-            "executor": args.executor, "ray_address": args.ray_address, "render_jobs": args.render_jobs,
-            "device": args.device, "sheets": args.sheets, "report_only": args.report_only,
-            "progress": not args.no_progress}
+    data = {
+        "dataset": str(args.dataset),
+        "out": str(args.out),
+        "method": args.method,
+        "baseline": args.baseline,
+        "checkpoint": args.checkpoint,
+        "corruptions": parse_corruptions(args.corruptions),
+        "severities": list(_severities(args.severities)),
+        "frames": list(frames),
+        "seed": args.seed,
+        "sweep_window": args.sweep_window,
+        "sweep_aggregation": args.sweep_aggregation,
+        "sweep_grid": args.sweep_grid,
+        "executor": args.executor,
+        "ray_address": args.ray_address,
+        "render_jobs": args.render_jobs,
+        "device": args.device,
+        "sheets": args.sheets,
+        "report_only": args.report_only,
+        "progress": not args.no_progress,
+    }
     if args.sweep_window is not None and (args.sweep_window < 1 or args.sweep_window % 2 == 0):
         raise RobustnessError(f"--sweep-window {args.sweep_window}: expected a positive odd number of pixels")
     if args.sweep_grid is not None:
@@ -776,7 +966,9 @@ def config_from_args(args: argparse.Namespace) -> RobustnessConfig:
         try:
             ErpGrid.parse(args.sweep_grid)
         except ValueError as exc:
-            raise RobustnessError(f"--sweep-grid {args.sweep_grid!r}: expected HxW@PHI, e.g. 40x160@45 ({exc})") from None
+            raise RobustnessError(
+                f"--sweep-grid {args.sweep_grid!r}: expected HxW@PHI, e.g. 40x160@45 ({exc})"
+            ) from None
     if args.render_jobs < 1:
         raise RobustnessError(f"--render-jobs {args.render_jobs}: expected at least 1")
     return from_mapping(RobustnessConfig, data, source="command line")

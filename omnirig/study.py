@@ -131,7 +131,9 @@ def _spec_options(text: str, spec: str, allowed: dict[str, type]) -> dict[str, A
         try:
             out[key] = allowed[key](value)
         except ValueError:
-            raise StudyError(f"--rig {spec!r}: option {key!r}: expected a {allowed[key].__name__}, got {value!r}") from None
+            raise StudyError(
+                f"--rig {spec!r}: option {key!r}: expected a {allowed[key].__name__}, got {value!r}"
+            ) from None
     return out
 
 
@@ -147,8 +149,12 @@ def _with_fov(cfg: RigConfig, fov_deg: float, spec: str) -> RigConfig:
     return new
 
 
-def back_to_back(fov_deg: float = 220.0, separation_m: float = 0.3, min_depth_m: float = 1.65,
-                 image_size: tuple[int, int] = (768, 800)) -> RigConfig:
+def back_to_back(
+    fov_deg: float = 220.0,
+    separation_m: float = 0.3,
+    min_depth_m: float = 1.65,
+    image_size: tuple[int, int] = (768, 800),
+) -> RigConfig:
     """Two equidistant fisheyes of `rigsim.equidistant_ring`'s lens, one facing front (+Z) `separation_m / 2`
     above the rig centre, one facing back below it: the vertical baseline triangulates the side band that
     both lenses see (|angle from the Z = 0 plane| < fov/2 - 90 deg)."""
@@ -189,14 +195,20 @@ def parse_rig_spec(text: str, out: Path) -> RigSpec:
             cfg = equidistant_ring(radius_m=o.get("radius", 0.6), num_cameras=o["n"], fov_deg=o.get("fov", 220.0))
         except ValueError as exc:
             raise StudyError(f"--rig {text!r}: {exc}") from None
-        default = f"ring{o['n']}" + (f"-r{o['radius']:g}" if "radius" in o else "") + (
-            f"-fov{o['fov']:g}" if "fov" in o else "")
+        default = (
+            f"ring{o['n']}"
+            + (f"-r{o['radius']:g}" if "radius" in o else "")
+            + (f"-fov{o['fov']:g}" if "fov" in o else "")
+        )
         derived = True
     elif base == "back-to-back":
         o = _spec_options(opts, text, {"fov": float, "separation": float})
         cfg = back_to_back(o.get("fov", 220.0), o.get("separation", 0.3))
-        default = "b2b" + (f"-fov{o['fov']:g}" if "fov" in o else "") + (
-            f"-s{o['separation']:g}" if "separation" in o else "")
+        default = (
+            "b2b"
+            + (f"-fov{o['fov']:g}" if "fov" in o else "")
+            + (f"-s{o['separation']:g}" if "separation" in o else "")
+        )
         derived = True
     else:
         o = _spec_options(opts, text, {"fov": float})
@@ -273,8 +285,9 @@ def pixel_angle_rad(cfg: RigConfig) -> np.ndarray:
     return np.asarray(out)
 
 
-def pair_geometry(centres_m: np.ndarray, dirs: np.ndarray, invdepth_per_m: np.ndarray, pairs: list[tuple[int, int]]
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def pair_geometry(
+    centres_m: np.ndarray, dirs: np.ndarray, invdepth_per_m: np.ndarray, pairs: list[tuple[int, int]]
+) -> tuple[np.ndarray, np.ndarray]:
     """Per camera pair and direction: triangulation angle (rad) and inverse-depth sensitivity (m).
 
     The point is P = d / rho (rho = inverse depth along the ERP ray from the rig origin). Camera k sees it
@@ -325,7 +338,9 @@ def gt_grid(root: Path):
 
     g = OmniMVSDataset.open(root).config.rigsim.get("gt_erp")
     if not isinstance(g, dict):
-        raise StudyError(f"{Path(root) / 'config.yaml'}: field 'rigsim.gt_erp': expected the GT grid of a rigsim dataset")
+        raise StudyError(
+            f"{Path(root) / 'config.yaml'}: field 'rigsim.gt_erp': expected the GT grid of a rigsim dataset"
+        )
     return ErpGrid(int(g["height"]), int(g["width"]), float(g["phi_max_deg"]))
 
 
@@ -349,8 +364,9 @@ def frame_geometry(root: Path, frame: int, pixel_rad: np.ndarray) -> FrameGeomet
     px = np.asarray([(pixel_rad[i] + pixel_rad[j]) / 2 for i, j in pairs])[:, None, None]
     idx_per_px = np.where(both, px / np.maximum(sens, 1e-12) / index.step, np.inf).min(0)
     stereo = both.any(0)
-    return FrameGeometry(count, surface, np.where(stereo, np.degrees(best_angle), np.nan),
-                         np.where(stereo, idx_per_px, np.nan))
+    return FrameGeometry(
+        count, surface, np.where(stereo, np.degrees(best_angle), np.nan), np.where(stereo, idx_per_px, np.nan)
+    )
 
 
 def _wquantile(values: np.ndarray, weights: np.ndarray, q: float) -> float | None:
@@ -379,17 +395,25 @@ def geometry_stats(frames: list[FrameGeometry], solid_angle_sr: np.ndarray, num_
         "cams_seeing_share": share,  # of the surface directions
         "stereo_share": float(np.where(stereo, w, 0).sum() / max(ws.sum(), 1e-30)),
         "mean_cams_seeing": float((count * ws).sum() / max(ws.sum(), 1e-30)),
-        "best_angle_deg": {"p10": _wquantile(ang, ws, 0.1), "median": _wquantile(ang, ws, 0.5),
-                           "p90": _wquantile(ang, ws, 0.9),
-                           "share_below_1deg": float(np.where(stereo & (ang < 1.0), w, 0).sum()
-                                                     / max(np.where(stereo, w, 0).sum(), 1e-30))},
-        "index_per_px": {"p10": _wquantile(res, ws, 0.1), "median": _wquantile(res, ws, 0.5),
-                         "p90": _wquantile(res, ws, 0.9)},
+        "best_angle_deg": {
+            "p10": _wquantile(ang, ws, 0.1),
+            "median": _wquantile(ang, ws, 0.5),
+            "p90": _wquantile(ang, ws, 0.9),
+            "share_below_1deg": float(
+                np.where(stereo & (ang < 1.0), w, 0).sum() / max(np.where(stereo, w, 0).sum(), 1e-30)
+            ),
+        },
+        "index_per_px": {
+            "p10": _wquantile(res, ws, 0.1),
+            "median": _wquantile(res, ws, 0.5),
+            "p90": _wquantile(res, ws, 0.9),
+        },
     }
 
 
-def resolution_vs_distance(cfg: RigConfig, distances_m: tuple[float, ...], pixel_rad: np.ndarray,
-                           erp_spec: str = "80x160@90") -> dict[str, Any]:
+def resolution_vs_distance(
+    cfg: RigConfig, distances_m: tuple[float, ...], pixel_rad: np.ndarray, erp_spec: str = "80x160@90"
+) -> dict[str, Any]:
     """The index resolution the geometry predicts on spheres of radius d (no occlusion): per distance, the
     solid-angle median over directions in the view of >= 2 cameras of the best pair's inverse-index units
     per pixel of disparity, and the range error (m) that one pixel of disparity and one index unit are."""
@@ -410,19 +434,32 @@ def resolution_vs_distance(cfg: RigConfig, distances_m: tuple[float, ...], pixel
         res = np.where(np.isfinite(res), res, np.nan)
         med = _wquantile(res, w, 0.5)
         idx = float(index.range_to_index(np.float64(d))[0])
-        one_index_m = float(index.index_to_range(np.float64(idx - 0.5))[0] - index.index_to_range(np.float64(idx + 0.5))[0])
-        rows.append({"distance_m": d, "index_per_px_median": med, "stereo_share": float(w[np.isfinite(res)].sum() / w.sum()),
-                     "one_index_m": one_index_m, "range_error_per_px_m": None if med is None else med * one_index_m})
+        one_index_m = float(
+            index.index_to_range(np.float64(idx - 0.5))[0] - index.index_to_range(np.float64(idx + 0.5))[0]
+        )
+        rows.append(
+            {
+                "distance_m": d,
+                "index_per_px_median": med,
+                "stereo_share": float(w[np.isfinite(res)].sum() / w.sum()),
+                "one_index_m": one_index_m,
+                "range_error_per_px_m": None if med is None else med * one_index_m,
+            }
+        )
     return {"grid": erp_spec, "rows": rows}
 
 
 def rig_cost(cfg: RigConfig) -> dict[str, Any]:
     cams = cfg.rig.cameras
-    return {"cameras": len(cams), "pixels": int(sum(c.height * c.width for c in cams)),
-            "valid_pixels": int(sum(c.height * c.width - int(c.invalid_mask().sum()) for c in cams)),
-            "image_sizes": sorted({f"{c.height}x{c.width}" for c in cams}),
-            "max_fov_deg": sorted({float(c.max_fov_deg) for c in cams}), "radius_m": cfg.rig.radius_m(),
-            "min_depth_m": float(cfg.min_depth_m)}
+    return {
+        "cameras": len(cams),
+        "pixels": int(sum(c.height * c.width for c in cams)),
+        "valid_pixels": int(sum(c.height * c.width - int(c.invalid_mask().sum()) for c in cams)),
+        "image_sizes": sorted({f"{c.height}x{c.width}" for c in cams}),
+        "max_fov_deg": sorted({float(c.max_fov_deg) for c in cams}),
+        "radius_m": cfg.rig.radius_m(),
+        "min_depth_m": float(cfg.min_depth_m),
+    }
 
 
 # ==================================================================================================
@@ -446,15 +483,30 @@ def render_rig(cfg: StudyConfig, rig: RigSpec, scene, frames: tuple[int, ...], e
 
     out = Path(cfg.out) / "data" / rig.label
     settings = RenderSettings(spp=cfg.spp, gt=GroundTruthSettings(ErpGrid.parse(cfg.gt_erp), fisheye_maps=False))
-    job = DatasetJob(out=out, rig_source=rig.source, scene=scene, frames=frames, seed=cfg.seed, scale=cfg.scale,
-                     settings=settings, test_frames=frames, jobs=cfg.jobs, progress=cfg.progress)
+    job = DatasetJob(
+        out=out,
+        rig_source=rig.source,
+        scene=scene,
+        frames=frames,
+        seed=cfg.seed,
+        scale=cfg.scale,
+        settings=settings,
+        test_frames=frames,
+        jobs=cfg.jobs,
+        progress=cfg.progress,
+    )
     summary = render_dataset(job, log=log.info, executor=executor)
     if summary.interrupted:
         raise KeyboardInterrupt
     if not summary.ok:
         raise StudyError(f"{out}: rendering failed: " + "; ".join(f.message for f in summary.failed))
-    log.info("%s: %d frame(s) rendered, %d already done (%.1f s)", rig.label, len(summary.rendered),
-             len(summary.skipped), summary.seconds)
+    log.info(
+        "%s: %d frame(s) rendered, %d already done (%.1f s)",
+        rig.label,
+        len(summary.rendered),
+        len(summary.skipped),
+        summary.seconds,
+    )
     return out
 
 
@@ -480,10 +532,14 @@ def _checkpoint_for(cfg: StudyConfig, rig: RigSpec) -> tuple[str | None, str]:
 
     shipped = default_checkpoint()
     name, scale = SHIPPED_RIG
-    if shipped is not None and rig_fingerprint(rig.config.scaled(cfg.scale)) == rig_fingerprint(load_rig(name).scaled(scale)):
+    if shipped is not None and rig_fingerprint(rig.config.scaled(cfg.scale)) == rig_fingerprint(
+        load_rig(name).scaled(scale)
+    ):
         return str(shipped), f"the shipped model ({name} at {scale:g} scale)"
-    return None, (f"OmniDS not run on {rig.label}: the shipped model is trained for the {name} rig at {scale:g} "
-                  f"scale only; give --checkpoint {rig.label}=PATH for this rig")
+    return None, (
+        f"OmniDS not run on {rig.label}: the shipped model is trained for the {name} rig at {scale:g} "
+        f"scale only; give --checkpoint {rig.label}=PATH for this rig"
+    )
 
 
 def predict(cfg: StudyConfig, rig: RigSpec, method: str, data: Path, checkpoint: str | None) -> Path:
@@ -493,8 +549,13 @@ def predict(cfg: StudyConfig, rig: RigSpec, method: str, data: Path, checkpoint:
 
     pdir = Path(cfg.out) / "pred" / rig.label / method
     frames = tuple(sorted(_frames(cfg)))
-    key = _stamp_key({"method": method, "checkpoint": _sha256(Path(checkpoint)) if checkpoint else None,
-                      "records": [_sha256(data / record_relpath(f)) for f in frames]})
+    key = _stamp_key(
+        {
+            "method": method,
+            "checkpoint": _sha256(Path(checkpoint)) if checkpoint else None,
+            "records": [_sha256(data / record_relpath(f)) for f in frames],
+        }
+    )
     stamp = pdir / "study_stamp.json"
     if _fresh(stamp, key, pdir / "prediction.json", *(pdir / f"{f:05d}.tiff" for f in frames)):
         log.info("%s %s: predictions up to date", rig.label, method)
@@ -510,13 +571,15 @@ def score(cfg: StudyConfig, rig: RigSpec, method: str, data: Path, pdir: Path, p
     from benchmark.results import Results
 
     path = Path(cfg.out) / "results" / rig.label / f"{method}.{protocol}.json"
-    key = _stamp_key({"pred": _sha256(pdir / "study_stamp.json"), "protocol": protocol,
-                      "config": _sha256(data / "config.yaml")})
+    key = _stamp_key(
+        {"pred": _sha256(pdir / "study_stamp.json"), "protocol": protocol, "config": _sha256(data / "config.yaml")}
+    )
     stamp = path.with_suffix(".stamp.json")
     if _fresh(stamp, key, path):
         return Results.read(path)
-    res = score_predictions(data, pdir, frames="test", protocol=protocol, progress=cfg.progress,
-                            cache_dir=str(Path(cfg.out) / "cache"))
+    res = score_predictions(
+        data, pdir, frames="test", protocol=protocol, progress=cfg.progress, cache_dir=str(Path(cfg.out) / "cache")
+    )
     res.write(path)
     _write_stamp(stamp, key, {"protocol": protocol})
     return res
@@ -537,11 +600,20 @@ def _frames(cfg: StudyConfig) -> list[int]:
 def _method_numbers(legacy_res, full_res) -> dict[str, Any]:
     regions = {}
     for name, reg in full_res.regions.items():
-        regions[name] = [{"label": lab["label"], "share": lab["share"], "count": lab["count"],
-                          "metrics": lab["metrics"]} for lab in reg["labels"]]
-    return {"legacy": legacy_res.summary.get("legacy"), "full": {"legacy": full_res.summary.get("legacy"),
-            "frame_mean": full_res.summary.get("frame_mean"), "pooled": full_res.summary.get("pooled")},
-            "regions": regions, "frames_scored": full_res.frames.get("scored")}
+        regions[name] = [
+            {"label": lab["label"], "share": lab["share"], "count": lab["count"], "metrics": lab["metrics"]}
+            for lab in reg["labels"]
+        ]
+    return {
+        "legacy": legacy_res.summary.get("legacy"),
+        "full": {
+            "legacy": full_res.summary.get("legacy"),
+            "frame_mean": full_res.summary.get("frame_mean"),
+            "pooled": full_res.summary.get("pooled"),
+        },
+        "regions": regions,
+        "frames_scored": full_res.frames.get("scored"),
+    }
 
 
 # ==================================================================================================
@@ -572,8 +644,9 @@ def geometry_figure(label: str, geo: FrameGeometry, num_cameras: int, path: Path
     cmap = ListedColormap(colours[: num_cameras + 1])
     count = np.where(geo.surface, geo.cams_seeing, -1).astype(float)
     count[count < 0] = np.nan
-    im = axes[0].imshow(count, cmap=cmap, norm=BoundaryNorm(np.arange(-0.5, num_cameras + 1), num_cameras + 1),
-                        interpolation="nearest")
+    im = axes[0].imshow(
+        count, cmap=cmap, norm=BoundaryNorm(np.arange(-0.5, num_cameras + 1), num_cameras + 1), interpolation="nearest"
+    )
     fig.colorbar(im, ax=axes[0], ticks=range(num_cameras + 1), fraction=0.025, label="cameras")
     axes[0].set_title(f"{label}: cameras seeing the GT point (white: sky)", fontsize=9)
     # Fixed logarithmic scales, the same for every rig, so that the maps compare across rigs.
@@ -598,16 +671,31 @@ def resolution_figure(curves: dict[str, dict[str, Any]], path: Path) -> str:
     fig, axes = plt.subplots(1, 2, figsize=(12, 3.6))
     for label, c in curves.items():
         d = [r["distance_m"] for r in c["rows"]]
-        axes[0].plot(d, [np.nan if r["index_per_px_median"] is None else r["index_per_px_median"] for r in c["rows"]],
-                     label=label)
-        axes[1].plot(d, [np.nan if r["range_error_per_px_m"] is None else r["range_error_per_px_m"] for r in c["rows"]],
-                     label=label)
+        axes[0].plot(
+            d,
+            [np.nan if r["index_per_px_median"] is None else r["index_per_px_median"] for r in c["rows"]],
+            label=label,
+        )
+        axes[1].plot(
+            d,
+            [np.nan if r["range_error_per_px_m"] is None else r["range_error_per_px_m"] for r in c["rows"]],
+            label=label,
+        )
     first = next(iter(curves.values()))["rows"]
     axes[1].plot([r["distance_m"] for r in first], [r["one_index_m"] for r in first], "k--", label="1 index unit")
-    axes[0].set(xscale="log", xlabel="distance (m)", ylabel="index units per pixel (median)",
-                title="inverse-index resolution of one pixel of disparity")
-    axes[1].set(xscale="log", yscale="log", xlabel="distance (m)", ylabel="range error (m)",
-                title="range error of one pixel of disparity")
+    axes[0].set(
+        xscale="log",
+        xlabel="distance (m)",
+        ylabel="index units per pixel (median)",
+        title="inverse-index resolution of one pixel of disparity",
+    )
+    axes[1].set(
+        xscale="log",
+        yscale="log",
+        xlabel="distance (m)",
+        ylabel="range error (m)",
+        title="range error of one pixel of disparity",
+    )
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
@@ -673,8 +761,10 @@ def run_study(cfg: StudyConfig) -> StudyResult:
     min_depths = {r.label: r.config.min_depth_m for r in rigs}
     notes: list[str] = []
     if len(set(min_depths.values())) > 1:
-        notes.append(f"the rigs have different min depths {min_depths}: index errors (% of N) are on different "
-                     "scales; compare AbsRel and the metric-depth family instead")
+        notes.append(
+            f"the rigs have different min depths {min_depths}: index errors (% of N) are on different "
+            "scales; compare AbsRel and the metric-depth family instead"
+        )
     executor = _executor(cfg)
     # Everything is checked: now write.
     out.mkdir(parents=True, exist_ok=True)
@@ -689,10 +779,18 @@ def run_study(cfg: StudyConfig) -> StudyResult:
     for label, h in hashes.items():
         if h != ref:
             bad = [f for f in frames if h[f] != ref[f]]
-            raise RuntimeError(f"rig {label} saw another world than {labels[0]} in frames {bad} (scene content hashes "
-                               "differ): the scene generator depends on the rig")
-    summary: dict[str, Any] = {"format": "omnirig-study/1", "config": to_plain(cfg), "scene": scene.to_dict(0.0),
-                               "frames": list(frames), "rigs": {}, "notes": notes}
+            raise RuntimeError(
+                f"rig {label} saw another world than {labels[0]} in frames {bad} (scene content hashes "
+                "differ): the scene generator depends on the rig"
+            )
+    summary: dict[str, Any] = {
+        "format": "omnirig-study/1",
+        "config": to_plain(cfg),
+        "scene": scene.to_dict(0.0),
+        "frames": list(frames),
+        "rigs": {},
+        "notes": notes,
+    }
     fig_dir = out / "figures"
     images: dict[str, Any] = {"geometry": {}}
     curves = {}
@@ -703,13 +801,21 @@ def run_study(cfg: StudyConfig) -> StudyResult:
         geos = [frame_geometry(root, f, px) for f in frames]
         stats = geometry_stats(geos, gt_grid(root).solid_angle_sr(), scaled.rig.num_cameras)
         curves[rig.label] = resolution_vs_distance(scaled, DISTANCES_M, px)
-        images["geometry"][rig.label] = geometry_figure(rig.label, geos[0], scaled.rig.num_cameras,
-                                                        fig_dir / f"geometry_{rig.label}.png")
-        summary["rigs"][rig.label] = {"spec": rig.spec, "source": rig.source, "dataset": str(root),
-                                      "cost": rig_cost(scaled), "pixel_angle_deg": np.degrees(px).tolist(),
-                                      "scene_hashes": {str(k): v for k, v in hashes[rig.label].items()},
-                                      "geometry": stats, "resolution_vs_distance": curves[rig.label],
-                                      "methods": {}, "skipped": {}}
+        images["geometry"][rig.label] = geometry_figure(
+            rig.label, geos[0], scaled.rig.num_cameras, fig_dir / f"geometry_{rig.label}.png"
+        )
+        summary["rigs"][rig.label] = {
+            "spec": rig.spec,
+            "source": rig.source,
+            "dataset": str(root),
+            "cost": rig_cost(scaled),
+            "pixel_angle_deg": np.degrees(px).tolist(),
+            "scene_hashes": {str(k): v for k, v in hashes[rig.label].items()},
+            "geometry": stats,
+            "resolution_vs_distance": curves[rig.label],
+            "methods": {},
+            "skipped": {},
+        }
     images["resolution"] = resolution_figure(curves, fig_dir / "resolution.png")
     for rig in rigs:
         entry = summary["rigs"][rig.label]
@@ -731,12 +837,18 @@ def run_study(cfg: StudyConfig) -> StudyResult:
                 notes.append(msg)
                 continue
             res = {p: score(cfg, rig, method, data[rig.label], pdir, p) for p in PROTOCOLS}
-            entry["methods"][method] = {**_method_numbers(res["legacy"], res["full"]), "predictions": str(pdir),
-                                        "checkpoint": ckpt, "checkpoint_why": why or None,
-                                        "results": {p: str(out / "results" / rig.label / f"{method}.{p}.json")
-                                                    for p in PROTOCOLS}}
-    bars = [{"scene": cfg.scene, "rig": label, "method": m, **(v["legacy"] or {})}
-            for label, e in summary["rigs"].items() for m, v in e["methods"].items()]
+            entry["methods"][method] = {
+                **_method_numbers(res["legacy"], res["full"]),
+                "predictions": str(pdir),
+                "checkpoint": ckpt,
+                "checkpoint_why": why or None,
+                "results": {p: str(out / "results" / rig.label / f"{method}.{p}.json") for p in PROTOCOLS},
+            }
+    bars = [
+        {"scene": cfg.scene, "rig": label, "method": m, **(v["legacy"] or {})}
+        for label, e in summary["rigs"].items()
+        for m, v in e["methods"].items()
+    ]
     images["metrics"] = metrics_figure(bars, fig_dir / "metrics.png")
     summary["seconds"] = time.perf_counter() - t0
     atomic_write_bytes(out / "study.json", json.dumps(summary, indent=1, default=_json_default).encode())
@@ -780,8 +892,13 @@ def region_tables(summary: dict[str, Any]) -> list[dict[str, Any]]:
             for label, m in cols:
                 r = cells.get((lab, label, m))
                 met = (r or {}).get("metrics") or {}
-                vals.append({"share": _fmt(100 * r["share"], 1) if r else "–", "MAE": _fmt(met.get("MAE")),
-                             "gt3": _fmt(met.get(">3"))})
+                vals.append(
+                    {
+                        "share": _fmt(100 * r["share"], 1) if r else "–",
+                        "MAE": _fmt(met.get("MAE")),
+                        "gt3": _fmt(met.get(">3")),
+                    }
+                )
             rows.append({"label": lab, "cells": vals})
         tables.append({"name": name, "columns": [f"{a} / {b}" for a, b in cols], "rows": rows})
     return tables
@@ -791,11 +908,15 @@ def write_report(out: Path, summary: dict[str, Any], images: dict[str, Any]) -> 
     """index.html from templates/study.html.j2 (Jinja2, autoescaped)."""
     import jinja2
 
-    env = jinja2.Environment(loader=jinja2.FileSystemLoader(Path(__file__).parent / "templates"),
-                             autoescape=True, undefined=jinja2.StrictUndefined)
+    env = jinja2.Environment(
+        loader=jinja2.FileSystemLoader(Path(__file__).parent / "templates"),
+        autoescape=True,
+        undefined=jinja2.StrictUndefined,
+    )
     env.filters["f"] = _fmt
-    page = env.get_template("study.html.j2").render(s=summary, images=images, tables=region_tables(summary),
-                                                    headline=HEADLINE, full_keys=FULL_KEYS)
+    page = env.get_template("study.html.j2").render(
+        s=summary, images=images, tables=region_tables(summary), headline=HEADLINE, full_keys=FULL_KEYS
+    )
     path = out / "index.html"
     atomic_write_bytes(path, page.encode())
     return path
@@ -820,51 +941,90 @@ Rerunning the same command resumes: finished frames, predictions and scores are 
 
 
 def configure_parser(p: argparse.ArgumentParser) -> None:
-    p.description = ("Render the same scene frames with every candidate rig, run the depth methods, score them "
-                     "with omnibench and write one comparison report (index.html, study.json) with per rig: what "
-                     "the cameras see, how well they triangulate, the predicted index resolution against "
-                     "distance, the measured metrics and the rig cost.")
+    p.description = (
+        "Render the same scene frames with every candidate rig, run the depth methods, score them "
+        "with omnibench and write one comparison report (index.html, study.json) with per rig: what "
+        "the cameras see, how well they triangulate, the predicted index resolution against "
+        "distance, the measured metrics and the rig cost."
+    )
     p.epilog = EPILOG
     p.formatter_class = argparse.RawDescriptionHelpFormatter
-    p.add_argument("--rig", action="append", required=True, metavar="SPEC",
-                   help="a candidate rig (repeat for each; see below)")
+    p.add_argument(
+        "--rig", action="append", required=True, metavar="SPEC", help="a candidate rig (repeat for each; see below)"
+    )
     p.add_argument("--scene", required=True, metavar="NAME", help="scene generator (list them with `rigsim scenes`)")
-    p.add_argument("-p", "--param", action="append", default=[], metavar="KEY=VALUE",
-                   help="generator parameter, repeatable; VALUE is YAML")
+    p.add_argument(
+        "-p",
+        "--param",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="generator parameter, repeatable; VALUE is YAML",
+    )
     p.add_argument("--frames", default="1-2", help="frame numbers, 1-based: '1-4' or '1,3' (default: %(default)s)")
     p.add_argument("--out", required=True, help="study folder (everything is written under it)")
-    p.add_argument("--methods", default="sweep,omnids",
-                   help="comma list of sweep, omnids (default: %(default)s)")
-    p.add_argument("--checkpoint", action="append", default=[], metavar="[LABEL=]PATH",
-                   help="OmniDS checkpoint for every rig (PATH) or one rig (LABEL=PATH); without one, OmniDS runs "
-                        "only on the rig of the shipped model (omnimvs-urban at 0.25 scale)")
-    p.add_argument("--scale", type=float, default=0.25,
-                   help="image scale of every rig, e.g. 0.25 for 192x200 from 768x800 (default: %(default)s)")
+    p.add_argument("--methods", default="sweep,omnids", help="comma list of sweep, omnids (default: %(default)s)")
+    p.add_argument(
+        "--checkpoint",
+        action="append",
+        default=[],
+        metavar="[LABEL=]PATH",
+        help="OmniDS checkpoint for every rig (PATH) or one rig (LABEL=PATH); without one, OmniDS runs "
+        "only on the rig of the shipped model (omnimvs-urban at 0.25 scale)",
+    )
+    p.add_argument(
+        "--scale",
+        type=float,
+        default=0.25,
+        help="image scale of every rig, e.g. 0.25 for 192x200 from 768x800 (default: %(default)s)",
+    )
     p.add_argument("--spp", type=int, default=16, help="samples per pixel (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="base scene seed; frame k uses SeedSequence([seed, k]) (default: 0)")
+    p.add_argument(
+        "--seed", type=int, default=0, help="base scene seed; frame k uses SeedSequence([seed, k]) (default: 0)"
+    )
     p.add_argument("--jobs", type=int, default=1, help="local render processes (default: %(default)s)")
-    p.add_argument("--executor", choices=("local", "ray"), default="local",
-                   help="render frames here or as Ray tasks, as `rigsim render --executor` (default: %(default)s)")
+    p.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="render frames here or as Ray tasks, as `rigsim render --executor` (default: %(default)s)",
+    )
     p.add_argument("--address", default=None, help="Ray cluster address (with --executor ray)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
 def config_from_args(args: argparse.Namespace) -> StudyConfig:
-    data = {"rigs": list(args.rig), "scene": args.scene, "out": str(args.out), "frames": args.frames,
-            "params": list(args.param), "methods": [m.strip() for m in args.methods.split(",") if m.strip()],
-            "checkpoints": list(args.checkpoint), "scale": args.scale, "spp": args.spp, "seed": args.seed,
-            "executor": args.executor, "address": args.address, "jobs": args.jobs, "progress": not args.no_progress}
+    data = {
+        "rigs": list(args.rig),
+        "scene": args.scene,
+        "out": str(args.out),
+        "frames": args.frames,
+        "params": list(args.param),
+        "methods": [m.strip() for m in args.methods.split(",") if m.strip()],
+        "checkpoints": list(args.checkpoint),
+        "scale": args.scale,
+        "spp": args.spp,
+        "seed": args.seed,
+        "executor": args.executor,
+        "address": args.address,
+        "jobs": args.jobs,
+        "progress": not args.no_progress,
+    }
     return from_mapping(StudyConfig, data, source="rigsim study options", error=StudyError)
 
 
 def print_summary(summary: dict[str, Any]) -> str:
-    lines = [f"{'rig':16} {'cams':>4} {'Mpx':>6} {'stereo%':>7} {'angle°':>7} {'idx/px':>6} {'method':8} "
-             + " ".join(f"{k:>6}" for k in HEADLINE)]
+    lines = [
+        f"{'rig':16} {'cams':>4} {'Mpx':>6} {'stereo%':>7} {'angle°':>7} {'idx/px':>6} {'method':8} "
+        + " ".join(f"{k:>6}" for k in HEADLINE)
+    ]
     for label, e in summary["rigs"].items():
         g = e["geometry"]
-        head = (f"{label:16} {e['cost']['cameras']:>4} {e['cost']['pixels'] / 1e6:>6.3f} "
-                f"{100 * g['stereo_share']:>7.1f} {_fmt(g['best_angle_deg']['median'], 1):>7} "
-                f"{_fmt(g['index_per_px']['median']):>6}")
+        head = (
+            f"{label:16} {e['cost']['cameras']:>4} {e['cost']['pixels'] / 1e6:>6.3f} "
+            f"{100 * g['stereo_share']:>7.1f} {_fmt(g['best_angle_deg']['median'], 1):>7} "
+            f"{_fmt(g['index_per_px']['median']):>6}"
+        )
         methods = e["methods"] or {"–": {"legacy": None}}
         for m, v in methods.items():
             leg = v["legacy"] or {}

@@ -29,7 +29,12 @@ class _Numpy:
     @staticmethod
     def asarray(x, like=None):
         if like is not None:
-            return np.asarray(x, dtype=np.result_type(like, np.float32) if np.issubdtype(np.asarray(like).dtype, np.floating) else np.float64)
+            return np.asarray(
+                x,
+                dtype=np.result_type(like, np.float32)
+                if np.issubdtype(np.asarray(like).dtype, np.floating)
+                else np.float64,
+            )
         return np.asarray(x)
 
     sqrt = staticmethod(np.sqrt)

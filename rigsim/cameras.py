@@ -148,14 +148,18 @@ class OcamCamera(CameraModel):
         # rays through one point), a0 > 0 a sign-flipped polynomial (every ray points backwards).
         if not self.poly[0] < 0:
             what = "zero (a zero focal length)" if self.poly[0] == 0 else "positive (a sign-flipped polynomial)"
-            raise CameraError(f"ocam: poly a0 is {what}; OCamCalib's a0 is minus the focal length in pixels, "
-                              f"a negative number, got {self.poly[0]}")
+            raise CameraError(
+                f"ocam: poly a0 is {what}; OCamCalib's a0 is minus the focal length in pixels, "
+                f"a negative number, got {self.poly[0]}"
+            )
         edge = math.radians(min(self.max_fov_deg, 359.0)) / 2 - math.pi / 2
         rho_edge = sum(b * edge**k for k, b in enumerate(self.inv_poly))
         if not rho_edge > 0:
-            raise CameraError(f"ocam: inv_poly gives a radius of {rho_edge:.4g} px at the edge of max_fov "
-                              f"({self.max_fov_deg:g} deg); expected a positive radius (all-zero or sign-flipped "
-                              "inv_poly?)")
+            raise CameraError(
+                f"ocam: inv_poly gives a radius of {rho_edge:.4g} px at the edge of max_fov "
+                f"({self.max_fov_deg:g} deg); expected a positive radius (all-zero or sign-flipped "
+                "inv_poly?)"
+            )
 
     def pixel_to_ray(self, pix):
         """Spec 3.3: (col, row) -> unit ray; invalid where alpha = atan2(rho, -f) > max_fov/2."""
@@ -236,8 +240,12 @@ def _scaled_pinhole_like(cam, factor: float):
         raise CameraError(f"scale factor must be > 0, got {factor}")
     cx, cy = cam.principal_point
     focal = tuple(f * s for f in cam.focal_px) if isinstance(cam.focal_px, tuple) else cam.focal_px * s
-    return replace(cam, image_size=_scaled_size(cam.image_size, s), focal_px=focal,
-                   principal_point=(s * (cx + 0.5) - 0.5, s * (cy + 0.5) - 0.5))
+    return replace(
+        cam,
+        image_size=_scaled_size(cam.image_size, s),
+        focal_px=focal,
+        principal_point=(s * (cx + 0.5) - 0.5, s * (cy + 0.5) - 0.5),
+    )
 
 
 def _scaled_size(size: tuple[int, int], s: float) -> tuple[int, int]:
@@ -372,8 +380,9 @@ def _fit_ocam_from_radial(cam: CameraModel, tol_px: float) -> OcamCamera:
         if err < tol_px * 0.1:
             break
     if best_err > tol_px:
-        raise CameraError(f"{cam.model_name}: no OCam polynomial up to degree 15 fits within {tol_px} px "
-                          f"(best {best_err:.3g} px)")
+        raise CameraError(
+            f"{cam.model_name}: no OCam polynomial up to degree 15 fits within {tol_px} px (best {best_err:.3g} px)"
+        )
     ocam_fov = math.degrees(2 * theta_max) - 2.0
     inv = fit_inv_poly(tuple(best), ocam_fov, tol_px=tol_px * 0.5, margin_deg=1.0)
     return OcamCamera(
@@ -467,8 +476,9 @@ class KannalaBrandtCamera(CameraModel):
             raise CameraError(f"kannala_brandt: focal_px must be > 0, got {self.focal_px}")
         t = np.linspace(0, self.max_theta_rad, 2000)
         if np.any(np.diff(self._theta_d(t, np)) <= 0):
-            raise CameraError("kannala_brandt: theta_d(theta) is not increasing up to max_fov/2; "
-                              "lower max_fov_deg or change k")
+            raise CameraError(
+                "kannala_brandt: theta_d(theta) is not increasing up to max_fov/2; lower max_fov_deg or change k"
+            )
 
     def _intrinsics(self):
         return self.focal_px[0], self.focal_px[1], self.principal_point[0], self.principal_point[1]
@@ -548,7 +558,8 @@ class DoubleSphereCamera(CameraModel):
         if self.max_theta_rad > self.domain_theta_rad() + 1e-12:
             raise CameraError(
                 f"double_sphere: max_fov_deg {self.max_fov_deg} exceeds the model's domain "
-                f"({2 * math.degrees(self.domain_theta_rad()):.2f} deg for xi={self.xi}, alpha={self.alpha})")
+                f"({2 * math.degrees(self.domain_theta_rad()):.2f} deg for xi={self.xi}, alpha={self.alpha})"
+            )
 
     def _intrinsics(self):
         return self.focal_px[0], self.focal_px[1], self.principal_point[0], self.principal_point[1]
@@ -591,8 +602,12 @@ class DoubleSphereCamera(CameraModel):
         mz = (1 - a * a * r2c) / (a * xp.sqrt(1 - (2 * a - 1) * r2c) + 1 - a)
         k = (mz * xi + xp.sqrt(mz * mz + (1 - xi * xi) * r2c)) / (mz * mz + r2c)
         rx, ry, rz = k * mx, k * my, k * mz - xi
-        rays = _normalize(xp.where(ok, rx, xp.zeros_like(rx)), xp.where(ok, ry, xp.zeros_like(ry)),
-                          xp.where(ok, rz, xp.ones_like(rz)), xp)
+        rays = _normalize(
+            xp.where(ok, rx, xp.zeros_like(rx)),
+            xp.where(ok, ry, xp.zeros_like(ry)),
+            xp.where(ok, rz, xp.ones_like(rz)),
+            xp,
+        )
         theta = xp.arccos(xp.clip(rays[..., 2], -1.0, 1.0))
         return rays, ok & (theta <= self.max_theta_rad)
 
@@ -600,8 +615,12 @@ class DoubleSphereCamera(CameraModel):
         return _scaled_pinhole_like(self, factor)
 
     def params_dict(self) -> dict[str, Any]:
-        return {"focal_px": list(self.focal_px), "principal_point": list(self.principal_point),
-                "xi": self.xi, "alpha": self.alpha}
+        return {
+            "focal_px": list(self.focal_px),
+            "principal_point": list(self.principal_point),
+            "xi": self.xi,
+            "alpha": self.alpha,
+        }
 
 
 CAMERA_MODELS: dict[str, type[CameraModel]] = {
@@ -619,8 +638,9 @@ def camera_from_params(model: str, image_size, max_fov_deg: float, params: dict[
         try:
             kwargs[key] = tuple(float(v) for v in value) if isinstance(value, list | tuple) else float(value)
         except (TypeError, ValueError):
-            raise CameraError(f"{model}: parameter {key!r}: expected a number or a list of numbers, "
-                              f"got {value!r}") from None
+            raise CameraError(
+                f"{model}: parameter {key!r}: expected a number or a list of numbers, got {value!r}"
+            ) from None
         vals = kwargs[key] if isinstance(kwargs[key], tuple) else (kwargs[key],)
         if not all(math.isfinite(v) for v in vals):
             raise CameraError(f"{model}: parameter {key!r}: expected finite numbers, got {value!r}")
@@ -635,6 +655,14 @@ def camera_from_params(model: str, image_size, max_fov_deg: float, params: dict[
 
 
 __all__ = [
-    "CameraError", "CameraModel", "OcamCamera", "EquidistantCamera", "KannalaBrandtCamera",
-    "DoubleSphereCamera", "CAMERA_MODELS", "camera_from_params", "fit_inv_poly", "fit_poly",
+    "CameraError",
+    "CameraModel",
+    "OcamCamera",
+    "EquidistantCamera",
+    "KannalaBrandtCamera",
+    "DoubleSphereCamera",
+    "CAMERA_MODELS",
+    "camera_from_params",
+    "fit_inv_poly",
+    "fit_poly",
 ]

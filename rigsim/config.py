@@ -94,6 +94,7 @@ class RigConfig:
     @property
     def index(self) -> InverseDepthIndex:
         """The index scale with the loaders' option precedence (spec 2.1): dataset keys override config keys."""
+
         def opt(key, default):
             return self.dataset.get(key, self.config_extra.get(key, default))
 
@@ -134,15 +135,22 @@ class RigConfig:
         """
         if min_depth_m is None:
             return self
-        if isinstance(min_depth_m, bool) or not (isinstance(min_depth_m, int | float) and math.isfinite(min_depth_m)
-                                                 and min_depth_m > 0):
+        if isinstance(min_depth_m, bool) or not (
+            isinstance(min_depth_m, int | float) and math.isfinite(min_depth_m) and min_depth_m > 0
+        ):
             raise ConfigError(f"--min-depth: expected a positive distance in metres, got {min_depth_m!r}")
         dataset = {k: v for k, v in self.dataset.items() if k != "min_depth"}
         return replace(self, min_depth_m=float(min_depth_m), dataset=dataset)
 
     @classmethod
-    def from_rig(cls, rig: Rig, min_depth_m: float, img_fmt: str = "cam%d/%05d.png", frames: tuple[int, int] = (1, 1),
-                 rigsim: dict[str, Any] | None = None) -> RigConfig:
+    def from_rig(
+        cls,
+        rig: Rig,
+        min_depth_m: float,
+        img_fmt: str = "cam%d/%05d.png",
+        frames: tuple[int, int] = (1, 1),
+        rigsim: dict[str, Any] | None = None,
+    ) -> RigConfig:
         entries = [
             CameraEntry(camera=cam, pose=pose, cam_id=i + 1, invalid_mask=f"mask{i + 1}.png", img_dir=f"cam{i + 1}")
             for i, (cam, pose) in enumerate(zip(rig.cameras, rig.poses))
@@ -153,10 +161,25 @@ class RigConfig:
 
     def scaled(self, factor: float) -> RigConfig:
         """Every camera resampled by `factor` (see CameraModel.scaled); OCam compat refitted. A new config."""
-        cams = [replace(e, camera=e.camera.scaled(factor), ocam_compat=None, poly_count=None, inv_poly_count=None,
-                        extra=dict(e.extra)) for e in self.cameras]
-        return replace(self, cameras=cams, dataset=dict(self.dataset), config_extra=dict(self.config_extra),
-                       rigsim=dict(self.rigsim), extra_sections=dict(self.extra_sections))
+        cams = [
+            replace(
+                e,
+                camera=e.camera.scaled(factor),
+                ocam_compat=None,
+                poly_count=None,
+                inv_poly_count=None,
+                extra=dict(e.extra),
+            )
+            for e in self.cameras
+        ]
+        return replace(
+            self,
+            cameras=cams,
+            dataset=dict(self.dataset),
+            config_extra=dict(self.config_extra),
+            rigsim=dict(self.rigsim),
+            extra_sections=dict(self.extra_sections),
+        )
 
 
 # ==================================================================================================
@@ -168,7 +191,11 @@ def _err(path, field_name: str, expected: str, got: Any) -> ConfigError:
 
 def _num(path, name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        hint = " (PyYAML reads '1e-5' without a decimal point as a string: write 1.0e-05)" if isinstance(value, str) else ""
+        hint = (
+            " (PyYAML reads '1e-5' without a decimal point as a string: write 1.0e-05)"
+            if isinstance(value, str)
+            else ""
+        )
         raise _err(path, name, "a number" + hint, value)
     if not math.isfinite(float(value)):
         raise _err(path, name, "a finite number", value)
@@ -195,8 +222,12 @@ def _coeffs(path, name: str, value: Any) -> tuple[Any, tuple[float, ...]]:
     # Like the reference, every element after the count is a coefficient; a mismatch is only a warning
     # there. We are stricter because a silent mismatch usually means a truncated list.
     if int(float(count)) != len(vals) - 1:
-        raise _err(path, name, f"{int(float(count))} coefficients after the count (the first element)",
-                   f"{len(vals) - 1} coefficients")
+        raise _err(
+            path,
+            name,
+            f"{int(float(count))} coefficients after the count (the first element)",
+            f"{len(vals) - 1} coefficients",
+        )
     return count, tuple(vals[1:])
 
 
@@ -206,13 +237,18 @@ def check_relpath(path, name: str, value: Any) -> str:
     (`confined_path`)."""
     if not isinstance(value, str) or not value.strip():
         raise _err(path, name, "a relative file name inside the dataset folder", value)
-    if "\0" in value or PurePosixPath(value).is_absolute() or PureWindowsPath(value).is_absolute() \
-            or PureWindowsPath(value).drive or ".." in PurePosixPath(value.replace("\\", "/")).parts:
-        raise ConfigPathError(f"{path}: field '{name}': expected a relative path inside the dataset folder "
-                              f"(no absolute path, no '..'), got {value!r}")
+    if (
+        "\0" in value
+        or PurePosixPath(value).is_absolute()
+        or PureWindowsPath(value).is_absolute()
+        or PureWindowsPath(value).drive
+        or ".." in PurePosixPath(value.replace("\\", "/")).parts
+    ):
+        raise ConfigPathError(
+            f"{path}: field '{name}': expected a relative path inside the dataset folder "
+            f"(no absolute path, no '..'), got {value!r}"
+        )
     return value
-
-
 
 
 _CONVERSION = re.compile(r"%(?:%|0?\d*d)")
@@ -244,14 +280,19 @@ def check_pattern(path, name: str, value: Any, fields: tuple[str, ...]) -> str:
 
 
 _PATH_FIELDS = {"trajectory_file": None, "frame_index_file": None}
-_PATTERN_FIELDS = {"img_fmt": ("camera", "frame"), "gt_depth_fmt": ("ERP width", "frame"),
-                   "lut_fmt": ("camera", "a", "b")}
+_PATTERN_FIELDS = {
+    "img_fmt": ("camera", "frame"),
+    "gt_depth_fmt": ("ERP width", "frame"),
+    "lut_fmt": ("camera", "a", "b"),
+}
 
 
 def parse_config(data: Any, path: str | os.PathLike = "<config>") -> RigConfig:
     """Validate and parse a loaded config mapping (see `read_config`)."""
     if not isinstance(data, dict):
-        raise ConfigError(f"{path}: expected a mapping with 'config', 'dataset' and 'cameras', got {type(data).__name__}")
+        raise ConfigError(
+            f"{path}: expected a mapping with 'config', 'dataset' and 'cameras', got {type(data).__name__}"
+        )
     for key in ("config", "dataset", "cameras"):
         if key not in data:
             raise ConfigError(f"{path}: missing required top-level field '{key}'")
@@ -262,7 +303,9 @@ def parse_config(data: Any, path: str | os.PathLike = "<config>") -> RigConfig:
         raise ConfigError(f"{path}: missing required field 'config.omnimvs_sweep_min_depth' (metres)")
     min_depth = _num(path, "config.omnimvs_sweep_min_depth", cfg["omnimvs_sweep_min_depth"])
     if min_depth <= 0:
-        raise _err(path, "config.omnimvs_sweep_min_depth", "a positive distance in metres", cfg["omnimvs_sweep_min_depth"])
+        raise _err(
+            path, "config.omnimvs_sweep_min_depth", "a positive distance in metres", cfg["omnimvs_sweep_min_depth"]
+        )
     ds = data["dataset"]
     if not isinstance(ds, dict):
         raise _err(path, "dataset", "a mapping", ds)
@@ -279,7 +322,12 @@ def parse_config(data: Any, path: str | os.PathLike = "<config>") -> RigConfig:
         raise _err(path, "dataset.step", "an integer >= 1", ds["step"])
     cams = data["cameras"]
     if not isinstance(cams, list) or len(cams) < 2:
-        raise _err(path, "cameras", "a list of at least 2 camera entries", cams if not isinstance(cams, list) else f"{len(cams)} entries")
+        raise _err(
+            path,
+            "cameras",
+            "a list of at least 2 camera entries",
+            cams if not isinstance(cams, list) else f"{len(cams)} entries",
+        )
     entries = [_parse_camera(path, i, c) for i, c in enumerate(cams)]
     rigsim = data.get("rigsim", {}) or {}
     if not isinstance(rigsim, dict):
@@ -296,8 +344,20 @@ def parse_config(data: Any, path: str | os.PathLike = "<config>") -> RigConfig:
     )
 
 
-_CAMERA_KEYS = {"cam_id", "img_dir", "model", "poly", "inv_poly", "center", "affine", "image_size", "invalid_mask",
-                "pose", "max_fov", "params"}
+_CAMERA_KEYS = {
+    "cam_id",
+    "img_dir",
+    "model",
+    "poly",
+    "inv_poly",
+    "center",
+    "affine",
+    "image_size",
+    "invalid_mask",
+    "pose",
+    "max_fov",
+    "params",
+}
 
 
 def _parse_camera(path, i: int, c: Any) -> CameraEntry:
@@ -314,7 +374,9 @@ def _parse_camera(path, i: int, c: Any) -> CameraEntry:
     if any(v <= 0 or v != int(v) for v in size):
         raise _err(path, f"{p}.image_size", "[height, width] as positive integers", c["image_size"])
     if any(v > MAX_IMAGE_SIDE_PX for v in size):
-        raise _err(path, f"{p}.image_size", f"[height, width] of at most {MAX_IMAGE_SIDE_PX} pixels each", c["image_size"])
+        raise _err(
+            path, f"{p}.image_size", f"[height, width] of at most {MAX_IMAGE_SIDE_PX} pixels each", c["image_size"]
+        )
     pose = Pose.from_vector(_num_list(path, f"{p}.pose", c["pose"], length=6))
     max_fov = _num(path, f"{p}.max_fov", c["max_fov"])
     if not 0 < max_fov < 360:
@@ -333,8 +395,14 @@ def _parse_camera(path, i: int, c: Any) -> CameraEntry:
         center = _num_list(path, f"{p}.center", c["center"], length=2)
         affine = _num_list(path, f"{p}.affine", c["affine"], length=3)
         try:
-            ocam = OcamCamera(image_size=(int(size[0]), int(size[1])), max_fov_deg=max_fov, poly=poly, inv_poly=inv,
-                              center_rc=(center[0], center[1]), affine=(affine[0], affine[1], affine[2]))
+            ocam = OcamCamera(
+                image_size=(int(size[0]), int(size[1])),
+                max_fov_deg=max_fov,
+                poly=poly,
+                inv_poly=inv,
+                center_rc=(center[0], center[1]),
+                affine=(affine[0], affine[1], affine[2]),
+            )
         except CameraError as exc:
             raise ConfigError(f"{path}: {p}: {exc}") from None
     if model == "ocam":
@@ -351,8 +419,14 @@ def _parse_camera(path, i: int, c: Any) -> CameraEntry:
     if isinstance(cam_id, bool) or not isinstance(cam_id, int):
         raise _err(path, f"{p}.cam_id", "an integer", cam_id)
     return CameraEntry(
-        camera=camera, pose=pose, cam_id=cam_id, invalid_mask=c["invalid_mask"], img_dir=c.get("img_dir", f"cam{i + 1}"),
-        poly_count=poly_count, inv_poly_count=inv_count, ocam_compat=ocam if model != "ocam" else None,
+        camera=camera,
+        pose=pose,
+        cam_id=cam_id,
+        invalid_mask=c["invalid_mask"],
+        img_dir=c.get("img_dir", f"cam{i + 1}"),
+        poly_count=poly_count,
+        inv_poly_count=inv_count,
+        ocam_compat=ocam if model != "ocam" else None,
         extra={k: v for k, v in c.items() if k not in _CAMERA_KEYS},
     )
 
@@ -366,13 +440,16 @@ def read_config(path: str | os.PathLike) -> RigConfig:
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
     if len(raw) > MAX_CONFIG_BYTES:
-        raise ConfigError(f"{path}: larger than {MAX_CONFIG_BYTES // 1024} kB; a rig config.yaml is a few kB "
-                          "(thousands of polynomial coefficients?)")
+        raise ConfigError(
+            f"{path}: larger than {MAX_CONFIG_BYTES // 1024} kB; a rig config.yaml is a few kB "
+            "(thousands of polynomial coefficients?)"
+        )
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start}: {raw[exc.start:exc.start + 1]!r}); "
-                          "save config.yaml as UTF-8") from None
+        raise ConfigError(
+            f"{path}: not UTF-8 text (byte {exc.start}: {raw[exc.start : exc.start + 1]!r}); save config.yaml as UTF-8"
+        ) from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -398,8 +475,11 @@ def config_to_dict(cfg: RigConfig) -> dict[str, Any]:
         d: dict[str, Any] = {"cam_id": e.cam_id, "img_dir": e.img_dir or f"cam{e.cam_id}", "model": cam.model_name}
         ocam = cam if isinstance(cam, OcamCamera) else (e.ocam_compat or cam.to_ocam())
         pc = e.poly_count if e.poly_count is not None and int(float(e.poly_count)) == len(ocam.poly) else len(ocam.poly)
-        ic = (e.inv_poly_count if e.inv_poly_count is not None and int(float(e.inv_poly_count)) == len(ocam.inv_poly)
-              else len(ocam.inv_poly))
+        ic = (
+            e.inv_poly_count
+            if e.inv_poly_count is not None and int(float(e.inv_poly_count)) == len(ocam.inv_poly)
+            else len(ocam.inv_poly)
+        )
         d["poly"] = [pc, *ocam.poly]
         d["inv_poly"] = [ic, *ocam.inv_poly]
         d["center"] = list(ocam.center_rc)

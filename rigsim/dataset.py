@@ -81,8 +81,9 @@ def frame_spec_ranges(text: str, source: str = "frame list") -> list[range]:
             raise FrameSpecError(f"{source} {text!r}: range {part!r} ends before it starts")
         total += hi - lo + 1
         if total > MAX_FRAMES:
-            raise FrameSpecError(f"{source} {text!r}: more than {MAX_FRAMES:,} frames; split the work into smaller "
-                                 "frame lists")
+            raise FrameSpecError(
+                f"{source} {text!r}: more than {MAX_FRAMES:,} frames; split the work into smaller frame lists"
+            )
         ranges.append(range(lo, hi + 1))
     return ranges
 
@@ -171,8 +172,10 @@ def read_invdepth_tiff(path: str | os.PathLike) -> np.ndarray:
         with tifffile.TiffFile(path) as tif:
             pages = tif.pages
             if len(pages) != 2:
-                raise DatasetError(f"{path}: expected a two-page TIFF (uint8 thumbnail, float32 inverse depth), "
-                                   f"found {len(pages)} page(s)")
+                raise DatasetError(
+                    f"{path}: expected a two-page TIFF (uint8 thumbnail, float32 inverse depth), "
+                    f"found {len(pages)} page(s)"
+                )
             if pages[0].dtype != np.uint8:
                 raise DatasetError(f"{path}: page 0 must be the uint8 thumbnail, found {pages[0].dtype}")
             data = pages[1].asarray()
@@ -293,8 +296,9 @@ class OmniMVSDataset:
         try:
             return parse_frame_spec(selection)
         except ValueError:
-            raise DatasetError(f"{self.root}: unknown split {selection!r}; known: {sorted(splits)} "
-                               "(or give a range such as 701-1000)") from None
+            raise DatasetError(
+                f"{self.root}: unknown split {selection!r}; known: {sorted(splits)} (or give a range such as 701-1000)"
+            ) from None
 
     @property
     def config_path(self) -> Path:
@@ -302,16 +306,22 @@ class OmniMVSDataset:
 
     def image_path(self, cam_index: int, frame: int) -> Path:
         """Path of camera `cam_index` (0-based) for `frame` (1-based): img_fmt % (cam_index + 1, frame)."""
-        return confined_path(self.root, self.config.img_fmt % (cam_index + 1, frame), self.config_path,
-                             "dataset.img_fmt")
+        return confined_path(
+            self.root, self.config.img_fmt % (cam_index + 1, frame), self.config_path, "dataset.img_fmt"
+        )
 
     def gt_path(self, frame: int, erp_width: int = ERP_PRESETS["legacy"].width) -> Path:
-        return confined_path(self.root, self.config.gt_depth_fmt % (erp_width, frame), self.config_path,
-                             "dataset.gt_depth_fmt")
+        return confined_path(
+            self.root, self.config.gt_depth_fmt % (erp_width, frame), self.config_path, "dataset.gt_depth_fmt"
+        )
 
     def mask_path(self, cam_index: int) -> Path:
-        return confined_path(self.root, self.config.cameras[cam_index].invalid_mask, self.config_path,
-                             f"cameras[{cam_index}].invalid_mask")
+        return confined_path(
+            self.root,
+            self.config.cameras[cam_index].invalid_mask,
+            self.config_path,
+            f"cameras[{cam_index}].invalid_mask",
+        )
 
     def recorded_gt_grid(self) -> ErpGrid | None:
         """The GT grid recorded in config.yaml (`rigsim.gt_erp`), or None (official datasets)."""
@@ -327,8 +337,10 @@ class OmniMVSDataset:
         img = read_png(self.image_path(cam_index, frame), grey=grey)
         h, w = self.config.cameras[cam_index].camera.image_size
         if img.shape[:2] != (h, w):
-            raise DatasetError(f"{self.image_path(cam_index, frame)}: image is {img.shape[1]}x{img.shape[0]}, "
-                               f"config.yaml cameras[{cam_index}].image_size says {w}x{h}")
+            raise DatasetError(
+                f"{self.image_path(cam_index, frame)}: image is {img.shape[1]}x{img.shape[0]}, "
+                f"config.yaml cameras[{cam_index}].image_size says {w}x{h}"
+            )
         return img
 
     def read_images(self, frame: int, grey: bool = False) -> list[np.ndarray]:
@@ -342,8 +354,9 @@ class OmniMVSDataset:
         if p.is_file():
             m = read_png(p)
             if m.ndim != 2 or m.shape != cam.image_size:
-                raise DatasetError(f"{p}: mask must be a single-channel {cam.width}x{cam.height} image, "
-                                   f"found shape {m.shape}")
+                raise DatasetError(
+                    f"{p}: mask must be a single-channel {cam.width}x{cam.height} image, found shape {m.shape}"
+                )
             return m != 0
         return cam.invalid_mask()
 
@@ -360,8 +373,9 @@ class OmniMVSDataset:
             raise DatasetError(f"{p}: GT is {gt.shape[1]} columns wide, expected {erp_width} (the folder name)")
         return gt
 
-    def gt_index(self, frame: int, erp_height: int = ERP_PRESETS["legacy"].height,
-                 erp_width: int = ERP_PRESETS["legacy"].width) -> tuple[np.ndarray, np.ndarray]:
+    def gt_index(
+        self, frame: int, erp_height: int = ERP_PRESETS["legacy"].height, erp_width: int = ERP_PRESETS["legacy"].width
+    ) -> tuple[np.ndarray, np.ndarray]:
         """GT inverse index map and validity on the central `erp_height` rows, exactly spec 6.3."""
         gt = self.read_gt_invdepth(frame, erp_width)
         if gt.shape[0] < erp_height:
@@ -381,8 +395,10 @@ class DatasetWriter:
 
     def mask_paths(self) -> list[Path]:
         """Every camera's mask file, each checked to stay inside the folder (before anything is written)."""
-        return [confined_path(self.root, e.invalid_mask, self.root / "config.yaml", f"cameras[{i}].invalid_mask")
-                for i, e in enumerate(self.config.cameras)]
+        return [
+            confined_path(self.root, e.invalid_mask, self.root / "config.yaml", f"cameras[{i}].invalid_mask")
+            for i, e in enumerate(self.config.cameras)
+        ]
 
     def write_masks(self) -> list[Path]:
         paths = self.mask_paths()
@@ -394,12 +410,14 @@ class DatasetWriter:
         write_split_file(self.root, splits)
 
     def image_path(self, cam_index: int, frame: int) -> Path:
-        return confined_path(self.root, self.config.img_fmt % (cam_index + 1, frame), self.root / "config.yaml",
-                             "dataset.img_fmt")
+        return confined_path(
+            self.root, self.config.img_fmt % (cam_index + 1, frame), self.root / "config.yaml", "dataset.img_fmt"
+        )
 
     def gt_path(self, frame: int, erp_width: int) -> Path:
-        return confined_path(self.root, self.config.gt_depth_fmt % (erp_width, frame), self.root / "config.yaml",
-                             "dataset.gt_depth_fmt")
+        return confined_path(
+            self.root, self.config.gt_depth_fmt % (erp_width, frame), self.root / "config.yaml", "dataset.gt_depth_fmt"
+        )
 
     def write_image(self, cam_index: int, frame: int, image: np.ndarray) -> Path:
         cam = self.config.cameras[cam_index].camera
@@ -436,8 +454,10 @@ class DatasetLock:
         except OSError as exc:
             os.close(fd)
             if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-                raise DatasetError(f"{self.out}: another `rigsim render` is writing this dataset; wait for it to "
-                                   "finish (the lock goes with its process)") from None
+                raise DatasetError(
+                    f"{self.out}: another `rigsim render` is writing this dataset; wait for it to "
+                    "finish (the lock goes with its process)"
+                ) from None
             raise DatasetError(f"{self.out}: cannot lock the output folder: {exc.strerror}") from None
         self._fd = fd
         return self
@@ -451,6 +471,9 @@ class DatasetLock:
 
 def dataset_summary(ds: OmniMVSDataset) -> dict[str, Any]:
     return {
-        "root": str(ds.root), "name": ds.name, "cameras": ds.num_cameras, "min_depth_m": ds.config.min_depth_m,
+        "root": str(ds.root),
+        "name": ds.name,
+        "cameras": ds.num_cameras,
+        "min_depth_m": ds.config.min_depth_m,
         "splits": {k: len(v) for k, v in ds.splits().items()},
     }

@@ -101,8 +101,9 @@ class ErpGrid:
 
     def directions(self, dtype=np.float64) -> np.ndarray:
         """(h, w, 3) unit direction of every ERP pixel (row-major, spec 4.3)."""
-        rows, cols = np.meshgrid(np.arange(self.height, dtype=np.float64), np.arange(self.width, dtype=np.float64),
-                                 indexing="ij")
+        rows, cols = np.meshgrid(
+            np.arange(self.height, dtype=np.float64), np.arange(self.width, dtype=np.float64), indexing="ij"
+        )
         return self.pixel_to_dir(np.stack([cols, rows], -1)).astype(dtype)
 
     def solid_angle_sr(self) -> np.ndarray:
@@ -140,8 +141,7 @@ def resample(values: np.ndarray, src: ErpGrid, dst: ErpGrid, method: ResampleMet
         raise ValueError(f"resample method must be one of {RESAMPLE_METHODS}, got {method!r}")  # a caller's bug
     values = np.asarray(values)
     if values.shape != src.shape:
-        raise ValueError(f"values are {values.shape[0]}x{values.shape[1]}, the source grid is "
-                         f"{src.height}x{src.width}")
+        raise ValueError(f"values are {values.shape[0]}x{values.shape[1]}, the source grid is {src.height}x{src.width}")
     import cv2
 
     h, w = src.shape

@@ -39,9 +39,14 @@ EXTENSIONS = {"normal_erp": "exr", "range_cam%d": "exr"}
 DATASET_FORMAT = "rigsim-dataset/1"
 FRAME_FORMAT = "rigsim-frame/1"
 EXTRA_DTYPES = {
-    "instance_erp": ("uint16",), "semantic_erp": ("uint16",), "normal_erp": ("float32",),
-    "visibility_erp": ("uint8", "uint16"), "backface_erp": ("uint8", "uint16"), "thin_erp": ("uint8",),
-    "range_cam%d": ("float32",), "instance_cam%d": ("uint16",),
+    "instance_erp": ("uint16",),
+    "semantic_erp": ("uint16",),
+    "normal_erp": ("float32",),
+    "visibility_erp": ("uint8", "uint16"),
+    "backface_erp": ("uint8", "uint16"),
+    "thin_erp": ("uint8",),
+    "range_cam%d": ("float32",),
+    "instance_cam%d": ("uint16",),
 }
 """The dtypes each kind is stored with (the bitmasks are uint16 beyond 8 cameras)."""
 
@@ -138,16 +143,18 @@ def encode_extra(kind: str, image: np.ndarray) -> bytes:
     return encode_png(img)
 
 
-def write_extra(root: str | os.PathLike, kind: str, frame: int, image: np.ndarray,
-                cam_index: int | None = None) -> Path:
+def write_extra(
+    root: str | os.PathLike, kind: str, frame: int, image: np.ndarray, cam_index: int | None = None
+) -> Path:
     """Write one extra map of a frame atomically; returns its path."""
     path = extra_path(root, kind, frame, cam_index)
     atomic_write_bytes(path, encode_extra(kind, image))
     return path
 
 
-def read_extra(root: str | os.PathLike, kind: str, frame: int, cam_index: int | None = None,
-               shape: tuple[int, int] | None = None) -> np.ndarray:
+def read_extra(
+    root: str | os.PathLike, kind: str, frame: int, cam_index: int | None = None, shape: tuple[int, int] | None = None
+) -> np.ndarray:
     """One extra GT map of a dataset (see the module docstring for dtypes).
 
     `shape`: the (h, w) the map must have (the GT grid for the ERP kinds); a single-channel map of another
@@ -161,7 +168,9 @@ def read_extra(root: str | os.PathLike, kind: str, frame: int, cam_index: int | 
     channels_ok = data.ndim == (3 if kind == "normal_erp" else 2)
     if shape is not None and (data.shape[:2] != tuple(shape) or not channels_ok):
         what = "an RGB" if kind == "normal_erp" else "a single-channel"
-        raise DatasetError(f"{path}: expected {what} {shape[1]}x{shape[0]} map on the GT grid, found shape {data.shape}")
+        raise DatasetError(
+            f"{path}: expected {what} {shape[1]}x{shape[0]} map on the GT grid, found shape {data.shape}"
+        )
     return data
 
 
@@ -180,10 +189,10 @@ def read_frame_record(root: str | os.PathLike, frame: int) -> dict[str, Any]:
     except (OSError, json.JSONDecodeError) as exc:
         raise DatasetError(f"{path}: unreadable frame record: {exc}") from None
     if not isinstance(rec, dict) or rec.get("format") != FRAME_FORMAT:
-        raise DatasetError(f"{path}: field 'format': expected {FRAME_FORMAT!r}, got {rec.get('format') if isinstance(rec, dict) else rec!r}")
+        raise DatasetError(
+            f"{path}: field 'format': expected {FRAME_FORMAT!r}, got {rec.get('format') if isinstance(rec, dict) else rec!r}"
+        )
     return rec
-
-
 
 
 def verify_frame(root: str | os.PathLike, frame: int, settings_sha256: str | None = None) -> tuple[bool, str]:
@@ -208,7 +217,25 @@ def verify_frame(root: str | os.PathLike, frame: int, settings_sha256: str | Non
 
 
 __all__ = [
-    "GT_ROOT", "ERP_EXTRAS", "CAMERA_EXTRAS", "RECORDS", "DATASET_FORMAT", "FRAME_FORMAT", "EXTRA_DTYPES",
-    "extra_relpath", "extra_path", "extra_folder", "has_extra", "record_relpath", "extras_folders", "encode_exr",
-    "read_exr", "encode_extra", "write_extra", "read_extra", "bit_planes", "read_frame_record", "verify_frame",
+    "GT_ROOT",
+    "ERP_EXTRAS",
+    "CAMERA_EXTRAS",
+    "RECORDS",
+    "DATASET_FORMAT",
+    "FRAME_FORMAT",
+    "EXTRA_DTYPES",
+    "extra_relpath",
+    "extra_path",
+    "extra_folder",
+    "has_extra",
+    "record_relpath",
+    "extras_folders",
+    "encode_exr",
+    "read_exr",
+    "encode_extra",
+    "write_extra",
+    "read_extra",
+    "bit_planes",
+    "read_frame_record",
+    "verify_frame",
 ]

@@ -134,8 +134,9 @@ def gt_index_and_valid(
     if gt.ndim != 2:
         raise ValueError(f"GT inverse depth must be 2-D, got shape {gt.shape}")
     if gt.dtype != np.float32:
-        raise ValueError(f"GT inverse depth must be float32 as stored in the TIFF (spec 6.3 computes in float32), "
-                         f"got {gt.dtype}")
+        raise ValueError(
+            f"GT inverse depth must be float32 as stored in the TIFF (spec 6.3 computes in float32), got {gt.dtype}"
+        )
     if erp_height is not None:
         gt = crop_gt_rows(gt, erp_height)
     g = index.invdepth_to_index(gt)

@@ -123,7 +123,7 @@ def ref_sum_f32(values: np.ndarray) -> np.float32:
     if full:
         parts.extend(_pairwise_rows(flat[: full * REDUCE_CHUNK].reshape(full, REDUCE_CHUNK)))
     if flat.size % REDUCE_CHUNK:
-        parts.extend(_pairwise_rows(flat[full * REDUCE_CHUNK:][None, :]))
+        parts.extend(_pairwise_rows(flat[full * REDUCE_CHUNK :][None, :]))
     res = np.float32(0.0)
     for part in parts:  # the running total over the chunks, one float32 addition each
         res = np.float32(res + part)

@@ -38,9 +38,18 @@ def camera_summaries(rig: Rig) -> list[CameraSummary]:
     out = []
     for k, (cam, pose) in enumerate(zip(rig.cameras, rig.poses)):
         axis = pose.rotation @ np.array([0.0, 0.0, 1.0])
-        out.append(CameraSummary(k + 1, cam.model_name, cam.height, cam.width, float(cam.max_fov_deg),
-                                 int(cam.invalid_mask().sum()), tuple(float(v) for v in pose.centre_m),
-                                 tuple(float(v) for v in axis)))
+        out.append(
+            CameraSummary(
+                k + 1,
+                cam.model_name,
+                cam.height,
+                cam.width,
+                float(cam.max_fov_deg),
+                int(cam.invalid_mask().sum()),
+                tuple(float(v) for v in pose.centre_m),
+                tuple(float(v) for v in axis),
+            )
+        )
     return out
 
 
@@ -74,19 +83,24 @@ def azimuth_elevation_deg(v) -> tuple[float, float]:
 def format_rig_summary(cfg: RigConfig, source: str = "") -> str:
     """Human-readable `rigsim info` text."""
     s = rig_summary(cfg)
-    lines = [f"rig {source}: {s['num_cameras']} cameras, radius {s['radius_m']:.4f} m, "
-             f"min depth {s['min_depth_m']:g} m".replace("rig : ", "rig: ")]
-    lines.append(f"{'cam':>4} {'model':<15} {'size HxW':>10} {'FOV':>7} {'invalid px':>11} "
-                 f"{'centre (m)':>27}  optical axis")
+    lines = [
+        f"rig {source}: {s['num_cameras']} cameras, radius {s['radius_m']:.4f} m, "
+        f"min depth {s['min_depth_m']:g} m".replace("rig : ", "rig: ")
+    ]
+    lines.append(
+        f"{'cam':>4} {'model':<15} {'size HxW':>10} {'FOV':>7} {'invalid px':>11} {'centre (m)':>27}  optical axis"
+    )
     for c in s["cameras"]:
         size = f"{c['height']}x{c['width']}"
         total = c["height"] * c["width"]
         centre = "(" + ", ".join(f"{v:+.4f}" for v in c["centre_m"]) + ")"
         axis = "(" + ", ".join(f"{v:+.3f}" for v in c["optical_axis"]) + ")"
         az, el = azimuth_elevation_deg(c["optical_axis"])
-        lines.append(f"{c['index']:>4} {c['model']:<15} {size:>10} {c['max_fov_deg']:>6.1f}° "
-                     f"{c['invalid_pixels']:>7} {100 * c['invalid_pixels'] / total:>2.0f}% {centre:>27}  "
-                     f"{axis} az {az:+6.1f}° el {el:+5.1f}°")
+        lines.append(
+            f"{c['index']:>4} {c['model']:<15} {size:>10} {c['max_fov_deg']:>6.1f}° "
+            f"{c['invalid_pixels']:>7} {100 * c['invalid_pixels'] / total:>2.0f}% {centre:>27}  "
+            f"{axis} az {az:+6.1f}° el {el:+5.1f}°"
+        )
     lines.append("baselines (m): " + ", ".join(f"{k} {v:.4f}" for k, v in s["baselines_m"].items()))
     return "\n".join(lines)
 
@@ -107,27 +121,37 @@ def rig_warnings(cfg: RigConfig, source: str = "config.yaml") -> list[str]:
     masks = [e.invalid_mask for e in cfg.cameras]
     dup_masks = sorted({m for m in masks if masks.count(m) > 1})
     if dup_masks:
-        out.append(f"{source}: field 'cameras[*].invalid_mask': several cameras share {dup_masks} (each mask "
-                   "file is written once per camera: the last one wins)")
+        out.append(
+            f"{source}: field 'cameras[*].invalid_mask': several cameras share {dup_masks} (each mask "
+            "file is written once per camera: the last one wins)"
+        )
     rig = cfg.rig
     b = baselines_m(rig)
     for i, j in itertools.combinations(range(rig.num_cameras), 2):
         if b[i, j] < COINCIDENT_CENTRES_M:
-            out.append(f"{source}: fields 'cameras[{i}].pose', 'cameras[{j}].pose': the camera centres coincide "
-                       f"({1000 * b[i, j]:.3g} mm apart): no baseline, no depth from this pair")
+            out.append(
+                f"{source}: fields 'cameras[{i}].pose', 'cameras[{j}].pose': the camera centres coincide "
+                f"({1000 * b[i, j]:.3g} mm apart): no baseline, no depth from this pair"
+            )
     for k, cam in enumerate(rig.cameras):
         centre, _ = cam.ray_to_pixel(np.array([0.0, 0.0, 1.0]))
         if not bool(cam.in_image(np.asarray(centre))):
-            out.append(f"{source}: field 'cameras[{k}]': the optical axis projects to pixel (col {centre[0]:.1f}, "
-                       f"row {centre[1]:.1f}), outside the {cam.width}x{cam.height} image (centre / principal point "
-                       "in the wrong units or order?)")
+            out.append(
+                f"{source}: field 'cameras[{k}]': the optical axis projects to pixel (col {centre[0]:.1f}, "
+                f"row {centre[1]:.1f}), outside the {cam.width}x{cam.height} image (centre / principal point "
+                "in the wrong units or order?)"
+            )
         if cam.invalid_mask().all():
-            out.append(f"{source}: field 'cameras[{k}]': every pixel is beyond max_fov ({cam.max_fov_deg:g} deg): "
-                       "this camera sees nothing")
+            out.append(
+                f"{source}: field 'cameras[{k}]': every pixel is beyond max_fov ({cam.max_fov_deg:g} deg): "
+                "this camera sees nothing"
+            )
     start, end = cfg.dataset.get("start", 1), cfg.dataset.get("end", 1)
     if isinstance(start, int) and isinstance(end, int) and start > end:
-        out.append(f"{source}: fields 'dataset.start', 'dataset.end': start {start} is after end {end}: the frame "
-                   "list is empty")
+        out.append(
+            f"{source}: fields 'dataset.start', 'dataset.end': start {start} is after end {end}: the frame "
+            "list is empty"
+        )
     return out
 
 
@@ -168,9 +192,23 @@ def write_masks_folder(cfg: RigConfig, out: str | Path, erp: ErpGrid, distance_m
     sr = erp.solid_angle_sr()
     total = sr.sum()
     fractions = {int(n): float(sr[count == n].sum() / total) for n in range(cfg.rig.num_cameras + 1)}
-    return {"files": [str(out / "config.yaml"), *map(str, masks), str(cov_path)], "coverage": fractions,
-            "solid_angle_sr": float(total), "full_sphere": math.isclose(total, 4 * math.pi, rel_tol=1e-6)}
+    return {
+        "files": [str(out / "config.yaml"), *map(str, masks), str(cov_path)],
+        "coverage": fractions,
+        "solid_angle_sr": float(total),
+        "full_sphere": math.isclose(total, 4 * math.pi, rel_tol=1e-6),
+    }
 
 
-__all__ = ["CameraSummary", "camera_summaries", "baselines_m", "rig_summary", "format_rig_summary", "rig_warnings",
-           "camera_coverage", "coverage_image", "write_masks_folder", "azimuth_elevation_deg"]
+__all__ = [
+    "CameraSummary",
+    "camera_summaries",
+    "baselines_m",
+    "rig_summary",
+    "format_rig_summary",
+    "rig_warnings",
+    "camera_coverage",
+    "coverage_image",
+    "write_masks_folder",
+    "azimuth_elevation_deg",
+]

@@ -52,8 +52,9 @@ class RigsimSection:
         if self.num_cameras is not None and self.num_cameras < 1:
             raise SectionError(f"config key 'rigsim.num_cameras': expected a positive integer, got {self.num_cameras}")
         if self.thin_width_px is not None and self.thin_width_px < 1:
-            raise SectionError(f"config key 'rigsim.thin_width_px': expected a positive integer, "
-                               f"got {self.thin_width_px}")
+            raise SectionError(
+                f"config key 'rigsim.thin_width_px': expected a positive integer, got {self.thin_width_px}"
+            )
 
     @property
     def gt_grid(self) -> ErpGrid | None:
@@ -64,8 +65,9 @@ class SectionError(UserError, ValueError):
     """A `rigsim:` section that does not fit `RigsimSection` (the config reader re-raises it as ConfigError)."""
 
 
-def parse_rigsim_section(data: Any, source: str | os.PathLike = "<config>",
-                         error: type[UserError] = SectionError) -> RigsimSection:
+def parse_rigsim_section(
+    data: Any, source: str | os.PathLike = "<config>", error: type[UserError] = SectionError
+) -> RigsimSection:
     """Validate a loaded `rigsim:` mapping (None or {} -> an empty section)."""
     if data is None:
         return RigsimSection()
@@ -75,8 +77,9 @@ def parse_rigsim_section(data: Any, source: str | os.PathLike = "<config>",
         rec = data["gt_erp"]
         missing = [k for k in ("height", "width", "phi_max_deg") if isinstance(rec, dict) and k not in rec]
         if missing:  # omnicore.typed would fail inside the dataclass constructor
-            raise error(f"{source}: config key 'rigsim.gt_erp': missing {missing}; expected height, width and "
-                        "phi_max_deg")
+            raise error(
+                f"{source}: config key 'rigsim.gt_erp': missing {missing}; expected height, width and phi_max_deg"
+            )
         try:
             from_mapping(ErpGrid, rec, source=str(source), prefix="rigsim.gt_erp", error=error)
         except ValueError as exc:
@@ -92,8 +95,13 @@ def recorded_gt_grid(cfg) -> ErpGrid | None:
     return cfg.rigsim_section.gt_grid
 
 
-def resolve_gt_grid(recorded: ErpGrid | None, gt_shape: tuple[int, int], source: str | os.PathLike,
-                    same_shape: ErpGrid | None = None, error: type[UserError] = SectionError) -> tuple[ErpGrid, bool]:
+def resolve_gt_grid(
+    recorded: ErpGrid | None,
+    gt_shape: tuple[int, int],
+    source: str | os.PathLike,
+    same_shape: ErpGrid | None = None,
+    error: type[UserError] = SectionError,
+) -> tuple[ErpGrid, bool]:
     """(grid of GT maps of shape `gt_shape`, assumed) by the one rule of the suite.
 
     The recorded grid when there is one (it must have that shape, else `error` naming `source`); else the
@@ -104,8 +112,9 @@ def resolve_gt_grid(recorded: ErpGrid | None, gt_shape: tuple[int, int], source:
     h, w = (int(v) for v in gt_shape)
     if recorded is not None:
         if recorded.shape != (h, w):
-            raise error(f"{source}: field 'rigsim.gt_erp' says {recorded.height}x{recorded.width}, "
-                        f"but the GT files are {h}x{w}")
+            raise error(
+                f"{source}: field 'rigsim.gt_erp' says {recorded.height}x{recorded.width}, but the GT files are {h}x{w}"
+            )
         return recorded, False
     if same_shape is not None and same_shape.shape == (h, w):
         return same_shape, False
@@ -114,5 +123,11 @@ def resolve_gt_grid(recorded: ErpGrid | None, gt_shape: tuple[int, int], source:
     return ErpGrid(h, w, 90.0), True
 
 
-__all__ = ["DATASET_FORMAT", "RigsimSection", "SectionError", "parse_rigsim_section",
-           "recorded_gt_grid", "resolve_gt_grid"]
+__all__ = [
+    "DATASET_FORMAT",
+    "RigsimSection",
+    "SectionError",
+    "parse_rigsim_section",
+    "recorded_gt_grid",
+    "resolve_gt_grid",
+]

@@ -120,8 +120,16 @@ _LIGHT_KEYS = {
     "sun": ("type", "direction", "elevation_deg", "azimuth_deg", "irradiance", "angular_diameter_deg"),
     "environment": ("type", "radiance", "sky"),
     "point": ("type", "position", "intensity"),
-    "sunsky": ("type", "direction", "elevation_deg", "azimuth_deg", "turbidity", "ground_albedo", "sun_scale",
-               "sky_scale"),
+    "sunsky": (
+        "type",
+        "direction",
+        "elevation_deg",
+        "azimuth_deg",
+        "turbidity",
+        "ground_albedo",
+        "sun_scale",
+        "sky_scale",
+    ),
     "area": ("type", "name", "size", "transform", "radiance", "two_sided", "instance_id", "probability"),
 }
 _SKY_KEYS = ("zenith", "horizon", "ground", "sun_direction", "glow", "glow_exponent", "resolution")
@@ -204,9 +212,7 @@ class _Ctx:
             try:
                 c = srgb_to_linear(parse_color(v))
             except SceneError:
-                raise self.err(
-                    where, f"expected '#rrggbb' (sRGB) or [r, g, b] (linear), got {_show(v)}"
-                ) from None
+                raise self.err(where, f"expected '#rrggbb' (sRGB) or [r, g, b] (linear), got {_show(v)}") from None
             return tuple(float(x) for x in c)
         a = self.vec(v, 3, where, broadcast=True)
         if np.any(a < 0):
@@ -327,16 +333,12 @@ def _sample(kind: str, arg: Any, ctx: _Ctx, where: str) -> Any:
 def _texture(spec: Any, ctx: _Ctx, where: str) -> Texture:
     if isinstance(spec, str):
         if spec not in ctx.texture_specs:
-            raise ctx.err(
-                where, f"unknown texture {spec!r}; defined textures: {sorted(ctx.texture_specs) or 'none'}"
-            )
+            raise ctx.err(where, f"unknown texture {spec!r}; defined textures: {sorted(ctx.texture_specs) or 'none'}")
         if spec not in ctx.textures:
             ctx.textures[spec] = _texture(ctx.texture_specs[spec], ctx, f"textures.{spec}")
         return ctx.textures[spec]
     if not isinstance(spec, Mapping):
-        raise ctx.err(
-            where, f"expected a texture name or a mapping with 'procedural' or 'file', got {_show(spec)}"
-        )
+        raise ctx.err(where, f"expected a texture name or a mapping with 'procedural' or 'file', got {_show(spec)}")
     d = dict(spec)
     if ("procedural" in d) == ("file" in d):
         raise ctx.err(where, "a texture needs exactly one of 'procedural: KIND' or 'file: PATH'")
@@ -390,9 +392,7 @@ def _shrink(img: np.ndarray, max_res: int) -> np.ndarray:
     if max(h, w) <= max_res:
         return img
     s = max_res / max(h, w)
-    return np.asarray(
-        Image.fromarray(img).resize((max(1, round(w * s)), max(1, round(h * s))), Image.LANCZOS)
-    )
+    return np.asarray(Image.fromarray(img).resize((max(1, round(w * s)), max(1, round(h * s))), Image.LANCZOS))
 
 
 def _material(spec: Any, ctx: _Ctx, where: str, name: str) -> Material:
@@ -542,9 +542,7 @@ def _check_sidecars(p: Path, ctx: _Ctx, where: str) -> None:
                 if mtl.is_file() and mtl.is_relative_to(ctx.base):
                     for line in mtl.read_text(encoding="utf-8", errors="replace").splitlines():
                         parts = line.split()
-                        if parts and (
-                            parts[0].startswith("map_") or parts[0] in ("bump", "disp", "decal", "refl")
-                        ):
+                        if parts and (parts[0].startswith("map_") or parts[0] in ("bump", "disp", "decal", "refl")):
                             refs.append((mtl.parent, parts[-1]))
     except (OSError, ValueError) as e:
         raise ctx.err(where, f"cannot read {str(p)!r}: {e}") from None
@@ -552,8 +550,7 @@ def _check_sidecars(p: Path, ctx: _Ctx, where: str) -> None:
         if Path(r).is_absolute() or not (base / r).resolve().is_relative_to(ctx.base):
             raise ctx.err(
                 where,
-                f"{p.name} references {r!r}, outside the scene file's folder "
-                "(pass allow_outside=True to permit it)",
+                f"{p.name} references {r!r}, outside the scene file's folder (pass allow_outside=True to permit it)",
             )
 
 
@@ -573,9 +570,7 @@ def _file_material(file_mat: Any, name: str) -> Material:
             c = c / 255.0 if c.max() > 1.0 else c
             albedo = tuple(float(x) for x in srgb_to_linear(np.clip(c, 0, 1)))
     if img is not None:
-        return Material(
-            name=name, texture=Texture(img, name=f"{name}_file_texture", spec={"from_mesh_file": True})
-        )
+        return Material(name=name, texture=Texture(img, name=f"{name}_file_texture", spec={"from_mesh_file": True}))
     return Material(name=name, albedo=albedo)
 
 
@@ -610,9 +605,7 @@ def _object(d: dict, ctx: _Ctx, where: str, name: str, ids: _Ids, objects: list[
         mat = _material(d["material"], ctx, f"{where}.material", f"{name}_material")
     else:
         mat = Material(name="default_grey")
-    cls = ctx.string(
-        d.get("semantic_class", "object"), f"{where}.semantic_class", tuple(SEMANTIC_CLASSES)[1:]
-    )
+    cls = ctx.string(d.get("semantic_class", "object"), f"{where}.semantic_class", tuple(SEMANTIC_CLASSES)[1:])
     tags = d.get("tags", [])
     if not isinstance(tags, list) or not all(isinstance(t, str) and t for t in tags):
         raise ctx.err(f"{where}.tags", f"expected a list of strings, got {_show(tags)}")
@@ -733,16 +726,16 @@ def _light(
                 kw["sun_direction"] = R @ ctx.vec(s["sun_direction"], 3, f"{where}.sky.sun_direction")
             if "glow_exponent" in s:
                 kw["glow_exponent"] = ctx.num(s["glow_exponent"], f"{where}.sky.glow_exponent", positive=True)
-            res = int(
-                ctx.num(s.get("resolution", 64), f"{where}.sky.resolution", lo=4, hi=2048, integer=True)
-            )
+            res = int(ctx.num(s.get("resolution", 64), f"{where}.sky.resolution", lo=4, hi=2048, integer=True))
             img = sky_image(res, **kw)
         lights.append(EnvironmentLight(rad, img, name="sky" if img is not None else "constant"))
     elif typ == "sunsky":
         direction = _sun_direction(d, ctx, where)
-        kw = {"turbidity": ctx.num(d.get("turbidity", 3.0), f"{where}.turbidity", lo=1, hi=10),
-              "sun_scale": ctx.num(d.get("sun_scale", 1.0), f"{where}.sun_scale", lo=0),
-              "sky_scale": ctx.num(d.get("sky_scale", 1.0), f"{where}.sky_scale", lo=0)}
+        kw = {
+            "turbidity": ctx.num(d.get("turbidity", 3.0), f"{where}.turbidity", lo=1, hi=10),
+            "sun_scale": ctx.num(d.get("sun_scale", 1.0), f"{where}.sun_scale", lo=0),
+            "sky_scale": ctx.num(d.get("sky_scale", 1.0), f"{where}.sky_scale", lo=0),
+        }
         if "ground_albedo" in d:
             kw["ground_albedo"] = ctx.rgb(d["ground_albedo"], f"{where}.ground_albedo")
         try:
@@ -753,9 +746,7 @@ def _light(
         pos = R @ ctx.vec(d.get("position", [0, 0, 0]), 3, f"{where}.position")
         lights.append(PointLight(tuple(pos), ctx.rgb(d.get("intensity", 1.0), f"{where}.intensity")))
     else:  # area: an emissive rectangle object
-        if "probability" in d and ctx.rng.random() >= ctx.num(
-            d["probability"], f"{where}.probability", lo=0, hi=1
-        ):
+        if "probability" in d and ctx.rng.random() >= ctx.num(d["probability"], f"{where}.probability", lo=0, hi=1):
             return
         name = ctx.string(d.get("name", f"area_light_{n_area[0]}"), f"{where}.name")
         n_area[0] += 1
@@ -915,9 +906,7 @@ def load_scene_dict(
         lo, hi = ctx.vec(bd[0], 3, "bounds[0]"), ctx.vec(bd[1], 3, "bounds[1]")
         if np.any(lo >= hi):
             raise ctx.err("bounds", "each minimum must be smaller than the maximum")
-        corners = np.array(
-            [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
-        )
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
         cw = corners @ ctx.A[:3, :3].T
         bounds = np.stack([cw.min(axis=0), cw.max(axis=0)])
     else:

@@ -195,9 +195,7 @@ def cylinder(radius: float, height: float, sections: int = 32, axis: str = "y") 
     return transformed(_clean(m), _axis_from_z(axis))
 
 
-def capsule(
-    radius: float, height: float, count: tuple[int, int] = (16, 16), axis: str = "y"
-) -> trimesh.Trimesh:
+def capsule(radius: float, height: float, count: tuple[int, int] = (16, 16), axis: str = "y") -> trimesh.Trimesh:
     """Capsule of total length ``height + 2 radius``, centred, axis along ``axis``."""
     if radius <= 0 or height < 0:
         raise SceneError(f"capsule: radius must be > 0 and height >= 0, got {radius}, {height}")
@@ -205,9 +203,7 @@ def capsule(
     return transformed(_clean(m), _axis_from_z(axis))
 
 
-def cone(
-    radius: float, height: float, sections: int = 32, axis: str = "y", centered: bool = True
-) -> trimesh.Trimesh:
+def cone(radius: float, height: float, sections: int = 32, axis: str = "y", centered: bool = True) -> trimesh.Trimesh:
     """Closed cone; apex towards -Y ("up") for ``axis='y'``.
 
     ``centered`` puts the bounding-box centre at the origin, else the base centre.

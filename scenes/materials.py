@@ -95,7 +95,6 @@ def value_noise(res: int, rng: np.random.Generator, cells, octaves: int = 4, per
     return _value_noise(res, rng, (min(int(cy), lim), min(int(cx), lim)), octaves, persistence)
 
 
-
 def _u8(img: np.ndarray) -> np.ndarray:
     return (np.clip(img, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
 
@@ -332,8 +331,13 @@ _BUILDERS: dict[str, Callable[..., tuple[np.ndarray, np.ndarray, float, float]]]
 MATERIALS: tuple[str, ...] = (*_BUILDERS, "glass", "chrome")
 
 
-def make_material(name: str, rng: np.random.Generator, res: int = 512, label: str | None = None,
-                  tint: tuple[float, float, float] | None = None) -> Material:
+def make_material(
+    name: str,
+    rng: np.random.Generator,
+    res: int = 512,
+    label: str | None = None,
+    tint: tuple[float, float, float] | None = None,
+) -> Material:
     """A procedural physically based material of kind ``name`` (see :data:`MATERIALS`).
 
     Args:

@@ -297,13 +297,9 @@ class Material:
 
     def __post_init__(self) -> None:
         if self.kind not in MATERIAL_KINDS:
-            raise SceneError(
-                f"material {self.name!r}: kind must be one of {MATERIAL_KINDS}, got {self.kind!r}"
-            )
+            raise SceneError(f"material {self.name!r}: kind must be one of {MATERIAL_KINDS}, got {self.kind!r}")
         object.__setattr__(self, "albedo", _rgb(self.albedo, f"material {self.name!r}: albedo"))
-        object.__setattr__(
-            self, "specular_tint", _rgb(self.specular_tint, f"material {self.name!r}: specular_tint")
-        )
+        object.__setattr__(self, "specular_tint", _rgb(self.specular_tint, f"material {self.name!r}: specular_tint"))
         object.__setattr__(self, "emission", _rgb(self.emission, f"material {self.name!r}: emission"))
         if max(self.albedo) > 1.0:
             raise SceneError(f"material {self.name!r}: albedo must be in [0, 1], got {self.albedo}")
@@ -332,8 +328,10 @@ class Material:
     @property
     def is_textured(self) -> bool:
         """True when any texture (colour, roughness or bump) needs UVs."""
-        return self.texture is not None or self.roughness_texture is not None or (
-            self.bump is not None and self.bump_scale > 0
+        return (
+            self.texture is not None
+            or self.roughness_texture is not None
+            or (self.bump is not None and self.bump_scale > 0)
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -422,9 +420,7 @@ class EnvironmentLight:
         if self.image is not None:
             img = np.ascontiguousarray(self.image, dtype=np.float32)
             if img.ndim != 3 or img.shape[2] != 3 or img.shape[1] != 2 * img.shape[0]:
-                raise SceneError(
-                    f"environment light {self.name!r}: image must be (H, 2H, 3) float32, got {img.shape}"
-                )
+                raise SceneError(f"environment light {self.name!r}: image must be (H, 2H, 3) float32, got {img.shape}")
             if not np.all(np.isfinite(img)) or np.any(img < 0):
                 raise SceneError(f"environment light {self.name!r}: image must be finite and >= 0")
             img.setflags(write=False)
@@ -561,9 +557,7 @@ class SceneObject:
 
     def __post_init__(self) -> None:
         if not isinstance(self.mesh, trimesh.Trimesh):
-            raise SceneError(
-                f"object {self.name!r}: mesh must be a trimesh.Trimesh, got {type(self.mesh).__name__}"
-            )
+            raise SceneError(f"object {self.name!r}: mesh must be a trimesh.Trimesh, got {type(self.mesh).__name__}")
         if not isinstance(self.material, Material):
             raise SceneError(f"object {self.name!r}: material must be a scenes.Material")
         self.to_world = np.array(self.to_world, dtype=np.float64)
@@ -691,9 +685,7 @@ class Scene:
         """Approximate memory of geometry + textures + environment images, in bytes."""
         n = sum(o.memory_bytes() for o in self.objects)
         n += sum(t.image.nbytes for t in self.textures())
-        n += sum(
-            li.image.nbytes for li in self.lights if isinstance(li, EnvironmentLight) and li.image is not None
-        )
+        n += sum(li.image.nbytes for li in self.lights if isinstance(li, EnvironmentLight) and li.image is not None)
         return int(n)
 
     def world_bounds(self) -> np.ndarray:

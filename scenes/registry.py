@@ -201,9 +201,7 @@ def make_params(name: str, overrides: Mapping[str, Any] | Any | None = None) -> 
         if k not in fields:
             close = difflib.get_close_matches(str(k), list(fields), n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise SceneError(
-                f"generator {name!r}: unknown parameter {k!r}{hint}; expected one of {sorted(fields)}"
-            )
+            raise SceneError(f"generator {name!r}: unknown parameter {k!r}{hint}; expected one of {sorted(fields)}")
         kw[k] = _coerce(name, k, hints[k], v, fields[k].metadata)
     try:
         return info.params_type(**kw)

@@ -255,9 +255,7 @@ def _tex_stripes(
     elif direction == "diagonal":
         t = (x + y) * n
     else:
-        raise SceneError(
-            f"stripes texture: direction must be vertical|horizontal|diagonal, got {direction!r}"
-        )
+        raise SceneError(f"stripes texture: direction must be vertical|horizontal|diagonal, got {direction!r}")
     if noise > 0:
         t = t + noise * (value_noise(res, rng, 4, 3) - 0.5)
     s = ((t % 1.0) < duty).astype(np.float32)
@@ -405,9 +403,7 @@ def texture_params(kind: str) -> dict[str, Any]:
     return {k: p.default for k, p in sig.parameters.items() if k not in ("res", "rng")}
 
 
-def make_texture(
-    kind: str, res: int, rng: np.random.Generator, name: str | None = None, **params: Any
-) -> Texture:
+def make_texture(kind: str, res: int, rng: np.random.Generator, name: str | None = None, **params: Any) -> Texture:
     """Generate a procedural :class:`Texture` of ``res x res`` texels.
 
     Args:
@@ -421,9 +417,7 @@ def make_texture(
     allowed = texture_params(kind)
     for k in params:
         if k not in allowed:
-            raise SceneError(
-                f"procedural texture {kind!r}: unknown parameter {k!r}; expected one of {sorted(allowed)}"
-            )
+            raise SceneError(f"procedural texture {kind!r}: unknown parameter {k!r}; expected one of {sorted(allowed)}")
     res = int(res)
     if not 8 <= res <= 4096:
         raise SceneError(f"procedural texture {kind!r}: resolution must be in 8..4096, got {res}")
@@ -476,9 +470,7 @@ def random_texture(
     elif kind == "tiles":
         p = {"colors": cols, "n": int(rng.integers(2, 9)), "grout": float(rng.uniform(0.02, 0.08))}
     elif kind == "wood":
-        base = _hsv(
-            float(rng.uniform(0.04, 0.11)), float(rng.uniform(0.4, 0.8)), float(rng.uniform(0.25, 0.5))
-        )
+        base = _hsv(float(rng.uniform(0.04, 0.11)), float(rng.uniform(0.4, 0.8)), float(rng.uniform(0.25, 0.5)))
         light = np.clip(base * rng.uniform(1.6, 2.4), 0, 1)
         p = {"colors": [base.tolist(), light.tolist()], "rings": int(rng.integers(3, 12))}
     elif kind == "marble":

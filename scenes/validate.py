@@ -150,9 +150,7 @@ def _object_problems(o: SceneObject, check_topology: bool) -> list[str]:
                 vol = float(w.volume) * float(np.linalg.det(m[:3, :3]))
                 inward = "enclosure" in o.tags
                 if inward and vol >= 0:
-                    probs.append(
-                        f"{who}: tagged 'enclosure' but its normals point outwards (expected inwards)"
-                    )
+                    probs.append(f"{who}: tagged 'enclosure' but its normals point outwards (expected inwards)")
                 elif not inward and vol <= 0:
                     probs.append(f"{who}: normals point inwards (negative volume); expected outwards")
     return probs
@@ -208,13 +206,9 @@ def find_problems(
             probs.append(f"object {o.name!r}: duplicate name")
         seen_names.add(o.name)
         if not 1 <= o.instance_id <= 65535:
-            probs.append(
-                f"object {o.name!r}: instance_id {o.instance_id} outside 1..65535 (0 is reserved for sky)"
-            )
+            probs.append(f"object {o.name!r}: instance_id {o.instance_id} outside 1..65535 (0 is reserved for sky)")
         elif o.instance_id in seen_ids:
-            probs.append(
-                f"object {o.name!r}: instance_id {o.instance_id} already used by {seen_ids[o.instance_id]!r}"
-            )
+            probs.append(f"object {o.name!r}: instance_id {o.instance_id} already used by {seen_ids[o.instance_id]!r}")
         seen_ids.setdefault(o.instance_id, o.name)
         op = _object_problems(o, check_topology)
         probs += op

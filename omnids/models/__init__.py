@@ -17,5 +17,15 @@ from .encoders import DualStreamEncoder, EncoderFeatures, ResidualCNN
 from .network import OmniDS
 from .student import StudentEncoder
 
-__all__ = ["RANDOM_INIT", "DinoBackbone", "DinoStream", "DinoWeightsError", "load_dino_weights", "DualStreamEncoder",
-           "EncoderFeatures", "ResidualCNN", "OmniDS", "StudentEncoder"]
+__all__ = [
+    "RANDOM_INIT",
+    "DinoBackbone",
+    "DinoStream",
+    "DinoWeightsError",
+    "load_dino_weights",
+    "DualStreamEncoder",
+    "EncoderFeatures",
+    "ResidualCNN",
+    "OmniDS",
+    "StudentEncoder",
+]

@@ -44,8 +44,9 @@ class ErpProjector(nn.Module):
     rigsim.Rig.project per camera; validity = FOV & image & invalid mask.
     """
 
-    def __init__(self, *, rig: Rig, erp: ErpGrid, index: InverseDepthIndex, stride: int,
-                 image_hw: tuple[int, int]) -> None:
+    def __init__(
+        self, *, rig: Rig, erp: ErpGrid, index: InverseDepthIndex, stride: int, image_hw: tuple[int, int]
+    ) -> None:
         super().__init__()
         self.rig = rig
         self.index = index
@@ -69,8 +70,9 @@ class ErpProjector(nn.Module):
 def sample_views(features: Tensor, grid: Tensor, valid: Tensor) -> Tensor:
     """features (B, N, C, Hf, Wf), grid (B, N, h, w, 2) -> (B, N, C, h, w), 0 where not valid."""
     b, n = features.shape[:2]
-    out = F.grid_sample(features.flatten(0, 1), grid.flatten(0, 1), mode="bilinear", padding_mode="zeros",
-                        align_corners=True)
+    out = F.grid_sample(
+        features.flatten(0, 1), grid.flatten(0, 1), mode="bilinear", padding_mode="zeros", align_corners=True
+    )
     return out.unflatten(0, (b, n)) * valid[:, :, None]
 
 
@@ -87,11 +89,13 @@ class ViewWeighting(nn.Module):
         self.mode = mode
         self.num_views = num_views
         if mode == "concat":
-            self.net = nn.Sequential(nn.Conv2d(num_views * (channels + 1), hidden, 1), nn.ReLU(inplace=True),
-                                     nn.Conv2d(hidden, num_views, 1))
+            self.net = nn.Sequential(
+                nn.Conv2d(num_views * (channels + 1), hidden, 1), nn.ReLU(inplace=True), nn.Conv2d(hidden, num_views, 1)
+            )
         elif mode == "pooled":
-            self.net = nn.Sequential(nn.Conv2d(2 * channels + 1, hidden, 1), nn.ReLU(inplace=True),
-                                     nn.Conv2d(hidden, 1, 1))
+            self.net = nn.Sequential(
+                nn.Conv2d(2 * channels + 1, hidden, 1), nn.ReLU(inplace=True), nn.Conv2d(hidden, 1, 1)
+            )
         else:
             raise ValueError(f"context.view_weight_mode {mode!r}: expected 'concat' or 'pooled'")
 
@@ -119,8 +123,18 @@ class DeformableViewAttention(nn.Module):
     Views where p_ik is invalid get no weight. Output: (B, C, h, w).
     """
 
-    def __init__(self, *, channels: int, num_views: int, erp_hw: tuple[int, int], heads: int, points: int,
-                 depth_frequencies: int, bias_hidden: int, offset_init_px: float) -> None:
+    def __init__(
+        self,
+        *,
+        channels: int,
+        num_views: int,
+        erp_hw: tuple[int, int],
+        heads: int,
+        points: int,
+        depth_frequencies: int,
+        bias_hidden: int,
+        offset_init_px: float,
+    ) -> None:
         super().__init__()
         if channels % heads:
             raise ValueError(f"DeformableViewAttention: channels {channels} not divisible by heads {heads}")
@@ -152,15 +166,17 @@ class DeformableViewAttention(nn.Module):
         nn.init.normal_(self.logits.weight, std=0.01)
         nn.init.zeros_(self.logits.bias)
 
-    def sampling(self, grid: FeatureGrid, proj: ViewProjection, inv_index: Tensor,
-                 num_spheres: int) -> tuple[Tensor, Tensor]:
+    def sampling(
+        self, grid: FeatureGrid, proj: ViewProjection, inv_index: Tensor, num_spheres: int
+    ) -> tuple[Tensor, Tensor]:
         """Sampling locations (B, N, H, h, w, P, 2) in grid coordinates and attention weights
         (B, H, N, P, h, w), which sum to 1 over (views, points) wherever some view is valid, else 0."""
         b, n = proj.valid.shape[:2]
         h, w = inv_index.shape[-2:]
         nh, p = self.heads, self.points
-        depth = sinusoidal_encoding(inv_index.clamp(0, num_spheres - 1) / max(num_spheres - 1, 1),
-                                    self.depth_frequencies)
+        depth = sinusoidal_encoding(
+            inv_index.clamp(0, num_spheres - 1) / max(num_spheres - 1, 1), self.depth_frequencies
+        )
         query = self.query_embed + self.depth_proj(depth)  # (B, C, h, w)
 
         ref = grid.pixel_to_grid(proj.pixels)  # (B, N, h, w, 2)
@@ -174,8 +190,9 @@ class DeformableViewAttention(nn.Module):
         attn = masked_softmax(logits.flatten(2, 3), valid.flatten(2, 3), dim=2).view(b, nh, n, p, h, w)
         return loc, attn
 
-    def forward(self, dino: Tensor, grid: FeatureGrid, proj: ViewProjection, inv_index: Tensor,
-                num_spheres: int) -> Tensor:
+    def forward(
+        self, dino: Tensor, grid: FeatureGrid, proj: ViewProjection, inv_index: Tensor, num_spheres: int
+    ) -> Tensor:
         """dino (B, N, C, Hd, Wd); proj: reference points; inv_index (B, 1, h, w) sweep bins."""
         b, n, c, hd, wd = dino.shape
         h, w = inv_index.shape[-2:]
@@ -184,8 +201,9 @@ class DeformableViewAttention(nn.Module):
         loc, attn = self.sampling(grid, proj, inv_index, num_spheres)
 
         values = self.value_proj(dino.flatten(0, 1)).view(b * n * nh, ch, hd, wd)  # (B*N*H, ch, Hd, Wd)
-        sampled = F.grid_sample(values, loc.reshape(b * n * nh, h, w * p, 2), mode="bilinear",
-                                padding_mode="zeros", align_corners=True)  # (B*N*H, ch, h, w*P)
+        sampled = F.grid_sample(
+            values, loc.reshape(b * n * nh, h, w * p, 2), mode="bilinear", padding_mode="zeros", align_corners=True
+        )  # (B*N*H, ch, h, w*P)
         sampled = sampled.view(b, n, nh, ch, h, w, p)
         weights = attn.permute(0, 2, 1, 4, 5, 3)[:, :, :, None]  # (B, N, H, 1, h, w, P)
         out = (sampled * weights).sum((1, 6))  # sum over views and points -> (B, H, ch, h, w)
@@ -200,9 +218,17 @@ class ContextFusion(nn.Module):
     fuse: the residual pointwise fusion (only when both streams are on).
     """
 
-    def __init__(self, *, projector: ErpProjector, cnn_grid: FeatureGrid | None, dino_grid: FeatureGrid | None,
-                 cnn_weighting: ViewWeighting | None, dino_attention: DeformableViewAttention | None,
-                 dino_weighting: ViewWeighting | None, fuse: nn.Conv2d | None) -> None:
+    def __init__(
+        self,
+        *,
+        projector: ErpProjector,
+        cnn_grid: FeatureGrid | None,
+        dino_grid: FeatureGrid | None,
+        cnn_weighting: ViewWeighting | None,
+        dino_attention: DeformableViewAttention | None,
+        dino_weighting: ViewWeighting | None,
+        fuse: nn.Conv2d | None,
+    ) -> None:
         super().__init__()
         if cnn_weighting is None and dino_attention is None and dino_weighting is None:
             raise ValueError("ContextFusion: at least one context stream is required")

@@ -72,7 +72,8 @@ def _read_state_dict(path: Path) -> dict[str, Tensor]:
     except Exception as e:  # torch.load / safetensors give very different errors for a wrong file
         raise DinoWeightsError(
             f"DINO weights {str(path)!r}: cannot be read as a state dict ({type(e).__name__}: {e}); expected "
-            "Meta's DINOv3 .pth or a timm .safetensors/.pth state dict") from None
+            "Meta's DINOv3 .pth or a timm .safetensors/.pth state dict"
+        ) from None
     if not isinstance(sd, dict) or not sd or not all(isinstance(v, Tensor) for v in sd.values()):
         raise DinoWeightsError(f"DINO weights {str(path)!r}: expected a mapping of parameter names to tensors")
     return sd
@@ -88,8 +89,9 @@ def load_dino_weights(model: nn.Module, path: str | Path) -> str:
     if not path.is_file():
         raise DinoWeightsError(f"DINO weights {str(path)!r}: no such file")
     if not isinstance(model, timm_eva.Eva):
-        raise DinoWeightsError(f"DINO weights {str(path)!r}: the backbone is a {type(model).__name__}, "
-                               "expected a timm DINOv3 (Eva) model")
+        raise DinoWeightsError(
+            f"DINO weights {str(path)!r}: the backbone is a {type(model).__name__}, expected a timm DINOv3 (Eva) model"
+        )
     raw = _read_state_dict(path)
     if "storage_tokens" in raw and any(k.startswith("blocks.") and k.endswith(".attn.qkv.bias") for k in raw):
         if not hasattr(model.blocks[0].attn, "q_bias"):
@@ -100,20 +102,28 @@ def load_dino_weights(model: nn.Module, path: str | Path) -> str:
         with contextlib.redirect_stdout(io.StringIO()):
             sd = timm_eva.checkpoint_filter_fn(raw, model)
     except Exception as e:  # timm's conversion fails on files of another architecture
-        raise DinoWeightsError(f"DINO weights {str(path)!r}: timm's DINOv3 key conversion failed "
-                               f"({type(e).__name__}: {e}); expected Meta's DINOv3 .pth or a timm state dict") from None
+        raise DinoWeightsError(
+            f"DINO weights {str(path)!r}: timm's DINOv3 key conversion failed "
+            f"({type(e).__name__}: {e}); expected Meta's DINOv3 .pth or a timm state dict"
+        ) from None
     num_blocks = len(model.blocks)
-    dropped = sorted({int(k.split(".")[1]) for k in sd if k.startswith("blocks.") and int(k.split(".")[1]) >= num_blocks})
+    dropped = sorted(
+        {int(k.split(".")[1]) for k in sd if k.startswith("blocks.") and int(k.split(".")[1]) >= num_blocks}
+    )
     if dropped:
         sd = {k: v for k, v in sd.items() if not (k.startswith("blocks.") and int(k.split(".")[1]) >= num_blocks)}
     own = model.state_dict()
-    wrong = [f"{k}: file {tuple(v.shape)} vs model {tuple(own[k].shape)}" for k, v in sd.items()
-             if k in own and tuple(v.shape) != tuple(own[k].shape)]
+    wrong = [
+        f"{k}: file {tuple(v.shape)} vs model {tuple(own[k].shape)}"
+        for k, v in sd.items()
+        if k in own and tuple(v.shape) != tuple(own[k].shape)
+    ]
     if wrong:
         raise DinoWeightsError(
             f"DINO weights {str(path)!r}: {len(wrong)} tensors have the wrong shape for timm model "
             f"{model.pretrained_cfg.get('architecture')!r} (width {model.embed_dim}), e.g. {wrong[:3]}; "
-            "is it another model size? (check dino.model_name)")
+            "is it another model size? (check dino.model_name)"
+        )
     result = model.load_state_dict(sd, strict=False)
     missing = [k for k in result.missing_keys if "rope" not in k]  # rope periods are recomputed by timm
     if missing or result.unexpected_keys:
@@ -122,7 +132,8 @@ def load_dino_weights(model: nn.Module, path: str | Path) -> str:
             f"({len(model.blocks)} blocks, width {model.embed_dim}): {len(missing)} missing keys "
             f"{missing[:4]}, {len(result.unexpected_keys)} unexpected keys {result.unexpected_keys[:4]}. "
             "Expected Meta's DINOv3 .pth or a timm state dict of the same model (check dino.model_name); "
-            "Hugging Face transformers-format checkpoints (keys 'embeddings.*', 'layer.*') are not supported")
+            "Hugging Face transformers-format checkpoints (keys 'embeddings.*', 'layer.*') are not supported"
+        )
     for name, value in model.state_dict().items():
         if value.is_floating_point() and not torch.isfinite(value).all():
             raise DinoWeightsError(f"DINO weights {str(path)!r}: parameter {name!r} has non-finite values")
@@ -159,16 +170,25 @@ class DinoBackbone(nn.Module):
         input_norm: 'imagenet' or 'spec' (module docstring).
     """
 
-    def __init__(self, *, model_name: str, image_hw: tuple[int, int], weights: str | None = None,
-                 depth: int | None = None, input_scale: float = 1.0, layer: int = -1,
-                 input_norm: str = "imagenet") -> None:
+    def __init__(
+        self,
+        *,
+        model_name: str,
+        image_hw: tuple[int, int],
+        weights: str | None = None,
+        depth: int | None = None,
+        input_scale: float = 1.0,
+        layer: int = -1,
+        input_norm: str = "imagenet",
+    ) -> None:
         super().__init__()
         if input_norm not in INPUT_NORMS:
             raise ValueError(f"dino.input_norm {input_norm!r}: expected one of {INPUT_NORMS}")
         self.input_norm = input_norm
         if model_name not in timm.list_models("*dinov3*"):
-            raise ValueError(f"dino.model_name {model_name!r}: expected one of timm's DINOv3 models "
-                             f"{timm.list_models('*dinov3*')}")
+            raise ValueError(
+                f"dino.model_name {model_name!r}: expected one of timm's DINOv3 models {timm.list_models('*dinov3*')}"
+            )
         kwargs = {"depth": depth} if depth is not None else {}
         self.vit = timm.create_model(model_name, pretrained=False, num_classes=0, dynamic_img_size=True, **kwargs)
         self.model_name = model_name
@@ -179,7 +199,9 @@ class DinoBackbone(nn.Module):
             warnings.warn(
                 f"DINOv3 '{model_name}' has NO pretrained weights (random init): the semantic stream is "
                 "meaningless until you pass model.dino.weights=PATH (Meta .pth or timm safetensors)",
-                UserWarning, stacklevel=2)
+                UserWarning,
+                stacklevel=2,
+            )
             self.provenance = RANDOM_INIT
         else:
             self.provenance = load_dino_weights(self.vit, weights)
@@ -216,8 +238,7 @@ class DinoBackbone(nn.Module):
                 raise ValueError("DinoBackbone: intensities are only read with dino.input_norm 'imagenet'")
             images = (images - self.imagenet_mean.to(images.dtype)) / self.imagenet_std.to(images.dtype)
         if tuple(images.shape[-2:]) != self.resized_hw:
-            images = F.interpolate(images, size=self.resized_hw, mode="bilinear", align_corners=False,
-                                   antialias=True)
+            images = F.interpolate(images, size=self.resized_hw, mode="bilinear", align_corners=False, antialias=True)
         pad_h = self.padded_hw[0] - self.resized_hw[0]
         pad_w = self.padded_hw[1] - self.resized_hw[1]
         return F.pad(images, (0, pad_w, 0, pad_h)) if pad_h or pad_w else images
@@ -228,8 +249,9 @@ class DinoBackbone(nn.Module):
         x = self.prepare(images, intensities)
         index = self.layer % len(self.vit.blocks)
         with torch.no_grad():
-            feats = self.vit.forward_intermediates(x, indices=[index], norm=True, output_fmt="NCHW",
-                                                   intermediates_only=True)
+            feats = self.vit.forward_intermediates(
+                x, indices=[index], norm=True, output_fmt="NCHW", intermediates_only=True
+            )
         return feats[0]
 
 

@@ -39,8 +39,16 @@ def norm2d(kind: str, channels: int) -> nn.Module:
 class ConvNormAct(nn.Module):
     """conv -> norm -> (+ residual) -> ReLU (the OmniMVS/RomniStereo `Conv2D` unit)."""
 
-    def __init__(self, cin: int, cout: int, kernel: int, stride: int = 1, dilation: int = 1, norm: str = "batch",
-                 act: bool = True) -> None:
+    def __init__(
+        self,
+        cin: int,
+        cout: int,
+        kernel: int,
+        stride: int = 1,
+        dilation: int = 1,
+        norm: str = "batch",
+        act: bool = True,
+    ) -> None:
         super().__init__()
         pad = dilation * (kernel - 1) // 2
         self.conv = nn.Conv2d(cin, cout, kernel, stride, pad, dilation=dilation, bias=norm == "none")
@@ -120,8 +128,11 @@ class DualStreamEncoder(nn.Module):
     def provenance(self) -> dict[str, str]:
         if self.dino is None:
             return {"encoder": "dual", "dino_weights": "not used (no DINO stream in this configuration)"}
-        return {"encoder": "dual", "dino_model": self.dino.backbone.model_name,
-                "dino_weights": self.dino.backbone.provenance}
+        return {
+            "encoder": "dual",
+            "dino_model": self.dino.backbone.model_name,
+            "dino_weights": self.dino.backbone.provenance,
+        }
 
     def forward(self, images: Tensor, dino_images: Tensor | None = None) -> EncoderFeatures:
         """images (B, N_cam, C, H, W) spec-7.3 normalised -> EncoderFeatures. dino_images: optional

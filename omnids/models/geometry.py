@@ -40,8 +40,9 @@ class FeatureGrid:
         return cls(tuple(image_hw), tuple(feature_hw), (2.0 / (w - 1), 2.0 / (h - 1)), (-1.0, -1.0))
 
     @classmethod
-    def patch_cells(cls, image_hw: tuple[int, int], resized_hw: tuple[int, int], patch: int,
-                    feature_hw: tuple[int, int]) -> FeatureGrid:
+    def patch_cells(
+        cls, image_hw: tuple[int, int], resized_hw: tuple[int, int], patch: int, feature_hw: tuple[int, int]
+    ) -> FeatureGrid:
         scales, offsets = [], []
         for n_img, n_res, n_feat in zip(image_hw[::-1], resized_hw[::-1], feature_hw[::-1]):  # x then y
             s = n_res / n_img

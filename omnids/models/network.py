@@ -48,12 +48,31 @@ class OmniDS(nn.Module):
     config mapping (stored as is).
     """
 
-    def __init__(self, *, encoder: DualStreamEncoder | StudentEncoder, sweep: FeatureSweep, similarity_stream: str,
-                 correlation: CorrelationVolume | None, consensus: ConsensusVolume | None, context: ContextFusion,
-                 state_conv: nn.Module, update: UpdateBlock, index: InverseDepthIndex, output_erp: ErpGrid,
-                 inner_erp: ErpGrid, num_cameras: int, image_hw: tuple[int, int], in_channels: int, levels: int,
-                 radius: int, iters: int, init_index: float, lookup: str = "reference", seam: str = "circular",
-                 config: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        *,
+        encoder: DualStreamEncoder | StudentEncoder,
+        sweep: FeatureSweep,
+        similarity_stream: str,
+        correlation: CorrelationVolume | None,
+        consensus: ConsensusVolume | None,
+        context: ContextFusion,
+        state_conv: nn.Module,
+        update: UpdateBlock,
+        index: InverseDepthIndex,
+        output_erp: ErpGrid,
+        inner_erp: ErpGrid,
+        num_cameras: int,
+        image_hw: tuple[int, int],
+        in_channels: int,
+        levels: int,
+        radius: int,
+        iters: int,
+        init_index: float,
+        lookup: str = "reference",
+        seam: str = "circular",
+        config: dict[str, Any] | None = None,
+    ) -> None:
         super().__init__()
         if correlation is None and consensus is None:
             raise ValueError("OmniDS: at least one of correlation / consensus volumes is required")
@@ -69,12 +88,15 @@ class OmniDS(nn.Module):
         expected_lookup = levels * (2 * radius + 1) * ((correlation is not None) + (consensus is not None))
         got_lookup = update.encoder.convc1.in_channels
         if got_lookup != expected_lookup:
-            raise ValueError(f"OmniDS: the update block expects {got_lookup} look-up channels, the volumes give "
-                             f"{expected_lookup} ({levels} levels x {2 * radius + 1} per volume)")
+            raise ValueError(
+                f"OmniDS: the update block expects {got_lookup} look-up channels, the volumes give "
+                f"{expected_lookup} ({levels} levels x {2 * radius + 1} per volume)"
+            )
         factor = output_erp.height // inner_erp.height
         if (inner_erp.height * factor, inner_erp.width * factor) != output_erp.shape or factor != update.upsample:
-            raise ValueError(f"OmniDS: output ERP {output_erp.shape} is not {update.upsample} x the inner ERP "
-                             f"{inner_erp.shape}")
+            raise ValueError(
+                f"OmniDS: output ERP {output_erp.shape} is not {update.upsample} x the inner ERP {inner_erp.shape}"
+            )
         self.encoder = encoder
         self.sweep = sweep
         self.similarity_stream = similarity_stream
@@ -104,17 +126,25 @@ class OmniDS(nn.Module):
     # -- helpers -----------------------------------------------------------------------------------
     def _check_inputs(self, images: Tensor, masks: Tensor) -> Tensor:
         h, w = self.image_hw
-        if images.ndim != 5 or images.shape[1] != self.num_cameras or images.shape[2] != self.in_channels \
-                or tuple(images.shape[-2:]) != (h, w):
-            raise ValueError(f"OmniDS: images must be (B, {self.num_cameras}, {self.in_channels}, {h}, {w}) "
-                             f"(spec-7.3 normalised), got {tuple(images.shape)}")
+        if (
+            images.ndim != 5
+            or images.shape[1] != self.num_cameras
+            or images.shape[2] != self.in_channels
+            or tuple(images.shape[-2:]) != (h, w)
+        ):
+            raise ValueError(
+                f"OmniDS: images must be (B, {self.num_cameras}, {self.in_channels}, {h}, {w}) "
+                f"(spec-7.3 normalised), got {tuple(images.shape)}"
+            )
         if masks.dtype != torch.bool:
             raise ValueError(f"OmniDS: masks must be bool (True = invalid pixel), got {masks.dtype}")
         if masks.ndim == 3:
             masks = masks[None]
         if masks.ndim != 4 or masks.shape[1:] != (self.num_cameras, h, w) or masks.shape[0] not in (1, images.shape[0]):
-            raise ValueError(f"OmniDS: masks must be ({self.num_cameras}, {h}, {w}) or (B, {self.num_cameras}, "
-                             f"{h}, {w}) bool, got {tuple(masks.shape)}")
+            raise ValueError(
+                f"OmniDS: masks must be ({self.num_cameras}, {h}, {w}) or (B, {self.num_cameras}, "
+                f"{h}, {w}) bool, got {tuple(masks.shape)}"
+            )
         return (~masks).expand(images.shape[0], -1, -1, -1).to(images.device)
 
     def encode(self, images: Tensor, dino_images: Tensor | None = None) -> EncoderFeatures:
@@ -128,8 +158,14 @@ class OmniDS(nn.Module):
         return self.index.index_to_invdepth(inv_index.clamp(0, self.index.num_invdepth - 1))
 
     # -- forward -----------------------------------------------------------------------------------
-    def forward(self, images: Tensor, masks: Tensor, iters: int | None = None, all_iterations: bool = True,
-                dino_images: Tensor | None = None) -> list[Tensor]:
+    def forward(
+        self,
+        images: Tensor,
+        masks: Tensor,
+        iters: int | None = None,
+        all_iterations: bool = True,
+        dino_images: Tensor | None = None,
+    ) -> list[Tensor]:
         """Run `iters` refinement steps (default cfg.model.update.iters).
 
         dino_images: optional (B, N_cam, 1 or 3, H, W) intensities in [0, 1] before the spec-7.3
@@ -169,8 +205,9 @@ class OmniDS(nn.Module):
                 context = self.context(inv_index, feats.cnn, feats.dino, valid_image)
             lookups = torch.cat([lookup_depth_pyramid(p, inv_index, self.radius, self.lookup) for p in pyramids], 1)
             last = t == iters - 1
-            hidden, delta, mask = self.update(hidden, torch.relu(context), lookups, inv_index,
-                                              with_mask=all_iterations or last)
+            hidden, delta, mask = self.update(
+                hidden, torch.relu(context), lookups, inv_index, with_mask=all_iterations or last
+            )
             inv_index = inv_index + delta
             if mask is not None:
                 up = convex_upsample(inv_index, mask, self.update.upsample, self.depth_factor, self.seam)
@@ -178,8 +215,9 @@ class OmniDS(nn.Module):
         return predictions
 
     @torch.no_grad()
-    def predict(self, images: Tensor, masks: Tensor, iters: int | None = None,
-                dino_images: Tensor | None = None) -> Tensor:
+    def predict(
+        self, images: Tensor, masks: Tensor, iters: int | None = None, dino_images: Tensor | None = None
+    ) -> Tensor:
         """Inference: final index (B, H_erp, W_erp) clamped to [0, N - 1] (RomniStereo test mode)."""
         pred = self.forward(images, masks, iters=iters, all_iterations=False, dino_images=dino_images)[-1]
         return pred.clamp(0, self.index.num_invdepth - 1)

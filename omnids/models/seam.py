@@ -35,12 +35,29 @@ class ErpConv2d(nn.Conv2d):
     """nn.Conv2d over ERP maps (B, C, h, w): with seam 'circular' the `padding` columns wrap around and
     the rows are zero-padded (by the convolution itself); with 'zeros' it is nn.Conv2d."""
 
-    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int = 1, padding: int = 0,
-                 dilation: int = 1, bias: bool = True, *, seam: str = "circular") -> None:
+    def __init__(
+        self,
+        in_channels: int,
+        out_channels: int,
+        kernel_size: int,
+        stride: int = 1,
+        padding: int = 0,
+        dilation: int = 1,
+        bias: bool = True,
+        *,
+        seam: str = "circular",
+    ) -> None:
         self.seam = _check_seam(seam)
         self.erp_padding = int(padding) if seam == "circular" else 0
-        super().__init__(in_channels, out_channels, kernel_size, stride,
-                         padding=padding if seam == "zeros" else (padding, 0), dilation=dilation, bias=bias)
+        super().__init__(
+            in_channels,
+            out_channels,
+            kernel_size,
+            stride,
+            padding=padding if seam == "zeros" else (padding, 0),
+            dilation=dilation,
+            bias=bias,
+        )
 
     def forward(self, x: Tensor) -> Tensor:
         return super().forward(wrap_longitude(x, self.erp_padding))
@@ -50,12 +67,27 @@ class ErpConv3d(nn.Conv3d):
     """nn.Conv3d over volumes (B, C, D, h, w) on an ERP grid: with seam 'circular' the w axis (longitude)
     wraps around, D and h are zero-padded (by the convolution itself); with 'zeros' it is nn.Conv3d."""
 
-    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int = 1, padding: int = 0,
-                 bias: bool = True, *, seam: str = "circular") -> None:
+    def __init__(
+        self,
+        in_channels: int,
+        out_channels: int,
+        kernel_size: int,
+        stride: int = 1,
+        padding: int = 0,
+        bias: bool = True,
+        *,
+        seam: str = "circular",
+    ) -> None:
         self.seam = _check_seam(seam)
         self.erp_padding = int(padding) if seam == "circular" else 0
-        super().__init__(in_channels, out_channels, kernel_size, stride,
-                         padding=padding if seam == "zeros" else (padding, padding, 0), bias=bias)
+        super().__init__(
+            in_channels,
+            out_channels,
+            kernel_size,
+            stride,
+            padding=padding if seam == "zeros" else (padding, padding, 0),
+            bias=bias,
+        )
 
     def forward(self, x: Tensor) -> Tensor:
         return super().forward(wrap_longitude(x, self.erp_padding))
@@ -71,9 +103,8 @@ def erp_interpolate(x: Tensor, size: tuple[int, ...], seam: str) -> Tensor:
         return F.interpolate(x, size=size, mode=mode, align_corners=False)
     f = w_out // w_in
     pad = (1, 1) + (0, 0) * (x.ndim - 3)
-    y = F.interpolate(F.pad(x, pad, mode="circular"), size=(*size[:-1], w_out + 2 * f), mode=mode,
-                      align_corners=False)
-    return y[..., f: f + w_out]
+    y = F.interpolate(F.pad(x, pad, mode="circular"), size=(*size[:-1], w_out + 2 * f), mode=mode, align_corners=False)
+    return y[..., f : f + w_out]
 
 
 def unfold3x3(x: Tensor, seam: str) -> Tensor:

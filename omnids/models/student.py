@@ -24,8 +24,9 @@ class _UpBlock(nn.Module):
 
     def __init__(self, cin: int, cskip: int, cout: int) -> None:
         super().__init__()
-        self.conv = nn.Sequential(nn.Conv2d(cin + cskip, cout, 3, padding=1, bias=False), nn.BatchNorm2d(cout),
-                                  nn.ReLU(inplace=True))
+        self.conv = nn.Sequential(
+            nn.Conv2d(cin + cskip, cout, 3, padding=1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True)
+        )
 
     def forward(self, x: Tensor, skip: Tensor) -> Tensor:
         x = F.interpolate(x, size=skip.shape[-2:], mode="bilinear", align_corners=False)
@@ -45,13 +46,23 @@ class StudentEncoder(nn.Module):
         decoder_channels: decoder widths at strides 16, 8, 4, 2.
     """
 
-    def __init__(self, *, in_channels: int, out_channels: int, image_hw: tuple[int, int], dino_grid: FeatureGrid,
-                 backbone: str = "mobilenetv2_100", decoder_channels: tuple[int, ...] = (96, 64, 48, 32)) -> None:
+    def __init__(
+        self,
+        *,
+        in_channels: int,
+        out_channels: int,
+        image_hw: tuple[int, int],
+        dino_grid: FeatureGrid,
+        backbone: str = "mobilenetv2_100",
+        decoder_channels: tuple[int, ...] = (96, 64, 48, 32),
+    ) -> None:
         super().__init__()
         self.backbone = timm.create_model(backbone, pretrained=False, features_only=True, in_chans=in_channels)
         reductions = self.backbone.feature_info.reduction()
         if reductions != [2, 4, 8, 16, 32]:
-            raise ValueError(f"student.backbone {backbone!r}: expected feature strides [2, 4, 8, 16, 32], got {reductions}")
+            raise ValueError(
+                f"student.backbone {backbone!r}: expected feature strides [2, 4, 8, 16, 32], got {reductions}"
+            )
         ch = self.backbone.feature_info.channels()  # [16, 24, 32, 96, 320] for mobilenetv2_100
         d16, d8, d4, d2 = decoder_channels
         self.up16 = _UpBlock(ch[4], ch[3], d16)

@@ -53,20 +53,37 @@ class ConvGRU(nn.Module):
 class UpdateBlock(nn.Module):
     """One refinement step: motion encoding, GRU on [context; motion], residual head, upsampling mask."""
 
-    def __init__(self, *, lookup_channels: int, context_dim: int, hidden_dim: int = 64, motion_dim: int = 128,
-                 head_hidden: int = 128, mask_hidden: int = 128, upsample: int = 2, seam: str = "circular") -> None:
+    def __init__(
+        self,
+        *,
+        lookup_channels: int,
+        context_dim: int,
+        hidden_dim: int = 64,
+        motion_dim: int = 128,
+        head_hidden: int = 128,
+        mask_hidden: int = 128,
+        upsample: int = 2,
+        seam: str = "circular",
+    ) -> None:
         super().__init__()
         self.encoder = MotionEncoder(lookup_channels=lookup_channels, motion_dim=motion_dim, seam=seam)
         self.gru = ConvGRU(hidden_dim=hidden_dim, input_dim=context_dim + motion_dim, seam=seam)
-        self.depth_head = nn.Sequential(ErpConv2d(hidden_dim, head_hidden, 3, padding=1, seam=seam),
-                                        nn.ReLU(inplace=True), ErpConv2d(head_hidden, 1, 3, padding=1, seam=seam))
-        self.mask_head = nn.Sequential(ErpConv2d(hidden_dim, mask_hidden, 3, padding=1, seam=seam),
-                                       nn.ReLU(inplace=True), nn.Conv2d(mask_hidden, 9 * upsample * upsample, 1))
+        self.depth_head = nn.Sequential(
+            ErpConv2d(hidden_dim, head_hidden, 3, padding=1, seam=seam),
+            nn.ReLU(inplace=True),
+            ErpConv2d(head_hidden, 1, 3, padding=1, seam=seam),
+        )
+        self.mask_head = nn.Sequential(
+            ErpConv2d(hidden_dim, mask_hidden, 3, padding=1, seam=seam),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(mask_hidden, 9 * upsample * upsample, 1),
+        )
         self.upsample = upsample
         self.seam = seam
 
-    def forward(self, hidden: Tensor, context: Tensor, lookups: Tensor, inv_index: Tensor,
-                with_mask: bool = True) -> tuple[Tensor, Tensor, Tensor | None]:
+    def forward(
+        self, hidden: Tensor, context: Tensor, lookups: Tensor, inv_index: Tensor, with_mask: bool = True
+    ) -> tuple[Tensor, Tensor, Tensor | None]:
         """-> new hidden (B, hidden, h, w), residual (B, 1, h, w), upsampling logits (B, 9 s^2, h, w) or None."""
         motion = self.encoder(lookups, inv_index)
         hidden = self.gru(hidden, torch.cat([context, motion], 1))
@@ -76,8 +93,9 @@ class UpdateBlock(nn.Module):
         return hidden, delta, mask
 
 
-def convex_upsample(inv_index: Tensor, mask_logits: Tensor, spatial: int, depth: float,
-                    seam: str = "circular") -> Tensor:
+def convex_upsample(
+    inv_index: Tensor, mask_logits: Tensor, spatial: int, depth: float, seam: str = "circular"
+) -> Tensor:
     """Convex upsampling (RAFT): every output pixel is a softmax-weighted combination of the 3x3
     neighbours of its source pixel, applied to the index scaled by `depth` (x2 along the depth-bin axis:
     sweep bin k is index depth * k of the N hypotheses, spec 6.2). The neighbours of border pixels come

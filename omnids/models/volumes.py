@@ -38,8 +38,9 @@ class FeatureSweep(nn.Module):
     Any number of cameras N >= 1.
     """
 
-    def __init__(self, *, rig: Rig, erp: ErpGrid, index: InverseDepthIndex, stride: int,
-                 feature_grid: FeatureGrid) -> None:
+    def __init__(
+        self, *, rig: Rig, erp: ErpGrid, index: InverseDepthIndex, stride: int, feature_grid: FeatureGrid
+    ) -> None:
         super().__init__()
         pix, valid = sweep_pixels(rig, erp, index, stride)  # (N, D, h, w, 2), (N, D, h, w)
         image_hw = feature_grid.image_hw
@@ -100,8 +101,9 @@ class CameraBlend(nn.Module):
         self.mode = mode
         k = len(self.cameras)
         if k >= 2:
-            self.mlp = nn.Sequential(nn.Conv3d(k * channels + 3 * k, hidden, 1), nn.ReLU(inplace=True),
-                                     nn.Conv3d(hidden, k - 1, 1))
+            self.mlp = nn.Sequential(
+                nn.Conv3d(k * channels + 3 * k, hidden, 1), nn.ReLU(inplace=True), nn.Conv3d(hidden, k - 1, 1)
+            )
         else:
             self.mlp = None
 
@@ -111,7 +113,11 @@ class CameraBlend(nn.Module):
         cams = self.cameras
         m = sweep.valid[:, list(cams)]  # (B, K, D, h, w)
         if self.mlp is None:
-            return m.to(sweep.features.dtype) if self.mode == "both_valid" else torch.ones_like(m, dtype=sweep.features.dtype)
+            return (
+                m.to(sweep.features.dtype)
+                if self.mode == "both_valid"
+                else torch.ones_like(m, dtype=sweep.features.dtype)
+            )
         bs = m.shape[0]
 
         def coords(k: int, mk: Tensor) -> Tensor:  # (B, 3, D, h, w): grid coordinates (0 where invalid) + validity
@@ -219,14 +225,20 @@ def consensus_signals(sweep: SweepVolume, groups: int, variance: str = "group") 
 
 
 def _norm3d(kind: str, ch: int) -> nn.Module:
-    return {"batch": lambda: nn.BatchNorm3d(ch), "instance": lambda: nn.InstanceNorm3d(ch, affine=True),
-            "none": nn.Identity}[kind]()
+    return {
+        "batch": lambda: nn.BatchNorm3d(ch),
+        "instance": lambda: nn.InstanceNorm3d(ch, affine=True),
+        "none": nn.Identity,
+    }[kind]()
 
 
 class _Conv3d(nn.Sequential):
     def __init__(self, cin: int, cout: int, stride: int = 1, norm: str = "batch", seam: str = "circular") -> None:
-        super().__init__(ErpConv3d(cin, cout, 3, stride, 1, bias=norm == "none", seam=seam), _norm3d(norm, cout),
-                         nn.ReLU(inplace=True))
+        super().__init__(
+            ErpConv3d(cin, cout, 3, stride, 1, bias=norm == "none", seam=seam),
+            _norm3d(norm, cout),
+            nn.ReLU(inplace=True),
+        )
 
 
 class UNet3D(nn.Module):
@@ -237,8 +249,9 @@ class UNet3D(nn.Module):
     wrap around it (seam.py).
     """
 
-    def __init__(self, *, in_channels: int, channels: tuple[int, ...] = (16, 32, 48), norm: str = "batch",
-                 seam: str = "circular") -> None:
+    def __init__(
+        self, *, in_channels: int, channels: tuple[int, ...] = (16, 32, 48), norm: str = "batch", seam: str = "circular"
+    ) -> None:
         super().__init__()
         c0, c1, c2 = channels
         kw = {"norm": norm, "seam": seam}

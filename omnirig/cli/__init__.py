@@ -14,8 +14,12 @@ from collections.abc import Callable, Sequence
 from omnicore.cli import run_main
 
 
-def workflow_main(prog: str, configure: Callable[[argparse.ArgumentParser], None],
-                  run: Callable[[argparse.Namespace], int], argv: Sequence[str] | None = None) -> int:
+def workflow_main(
+    prog: str,
+    configure: Callable[[argparse.ArgumentParser], None],
+    run: Callable[[argparse.Namespace], int],
+    argv: Sequence[str] | None = None,
+) -> int:
     parser = argparse.ArgumentParser(prog=prog)
     configure(parser)
     args = parser.parse_args(argv)

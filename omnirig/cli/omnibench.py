@@ -33,11 +33,18 @@ EXIT_OK, EXIT_REGRESSION, EXIT_ERROR = 0, 1, 2
 
 
 def _add_region_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--regions", default="all",
-                   help="region sets: all, basic (no ray casting), none, or a comma list (see docs/regions.md)")
+    p.add_argument(
+        "--regions",
+        default="all",
+        help="region sets: all, basic (no ray casting), none, or a comma list (see docs/regions.md)",
+    )
     p.add_argument("--edge-band-px", type=int, default=3, help="depth-edge band half width, ERP pixels")
-    p.add_argument("--thin-width-px", type=int, default=None,
-                   help="thin structures are narrower than this (default: config.yaml rigsim.thin_width_px, else 4 as rigsim render)")
+    p.add_argument(
+        "--thin-width-px",
+        type=int,
+        default=None,
+        help="thin structures are narrower than this (default: config.yaml rigsim.thin_width_px, else 4 as rigsim render)",
+    )
     p.add_argument("--cache-dir", default=None, help="cache of derived region maps (default ~/.cache/omnibench)")
     p.add_argument("--no-cache", action="store_true", help="do not read or write the region cache")
 
@@ -56,54 +63,91 @@ def _region_config(a: argparse.Namespace):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="omnibench", description="Reference-exact omnidirectional depth benchmark "
-                                 "with coverage, regions, regression gate and reports.")
+    ap = argparse.ArgumentParser(
+        prog="omnibench",
+        description="Reference-exact omnidirectional depth benchmark "
+        "with coverage, regions, regression gate and reports.",
+    )
     sub = ap.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("score", help="score a predictions folder against a dataset")
     s.add_argument("--dataset", required=True, help="OmniMVS-layout dataset folder")
     s.add_argument("--pred", required=True, help="predictions folder: %%05d.tiff or %%05d.npy per frame")
     s.add_argument("--protocol", choices=("legacy", "full"), default="full")
-    s.add_argument("--frames", default=None, help="split name (test, train, ...) or range (701-1000, 1,3,5-7); "
-                   "default: every frame in --pred")
+    s.add_argument(
+        "--frames",
+        default=None,
+        help="split name (test, train, ...) or range (701-1000, 1,3,5-7); default: every frame in --pred",
+    )
     s.add_argument("--out", required=True, help="results JSON (CSV tables are written beside it)")
-    s.add_argument("--pred-kind", choices=("invdepth", "index"), default="invdepth",
-                   help="what .npy files hold: inverse depth in 1/m or the inverse index (TIFFs are inverse depth)")
+    s.add_argument(
+        "--pred-kind",
+        choices=("invdepth", "index"),
+        default="invdepth",
+        help="what .npy files hold: inverse depth in 1/m or the inverse index (TIFFs are inverse depth)",
+    )
     s.add_argument("--grid", default="legacy", help="evaluation grid: legacy (160x640 +-45), full, gt, or HxW@PHI")
-    s.add_argument("--missing", choices=("error", "skip", "empty"), default="error",
-                   help="frames without a prediction: stop (default), leave out, or score as nothing covered")
-    s.add_argument("--resize", choices=("error", "nearest", "bilinear"), default="error",
-                   help="predictions of another size than the grid: stop (default) or resample on the sphere")
+    s.add_argument(
+        "--missing",
+        choices=("error", "skip", "empty"),
+        default="error",
+        help="frames without a prediction: stop (default), leave out, or score as nothing covered",
+    )
+    s.add_argument(
+        "--resize",
+        choices=("error", "nearest", "bilinear"),
+        default="error",
+        help="predictions of another size than the grid: stop (default) or resample on the sphere",
+    )
     s.add_argument("--pred-grid", default=None, help="the predictions' ERP grid HxW@PHI, if not the grid's range")
     s.add_argument("--workers", type=int, default=2)
     s.add_argument("--quiet", action="store_true", help="no progress bar and no table")
     s.add_argument("--record", action="store_true", help="also record the results in the history database")
-    s.add_argument("--db", default=None, help="history database URL for --record (default: $OMNIBENCH_DB, else "
-                   "SQLite in the user data folder)")
+    s.add_argument(
+        "--db",
+        default=None,
+        help="history database URL for --record (default: $OMNIBENCH_DB, else SQLite in the user data folder)",
+    )
     s.add_argument("--tag", default=None, help="tag of the recorded run (with --record), e.g. nightly or a branch")
     _add_region_args(s)
 
-    c = sub.add_parser("compare", help="regression gate: exit 1 when NEW is worse than BASELINE beyond tolerance",
-                       description="Compare two results files of the same dataset and frames. Every summary "
-                       "number and every region label is compared, with a paired bootstrap confidence interval "
-                       "over frames. Gate 'mean' (default): a number regresses when it is worse beyond its "
-                       "tolerance. Gate 'significant': it must also be worse with the interval excluding zero.")
+    c = sub.add_parser(
+        "compare",
+        help="regression gate: exit 1 when NEW is worse than BASELINE beyond tolerance",
+        description="Compare two results files of the same dataset and frames. Every summary "
+        "number and every region label is compared, with a paired bootstrap confidence interval "
+        "over frames. Gate 'mean' (default): a number regresses when it is worse beyond its "
+        "tolerance. Gate 'significant': it must also be worse with the interval excluding zero.",
+    )
     c.add_argument("new", help="results JSON to check")
     c.add_argument("baseline", help="results JSON to compare against")
     c.add_argument("--tolerance", type=float, default=0.0, help="allowed worsening, in each metric's unit (>= 0)")
-    c.add_argument("--rel-tolerance", type=float, default=0.0,
-                   help="allowed worsening as a fraction of the baseline (>= 0)")
-    c.add_argument("--metric-tolerance", action="append", default=[], metavar="NAME=TOL",
-                   help="per-metric absolute tolerance, e.g. MAE=0.01 (repeatable; NAME a metric of the results)")
-    c.add_argument("--gate", choices=("mean", "significant"), default="mean",
-                   help="mean: worse beyond tolerance; significant: and the interval excludes zero")
+    c.add_argument(
+        "--rel-tolerance", type=float, default=0.0, help="allowed worsening as a fraction of the baseline (>= 0)"
+    )
+    c.add_argument(
+        "--metric-tolerance",
+        action="append",
+        default=[],
+        metavar="NAME=TOL",
+        help="per-metric absolute tolerance, e.g. MAE=0.01 (repeatable; NAME a metric of the results)",
+    )
+    c.add_argument(
+        "--gate",
+        choices=("mean", "significant"),
+        default="mean",
+        help="mean: worse beyond tolerance; significant: and the interval excludes zero",
+    )
     c.add_argument("--resamples", type=int, default=2000, help="bootstrap resamples (0: no intervals)")
     c.add_argument("--confidence", type=float, default=0.95, help="confidence of the intervals")
     c.add_argument("--seed", type=int, default=0, help="seed of the bootstrap resampling")
     c.add_argument("--min-region-pixels", type=int, default=1000, help="smaller region labels are not gated")
     c.add_argument("--no-regions", action="store_true", help="gate the summary only")
-    c.add_argument("--allow-frame-mismatch", action="store_true",
-                   help="compare results of different frame lists (intervals use the common frames)")
+    c.add_argument(
+        "--allow-frame-mismatch",
+        action="store_true",
+        help="compare results of different frame lists (intervals use the common frames)",
+    )
     c.add_argument("--all", action="store_true", help="print every region row, not only regressions")
     c.add_argument("--record", action="store_true", help="then write NEW as the baseline (exit 0)")
 
@@ -115,30 +159,53 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--dataset", default=None, help="dataset folder, if moved since scoring")
     r.add_argument("--pred", default=None, help="predictions folder, if moved since scoring")
     r.add_argument("--baseline", default=None, help="a baseline results JSON: adds the comparison with intervals")
-    r.add_argument("--db", default=None, help="history database: links the run to its history (default: "
-                   "$OMNIBENCH_DB, else the user data folder's SQLite file, if it exists)")
+    r.add_argument(
+        "--db",
+        default=None,
+        help="history database: links the run to its history (default: "
+        "$OMNIBENCH_DB, else the user data folder's SQLite file, if it exists)",
+    )
     r.add_argument("--seed", type=int, default=0, help="seed of the comparison's bootstrap")
 
-    rec = sub.add_parser("record", help="record a results file in the history database",
-                         description="Store a results file's numbers with their provenance (dataset config "
-                         "SHA-256, grids, protocol, prediction source, checkpoint SHA-256 and model config "
-                         "from prediction.json, git commit, software versions, time) in a database.")
+    rec = sub.add_parser(
+        "record",
+        help="record a results file in the history database",
+        description="Store a results file's numbers with their provenance (dataset config "
+        "SHA-256, grids, protocol, prediction source, checkpoint SHA-256 and model config "
+        "from prediction.json, git commit, software versions, time) in a database.",
+    )
     rec.add_argument("results", help="results JSON written by omnibench score")
-    rec.add_argument("--db", default=None, help="SQLAlchemy URL (default: $OMNIBENCH_DB, else SQLite in the user "
-                     "data folder), e.g. sqlite:///runs/history.sqlite or postgresql+psycopg://user@host/omnibench")
+    rec.add_argument(
+        "--db",
+        default=None,
+        help="SQLAlchemy URL (default: $OMNIBENCH_DB, else SQLite in the user "
+        "data folder), e.g. sqlite:///runs/history.sqlite or postgresql+psycopg://user@host/omnibench",
+    )
     rec.add_argument("--tag", default=None, help="a label for the run, e.g. nightly, a branch or an experiment")
 
-    h = sub.add_parser("history", help="table and trend plots of recorded runs",
-                       description="Print one metric of every recorded run (oldest first) and, with --out, "
-                       "write a trend plot history_<metric>.png per metric.")
+    h = sub.add_parser(
+        "history",
+        help="table and trend plots of recorded runs",
+        description="Print one metric of every recorded run (oldest first) and, with --out, "
+        "write a trend plot history_<metric>.png per metric.",
+    )
     h.add_argument("--db", default=None, help="database URL (default: $OMNIBENCH_DB, else the user data folder)")
     h.add_argument("--dataset", default=None, help="only runs on this dataset (its folder name)")
-    h.add_argument("--metric", action="append", default=None,
-                   help="metric to show (repeatable; default MAE), e.g. MAE, '>3', coverage, AbsRel")
-    h.add_argument("--region", default=None, help="a region label SET=LABEL instead of the summary, "
-                   "e.g. 'visibility=conflict'")
-    h.add_argument("--aggregation", choices=("legacy", "frame_mean", "pooled"), default=None,
-                   help="which number: legacy/frame_mean (summary default) or pooled (region default)")
+    h.add_argument(
+        "--metric",
+        action="append",
+        default=None,
+        help="metric to show (repeatable; default MAE), e.g. MAE, '>3', coverage, AbsRel",
+    )
+    h.add_argument(
+        "--region", default=None, help="a region label SET=LABEL instead of the summary, e.g. 'visibility=conflict'"
+    )
+    h.add_argument(
+        "--aggregation",
+        choices=("legacy", "frame_mean", "pooled"),
+        default=None,
+        help="which number: legacy/frame_mean (summary default) or pooled (region default)",
+    )
     h.add_argument("--tag", default=None, help="only runs with this tag")
     h.add_argument("--out", default=None, help="folder for the trend plots (history_<metric>.png)")
 
@@ -162,9 +229,19 @@ def build_parser() -> argparse.ArgumentParser:
 def _score(a: argparse.Namespace) -> int:
     from benchmark.evaluate import ScoreConfig, score_predictions
 
-    cfg = ScoreConfig(protocol=a.protocol, grid=a.grid, pred_kind=a.pred_kind, missing=a.missing, resize=a.resize,
-                      pred_grid=a.pred_grid, regions=_region_config(a), cache=not a.no_cache, cache_dir=a.cache_dir,
-                      workers=a.workers, progress=not a.quiet)
+    cfg = ScoreConfig(
+        protocol=a.protocol,
+        grid=a.grid,
+        pred_kind=a.pred_kind,
+        missing=a.missing,
+        resize=a.resize,
+        pred_grid=a.pred_grid,
+        regions=_region_config(a),
+        cache=not a.no_cache,
+        cache_dir=a.cache_dir,
+        workers=a.workers,
+        progress=not a.quiet,
+    )
     history = None
     if a.record:  # open (and migrate) the database first: a bad --db fails before the scoring
         from benchmark.history import History
@@ -214,9 +291,16 @@ def _compare(a: argparse.Namespace) -> int:
             print(f"no baseline yet: recorded {a.new} as {base_path}")
             return EXIT_OK
         raise ResultsError(f"{base_path}: baseline does not exist (pass --record to create it)")
-    cmp = compare_results(new, Results.read(base_path), tol, min_region_pixels=a.min_region_pixels,
-                          gate_regions=not a.no_regions, allow_frame_mismatch=a.allow_frame_mismatch, gate=a.gate,
-                          bootstrap=boot)
+    cmp = compare_results(
+        new,
+        Results.read(base_path),
+        tol,
+        min_region_pixels=a.min_region_pixels,
+        gate_regions=not a.no_regions,
+        allow_frame_mismatch=a.allow_frame_mismatch,
+        gate=a.gate,
+        bootstrap=boot,
+    )
     print(format_comparison(cmp, show_all=a.all))
     if a.record:
         atomic_write_bytes(base_path, Path(a.new).read_bytes())
@@ -233,8 +317,18 @@ def _report(a: argparse.Namespace) -> int:
     res = Results.read(a.results)
     frames = parse_frame_spec(a.frames) if a.frames else None
     baseline = Results.read(a.baseline) if a.baseline else None
-    path = build_report(res, a.out, frames=frames, num_frames=a.num_frames, dataset=a.dataset, predictions=a.pred,
-                        baseline=baseline, results_bytes=Path(a.results).read_bytes(), db=a.db, seed=a.seed)
+    path = build_report(
+        res,
+        a.out,
+        frames=frames,
+        num_frames=a.num_frames,
+        dataset=a.dataset,
+        predictions=a.pred,
+        baseline=baseline,
+        results_bytes=Path(a.results).read_bytes(),
+        db=a.db,
+        seed=a.seed,
+    )
     print(f"wrote {path}")
     return EXIT_OK
 
@@ -270,8 +364,9 @@ def _history(a: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def write_region_maps(dataset: str, out: str, frames: str | None, grid: str, region_config, cache,
-                      figures: bool = False) -> list[Path]:
+def write_region_maps(
+    dataset: str, out: str, frames: str | None, grid: str, region_config, cache, figures: bool = False
+) -> list[Path]:
     """Region label maps of each frame: `%05d_<set>.png` (colour, invalid pixels black), `%05d_regions.npz`
     (int16 label maps, -1 off the valid pixels), `regions.json` (the label names) and, with `figures`,
     `%05d_<set>_overlay.png` (the set over the GT, with a legend)."""
@@ -286,7 +381,11 @@ def write_region_maps(dataset: str, out: str, frames: str | None, grid: str, reg
     frame_list = ds.frames(frames)
     recorded = ds.recorded_gt_grid()
     try:
-        width = ErpGrid.parse(grid).width if grid != "gt" else (recorded.width if recorded is not None else ERP_PRESETS["legacy"].width)
+        width = (
+            ErpGrid.parse(grid).width
+            if grid != "gt"
+            else (recorded.width if recorded is not None else ERP_PRESETS["legacy"].width)
+        )
     except ValueError as exc:
         raise OptionError(f"--grid: {exc}") from None
     out_dir = Path(out)
@@ -313,8 +412,9 @@ def write_region_maps(dataset: str, out: str, frames: str | None, grid: str, reg
                 p = out_dir / f"{f:05d}_{m.name}_overlay.png"
                 atomic_write_bytes(p, region_overlay_png(gt_index, valid, m, ds.index.num_invdepth))
                 written.append(p)
-            doc = labels_doc.setdefault(m.name, {"source": m.source, "description": REGION_DESCRIPTIONS[m.name],
-                                                 "labels": {}})
+            doc = labels_doc.setdefault(
+                m.name, {"source": m.source, "description": REGION_DESCRIPTIONS[m.name], "labels": {}}
+            )
             doc["labels"].update({str(i): n for i, n in enumerate(m.labels)} if m.name != "semantic" else {})
         buf = io.BytesIO()
         np.savez_compressed(buf, **arrays)
@@ -346,8 +446,15 @@ def _robustness(a: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
-    handlers = {"score": _score, "compare": _compare, "report": _report, "regions": _regions, "record": _record,
-                "history": _history, "robustness": _robustness}
+    handlers = {
+        "score": _score,
+        "compare": _compare,
+        "report": _report,
+        "regions": _regions,
+        "record": _record,
+        "history": _history,
+        "robustness": _robustness,
+    }
     return run_main(f"omnibench {a.command}", lambda: handlers[a.command](a))
 
 

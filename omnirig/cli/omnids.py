@@ -28,15 +28,22 @@ EPILOG = """examples:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="omnids", description="OmniDS omnidirectional depth network: training, "
-                                "distillation, prediction, evaluation.", epilog=EPILOG,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="omnids",
+        description="OmniDS omnidirectional depth network: training, distillation, prediction, evaluation.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = p.add_subparsers(dest="command", required=True)
 
     t = sub.add_parser("train", help="train OmniDS on OmniMVS-layout datasets (or fine-tune with --init)")
-    t.add_argument("--config", default="tiny", help="training preset (tiny, small, paper, paper-things, paper-finetune, "
-                   "sunny-ablation, ...; omnids/presets/train/) or a YAML run config [tiny]")
+    t.add_argument(
+        "--config",
+        default="tiny",
+        help="training preset (tiny, small, paper, paper-things, paper-finetune, "
+        "sunny-ablation, ...; omnids/presets/train/) or a YAML run config [tiny]",
+    )
     t.add_argument("--variant", help="a named model variant of the config (e.g. t3b of sunny-ablation: a Table 3 row)")
     t.add_argument("--data", nargs="+", required=True, help="dataset folder(s), mixed by --weights")
     t.add_argument("--weights", nargs="+", type=float, help="relative sampling weight per dataset [equal]")
@@ -45,8 +52,12 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--val-split", default="test", help="split of --val [test]")
     t.add_argument("--val-frames", type=int, default=0, help="validate on at most this many frames [all]")
     t.add_argument("--out", required=True, help="run folder (checkpoints, logs, run.json)")
-    t.add_argument("--resume", action="store_true", help="continue the run in --out exactly where it stopped (also "
-                   "after Ctrl-C or SIGTERM, which write RUN/last.pt before exiting 130 / 143)")
+    t.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out exactly where it stopped (also "
+        "after Ctrl-C or SIGTERM, which write RUN/last.pt before exiting 130 / 143)",
+    )
     t.add_argument("--init", help="start from this model checkpoint (e.g. a distilled student) and its config")
     t.add_argument("--dino-weights", help="local DINOv3 weights file (Meta .pth, timm or HF safetensors)")
     t.add_argument("--no-augment", action="store_true", help="no photometric augmentation")
@@ -56,23 +67,31 @@ def _parser() -> argparse.ArgumentParser:
     d = sub.add_parser("distill", help="distil the dual-stream encoder into the MobileNetV2 student (paper 3.6)")
     d.add_argument("--teacher", required=True, help="model checkpoint of the trained dual-stream network")
     d.add_argument("--data", nargs="+", required=True, help="dataset folder(s)")
-    d.add_argument("--config", default="distill", help="training preset or YAML run config whose train section is "
-                   "used (the model is the teacher's) [distill: 1 epoch, AdamW lr 5e-4, wd 1e-5]")
+    d.add_argument(
+        "--config",
+        default="distill",
+        help="training preset or YAML run config whose train section is "
+        "used (the model is the teacher's) [distill: 1 epoch, AdamW lr 5e-4, wd 1e-5]",
+    )
     d.add_argument("--split", default="train", help="training split of each dataset [train]")
     d.add_argument("--out", required=True, help="run folder of the student (checkpoints, logs, model.pt)")
     d.add_argument("--resume", action="store_true", help="continue the run in --out exactly where it stopped")
     d.add_argument("--seed", type=int, help="seed (same as train.seed=N)")
     d.add_argument("overrides", nargs="*", help="train.steps=..., train.lr=...")
 
-    for name, helptext in (("predict", "write predictions that `omnibench score` reads"),
-                           ("eval", "predict, then score with omnibench (results.json)")):
+    for name, helptext in (
+        ("predict", "write predictions that `omnibench score` reads"),
+        ("eval", "predict, then score with omnibench (results.json)"),
+    ):
         q = sub.add_parser(name, help=helptext)
         q.add_argument("--data", required=True, help="OmniMVS-layout folder, or a raw capture (config.yaml + cam*/)")
         q.add_argument("--out", required=True, help="output folder (never inside the dataset's own folders)")
         q.add_argument("--method", default="omnids", choices=["omnids", "sweep"], help="[omnids]")
         q.add_argument("--checkpoint", help="model checkpoint [the shipped CPU model]")
-        q.add_argument("--frames", help="split name or range, e.g. test or 701-1000 [test if present, else the "
-                       "config's frame list]")
+        q.add_argument(
+            "--frames",
+            help="split name or range, e.g. test or 701-1000 [test if present, else the config's frame list]",
+        )
         q.add_argument("--iters", type=int, help="refinement iterations [the model's]")
         q.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N [cpu]")
         q.add_argument("--image-scale", type=float, help="resample images by this factor (model or sweep)")
@@ -98,7 +117,9 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s"
+    )
     return run_main(f"omnids {args.command}", lambda: _dispatch(args))
 
 
@@ -109,21 +130,41 @@ def _dispatch(args: argparse.Namespace) -> int:
     try:
         if args.command == "train":
             overrides = list(args.overrides) + ([f"train.seed={args.seed}"] if args.seed is not None else [])
-            res = run.run_train(args.config, args.data, args.out, overrides, weights=args.weights, split=args.split,
-                                val=args.val, val_split=args.val_split, val_frames=args.val_frames,
-                                resume=args.resume, init=args.init, dino_weights=args.dino_weights,
-                                augment=not args.no_augment, variant=args.variant)
+            res = run.run_train(
+                args.config,
+                args.data,
+                args.out,
+                overrides,
+                weights=args.weights,
+                split=args.split,
+                val=args.val,
+                val_split=args.val_split,
+                val_frames=args.val_frames,
+                resume=args.resume,
+                init=args.init,
+                dino_weights=args.dino_weights,
+                augment=not args.no_augment,
+                variant=args.variant,
+            )
             print(f"trained to step {res.step}, last loss {res.last_loss:.4f}; model: {args.out}/model.pt")
             if res.validation:
                 print("validation:", json.dumps(res.validation[-1]))
         elif args.command == "distill":
             overrides = list(args.overrides) + ([f"train.seed={args.seed}"] if args.seed is not None else [])
-            res = run.run_distill(args.teacher, args.data, args.out, overrides, split=args.split, resume=args.resume,
-                                  config=args.config)
+            res = run.run_distill(
+                args.teacher, args.data, args.out, overrides, split=args.split, resume=args.resume, config=args.config
+            )
             print(f"distilled to step {res.step}, last loss {res.last_loss:.5f}; student model: {args.out}/model.pt")
         elif args.command in ("predict", "eval"):
-            kw = dict(method=args.method, checkpoint=args.checkpoint, frames=args.frames, iters=args.iters,
-                      device=args.device, point_clouds=args.point_cloud, image_scale=args.image_scale)
+            kw = dict(
+                method=args.method,
+                checkpoint=args.checkpoint,
+                frames=args.frames,
+                iters=args.iters,
+                device=args.device,
+                point_clouds=args.point_cloud,
+                image_scale=args.image_scale,
+            )
             if args.command == "predict":
                 s = run.run_predict(args.data, args.out, **kw)
                 print(f"wrote {len(s.frames)} predictions to {s.out_dir} ({s.seconds_per_frame:.2f} s/frame)")

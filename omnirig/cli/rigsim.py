@@ -29,6 +29,7 @@ first steps:
 The rendered folder is read unchanged by the OmniMVS / RomniStereo loaders (docs/dataset-format.md).
 """
 
+
 class CliError(UserError):
     """A usage problem reported as 'rigsim: error: ...' with exit status 2."""
 
@@ -37,50 +38,87 @@ class CliError(UserError):
 # option helpers
 # --------------------------------------------------------------------------------------------------
 def _add_rig_options(p: argparse.ArgumentParser, positional: bool = False) -> None:
-    help_rig = ("rig: a preset (omnimvs-urban, itbt, equidistant-220) or a path to an OmniMVS config.yaml "
-                "(or the folder holding it)")
+    help_rig = (
+        "rig: a preset (omnimvs-urban, itbt, equidistant-220) or a path to an OmniMVS config.yaml "
+        "(or the folder holding it)"
+    )
     if positional:
         p.add_argument("rig", help=help_rig)
     else:
         p.add_argument("--rig", default="omnimvs-urban", help=help_rig + " (default: %(default)s)")
-    p.add_argument("--scale", type=float, default=1.0,
-                   help="resample every camera by this factor, e.g. 0.25 for 192x200 images from 768x800 "
-                        "(default: %(default)s)")
+    p.add_argument(
+        "--scale",
+        type=float,
+        default=1.0,
+        help="resample every camera by this factor, e.g. 0.25 for 192x200 images from 768x800 (default: %(default)s)",
+    )
 
 
 def _add_scene_options(p: argparse.ArgumentParser) -> None:
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--scene", metavar="NAME", help="a scene generator (list them with `rigsim scenes`)")
     g.add_argument("--scene-file", metavar="FILE", type=Path, help="a YAML scene file (docs/scene-format.md)")
-    p.add_argument("-p", "--param", action="append", default=[], metavar="KEY=VALUE",
-                   help="generator parameter, repeatable; VALUE is YAML (e.g. -p weather=sunset, -p n_objects_max=60)")
-    p.add_argument("--allow-outside", action="store_true",
-                   help="let a scene file reference files outside its own folder")
+    p.add_argument(
+        "-p",
+        "--param",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="generator parameter, repeatable; VALUE is YAML (e.g. -p weather=sunset, -p n_objects_max=60)",
+    )
+    p.add_argument(
+        "--allow-outside", action="store_true", help="let a scene file reference files outside its own folder"
+    )
 
 
 def _add_render_options(p: argparse.ArgumentParser, spp_default: int) -> None:
     p.add_argument("--seed", type=int, default=0, help="base seed; frame k uses SeedSequence([seed, k]) (default: 0)")
     p.add_argument("--spp", type=int, default=spp_default, help="samples per pixel (default: %(default)s)")
-    p.add_argument("--max-depth", type=int, default=8,
-                   help="longest light path, Mitsuba's convention (2 = direct light only; default: %(default)s)")
-    p.add_argument("--pixel-filter", default="box",
-                   help="'box' (area sampling) or 'gaussian[:SIGMA_PX]' (default: %(default)s)")
-    p.add_argument("--erp", default="full",
-                   help="ground-truth ERP grid: 'full' (320x640, +-90 deg), 'legacy' (160x640, +-45 deg), "
-                        "'HxW' or 'HxW@PHI_MAX_DEG' (default: %(default)s)")
-    p.add_argument("--min-depth", type=float, default=None,
-                   help="config.yaml omnimvs_sweep_min_depth in metres (default: the rig's)")
-    p.add_argument("--blackout-invalid", action="store_true",
-                   help="paint pixels beyond each camera's max_fov black (default: render the whole rectangle, "
-                        "as the OmniMVS data does)")
-    p.add_argument("--thin-width-px", type=int, default=4,
-                   help="instance regions narrower than this many ERP pixels are marked thin (default: %(default)s)")
-    p.add_argument("--visibility-tol", type=float, default=1e-3,
-                   help="relative range tolerance of the visibility shadow rays (default: %(default)s)")
-    p.add_argument("--mesh-only", action="store_true",
-                   help="render the meshes of objects that also have an exact analytic shape")
-    p.add_argument("--variant", default=None,
-                   help="force a Mitsuba variant (e.g. scalar_rgb); default: `rigsim doctor`'s choice")
+    p.add_argument(
+        "--max-depth",
+        type=int,
+        default=8,
+        help="longest light path, Mitsuba's convention (2 = direct light only; default: %(default)s)",
+    )
+    p.add_argument(
+        "--pixel-filter", default="box", help="'box' (area sampling) or 'gaussian[:SIGMA_PX]' (default: %(default)s)"
+    )
+    p.add_argument(
+        "--erp",
+        default="full",
+        help="ground-truth ERP grid: 'full' (320x640, +-90 deg), 'legacy' (160x640, +-45 deg), "
+        "'HxW' or 'HxW@PHI_MAX_DEG' (default: %(default)s)",
+    )
+    p.add_argument(
+        "--min-depth",
+        type=float,
+        default=None,
+        help="config.yaml omnimvs_sweep_min_depth in metres (default: the rig's)",
+    )
+    p.add_argument(
+        "--blackout-invalid",
+        action="store_true",
+        help="paint pixels beyond each camera's max_fov black (default: render the whole rectangle, "
+        "as the OmniMVS data does)",
+    )
+    p.add_argument(
+        "--thin-width-px",
+        type=int,
+        default=4,
+        help="instance regions narrower than this many ERP pixels are marked thin (default: %(default)s)",
+    )
+    p.add_argument(
+        "--visibility-tol",
+        type=float,
+        default=1e-3,
+        help="relative range tolerance of the visibility shadow rays (default: %(default)s)",
+    )
+    p.add_argument(
+        "--mesh-only", action="store_true", help="render the meshes of objects that also have an exact analytic shape"
+    )
+    p.add_argument(
+        "--variant", default=None, help="force a Mitsuba variant (e.g. scalar_rgb); default: `rigsim doctor`'s choice"
+    )
 
 
 def _parse_params(items: list[str]) -> dict[str, Any]:
@@ -122,19 +160,28 @@ def _render_settings(args, fisheye_maps: bool = True):
         pixel_filter = PixelFilter.parse(args.pixel_filter)
     except ValueError as exc:
         raise CliError(f"--pixel-filter {args.pixel_filter!r}: {exc}") from None
-    checks = (("--spp", args.spp, 1 <= args.spp <= 1 << 16, "an integer in [1, 65536]"),
-              ("--max-depth", args.max_depth, 1 <= args.max_depth <= 256, "an integer in [1, 256]"),
-              ("--thin-width-px", args.thin_width_px, args.thin_width_px >= 1, "a width >= 1 pixel"),
-              ("--visibility-tol", args.visibility_tol, 0 < args.visibility_tol < 1, "a relative tolerance in (0, 1)"))
+    checks = (
+        ("--spp", args.spp, 1 <= args.spp <= 1 << 16, "an integer in [1, 65536]"),
+        ("--max-depth", args.max_depth, 1 <= args.max_depth <= 256, "an integer in [1, 256]"),
+        ("--thin-width-px", args.thin_width_px, args.thin_width_px >= 1, "a width >= 1 pixel"),
+        ("--visibility-tol", args.visibility_tol, 0 < args.visibility_tol < 1, "a relative tolerance in (0, 1)"),
+    )
     for flag, value, ok, expected in checks:
         if not ok:
             raise CliError(f"{flag}: expected {expected}, got {value}")
     try:
         return RenderSettings(
-            spp=args.spp, max_depth=args.max_depth, pixel_filter=pixel_filter,
-            blackout_invalid=args.blackout_invalid, use_analytic=not args.mesh_only,
-            gt=GroundTruthSettings(erp, visibility_range_tol=args.visibility_tol, thin_width_px=args.thin_width_px,
-                                   fisheye_maps=fisheye_maps),
+            spp=args.spp,
+            max_depth=args.max_depth,
+            pixel_filter=pixel_filter,
+            blackout_invalid=args.blackout_invalid,
+            use_analytic=not args.mesh_only,
+            gt=GroundTruthSettings(
+                erp,
+                visibility_range_tol=args.visibility_tol,
+                thin_width_px=args.thin_width_px,
+                fisheye_maps=fisheye_maps,
+            ),
         )
     except ValueError as exc:  # the settings' own checks: an option out of range
         raise CliError(f"render settings: {exc}") from None
@@ -167,8 +214,10 @@ def _check_masks_out(out: Path, cfg, force: bool) -> None:
     foreign = sorted(p.name for p in out.iterdir() if p.name not in mine)
     if foreign:
         shown = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
-        raise CliError(f"--out {out}: holds files that `rigsim masks` does not write ({shown}); give a new or empty "
-                       "folder, or pass --force")
+        raise CliError(
+            f"--out {out}: holds files that `rigsim masks` does not write ({shown}); give a new or empty "
+            "folder, or pass --force"
+        )
 
 
 def _set_variant(args) -> None:
@@ -216,8 +265,10 @@ def cmd_doctor(args) -> int:
     libs = rep["llvm_libraries"]
     print("libLLVM on this system: " + (", ".join(libs) if libs else "none found"))
     if d["variant"] == "scalar_rgb":
-        print("WARNING: scalar_rgb renders one ray at a time (minutes per small frame). Install LLVM >= 16 "
-              "(Debian/Ubuntu: apt-get install libllvm19) or point DRJIT_LIBLLVM_PATH at one.")
+        print(
+            "WARNING: scalar_rgb renders one ray at a time (minutes per small frame). Install LLVM >= 16 "
+            "(Debian/Ubuntu: apt-get install libllvm19) or point DRJIT_LIBLLVM_PATH at one."
+        )
     return EXIT_OK
 
 
@@ -228,8 +279,11 @@ def cmd_scenes(args) -> int:
     if args.name and args.name not in gens:
         raise CliError(f"unknown scene generator {args.name!r}; available: {', '.join(gens)}")
     if args.json:
-        out = {n: {"description": g.description, "params": [vars(p) for p in g.params()]}
-               for n, g in gens.items() if not args.name or n == args.name}
+        out = {
+            n: {"description": g.description, "params": [vars(p) for p in g.params()]}
+            for n, g in gens.items()
+            if not args.name or n == args.name
+        }
         print(json.dumps(out, indent=2, default=list))
         return EXIT_OK
     for name, g in gens.items():
@@ -274,8 +328,13 @@ def cmd_masks(args) -> int:
     return EXIT_OK
 
 
-_RAY_ONLY = {"address": "--address", "retries": "--retries", "cpus_per_task": "--cpus-per-task",
-             "gpus_per_task": "--gpus-per-task", "frames_per_task": "--frames-per-task"}
+_RAY_ONLY = {
+    "address": "--address",
+    "retries": "--retries",
+    "cpus_per_task": "--cpus-per-task",
+    "gpus_per_task": "--gpus-per-task",
+    "frames_per_task": "--frames-per-task",
+}
 
 
 def _executor(args):
@@ -286,16 +345,20 @@ def _executor(args):
             raise CliError(f"{', '.join(given)} apply to --executor ray only")
         return None
     if args.jobs != 1:
-        raise CliError("--jobs is for --executor local; with --executor ray use --cpus-per-task (Ray runs as many "
-                       "tasks at a time as the cluster has room for)")
+        raise CliError(
+            "--jobs is for --executor local; with --executor ray use --cpus-per-task (Ray runs as many "
+            "tasks at a time as the cluster has room for)"
+        )
     from rigsim.render.ray_executor import RayExecutor, RayExecutorError, RayOptions, import_ray
 
     try:
         import_ray()
     except RayExecutorError as exc:
         raise CliError(str(exc)) from None
-    opts = RayOptions(address=args.address, **{k: getattr(args, k) for k in _RAY_ONLY
-                                               if k != "address" and getattr(args, k) is not None})
+    opts = RayOptions(
+        address=args.address,
+        **{k: getattr(args, k) for k in _RAY_ONLY if k != "address" and getattr(args, k) is not None},
+    )
     return RayExecutor(opts)
 
 
@@ -310,9 +373,19 @@ def cmd_render(args) -> int:
     _load_cfg(args.rig, args.scale, args.min_depth)  # refuse a bad rig (and warn) before anything else
     settings = _render_settings(args, fisheye_maps=not args.no_fisheye_gt)
     job = DatasetJob(
-        out=args.out, rig_source=args.rig, scene=_scene_source(args), frames=frames, seed=args.seed,
-        scale=args.scale, settings=settings, min_depth_m=args.min_depth, test_frames=test, jobs=args.jobs,
-        fail_fast=args.fail_fast, progress=not args.no_progress, force=args.force,
+        out=args.out,
+        rig_source=args.rig,
+        scene=_scene_source(args),
+        frames=frames,
+        seed=args.seed,
+        scale=args.scale,
+        settings=settings,
+        min_depth_m=args.min_depth,
+        test_frames=test,
+        jobs=args.jobs,
+        fail_fast=args.fail_fast,
+        progress=not args.no_progress,
+        force=args.force,
     )
     executor = _executor(args)
     if executor is None:
@@ -327,8 +400,10 @@ def cmd_render(args) -> int:
     n = len(summary.rendered)
     rate = f", {summary.seconds / n:.2f} s/frame" if n else ""
     where = "" if executor is None else f", ray, {len(summary.retried)} retried"
-    print(f"{args.out}: {n} frame(s) rendered, {len(summary.skipped)} already done, {len(summary.failed)} failed "
-          f"({summary.variant}{where}, {summary.seconds:.1f} s{rate})")
+    print(
+        f"{args.out}: {n} frame(s) rendered, {len(summary.skipped)} already done, {len(summary.failed)} failed "
+        f"({summary.variant}{where}, {summary.seconds:.1f} s{rate})"
+    )
     for f in summary.failed:
         print(f"  {f.message}", file=sys.stderr)
     if summary.interrupted:
@@ -352,98 +427,159 @@ def cmd_preview(args) -> int:
     rng, mitsuba_seed = frame_seeds(args.seed, args.frame)
     scene = source.build(rng, cfg.rig.radius_m())
     renderer = RigRenderer(cfg.rig, settings)
-    title = (f"{scene.name}: {source.describe()}, seed {args.seed}, frame {args.frame}, {args.spp} spp, "
-             f"rig {args.rig} x{args.scale:g}, {renderer.variant}")
+    title = (
+        f"{scene.name}: {source.describe()}, seed {args.seed}, frame {args.frame}, {args.spp} spp, "
+        f"rig {args.rig} x{args.scale:g}, {renderer.variant}"
+    )
     sheet, result = render_preview(renderer, cfg, scene, mitsuba_seed, title)
     write_png(args.out, sheet)
     t = result.seconds
-    print(f"wrote {args.out} ({sheet.shape[1]}x{sheet.shape[0]}; radiance {t['radiance']:.1f} s, "
-          f"ground truth {t['gt_erp']:.1f} s)")
+    print(
+        f"wrote {args.out} ({sheet.shape[1]}x{sheet.shape[0]}; radiance {t['radiance']:.1f} s, "
+        f"ground truth {t['gt_erp']:.1f} s)"
+    )
     return EXIT_OK
 
 
 # --------------------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="rigsim", description="Ray-traced multi-fisheye datasets with exact ground truth, in the OmniMVS layout.",
-        epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+        prog="rigsim",
+        description="Ray-traced multi-fisheye datasets with exact ground truth, in the OmniMVS layout.",
+        epilog=EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
-    p = sub.add_parser("doctor", help="show which Mitsuba variant renders here, and why",
-                       description="Probe CUDA and LLVM in child processes and print the Mitsuba variant rigsim "
-                                   "will use (cuda_ad_rgb > llvm_ad_rgb > scalar_rgb).")
+    p = sub.add_parser(
+        "doctor",
+        help="show which Mitsuba variant renders here, and why",
+        description="Probe CUDA and LLVM in child processes and print the Mitsuba variant rigsim "
+        "will use (cuda_ad_rgb > llvm_ad_rgb > scalar_rgb).",
+    )
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.add_argument("--no-cuda", action="store_true", help="do not probe the CUDA variant")
     p.set_defaults(func=cmd_doctor)
 
-    p = sub.add_parser("scenes", help="list the scene generators and their parameters",
-                       description="List the registered scene generators; with NAME, its parameters.")
+    p = sub.add_parser(
+        "scenes",
+        help="list the scene generators and their parameters",
+        description="List the registered scene generators; with NAME, its parameters.",
+    )
     p.add_argument("name", nargs="?", help="one generator")
     p.add_argument("-v", "--verbose", action="store_true", help="parameters of every generator")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_scenes)
 
-    p = sub.add_parser("info", help="summarise a rig: cameras, FOV, invalid pixels, centres, axes, baselines",
-                       description="Print per camera: model, image size, max FOV, invalid-pixel count, centre and "
-                                   "optical axis in the rig frame (X right, Y down, Z front); then the baselines.")
+    p = sub.add_parser(
+        "info",
+        help="summarise a rig: cameras, FOV, invalid pixels, centres, axes, baselines",
+        description="Print per camera: model, image size, max FOV, invalid-pixel count, centre and "
+        "optical axis in the rig frame (X right, Y down, Z front); then the baselines.",
+    )
     _add_rig_options(p, positional=True)
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_info)
 
-    p = sub.add_parser("masks", help="write a rig's mask%%d.png, config.yaml and an ERP coverage map",
-                       description="Write mask1.png ... maskN.png (255 = beyond max_fov, spec 3.6), config.yaml and "
-                                   "coverage_erp.png: how many cameras see each ERP direction at --distance.")
+    p = sub.add_parser(
+        "masks",
+        help="write a rig's mask%%d.png, config.yaml and an ERP coverage map",
+        description="Write mask1.png ... maskN.png (255 = beyond max_fov, spec 3.6), config.yaml and "
+        "coverage_erp.png: how many cameras see each ERP direction at --distance.",
+    )
     _add_rig_options(p, positional=True)
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--erp", default="full", help="ERP grid of the coverage map (default: %(default)s)")
     p.add_argument("--distance", type=float, default=10.0, help="distance of the coverage points, m (default: 10)")
     p.add_argument("--min-depth", type=float, default=None, help="config.yaml omnimvs_sweep_min_depth, m")
-    p.add_argument("--force", action="store_true",
-                   help="write into a folder that also holds other files (default: refuse)")
+    p.add_argument(
+        "--force", action="store_true", help="write into a folder that also holds other files (default: refuse)"
+    )
     p.set_defaults(func=cmd_masks)
 
-    p = sub.add_parser("render", help="render a dataset folder (resumable, reproducible)",
-                       description="Render frames of a scene with a rig into an OmniMVS-layout folder with exact "
-                                   "ground truth. Frame k depends only on (--seed, k). Rerunning the same command "
-                                   "skips finished frames and redoes interrupted ones.",
-                       epilog="example: rigsim render --scene things --rig omnimvs-urban --frames 1-64 "
-                              "--out data/things --seed 0 --scale 0.25 --jobs 2",
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "render",
+        help="render a dataset folder (resumable, reproducible)",
+        description="Render frames of a scene with a rig into an OmniMVS-layout folder with exact "
+        "ground truth. Frame k depends only on (--seed, k). Rerunning the same command "
+        "skips finished frames and redoes interrupted ones.",
+        epilog="example: rigsim render --scene things --rig omnimvs-urban --frames 1-64 "
+        "--out data/things --seed 0 --scale 0.25 --jobs 2",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     _add_scene_options(p)
     _add_rig_options(p)
     p.add_argument("--frames", required=True, help="frame numbers, 1-based: '1-64' or '1,3,10-20'")
-    p.add_argument("--out", type=Path, required=True, help="dataset folder (name it sunny/omnithings/... for the "
-                                                           "reference loaders to read its GT, spec 1.3)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="dataset folder (name it sunny/omnithings/... for the reference loaders to read its GT, spec 1.3)",
+    )
     _add_render_options(p, spp_default=16)
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default: 1; each gets cores/jobs threads)")
     p.add_argument("--test-frames", default="", help="frames of the 'test' split in splits.yaml (others: 'train')")
     p.add_argument("--no-fisheye-gt", action="store_true", help="skip the per-camera range and instance maps")
     p.add_argument("--fail-fast", action="store_true", help="stop at the first failing frame")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--force", action="store_true",
-                   help="render into a non-empty folder that is not a rigsim dataset (default: refuse, so that "
-                        "dataset files are never mixed into a folder of yours)")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="render into a non-empty folder that is not a rigsim dataset (default: refuse, so that "
+        "dataset files are never mixed into a folder of yours)",
+    )
     g = p.add_argument_group("scale-out (docs/scale-out.md; needs the 'distributed' extra)")
-    g.add_argument("--executor", choices=("local", "ray"), default="local",
-                   help="'local': this machine, --jobs processes; 'ray': one Ray task per frame on a cluster, "
-                        "same bytes (default: %(default)s)")
-    g.add_argument("--address", default=None, metavar="auto|HOST:PORT",
-                   help="Ray cluster: 'auto' (the one this machine belongs to), HOST:PORT of the head node, or "
-                        "ray://HOST:10001 (default: $RAY_ADDRESS, else a new Ray on this machine)")
-    g.add_argument("--retries", type=int, default=None, metavar="N",
-                   help="attempts after the first for a failing frame or a lost worker (default: 2)")
-    g.add_argument("--cpus-per-task", type=float, default=None, metavar="N",
-                   help="Ray CPUs per task, also its Dr.Jit threads (default: 1)")
-    g.add_argument("--gpus-per-task", type=float, default=None, metavar="N",
-                   help="Ray GPUs per task; > 0 renders with cuda_ad_rgb, or the CUDA --variant given (default: 0)")
-    g.add_argument("--frames-per-task", type=int, default=None, metavar="N",
-                   help="consecutive frames per Ray task, to amortise worker start-up, e.g. on GPUs (default: 1)")
+    g.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="'local': this machine, --jobs processes; 'ray': one Ray task per frame on a cluster, "
+        "same bytes (default: %(default)s)",
+    )
+    g.add_argument(
+        "--address",
+        default=None,
+        metavar="auto|HOST:PORT",
+        help="Ray cluster: 'auto' (the one this machine belongs to), HOST:PORT of the head node, or "
+        "ray://HOST:10001 (default: $RAY_ADDRESS, else a new Ray on this machine)",
+    )
+    g.add_argument(
+        "--retries",
+        type=int,
+        default=None,
+        metavar="N",
+        help="attempts after the first for a failing frame or a lost worker (default: 2)",
+    )
+    g.add_argument(
+        "--cpus-per-task",
+        type=float,
+        default=None,
+        metavar="N",
+        help="Ray CPUs per task, also its Dr.Jit threads (default: 1)",
+    )
+    g.add_argument(
+        "--gpus-per-task",
+        type=float,
+        default=None,
+        metavar="N",
+        help="Ray GPUs per task; > 0 renders with cuda_ad_rgb, or the CUDA --variant given (default: 0)",
+    )
+    g.add_argument(
+        "--frames-per-task",
+        type=int,
+        default=None,
+        metavar="N",
+        help="consecutive frames per Ray task, to amortise worker start-up, e.g. on GPUs (default: 1)",
+    )
     p.set_defaults(func=cmd_render)
 
-    p = sub.add_parser("preview", help="one low-spp contact sheet of a scene (fisheyes, ERP depth, visibility)",
-                       description="Render one frame quickly and write a single PNG: the fisheye images, the ERP "
-                                   "inverse depth and the number of cameras seeing each ERP point.")
+    p = sub.add_parser(
+        "preview",
+        help="one low-spp contact sheet of a scene (fisheyes, ERP depth, visibility)",
+        description="Render one frame quickly and write a single PNG: the fisheye images, the ERP "
+        "inverse depth and the number of cameras seeing each ERP point.",
+    )
     _add_scene_options(p)
     _add_rig_options(p)
     p.add_argument("--out", type=Path, required=True, help="output PNG")
@@ -455,7 +591,9 @@ def build_parser() -> argparse.ArgumentParser:
     # package one level up, reached only here, when the parser is built (it imports neither torch nor Mitsuba).
     from omnirig import study
 
-    p = sub.add_parser("study", help="compare candidate rigs on the same scenes: coverage, triangulation, metrics, cost")
+    p = sub.add_parser(
+        "study", help="compare candidate rigs on the same scenes: coverage, triangulation, metrics, cost"
+    )
     study.configure_parser(p)  # its description, options and examples
     p.set_defaults(func=study.run)
     return parser

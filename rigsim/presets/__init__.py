@@ -45,8 +45,9 @@ def equidistant_ring(
         raise ValueError(f"equidistant ring needs at least 2 cameras, got {num_cameras}")
     h, w = image_size
     focal = fill * (h / 2) / math.radians(fov_deg / 2)
-    cam = EquidistantCamera(image_size=(h, w), max_fov_deg=fov_deg, focal_px=focal,
-                            principal_point=((w - 1) / 2, (h - 1) / 2))
+    cam = EquidistantCamera(
+        image_size=(h, w), max_fov_deg=fov_deg, focal_px=focal, principal_point=((w - 1) / 2, (h - 1) / 2)
+    )
     poses = []
     for k in range(num_cameras):
         yaw = 2 * math.pi * k / num_cameras  # rotation about +Y (down): front -> right -> back -> left
@@ -69,5 +70,7 @@ def load_rig(spec: str, **kwargs) -> RigConfig:
         p = p / "config.yaml"
     if p.is_file():
         return read_config(p)
-    raise ConfigError(f"--rig: unknown rig {spec!r}: expected one of {list(PRESET_NAMES)} or a path to a config.yaml (or the "
-                      "folder holding it); no such preset or file")
+    raise ConfigError(
+        f"--rig: unknown rig {spec!r}: expected one of {list(PRESET_NAMES)} or a path to a config.yaml (or the "
+        "folder holding it); no such preset or file"
+    )

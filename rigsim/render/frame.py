@@ -69,11 +69,15 @@ class RenderSettings:
     def to_dict(self) -> dict[str, Any]:
         erp = self.gt.erp
         return {
-            "spp": self.spp, "max_depth": self.max_depth, "rr_depth": self.rr_depth,
-            "pixel_filter": self.pixel_filter.describe(), "blackout_invalid": self.blackout_invalid,
+            "spp": self.spp,
+            "max_depth": self.max_depth,
+            "rr_depth": self.rr_depth,
+            "pixel_filter": self.pixel_filter.describe(),
+            "blackout_invalid": self.blackout_invalid,
             "use_analytic": self.use_analytic,
             "gt_erp": {"height": erp.height, "width": erp.width, "phi_max_deg": float(erp.phi_max_deg)},
-            "visibility_range_tol": self.gt.visibility_range_tol, "thin_width_px": self.gt.thin_width_px,
+            "visibility_range_tol": self.gt.visibility_range_tol,
+            "thin_width_px": self.gt.thin_width_px,
             "fisheye_maps": self.gt.fisheye_maps,
         }
 
@@ -106,8 +110,13 @@ def package_versions() -> dict[str, str]:
     except metadata.PackageNotFoundError:  # running from a source tree that is not installed
         project = rigsim.__version__
     return {
-        "omnirig": project, "rigsim": rigsim.__version__, "mitsuba": mitsuba.__version__, "drjit": drjit.__version__,
-        "numpy": np.__version__, "scipy": scipy.__version__, "trimesh": trimesh.__version__,
+        "omnirig": project,
+        "rigsim": rigsim.__version__,
+        "mitsuba": mitsuba.__version__,
+        "drjit": drjit.__version__,
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "trimesh": trimesh.__version__,
         "python": platform.python_version(),
     }
 
@@ -152,8 +161,9 @@ class RigRenderer:
         self.rig = rig
         self.settings = settings
         self.rig_sensor: RigSensor = make_rig_sensor(rig, settings.pixel_filter)
-        self.integrator = self.mi.load_dict({"type": "path", "max_depth": settings.max_depth,
-                                             "rr_depth": settings.rr_depth, "hide_emitters": False})
+        self.integrator = self.mi.load_dict(
+            {"type": "path", "max_depth": settings.max_depth, "rr_depth": settings.rr_depth, "hide_emitters": False}
+        )
         self.rays = RigRays.build(rig, settings.gt.erp, fisheye=settings.gt.fisheye_maps)
         self._invalid = [cam.invalid_mask() for cam in rig.cameras] if settings.blackout_invalid else None
 
@@ -166,8 +176,12 @@ class RigRenderer:
         per power of two of spp (see `spp_passes`), averaged in a fixed order."""
         film = None
         for n, seed in spp_passes(self.settings.spp, mitsuba_seed):
-            part = np.asarray(self.mi.render(mscene.scene, sensor=self.rig_sensor.sensor, integrator=self.integrator,
-                                             spp=n, seed=seed), dtype=np.float32)
+            part = np.asarray(
+                self.mi.render(
+                    mscene.scene, sensor=self.rig_sensor.sensor, integrator=self.integrator, spp=n, seed=seed
+                ),
+                dtype=np.float32,
+            )
             weighted = part * np.float32(n / self.settings.spp)
             film = weighted if film is None else film + weighted
         return [np.array(img, dtype=np.float32) for img in self.rig_sensor.crop_all(film)]
@@ -190,8 +204,14 @@ class RigRenderer:
         t3 = time.perf_counter()
         fish = fisheye_ground_truth(caster, self.rays) if (ground_truth and self.settings.gt.fisheye_maps) else None
         t4 = time.perf_counter()
-        return FrameResult(images, erp, fish, scene, int(mitsuba_seed),
-                           {"translate": t1 - t0, "radiance": t2 - t1, "gt_erp": t3 - t2, "gt_fisheye": t4 - t3})
+        return FrameResult(
+            images,
+            erp,
+            fish,
+            scene,
+            int(mitsuba_seed),
+            {"translate": t1 - t0, "radiance": t2 - t1, "gt_erp": t3 - t2, "gt_fisheye": t4 - t3},
+        )
 
 
 def encode_frame(result: FrameResult, config: RigConfig, frame: int) -> dict[str, bytes]:
@@ -214,8 +234,9 @@ def encode_frame(result: FrameResult, config: RigConfig, frame: int) -> dict[str
     return files
 
 
-def frame_record(frame: int, files: dict[str, bytes], result: FrameResult, provenance: dict[str, Any],
-                 settings_sha256: str) -> bytes:
+def frame_record(
+    frame: int, files: dict[str, bytes], result: FrameResult, provenance: dict[str, Any], settings_sha256: str
+) -> bytes:
     """The JSON record of a frame (bytes; deterministic: sorted keys, no time stamps, no timings)."""
     scene = result.scene
     rec = {
@@ -229,8 +250,10 @@ def frame_record(frame: int, files: dict[str, bytes], result: FrameResult, prove
             "content_hash": scene.content_hash(),
             "objects": len(scene.objects),
             # what the ids of instance_erp / instance_cam%d mean
-            "instances": {str(iid): {"name": name, "class": cls, "code": code}
-                          for iid, (name, cls, code) in sorted(scene.instance_table().items())},
+            "instances": {
+                str(iid): {"name": name, "class": cls, "code": code}
+                for iid, (name, cls, code) in sorted(scene.instance_table().items())
+            },
         },
         "seed": {"mitsuba": int(result.mitsuba_seed), **provenance.get("seed", {})},
         **{k: v for k, v in provenance.items() if k != "seed"},
@@ -239,5 +262,13 @@ def frame_record(frame: int, files: dict[str, bytes], result: FrameResult, prove
     return (json.dumps(rec, indent=1, sort_keys=True, default=json_default) + "\n").encode()
 
 
-__all__ = ["RenderSettings", "FrameResult", "RigRenderer", "encode_frame", "frame_record", "package_versions",
-           "radiance_to_srgb8", "spp_passes"]
+__all__ = [
+    "RenderSettings",
+    "FrameResult",
+    "RigRenderer",
+    "encode_frame",
+    "frame_record",
+    "package_versions",
+    "radiance_to_srgb8",
+    "spp_passes",
+]

@@ -142,8 +142,10 @@ class DatasetJob:
         outside = sorted(set(self.test_frames) - set(self.frames))
         if outside:
             shown = ", ".join(map(str, outside[:5])) + (", ..." if len(outside) > 5 else "")
-            raise DatasetError(f"--test-frames: {len(outside)} frame(s) are not among --frames ({shown}); the test "
-                               "split can only hold rendered frames")
+            raise DatasetError(
+                f"--test-frames: {len(outside)} frame(s) are not among --frames ({shown}); the test "
+                "split can only hold rendered frames"
+            )
 
     def rig_config(self) -> RigConfig:
         """The rig as rendered: loaded, scaled, with the overrides applied once (a new config every call)."""
@@ -191,11 +193,18 @@ def _rigsim_section(job: DatasetJob, cfg: RigConfig, variant: str, settings_sha2
         extra_kinds += [k % (i + 1) for k in extras.CAMERA_EXTRAS for i in range(len(cfg.cameras))]
     extra_kinds.append(extras.RECORDS)
     section = RigsimSection(
-        format=DATASET_FORMAT, gt_erp=ErpGrid(erp.height, erp.width, float(erp.phi_max_deg)), sky_invdepth=0.0,
-        num_cameras=len(cfg.cameras), extras=tuple(extra_kinds), thin_width_px=s.gt.thin_width_px,
-        visibility_range_tol=float(s.gt.visibility_range_tol), scene=job.scene.to_dict(cfg.rig.radius_m()),
-        seed=int(job.seed), rig={"source": str(job.rig_source), "scale": float(job.scale)},
-        render={**s.to_dict(), "variant": variant}, settings_sha256=settings_sha256,
+        format=DATASET_FORMAT,
+        gt_erp=ErpGrid(erp.height, erp.width, float(erp.phi_max_deg)),
+        sky_invdepth=0.0,
+        num_cameras=len(cfg.cameras),
+        extras=tuple(extra_kinds),
+        thin_width_px=s.gt.thin_width_px,
+        visibility_range_tol=float(s.gt.visibility_range_tol),
+        scene=job.scene.to_dict(cfg.rig.radius_m()),
+        seed=int(job.seed),
+        rig={"source": str(job.rig_source), "scale": float(job.scale)},
+        render={**s.to_dict(), "variant": variant},
+        settings_sha256=settings_sha256,
     )
     return {k: v for k, v in to_plain(section).items() if v is not None}
 
@@ -211,10 +220,16 @@ def rig_fingerprint(cfg: RigConfig) -> str:
 
 def settings_fingerprint(job: DatasetJob, cfg: RigConfig, variant: str) -> str:
     """SHA-256 of everything that determines the bytes of a frame besides its number."""
-    return sha256_json({
-        "scene": job.scene.to_dict(cfg.rig.radius_m()), "seed": int(job.seed), "rig": rig_fingerprint(cfg),
-        "render": job.settings.to_dict(), "variant": variant, "versions": package_versions(),
-    })
+    return sha256_json(
+        {
+            "scene": job.scene.to_dict(cfg.rig.radius_m()),
+            "seed": int(job.seed),
+            "rig": rig_fingerprint(cfg),
+            "render": job.settings.to_dict(),
+            "variant": variant,
+            "versions": package_versions(),
+        }
+    )
 
 
 def _existing_config(out: Path) -> RigConfig | None:
@@ -236,12 +251,16 @@ def check_output_folder(out: Path, force: bool = False) -> None:
             fmt = read_config(cfg_path).rigsim.get("format")
         except UserError as exc:  # a foreign config.yaml, unreadable as ours
             if not force:
-                raise DatasetError(f"{cfg_path}: --out holds a config.yaml that is not a rigsim dataset's "
-                                   f"({exc}); render into a new folder, or pass --force") from None
+                raise DatasetError(
+                    f"{cfg_path}: --out holds a config.yaml that is not a rigsim dataset's "
+                    f"({exc}); render into a new folder, or pass --force"
+                ) from None
     if fmt != DATASET_FORMAT and not force:
-        raise DatasetError(f"{out}: --out is a non-empty folder that is not a rigsim dataset (no config.yaml with "
-                           f"rigsim.format {DATASET_FORMAT!r}); render into a new or empty folder, or pass --force "
-                           "to add the dataset's files to it")
+        raise DatasetError(
+            f"{out}: --out is a non-empty folder that is not a rigsim dataset (no config.yaml with "
+            f"rigsim.format {DATASET_FORMAT!r}); render into a new or empty folder, or pass --force "
+            "to add the dataset's files to it"
+        )
 
 
 def prepare_dataset(job: DatasetJob, cfg: RigConfig, variant: str) -> str:
@@ -260,12 +279,17 @@ def prepare_dataset(job: DatasetJob, cfg: RigConfig, variant: str) -> str:
             mine = _rigsim_section(job, cfg, variant, fingerprint)
             diff = [k for k in ("scene", "seed", "rig", "render", "gt_erp") if existing.rigsim.get(k) != mine.get(k)]
             why = f"these differ: {', '.join(diff)}" if diff else "package versions or the rig calibration differ"
-            raise DatasetError(f"{out}: already holds a dataset rendered with other settings ({why}); "
-                               "render into another --out folder, or delete this one")
+            raise DatasetError(
+                f"{out}: already holds a dataset rendered with other settings ({why}); "
+                "render into another --out folder, or delete this one"
+            )
         frames |= set(existing.frame_list())
-    cfg = dataclasses.replace(cfg, dataset={**cfg.dataset, "start": min(frames), "step": 1, "end": max(frames)},
-                              rigsim=_rigsim_section(job, cfg, variant, fingerprint),
-                              header="# OmniMVS-layout dataset written by `rigsim render` (docs/dataset-format.md)\n")
+    cfg = dataclasses.replace(
+        cfg,
+        dataset={**cfg.dataset, "start": min(frames), "step": 1, "end": max(frames)},
+        rigsim=_rigsim_section(job, cfg, variant, fingerprint),
+        header="# OmniMVS-layout dataset written by `rigsim render` (docs/dataset-format.md)\n",
+    )
     writer = DatasetWriter(out, cfg)
     writer.mask_paths()  # every path a config names is checked before the first file is written
     for k in range(len(cfg.cameras)):
@@ -383,8 +407,12 @@ def _provenance(ctx: _Context, frame: int, variant: str) -> dict[str, Any]:
     return {
         "seed": {"base": int(job.seed), "frame": int(frame)},
         "scene_source": job.scene.to_dict(ctx.cfg.rig.radius_m()),
-        "rig": {"source": str(job.rig_source), "scale": float(job.scale), "num_cameras": len(ctx.cfg.cameras),
-                "rig_sha256": ctx.rig_sha256},
+        "rig": {
+            "source": str(job.rig_source),
+            "scale": float(job.scale),
+            "num_cameras": len(ctx.cfg.cameras),
+            "rig_sha256": ctx.rig_sha256,
+        },
         "render": {**job.settings.to_dict(), "variant": variant},
         "versions": package_versions(),
     }
@@ -489,8 +517,16 @@ class FrameExecutor(Protocol):
 
     def driver_variant(self) -> str: ...
 
-    def run(self, job: DatasetJob, cfg: RigConfig, fingerprint: str, variant: str, frames: list[int],
-            handle: Callable[[FrameOutcome], bool], note: Callable[[str], None]) -> None: ...
+    def run(
+        self,
+        job: DatasetJob,
+        cfg: RigConfig,
+        fingerprint: str,
+        variant: str,
+        frames: list[int],
+        handle: Callable[[FrameOutcome], bool],
+        note: Callable[[str], None],
+    ) -> None: ...
 
 
 def render_dataset(job: DatasetJob, log=print, executor: FrameExecutor | None = None) -> RenderSummary:
@@ -528,9 +564,9 @@ def render_dataset(job: DatasetJob, log=print, executor: FrameExecutor | None = 
     return summary
 
 
-
-def _render_pending(job: DatasetJob, cfg: RigConfig, variant: str, executor: FrameExecutor | None,
-                    summary: RenderSummary, log) -> None:
+def _render_pending(
+    job: DatasetJob, cfg: RigConfig, variant: str, executor: FrameExecutor | None, summary: RenderSummary, log
+) -> None:
     """Inside the lock, with the run's tag recorded: write the dataset files, then every frame not yet done."""
     global _CTX
     from tqdm import tqdm
@@ -540,8 +576,10 @@ def _render_pending(job: DatasetJob, cfg: RigConfig, variant: str, executor: Fra
     with temp_tag(job.run_tag):
         fingerprint = prepare_dataset(job, cfg, variant)
     if Path(os.path.abspath(job.out)).name not in OFFICIAL_SPLITS:
-        log(f"note: the reference loaders read GT only for folders named {sorted(OFFICIAL_SPLITS)} "
-            f"(spec 1.3); rigsim's own loaders use {SPLIT_FILE}")
+        log(
+            f"note: the reference loaders read GT only for folders named {sorted(OFFICIAL_SPLITS)} "
+            f"(spec 1.3); rigsim's own loaders use {SPLIT_FILE}"
+        )
     pending = []
     for f in sorted(set(job.frames)):
         ok, _ = extras.verify_frame(job.out, f, fingerprint)
@@ -550,8 +588,14 @@ def _render_pending(job: DatasetJob, cfg: RigConfig, variant: str, executor: Fra
         log(f"{len(summary.skipped)} frame(s) already rendered and verified: skipped")
     jobs = min(job.jobs, max(1, len(pending)))
     cores = available_cores()
-    bar = tqdm(total=len(pending), unit="frame", desc=f"render {job.out.name}", disable=not job.progress,
-               dynamic_ncols=True, file=sys.stderr)
+    bar = tqdm(
+        total=len(pending),
+        unit="frame",
+        desc=f"render {job.out.name}",
+        disable=not job.progress,
+        dynamic_ncols=True,
+        file=sys.stderr,
+    )
 
     def handle(outcome: FrameOutcome) -> bool:
         bar.update(1)
@@ -579,8 +623,9 @@ def _render_pending(job: DatasetJob, cfg: RigConfig, variant: str, executor: Fra
 
             env = {k: os.environ[k] for k in (INHERITED_ENV, LLVM_ENV) if k in os.environ}
             threads = max(1, cores // jobs)
-            pool = mp.get_context("spawn").Pool(jobs, initializer=_init_worker,
-                                                initargs=(job, cfg, fingerprint, env, threads))
+            pool = mp.get_context("spawn").Pool(
+                jobs, initializer=_init_worker, initargs=(job, cfg, fingerprint, env, threads)
+            )
             try:
                 for outcome in pool.imap_unordered(_run_frame, pending):
                     if not handle(outcome):
@@ -600,7 +645,26 @@ def _render_pending(job: DatasetJob, cfg: RigConfig, variant: str, executor: Fra
         _CTX = None
 
 
-__all__ = ["SceneSource", "DatasetJob", "FrameOutcome", "RenderSummary", "frame_seeds", "render_dataset",
-           "FrameExecutor", "frame_failure_message", "check_output_folder", "DatasetLock", "RUNS_FILE",
-           "prepare_dataset", "settings_fingerprint", "rig_fingerprint", "remove_stale_temporaries", "render_frame_files",
-           "write_frame_files", "available_cores", "record_run_tag", "recorded_run_tags", "forget_run_tags"]
+__all__ = [
+    "SceneSource",
+    "DatasetJob",
+    "FrameOutcome",
+    "RenderSummary",
+    "frame_seeds",
+    "render_dataset",
+    "FrameExecutor",
+    "frame_failure_message",
+    "check_output_folder",
+    "DatasetLock",
+    "RUNS_FILE",
+    "prepare_dataset",
+    "settings_fingerprint",
+    "rig_fingerprint",
+    "remove_stale_temporaries",
+    "render_frame_files",
+    "write_frame_files",
+    "available_cores",
+    "record_run_tag",
+    "recorded_run_tags",
+    "forget_run_tags",
+]

@@ -153,15 +153,15 @@ def _erp_ground_truth(caster: RayCaster, rig: Rig, rays: RigRays, settings: Grou
     for k, cam in enumerate(rig.cameras):
         pix, in_fov = rig.project(pts32, k)
         seen_by[k] = in_fov & cam.in_image(pix)
-    vis_hit, back_hit = caster.visibility_bits(pts32, normal.reshape(-1, 3)[hit_idx], seen_by, rig.centres_m(),
-                                               settings.visibility_range_tol)
+    vis_hit, back_hit = caster.visibility_bits(
+        pts32, normal.reshape(-1, 3)[hit_idx], seen_by, rig.centres_m(), settings.visibility_range_tol
+    )
     visibility = np.zeros(dirs.shape[:-1], dtype)
     backface = np.zeros(dirs.shape[:-1], dtype)
     visibility.reshape(-1)[hit_idx] = vis_hit.astype(dtype)
     backface.reshape(-1)[hit_idx] = back_hit.astype(dtype)
     thin = thin_mask(instance, table.lookup(hits.object_index, table.thin_tag, False), settings.thin_width_px)
-    return ErpGroundTruth(invdepth.astype(np.float32), hits.hit, instance, semantic, normal, visibility, backface,
-                          thin)
+    return ErpGroundTruth(invdepth.astype(np.float32), hits.hit, instance, semantic, normal, visibility, backface, thin)
 
 
 def fisheye_ground_truth(caster: RayCaster, rays: RigRays) -> FisheyeGroundTruth:
@@ -176,5 +176,14 @@ def fisheye_ground_truth(caster: RayCaster, rays: RigRays) -> FisheyeGroundTruth
     return out
 
 
-__all__ = ["GroundTruthSettings", "ErpGroundTruth", "FisheyeGroundTruth", "RigRays", "erp_ground_truth",
-           "fisheye_ground_truth", "narrow_regions", "thin_mask", "bitmask_dtype"]
+__all__ = [
+    "GroundTruthSettings",
+    "ErpGroundTruth",
+    "FisheyeGroundTruth",
+    "RigRays",
+    "erp_ground_truth",
+    "fisheye_ground_truth",
+    "narrow_regions",
+    "thin_mask",
+    "bitmask_dtype",
+]

@@ -82,7 +82,9 @@ def contact_sheet(images: list[np.ndarray], erp: ErpGroundTruth, cfg: RigConfig,
     return _label(sheet, title) if title else sheet
 
 
-def render_preview(renderer: RigRenderer, cfg: RigConfig, scene, mitsuba_seed: int, title: str = "") -> tuple[np.ndarray, FrameResult]:
+def render_preview(
+    renderer: RigRenderer, cfg: RigConfig, scene, mitsuba_seed: int, title: str = ""
+) -> tuple[np.ndarray, FrameResult]:
     """Render one frame of `scene` and return (contact sheet, the frame's in-memory result)."""
     result = renderer.render(scene, mitsuba_seed)
     return contact_sheet(result.images, result.erp, cfg, title), result

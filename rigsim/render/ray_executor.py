@@ -133,12 +133,16 @@ _WORKER_RUN: str | None = None
 def _check_shared_storage(spec: _RunSpec, node: str) -> None:
     path = Path(spec.job.out) / "config.yaml"
     if not path.is_file():
-        raise RayExecutorError(f"{path} does not exist on node {node}: --out must be a folder on storage that every "
-                               "node mounts at the same path (docs/scale-out.md)")
+        raise RayExecutorError(
+            f"{path} does not exist on node {node}: --out must be a folder on storage that every "
+            "node mounts at the same path (docs/scale-out.md)"
+        )
     theirs = read_config(path).rigsim.get("settings_sha256")
     if theirs != spec.fingerprint:
-        raise RayExecutorError(f"{path} on node {node} holds another dataset (settings_sha256 {theirs!r}, the driver "
-                               f"wrote {spec.fingerprint!r}): this node sees a different folder at that path")
+        raise RayExecutorError(
+            f"{path} on node {node} holds another dataset (settings_sha256 {theirs!r}, the driver "
+            f"wrote {spec.fingerprint!r}): this node sees a different folder at that path"
+        )
 
 
 def _worker_context(spec: _RunSpec, node: str) -> gen._Context:
@@ -160,21 +164,30 @@ def _worker_context(spec: _RunSpec, node: str) -> gen._Context:
     if os.path.isdir(spec.driver_cwd):
         os.chdir(spec.driver_cwd)
     elif scene_file is not None and not os.path.isabs(scene_file):
-        raise RayExecutorError(f"scene file {scene_file!r} is relative to the driver's folder {spec.driver_cwd}, "
-                               f"which does not exist on node {node}: give an absolute path on shared storage")
+        raise RayExecutorError(
+            f"scene file {scene_file!r} is relative to the driver's folder {spec.driver_cwd}, "
+            f"which does not exist on node {node}: give an absolute path on shared storage"
+        )
     os.environ.update(spec.env)  # Ray's runtime_env set these before the worker started; this is a no-op then
     mi = mitsuba()
     if mi.variant() != spec.variant:
-        raise RayExecutorError(f"this worker renders with Mitsuba variant {mi.variant()!r}, the dataset with "
-                               f"{spec.variant!r} (a worker process keeps its first variant)")
+        raise RayExecutorError(
+            f"this worker renders with Mitsuba variant {mi.variant()!r}, the dataset with "
+            f"{spec.variant!r} (a worker process keeps its first variant)"
+        )
     set_thread_count(spec.threads)
     mine = package_versions()
-    differ = {k: (spec.versions.get(k), mine.get(k)) for k in sorted(set(mine) | set(spec.versions))
-              if spec.versions.get(k) != mine.get(k)}
+    differ = {
+        k: (spec.versions.get(k), mine.get(k))
+        for k in sorted(set(mine) | set(spec.versions))
+        if spec.versions.get(k) != mine.get(k)
+    }
     if differ:
         text = ", ".join(f"{k} {a} on the driver but {b} here" for k, (a, b) in differ.items())
-        raise RayExecutorError(f"node {node} has other package versions than the driver ({text}): the bytes of a frame "
-                               "may differ; install the same environment on every node")
+        raise RayExecutorError(
+            f"node {node} has other package versions than the driver ({text}): the bytes of a frame "
+            "may differ; install the same environment on every node"
+        )
     _check_shared_storage(spec, node)
     previous = gen._CTX
     renderer = previous.renderer if previous is not None and previous.fingerprint == spec.fingerprint else None
@@ -214,8 +227,10 @@ def probe_address(address: str | None, timeout_s: float = 5.0) -> None:
     try:
         socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
     except OSError as exc:
-        raise RayExecutorError(f"cannot reach the Ray head node at {address} ({exc}): is `ray start --head` running "
-                               "there, and is the port open from this machine?") from None
+        raise RayExecutorError(
+            f"cannot reach the Ray head node at {address} ({exc}): is `ray start --head` running "
+            "there, and is the port open from this machine?"
+        ) from None
 
 
 def _batches(frames: list[int], size: int) -> list[tuple[int, ...]]:
@@ -267,8 +282,10 @@ class RayExecutor:
         if gpus > 0 and not forced:
             forced = "cuda_ad_rgb"
         if gpus > 0 and not forced.startswith("cuda"):
-            raise RayExecutorError(f"--gpus-per-task {gpus:g} asks for GPUs, but {VARIANT_ENV}={forced!r} is not a CUDA "
-                                   "variant: use --variant cuda_ad_rgb, or no GPUs")
+            raise RayExecutorError(
+                f"--gpus-per-task {gpus:g} asks for GPUs, but {VARIANT_ENV}={forced!r} is not a CUDA "
+                "variant: use --variant cuda_ad_rgb, or no GPUs"
+            )
         if forced and forced.startswith("cuda"):
             if gpus <= 0:
                 # Ray hides every GPU (CUDA_VISIBLE_DEVICES='') from a task that reserves none.
@@ -284,8 +301,12 @@ class RayExecutor:
 
     def task_options(self) -> dict[str, Any]:
         """Options of the Ray remote function (resources, no Ray-side retries, the variant's environment)."""
-        opts: dict[str, Any] = {"num_cpus": float(self.options.cpus_per_task), "max_retries": 0,
-                                "retry_exceptions": False, "runtime_env": {"env_vars": dict(self._env)}}
+        opts: dict[str, Any] = {
+            "num_cpus": float(self.options.cpus_per_task),
+            "max_retries": 0,
+            "retry_exceptions": False,
+            "runtime_env": {"env_vars": dict(self._env)},
+        }
         if self.options.gpus_per_task > 0:
             opts["num_gpus"] = float(self.options.gpus_per_task)
         return opts
@@ -308,22 +329,35 @@ class RayExecutor:
         cpus, gpus = res.get("CPU", 0.0), res.get("GPU", 0.0)
         want_cpu, want_gpu = self.options.cpus_per_task, self.options.gpus_per_task
         if cpus < want_cpu or gpus < want_gpu:
-            note(f"warning: the Ray cluster offers {cpus:g} CPU(s) and {gpus:g} GPU(s) now, a task asks for "
-                 f"{want_cpu:g} CPU(s) and {want_gpu:g} GPU(s): tasks wait until the autoscaler adds such a node")
+            note(
+                f"warning: the Ray cluster offers {cpus:g} CPU(s) and {gpus:g} GPU(s) now, a task asks for "
+                f"{want_cpu:g} CPU(s) and {want_gpu:g} GPU(s): tasks wait until the autoscaler adds such a node"
+            )
         else:
             slots = int(min(cpus // want_cpu, gpus // want_gpu if want_gpu else float("inf")))
             note(f"ray: {cpus:g} CPU(s), {gpus:g} GPU(s) in the cluster: up to {slots} task(s) at a time")
 
     # -- the loop ------------------------------------------------------------------------------------
-    def run(self, job: DatasetJob, cfg: RigConfig, fingerprint: str, variant: str, frames: list[int],
-            handle: Callable[[FrameOutcome], bool], note: Callable[[str], None]) -> None:
+    def run(
+        self,
+        job: DatasetJob,
+        cfg: RigConfig,
+        fingerprint: str,
+        variant: str,
+        frames: list[int],
+        handle: Callable[[FrameOutcome], bool],
+        note: Callable[[str], None],
+    ) -> None:
         """Render `frames` on the cluster; `handle` gets each frame's final outcome (generate.FrameExecutor)."""
         ray = import_ray()
         if not self._env:  # driver_variant() not called (direct use): take the variant given
             from .variant import INHERITED_ENV, LLVM_ENV, VARIANT_ENV
 
-            self._env = {VARIANT_ENV: variant, INHERITED_ENV: variant,
-                         **({LLVM_ENV: os.environ[LLVM_ENV]} if LLVM_ENV in os.environ else {})}
+            self._env = {
+                VARIANT_ENV: variant,
+                INHERITED_ENV: variant,
+                **({LLVM_ENV: os.environ[LLVM_ENV]} if LLVM_ENV in os.environ else {}),
+            }
         started = self._connect(ray)
         try:
             self._check_resources(ray, note)
@@ -337,9 +371,17 @@ class RayExecutor:
 
         opts = self.options
         job = replace(job, out=Path(os.path.abspath(job.out)))
-        spec = _RunSpec(run_id=uuid.uuid4().hex, job=job, cfg=cfg, fingerprint=fingerprint, variant=variant,
-                        versions=package_versions(), driver_cwd=os.getcwd(), threads=opts.threads_per_task,
-                        env=dict(self._env))
+        spec = _RunSpec(
+            run_id=uuid.uuid4().hex,
+            job=job,
+            cfg=cfg,
+            fingerprint=fingerprint,
+            variant=variant,
+            versions=package_versions(),
+            driver_cwd=os.getcwd(),
+            threads=opts.threads_per_task,
+            env=dict(self._env),
+        )
         spec_ref = ray.put(spec)
         remote = ray.remote(**self.task_options())(_render_frames_task)
         pending: dict[Any, tuple[int, ...]] = {}
@@ -391,8 +433,13 @@ class RayExecutor:
                         elif outcome.ok:
                             ok, why = extras.verify_frame(job.out, f, fingerprint)
                             if not ok:
-                                outcome = FrameOutcome(f, False, prefix(f) + "the worker wrote it, but it does not "
-                                                       f"verify on the driver's storage ({why})", outcome.seconds)
+                                outcome = FrameOutcome(
+                                    f,
+                                    False,
+                                    prefix(f) + "the worker wrote it, but it does not "
+                                    f"verify on the driver's storage ({why})",
+                                    outcome.seconds,
+                                )
                         if outcome.ok:
                             if not finish(outcome):
                                 cancel_all()
@@ -401,11 +448,14 @@ class RayExecutor:
                         cause = outcome.message.removeprefix(prefix(f))
                         attempts[f].append(_Attempt(cause, where))
                         if len(attempts[f]) <= opts.retries:
-                            note(f"frame {f}: attempt {len(attempts[f])} of {opts.retries + 1} failed on {where} "
-                                 f"({_first_line(cause, 200)}); retrying")
+                            note(
+                                f"frame {f}: attempt {len(attempts[f])} of {opts.retries + 1} failed on {where} "
+                                f"({_first_line(cause, 200)}); retrying"
+                            )
                             retry.append(f)
-                        elif not finish(FrameOutcome(f, False, self._final_message(job, f, attempts[f]),
-                                                     outcome.seconds)):
+                        elif not finish(
+                            FrameOutcome(f, False, self._final_message(job, f, attempts[f]), outcome.seconds)
+                        ):
                             cancel_all()
                             return
                     if retry:
@@ -429,8 +479,9 @@ class RayExecutor:
             return text
         if len({_TMP_NAME.sub(".TMP", a.cause) for a in attempts}) == 1:  # temporary names are random
             return f"{text}; {n} attempts, each failing the same way"
-        earlier = "; ".join(f"attempt {i + 1}: {_first_line(a.cause, 200)} (on {a.where})"
-                            for i, a in enumerate(attempts[:-1]))
+        earlier = "; ".join(
+            f"attempt {i + 1}: {_first_line(a.cause, 200)} (on {a.where})" for i, a in enumerate(attempts[:-1])
+        )
         return f"{text}; {n} attempts, earlier: {earlier}"
 
 

@@ -69,10 +69,13 @@ class RayCaster:
         ok = np.isfinite(d).all(axis=1) & (np.isfinite(o).all() if o.ndim == 1 else np.isfinite(o).all(axis=1))
         cast = self._cast_scalar if self.scalar else self._cast_jit
         if ok.all():  # the usual case: contiguous chunks, no gathers
-            parts = [cast(o if o.ndim == 1 else o[s : s + CHUNK_RAYS], d[s : s + CHUNK_RAYS])
-                     for s in range(0, n, CHUNK_RAYS)]
-            hit, rng, obj, nrm = (np.concatenate([p[i] for p in parts]) if len(parts) != 1 else parts[0][i]
-                                  for i in range(4))
+            parts = [
+                cast(o if o.ndim == 1 else o[s : s + CHUNK_RAYS], d[s : s + CHUNK_RAYS])
+                for s in range(0, n, CHUNK_RAYS)
+            ]
+            hit, rng, obj, nrm = (
+                np.concatenate([p[i] for p in parts]) if len(parts) != 1 else parts[0][i] for i in range(4)
+            )
         else:
             hit = np.zeros(n, bool)
             rng = np.zeros(n, np.float64)
@@ -89,8 +92,9 @@ class RayCaster:
         mi = self.mi
         import drjit as dr
 
-        origin = (mi.Point3f(*(float(v) for v in o)) if o.ndim == 1
-                  else mi.Point3f(np.ascontiguousarray(o.T, np.float32)))
+        origin = (
+            mi.Point3f(*(float(v) for v in o)) if o.ndim == 1 else mi.Point3f(np.ascontiguousarray(o.T, np.float32))
+        )
         ray = mi.Ray3f(origin, mi.Vector3f(np.ascontiguousarray(d.T, np.float32)))
         # coherent=False: with coherent=True, Embree missed ~40% of near-vertical rays whose tiny x / z
         # components had mixed signs within a packet (measured; see docs/rendering.md).
@@ -151,8 +155,9 @@ class RayCaster:
             out[sel] = ~(self._test_scalar if self.scalar else self._test_jit)(o, dirs, maxt)
         return out.reshape(shape)
 
-    def visibility_bits(self, points: np.ndarray, facing_normals: np.ndarray, seen_by: np.ndarray,
-                        centres: np.ndarray, range_tol: float) -> tuple[np.ndarray, np.ndarray]:
+    def visibility_bits(
+        self, points: np.ndarray, facing_normals: np.ndarray, seen_by: np.ndarray, centres: np.ndarray, range_tol: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Visibility and back-face bitmasks of surface points, as uint32 (n,).
 
         points (n, 3) rig frame; facing_normals (n, 3): their normals facing the viewer that found them;
@@ -212,7 +217,6 @@ class RayCaster:
             ray.maxt = float(maxt[i])
             out[i] = bool(self.mscene.scene.ray_test(ray))
         return out
-
 
 
 class MeshOcclusion:
@@ -276,8 +280,9 @@ class MeshOcclusion:
 
     def _test_jit(self, o: np.ndarray, d: np.ndarray, maxt: np.ndarray) -> np.ndarray:
         mi = self.mi
-        origin = (mi.Point3f(*(float(v) for v in o)) if o.ndim == 1
-                  else mi.Point3f(np.ascontiguousarray(o.T, np.float32)))
+        origin = (
+            mi.Point3f(*(float(v) for v in o)) if o.ndim == 1 else mi.Point3f(np.ascontiguousarray(o.T, np.float32))
+        )
         ray = mi.Ray3f(origin, mi.Vector3f(np.ascontiguousarray(d.T, np.float32)))
         ray.maxt = mi.Float(np.ascontiguousarray(maxt, np.float32))
         return np.asarray(self.scene.ray_test(ray, coherent=False)).astype(bool)

@@ -71,7 +71,9 @@ class PixelFilter:
         try:
             return cls(kind, float(sigma)) if sigma else cls(kind)
         except ValueError as exc:
-            raise ValueError(f"bad pixel filter {text!r}: {exc} (expected 'box', 'gaussian' or 'gaussian:SIGMA')") from None
+            raise ValueError(
+                f"bad pixel filter {text!r}: {exc} (expected 'box', 'gaussian' or 'gaussian:SIGMA')"
+            ) from None
 
 
 def _gaussian_constants(sigma: float) -> tuple[float, float, float, float]:
@@ -108,15 +110,16 @@ def warp_jitter(j, pixel_filter: PixelFilter, *, select, erfinv):
         return sigma * math.sqrt(2.0) * erfinv(2.0 * (a + u * z) - 1.0)
 
     t = j - 0.5 * m
-    u_a = m - 2.0 * j                                  # j in [0, m/2): -0.5 -> -R
-    u_b1 = 2.0 * t                                     # t in [0, m/2): -R -> -0.5
-    u_b2 = t + 0.5 * m                                 # t in [m/2, 1 - 3m/2): -0.5 -> 0.5
-    u_b3 = 1.0 - m + 2.0 * (t - (1.0 - 1.5 * m))       # t in [1 - 3m/2, 1 - m): 0.5 -> R
-    u_c = 1.0 - 2.0 * (j - (1.0 - 0.5 * m))            # j in [1 - m/2, 1): R -> 0.5
-    u = select(j < 0.5 * m, u_a,
-               select(t < 0.5 * m, u_b1,
-                      select(t < 1.0 - 1.5 * m, u_b2,
-                             select(j < 1.0 - 0.5 * m, u_b3, u_c))))
+    u_a = m - 2.0 * j  # j in [0, m/2): -0.5 -> -R
+    u_b1 = 2.0 * t  # t in [0, m/2): -R -> -0.5
+    u_b2 = t + 0.5 * m  # t in [m/2, 1 - 3m/2): -0.5 -> 0.5
+    u_b3 = 1.0 - m + 2.0 * (t - (1.0 - 1.5 * m))  # t in [1 - 3m/2, 1 - m): 0.5 -> R
+    u_c = 1.0 - 2.0 * (j - (1.0 - 0.5 * m))  # j in [1 - m/2, 1): R -> 0.5
+    u = select(
+        j < 0.5 * m,
+        u_a,
+        select(t < 0.5 * m, u_b1, select(t < 1.0 - 1.5 * m, u_b2, select(j < 1.0 - 0.5 * m, u_b3, u_c))),
+    )
     w = inv_cdf(u)
     return w - (j - 0.5)
 
@@ -215,8 +218,9 @@ def build_ray_table(rig: Rig, layout: FilmLayout) -> tuple[np.ndarray, np.ndarra
     m = layout.margin_px
     for k, cam in enumerate(rig.cameras):
         h, w = cam.image_size
-        rows, cols = np.meshgrid(np.arange(-m, h + m, dtype=np.float64), np.arange(-m, w + m, dtype=np.float64),
-                                 indexing="ij")
+        rows, cols = np.meshgrid(
+            np.arange(-m, h + m, dtype=np.float64), np.arange(-m, w + m, dtype=np.float64), indexing="ij"
+        )
         rays_cam, _ = cam.pixel_to_ray(np.stack([cols, rows], -1))
         defined = np.all(np.isfinite(rays_cam), axis=-1)
         axis = np.array([0.0, 0.0, 1.0])
@@ -250,19 +254,25 @@ def sensor_class(variant: str):
             mi.Sensor.__init__(self, props)
             self._layout: FilmLayout | None = None
 
-        def configure(self, layout: FilmLayout, table: np.ndarray, origins: np.ndarray,
-                      pixel_filter: PixelFilter) -> None:
+        def configure(
+            self, layout: FilmLayout, table: np.ndarray, origins: np.ndarray, pixel_filter: PixelFilter
+        ) -> None:
             size = self.film().size()
             if (int(size[0]), int(size[1])) != (layout.film_width, layout.film_height):
-                raise ValueError(f"sensor film is {size[0]}x{size[1]}, layout needs "
-                                 f"{layout.film_width}x{layout.film_height}")
+                raise ValueError(
+                    f"sensor film is {size[0]}x{size[1]}, layout needs {layout.film_width}x{layout.film_height}"
+                )
             self._layout = layout
             self._filter = pixel_filter
             self._table_np = np.ascontiguousarray(table, dtype=np.float32)
             self._origins_np = np.asarray(origins, dtype=np.float64)
             th, tw = layout.table_shape
-            self._tex = mi.Texture2f(mi.TensorXf(self._table_np), filter_mode=dr.FilterMode.Linear,
-                                     wrap_mode=dr.WrapMode.Clamp, use_accel=False)
+            self._tex = mi.Texture2f(
+                mi.TensorXf(self._table_np),
+                filter_mode=dr.FilterMode.Linear,
+                wrap_mode=dr.WrapMode.Clamp,
+                use_accel=False,
+            )
             self._fw, self._fh = float(layout.film_width), float(layout.film_height)
             self._tw, self._th = float(tw), float(th)
             self._m = float(layout.margin_px)
@@ -351,17 +361,33 @@ def make_rig_sensor(rig: Rig, pixel_filter: PixelFilter = PixelFilter(), gap_px:
     mi = mitsuba()
     sensor_class(mi.variant())
     layout = FilmLayout.for_rig(rig, pixel_filter, gap_px)
-    sensor = mi.load_dict({
-        "type": SENSOR_PLUGIN,
-        "film": {"type": "hdrfilm", "width": layout.film_width, "height": layout.film_height,
-                 "pixel_format": "rgb", "component_format": "float32", "rfilter": {"type": "box"},
-                 "sample_border": False},
-        "sampler": {"type": "independent"},
-    })
+    sensor = mi.load_dict(
+        {
+            "type": SENSOR_PLUGIN,
+            "film": {
+                "type": "hdrfilm",
+                "width": layout.film_width,
+                "height": layout.film_height,
+                "pixel_format": "rgb",
+                "component_format": "float32",
+                "rfilter": {"type": "box"},
+                "sample_border": False,
+            },
+            "sampler": {"type": "independent"},
+        }
+    )
     table, origins = build_ray_table(rig, layout)
     sensor.configure(layout, table, origins, pixel_filter)
     return RigSensor(sensor, layout, pixel_filter)
 
 
-__all__ = ["PixelFilter", "FilmLayout", "RigSensor", "build_ray_table", "make_rig_sensor", "sensor_class",
-           "warp_jitter", "SENSOR_PLUGIN"]
+__all__ = [
+    "PixelFilter",
+    "FilmLayout",
+    "RigSensor",
+    "build_ray_table",
+    "make_rig_sensor",
+    "sensor_class",
+    "warp_jitter",
+    "SENSOR_PLUGIN",
+]

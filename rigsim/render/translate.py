@@ -153,10 +153,15 @@ class _Translator:
                 data = np.ascontiguousarray(srgb_to_linear(tex.image), dtype=np.float32)
             else:
                 data = np.ascontiguousarray(tex.image[..., :1], dtype=np.float32) / np.float32(255.0)
-            self._textures[key] = self.mi.load_dict({
-                "type": "bitmap", "bitmap": self.mi.Bitmap(data), "raw": True,
-                "filter_type": "bilinear", "wrap_mode": "repeat",
-            })
+            self._textures[key] = self.mi.load_dict(
+                {
+                    "type": "bitmap",
+                    "bitmap": self.mi.Bitmap(data),
+                    "raw": True,
+                    "filter_type": "bilinear",
+                    "wrap_mode": "repeat",
+                }
+            )
         return self._textures[key]
 
     def normal_map(self, height: Texture, scale: float) -> Any:
@@ -171,10 +176,15 @@ class _Translator:
             n = np.stack([-du, dv, np.ones_like(h)], axis=-1)
             n /= np.linalg.norm(n, axis=-1, keepdims=True)
             data = np.ascontiguousarray(n * np.float32(0.5) + np.float32(0.5), dtype=np.float32)
-            self._normal_maps[key] = self.mi.load_dict({
-                "type": "bitmap", "bitmap": self.mi.Bitmap(data), "raw": True,
-                "filter_type": "bilinear", "wrap_mode": "repeat",
-            })
+            self._normal_maps[key] = self.mi.load_dict(
+                {
+                    "type": "bitmap",
+                    "bitmap": self.mi.Bitmap(data),
+                    "raw": True,
+                    "filter_type": "bilinear",
+                    "wrap_mode": "repeat",
+                }
+            )
         return self._normal_maps[key]
 
     def _needs_uv(self, obj: SceneObject, mat: Material) -> None:
@@ -187,13 +197,20 @@ class _Translator:
         if mat.kind == "diffuse":
             d: dict[str, Any] = {"type": "diffuse", "reflectance": self.reflectance(mat, obj)}
         elif mat.kind == "plastic":
-            d = {"type": "roughplastic" if rough else "plastic", "diffuse_reflectance": self.reflectance(mat, obj),
-                 "int_ior": mat.ior, "ext_ior": 1.0}
+            d = {
+                "type": "roughplastic" if rough else "plastic",
+                "diffuse_reflectance": self.reflectance(mat, obj),
+                "int_ior": mat.ior,
+                "ext_ior": 1.0,
+            }
             if rough:
                 d.update(distribution="ggx", alpha=mat.roughness)
         elif mat.kind == "conductor":
-            d = {"type": "roughconductor" if rough else "conductor", "material": mat.metal,
-                 "specular_reflectance": _rgb(mat.specular_tint)}
+            d = {
+                "type": "roughconductor" if rough else "conductor",
+                "material": mat.metal,
+                "specular_reflectance": _rgb(mat.specular_tint),
+            }
             if rough:
                 d.update(distribution="ggx", alpha=mat.roughness)
         elif mat.kind == "dielectric":
@@ -207,8 +224,13 @@ class _Translator:
                 roughness: Any = self.bitmap(mat.roughness_texture, colour=False)
             else:
                 roughness = mat.roughness
-            d = {"type": "principled", "base_color": self.reflectance(mat, obj), "roughness": roughness,
-                 "metallic": mat.metallic, "specular": mat.specular}
+            d = {
+                "type": "principled",
+                "base_color": self.reflectance(mat, obj),
+                "roughness": roughness,
+                "metallic": mat.metallic,
+                "specular": mat.specular,
+            }
         elif mat.kind == "thindielectric":
             return {"type": "thindielectric", "int_ior": mat.ior, "ext_ior": 1.0}
         elif mat.kind == "emissive":
@@ -245,8 +267,13 @@ class _Translator:
             to_rig = self.world_to_rig @ obj.to_world @ np.asarray(obj.analytic.get("matrix", np.eye(4)), np.float64)
             if back:
                 to_rig = to_rig @ _analytic_back_offset(kind, to_rig)
-            d = {"type": kind, "id": key, "to_world": mi.ScalarTransform4f(to_rig.tolist()),
-                 "flip_normals": bool(obj.analytic.get("flip_normals", False)) != back, "bsdf": bsdf}
+            d = {
+                "type": kind,
+                "id": key,
+                "to_world": mi.ScalarTransform4f(to_rig.tolist()),
+                "flip_normals": bool(obj.analytic.get("flip_normals", False)) != back,
+                "bsdf": bsdf,
+            }
             if emitter is not None:
                 d["emitter"] = emitter
             return mi.load_dict(d)
@@ -266,8 +293,9 @@ class _Translator:
             props["emitter"] = emitter
         has_normals = obj.normals is not None
         has_uv = obj.uv is not None
-        mesh = mi.Mesh(key, len(verts), len(faces), props=props, has_vertex_normals=has_normals,
-                       has_vertex_texcoords=has_uv)
+        mesh = mi.Mesh(
+            key, len(verts), len(faces), props=props, has_vertex_normals=has_normals, has_vertex_texcoords=has_uv
+        )
         params = mi.traverse(mesh)
         params["vertex_positions"] = np.ascontiguousarray(verts, np.float32).ravel()
         params["faces"] = np.ascontiguousarray(faces, np.uint32).ravel()
@@ -290,10 +318,15 @@ class _Translator:
         if isinstance(light, SunSkyLight):
             rot = np.eye(4)
             rot[:3, :3] = r
-            return {"type": "sunsky", "sun_direction": (r @ np.asarray(light.sun_direction, np.float64)).tolist(),
-                    "turbidity": light.turbidity, "albedo": _rgb(light.ground_albedo),
-                    "sun_scale": light.sun_scale, "sky_scale": light.sky_scale,
-                    "to_world": self.mi.ScalarTransform4f((rot @ SUNSKY_LOCAL_TO_SCENE).tolist())}
+            return {
+                "type": "sunsky",
+                "sun_direction": (r @ np.asarray(light.sun_direction, np.float64)).tolist(),
+                "turbidity": light.turbidity,
+                "albedo": _rgb(light.ground_albedo),
+                "sun_scale": light.sun_scale,
+                "sky_scale": light.sky_scale,
+                "to_world": self.mi.ScalarTransform4f((rot @ SUNSKY_LOCAL_TO_SCENE).tolist()),
+            }
         if isinstance(light, PointLight):
             pos = self.world_to_rig[:3, :3] @ np.asarray(light.position) + self.world_to_rig[:3, 3]
             return {"type": "point", "position": pos.tolist(), "intensity": _rgb(light.intensity)}
@@ -303,8 +336,11 @@ class _Translator:
             image = np.ascontiguousarray(light.image * np.asarray(light.radiance, np.float32), np.float32)
             rot = np.eye(4)
             rot[:3, :3] = r
-            return {"type": "envmap", "bitmap": self.mi.Bitmap(image),
-                    "to_world": self.mi.ScalarTransform4f((rot @ ENVMAP_LOCAL_TO_SCENE).tolist())}
+            return {
+                "type": "envmap",
+                "bitmap": self.mi.Bitmap(image),
+                "to_world": self.mi.ScalarTransform4f((rot @ ENVMAP_LOCAL_TO_SCENE).tolist()),
+            }
         raise SceneError(f"scene {self.scene.name!r}: unsupported light {type(light).__name__}")
 
     def build(self) -> tuple[dict[str, Any], list[tuple[str, int]]]:
@@ -319,8 +355,10 @@ class _Translator:
                     keys.append((_shape_key(i, back), i))
         envs = [li for li in self.scene.lights if isinstance(li, (EnvironmentLight, SunSkyLight))]
         if len(envs) > 1:
-            raise SceneError(f"scene {self.scene.name!r}: Mitsuba allows one environment light (an environment "
-                             f"or a sunsky), got {len(envs)}")
+            raise SceneError(
+                f"scene {self.scene.name!r}: Mitsuba allows one environment light (an environment "
+                f"or a sunsky), got {len(envs)}"
+            )
         for j, light in enumerate(self.scene.lights):
             d[f"light{j:03d}"] = self.light(light)
         return d, keys

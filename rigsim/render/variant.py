@@ -160,8 +160,9 @@ def probe_variant(variant: str, llvm_path: str | None = None, timeout_s: float =
     if llvm_path is not None:
         env[LLVM_ENV] = llvm_path
     try:
-        proc = subprocess.run([sys.executable, "-c", _PROBE_CODE, variant], capture_output=True, text=True,
-                              env=env, timeout=timeout_s)
+        proc = subprocess.run(
+            [sys.executable, "-c", _PROBE_CODE, variant], capture_output=True, text=True, env=env, timeout=timeout_s
+        )
     except subprocess.TimeoutExpired:
         return ProbeResult(variant, llvm_path, False, f"probe timed out after {timeout_s:.0f} s")
     info: dict[str, Any] = {}
@@ -184,8 +185,9 @@ def probe_variant(variant: str, llvm_path: str | None = None, timeout_s: float =
     return ProbeResult(variant, llvm_path, ok, message, info)
 
 
-def choose_variant(force: str | None = None, try_cuda: bool = True,
-                   llvm_candidates: list[str] | None = None, use_env: bool = True) -> VariantChoice:
+def choose_variant(
+    force: str | None = None, try_cuda: bool = True, llvm_candidates: list[str] | None = None, use_env: bool = True
+) -> VariantChoice:
     """Decide the variant (see the module docstring). Does not import Mitsuba in this process.
 
     force: a variant name that skips probing.
@@ -197,8 +199,12 @@ def choose_variant(force: str | None = None, try_cuda: bool = True,
     if forced:
         if forced not in PREFERENCE and not forced.endswith(("_rgb", "_mono", "_spectral")):
             raise VariantError(f"{VARIANT_ENV}={forced!r} is not a Mitsuba variant name (e.g. {', '.join(PREFERENCE)})")
-        return VariantChoice(forced, f"forced by {VARIANT_ENV}" if not force else "forced by the caller",
-                             llvm_path=os.environ.get(LLVM_ENV), forced=True)
+        return VariantChoice(
+            forced,
+            f"forced by {VARIANT_ENV}" if not force else "forced by the caller",
+            llvm_path=os.environ.get(LLVM_ENV),
+            forced=True,
+        )
     inherited = os.environ.get(INHERITED_ENV) if use_env else None
     if inherited:
         return VariantChoice(inherited, "chosen by the parent process", llvm_path=os.environ.get(LLVM_ENV))
@@ -214,19 +220,28 @@ def choose_variant(force: str | None = None, try_cuda: bool = True,
         version = first.info.get("llvm_version")
         return VariantChoice("llvm_ad_rgb", f"no usable GPU; LLVM {version} works", os.environ.get(LLVM_ENV), probes)
     tried = {os.path.realpath(first.llvm_path)} if first.llvm_path else set()
-    for path in (system_llvm_libraries() if llvm_candidates is None else llvm_candidates):
+    for path in system_llvm_libraries() if llvm_candidates is None else llvm_candidates:
         if os.path.realpath(path) in tried:
             continue
         tried.add(os.path.realpath(path))
         p = probe_variant("llvm_ad_rgb", path)
         probes.append(p)
         if p.ok:
-            return VariantChoice("llvm_ad_rgb", f"no usable GPU; Dr.Jit's default LLVM failed ({first.message}); "
-                                 f"{path} works", path, probes)
+            return VariantChoice(
+                "llvm_ad_rgb",
+                f"no usable GPU; Dr.Jit's default LLVM failed ({first.message}); {path} works",
+                path,
+                probes,
+            )
     why = "; ".join(f"{p.variant}{' with ' + p.llvm_path if p.llvm_path else ''}: {p.message}" for p in probes)
-    return VariantChoice("scalar_rgb", "neither CUDA nor LLVM is usable (" + why + "). scalar_rgb traces one ray at a "
-                         "time: expect minutes per small frame. Install LLVM >= 16 (e.g. Debian's libllvm19) "
-                         "or set DRJIT_LIBLLVM_PATH", None, probes)
+    return VariantChoice(
+        "scalar_rgb",
+        "neither CUDA nor LLVM is usable (" + why + "). scalar_rgb traces one ray at a "
+        "time: expect minutes per small frame. Install LLVM >= 16 (e.g. Debian's libllvm19) "
+        "or set DRJIT_LIBLLVM_PATH",
+        None,
+        probes,
+    )
 
 
 _ACTIVE: VariantChoice | None = None
@@ -246,8 +261,10 @@ def mitsuba(force: str | None = None):
     global _ACTIVE
     if _ACTIVE is not None:
         if force and force != _ACTIVE.variant:
-            raise VariantError(f"the Mitsuba variant is already {_ACTIVE.variant!r} in this process; "
-                               f"cannot switch to {force!r} (Dr.Jit state is per variant)")
+            raise VariantError(
+                f"the Mitsuba variant is already {_ACTIVE.variant!r} in this process; "
+                f"cannot switch to {force!r} (Dr.Jit state is per variant)"
+            )
         import mitsuba as mi
 
         return mi
@@ -290,8 +307,9 @@ def doctor_report(try_cuda: bool = True) -> dict[str, Any]:
     return {
         "python": sys.version.split()[0],
         "decision": decision,
-        "probes": [{"variant": p.variant, "llvm_path": p.llvm_path, "ok": p.ok, "message": p.message}
-                   for p in choice.probes],
+        "probes": [
+            {"variant": p.variant, "llvm_path": p.llvm_path, "ok": p.ok, "message": p.message} for p in choice.probes
+        ],
         "drjit": info.get("drjit"),
         "mitsuba": info.get("mitsuba"),
         "llvm_version": info.get("llvm_version"),
@@ -302,6 +320,16 @@ def doctor_report(try_cuda: bool = True) -> dict[str, Any]:
 
 
 __all__ = [
-    "VariantChoice", "VariantError", "ProbeResult", "ScalarFallbackWarning", "choose_variant", "probe_variant",
-    "system_llvm_libraries", "mitsuba", "active_choice", "set_thread_count", "doctor_report", "PREFERENCE",
+    "VariantChoice",
+    "VariantError",
+    "ProbeResult",
+    "ScalarFallbackWarning",
+    "choose_variant",
+    "probe_variant",
+    "system_llvm_libraries",
+    "mitsuba",
+    "active_choice",
+    "set_thread_count",
+    "doctor_report",
+    "PREFERENCE",
 ]

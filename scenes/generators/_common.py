@@ -36,9 +36,7 @@ class SceneBuilder:
         self._names: set[str] = set()
 
     # ----------------------------------------------------------------- materials
-    def texture(
-        self, kinds: Sequence[str] | None = None, res: int | None = None, name: str | None = None
-    ) -> Texture:
+    def texture(self, kinds: Sequence[str] | None = None, res: int | None = None, name: str | None = None) -> Texture:
         return random_texture(self.rng, res or self.texture_res, kinds, name=name)
 
     def material(

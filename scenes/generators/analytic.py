@@ -36,19 +36,13 @@ from ._common import SceneBuilder, bounds_around
 class AnalyticParams:
     shape: str = param("sphere", "which analytic scene", choices=("sphere", "box", "planes", "spheres"))
     sphere_radius_m: float = param(5.0, "radius of the enclosing sphere, m", min=0.01)
-    box_half_extents_m: tuple[float, float, float] = param(
-        (4.0, 2.0, 6.0), "half extents (x, y, z) of the box room, m"
-    )
+    box_half_extents_m: tuple[float, float, float] = param((4.0, 2.0, 6.0), "half extents (x, y, z) of the box room, m")
     floor_distance_m: float = param(1.5, "distance from the rig centre down to the floor plane, m", min=0.0)
     wall_distance_m: float = param(3.0, "distance from the rig centre to the wall plane in front, m", min=0.0)
     plane_size_m: float = param(40.0, "side length of each plane, m", min=0.01)
-    object_sphere_center_m: tuple[float, float, float] = param(
-        (0.0, 0.0, 3.0), "centre of the solid sphere, m"
-    )
+    object_sphere_center_m: tuple[float, float, float] = param((0.0, 0.0, 3.0), "centre of the solid sphere, m")
     object_sphere_radius_m: float = param(1.0, "radius of the solid sphere, m", min=0.001)
-    subdivisions: int = param(
-        5, "icosphere subdivisions of the sphere meshes (5 = 20480 faces)", min=1, max=7
-    )
+    subdivisions: int = param(5, "icosphere subdivisions of the sphere meshes (5 = 20480 faces)", min=1, max=7)
     textured: bool = param(True, "checkerboard textures (false: uniform grey)")
     checks: int = param(16, "checkerboard squares around a sphere / across a plane", min=1, max=256)
     texture_res: int = param(256, "texture resolution, texels per side", min=8, max=4096)
@@ -65,9 +59,7 @@ def _sphere_analytic(center, radius: float, flip: bool) -> dict:
     return {"type": "sphere", "matrix": m.tolist(), "flip_normals": bool(flip)}
 
 
-@register_generator(
-    "analytic", AnalyticParams, "exact spheres, planes and boxes at known distances (renderer tests)"
-)
+@register_generator("analytic", AnalyticParams, "exact spheres, planes and boxes at known distances (renderer tests)")
 def generate_analytic(p: AnalyticParams, rng: np.random.Generator) -> Scene:
     b = SceneBuilder(f"analytic_{p.shape}", rng, p.texture_res, 0.0)
 

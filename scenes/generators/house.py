@@ -38,9 +38,7 @@ FILM_GAIN = 2.0
 class HouseParams:
     n_rooms_min: int = param(2, "minimum number of rooms (a grid of 1-2 columns)", min=1, max=12)
     n_rooms_max: int = param(4, "maximum number of rooms", min=1, max=12)
-    corridor_probability: float = param(
-        0.5, "probability that a middle row (3+ rows) is a corridor", min=0.0, max=1.0
-    )
+    corridor_probability: float = param(0.5, "probability that a middle row (3+ rows) is a corridor", min=0.0, max=1.0)
     room_width_min_m: float = param(3.5, "minimum room width (X), m", min=2.5)
     room_width_max_m: float = param(6.5, "maximum room width (X), m", min=2.5)
     room_depth_min_m: float = param(3.5, "minimum room depth (Z), m", min=2.5)
@@ -124,9 +122,7 @@ def _chair(rng):
     lx = s / 2 - 0.04
     for sx in (-1, 1):
         for sz in (-1, 1):
-            parts.append(
-                _bx(sx * lx - 0.018, sx * lx + 0.018, 0, sh - 0.02, sz * lx - 0.018, sz * lx + 0.018)
-            )
+            parts.append(_bx(sx * lx - 0.018, sx * lx + 0.018, 0, sh - 0.02, sz * lx - 0.018, sz * lx + 0.018))
     parts.append(
         _bx(
             -s / 2 + 0.005,
@@ -161,9 +157,7 @@ def _shelf(rng):
             bh = min(rng.uniform(0.15, 0.3), (v1 - v0) - 0.04)
             if bh > 0.05 and rng.random() < 0.8:
                 bd = rng.uniform(0.15, d - 0.05)
-                books.append(
-                    _bx(x, x + bw - 0.003, v0 + 0.02, v0 + 0.02 + bh, -d / 2 + 0.02, -d / 2 + 0.02 + bd)
-                )
+                books.append(_bx(x, x + bw - 0.003, v0 + 0.02, v0 + 0.02 + bh, -d / 2 + 0.02, -d / 2 + 0.02 + bd))
             x += bw
     return g.concat(parts), (w / 2, d / 2), (g.concat(books) if books else None)
 
@@ -297,8 +291,11 @@ def _casing(u0: float, u1: float, v1: float, t: float):
     c, d = 0.07, 0.015
     parts = []
     for w0, w1 in ((-d, 0.0), (t, t + d)):
-        parts += [_bx(u0 - c, u0, 0.0, v1 + c, w0, w1), _bx(u1, u1 + c, 0.0, v1 + c, w0, w1),
-                  _bx(u0 + 0.001, u1 - 0.001, v1, v1 + c, w0, w1)]
+        parts += [
+            _bx(u0 - c, u0, 0.0, v1 + c, w0, w1),
+            _bx(u1, u1 + c, 0.0, v1 + c, w0, w1),
+            _bx(u0 + 0.001, u1 - 0.001, v1, v1 + c, w0, w1),
+        ]
     return g.concat(parts)
 
 
@@ -354,8 +351,9 @@ def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
         walls[k][3].append((u0, u0 + 0.9, 0.0, 2.05))
         doors.append((k, u0))
         m = walls[k][2]
-        pts = np.array([m[:3, :3] @ np.array([u, 0, w]) + m[:3, 3] for u in (u0, u0 + 0.9)
-                        for w in (-0.9, WALL_T + 0.9)])
+        pts = np.array(
+            [m[:3, :3] @ np.array([u, 0, w]) + m[:3, 3] for u in (u0, u0 + 0.9) for w in (-0.9, WALL_T + 0.9)]
+        )
         door_zones.append((pts[:, 0].min(), pts[:, 0].max(), pts[:, 2].min(), pts[:, 2].max()))
 
     # interior walls between columns (along Z, one door per row) and between rows (along X, one door
@@ -363,8 +361,14 @@ def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
     for ix in range(1, n_x):
         x = xb[ix]
         k = len(walls)
-        walls.append([f"inner_x{ix}", D - 0.002, g.translation([x + WALL_T / 2, 0, -D / 2 + 0.001])
-                      @ g.rotation_y(-np.pi / 2), []])
+        walls.append(
+            [
+                f"inner_x{ix}",
+                D - 0.002,
+                g.translation([x + WALL_T / 2, 0, -D / 2 + 0.001]) @ g.rotation_y(-np.pi / 2),
+                [],
+            ]
+        )
         for iz in range(n_z):
             if iz != corridor:
                 door_in(k, zb[iz] - zb[0] + 0.15, zb[iz + 1] - zb[0] - 0.15)
@@ -449,17 +453,30 @@ def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
     wall_mat = make_material("plaster", rng, res, "wall_paint", tint=(1.12, 1.12, 1.14))
     ceil_mat = make_material("plaster", rng, res, "ceiling", tint=(1.2, 1.2, 1.2))
     floor_kinds = ("wood_floor", "wood_floor", "tiles", "fabric")
-    floor_mats = [make_material(floor_kinds[int(rng.integers(len(floor_kinds)))], rng, res, f"floor_{i}")
-                  for i in range(2)]
+    floor_mats = [
+        make_material(floor_kinds[int(rng.integers(len(floor_kinds)))], rng, res, f"floor_{i}") for i in range(2)
+    ]
     for name, ln, m, openings in walls:
         b.add(f"wall_{name}", _wall_pieces(ln, H, openings), wall_mat, "wall", T @ m, tile_m=TILE_M["plaster"])
     for i, (key, (x0, x1, z0, z1)) in enumerate(rooms.items()):
         fm = floor_mats[int(rng.integers(len(floor_mats)))]
         name = "floor" if key == rig_room else f"floor_{i}"
-        b.add(name, _bx(x0 - WALL_T / 2, x1 + WALL_T / 2, -0.1, 0.0, z0 - WALL_T / 2, z1 + WALL_T / 2), fm,
-              "floor", T, tile_m=TILE_M[fm.texture.spec["material"]] if fm.texture is not None else 1.0)
-    b.add("ceiling", _bx(-W / 2 - WALL_T, W / 2 + WALL_T, H, H + 0.1, -D / 2 - WALL_T, D / 2 + WALL_T),
-          ceil_mat, "ceiling", T, tile_m=TILE_M["plaster"])
+        b.add(
+            name,
+            _bx(x0 - WALL_T / 2, x1 + WALL_T / 2, -0.1, 0.0, z0 - WALL_T / 2, z1 + WALL_T / 2),
+            fm,
+            "floor",
+            T,
+            tile_m=TILE_M[fm.texture.spec["material"]] if fm.texture is not None else 1.0,
+        )
+    b.add(
+        "ceiling",
+        _bx(-W / 2 - WALL_T, W / 2 + WALL_T, H, H + 0.1, -D / 2 - WALL_T, D / 2 + WALL_T),
+        ceil_mat,
+        "ceiling",
+        T,
+        tile_m=TILE_M["plaster"],
+    )
 
     # ---- door casings, front door leaf, windows
     casing_mat = Material("casing_paint", kind="principled", roughness=0.35, albedo=(0.75, 0.74, 0.71))
@@ -499,18 +516,43 @@ def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
             mat = metal
         else:
             mat = fabrics[int(rng.integers(len(fabrics)))]
-        b.add(f"{kind}_{i}", mesh, mat, "furniture", m, tags={"thin"} if kind == "lamp" else (),
-              tile_m=float(rng.uniform(0.6, 1.2)))
+        b.add(
+            f"{kind}_{i}",
+            mesh,
+            mat,
+            "furniture",
+            m,
+            tags={"thin"} if kind == "lamp" else (),
+            tile_m=float(rng.uniform(0.6, 1.2)),
+        )
         if extra is not None:
             if kind == "shelf":
-                b.add(f"{kind}_{i}_books", extra,
-                      b.material(f"books_{i}", kinds=("stripes",), textured=True), "decoration", m, tile_m=0.3)
+                b.add(
+                    f"{kind}_{i}_books",
+                    extra,
+                    b.material(f"books_{i}", kinds=("stripes",), textured=True),
+                    "decoration",
+                    m,
+                    tile_m=0.3,
+                )
             elif kind == "bed":
-                b.add(f"{kind}_{i}_bedding", extra, fabrics[int(rng.integers(len(fabrics)))], "furniture", m,
-                      tile_m=float(rng.uniform(0.3, 1.0)))
+                b.add(
+                    f"{kind}_{i}_bedding",
+                    extra,
+                    fabrics[int(rng.integers(len(fabrics)))],
+                    "furniture",
+                    m,
+                    tile_m=float(rng.uniform(0.3, 1.0)),
+                )
             else:  # lamp bulb
-                b.add(f"{kind}_{i}_bulb", extra, Material(f"bulb_{i}", kind="emissive", emission=(12.0, 10.8, 8.4)),
-                      "light", m, smooth=True)
+                b.add(
+                    f"{kind}_{i}_bulb",
+                    extra,
+                    Material(f"bulb_{i}", kind="emissive", emission=(12.0, 10.8, 8.4)),
+                    "light",
+                    m,
+                    smooth=True,
+                )
 
     # ---- rugs and pictures (in the rig's room)
     W0, D0 = rx1 - rx0, rz1 - rz0
@@ -518,8 +560,14 @@ def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
         rw, rd = float(rng.uniform(1.0, min(3.0, W0 - 0.4))), float(rng.uniform(0.8, min(2.5, D0 - 0.4)))
         rx = float(rng.uniform(rx0 + rw / 2 + 0.1, rx1 - rw / 2 - 0.1))
         rz = float(rng.uniform(rz0 + rd / 2 + 0.1, rz1 - rd / 2 - 0.1))
-        b.add("rug", _bx(rx - rw / 2, rx + rw / 2, 0.0, 0.01, rz - rd / 2, rz + rd / 2),
-              make_material("fabric", rng, 256, "rug"), "decoration", T, tile_m=0.5)
+        b.add(
+            "rug",
+            _bx(rx - rw / 2, rx + rw / 2, 0.0, 0.01, rz - rd / 2, rz + rd / 2),
+            make_material("fabric", rng, 256, "rug"),
+            "decoration",
+            T,
+            tile_m=0.5,
+        )
     for j in range(int(rng.integers(0, p.n_pictures_max + 1))):
         k = int(rng.integers(4))
         ln = walls[k][1]
@@ -531,9 +579,16 @@ def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
         v0 = float(rng.uniform(1.1, max(1.11, min(1.8, H - 0.2 - ph))))
         if any(not (u0 + pw + 0.05 <= o[0] or o[1] + 0.05 <= u0) for o in walls[k][3]):
             continue
-        b.add(f"picture_{j}", _bx(u0, u0 + pw, v0, v0 + ph, -0.02, 0.0),
-              b.material(f"picture_{j}", kinds=("blobs", "perlin", "marble"), textured=True), "decoration",
-              T @ walls[k][2], mapping="planar", axis="z", tile_m=max(pw, ph))
+        b.add(
+            f"picture_{j}",
+            _bx(u0, u0 + pw, v0, v0 + ph, -0.02, 0.0),
+            b.material(f"picture_{j}", kinds=("blobs", "perlin", "marble"), textured=True),
+            "decoration",
+            T @ walls[k][2],
+            mapping="planar",
+            axis="z",
+            tile_m=max(pw, ph),
+        )
 
     # ---- ceiling lights: one or more emissive panels per room
     emission = tuple(float(x) for x in np.array([4.2, 4.1, 3.9]) * rng.uniform(0.8, 1.2))
@@ -547,13 +602,24 @@ def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
             for iz in range(nz):
                 x = x0 + (ix + 0.5) * (x1 - x0) / nx
                 z = z0 + (iz + 0.5) * (z1 - z0) / nz
-                b.add(f"ceiling_light_{c}", _bx(x - 0.45, x + 0.45, H - 0.03, H - 0.001, z - 0.3, z + 0.3),
-                      light_mat, "light", T)
+                b.add(
+                    f"ceiling_light_{c}",
+                    _bx(x - 0.45, x + 0.45, H - 0.03, H - 0.001, z - 0.3, z + 0.3),
+                    light_mat,
+                    "light",
+                    T,
+                )
                 c += 1
 
     # ---- outdoors: grass half a metre below the floor, physically based sun and sky
-    b.add("ground", _bx(-60, 60, -0.7, -0.5, -60, 60), make_material("grass", rng, 256, "ground"), "ground", T,
-          tile_m=TILE_M["grass"])
+    b.add(
+        "ground",
+        _bx(-60, 60, -0.7, -0.5, -60, 60),
+        make_material("grass", rng, 256, "ground"),
+        "ground",
+        T,
+        tile_m=TILE_M["grass"],
+    )
     sun_el, sun_az = float(rng.uniform(15, 60)), float(rng.uniform(0, 360))
     b.lights.append(SunSkyLight(tuple(sun_direction(sun_el, sun_az)), turbidity=float(rng.uniform(2.5, 4.0))))
     return b.build(

@@ -42,13 +42,9 @@ class StressParams:
     room_height_m: float = param(5.0, "floor-to-ceiling height, m", min=1.0)
     floor_distance_m: float = param(1.5, "rig height above the floor, m", min=0.1)
     poles: bool = param(True, "add thin vertical poles on camera bisectors")
-    pole_distance_m: float = param(
-        2.0, "horizontal distance of each pole axis from the rig centre, m", min=0.0
-    )
+    pole_distance_m: float = param(2.0, "horizontal distance of each pole axis from the rig centre, m", min=0.0)
     pole_diameter_m: float = param(0.02, "pole diameter, m", min=0.0005)
-    pole_pairs: str = param(
-        "0", "comma-separated camera-pair indices k (bisector of cameras k and k+1), e.g. '0,2'"
-    )
+    pole_pairs: str = param("0", "comma-separated camera-pair indices k (bisector of cameras k and k+1), e.g. '0,2'")
     pole_azimuth_offset_deg: float = param(0.0, "rotate the poles off the bisector by this azimuth, degrees")
     pole_textured: bool = param(True, "stripe-textured poles (false: uniform colour)")
     faces_object: bool = param(True, "add a cube with a different texture on each face")
@@ -57,9 +53,7 @@ class StressParams:
         "distance of the cube centre from the rig centre (0 = inside the baseline, at the centre), m",
         min=0.0,
     )
-    faces_object_azimuth_deg: float = param(
-        45.0, "azimuth of the cube centre when the distance is > 0, degrees"
-    )
+    faces_object_azimuth_deg: float = param(45.0, "azimuth of the cube centre when the distance is > 0, degrees")
     faces_object_size_m: float = param(
         0.0,
         "cube edge length (0 = automatic: largest that keeps the clearance at the centre, 0.5 m outside), m",
@@ -73,16 +67,12 @@ class StressParams:
     fence_height_m: float = param(2.5, "fence height above the floor, m", min=0.05)
     fence_bar_thickness_m: float = param(0.03, "bar thickness, m", min=0.001)
     fence_spacing_m: float = param(0.15, "distance between bar centres, m", min=0.005)
-    fence_lattice: bool = param(
-        True, "horizontal bars at the same spacing (false: rails at top and bottom only)"
-    )
+    fence_lattice: bool = param(True, "horizontal bars at the same spacing (false: rails at top and bottom only)")
     near_occluder: bool = param(True, "add an occluder close to one camera")
     occluder_camera: int = param(
         3, "index of the camera the occluder sits in front of (0 front, 1 right, 2 back, 3 left)", min=0
     )
-    occluder_distance_m: float = param(
-        0.45, "distance from that camera centre to the occluder's near face, m", min=0.0
-    )
+    occluder_distance_m: float = param(0.45, "distance from that camera centre to the occluder's near face, m", min=0.0)
     occluder_size_m: float = param(0.3, "occluder cube edge, m", min=0.01)
     mirror: bool = param(True, "add a mirror (ideal conductor)")
     mirror_distance_m: float = param(4.0, "distance from the rig centre to the mirror surface, m", min=0.0)
@@ -105,8 +95,7 @@ class StressParams:
             ks = [int(k) for k in self.pole_pairs.split(",") if k.strip()]
         except ValueError:
             raise SceneError(
-                f"generator 'stress': pole_pairs must be comma-separated integers 0..3, "
-                f"got {self.pole_pairs!r}"
+                f"generator 'stress': pole_pairs must be comma-separated integers 0..3, got {self.pole_pairs!r}"
             ) from None
         if any(not 0 <= k <= 3 for k in ks):
             raise SceneError(f"generator 'stress': pole_pairs entries must be 0..3, got {self.pole_pairs!r}")
@@ -236,11 +225,7 @@ def generate_stress(p: StressParams, rng: np.random.Generator) -> Scene:
 
     if p.near_occluder:
         k = p.occluder_camera
-        out = (
-            centres[k] / max(np.linalg.norm(centres[k]), 1e-9)
-            if p.rig_radius_m > 0
-            else np.array([0, 0, 1.0])
-        )
+        out = centres[k] / max(np.linalg.norm(centres[k]), 1e-9) if p.rig_radius_m > 0 else np.array([0, 0, 1.0])
         s = p.occluder_size_m
         pos = centres[k] + out * (p.occluder_distance_m + s / 2) + jit()
         m = g.translation(pos) @ g.rotation_y(np.arctan2(out[0], out[2]))
@@ -295,6 +280,4 @@ def generate_stress(p: StressParams, rng: np.random.Generator) -> Scene:
     for sx in (-1, 1):
         for sz in (-1, 1):
             b.lights.append(PointLight((sx * R / 2, y_ceil + 0.5, sz * R / 2), (np.pi * R * R / 2,) * 3))
-    return b.build(
-        bounds_around(b.objects, 1.0), 1.0, {"rig_radius_m": p.rig_radius_m, "clearance_m": p.clearance_m}
-    )
+    return b.build(bounds_around(b.objects, 1.0), 1.0, {"rig_radius_m": p.rig_radius_m, "clearance_m": p.clearance_m})

@@ -50,9 +50,7 @@ class ThingsParams:
         0.15, "share of deliberately textureless (uniform colour) objects", min=0.0, max=1.0
     )
     glossy_fraction: float = param(0.15, "share of rough-plastic (glossy) objects", min=0.0, max=1.0)
-    enclosure_margin_m: float = param(
-        5.0, "gap between the farthest object and the enclosure walls, m", min=0.5
-    )
+    enclosure_margin_m: float = param(5.0, "gap between the farthest object and the enclosure walls, m", min=0.5)
     texture_res: int = param(256, "procedural texture resolution, texels per side", min=8, max=2048)
     rig_radius_m: float = param(0.6, "radius of the camera square around the rig centre, m", min=0.0)
     clearance_m: float = param(0.3, "minimum distance from any camera centre to geometry, m", min=0.0)
@@ -161,8 +159,7 @@ def generate_things(p: ThingsParams, rng: np.random.Generator) -> Scene:
             to_world,
             tags,
             mapping=mapping,
-            tile_m=float(rng.uniform(0.2, 1.0))
-            * (1.0 if thin else max(1.0, float(np.ptp(mesh.bounds, 0).max()))),
+            tile_m=float(rng.uniform(0.2, 1.0)) * (1.0 if thin else max(1.0, float(np.ptp(mesh.bounds, 0).max()))),
             smooth=smooth,
         )
 
@@ -173,9 +170,7 @@ def generate_things(p: ThingsParams, rng: np.random.Generator) -> Scene:
         reach = np.maximum(reach, np.abs(wb).max(axis=0))
     half = (reach + p.enclosure_margin_m) * rng.uniform(1.0, 1.4, 3)
     enc_mat = b.material("enclosure", textured=True, res=min(2 * p.texture_res, 1024))
-    enc = b.add(
-        "enclosure", g.box(2 * half), enc_mat, "enclosure", tile_m=float(rng.uniform(2.0, 8.0)), inward=True
-    )
+    enc = b.add("enclosure", g.box(2 * half), enc_mat, "enclosure", tile_m=float(rng.uniform(2.0, 8.0)), inward=True)
 
     # lights: a "headlight" at the rig centre and 1-3 random ones (relative units: a white
     # surface at distance D from a light of intensity pi*D^2 has radiance ~1)
@@ -184,6 +179,4 @@ def generate_things(p: ThingsParams, rng: np.random.Generator) -> Scene:
     for _ in range(int(rng.integers(1, 4))):
         pos = rng.uniform(-0.8, 0.8, 3) * half
         b.lights.append(PointLight(tuple(pos), (float(np.pi * ref * ref * rng.uniform(0.3, 1.0)),) * 3))
-    return b.build(
-        bounds_around([enc], 1.0), 1.0, {"rig_radius_m": p.rig_radius_m, "clearance_m": p.clearance_m}
-    )
+    return b.build(bounds_around([enc], 1.0), 1.0, {"rig_radius_m": p.rig_radius_m, "clearance_m": p.clearance_m})

@@ -48,9 +48,7 @@ _CAR_COLOURS = ("#d9d9d6", "#a7a9ab", "#1f2124", "#5b5e62", "#23324a", "#7a1e1e"
 
 @dataclass
 class UrbanParams:
-    weather: str = param(
-        "sunny", "lighting: sunny, cloudy or sunset (same layout for a seed)", choices=WEATHERS
-    )
+    weather: str = param("sunny", "lighting: sunny, cloudy or sunset (same layout for a seed)", choices=WEATHERS)
     street_length_m: float = param(120.0, "length of the street between the end buildings, m", min=20.0)
     road_width_min_m: float = param(7.0, "minimum road width (kerb to kerb), m", min=3.0)
     road_width_max_m: float = param(14.0, "maximum road width, m", min=3.0)
@@ -62,9 +60,7 @@ class UrbanParams:
     building_width_max_m: float = param(20.0, "maximum building frontage, m", min=2.0)
     lamp_spacing_m: float = param(20.0, "distance between street lamps along each side, m", min=4.0)
     tree_probability: float = param(0.5, "probability of a tree between two lamps", min=0.0, max=1.0)
-    parked_car_probability: float = param(
-        0.5, "probability that a parking slot is occupied", min=0.0, max=1.0
-    )
+    parked_car_probability: float = param(0.5, "probability that a parking slot is occupied", min=0.0, max=1.0)
     lane_cars_max: int = param(3, "maximum number of cars in the driving lanes", min=0, max=50)
     n_signs_max: int = param(4, "maximum number of traffic signs", min=0, max=50)
     n_furniture_max: int = param(12, "maximum number of bins, benches and bollard rows", min=0, max=100)
@@ -171,14 +167,16 @@ def _car(rng):
     L, W = rng.uniform(3.8, 4.8), rng.uniform(1.7, 1.9)
     top = rng.uniform(0.95, 1.1)
     hc = rng.uniform(0.42, 0.55)
-    body = g.concat([_bx(-W / 2, W / 2, 0.3, top, -L / 2, L / 2),
-                     _bx(-W / 2 + 0.12, W / 2 - 0.12, top + hc - 0.06, top + hc, -L * 0.22, L * 0.17)])
+    body = g.concat(
+        [
+            _bx(-W / 2, W / 2, 0.3, top, -L / 2, L / 2),
+            _bx(-W / 2 + 0.12, W / 2 - 0.12, top + hc - 0.06, top + hc, -L * 0.22, L * 0.17),
+        ]
+    )
     cabin = _bx(-W / 2 + 0.08, W / 2 - 0.08, top - 0.02, top + hc - 0.055, -L * 0.27, L * 0.22)
     r = rng.uniform(0.3, 0.35)
     wheels = [
-        g.transformed(
-            g.cylinder(r, 0.22, 20, axis="x"), g.translation([sx * (W / 2 - 0.09), -r, sz * (L / 2 - 0.8)])
-        )
+        g.transformed(g.cylinder(r, 0.22, 20, axis="x"), g.translation([sx * (W / 2 - 0.09), -r, sz * (L / 2 - 0.8)]))
         for sx in (-1, 1)
         for sz in (-1, 1)
     ]
@@ -218,9 +216,14 @@ def _traffic_light(rng, side):
     h = rng.uniform(2.6, 3.2)
     pole = g.transformed(g.cylinder(0.06, h, 12), g.translation([0, -h / 2 + 0.1, 0]))
     box = _bx(-0.16, 0.16, h - 0.9, h, -0.15, 0.15)
-    lamps = g.concat([g.transformed(g.cylinder(0.09, 0.04, 16, axis="z"),
-                                    g.translation([0, -(h - 0.15 - 0.3 * k), -side * 0.0 - 0.17]))
-                      for k in range(3)])
+    lamps = g.concat(
+        [
+            g.transformed(
+                g.cylinder(0.09, 0.04, 16, axis="z"), g.translation([0, -(h - 0.15 - 0.3 * k), -side * 0.0 - 0.17])
+            )
+            for k in range(3)
+        ]
+    )
     return g.concat([pole, box]), lamps
 
 
@@ -284,13 +287,25 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
     b.add("road", _bx(-Wr / 2, Wr / 2, -0.3, 0.0, -end, end), road_mat, "road", T, tile_m=TILE_M["asphalt"])
     for s, nm in ((-1, "left"), (1, "right")):
         x0, x1 = sorted((s * (Wr / 2 + CURB_W), s * (Wr / 2 + Ws + deep)))
-        b.add(f"sidewalk_{nm}", _bx(x0, x1, -0.3, CURB, -end - deep, end + deep), side_mat, "sidewalk", T,
-              tile_m=TILE_M["paving"])
+        b.add(
+            f"sidewalk_{nm}",
+            _bx(x0, x1, -0.3, CURB, -end - deep, end + deep),
+            side_mat,
+            "sidewalk",
+            T,
+            tile_m=TILE_M["paving"],
+        )
         c0, c1 = sorted((s * Wr / 2, s * (Wr / 2 + CURB_W)))
         b.add(f"curb_{nm}", _bx(c0, c1, -0.3, CURB + 0.005, -end, end), curb_mat, "sidewalk", T, tile_m=1.0)
     for nm, z0, z1 in (("crossing_street", end, end + deep), ("crossing_street_back", -end - deep, -end)):
-        b.add(nm, _bx(-Wr / 2 + 0.001, Wr / 2 - 0.001, -0.3, CURB, z0, z1), side_mat, "sidewalk", T,
-              tile_m=TILE_M["paving"])
+        b.add(
+            nm,
+            _bx(-Wr / 2 + 0.001, Wr / 2 - 0.001, -0.3, CURB, z0, z1),
+            side_mat,
+            "sidewalk",
+            T,
+            tile_m=TILE_M["paving"],
+        )
 
     # ---- road markings (one object, worn white paint, 4 mm proud of the asphalt)
     marks = []
@@ -318,14 +333,20 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
     for k in range(6):
         kind = ("brick", "concrete", "plaster", "brick", "plaster", "concrete")[k]
         if rng.random() < p.textureless_fraction:
-            wall = Material(f"facade_{k}_paint", kind="principled", roughness=0.8,
-                            albedo=_lin(palette_colour("plaster", rng)))
+            wall = Material(
+                f"facade_{k}_paint", kind="principled", roughness=0.8, albedo=_lin(palette_colour("plaster", rng))
+            )
         else:
             wall = make_material(kind, rng, res, f"facade_{k}")
-        frame = Material(f"frame_{k}", kind="principled", roughness=0.4,
-                         albedo=_lin(palette_colour("painted_metal" if rng.random() < 0.5 else "tiles", rng)))
-        interior = make_material(("fabric", "plaster")[int(rng.integers(2))], rng, 256, f"interior_{k}",
-                                 tint=(0.3, 0.28, 0.26))
+        frame = Material(
+            f"frame_{k}",
+            kind="principled",
+            roughness=0.4,
+            albedo=_lin(palette_colour("painted_metal" if rng.random() < 0.5 else "tiles", rng)),
+        )
+        interior = make_material(
+            ("fabric", "plaster")[int(rng.integers(2))], rng, 256, f"interior_{k}", tint=(0.3, 0.28, 0.26)
+        )
         trim = make_material("concrete", rng, 256, f"trim_{k}", tint=(1.1, 1.1, 1.1))
         door = make_material("painted_metal", rng, 256, f"door_{k}")
         styles.append((kind, wall, frame, interior, trim, door))
@@ -335,14 +356,24 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
     def building(x0, x1, z0, z1, height, facade_axis, plane, side):
         nonlocal nb
         kind, wall, frame, interior, trim, door = styles[int(rng.integers(len(styles)))]
-        b.add(f"building_{nb}", _bx(x0, x1, CURB - 0.05, height, z0, z1), wall, "building", T,
-              tile_m=TILE_M[kind] * float(rng.uniform(0.9, 1.2)))
+        b.add(
+            f"building_{nb}",
+            _bx(x0, x1, CURB - 0.05, height, z0, z1),
+            wall,
+            "building",
+            T,
+            tile_m=TILE_M[kind] * float(rng.uniform(0.9, 1.2)),
+        )
         u0, u1 = (z0, z1) if facade_axis == "z" else (x0, x1)
         f = _Facade(plane, side, facade_axis)
         _dress_facade(rng, f, u0, u1, height, shop=bool(rng.random() < 0.35))
-        for group, mat, cls, tags in (("frame", frame, "window", ()), ("glass", glass, "glass", {"glass"}),
-                                      ("interior", interior, "window", ()), ("trim", trim, "building", ()),
-                                      ("door", door, "door", ())):
+        for group, mat, cls, tags in (
+            ("frame", frame, "window", ()),
+            ("glass", glass, "glass", {"glass"}),
+            ("interior", interior, "window", ()),
+            ("trim", trim, "building", ()),
+            ("door", door, "door", ()),
+        ):
             m = f.mesh(group)
             if m is not None:
                 b.add(f"building_{nb}_{group}", m, mat, cls, T, tags=tags, tile_m=1.5)
@@ -368,8 +399,9 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
             w = min(float(rng.uniform(p.building_width_min_m, p.building_width_max_m)), span - x)
             zf = s * (end + float(rng.uniform(0, 0.5)))
             z0, z1 = sorted((zf, zf + s * float(rng.uniform(8, 16))))
-            building(x, x + w, z0, z1, float(rng.uniform(p.building_height_min_m, p.building_height_max_m)),
-                     "x", zf, -s)
+            building(
+                x, x + w, z0, z1, float(rng.uniform(p.building_height_min_m, p.building_height_max_m)), "x", zf, -s
+            )
             x += w
 
     # ---- street lamps, trees
@@ -392,8 +424,15 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
                 trunk, canopy = g.transformed(trunk, mt), g.transformed(canopy, mt)
                 pit = _bx(xt - 0.6, xt + 0.6, CURB, CURB + 0.02, zt - 0.6, zt + 0.6)
                 if clear(trunk) and clear(canopy):
-                    b.add(f"tree_{n_tree}_trunk", trunk, bark, "vegetation", T, mapping="cylindrical",
-                          tile_m=TILE_M["bark"])
+                    b.add(
+                        f"tree_{n_tree}_trunk",
+                        trunk,
+                        bark,
+                        "vegetation",
+                        T,
+                        mapping="cylindrical",
+                        tile_m=TILE_M["bark"],
+                    )
                     b.add(f"tree_{n_tree}_canopy", canopy, leaves, "vegetation", T, tile_m=TILE_M["leaves"])
                     b.add(f"tree_{n_tree}_pit", pit, grass, "vegetation", T, tile_m=TILE_M["grass"])
                     n_tree += 1
@@ -444,8 +483,12 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
                 b.add(f"bench_{k}", seat, wood, "object", T, tile_m=1.0)
                 b.add(f"bench_{k}_legs", legs, pole_mat, "object", T, tile_m=1.0)
         elif kind == "bollards":
-            row = [g.transformed(g.cylinder(0.09, 0.9, 16), g.translation([s * (Wr / 2 + 0.45), -CURB - 0.45, zf + 1.5 * i]))
-                   for i in range(int(rng.integers(2, 6)))]
+            row = [
+                g.transformed(
+                    g.cylinder(0.09, 0.9, 16), g.translation([s * (Wr / 2 + 0.45), -CURB - 0.45, zf + 1.5 * i])
+                )
+                for i in range(int(rng.integers(2, 6)))
+            ]
             m = g.concat(row)
             if clear(m):
                 b.add(f"bollards_{k}", m, steel, "pole", T, tags={"thin"})
@@ -460,9 +503,13 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
         m = g.translation([cx, 0, cz]) @ g.rotation_y(yaw)
         body, cabin, wheels = g.transformed(body, m), g.transformed(cabin, m), g.transformed(wheels, m)
         col = _CAR_COLOURS[int(rng.integers(len(_CAR_COLOURS)))]
-        paint = Material(f"car_paint_{n_car}", kind="principled", metallic=float(rng.uniform(0.0, 0.6)),
-                         roughness=float(rng.uniform(0.15, 0.35)),
-                         albedo=_lin(parse_color(col)))
+        paint = Material(
+            f"car_paint_{n_car}",
+            kind="principled",
+            metallic=float(rng.uniform(0.0, 0.6)),
+            roughness=float(rng.uniform(0.15, 0.35)),
+            albedo=_lin(parse_color(col)),
+        )
         if clear(body) and clear(cabin) and clear(wheels):
             b.add(f"car_{n_car}_body", body, paint, "vehicle", T, tags={"glossy"})
             b.add(f"car_{n_car}_glass", cabin, glass, "vehicle", T, tags={"glass"})
@@ -491,8 +538,7 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
     elif p.weather == "cloudy":
         # CIE overcast sky: L(elevation) = L_zenith (1 + 2 sin(elevation)) / 3, neutral grey
         zen = np.array([1.0, 1.0, 1.04]) * (0.9 + 0.2 * haze)
-        sky = sky_image(64, zenith=tuple(zen), horizon=tuple(zen / 3), ground=(0.1, 0.1, 0.1),
-                        horizon_sharpness=1.0)
+        sky = sky_image(64, zenith=tuple(zen), horizon=tuple(zen / 3), ground=(0.1, 0.1, 0.1), horizon_sharpness=1.0)
         b.lights.append(EnvironmentLight(radiance=(1.0, 1.0, 1.0), image=sky, name="sky_cloudy"))
     else:  # sunset
         sdir = sun_direction(3 + 7 * u, azimuth)

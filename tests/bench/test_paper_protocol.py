@@ -7,8 +7,12 @@ REGION_TITLES = ("visibility conflict", "thin", "depth edge (near side)", "depth
 
 
 def _cell(mae: float, gt3: float, conflict: float | None = None) -> dict:
-    cell = {"legacy": {">1": gt3 + 10, ">3": gt3, ">5": gt3 - 1, "MAE": mae, "RMS": 2 * mae}, "frames": 2,
-            "AbsRel": 0.5, "d1": 50.0}
+    cell = {
+        "legacy": {">1": gt3 + 10, ">3": gt3, ">5": gt3 - 1, "MAE": mae, "RMS": 2 * mae},
+        "frames": 2,
+        "AbsRel": 0.5,
+        "d1": 50.0,
+    }
     for title in REGION_TITLES:
         cell[title] = {"MAE": None, "share": None}
     cell["visibility conflict"] = {"MAE": conflict, "share": 0.25 if conflict is not None else None}
@@ -18,23 +22,42 @@ def _cell(mae: float, gt3: float, conflict: float | None = None) -> dict:
 def test_tables_bold_the_best_per_block_and_family(bench_script):
     pp = bench_script("paper_protocol")
     assert tuple(t for _, _, t in pp.REGIONS) == REGION_TITLES
-    record = {"families": {"things": "a", "house": "b"}, "frames": "test",
-              "methods": {"sweep": {"spec": "sweep", "block": None}, "A": {"spec": "a.pt", "block": "one"},
-                          "B": {"spec": "b.pt", "block": "two"}},
-              "table": {"sweep": {"things": _cell(30.0, 60.0, 31.5), "house": _cell(10.0, 40.0)},
-                        "A": {"things": _cell(6.0, 20.0), "house": _cell(12.0, 45.0)},
-                        "B": {"things": _cell(8.0, 25.0), "house": _cell(9.0, 41.0)}}}
+    record = {
+        "families": {"things": "a", "house": "b"},
+        "frames": "test",
+        "methods": {
+            "sweep": {"spec": "sweep", "block": None},
+            "A": {"spec": "a.pt", "block": "one"},
+            "B": {"spec": "b.pt", "block": "two"},
+        },
+        "table": {
+            "sweep": {"things": _cell(30.0, 60.0, 31.5), "house": _cell(10.0, 40.0)},
+            "A": {"things": _cell(6.0, 20.0), "house": _cell(12.0, 45.0)},
+            "B": {"things": _cell(8.0, 25.0), "house": _cell(9.0, 41.0)},
+        },
+    }
     md = pp.markdown(record)
     one, two = md.split("**two**")
     assert "| sweep | 30.00 | 60.00 | **10.00** | **40.00** |" in one  # the sweep wins house in block one
     assert "| A | **6.00** | **20.00** | 12.00 | 45.00 |" in one and "| B |" not in one.split("Legacy")[0]
-    assert "| sweep | 30.00 | 60.00 | 10.00 | **40.00** |" in two and "| B | **8.00** | **25.00** | **9.00** | 41.00 |" in two
+    assert (
+        "| sweep | 30.00 | 60.00 | 10.00 | **40.00** |" in two
+        and "| B | **8.00** | **25.00** | **9.00** | 41.00 |" in two
+    )
     assert "| things | sweep | 31.50 (25.0 %) | - | - | - |" in md
 
 
 def test_region_metric_reads_the_pooled_label(bench_script):
     pp = bench_script("paper_protocol")
-    res = {"regions": {"thin": {"labels": [{"label": "not_thin", "share": 0.9, "metrics": {"MAE": 3.0}},
-                                           {"label": "thin", "share": 0.1, "metrics": {"MAE": 7.5}}]}}}
+    res = {
+        "regions": {
+            "thin": {
+                "labels": [
+                    {"label": "not_thin", "share": 0.9, "metrics": {"MAE": 3.0}},
+                    {"label": "thin", "share": 0.1, "metrics": {"MAE": 7.5}},
+                ]
+            }
+        }
+    }
     assert pp._region_metric(res, "thin", "thin") == (7.5, 0.1)
     assert pp._region_metric(res, "visibility", "conflict") == (None, None)

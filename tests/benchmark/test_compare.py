@@ -27,8 +27,11 @@ def scored(tmp_path_factory):
     same mean change as the regression (4 x 2 / 20) but no real one."""
     root = tmp_path_factory.mktemp("compare")
     cfg = small_rig_config(16, 1.65)
-    cfg = dataclasses.replace(cfg, dataset={**cfg.dataset, "start": 1, "end": len(FRAMES)},
-                              rigsim={"gt_erp": {"height": GRID.height, "width": GRID.width, "phi_max_deg": 90.0}})
+    cfg = dataclasses.replace(
+        cfg,
+        dataset={**cfg.dataset, "start": 1, "end": len(FRAMES)},
+        rigsim={"gt_erp": {"height": GRID.height, "width": GRID.width, "phi_max_deg": 90.0}},
+    )
     writer = DatasetWriter(root / "ds", cfg)
     writer.write_config()
     lon = np.linspace(0, 2 * np.pi, GRID.width, endpoint=False)
@@ -48,8 +51,10 @@ def scored(tmp_path_factory):
         regression[f] = np.where(top, p + 2.0, p).astype(np.float32) if f <= 4 else base[f]
         noise[f] = np.where(top, p + 2.0 * sign, p).astype(np.float32)
     kw = dict(pred_kind="index", grid="gt", progress=False, cache=False, regions=RegionConfig(sets="latitude"))
-    return {name: score_predictions(ds.root, p, **kw) for name, p in
-            (("base", base), ("regression", regression), ("noise", noise))}
+    return {
+        name: score_predictions(ds.root, p, **kw)
+        for name, p in (("base", base), ("regression", regression), ("noise", noise))
+    }
 
 
 def regressed_where(cmp):
@@ -57,8 +62,13 @@ def regressed_where(cmp):
 
 
 def test_regression_in_one_region_of_four_frames_is_significant(scored):
-    cmp = compare_results(scored["regression"], scored["base"], gate="significant", min_region_pixels=0,
-                          bootstrap=Bootstrap(resamples=1000, seed=1))
+    cmp = compare_results(
+        scored["regression"],
+        scored["base"],
+        gate="significant",
+        min_region_pixels=0,
+        bootstrap=Bootstrap(resamples=1000, seed=1),
+    )
     where = {w for w, _ in regressed_where(cmp)}
     assert any(w.startswith("latitude=") for w in where), format_comparison(cmp, show_all=True)
     # nothing regressed outside the changed band
@@ -69,8 +79,13 @@ def test_regression_in_one_region_of_four_frames_is_significant(scored):
 
 def test_pure_noise_fires_the_mean_gate_but_not_the_significant_gate(scored):
     mean = compare_results(scored["noise"], scored["base"], gate="mean", min_region_pixels=0)
-    sig = compare_results(scored["noise"], scored["base"], gate="significant", min_region_pixels=0,
-                          bootstrap=Bootstrap(resamples=1000, seed=1))
+    sig = compare_results(
+        scored["noise"],
+        scored["base"],
+        gate="significant",
+        min_region_pixels=0,
+        bootstrap=Bootstrap(resamples=1000, seed=1),
+    )
     reg = compare_results(scored["regression"], scored["base"], gate="mean", min_region_pixels=0)
 
     def band_mae(c):
@@ -111,16 +126,19 @@ def test_summary_interval_is_the_bootstrap_of_the_frame_mean_change(scored):
     assert d.ci == pytest.approx(tuple(np.quantile(means, [0.05, 0.95])), rel=1e-9)
 
 
-@pytest.mark.parametrize("kwargs, option", [
-    (dict(abs_tol=math.nan), "--tolerance"),
-    (dict(abs_tol=-0.1), "--tolerance"),
-    (dict(abs_tol=math.inf), "--tolerance"),
-    (dict(rel_tol=math.nan), "--rel-tolerance"),
-    (dict(rel_tol=-1.0), "--rel-tolerance"),
-    (dict(per_metric={"coverage": math.nan}), "--metric-tolerance coverage"),
-    (dict(per_metric={"MAE": -0.01}), "--metric-tolerance MAE"),
-    (dict(per_metric={"MAEE": 0.01}), "unknown metric 'MAEE'"),
-])
+@pytest.mark.parametrize(
+    "kwargs, option",
+    [
+        (dict(abs_tol=math.nan), "--tolerance"),
+        (dict(abs_tol=-0.1), "--tolerance"),
+        (dict(abs_tol=math.inf), "--tolerance"),
+        (dict(rel_tol=math.nan), "--rel-tolerance"),
+        (dict(rel_tol=-1.0), "--rel-tolerance"),
+        (dict(per_metric={"coverage": math.nan}), "--metric-tolerance coverage"),
+        (dict(per_metric={"MAE": -0.01}), "--metric-tolerance MAE"),
+        (dict(per_metric={"MAEE": 0.01}), "unknown metric 'MAEE'"),
+    ],
+)
 def test_tolerances_are_validated(kwargs, option):
     with pytest.raises(CompareError) as err:
         Tolerance(**kwargs)

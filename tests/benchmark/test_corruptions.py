@@ -53,7 +53,9 @@ def frame():
 
 def _apply(name, frame, severity, seed=0, f=3, images=None):
     cfg, imgs, invalid, old = frame
-    return apply_corruption(name, imgs if images is None else images, invalid, cfg.rig, severity, seed, f, old_images=old)
+    return apply_corruption(
+        name, imgs if images is None else images, invalid, cfg.rig, severity, seed, f, old_images=old
+    )
 
 
 @pytest.mark.parametrize("name", IMAGE_NAMES)
@@ -102,8 +104,13 @@ def test_grey_images(frame):
 def test_rng_key_is_the_five_numbers():
     a = corruption_rng(0, "gaussian_noise", 1, 2, 3).random(4)
     assert np.array_equal(a, corruption_rng(0, "gaussian_noise", 1, 2, 3).random(4))
-    for other in [(1, "gaussian_noise", 1, 2, 3), (0, "shot_noise", 1, 2, 3), (0, "gaussian_noise", 2, 2, 3),
-                  (0, "gaussian_noise", 1, 1, 3), (0, "gaussian_noise", 1, 2, 0)]:
+    for other in [
+        (1, "gaussian_noise", 1, 2, 3),
+        (0, "shot_noise", 1, 2, 3),
+        (0, "gaussian_noise", 2, 2, 3),
+        (0, "gaussian_noise", 1, 1, 3),
+        (0, "gaussian_noise", 1, 2, 0),
+    ]:
         assert not np.array_equal(a, corruption_rng(*other).random(4)), other
 
 
@@ -169,9 +176,22 @@ def test_drift_config_keeps_everything_but_the_poses():
 
 def test_registry_and_errors(frame):
     assert set(CORRUPTIONS) == {
-        "gaussian_noise", "shot_noise", "motion_blur", "defocus_blur", "jpeg", "low_light", "over_exposure",
-        "lens_soiling", "sun_flare", "vignetting", "exposure_mismatch", "white_balance_mismatch", "camera_black",
-        "camera_frozen", "calibration_drift"}
+        "gaussian_noise",
+        "shot_noise",
+        "motion_blur",
+        "defocus_blur",
+        "jpeg",
+        "low_light",
+        "over_exposure",
+        "lens_soiling",
+        "sun_flare",
+        "vignetting",
+        "exposure_mismatch",
+        "white_balance_mismatch",
+        "camera_black",
+        "camera_frozen",
+        "calibration_drift",
+    }
     assert parse_corruptions("all") == list(CORRUPTION_NAMES)
     assert parse_corruptions("jpeg, motion_blur,jpeg") == ["jpeg", "motion_blur"]
     with pytest.raises(CorruptionError, match="frost"):

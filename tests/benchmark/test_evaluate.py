@@ -26,7 +26,6 @@ GRID = "16x64@45"
 NO_REGIONS = dict(regions=RegionConfig(sets="none"), progress=False, cache=False)
 
 
-
 def analytic_gt(grid: ErpGrid, shift: float = 0.0) -> np.ndarray:
     """A wall 4 m in front (cos-shaped range profile), sky (0) behind, a tiny positive sky band on top."""
     d = grid.directions()
@@ -68,8 +67,15 @@ def test_legacy_bit_exact_through_the_pipeline(tmp_path):
         p, g, v = preds[f].flatten(), gi.flatten(), valid.flatten() & ~np.isnan(preds[f].flatten())
         e = np.abs(p[v] - g[v]) / 192 * 100
         n = float(v.sum())
-        rows.append([np.sum(e > 1) / n * 100, np.sum(e > 3) / n * 100, np.sum(e > 5) / n * 100, np.nanmean(e),
-                     np.sqrt(np.nanmean(e**2))])
+        rows.append(
+            [
+                np.sum(e > 1) / n * 100,
+                np.sum(e > 3) / n * 100,
+                np.sum(e > 5) / n * 100,
+                np.nanmean(e),
+                np.sqrt(np.nanmean(e**2)),
+            ]
+        )
     expected = np.asarray(rows, np.float64).mean(axis=0)
     assert [res.legacy[k] for k in (">1", ">3", ">5", "MAE", "RMS")] == expected.tolist()
     assert "frame_mean" not in res.summary and not res.regions
@@ -208,8 +214,13 @@ def test_results_are_deterministic_and_round_trip(tmp_path):
     b = score_predictions(ds.root, preds, pred_kind="index", grid=GRID, **dict(NO_REGIONS, workers=1))
     assert a.to_json() == b.to_json()
     paths = a.write(tmp_path / "out" / "res.json")
-    assert [p.name for p in paths] == ["res.json", "res.summary.csv", "res.per_frame.csv", "res.regions.csv",
-                                      "res.frame_regions.csv"]
+    assert [p.name for p in paths] == [
+        "res.json",
+        "res.summary.csv",
+        "res.per_frame.csv",
+        "res.regions.csv",
+        "res.frame_regions.csv",
+    ]
     back = Results.read(paths[0])
     assert back.to_json() == a.to_json()
     header = paths[2].read_text().splitlines()[0].split(",")
@@ -259,7 +270,8 @@ def test_pooled_and_frame_means_are_derived_from_the_rows(box):
     assert pooled[">3"] == pytest.approx(100 * st["n_gt3"] / st["n_scored"], rel=1e-12)
     assert pooled["coverage_sa"] == pytest.approx(100 * st["w_scored"] / st["w_valid"], rel=1e-12)
     assert res.summary["frame_mean"]["coverage"] == pytest.approx(
-        np.mean([r["metrics"]["coverage"] for r in res.per_frame]), rel=1e-12)
+        np.mean([r["metrics"]["coverage"] for r in res.per_frame]), rel=1e-12
+    )
     for set_name, rs in res.regions.items():
         for lab in rs["labels"]:
             mine = [r for r in rows if r["region_set"] == set_name and r["label"] == lab["label"]]
@@ -270,10 +282,14 @@ def test_pooled_and_frame_means_are_derived_from_the_rows(box):
                 # pooled MAE re-derived from the rows' own metric values and pixel counts
                 assert lab["metrics"]["MAE"] == pytest.approx(
                     sum(r["metrics"]["MAE"] * r["metrics"]["count"] for r in mine if r["metrics"]["count"]) / n,
-                    rel=1e-9)
-                assert lab["metrics"]["RMS"] == pytest.approx(math.sqrt(
-                    sum(r["metrics"]["RMS"] ** 2 * r["metrics"]["count"] for r in mine if r["metrics"]["count"]) / n),
-                    rel=1e-9)
+                    rel=1e-9,
+                )
+                assert lab["metrics"]["RMS"] == pytest.approx(
+                    math.sqrt(
+                        sum(r["metrics"]["RMS"] ** 2 * r["metrics"]["count"] for r in mine if r["metrics"]["count"]) / n
+                    ),
+                    rel=1e-9,
+                )
                 maes = [r["metrics"]["MAE"] for r in mine if r["metrics"]["MAE"] is not None]
                 assert lab["frame_mean"]["MAE"] == pytest.approx(np.mean(maes), rel=1e-12)
             assert lab["frames"] == sum(r["metrics"]["valid"] > 0 for r in mine)
@@ -284,7 +300,9 @@ def test_pooled_and_frame_means_are_derived_from_the_rows(box):
     # the CSV has one line per row (plus the header), every metric a column
     text = res.frame_regions_csv().splitlines()
     assert len(text) == len(rows) + 1 and text[0].split(",")[:5] == ["frame", "region_set", "label", "valid", "count"]
-    assert Results.from_dict(json.loads(res.to_json())).per_frame_regions == json.loads(res.to_json())["per_frame_regions"]
+    assert (
+        Results.from_dict(json.loads(res.to_json())).per_frame_regions == json.loads(res.to_json())["per_frame_regions"]
+    )
 
 
 def _region_set_names():
@@ -297,10 +315,16 @@ def _region_set_names():
 def test_scoring_from_files_equals_scoring_in_memory(box, sets):
     ds, preds, root, tiff_mem = box
     kw = dict(grid="gt", progress=False, cache=False, regions=RegionConfig(sets=sets))
-    pairs = [(score_predictions(ds.root, preds, pred_kind="index", **kw),
-              score_predictions(ds.root, root / "npy", pred_kind="index", **kw)),
-             (score_predictions(ds.root, tiff_mem, pred_kind="invdepth", **kw),
-              score_predictions(ds.root, root / "tiff", **kw))]
+    pairs = [
+        (
+            score_predictions(ds.root, preds, pred_kind="index", **kw),
+            score_predictions(ds.root, root / "npy", pred_kind="index", **kw),
+        ),
+        (
+            score_predictions(ds.root, tiff_mem, pred_kind="invdepth", **kw),
+            score_predictions(ds.root, root / "tiff", **kw),
+        ),
+    ]
     for mem, files in pairs:
         a, b = mem.to_dict(), files.to_dict()
         assert a["predictions"]["source"] == "memory" and b["predictions"]["source"] != "memory"
@@ -326,8 +350,12 @@ def test_negative_huge_all_nan_predictions_and_unscored_frames_are_warned_about(
     assert math.isfinite(m1["MAE"]) and m1["MAE"] > 1e5  # with an enormous (clamped) error
     assert res.frames["scored"] == [1] and res.frames["without_scored_pixels"] == [2]
     text = " | ".join(res.warnings)
-    for expected in ("10 prediction pixel(s) in 1 frame(s) are negative", "7 finite prediction pixel(s) were too large",
-                     "1 frame(s) have a prediction without a single scored pixel", "the dataset lists 1 more"):
+    for expected in (
+        "10 prediction pixel(s) in 1 frame(s) are negative",
+        "7 finite prediction pixel(s) were too large",
+        "1 frame(s) have a prediction without a single scored pixel",
+        "the dataset lists 1 more",
+    ):
         assert expected in text, text
     json.loads(res.to_json())  # finite numbers only
     png = tmp_path / "png"

@@ -33,8 +33,9 @@ def results(tmp_path_factory):
     omnids (prediction.json naming a checkpoint file and a model config)."""
     root = tmp_path_factory.mktemp("history")
     lon = np.linspace(0, 2 * np.pi, GRID.width, endpoint=False)
-    write_gt_only_dataset(root / "ds", GRID, {f: np.broadcast_to(0.2 + 0.1 * np.cos(lon + f), GRID.shape)
-                                             for f in (1, 2, 3)})
+    write_gt_only_dataset(
+        root / "ds", GRID, {f: np.broadcast_to(0.2 + 0.1 * np.cos(lon + f), GRID.shape) for f in (1, 2, 3)}
+    )
     ds = OmniMVSDataset.open(root / "ds")
     rng = np.random.default_rng(3)
     paths = {}
@@ -44,13 +45,27 @@ def results(tmp_path_factory):
         for f in (1, 2, 3):
             gi, _ = gt_index_and_valid(ds.read_gt_invdepth(f, GRID.width), ds.index, erp_height=GRID.height)
             np.save(pdir / f"{f:05d}.npy", (gi + rng.normal(0, sigma, gi.shape)).astype(np.float32))
-        res = score_predictions(ds.root, pdir, pred_kind="index", grid="gt", progress=False, cache=False,
-                                regions=RegionConfig(sets="latitude"))
+        res = score_predictions(
+            ds.root,
+            pdir,
+            pred_kind="index",
+            grid="gt",
+            progress=False,
+            cache=False,
+            regions=RegionConfig(sets="latitude"),
+        )
         paths[name] = res.write(root / f"{name}.json")[0]
     (root / "model.pt").write_bytes(b"not really a checkpoint, only its bytes are hashed")
-    (root / "bad" / "prediction.json").write_text(json.dumps(
-        {"format": "omnids-predictions/1", "method": "omnids", "checkpoint": str(root / "model.pt"),
-         "model_config": {"preset": "tiny", "iters": 4}}))
+    (root / "bad" / "prediction.json").write_text(
+        json.dumps(
+            {
+                "format": "omnids-predictions/1",
+                "method": "omnids",
+                "checkpoint": str(root / "model.pt"),
+                "model_config": {"preset": "tiny", "iters": 4},
+            }
+        )
+    )
     return paths
 
 
@@ -69,8 +84,10 @@ def test_record_and_history_round_trip(results, tmp_path, capsys):
         lab = bad.regions["latitude"]["labels"][0]
         region = h.query("MAE", region=f"latitude={lab['label']}")
         assert region[1].value == lab["metrics"]["MAE"]
-        assert h.query("MAE", region=f"latitude={lab['label']}", aggregation="frame_mean")[1].value == \
-            lab["frame_mean"]["MAE"]
+        assert (
+            h.query("MAE", region=f"latitude={lab['label']}", aggregation="frame_mean")[1].value
+            == lab["frame_mean"]["MAE"]
+        )
         assert h.query("MAE", dataset="no-such-dataset") == [] and len(h.query("MAE", tag="base")) == 1
         run = h.run(2)
         # provenance
@@ -99,15 +116,51 @@ def test_score_record_and_report_link_the_run_to_its_history(results, tmp_path, 
     ds_root = Results.read(results["good"]).dataset["root"]
     pred = Results.read(results["good"]).predictions["source"]
     out = tmp_path / "r.json"
-    assert main(["score", "--dataset", ds_root, "--pred", pred, "--pred-kind", "index", "--grid", "gt", "--quiet",
-                 "--no-cache", "--regions", "none", "--out", str(out), "--record", "--tag", "ci"]) == 0
+    assert (
+        main(
+            [
+                "score",
+                "--dataset",
+                ds_root,
+                "--pred",
+                pred,
+                "--pred-kind",
+                "index",
+                "--grid",
+                "gt",
+                "--quiet",
+                "--no-cache",
+                "--regions",
+                "none",
+                "--out",
+                str(out),
+                "--record",
+                "--tag",
+                "ci",
+            ]
+        )
+        == 0
+    )
     assert "recorded as run 1" in capsys.readouterr().out  # the default database: $OMNIBENCH_DB
     assert main(["report", str(out), "--out", str(tmp_path / "rep"), "--num-frames", "1"]) == 0
     page = (tmp_path / "rep" / "index.html").read_text()
     assert 'id="history"' in page and "This run is run #1 of 1" in page
     # a report without a database says nothing about history and creates none
-    assert main(["report", str(out), "--out", str(tmp_path / "rep2"), "--num-frames", "0",
-                 "--db", f"sqlite:///{tmp_path / 'none.sqlite'}"]) == 0
+    assert (
+        main(
+            [
+                "report",
+                str(out),
+                "--out",
+                str(tmp_path / "rep2"),
+                "--num-frames",
+                "0",
+                "--db",
+                f"sqlite:///{tmp_path / 'none.sqlite'}",
+            ]
+        )
+        == 0
+    )
     assert not (tmp_path / "none.sqlite").exists()
     assert 'id="history"' not in (tmp_path / "rep2" / "index.html").read_text()
 
@@ -185,10 +238,24 @@ def test_postgresql_server(results, tmp_path):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     run = dict(check=True, capture_output=True, cwd=top)
-    subprocess.run([*as_user, str(bindir / "initdb"), "-D", str(data), "-U", "omni", "--auth=trust", "-E", "UTF8"],
-                   **run)
-    subprocess.run([*as_user, str(bindir / "pg_ctl"), "-D", str(data), "-l", str(data / "server.log"), "-w", "-o",
-                    f"-p {port} -k {data} -c listen_addresses=127.0.0.1", "start"], **run)
+    subprocess.run(
+        [*as_user, str(bindir / "initdb"), "-D", str(data), "-U", "omni", "--auth=trust", "-E", "UTF8"], **run
+    )
+    subprocess.run(
+        [
+            *as_user,
+            str(bindir / "pg_ctl"),
+            "-D",
+            str(data),
+            "-l",
+            str(data / "server.log"),
+            "-w",
+            "-o",
+            f"-p {port} -k {data} -c listen_addresses=127.0.0.1",
+            "start",
+        ],
+        **run,
+    )
     try:
         url = f"postgresql+psycopg://omni@127.0.0.1:{port}/postgres"
         assert main(["record", str(results["good"]), "--db", url, "--tag", "pg"]) == 0
@@ -204,6 +271,9 @@ def test_postgresql_server(results, tmp_path):
             ids = pool.map(_writer, [(url, str(results["good"]), 3, time.time() + 1.0)] * 4)
         assert sorted(i for c in ids for i in c) == list(range(3, 15))
     finally:
-        subprocess.run([*as_user, str(bindir / "pg_ctl"), "-D", str(data), "-m", "fast", "-w", "stop"],
-                       capture_output=True, cwd=top)
+        subprocess.run(
+            [*as_user, str(bindir / "pg_ctl"), "-D", str(data), "-m", "fast", "-w", "stop"],
+            capture_output=True,
+            cwd=top,
+        )
         shutil.rmtree(top, ignore_errors=True)

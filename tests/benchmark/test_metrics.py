@@ -25,8 +25,13 @@ def reference_transcription(pred, gt, valid, n=192):
     valid = valid.flatten().astype(bool) & ~np.isnan(pred)
     nvalid = float(np.sum(valid))
     error = np.abs(pred[valid] - gt[valid]) / n * 100
-    return (np.sum(error > 1) / nvalid * 100, np.sum(error > 3) / nvalid * 100, np.sum(error > 5) / nvalid * 100,
-            np.nanmean(error), np.sqrt(np.nanmean(error**2)))
+    return (
+        np.sum(error > 1) / nvalid * 100,
+        np.sum(error > 3) / nvalid * 100,
+        np.sum(error > 5) / nvalid * 100,
+        np.nanmean(error),
+        np.sqrt(np.nanmean(error**2)),
+    )
 
 
 def terms_for(pred, gt, valid, weights=None, n=192):
@@ -133,8 +138,9 @@ def test_metric_depth_family_by_hand():
     gt_range = np.array([[2.0, 4.0, 10.0]])
     pred_range = np.array([[2.2, 3.0, 10.0]])
     one = np.ones((1, 3), np.float32)
-    t = pixel_terms(one, one, np.ones((1, 3), bool), 192, np.ones((1, 3)), pred_range, gt_range,
-                    np.array([[True, True, True]]))
+    t = pixel_terms(
+        one, one, np.ones((1, 3), bool), 192, np.ones((1, 3)), pred_range, gt_range, np.array([[True, True, True]])
+    )
     s = label_stats(t, None)[0].metrics()
     assert s["AbsRel"] == pytest.approx((0.1 + 0.25 + 0.0) / 3)
     assert s["RMSE_m"] == pytest.approx(math.sqrt((0.04 + 1.0) / 3))
@@ -312,7 +318,7 @@ def _literal_sum(a):
     """np.sum of numpy < 2.3: chunks of 8192 (the reduction buffer) added in turn to the running total from 0."""
     res = np.float32(0.0)
     for s in range(0, len(a), 8192):
-        res = np.float32(res + _literal_pairwise(a[s:s + 8192]))
+        res = np.float32(res + _literal_pairwise(a[s : s + 8192]))
     return res
 
 
@@ -354,8 +360,13 @@ def test_refmath_reproduces_numpy_before_2_3(seed):
     from rigsim.refmath import ref_nanmean_f32, ref_nanstd_f32, ref_sum_f32
 
     err, img = _golden_arrays(seed)
-    ours = (ref_sum_f32(err), ref_nanmean_f32(err), np.sqrt(ref_nanmean_f32(err**2)), ref_nanmean_f32(img),
-            ref_nanstd_f32(img))
+    ours = (
+        ref_sum_f32(err),
+        ref_nanmean_f32(err),
+        np.sqrt(ref_nanmean_f32(err**2)),
+        ref_nanmean_f32(img),
+        ref_nanstd_f32(img),
+    )
     assert _bits(ours) == GOLDEN_PRE_2_3[seed]
     installed = (np.sum(err), np.nanmean(err), np.sqrt(np.nanmean(err**2)), np.nanmean(img), np.nanstd(img))
     if NUMPY_SUMS_CHANGED:

@@ -40,7 +40,6 @@ from rigsim.invdepth import gt_index_and_valid
 GRID = ErpGrid(160, 640, 90.0)
 
 
-
 @pytest.fixture(scope="module")
 def datasets(tmp_path_factory):
     root = tmp_path_factory.mktemp("regions")
@@ -179,8 +178,16 @@ def test_self_occlusion_semantic_and_partitions(datasets):
     assert (sem.label_map[valid] == obj).sum() == (truth.semantic[valid] == SEMANTIC["object"]).sum()
     for m in maps.values():
         m.check_partition(valid)
-    assert set(comp.available) == {"cams_seeing", "visibility", "self_occlusion", "thin", "semantic", "depth_edge",
-                                   "latitude", "distance"}
+    assert set(comp.available) == {
+        "cams_seeing",
+        "visibility",
+        "self_occlusion",
+        "thin",
+        "semantic",
+        "depth_edge",
+        "latitude",
+        "distance",
+    }
 
 
 def test_latitude_and_distance_bins(datasets):
@@ -228,8 +235,10 @@ def check_mesh_occlusion_known_answers() -> None:
     from rigsim.render.raycast import MeshOcclusion
 
     # a 2 x 2 m square at z = 2 (two triangles), seen from the origin
-    square = MeshOcclusion(np.array([[-1, -1, 2], [1, -1, 2], [1, 1, 2], [-1, 1, 2]], np.float64),
-                           np.array([[0, 1, 2], [0, 2, 3]], np.int64))
+    square = MeshOcclusion(
+        np.array([[-1, -1, 2], [1, -1, 2], [1, 1, 2], [-1, 1, 2]], np.float64),
+        np.array([[0, 1, 2], [0, 2, 3]], np.int64),
+    )
     z, x = np.array([0.0, 0, 1]), np.array([1.0, 0, 0])
     tilted = np.array([0.3, -0.2, 1.0]) / np.linalg.norm([0.3, -0.2, 1.0])  # meets z = 2 at t = 2.14
     dirs = np.stack([z, z, x, tilted, tilted, [np.nan, 0, 1], z, z])
@@ -265,8 +274,10 @@ def test_mesh_occlusion_scalar_variant():
     env["RIGSIM_MI_VARIANT"] = "scalar_rgb"
     here = Path(__file__).resolve().parent
     env["PYTHONPATH"] = os.pathsep.join([str(here), str(here.parents[1]), env.get("PYTHONPATH", "")])
-    code = ("import test_regions as t; t.check_mesh_occlusion_known_answers(); "
-            "from rigsim.render.variant import active_choice; print(active_choice().variant)")
+    code = (
+        "import test_regions as t; t.check_mesh_occlusion_known_answers(); "
+        "from rigsim.render.variant import active_choice; print(active_choice().variant)"
+    )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.split()[-1] == "scalar_rgb"
@@ -275,14 +286,18 @@ def test_mesh_occlusion_scalar_variant():
 def test_unoccluded_segments_stop_short_of_their_target():
     from benchmark.raycast import SurfaceMesh, unoccluded
 
-    mesh = SurfaceMesh(np.array([[-1, -1, 2], [1, -1, 2], [1, 1, 2], [-1, 1, 2]], np.float32),
-                       np.array([[0, 1, 2], [0, 2, 3]], np.uint32))
+    mesh = SurfaceMesh(
+        np.array([[-1, -1, 2], [1, -1, 2], [1, 1, 2], [-1, 1, 2]], np.float32),
+        np.array([[0, 1, 2], [0, 2, 3]], np.uint32),
+    )
     origins = np.array([[0.0, 0, 0], [0, 0, 5], [1.5, 0, 0]])
     # behind the square, on it (its own surface must not occlude it), in front of it, beside it, the origin
     targets = np.array([[0.0, 0, 4], [0.5, 0.5, 2], [0, 0, 1], [3, 0, 4], [0, 0, 0]])
     free = unoccluded(mesh, origins, targets)
-    assert free.tolist() == [[False, True, True, True, True],
-                             [True, True, False, True, False],
-                             [False, True, True, True, True]]
+    assert free.tolist() == [
+        [False, True, True, True, True],
+        [True, True, False, True, False],
+        [False, True, True, True, True],
+    ]
     no_faces = SurfaceMesh(mesh.vertices, np.zeros((0, 3), np.uint32))
     assert unoccluded(no_faces, origins, targets).all()

@@ -26,13 +26,29 @@ def ws(tmp_path_factory):
     for f in (1, 2):
         gi, _ = gt_index_and_valid(ds.read_gt_invdepth(f, GRID.width), ds.index, erp_height=GRID.height)
         np.save(root / "pred" / f"{f:05d}.npy", gi + np.float32(0.5))
-    base = ["--dataset", str(root / "ds"), "--pred-kind", "index", "--grid", "gt", "--quiet", "--no-cache",
-            "--regions", "latitude"]
+    base = [
+        "--dataset",
+        str(root / "ds"),
+        "--pred-kind",
+        "index",
+        "--grid",
+        "gt",
+        "--quiet",
+        "--no-cache",
+        "--regions",
+        "latitude",
+    ]
     assert main(["score", *base, "--pred", str(root / "pred"), "--out", str(root / "full.json")]) == 0
-    assert main(["score", *base, "--pred", str(root / "pred"), "--protocol", "legacy",
-                 "--out", str(root / "legacy.json")]) == 0
-    return {"root": root, "score": ["score", *base[:2], *base[2:]], "full": root / "full.json",
-            "legacy": root / "legacy.json"}
+    assert (
+        main(["score", *base, "--pred", str(root / "pred"), "--protocol", "legacy", "--out", str(root / "legacy.json")])
+        == 0
+    )
+    return {
+        "root": root,
+        "score": ["score", *base[:2], *base[2:]],
+        "full": root / "full.json",
+        "legacy": root / "legacy.json",
+    }
 
 
 def _pred_dir(tmp_path, files: dict) -> str:
@@ -78,12 +94,15 @@ def test_missing_predictions_and_folders(ws, tmp_path, user_error):
     user_error(main, _score(ws, str(tmp_path / "nowhere"), tmp_path / "r.json"), names=("nowhere", "does not exist"))
 
 
-@pytest.mark.parametrize("extra, names", [
-    (["--grid", "12by40"], ("--grid", "12by40")),
-    (["--pred-grid", "huge"], ("--pred-grid",)),
-    (["--workers", "0"], ("--workers",)),
-    (["--regions", "latitude,nonsense"], ("--regions", "nonsense")),
-])
+@pytest.mark.parametrize(
+    "extra, names",
+    [
+        (["--grid", "12by40"], ("--grid", "12by40")),
+        (["--pred-grid", "huge"], ("--pred-grid",)),
+        (["--workers", "0"], ("--workers",)),
+        (["--regions", "latitude,nonsense"], ("--regions", "nonsense")),
+    ],
+)
 def test_bad_score_options(ws, tmp_path, user_error, extra, names):
     user_error(main, _score(ws, str(ws["root"] / "pred"), tmp_path / "r.json", *extra), names=names)
 
@@ -138,18 +157,21 @@ def test_unreadable_results_files(ws, tmp_path, user_error):
     user_error(main, ["compare", ws["legacy"], ws["full"]], names=("protocol differs",))
 
 
-@pytest.mark.parametrize("extra, names", [
-    (["--tolerance", "nan"], ("--tolerance", "nan")),
-    (["--tolerance", "-0.1"], ("--tolerance", "-0.1")),
-    (["--rel-tolerance", "inf"], ("--rel-tolerance",)),
-    (["--metric-tolerance", "coverage=nan"], ("--metric-tolerance coverage",)),
-    (["--metric-tolerance", "MAE=-1"], ("--metric-tolerance MAE",)),
-    (["--metric-tolerance", "MAEE=0.1"], ("MAEE", "unknown metric")),
-    (["--metric-tolerance", "MAE"], ("--metric-tolerance", "NAME=TOL")),
-    (["--resamples", "-5"], ("--resamples",)),
-    (["--confidence", "2"], ("--confidence",)),
-    (["--min-region-pixels", "-1"], ("--min-region-pixels",)),
-])
+@pytest.mark.parametrize(
+    "extra, names",
+    [
+        (["--tolerance", "nan"], ("--tolerance", "nan")),
+        (["--tolerance", "-0.1"], ("--tolerance", "-0.1")),
+        (["--rel-tolerance", "inf"], ("--rel-tolerance",)),
+        (["--metric-tolerance", "coverage=nan"], ("--metric-tolerance coverage",)),
+        (["--metric-tolerance", "MAE=-1"], ("--metric-tolerance MAE",)),
+        (["--metric-tolerance", "MAEE=0.1"], ("MAEE", "unknown metric")),
+        (["--metric-tolerance", "MAE"], ("--metric-tolerance", "NAME=TOL")),
+        (["--resamples", "-5"], ("--resamples",)),
+        (["--confidence", "2"], ("--confidence",)),
+        (["--min-region-pixels", "-1"], ("--min-region-pixels",)),
+    ],
+)
 def test_bad_compare_options(ws, tmp_path, user_error, extra, names):
     user_error(main, ["compare", ws["full"], ws["full"], *extra], names=names)
 

@@ -81,8 +81,11 @@ def test_predict_refuses_a_bad_checkpoint(case, good, tmp_path, user_error):
     root, _, ckpt = good
     bad = tmp_path / f"{case}.pt"
     torch.save(_variant(ckpt, case, tmp_path), bad)
-    user_error(main, ["predict", "--data", root, "--out", tmp_path / "pred", "--checkpoint", bad],
-               names=(bad.name, *CHECKPOINT_CASES[case]))
+    user_error(
+        main,
+        ["predict", "--data", root, "--out", tmp_path / "pred", "--checkpoint", bad],
+        names=(bad.name, *CHECKPOINT_CASES[case]),
+    )
     assert not (tmp_path / "PWNED").exists() and not (tmp_path / "pred").exists()
 
 
@@ -101,10 +104,19 @@ def test_predict_refuses_an_unreadable_checkpoint(case, good, tmp_path, user_err
         bad.write_bytes(pickle.dumps(_Planted(tmp_path / "PWNED")))
     elif case == "folder":
         bad.mkdir()
-    expected = {"empty": "empty", "truncated": "truncated or corrupt", "garbage": "not a readable",
-                "bare_pickle": "", "folder": "not found", "missing": "not found"}[case]
-    user_error(main, ["eval" if case == "missing" else "predict", "--data", root, "--out", tmp_path / "pred",
-                      "--checkpoint", bad], names=(bad.name, expected))
+    expected = {
+        "empty": "empty",
+        "truncated": "truncated or corrupt",
+        "garbage": "not a readable",
+        "bare_pickle": "",
+        "folder": "not found",
+        "missing": "not found",
+    }[case]
+    user_error(
+        main,
+        ["eval" if case == "missing" else "predict", "--data", root, "--out", tmp_path / "pred", "--checkpoint", bad],
+        names=(bad.name, expected),
+    )
     assert not (tmp_path / "PWNED").exists()
 
 
@@ -112,12 +124,16 @@ def test_train_init_and_distill_teacher_refuse_bad_checkpoints(good, tmp_path, u
     root, _, ckpt = good
     empty = tmp_path / "empty.pt"
     empty.write_bytes(b"")
-    user_error(main, ["train", "--config", "tiny", "--data", root, "--init", empty, "--out", tmp_path / "ft"],
-               names=("empty.pt", "empty"))
+    user_error(
+        main,
+        ["train", "--config", "tiny", "--data", root, "--init", empty, "--out", tmp_path / "ft"],
+        names=("empty.pt", "empty"),
+    )
     nan = tmp_path / "nan.pt"
     torch.save(_variant(ckpt, "nan_weights", tmp_path), nan)
-    user_error(main, ["distill", "--teacher", nan, "--data", root, "--out", tmp_path / "student"],
-               names=("nan.pt", "NaN"))
+    user_error(
+        main, ["distill", "--teacher", nan, "--data", root, "--out", tmp_path / "student"], names=("nan.pt", "NaN")
+    )
 
 
 def test_train_resume_refuses_a_planted_last_pt(good, tmp_path, user_error):
@@ -125,35 +141,45 @@ def test_train_resume_refuses_a_planted_last_pt(good, tmp_path, user_error):
     run = tmp_path / "run"
     run.mkdir()
     torch.save({"format": "omnids-checkpoint/1", "model": _Planted(tmp_path / "PWNED")}, run / "last.pt")
-    user_error(main, ["train", "--config", "tiny", "--data", root, "--out", run, "--resume", *TINY],
-               names=("last.pt", "refused"), may_write=("run",))
+    user_error(
+        main,
+        ["train", "--config", "tiny", "--data", root, "--out", run, "--resume", *TINY],
+        names=("last.pt", "refused"),
+        may_write=("run",),
+    )
     assert not (tmp_path / "PWNED").exists()
 
 
-@pytest.mark.parametrize("override, names", [
-    ("train.steps=1.5", ("train.steps", "an integer")),
-    ("train.amp=1", ("train.amp", "true or false")),
-    ("train.stepz=3", ("train.stepz", "unknown")),
-    ("train.lr=-1", ("train.lr", "positive")),
-    ("train.batch_size=0", ("train.batch_size", ">= 1")),
-    ("train.device=tpu", ("train.device", "cuda")),
-    ("model.update.iters=many", ("model.update.iters", "an integer")),
-])
+@pytest.mark.parametrize(
+    "override, names",
+    [
+        ("train.steps=1.5", ("train.steps", "an integer")),
+        ("train.amp=1", ("train.amp", "true or false")),
+        ("train.stepz=3", ("train.stepz", "unknown")),
+        ("train.lr=-1", ("train.lr", "positive")),
+        ("train.batch_size=0", ("train.batch_size", ">= 1")),
+        ("train.device=tpu", ("train.device", "cuda")),
+        ("model.update.iters=many", ("model.update.iters", "an integer")),
+    ],
+)
 def test_train_refuses_bad_overrides(override, names, good, tmp_path, user_error):
     root, _, _ = good
     user_error(main, ["train", "--config", "tiny", "--data", root, "--out", tmp_path / "run", override], names=names)
 
 
-@pytest.mark.parametrize("text, names", [
-    ("train: 5\n", ("run.yaml", "'train'", "mapping")),
-    ("- a\n- b\n", ("run.yaml", "mapping")),
-    ("train: {steps: [1\n", ("run.yaml", "YAML")),
-    ("base: nope\n", ("run.yaml", "'base'")),
-    ("train: {amp: yes please}\n", ("run.yaml", "train.amp")),
-    ("model_preset: 3\n", ("run.yaml", "model_preset")),
-    ("model_preset: huge\n", ("run.yaml", "model_preset", "tiny")),
-    ("variants: {a: 1}\n", ("run.yaml", "variants.a")),
-])
+@pytest.mark.parametrize(
+    "text, names",
+    [
+        ("train: 5\n", ("run.yaml", "'train'", "mapping")),
+        ("- a\n- b\n", ("run.yaml", "mapping")),
+        ("train: {steps: [1\n", ("run.yaml", "YAML")),
+        ("base: nope\n", ("run.yaml", "'base'")),
+        ("train: {amp: yes please}\n", ("run.yaml", "train.amp")),
+        ("model_preset: 3\n", ("run.yaml", "model_preset")),
+        ("model_preset: huge\n", ("run.yaml", "model_preset", "tiny")),
+        ("variants: {a: 1}\n", ("run.yaml", "variants.a")),
+    ],
+)
 def test_train_refuses_bad_run_config_files(text, names, good, tmp_path, user_error):
     root, _, _ = good
     cfg = tmp_path / "run.yaml"
@@ -163,25 +189,45 @@ def test_train_refuses_bad_run_config_files(text, names, good, tmp_path, user_er
 
 def test_train_refuses_bad_options(good, tmp_path, user_error):
     root, _, _ = good
-    user_error(main, ["train", "--config", tmp_path / "nope.yaml", "--data", root, "--out", tmp_path / "run"],
-               names=("nope.yaml", "--config"))
-    user_error(main, ["train", "--config", "sunny-ablation", "--variant", "t9z", "--data", root, "--out",
-                      tmp_path / "run"], names=("sunny-ablation.yaml", "t9z", "variants"))
-    user_error(main, ["train", "--config", "paper-finetune", "--data", root, "--out", tmp_path / "run"],
-               names=("paper-finetune.yaml", "--init"))
-    user_error(main, ["train", "--config", "tiny", "--data", root, root, "--weights", "1", "--out", tmp_path / "run"],
-               names=("--weights",))
-    user_error(main, ["train", "--config", "tiny", "--data", root, "--weights", "nan", "--out", tmp_path / "run"],
-               names=("--weights",))
-    user_error(main, ["train", "--config", "tiny", "--data", root, "--val-frames", "-2", "--out", tmp_path / "run"],
-               names=("--val-frames",))
+    user_error(
+        main,
+        ["train", "--config", tmp_path / "nope.yaml", "--data", root, "--out", tmp_path / "run"],
+        names=("nope.yaml", "--config"),
+    )
+    user_error(
+        main,
+        ["train", "--config", "sunny-ablation", "--variant", "t9z", "--data", root, "--out", tmp_path / "run"],
+        names=("sunny-ablation.yaml", "t9z", "variants"),
+    )
+    user_error(
+        main,
+        ["train", "--config", "paper-finetune", "--data", root, "--out", tmp_path / "run"],
+        names=("paper-finetune.yaml", "--init"),
+    )
+    user_error(
+        main,
+        ["train", "--config", "tiny", "--data", root, root, "--weights", "1", "--out", tmp_path / "run"],
+        names=("--weights",),
+    )
+    user_error(
+        main,
+        ["train", "--config", "tiny", "--data", root, "--weights", "nan", "--out", tmp_path / "run"],
+        names=("--weights",),
+    )
+    user_error(
+        main,
+        ["train", "--config", "tiny", "--data", root, "--val-frames", "-2", "--out", tmp_path / "run"],
+        names=("--val-frames",),
+    )
     (tmp_path / "afile").write_text("x")
-    user_error(main, ["train", "--config", "tiny", "--data", root, "--out", tmp_path / "afile"],
-               names=("afile", "is a file"))
+    user_error(
+        main, ["train", "--config", "tiny", "--data", root, "--out", tmp_path / "afile"], names=("afile", "is a file")
+    )
     (tmp_path / "done").mkdir()
     (tmp_path / "done" / "last.pt").write_bytes(b"x")
-    user_error(main, ["train", "--config", "tiny", "--data", root, "--out", tmp_path / "done"],
-               names=("done", "--resume"))
+    user_error(
+        main, ["train", "--config", "tiny", "--data", root, "--out", tmp_path / "done"], names=("done", "--resume")
+    )
 
 
 def test_predict_refuses_to_write_into_the_dataset(good, tmp_path, user_error):
@@ -194,12 +240,21 @@ def test_predict_refuses_to_write_into_the_dataset(good, tmp_path, user_error):
 
 def test_predict_refuses_bad_options(good, tmp_path, user_error):
     root, path, _ = good
-    user_error(main, ["predict", "--data", root, "--out", tmp_path / "p", "--checkpoint", path, "--iters", "0"],
-               names=("--iters",))
-    user_error(main, ["predict", "--data", root, "--out", tmp_path / "p", "--checkpoint", path, "--image-scale",
-                      "-1"], names=("--image-scale",))
-    user_error(main, ["predict", "--data", tmp_path / "nodata", "--out", tmp_path / "p", "--checkpoint", path],
-               names=("nodata", "config.yaml"))
+    user_error(
+        main,
+        ["predict", "--data", root, "--out", tmp_path / "p", "--checkpoint", path, "--iters", "0"],
+        names=("--iters",),
+    )
+    user_error(
+        main,
+        ["predict", "--data", root, "--out", tmp_path / "p", "--checkpoint", path, "--image-scale", "-1"],
+        names=("--image-scale",),
+    )
+    user_error(
+        main,
+        ["predict", "--data", tmp_path / "nodata", "--out", tmp_path / "p", "--checkpoint", path],
+        names=("nodata", "config.yaml"),
+    )
 
 
 def test_latency_refuses_bad_options(good, user_error):

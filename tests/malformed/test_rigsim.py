@@ -14,8 +14,21 @@ import yaml
 
 from omnirig.cli.rigsim import main
 
-RENDER = ["render", "--scene", "analytic", "-p", "texture_res=16", "--scale", "0.0625", "--spp", "1", "--erp",
-          "20x40@90", "--no-progress", "--no-fisheye-gt"]
+RENDER = [
+    "render",
+    "--scene",
+    "analytic",
+    "-p",
+    "texture_res=16",
+    "--scale",
+    "0.0625",
+    "--spp",
+    "1",
+    "--erp",
+    "20x40@90",
+    "--no-progress",
+    "--no-fisheye-gt",
+]
 
 
 def _base() -> dict:
@@ -36,12 +49,14 @@ def _write_config(tmp_path, edit):
 def _cam(i=0, **changes):
     def edit(d):
         d["cameras"][i].update(changes)
+
     return edit
 
 
 def _dataset(**changes):
     def edit(d):
         d["dataset"].update(changes)
+
     return edit
 
 
@@ -52,6 +67,7 @@ def _set(path: str, value):
         for k in keys[:-1]:
             node = node.setdefault(k, {})
         node[keys[-1]] = value
+
     return edit
 
 
@@ -62,6 +78,7 @@ def _drop(path: str):
         for k in keys[:-1]:
             node = node[k]
         del node[keys[-1]]
+
     return edit
 
 
@@ -99,19 +116,31 @@ CONFIG_CASES = [
     ("max-fov-400", _cam(max_fov=400), ["cameras[0].max_fov"]),
     ("cam-id-string", _cam(cam_id="one"), ["cameras[0].cam_id", "integer"]),
     ("unknown-model", _cam(model="pinhole"), ["cameras[0].model", "pinhole"]),
-    ("kb-params-not-numbers", _cam(model="kannala_brandt", params={"focal_px": ["x", 1], "principal_point": [1, 1]}),
-     ["cameras[0].params", "focal_px"]),
-    ("equidistant-zero-focal", _cam(model="equidistant", params={"focal_px": 0.0, "principal_point": [50, 50]}),
-     ["cameras[0].params", "focal_px"]),
+    (
+        "kb-params-not-numbers",
+        _cam(model="kannala_brandt", params={"focal_px": ["x", 1], "principal_point": [1, 1]}),
+        ["cameras[0].params", "focal_px"],
+    ),
+    (
+        "equidistant-zero-focal",
+        _cam(model="equidistant", params={"focal_px": 0.0, "principal_point": [50, 50]}),
+        ["cameras[0].params", "focal_px"],
+    ),
     ("missing-invalid-mask", lambda d: d["cameras"][0].pop("invalid_mask"), ["cameras[0].invalid_mask"]),
     ("one-camera", lambda d: d.update(cameras=d["cameras"][:1]), ["cameras", "at least 2"]),
     ("min-depth-negative", _set("config.omnimvs_sweep_min_depth", -1.0), ["config.omnimvs_sweep_min_depth"]),
     ("min-depth-missing", _drop("config.omnimvs_sweep_min_depth"), ["config.omnimvs_sweep_min_depth"]),
     ("missing-dataset", _drop("dataset"), ["'dataset'"]),
-    ("rigsim-gt-erp-height-string", _set("rigsim.gt_erp", {"height": "tall", "width": 640, "phi_max_deg": 90.0}),
-     ["rigsim.gt_erp.height", "integer"]),
-    ("rigsim-gt-erp-bad-grid", _set("rigsim.gt_erp", {"height": 1, "width": 640, "phi_max_deg": 90.0}),
-     ["rigsim.gt_erp"]),
+    (
+        "rigsim-gt-erp-height-string",
+        _set("rigsim.gt_erp", {"height": "tall", "width": 640, "phi_max_deg": 90.0}),
+        ["rigsim.gt_erp.height", "integer"],
+    ),
+    (
+        "rigsim-gt-erp-bad-grid",
+        _set("rigsim.gt_erp", {"height": 1, "width": 640, "phi_max_deg": 90.0}),
+        ["rigsim.gt_erp"],
+    ),
     ("rigsim-unknown-key", _set("rigsim.colour", "blue"), ["colour", "rigsim"]),
     ("rigsim-wrong-format", _set("rigsim.format", "other/2"), ["rigsim.format"]),
     ("rigsim-not-a-mapping", lambda d: d.update(rigsim=[1, 2]), ["rigsim"]),
@@ -128,8 +157,9 @@ def test_malformed_config_is_refused_by_info(tmp_path, user_error, edit, names):
 def test_unsafe_or_bad_paths_refused_before_masks_or_render_write_anything(tmp_path, user_error, edit, names):
     cfg = _write_config(tmp_path, edit)
     user_error(main, ["masks", cfg, "--out", tmp_path / "out"], names=[str(cfg), *names], may_write=("out",))
-    user_error(main, [*RENDER, "--rig", cfg, "--frames", "1", "--out", tmp_path / "out"], names=names,
-               may_write=("out",))
+    user_error(
+        main, [*RENDER, "--rig", cfg, "--frames", "1", "--out", tmp_path / "out"], names=names, may_write=("out",)
+    )
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").rglob("*.*"))
 
 
@@ -166,8 +196,12 @@ def test_a_symlinked_mask_cannot_write_outside_out(tmp_path, user_error):
     out = tmp_path / "out"
     out.mkdir()
     (out / "mask1.png").symlink_to(outside)
-    user_error(main, ["masks", "omnimvs-urban", "--scale", "0.0625", "--out", out],
-               names=["cameras[0].invalid_mask", "outside"], may_write=("out",))
+    user_error(
+        main,
+        ["masks", "omnimvs-urban", "--scale", "0.0625", "--out", out],
+        names=["cameras[0].invalid_mask", "outside"],
+        may_write=("out",),
+    )
     assert outside.read_bytes() == b"the user's file"
 
 
@@ -177,8 +211,12 @@ def test_a_symlinked_camera_folder_cannot_send_images_outside_out(tmp_path, user
     out = tmp_path / "out"
     out.mkdir()
     (out / "cam1").symlink_to(elsewhere, target_is_directory=True)
-    user_error(main, [*RENDER, "--frames", "1", "--out", out, "--force"], names=["dataset.img_fmt", "outside"],
-               may_write=("out",))
+    user_error(
+        main,
+        [*RENDER, "--frames", "1", "--out", out, "--force"],
+        names=["dataset.img_fmt", "outside"],
+        may_write=("out",),
+    )
     assert not any(elsewhere.iterdir())
 
 
@@ -238,8 +276,12 @@ def test_full_disk_while_writing_masks(tmp_path, user_error, monkeypatch):
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(os, "fsync", full_disk_fsync)
-    msg = user_error(main, ["masks", "omnimvs-urban", "--scale", "0.0625", "--out", tmp_path / "out"],
-                     names=["config.yaml", "No space left on device"], may_write=("out",))
+    msg = user_error(
+        main,
+        ["masks", "omnimvs-urban", "--scale", "0.0625", "--out", tmp_path / "out"],
+        names=["config.yaml", "No space left on device"],
+        may_write=("out",),
+    )
     assert "cannot write" in msg
 
 
@@ -262,10 +304,18 @@ def read_only_dir(tmp_path):
 
 
 def test_read_only_out(read_only_dir, user_error):
-    user_error(main, ["masks", "omnimvs-urban", "--scale", "0.0625", "--out", read_only_dir / "masks"],
-               names=[str(read_only_dir / "masks"), "cannot write"], may_write=("ro",))
-    user_error(main, [*RENDER, "--frames", "1", "--out", read_only_dir / "ds"],
-               names=[str(read_only_dir / "ds"), "cannot create"], may_write=("ro",))
+    user_error(
+        main,
+        ["masks", "omnimvs-urban", "--scale", "0.0625", "--out", read_only_dir / "masks"],
+        names=[str(read_only_dir / "masks"), "cannot write"],
+        may_write=("ro",),
+    )
+    user_error(
+        main,
+        [*RENDER, "--frames", "1", "--out", read_only_dir / "ds"],
+        names=[str(read_only_dir / "ds"), "cannot create"],
+        may_write=("ro",),
+    )
 
 
 def test_corpus_size():

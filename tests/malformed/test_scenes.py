@@ -23,30 +23,65 @@ CASES = [
     ("wrong_format", "format: omnirig-scene/9\n" + OBJ, ("format",)),
     ("unknown_top_key", HEAD + OBJ + "lightz: []\n", ("lightz",)),
     ("objects_not_list", HEAD + "objects: {a: 1}\n", ("objects",)),
-    ("object_unknown_key", HEAD + "objects:\n  - {name: b, shape: sphere, colour: red, transform: {translate: [0, 0, 5]}}\n",
-     ("objects[0]", "colour")),
-    ("unknown_shape", HEAD + "objects:\n  - {name: b, shape: dodecahedron, transform: {translate: [0, 0, 5]}}\n",
-     ("objects[0]", "shape")),
-    ("negative_radius", HEAD + "objects:\n  - {name: b, shape: sphere, radius: -1, transform: {translate: [0, 0, 5]}}\n",
-     ("objects[0]", "radius")),
-    ("rotate_not_list", HEAD + "objects:\n  - {name: b, shape: box, transform: {translate: [0, 0, 5], rotate_deg: 30}}\n",
-     ("objects[0]", "rotate_deg")),
-    ("translate_nan", HEAD + "objects:\n  - {name: b, shape: box, transform: {translate: [0, .nan, 5]}}\n",
-     ("objects[0]", "translate")),
-    ("mesh_missing", HEAD + "objects:\n  - {name: statue, shape: mesh, file: nothere.ply, transform: {translate: [0, 0, 5]}}\n",
-     ("objects[0]", "file")),
-    ("mesh_escapes", HEAD + "objects:\n  - {name: statue, shape: mesh, file: ../../etc/x.ply, transform: {translate: [0, 0, 5]}}\n",
-     ("objects[0]", "file")),
-    ("material_unknown_kind", HEAD + "objects:\n  - {name: b, shape: sphere, transform: {translate: [0, 0, 5]}, material: {kind: velvet}}\n",
-     ("objects[0]", "kind")),
-    ("albedo_out_of_range", HEAD + "objects:\n  - {name: b, shape: sphere, transform: {translate: [0, 0, 5]}, material: {albedo: [2, 0, 0]}}\n",
-     ("objects[0]", "albedo")),
+    (
+        "object_unknown_key",
+        HEAD + "objects:\n  - {name: b, shape: sphere, colour: red, transform: {translate: [0, 0, 5]}}\n",
+        ("objects[0]", "colour"),
+    ),
+    (
+        "unknown_shape",
+        HEAD + "objects:\n  - {name: b, shape: dodecahedron, transform: {translate: [0, 0, 5]}}\n",
+        ("objects[0]", "shape"),
+    ),
+    (
+        "negative_radius",
+        HEAD + "objects:\n  - {name: b, shape: sphere, radius: -1, transform: {translate: [0, 0, 5]}}\n",
+        ("objects[0]", "radius"),
+    ),
+    (
+        "rotate_not_list",
+        HEAD + "objects:\n  - {name: b, shape: box, transform: {translate: [0, 0, 5], rotate_deg: 30}}\n",
+        ("objects[0]", "rotate_deg"),
+    ),
+    (
+        "translate_nan",
+        HEAD + "objects:\n  - {name: b, shape: box, transform: {translate: [0, .nan, 5]}}\n",
+        ("objects[0]", "translate"),
+    ),
+    (
+        "mesh_missing",
+        HEAD + "objects:\n  - {name: statue, shape: mesh, file: nothere.ply, transform: {translate: [0, 0, 5]}}\n",
+        ("objects[0]", "file"),
+    ),
+    (
+        "mesh_escapes",
+        HEAD + "objects:\n  - {name: statue, shape: mesh, file: ../../etc/x.ply, transform: {translate: [0, 0, 5]}}\n",
+        ("objects[0]", "file"),
+    ),
+    (
+        "material_unknown_kind",
+        HEAD + "objects:\n  - {name: b, shape: sphere, transform: {translate: [0, 0, 5]}, material: {kind: velvet}}\n",
+        ("objects[0]", "kind"),
+    ),
+    (
+        "albedo_out_of_range",
+        HEAD
+        + "objects:\n  - {name: b, shape: sphere, transform: {translate: [0, 0, 5]}, material: {albedo: [2, 0, 0]}}\n",
+        ("objects[0]", "albedo"),
+    ),
     ("light_unknown_key", HEAD + OBJ + "lights:\n  - {type: sun, colour: 3}\n", ("lights[0]", "colour")),
     ("light_unknown_type", HEAD + OBJ + "lights:\n  - {type: laser}\n", ("lights[0]", "type")),
-    ("too_close_to_rig", HEAD + "objects:\n  - {name: lamp, shape: sphere, radius: 0.2, transform: {translate: [0.6, 0, 0.1]}}\n",
-     ("lamp", "clearance")),
-    ("duplicate_names", HEAD + "objects:\n  - {name: b, shape: sphere, transform: {translate: [0, 0, 5]}}\n"
-     "  - {name: b, shape: sphere, transform: {translate: [0, 0, -5]}}\n", ("'b'",)),
+    (
+        "too_close_to_rig",
+        HEAD + "objects:\n  - {name: lamp, shape: sphere, radius: 0.2, transform: {translate: [0.6, 0, 0.1]}}\n",
+        ("lamp", "clearance"),
+    ),
+    (
+        "duplicate_names",
+        HEAD + "objects:\n  - {name: b, shape: sphere, transform: {translate: [0, 0, 5]}}\n"
+        "  - {name: b, shape: sphere, transform: {translate: [0, 0, -5]}}\n",
+        ("'b'",),
+    ),
 ]
 
 
@@ -56,16 +91,24 @@ def test_malformed_scene_file_is_refused(user_error, tmp_path, case, text, names
     scene.parent.mkdir()
     scene.write_text(text)
     out = tmp_path / "out" / "preview.png"
-    user_error(main, ["preview", "--scene-file", scene, "--scale", "0.125", "--spp", "1", "--out", out],
-               names=(f"{case}.yaml", *names), may_write=("out",))
+    user_error(
+        main,
+        ["preview", "--scene-file", scene, "--scale", "0.125", "--spp", "1", "--out", out],
+        names=(f"{case}.yaml", *names),
+        may_write=("out",),
+    )
     assert not out.exists()
 
 
 def test_missing_scene_file_is_refused(user_error, tmp_path):
-    user_error(main, ["preview", "--scene-file", tmp_path / "absent.yaml", "--out", tmp_path / "p.png"],
-               names=("absent.yaml",))
+    user_error(
+        main, ["preview", "--scene-file", tmp_path / "absent.yaml", "--out", tmp_path / "p.png"], names=("absent.yaml",)
+    )
 
 
 def test_bad_generator_parameter_is_refused(user_error, tmp_path):
-    user_error(main, ["preview", "--scene", "urban", "-p", "weather=rainy", "--out", tmp_path / "p.png"],
-               names=("urban", "weather"))
+    user_error(
+        main,
+        ["preview", "--scene", "urban", "-p", "weather=rainy", "--out", tmp_path / "p.png"],
+        names=("urban", "weather"),
+    )

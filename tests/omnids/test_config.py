@@ -42,8 +42,16 @@ def test_paper_values():
 
 
 def test_overrides_are_typed_and_checked():
-    cfg = load_config("tiny", ["model.context.deformable=false", "model.update.iters=5", "model.dino.weights=/w.pth",
-                               "model.similarity.unet_channels=[2, 4, 4]", "loss.gamma=0.8"])
+    cfg = load_config(
+        "tiny",
+        [
+            "model.context.deformable=false",
+            "model.update.iters=5",
+            "model.dino.weights=/w.pth",
+            "model.similarity.unet_channels=[2, 4, 4]",
+            "loss.gamma=0.8",
+        ],
+    )
     assert cfg.model.context.deformable is False and cfg.model.update.iters == 5
     assert cfg.model.dino.weights == "/w.pth" and cfg.model.similarity.unet_channels == (2, 4, 4)
     assert cfg.loss.gamma == 0.8
@@ -93,7 +101,11 @@ def test_training_presets_load_and_are_typed():
         run = load_run_config(name)
         assert isinstance(run.train, TrainConfig) and run.source.endswith(f"train/{name}.yaml")
     tiny = load_run_config("tiny")
-    assert tiny.model == load_config("tiny") and (tiny.train.steps, tiny.train.batch_size, tiny.train.lr) == (2000, 2, 1e-3)
+    assert tiny.model == load_config("tiny") and (tiny.train.steps, tiny.train.batch_size, tiny.train.lr) == (
+        2000,
+        2,
+        1e-3,
+    )
     paper = load_run_config("paper-things")
     assert paper.model.model == load_config("paper").model and paper.train.epochs == 30
     # 30 epochs of OmniThings' 9216 training frames at batch 4 on one GPU: the 69,120 steps of before
@@ -109,11 +121,13 @@ def test_training_presets_load_and_are_typed():
 def test_train_overrides_are_typed_and_named():
     run = load_run_config("tiny", ["train.steps=500", "train.amp=false", "train.lr=3.0e-4", "model.update.iters=3"])
     assert (run.train.steps, run.train.amp, run.train.lr, run.model.model.update.iters) == (500, False, 3e-4, 3)
-    for bad, match in (("train.steps=1.5", r"'train.steps': expected an integer, got 1.5"),
-                       ("train.amp=1", r"'train.amp': expected true or false, got 1"),
-                       ("train.stepz=1", r"unknown key 'train.stepz'"),
-                       ("train.epochs=-2", r"'train.epochs': expected null or a positive number"),
-                       ("train.pct_start=1", r"'train.pct_start'")):
+    for bad, match in (
+        ("train.steps=1.5", r"'train.steps': expected an integer, got 1.5"),
+        ("train.amp=1", r"'train.amp': expected true or false, got 1"),
+        ("train.stepz=1", r"unknown key 'train.stepz'"),
+        ("train.epochs=-2", r"'train.epochs': expected null or a positive number"),
+        ("train.pct_start=1", r"'train.pct_start'"),
+    ):
         with pytest.raises(OmniDSConfigError, match=match):
             load_run_config("tiny", [bad])
     # an explicit step count replaces a recipe's epochs, unless epochs are given too

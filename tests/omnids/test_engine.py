@@ -35,8 +35,9 @@ def _run(toy_data, out, steps, resume=False, seed=0, stop_at_step=None, log_ever
     torch.manual_seed(0)
     task = SupervisedTask(ToyDepthNet())
     cfg = toy_config(steps, batch_size=batch_size, log_every=log_every, seed=seed)
-    return train(task, [toy_data], [1.0], cfg, out, {"test": True}, resume=resume, progress=False,
-                 stop_at_step=stop_at_step), task
+    return train(
+        task, [toy_data], [1.0], cfg, out, {"test": True}, resume=resume, progress=False, stop_at_step=stop_at_step
+    ), task
 
 
 def test_loss_decreases(toy_data, tmp_path):
@@ -136,10 +137,18 @@ dist.destroy_process_group()
 def test_two_process_gloo_run_agrees(toy_data, tmp_path):
     script = tmp_path / "ddp.py"
     script.write_text(DDP_SCRIPT.format(data=str(toy_data.ds.root), out=str(tmp_path / "ddp")))
-    env = {**os.environ, "OMP_NUM_THREADS": "1",
-           "PYTHONPATH": os.pathsep.join([str(Path(__file__).parents[1] / "support"), os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node=2",
-                           str(script)], capture_output=True, text=True, timeout=300, env=env)
+    env = {
+        **os.environ,
+        "OMP_NUM_THREADS": "1",
+        "PYTHONPATH": os.pathsep.join([str(Path(__file__).parents[1] / "support"), os.environ.get("PYTHONPATH", "")]),
+    }
+    proc = subprocess.run(
+        [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node=2", str(script)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert proc.stdout.count("RANK_OK") == 2
 

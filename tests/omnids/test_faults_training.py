@@ -65,8 +65,13 @@ def _assert_same_run(a: Path, b: Path) -> None:
 
 def _start_child(toy_root: Path, out: Path) -> subprocess.Popen:
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    return subprocess.Popen([sys.executable, str(SUPPORT), str(toy_root), str(out), str(STEPS), "--sleep", "0.4"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    return subprocess.Popen(
+        [sys.executable, str(SUPPORT), str(toy_root), str(out), str(STEPS), "--sleep", "0.4"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
 
 
 def _wait_for_rows(proc: subprocess.Popen, out: Path, rows: int, timeout_s: float = 120.0) -> None:
@@ -167,8 +172,9 @@ def test_cli_exit_status_after_a_signal_and_for_a_bug(monkeypatch, capsys, tmp_p
     argv = ["train", "--data", str(tmp_path), "--out", str(tmp_path / "run")]
     assert cli.main(argv) == 143
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == [f"omnids train: stopped by SIGTERM after step 5; checkpoint {tmp_path}/run/last.pt "
-                   "(continue with --resume)"]
+    assert err == [
+        f"omnids train: stopped by SIGTERM after step 5; checkpoint {tmp_path}/run/last.pt (continue with --resume)"
+    ]
 
     def bug(*args, **kw):
         raise ValueError("an internal inconsistency")

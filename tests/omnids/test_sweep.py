@@ -41,7 +41,9 @@ def test_sweep_recovers_a_textured_sphere(small_rig, aggregation):
     images = render_sphere(small_rig.rig, radius)
     invalid = np.stack([c.camera.invalid_mask() for c in small_rig.cameras])
     erp = ErpGrid(40, 160, 45.0)
-    sweep = SphericalSweep(small_rig.rig, erp, small_rig.index, SweepConfig(aggregation=aggregation, window=5, hypothesis_stride=1))
+    sweep = SphericalSweep(
+        small_rig.rig, erp, small_rig.index, SweepConfig(aggregation=aggregation, window=5, hypothesis_stride=1)
+    )
     res = sweep(torch.from_numpy(images), torch.from_numpy(invalid))
     true_index = small_rig.index.invdepth_to_index(1 / radius)
     err = (res.inv_index - true_index).abs()[res.valid]
@@ -75,7 +77,9 @@ def test_sweep_samples_at_most_one_chunk_at_a_time(small_rig, monkeypatch):
         return original(images_, usable, rig, points)
 
     monkeypatch.setattr(sw, "sample_cameras", spy)
-    sweep = SphericalSweep(small_rig.rig, ErpGrid(20, 80, 45.0), small_rig.index, SweepConfig(chunk=8, hypothesis_stride=1))
+    sweep = SphericalSweep(
+        small_rig.rig, ErpGrid(20, 80, 45.0), small_rig.index, SweepConfig(chunk=8, hypothesis_stride=1)
+    )
     cost, _ = sweep.cost_volume(images, invalid)
     assert cost.shape == (192, 20, 80)
     assert len(seen_shapes) == 192 // 8 and all(s == (8, 20, 80, 3) for s in seen_shapes)
@@ -98,7 +102,12 @@ def test_consistency_check_flags_disagreement(small_rig):
     cameras both sets see only part of the sphere (about a third at this scale), so the check is partial."""
     images = torch.from_numpy(render_sphere(small_rig.rig, 4.0))
     invalid = torch.from_numpy(np.stack([c.camera.invalid_mask() for c in small_rig.cameras]))
-    sweep = SphericalSweep(small_rig.rig, ErpGrid(40, 160, 45.0), small_rig.index, SweepConfig(consistency=True, window=5, aggregation="box"))
+    sweep = SphericalSweep(
+        small_rig.rig,
+        ErpGrid(40, 160, 45.0),
+        small_rig.index,
+        SweepConfig(consistency=True, window=5, aggregation="box"),
+    )
     res = sweep(images, invalid)
     noise = torch.from_numpy(np.random.default_rng(0).uniform(size=images.shape).astype(np.float32))
     res_noise = sweep(noise, invalid)

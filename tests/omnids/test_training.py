@@ -75,8 +75,15 @@ def test_predict_writes_what_omnibench_scores(tiny_setup, tmp_path):
     assert res.legacy["MAE"] is not None and res.frames["scored"] == [3]
     # the same numbers from the in-memory index maps
     idx = OmniFrames(root, "test").index
-    res2 = score_predictions(root, {3: idx.invdepth_to_index(pred)}, frames="test", protocol="legacy",
-                             pred_kind="index", progress=False, cache=False)
+    res2 = score_predictions(
+        root,
+        {3: idx.invdepth_to_index(pred)},
+        frames="test",
+        protocol="legacy",
+        pred_kind="index",
+        progress=False,
+        cache=False,
+    )
     assert res2.legacy["MAE"] == pytest.approx(res.legacy["MAE"], rel=1e-5)
 
 
@@ -85,8 +92,16 @@ def test_predict_on_a_raw_capture_with_point_cloud(reference_dir, tmp_path):
     import trimesh
 
     out = tmp_path / "itbt"
-    summary = run_predict(str(reference_dir / "itbt_sample"), str(out), method="sweep", frames="1", image_scale=0.25,
-                          point_clouds=True, progress=False, sweep_overrides={"grid": "20x80@45", "chunk": 48})
+    summary = run_predict(
+        str(reference_dir / "itbt_sample"),
+        str(out),
+        method="sweep",
+        frames="1",
+        image_scale=0.25,
+        point_clouds=True,
+        progress=False,
+        sweep_overrides={"grid": "20x80@45", "chunk": 48},
+    )
     assert summary.frames == [1]
     cloud = trimesh.load(out / "00001.ply")
     assert len(cloud.vertices) > 100 and cloud.colors.shape[1] == 4

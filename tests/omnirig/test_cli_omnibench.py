@@ -84,15 +84,61 @@ def test_malformed_inputs_exit_2_with_the_file_named(workspace, tmp_path, capsys
     assert main(["compare", str(wrong), str(workspace / "good.json")]) == 2
     assert "field 'schema'" in capsys.readouterr().err
     legacy = tmp_path / "legacy.json"
-    assert main(["score", "--dataset", str(workspace / "ds"), "--pred", str(workspace / "good"), "--grid", "gt",
-                 "--protocol", "legacy", "--quiet", "--no-cache", "--out", str(legacy)]) == 0
+    assert (
+        main(
+            [
+                "score",
+                "--dataset",
+                str(workspace / "ds"),
+                "--pred",
+                str(workspace / "good"),
+                "--grid",
+                "gt",
+                "--protocol",
+                "legacy",
+                "--quiet",
+                "--no-cache",
+                "--out",
+                str(legacy),
+            ]
+        )
+        == 0
+    )
     assert main(["compare", str(legacy), str(workspace / "good.json")]) == 2
     assert "protocol differs" in capsys.readouterr().err
-    assert main(["score", "--dataset", str(tmp_path), "--pred", str(workspace / "good"), "--quiet", "--no-cache",
-                 "--out", str(tmp_path / "x.json")]) == 2
+    assert (
+        main(
+            [
+                "score",
+                "--dataset",
+                str(tmp_path),
+                "--pred",
+                str(workspace / "good"),
+                "--quiet",
+                "--no-cache",
+                "--out",
+                str(tmp_path / "x.json"),
+            ]
+        )
+        == 2
+    )
     assert "no config.yaml" in capsys.readouterr().err
-    assert main(["score", "--dataset", str(workspace / "ds"), "--pred", str(workspace / "good"), "--quiet",
-                 "--no-cache", "--out", str(tmp_path / "x.json")]) == 2  # 80x320 predictions on the default 160x640 grid
+    assert (
+        main(
+            [
+                "score",
+                "--dataset",
+                str(workspace / "ds"),
+                "--pred",
+                str(workspace / "good"),
+                "--quiet",
+                "--no-cache",
+                "--out",
+                str(tmp_path / "x.json"),
+            ]
+        )
+        == 2
+    )  # 80x320 predictions on the default 160x640 grid
     assert "evaluation grid" in capsys.readouterr().err
 
 
@@ -100,15 +146,30 @@ def test_report_is_self_contained_html(workspace, tmp_path):
     assert main(["report", str(workspace / "bad.json"), "--out", str(tmp_path / "rep"), "--num-frames", "1"]) == 0
     page = (tmp_path / "rep" / "index.html").read_text()
     assert page.startswith("<!DOCTYPE html>") and page.count("data:image/png;base64,") >= 3
-    assert "src=\"http" not in page and "src='http" not in page  # nothing fetched from elsewhere
+    assert 'src="http' not in page and "src='http" not in page  # nothing fetched from elsewhere
     for text in ("cams_seeing", "<h2>Summary</h2>", "<h2>Frames</h2>", "GT inverse index", "&gt;1", "cam1"):
         assert text in page
 
 
 def test_regions_command_writes_maps(workspace, tmp_path):
     out = tmp_path / "maps"
-    assert main(["regions", "--dataset", str(workspace / "ds"), "--frames", "1", "--grid", "gt", "--out", str(out),
-                 "--no-cache"]) == 0
+    assert (
+        main(
+            [
+                "regions",
+                "--dataset",
+                str(workspace / "ds"),
+                "--frames",
+                "1",
+                "--grid",
+                "gt",
+                "--out",
+                str(out),
+                "--no-cache",
+            ]
+        )
+        == 0
+    )
     with np.load(out / "00001_regions.npz") as z:
         assert z["depth_edge"].shape == (GRID.height, GRID.width)
     doc = json.loads((out / "regions.json").read_text())

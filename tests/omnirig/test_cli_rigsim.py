@@ -66,9 +66,36 @@ def test_doctor_json(capsys):
 @pytest.mark.render
 def test_render_then_rerun_skips_everything(tmp_path, capsys):
     out = tmp_path / "tiny"
-    argv = ["render", "--scene", "analytic", "-p", "shape=spheres", "-p", "texture_res=32", "-p", "subdivisions=2",
-            "--rig", "omnimvs-urban", "--scale", "0.0625", "--frames", "1-2", "--out", str(out), "--seed", "5",
-            "--spp", "2", "--max-depth", "3", "--erp", "40x80", "--test-frames", "2", "--no-progress"]
+    argv = [
+        "render",
+        "--scene",
+        "analytic",
+        "-p",
+        "shape=spheres",
+        "-p",
+        "texture_res=32",
+        "-p",
+        "subdivisions=2",
+        "--rig",
+        "omnimvs-urban",
+        "--scale",
+        "0.0625",
+        "--frames",
+        "1-2",
+        "--out",
+        str(out),
+        "--seed",
+        "5",
+        "--spp",
+        "2",
+        "--max-depth",
+        "3",
+        "--erp",
+        "40x80",
+        "--test-frames",
+        "2",
+        "--no-progress",
+    ]
     assert main(argv) == 0
     assert "2 frame(s) rendered" in capsys.readouterr().out
     assert main(argv) == 0
@@ -83,8 +110,28 @@ def test_render_then_rerun_skips_everything(tmp_path, capsys):
 @pytest.mark.render
 def test_preview_writes_one_contact_sheet(tmp_path, capsys):
     sheet = tmp_path / "sheet.png"
-    assert main(["preview", "--scene", "analytic", "-p", "shape=box", "--rig", "omnimvs-urban", "--scale", "0.125",
-                 "--spp", "1", "--erp", "80x160", "--out", str(sheet)]) == 0
+    assert (
+        main(
+            [
+                "preview",
+                "--scene",
+                "analytic",
+                "-p",
+                "shape=box",
+                "--rig",
+                "omnimvs-urban",
+                "--scale",
+                "0.125",
+                "--spp",
+                "1",
+                "--erp",
+                "80x160",
+                "--out",
+                str(sheet),
+            ]
+        )
+        == 0
+    )
     img = read_png(sheet)
     assert img.ndim == 3 and img.shape[1] >= 4 * 100 and img.std() > 0
     assert "wrote" in capsys.readouterr().out
@@ -102,8 +149,14 @@ def test_usage_errors_exit_2_with_a_message(tmp_path, capsys):
 
 def test_parser_defaults():
     args = build_parser().parse_args(["render", "--scene", "things", "--frames", "1-64", "--out", "d"])
-    assert (args.spp, args.scale, args.erp, args.jobs, args.rig, args.pixel_filter) == (16, 1.0, "full", 1,
-                                                                                     "omnimvs-urban", "box")
+    assert (args.spp, args.scale, args.erp, args.jobs, args.rig, args.pixel_filter) == (
+        16,
+        1.0,
+        "full",
+        1,
+        "omnimvs-urban",
+        "box",
+    )
     args = build_parser().parse_args(["preview", "--scene", "things", "--out", "p.png"])
     assert (args.spp, args.scale) == (4, 0.5)
 
@@ -130,8 +183,14 @@ def test_min_depth_override_is_the_same_for_masks_preview_and_render(tmp_path):
     assert loaded.index.min_depth_m == 3.0 and loaded.dataset["min_depth"] == 3  # not mutated
     # masks and preview (_load_cfg) and render (DatasetJob.rig_config) give the same config
     cli_cfg = _load_cfg(str(rig), 0.0625, 2.0)
-    job = DatasetJob(out=tmp_path / "o", rig_source=str(rig), scene=SceneSource("analytic"), frames=(1,),
-                     scale=0.0625, min_depth_m=2.0)
+    job = DatasetJob(
+        out=tmp_path / "o",
+        rig_source=str(rig),
+        scene=SceneSource("analytic"),
+        frames=(1,),
+        scale=0.0625,
+        min_depth_m=2.0,
+    )
     assert cli_cfg.index == job.rig_config().index and cli_cfg.index.min_depth_m == 2.0
     assert main(["masks", str(rig), "--scale", "0.0625", "--min-depth", "2", "--out", str(tmp_path / "m")]) == 0
     written = read_config(tmp_path / "m" / "config.yaml")

@@ -17,10 +17,22 @@ from omnirig.demo import DemoConfig, main, run_demo
 def test_demo_reduced_end_to_end(tmp_path):
     """The default-suite variant: one frame, the sweep only, through render, predict, score and both pages."""
     out = tmp_path / "demo"
-    report = run_demo(DemoConfig(out=str(out), frames=1, stress_frames=0, scale=0.125, spp=1, methods=("sweep",),
-                                 progress=False, report_frames=1))
+    report = run_demo(
+        DemoConfig(
+            out=str(out),
+            frames=1,
+            stress_frames=0,
+            scale=0.125,
+            spp=1,
+            methods=("sweep",),
+            progress=False,
+            report_frames=1,
+        )
+    )
     html = report.read_text()
-    assert "sweep: |index error|" in html and "things frame 1" in html and 'href="reports/things/sweep/index.html"' in html
+    assert (
+        "sweep: |index error|" in html and "things frame 1" in html and 'href="reports/things/sweep/index.html"' in html
+    )
     summary = json.loads((out / "summary.json").read_text())
     assert summary["config"]["methods"] == ["sweep"] and summary["results"]["things"]["sweep"]["legacy"]["MAE"] > 0
     assert (out / "reports" / "things" / "sweep" / "index.html").is_file()
@@ -32,16 +44,27 @@ def test_demo_pipeline_end_to_end(tmp_path):
     from rigsim import load_rig
 
     # a tiny OmniDS for the 96x100 images of a 1/8-scale urban rig (random weights: the pipeline is tested)
-    cfg = load_config("tiny", ["model.input.image_scale=1.0", "model.context.use_dino=false",
-                               "model.context.deformable=false"])
+    cfg = load_config(
+        "tiny", ["model.input.image_scale=1.0", "model.context.use_dino=false", "model.context.deformable=false"]
+    )
     torch.manual_seed(0)
     model = factory.build_model(cfg, load_rig("omnimvs-urban").scaled(0.125))
     ckpt = tmp_path / "tiny.pt"
     save_checkpoint(ckpt, model)
 
     out = tmp_path / "demo"
-    report = run_demo(DemoConfig(out=str(out), frames=1, stress_frames=1, scale=0.125, spp=2, checkpoint=str(ckpt),
-                                 progress=False, report_frames=1))
+    report = run_demo(
+        DemoConfig(
+            out=str(out),
+            frames=1,
+            stress_frames=1,
+            scale=0.125,
+            spp=2,
+            checkpoint=str(ckpt),
+            progress=False,
+            report_frames=1,
+        )
+    )
     assert report == out / "index.html" and report.stat().st_size > 10_000
     html = report.read_text()
     assert "things" in html and "stress" in html and "sweep" in html and "omnids" in html
@@ -53,8 +76,14 @@ def test_demo_pipeline_end_to_end(tmp_path):
 
     for scene in ("things", "stress"):
         for method in ("sweep", "omnids"):
-            res = score_predictions(out / "data" / scene, out / "pred" / scene / method, frames="test",
-                                    protocol="full", progress=False, cache=False)
+            res = score_predictions(
+                out / "data" / scene,
+                out / "pred" / scene / method,
+                frames="test",
+                protocol="full",
+                progress=False,
+                cache=False,
+            )
             assert summary["results"][scene][method]["legacy"] == res.legacy
             assert (out / "reports" / scene / method / "index.html").is_file()
 

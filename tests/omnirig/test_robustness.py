@@ -25,8 +25,17 @@ def tiny(tmp_path_factory) -> Path:
     from rigsim.render.generate import DatasetJob, SceneSource, render_dataset
 
     out = tmp_path_factory.mktemp("rob") / "things"
-    job = DatasetJob(out=out, rig_source="omnimvs-urban", scene=SceneSource(generator="things"), frames=(1,),
-                     seed=3, scale=0.125, settings=RenderSettings(spp=2), test_frames=(1,), progress=False)
+    job = DatasetJob(
+        out=out,
+        rig_source="omnimvs-urban",
+        scene=SceneSource(generator="things"),
+        frames=(1,),
+        seed=3,
+        scale=0.125,
+        settings=RenderSettings(spp=2),
+        test_frames=(1,),
+        progress=False,
+    )
     assert render_dataset(job, log=lambda *_: None).ok
     return out
 
@@ -39,9 +48,24 @@ def _state(root: Path) -> dict[str, int]:
 def test_end_to_end_resume_and_gt_untouched(tiny, tmp_path):
     out = tmp_path / "rob"
     clean_before = _state(tiny)
-    argv = ["--dataset", str(tiny), "--out", str(out), "--method", "sweep", "--baseline", "none",
-            "--corruptions", "gaussian_noise,calibration_drift", "--severities", "1,2", "--frames", "1",
-            "--no-progress", *SWEEP]
+    argv = [
+        "--dataset",
+        str(tiny),
+        "--out",
+        str(out),
+        "--method",
+        "sweep",
+        "--baseline",
+        "none",
+        "--corruptions",
+        "gaussian_noise,calibration_drift",
+        "--severities",
+        "1,2",
+        "--frames",
+        "1",
+        "--no-progress",
+        *SWEEP,
+    ]
     assert rb.main(argv) == 0
     assert _state(tiny) == clean_before, "the clean dataset must not be written"
 
@@ -54,13 +78,15 @@ def test_end_to_end_resume_and_gt_untouched(tiny, tmp_path):
             assert cell["frames_scored"] == 1 and np.isfinite(cell["legacy"]["MAE"])
             assert cell["regions"], "full protocol with regions"
             rel = cell["relative_degradation"]["MAE"]
-            assert rel == pytest.approx((cell["legacy"]["MAE"] - md["clean"]["legacy"]["MAE"])
-                                        / md["clean"]["legacy"]["MAE"])
+            assert rel == pytest.approx(
+                (cell["legacy"]["MAE"] - md["clean"]["legacy"]["MAE"]) / md["clean"]["legacy"]["MAE"]
+            )
     # scores equal omnibench's own scoring of the same predictions
     from benchmark.evaluate import score_predictions
 
-    res = score_predictions(tiny, out / "pred" / "sweep" / "gaussian_noise" / "s2", frames=[1], protocol="full",
-                            progress=False)
+    res = score_predictions(
+        tiny, out / "pred" / "sweep" / "gaussian_noise" / "s2", frames=[1], protocol="full", progress=False
+    )
     assert res.legacy == md["cells"]["gaussian_noise"]["2"]["legacy"]
 
     clean = OmniMVSDataset.open(tiny)
@@ -105,8 +131,11 @@ def test_end_to_end_resume_and_gt_untouched(tiny, tmp_path):
     again = _state(out)
     assert image.read_bytes() == good, "same seed, same bytes"
     assert again["pred/sweep/gaussian_noise/s1/00001.tiff"] != after["pred/sweep/gaussian_noise/s1/00001.tiff"]
-    for k in ("pred/sweep/gaussian_noise/s2/00001.tiff", "pred/sweep/calibration_drift/s1/00001.tiff",
-              "data/calibration_drift/s2/" + rb.CELL_MARKER):
+    for k in (
+        "pred/sweep/gaussian_noise/s2/00001.tiff",
+        "pred/sweep/calibration_drift/s1/00001.tiff",
+        "data/calibration_drift/s2/" + rb.CELL_MARKER,
+    ):
         assert again[k] == after[k], k
     assert json.loads((out / "robustness.json").read_text())["methods"]["sweep"] == md
 
@@ -129,7 +158,9 @@ def test_nominal_rig_render_reproduces_the_clean_images(tiny, tmp_path):
     job = rb.drift_job(ds, tmp_path / "s0", 0, [1], seed=0, jobs=1, progress=False)
     assert render_dataset(job, log=lambda *_: None).ok
     for k in range(ds.num_cameras):
-        assert (tmp_path / "s0" / ds.image_path(k, 1).relative_to(tiny)).read_bytes() == ds.image_path(k, 1).read_bytes()
+        assert (tmp_path / "s0" / ds.image_path(k, 1).relative_to(tiny)).read_bytes() == ds.image_path(
+            k, 1
+        ).read_bytes()
     rb.check_same_scene(tiny, tmp_path / "s0", 1)
 
 
@@ -151,11 +182,14 @@ def test_mean_corruption_error_by_hand():
 
 
 @pytest.mark.render
-@pytest.mark.parametrize("args,names", [
-    (["--corruptions", "jpeg,frost"], ["--corruptions", "frost"]),
-    (["--severities", "0-7"], ["--severities", "1-5"]),
-    (["--sweep-window", "4"], ["--sweep-window", "odd"]),
-])
+@pytest.mark.parametrize(
+    "args,names",
+    [
+        (["--corruptions", "jpeg,frost"], ["--corruptions", "frost"]),
+        (["--severities", "0-7"], ["--severities", "1-5"]),
+        (["--sweep-window", "4"], ["--sweep-window", "odd"]),
+    ],
+)
 def test_bad_options(tiny, tmp_path, user_error, args, names):
     user_error(rb.main, ["--dataset", tiny, "--out", tmp_path / "o", *args], names=names)
 
@@ -177,6 +211,24 @@ def test_drift_needs_a_rendered_dataset(tiny, tmp_path, user_error):
     from rigsim.config import write_config
 
     write_config(cfg, ds / "config.yaml")
-    user_error(rb.main, ["--dataset", ds, "--out", tmp_path / "o", "--corruptions", "calibration_drift",
-                         "--severities", "1", "--frames", "1", "--baseline", "none", "--no-progress", *SWEEP],
-               names=["rigsim"], may_write=["o"])
+    user_error(
+        rb.main,
+        [
+            "--dataset",
+            ds,
+            "--out",
+            tmp_path / "o",
+            "--corruptions",
+            "calibration_drift",
+            "--severities",
+            "1",
+            "--frames",
+            "1",
+            "--baseline",
+            "none",
+            "--no-progress",
+            *SWEEP,
+        ],
+        names=["rigsim"],
+        may_write=["o"],
+    )

@@ -13,8 +13,23 @@ import pytest
 
 from omnirig import study
 
-ARGS = ["--scene", "things", "-p", "n_objects_min=4", "-p", "n_objects_max=8", "--frames", "1", "--scale", "0.125",
-        "--spp", "2", "--seed", "3", "--no-progress"]
+ARGS = [
+    "--scene",
+    "things",
+    "-p",
+    "n_objects_min=4",
+    "-p",
+    "n_objects_max=8",
+    "--frames",
+    "1",
+    "--scale",
+    "0.125",
+    "--spp",
+    "2",
+    "--seed",
+    "3",
+    "--no-progress",
+]
 
 
 @pytest.fixture(scope="module")
@@ -66,9 +81,25 @@ def test_numbers_equal_omnibench_score(tiny_study, tmp_path, protocol):
     for label, r in s["rigs"].items():
         for method, m in r["methods"].items():
             res_path = tmp_path / f"{label}-{method}.json"
-            assert omnibench(["score", "--dataset", str(out / "data" / label), "--pred", m["predictions"],
-                              "--protocol", protocol, "--out", str(res_path), "--quiet",
-                              "--cache-dir", str(tmp_path / "cache")]) == 0
+            assert (
+                omnibench(
+                    [
+                        "score",
+                        "--dataset",
+                        str(out / "data" / label),
+                        "--pred",
+                        m["predictions"],
+                        "--protocol",
+                        protocol,
+                        "--out",
+                        str(res_path),
+                        "--quiet",
+                        "--cache-dir",
+                        str(tmp_path / "cache"),
+                    ]
+                )
+                == 0
+            )
             res = Results.read(res_path)
             if protocol == "legacy":
                 assert m["legacy"] == res.summary["legacy"]
@@ -76,8 +107,9 @@ def test_numbers_equal_omnibench_score(tiny_study, tmp_path, protocol):
                 assert m["full"]["frame_mean"] == res.summary["frame_mean"]
                 assert m["full"]["pooled"] == res.summary["pooled"]
                 for name, reg in res.regions.items():
-                    assert [(x["label"], x["share"], x["metrics"]) for x in m["regions"][name]] == \
-                           [(x["label"], x["share"], x["metrics"]) for x in reg["labels"]]
+                    assert [(x["label"], x["share"], x["metrics"]) for x in m["regions"][name]] == [
+                        (x["label"], x["share"], x["metrics"]) for x in reg["labels"]
+                    ]
                 assert {"latitude", "cams_seeing"} <= set(m["regions"])
             checked += 1
     assert checked >= 2
@@ -128,9 +160,16 @@ def test_back_to_back_and_fov_specs(tmp_path):
     assert study.rig_cost(narrow.config)["valid_pixels"] < study.rig_cost(load_rig("omnimvs-urban"))["valid_pixels"]
 
 
-@pytest.mark.parametrize("spec, field", [("ring:radius=0.5", "n=NUMBER"), ("ring:n=3,speed=2", "speed"),
-                                         ("nosuchrig", "nosuchrig"), ("bad label=ring:n=3", "label"),
-                                         ("omnimvs-urban:fov=x", "fov")])
+@pytest.mark.parametrize(
+    "spec, field",
+    [
+        ("ring:radius=0.5", "n=NUMBER"),
+        ("ring:n=3,speed=2", "speed"),
+        ("nosuchrig", "nosuchrig"),
+        ("bad label=ring:n=3", "label"),
+        ("omnimvs-urban:fov=x", "fov"),
+    ],
+)
 def test_bad_rig_specs(user_error, tmp_path, spec, field):
     msg = user_error(study.main, ["--rig", spec, "--scene", "things", "--out", str(tmp_path / "o")], names=(field,))
     assert spec in msg
@@ -141,8 +180,9 @@ def test_ray_executor_is_the_render_one(tmp_path):
     pytest.importorskip("ray")
     from rigsim.render.ray_executor import RayExecutor
 
-    cfg = study.StudyConfig(rigs=("omnimvs-urban",), scene="things", out=str(tmp_path), executor="ray",
-                            address="ray://head:10001")
+    cfg = study.StudyConfig(
+        rigs=("omnimvs-urban",), scene="things", out=str(tmp_path), executor="ray", address="ray://head:10001"
+    )
     ex = study._executor(cfg)
     assert isinstance(ex, RayExecutor) and ex.name == "ray" and ex.options.address == "ray://head:10001"
     assert study._executor(study.StudyConfig(rigs=("omnimvs-urban",), scene="things", out=str(tmp_path))) is None

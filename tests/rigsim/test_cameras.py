@@ -105,10 +105,12 @@ def _models():
     return {
         "ocam": ocam,
         "equidistant": EquidistantCamera((768, 800), 220.0, focal_px=199.0, principal_point=(399.5, 383.5)),
-        "kannala_brandt": KannalaBrandtCamera((768, 800), 200.0, focal_px=(205.0, 203.0), principal_point=(400.2, 382.9),
-                                              k=(0.01, -0.002, 0.0003, 0.0)),
-        "double_sphere": DoubleSphereCamera((768, 800), 200.0, focal_px=(150.0, 151.0), principal_point=(399.5, 383.5),
-                                            xi=-0.2, alpha=0.6),
+        "kannala_brandt": KannalaBrandtCamera(
+            (768, 800), 200.0, focal_px=(205.0, 203.0), principal_point=(400.2, 382.9), k=(0.01, -0.002, 0.0003, 0.0)
+        ),
+        "double_sphere": DoubleSphereCamera(
+            (768, 800), 200.0, focal_px=(150.0, 151.0), principal_point=(399.5, 383.5), xi=-0.2, alpha=0.6
+        ),
     }
 
 
@@ -201,8 +203,9 @@ def test_fit_inv_poly_roundtrips_user_ocam(sunny):
     for entry in sunny.cameras:
         cam = entry.camera
         inv = fit_inv_poly(cam.poly, cam.max_fov_deg, tol_px=1e-3)
-        refit = OcamCamera(cam.image_size, cam.max_fov_deg, poly=cam.poly, inv_poly=inv, center_rc=cam.center_rc,
-                           affine=cam.affine)
+        refit = OcamCamera(
+            cam.image_size, cam.max_fov_deg, poly=cam.poly, inv_poly=inv, center_rc=cam.center_rc, affine=cam.affine
+        )
         assert refit.roundtrip_error_px(step=4) < 0.01
         assert refit.roundtrip_error_px(step=4) < cam.roundtrip_error_px(step=4)
 
@@ -212,8 +215,9 @@ def test_fit_poly_from_inv_poly(sunny):
     poly = fit_poly(cam.inv_poly, cam.max_fov_deg, tol_px=0.01)
     np.testing.assert_allclose(poly[0], cam.poly[0], rtol=1e-3)  # recovers the calibration's a0
     assert poly[1] == 0.0  # OCamCalib keeps a1 = 0
-    refit = OcamCamera(cam.image_size, cam.max_fov_deg, poly=poly, inv_poly=cam.inv_poly, center_rc=cam.center_rc,
-                       affine=cam.affine)
+    refit = OcamCamera(
+        cam.image_size, cam.max_fov_deg, poly=poly, inv_poly=cam.inv_poly, center_rc=cam.center_rc, affine=cam.affine
+    )
     assert refit.roundtrip_error_px(step=4) < 0.01
 
 
@@ -248,8 +252,13 @@ def test_kannala_brandt_matches_opencv_fisheye():
     stays in front of the camera (theta < 90 deg); beyond, our model continues the same theta_d(theta)."""
     import cv2
 
-    cam = KannalaBrandtCamera(image_size=(480, 640), max_fov_deg=200.0, focal_px=(210.5, 208.25),
-                              principal_point=(321.3, 238.7), k=(0.05, -0.012, 0.003, -0.0004))
+    cam = KannalaBrandtCamera(
+        image_size=(480, 640),
+        max_fov_deg=200.0,
+        focal_px=(210.5, 208.25),
+        principal_point=(321.3, 238.7),
+        k=(0.05, -0.012, 0.003, -0.0004),
+    )
     rng = np.random.default_rng(0)
     theta = rng.uniform(0.0, math.radians(85.0), 400)
     phi = rng.uniform(-math.pi, math.pi, 400)
@@ -278,8 +287,13 @@ def test_degenerate_ocam_polynomials_are_refused():
     """All-zero (zero focal) and sign-flipped OCam polynomials used to render a bogus dataset with exit 0."""
     from rigsim import CameraError, OcamCamera
 
-    good = dict(image_size=(100, 100), max_fov_deg=200.0, poly=(-30.0, 0.0, 0.001), inv_poly=(40.0, 25.0, 2.0),
-                center_rc=(49.5, 49.5))
+    good = dict(
+        image_size=(100, 100),
+        max_fov_deg=200.0,
+        poly=(-30.0, 0.0, 0.001),
+        inv_poly=(40.0, 25.0, 2.0),
+        center_rc=(49.5, 49.5),
+    )
     OcamCamera(**good)
     with pytest.raises(CameraError, match="zero focal length"):
         OcamCamera(**{**good, "poly": (0.0, 0.0, 0.0)})

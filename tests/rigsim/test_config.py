@@ -161,12 +161,19 @@ def test_implausible_rigs_are_warned_about_not_refused():
     cam0 = cams[0].camera
     cams[0] = dataclasses.replace(cams[0], camera=dataclasses.replace(cam0, principal_point=(400.0, 15.5)))
     blind = EquidistantCamera(image_size=(32, 32), max_fov_deg=0.01, focal_px=1000.0, principal_point=(15.5, 15.5))
-    cams[3] = dataclasses.replace(cams[3], camera=blind, pose=Pose(rotvec=(0.0, 0.0, 0.0), translation_m=(0.0, 0.0, 5.0)))
+    cams[3] = dataclasses.replace(
+        cams[3], camera=blind, pose=Pose(rotvec=(0.0, 0.0, 0.0), translation_m=(0.0, 0.0, 5.0))
+    )
     bad = dataclasses.replace(good, cameras=cams, dataset={**good.dataset, "start": 9, "end": 3})
     text = "\n".join(rig_warnings(bad, "rig.yaml"))
-    for expected in ("duplicate camera ids [1]", "share ['mask1.png']", "'cameras[1].pose', 'cameras[2].pose'",
-                     "cameras[0]': the optical axis projects", "cameras[3]': every pixel is beyond max_fov",
-                     "start 9 is after end 3"):
+    for expected in (
+        "duplicate camera ids [1]",
+        "share ['mask1.png']",
+        "'cameras[1].pose', 'cameras[2].pose'",
+        "cameras[0]': the optical axis projects",
+        "cameras[3]': every pixel is beyond max_fov",
+        "start 9 is after end 3",
+    ):
         assert expected in text, expected
     assert text.count("rig.yaml:") == 7  # cameras[0] also sees nothing: its circle lies outside the image
 

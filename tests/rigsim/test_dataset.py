@@ -58,8 +58,19 @@ def test_layout_is_exactly_the_spec(tmp_path):
     root = tmp_path / "d"
     _write_small(root, frames=(1,))
     files = sorted(str(p.relative_to(root)) for p in root.rglob("*") if p.is_file())
-    assert files == ["cam1/00001.png", "cam2/00001.png", "cam3/00001.png", "cam4/00001.png", "config.yaml",
-                     "mask1.png", "mask2.png", "mask3.png", "mask4.png", "omnidepth_gt_640/00001.tiff", "splits.yaml"]
+    assert files == [
+        "cam1/00001.png",
+        "cam2/00001.png",
+        "cam3/00001.png",
+        "cam4/00001.png",
+        "config.yaml",
+        "mask1.png",
+        "mask2.png",
+        "mask3.png",
+        "mask4.png",
+        "omnidepth_gt_640/00001.tiff",
+        "splits.yaml",
+    ]
 
 
 def test_tiff_is_two_pages_with_the_right_dtypes(tmp_path):

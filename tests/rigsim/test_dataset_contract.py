@@ -34,10 +34,15 @@ def test_the_rigsim_section_is_typed_and_round_trips(box_dataset):
     assert parse_rigsim_section(None) == RigsimSection()
 
 
-@pytest.mark.parametrize("bad, key", [({"gt_erp": {"height": 32, "width": 64}}, "rigsim.gt_erp"),
-                                      ({"thin_width_px": 0}, "rigsim.thin_width_px"),
-                                      ({"extras": "visibility_erp"}, "rigsim.extras"),
-                                      ({"seed": 1.5}, "rigsim.seed")])
+@pytest.mark.parametrize(
+    "bad, key",
+    [
+        ({"gt_erp": {"height": 32, "width": 64}}, "rigsim.gt_erp"),
+        ({"thin_width_px": 0}, "rigsim.thin_width_px"),
+        ({"extras": "visibility_erp"}, "rigsim.extras"),
+        ({"seed": 1.5}, "rigsim.seed"),
+    ],
+)
 def test_a_bad_section_names_its_key(bad, key):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         parse_rigsim_section(bad, "x/config.yaml", error=ConfigError)
@@ -68,15 +73,23 @@ def test_network_gt_on_another_grid_is_the_one_resampler(box_dataset):
     dst = ErpGrid(8, 32, 45.0)
     frames = OmniFrames(box_dataset.root, frames=[1, 2], erp=dst)
     g, valid = frames.gt_on_grid(1, GRID.width)
-    want_g, want_valid = gt_index_and_valid(resample(box_dataset.read_gt_invdepth(1, GRID.width), GRID, dst, "nearest"),
-                                            box_dataset.index)
+    want_g, want_valid = gt_index_and_valid(
+        resample(box_dataset.read_gt_invdepth(1, GRID.width), GRID, dst, "nearest"), box_dataset.index
+    )
     np.testing.assert_array_equal(g, want_g)
     np.testing.assert_array_equal(valid, want_valid)
 
 
-KINDS = [("instance_erp", np.uint16, None), ("semantic_erp", np.uint16, None), ("visibility_erp", np.uint8, None),
-         ("backface_erp", np.uint16, None), ("thin_erp", np.uint8, None), ("normal_erp", np.float32, 3),
-         ("range_cam%d", np.float32, None), ("instance_cam%d", np.uint16, None)]
+KINDS = [
+    ("instance_erp", np.uint16, None),
+    ("semantic_erp", np.uint16, None),
+    ("visibility_erp", np.uint8, None),
+    ("backface_erp", np.uint16, None),
+    ("thin_erp", np.uint8, None),
+    ("normal_erp", np.float32, 3),
+    ("range_cam%d", np.float32, None),
+    ("instance_cam%d", np.uint16, None),
+]
 
 
 @pytest.mark.parametrize("kind, dtype, channels", KINDS, ids=[k[0] for k in KINDS])

@@ -88,8 +88,12 @@ def test_parse():
 
 
 # -- rigsim.erp.resample: values on known fields --------------------------------------------------------
-RESAMPLE_GRIDS = [(ErpGrid(64, 128, 90.0), ErpGrid(32, 64, 45.0)), (ErpGrid(40, 80, 45.0), ErpGrid(160, 640, 45.0)),
-                  (ERP_PRESETS["full"], ERP_PRESETS["legacy"]), (ErpGrid(33, 90, 60.0), ErpGrid(20, 77, 59.0))]
+RESAMPLE_GRIDS = [
+    (ErpGrid(64, 128, 90.0), ErpGrid(32, 64, 45.0)),
+    (ErpGrid(40, 80, 45.0), ErpGrid(160, 640, 45.0)),
+    (ERP_PRESETS["full"], ERP_PRESETS["legacy"]),
+    (ErpGrid(33, 90, 60.0), ErpGrid(20, 77, 59.0)),
+]
 
 
 @pytest.mark.parametrize("method", ["nearest", "bilinear"])

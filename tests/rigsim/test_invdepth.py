@@ -15,8 +15,10 @@ from rigsim import (
 )
 
 
-@pytest.mark.parametrize("min_depth, step, n", [(1.65, 0.0031730921783277794, 192), (0.5, 0.010471204188481674, 192),
-                                                (0.55, 0.009519276534983339, 193)])
+@pytest.mark.parametrize(
+    "min_depth, step, n",
+    [(1.65, 0.0031730921783277794, 192), (0.5, 0.010471204188481674, 192), (0.55, 0.009519276534983339, 193)],
+)
 def test_constants_spec_6_1(min_depth, step, n):
     idx = InverseDepthIndex(min_depth)
     assert idx.step == step  # bit-exact
@@ -89,8 +91,14 @@ def test_nan_inf_and_too_close_are_invalid():
     n = idx.num_invdepth
     too_close = np.float32(EPS + (n + 0.5) * idx.step)
     just_ok = np.float32(EPS + (n - 0.01) * idx.step)
-    gt = _gt_with([(slice(30, 31), slice(30, 31), np.nan), (slice(30, 31), slice(33, 34), np.inf),
-                   (slice(33, 34), slice(30, 31), too_close), (slice(33, 34), slice(33, 34), just_ok)])
+    gt = _gt_with(
+        [
+            (slice(30, 31), slice(30, 31), np.nan),
+            (slice(30, 31), slice(33, 34), np.inf),
+            (slice(33, 34), slice(30, 31), too_close),
+            (slice(33, 34), slice(33, 34), just_ok),
+        ]
+    )
     g, valid = gt_index_and_valid(gt, idx)
     assert not valid[30, 30] and not valid[30, 33] and not valid[33, 30]
     assert valid[33, 33]  # upper bound is N = 192, not 191

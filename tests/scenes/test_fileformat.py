@@ -237,17 +237,11 @@ def test_error_unknown_keys(tmp_path):
     _err(
         tmp_path,
         BASE
-        + "    transform: {translate: [0, 0, 4], spin: 3}\n".replace(
-            "    transform: {translate: [0, 0, 4]}\n", ""
-        ),
+        + "    transform: {translate: [0, 0, 4], spin: 3}\n".replace("    transform: {translate: [0, 0, 4]}\n", ""),
         r"unknown key 'spin'",
     )
-    _err(
-        tmp_path, BASE + "    material: {type: diffuse, shininess: 3}\n", r"material: unknown key 'shininess'"
-    )
-    _err(
-        tmp_path, BASE + "    material: {texture: {procedural: checker, rings: 3}}\n", r"unknown key 'rings'"
-    )
+    _err(tmp_path, BASE + "    material: {type: diffuse, shininess: 3}\n", r"material: unknown key 'shininess'")
+    _err(tmp_path, BASE + "    material: {texture: {procedural: checker, rings: 3}}\n", r"unknown key 'rings'")
     _err(tmp_path, BASE + "lights:\n  - {type: sun, colour: 3}\n", r"lights\[0\]: unknown key 'colour'")
 
 
@@ -326,15 +320,14 @@ def test_error_validation_names_object(tmp_path):
     msg = _err(tmp_path, BASE.replace("translate: [0, 0, 4]", "translate: [0, 0, 0.8]"), r"'cube'.*camera 0")
     assert "clearance" in msg
     # the file can relax the rig settings
-    _load(
-        tmp_path, BASE.replace("translate: [0, 0, 4]", "translate: [0, 0, 1.4]") + "rig: {clearance_m: 0.1}\n"
-    )
+    _load(tmp_path, BASE.replace("translate: [0, 0, 4]", "translate: [0, 0, 1.4]") + "rig: {clearance_m: 0.1}\n")
     _err(tmp_path, BASE + "bounds: [[-1, -1, -1], [1, 1, 1]]\n", r"leave the scene bounds")
 
 
 def test_library_materials_and_sunsky(tmp_path):
     text = BASE.replace("  - name: cube\n", "  - name: cube\n    material: {library: brick, resolution: 128}\n", 1) + (
-        "lights:\n  - {type: sunsky, elevation_deg: 30, azimuth_deg: 90, turbidity: 4}\n")
+        "lights:\n  - {type: sunsky, elevation_deg: 30, azimuth_deg: 90, turbidity: 4}\n"
+    )
     s = _load(tmp_path, text)
     mat = s.object("cube").material
     assert mat.kind == "principled" and mat.texture.resolution == (128, 128) and mat.bump is not None
@@ -344,7 +337,10 @@ def test_library_materials_and_sunsky(tmp_path):
     # the same file and seed give the same material (drawn from the file's random stream)
     assert _load(tmp_path, text).object("cube").material.digest() == mat.digest()
     _err(tmp_path, text.replace("library: brick", "library: marble"), r"material.library: expected one of")
-    _err(tmp_path, text.replace("resolution: 128", "resolution: 128, roughness: 0.2"),
-         r"a 'library' material takes only 'resolution'")
+    _err(
+        tmp_path,
+        text.replace("resolution: 128", "resolution: 128, roughness: 0.2"),
+        r"a 'library' material takes only 'resolution'",
+    )
     _err(tmp_path, text.replace("elevation_deg: 30", "elevation_deg: -10"), r"lights\[0\].*above the horizon")
     _err(tmp_path, text.replace("turbidity: 4", "turbidity: 40"), r"lights\[0\].turbidity: expected a number <= 10")

@@ -58,13 +58,9 @@ def test_list_generators():
 def test_unknown_generator_and_params():
     with pytest.raises(scenes.SceneError, match=r"unknown scene generator 'thing'.*did you mean 'things'"):
         scenes.build_scene("thing", None, 0)
-    with pytest.raises(
-        scenes.SceneError, match=r"generator 'things': unknown parameter 'n_object_max'.*n_objects_max"
-    ):
+    with pytest.raises(scenes.SceneError, match=r"generator 'things': unknown parameter 'n_object_max'.*n_objects_max"):
         scenes.build_scene("things", {"n_object_max": 3}, 0)
-    with pytest.raises(
-        scenes.SceneError, match=r"generator 'things': parameter 'n_objects_max': expected an integer"
-    ):
+    with pytest.raises(scenes.SceneError, match=r"generator 'things': parameter 'n_objects_max': expected an integer"):
         scenes.build_scene("things", {"n_objects_max": "many"}, 0)
     with pytest.raises(scenes.SceneError, match=r"parameter 'weather': expected one of"):
         scenes.build_scene("urban", {"weather": "rainy"}, 0)
@@ -297,13 +293,9 @@ def test_analytic_exact_distances():
     assert np.allclose(np.asarray(sph.analytic["matrix"]), np.diag([5, 5, 5, 1]))
     box = scenes.build_scene("analytic", {"shape": "box", "box_half_extents_m": [3, 2, 4]}, 0).object("box")
     assert np.allclose(box.world_bounds(), [[-3, -2, -4], [3, 2, 4]])
-    planes = scenes.build_scene(
-        "analytic", {"shape": "planes", "floor_distance_m": 1.25, "wall_distance_m": 2.5}, 0
-    )
+    planes = scenes.build_scene("analytic", {"shape": "planes", "floor_distance_m": 1.25, "wall_distance_m": 2.5}, 0)
     fl, wa = planes.object("floor_plane").world_mesh(), planes.object("wall_plane").world_mesh()
     assert np.allclose(fl.vertices[:, 1], 1.25) and np.allclose(fl.face_normals, [0, -1, 0])
     assert np.allclose(wa.vertices[:, 2], 2.5) and np.allclose(wa.face_normals, [0, 0, -1])
     sp = scenes.build_scene("analytic", {"shape": "spheres"}, 0).object("object_sphere")
     assert np.allclose(np.linalg.norm(sp.world_vertices() - [0, 0, 3], axis=1), 1.0)
-
-

@@ -42,8 +42,18 @@ def test_glass_chrome_and_errors():
 
 def test_new_material_fields_are_checked_and_leave_old_digests_alone():
     plain = scenes.Material("m", albedo=(0.5, 0.5, 0.5))
-    assert set(plain.to_dict()) == {"name", "kind", "albedo", "texture", "roughness", "ior", "metal",
-                                    "specular_tint", "emission", "two_sided"}
+    assert set(plain.to_dict()) == {
+        "name",
+        "kind",
+        "albedo",
+        "texture",
+        "roughness",
+        "ior",
+        "metal",
+        "specular_tint",
+        "emission",
+        "two_sided",
+    }
     with pytest.raises(scenes.SceneError, match=r"material 'm': metallic must be in \[0, 1\]"):
         scenes.Material("m", kind="principled", metallic=2.0)
     with pytest.raises(scenes.SceneError, match=r"bump_scale must be >= 0"):

@@ -177,9 +177,7 @@ def test_uv_atlas_distinct_tiles():
 
 
 def test_area_light_object():
-    o = g.make_area_light(
-        "panel", 2.0, 1.0, g.translation([0, -2, 0]) @ g.rotation_x(-np.pi / 2), (5, 5, 5), 7
-    )
+    o = g.make_area_light("panel", 2.0, 1.0, g.translation([0, -2, 0]) @ g.rotation_x(-np.pi / 2), (5, 5, 5), 7)
     wm = o.world_mesh()
     assert np.allclose(wm.face_normals, [0, 1, 0])  # emits downwards
     assert np.ptp(wm.vertices, axis=0) == pytest.approx([2.0, 0.0, 1.0])
@@ -268,9 +266,7 @@ def test_hash_parts_and_stability():
     m = g.box([1, 1, 1])
     v = np.asarray(m.vertices).copy()
     v[v == 0] = -0.0
-    e = _scene(
-        _obj("box", trimesh.Trimesh(v, m.faces, process=False), 1, g.translation([0, 0, 5]), watertight=True)
-    )
+    e = _scene(_obj("box", trimesh.Trimesh(v, m.faces, process=False), 1, g.translation([0, 0, 5]), watertight=True))
     assert e.geometry_hash() == a.geometry_hash()
 
 
@@ -336,13 +332,9 @@ def test_geometry_and_id_problems():
     tex = Material(texture=make_texture("checker", 8, np.random.default_rng(0)))
     no_uv = find_problems(_scene(_obj("no_uv", g.box([1, 1, 1]), 1, g.translation([0, 0, 5]), material=tex)))
     assert any("no UVs" in p for p in no_uv)
-    mirror = find_problems(
-        _scene(_obj("m", g.box([1, 1, 1]), 1, g.translation([0, 0, 5]) @ g.scaling([-1, 1, 1])))
-    )
+    mirror = find_problems(_scene(_obj("m", g.box([1, 1, 1]), 1, g.translation([0, 0, 5]) @ g.scaling([-1, 1, 1]))))
     assert any("determinant" in p for p in mirror)
-    bad_cls = find_problems(
-        _scene(_obj("c", g.box([1, 1, 1]), 1, g.translation([0, 0, 5]), semantic_class="blob"))
-    )
+    bad_cls = find_problems(_scene(_obj("c", g.box([1, 1, 1]), 1, g.translation([0, 0, 5]), semantic_class="blob")))
     assert any("unknown semantic class 'blob'" in p for p in bad_cls)
 
 

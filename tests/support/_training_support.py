@@ -62,8 +62,18 @@ class ToyDepthNet(nn.Module):  # not an OmniDS: SupervisedTask.export writes not
 def toy_config(steps: int, **kw):
     from omnids.engine import TrainConfig
 
-    return TrainConfig(**{"steps": steps, "batch_size": 2, "lr": 1e-3, "ckpt_every": 3, "log_every": 1, "seed": 0,
-                          "device": "cpu", **kw})
+    return TrainConfig(
+        **{
+            "steps": steps,
+            "batch_size": 2,
+            "lr": 1e-3,
+            "ckpt_every": 3,
+            "log_every": 1,
+            "seed": 0,
+            "device": "cpu",
+            **kw,
+        }
+    )
 
 
 def toy_task(sleep_s: float = 0.0):
@@ -90,8 +100,16 @@ def main(argv: list[str]) -> int:
     sleep_s = float(argv[argv.index("--sleep") + 1]) if "--sleep" in argv else 0.0
     torch.set_num_threads(1)
     try:
-        train(toy_task(sleep_s), [OmniFrames(data, "train")], [1.0], toy_config(steps), out, {"test": True},
-              resume=resume, progress=False)
+        train(
+            toy_task(sleep_s),
+            [OmniFrames(data, "train")],
+            [1.0],
+            toy_config(steps),
+            out,
+            {"test": True},
+            resume=resume,
+            progress=False,
+        )
     except TrainingInterrupted as exc:
         print(exc, file=sys.stderr)
         return exc.exit_code

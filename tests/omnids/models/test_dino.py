@@ -124,8 +124,9 @@ def test_input_preparation_and_feature_shape():
 def test_frozen_in_train_mode_and_after_an_optimiser_step():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        stream = DinoStream(backbone=DinoBackbone(model_name=NAME, image_hw=(32, 48), depth=1), out_channels=8,
-                            head_hidden=16)
+        stream = DinoStream(
+            backbone=DinoBackbone(model_name=NAME, image_hw=(32, 48), depth=1), out_channels=8, head_hidden=16
+        )
     stream.train()
     assert stream.training and not stream.backbone.vit.training
     assert all(not m.training for m in stream.backbone.vit.modules())

@@ -21,8 +21,10 @@ def rig_config():
 def test_feature_grid_pairs_with_its_inverse():
     g = torch.Generator().manual_seed(0)
     pix = torch.rand(50, 2, generator=g, dtype=torch.float64) * 100
-    for fg in (FeatureGrid.image_aligned((96, 100), (48, 50)),
-               FeatureGrid.patch_cells((90, 100), (45, 50), 16, (3, 4))):
+    for fg in (
+        FeatureGrid.image_aligned((96, 100), (48, 50)),
+        FeatureGrid.patch_cells((90, 100), (45, 50), 16, (3, 4)),
+    ):
         assert torch.allclose(fg.grid_to_pixel(fg.pixel_to_grid(pix)), pix, atol=1e-9)
 
 
@@ -42,9 +44,11 @@ def test_patch_cell_grid_reads_the_patch_containing_the_pixel():
     assert torch.allclose(out.flatten(), cells.flatten())
     # With a resize by 1/2, the patch covers 32 original pixels: its centre is at original pixel 31.5 - 16.
     fg2 = FeatureGrid.patch_cells((96, 128), (48, 64), 16, (3, 4))
-    out2 = F.grid_sample(cells, fg2.pixel_to_grid(torch.tensor([[32 * 2 + 15.5, 32 * 1 + 15.5]],
-                                                               dtype=torch.float64)).view(1, 1, 1, 2),
-                         align_corners=True)
+    out2 = F.grid_sample(
+        cells,
+        fg2.pixel_to_grid(torch.tensor([[32 * 2 + 15.5, 32 * 1 + 15.5]], dtype=torch.float64)).view(1, 1, 1, 2),
+        align_corners=True,
+    )
     assert out2.item() == pytest.approx(12.0)
 
 
@@ -52,8 +56,9 @@ def test_sweep_grids_equal_the_contract_projection(rig_config):
     rig, index = rig_config.rig, rig_config.index
     erp = ErpGrid(16, 64, 45.0)
     h_img, w_img = rig_config.cameras[0].camera.image_size
-    sweep = FeatureSweep(rig=rig, erp=erp, index=index, stride=2,
-                           feature_grid=FeatureGrid.image_aligned((h_img, w_img), (48, 50)))
+    sweep = FeatureSweep(
+        rig=rig, erp=erp, index=index, stride=2, feature_grid=FeatureGrid.image_aligned((h_img, w_img), (48, 50))
+    )
     assert sweep.grid.shape == (4, 96, 16, 64, 2) and sweep.num_spheres == 96
     rng = np.random.default_rng(0)
     checked = 0
@@ -79,7 +84,9 @@ def test_sweep_samples_the_projected_pixel(rig_config):
     rig, index = rig_config.rig, rig_config.index
     erp = ErpGrid(8, 32, 45.0)
     h, w = rig_config.cameras[0].camera.image_size
-    sweep = FeatureSweep(rig=rig, erp=erp, index=index, stride=2, feature_grid=FeatureGrid.image_aligned((h, w), (h, w)))
+    sweep = FeatureSweep(
+        rig=rig, erp=erp, index=index, stride=2, feature_grid=FeatureGrid.image_aligned((h, w), (h, w))
+    )
     cols = torch.arange(w, dtype=torch.float32).view(1, 1, 1, 1, w).expand(1, 4, 1, h, w).contiguous()
     valid_image = torch.ones(1, 4, h, w, dtype=torch.bool)
     vol = sweep(cols, valid_image)
@@ -93,8 +100,9 @@ def test_sweep_samples_the_projected_pixel(rig_config):
 def test_sweep_validity_includes_the_invalid_mask(rig_config):
     rig, index = rig_config.rig, rig_config.index
     h, w = rig_config.cameras[0].camera.image_size
-    sweep = FeatureSweep(rig=rig, erp=ErpGrid(8, 32, 45.0), index=index, stride=2,
-                           feature_grid=FeatureGrid.image_aligned((h, w), (h, w)))
+    sweep = FeatureSweep(
+        rig=rig, erp=ErpGrid(8, 32, 45.0), index=index, stride=2, feature_grid=FeatureGrid.image_aligned((h, w), (h, w))
+    )
     valid_image = torch.ones(1, 4, h, w, dtype=torch.bool)
     valid_image[0, 1] = False  # camera 2 fully masked
     vol = sweep(torch.ones(1, 4, 3, h, w), valid_image)

@@ -33,10 +33,16 @@ def stacked_pair(baseline_m: float = 0.4) -> RigConfig:
     """Two back-to-back 220 deg equidistant fisheyes on the vertical axis: camera 0 above (Y down, so at
     -Y) looking to the front, camera 1 below looking to the back."""
     h, w = IMAGE
-    cam = EquidistantCamera(image_size=(h, w), max_fov_deg=220.0, focal_px=0.995 * (h / 2) / math.radians(110),
-                            principal_point=((w - 1) / 2, (h - 1) / 2))
-    poses = (Pose(rotvec=(0.0, 0.0, 0.0), translation_m=(0.0, -baseline_m / 2, 0.0)),
-             Pose(rotvec=(0.0, math.pi, 0.0), translation_m=(0.0, baseline_m / 2, 0.0)))
+    cam = EquidistantCamera(
+        image_size=(h, w),
+        max_fov_deg=220.0,
+        focal_px=0.995 * (h / 2) / math.radians(110),
+        principal_point=((w - 1) / 2, (h - 1) / 2),
+    )
+    poses = (
+        Pose(rotvec=(0.0, 0.0, 0.0), translation_m=(0.0, -baseline_m / 2, 0.0)),
+        Pose(rotvec=(0.0, math.pi, 0.0), translation_m=(0.0, baseline_m / 2, 0.0)),
+    )
     return RigConfig.from_rig(Rig((cam, cam), poses), min_depth_m=1.65, img_fmt="cam%d/%05d.png")
 
 
@@ -88,8 +94,13 @@ def _sample(model, masks, rc):
 # -- camera sets ------------------------------------------------------------------------------------
 def test_interleaved_sets_alternate_around_the_rig():
     assert interleaved_camera_sets(load_rig("omnimvs-urban").rig) == ((0, 2), (1, 3))  # RomniStereo's
-    expect = {2: ((0,), (1,)), 3: ((0, 2), (1,)), 4: ((0, 2), (1, 3)), 6: ((0, 2, 4), (1, 3, 5)),
-              8: ((0, 2, 4, 6), (1, 3, 5, 7))}
+    expect = {
+        2: ((0,), (1,)),
+        3: ((0, 2), (1,)),
+        4: ((0, 2), (1, 3)),
+        6: ((0, 2, 4), (1, 3, 5)),
+        8: ((0, 2, 4, 6), (1, 3, 5, 7)),
+    }
     for n, sets in expect.items():
         rig = RIGS[f"ring{n}"]().rig
         np.testing.assert_allclose(camera_azimuths_deg(rig), np.arange(n) * 360 / n, atol=1e-9)
@@ -110,7 +121,7 @@ def _sweep(n=3, c=4, d=3, h=2, w=5, seed=0, p_valid=0.6):
     g = torch.Generator().manual_seed(seed)
     valid = torch.rand(1, n, d, h, w, generator=g) < p_valid
     feats = torch.randn(1, n, c, d, h, w, generator=g, dtype=torch.float64) * valid[:, :, None]
-    grid = (torch.rand(n, d, h, w, 2, generator=g, dtype=torch.float64) * 2 - 1)
+    grid = torch.rand(n, d, h, w, 2, generator=g, dtype=torch.float64) * 2 - 1
     return SweepVolume(feats, valid, grid)
 
 
@@ -157,8 +168,10 @@ def test_k_member_blend_is_a_softmax_over_the_members(mode):
     w = blend.weights(sweep)
     m = sweep.valid[:, list(cams)]
     # brute force: logits from the MLP, the last member's logit 0, softmax over all / over the valid members
-    inp = [sweep.features[:, k] for k in cams] + [torch.cat([sweep.grid[k].permute(3, 0, 1, 2)[None] * m[:, i, None],
-                                                             m[:, i, None].double()], 1) for i, k in enumerate(cams)]
+    inp = [sweep.features[:, k] for k in cams] + [
+        torch.cat([sweep.grid[k].permute(3, 0, 1, 2)[None] * m[:, i, None], m[:, i, None].double()], 1)
+        for i, k in enumerate(cams)
+    ]
     logits = torch.cat([blend.mlp(torch.cat(inp, 1)), torch.zeros_like(m[:, :1], dtype=torch.float64)], 1)
     if mode == "both_valid":
         e = torch.exp(logits) * m
@@ -173,7 +186,8 @@ def test_k_member_blend_is_a_softmax_over_the_members(mode):
         one = m.sum(1) == 1
         k = m.float().argmax(1)
         picked = torch.stack([sweep.features[:, c] for c in cams], 1).gather(
-            1, k[:, None, None].expand(-1, 1, 4, -1, -1, -1))[:, 0]
+            1, k[:, None, None].expand(-1, 1, 4, -1, -1, -1)
+        )[:, 0]
         torch.testing.assert_close(out.permute(0, 2, 3, 4, 1)[one], picked.permute(0, 2, 3, 4, 1)[one])
 
 
@@ -237,8 +251,9 @@ def test_forward_backward_on_every_rig(name):
     out = sequence_loss(preds, gt, torch.ones_like(gt, dtype=torch.bool), gamma=0.9)
     out.loss.backward()
     trainable = {k: p for k, p in model.named_parameters() if p.requires_grad}
-    no_grad = [k for k, p in trainable.items() if p.grad is None or not torch.isfinite(p.grad).all()
-               or p.grad.abs().sum() == 0]
+    no_grad = [
+        k for k, p in trainable.items() if p.grad is None or not torch.isfinite(p.grad).all() or p.grad.abs().sum() == 0
+    ]
     assert no_grad == []
     # the blends have parameters exactly when they have two or more members
     for blend in (model.correlation.reference, model.correlation.target):
@@ -304,8 +319,10 @@ def test_sweep_baseline_on_every_rig(name):
 
 def test_per_channel_variance_option_builds_and_runs():
     """The literal reading of the paper's variance (per channel, not averaged into the groups)."""
-    model, masks, rc = _tiny(RIGS["ring3"](), ["model.similarity.variance=channel", "model.context.use_dino=false",
-                                                "model.context.deformable=false"])
+    model, masks, rc = _tiny(
+        RIGS["ring3"](),
+        ["model.similarity.variance=channel", "model.context.use_dino=false", "model.context.deformable=false"],
+    )
     cfg = load_config("tiny")
     g, c = cfg.model.similarity.groups, cfg.model.cnn.channels
     assert model.consensus.in_channels == g + c + 1

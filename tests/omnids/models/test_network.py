@@ -94,8 +94,9 @@ def test_tiny_backward_every_trainable_parameter_gets_a_gradient(tiny):
     trainable = {n: p for n, p in model.named_parameters() if p.requires_grad}
     frozen = {n: p for n, p in model.named_parameters() if not p.requires_grad}
     assert frozen and all(n.startswith("encoder.dino.backbone.") for n in frozen)
-    no_grad = [n for n, p in trainable.items() if p.grad is None or not torch.isfinite(p.grad).all()
-               or p.grad.abs().sum() == 0]
+    no_grad = [
+        n for n, p in trainable.items() if p.grad is None or not torch.isfinite(p.grad).all() or p.grad.abs().sum() == 0
+    ]
     assert no_grad == []
     assert all(p.grad is None for p in frozen.values())
     assert not model.encoder.dino.backbone.vit.training
@@ -117,8 +118,10 @@ ABLATIONS = {
     # override -> (module paths that must be absent, paths that must remain)
     "model.similarity.consensus=false": (["consensus"], ["correlation", "correlation.aggregator"]),
     "model.similarity.spatial_aggregation=false": (["correlation.aggregator"], ["correlation", "consensus"]),
-    "model.context.deformable=false": (["context.dino_attention"], ["context.dino_weighting", "context.fuse",
-                                                                    "encoder.dino"]),
+    "model.context.deformable=false": (
+        ["context.dino_attention"],
+        ["context.dino_weighting", "context.fuse", "encoder.dino"],
+    ),
 }
 
 
@@ -135,20 +138,24 @@ def test_ablation_switches_remove_exactly_their_modules(override):
         assert path in names
     # Everything not named by the switch keeps its parameters (the update block's input width aside).
     removed = {n for n, _ in base.named_parameters()} - {n for n, _ in model.named_parameters()}
-    assert removed and all(any(n.startswith(p + ".") for p in absent) or n.startswith("update.encoder.convc1")
-                           for n in removed)
+    assert removed and all(
+        any(n.startswith(p + ".") for p in absent) or n.startswith("update.encoder.convc1") for n in removed
+    )
     with torch.no_grad():
         assert torch.isfinite(model(_images(model), masks, iters=1)[-1]).all()
 
 
-@pytest.mark.parametrize("overrides, expect", [
-    # Table 3 (a): similarity and context from DINO only -> no CNN stream at all.
-    (["model.similarity.features=dino", "model.context.use_cnn=false"], {"cnn": False, "dino": True}),
-    # Table 3 (b): CNN similarity, CNN context -> no DINO stream.
-    (["model.context.use_dino=false", "model.context.deformable=false"], {"cnn": True, "dino": False}),
-    # Table 3 (c): CNN similarity, DINO context.
-    (["model.context.use_cnn=false"], {"cnn": True, "dino": True}),
-])
+@pytest.mark.parametrize(
+    "overrides, expect",
+    [
+        # Table 3 (a): similarity and context from DINO only -> no CNN stream at all.
+        (["model.similarity.features=dino", "model.context.use_cnn=false"], {"cnn": False, "dino": True}),
+        # Table 3 (b): CNN similarity, CNN context -> no DINO stream.
+        (["model.context.use_dino=false", "model.context.deformable=false"], {"cnn": True, "dino": False}),
+        # Table 3 (c): CNN similarity, DINO context.
+        (["model.context.use_cnn=false"], {"cnn": True, "dino": True}),
+    ],
+)
 def test_table3_context_and_similarity_variants(overrides, expect):
     model, masks = _build(overrides)
     assert (model.encoder.cnn is not None) == expect["cnn"]
@@ -202,15 +209,22 @@ def test_checkpoint_stores_config_and_provenance(tiny, tmp_path):
 
 def test_other_camera_counts():
     rig3 = equidistant_ring(num_cameras=3, image_size=(768, 800))
-    model, masks = _build(["model.similarity.reference_cameras=[0]", "model.similarity.target_cameras=[1, 2]",
-                           "model.context.view_weight_mode=pooled"], rig=rig3)
+    model, masks = _build(
+        [
+            "model.similarity.reference_cameras=[0]",
+            "model.similarity.target_cameras=[1, 2]",
+            "model.context.view_weight_mode=pooled",
+        ],
+        rig=rig3,
+    )
     assert model.num_cameras == 3 and model.correlation.reference.mlp is None
     with torch.no_grad():
         assert model(_images(model), masks, iters=1)[-1].shape == (1, 32, 128)
     # The pooled view scorer has the same parameters for any camera count.
     four, _ = _build(["model.context.view_weight_mode=pooled"])
-    assert [p.shape for p in model.context.cnn_weighting.parameters()] == \
-           [p.shape for p in four.context.cnn_weighting.parameters()]
+    assert [p.shape for p in model.context.cnn_weighting.parameters()] == [
+        p.shape for p in four.context.cnn_weighting.parameters()
+    ]
     # Explicit sets must exist on the rig (a user error naming the key, not a bug); the automatic ones
     # (null, the default) always do (a rig has at least 2 cameras by construction).
     from omnicore.errors import UserError
@@ -243,7 +257,7 @@ def test_consensus_signals_match_brute_force():
                     gwc = torch.stack([(v[i] * v[j]).view(groups, cg).mean(1) for i, j in pairs]).mean(0)
                     var = v.var(0, unbiased=False).view(groups, cg).mean(1)
                     assert torch.allclose(out[0, :groups, di, y, x], gwc)
-                    assert torch.allclose(out[0, groups:2 * groups, di, y, x], var)
+                    assert torch.allclose(out[0, groups : 2 * groups, di, y, x], var)
                 assert out[0, -1, di, y, x] == pytest.approx(len(ks) / n)
 
 
@@ -347,6 +361,7 @@ def test_module_value_ranges(tiny):
         # Correlation profile: Cauchy-Schwarz bound.
         tgt, tgt_valid = model.correlation.target(sweep)
         from omnids.models.volumes import correlation_profile
+
         s = correlation_profile(ref, tgt, ref_valid & tgt_valid)
         bound = ref.norm(dim=1) * tgt.norm(dim=1) / ref.shape[1] ** 0.5
         assert (s.abs() <= bound + 1e-5).all() and (s[~(ref_valid & tgt_valid)] == 0).all()
@@ -356,6 +371,7 @@ def test_module_value_ranges(tiny):
         est = torch.full((1, 1, 16, 64), 30.0)
         proj = model.context.projector(est, valid_image)
         from omnids.models.context import sample_views
+
         views = sample_views(feats.cnn, model.encoder.cnn_grid.pixel_to_grid(proj.pixels), proj.valid)
         fused, weights = model.context.cnn_weighting(views, proj.valid)
         any_valid = proj.valid.any(1)
@@ -409,7 +425,7 @@ def test_turning_the_rig_by_whole_erp_columns_rolls_the_output(seam):
         assert float(diff.max()) > 1.0
         by_column = diff.amax((0, 1))
         w = by_column.shape[0]
-        seam_cols = torch.cat([by_column[:12], by_column[w - 12:]])
+        seam_cols = torch.cat([by_column[:12], by_column[w - 12 :]])
         assert float(seam_cols.max()) == float(by_column.max())  # the error sits at the seam
 
 
@@ -459,16 +475,24 @@ def test_version1_configs_keep_the_version1_behaviour():
     cfg = load_config("tiny")
     assert cfg.version == CONFIG_VERSION == 2
     m = cfg.model
-    assert (m.similarity.blend, m.similarity.lookup, m.erp.seam, m.dino.input_norm) == \
-           ("everywhere", "reference", "circular", "imagenet")
+    assert (m.similarity.blend, m.similarity.lookup, m.erp.seam, m.dino.input_norm) == (
+        "everywhere",
+        "reference",
+        "circular",
+        "imagenet",
+    )
     old = config_to_dict(cfg)
     del old["version"]
     for section, key in [(p[1], p[2]) for p in LEGACY_V1]:
         del old["model"][section][key]
     v1 = config_from_dict(old)
     assert v1.version == 1
-    assert (v1.model.similarity.blend, v1.model.similarity.lookup, v1.model.erp.seam, v1.model.dino.input_norm) == \
-           ("both_valid", "bin_centred", "zeros", "spec")
+    assert (v1.model.similarity.blend, v1.model.similarity.lookup, v1.model.erp.seam, v1.model.dino.input_norm) == (
+        "both_valid",
+        "bin_centred",
+        "zeros",
+        "spec",
+    )
     assert config_from_dict(config_to_dict(v1)) == v1  # a re-stored version-1 config stays version 1
     assert "version" not in old  # the caller's mapping is not modified
 
@@ -489,7 +513,9 @@ def test_the_things_only_model_predicts_as_before():
     cfg = config_from_dict(ckpt["config"])
     masks = torch.from_numpy(np.stack([e.camera.invalid_mask() for e in scaled_rig_config(cfg, rc).cameras]))
     model.eval()
-    x = torch.randn(1, model.num_cameras, model.in_channels, *model.image_hw, generator=torch.Generator().manual_seed(0))
+    x = torch.randn(
+        1, model.num_cameras, model.in_channels, *model.image_hw, generator=torch.Generator().manual_seed(0)
+    )
     with torch.no_grad():
         pred = model.predict(x, masks)[0].numpy()
     expected = np.load(Path(__file__).parents[2] / "golden/things_model_prediction.npz")["inv_index"]

@@ -28,15 +28,39 @@ RUNS_FILE = "rigsim_gt/.rigsim-runs"
 pytestmark = pytest.mark.render
 
 REPO = Path(__file__).resolve().parents[3]
-ARGS = ["render", "--scene", "analytic", "-p", "shape=spheres", "-p", "texture_res=32", "-p", "subdivisions=2",
-        "--rig", "omnimvs-urban", "--scale", "0.0625", "--spp", "2", "--max-depth", "3", "--erp", "40x80@90",
-        "--seed", "7", "--no-progress"]
+ARGS = [
+    "render",
+    "--scene",
+    "analytic",
+    "-p",
+    "shape=spheres",
+    "-p",
+    "texture_res=32",
+    "-p",
+    "subdivisions=2",
+    "--rig",
+    "omnimvs-urban",
+    "--scale",
+    "0.0625",
+    "--spp",
+    "2",
+    "--max-depth",
+    "3",
+    "--erp",
+    "40x80@90",
+    "--seed",
+    "7",
+    "--no-progress",
+]
 FRAMES = "1-5"
 
 
 def _hashes(root: Path) -> dict[str, str]:
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
 
 
 @pytest.fixture(scope="module")
@@ -49,8 +73,13 @@ def reference(tmp_path_factory) -> dict[str, str]:
 
 def _start(out: Path) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    return subprocess.Popen([sys.executable, "-m", "omnirig.cli.rigsim", *ARGS, "--frames", FRAMES, "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    return subprocess.Popen(
+        [sys.executable, "-m", "omnirig.cli.rigsim", *ARGS, "--frames", FRAMES, "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
 
 
 def _wait_for_frame(proc: subprocess.Popen, out: Path, frame: int, timeout_s: float = 240.0) -> None:

@@ -24,8 +24,17 @@ SCENE = SceneSource("analytic", {"shape": "spheres", "texture_res": 32, "subdivi
 
 def _job(out: Path, frames=(1, 2), **kw) -> DatasetJob:
     settings = kw.pop("settings", RenderSettings(spp=2, max_depth=3, gt=GroundTruthSettings(ErpGrid(40, 80, 90.0))))
-    return DatasetJob(out=out, rig_source="omnimvs-urban", scene=kw.pop("scene", SCENE), frames=tuple(frames),
-                      seed=kw.pop("seed", 7), scale=kw.pop("scale", 0.0625), settings=settings, progress=False, **kw)
+    return DatasetJob(
+        out=out,
+        rig_source="omnimvs-urban",
+        scene=kw.pop("scene", SCENE),
+        frames=tuple(frames),
+        seed=kw.pop("seed", 7),
+        scale=kw.pop("scale", 0.0625),
+        settings=settings,
+        progress=False,
+        **kw,
+    )
 
 
 def _hashes(root: Path) -> dict[str, str]:

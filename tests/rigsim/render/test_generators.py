@@ -51,12 +51,15 @@ def test_an_area_light_seen_from_behind_emits_only_when_two_sided(use_analytic, 
     """A 2 m x 2 m light 2 m in front of the rig emitting away from it (+Z): camera 1 sees its back."""
     from scenes import geometry as g
 
-    light = scenes.make_area_light("panel", 2.0, 2.0, g.translation((0.0, 0.0, 2.0)), (0.5, 0.5, 0.5), 1,
-                                   two_sided=two_sided)
+    light = scenes.make_area_light(
+        "panel", 2.0, 2.0, g.translation((0.0, 0.0, 2.0)), (0.5, 0.5, 0.5), 1, two_sided=two_sided
+    )
     scene = scenes.Scene("panel", objects=[light], lights=[])
     rig = load_rig("omnimvs-urban").scaled(0.0625).rig
-    r = RigRenderer(rig, RenderSettings(spp=1, max_depth=1, use_analytic=use_analytic,
-                                        gt=GroundTruthSettings(ErpGrid(40, 80, 90.0))))
+    r = RigRenderer(
+        rig,
+        RenderSettings(spp=1, max_depth=1, use_analytic=use_analytic, gt=GroundTruthSettings(ErpGrid(40, 80, 90.0))),
+    )
     res = r.render(scene, 1)
     on_light = res.fisheye.instance[0] == 1
     assert on_light.sum() > 50  # the ground truth sees the panel from either side
@@ -72,8 +75,9 @@ def test_a_two_sided_emitter_is_two_shapes_of_one_object(use_analytic):
     from rigsim.render.translate import BACK_OFFSET_M, scene_to_mitsuba
     from scenes import geometry as g
 
-    light = scenes.make_area_light("panel", 2.0, 1.0, g.translation((0.0, 0.0, 2.0)), (1.0, 1.0, 1.0), 7,
-                                   two_sided=True)
+    light = scenes.make_area_light(
+        "panel", 2.0, 1.0, g.translation((0.0, 0.0, 2.0)), (1.0, 1.0, 1.0), 7, two_sided=True
+    )
     ms = scene_to_mitsuba(scenes.Scene("panel", objects=[light], lights=[]), use_analytic=use_analytic)
     shapes = {s.id(): s for s in ms.scene.shapes()}
     assert sorted(shapes) == ["obj00000", "obj00000_back"]

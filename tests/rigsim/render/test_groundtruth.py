@@ -49,8 +49,15 @@ def _sphere_object(name, centre, radius, instance_id, inward=False, tags=(), sem
     if inward:
         mesh = g.flip(mesh)
     return scenes.SceneObject(
-        name, mesh, _grey(name), instance_id, semantic, to_world=g.translation(centre), tags=frozenset(tags),
-        analytic={"type": "sphere", "matrix": g.scaling(radius).tolist(), "flip_normals": inward})
+        name,
+        mesh,
+        _grey(name),
+        instance_id,
+        semantic,
+        to_world=g.translation(centre),
+        tags=frozenset(tags),
+        analytic={"type": "sphere", "matrix": g.scaling(radius).tolist(), "flip_normals": inward},
+    )
 
 
 def _enclosure(radius=20.0):
@@ -80,8 +87,11 @@ def test_sphere_centred_on_the_rig_gives_inverse_radius_everywhere(mi):
 
 def test_planes_give_distance_over_cosine(mi):
     d_floor, d_wall = 1.5, 3.0
-    scene = scenes.build_scene("analytic", {"shape": "planes", "floor_distance_m": d_floor, "wall_distance_m": d_wall},
-                               np.random.default_rng(0))
+    scene = scenes.build_scene(
+        "analytic",
+        {"shape": "planes", "floor_distance_m": d_floor, "wall_distance_m": d_wall},
+        np.random.default_rng(0),
+    )
     floor_id, wall_id = (scene.object(n).instance_id for n in ("floor_plane", "wall_plane"))
     erp = ERP_PRESETS["full"]
     gt = _ground_truth(scene, erp)
@@ -144,8 +154,15 @@ def test_occluder_between_one_camera_and_the_target_flips_exactly_that_bit(mi):
 def test_thin_pole_is_flagged_thin_and_a_thick_pillar_is_not(mi):
     def column(name, radius, azimuth_deg, iid, tags=()):
         c = 3.0 * np.array([np.sin(np.radians(azimuth_deg)), 0.0, np.cos(np.radians(azimuth_deg))])
-        return scenes.SceneObject(name, g.cylinder(radius, 10.0, 24), _grey(name), iid, "pole",
-                                  to_world=g.translation(c), tags=frozenset(tags))
+        return scenes.SceneObject(
+            name,
+            g.cylinder(radius, 10.0, 24),
+            _grey(name),
+            iid,
+            "pole",
+            to_world=g.translation(c),
+            tags=frozenset(tags),
+        )
 
     pole = column("pole", 0.02, 30.0, 2)  # ~0.8 deg wide at 3 m: ~1.4 ERP pixels of 0.5625 deg
     pillar = column("pillar", 0.5, -60.0, 3)  # ~19 deg wide: ~34 pixels
@@ -182,8 +199,9 @@ def test_narrow_regions_match_the_brute_force_definition():
 
 def test_fisheye_range_maps_reproject_to_the_erp_ground_truth(mi):
     """Every ERP point seen by camera k lies at the fisheye range of camera k's pixel it projects to."""
-    scene = scenes.build_scene("analytic", {"shape": "box", "box_half_extents_m": (4.0, 2.0, 6.0)},
-                               np.random.default_rng(0))
+    scene = scenes.build_scene(
+        "analytic", {"shape": "box", "box_half_extents_m": (4.0, 2.0, 6.0)}, np.random.default_rng(0)
+    )
     box_with_ball = _scene(*scene.objects, _sphere_object("ball", (1.0, 0.5, 2.5), 0.8, 9))
     erp = ERP_PRESETS["full"]
     gt, fish, rays = _ground_truth(box_with_ball, erp, fisheye=True)
@@ -232,8 +250,15 @@ def test_backface_bit_for_an_open_sheet_seen_from_both_sides(mi):
     # An open 2 m x 2 m sheet in the plane z = -0.3, between the origin (z = 0) and camera 3 (z = -0.6, looking
     # back): the origin sees one side; camera 3 sees the other side near the sheet's edges (within 110 deg of
     # its axis). Cameras 1, 2, 4 (z >= 0) are on the origin's side.
-    sheet = scenes.SceneObject("sheet", g.rectangle(2.0, 2.0), _grey("sheet"), 2, "wall",
-                               to_world=g.translation((0.0, 0.0, -0.3)), tags=frozenset())
+    sheet = scenes.SceneObject(
+        "sheet",
+        g.rectangle(2.0, 2.0),
+        _grey("sheet"),
+        2,
+        "wall",
+        to_world=g.translation((0.0, 0.0, -0.3)),
+        tags=frozenset(),
+    )
     gt = _ground_truth(_scene(_enclosure(), sheet), ErpGrid(80, 160, 90.0))
     sel = gt.instance == 2
     assert sel.sum() > 50

@@ -41,19 +41,51 @@ pytestmark = pytest.mark.render
 
 SCENE = SceneSource("analytic", {"shape": "spheres", "texture_res": 32, "subdivisions": 2})
 SETTINGS = RenderSettings(spp=2, max_depth=3, gt=GroundTruthSettings(ErpGrid(40, 80, 90.0)))
-CLI_SCENE = ["--scene", "analytic", "-p", "shape=spheres", "-p", "texture_res=32", "-p", "subdivisions=2",
-             "--rig", "omnimvs-urban", "--scale", "0.0625", "--spp", "2", "--max-depth", "3", "--erp", "40x80@90",
-             "--seed", "7", "--no-progress"]
+CLI_SCENE = [
+    "--scene",
+    "analytic",
+    "-p",
+    "shape=spheres",
+    "-p",
+    "texture_res=32",
+    "-p",
+    "subdivisions=2",
+    "--rig",
+    "omnimvs-urban",
+    "--scale",
+    "0.0625",
+    "--spp",
+    "2",
+    "--max-depth",
+    "3",
+    "--erp",
+    "40x80@90",
+    "--seed",
+    "7",
+    "--no-progress",
+]
 
 
 def _job(out: Path, frames=(1, 2, 3), seed: int = 7, **kw) -> DatasetJob:
-    return DatasetJob(out=out, rig_source="omnimvs-urban", scene=SCENE, frames=tuple(frames), seed=seed, scale=0.0625,
-                      settings=SETTINGS, progress=False, **kw)
+    return DatasetJob(
+        out=out,
+        rig_source="omnimvs-urban",
+        scene=SCENE,
+        frames=tuple(frames),
+        seed=seed,
+        scale=0.0625,
+        settings=SETTINGS,
+        progress=False,
+        **kw,
+    )
 
 
 def _hashes(root: Path) -> dict[str, str]:
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
 
 
 def _quiet(msg: str) -> None:
@@ -126,8 +158,11 @@ def test_a_killed_worker_is_retried_and_the_bytes_are_unchanged(ray_cluster, tmp
     assert render_dataset(_job(local, (1, 2), seed=9), log=_quiet).ok
     out = tmp_path / "ray" / "ds"
     result = {}
-    thread = threading.Thread(target=lambda: result.update(summary=render_dataset(
-        _job(out, (1, 2), seed=9), log=_quiet, executor=RayExecutor(RayOptions(retries=2)))))
+    thread = threading.Thread(
+        target=lambda: result.update(
+            summary=render_dataset(_job(out, (1, 2), seed=9), log=_quiet, executor=RayExecutor(RayOptions(retries=2)))
+        )
+    )
     thread.start()
     killed = None
     deadline = time.monotonic() + 90
@@ -155,13 +190,16 @@ def test_a_failing_frame_is_retried_reported_and_then_resumed_locally(ray_cluste
     assert [f.frame for f in summary.failed] == [2] and summary.retried == [2]
     msg = summary.failed[0].message
     assert msg.startswith("frame 2 failed: generator 'analytic', base seed 7 (Mitsuba seed ")
-    assert "cannot write: Is a directory" in msg and "2 attempts, each failing the same way" in msg and "on node " in msg
+    assert (
+        "cannot write: Is a directory" in msg and "2 attempts, each failing the same way" in msg and "on node " in msg
+    )
     assert summary.failed[0].attempts == 2
     # --fail-fast: the first frame out of attempts stops the run and cancels the tasks still queued or running
     other = tmp_path / "fail_fast"
     (other / "cam1" / "0001.png").mkdir(parents=True)
-    stopped = render_dataset(_job(other, range(1, 7), fail_fast=True), log=_quiet,
-                             executor=RayExecutor(RayOptions(retries=0)))
+    stopped = render_dataset(
+        _job(other, range(1, 7), fail_fast=True), log=_quiet, executor=RayExecutor(RayOptions(retries=0))
+    )
     assert [f.frame for f in stopped.failed] == [1] and stopped.failed[0].attempts == 1
     assert set(stopped.rendered) <= {2, 3, 4, 5, 6} and not (other / gen.RUNS_FILE).exists()
     blocker.rmdir()
@@ -229,15 +267,25 @@ def test_an_unreachable_cluster_fails_fast_before_the_folder_is_touched(tmp_path
     # An initialised Ray (this module's) is used as it is, whatever the address: pretend there is none.
     monkeypatch.setattr(ray, "is_initialized", lambda: False)
     out = tmp_path / "x"
-    assert main(["render", *CLI_SCENE, "--frames", "1", "--out", str(out), "--executor", "ray", "--address", address]) == 2
+    assert (
+        main(["render", *CLI_SCENE, "--frames", "1", "--out", str(out), "--executor", "ray", "--address", address]) == 2
+    )
     assert "cannot reach the Ray head node" in capsys.readouterr().err and not out.exists()
 
 
 def _spec(out: Path, **kw) -> _RunSpec:
     job = _job(out)
-    fields = dict(run_id=f"test-{time.monotonic_ns()}", job=job, cfg=job.rig_config(), fingerprint="f" * 64,
-                  variant=mitsuba().variant(),
-                  versions=package_versions(), driver_cwd=os.getcwd(), threads=1, env={})
+    fields = dict(
+        run_id=f"test-{time.monotonic_ns()}",
+        job=job,
+        cfg=job.rig_config(),
+        fingerprint="f" * 64,
+        variant=mitsuba().variant(),
+        versions=package_versions(),
+        driver_cwd=os.getcwd(),
+        threads=1,
+        env={},
+    )
     fields.update(kw)
     return _RunSpec(**fields)
 

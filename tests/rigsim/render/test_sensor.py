@@ -37,17 +37,21 @@ def _rigs() -> dict[str, Rig]:
         "equidistant": equidistant_ring(image_size=size, num_cameras=3).rig,
         "kannala_brandt": _ring([KannalaBrandtCamera(size, 200.0, (11.0, 11.0), pp, (0.02, -0.01, 0.001, 0.0))] * 4),
         "double_sphere": _ring([DoubleSphereCamera(size, 190.0, (10.0, 10.0), pp, xi=-0.1, alpha=0.55)] * 2),
-        "mixed_sizes": _ring([EquidistantCamera((30, 36), 200.0, 9.0, (17.5, 14.5)),
-                              EquidistantCamera(size, 220.0, 10.0, pp)]),
+        "mixed_sizes": _ring(
+            [EquidistantCamera((30, 36), 200.0, 9.0, (17.5, 14.5)), EquidistantCamera(size, 220.0, 10.0, pp)]
+        ),
     }
 
 
 def _trace(mi, sensor, film_xy: np.ndarray):
     """Rays the sensor produces for normalised film positions (n, 2) -> (origins (n, 3), dirs (n, 3), weight)."""
     n = len(film_xy)
-    ray, weight = sensor.sample_ray(mi.Float(np.zeros(n, np.float32)), mi.Float(np.zeros(n, np.float32)),
-                                    mi.Point2f(np.ascontiguousarray(film_xy.T, np.float32)),
-                                    mi.Point2f(np.full((2, n), 0.5, np.float32)))
+    ray, weight = sensor.sample_ray(
+        mi.Float(np.zeros(n, np.float32)),
+        mi.Float(np.zeros(n, np.float32)),
+        mi.Point2f(np.ascontiguousarray(film_xy.T, np.float32)),
+        mi.Point2f(np.full((2, n), 0.5, np.float32)),
+    )
     return np.asarray(ray.o).T.astype(np.float64), np.asarray(ray.d).T.astype(np.float64), np.asarray(weight)[0]
 
 
@@ -195,8 +199,9 @@ def test_same_frame_identical_for_any_thread_count(mi):
 
     assert [n for n, _ in spp_passes(7, 1)] == [4, 2, 1]
     assert spp_passes(16, 3) == [(16, 3)]
-    scene = scenes.build_scene("analytic", {"shape": "spheres", "texture_res": 32, "subdivisions": 2},
-                               np.random.default_rng(0))
+    scene = scenes.build_scene(
+        "analytic", {"shape": "spheres", "texture_res": 32, "subdivisions": 2}, np.random.default_rng(0)
+    )
     rig = load_rig("omnimvs-urban").scaled(0.0625).rig
     renderer = RigRenderer(rig, RenderSettings(spp=7, max_depth=4, pixel_filter=PixelFilter("gaussian", 0.5)))
     ms = scene_to_mitsuba(scene)

@@ -26,8 +26,10 @@ def _env(**overrides) -> dict[str, str]:
 
 
 def test_import_rigsim_render_does_not_import_mitsuba():
-    code = ("import sys, rigsim.render, rigsim.extras, rigsim.riginfo, omnirig.cli.rigsim; "
-            "print('mitsuba' in sys.modules, 'drjit' in sys.modules)")
+    code = (
+        "import sys, rigsim.render, rigsim.extras, rigsim.riginfo, omnirig.cli.rigsim; "
+        "print('mitsuba' in sys.modules, 'drjit' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=_env()).stdout
     assert out.split() == ["False", "False"]
 
@@ -48,12 +50,14 @@ def test_forced_variant_skips_probing(monkeypatch):
 
 
 def test_a_missing_llvm_falls_back_to_scalar_with_a_warning():
-    code = ("import warnings\n"
-            "from rigsim.render.variant import mitsuba, active_choice\n"
-            "with warnings.catch_warnings(record=True) as w:\n"
-            "    warnings.simplefilter('always')\n"
-            "    mi = mitsuba()\n"
-            "print(mi.variant(), [x.category.__name__ for x in w], active_choice().reason[:60])\n")
+    code = (
+        "import warnings\n"
+        "from rigsim.render.variant import mitsuba, active_choice\n"
+        "with warnings.catch_warnings(record=True) as w:\n"
+        "    warnings.simplefilter('always')\n"
+        "    mi = mitsuba()\n"
+        "print(mi.variant(), [x.category.__name__ for x in w], active_choice().reason[:60])\n"
+    )
     env = _env(DRJIT_LIBLLVM_PATH="/nonexistent/libLLVM.so", RIGSIM_LLVM_SEARCH="")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
     assert out.returncode == 0, out.stderr
@@ -61,8 +65,10 @@ def test_a_missing_llvm_falls_back_to_scalar_with_a_warning():
     assert "neither CUDA nor LLVM" in out.stdout
 
 
-@pytest.mark.skipif(not any("LLVM-15" in p or "LLVM-14" in p for p in v.system_llvm_libraries()),
-                    reason="no LLVM 14/15 on this machine to show the crash")
+@pytest.mark.skipif(
+    not any("LLVM-15" in p or "LLVM-14" in p for p in v.system_llvm_libraries()),
+    reason="no LLVM 14/15 on this machine to show the crash",
+)
 def test_an_llvm_that_aborts_dr_jit_is_rejected_by_the_child_probe():
     old = next(p for p in v.system_llvm_libraries() if "LLVM-15" in p or "LLVM-14" in p)
     probe = v.probe_variant("llvm_ad_rgb", old)
@@ -95,8 +101,13 @@ print(json.dumps({"variant": r.variant, "invdepth": res.erp.invdepth.tolist(), "
 
 
 def _tiny(variant: str) -> dict:
-    out = subprocess.run([sys.executable, "-c", _TINY_FRAME], capture_output=True, text=True, timeout=600,
-                         env=_env(**{v.VARIANT_ENV: variant}))
+    out = subprocess.run(
+        [sys.executable, "-c", _TINY_FRAME],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=_env(**{v.VARIANT_ENV: variant}),
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     return json.loads(out.stdout.strip().splitlines()[-1])
 
