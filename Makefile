@@ -13,7 +13,7 @@ help:
 	@echo "make demo       render a small dataset, run the methods, benchmark them, write a report"
 	@echo "make test       install everything needed and run the fast test suite"
 	@echo "make test-slow  run only the slow tests;  make test-all  run every test"
-	@echo "make lint       ruff over the project"
+	@echo "make lint       ruff (lint and format check) and the import floors (import-linter)"
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -26,7 +26,7 @@ sysdeps:
 setup: sysdeps $(STAMP)
 
 test: setup
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --durations=15
 
 test-slow: setup
 	$(BIN)/python -m pytest -q -m slow
@@ -34,8 +34,12 @@ test-slow: setup
 test-all: setup
 	$(BIN)/python -m pytest -q -m "slow or not slow"
 
+LINT_PATHS := omnicore scenes rigsim benchmark omnids omnirig tests bench
+
 lint: setup
-	$(BIN)/ruff check rigsim scenes omnids benchmark tests bench
+	$(BIN)/ruff check $(LINT_PATHS)
+	$(BIN)/ruff format --check $(LINT_PATHS)
+	$(BIN)/lint-imports
 
 demo: setup
 	bash scripts/demo.sh $(DEMO_OUT)

@@ -8,6 +8,7 @@ import json
 import pytest
 
 
+@pytest.mark.slow  # about 18 s on 2 cores; `make test-slow` runs it (the option checks below stay in the default suite)
 def test_smoke_runs_every_section(tmp_path, capsys, bench_script):
     pytest.importorskip("mitsuba")
     gpu_check = bench_script("gpu_check")
