@@ -36,7 +36,6 @@ ERP_EXTRAS = ("instance_erp", "semantic_erp", "normal_erp", "visibility_erp", "b
 CAMERA_EXTRAS = ("range_cam%d", "instance_cam%d")
 RECORDS = "frames"
 EXTENSIONS = {"normal_erp": "exr", "range_cam%d": "exr"}
-DATASET_FORMAT = "rigsim-dataset/1"
 FRAME_FORMAT = "rigsim-frame/1"
 EXTRA_DTYPES = {
     "instance_erp": ("uint16",),
@@ -221,7 +220,6 @@ __all__ = [
     "ERP_EXTRAS",
     "CAMERA_EXTRAS",
     "RECORDS",
-    "DATASET_FORMAT",
     "FRAME_FORMAT",
     "EXTRA_DTYPES",
     "extra_relpath",
