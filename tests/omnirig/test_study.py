@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from omnirig import study
+from rigsim import rigdesign
 
 ARGS = [
     "--scene",
@@ -125,21 +126,6 @@ def test_rerun_resumes(tiny_study, capsys):
     assert again["rigs"]["ring3"]["methods"]["sweep"]["legacy"] == s["rigs"]["ring3"]["methods"]["sweep"]["legacy"]
 
 
-def test_pair_geometry_closed_form():
-    """Two cameras at +-b/2 on X, point straight ahead (+Z) at range 1/rho: angle 2 atan(b rho / 2) and
-    sensitivity d(angle)/d(rho) = b / (1 + (b rho / 2)^2)."""
-    b = 0.8
-    centres = np.array([[-b / 2, 0, 0], [b / 2, 0, 0]])
-    rho = np.array([0.05, 0.2, 0.5])
-    dirs = np.broadcast_to([0.0, 0.0, 1.0], (3, 3))
-    angle, sens = study.pair_geometry(centres, dirs, rho, [(0, 1)])
-    np.testing.assert_allclose(angle[0], 2 * np.arctan(b * rho / 2), rtol=1e-12)
-    np.testing.assert_allclose(sens[0], b / (1 + (b * rho / 2) ** 2), rtol=1e-12)
-    # along the baseline nothing triangulates (rho small enough for the point to be beyond both cameras)
-    a2, s2 = study.pair_geometry(centres, np.array([[1.0, 0, 0]]), np.array([0.1]), [(0, 1)])
-    assert a2[0, 0] < 1e-9 and s2[0, 0] < 1e-9
-
-
 def test_back_to_back_and_fov_specs(tmp_path):
     b2b = study.parse_rig_spec("back-to-back:fov=200,separation=0.4", tmp_path)
     assert b2b.label == "b2b-fov200-s0.4"
@@ -157,7 +143,10 @@ def test_back_to_back_and_fov_specs(tmp_path):
     study.write_rig_config(narrow)
     assert load_rig(narrow.source).rig.poses == load_rig("omnimvs-urban").rig.poses
     # fewer valid pixels with the narrower lens, same image
-    assert study.rig_cost(narrow.config)["valid_pixels"] < study.rig_cost(load_rig("omnimvs-urban"))["valid_pixels"]
+    assert (
+        rigdesign.rig_cost(narrow.config)["valid_pixels"]
+        < rigdesign.rig_cost(load_rig("omnimvs-urban"))["valid_pixels"]
+    )
 
 
 @pytest.mark.parametrize(
