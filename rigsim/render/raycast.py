@@ -17,6 +17,18 @@ from .translate import MitsubaScene
 CHUNK_RAYS = 1 << 21
 """Rays per Mitsuba call: bounds the memory of a 4 x 768 x 800 cast (~40 bytes a ray and hit)."""
 
+EDGE_PROBE_RAD = 2e-6
+"""Angle (radians) by which `RayCaster.cast` tilts its edge-probe rays off each ray.
+
+Embree's float32 ray-triangle test is not watertight: a ray through the shared edge (or vertex) of two
+triangles can miss both and reach the surface behind (measured: 26 of the 152 ERP pixels of a 2 cm
+16-sided pole whose edge lies exactly on an ERP column reached its back face, 8 more the wall behind it).
+Every ray is therefore cast again tilted by this angle in two perpendicular directions: at least one
+of the two leaves any edge the ray lies on. At 20 m the tilt is 40 micrometres, far below a pixel."""
+EDGE_PROBE_REL = 1e-4
+"""A probe's hit replaces the ray's own only when it is nearer by more than this fraction of the range
+(a leak skips a whole surface; float32 noise between neighbouring rays is ~1e-7 relative)."""
+
 
 @dataclass
 class RayHits:
@@ -56,10 +68,40 @@ class RayCaster:
         self.scalar = self.mi.variant().startswith("scalar")
 
     # -- first hits --------------------------------------------------------------------------------
-    def cast(self, origins, dirs) -> RayHits:
+    def cast(self, origins, dirs, edge_probes: bool = True) -> RayHits:
         """Rays (origins (3,) or (..., 3) metres, unit dirs (..., 3)) -> RayHits of shape (...).
 
-        Rays with a non-finite origin or direction get no hit."""
+        Rays with a non-finite origin or direction get no hit. With `edge_probes` (the default), rays
+        that slip through a mesh edge are repaired (see `EDGE_PROBE_RAD`): where a probe tilted off the
+        ray meets a surface nearer than the ray's own hit (or the ray missed), the ray takes the probe's
+        surface, object and normal, and its range is the exact distance along the ray itself to the
+        plane of the triangle the probe hit (range_probe * dot(n, dir_probe) / dot(n, dir)), not the
+        probe's range."""
+        hits = self._cast_once(origins, dirs)
+        if not edge_probes:
+            return hits
+        d = np.asarray(dirs, np.float64)
+        for probe_dirs in _tilted(d, EDGE_PROBE_RAD):
+            p = self._cast_once(origins, probe_dirs)
+            n = p.normal.astype(np.float64)
+            cos_probe = np.einsum("...i,...i->...", n, probe_dirs)
+            cos_ray = np.einsum("...i,...i->...", n, d)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                range_on_ray = p.range_m * cos_probe / cos_ray
+            # same side of the plane and not grazing: the plane correction is well defined
+            usable = p.hit & (np.abs(cos_ray) > 1e-3) & (cos_probe * cos_ray > 0) & np.isfinite(range_on_ray)
+            nearer = usable & (~hits.hit | (range_on_ray < hits.range_m * (1.0 - EDGE_PROBE_REL)))
+            if nearer.any():
+                hits = RayHits(
+                    hits.hit | nearer,
+                    np.where(nearer, range_on_ray, hits.range_m),
+                    np.where(nearer, p.object_index, hits.object_index).astype(np.int32),
+                    np.where(nearer[..., None], p.normal, hits.normal).astype(np.float32),
+                )
+        return hits
+
+    def _cast_once(self, origins, dirs) -> RayHits:
+        """One Mitsuba intersection per ray, no edge repair (see `cast`)."""
         dirs = np.asarray(dirs, np.float64)
         shape = dirs.shape[:-1]
         d = dirs.reshape(-1, 3)
@@ -217,6 +259,27 @@ class RayCaster:
             ray.maxt = float(maxt[i])
             out[i] = bool(self.mscene.scene.ray_test(ray))
         return out
+
+
+def _tilted(dirs: np.ndarray, angle_rad: float) -> list[np.ndarray]:
+    """Two copies of the unit directions `dirs` (..., 3), each tilted by `angle_rad` off its ray, in two
+    perpendicular directions about it (0.3 rad off the coordinate planes; non-finite rays stay so)."""
+    d = np.asarray(dirs, np.float64)
+    # a helper axis far from d: the coordinate axis of d's smallest component
+    helper = np.zeros_like(d)
+    with np.errstate(invalid="ignore"):
+        k = np.argmin(np.abs(np.nan_to_num(d, nan=1.0)), axis=-1)
+    np.put_along_axis(helper, k[..., None], 1.0, axis=-1)
+    u = np.cross(d, helper)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u /= np.linalg.norm(u, axis=-1, keepdims=True)
+    v = np.cross(d, u)
+    out = []
+    for phase in (0.3, 0.3 + np.pi / 2):
+        t = np.cos(phase) * u + np.sin(phase) * v
+        p = d * np.cos(angle_rad) + t * np.sin(angle_rad)
+        out.append(p / np.linalg.norm(p, axis=-1, keepdims=True))
+    return out
 
 
 class MeshOcclusion:

@@ -314,3 +314,37 @@ def test_a_sunsky_scene_translates_with_its_sun_above_the_horizon(mi):
     sun, zenith, below = radiance(sdir), radiance([0, -1, 0]), radiance([0.2, 1.0, 0.1])
     assert sun > 100 * zenith > 0
     assert below == 0.0
+
+
+def test_a_thin_pole_on_an_erp_column_and_a_camera_bisector_has_no_edge_leaks(mi):
+    """Regression: Embree's float32 triangle test let rays through a shared mesh edge reach the pole's back face
+    or the wall behind it (26 and 8 of the column's 160 pixels). A 16-sided 2 cm pole at 2 m on the bisector
+    of cameras 1 and 2 (azimuth 45 deg, exactly ERP column 400 of 640) has a vertical edge, nearest the
+    origin, exactly on that column: every pixel of the column between the pole's ends must hit that edge, at
+    range 1.99 m / cos(latitude)."""
+    from rigsim.render.raycast import RayCaster
+    from rigsim.render.translate import scene_to_mitsuba
+
+    erp = ERP_PRESETS["legacy"]
+    az = np.radians(45.0)
+    assert np.allclose(RIG.centres_m()[0] + RIG.centres_m()[1], 0.6 * np.array([1.0, 0.0, 1.0]))  # the bisector
+    pole = scenes.SceneObject(
+        "pole",
+        g.cylinder(0.01, 6.0, 16),
+        _grey("pole"),
+        2,
+        "pole",
+        to_world=g.translation(2.0 * np.array([np.sin(az), 0, np.cos(az)])),
+    )
+    assert np.isclose(np.linalg.norm(pole.world_vertices()[:, [0, 2]], axis=1).min(), 1.99)  # an edge faces the origin
+    dirs = erp.directions()
+    col = int(np.argmin(np.abs(np.arctan2(dirs[80, :, 0], dirs[80, :, 2]) - az)))
+    assert np.allclose(np.arctan2(dirs[:, col, 0], dirs[:, col, 2]), az, atol=1e-12)  # exactly on the column
+    caster = RayCaster(scene_to_mitsuba(_scene(_enclosure(), pole), use_analytic=False))
+    hits = caster.cast(np.zeros(3), dirs[:, col])
+    assert np.all(hits.object_index == 1)  # the pole (object 1) in every row (+-45 deg: within its 3 m ends)
+    cos_lat = np.sqrt(dirs[:, col, 0] ** 2 + dirs[:, col, 2] ** 2)
+    np.testing.assert_allclose(hits.range_m * cos_lat, 1.99, rtol=1e-6)
+    assert np.all(np.einsum("ij,ij->i", hits.normal, dirs[:, col]) < 0)  # its front side, not the back face
+    gt = _ground_truth(_scene(_enclosure(), pole), erp)
+    assert np.all(gt.instance[:, col] == 2)
