@@ -9,6 +9,28 @@ one) and what was expected.
 from __future__ import annotations
 
 import os
+import reprlib
+from typing import Any
+
+MAX_SHOWN_CHARS = 80
+"""Most characters of a value a message echoes (`show`): a message stays one readable line whatever the input."""
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel = 3
+_REPR.maxdict = _REPR.maxlist = _REPR.maxtuple = _REPR.maxset = _REPR.maxfrozenset = _REPR.maxdeque = 6
+_REPR.maxarray = 6
+_REPR.maxstring = _REPR.maxother = _REPR.maxlong = MAX_SHOWN_CHARS
+
+
+def show(value: Any, limit: int = MAX_SHOWN_CHARS) -> str:
+    """`repr(value)` for a message, at most `limit` characters, in time and memory bounded by the limit.
+
+    Containers are shown to three levels and six items each (`reprlib`), so a list of a million values or a
+    deeply nested mapping costs no more than a short one; anything longer is cut with '...'. Every value a
+    `UserError` echoes goes through here.
+    """
+    text = _REPR.repr(value)
+    return text if len(text) <= limit else text[: max(limit - 3, 1)] + "..."
 
 
 class UserError(Exception):
@@ -29,4 +51,4 @@ def describe(path: str | os.PathLike | None, field: str | None, message: str) ->
     return ": ".join(parts + [message])
 
 
-__all__ = ["UserError", "UnsafePathError", "describe"]
+__all__ = ["MAX_SHOWN_CHARS", "UserError", "UnsafePathError", "describe", "show"]

@@ -15,44 +15,178 @@ dict[str, X] and nested dataclasses.
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
 import types
 import typing
 from collections.abc import Iterable, Mapping
+from pathlib import Path
 from typing import Any, Literal, TypeVar
 
 import yaml
 
-from .errors import UserError
+from .errors import UserError, show
 
 T = TypeVar("T")
 
 
-class _Yaml12Loader(yaml.SafeLoader):
-    """SafeLoader that also reads YAML 1.2 floats such as `3e-4` (YAML 1.1 needs `3.0e-4`) as numbers."""
+MAX_YAML_NODES = 200_000
+"""Most values (scalars, lists and mappings, counted after alias expansion) a YAML text may hold. The largest
+file of the suite (a rig config.yaml with its polynomials, a scene file with a few thousand objects) has a few
+thousand; an alias bomb ('billion laughs': ten aliases of ten aliases of ...) expands to billions and is refused
+while it is parsed, before anything walks it."""
+MAX_YAML_DEPTH = 64
+"""Most nesting levels (after alias expansion) a YAML text may have: deeper is refused before Python recursion
+could fail on it."""
+MAX_YAML_CHARS = 32 * 1024 * 1024
+"""Longest YAML text (characters) the loader parses."""
 
 
-_Yaml12Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(
-        r"""^(?:[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?(?:[eE][-+]?[0-9]+)
+class YamlLimitError(yaml.YAMLError, UserError):
+    """A YAML text beyond the loader's limits (size, values after alias expansion, nesting). Still a
+    `yaml.YAMLError`, so every caller's "not valid YAML" handling names the file."""
+
+
+def _yaml12(loader: type) -> type:
+    """`loader` that also reads YAML 1.2 floats such as `3e-4` (YAML 1.1 needs `3.0e-4`) as numbers."""
+    loader.add_implicit_resolver(
+        "tag:yaml.org,2002:float",
+        re.compile(
+            r"""^(?:[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?(?:[eE][-+]?[0-9]+)
     |[-+]?(?:[0-9][0-9_]*)\.[0-9_]*
     |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
     |[-+]?\.(?:inf|Inf|INF)
     |\.(?:nan|NaN|NAN))$""",
-        re.X,
-    ),
-    list("-+0123456789."),
-)
+            re.X,
+        ),
+        list("-+0123456789."),
+    )
+    return loader
 
 
-def safe_load_yaml(text: str) -> Any:
-    """`yaml.safe_load` with YAML 1.2 floats (`1e-5` is a number, not a string). Never constructs objects."""
-    loader = _Yaml12Loader(text)  # a SafeLoader: plain values only
+class _Yaml12Loader(yaml.SafeLoader):
+    """SafeLoader with YAML 1.2 floats (pure Python)."""
+
+
+_yaml12(_Yaml12Loader)
+if getattr(yaml, "__with_libyaml__", False):
+
+    class _CYaml12Loader(yaml.CSafeLoader):
+        """The same safe loader on libyaml's parser (50 times faster; the limits are checked first)."""
+
+    _yaml12(_CYaml12Loader)
+    _LOADERS: dict[bool, type] = {True: _CYaml12Loader, False: yaml.CSafeLoader}
+else:  # pragma: no cover - libyaml is part of the PyYAML wheels
+    _LOADERS = {True: _Yaml12Loader, False: yaml.SafeLoader}
+
+
+def _where(event: Any) -> str:
+    mark = getattr(event, "start_mark", None)
+    return f"line {mark.line + 1}: " if mark is not None else ""
+
+
+def _check_yaml_limits(text: str, max_nodes: int, max_depth: int) -> None:
+    """Walk the parser's events once (no values are built) and refuse a text whose values, counted with every
+    alias expanded, exceed `max_nodes`, or whose nesting (through aliases too) exceeds `max_depth`.
+
+    Linear in the text's length: each alias adds the recorded size of its anchor, never walks it again.
+    """
+    # stack of [values so far, height of the deepest child, anchor] per open list / mapping
+    stack: list[list[Any]] = []
+    anchors: dict[str, tuple[int, int]] = {}  # anchor -> (values, height)
+    total = 0
+
+    def add(size: int, height: int, event: Any) -> None:
+        nonlocal total
+        if len(stack) + height > max_depth:
+            raise YamlLimitError(
+                f"{_where(event)}nested deeper than {max_depth} levels (aliases included); flatten the file"
+            )
+        if stack:
+            frame = stack[-1]
+            frame[0] += size
+            frame[1] = max(frame[1], height)
+        total += size
+        if total > max_nodes:
+            raise YamlLimitError(
+                f"{_where(event)}more than {max_nodes:,} values once its aliases are expanded "
+                "(an alias bomb?); write the values out or split the file"
+            )
+
+    loader = _LOADERS[False](text)
+    try:
+        while loader.check_event():
+            event = loader.get_event()
+            if isinstance(event, yaml.CollectionStartEvent):
+                if len(stack) >= max_depth:
+                    raise YamlLimitError(f"{_where(event)}nested deeper than {max_depth} levels; flatten the file")
+                stack.append([1, 0, event.anchor])
+            elif isinstance(event, yaml.CollectionEndEvent):
+                size, child_height, anchor = stack.pop()
+                total -= size - 1  # the children were counted as they came; count the collection itself once
+                if anchor is not None:
+                    anchors[anchor] = (size, child_height + 1)
+                add(size, child_height + 1, event)
+            elif isinstance(event, yaml.ScalarEvent):
+                if event.anchor is not None:
+                    anchors[event.anchor] = (1, 1)
+                add(1, 1, event)
+            elif isinstance(event, yaml.AliasEvent):
+                size, height = anchors.get(event.anchor, (1, 1))  # an unknown alias: the loader names it
+                add(size, height, event)
+    finally:
+        loader.dispose()
+
+
+def safe_load_yaml(
+    text: str, *, yaml12: bool = True, max_nodes: int = MAX_YAML_NODES, max_depth: int = MAX_YAML_DEPTH
+) -> Any:
+    """THE YAML loader of the suite: safe (plain values only, never objects) and bounded: a text longer than
+    MAX_YAML_CHARS, with more than `max_nodes` values once aliases are expanded, or nested deeper than
+    `max_depth` raises `YamlLimitError` (a `yaml.YAMLError`) before any value is built. Malformed YAML raises
+    `yaml.YAMLError` as `yaml.safe_load` does.
+
+    yaml12: YAML 1.2 floats (`1e-5` is a number). False reads numbers exactly as `yaml.safe_load` (YAML 1.1:
+    `1e-5` is a string), for files other programs read too (the OmniMVS config.yaml of the reference loaders).
+    """
+    if not isinstance(text, str):
+        text = str(text)
+    if len(text) > MAX_YAML_CHARS:
+        raise YamlLimitError(f"longer than {MAX_YAML_CHARS // (1024 * 1024)} MiB of text; split the file")
+    _check_yaml_limits(text, max_nodes, max_depth)
+    loader = _LOADERS[bool(yaml12)](text)  # a SafeLoader: plain values only
     try:
         return loader.get_single_data()
     finally:
         loader.dispose()
+
+
+def load_yaml_file(path: str | os.PathLike, error: type[UserError], max_bytes: int = MAX_YAML_CHARS) -> Any:
+    """Read a YAML file through `safe_load_yaml`: at most `max_bytes` are read, the text must be UTF-8. Every
+    failure (unreadable, too large, not UTF-8, not valid YAML, beyond the limits) raises `error` naming the
+    file in one line."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(max_bytes + 1)
+    except OSError as exc:
+        raise error(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if len(raw) > max_bytes:
+        raise error(f"{path}: larger than {max_bytes // (1024 * 1024)} MiB; split the file")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: not a UTF-8 text file (byte {exc.start}); save it as UTF-8") from None
+    try:
+        return safe_load_yaml(text)
+    except yaml.YAMLError as exc:
+        raise error(f"{path}: not valid YAML: {yaml_error_line(exc)}") from None
+
+
+def yaml_error_line(exc: BaseException) -> str:
+    """A YAML error as one short line (PyYAML's messages span several lines with a snippet)."""
+    text = " ".join(str(exc).split())
+    return text if len(text) <= 300 else text[:297] + "..."
 
 
 class TypedConfigError(UserError, ValueError):
@@ -90,7 +224,7 @@ def coerce(value: Any, tp: Any, key: str, source: str, error: type[UserError] = 
     args = typing.get_args(tp)
 
     def bad(expected: str) -> UserError:
-        return error(f"{source}: config key '{key}': expected {expected}, got {value!r}")
+        return error(f"{source}: config key '{key}': expected {expected}, got {show(value)}")
 
     if tp is Any:
         return value
@@ -161,13 +295,13 @@ def from_mapping(
     prepended; unknown keys, wrong types and non-mappings are refused with the dotted key named.
     """
     if not isinstance(data, Mapping):
-        raise error(f"{source}: config key '{prefix or '<root>'}': expected a mapping, got {data!r}")
+        raise error(f"{source}: config key '{prefix or '<root>'}': expected a mapping, got {show(data)}")
     hints = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls) if f.init]
     unknown = sorted(set(data) - set(names), key=str)
     if unknown:
         where = f"'{prefix}'" if prefix else "the top level"
-        raise error(f"{source}: unknown config key(s) {unknown} under {where}; known: {sorted(names)}")
+        raise error(f"{source}: unknown config key(s) {show(unknown)} under {where}; known: {sorted(names)}")
     required = [
         f.name
         for f in dataclasses.fields(cls)
@@ -205,11 +339,11 @@ def parse_override(text: str, error: type[UserError] = TypedConfigError) -> tupl
     """'model.context.deformable=false' -> (['model', 'context', 'deformable'], False). The value is YAML."""
     key, sep, raw = text.partition("=")
     if not sep or not key.strip():
-        raise error(f"override {text!r}: expected 'dotted.key=value'")
+        raise error(f"override {show(text)}: expected 'dotted.key=value'")
     try:
         value = safe_load_yaml(raw) if raw.strip() else None
     except yaml.YAMLError as e:
-        raise error(f"override {text!r}: the value is not valid YAML ({e})") from None
+        raise error(f"override {show(text)}: the value is not valid YAML ({yaml_error_line(e)})") from None
     return key.strip().split("."), value
 
 
@@ -230,7 +364,9 @@ def apply_overrides(
         for i, part in enumerate(path):
             if not isinstance(node, dict) or part not in node:
                 known = sorted(node) if isinstance(node, dict) else []
-                raise error(f"override {text!r}: unknown key '{'.'.join(path[: i + 1])}'; known at that level: {known}")
+                raise error(
+                    f"override {show(text)}: unknown key {show('.'.join(path[: i + 1]))}; known at that level: {known}"
+                )
             if i == len(path) - 1:
                 node[part] = value
             else:
@@ -249,4 +385,10 @@ __all__ = [
     "parse_override",
     "apply_overrides",
     "safe_load_yaml",
+    "load_yaml_file",
+    "yaml_error_line",
+    "YamlLimitError",
+    "MAX_YAML_NODES",
+    "MAX_YAML_DEPTH",
+    "MAX_YAML_CHARS",
 ]

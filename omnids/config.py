@@ -442,7 +442,7 @@ def read_yaml_mapping(text: str, source: str) -> dict[str, Any]:
     """YAML text (safe_load) that must be a mapping at the top level -> a new dict; an empty text is {}.
     A bad text raises OmniDSConfigError naming `source` in one line."""
     try:
-        data = yaml.safe_load(text) or {}
+        data = typed.safe_load_yaml(text) or {}  # the one loader: alias bombs and deep nesting refused
     except yaml.YAMLError as e:
         raise OmniDSConfigError(f"{source}: not valid YAML ({str(e).splitlines()[0]})") from None
     if not isinstance(data, dict):

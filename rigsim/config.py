@@ -23,6 +23,7 @@ import yaml
 
 from omnicore.errors import UnsafePathError, UserError
 from omnicore.files import atomic_write_bytes
+from omnicore.typed import safe_load_yaml
 
 from .cameras import CAMERA_MODELS, CameraError, CameraModel, OcamCamera, camera_from_params
 from .erp import ErpGrid
@@ -451,7 +452,7 @@ def read_config(path: str | os.PathLike) -> RigConfig:
             f"{path}: not UTF-8 text (byte {exc.start}: {raw[exc.start : exc.start + 1]!r}); save config.yaml as UTF-8"
         ) from None
     try:
-        data = yaml.safe_load(text)
+        data = safe_load_yaml(text, yaml12=False)  # the one loader (alias bombs refused), YAML 1.1 as the reference
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML: {exc}") from None
     cfg = parse_config(data, path)
@@ -541,7 +542,7 @@ def dump_config(cfg: RigConfig) -> str:
 def write_config(cfg: RigConfig, path: str | os.PathLike) -> None:
     """Write config.yaml atomically; the result reads back equal (see `read_config`)."""
     text = dump_config(cfg)
-    parse_config(yaml.safe_load(text), path)  # never write something we could not read back
+    parse_config(safe_load_yaml(text, yaml12=False), path)  # never write something we could not read back
     atomic_write_bytes(path, text.encode())
 
 
