@@ -1,5 +1,6 @@
-"""Prediction: any method (the OmniDS network or the sweep baseline) over OmniMVS-layout frames, written
-in the format `omnibench score` reads, with colour-mapped PNGs and, for raw captures, point clouds.
+"""Prediction: any method (the OmniDS network, the sweep baseline, the blind prior of `omnids.prior`) over
+OmniMVS-layout frames, written in the format `omnibench score` reads, with colour-mapped PNGs and, for raw
+captures, point clouds. `look_away_predictor` runs a method on another frame's images (the look-away test).
 
 Output folder:
     %05d.tiff        two-page TIFF (spec 5.1), float32 inverse depth in 1/m on the evaluation ERP grid;
@@ -11,6 +12,7 @@ Output folder:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from collections.abc import Callable
@@ -105,6 +107,67 @@ def write_ply(path: Path, points: np.ndarray, colours: np.ndarray) -> None:
     atomic_write_bytes(path, cloud.export(file_type="ply"))
 
 
+def write_prediction(
+    out: Path, frame: int, inv_index: np.ndarray, valid: np.ndarray, index: InverseDepthIndex, erp: ErpGrid
+) -> np.ndarray:
+    """Write one frame of the output folder (module doc): `inv_index` (h, w) float32 inverse index on `erp`
+    where `valid`, as %05d.tiff (inverse depth, 1/m, NaN = no estimate) and its colour-mapped %05d.png.
+    Returns the inverse depth written."""
+    invdepth = np.where(valid, index.index_to_invdepth(inv_index), np.nan).astype(np.float32)
+    write_invdepth_tiff(out / f"{frame:05d}.tiff", invdepth)
+    write_png(out / f"{frame:05d}.png", colourise_invdepth(np.nan_to_num(invdepth), valid, vmax=index.max_invdepth))
+    return invdepth
+
+
+def write_prediction_record(
+    out: Path,
+    record: dict[str, Any],
+    dataset_root: Path,
+    frames: list[int],
+    erp: ErpGrid,
+    method_erp: ErpGrid,
+    index: InverseDepthIndex,
+    seconds_per_frame: float,
+) -> None:
+    """prediction.json: the method's `record`, then the dataset, frames, grids, index and timing."""
+    doc = {
+        "format": "omnids-predictions/1",
+        **record,
+        "dataset": str(dataset_root),
+        "frames": list(frames),
+        "erp": {"height": erp.height, "width": erp.width, "phi_max_deg": erp.phi_max_deg},
+        "method_erp": {"height": method_erp.height, "width": method_erp.width, "phi_max_deg": method_erp.phi_max_deg},
+        "quantity": "inverse depth (1/m) along the ERP ray from the rig origin; NaN = no estimate",
+        "min_depth_m": index.min_depth_m,
+        "num_invdepth": index.num_invdepth,
+        "seconds_per_frame": seconds_per_frame,
+    }
+    atomic_write_bytes(out / "prediction.json", json.dumps(doc, indent=2, default=str).encode())
+
+
+def look_away_pairs(frames: list[int], shift: int = 1) -> dict[int, int]:
+    """{frame: the frame whose camera images it is given} for the look-away test: the frame `shift` places
+    further along `frames` (cyclically), so no frame keeps its own images. Needs two frames or more."""
+    if len(frames) < 2:
+        raise ValueError(f"the look-away test needs at least 2 frames, got {len(frames)}")  # callers check first
+    if shift % len(frames) == 0:
+        raise ValueError(f"look-away shift {shift} maps every one of the {len(frames)} frames onto itself")
+    return {f: frames[(i + shift) % len(frames)] for i, f in enumerate(frames)}
+
+
+def look_away_predictor(predictor: Predictor, data: OmniFrames, pairs: dict[int, int]) -> Predictor:
+    """`predictor` run on the camera images (and DINO intensities) of frame `pairs[frame]` instead of the
+    frame's own; the rig, masks and everything else stay the frame's (the look-away test,
+    `benchmark.lookaway`)."""
+    position = {f: i for i, f in enumerate(data.frames)}
+
+    def run(sample: FrameSample) -> tuple[np.ndarray, np.ndarray]:
+        other = data.get(position[pairs[sample.frame]], 0)
+        return predictor(dataclasses.replace(sample, images=other.images, intensities=other.intensities))
+
+    return run
+
+
 def predict_frames(
     predictor: Predictor,
     data: OmniFrames,
@@ -137,27 +200,11 @@ def predict_frames(
                 np.where(valid, inv_index, np.nan).astype(np.float32), erp, "bilinear", pred_grid=data.erp
             )
             valid = np.isfinite(inv_index)
-        invdepth = np.where(valid, index.index_to_invdepth(inv_index), np.nan).astype(np.float32)
-        write_invdepth_tiff(out / f"{sample.frame:05d}.tiff", invdepth)
-        write_png(
-            out / f"{sample.frame:05d}.png", colourise_invdepth(np.nan_to_num(invdepth), valid, vmax=index.max_invdepth)
-        )
+        invdepth = write_prediction(out, sample.frame, inv_index, valid, index, erp)
         if point_clouds:
             raw = [data._resize(data.ds.read_image(k, sample.frame), k) for k in range(data.ds.num_cameras)]
             pts, cols = point_cloud(erp, np.nan_to_num(invdepth), valid, data.rig, raw)
             write_ply(out / f"{sample.frame:05d}.ply", pts, cols)
     summary = PredictionSummary(out, list(data.frames), float(np.mean(times)) if times else float("nan"))
-    doc = {
-        "format": "omnids-predictions/1",
-        **record,
-        "dataset": str(data.ds.root),
-        "frames": summary.frames,
-        "erp": {"height": erp.height, "width": erp.width, "phi_max_deg": erp.phi_max_deg},
-        "method_erp": {"height": data.erp.height, "width": data.erp.width, "phi_max_deg": data.erp.phi_max_deg},
-        "quantity": "inverse depth (1/m) along the ERP ray from the rig origin; NaN = no estimate",
-        "min_depth_m": index.min_depth_m,
-        "num_invdepth": index.num_invdepth,
-        "seconds_per_frame": summary.seconds_per_frame,
-    }
-    atomic_write_bytes(out / "prediction.json", json.dumps(doc, indent=2, default=str).encode())
+    write_prediction_record(out, record, data.ds.root, summary.frames, erp, data.erp, index, summary.seconds_per_frame)
     return summary

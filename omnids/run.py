@@ -24,6 +24,7 @@ import math
 import os
 import platform
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -450,9 +451,19 @@ def run_predict(
     image_scale: float | None = None,
     progress: bool = True,
     sweep_overrides: dict | None = None,
+    train: Sequence[str] = (),
+    train_split: str = "train",
+    prior_cache_dir: str | None = None,
+    look_away: bool = False,
 ):
-    """`omnids predict`: write predictions of `method` ('omnids' or 'sweep') for `frames` of `data`."""
-    from .predict import model_predictor, predict_frames, sweep_predictor
+    """`omnids predict`: write predictions of `method` ('omnids', 'sweep' or 'prior') for `frames` of `data`.
+
+    'prior' is the blind prior of the `train_split` frames of the `train` datasets (omnids.prior; cached in
+    `prior_cache_dir`, default the benchmark's cache folder). `look_away`: every frame is given the camera
+    images of the next selected frame (omnids.predict.look_away_pairs), for the look-away test; the record
+    says so and lists the pairs.
+    """
+    from .predict import look_away_pairs, look_away_predictor, model_predictor, predict_frames, sweep_predictor
     from .sweep import SweepConfig
 
     ds = OmniMVSDataset.open(data)
@@ -462,6 +473,27 @@ def run_predict(
     if iters is not None and iters < 1:
         raise OmniDSConfigError(f"--iters {iters}: expected an integer >= 1")
     frames_sel = frames if frames is not None else ("test" if "test" in ds.splits() else None)
+    if method != "prior" and train:
+        raise OmniDSConfigError(f"--train: only the prior (--method prior) has training data, not --method {method}")
+    if method == "prior":
+        from .prior import predict_prior
+
+        if not train:
+            raise OmniDSConfigError(
+                "--method prior: give its training datasets with --train DATASET[,DATASET...] (their "
+                f"{train_split!r} split is used)"
+            )
+        if point_clouds:
+            raise OmniDSConfigError("--point-cloud: the prior reads no image to colour points with; drop one of them")
+        frame_list = list(frames_sel) if isinstance(frames_sel, list | tuple) else ds.frames(frames_sel)
+        extra: dict[str, Any] = {"environment": environment()}
+        if look_away:
+            # the prior gives the same map for every frame whatever the images: looking away changes nothing
+            _check_look_away_frames(data, frames_sel, frame_list)
+            extra["look_away"] = {"images_of": {str(f): g for f, g in look_away_pairs(frame_list).items()}}
+        return predict_prior(
+            data, out, train, frame_list, train_split, prior_cache_dir, progress=progress, record=extra
+        )
     if method == "sweep":
         scale = image_scale or 1.0
         # RomniStereo's inner grid (80x320, +-45 deg), resampled to the reference grid when written
@@ -500,9 +532,22 @@ def run_predict(
         }
         _warn_random_dino(model.provenance)
     else:
-        raise OmniDSConfigError(f"--method {method!r}: expected 'omnids' or 'sweep'")
+        raise OmniDSConfigError(f"--method {method!r}: expected 'omnids', 'sweep' or 'prior'")
     record["environment"] = environment()
+    if look_away:
+        _check_look_away_frames(data, frames_sel, frames_ds.frames)
+        pairs = look_away_pairs(list(frames_ds.frames))
+        predictor = look_away_predictor(predictor, frames_ds, pairs)
+        record["look_away"] = {"images_of": {str(f): g for f, g in pairs.items()}}
     return predict_frames(predictor, frames_ds, out, record, point_clouds=point_clouds, progress=progress)
+
+
+def _check_look_away_frames(data: str, selection: Any, frames: Sequence[int]) -> None:
+    if len(frames) < 2:
+        raise OmniDSConfigError(
+            f"--look-away: {data} frames {selection!r} are {len(frames)}; the look-away test gives each frame "
+            "another frame's images and needs at least 2 frames"
+        )
 
 
 def measure_latency(
@@ -550,19 +595,37 @@ def measure_latency(
     }
 
 
-def run_eval(data: str, out: str, protocol: str = "full", **predict_kwargs) -> dict[str, Any]:
-    """`omnids eval`: predict, then score with omnibench into out/results.json."""
+def run_eval(data: str, out: str, protocol: str = "full", look_away: bool = False, **predict_kwargs) -> dict[str, Any]:
+    """`omnids eval`: predict, then score with omnibench into out/results.json.
+
+    look_away: also predict with every frame given the next frame's camera images (out/look_away/predictions,
+    scored into out/look_away/results.json) and write the look-away ratio MAE(other images) / MAE(true images)
+    of `benchmark.lookaway` to out/lookaway.json.
+    """
     from benchmark.evaluate import score_predictions
 
     out_p = Path(out)
-    check_prediction_out(OmniMVSDataset.open(data), out_p)  # results.json must not land in the dataset either
+    ds = OmniMVSDataset.open(data)
+    check_prediction_out(ds, out_p)  # results.json must not land in the dataset either
+    progress = predict_kwargs.get("progress", True)
+    if look_away:  # checked before the first run
+        selection = predict_kwargs.get("frames") or ("test" if "test" in ds.splits() else None)
+        _check_look_away_frames(data, selection, ds.frames(selection))
     summary = run_predict(data, str(out_p / "predictions"), **predict_kwargs)
-    res = score_predictions(
-        data,
-        out_p / "predictions",
-        frames=summary.frames,
-        protocol=protocol,
-        progress=predict_kwargs.get("progress", True),
-    )
+    res = score_predictions(data, out_p / "predictions", frames=summary.frames, protocol=protocol, progress=progress)
     res.write(out_p / "results.json")
-    return {"legacy": res.legacy, "results": str(out_p / "results.json")}
+    answer: dict[str, Any] = {"legacy": res.legacy, "results": str(out_p / "results.json")}
+    if look_away:
+        from benchmark.lookaway import look_away_report
+
+        from .predict import look_away_pairs
+
+        away_dir = out_p / "look_away" / "predictions"
+        run_predict(data, str(away_dir), look_away=True, **{**predict_kwargs, "frames": summary.frames})
+        away = score_predictions(data, away_dir, frames=summary.frames, protocol=protocol, progress=progress)
+        away.write(out_p / "look_away" / "results.json")
+        report = look_away_report(res, away, look_away_pairs(summary.frames), predict_kwargs.get("method", "omnids"))
+        report.write(out_p / "lookaway.json")
+        answer["look_away"] = report.to_dict()
+        answer["look_away_line"] = report.format_line()
+    return answer

@@ -20,6 +20,8 @@ EPILOG = """examples:
   omnids predict --checkpoint runs/tiny1/model.pt --data runs/things_test --out runs/pred
   omnids predict --method sweep --data runs/things_test --out runs/pred_sweep
   omnids eval --method sweep --data runs/things_test --out runs/eval_sweep
+  omnids eval --method prior --train runs/things --data runs/things_test --out runs/eval_prior
+  omnids eval --method sweep --data runs/things_test --out runs/eval_sweep_la --look-away
   omnids distill --teacher runs/tiny1/model.pt --data runs/things --out runs/student
   omnids train --config tiny --init runs/student/model.pt --data runs/house --out runs/finetune
   omnids latency --config small
@@ -86,7 +88,22 @@ def _parser() -> argparse.ArgumentParser:
         q = sub.add_parser(name, help=helptext)
         q.add_argument("--data", required=True, help="OmniMVS-layout folder, or a raw capture (config.yaml + cam*/)")
         q.add_argument("--out", required=True, help="output folder (never inside the dataset's own folders)")
-        q.add_argument("--method", default="omnids", choices=["omnids", "sweep"], help="[omnids]")
+        q.add_argument(
+            "--method",
+            default="omnids",
+            choices=["omnids", "sweep", "prior"],
+            help="omnids (the network), sweep (the classical baseline) or prior (the blind prior: the per-pixel "
+            "median GT of the --train datasets, reads no image) [omnids]",
+        )
+        q.add_argument(
+            "--train",
+            help="with --method prior: comma list of training datasets whose --train-split GT the prior is the "
+            "median of, e.g. runs/things_train,runs/house_train",
+        )
+        q.add_argument("--train-split", default="train", help="split of every --train dataset [train]")
+        q.add_argument(
+            "--prior-cache", help="folder of cached priors [$OMNIBENCH_CACHE/omnids-prior, else ~/.cache/omnibench]"
+        )
         q.add_argument("--checkpoint", help="model checkpoint [the shipped CPU model]")
         q.add_argument(
             "--frames",
@@ -98,6 +115,12 @@ def _parser() -> argparse.ArgumentParser:
         q.add_argument("--point-cloud", action="store_true", help="also write coloured PLY point clouds")
         if name == "eval":
             q.add_argument("--protocol", default="full", choices=["legacy", "full"])
+            q.add_argument(
+                "--look-away",
+                action="store_true",
+                help="also run the method with every frame given the next frame's camera images and write "
+                "lookaway.json: MAE(other images) / MAE(true images); about 1.0 means the method guesses",
+            )
 
     lat = sub.add_parser("latency", help="batch-1 forward latency with burn-in and device synchronisation")
     lat.add_argument("--config", default="small", help="preset or YAML (random weights) [small]")
@@ -164,14 +187,20 @@ def _dispatch(args: argparse.Namespace) -> int:
                 device=args.device,
                 point_clouds=args.point_cloud,
                 image_scale=args.image_scale,
+                train=[t.strip() for t in (args.train or "").split(",") if t.strip()],
+                train_split=args.train_split,
+                prior_cache_dir=args.prior_cache,
             )
             if args.command == "predict":
                 s = run.run_predict(args.data, args.out, **kw)
                 print(f"wrote {len(s.frames)} predictions to {s.out_dir} ({s.seconds_per_frame:.2f} s/frame)")
             else:
-                r = run.run_eval(args.data, args.out, protocol=args.protocol, **kw)
+                r = run.run_eval(args.data, args.out, protocol=args.protocol, look_away=args.look_away, **kw)
                 print(json.dumps(r["legacy"], indent=1))
                 print(f"results: {r['results']}")
+                if args.look_away:
+                    print(r["look_away_line"])
+                    print(f"look-away: {args.out}/lookaway.json")
         elif args.command == "latency":
             from omnids import factory
             from omnids.checkpoint import load_checkpoint
