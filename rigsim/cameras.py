@@ -101,6 +101,16 @@ class CameraModel(ABC):
         (about 0.1 s) is cached per camera: cameras are frozen, so equal cameras give equal fits."""
         return _fit_ocam_from_radial(self, float(tol_px))
 
+    def domain_theta_rad(self) -> float:
+        """Largest angle from the optical axis (radians) that the model's parameters can serve: the projection
+        is defined and one-to-one up to there. pi for a model defined everywhere but straight backwards."""
+        return math.pi
+
+    def fov_limit_deg(self) -> float:
+        """Largest full field of view, degrees, that these parameters reach (2 domain_theta, at most 359): the
+        calibration importers clamp `max_fov_deg` to it and say so (rigsim.calib)."""
+        return min(359.0, 2.0 * math.degrees(self.domain_theta_rad()))
+
     def radial_profile(self, theta_rad: np.ndarray) -> np.ndarray:
         """Distance in pixels from the distortion centre for rays at `theta_rad` from the axis (x-axis)."""
         rays = np.stack([np.sin(theta_rad), np.zeros_like(theta_rad), np.cos(theta_rad)], axis=-1)
@@ -223,6 +233,16 @@ class OcamCamera(CameraModel):
     def to_ocam(self, tol_px: float = 1e-3) -> OcamCamera:
         return self
 
+    def domain_theta_rad(self) -> float:
+        """The angle alpha(rho) = atan2(rho, -f(rho)) reaches where it stops increasing, searched out to twice the
+        image diagonal (OCamCalib's polynomial is fitted inside the image; beyond it is extrapolation)."""
+        c, d, e = self.affine
+        rho_max = 2.0 * math.hypot(self.height, self.width) * max(1.0, abs(c), 1.0 / abs(c - d * e))
+        rho = np.linspace(0.0, rho_max, 20001)
+        alpha = np.arctan2(rho, -np.polynomial.polynomial.polyval(rho, self.poly))
+        bad = np.nonzero(np.diff(alpha) <= 0)[0]
+        return float(alpha[bad[0]] if bad.size else alpha[-1])
+
     def roundtrip_error_px(self, step: int = 1) -> float:
         """Max |pixel -> ray (poly) -> pixel (inv_poly)| over the valid pixels, in pixels (spec 3.7)."""
         grid = self.pixel_grid()[::step, ::step]
@@ -343,6 +363,10 @@ def fit_poly(
     raise CameraError(f"fit_poly: no polynomial up to degree {max_degree} reaches {tol_px} px (best {err:.4g})")
 
 
+_OCAM_FIT_MAX_DEGREE = 22
+"""Highest degree of the forward polynomial fitted by `to_ocam` (UCM/EUCM/Mei near 220 deg need about 18)."""
+
+
 @functools.lru_cache(maxsize=64)
 def _fit_ocam_from_radial(cam: CameraModel, tol_px: float) -> OcamCamera:
     """Fit an OCam camera to a radially symmetric model (equidistant, KB, double sphere)."""
@@ -367,7 +391,7 @@ def _fit_ocam_from_radial(cam: CameraModel, tol_px: float) -> OcamCamera:
     scale = rho_all.max()
     xs = rho_all / scale
     best, best_err = None, np.inf
-    for deg in range(2, 16):
+    for deg in range(2, _OCAM_FIT_MAX_DEGREE + 1):
         powers = [0] + list(range(2, deg + 1))
         design = np.stack([xs**p for p in powers], 1)
         sol, *_ = np.linalg.lstsq(design, f_all, rcond=None)
@@ -381,7 +405,7 @@ def _fit_ocam_from_radial(cam: CameraModel, tol_px: float) -> OcamCamera:
             break
     if best_err > tol_px:
         raise CameraError(
-            f"{cam.model_name}: no OCam polynomial up to degree 15 fits within {tol_px} px (best {best_err:.3g} px)"
+            f"{cam.model_name}: no OCam polynomial up to degree {_OCAM_FIT_MAX_DEGREE} fits within {tol_px} px (best {best_err:.3g} px)"
         )
     ocam_fov = math.degrees(2 * theta_max) - 2.0
     inv = fit_inv_poly(tuple(best), ocam_fov, tol_px=tol_px * 0.5, margin_deg=1.0)
@@ -492,6 +516,12 @@ class KannalaBrandtCamera(CameraModel):
         t2 = theta * theta
         k1, k2, k3, k4 = self.k
         return 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)))
+
+    def domain_theta_rad(self) -> float:
+        """Where theta_d(theta) stops increasing (searched up to pi): beyond, two rays share a pixel."""
+        t = np.linspace(0.0, math.pi, 20001)
+        bad = np.nonzero(self._theta_d_prime(t) <= 0)[0]
+        return float(t[bad[0]] if bad.size else math.pi)
 
     def ray_to_pixel(self, rays):
         rays = as_float(rays)
@@ -623,8 +653,360 @@ class DoubleSphereCamera(CameraModel):
         }
 
 
+# ==================================================================================================
+# Unified (UCM) and enhanced unified (EUCM) models (Usenko, Demmel, Cremers 2018, sections 3.2-3.3)
+# ==================================================================================================
+def _check_focal(name: str, focal_px) -> None:
+    if not (len(focal_px) == 2 and focal_px[0] > 0 and focal_px[1] > 0):
+        raise CameraError(f"{name}: focal_px must be two focal lengths > 0 in pixels, got {focal_px}")
+
+
+def _check_fov(cam: CameraModel) -> None:
+    """Refuse a max_fov beyond the angle the parameters reach (`domain_theta_rad`)."""
+    if cam.max_theta_rad > cam.domain_theta_rad() + 1e-12:
+        raise CameraError(
+            f"{cam.model_name}: max_fov_deg {cam.max_fov_deg} exceeds what the parameters reach "
+            f"({2 * math.degrees(cam.domain_theta_rad()):.2f} deg, {cam.params_dict()})"
+        )
+
+
+def _unified_w(alpha: float) -> float:
+    """The domain bound w of UCM/EUCM (Usenko et al. 2018): a point is projected iff z > -w d."""
+    return alpha / (1 - alpha) if alpha <= 0.5 else (1 - alpha) / alpha
+
+
+def _eucm_project(cam, rays, alpha: float, beta: float):
+    rays = as_float(rays)
+    xp = namespace(rays)
+    x, y, z = rays[..., 0], rays[..., 1], rays[..., 2]
+    d = xp.sqrt(beta * (x * x + y * y) + z * z)
+    den = alpha * d + (1 - alpha) * z
+    in_domain = (z > -_unified_w(alpha) * d) & (den > 0)
+    den_safe = xp.where(in_domain, den, xp.ones_like(den))
+    fx, fy = cam.focal_px
+    cx, cy = cam.principal_point
+    pix = xp.stack([fx * x / den_safe + cx, fy * y / den_safe + cy], -1)
+    theta = xp.atan2(xp.norm2(x, y), z)
+    return pix, in_domain & (theta <= cam.max_theta_rad)
+
+
+def _eucm_unproject(cam, pix, alpha: float, beta: float):
+    pix = as_float(pix)
+    xp = namespace(pix)
+    fx, fy = cam.focal_px
+    cx, cy = cam.principal_point
+    mx = (pix[..., 0] - cx) / fx
+    my = (pix[..., 1] - cy) / fy
+    r2 = mx * mx + my * my
+    if alpha > 0.5:  # pixels beyond the image of the domain boundary have no ray
+        ok = r2 <= 1.0 / (beta * (2 * alpha - 1))
+    else:
+        ok = xp.ones_like(r2) > 0
+    r2c = xp.where(ok, r2, xp.zeros_like(r2))
+    mz = (1 - beta * alpha * alpha * r2c) / (alpha * xp.sqrt(1 - (2 * alpha - 1) * beta * r2c) + 1 - alpha)
+    rays = _normalize(
+        xp.where(ok, mx, xp.zeros_like(mx)), xp.where(ok, my, xp.zeros_like(my)), xp.where(ok, mz, xp.ones_like(mz)), xp
+    )
+    theta = xp.atan2(xp.norm2(rays[..., 0], rays[..., 1]), rays[..., 2])
+    return rays, ok & (theta <= cam.max_theta_rad)
+
+
+def _eucm_domain_theta(alpha: float, beta: float) -> float:
+    """Angle from the axis where z = -w d (d = sqrt(beta (x^2 + y^2) + z^2)): tan^2 = (1 - w^2) / (w^2 beta)."""
+    w = _unified_w(alpha)
+    return math.pi - math.atan2(math.sqrt(max(0.0, 1 - w * w)), w * math.sqrt(beta))
+
+
+@dataclass(frozen=True)
+class UnifiedCamera(CameraModel):
+    """Unified camera model (UCM, Geyer-Daniilidis / Mei without distortion) in Usenko's alpha form:
+    u = fx x / (alpha d + (1 - alpha) z) + cx with d = |p|; alpha in [0, 1) (0 is a pinhole).
+    Mei's xi form is xi = alpha / (1 - alpha), gamma = f / (1 - alpha) (see MeiCamera)."""
+
+    focal_px: tuple[float, float] = (150.0, 150.0)
+    principal_point: tuple[float, float] = (0.0, 0.0)
+    alpha: float = 0.6
+
+    model_name: ClassVar[str] = "ucm"
+
+    def __post_init__(self) -> None:
+        _check_focal(self.model_name, self.focal_px)
+        if not 0.0 <= self.alpha < 1.0:
+            raise CameraError(f"ucm: alpha must be in [0, 1), got {self.alpha}")
+        _check_fov(self)
+
+    def _intrinsics(self):
+        return self.focal_px[0], self.focal_px[1], self.principal_point[0], self.principal_point[1]
+
+    def domain_theta_rad(self) -> float:
+        return _eucm_domain_theta(self.alpha, 1.0)
+
+    def ray_to_pixel(self, rays):
+        return _eucm_project(self, rays, self.alpha, 1.0)
+
+    def pixel_to_ray(self, pix):
+        return _eucm_unproject(self, pix, self.alpha, 1.0)
+
+    def scaled(self, factor: float) -> UnifiedCamera:
+        return _scaled_pinhole_like(self, factor)
+
+    def params_dict(self) -> dict[str, Any]:
+        return {"focal_px": list(self.focal_px), "principal_point": list(self.principal_point), "alpha": self.alpha}
+
+
+@dataclass(frozen=True)
+class EnhancedUnifiedCamera(CameraModel):
+    """Enhanced unified camera model (EUCM, Khomutenko et al. 2016): UCM with d = sqrt(beta (x^2 + y^2) + z^2);
+    alpha in [0, 1), beta > 0 (beta = 1 is UCM)."""
+
+    focal_px: tuple[float, float] = (150.0, 150.0)
+    principal_point: tuple[float, float] = (0.0, 0.0)
+    alpha: float = 0.6
+    beta: float = 1.0
+
+    model_name: ClassVar[str] = "eucm"
+
+    def __post_init__(self) -> None:
+        _check_focal(self.model_name, self.focal_px)
+        if not 0.0 <= self.alpha < 1.0:
+            raise CameraError(f"eucm: alpha must be in [0, 1), got {self.alpha}")
+        if not self.beta > 0:
+            raise CameraError(f"eucm: beta must be > 0, got {self.beta}")
+        _check_fov(self)
+
+    def _intrinsics(self):
+        return self.focal_px[0], self.focal_px[1], self.principal_point[0], self.principal_point[1]
+
+    def domain_theta_rad(self) -> float:
+        return _eucm_domain_theta(self.alpha, self.beta)
+
+    def ray_to_pixel(self, rays):
+        return _eucm_project(self, rays, self.alpha, self.beta)
+
+    def pixel_to_ray(self, pix):
+        return _eucm_unproject(self, pix, self.alpha, self.beta)
+
+    def scaled(self, factor: float) -> EnhancedUnifiedCamera:
+        return _scaled_pinhole_like(self, factor)
+
+    def params_dict(self) -> dict[str, Any]:
+        return {
+            "focal_px": list(self.focal_px),
+            "principal_point": list(self.principal_point),
+            "alpha": self.alpha,
+            "beta": self.beta,
+        }
+
+
+# ==================================================================================================
+# Mei (unified projection + radial-tangential distortion): Kalibr omni-radtan, cv2.omnidir; xi = 0 is
+# Kalibr's pinhole-radtan (OpenCV's k1, k2, p1, p2 model)
+# ==================================================================================================
+@dataclass(frozen=True)
+class MeiCamera(CameraModel):
+    """Mei & Rives 2007, as `cv2.omnidir` (without skew) and Kalibr `omni-radtan`: a ray p goes to the unit
+    sphere, is seen from (0, 0, -xi): m = (x, y) / (z + xi |p|), then radial-tangential distortion
+    m_d = m (1 + k1 r^2 + k2 r^4) + (2 p1 m_x m_y + p2 (r^2 + 2 m_x^2), p1 (r^2 + 2 m_y^2) + 2 p2 m_x m_y), and
+    pixel = (fx m_d,x + cx, fy m_d,y + cy). xi >= 0 (xi = 0: a pinhole with radtan distortion, < 180 deg).
+    The inverse undoes the distortion by Newton's method (`newton_iters` steps)."""
+
+    focal_px: tuple[float, float] = (300.0, 300.0)
+    principal_point: tuple[float, float] = (0.0, 0.0)
+    xi: float = 1.0
+    k: tuple[float, float] = (0.0, 0.0)
+    p: tuple[float, float] = (0.0, 0.0)
+    newton_iters: int = 20
+
+    model_name: ClassVar[str] = "mei"
+
+    def __post_init__(self) -> None:
+        _check_focal(self.model_name, self.focal_px)
+        if not self.xi >= 0:
+            raise CameraError(f"mei: xi must be >= 0, got {self.xi}")
+        if len(self.k) != 2 or len(self.p) != 2:
+            raise CameraError(f"mei: k must be (k1, k2) and p (p1, p2), got k={self.k}, p={self.p}")
+        _check_fov(self)
+
+    def _intrinsics(self):
+        return self.focal_px[0], self.focal_px[1], self.principal_point[0], self.principal_point[1]
+
+    def _w(self) -> float:
+        return min(self.xi, 1.0 / self.xi) if self.xi > 0 else 0.0
+
+    def _sphere_domain_theta(self) -> float:
+        return math.acos(-self._w())
+
+    def domain_theta_rad(self) -> float:
+        """The sphere model's domain (z > -w |p|, w = min(xi, 1/xi)), shortened to where the distorted radius
+        stops increasing along any of 32 azimuths (radtan distortion folding back)."""
+        dom = self._sphere_domain_theta()
+        theta = np.linspace(0.0, dom, 4001)[:-1]
+        phi = np.linspace(-math.pi, math.pi, 32, endpoint=False)[:, None]
+        x, y, z = np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.broadcast_to(np.cos(theta), (32, 4000))
+        zs = z + self.xi
+        dx, dy = self._distort(x / zs, y / zs)
+        radius = np.hypot(dx, dy)
+        bad = np.nonzero((np.diff(radius, axis=1) <= 0).any(axis=0))[0]
+        return float(theta[bad[0]] if bad.size else dom)
+
+    def _distort(self, mx, my):
+        k1, k2 = self.k
+        p1, p2 = self.p
+        r2 = mx * mx + my * my
+        radial = 1 + r2 * (k1 + r2 * k2)
+        dx = mx * radial + 2 * p1 * mx * my + p2 * (r2 + 2 * mx * mx)
+        dy = my * radial + p1 * (r2 + 2 * my * my) + 2 * p2 * mx * my
+        return dx, dy
+
+    def ray_to_pixel(self, rays):
+        rays = as_float(rays)
+        xp = namespace(rays)
+        x, y, z = rays[..., 0], rays[..., 1], rays[..., 2]
+        d = xp.sqrt(x * x + y * y + z * z)
+        zs = z + self.xi * d
+        in_domain = (z > -self._w() * d) & (zs > 0)
+        zs_safe = xp.where(in_domain, zs, xp.ones_like(zs))
+        dx, dy = self._distort(x / zs_safe, y / zs_safe)
+        fx, fy, cx, cy = self._intrinsics()
+        pix = xp.stack([fx * dx + cx, fy * dy + cy], -1)
+        theta = xp.atan2(xp.norm2(x, y), z)
+        return pix, in_domain & (theta <= self.max_theta_rad)
+
+    def _undistort(self, dx, dy, xp):
+        """Newton's method on the 2x2 radtan system, started at the distorted point; also says where it converged."""
+        k1, k2 = self.k
+        p1, p2 = self.p
+        mx, my = dx, dy
+        for _ in range(self.newton_iters):
+            r2 = mx * mx + my * my
+            radial = 1 + r2 * (k1 + r2 * k2)
+            g = 2 * k1 + 4 * k2 * r2  # d(radial)/d(m) = g * m
+            ex = mx * radial + 2 * p1 * mx * my + p2 * (r2 + 2 * mx * mx) - dx
+            ey = my * radial + p1 * (r2 + 2 * my * my) + 2 * p2 * mx * my - dy
+            j11 = radial + g * mx * mx + 2 * p1 * my + 6 * p2 * mx
+            j12 = g * mx * my + 2 * p1 * mx + 2 * p2 * my
+            j22 = radial + g * my * my + 6 * p1 * my + 2 * p2 * mx
+            det = j11 * j22 - j12 * j12
+            det = xp.where(xp.abs(det) > 1e-12, det, xp.ones_like(det))
+            mx, my = mx - (j22 * ex - j12 * ey) / det, my - (j11 * ey - j12 * ex) / det
+        ex, ey = self._distort(mx, my)
+        tol = 1e-9 if str(dx.dtype).endswith("float64") else 2e-5  # float32 resolves about 1e-7 of |m|
+        converged = xp.norm2(ex - dx, ey - dy) < tol * (1 + xp.norm2(dx, dy))
+        return mx, my, converged
+
+    def pixel_to_ray(self, pix):
+        pix = as_float(pix)
+        xp = namespace(pix)
+        fx, fy, cx, cy = self._intrinsics()
+        mx, my, converged = self._undistort((pix[..., 0] - cx) / fx, (pix[..., 1] - cy) / fy, xp)
+        r2 = mx * mx + my * my
+        disc = 1 + (1 - self.xi * self.xi) * r2
+        ok = converged & (disc >= 0) & xp.isfinite(r2)
+        r2c = xp.where(ok, r2, xp.zeros_like(r2))
+        factor = (self.xi + xp.sqrt(xp.where(ok, disc, xp.ones_like(disc)))) / (1 + r2c)
+        rays = _normalize(
+            xp.where(ok, factor * mx, xp.zeros_like(mx)),
+            xp.where(ok, factor * my, xp.zeros_like(my)),
+            xp.where(ok, factor - self.xi, xp.ones_like(mx)),
+            xp,
+        )
+        theta = xp.atan2(xp.norm2(rays[..., 0], rays[..., 1]), rays[..., 2])
+        # a pixel whose undistorted point lies beyond the sphere's one-to-one domain belongs to no ray
+        return rays, ok & (theta <= self.max_theta_rad) & (theta < self._sphere_domain_theta())
+
+    def to_ocam(self, tol_px: float = 1e-3) -> OcamCamera:
+        """OCam is radially symmetric: the fit follows the radial part (p1 = p2 = 0). The exact model is what
+        rigsim reads; the reference loaders, which read only OCam, miss the tangential terms."""
+        return _fit_ocam_from_radial(replace(self, p=(0.0, 0.0)), float(tol_px))
+
+    def scaled(self, factor: float) -> MeiCamera:
+        return _scaled_pinhole_like(self, factor)
+
+    def params_dict(self) -> dict[str, Any]:
+        return {
+            "focal_px": list(self.focal_px),
+            "principal_point": list(self.principal_point),
+            "xi": self.xi,
+            "k": list(self.k),
+            "p": list(self.p),
+        }
+
+
+# ==================================================================================================
+# Field of view (Devernay & Faugeras 2001), as Usenko et al. 2018 section 3.5 and COLMAP's FOV
+# ==================================================================================================
+@dataclass(frozen=True)
+class FovCamera(CameraModel):
+    """FOV model: the angle phi = atan2(2 r_u tan(w/2), z) (r_u = sqrt(x^2 + y^2)) gives the image radius
+    r_d = phi / w in focal units; pixel = (fx r_d x / r_u + cx, fy r_d y / r_u + cy). w in (0, pi), radians.
+    Defined for every direction but straight backwards."""
+
+    focal_px: tuple[float, float] = (300.0, 300.0)
+    principal_point: tuple[float, float] = (0.0, 0.0)
+    w: float = 1.0
+
+    model_name: ClassVar[str] = "fov"
+
+    def __post_init__(self) -> None:
+        _check_focal(self.model_name, self.focal_px)
+        if not 0.0 < self.w < math.pi:
+            raise CameraError(f"fov: w must be an angle in (0, pi) radians, got {self.w}")
+        if self.max_fov_deg >= 360:
+            raise CameraError(f"fov: max_fov_deg must be < 360, got {self.max_fov_deg}")
+
+    def _intrinsics(self):
+        return self.focal_px[0], self.focal_px[1], self.principal_point[0], self.principal_point[1]
+
+    def ray_to_pixel(self, rays):
+        rays = as_float(rays)
+        xp = namespace(rays)
+        x, y, z = rays[..., 0], rays[..., 1], rays[..., 2]
+        ru = xp.norm2(x, y)
+        t2 = 2 * math.tan(self.w / 2)
+        phi = xp.atan2(t2 * ru, z)
+        ru_safe = xp.where(ru > 0, ru, xp.ones_like(ru))
+        z_safe = xp.where(z > 0, z, xp.ones_like(z))
+        k = xp.where(ru > 0, phi / (self.w * ru_safe), t2 / (self.w * z_safe))  # the on-axis limit
+        fx, fy, cx, cy = self._intrinsics()
+        pix = xp.stack([fx * k * x + cx, fy * k * y + cy], -1)
+        theta = xp.atan2(ru, z)
+        return pix, theta <= self.max_theta_rad
+
+    def pixel_to_ray(self, pix):
+        pix = as_float(pix)
+        xp = namespace(pix)
+        fx, fy, cx, cy = self._intrinsics()
+        mx = (pix[..., 0] - cx) / fx
+        my = (pix[..., 1] - cy) / fy
+        rd = xp.norm2(mx, my)
+        phi = rd * self.w
+        ok = phi < math.pi
+        t2 = 2 * math.tan(self.w / 2)
+        rd_safe = xp.where(rd > 0, rd, xp.ones_like(rd))
+        s = xp.where(rd > 0, xp.sin(phi) / (t2 * rd_safe), xp.ones_like(rd) * (self.w / t2))
+        rays = _normalize(mx * s, my * s, xp.cos(phi), xp)
+        theta = xp.atan2(xp.norm2(rays[..., 0], rays[..., 1]), rays[..., 2])
+        return rays, ok & (theta <= self.max_theta_rad)
+
+    def scaled(self, factor: float) -> FovCamera:
+        return _scaled_pinhole_like(self, factor)
+
+    def params_dict(self) -> dict[str, Any]:
+        return {"focal_px": list(self.focal_px), "principal_point": list(self.principal_point), "w": self.w}
+
+
 CAMERA_MODELS: dict[str, type[CameraModel]] = {
-    cls.model_name: cls for cls in (OcamCamera, EquidistantCamera, KannalaBrandtCamera, DoubleSphereCamera)
+    cls.model_name: cls
+    for cls in (
+        OcamCamera,
+        EquidistantCamera,
+        KannalaBrandtCamera,
+        DoubleSphereCamera,
+        UnifiedCamera,
+        EnhancedUnifiedCamera,
+        MeiCamera,
+        FovCamera,
+    )
 }
 
 
@@ -661,6 +1043,10 @@ __all__ = [
     "EquidistantCamera",
     "KannalaBrandtCamera",
     "DoubleSphereCamera",
+    "UnifiedCamera",
+    "EnhancedUnifiedCamera",
+    "MeiCamera",
+    "FovCamera",
     "CAMERA_MODELS",
     "camera_from_params",
     "fit_inv_poly",

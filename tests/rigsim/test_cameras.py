@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -20,6 +21,7 @@ from rigsim import (
     load_rig,
     read_config,
 )
+from rigsim.cameras import CAMERA_MODELS, EnhancedUnifiedCamera, FovCamera, MeiCamera, UnifiedCamera
 
 
 @pytest.fixture(scope="module")
@@ -111,6 +113,29 @@ def _models():
         "double_sphere": DoubleSphereCamera(
             (768, 800), 200.0, focal_px=(150.0, 151.0), principal_point=(399.5, 383.5), xi=-0.2, alpha=0.6
         ),
+        "ucm": UnifiedCamera((768, 800), 220.0, focal_px=(160.0, 158.5), principal_point=(399.3, 383.6), alpha=0.62),
+        "eucm": EnhancedUnifiedCamera(
+            (768, 800), 220.0, focal_px=(160.0, 158.5), principal_point=(399.3, 383.6), alpha=0.62, beta=1.1
+        ),
+        "mei": MeiCamera(
+            (768, 800),
+            210.0,
+            focal_px=(380.0, 378.0),
+            principal_point=(399.3, 383.6),
+            xi=1.3,
+            k=(-0.04, 0.008),
+            p=(4e-4, -2e-4),
+        ),
+        "pinhole_radtan": MeiCamera(
+            (768, 800),
+            120.0,
+            focal_px=(260.0, 258.0),
+            principal_point=(401.2, 380.9),
+            xi=0.0,
+            k=(-0.05, 0.01),
+            p=(1e-3, -5e-4),
+        ),
+        "fov": FovCamera((768, 800), 220.0, focal_px=(200.0, 199.0), principal_point=(399.3, 383.6), w=0.9),
     }
 
 
@@ -120,7 +145,17 @@ def read_config_default():
 
 MODELS = _models()
 # Round-trip tolerances (px), float64. OCam's are limited by its inverse polynomial (spec 3.7 reports 0.006 px).
-TOL_PX = {"ocam": 0.0065, "equidistant": 1e-9, "kannala_brandt": 1e-7, "double_sphere": 1e-8}
+TOL_PX = {
+    "ocam": 0.0065,
+    "equidistant": 1e-9,
+    "kannala_brandt": 1e-7,
+    "double_sphere": 1e-8,
+    "ucm": 1e-8,
+    "eucm": 1e-8,
+    "mei": 1e-7,
+    "pinhole_radtan": 1e-7,
+    "fov": 1e-8,
+}
 
 
 @pytest.mark.parametrize("name", sorted(MODELS))
@@ -226,9 +261,11 @@ def test_rescaled_ocam_roundtrips(sunny):
     assert small.roundtrip_error_px() < 0.01 * 0.25 + 1e-3
 
 
-@pytest.mark.parametrize("name", ["equidistant", "kannala_brandt", "double_sphere"])
+@pytest.mark.parametrize("name", ["equidistant", "kannala_brandt", "double_sphere", "ucm", "eucm", "fov", "mei"])
 def test_to_ocam_matches_the_exact_model(name):
     cam = MODELS[name]
+    if name == "mei":  # OCam is radially symmetric: it follows the radial part of Mei's distortion
+        cam = replace(cam, p=(0.0, 0.0))
     ocam = cam.to_ocam()
     grid = cam.pixel_grid()[::7, ::7]
     rays, valid = ocam.pixel_to_ray(grid)
@@ -303,3 +340,126 @@ def test_degenerate_ocam_polynomials_are_refused():
         OcamCamera(**{**good, "inv_poly": (0.0, 0.0, 0.0)})
     with pytest.raises(CameraError, match="finite"):
         OcamCamera(**{**good, "center_rc": (float("nan"), 49.5)})
+
+
+# -- the unified family and FOV, against independent implementations and the closed forms -------------------
+def _random_points(n: int, max_theta_deg: float, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    theta = rng.uniform(0.0, math.radians(max_theta_deg), n)
+    phi = rng.uniform(-math.pi, math.pi, n)
+    dist = rng.uniform(0.3, 30.0, n)[:, None]
+    return np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], -1) * dist
+
+
+def test_every_model_is_registered_and_rebuilds_from_its_params():
+    from rigsim.cameras import camera_from_params
+
+    assert {"ocam", "equidistant", "kannala_brandt", "double_sphere", "ucm", "eucm", "mei", "fov"} <= set(CAMERA_MODELS)
+    for name, cam in MODELS.items():
+        if name == "ocam":
+            continue
+        again = camera_from_params(cam.model_name, cam.image_size, cam.max_fov_deg, cam.params_dict())
+        assert again == replace(cam, newton_iters=again.newton_iters) if hasattr(cam, "newton_iters") else again == cam
+
+
+@pytest.mark.parametrize("name", ["mei", "pinhole_radtan"])
+def test_mei_matches_opencv_omnidir(name):
+    """MeiCamera is `cv2.omnidir` (opencv-contrib) without skew: the same pixels from omnidir.projectPoints and
+    the same rays from omnidir.undistortPoints (which returns x/z: compared in front of the camera)."""
+    import cv2
+
+    if not hasattr(cv2, "omnidir"):
+        pytest.skip("cv2.omnidir needs opencv-contrib-python-headless (pyproject.toml)")
+    cam = MODELS[name]
+    points = _random_points(500, min(cam.max_fov_deg / 2, 100.0), seed=1)
+    (fx, fy), (cx, cy) = cam.focal_px, cam.principal_point
+    K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+    D = np.array([[*cam.k, *cam.p]])
+    cv_pix, _ = cv2.omnidir.projectPoints(points.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, cam.xi, D)
+    ours, valid = cam.ray_to_pixel(points)
+    assert valid.all()
+    np.testing.assert_allclose(ours, cv_pix.reshape(-1, 2), atol=1e-8)
+    cv_norm = cv2.omnidir.undistortPoints(cv_pix, K, D, np.array([cam.xi]), np.eye(3)).reshape(-1, 2)
+    rays, valid = cam.pixel_to_ray(cv_pix.reshape(-1, 2))
+    assert valid.all()
+    front = rays[:, 2] > 0.05
+    np.testing.assert_allclose((rays[:, :2] / rays[:, 2:3])[front], cv_norm[front], rtol=1e-7, atol=1e-8)
+    np.testing.assert_allclose(rays, points / np.linalg.norm(points, axis=-1, keepdims=True), atol=1e-10)
+
+
+def test_unified_family_closed_forms():
+    """Usenko et al. 2018: UCM u = f x / (alpha d + (1 - alpha) z) equals Mei's xi form (xi = alpha/(1 - alpha),
+    gamma = f/(1 - alpha)) without distortion; EUCM with beta = 1 is UCM; EUCM's d = sqrt(beta r^2 + z^2)."""
+    points = _random_points(400, 105.0, seed=2)
+    ucm = MODELS["ucm"]
+    a = ucm.alpha
+    mei = MeiCamera(
+        ucm.image_size,
+        ucm.max_fov_deg,
+        focal_px=(ucm.focal_px[0] / (1 - a), ucm.focal_px[1] / (1 - a)),
+        principal_point=ucm.principal_point,
+        xi=a / (1 - a),
+    )
+    eucm1 = EnhancedUnifiedCamera(ucm.image_size, ucm.max_fov_deg, ucm.focal_px, ucm.principal_point, alpha=a, beta=1.0)
+    np.testing.assert_allclose(mei.ray_to_pixel(points)[0], ucm.ray_to_pixel(points)[0], atol=1e-9)
+    np.testing.assert_array_equal(eucm1.ray_to_pixel(points)[0], ucm.ray_to_pixel(points)[0])
+    eucm = MODELS["eucm"]
+    x, y, z = points.T
+    d = np.sqrt(eucm.beta * (x * x + y * y) + z * z)
+    den = eucm.alpha * d + (1 - eucm.alpha) * z
+    expected = np.stack(
+        [eucm.focal_px[0] * x / den + eucm.principal_point[0], eucm.focal_px[1] * y / den + eucm.principal_point[1]], -1
+    )
+    np.testing.assert_allclose(eucm.ray_to_pixel(points)[0], expected, atol=1e-9)
+
+
+def test_fov_model_closed_form():
+    """Devernay-Faugeras: tan(w r_d) = 2 tan(w/2) tan(theta) in front; COLMAP's FOV on x/z agrees."""
+    cam = MODELS["fov"]
+    points = _random_points(400, 89.0, seed=3)
+    pix, valid = cam.ray_to_pixel(points)
+    assert valid.all()
+    mx = (pix[:, 0] - cam.principal_point[0]) / cam.focal_px[0]
+    my = (pix[:, 1] - cam.principal_point[1]) / cam.focal_px[1]
+    rd = np.hypot(mx, my)
+    theta = np.arctan2(np.hypot(points[:, 0], points[:, 1]), points[:, 2])
+    np.testing.assert_allclose(np.tan(cam.w * rd), 2 * np.tan(cam.w / 2) * np.tan(theta), rtol=1e-9)
+    # COLMAP's FOVCameraModel distortion of u = x/z: factor = atan(r 2 tan(w/2)) / (r w)
+    u, v = points[:, 0] / points[:, 2], points[:, 1] / points[:, 2]
+    r = np.hypot(u, v)
+    factor = np.arctan(r * 2 * np.tan(cam.w / 2)) / (r * cam.w)
+    np.testing.assert_allclose(mx, u * factor, atol=1e-12)
+    np.testing.assert_allclose(my, v * factor, atol=1e-12)
+
+
+def test_domains_and_fov_limits():
+    """Each model says how far its parameters reach, and refuses a max_fov beyond it."""
+    # UCM/EUCM: z > -w d, w = (1 - alpha)/alpha for alpha > 0.5; at beta = 1: cos(theta) = -w
+    ucm = MODELS["ucm"]
+    w = (1 - ucm.alpha) / ucm.alpha
+    assert ucm.domain_theta_rad() == pytest.approx(math.acos(-w), abs=1e-12)
+    # Mei without distortion: z > -min(xi, 1/xi) |p|; a pinhole (xi = 0) stops short of 90 deg
+    mei = MeiCamera((100, 100), 100.0, (50.0, 50.0), (49.5, 49.5), xi=0.8)
+    assert mei.domain_theta_rad() == pytest.approx(math.acos(-0.8), abs=1e-3)
+    assert MODELS["pinhole_radtan"].fov_limit_deg() <= 180.0
+    assert MODELS["fov"].fov_limit_deg() == 359.0
+    kb = KannalaBrandtCamera((100, 100), 100.0, (30.0, 30.0), (49.5, 49.5), k=(-0.05, 0.0, 0.0, 0.0))
+    theta = kb.domain_theta_rad()  # theta_d' = 1 - 0.15 theta^2 = 0
+    assert theta == pytest.approx(math.sqrt(1 / 0.15), abs=1e-3)
+    with pytest.raises(CameraError, match="exceeds"):
+        UnifiedCamera((100, 100), 2 * math.degrees(math.acos(-w)) + 1.0, (50.0, 50.0), (49.5, 49.5), alpha=ucm.alpha)
+    with pytest.raises(CameraError, match="exceeds"):
+        MeiCamera((100, 100), 181.0, (50.0, 50.0), (49.5, 49.5), xi=0.0)
+    with pytest.raises(CameraError, match="alpha"):
+        EnhancedUnifiedCamera((100, 100), 100.0, (50.0, 50.0), (49.5, 49.5), alpha=1.0, beta=1.0)
+    with pytest.raises(CameraError, match="w must be"):
+        FovCamera((100, 100), 100.0, (50.0, 50.0), (49.5, 49.5), w=0.0)
+
+
+def test_mei_undistortion_beyond_the_fold_is_invalid():
+    """A pixel the radtan distortion cannot have produced (Newton does not converge) has no ray."""
+    cam = MeiCamera((200, 200), 90.0, (100.0, 100.0), (99.5, 99.5), xi=0.0, k=(-0.3, 0.0), p=(0.0, 0.0))
+    # r_d = r (1 - 0.3 r^2) peaks at r = 1/sqrt(0.9), r_d = 0.544: a pixel at r_d = 0.7 has no preimage
+    rays, valid = cam.pixel_to_ray(np.array([[99.5 + 70.0, 99.5], [99.5 + 20.0, 99.5]]))
+    assert valid.tolist() == [False, True]
+    assert np.isfinite(rays).all()
