@@ -12,11 +12,15 @@ docs/dataset-format.md) that the reference loaders never look at.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import fcntl
 import io
+import logging
 import os
-from dataclasses import dataclass
+import struct
+import zlib
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -24,13 +28,16 @@ import numpy as np
 import tifffile
 import yaml
 
-from omnicore.errors import UserError
+from omnicore.errors import UserError, show
 from omnicore.files import atomic_write_bytes, confined_path
+from omnicore.typed import load_yaml_file
 
 from .config import ConfigError, RigConfig, read_config, write_config
 from .erp import ERP_PRESETS, ErpGrid
 from .invdepth import InverseDepthIndex, gt_index_and_valid
 from .section import resolve_gt_grid
+
+log = logging.getLogger(__name__)
 
 
 class DatasetError(UserError, ValueError):
@@ -112,20 +119,26 @@ def write_split_file(root: str | os.PathLike, splits: dict[str, list[int]]) -> N
     atomic_write_bytes(Path(root) / SPLIT_FILE, yaml.safe_dump(doc, sort_keys=False).encode())
 
 
+MAX_SPLIT_FILE_BYTES = 1024 * 1024
+"""Largest splits.yaml read (ours hold a few ranges per split)."""
+
+
 def read_split_file(path: str | os.PathLike) -> dict[str, list[int]]:
+    """Our split file -> {split name: frame numbers}, through the suite's one YAML loader (bounded)."""
     path = Path(path)
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise DatasetError(f"{path}: cannot read split file: {exc}") from None
+    doc = load_yaml_file(path, DatasetError, max_bytes=MAX_SPLIT_FILE_BYTES)
     if not isinstance(doc, dict) or not isinstance(doc.get("splits"), dict):
         raise DatasetError(f"{path}: field 'splits': expected a mapping of split name -> list of ranges")
     out = {}
     for name, ranges in doc["splits"].items():
         if not isinstance(ranges, list):
-            raise DatasetError(f"{path}: field 'splits.{name}': expected a list of 'a-b' ranges, got {ranges!r}")
+            raise DatasetError(
+                f"{path}: field 'splits.{show(name)}': expected a list of 'a-b' ranges, got {show(ranges)}"
+            )
         try:
-            out[str(name)] = [f for r in ranges for f in parse_frame_spec(str(r), f"{path}: field 'splits.{name}':")]
+            out[str(name)] = [
+                f for r in ranges for f in parse_frame_spec(str(r), f"{path}: field 'splits.{show(name)}':")
+            ]
         except FrameSpecError as exc:
             raise DatasetError(str(exc)) from None
     return out
@@ -162,14 +175,71 @@ def write_invdepth_tiff(path: str | os.PathLike, invdepth: np.ndarray) -> None:
     atomic_write_bytes(path, encode_invdepth_tiff(invdepth))
 
 
-def read_invdepth_tiff(path: str | os.PathLike) -> np.ndarray:
+MAX_MAP_PIXELS = 1 << 26
+"""Most pixels an inverse-depth map may declare (64 Mi: a 5792x11584 ERP, 256 MiB of float32); a TIFF or .npy
+header declaring more is refused before anything is read (a 100000x100000 header would ask for 37 GiB)."""
+
+_DECODE_ERRORS = (OSError, ValueError, RuntimeError, EOFError, IndexError, KeyError, struct.error, zlib.error)
+"""What decoding a damaged file raises (tifffile, imagecodecs' codecs, numpy): all mean "cannot read"."""
+
+
+class _Quiet(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        return False
+
+
+@contextlib.contextmanager
+def _quiet_tifffile():
+    """tifffile logs what it finds wrong with a damaged file; the error raised here says it in one line."""
+    logger, quiet = logging.getLogger("tifffile"), _Quiet()
+    logger.addFilter(quiet)
+    try:
+        yield
+    finally:
+        logger.removeFilter(quiet)
+
+
+def check_map_shape(
+    shape: tuple[int, ...],
+    origin: str,
+    expected_shape: tuple[int | None, int | None] | None = None,
+    max_pixels: int = MAX_MAP_PIXELS,
+) -> None:
+    """Refuse a declared 2-D map shape (from a file header, before its data is read) that is not 2-D, not the
+    `expected_shape` ((rows or None, columns or None)), or larger than `max_pixels`."""
+    dims = tuple(int(d) for d in shape)
+    if len(dims) == 3 and dims[0] == 1:
+        dims = dims[1:]  # (1, h, w) as a network writes it
+    if len(dims) != 2:
+        raise DatasetError(f"{origin}: expected a 2-D (rows, columns) map, the header declares shape {shape}")
+    if expected_shape is not None:
+        for axis, (got, want) in enumerate(zip(dims, expected_shape)):
+            if want is not None and got != want:
+                what = "rows" if axis == 0 else "columns"
+                raise DatasetError(
+                    f"{origin}: the header declares {dims[0]}x{dims[1]}, expected {want} {what} (the grid being read)"
+                )
+    if dims[0] * dims[1] > max_pixels:
+        raise DatasetError(
+            f"{origin}: the header declares a {dims[0]}x{dims[1]} map, more than {max_pixels:,} pixels; "
+            "not an inverse-depth map of this suite"
+        )
+
+
+def read_invdepth_tiff(
+    path: str | os.PathLike,
+    expected_shape: tuple[int | None, int | None] | None = None,
+    max_pixels: int = MAX_MAP_PIXELS,
+) -> np.ndarray:
     """Read an OmniMVS inverse-depth TIFF: exactly two pages, page 0 uint8, page 1 float32 2-D.
 
-    Single-page files are rejected, as the reference loaders cannot read them (spec 5.1).
+    Single-page files are rejected, as the reference loaders cannot read them (spec 5.1). The inverse-depth
+    page's declared shape is checked (`check_map_shape`: `expected_shape`, `max_pixels`) and its dtype before
+    its data is read; a damaged or truncated file is a `DatasetError` naming it.
     """
     path = Path(path)
     try:
-        with tifffile.TiffFile(path) as tif:
+        with _quiet_tifffile(), tifffile.TiffFile(path) as tif:
             pages = tif.pages
             if len(pages) != 2:
                 raise DatasetError(
@@ -178,13 +248,22 @@ def read_invdepth_tiff(path: str | os.PathLike) -> np.ndarray:
                 )
             if pages[0].dtype != np.uint8:
                 raise DatasetError(f"{path}: page 0 must be the uint8 thumbnail, found {pages[0].dtype}")
-            data = pages[1].asarray()
-    except (OSError, tifffile.TiffFileError) as exc:
+            page = pages[1]
+            if len(page.shape) != 2:
+                raise DatasetError(f"{path}: page 1 must be a 2-D inverse-depth map, found shape {page.shape}")
+            if page.dtype != np.float32:
+                raise DatasetError(f"{path}: page 1 must be float32 inverse depth, found {page.dtype}")
+            check_map_shape(page.shape, f"{path}: page 1", expected_shape, max_pixels)
+            data = page.asarray()
+    except tifffile.TiffFileError as exc:
         raise DatasetError(f"{path}: cannot read TIFF: {exc}") from None
-    if data.ndim != 2:
-        raise DatasetError(f"{path}: page 1 must be a 2-D inverse-depth map, found shape {data.shape}")
-    if data.dtype != np.float32:
-        raise DatasetError(f"{path}: page 1 must be float32 inverse depth, found {data.dtype}")
+    except _DECODE_ERRORS as exc:
+        if isinstance(exc, DatasetError):
+            raise
+        reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+        raise DatasetError(f"{path}: cannot read TIFF (damaged or truncated?): {reason}") from None
+    if data.ndim != 2 or data.dtype != np.float32:  # the header said otherwise; a codec did not agree
+        raise DatasetError(f"{path}: page 1 decoded to {data.dtype} {data.shape}, not a float32 2-D map")
     return data
 
 
@@ -244,6 +323,7 @@ class OmniMVSDataset:
 
     root: Path
     config: RigConfig
+    _split_warned: bool = field(default=False, init=False, repr=False, compare=False)
 
     @classmethod
     def open(cls, root: str | os.PathLike) -> OmniMVSDataset:
@@ -274,11 +354,34 @@ class OmniMVSDataset:
     def num_cameras(self) -> int:
         return len(self.config.cameras)
 
+    @property
+    def is_official(self) -> bool:
+        """Official data: a folder named like an official dataset (`OFFICIAL_SPLITS`) without what rigsim
+        writes (a splits.yaml, a `rigsim:` section in config.yaml). Only official data gets the official split."""
+        return self.name in OFFICIAL_SPLITS and not (self.root / SPLIT_FILE).is_file() and not self.config.rigsim
+
     def splits(self) -> dict[str, list[int]]:
-        """Official split tables for the five official names; else our splits.yaml; else {'all': frames}."""
-        if self.name in OFFICIAL_SPLITS:
+        """The official split for official data (`is_official`); else our splits.yaml; else {'all': frames}.
+
+        A folder named like an official dataset that rigsim wrote (`rigsim render --out runs/sunny`) keeps its
+        own split, and a warning names the rule: the reference loaders would use the official frames there."""
+        if self.is_official:
             return OFFICIAL_SPLITS[self.name]
         f = self.root / SPLIT_FILE
+        if self.name in OFFICIAL_SPLITS and not self._split_warned:
+            self._split_warned = True
+            official = OFFICIAL_SPLITS[self.name]["test"]
+            found = "a splits.yaml" if f.is_file() else "a 'rigsim:' section in config.yaml"
+            log.warning(
+                "%s: the folder is named %r like the official dataset, but it has %s (rigsim wrote it): using its "
+                "own split, not the official test frames %d-%d (the official split applies only to official data, "
+                "without splits.yaml or a rigsim: section; the reference loaders go by the folder name)",
+                self.root,
+                self.name,
+                found,
+                official[0],
+                official[-1],
+            )
         if f.is_file():
             return read_split_file(f)
         return {"all": self.config.frame_list()}
@@ -368,7 +471,7 @@ class OmniMVSDataset:
         p = self.gt_path(frame, erp_width)
         if not p.is_file():
             raise DatasetError(f"{p}: ground truth for frame {frame} is missing")
-        gt = read_invdepth_tiff(p)
+        gt = read_invdepth_tiff(p, expected_shape=(None, erp_width))
         if gt.shape[1] != erp_width:
             raise DatasetError(f"{p}: GT is {gt.shape[1]} columns wide, expected {erp_width} (the folder name)")
         return gt

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import pytest
 import tifffile
+import yaml
+from _hostile import huge_header_tiff
 
 from rigsim import (
     DatasetError,
@@ -146,9 +150,16 @@ def test_official_split_names(tmp_path):
     assert len(OFFICIAL_SPLITS["omnithings"]["train"]) == 9216 and len(OFFICIAL_SPLITS["omnithings"]["test"]) == 1024
     assert OFFICIAL_SPLITS["sunny"]["test"] == list(range(701, 1001))
     assert len(OFFICIAL_SPLITS["omnihouse"]["test"]) == 512
+    # Official data (no splits.yaml, no rigsim: section) named like an official dataset: the official split.
     root = tmp_path / "sunny"
     _write_small(root, frames=(1,))
-    assert OmniMVSDataset.open(root).frames("test") == list(range(701, 1001))
+    (root / "splits.yaml").unlink()
+    raw = (root / "config.yaml").read_text()
+    cfg_plain = yaml.safe_load(raw)
+    cfg_plain.pop("rigsim", None)
+    (root / "config.yaml").write_text(yaml.safe_dump(cfg_plain))
+    official = OmniMVSDataset.open(root)
+    assert official.is_official and official.frames("test") == list(range(701, 1001))
     # The loaders join the lower-cased name to the root: a folder named 'Sunny' is never found by them,
     # so it does not get the official split either (it keeps its own splits.yaml).
     other = tmp_path / "Sunny"
@@ -170,3 +181,55 @@ def test_frame_spec():
     assert parse_frame_spec("1,3,5-7") == [1, 3, 5, 6, 7]
     with pytest.raises(ValueError):
         parse_frame_spec("9-2")
+
+
+@pytest.mark.parametrize("name", sorted(OFFICIAL_SPLITS))
+def test_rigsim_data_named_like_an_official_dataset_keeps_its_split(tmp_path, caplog, name):
+    """Issue 26: `rigsim render --test-frames 1 --out runs/sunny` must not get the official test frames 701-1000;
+    the override is said out loud, naming the rule."""
+    root = tmp_path / name
+    _write_small(root, frames=(1, 2))
+    with caplog.at_level(logging.WARNING, logger="rigsim.dataset"):
+        ds = OmniMVSDataset.open(root)
+        assert not ds.is_official
+        assert ds.frames("test") == [2] and ds.frames("train") == [1]
+    warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1, warnings  # once per dataset, however often the splits are asked
+    assert f"named {name!r}" in warnings[0] and "official split applies only to official data" in warnings[0]
+
+
+def test_rigsim_section_alone_marks_rigsim_data(tmp_path, caplog):
+    """A rigsim-written folder whose splits.yaml was deleted is still not official data: all its frames, with
+    the warning."""
+    root = tmp_path / "omnihouse"
+    _write_small(root, frames=(1, 2))
+    (root / "splits.yaml").unlink()
+    with open(root / "config.yaml", "a") as f:
+        f.write("rigsim:\n  format: rigsim-dataset/1\n")
+    ds = OmniMVSDataset.open(root)
+    with caplog.at_level(logging.WARNING, logger="rigsim.dataset"):
+        assert ds.splits() == {"all": [1, 2]}
+    assert "rigsim: section" in caplog.text
+
+
+def test_tiff_header_declaring_a_huge_map_is_refused_before_reading(tmp_path):
+    """The declared shape is checked from the header: a 100000x100000 float32 page (37 GiB) is never read."""
+    p = huge_header_tiff(tmp_path / "00001.tiff")
+    assert p.stat().st_size < 10_000
+    with pytest.raises(DatasetError, match="100000x100000"):
+        read_invdepth_tiff(p)
+    small = tmp_path / "00002.tiff"
+    small.write_bytes(encode_invdepth_tiff(np.ones((8, 16), np.float32)))
+    with pytest.raises(DatasetError, match="expected 640 columns"):
+        read_invdepth_tiff(small, expected_shape=(None, 640))
+    assert read_invdepth_tiff(small, expected_shape=(8, 16)).shape == (8, 16)
+
+
+@pytest.mark.parametrize("fraction", [0.5, 0.9, 0.05])
+def test_truncated_tiff_is_one_line_error(tmp_path, fraction, capsys):
+    data = encode_invdepth_tiff(np.random.default_rng(0).uniform(0.01, 1, (64, 128)).astype(np.float32))
+    p = tmp_path / "00001.tiff"
+    p.write_bytes(data[: int(len(data) * fraction)])
+    with pytest.raises(DatasetError, match="00001.tiff"):
+        read_invdepth_tiff(p)
+    assert capsys.readouterr().err == ""  # tifffile's own complaints are not printed besides the error
