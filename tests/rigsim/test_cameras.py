@@ -459,7 +459,7 @@ def test_domains_and_fov_limits():
 def test_mei_undistortion_beyond_the_fold_is_invalid():
     """A pixel the radtan distortion cannot have produced (Newton does not converge) has no ray."""
     cam = MeiCamera((200, 200), 90.0, (100.0, 100.0), (99.5, 99.5), xi=0.0, k=(-0.3, 0.0), p=(0.0, 0.0))
-    # r_d = r (1 - 0.3 r^2) peaks at r = 1/sqrt(0.9), r_d = 0.544: a pixel at r_d = 0.7 has no preimage
-    rays, valid = cam.pixel_to_ray(np.array([[99.5 + 70.0, 99.5], [99.5 + 20.0, 99.5]]))
+    # r_d = r (1 - 0.3 r^2) peaks at r = 1/sqrt(0.9), r_d = 0.7027: a pixel at r_d = 0.72 has no preimage
+    rays, valid = cam.pixel_to_ray(np.array([[99.5 + 72.0, 99.5], [99.5 + 20.0, 99.5]]))
     assert valid.tolist() == [False, True]
     assert np.isfinite(rays).all()
