@@ -120,7 +120,7 @@ def sha256_file(path: str | os.PathLike) -> str | None:
 
 
 def json_default(o: Any) -> Any:
-    """`json.dumps(default=...)` for numpy scalars and arrays, tuples, sets and dataclasses."""
+    """`json.dumps(default=...)` for numpy scalars and arrays, tuples, sets, dataclasses and paths."""
     if isinstance(o, np.generic):
         return o.item()
     if isinstance(o, np.ndarray):
@@ -129,6 +129,8 @@ def json_default(o: Any) -> Any:
         return list(o)
     if dataclasses.is_dataclass(o):
         return dataclasses.asdict(o)
+    if isinstance(o, os.PathLike):
+        return os.fspath(o)
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 

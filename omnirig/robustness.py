@@ -35,9 +35,7 @@ from __future__ import annotations
 
 import argparse
 import base64
-import hashlib
 import io
-import json
 import logging
 import math
 import sys
@@ -64,7 +62,9 @@ from omnicore.files import atomic_write_bytes
 from omnicore.typed import from_mapping, to_plain
 from rigsim.config import write_config
 from rigsim.dataset import DatasetWriter, OmniMVSDataset, parse_frame_spec
+from rigsim.extras import record_relpath
 
+from . import steps
 from .cli import workflow_main
 
 log = logging.getLogger("omnirig.robustness")
@@ -126,34 +126,14 @@ class RobustnessConfig:
 # ==================================================================================================
 # Fingerprints and markers
 # ==================================================================================================
-def _sha256_json(doc: Any) -> str:
-    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
-
-
-def _file_sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def dataset_fingerprint(ds: OmniMVSDataset, frames: list[int]) -> str:
     """What the clean inputs are: config.yaml bytes and every selected image and GT file's bytes."""
-    files = {"config.yaml": _file_sha256(ds.root / "config.yaml")}
+    files = {"config.yaml": steps.file_fingerprint(ds.root / "config.yaml")}
     for f in frames:
         for k in range(ds.num_cameras):
             p = ds.image_path(k, f)
-            files[str(p.relative_to(ds.root))] = _file_sha256(p)
-    return _sha256_json(files)
-
-
-def _read_marker(path: Path) -> dict[str, Any] | None:
-    try:
-        doc = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
-    return doc if isinstance(doc, dict) else None
-
-
-def _write_json(path: Path, doc: Any) -> None:
-    atomic_write_bytes(path, (json.dumps(doc, indent=1, default=str, allow_nan=False) + "\n").encode())
+            files[str(p.relative_to(ds.root))] = steps.file_fingerprint(p)
+    return steps.fingerprint(files)
 
 
 def _inside(out: Path, path: Path) -> Path:
@@ -172,10 +152,10 @@ def _copy_file(src: Path, dst: Path) -> None:
 
 
 def _gt_files(ds: OmniMVSDataset, frame: int) -> list[Path]:
-    widths = {640}
-    gt = (ds.config.rigsim or {}).get("gt_erp")
-    if isinstance(gt, dict) and isinstance(gt.get("width"), int):
-        widths.add(gt["width"])
+    widths = {640}  # the OmniMVS GT file name (omnidepth_gt_640) and the recorded grid's, when it differs
+    recorded = ds.recorded_gt_grid()
+    if recorded is not None:
+        widths.add(recorded.width)
     return [ds.gt_path(frame, w) for w in sorted(widths) if ds.gt_path(frame, w).is_file()]
 
 
@@ -218,32 +198,20 @@ def build_image_cell(ds: OmniMVSDataset, dst: Path, name: str, severity: int, fr
 
 
 def _render_settings(record: dict[str, Any], source: str):
-    """RenderSettings of the image pass as `rigsim render` recorded it in config.yaml (rigsim.render); the GT
-    pass is not needed (the clean GT is used) and runs on a small grid without fisheye maps."""
-    import re
+    """RenderSettings of the image pass as `rigsim render` recorded it in config.yaml (rigsim.render), rebuilt by
+    the settings' typed builder; the GT pass is not needed (the clean GT is used) and runs on a small grid
+    without fisheye maps."""
+    import dataclasses
 
     from rigsim.erp import ErpGrid
-    from rigsim.render.frame import RenderSettings
+    from rigsim.render.frame import render_settings_from_plain
     from rigsim.render.groundtruth import GroundTruthSettings
-    from rigsim.render.sensor import PixelFilter
 
     try:
-        pf = str(record["pixel_filter"])
-        m = re.fullmatch(r"gaussian\(sigma=([0-9.eE+-]+)px\)", pf)
-        return RenderSettings(
-            spp=int(record["spp"]),
-            max_depth=int(record["max_depth"]),
-            rr_depth=int(record["rr_depth"]),
-            pixel_filter=PixelFilter("gaussian", float(m.group(1))) if m else PixelFilter.parse(pf),
-            blackout_invalid=bool(record["blackout_invalid"]),
-            use_analytic=bool(record["use_analytic"]),
-            gt=GroundTruthSettings(ErpGrid(16, 64, 90.0), fisheye_maps=False),
-        )
-    except (KeyError, TypeError, ValueError) as exc:
-        raise RobustnessError(
-            f"{source}: field 'rigsim.render': cannot rebuild the render settings ({exc}); "
-            "expected the section `rigsim render` writes"
-        ) from None
+        settings = render_settings_from_plain(record, source=source, prefix="rigsim.render")
+    except ValueError as exc:  # RenderSettingsError: names the file and the dotted key
+        raise RobustnessError(f"{exc}; expected the section `rigsim render` writes") from None
+    return dataclasses.replace(settings, gt=GroundTruthSettings(ErpGrid(16, 64, 90.0), fisheye_maps=False))
 
 
 def drift_job(
@@ -293,32 +261,26 @@ def drift_job(
 
 
 def _executor(cfg: RobustnessConfig):
-    if cfg.executor != "ray":
-        return None
-    from rigsim.render.ray_executor import RayExecutor, RayOptions, import_ray
+    from rigsim.render.ray_executor import RayOptions, make_executor
 
-    import_ray()
-    return RayExecutor(RayOptions(address=cfg.ray_address))
-
-
-FRAME_RECORD = "rigsim_gt/frames/%05d.json"
+    return make_executor(cfg.executor, RayOptions(address=cfg.ray_address))
 
 
 def check_same_scene(clean_root: Path, render_dir: Path, frame: int) -> None:
     """The drifted render must show the clean frame's scene: the scene content hashes of the two frame
     records must agree (they differ when the scene generators changed since the clean dataset was rendered)."""
-    a = _read_marker(clean_root / (FRAME_RECORD % frame))
-    b = _read_marker(render_dir / (FRAME_RECORD % frame))
+    a = steps.read_json(clean_root / record_relpath(frame))
+    b = steps.read_json(render_dir / record_relpath(frame))
     ha = ((a or {}).get("scene") or {}).get("content_hash")
     hb = ((b or {}).get("scene") or {}).get("content_hash")
     if ha is None:
         log.warning(
             "%s: no frame record with a scene hash; cannot check that the drift render shows the same scene",
-            clean_root / (FRAME_RECORD % frame),
+            clean_root / record_relpath(frame),
         )
     elif ha != hb:
         raise RobustnessError(
-            f"{clean_root / (FRAME_RECORD % frame)}: field 'scene.content_hash': the drifted render "
+            f"{clean_root / record_relpath(frame)}: field 'scene.content_hash': the drifted render "
             f"of frame {frame} built another scene ({hb}, expected {ha}); the scene generators changed "
             "since the dataset was rendered: render it again with this version"
         )
@@ -358,7 +320,7 @@ def ensure_cell(
     """The corrupted dataset of one (corruption, severity), built unless its marker verifies. The marker
     records the SHA-256 of what was built (config and images), which the prediction cells depend on."""
     dst = _inside(out, out / "data" / name / f"s{severity}")
-    fp = _sha256_json(
+    fp = steps.fingerprint(
         {
             "v": CELL_VERSION,
             "clean": clean_fp,
@@ -368,8 +330,7 @@ def ensure_cell(
             "seed": cfg.seed,
         }
     )
-    marker = _read_marker(dst / CELL_MARKER)
-    if marker is not None and marker.get("fingerprint") == fp:
+    if steps.done_marker(dst / CELL_MARKER, fp):
         return dst
     if cfg.report_only:
         return None
@@ -379,11 +340,11 @@ def ensure_cell(
     else:
         build_image_cell(ds, dst, name, severity, frames, cfg.seed)
     content = dataset_fingerprint(OmniMVSDataset.open(dst), frames)
-    _write_json(
+    steps.mark_done(
         dst / CELL_MARKER,
+        fp,
         {
             "format": FORMAT,
-            "fingerprint": fp,
             "content_sha256": content,
             "corruption": name,
             "severity": severity,
@@ -414,7 +375,7 @@ def method_fingerprint(cfg: RobustnessConfig, method: str) -> dict[str, Any]:
             f"--checkpoint {cfg.checkpoint or '(the shipped model)'}: expected an OmniDS checkpoint "
             "file (train one with `omnids train`, or use --method sweep)"
         )
-    return {"method": "omnids", "checkpoint_sha256": _file_sha256(ckpt), "checkpoint": str(ckpt)}
+    return {"method": "omnids", "checkpoint_sha256": steps.file_fingerprint(ckpt), "checkpoint": str(ckpt)}
 
 
 def cell_metrics(res) -> dict[str, Any]:
@@ -456,9 +417,9 @@ def ensure_scored(
     pred = _inside(out, out / "pred" / method / cell)
     result = _inside(out, out / "scores" / method / f"{cell}.json")
     marker_path = result.with_suffix(".cell.json")
-    fp = _sha256_json({"data": data_fp, "method": mfp, "frames": frames, "device": cfg.device})
-    marker = _read_marker(marker_path)
-    if marker is not None and marker.get("fingerprint") == fp and isinstance(marker.get("metrics"), dict):
+    fp = steps.fingerprint({"data": data_fp, "method": mfp, "frames": frames, "device": cfg.device})
+    marker = steps.done_marker(marker_path, fp)
+    if marker is not None and isinstance(marker.get("metrics"), dict):
         return marker["metrics"]
     if cfg.report_only:
         return None
@@ -480,11 +441,11 @@ def ensure_scored(
     )
     res.write(result)
     metrics = cell_metrics(res)
-    _write_json(
+    steps.mark_done(
         marker_path,
+        fp,
         {
             "format": FORMAT,
-            "fingerprint": fp,
             "method": method,
             "cell": cell,
             "metrics": metrics,
@@ -797,7 +758,7 @@ def run_robustness(cfg: RobustnessConfig) -> dict[str, Any]:
         )
     out.mkdir(parents=True, exist_ok=True)
     if not cfg.report_only:
-        _write_json(out / "config.json", to_plain(cfg))
+        steps.write_json(out / "config.json", to_plain(cfg))
     clean_fp = dataset_fingerprint(ds, frames)
     mfps = {m: method_fingerprint(cfg, m) for m in cfg.methods}
     pending = [(n, s) for n in cfg.corruptions for s in cfg.severities]
@@ -821,7 +782,7 @@ def run_robustness(cfg: RobustnessConfig) -> dict[str, Any]:
         for name, sev in pending:
             bar.set_postfix_str(cell_id(name, sev))
             root = ensure_cell(ds, out, name, sev, frames, cfg, clean_fp)
-            data_fp = None if root is None else _read_marker(root / CELL_MARKER)["content_sha256"]
+            data_fp = None if root is None else steps.read_json(root / CELL_MARKER)["content_sha256"]
             got = {
                 m: None
                 if root is None
@@ -853,7 +814,7 @@ def write_report(out: Path, doc: dict[str, Any]) -> None:
     for key, png in figures.items():
         safe = key.replace(">", "gt")
         atomic_write_bytes(out / "img" / f"{safe}.png", png)
-    _write_json(out / "robustness.json", doc)
+    steps.write_json(out / "robustness.json", doc)
     atomic_write_bytes(out / "robustness.csv", summary_csv(doc).encode())
     atomic_write_bytes(out / "robustness_regions.csv", regions_csv(doc).encode())
     atomic_write_bytes(out / "robustness.html", render_html(doc, figures).encode())

@@ -31,7 +31,6 @@ import argparse
 import base64
 import copy
 import dataclasses
-import hashlib
 import json
 import logging
 import math
@@ -46,7 +45,7 @@ import numpy as np
 import yaml
 
 from omnicore.errors import UserError
-from omnicore.files import atomic_write_bytes
+from omnicore.files import atomic_write_bytes, json_default
 from omnicore.typed import from_mapping, to_plain
 from rigsim.config import RigConfig, write_config
 from rigsim.dataset import OmniMVSDataset
@@ -61,6 +60,7 @@ from rigsim.rigdesign import (
     rig_cost,
 )
 
+from . import steps
 from .cli import workflow_main
 
 log = logging.getLogger("omnirig.study")
@@ -241,39 +241,13 @@ def _parse_params(items: tuple[str, ...]) -> dict[str, Any]:
     return params
 
 
-def _sha256(path: Path) -> str:
-    from omnicore.files import sha256_file
-
-    return sha256_file(path) or ""
-
-
-def _stamp_key(obj: Any) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()
-
-
-def _fresh(stamp: Path, key: str, *outputs: Path) -> bool:
-    """True when `stamp` records `key` and every output exists: the step was done with these inputs."""
-    try:
-        ok = json.loads(stamp.read_text()).get("key") == key
-    except (OSError, ValueError):
-        return False
-    return ok and all(p.exists() for p in outputs)
-
-
-def _write_stamp(stamp: Path, key: str, what: dict[str, Any]) -> None:
-    atomic_write_bytes(stamp, json.dumps({"key": key, **what}, indent=1, default=str).encode())
-
-
 # ==================================================================================================
 # The steps
 # ==================================================================================================
 def _executor(cfg: StudyConfig):
-    if cfg.executor == "local":
-        return None
-    from rigsim.render.ray_executor import RayExecutor, RayOptions, import_ray
+    from rigsim.render.ray_executor import RayOptions, make_executor
 
-    import_ray()
-    return RayExecutor(RayOptions(address=cfg.address))
+    return make_executor(cfg.executor, RayOptions(address=cfg.address))
 
 
 def render_rig(cfg: StudyConfig, rig: RigSpec, scene, frames: tuple[int, ...], executor) -> Path:
@@ -351,19 +325,19 @@ def predict(cfg: StudyConfig, rig: RigSpec, method: str, data: Path, checkpoint:
 
     pdir = Path(cfg.out) / "pred" / rig.label / method
     frames = tuple(sorted(_frames(cfg)))
-    key = _stamp_key(
+    key = steps.fingerprint(
         {
             "method": method,
-            "checkpoint": _sha256(Path(checkpoint)) if checkpoint else None,
-            "records": [_sha256(data / record_relpath(f)) for f in frames],
+            "checkpoint": steps.file_fingerprint(checkpoint) if checkpoint else None,
+            "records": [steps.file_fingerprint(data / record_relpath(f)) for f in frames],
         }
     )
     stamp = pdir / "study_stamp.json"
-    if _fresh(stamp, key, pdir / "prediction.json", *(pdir / f"{f:05d}.tiff" for f in frames)):
+    if steps.done_marker(stamp, key, pdir / "prediction.json", *(pdir / f"{f:05d}.tiff" for f in frames)):
         log.info("%s %s: predictions up to date", rig.label, method)
         return pdir
     run_predict(str(data), str(pdir), method=method, checkpoint=checkpoint, frames="test", progress=cfg.progress)
-    _write_stamp(stamp, key, {"method": method, "checkpoint": checkpoint})
+    steps.mark_done(stamp, key, {"method": method, "checkpoint": checkpoint})
     return pdir
 
 
@@ -373,17 +347,21 @@ def score(cfg: StudyConfig, rig: RigSpec, method: str, data: Path, pdir: Path, p
     from benchmark.results import Results
 
     path = Path(cfg.out) / "results" / rig.label / f"{method}.{protocol}.json"
-    key = _stamp_key(
-        {"pred": _sha256(pdir / "study_stamp.json"), "protocol": protocol, "config": _sha256(data / "config.yaml")}
+    key = steps.fingerprint(
+        {
+            "pred": steps.file_fingerprint(pdir / "study_stamp.json"),
+            "protocol": protocol,
+            "config": steps.file_fingerprint(data / "config.yaml"),
+        }
     )
     stamp = path.with_suffix(".stamp.json")
-    if _fresh(stamp, key, path):
+    if steps.done_marker(stamp, key, path):
         return Results.read(path)
     res = score_predictions(
         data, pdir, frames="test", protocol=protocol, progress=cfg.progress, cache_dir=str(Path(cfg.out) / "cache")
     )
     res.write(path)
-    _write_stamp(stamp, key, {"protocol": protocol})
+    steps.mark_done(stamp, key, {"protocol": protocol})
     return res
 
 
@@ -653,17 +631,9 @@ def run_study(cfg: StudyConfig) -> StudyResult:
     ]
     images["metrics"] = metrics_figure(bars, fig_dir / "metrics.png")
     summary["seconds"] = time.perf_counter() - t0
-    atomic_write_bytes(out / "study.json", json.dumps(summary, indent=1, default=_json_default).encode())
+    atomic_write_bytes(out / "study.json", json.dumps(summary, indent=1, default=json_default).encode())
     report = write_report(out, summary, images)
     return StudyResult(out, report, summary)
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 def _fmt(v: Any, digits: int = 2) -> str:

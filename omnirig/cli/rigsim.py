@@ -84,6 +84,13 @@ def _add_render_options(p: argparse.ArgumentParser, spp_default: int) -> None:
         "--pixel-filter", default="box", help="'box' (area sampling) or 'gaussian[:SIGMA_PX]' (default: %(default)s)"
     )
     p.add_argument(
+        "--denoise",
+        choices=("oidn", "none"),
+        default="oidn",
+        help="'oidn': denoise every image with Intel Open Image Denoise, guided by albedo and normal buffers of "
+        "the same render (edges stay put); 'none': the path tracer's noisy radiance (default: %(default)s)",
+    )
+    p.add_argument(
         "--erp",
         default="full",
         help="ground-truth ERP grid: 'full' (320x640, +-90 deg), 'legacy' (160x640, +-45 deg), "
@@ -176,6 +183,7 @@ def _render_settings(args, fisheye_maps: bool = True):
             pixel_filter=pixel_filter,
             blackout_invalid=args.blackout_invalid,
             use_analytic=not args.mesh_only,
+            denoise=args.denoise,
             gt=GroundTruthSettings(
                 erp,
                 visibility_range_tol=args.visibility_tol,
@@ -349,17 +357,13 @@ def _executor(args):
             "--jobs is for --executor local; with --executor ray use --cpus-per-task (Ray runs as many "
             "tasks at a time as the cluster has room for)"
         )
-    from rigsim.render.ray_executor import RayExecutor, RayExecutorError, RayOptions, import_ray
+    from rigsim.render.ray_executor import RayOptions, make_executor
 
-    try:
-        import_ray()
-    except RayExecutorError as exc:
-        raise CliError(str(exc)) from None
     opts = RayOptions(
         address=args.address,
         **{k: getattr(args, k) for k in _RAY_ONLY if k != "address" and getattr(args, k) is not None},
     )
-    return RayExecutor(opts)
+    return make_executor("ray", opts)
 
 
 def cmd_render(args) -> int:

@@ -485,4 +485,15 @@ class RayExecutor:
         return f"{text}; {n} attempts, earlier: {earlier}"
 
 
-__all__ = ["RayOptions", "RayExecutor", "RayExecutorError", "import_ray", "INSTALL_HINT", "TASK_NAME"]
+def make_executor(kind: str, options: RayOptions | None = None) -> RayExecutor | None:
+    """The one factory of render executors: None for 'local' (frames rendered in this process or its
+    `--jobs` workers), a `RayExecutor` for 'ray' (RayExecutorError, a UserError, when Ray is missing)."""
+    if kind == "local":
+        return None
+    if kind != "ray":
+        raise RayExecutorError(f"executor: expected 'local' or 'ray', got {kind!r}")
+    import_ray()
+    return RayExecutor(options or RayOptions())
+
+
+__all__ = ["RayOptions", "RayExecutor", "RayExecutorError", "import_ray", "make_executor", "INSTALL_HINT", "TASK_NAME"]
