@@ -43,7 +43,7 @@ from .model import (
     SunSkyLight,
     Texture,
 )
-from .registry import GeneratorInfo, ParamInfo, build_scene, list_generators, make_params
+from .registry import GeneratorInfo, GeneratorParams, ParamInfo, build_scene, list_generators, make_params
 from .textures import TEXTURE_KINDS, make_texture, random_texture, srgb_to_linear
 from .validate import default_rig_centres, find_problems, validate_scene
 
@@ -56,6 +56,7 @@ __all__ = [
     "TEXTURE_KINDS",
     "EnvironmentLight",
     "GeneratorInfo",
+    "GeneratorParams",
     "Light",
     "Material",
     "ParamInfo",

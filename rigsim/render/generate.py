@@ -43,7 +43,7 @@ from omnicore import interrupt
 from omnicore.errors import UserError
 from omnicore.files import WriteError, atomic_write_bytes, confined_path, sha256_bytes, sha256_json, temp_tag
 from omnicore.typed import to_plain
-from scenes import Scene, SceneError, build_scene, list_generators, load_scene_file
+from scenes import Scene, SceneError, build_scene, list_generators, load_scene_file, make_params
 
 from .. import extras
 from ..config import RigConfig, config_to_dict, read_config
@@ -89,6 +89,12 @@ class SceneSource:
             if info is not None and any(p.name == "rig_radius_m" for p in info.params()):
                 params["rig_radius_m"] = round(float(rig_radius_m), 6)
         return params
+
+    def check(self, rig_radius_m: float) -> None:
+        """Refuse bad generator parameters (a SceneError naming the generator and the parameter) before
+        anything is written: a typo must not fail frame after frame and leave half a dataset."""
+        if self.generator is not None:
+            make_params(self.generator, self.effective_params(rig_radius_m))
 
     def build(self, rng: np.random.Generator, rig_radius_m: float) -> Scene:
         if self.generator is not None:
@@ -539,6 +545,7 @@ def render_dataset(job: DatasetJob, log=print, executor: FrameExecutor | None = 
 
     t_start = time.perf_counter()
     cfg = job.rig_config()
+    job.scene.check(cfg.rig.radius_m())
     check_output_folder(job.out, job.force)
     variant = executor.driver_variant() if executor is not None else mitsuba().variant()
     try:

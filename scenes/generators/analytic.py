@@ -27,13 +27,13 @@ import numpy as np
 
 from .. import geometry as g
 from ..model import EnvironmentLight, Material, PointLight, Scene, SceneError
-from ..registry import param, register_generator
+from ..registry import GeneratorParams, param, register_generator
 from ..textures import make_texture, random_color
 from ._common import SceneBuilder, bounds_around
 
 
-@dataclass
-class AnalyticParams:
+@dataclass(frozen=True)
+class AnalyticParams(GeneratorParams):
     shape: str = param("sphere", "which analytic scene", choices=("sphere", "box", "planes", "spheres"))
     sphere_radius_m: float = param(5.0, "radius of the enclosing sphere, m", min=0.01)
     box_half_extents_m: tuple[float, float, float] = param((4.0, 2.0, 6.0), "half extents (x, y, z) of the box room, m")
@@ -46,10 +46,9 @@ class AnalyticParams:
     textured: bool = param(True, "checkerboard textures (false: uniform grey)")
     checks: int = param(16, "checkerboard squares around a sphere / across a plane", min=1, max=256)
     texture_res: int = param(256, "texture resolution, texels per side", min=8, max=4096)
-    rig_radius_m: float = param(0.6, "radius of the camera square around the rig centre, m", min=0.0)
-    clearance_m: float = param(0.3, "minimum distance from any camera centre to geometry, m", min=0.0)
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if min(self.box_half_extents_m) <= 0:
             raise SceneError("generator 'analytic': box_half_extents_m must be positive")
 

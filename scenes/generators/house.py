@@ -25,7 +25,7 @@ import numpy as np
 from .. import geometry as g
 from ..materials import TILE_M, make_material
 from ..model import Material, Scene, SceneError, SunSkyLight
-from ..registry import param, register_generator
+from ..registry import GeneratorParams, param, register_generator
 from ._common import SceneBuilder, bounds_around, sun_direction
 
 WALL_T = 0.15  # wall thickness, m
@@ -34,8 +34,8 @@ WALL_T = 0.15  # wall thickness, m
 FILM_GAIN = 2.0
 
 
-@dataclass
-class HouseParams:
+@dataclass(frozen=True)
+class HouseParams(GeneratorParams):
     n_rooms_min: int = param(2, "minimum number of rooms (a grid of 1-2 columns)", min=1, max=12)
     n_rooms_max: int = param(4, "maximum number of rooms", min=1, max=12)
     corridor_probability: float = param(0.5, "probability that a middle row (3+ rows) is a corridor", min=0.0, max=1.0)
@@ -55,10 +55,9 @@ class HouseParams:
     n_pictures_max: int = param(3, "maximum number of pictures on the walls", min=0, max=12)
     textureless_fraction: float = param(0.2, "share of deliberately textureless surfaces", min=0.0, max=1.0)
     texture_res: int = param(512, "procedural texture resolution, texels per side", min=64, max=2048)
-    rig_radius_m: float = param(0.6, "radius of the camera square around the rig centre, m", min=0.0)
-    clearance_m: float = param(0.3, "minimum distance from any camera centre to geometry, m", min=0.0)
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for a in ("room_width", "room_depth", "room_height", "rig_height"):
             if getattr(self, f"{a}_min_m") > getattr(self, f"{a}_max_m"):
                 raise SceneError(f"generator 'house': {a}_min_m must be <= {a}_max_m")

@@ -30,14 +30,14 @@ import numpy as np
 
 from .. import geometry as g
 from ..model import Material, PointLight, Scene, SceneError, Texture
-from ..registry import param, register_generator
+from ..registry import GeneratorParams, param, register_generator
 from ..textures import atlas, random_texture
 from ..validate import default_rig_centres
 from ._common import SceneBuilder, bounds_around
 
 
-@dataclass
-class StressParams:
+@dataclass(frozen=True)
+class StressParams(GeneratorParams):
     room_half_size_m: float = param(8.0, "half width of the square room around the rig, m", min=2.0)
     room_height_m: float = param(5.0, "floor-to-ceiling height, m", min=1.0)
     floor_distance_m: float = param(1.5, "rig height above the floor, m", min=0.1)
@@ -84,11 +84,9 @@ class StressParams:
     glass_size_m: tuple[float, float] = param((1.5, 2.0), "pane width and height, m")
     glass_thickness_m: float = param(0.01, "pane thickness, m", min=0.001)
     jitter_m: float = param(0.0, "random displacement (std, m) of feature positions, for variety", min=0.0)
-    texture_res: int = param(256, "procedural texture resolution, texels per side", min=8, max=2048)
-    rig_radius_m: float = param(0.6, "radius of the camera square around the rig centre, m", min=0.0)
-    clearance_m: float = param(0.3, "minimum distance from any camera centre to geometry, m", min=0.0)
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if not 0 <= self.occluder_camera <= 3:
             raise SceneError("generator 'stress': occluder_camera must be 0..3 (default rig)")
         try:

@@ -18,14 +18,14 @@ import numpy as np
 
 from .. import geometry as g
 from ..model import PointLight, Scene, SceneError
-from ..registry import param, register_generator
+from ..registry import GeneratorParams, param, register_generator
 from ._common import SceneBuilder, bounds_around, loguniform
 
 SHAPES = ("box", "sphere", "cylinder", "capsule", "cone", "torus", "hull", "extrusion")
 
 
-@dataclass
-class ThingsParams:
+@dataclass(frozen=True)
+class ThingsParams(GeneratorParams):
     n_objects_min: int = param(10, "minimum number of objects", min=0, max=2000)
     n_objects_max: int = param(40, "maximum number of objects", min=0, max=2000)
     distance_min_m: float = param(
@@ -51,11 +51,9 @@ class ThingsParams:
     )
     glossy_fraction: float = param(0.15, "share of rough-plastic (glossy) objects", min=0.0, max=1.0)
     enclosure_margin_m: float = param(5.0, "gap between the farthest object and the enclosure walls, m", min=0.5)
-    texture_res: int = param(256, "procedural texture resolution, texels per side", min=8, max=2048)
-    rig_radius_m: float = param(0.6, "radius of the camera square around the rig centre, m", min=0.0)
-    clearance_m: float = param(0.3, "minimum distance from any camera centre to geometry, m", min=0.0)
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.n_objects_min > self.n_objects_max:
             raise SceneError("generator 'things': n_objects_min must be <= n_objects_max")
         if self.distance_min_m > self.distance_max_m:

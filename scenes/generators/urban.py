@@ -30,7 +30,7 @@ import numpy as np
 from .. import geometry as g
 from ..materials import TILE_M, make_material, palette_colour
 from ..model import EnvironmentLight, Material, Scene, SceneError, SunSkyLight
-from ..registry import param, register_generator
+from ..registry import GeneratorParams, param, register_generator
 from ..textures import parse_color, sky_image, srgb_to_linear
 from ..validate import default_rig_centres, min_distance_to_points
 from ._common import SceneBuilder, bounds_around, sun_direction
@@ -46,8 +46,8 @@ FILM_GAIN = {"sunny": 9.0, "cloudy": 1.2, "sunset": 16.0}
 _CAR_COLOURS = ("#d9d9d6", "#a7a9ab", "#1f2124", "#5b5e62", "#23324a", "#7a1e1e", "#e3e0d8", "#3b4d3c")
 
 
-@dataclass
-class UrbanParams:
+@dataclass(frozen=True)
+class UrbanParams(GeneratorParams):
     weather: str = param("sunny", "lighting: sunny, cloudy or sunset (same layout for a seed)", choices=WEATHERS)
     street_length_m: float = param(120.0, "length of the street between the end buildings, m", min=20.0)
     road_width_min_m: float = param(7.0, "minimum road width (kerb to kerb), m", min=3.0)
@@ -70,10 +70,9 @@ class UrbanParams:
         0.1, "share of facades painted in one flat colour (deliberately textureless)", min=0.0, max=1.0
     )
     texture_res: int = param(512, "procedural texture resolution, texels per side", min=64, max=2048)
-    rig_radius_m: float = param(0.6, "radius of the camera square around the rig centre, m", min=0.0)
-    clearance_m: float = param(0.3, "minimum distance from any camera centre to geometry, m", min=0.0)
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for a in ("road_width", "sidewalk_width", "building_height", "building_width", "rig_height"):
             if getattr(self, f"{a}_min_m") > getattr(self, f"{a}_max_m"):
                 raise SceneError(f"generator 'urban': {a}_min_m must be <= {a}_max_m")

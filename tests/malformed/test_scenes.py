@@ -112,3 +112,21 @@ def test_bad_generator_parameter_is_refused(user_error, tmp_path):
         ["preview", "--scene", "urban", "-p", "weather=rainy", "--out", tmp_path / "p.png"],
         names=("urban", "weather"),
     )
+
+
+@pytest.mark.parametrize(
+    "param,names",
+    [
+        ("n_object_max=3", ("things", "n_object_max", "n_objects_max")),  # a typo: the near name is suggested
+        ("n_objects_max=many", ("things", "n_objects_max", "integer")),
+        ("thin_fraction=2", ("things", "thin_fraction", "<= 1")),
+        ("n_objects_min=9", ("things", "n_objects_min", "n_objects_max")),  # cross-field: min above max
+    ],
+)
+def test_render_refuses_a_bad_generator_parameter_before_the_first_frame(user_error, tmp_path, param, names):
+    """`rigsim render -p` is checked up front: exit 2, one line, nothing written (no half dataset folder
+    that a corrected rerun would refuse)."""
+    out = tmp_path / "ds"
+    argv = ["render", "--scene", "things", "-p", "n_objects_max=4", "-p", param, "--frames", "1-2"]
+    user_error(main, [*argv, "--scale", "0.0625", "--spp", "1", "--no-progress", "--out", out], names=names)
+    assert not out.exists()

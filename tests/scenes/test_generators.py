@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import scenes
+from omnicore.typed import to_plain
 from scenes.geometry import weld
 from scenes.validate import default_rig_centres, min_distance_to_points
 
@@ -51,7 +52,7 @@ def test_list_generators():
         for p in params.values():
             assert p.help, f"{name}.{p.name} has no help text"
             assert p.type
-        assert info.defaults() == dataclasses.asdict(info.params_type())
+        assert info.defaults() == to_plain(info.params_type())
     assert {p.name: p for p in gens["urban"].params()}["weather"].choices == ("sunny", "cloudy", "sunset")
 
 
@@ -76,6 +77,29 @@ def test_unknown_generator_and_params():
     p = scenes.make_params("things", {"distance_max_m": 10})
     assert p.distance_max_m == 10.0 and isinstance(p.distance_max_m, float)
     assert scenes.make_params("things", p) == p
+
+
+@pytest.mark.parametrize("name", GENERATORS)
+def test_params_are_frozen_typed_configs_that_round_trip(name):
+    """Every parameter class is a frozen GeneratorParams dataclass built by omnicore.typed; to_plain inverts it."""
+    from omnicore.typed import from_mapping
+
+    info = scenes.list_generators()[name]
+    cls = info.params_type
+    assert issubclass(cls, scenes.GeneratorParams) and cls.__dataclass_params__.frozen
+    assert {"texture_res", "rig_radius_m", "clearance_m"} <= {f.name for f in dataclasses.fields(cls)}
+    default = cls()
+    assert from_mapping(cls, to_plain(default)) == default
+    changed = scenes.make_params(name, {"clearance_m": 0.25, "texture_res": 128})
+    assert from_mapping(cls, to_plain(changed)) == changed != default
+    assert scenes.make_params(name, to_plain(changed)) == changed
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        default.clearance_m = 0.1
+    # the shared range checks run however an instance is made, not only through make_params
+    with pytest.raises(scenes.SceneError, match=rf"generator '{name}': parameter 'clearance_m': must be >= 0"):
+        cls(clearance_m=-1.0)
+    with pytest.raises(scenes.SceneError, match=rf"generator '{name}': parameter 'texture_res': must be <="):
+        scenes.make_params(name, {"texture_res": 100000})
 
 
 # ----------------------------------------------------------------------------- every generator, seeds 0..9
