@@ -19,7 +19,12 @@ Policies (docs/benchmark.md "Predictions"):
 * NaN or +-inf pixels: never scored, counted as not covered (NaN is exactly the reference; the reference
   would let inf into MAE and RMS, making them inf, see docs/benchmark.md); finite values too large for a
   float32 index are clamped (`HUGE_INDEX_FACTOR`) and scored;
-* a `%05d.png` without a `.tiff` / `.npy` of its frame is refused (a colour picture is not a prediction);
+* a `%05d.png` without a `.tiff` / `.npy` of its frame is refused (a colour picture is not a prediction), and so
+  is a frame file in another spelling or format (`%05d.tif`, `.TIFF`, `.NPY`, `.npz`, `.exr`, `.pfm`, ...),
+  by name, instead of being silently left out;
+* file headers are checked before any pixel is read: a `.npy` or TIFF declaring another shape than the
+  evaluation grid (with resize 'error'), more than `rigsim.dataset.MAX_MAP_PIXELS` pixels, or a non-float
+  dtype is refused, so a few-byte file cannot ask for gigabytes;
 * another size than the evaluation grid: `error` (default, as the reference, spec 5.3), or `nearest` /
   `bilinear` resampling on the sphere, assuming the prediction is an ERP over the same latitude range
   as the evaluation grid unless its grid is given.
@@ -36,8 +41,8 @@ from typing import Literal
 
 import numpy as np
 
-from omnicore.errors import UserError
-from rigsim.dataset import DatasetError, read_invdepth_tiff
+from omnicore.errors import UserError, show
+from rigsim.dataset import MAX_MAP_PIXELS, DatasetError, check_map_shape, read_invdepth_tiff
 from rigsim.erp import ErpGrid, resample
 from rigsim.invdepth import InverseDepthIndex
 
@@ -50,6 +55,8 @@ RESIZE_POLICIES: tuple[str, ...] = ("error", "nearest", "bilinear")
 
 _NAME = re.compile(r"^(\d{5,})\.(tiff|npy)$")
 _PICTURE = re.compile(r"^(\d{5,})\.png$")
+_OTHER_FORMAT = re.compile(r"^(\d{5,})\.(tiff?|npy|npz|exr|pfm|hdr|flo|dpt|pt|pth|mat|h5|hdf5|txt|csv|bin|raw)$", re.I)
+"""A frame file that is not `%05d.tiff` / `%05d.npy` exactly: refused by name rather than silently ignored."""
 
 HUGE_INDEX_FACTOR = 1e6
 """Finite predictions whose inverse index exceeds this many times N in magnitude (e.g. an inverse depth of 3e38
@@ -88,6 +95,8 @@ class PredictionSource:
             for p in sorted(folder.iterdir()):
                 m = _NAME.match(p.name)
                 if not m:
+                    if _OTHER_FORMAT.match(p.name):
+                        raise PredictionError(_other_format_message(p))
                     continue
                 frame = int(m.group(1))
                 if frame in self._files:
@@ -128,8 +137,11 @@ class PredictionSource:
     def has(self, frame: int) -> bool:
         return frame in (self._arrays if self._arrays is not None else self._files)
 
-    def load(self, frame: int) -> RawPrediction | None:
-        """The frame's prediction, or None when there is none."""
+    def load(self, frame: int, expected_shape: tuple[int, int] | None = None) -> RawPrediction | None:
+        """The frame's prediction, or None when there is none.
+
+        A file's declared shape is checked before its data is read: at most `MAX_MAP_PIXELS`, and exactly
+        `expected_shape` (rows, columns) when given (the evaluation grid, when predictions are not resized)."""
         if self._arrays is not None:
             if frame not in self._arrays:
                 return None
@@ -140,15 +152,62 @@ class PredictionSource:
             return None
         if p.suffix == ".tiff":
             try:
-                arr = read_invdepth_tiff(p)
+                arr = read_invdepth_tiff(p, expected_shape=expected_shape)
             except DatasetError as exc:
                 raise PredictionError(str(exc)) from None
             return RawPrediction(arr, "invdepth", str(p))
-        try:
-            arr = np.load(p, allow_pickle=False)
-        except (OSError, ValueError) as exc:
-            raise PredictionError(f"{p}: cannot read .npy: {exc}") from None
-        return RawPrediction(arr, self.kind, str(p))
+        return RawPrediction(read_prediction_npy(p, expected_shape), self.kind, str(p))
+
+
+def _other_format_message(p: Path) -> str:
+    frame = _OTHER_FORMAT.match(p.name).group(1)
+    ext = p.suffix.lower()
+    if ext in (".tif", ".tiff", ".npy"):
+        right = f"{frame}.{'npy' if ext == '.npy' else 'tiff'}"
+        return f"{p}: prediction files are named %05d.tiff or %05d.npy exactly; rename it to {right}"
+    return (
+        f"{p}: omnibench does not read {ext} predictions; write %05d.npy (a 2-D float array) or the two-page "
+        "%05d.tiff of rigsim.dataset.write_invdepth_tiff"
+    )
+
+
+def read_prediction_npy(path: Path, expected_shape: tuple[int, int] | None = None) -> np.ndarray:
+    """A `.npy` prediction: the header (shape, dtype) is checked before the data is read (see `load`)."""
+    try:
+        with open(path, "rb") as f:
+            version = np.lib.format.read_magic(f)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(f)
+            elif version == (2, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(f)
+            else:
+                raise PredictionError(f"{path}: .npy format version {version} is not read; save it with numpy.save")
+            if dtype.hasobject:
+                raise PredictionError(f"{path}: cannot read .npy: it holds Python objects (pickles are never loaded)")
+            if not np.issubdtype(dtype, np.floating):
+                raise PredictionError(
+                    f"{path}: expected a floating-point array, the header declares {show(str(dtype))}"
+                )
+            try:
+                check_map_shape(shape, str(path), expected_shape, MAX_MAP_PIXELS)
+            except DatasetError as exc:
+                raise PredictionError(str(exc)) from None
+            count = int(np.prod(shape, dtype=np.int64))
+            arr = np.empty(count, dtype=dtype)
+            got = f.readinto(arr.view(np.uint8)) if count else 0
+            extra = f.read(1)
+    except PredictionError:
+        raise
+    except OSError as exc:
+        raise PredictionError(f"{path}: cannot read .npy: {exc.strerror or exc}") from None
+    except ValueError as exc:  # numpy's header parser: not a .npy file, a malformed header
+        raise PredictionError(f"{path}: cannot read .npy: {show(str(exc), 200)}") from None
+    if got != arr.nbytes or extra:
+        found = f"found {got}" if got != arr.nbytes else "the file is longer"
+        raise PredictionError(
+            f"{path}: truncated or damaged .npy: the header declares {arr.nbytes} data bytes, {found}"
+        )
+    return arr.reshape(shape, order="F" if fortran else "C")
 
 
 def to_inverse_index(pred: RawPrediction, index: InverseDepthIndex) -> np.ndarray:

@@ -6,10 +6,11 @@ import json
 
 import numpy as np
 import pytest
+from _hostile import huge_header_npy, huge_header_tiff, run_cli_bounded
 
 from benchmark.synthetic import write_gt_only_dataset
 from omnirig.cli.omnibench import main
-from rigsim.dataset import OmniMVSDataset, write_invdepth_tiff
+from rigsim.dataset import OmniMVSDataset, encode_invdepth_tiff, write_invdepth_tiff
 from rigsim.erp import ErpGrid
 from rigsim.invdepth import gt_index_and_valid
 
@@ -51,13 +52,17 @@ def ws(tmp_path_factory):
     }
 
 
+def _tiff_bytes(array: np.ndarray) -> bytes:
+    return encode_invdepth_tiff(array)
+
+
 def _pred_dir(tmp_path, files: dict) -> str:
     d = tmp_path / "p"
-    d.mkdir()
+    d.mkdir(parents=True)
     for name, content in files.items():
         if isinstance(content, bytes):
             (d / name).write_bytes(content)
-        elif name.endswith(".tiff"):
+        elif name.lower().endswith((".tiff", ".tif")):
             write_invdepth_tiff(d / name, content)
         else:
             np.save(d / name, content, allow_pickle=True)
@@ -78,6 +83,11 @@ PREDICTION_CASES = {
     "garbage-tiff": ({"00001.tiff": b"II*\x00garbage"}, ("00001.tiff",)),
     "png-only": ({"00001.png": b"\x89PNG\r\n\x1a\n", "00002.npy": good}, ("00001.png", "PNG")),
     "wrong-size": ({"00001.npy": np.zeros((8, 32), np.float32), "00002.npy": good}, ("00001.npy", "evaluation grid")),
+    # issue 28: names in another spelling or format are refused by name, never silently ignored
+    "tif-spelling": ({"00001.tif": good, "00002.npy": good}, ("00001.tif", "rename it to 00001.tiff")),
+    "TIFF-upper-case": ({"00001.TIFF": good, "00002.npy": good}, ("00001.TIFF", "rename it to 00001.tiff")),
+    "exr": ({"00001.exr": b"v/1\x01", "00002.npy": good}, ("00001.exr", "does not read .exr")),
+    "npz": ({"00001.npz": b"PK\x03\x04", "00002.npy": good}, ("00001.npz", "does not read .npz")),
 }
 
 
@@ -86,6 +96,46 @@ def test_bad_prediction_files(ws, tmp_path, user_error, case):
     files, names = PREDICTION_CASES[case]
     pred = _pred_dir(tmp_path, files)  # "pickled-npy" holds a pickle: np.load(allow_pickle=False) refuses it
     user_error(main, _score(ws, pred, tmp_path / "out" / "r.json"), names=names)
+
+
+def _npy_bytes(array: np.ndarray) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    np.save(buf, array)
+    return buf.getvalue()
+
+
+def test_truncated_and_huge_prediction_files(ws, tmp_path, user_error):
+    """Declared sizes are checked before reading: a truncated .npy or TIFF, and headers declaring a
+    100000x100000 map (74.5 GiB of float64, 37 GiB of float32), are one-line errors."""
+    full = _npy_bytes(good)
+    cases = {
+        "short": ({"00001.npy": full[: len(full) // 2]}, ("00001.npy", "truncated")),
+        "tiff-half": ({"00001.tiff": _tiff_bytes(good)[: len(_tiff_bytes(good)) // 2]}, ("00001.tiff",)),
+    }
+    for i, (files, names) in enumerate(cases.values()):
+        user_error(main, _score(ws, _pred_dir(tmp_path / str(i), files), tmp_path / "out" / "r.json"), names=names)
+    big = tmp_path / "big"
+    big.mkdir()
+    huge_header_npy(big / "00001.npy")
+    user_error(main, _score(ws, str(big), tmp_path / "out" / "r.json"), names=("00001.npy", "100000x100000"))
+    (big / "00001.npy").unlink()
+    huge_header_tiff(big / "00001.tiff")
+    user_error(main, _score(ws, str(big), tmp_path / "out" / "r.json"), names=("00001.tiff", "100000x100000"))
+
+
+@pytest.mark.parametrize("kind", ["npy", "tiff"])
+def test_huge_prediction_headers_stay_within_memory(ws, tmp_path, kind):
+    """Asserted by the harness: `omnibench score` on a 100000x100000 header, in a fresh process limited to
+    MEMORY_LIMIT_BYTES of address space, refuses it (exit 2, one line) instead of a MemoryError."""
+    pred = tmp_path / "pred"
+    pred.mkdir()
+    (huge_header_npy if kind == "npy" else huge_header_tiff)(pred / f"00001.{kind}")
+    rc, _, err = run_cli_bounded("omnirig.cli.omnibench", _score(ws, str(pred), tmp_path / "out" / "r.json"))
+    assert rc == 2, err
+    assert "100000x100000" in err and "Traceback" not in err and "MemoryError" not in err
+    assert not (tmp_path / "out").exists()
 
 
 def test_missing_predictions_and_folders(ws, tmp_path, user_error):
