@@ -56,6 +56,14 @@ from benchmark.corruptions import (
     drift_rig_config,
     parse_corruptions,
 )
+from benchmark.degradation import (
+    ERROR_METRICS,
+    cell_metric,
+    cell_metrics,
+    corruption_errors,
+    regions_mean,
+    relative_degradation,
+)
 from benchmark.metrics import FULL_METRICS, LEGACY_METRICS
 from omnicore.errors import UnsafePathError, UserError
 from omnicore.files import atomic_write_bytes
@@ -72,11 +80,7 @@ log = logging.getLogger("omnirig.robustness")
 FORMAT = "omnirig-robustness/1"
 CELL_VERSION = 1  # bump when the bytes of a corrupted dataset would change for the same settings
 CELL_MARKER = "robustness_cell.json"
-ERROR_METRICS: tuple[str, ...] = (*LEGACY_METRICS, "MAE_sa", ">3_sa", "MAE_strict", "AbsRel", "RMSE_m")
-"""Metrics where lower is better: relative degradation and corruption errors are computed for these."""
 CURVE_METRICS: tuple[str, ...] = ("MAE", ">3")
-MIN_BASELINE_DEGRADATION = 0.01
-"""Relative CE only where the baseline's error grew by more than 1 % of its clean error per severity."""
 METHODS = ("sweep", "omnids")
 
 
@@ -378,26 +382,6 @@ def method_fingerprint(cfg: RobustnessConfig, method: str) -> dict[str, Any]:
     return {"method": "omnids", "checkpoint_sha256": steps.file_fingerprint(ckpt), "checkpoint": str(ckpt)}
 
 
-def cell_metrics(res) -> dict[str, Any]:
-    """The numbers of one scored cell: legacy (frame mean, the reference's), full (frame mean) and regions."""
-    full = res.summary.get("frame_mean") or {}
-    regions: dict[str, dict[str, Any]] = {}
-    for set_name, reg in (res.regions or {}).items():
-        regions[set_name] = {
-            str(lab["label"]): {
-                "share": lab.get("share"),
-                **{k: (lab.get("metrics") or {}).get(k) for k in ("MAE", ">3")},
-            }
-            for lab in reg.get("labels", [])
-        }
-    return {
-        "legacy": res.legacy,
-        "full": {k: full.get(k) for k in FULL_METRICS if k in full},
-        "regions": regions,
-        "frames_scored": len(res.frames.get("scored", [])),
-    }
-
-
 def ensure_scored(
     out: Path,
     data_root: Path,
@@ -457,80 +441,8 @@ def ensure_scored(
 
 
 # ==================================================================================================
-# Aggregation: degradation and mean corruption error
+# Aggregation (the metrics themselves are benchmark.degradation's)
 # ==================================================================================================
-def _metric(m: dict[str, Any] | None, key: str) -> float | None:
-    if not m:
-        return None
-    v = (m.get("legacy") or {}).get(key) if key in LEGACY_METRICS else (m.get("full") or {}).get(key)
-    return None if v is None or not math.isfinite(v) else float(v)
-
-
-def relative_degradation(cell: dict[str, Any], clean: dict[str, Any]) -> dict[str, float | None]:
-    """(E_cell - E_clean) / E_clean for every error metric (positive = worse); None when E_clean is 0."""
-    out = {}
-    for k in ERROR_METRICS:
-        a, b = _metric(cell, k), _metric(clean, k)
-        out[k] = None if a is None or b is None or b == 0 else (a - b) / b
-    return out
-
-
-def corruption_errors(
-    cells: dict[str, dict[int, dict]],
-    base_cells: dict[str, dict[int, dict]],
-    clean: dict,
-    base_clean: dict,
-    metric: str,
-) -> dict[str, Any]:
-    """ImageNet-C's corruption error for one metric: CE_c = sum_s E_{c,s} / sum_s E^base_{c,s} and the relative
-    CE_c = sum_s (E_{c,s} - E_clean) / sum_s (E^base_{c,s} - E^base_clean); mCE = mean over corruptions.
-    A corruption whose baseline sum is 0 gets None and is left out of the mean; so does, for the relative CE,
-    one the baseline does not degrade on (its summed increase at most MIN_BASELINE_DEGRADATION of its clean
-    error per severity), where the ratio would divide by noise."""
-    ce, rce = {}, {}
-    e0, b0 = _metric(clean, metric), _metric(base_clean, metric)
-    for name, by_sev in cells.items():
-        sev = sorted(s for s in by_sev if s in base_cells.get(name, {}))
-        e = [_metric(by_sev[s], metric) for s in sev]
-        b = [_metric(base_cells[name][s], metric) for s in sev]
-        if not sev or any(v is None for v in e + b):
-            ce[name] = rce[name] = None
-            continue
-        ce[name] = sum(e) / sum(b) if sum(b) > 0 else None
-        db = sum(v - b0 for v in b) if b0 is not None else None
-        degraded = db is not None and db > MIN_BASELINE_DEGRADATION * len(sev) * b0
-        rce[name] = (sum(v - e0 for v in e) / db) if degraded and e0 is not None else None
-    mean = [v for v in ce.values() if v is not None]
-    rmean = [v for v in rce.values() if v is not None]
-    return {
-        "metric": metric,
-        "ce": ce,
-        "relative_ce": rce,
-        "mce": float(np.mean(mean)) if mean else None,
-        "relative_mce": float(np.mean(rmean)) if rmean else None,
-    }
-
-
-def regions_mean(clean: dict[str, Any], cells: dict[str, dict[int, dict]]) -> dict[str, dict[str, dict]]:
-    """Per region set and label: share and MAE of the clean run, and the MAE averaged over every corrupted cell."""
-    out: dict[str, dict[str, dict]] = {}
-    for set_name, labels in (clean.get("regions") or {}).items():
-        out[set_name] = {}
-        for label, v in labels.items():
-            vals = [
-                c["regions"][set_name][label]["MAE"]
-                for sev in cells.values()
-                for c in sev.values()
-                if (c.get("regions") or {}).get(set_name, {}).get(label, {}).get("MAE") is not None
-            ]
-            out[set_name][label] = {
-                "share": v.get("share"),
-                "clean": v.get("MAE"),
-                "corrupted": float(np.mean(vals)) if vals else None,
-            }
-    return out
-
-
 def summarise(cfg: RobustnessConfig, clean: dict[str, dict], cells: dict[str, dict[str, dict[int, dict]]]) -> dict:
     """The robustness.json document."""
     methods = {}
@@ -581,7 +493,7 @@ def summary_csv(doc: dict[str, Any]) -> str:
         rows = [("clean", "0", md["clean"], {})]
         rows += [(name, s, m, m["relative_degradation"]) for name, sev in md["cells"].items() for s, m in sev.items()]
         for name, s, m, rel in rows:
-            vals = [_metric(m, k) for k in LEGACY_METRICS] + [(m.get("full") or {}).get(k) for k in full_keys]
+            vals = [cell_metric(m, k) for k in LEGACY_METRICS] + [(m.get("full") or {}).get(k) for k in full_keys]
             lines.append(
                 ",".join(
                     [method, name, str(s)] + [_fmt_csv(v) for v in vals] + [_fmt_csv(rel.get(k)) for k in ERROR_METRICS]
@@ -648,8 +560,8 @@ def curves_figure(doc: dict[str, Any], metric: str, relative: bool = False) -> b
             if relative:
                 ys = [100 * v if (v := sev[s]["relative_degradation"].get(metric)) is not None else np.nan for s in sev]
             else:
-                ys = [_metric(sev[s], metric) for s in sev]
-                c = _metric(md["clean"], metric)
+                ys = [cell_metric(sev[s], metric) for s in sev]
+                c = cell_metric(md["clean"], metric)
                 if c is not None:
                     ax.axhline(c, color=colours.get(method, "k"), ls="--", lw=0.8)
             ax.plot(xs, [np.nan if y is None else y for y in ys], "o-", ms=3, color=colours.get(method), label=method)
@@ -681,7 +593,7 @@ def render_html(doc: dict[str, Any], figures: dict[str, bytes]) -> str:
         return "–" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.{digits}f}"
 
     env.filters["num"] = num
-    env.globals["metric"] = _metric
+    env.globals["metric"] = cell_metric
     return env.from_string(text).render(
         doc=doc,
         figures={k: _data_uri(v) for k, v in figures.items()},
@@ -949,7 +861,7 @@ def run(args: argparse.Namespace) -> int:
 def headline(doc: dict[str, Any]) -> str:
     lines = []
     for method, md in doc["methods"].items():
-        c = _metric(md["clean"], "MAE")
+        c = cell_metric(md["clean"], "MAE")
         line = f"{method}: clean MAE {c:.2f}" if c is not None else f"{method}: clean MAE –"
         ce = (md.get("corruption_error") or {}).get("MAE")
         if ce and ce["mce"] is not None:

@@ -164,23 +164,6 @@ def test_nominal_rig_render_reproduces_the_clean_images(tiny, tmp_path):
     rb.check_same_scene(tiny, tmp_path / "s0", 1)
 
 
-def test_mean_corruption_error_by_hand():
-    def m(mae):
-        return {"legacy": {"MAE": mae, ">1": mae, ">3": mae, ">5": mae, "RMS": mae}, "full": {}}
-
-    cells = {"a": {1: m(4.0), 2: m(6.0)}, "b": {1: m(3.0), 2: m(3.0)}}
-    base = {"a": {1: m(8.0), 2: m(12.0)}, "b": {1: m(2.0), 2: m(4.0)}}
-    ce = rb.corruption_errors(cells, base, m(2.0), m(4.0), "MAE")
-    assert ce["ce"] == {"a": pytest.approx(10 / 20), "b": pytest.approx(6 / 6)}
-    assert ce["mce"] == pytest.approx(0.75)
-    # relative: sum (E - E_clean) / sum (E_base - E_base_clean): a: (2 + 4) / (4 + 8); b: (1 + 1) / (-2 + 0) -> None
-    assert ce["relative_ce"]["a"] == pytest.approx(0.5) and ce["relative_ce"]["b"] is None
-    assert ce["relative_mce"] == pytest.approx(0.5)
-    # a baseline that hardly degrades (sum of increases 0.05 <= 1 % x 2 severities x 4.0) gives no relative CE
-    flat = rb.corruption_errors({"a": {1: m(3.0), 2: m(3.0)}}, {"a": {1: m(4.0), 2: m(4.05)}}, m(2.0), m(4.0), "MAE")
-    assert flat["relative_ce"]["a"] is None and flat["ce"]["a"] == pytest.approx(6 / 8.05)
-
-
 @pytest.mark.render
 @pytest.mark.parametrize(
     "args,names",
