@@ -309,22 +309,6 @@ def white_balance_mismatch(x, invalid, severity, rng, ctx):
     return linear_to_srgb(lin * np.float32(0.2126 * g[0] + 0.7152 + 0.0722 * g[2]))
 
 
-IMAGE_CORRUPTIONS: dict[str, Callable] = {
-    "gaussian_noise": gaussian_noise,
-    "shot_noise": shot_noise,
-    "motion_blur": motion_blur,
-    "defocus_blur": defocus_blur,
-    "jpeg": jpeg,
-    "low_light": low_light,
-    "over_exposure": over_exposure,
-    "lens_soiling": lens_soiling,
-    "sun_flare": sun_flare,
-    "vignetting": vignetting,
-    "exposure_mismatch": exposure_mismatch,
-    "white_balance_mismatch": white_balance_mismatch,
-}
-
-
 # ==================================================================================================
 # Rig faults on stored images: one camera black or frozen
 # ==================================================================================================
@@ -403,15 +387,38 @@ def drift_magnitudes(nominal: Rig, drifted: Sequence[Pose]) -> tuple[np.ndarray,
     return np.array(ang), np.array(shift)
 
 
+def camera_black(images, invalid, severity: int, seed: int, old_images=None) -> list[np.ndarray]:
+    """One camera (seeded) delivers black over a sector growing with the severity."""
+    return _sector_fault("camera_black", images, invalid, severity, seed, lambda k: np.zeros_like(images[k]))
+
+
+def camera_frozen(images, invalid, severity: int, seed: int, old_images=None) -> list[np.ndarray]:
+    """One camera (seeded) shows `old_images` (an earlier frame's) over a sector growing with the severity."""
+    if old_images is None or len(old_images) != len(images):
+        raise ValueError("camera_frozen needs old_images: the images of an earlier frame, one per camera")
+    return _sector_fault("camera_frozen", images, invalid, severity, seed, lambda k: np.asarray(old_images[k]))
+
+
 # ==================================================================================================
 # Registry and the one entry point
 # ==================================================================================================
 @dataclass(frozen=True)
 class CorruptionInfo:
+    """One corruption: adding one is one entry of `CORRUPTIONS` with its function.
+
+    per_camera: `f(x, invalid, severity, rng, ctx) -> x` on one camera's float image in [0, 1] (H, W, C), its
+        invalid mask, the severity 1-5, a generator seeded per (corruption, severity, frame, camera) and the
+        camera's `CameraContext`; or
+    per_frame: `f(images, invalid, severity, seed, old_images) -> images` on one frame's uint8 images (faults that
+        pick a camera); neither for corruptions that are rendered (group 'render').
+    """
+
     name: str
     group: str  # 'image' (per camera), 'rig' (between cameras, on stored images), 'render' (re-rendered)
     description: str
     levels: str  # what grows with the severity, with the five values
+    per_camera: Callable | None = None
+    per_frame: Callable | None = None
 
 
 def _levels(label: str, values: Sequence) -> str:
@@ -426,65 +433,94 @@ CORRUPTIONS: dict[str, CorruptionInfo] = {
             "image",
             "additive Gaussian noise per pixel and channel",
             _levels("sigma (full range 1)", GAUSSIAN_SIGMA),
+            per_camera=gaussian_noise,
         ),
-        CorruptionInfo("shot_noise", "image", "Poisson photon noise", _levels("photons at full scale", SHOT_PHOTONS)),
+        CorruptionInfo(
+            "shot_noise",
+            "image",
+            "Poisson photon noise",
+            _levels("photons at full scale", SHOT_PHOTONS),
+            per_camera=shot_noise,
+        ),
         CorruptionInfo(
             "motion_blur",
             "image",
             "linear motion blur, seeded direction per camera",
             _levels("length / image-circle radius", MOTION_LENGTH),
+            per_camera=motion_blur,
         ),
         CorruptionInfo(
             "defocus_blur",
             "image",
             "disc (out-of-focus) blur",
             _levels("disc radius / image-circle radius", DEFOCUS_RADIUS),
+            per_camera=defocus_blur,
         ),
-        CorruptionInfo("jpeg", "image", "JPEG compression artefacts (OpenCV)", _levels("quality", JPEG_QUALITY)),
+        CorruptionInfo(
+            "jpeg", "image", "JPEG compression artefacts (OpenCV)", _levels("quality", JPEG_QUALITY), per_camera=jpeg
+        ),
         CorruptionInfo(
             "low_light",
             "image",
             "less light, with the photon and read noise of the dim exposure",
             _levels("linear gain", LOW_LIGHT_GAIN),
+            per_camera=low_light,
         ),
         CorruptionInfo(
-            "over_exposure", "image", "too much light, highlights clipped", _levels("linear gain", OVER_EXPOSURE_GAIN)
+            "over_exposure",
+            "image",
+            "too much light, highlights clipped",
+            _levels("linear gain", OVER_EXPOSURE_GAIN),
+            per_camera=over_exposure,
         ),
         CorruptionInfo(
             "lens_soiling",
             "image",
             "dirt / water drops: blurred translucent blobs on the lens",
             _levels("blobs", SOILING_BLOBS),
+            per_camera=lens_soiling,
         ),
         CorruptionInfo(
-            "sun_flare", "image", "sun glow, lens ghosts and veiling glare", _levels("veiling glare share", FLARE_VEIL)
+            "sun_flare",
+            "image",
+            "sun glow, lens ghosts and veiling glare",
+            _levels("veiling glare share", FLARE_VEIL),
+            per_camera=sun_flare,
         ),
         CorruptionInfo(
-            "vignetting", "image", "radial light fall-off", _levels("light lost at the edge", VIGNETTING_STRENGTH)
+            "vignetting",
+            "image",
+            "radial light fall-off",
+            _levels("light lost at the edge", VIGNETTING_STRENGTH),
+            per_camera=vignetting,
         ),
         CorruptionInfo(
             "exposure_mismatch",
             "rig",
             "each camera's exposure off by a seeded EV",
             _levels("|EV| up to", EXPOSURE_MISMATCH_EV),
+            per_camera=exposure_mismatch,
         ),
         CorruptionInfo(
             "white_balance_mismatch",
             "rig",
             "each camera's red/blue gains off by seeded factors",
             _levels("|log gain| up to", WB_MISMATCH),
+            per_camera=white_balance_mismatch,
         ),
         CorruptionInfo(
             "camera_black",
             "rig",
             "one camera (seeded) delivers black over a growing sector",
             _levels("share of its image", SECTOR_SHARE),
+            per_frame=camera_black,
         ),
         CorruptionInfo(
             "camera_frozen",
             "rig",
             "one camera (seeded) shows an old frame over a growing sector",
             _levels("share of its image", SECTOR_SHARE),
+            per_frame=camera_frozen,
         ),
         CorruptionInfo(
             "calibration_drift",
@@ -542,14 +578,11 @@ def apply_corruption(
         if m.shape != im.shape[:2]:
             raise ValueError(f"camera {k + 1}: mask shape {m.shape} != image shape {im.shape[:2]}")
     invalid = [np.asarray(m, bool) for m in invalid]
-    if name == "camera_black":
-        out = _sector_fault(name, images, invalid, severity, seed, lambda k: np.zeros_like(images[k]))
-    elif name == "camera_frozen":
-        if old_images is None or len(old_images) != len(images):
-            raise ValueError("camera_frozen needs old_images: the images of an earlier frame, one per camera")
-        out = _sector_fault(name, images, invalid, severity, seed, lambda k: np.asarray(old_images[k]))
+    info = CORRUPTIONS[name]
+    if info.per_frame is not None:
+        out = info.per_frame(images, invalid, severity, seed, old_images)
     else:
-        fn = IMAGE_CORRUPTIONS[name]
+        fn = info.per_camera
         out = []
         for k, (im, m) in enumerate(zip(images, invalid)):
             rng = corruption_rng(seed, name, severity, frame, k)

@@ -201,3 +201,13 @@ def test_registry_and_errors(frame):
         _apply("jpeg", frame, 6)
     with pytest.raises(CorruptionError, match="rendered"):
         _apply("calibration_drift", frame, 1)
+
+
+def test_every_corruption_carries_its_function():
+    """The registry is the one place a corruption is added: stored-image corruptions name exactly one function,
+    rendered ones none."""
+    from benchmark.corruptions import CORRUPTIONS
+
+    for name, info in CORRUPTIONS.items():
+        fns = [f for f in (info.per_camera, info.per_frame) if f is not None]
+        assert len(fns) == (0 if info.group == "render" else 1), name
