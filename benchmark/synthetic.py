@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from omnicore.typed import to_plain
-from rigsim import extras as rigsim_extras
 from rigsim.config import RigConfig
 from rigsim.dataset import DatasetWriter
 from rigsim.erp import ErpGrid
+from rigsim.extras import write_extra
 from rigsim.rig import Rig
 from rigsim.section import DATASET_FORMAT, RigsimSection
 
@@ -208,7 +208,7 @@ def write_box_wall_dataset(
                 "thin_erp": np.where(thin_truth(scene, truth), 255, 0).astype(np.uint8),
             }
             for kind, image in maps.items():
-                rigsim_extras.write_extra(root, kind, frame, image)
+                write_extra(root, kind, frame, image)
     return root
 
 
