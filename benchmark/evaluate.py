@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import math
 import os
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -30,6 +31,7 @@ from typing import Any, Literal
 import numpy as np
 
 from omnicore.errors import UserError
+from omnicore.typed import from_mapping, to_plain
 from rigsim.dataset import DatasetError, OmniMVSDataset, read_invdepth_tiff
 from rigsim.erp import ERP_PRESETS, ErpGrid
 from rigsim.invdepth import GT_FINITE_MIN_INVDEPTH, gt_index_and_valid, invdepth_to_range
@@ -78,6 +80,10 @@ class ScoreError(UserError, ValueError):
     """Scoring cannot go on (missing predictions under the 'error' policy, frames without GT, ...)."""
 
 
+RUN_ONLY_FIELDS = ("progress", "workers", "cache_dir")
+"""ScoreConfig fields that change how a scoring runs, not its numbers: not recorded in results."""
+
+
 @dataclass(frozen=True)
 class ScoreConfig:
     """How to score. Every field is recorded in the results (`settings`).
@@ -89,9 +95,14 @@ class ScoreConfig:
     missing / resize: the policies of `benchmark.predictions`; pred_grid: the predictions' ERP grid when it is
     not the evaluation grid's latitude range ('HxW@PHI'); max_range_m: GT pixels farther than this are left
     out of the metric-depth family and predicted ranges are clipped to [nearest valid GT range, max_range_m];
-    regions: which region sets and their parameters; cache / cache_dir: where derived region maps are kept
-    (None: `benchmark.regions.default_cache_dir()`); workers: threads reading and scoring frames;
-    progress: show a tqdm bar.
+    regions: which region sets and their parameters; min_valid_gt_fraction: a frame with a smaller share of
+    its evaluation-grid pixels holding valid GT is named in a warning and in `frames.low_valid_gt` (its numbers
+    rest on few pixels); cache / cache_dir: where derived region maps are kept (None:
+    `benchmark.regions.default_cache_dir()`); workers: threads reading and scoring frames; progress: show a
+    tqdm bar.
+
+    Built by `omnicore.typed` (`from_dict`, unknown keys and wrong types refused with the key named);
+    `typed.to_plain` is its inverse, `to_dict` the part recorded in results (`settings`).
     """
 
     protocol: Protocol = "full"
@@ -102,6 +113,7 @@ class ScoreConfig:
     pred_grid: str | None = None
     max_range_m: float = 1.0 / GT_FINITE_MIN_INVDEPTH
     regions: RegionConfig = field(default_factory=RegionConfig)
+    min_valid_gt_fraction: float = 0.01
     cache: bool = True
     cache_dir: str | None = None
     workers: int = 2
@@ -120,6 +132,8 @@ class ScoreConfig:
             raise ScoreError(f"--workers: expected an integer >= 1, got {self.workers}")
         if not self.max_range_m > 0:
             raise ScoreError(f"max_range_m: expected a number > 0, got {self.max_range_m}")
+        if not 0 <= self.min_valid_gt_fraction <= 1:
+            raise ScoreError(f"min_valid_gt_fraction: expected a fraction in [0, 1], got {self.min_valid_gt_fraction}")
         parsed: dict[str, ErpGrid | None] = {}
         for option, text in (("--grid", self.grid), ("--pred-grid", self.pred_grid)):
             parsed[option] = None
@@ -144,23 +158,27 @@ class ScoreConfig:
         return self._pred_erp
 
     def to_dict(self) -> dict[str, Any]:
-        d = {
-            f.name: getattr(self, f.name)
-            for f in dataclasses.fields(self)
-            if f.name not in ("regions", "progress", "workers", "cache_dir")
-        }
+        """The settings a results file records: `typed.to_plain` without the fields that change no number
+        (progress, workers, cache_dir), infinite region bin edges written "inf" (JSON has no infinity)."""
+        d = {k: v for k, v in to_plain(self).items() if k not in RUN_ONLY_FIELDS}
         d["regions"] = self.regions.to_dict()
         return d
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any], **overrides: Any) -> ScoreConfig:
-        """Inverse of `to_dict` (a results file's `settings`), with fields replaced by `overrides`."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        kw = {k: v for k, v in d.items() if k in known and k != "regions"}
-        if "regions" in d:
-            kw["regions"] = RegionConfig.from_dict(d["regions"])
-        kw.update(overrides)
-        return cls(**kw)
+    def from_dict(cls, d: Any, source: str = "score settings", **overrides: Any) -> ScoreConfig:
+        """Inverse of `to_dict` and of `typed.to_plain` (a results file's `settings`), through `omnicore.typed`:
+        unknown keys and wrong types are refused naming `source` and the key. `overrides` replace fields."""
+        if not isinstance(d, Mapping):
+            raise ScoreError(f"{source}: expected a mapping of score settings, got {type(d).__name__}")
+        data = {**d, **overrides}
+        regions = data.get("regions")
+        if isinstance(regions, Mapping) and isinstance(regions.get("distance_edges_m"), list | tuple):
+            # to_dict's JSON spelling of an infinite bin edge
+            edges = [math.inf if v == "inf" else v for v in regions["distance_edges_m"]]
+            data["regions"] = {**regions, "distance_edges_m": edges}
+        if isinstance(data.get("regions"), RegionConfig):
+            data["regions"] = to_plain(data["regions"])
+        return from_mapping(cls, data, source=source, error=ScoreError)
 
 
 @dataclass
@@ -171,6 +189,8 @@ class FrameOutcome:
     status: str
     legacy: LegacyMetrics
     diagnostics: PredictionDiagnostics
+    valid_gt_px: int = 0  # evaluation-grid pixels with valid GT (spec 6.3)
+    grid_px: int = 0  # evaluation-grid pixels
     stats: ErrorStats | None = None
     # (set name, source, labels, per-label statistics); the label maps themselves are not kept (memory).
     regions: list[tuple[str, str, tuple[str, ...], ErrorStats]] = field(default_factory=list)
@@ -283,7 +303,7 @@ class _Scorer:
         leg = legacy_metrics(pred_index, gt_index, valid, index.num_invdepth)
         if raw is not None and leg.count == 0:
             status = "no_scored_pixels"
-        out = FrameOutcome(frame, status, leg, diag)
+        out = FrameOutcome(frame, status, leg, diag, int(valid.sum()), int(valid.size))
         if cfg.protocol == "legacy":
             return out
         terms = self._terms(pred_index, gt_index, valid, geo.crop(gt))
@@ -451,6 +471,11 @@ def _assemble(
             "status": o.status,
             "metrics": _frame_metrics(o, cfg.protocol),
             "prediction": o.diagnostics.to_dict(),
+            "gt": {
+                "valid_px": o.valid_gt_px,
+                "grid_px": o.grid_px,
+                "valid_fraction": o.valid_gt_px / o.grid_px if o.grid_px else 0.0,
+            },
         }
         if o.stats is not None:
             row["stats"] = o.stats[0].to_dict()
@@ -504,6 +529,13 @@ def _assemble(
             f"{n_huge} finite prediction pixel(s) were too large for a float32 inverse index and were "
             f"clamped to +-{HUGE_INDEX_FACTOR:g} N (scored, with an enormous error)"
         )
+    low_gt = [o for o in done if o.grid_px and o.valid_gt_px < cfg.min_valid_gt_fraction * o.grid_px]
+    if low_gt:
+        shown = ", ".join(f"{o.frame} ({100 * o.valid_gt_px / o.grid_px:.2f} %)" for o in low_gt[:10])
+        warnings.append(
+            f"{len(low_gt)} frame(s) have valid GT on fewer than {100 * cfg.min_valid_gt_fraction:g} % of their "
+            f"ERP pixels: {shown}{' ...' if len(low_gt) > 10 else ''}; their numbers rest on few pixels"
+        )
     empty = [o.frame for o in done if o.status == "no_scored_pixels"]
     if empty:
         shown = ", ".join(str(f) for f in empty[:10]) + (" ..." if len(empty) > 10 else "")
@@ -545,6 +577,7 @@ def _assemble(
             "missing": list(missing),
             "skipped": [f for f, o in zip(frames, outcomes) if o is None],
             "without_scored_pixels": [o.frame for o in done if o.legacy.count == 0],
+            "low_valid_gt": [o.frame for o in low_gt],
         },
         summary=summary,
         per_frame=per_frame,

@@ -4,8 +4,9 @@ Schema `omnibench-results/1` (docs/benchmark.md "Results file" lists every field
 
     schema, protocol, dataset{root, name, config_sha256, min_depth_m, num_invdepth, num_cameras},
     predictions{source, kind}, geometry{eval_grid, gt_grid, gt_grid_assumed, crop_start_row, ...},
-    settings{...the ScoreConfig...}, frames{requested, scored, missing, skipped, without_scored_pixels},
-    summary{legacy, frame_mean, pooled}, per_frame[{frame, status, metrics, prediction, stats}],
+    settings{...the ScoreConfig...}, frames{requested, scored, missing, skipped, without_scored_pixels,
+    low_valid_gt}, summary{legacy, frame_mean, pooled},
+    per_frame[{frame, status, metrics, prediction, gt{valid_px, grid_px, valid_fraction}, stats}],
     regions{set: {source, description, labels[{label, count, share, frames, metrics (pooled), frame_mean}]}},
     per_frame_regions[{frame, region_set, label, metrics, stats}], regions_unavailable{set: why},
     warnings[...], software{...}
@@ -13,6 +14,10 @@ Schema `omnibench-results/1` (docs/benchmark.md "Results file" lists every field
 `stats` are the additive sufficient statistics of a row (`benchmark.metrics.ErrorStats`): every pooled
 number is derived from the rows (`pooled_from_rows`), every frame mean is the mean of the rows' values
 (`frame_mean_from_rows`).
+
+`frames.low_valid_gt` lists the frames whose share of evaluation-grid pixels with valid GT is below
+`settings.min_valid_gt_fraction` (1 % by default; a warning names them too): their numbers rest on few pixels.
+Files written before these fields existed read back with an empty list.
 
 Metric values are floats or null (undefined: no pixel to average over). Keys are written in the order
 above and the file holds no time stamp, so the same scoring gives the same bytes.
@@ -106,6 +111,11 @@ class Results:
 
     # -- convenience ---------------------------------------------------------------------------------
     @property
+    def low_valid_gt_frames(self) -> list[int]:
+        """Frames with valid GT on fewer than `settings.min_valid_gt_fraction` of their ERP pixels."""
+        return list(self.frames.get("low_valid_gt", []))
+
+    @property
     def legacy(self) -> dict[str, float] | None:
         """The five reference numbers (frame mean, spec 6.5): {'>1', '>3', '>5', 'MAE', 'RMS'}."""
         leg = self.summary.get("legacy")
@@ -172,7 +182,7 @@ class Results:
                     "a 'metrics' object"
                 )
             _check_numbers(row["metrics"], f"{origin}: field 'per_frame[{i}].metrics'")
-        for key in ("scored", "requested", "missing"):
+        for key in ("scored", "requested", "missing", "low_valid_gt"):
             vals = doc["frames"].get(key, [])
             if not isinstance(vals, list) or not all(_is_int(v) for v in vals):
                 raise ResultsError(f"{origin}: field 'frames.{key}': expected a list of frame numbers")
@@ -294,10 +304,13 @@ class Results:
         names = self.metric_names()
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
-        w.writerow(["frame", "status", *names, "count"])
+        w.writerow(["frame", "status", *names, "count", "gt_valid_fraction"])
         for row in self.per_frame:
             m = row["metrics"]
-            w.writerow([row["frame"], row["status"], *(_fmt(m.get(k)) for k in names), _fmt(m.get("count"))])
+            share = (row.get("gt") or {}).get("valid_fraction")
+            w.writerow(
+                [row["frame"], row["status"], *(_fmt(m.get(k)) for k in names), _fmt(m.get("count")), _fmt(share)]
+            )
         return buf.getvalue()
 
     def regions_csv(self) -> str:

@@ -1,9 +1,14 @@
 """The main job end to end (`make demo`, `omnids demo`, `python -m omnirig.demo`): render a small dataset
-with rigsim, run the methods (the classical sweep and the shipped OmniDS model), score them with omnibench
-(full protocol, regions) and write one HTML report that compares them.
+with rigsim, run the methods (the classical sweep, the shipped OmniDS model and the blind prior), score them
+with omnibench (full protocol, regions) and write one HTML report that compares them.
+
+The blind prior (`omnids.prior`) is the per-pixel median GT of `prior_frames` training frames of the main
+scene rendered with seed + 1 (other worlds than the scored ones, at 1 sample per pixel: the prior reads their
+GT only, never an image); it is the row every method has to beat.
 
 Layout of the output folder:
     data/<scene>/          the rendered OmniMVS-layout datasets (resumable: a rerun skips done frames)
+    data/prior-train/      the prior's training frames (the main scene, seed + 1, all in the train split)
     pred/<scene>/<method>/ predictions (omnids.predict format)
     results/<scene>/<method>.json   omnibench results;  reports/<scene>/<method>/index.html  per-method reports
     index.html             the demo report (omnirig/templates/demo.html.j2);  summary.json  its numbers (the
@@ -31,7 +36,9 @@ from .cli import workflow_main
 log = logging.getLogger("omnirig.demo")
 
 HEADLINE = (">1", ">3", ">5", "MAE", "RMS")
-METHODS = ("sweep", "omnids")
+METHODS = ("sweep", "omnids", "prior")
+PRIOR_TRAIN = "prior-train"
+"""The folder under data/ of the prior's training frames."""
 DEMO_ERROR_MAX_PCT = 20.0
 """The demo's error maps saturate at 20 % of N: the untrained-looking errors of a 6-frame demo stay visible."""
 
@@ -46,7 +53,8 @@ class DemoConfig:
     scene: its generator; stress_frames: frames of the stress generator (0: none); scale: image scale of the
     urban rig; spp: samples per pixel; methods: of METHODS; checkpoint: OmniDS checkpoint (None: the
     shipped model); seed; jobs: render processes; rig: rig preset; progress: progress bars; report_frames:
-    frames shown per dataset; stress_params: parameters of the stress generator."""
+    frames shown per dataset; stress_params: parameters of the stress generator; prior_frames: training
+    frames of the blind prior (the main scene rendered with seed + 1)."""
 
     out: str = "runs/demo"
     frames: int = 6
@@ -64,6 +72,7 @@ class DemoConfig:
     # The stress cube sits outside the baseline: at the rig centre (the generator's default) it hides the whole
     # sphere from the rig origin at ~0.3 m, closer than the index range, so no GT pixel would be scored.
     stress_params: dict[str, float] = field(default_factory=lambda: {"faces_object_distance_m": 2.0})
+    prior_frames: int = 3
 
     def __post_init__(self) -> None:
         if self.frames < 1:
@@ -82,9 +91,23 @@ class DemoConfig:
         unknown = [m for m in self.methods if m not in METHODS]
         if unknown or not self.methods:
             raise DemoError(f"--methods: expected a comma list of {', '.join(METHODS)}, got {','.join(self.methods)}")
+        if self.prior_frames < 0 or ("prior" in self.methods and self.prior_frames < 1):
+            raise DemoError(
+                f"--prior-frames: expected an integer >= 1 when --methods has prior (0 only without it), got "
+                f"{self.prior_frames}"
+            )
 
 
-def _render(cfg: DemoConfig, scene: str, frames: int, out: Path, params: dict[str, Any] | None = None) -> Path:
+def _render(
+    cfg: DemoConfig,
+    scene: str,
+    frames: int,
+    out: Path,
+    params: dict[str, Any] | None = None,
+    train: bool = False,
+) -> Path:
+    """Render frames 1..`frames` of `scene`: the scored test frames, or (`train`) the prior's training frames
+    (seed + 1, 1 sample per pixel: only their GT is read, and the GT does not depend on the samples)."""
     from rigsim.render.frame import RenderSettings
     from rigsim.render.generate import DatasetJob, SceneSource, render_dataset
 
@@ -93,10 +116,10 @@ def _render(cfg: DemoConfig, scene: str, frames: int, out: Path, params: dict[st
         rig_source=cfg.rig,
         scene=SceneSource(generator=scene, params=dict(params or {})),
         frames=tuple(range(1, frames + 1)),
-        seed=cfg.seed,
+        seed=cfg.seed + 1 if train else cfg.seed,
         scale=cfg.scale,
-        settings=RenderSettings(spp=cfg.spp),
-        test_frames=tuple(range(1, frames + 1)),
+        settings=RenderSettings(spp=1 if train else cfg.spp),
+        test_frames=() if train else tuple(range(1, frames + 1)),
         jobs=cfg.jobs,
         progress=cfg.progress,
     )
@@ -246,7 +269,10 @@ def run_demo(cfg: DemoConfig) -> Path:
     methods = list(cfg.methods)
     if "omnids" in methods and cfg.checkpoint is None and default_checkpoint() is None:
         methods.remove("omnids")
-        notes.append("no OmniDS checkpoint given and none shipped: only the sweep baseline was run")
+        notes.append("no OmniDS checkpoint given and none shipped: only the baselines were run")
+    prior_train = None
+    if "prior" in methods:
+        prior_train = _render(cfg, cfg.scene, cfg.prior_frames, out / "data" / PRIOR_TRAIN, train=True)
     preds: dict[str, dict[str, Path]] = {s: {} for s in scenes}
     results: dict[str, dict[str, Path]] = {s: {} for s in scenes}
     summary: dict[str, Any] = {"config": to_plain(cfg), "results": {}}
@@ -255,7 +281,14 @@ def run_demo(cfg: DemoConfig) -> Path:
             pdir = out / "pred" / scene / method
             log.info("demo: %s on %s", method, scene)
             run_predict(
-                str(root), str(pdir), method=method, checkpoint=cfg.checkpoint, frames="test", progress=cfg.progress
+                str(root),
+                str(pdir),
+                method=method,
+                checkpoint=cfg.checkpoint,
+                frames="test",
+                progress=cfg.progress,
+                train=[str(prior_train)] if method == "prior" else (),
+                prior_cache_dir=str(out / "cache" / "prior"),
             )
             res = score_predictions(
                 root, pdir, frames="test", protocol="full", progress=cfg.progress, cache_dir=str(out / "cache")
@@ -311,6 +344,12 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
         "--methods", default=",".join(d.methods), help=f"comma list of {', '.join(METHODS)} [{','.join(d.methods)}]"
     )
     p.add_argument("--checkpoint", help="OmniDS checkpoint [the shipped CPU model]")
+    p.add_argument(
+        "--prior-frames",
+        type=int,
+        default=d.prior_frames,
+        help=f"training frames of the blind prior: the main scene rendered with seed + 1, GT only [{d.prior_frames}]",
+    )
     p.add_argument("--seed", type=int, default=d.seed, help=f"seed of the scenes and the renderer [{d.seed}]")
     p.add_argument("--jobs", type=int, default=d.jobs, help=f"render processes [{d.jobs}]")
     p.add_argument(
@@ -335,6 +374,7 @@ def config_from_args(args: argparse.Namespace) -> DemoConfig:
         "seed": args.seed,
         "jobs": args.jobs,
         "report_frames": args.report_frames,
+        "prior_frames": args.prior_frames,
         "progress": not getattr(args, "quiet", False),
     }
     return from_mapping(DemoConfig, data, source="demo options", error=DemoError)

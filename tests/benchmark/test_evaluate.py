@@ -378,3 +378,62 @@ def test_gt_only_dataset_helper_records_its_grid(tmp_path):
     ds = OmniMVSDataset.open(write_gt_only_dataset(tmp_path / "ds", grid, gt))
     assert ds.frames(None) == [3, 4] and ds.recorded_gt_grid() == grid
     np.testing.assert_array_equal(ds.read_gt_invdepth(4, grid.width), gt[4])
+
+
+def test_score_config_is_typed_and_round_trips():
+    """ScoreConfig is built by omnicore.typed: typed.to_plain is its inverse, a results file's settings read
+    back to the same config, and an unknown or mistyped key is refused with its name."""
+    from omnicore.typed import from_mapping, to_plain
+
+    cfg = ScoreConfig(
+        protocol="legacy",
+        grid="full",
+        pred_kind="index",
+        missing="skip",
+        resize="nearest",
+        pred_grid="80x320@45",
+        max_range_m=250.0,
+        regions=RegionConfig(sets=("thin", "latitude"), thin_width_px=6, distance_edges_m=(0.0, 10.0, math.inf)),
+        min_valid_gt_fraction=0.05,
+        cache=False,
+        cache_dir="somewhere",
+        workers=1,
+        progress=False,
+    )
+    assert from_mapping(ScoreConfig, to_plain(cfg)) == cfg
+    assert ScoreConfig.from_dict(to_plain(cfg)) == cfg and ScoreConfig.from_dict(to_plain(cfg)).pred_erp.width == 320
+    settings = json.loads(json.dumps(cfg.to_dict(), allow_nan=False))  # as a results file holds them
+    assert "workers" not in settings and settings["regions"]["distance_edges_m"][-1] == "inf"
+    assert ScoreConfig.from_dict(settings, cache_dir="somewhere", workers=1, progress=False) == cfg
+    assert ScoreConfig.from_dict({}) == ScoreConfig()
+    with pytest.raises(ScoreError, match=r"r.json: unknown config key\(s\) \['protocl'\]"):
+        ScoreConfig.from_dict({**settings, "protocl": "full"}, source="r.json")
+    with pytest.raises(ScoreError, match=r"unknown config key\(s\) \['edge_band'\] under 'regions'"):
+        ScoreConfig.from_dict({**settings, "regions": {**settings["regions"], "edge_band": 2}})
+    with pytest.raises(ScoreError, match="'workers': expected an integer"):
+        ScoreConfig.from_dict({"workers": 1.5})
+    with pytest.raises(ScoreError, match="min_valid_gt_fraction"):
+        ScoreConfig(min_valid_gt_fraction=1.5)
+
+
+def test_frames_with_almost_no_valid_gt_are_named(tmp_path):
+    """A frame with valid GT on fewer than 1 % of its ERP pixels: a warning naming it, frames.low_valid_gt,
+    and the per-frame valid share; the threshold is a recorded setting."""
+    ds = make_dataset(tmp_path / "ds", frames=(1, 2, 3), recorded=True)
+    g = ErpGrid.parse(GRID)
+    sparse = np.zeros(g.shape, np.float32)
+    sparse[7:9, 30:34] = 0.25  # 8 of 1024 pixels (0.78 %)
+    DatasetWriter(ds.root, ds.config).write_gt(2, sparse)
+    preds = {f: np.full(g.shape, 0.25, np.float32) for f in (1, 2, 3)}
+    res = score_predictions(ds.root, preds, frames=[1, 2, 3], grid=GRID, **NO_REGIONS)
+    assert res.frames["low_valid_gt"] == [2]
+    row = res.per_frame[1]["gt"]
+    assert row == {"valid_px": 8, "grid_px": 1024, "valid_fraction": 8 / 1024}
+    assert res.per_frame[0]["gt"]["valid_fraction"] > 0.3
+    text = " | ".join(res.warnings)
+    assert "1 frame(s) have valid GT on fewer than 1 % of their ERP pixels: 2 (0.78 %)" in text, text
+    assert res.settings["min_valid_gt_fraction"] == 0.01
+    stricter = score_predictions(ds.root, preds, frames=[1, 2, 3], grid=GRID, min_valid_gt_fraction=0.0, **NO_REGIONS)
+    assert stricter.frames["low_valid_gt"] == [] and not any("valid GT on fewer" in w for w in stricter.warnings)
+    legacy = score_predictions(ds.root, preds, frames=[1, 2, 3], grid=GRID, protocol="legacy", **NO_REGIONS)
+    assert legacy.frames["low_valid_gt"] == [2]

@@ -15,7 +15,10 @@ from omnirig.demo import DemoConfig, main, run_demo
 
 @pytest.mark.render
 def test_demo_reduced_end_to_end(tmp_path):
-    """The default-suite variant: one frame, the sweep only, through render, predict, score and both pages."""
+    """The default-suite variant: one frame, the sweep and the blind prior (trained on one frame of the main
+    scene rendered with seed + 1), through render, predict, score and both pages."""
+    from rigsim import OmniMVSDataset
+
     out = tmp_path / "demo"
     report = run_demo(
         DemoConfig(
@@ -24,7 +27,8 @@ def test_demo_reduced_end_to_end(tmp_path):
             stress_frames=0,
             scale=0.125,
             spp=1,
-            methods=("sweep",),
+            methods=("sweep", "prior"),
+            prior_frames=1,
             progress=False,
             report_frames=1,
         )
@@ -33,9 +37,18 @@ def test_demo_reduced_end_to_end(tmp_path):
     assert (
         "sweep: |index error|" in html and "things frame 1" in html and 'href="reports/things/sweep/index.html"' in html
     )
+    assert 'href="reports/things/prior/index.html"' in html and "prior: |index error|" in html
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["config"]["methods"] == ["sweep"] and summary["results"]["things"]["sweep"]["legacy"]["MAE"] > 0
+    assert summary["config"]["methods"] == ["sweep", "prior"]
+    assert summary["results"]["things"]["sweep"]["legacy"]["MAE"] > 0
+    assert summary["results"]["things"]["prior"]["legacy"]["MAE"] > 0
     assert (out / "reports" / "things" / "sweep" / "index.html").is_file()
+    train = OmniMVSDataset.open(out / "data" / "prior-train")
+    assert train.splits() == {"train": [1], "test": []}
+    assert train.config.rigsim_section.seed == 1  # other worlds than the scored frame (seed 0)
+    pred = json.loads((out / "pred" / "things" / "prior" / "prediction.json").read_text())
+    assert pred["method"] == "prior" and pred["reads_images"] is False
+    assert [s["root"] for s in pred["prior"]["train"]] == [str((out / "data" / "prior-train").resolve())]
 
 
 @pytest.mark.slow
@@ -67,7 +80,7 @@ def test_demo_pipeline_end_to_end(tmp_path):
     )
     assert report == out / "index.html" and report.stat().st_size > 10_000
     html = report.read_text()
-    assert "things" in html and "stress" in html and "sweep" in html and "omnids" in html
+    assert "things" in html and "stress" in html and "sweep" in html and "omnids" in html and "prior" in html
     assert "sweep: |index error|" in html and "omnids: |index error|" in html  # captions as text, not in a figure
     summary = json.loads((out / "summary.json").read_text())
 
@@ -75,7 +88,7 @@ def test_demo_pipeline_end_to_end(tmp_path):
     from benchmark.evaluate import score_predictions
 
     for scene in ("things", "stress"):
-        for method in ("sweep", "omnids"):
+        for method in ("sweep", "omnids", "prior"):
             res = score_predictions(
                 out / "data" / scene,
                 out / "pred" / scene / method,
@@ -92,3 +105,4 @@ def test_demo_options_are_checked(user_error, tmp_path):
     user_error(main, ["--out", tmp_path / "demo", "--methods", "sweep,nonsense"], names=("--methods", "nonsense"))
     user_error(main, ["--out", tmp_path / "demo", "--scale", "0"], names=("--scale",))
     user_error(main, ["--out", tmp_path / "demo", "--frames", "0"], names=("--frames",))
+    user_error(main, ["--out", tmp_path / "demo", "--prior-frames", "0"], names=("--prior-frames",))
