@@ -4,10 +4,11 @@ A config has three required mappings, `config`, `dataset` and `cameras`. We add 
 top-level mapping, `rigsim`, which the reference loaders ignore (they read only the three). It holds
 what our own tools need beyond the reference (the GT ERP grid, the sky value, the split file, ...).
 
-Non-OCam cameras (equidistant, Kannala-Brandt, double sphere) are written with `model` set to their
-name and their exact parameters under `params`, and ALSO with fitted OCam `poly`/`inv_poly`/`center`/
-`affine`, because the reference loaders ignore `model` and always use OCam. Our reader uses the exact
-model; the fitted OCam agrees with it to better than 0.01 px.
+Non-OCam cameras (equidistant, kannala_brandt, double_sphere, ucm, eucm, mei, fov: `CAMERA_MODELS`) are
+written with `model` set to their name and their exact parameters under `params` (the fields of the model's
+`params_dict()`), and ALSO with fitted OCam `poly`/`inv_poly`/`center`/`affine`, because the reference loaders
+ignore `model` and always use OCam. Our reader uses the exact model; the fitted OCam agrees with it to better
+than 0.01 px (Mei: its radial part; a lens no OCam polynomial fits is written with the exact model only).
 """
 
 from __future__ import annotations
@@ -474,17 +475,25 @@ def config_to_dict(cfg: RigConfig) -> dict[str, Any]:
     for e in cfg.cameras:
         cam = e.camera
         d: dict[str, Any] = {"cam_id": e.cam_id, "img_dir": e.img_dir or f"cam{e.cam_id}", "model": cam.model_name}
-        ocam = cam if isinstance(cam, OcamCamera) else (e.ocam_compat or cam.to_ocam())
-        pc = e.poly_count if e.poly_count is not None and int(float(e.poly_count)) == len(ocam.poly) else len(ocam.poly)
-        ic = (
-            e.inv_poly_count
-            if e.inv_poly_count is not None and int(float(e.inv_poly_count)) == len(ocam.inv_poly)
-            else len(ocam.inv_poly)
-        )
-        d["poly"] = [pc, *ocam.poly]
-        d["inv_poly"] = [ic, *ocam.inv_poly]
-        d["center"] = list(ocam.center_rc)
-        d["affine"] = list(ocam.affine)
+        try:
+            ocam = cam if isinstance(cam, OcamCamera) else (e.ocam_compat or cam.to_ocam())
+        except CameraError:  # no OCam polynomial fits this lens: only the exact model is written (rigsim.calib warns)
+            ocam = None
+        if ocam is not None:
+            pc = (
+                e.poly_count
+                if e.poly_count is not None and int(float(e.poly_count)) == len(ocam.poly)
+                else len(ocam.poly)
+            )
+            ic = (
+                e.inv_poly_count
+                if e.inv_poly_count is not None and int(float(e.inv_poly_count)) == len(ocam.inv_poly)
+                else len(ocam.inv_poly)
+            )
+            d["poly"] = [pc, *ocam.poly]
+            d["inv_poly"] = [ic, *ocam.inv_poly]
+            d["center"] = list(ocam.center_rc)
+            d["affine"] = list(ocam.affine)
         d["image_size"] = [cam.height, cam.width]
         d["invalid_mask"] = e.invalid_mask
         d["pose"] = e.pose.as_vector()
@@ -533,8 +542,14 @@ _Dumper.add_representer(list, _repr_list)
 _Dumper.add_representer(tuple, lambda d, v: _repr_list(d, list(v)))
 
 
+def dump_yaml(data: Any) -> str:
+    """Plain YAML the suite writes everywhere a mapping becomes a file: floats exact (repr) with a decimal
+    point, lists of numbers in flow style, keys in the given order."""
+    return yaml.dump(data, Dumper=_Dumper, sort_keys=False, default_flow_style=False, width=100)
+
+
 def dump_config(cfg: RigConfig) -> str:
-    body = yaml.dump(config_to_dict(cfg), Dumper=_Dumper, sort_keys=False, default_flow_style=False, width=100)
+    body = dump_yaml(config_to_dict(cfg))
     header = cfg.header or "# OmniMVS-layout config.yaml written by rigsim\n"
     return header + "\n" + body
 

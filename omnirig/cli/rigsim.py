@@ -445,6 +445,136 @@ def cmd_preview(args) -> int:
     return EXIT_OK
 
 
+def cmd_rig_import(args) -> int:
+    from rigsim.calib import import_rig
+    from rigsim.config import write_config
+    from rigsim.presets import load_rig
+    from rigsim.riginfo import rig_warnings
+
+    if args.out.exists() and not args.force:
+        raise CliError(f"--out {args.out}: exists; give a new file name or pass --force to replace it")
+    poses = load_rig(args.poses).rig if args.poses else None
+    cfg, warnings = import_rig(
+        args.files,
+        args.format,
+        max_fov_deg=args.max_fov,
+        rig_frame=args.rig_frame,
+        min_depth_m=args.min_depth,
+        poses=poses,
+    )
+    for line in warnings + rig_warnings(cfg, source=str(args.out)):
+        print(f"rigsim: warning: {line}", file=sys.stderr)
+    write_config(cfg, args.out)
+    for e in cfg.cameras:
+        cam = e.camera
+        print(f"  cam{e.cam_id}: {cam.model_name}, {cam.width}x{cam.height}, max_fov {cam.max_fov_deg:g} deg")
+    print(f"wrote {args.out} ({len(cfg.cameras)} cameras from {args.format}, rig frame: {args.rig_frame})")
+    return EXIT_OK
+
+
+def cmd_rig_export(args) -> int:
+    from omnicore.files import atomic_write_bytes
+    from rigsim.calib import FOLDER_FORMATS, export_files
+
+    cfg = _load_cfg(args.rig, 1.0)
+    files, warnings = export_files(cfg, args.format, args.out)
+    if args.format in FOLDER_FORMATS and args.out.exists() and not args.out.is_dir():
+        raise CliError(f"--out {args.out}: is a file; {args.format} writes a folder")
+    existing = [str(p) for p in files if p.exists()]
+    if existing and not args.force:
+        raise CliError(f"--out: {', '.join(existing)} exists; give a new name or pass --force to replace it")
+    for line in warnings:
+        print(f"rigsim: warning: {line}", file=sys.stderr)
+    for path, data in files.items():
+        atomic_write_bytes(path, data)
+        print(f"wrote {path}")
+    return EXIT_OK
+
+
+def _add_rig_commands(sub) -> None:
+    from rigsim.calib import FORMAT_HELP, RIG_FRAMES
+
+    formats = "\n".join(f"  {name:10s} {text}" for name, text in FORMAT_HELP.items())
+    p = sub.add_parser(
+        "rig",
+        help="import a rig from a calibration tool (Kalibr, Basalt, OpenCV, COLMAP, OCamCalib) or export one",
+        description="Convert rigs between calibration tools and the OmniMVS config.yaml that every rigsim, "
+        "omnids and omnibench command reads.\n\nformats:\n" + formats,
+        epilog="examples:\n"
+        "  rigsim rig import camchain.yaml --format kalibr --out runs/myrig/config.yaml\n"
+        "  rigsim rig import colmap/sparse --format colmap --out runs/myrig/config.yaml\n"
+        "  rigsim rig import cam1.txt cam2.txt cam3.txt cam4.txt --format ocamcalib --poses omnimvs-urban "
+        "--out runs/ocam/config.yaml\n"
+        "  rigsim rig export runs/myrig/config.yaml --format basalt --out runs/myrig/calibration.json\n"
+        "frames and conventions of each format: docs/rig-contract.md (Rigs from calibration tools)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    rig_sub = p.add_subparsers(dest="rig_command", metavar="import|export")
+    rig_sub.required = True
+    p = rig_sub.add_parser(
+        "import",
+        help="read a calibration file into an OmniMVS config.yaml",
+        description="Read a calibration made by another tool and write the rig as an OmniMVS config.yaml. The "
+        "lenses' field of view is not part of these files: --max-fov sets it, and a camera whose model cannot "
+        "reach it is clamped with a warning naming the camera and the angle it reaches.",
+    )
+    p.add_argument(
+        "files",
+        nargs="+",
+        type=Path,
+        metavar="FILE",
+        help="the calibration: kalibr camchain.yaml, basalt calibration.json, opencv FileStorage .yaml/.json "
+        "(one or several), colmap folder with cameras.txt and images.txt, ocamcalib calib_results.txt per camera",
+    )
+    p.add_argument("--format", required=True, choices=list(FORMAT_HELP), help="the tool that wrote FILE")
+    p.add_argument("--out", type=Path, required=True, help="config.yaml to write")
+    p.add_argument(
+        "--max-fov",
+        type=float,
+        default=220.0,
+        metavar="DEG",
+        help="full field of view of the lenses, degrees (default: %(default)s, the suite's fisheyes)",
+    )
+    p.add_argument(
+        "--rig-frame",
+        choices=RIG_FRAMES,
+        default="centroid",
+        help="rig frame: 'centroid' (first camera's axes, origin at the mean camera centre), 'cam0' (the first "
+        "camera's frame) or 'file' (the file's own: Kalibr's IMU, Basalt's IMU, COLMAP's world, OpenCV's "
+        "reference) (default: %(default)s)",
+    )
+    p.add_argument(
+        "--min-depth",
+        type=float,
+        default=1.65,
+        help="config.yaml omnimvs_sweep_min_depth, metres (default: %(default)s)",
+    )
+    p.add_argument(
+        "--poses",
+        default=None,
+        metavar="RIG",
+        help="ocamcalib only: a preset or config.yaml whose camera poses to use (calib_results.txt has none)",
+    )
+    p.add_argument("--force", action="store_true", help="replace an existing --out file")
+    p.set_defaults(func=cmd_rig_import)
+    p = rig_sub.add_parser(
+        "export",
+        help="write a rig in a calibration tool's format",
+        description="Write the cameras and poses of a rig (a preset or config.yaml) in another tool's format; "
+        "a camera model the format cannot express is refused, naming the camera.",
+    )
+    p.add_argument("rig", metavar="CONFIG", help="a rig preset or a path to a config.yaml (or its folder)")
+    p.add_argument("--format", required=True, choices=list(FORMAT_HELP), help="the format to write")
+    p.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="file to write (opencv: .json for JSON, else YAML); a folder for colmap and ocamcalib",
+    )
+    p.add_argument("--force", action="store_true", help="replace existing files")
+    p.set_defaults(func=cmd_rig_export)
+
+
 # --------------------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -590,6 +720,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frame", type=int, default=1, help="which frame's scene (default: 1)")
     _add_render_options(p, spp_default=4)
     p.set_defaults(func=cmd_preview, scale=0.5)
+
+    _add_rig_commands(sub)
 
     # The rig-design study renders, predicts (omnids) and scores (benchmark): a workflow of the omnirig
     # package one level up, reached only here, when the parser is built (it imports neither torch nor Mitsuba).
