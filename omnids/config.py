@@ -444,7 +444,7 @@ def read_yaml_mapping(text: str, source: str) -> dict[str, Any]:
     try:
         data = typed.safe_load_yaml(text) or {}  # the one loader: alias bombs and deep nesting refused
     except yaml.YAMLError as e:
-        raise OmniDSConfigError(f"{source}: not valid YAML ({str(e).splitlines()[0]})") from None
+        raise OmniDSConfigError(f"{source}: not valid YAML ({typed.yaml_error_line(e)})") from None
     if not isinstance(data, dict):
         raise OmniDSConfigError(f"{source}: expected a mapping at the top level, got {type(data).__name__}")
     return dict(data)

@@ -85,6 +85,24 @@ CASES = [
 ]
 
 
+BOX = "{name: b, shape: box, transform: {translate: [0, 0, 5]}"
+# issue 28: counts are checked before any object is built (repeat: 100000 used to build 65k objects for 2 minutes)
+CASES += [
+    ("repeat_too_many", HEAD + f"objects:\n  - {BOX}, repeat: 100000}}\n", ("objects[0]", "repeat", "65535")),
+    (
+        "repeats_add_up",
+        HEAD + f"objects:\n  - {BOX}, repeat: 40000}}\n  - {BOX.replace('b,', 'c,')}, repeat: 40000}}\n",
+        ("objects[1].repeat", "65535"),
+    ),
+    ("random_repeat", HEAD + f"objects:\n  - {BOX}, repeat: {{randint: [1, 70000]}}}}\n", ("objects[0].repeat",)),
+    (
+        "million_objects",
+        HEAD + "objects:\n" + "".join(f"  - {{name: o{i}, shape: box}}\n" for i in range(60000)),
+        ("values",),
+    ),
+]
+
+
 @pytest.mark.parametrize("case,text,names", CASES, ids=[c[0] for c in CASES])
 def test_malformed_scene_file_is_refused(user_error, tmp_path, case, text, names):
     scene = tmp_path / "scenes" / f"{case}.yaml"

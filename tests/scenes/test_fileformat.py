@@ -344,3 +344,19 @@ def test_library_materials_and_sunsky(tmp_path):
     )
     _err(tmp_path, text.replace("elevation_deg: 30", "elevation_deg: -10"), r"lights\[0\].*above the horizon")
     _err(tmp_path, text.replace("turbidity: 4", "turbidity: 40"), r"lights\[0\].turbidity: expected a number <= 10")
+
+
+def test_object_counts_are_checked_before_building(tmp_path):
+    """A scene holds at most MAX_SCENE_OBJECTS objects: a `repeat` that cannot fit is refused before a single
+    object is built, whatever the order of the objects; a scene just under the limit still loads."""
+    from scenes.fileformat import MAX_SCENE_OBJECTS
+
+    box = {"shape": "box", "size": [0.1, 0.1, 0.1], "transform": {"translate": [0, 0, 5]}}
+    doc = {"format": scenes.SCENE_FORMAT_VERSION, "objects": [{"name": "a", **box, "repeat": MAX_SCENE_OBJECTS + 1}]}
+    with pytest.raises(scenes.SceneError, match=r"objects\[0\]\.repeat"):
+        scenes.load_scene_dict(doc, tmp_path, validate=False)
+    doc["objects"] = [{"name": "a", **box, "repeat": 3}, {"name": "b", **box, "repeat": {"choice": [1, 70000]}}]
+    with pytest.raises(scenes.SceneError, match=r"objects\[1\]\.repeat"):
+        scenes.load_scene_dict(doc, tmp_path, validate=False)
+    doc["objects"] = [{"name": "a", **box, "repeat": 3}, {"name": "b", **box, "repeat": {"randint": [1, 2]}}]
+    assert 4 <= len(scenes.load_scene_dict(doc, tmp_path, validate=False).objects) <= 5

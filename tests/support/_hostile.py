@@ -40,9 +40,10 @@ def yaml_bomb_value(levels: int = 9, width: int = 9) -> str:
     return inner
 
 
-def deep_yaml(depth: int = 5000) -> str:
-    """A list nested `depth` levels deep in block style (flow style is refused by libyaml itself at 1000)."""
-    return "".join("  " * i + "-\n" for i in range(depth))
+def deep_yaml(depth: int = 100) -> str:
+    """A list nested `depth` levels deep in block style, indented under a key (flow style `[[[...` deeper than
+    1000 levels is refused by libyaml itself)."""
+    return "".join("  " * (i + 1) + "-\n" for i in range(depth))
 
 
 def huge_header_tiff(path: Path, rows: int = 100_000, cols: int = 100_000) -> Path:
