@@ -4,12 +4,14 @@ five), written as one JSON and as the Markdown tables of docs/results.md.
 
     python bench/paper_protocol.py --out runs/r16/protocol \\
         --family things=runs/r16/things --family house=runs/r16/house ... \\
-        --method "sweep=sweep" --method "midpoint=midpoint" \\
+        --method "sweep=sweep" --method "blind prior=prior:runs/r16/things_train" --method "midpoint=midpoint" \\
         --method "things only=omnids/weights/omnids-things.pt@block1" --method "fine-tuned=runs/ft/model.pt@block2"
 
-A method is `sweep` (the classical baseline), `midpoint` (the constant index N/2, the network's initial
-estimate) or a checkpoint path; `@BLOCK` puts a model row into a table block (rows without a block appear in
-every block). Rerunning resumes: finished predictions and scores are kept (delete a method's folder under
+A method is `sweep` (the classical baseline), `prior:DIR[,DIR...]` (the blind prior of omnids.prior: the
+per-pixel median GT of those datasets' train split, the same map for every frame; give it the models'
+training data), `midpoint` (the constant index N/2, the network's initial estimate) or a checkpoint path;
+`@BLOCK` puts a model row into a table block (rows without a block appear in every block). The tables should
+carry the sweep and the prior rows: a model that does not beat the prior has not learnt to read its images. Rerunning resumes: finished predictions and scores are kept (delete a method's folder under
 --out to redo it).
 """
 
@@ -57,6 +59,9 @@ def _predict(method: str, data: str, out: Path, frames: str) -> None:
         predict_frames(midpoint, fr, out, {"method": "constant midpoint"}, progress=False)
     elif method == "sweep":
         run_predict(data, str(out), method="sweep", frames=frames, progress=False)
+    elif method.startswith("prior:"):
+        train = [d.strip() for d in method[len("prior:") :].split(",") if d.strip()]
+        run_predict(data, str(out), method="prior", train=train, frames=frames, progress=False)
     else:
         run_predict(data, str(out), method="omnids", checkpoint=method, frames=frames, progress=False)
 

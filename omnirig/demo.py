@@ -3,8 +3,8 @@ with rigsim, run the methods (the classical sweep, the shipped OmniDS model and 
 with omnibench (full protocol, regions) and write one HTML report that compares them.
 
 The blind prior (`omnids.prior`) is the per-pixel median GT of `prior_frames` training frames of the main
-scene rendered with seed + 1 (other worlds than the scored ones, at 1 sample per pixel: the prior reads their
-GT only, never an image); it is the row every method has to beat.
+scene rendered with seed + 1 (other worlds than the scored ones, with the cheapest images, 1 sample per pixel
+and direct light only: the prior reads their GT only, never an image); it is the row every method has to beat.
 
 Layout of the output folder:
     data/<scene>/          the rendered OmniMVS-layout datasets (resumable: a rerun skips done frames)
@@ -72,7 +72,7 @@ class DemoConfig:
     # The stress cube sits outside the baseline: at the rig centre (the generator's default) it hides the whole
     # sphere from the rig origin at ~0.3 m, closer than the index range, so no GT pixel would be scored.
     stress_params: dict[str, float] = field(default_factory=lambda: {"faces_object_distance_m": 2.0})
-    prior_frames: int = 3
+    prior_frames: int = 2
 
     def __post_init__(self) -> None:
         if self.frames < 1:
@@ -107,7 +107,8 @@ def _render(
     train: bool = False,
 ) -> Path:
     """Render frames 1..`frames` of `scene`: the scored test frames, or (`train`) the prior's training frames
-    (seed + 1, 1 sample per pixel: only their GT is read, and the GT does not depend on the samples)."""
+    (seed + 1, 1 sample per pixel and direct light only: only their GT is read, and the GT is exact whatever
+    the images' samples)."""
     from rigsim.render.frame import RenderSettings
     from rigsim.render.generate import DatasetJob, SceneSource, render_dataset
 
@@ -118,7 +119,8 @@ def _render(
         frames=tuple(range(1, frames + 1)),
         seed=cfg.seed + 1 if train else cfg.seed,
         scale=cfg.scale,
-        settings=RenderSettings(spp=1 if train else cfg.spp),
+        # the prior's training frames: the cheapest images (1 sample, direct light), the GT is exact either way
+        settings=RenderSettings(spp=1, max_depth=1) if train else RenderSettings(spp=cfg.spp),
         test_frames=() if train else tuple(range(1, frames + 1)),
         jobs=cfg.jobs,
         progress=cfg.progress,

@@ -193,3 +193,30 @@ def test_prior_option_errors(tmp_path, user_error):
         ],
         names=("--train",),
     )
+
+
+def test_paper_protocol_prior_method(tmp_path, bench_script):
+    """bench/paper_protocol.py: a `prior:DIR[,DIR]` method is the blind prior of those datasets' train split."""
+    pp = bench_script("paper_protocol")
+    make_toy_dataset(tmp_path / "a", frames=(1, 2, 3), seed=0)
+    make_toy_dataset(tmp_path / "b", frames=(1, 2), seed=2)
+    make_toy_dataset(tmp_path / "held", frames=(4, 5), seed=1)
+    pp._predict(f"prior:{tmp_path / 'a'},{tmp_path / 'b'}", str(tmp_path / "held"), tmp_path / "pred", "4-5")
+    pred = json.loads((tmp_path / "pred" / "prediction.json").read_text())
+    assert pred["method"] == "prior" and [s["frames"] for s in pred["prior"]["train"]] == [[1, 2], [1]]
+
+
+@pytest.mark.slow
+def test_paper_protocol_has_a_prior_row(tmp_path, bench_script):
+    """bench/paper_protocol.py end to end: the prior's row in the tables, in every block."""
+    pp = bench_script("paper_protocol")
+    make_toy_dataset(tmp_path / "train", frames=(1, 2, 3), seed=0)
+    make_toy_dataset(tmp_path / "held", frames=(4, 5), seed=1)
+    out = tmp_path / "protocol"
+    argv = ["--family", f"toy={tmp_path / 'held'}", "--out", str(out), "--frames", "4-5"]
+    assert pp.main([*argv, "--method", f"blind prior=prior:{tmp_path / 'train'}", "--method", "midpoint=midpoint"]) == 0
+    record = json.loads((out / "protocol.json").read_text())
+    assert record["table"]["blind prior"]["toy"]["legacy"]["MAE"] > 0
+    assert "| blind prior |" in (out / "tables.md").read_text()
+    pred = json.loads((out / "pred" / "blind_prior" / "toy" / "prediction.json").read_text())
+    assert pred["method"] == "prior" and pred["prior"]["train"][0]["frames"] == [1, 2]
