@@ -133,7 +133,7 @@ def compare_gt(a: Path, b: Path, frames: int) -> dict[str, Any]:
     from rigsim.extras import read_extra
 
     da, db = OmniMVSDataset.open(a), OmniMVSDataset.open(b)
-    width = int(da.config.rigsim["gt_erp"]["width"])
+    width = da.recorded_gt_grid().width  # the GT grid recorded by rigsim render
     worst = {
         "invdepth_max_abs": 0.0,
         "invdepth_max_rel": 0.0,
