@@ -499,7 +499,7 @@ def run_predict(
         # RomniStereo's inner grid (80x320, +-45 deg), resampled to the reference grid when written
         erp = ErpGrid.parse((sweep_overrides or {}).pop("grid", "80x320@45"))
         frames_ds = OmniFrames(data, frames_sel, erp=erp, require_gt=False, image_scale=scale)
-        scfg = SweepConfig(**(sweep_overrides or {}))
+        scfg = SweepConfig.from_mapping(sweep_overrides or {}, source="sweep options")
         predictor = sweep_predictor(frames_ds.rig, erp, frames_ds.index, scfg, device)
         record = {"method": "sweep", "sweep_config": dataclasses.asdict(scfg), "image_scale": scale}
     elif method == "omnids":

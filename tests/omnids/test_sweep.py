@@ -63,26 +63,90 @@ def test_sweep_chunks_give_identical_results(small_rig):
     torch.testing.assert_close(a.inv_index, b.inv_index)
 
 
-def test_sweep_samples_at_most_one_chunk_at_a_time(small_rig, monkeypatch):
+def test_sweep_works_on_at_most_one_chunk_at_a_time(small_rig, monkeypatch):
     """The large intermediates (samples, ZNCC terms) hold one chunk of hypotheses, whatever their total."""
     import omnids.sweep as sw
 
     images = torch.from_numpy(render_sphere(small_rig.rig, 6.0))
     invalid = torch.from_numpy(np.stack([c.camera.invalid_mask() for c in small_rig.cameras]))
     seen_shapes = []
-    original = sw.sample_cameras
+    original = sw.zncc_cost
 
-    def spy(images_, usable, rig, points):
-        seen_shapes.append(tuple(points.shape))
-        return original(images_, usable, rig, points)
+    def spy(samples, seen, *args):
+        seen_shapes.append(tuple(samples.shape))
+        return original(samples, seen, *args)
 
-    monkeypatch.setattr(sw, "sample_cameras", spy)
+    monkeypatch.setattr(sw, "zncc_cost", spy)
     sweep = SphericalSweep(
         small_rig.rig, ErpGrid(20, 80, 45.0), small_rig.index, SweepConfig(chunk=8, hypothesis_stride=1)
     )
     cost, _ = sweep.cost_volume(images, invalid)
     assert cost.shape == (192, 20, 80)
-    assert len(seen_shapes) == 192 // 8 and all(s == (8, 20, 80, 3) for s in seen_shapes)
+    assert len(seen_shapes) == 192 // 8 and all(s == (4, 8, 20, 80) for s in seen_shapes)
+
+
+def test_kept_geometry_gives_the_same_numbers_as_projecting_every_frame(small_rig):
+    """Keeping the sampling positions (the default) is only a speed-up: a sweep that projects again for
+    every frame (cache_mb=0), a second frame and a changed invalid mask all give what a fresh sweep gives."""
+    images = torch.from_numpy(render_sphere(small_rig.rig, 5.0))
+    invalid = torch.from_numpy(np.stack([c.camera.invalid_mask() for c in small_rig.cameras]))
+    erp = ErpGrid(20, 80, 45.0)
+    kept = SphericalSweep(small_rig.rig, erp, small_rig.index)
+    again = SphericalSweep(small_rig.rig, erp, small_rig.index, SweepConfig(cache_mb=0))
+    assert kept.keeps_geometry and not again.keeps_geometry
+    first = kept(images, invalid)
+    torch.testing.assert_close(kept(images, invalid).inv_index, first.inv_index, rtol=0, atol=0)
+    torch.testing.assert_close(again(images, invalid).inv_index, first.inv_index, rtol=0, atol=0)
+    more_invalid = invalid.clone()
+    more_invalid[:, :, : invalid.shape[-1] // 2] = True  # the left half of every camera masked
+    masked = kept(images, more_invalid)
+    fresh = SphericalSweep(small_rig.rig, erp, small_rig.index)(images, more_invalid)
+    torch.testing.assert_close(masked.inv_index, fresh.inv_index, rtol=0, atol=0)
+    assert torch.equal(masked.valid, fresh.valid) and masked.valid.sum() < first.valid.sum()
+
+
+def test_opencv_box_filter_matches_the_torch_one():
+    """The CPU box filter (OpenCV) is the torch one (circular columns, replicated rows) up to rounding."""
+    import torch.nn.functional as F
+
+    from omnids.sweep import _box
+
+    x = torch.from_numpy(np.random.default_rng(1).normal(size=(3, 7, 11, 16)).astype(np.float32))
+    for k in (3, 5, 7):
+        r = k // 2
+        y = F.pad(x.reshape(-1, 1, 11, 16), (r, r, 0, 0), mode="circular")
+        y = F.avg_pool2d(F.pad(y, (0, 0, r, r), mode="replicate"), k, stride=1).reshape(x.shape)
+        torch.testing.assert_close(_box(x, k), y, rtol=0, atol=1e-6)
+
+
+def test_sweep_config_round_trips_and_names_bad_keys():
+    from omnicore.errors import UserError
+    from omnids.sweep import SweepConfigError
+
+    cfg = SweepConfig.from_mapping({"window": 7, "aggregation": "box", "sgm_p1": 1})
+    assert cfg == SweepConfig(window=7, aggregation="box", sgm_p1=1.0) and isinstance(cfg.sgm_p1, float)
+    assert SweepConfig.from_mapping(cfg.to_plain()) == cfg
+    assert SweepConfig.from_mapping(SweepConfig().to_plain()) == SweepConfig()
+    with pytest.raises(AttributeError):
+        cfg.window = 3  # frozen
+    for bad, words in (
+        ({"window": 4}, "window: expected a positive odd"),
+        ({"window": 5.0}, "'window': expected an integer"),
+        ({"aggregation": "median"}, "'aggregation': expected one of"),
+        ({"chunks": 4}, "unknown config key(s) ['chunks']"),
+        ({"threads": 0}, "threads: expected an integer >= 1"),
+    ):
+        with pytest.raises(SweepConfigError) as err:
+            SweepConfig.from_mapping(bad, source="--sweep")
+        assert isinstance(err.value, UserError) and words in str(err.value) and "--sweep" in str(err.value)
+
+
+def test_sweep_restores_the_torch_thread_count(small_rig):
+    images = torch.from_numpy(render_sphere(small_rig.rig, 5.0))
+    invalid = torch.from_numpy(np.stack([c.camera.invalid_mask() for c in small_rig.cameras]))
+    before = torch.get_num_threads()
+    SphericalSweep(small_rig.rig, ErpGrid(10, 40, 45.0), small_rig.index, SweepConfig(threads=1))(images, invalid)
+    assert torch.get_num_threads() == before
 
 
 def test_sgm_row_paths_wrap_around_at_odd_widths():
