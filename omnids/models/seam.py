@@ -90,7 +90,25 @@ class ErpConv3d(nn.Conv3d):
         )
 
     def forward(self, x: Tensor) -> Tensor:
-        return super().forward(wrap_longitude(x, self.erp_padding))
+        x = wrap_longitude(x, self.erp_padding)
+        if _use_onednn(x, self.weight):
+            # PyTorch's own dispatch sends small 3-D convolutions (N * C * D * H <= 20,480, e.g. every batch-1
+            # U-Net level of the shipped model) to its unfold-based slow path; oneDNN computes the same
+            # values (to float rounding) several times faster, forward and backward (docs/perf/model.md).
+            return torch.mkldnn_convolution(
+                x, self.weight, self.bias, self.padding, self.stride, self.dilation, self.groups
+            )
+        return super().forward(x)
+
+
+def _use_onednn(x: Tensor, weight: Tensor) -> bool:
+    """oneDNN for a CPU float32 3-D convolution outside autocast (autocast keeps its own dtype policy)."""
+    return (
+        x.device.type == "cpu"
+        and x.dtype == weight.dtype == torch.float32
+        and torch.backends.mkldnn.is_available()
+        and not torch.is_autocast_enabled("cpu")
+    )
 
 
 def erp_interpolate(x: Tensor, size: tuple[int, ...], seam: str) -> Tensor:

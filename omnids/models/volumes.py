@@ -3,6 +3,11 @@ volume, and their depth pyramids with the radius-r lookup.
 
 Layout: volumes are (B, C, D, h, w) with D sweep spheres (96) over the inner ERP grid (h, w); validity
 masks are explicit bool tensors (B, N_cam, D, h, w); a feature sampled at an invalid position is 0.
+
+Speed (docs/perf/model.md, "Training step"): the per-camera volumes are separate tensors (views of one
+sweep output, `unbind`), never slices `stacked[:, k]` of a 6-D tensor, whose backward zero-fills the whole
+(B, N, C, D, h, w) gradient once per slice; the blend MLP's 1x1x1 convolutions run as one batched matrix
+product (`pointwise_conv3d`); the consensus statistics have a fused backward (`camera_sums`).
 """
 
 from __future__ import annotations
@@ -20,12 +25,23 @@ from .seam import ErpConv2d, ErpConv3d, erp_interpolate
 
 
 class SweepVolume(NamedTuple):
-    features: Tensor
-    """(B, N_cam, C, D, h, w) features of each camera on each sphere; 0 where invalid."""
+    volumes: tuple[Tensor, ...]
+    """N_cam tensors (B, C, D, h, w): the features of each camera on each sphere; 0 where invalid."""
     valid: Tensor
     """(B, N_cam, D, h, w) bool: inside the camera's FOV and image, and not in its invalid mask."""
     grid: Tensor
     """(N_cam, D, h, w, 2) grid_sample coordinates used (0 where invalid)."""
+
+    @classmethod
+    def from_stacked(cls, features: Tensor, valid: Tensor, grid: Tensor) -> SweepVolume:
+        """From stacked features (B, N_cam, C, D, h, w) (tests, tools)."""
+        return cls(tuple(features.unbind(1)), valid, grid)
+
+    @property
+    def features(self) -> Tensor:
+        """The volumes stacked as (B, N_cam, C, D, h, w): a new tensor, for inspection (the network reads
+        `volumes`)."""
+        return torch.stack(self.volumes, 1)
 
 
 class FeatureSweep(nn.Module):
@@ -58,19 +74,41 @@ class FeatureSweep(nn.Module):
 
     def forward(self, features: Tensor, valid_image: Tensor) -> SweepVolume:
         """features (B, N, C, Hf, Wf), valid_image (B, N, H, W) bool -> SweepVolume."""
-        b, n, c = features.shape[:3]
+        b, n, c, hf, wf = features.shape
         d, (h, w) = self.num_spheres, self.erp_hw
         pixels = self.feature_grid.grid_to_pixel(self.grid)  # (N, D, h, w, 2); only rounded for the mask read
         valid = self.fov_valid[None] & mask_lookup(valid_image, pixels[None])  # (B, N, D, h, w)
-        vols = []
-        for k in range(n):
-            grid = self.grid[k].reshape(1, d * h, w, 2).expand(b, -1, -1, -1)
-            v = F.grid_sample(features[:, k], grid, mode="bilinear", padding_mode="zeros", align_corners=True)
-            vols.append(v.view(b, c, d, h, w))  # (B, C, D*h, w) -> (B, C, D, h, w)
-        vol = torch.stack(vols, 1)  # (B, N, C, D, h, w)
-        del vols
-        vol.mul_(valid[:, :, None])  # in place: the sweep is the largest tensor of the network
-        return SweepVolume(vol, valid, self.grid)
+        # One grid_sample for every camera and batch element: camera k's grid reads its B * C channels
+        # (the same bilinear weights for all of them); (N, B*C, D*h, w).
+        per_camera = features.transpose(0, 1).reshape(n, b * c, hf, wf)
+        vol = F.grid_sample(
+            per_camera, self.grid.view(n, d * h, w, 2), mode="bilinear", padding_mode="zeros", align_corners=True
+        ).view(n, b, c, d, h, w)
+        vol.mul_(valid.transpose(0, 1)[:, :, None])  # in place: the sweep is the largest tensor of the network
+        # unbind, not vol[k]: the backward of N slices would zero-fill N full-size gradients
+        return SweepVolume(vol.unbind(0), valid, self.grid)
+
+
+def pointwise_conv3d(conv: nn.Conv3d, x: Tensor) -> Tensor:
+    """A 1x1x1 `conv` applied to x (B, C_in, D, h, w) as one batched matrix product W (C_out, C_in) @ x
+    (B, C_in, D*h*w) plus the bias: the values of conv(x), without the unfold-based slow path PyTorch
+    takes for 1x1x1 3-D convolutions on CPU (and its backward, 10x slower than the product's)."""
+    b, cin = x.shape[:2]
+    cout = conv.out_channels
+    x2 = x.reshape(b, cin, -1)
+    weight = conv.weight.view(1, cout, cin).expand(b, -1, -1)
+    if conv.bias is None:
+        out = torch.bmm(weight, x2)
+    else:
+        out = torch.baddbmm(conv.bias.view(1, cout, 1).expand(b, -1, x2.shape[-1]), weight, x2)
+    return out.view(b, cout, *x.shape[2:])
+
+
+def pointwise_mlp(mlp: nn.Sequential, x: Tensor) -> Tensor:
+    """`mlp` (1x1x1 Conv3d layers and activations) on x (B, C, D, h, w), every Conv3d as `pointwise_conv3d`."""
+    for layer in mlp:
+        x = pointwise_conv3d(layer, x) if isinstance(layer, nn.Conv3d) else layer(x)
+    return x
 
 
 BLEND_MODES = ("everywhere", "both_valid")
@@ -113,19 +151,17 @@ class CameraBlend(nn.Module):
         cams = self.cameras
         m = sweep.valid[:, list(cams)]  # (B, K, D, h, w)
         if self.mlp is None:
-            return (
-                m.to(sweep.features.dtype)
-                if self.mode == "both_valid"
-                else torch.ones_like(m, dtype=sweep.features.dtype)
-            )
+            dtype = sweep.volumes[0].dtype
+            return m.to(dtype) if self.mode == "both_valid" else torch.ones_like(m, dtype=dtype)
         bs = m.shape[0]
 
         def coords(k: int, mk: Tensor) -> Tensor:  # (B, 3, D, h, w): grid coordinates (0 where invalid) + validity
             g = sweep.grid[k].permute(3, 0, 1, 2)[None].expand(bs, -1, -1, -1, -1)
             return torch.cat([g * mk[:, None], mk[:, None].to(g.dtype)], 1)
 
-        feats = [sweep.features[:, k] for k in cams]
-        logits = self.mlp(torch.cat(feats + [coords(k, m[:, i]) for i, k in enumerate(cams)], 1))  # (B, K-1, ...)
+        feats = [sweep.volumes[k] for k in cams]
+        mlp_in = torch.cat(feats + [coords(k, m[:, i]) for i, k in enumerate(cams)], 1)
+        logits = pointwise_mlp(self.mlp, mlp_in)  # (B, K-1, D, h, w)
         if len(cams) == 2:
             wa = torch.sigmoid(logits[:, 0])
             if self.mode == "both_valid":
@@ -140,15 +176,16 @@ class CameraBlend(nn.Module):
         """-> volume (B, C, D, h, w), valid (B, D, h, w)."""
         cams = self.cameras
         valid = sweep.valid[:, list(cams)].any(1)
+        vols = sweep.volumes
         if self.mlp is None:
-            return sweep.features[:, cams[0]], valid
+            return vols[cams[0]], valid
         w = self.weights(sweep)
         if len(cams) == 2:  # the version-1 expression, kept for bit-identical results
             wa = w[:, :1]
-            return wa * sweep.features[:, cams[0]] + (1 - wa) * sweep.features[:, cams[1]], valid
-        out = w[:, 0, None] * sweep.features[:, cams[0]]
+            return wa * vols[cams[0]] + (1 - wa) * vols[cams[1]], valid
+        out = w[:, 0, None] * vols[cams[0]]
         for i, k in enumerate(cams[1:], 1):
-            out = out + w[:, i, None] * sweep.features[:, k]
+            out = out + w[:, i, None] * vols[k]
         return out, valid
 
 
@@ -195,6 +232,36 @@ class CorrelationVolume(nn.Module):
         return corr[:, None]
 
 
+class _CameraSums(torch.autograd.Function):
+    """s1 = sum_k V_k and s2 = sum_k V_k^2 over the per-camera volumes, with the fused backward
+    dV_k = ds1 + 2 V_k ds2 (one operation per camera instead of autograd's four)."""
+
+    @staticmethod
+    def forward(ctx, *vols: Tensor) -> tuple[Tensor, Tensor]:
+        ctx.save_for_backward(*vols)
+        s1 = vols[0].clone()
+        s2 = vols[0] * vols[0]
+        for v in vols[1:]:
+            s1.add_(v)
+            s2.addcmul_(v, v)
+        return s1, s2
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, ds1: Tensor | None, ds2: Tensor | None) -> tuple[Tensor, ...]:
+        vols = ctx.saved_tensors
+        if ds2 is None:
+            return tuple(ds1 for _ in vols)
+        if ds1 is None:
+            return tuple(2 * v * ds2 for v in vols)
+        return tuple(torch.addcmul(ds1, v, ds2, value=2) for v in vols)
+
+
+def camera_sums(volumes: tuple[Tensor, ...] | list[Tensor]) -> tuple[Tensor, Tensor]:
+    """(sum_k V_k, sum_k V_k^2) over N >= 1 volumes of one shape (differentiable)."""
+    return _CameraSums.apply(*volumes)
+
+
 def consensus_signals(sweep: SweepVolume, groups: int, variance: str = "group") -> Tensor:
     """The raw multi-view consensus volume (paper 3.4), for any number of cameras.
 
@@ -206,21 +273,29 @@ def consensus_signals(sweep: SweepVolume, groups: int, variance: str = "group") 
     * the fraction of cameras that see the voxel.
     Voxels seen by fewer than two cameras have zero correlation and variance.
     Returns (B, G + G|C + 1, D, h, w).
+
+    Both statistics come from the per-channel sums s1 = sum_k V_k and s2 = sum_k V_k^2 (invalid entries
+    are 0 already), reduced over each group once: with S1sq_g, S2_g the group sums of s1^2 and s2, the
+    correlation is (S1sq_g - S2_g) / 2 / (pairs * C/G) and the group variance
+    max(S2_g / n - S1sq_g / n^2, 0) / (C/G); 'channel' keeps s2 / n - (s1 / n)^2 per channel.
     """
-    vol, valid = sweep.features, sweep.valid  # (B, N, C, D, h, w), (B, N, D, h, w)
-    b, n, c, d, h, w = vol.shape
-    count = valid.sum(1).to(vol.dtype)  # (B, D, h, w)
-    s1 = vol.sum(1)  # invalid entries are 0 already
-    s2 = (vol * vol).sum(1)
-    enough = count >= 2
-    pairs = (count * (count - 1) / 2).clamp(min=1)
-    g = groups
-    pair_sum = 0.5 * (s1 * s1 - s2).view(b, g, c // g, d, h, w).sum(2)  # (B, G, D, h, w)
-    gwc = pair_sum / (pairs[:, None] * (c // g)) * enough[:, None]
+    vols, valid = sweep.volumes, sweep.valid  # N x (B, C, D, h, w), (B, N, D, h, w)
+    n = len(vols)
+    b, c, d, h, w = vols[0].shape
+    g, cg = groups, c // groups
+    count = valid.sum(1).to(vols[0].dtype)  # (B, D, h, w)
+    s1, s2 = camera_sums(vols)
+    enough = (count >= 2)[:, None]
+    pairs = (count * (count - 1) / 2).clamp(min=1)[:, None]
     n_safe = count.clamp(min=1)[:, None]
-    var = (s2 / n_safe - (s1 / n_safe) ** 2).clamp(min=0) * enough[:, None]  # (B, C, D, h, w)
+    s1sq_g = (s1 * s1).view(b, g, cg, d, h, w).sum(2)  # (B, G, D, h, w)
     if variance == "group":
-        var = var.view(b, g, c // g, d, h, w).mean(2)
+        s2_g = s2.view(b, g, cg, d, h, w).sum(2)
+        gwc = (s1sq_g - s2_g) / (2 * cg * pairs) * enough
+        var = (s2_g / n_safe - s1sq_g / (n_safe * n_safe)).clamp(min=0) * (enough / cg)
+    else:
+        gwc = (s1sq_g - s2.view(b, g, cg, d, h, w).sum(2)) / (2 * cg * pairs) * enough
+        var = (s2 / n_safe - (s1 / n_safe) ** 2).clamp(min=0) * enough  # (B, C, D, h, w)
     return torch.cat([gwc, var, (count / n)[:, None]], 1)
 
 

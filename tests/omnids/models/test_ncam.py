@@ -122,7 +122,7 @@ def _sweep(n=3, c=4, d=3, h=2, w=5, seed=0, p_valid=0.6):
     valid = torch.rand(1, n, d, h, w, generator=g) < p_valid
     feats = torch.randn(1, n, c, d, h, w, generator=g, dtype=torch.float64) * valid[:, :, None]
     grid = torch.rand(n, d, h, w, 2, generator=g, dtype=torch.float64) * 2 - 1
-    return SweepVolume(feats, valid, grid)
+    return SweepVolume.from_stacked(feats, valid, grid)
 
 
 def _version1_two_camera_blend(blend: CameraBlend, sweep: SweepVolume):
@@ -150,10 +150,13 @@ def test_two_member_blend_is_the_four_camera_arrangement_exactly():
         new_mode = CameraBlend(cameras=cams, channels=4, hidden=8, mode="everywhere").double()
         new_mode.load_state_dict(old_mode.state_dict())  # same parameters in both modes
         v1, everywhere, valid = _version1_two_camera_blend(old_mode, sweep)
+        # to float64 rounding: the blend runs its 1x1x1 convolutions as one matrix product (pointwise_conv3d)
         out, out_valid = old_mode(sweep)
-        assert torch.equal(out, v1) and torch.equal(out_valid, valid)
+        torch.testing.assert_close(out, v1, rtol=1e-12, atol=1e-12)
+        assert torch.equal(out_valid, valid)
         out, out_valid = new_mode(sweep)
-        assert torch.equal(out, everywhere) and torch.equal(out_valid, valid)
+        torch.testing.assert_close(out, everywhere, rtol=1e-12, atol=1e-12)
+        assert torch.equal(out_valid, valid)
         single = ~(sweep.valid[:, cams[0]] & sweep.valid[:, cams[1]]) & valid  # one member sees the voxel
         assert single.any() and not torch.allclose(everywhere[:, :, single[0]], v1[:, :, single[0]])
 

@@ -242,7 +242,7 @@ def test_consensus_signals_match_brute_force():
     feats = torch.randn(b, n, c, d, h, w, generator=g, dtype=torch.float64)
     valid = torch.rand(b, n, d, h, w, generator=g) > 0.3
     feats = feats * valid[:, :, None]
-    out = consensus_signals(SweepVolume(feats, valid, torch.zeros(n, d, h, w, 2)), groups, "group")
+    out = consensus_signals(SweepVolume.from_stacked(feats, valid, torch.zeros(n, d, h, w, 2)), groups, "group")
     assert out.shape == (b, 2 * groups + 1, d, h, w)
     cg = c // groups
     for di in range(d):
