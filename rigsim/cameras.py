@@ -392,6 +392,8 @@ def _fit_ocam_from_radial(cam: CameraModel, tol_px: float) -> OcamCamera:
     xs = rho_all / scale
     best, best_err = None, np.inf
     for deg in range(2, _OCAM_FIT_MAX_DEGREE + 1):
+        if (deg + 1) * math.log10(float(scale)) > 300:  # a lens reaching huge radii (a pinhole near 180 deg)
+            break
         powers = [0] + list(range(2, deg + 1))
         design = np.stack([xs**p for p in powers], 1)
         sol, *_ = np.linalg.lstsq(design, f_all, rcond=None)
