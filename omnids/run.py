@@ -455,8 +455,10 @@ def run_predict(
     train_split: str = "train",
     prior_cache_dir: str | None = None,
     look_away: bool = False,
+    onnx: str | None = None,
 ):
-    """`omnids predict`: write predictions of `method` ('omnids', 'sweep' or 'prior') for `frames` of `data`.
+    """`omnids predict`: write predictions of `method` ('omnids', 'sweep' or 'prior') for `frames` of `data`,
+    or of the ONNX model `onnx` under the suite's contract (omnids.onnx_model).
 
     'prior' is the blind prior of the `train_split` frames of the `train` datasets (omnids.prior; cached in
     `prior_cache_dir`, default the benchmark's cache folder). `look_away`: every frame is given the camera
@@ -494,7 +496,16 @@ def run_predict(
         return predict_prior(
             data, out, train, frame_list, train_split, prior_cache_dir, progress=progress, record=extra
         )
-    if method == "sweep":
+    if onnx is not None and (checkpoint or image_scale or iters or method != "omnids"):
+        raise OmniDSConfigError(
+            f"--onnx {onnx}: the file fixes the model, image size and iterations; drop --checkpoint, "
+            "--image-scale, --iters and --method"
+        )
+    if onnx is not None:
+        from .onnx_model import onnx_prediction
+
+        frames_ds, predictor, record = onnx_prediction(onnx, data, frames_sel, device)
+    elif method == "sweep":
         scale = image_scale or 1.0
         # RomniStereo's inner grid (80x320, +-45 deg), resampled to the reference grid when written
         erp = ErpGrid.parse((sweep_overrides or {}).pop("grid", "80x320@45"))

@@ -24,6 +24,8 @@ EPILOG = """examples:
   omnids eval --method sweep --data runs/things_test --out runs/eval_sweep_la --look-away
   omnids distill --teacher runs/tiny1/model.pt --data runs/things --out runs/student
   omnids train --config tiny --init runs/student/model.pt --data runs/house --out runs/finetune
+  omnids export --checkpoint runs/tiny1/model.pt --format onnx --rig omnimvs-urban --out runs/tiny1.onnx
+  omnids predict --onnx runs/tiny1.onnx --data runs/things_test --out runs/pred_onnx
   omnids latency --config small
   omnids demo --out runs/demo
 """
@@ -106,6 +108,12 @@ def _parser() -> argparse.ArgumentParser:
         )
         q.add_argument("--checkpoint", help="model checkpoint [the shipped CPU model]")
         q.add_argument(
+            "--onnx",
+            help="run this ONNX model with onnxruntime instead (exported by `omnids export`, or any model under the "
+            "contract of docs/model.md 'Bring your own model (ONNX)'); --device cuda uses the CUDAExecutionProvider "
+            "where onnxruntime has it",
+        )
+        q.add_argument(
             "--frames",
             help="split name or range, e.g. test or 701-1000 [test if present, else the config's frame list]",
         )
@@ -121,6 +129,25 @@ def _parser() -> argparse.ArgumentParser:
                 help="also run the method with every frame given the next frame's camera images and write "
                 "lookaway.json: MAE(other images) / MAE(true images); about 1.0 means the method guesses",
             )
+
+    ex = sub.add_parser(
+        "export",
+        help="export a checkpoint (full network or student) to ONNX for one rig and image size",
+        description="Write CHECKPOINT as one ONNX file under the suite's contract (docs/model.md, 'Bring your own "
+        "model (ONNX)'): the rig's sweep grids are baked in, so the file serves this rig at this image size only "
+        "(printed). onnxruntime and PyTorch are compared on a seeded random input before the file is written.",
+    )
+    ex.add_argument("--checkpoint", help="model checkpoint [the shipped CPU model]")
+    ex.add_argument("--format", default="onnx", choices=["onnx"], help="output format [onnx]")
+    ex.add_argument("--out", required=True, help="the .onnx file to write")
+    rig_from = ex.add_mutually_exclusive_group(required=True)
+    rig_from.add_argument("--rig", help="rig preset (omnimvs-urban, itbt, ...) or a config.yaml")
+    rig_from.add_argument("--data", help="take the rig from this dataset's config.yaml")
+    ex.add_argument("--image-scale", type=float, help="build for the rig's images times this factor [the model's]")
+    ex.add_argument("--iters", type=int, help="refinement iterations, unrolled into the graph [the model's]")
+    ex.add_argument("--opset", type=int, default=18, help="ONNX opset [18]")
+    ex.add_argument("--seed", type=int, default=0, help="seed of the random parity-check input [0]")
+    ex.add_argument("--force", action="store_true", help="replace --out if it exists")
 
     lat = sub.add_parser("latency", help="batch-1 forward latency with burn-in and device synchronisation")
     lat.add_argument("--config", default="small", help="preset or YAML (random weights) [small]")
@@ -190,6 +217,7 @@ def _dispatch(args: argparse.Namespace) -> int:
                 train=[t.strip() for t in (args.train or "").split(",") if t.strip()],
                 train_split=args.train_split,
                 prior_cache_dir=args.prior_cache,
+                onnx=args.onnx,
             )
             if args.command == "predict":
                 s = run.run_predict(args.data, args.out, **kw)
@@ -201,6 +229,20 @@ def _dispatch(args: argparse.Namespace) -> int:
                 if args.look_away:
                     print(r["look_away_line"])
                     print(f"look-away: {args.out}/lookaway.json")
+        elif args.command == "export":
+            from omnids.export import export_onnx
+            from rigsim import OmniMVSDataset, load_rig
+
+            rig_config = OmniMVSDataset.open(args.data).config if args.data else load_rig(args.rig)
+            ckpt = args.checkpoint or run.default_checkpoint()
+            if ckpt is None:
+                raise run.CheckpointError("--checkpoint: none given and no shipped model found")
+            s = export_onnx(ckpt, rig_config, args.out, args.iters, args.image_scale, args.opset, args.seed, args.force)
+            print(s.description)
+            print(
+                f"wrote {s.out} ({s.bytes / 1e6:.1f} MB, exported in {s.seconds:.1f} s); onnxruntime vs PyTorch on the "
+                f"check input: max |diff| {s.parity_max_abs_index:.2e} index units ({s.providers[0]})"
+            )
         elif args.command == "latency":
             from omnids import factory
             from omnids.checkpoint import load_checkpoint
