@@ -569,9 +569,10 @@ def measure_latency(
     runs: int = 10,
     burn_in: int = 3,
     iters: int | None = None,
+    progress: bool = True,
 ) -> dict[str, float]:
     """Batch-1 forward latency in ms (inference path: only the last iteration upsampled), after `burn_in`
-    untimed runs, with device synchronisation around each timed run."""
+    untimed runs, with device synchronisation around each timed run; a progress bar per run."""
     if runs < 1 or burn_in < 0:
         raise OmniDSConfigError(f"--runs {runs} / --burn-in {burn_in}: expected runs >= 1 and burn-in >= 0")
     dev = torch.device(device)
@@ -589,7 +590,9 @@ def measure_latency(
 
     times = []
     with torch.no_grad():
-        for i in range(burn_in + runs):
+        from tqdm import tqdm
+
+        for i in tqdm(range(burn_in + runs), desc="latency", unit="run", disable=not progress, dynamic_ncols=True):
             sync()
             t0 = time.perf_counter()
             model(images, masks, iters=iters, all_iterations=False)

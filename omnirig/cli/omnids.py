@@ -173,7 +173,28 @@ def main(argv: list[str] | None = None) -> int:
     return run_main(f"omnids {args.command}", lambda: _dispatch(args))
 
 
+def _check_names(args: argparse.Namespace) -> None:
+    """Refuse a mistyped dataset folder or rig in a fraction of a second: torch and timm (seconds to import)
+    are imported only after this."""
+    from rigsim import OmniMVSDataset, load_rig
+
+    if args.command in ("predict", "eval"):
+        OmniMVSDataset.open(args.data)
+    elif args.command == "latency" and not args.checkpoint:
+        load_rig(args.rig)
+    elif args.command == "export":
+        OmniMVSDataset.open(args.data) if args.data else load_rig(args.rig)
+
+
+def _latency_table(r: dict) -> str:
+    """The latency numbers as the small fixed-width table the other commands print."""
+    head = f"{'':24}{'mean ms':>10}{'median ms':>11}{'min ms':>10}"
+    row = f"{'forward, batch 1':24}{r['mean_ms']:>10.1f}{r['median_ms']:>11.1f}{r['min_ms']:>10.1f}"
+    return f"omnids latency | {r['device']} | {r['runs']} timed runs after {r['burn_in']} untimed\n{head}\n{row}"
+
+
 def _dispatch(args: argparse.Namespace) -> int:
+    _check_names(args)
     from omnids import run
     from omnids.engine import TrainingInterrupted
 
@@ -224,7 +245,9 @@ def _dispatch(args: argparse.Namespace) -> int:
                 print(f"wrote {len(s.frames)} predictions to {s.out_dir} ({s.seconds_per_frame:.2f} s/frame)")
             else:
                 r = run.run_eval(args.data, args.out, protocol=args.protocol, look_away=args.look_away, **kw)
-                print(json.dumps(r["legacy"], indent=1))
+                from benchmark.results import Results
+
+                print(Results.read(r["results"]).format_table(regions=False))
                 print(f"results: {r['results']}")
                 if args.look_away:
                     print(r["look_away_line"])
@@ -256,7 +279,7 @@ def _dispatch(args: argparse.Namespace) -> int:
             else:
                 cfg = run.load_run_config(args.config, list(args.overrides)).model
                 model = factory.build_model(cfg, rig_config)
-            print(json.dumps(run.measure_latency(model, rig_config, cfg, args.device, args.runs, args.burn_in)))
+            print(_latency_table(run.measure_latency(model, rig_config, cfg, args.device, args.runs, args.burn_in)))
         elif args.command == "demo":
             from omnirig.demo import run as run_demo
 
