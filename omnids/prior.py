@@ -191,6 +191,13 @@ def prior_key(sources: Sequence[PriorSource], erp: ErpGrid, index: InverseDepthI
     )
 
 
+def prior_fingerprint(train: Sequence[str | os.PathLike], split: str = "train", erp: ErpGrid | None = None) -> str:
+    """The cache key `build_prior` would use (hashes the training GT files; builds nothing)."""
+    erp = erp or ERP_PRESETS["legacy"]
+    opened = _open_sources(train, split, erp)
+    return prior_key([src for _, src in opened], erp, opened[0][0].index)
+
+
 def median_prior(maps: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, float, int]:
     """(F, h, w) GT inverse index maps and their validity -> the per-pixel median over the valid frames (h, w)
     float32, the median of all valid values (given to pixels without any), and how many pixels got it."""
@@ -367,6 +374,7 @@ __all__ = [
     "default_cache_dir",
     "median_prior",
     "predict_prior",
+    "prior_fingerprint",
     "prior_key",
     "prior_predictor",
 ]

@@ -111,10 +111,13 @@ class RobustnessConfig:
     sheets: bool = False
     report_only: bool = False
     progress: bool = True
+    prior_train: tuple[str, ...] = ()  # training datasets of the blind prior (omnids.prior); () = no prior row
 
     @property
     def methods(self) -> tuple[str, ...]:
-        return (self.method,) if self.baseline in ("none", self.method) else (self.method, self.baseline)
+        """The method, the baseline, and the blind prior (reads no image: its row is the error of guessing)."""
+        own = (self.method,) if self.baseline in ("none", self.method) else (self.method, self.baseline)
+        return (*own, "prior") if self.prior_train else own
 
     def sweep_overrides(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
@@ -371,6 +374,10 @@ def _frames_arg(frames: list[int]) -> str:
 def method_fingerprint(cfg: RobustnessConfig, method: str) -> dict[str, Any]:
     if method == "sweep":
         return {"method": "sweep", "sweep": cfg.sweep_overrides()}
+    if method == "prior":
+        from omnids.prior import prior_fingerprint
+
+        return {"method": "prior", "prior_key": prior_fingerprint(cfg.prior_train)}
     from omnids.run import default_checkpoint
 
     ckpt = Path(cfg.checkpoint) if cfg.checkpoint else default_checkpoint()
@@ -417,6 +424,8 @@ def ensure_scored(
         device=cfg.device,
         progress=False,
         sweep_overrides=cfg.sweep_overrides() if method == "sweep" else None,
+        train=list(cfg.prior_train) if method == "prior" else (),
+        prior_cache_dir=str(out / "cache" / "prior"),
     )
     t1 = time.perf_counter()
     # Scored against the clean dataset: the GT is the same bytes, and the clean folder has rigsim's region extras.
@@ -804,7 +813,21 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="compute nothing: report the cells already finished in --out (e.g. while a run goes on)",
     )
+    p.add_argument(
+        "--prior-train",
+        help="comma list of training datasets of the blind prior (per-pixel median GT, reads no image; its row "
+        "is the error of guessing), or 'none' [the dataset itself when its train split is non-empty and holds "
+        "none of --frames]",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _prior_train(args: argparse.Namespace, ds: OmniMVSDataset, frames: tuple[int, ...]) -> list[str]:
+    if args.prior_train is not None:
+        given = [d.strip() for d in args.prior_train.split(",") if d.strip()]
+        return [] if given == ["none"] else given
+    train = set(ds.splits().get("train", ()))
+    return [str(args.dataset)] if train and not train & set(frames) else []
 
 
 def config_from_args(args: argparse.Namespace) -> RobustnessConfig:
@@ -830,6 +853,7 @@ def config_from_args(args: argparse.Namespace) -> RobustnessConfig:
         "sheets": args.sheets,
         "report_only": args.report_only,
         "progress": not args.no_progress,
+        "prior_train": _prior_train(args, ds, frames),
     }
     if args.sweep_window is not None and (args.sweep_window < 1 or args.sweep_window % 2 == 0):
         raise RobustnessError(f"--sweep-window {args.sweep_window}: expected a positive odd number of pixels")

@@ -215,3 +215,27 @@ def test_drift_needs_a_rendered_dataset(tiny, tmp_path, user_error):
         names=["rigsim"],
         may_write=["o"],
     )
+
+
+def test_the_blind_prior_row_is_flat(tmp_path):
+    """With a train split beside the scored frames, the blind prior (trained on it) is a row of every table; it
+    reads no image, so no image corruption moves its numbers: the error of guessing, for reference."""
+    from _training_support import make_toy_dataset
+
+    make_toy_dataset(tmp_path / "d", frames=(1, 2, 3), seed=4)
+    out = tmp_path / "rob"
+    argv = ["--dataset", str(tmp_path / "d"), "--out", str(out), "--method", "sweep", "--baseline", "none"]
+    argv += ["--corruptions", "gaussian_noise", "--severities", "2", "--no-progress", *SWEEP]
+    assert rb.main(argv) == 0
+    doc = json.loads((out / "robustness.json").read_text())
+    assert list(doc["methods"]) == ["sweep", "prior"] and doc["config"]["prior_train"] == [str(tmp_path / "d")]
+    prior = doc["methods"]["prior"]
+    assert prior["cells"]["gaussian_noise"]["2"]["legacy"] == prior["clean"]["legacy"]
+    assert prior["clean"]["legacy"]["MAE"] > 0
+    assert "prior MAE" in (out / "robustness.html").read_text()
+    assert "prior," in (out / "robustness.csv").read_text()
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    rb.configure_parser(parser)
+    assert rb.config_from_args(parser.parse_args([*argv, "--prior-train", "none"])).methods == ("sweep",)
