@@ -22,7 +22,18 @@ region number (pooled over the pixels of all frames) from the resampled frames' 
 range of the resampled changes (percentile bootstrap).
 
 Results are only comparable when they scored the same thing: same protocol, dataset config, index scale,
-evaluation grid and frames (else `ResultsError`, unless told otherwise).
+evaluation grid and frames (else `ResultsError`, unless told otherwise). The frames are those evaluated
+(`frames.scored` and `frames.without_scored_pixels`): a run that covered nothing is compared, and regresses,
+instead of being "not comparable".
+
+Every number the gate reports must come from the rows it is gated with: each file's summary (legacy and frame
+means, pooled) and each region label's pooled numbers are recomputed from its per-frame rows, and a file whose
+rows do not give its numbers (edited, or rows copied from another file) is refused (`ResultsError`) instead of
+letting the bootstrap of the copied rows hide a change of the summary.
+
+Memory is bounded: the resamples are drawn in chunks (`CHUNK_ELEMENTS`) and only each gated number's resampled
+changes are kept; a request whose kept values exceed `BOOTSTRAP_MEMORY_BYTES` is refused with the number of
+resamples that fit.
 """
 
 from __future__ import annotations
@@ -36,7 +47,7 @@ import numpy as np
 from omnicore.errors import UserError
 
 from .metrics import FULL_METRICS, HIGHER_IS_BETTER, LEGACY_METRICS, ErrorStats
-from .results import Results, ResultsError
+from .results import Results, ResultsError, frame_mean_from_rows, pooled_from_rows
 
 DEFAULT_REGION_METRICS: tuple[str, ...] = (*LEGACY_METRICS, "coverage")
 NUMERIC_SLACK = 1e-12
@@ -44,6 +55,14 @@ NUMERIC_SLACK = 1e-12
 GATES: tuple[str, ...] = ("mean", "significant")
 Gate = Literal["mean", "significant"]
 KNOWN_METRICS: frozenset[str] = frozenset(FULL_METRICS)
+MAX_RESAMPLES = 1_000_000
+CHUNK_ELEMENTS = 1 << 22
+"""Most values of one block of bootstrap work (draws, counts, summed statistics): 32 MiB of float64."""
+BOOTSTRAP_MEMORY_BYTES = 1 << 30
+"""Most memory the kept resampled changes (resamples x gated numbers x 8 bytes) may take."""
+ROW_MATCH_REL, ROW_MATCH_ABS = 1e-4, 1e-6
+"""How closely a file's numbers must match those recomputed from its rows (float32 sums of the legacy protocol
+differ from float64 means in the last digits; a copied or edited row differs by far more)."""
 
 
 class CompareError(UserError, ValueError):
@@ -95,8 +114,10 @@ class Bootstrap:
     def __post_init__(self) -> None:
         if not isinstance(self.resamples, int) or isinstance(self.resamples, bool) or self.resamples < 0:
             raise CompareError(f"--resamples: expected an integer >= 0, got {self.resamples!r}")
-        if self.resamples > 1_000_000:
-            raise CompareError(f"--resamples: expected at most 1000000, got {self.resamples}")
+        if self.resamples > MAX_RESAMPLES:
+            raise CompareError(f"--resamples: expected at most {MAX_RESAMPLES}, got {self.resamples}")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or not 0 <= self.seed < 2**63:
+            raise CompareError(f"--seed: expected an integer from 0 to 2**63 - 1, got {self.seed!r}")
         if not (isinstance(self.confidence, (int, float)) and 0 < self.confidence < 1):
             raise CompareError(f"--confidence: expected a number between 0 and 1, got {self.confidence!r}")
 
@@ -159,9 +180,9 @@ def _check_comparable(new: Results, base: Results, allow_frame_mismatch: bool) -
     for what, a, b in pairs:
         if a != b:
             raise ResultsError(f"results are not comparable: {what} differs (new {a!r}, baseline {b!r})")
-    fa, fb = new.frames.get("scored", []), base.frames.get("scored", [])
+    fa, fb = _evaluated(new), _evaluated(base)
     if fa != fb:
-        msg = f"scored frames differ (new {len(fa)}, baseline {len(fb)})"
+        msg = f"evaluated frames differ (new {len(fa)}, baseline {len(fb)})"
         if not allow_frame_mismatch:
             raise ResultsError(f"results are not comparable: {msg}; pass --allow-frame-mismatch to compare anyway")
         notes.append(msg + "; intervals use the frames both scored")
@@ -170,27 +191,88 @@ def _check_comparable(new: Results, base: Results, allow_frame_mismatch: bool) -
     return notes
 
 
-class _Resampler:
-    """The bootstrap draws of one comparison: counts (B, F) of how often each common frame is drawn."""
+def _evaluated(res: Results) -> list[int]:
+    """The frames a results file evaluated: scored, and those whose prediction covered no pixel."""
+    return sorted(set(res.frames.get("scored", [])) | set(res.frames.get("without_scored_pixels", [])))
 
-    def __init__(self, new: Results, base: Results, boot: Bootstrap) -> None:
+
+def _differs(claimed, derived) -> bool:
+    if claimed is None or derived is None:
+        return (claimed is None) != (derived is None)
+    if math.isnan(claimed) or math.isnan(derived):
+        return math.isnan(claimed) != math.isnan(derived)
+    return abs(claimed - derived) > ROW_MATCH_ABS + ROW_MATCH_REL * abs(derived)
+
+
+def check_rows_match(res: Results, name: str, region_metrics: tuple[str, ...] = DEFAULT_REGION_METRICS) -> None:
+    """Refuse a results file whose summary or region numbers are not those of its own per-frame rows (a
+    `ResultsError` naming the file, the field, the claimed and the recomputed value)."""
+
+    def refuse(field_name: str, claimed, derived) -> None:
+        raise ResultsError(
+            f"{name}: field '{field_name}' is {claimed!r} but its per-frame rows give {derived!r}: the rows do "
+            "not come from these numbers (edited, or copied from another file?); score again"
+        )
+
+    rows = [r for r in res.per_frame if isinstance(r.get("metrics"), dict)]
+    if not rows:
+        return
+    leg = res.summary.get("legacy") or {}
+    derived = frame_mean_from_rows(rows, tuple(k for k in LEGACY_METRICS if k in leg))
+    for k, v in derived.items():
+        if _differs(leg.get(k), v):
+            refuse(f"summary.legacy.{k}", leg.get(k), v)
+    fm = res.summary.get("frame_mean") or {}
+    derived = frame_mean_from_rows(rows, tuple(k for k in FULL_METRICS if k in fm))
+    for k, v in derived.items():
+        if _differs(fm.get(k), v):
+            refuse(f"summary.frame_mean.{k}", fm.get(k), v)
+    pooled = res.summary.get("pooled") or {}
+    with_stats = [r for r in rows if isinstance(r.get("stats"), dict)]
+    if pooled and len(with_stats) == len(rows):
+        derived = pooled_from_rows(with_stats)
+        for k in FULL_METRICS:
+            if k in pooled and _differs(pooled[k], derived.get(k)):
+                refuse(f"summary.pooled.{k}", pooled[k], derived.get(k))
+    by_label: dict[tuple[str, str], list[dict]] = {}
+    for row in res.per_frame_regions:
+        by_label.setdefault((row["region_set"], row["label"]), []).append(row)
+    if not by_label:
+        return
+    for set_name, rs in res.regions.items():
+        for j, lab in enumerate(rs.get("labels", [])):
+            label_rows = by_label.get((set_name, lab["label"]))
+            if label_rows is None:
+                continue
+            derived = pooled_from_rows(label_rows)
+            for k in region_metrics:
+                if k in lab["metrics"] and _differs(lab["metrics"][k], derived.get(k)):
+                    refuse(f"regions.{set_name}.labels[{j}].metrics.{k}", lab["metrics"][k], derived.get(k))
+
+
+class _Resampler:
+    """The bootstrap of one comparison: `resamples` draws of the common frames with replacement (one seeded
+    stream, drawn in chunks of at most CHUNK_ELEMENTS values), and for every gated number the resampled changes
+    new - baseline, computed chunk by chunk so that memory stays bounded whatever `resamples` is."""
+
+    def __init__(
+        self, new: Results, base: Results, boot: Bootstrap, summary_metrics: list[str], region_metrics: tuple[str, ...]
+    ) -> None:
         nf = {r["frame"]: r for r in new.per_frame}
         bf = {r["frame"]: r for r in base.per_frame}
         self.frames = [f for f in bf if f in nf]
         self.new_rows, self.base_rows = nf, bf
         self.boot = boot
-        n = len(self.frames)
-        self.counts = None
-        if boot.resamples > 0 and n >= 2:
-            rng = np.random.default_rng(boot.seed)
-            idx = rng.integers(0, n, size=(boot.resamples, n))
-            self.counts = np.stack([np.bincount(row, minlength=n) for row in idx]).astype(np.float64)
-        self._region_stats: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] | None = None
-        self._resampled: dict[tuple[str, str], list[dict[str, np.ndarray]]] = {}
-        self._sums: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] | None = None
         self._new, self._base = new, base
+        self.samples: dict[tuple[str, ...], np.ndarray] = {}
+        self.active = boot.resamples > 0 and len(self.frames) >= 2
+        self.with_regions = bool(new.per_frame_regions and base.per_frame_regions)
+        if self.active:
+            self._run(summary_metrics, region_metrics)
 
-    def _interval(self, samples: np.ndarray) -> tuple[float, float] | None:
+    def _interval(self, samples: np.ndarray | None) -> tuple[float, float] | None:
+        if samples is None:
+            return None
         samples = samples[np.isfinite(samples)]
         if samples.size < max(10, self.boot.resamples // 2):
             return None
@@ -198,69 +280,92 @@ class _Resampler:
         lo, hi = np.quantile(samples, [a, 1 - a])
         return float(lo), float(hi)
 
-    def summary_ci(self, metric: str) -> tuple[float, float] | None:
-        """Interval of the change of a frame mean: resampled weighted mean of per-frame changes."""
-        if self.counts is None:
-            return None
+    def _deltas(self, metric: str) -> np.ndarray:
+        """Per-frame changes of a metric over the common frames (NaN where either row lacks it)."""
         d = np.full(len(self.frames), np.nan)
         for i, f in enumerate(self.frames):
             a, b = self.new_rows[f]["metrics"].get(metric), self.base_rows[f]["metrics"].get(metric)
             if a is not None and b is not None:
                 d[i] = float(a) - float(b)
-        ok = np.isfinite(d)
-        if ok.sum() < 2:
-            return None
-        c = self.counts[:, ok]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            means = (c @ d[ok]) / c.sum(axis=1)
-        return self._interval(means)
+        return d
 
     def _stats(self) -> dict[tuple[str, str], tuple[np.ndarray, np.ndarray]]:
         """(set, label) -> ((F, 20) new statistics, (F, 20) baseline statistics) over the common frames."""
-        if self._region_stats is None:
-            pos = {f: i for i, f in enumerate(self.frames)}
-            names = ErrorStats.zeros().to_dict().keys()
-            out: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}
-            for which, res in ((0, self._new), (1, self._base)):
-                for row in res.per_frame_regions:
-                    i = pos.get(row["frame"])
-                    if i is None:
-                        continue
-                    key = (row["region_set"], row["label"])
-                    if key not in out:
-                        out[key] = (np.zeros((len(self.frames), len(names))), np.zeros((len(self.frames), len(names))))
-                    out[key][which][i] = [row["stats"][k] for k in names]
-            self._region_stats = out
-        return self._region_stats
+        pos = {f: i for i, f in enumerate(self.frames)}
+        names = ErrorStats.zeros().to_dict().keys()
+        out: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}
+        for which, res in ((0, self._new), (1, self._base)):
+            for row in res.per_frame_regions:
+                i = pos.get(row["frame"])
+                if i is None:
+                    continue
+                key = (row["region_set"], row["label"])
+                if key not in out:
+                    out[key] = (np.zeros((len(self.frames), len(names))), np.zeros((len(self.frames), len(names))))
+                out[key][which][i] = [row["stats"][k] for k in names]
+        return out
 
-    def _resampled_sums(self) -> dict[tuple[str, str], tuple[np.ndarray, np.ndarray]]:
-        """(set, label) -> the (B, 20) summed statistics of each resample, new and baseline: one matrix product
-        for every label of both files."""
-        if self._sums is None:
-            stats = self._stats()
-            keys = list(stats)
-            if keys:
-                stacked = np.concatenate([np.concatenate(stats[k], axis=1) for k in keys], axis=1)  # (F, L * 40)
-                sums = (self.counts @ stacked).reshape(self.counts.shape[0], len(keys), 2, -1)
-                self._sums = {k: (sums[:, i, 0, :], sums[:, i, 1, :]) for i, k in enumerate(keys)}
-            else:
-                self._sums = {}
-        return self._sums
+    def _count_chunks(self):
+        """(rows, F) float64 counts of how often each common frame is drawn, chunk after chunk of one stream."""
+        n, total = len(self.frames), self.boot.resamples
+        rng = np.random.default_rng(self.boot.seed)
+        step = max(1, CHUNK_ELEMENTS // n)
+        for start in range(0, total, step):
+            m = min(step, total - start)
+            idx = rng.integers(0, n, size=(m, n))
+            flat = (idx + (np.arange(m, dtype=np.int64) * n)[:, None]).ravel()
+            yield np.bincount(flat, minlength=m * n).reshape(m, n).astype(np.float64)
+
+    def _run(self, summary_metrics: list[str], region_metrics: tuple[str, ...]) -> None:
+        deltas = {}
+        for k in summary_metrics:
+            d = self._deltas(k)
+            if np.isfinite(d).sum() >= 2:
+                deltas[k] = d
+        stats = self._stats() if self.with_regions and region_metrics else {}
+        keys = list(stats)
+        numbers = len(deltas) + len(keys) * len(region_metrics)
+        need = self.boot.resamples * numbers * 8
+        if need > BOOTSTRAP_MEMORY_BYTES:
+            fit = max(BOOTSTRAP_MEMORY_BYTES // (numbers * 8), 0)
+            raise CompareError(
+                f"--resamples {self.boot.resamples}: the intervals of {numbers} numbers would keep "
+                f"{need / 2**30:.1f} GiB of resampled changes, more than {BOOTSTRAP_MEMORY_BYTES / 2**30:g} GiB; "
+                f"at most {fit} resamples fit (or gate fewer region numbers: --no-regions)"
+            )
+        parts: dict[tuple[str, ...], list[np.ndarray]] = {}
+        stacked = np.concatenate([np.concatenate(stats[k], axis=1) for k in keys], axis=1) if keys else None
+        names = list(ErrorStats.zeros().to_dict())
+        for counts in self._count_chunks():
+            for k, d in deltas.items():
+                ok = np.isfinite(d)
+                c = counts[:, ok]
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    parts.setdefault(("summary", k), []).append((c @ d[ok]) / c.sum(axis=1))
+            if stacked is None:
+                continue
+            sub = max(1, CHUNK_ELEMENTS // stacked.shape[1])
+            for start in range(0, counts.shape[0], sub):
+                block = counts[start : start + sub]
+                sums = (block @ stacked).reshape(block.shape[0], len(keys), 2, -1)
+                for i, key in enumerate(keys):
+                    new_m, base_m = (
+                        ErrorStats(**{name: sums[:, i, w, j] for j, name in enumerate(names)}).metric_arrays()
+                        for w in (0, 1)
+                    )
+                    for metric in region_metrics:
+                        parts.setdefault((*key, metric), []).append(new_m[metric] - base_m[metric])
+        self.samples = {k: np.concatenate(v) for k, v in parts.items()}
+
+    def summary_ci(self, metric: str) -> tuple[float, float] | None:
+        """Interval of the change of a frame mean: resampled weighted mean of per-frame changes."""
+        return self._interval(self.samples.get(("summary", metric))) if self.active else None
 
     def region_ci(self, set_name: str, label: str, metric: str) -> tuple[float, float] | None:
         """Interval of the change of a pooled region number: both files' statistics summed over each resample."""
-        if self.counts is None or not self._new.per_frame_regions or not self._base.per_frame_regions:
+        if not self.active or not self.with_regions:
             return None
-        key = (set_name, label)
-        pair = self._resampled_sums().get(key)
-        if pair is None:
-            return None
-        if key not in self._resampled:
-            names = list(ErrorStats.zeros().to_dict())
-            arrays = [ErrorStats(**{k: sums[:, j] for j, k in enumerate(names)}).metric_arrays() for sums in pair]
-            self._resampled = {key: arrays}  # one label at a time: the caller asks its metrics in a row
-        new_m, base_m = self._resampled[key]
-        return self._interval(new_m[metric] - base_m[metric])
+        return self._interval(self.samples.get((set_name, label, metric)))
 
 
 def _judge(
@@ -294,9 +399,11 @@ def compare_results(
     allow_frame_mismatch: bool = False,
     gate: Gate = "mean",
     bootstrap: Bootstrap | None = None,
+    names: tuple[str, str] = ("new results", "baseline"),
 ) -> Comparison:
     """Every summary metric, and `region_metrics` of every region label, new vs baseline, with bootstrap
-    intervals (`bootstrap`, default 2000 resamples, seed 0; Bootstrap(resamples=0) for none)."""
+    intervals (`bootstrap`, default 2000 resamples, seed 0; Bootstrap(resamples=0) for none). `names` (the
+    files, for messages): a file whose numbers do not come from its own rows is refused (`check_rows_match`)."""
     tol = tol or Tolerance()
     boot = bootstrap or Bootstrap()
     if gate not in GATES:
@@ -307,7 +414,14 @@ def compare_results(
     if unknown:
         raise CompareError(f"region metrics: unknown metric(s) {unknown}; expected names of {', '.join(FULL_METRICS)}")
     notes = _check_comparable(new, base, allow_frame_mismatch)
-    rs = _Resampler(new, base, boot)
+    check_rows_match(new, names[0], region_metrics)
+    check_rows_match(base, names[1], region_metrics)
+    bl, nl = base.summary.get("legacy") or {}, new.summary.get("legacy") or {}
+    bf, nf = base.summary.get("frame_mean") or {}, new.summary.get("frame_mean") or {}
+    summary_metrics = list(LEGACY_METRICS) + [
+        k for k in FULL_METRICS if k not in LEGACY_METRICS and (k in bf or k in nf)
+    ]
+    rs = _Resampler(new, base, boot, summary_metrics, region_metrics if base.regions else ())
     if (
         gate == "significant"
         and base.regions
@@ -320,13 +434,9 @@ def compare_results(
         )
     deltas: list[Delta] = []
     # Summary: the five reference numbers, then (full protocol) every other frame-mean metric.
-    bl, nl = base.summary.get("legacy") or {}, new.summary.get("legacy") or {}
-    for k in LEGACY_METRICS:
-        deltas.append(_judge("summary", k, bl.get(k), nl.get(k), tol, True, gate, rs.summary_ci(k)))
-    bf, nf = base.summary.get("frame_mean") or {}, new.summary.get("frame_mean") or {}
-    for k in FULL_METRICS:
-        if k not in LEGACY_METRICS and (k in bf or k in nf):
-            deltas.append(_judge("summary", k, bf.get(k), nf.get(k), tol, True, gate, rs.summary_ci(k)))
+    for k in summary_metrics:
+        b, n = (bl.get(k), nl.get(k)) if k in LEGACY_METRICS else (bf.get(k), nf.get(k))
+        deltas.append(_judge("summary", k, b, n, tol, True, gate, rs.summary_ci(k)))
     for set_name, brs in base.regions.items():
         nrs = new.regions.get(set_name)
         new_labels = {lab["label"]: lab for lab in (nrs or {}).get("labels", [])}

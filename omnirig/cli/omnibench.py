@@ -300,6 +300,7 @@ def _compare(a: argparse.Namespace) -> int:
         allow_frame_mismatch=a.allow_frame_mismatch,
         gate=a.gate,
         bootstrap=boot,
+        names=(str(a.new), str(base_path)),
     )
     print(format_comparison(cmp, show_all=a.all))
     if a.record:

@@ -6,9 +6,11 @@ import math
 import numpy as np
 import pytest
 
+from benchmark import compare
 from benchmark.compare import Bootstrap, CompareError, Tolerance, compare_results, format_comparison
 from benchmark.evaluate import score_predictions
 from benchmark.regions import RegionConfig
+from benchmark.results import ResultsError
 from benchmark.synthetic import small_rig_config
 from rigsim.dataset import DatasetWriter, OmniMVSDataset
 from rigsim.erp import ErpGrid
@@ -42,7 +44,7 @@ def scored(tmp_path_factory):
     top = np.zeros(GRID.shape, bool)
     top[: GRID.height // 6] = True  # row 0 looks up: the rows of elevation 60..90 deg
     signs = rng.permutation([1.0] * 12 + [-1.0] * 8)
-    base, regression, noise = {}, {}, {}
+    base, regression, noise, blind = {}, {}, {}, {}
     for f, sign in zip(FRAMES, signs):
         gi, _ = gt_index_and_valid(ds.read_gt_invdepth(f, GRID.width), ds.index, erp_height=GRID.height)
         p = gi + rng.normal(0, 2.0, gi.shape)
@@ -50,10 +52,11 @@ def scored(tmp_path_factory):
         base[f] = p.astype(np.float32)
         regression[f] = np.where(top, p + 2.0, p).astype(np.float32) if f <= 4 else base[f]
         noise[f] = np.where(top, p + 2.0 * sign, p).astype(np.float32)
+        blind[f] = np.full(gi.shape, np.nan, np.float32)  # a run that covers nothing
     kw = dict(pred_kind="index", grid="gt", progress=False, cache=False, regions=RegionConfig(sets="latitude"))
     return {
         name: score_predictions(ds.root, p, **kw)
-        for name, p in (("base", base), ("regression", regression), ("noise", noise))
+        for name, p in (("base", base), ("regression", regression), ("noise", noise), ("nan", blind))
     }
 
 
@@ -152,3 +155,70 @@ def test_gate_and_bootstrap_options_are_validated(scored):
         Bootstrap(resamples=-1)
     with pytest.raises(CompareError, match="--confidence"):
         Bootstrap(confidence=1.5)
+
+
+def test_seed_must_be_a_non_negative_integer():
+    with pytest.raises(CompareError, match="--seed"):
+        Bootstrap(seed=-1)
+    with pytest.raises(CompareError, match="--seed"):
+        Bootstrap(seed=2**63)
+
+
+def test_copied_per_frame_rows_cannot_hide_a_change(scored):
+    """Issue 28: per-frame rows copied from the baseline made every bootstrap change 0, so `--gate significant`
+    passed a real drop of the summary. A file whose numbers are not those of its rows is refused, by field."""
+    forged = dataclasses.replace(
+        scored["regression"],
+        per_frame=scored["base"].per_frame,
+        per_frame_regions=scored["base"].per_frame_regions,
+    )
+    with pytest.raises(ResultsError, match=r"forged\.json: field 'summary\.legacy\.MAE'"):
+        compare_results(forged, scored["base"], gate="significant", names=("forged.json", "base.json"))
+    # only a region number edited (coverage of one band down 12 points): refused too
+    regions = {k: dict(v) for k, v in scored["base"].regions.items()}
+    labels = [dict(lab, metrics=dict(lab["metrics"])) for lab in regions["latitude"]["labels"]]
+    labels[0]["metrics"]["coverage"] -= 12.0
+    regions["latitude"] = dict(regions["latitude"], labels=labels)
+    edited = dataclasses.replace(scored["base"], regions=regions)
+    with pytest.raises(ResultsError, match=r"regions\.latitude\.labels\[0\]\.metrics\.coverage"):
+        compare_results(edited, scored["base"], gate="significant", names=("edited.json", "base.json"))
+    # the real files pass the check
+    compare_results(scored["regression"], scored["base"], gate="significant", bootstrap=Bootstrap(resamples=50))
+
+
+def test_a_run_that_covers_nothing_is_a_regression_not_incomparable(scored):
+    cmp = compare_results(scored["nan"], scored["base"], gate="significant", bootstrap=Bootstrap(resamples=100))
+    assert not cmp.passed
+    summary = {d.metric: d for d in cmp.deltas if d.where == "summary"}
+    assert summary["MAE"].regressed and summary["coverage"].regressed
+    assert summary["coverage"].new == 0.0
+
+
+def test_bootstrap_memory_is_bounded(scored, monkeypatch):
+    """The kept resampled changes are resamples x numbers x 8 bytes; beyond the budget the request is refused
+    with the number of resamples that fit, and the draws are made in chunks (the same seed, the same chunks,
+    the same intervals)."""
+    monkeypatch.setattr(compare, "BOOTSTRAP_MEMORY_BYTES", 1 << 20)
+    with pytest.raises(CompareError, match=r"--resamples 100000: .* at most \d+ resamples fit"):
+        compare_results(scored["noise"], scored["base"], bootstrap=Bootstrap(resamples=100_000))
+    monkeypatch.setattr(compare, "BOOTSTRAP_MEMORY_BYTES", 1 << 30)
+    monkeypatch.setattr(compare, "CHUNK_ELEMENTS", 1000)  # 50 resamples of 20 frames per chunk
+    a = compare_results(scored["noise"], scored["base"], bootstrap=Bootstrap(resamples=777, seed=3))
+    b = compare_results(scored["noise"], scored["base"], bootstrap=Bootstrap(resamples=777, seed=3))
+    assert [d.ci for d in a.deltas] == [d.ci for d in b.deltas]
+    assert sum(d.ci is not None for d in a.deltas) > 10
+
+
+@pytest.mark.slow
+def test_a_million_resamples_stay_within_memory(scored, tmp_path):
+    """Asserted by the harness: `omnibench compare --resamples 1000000` (the allowed maximum; it reached 11.2 GB)
+    in a fresh process limited to 3 GiB of address space."""
+    from _hostile import run_cli_bounded
+
+    new, base = tmp_path / "new.json", tmp_path / "base.json"
+    scored["noise"].write(new)
+    scored["base"].write(base)
+    argv = ["compare", new, base, "--gate", "significant", "--resamples", "1000000", "--min-region-pixels", "0"]
+    rc, out, err = run_cli_bounded("omnirig.cli.omnibench", argv, memory_bytes=3 * 1024**3, timeout_s=600)
+    assert rc in (0, 1), err[-2000:]
+    assert "1000000 resamples" in out

@@ -197,6 +197,20 @@ def test_bad_results_files(ws, tmp_path, user_error, case):
     user_error(main, ["record", bad, "--db", f"sqlite:///{tmp_path / 'h.sqlite'}"], names=(f"{case}.json", field))
 
 
+def test_rows_copied_from_the_baseline_are_refused_by_compare(ws, tmp_path, user_error):
+    """Issue 28: a file whose summary says one thing and whose per-frame rows (copied from the baseline) say
+    another passed `--gate significant`; now refused naming the file and the field."""
+
+    def forge(d):
+        d["summary"]["frame_mean"]["coverage"] -= 12.0
+
+    bad = _mutated(ws, tmp_path, "forged.json", forge)
+    for gate in ("mean", "significant"):
+        user_error(
+            main, ["compare", bad, ws["full"], "--gate", gate], names=("forged.json", "summary.frame_mean.coverage")
+        )
+
+
 def test_unreadable_results_files(ws, tmp_path, user_error):
     (tmp_path / "broken.json").write_text("{not json")
     user_error(main, ["compare", tmp_path / "broken.json", ws["full"]], names=("broken.json", "not valid JSON"))
@@ -220,6 +234,7 @@ def test_unreadable_results_files(ws, tmp_path, user_error):
         (["--resamples", "-5"], ("--resamples",)),
         (["--confidence", "2"], ("--confidence",)),
         (["--min-region-pixels", "-1"], ("--min-region-pixels",)),
+        (["--seed", "-1"], ("--seed", "-1")),  # issue 28: used to be a traceback
     ],
 )
 def test_bad_compare_options(ws, tmp_path, user_error, extra, names):
