@@ -65,7 +65,8 @@ from .cli import workflow_main
 
 log = logging.getLogger("omnirig.study")
 
-METHODS = ("sweep", "omnids")
+METHODS = ("sweep", "omnids", "prior")
+PRIOR_TRAIN = "prior-train"  # data/<this>: the blind prior's training frames (seed + 1, the first rig)
 PROTOCOLS = ("legacy", "full")
 HEADLINE = (">1", ">3", ">5", "MAE", "RMS")
 FULL_KEYS = ("coverage", "MAE", ">3", "MAE_sa", "MAE_strict", "AbsRel")
@@ -86,7 +87,9 @@ class StudyConfig:
     """Everything that determines a study's outputs (saved as study_config.yaml).
 
     rigs: rig specifications (module docstring); scene: a scene generator; params: its KEY=VALUE
-    parameters (VALUE is YAML); frames: '1-4' or '1,3,5'; methods: 'sweep' and/or 'omnids';
+    parameters (VALUE is YAML); frames: '1-4' or '1,3,5'; methods: of 'sweep', 'omnids', 'prior' (the blind
+    prior of omnids.prior: the per-pixel median GT of prior_frames frames of the scene rendered with seed + 1 by
+    the first rig; the GT seen from the rig origin is the same for every rig of one world);
     checkpoints: OmniDS checkpoints, 'PATH' for every rig or 'LABEL=PATH' for one; scale: image scale of
     every rig; spp: samples per pixel; seed: base scene seed; executor / address: where frames render;
     jobs: local render processes; gt_erp: the GT grid of the geometry analysis.
@@ -107,6 +110,7 @@ class StudyConfig:
     jobs: int = 1
     gt_erp: str = "full"
     progress: bool = True
+    prior_frames: int = 2
 
     def __post_init__(self) -> None:
         if len(self.rigs) < 1:
@@ -116,6 +120,8 @@ class StudyConfig:
             raise StudyError(f"--methods: expected a comma list of {list(METHODS)}, got {list(self.methods)}")
         if not 0 < self.scale <= 1:
             raise StudyError(f"--scale: expected a factor in (0, 1], got {self.scale}")
+        if "prior" in self.methods and self.prior_frames < 1:
+            raise StudyError(f"--prior-frames: expected an integer >= 1 with method prior, got {self.prior_frames}")
         if self.executor == "local" and self.address is not None:
             raise StudyError("--address: applies to --executor ray only")
 
@@ -250,24 +256,29 @@ def _executor(cfg: StudyConfig):
     return make_executor(cfg.executor, RayOptions(address=cfg.address))
 
 
-def render_rig(cfg: StudyConfig, rig: RigSpec, scene, frames: tuple[int, ...], executor) -> Path:
-    """Render (or resume) one rig's dataset with `rigsim render`'s machinery."""
+def render_rig(
+    cfg: StudyConfig, rig: RigSpec, scene, frames: tuple[int, ...], executor, prior_train: bool = False
+) -> Path:
+    """Render (or resume) one rig's dataset with `rigsim render`'s machinery; `prior_train`: the blind prior's
+    training frames instead (data/prior-train: seed + 1, all in the train split, 1 sample and direct light
+    only, since the prior reads their GT and never an image)."""
     from rigsim.erp import ErpGrid
     from rigsim.render.frame import RenderSettings
     from rigsim.render.generate import DatasetJob, render_dataset
     from rigsim.render.groundtruth import GroundTruthSettings
 
-    out = Path(cfg.out) / "data" / rig.label
-    settings = RenderSettings(spp=cfg.spp, gt=GroundTruthSettings(ErpGrid.parse(cfg.gt_erp), fisheye_maps=False))
+    out = Path(cfg.out) / "data" / (PRIOR_TRAIN if prior_train else rig.label)
+    gt = GroundTruthSettings(ErpGrid.parse(cfg.gt_erp), fisheye_maps=False)
+    settings = RenderSettings(spp=1, max_depth=1, gt=gt) if prior_train else RenderSettings(spp=cfg.spp, gt=gt)
     job = DatasetJob(
         out=out,
         rig_source=rig.source,
         scene=scene,
         frames=frames,
-        seed=cfg.seed,
+        seed=cfg.seed + 1 if prior_train else cfg.seed,
         scale=cfg.scale,
         settings=settings,
-        test_frames=frames,
+        test_frames=() if prior_train else frames,
         jobs=cfg.jobs,
         progress=cfg.progress,
     )
@@ -318,25 +329,42 @@ def _checkpoint_for(cfg: StudyConfig, rig: RigSpec) -> tuple[str | None, str]:
     )
 
 
-def predict(cfg: StudyConfig, rig: RigSpec, method: str, data: Path, checkpoint: str | None) -> Path:
+def predict(
+    cfg: StudyConfig, rig: RigSpec, method: str, data: Path, checkpoint: str | None, prior_train: Path | None = None
+) -> Path:
     """Run `omnids predict`'s function for one rig and method, unless done with the same inputs."""
     from omnids.run import run_predict
     from rigsim.extras import record_relpath
 
     pdir = Path(cfg.out) / "pred" / rig.label / method
     frames = tuple(sorted(_frames(cfg)))
+    train = [str(prior_train)] if method == "prior" and prior_train is not None else []
     key = steps.fingerprint(
         {
             "method": method,
             "checkpoint": steps.file_fingerprint(checkpoint) if checkpoint else None,
             "records": [steps.file_fingerprint(data / record_relpath(f)) for f in frames],
+            "prior_train": [
+                steps.file_fingerprint(prior_train / record_relpath(f)) for f in range(1, cfg.prior_frames + 1)
+            ]
+            if train
+            else None,
         }
     )
     stamp = pdir / "study_stamp.json"
     if steps.done_marker(stamp, key, pdir / "prediction.json", *(pdir / f"{f:05d}.tiff" for f in frames)):
         log.info("%s %s: predictions up to date", rig.label, method)
         return pdir
-    run_predict(str(data), str(pdir), method=method, checkpoint=checkpoint, frames="test", progress=cfg.progress)
+    run_predict(
+        str(data),
+        str(pdir),
+        method=method,
+        checkpoint=checkpoint,
+        frames="test",
+        progress=cfg.progress,
+        train=train,
+        prior_cache_dir=str(Path(cfg.out) / "cache" / "prior"),
+    )
     steps.mark_done(stamp, key, {"method": method, "checkpoint": checkpoint})
     return pdir
 
@@ -554,6 +582,9 @@ def run_study(cfg: StudyConfig) -> StudyResult:
     data: dict[str, Path] = {}
     for rig in rigs:
         data[rig.label] = render_rig(cfg, rig, scene, frames, executor)
+    prior_train = None
+    if "prior" in cfg.methods:
+        prior_train = render_rig(cfg, rigs[0], scene, tuple(range(1, cfg.prior_frames + 1)), executor, True)
     hashes = {r.label: scene_hashes(data[r.label], frames) for r in rigs}
     ref = hashes[labels[0]]
     for label, h in hashes.items():
@@ -608,7 +639,7 @@ def run_study(cfg: StudyConfig) -> StudyResult:
                     notes.append(why)
                     continue
             try:
-                pdir = predict(cfg, rig, method, data[rig.label], ckpt)
+                pdir = predict(cfg, rig, method, data[rig.label], ckpt, prior_train)
             except UserError as exc:
                 # e.g. a checkpoint whose camera arrangement does not fit this rig: the other rigs go on
                 log.warning("%s on %s failed: %s", method, rig.label, exc)
@@ -735,7 +766,18 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--frames", default="1-2", help="frame numbers, 1-based: '1-4' or '1,3' (default: %(default)s)")
     p.add_argument("--out", required=True, help="study folder (everything is written under it)")
-    p.add_argument("--methods", default="sweep,omnids", help="comma list of sweep, omnids (default: %(default)s)")
+    p.add_argument(
+        "--methods",
+        default="sweep,omnids,prior",
+        help="comma list of sweep, omnids, prior (the blind prior: per-pixel median GT of --prior-frames frames "
+        "rendered with seed + 1; it reads no image) (default: %(default)s)",
+    )
+    p.add_argument(
+        "--prior-frames",
+        type=int,
+        default=2,
+        help="training frames of the blind prior, rendered by the first rig (default: %(default)s)",
+    )
     p.add_argument(
         "--checkpoint",
         action="append",
@@ -781,6 +823,7 @@ def config_from_args(args: argparse.Namespace) -> StudyConfig:
         "address": args.address,
         "jobs": args.jobs,
         "progress": not args.no_progress,
+        "prior_frames": args.prior_frames,
     }
     return from_mapping(StudyConfig, data, source="rigsim study options", error=StudyError)
 

@@ -29,6 +29,8 @@ ARGS = [
     "2",
     "--seed",
     "3",
+    "--prior-frames",
+    "1",
     "--no-progress",
 ]
 
@@ -70,6 +72,9 @@ def test_same_world_and_files(tiny_study):
     # no OmniDS model exists for the ring: skipped with the reason, the sweep ran
     assert "sweep" in rigs["ring3"]["methods"] and "omnids" in rigs["ring3"]["skipped"]
     assert "--checkpoint ring3=PATH" in rigs["ring3"]["skipped"]["omnids"]
+    # the blind prior on every rig, trained on a frame of another seed (the same for every rig of one world)
+    assert all("prior" in r["methods"] for r in rigs.values())
+    assert read_frame_record(out / "data" / "prior-train", 1)["scene"]["content_hash"] != hashes[0]["1"]
 
 
 @pytest.mark.parametrize("protocol", ["legacy", "full"])
