@@ -345,6 +345,14 @@ def frame_section(view: FrameView, res: Results, inspector: FrameInspector) -> d
     return {"title": title, "cams": camera_images(ds, view.frame), "panels": panels, "regions": regions}
 
 
+def _frame_list(frames: Sequence[int], most: int = 12) -> str:
+    """A short readable list of frame numbers."""
+    if not frames:
+        return "none"
+    shown = ", ".join(str(f) for f in frames[:most])
+    return shown + (f", ... ({len(frames)} frames)" if len(frames) > most else "")
+
+
 def pick_frames(res: Results, count: int = 3) -> list[int]:
     """Worst, median and best frames by MAE (then more, evenly spread), without repeats."""
     rows = sorted((r for r in res.per_frame if r["metrics"].get("MAE") is not None), key=lambda r: -r["metrics"]["MAE"])
@@ -451,10 +459,22 @@ def build_report(
     results_bytes: bytes | None = None,
     db: str | None = None,
     seed: int = 0,
+    overwrite: bool = False,
 ) -> Path:
     """Write `out_dir/index.html`; returns its path. baseline: add the comparison; results_bytes (the
-    results file's bytes) and db: add the run's history when the database holds it."""
+    results file's bytes) and db: add the run's history when the database holds it. An existing index.html
+    is refused unless `overwrite`; frames that were not scored are refused (both before any work)."""
     out = check_out_dir(out_dir)
+    if (out / "index.html").exists() and not overwrite:
+        raise ReportError(f"{out / 'index.html'}: exists; the report never overwrites a file (--force replaces it)")
+    if frames is not None:
+        scored = set(res.frames.get("scored", []))
+        unscored = [f for f in frames if f not in scored]
+        if unscored:
+            raise ReportError(
+                f"--frames: frame(s) {unscored} were not scored in this results file (scored: "
+                f"{_frame_list(sorted(scored))})"
+            )
     ds_root = dataset or res.dataset.get("root")
     pred = predictions or (None if res.predictions.get("source") == "memory" else res.predictions.get("source"))
     notes: list[str] = list(res.warnings)

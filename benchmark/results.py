@@ -257,9 +257,9 @@ class Results:
             raise ResultsError(f"{path}: not valid JSON: {exc}") from None
         return cls.from_dict(doc, str(path))
 
-    def write(self, path: str | os.PathLike, csv_tables: bool = True) -> list[Path]:
-        """Write the JSON (atomically) and, beside it, `<stem>.summary.csv`, `<stem>.per_frame.csv`,
-        `<stem>.regions.csv` and `<stem>.frame_regions.csv`. Returns the paths written."""
+    @staticmethod
+    def check_out(path: str | os.PathLike) -> Path:
+        """The results file name `write` accepts (a .json name, not a folder); callers check it before scoring."""
         path = Path(path)
         if path.is_dir():
             raise ResultsError(
@@ -267,6 +267,12 @@ class Results:
             )
         if path.suffix.lower() != ".json":
             raise ResultsError(f"{path}: --out: expected a .json file name (CSV tables are written beside it)")
+        return path
+
+    def write(self, path: str | os.PathLike, csv_tables: bool = True) -> list[Path]:
+        """Write the JSON (atomically) and, beside it, `<stem>.summary.csv`, `<stem>.per_frame.csv`,
+        `<stem>.regions.csv` and `<stem>.frame_regions.csv`. Returns the paths written."""
+        path = self.check_out(path)
         outputs = [(path, self.to_json())]
         if csv_tables:
             outputs += [

@@ -297,7 +297,7 @@ def run_demo(cfg: DemoConfig) -> Path:
             )
             rpath = out / "results" / scene / f"{method}.json"
             res.write(rpath)
-            build_report(res, out / "reports" / scene / method, num_frames=cfg.report_frames)
+            build_report(res, out / "reports" / scene / method, num_frames=cfg.report_frames, overwrite=True)
             preds[scene][method] = pdir
             results[scene][method] = rpath
             summary["results"].setdefault(scene, {})[method] = {"legacy": res.legacy, "file": str(rpath)}

@@ -166,6 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
         "$OMNIBENCH_DB, else the user data folder's SQLite file, if it exists)",
     )
     r.add_argument("--seed", type=int, default=0, help="seed of the comparison's bootstrap")
+    r.add_argument("--force", action="store_true", help="replace an existing index.html in --out")
 
     rec = sub.add_parser(
         "record",
@@ -228,6 +229,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _score(a: argparse.Namespace) -> int:
     from benchmark.evaluate import ScoreConfig, score_predictions
+    from benchmark.results import Results
+
+    Results.check_out(a.out)  # a bad --out name is refused before the scoring, not after
 
     cfg = ScoreConfig(
         protocol=a.protocol,
@@ -329,6 +333,7 @@ def _report(a: argparse.Namespace) -> int:
         results_bytes=Path(a.results).read_bytes(),
         db=a.db,
         seed=a.seed,
+        overwrite=a.force,
     )
     print(f"wrote {path}")
     return EXIT_OK

@@ -151,6 +151,37 @@ def test_report_is_self_contained_html(workspace, tmp_path):
         assert text in page
 
 
+def test_report_refuses_to_overwrite_index_html(workspace, tmp_path, user_error):
+    """As --help and the README promise: an existing index.html in --out is refused (nothing written), and
+    replaced with --force only."""
+    out = tmp_path / "rep"
+    out.mkdir()
+    (out / "index.html").write_text("mine")
+    user_error(main, ["report", workspace / "bad.json", "--out", out, "--num-frames", "1"], names=("index.html",))
+    assert (out / "index.html").read_text() == "mine"
+    assert main(["report", str(workspace / "bad.json"), "--out", str(out), "--num-frames", "1", "--force"]) == 0
+    assert (out / "index.html").read_text().startswith("<!DOCTYPE html>")
+
+
+def test_report_refuses_frames_that_were_not_scored(workspace, tmp_path, user_error):
+    msg = user_error(main, ["report", workspace / "bad.json", "--out", tmp_path / "rep", "--frames", "5"])
+    assert "--frames" in msg and "[5]" in msg and "scored: 1, 2" in msg
+    assert not (tmp_path / "rep").exists()
+
+
+def test_score_refuses_a_bad_out_name_before_scoring(workspace, tmp_path, user_error, monkeypatch):
+    import benchmark.evaluate as ev
+
+    def must_not_score(*a, **k):
+        raise AssertionError("scored before checking --out")
+
+    monkeypatch.setattr(ev, "score_predictions", must_not_score)
+    args = ["score", "--dataset", workspace / "ds", "--pred", workspace / "good", "--grid", "gt", "--quiet"]
+    user_error(main, [*args, "--out", tmp_path / "results"], names=("results", ".json"))
+    (tmp_path / "folder").mkdir()
+    user_error(main, [*args, "--out", tmp_path / "folder"], names=("folder", "is a folder"))
+
+
 def test_regions_command_writes_maps(workspace, tmp_path):
     out = tmp_path / "maps"
     assert (
