@@ -16,9 +16,13 @@ whole-frame numbers. Definitions, with pictures, are in docs/regions.md. Sources
 | self_occlusion | back_face_seen / front_faces_only | rigsim backface_erp |
 | thin | thin / not_thin | rigsim thin_erp, else derived |
 | semantic | class names (scenes.SEMANTIC_CLASSES) | rigsim semantic_erp |
+| transparent | transparent / opaque: glass and mirror surfaces, whose GT is the pane, not what the image shows | rigsim semantic_erp |
 | depth_edge | edge_near_side / edge_far_side / interior | derived |
 | latitude | elevation bands | geometry |
 | distance | GT range bins | geometry |
+
+The sets are a registry (`REGION_SETS`, one `RegionSet` each: name, description, what it needs, how it is
+computed); adding one is one entry there (docs/architecture.md, "Where to add a region set").
 
 Derived maps are computed on the full GT grid (so that objects outside the evaluated rows still occlude
 and still bound segments) and then cropped to the evaluated rows (spec 5.3). They can be cached per
@@ -33,46 +37,22 @@ import json
 import math
 import os
 import threading
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy import ndimage
 
 from omnicore.files import atomic_write_bytes, sha256_file
+from omnicore.typed import from_mapping, to_plain
 from rigsim import extras
 from rigsim.dataset import DatasetError, OmniMVSDataset
 from rigsim.invdepth import GT_FINITE_MIN_INVDEPTH, gt_index_and_valid, invdepth_to_range
 from rigsim.rig import Rig
 
 from .geometry import EvalGeometry
-
-REGION_SET_NAMES: tuple[str, ...] = (
-    "cams_seeing",
-    "visibility",
-    "self_occlusion",
-    "thin",
-    "semantic",
-    "depth_edge",
-    "latitude",
-    "distance",
-)
-RAYCAST_SETS: frozenset[str] = frozenset({"cams_seeing", "visibility"})
-"""Sets that need shadow rays (Mitsuba) when the dataset has no rigsim visibility maps."""
-
-REGION_DESCRIPTIONS: dict[str, str] = {
-    "cams_seeing": "number of cameras that see the GT point: inside max_fov, projecting onto the sensor, unoccluded",
-    "visibility": "consistent: every camera with the point in view sees it; conflict: seen by some, occluded in "
-    "others; occluded: in view of some camera but seen by none; no_view: in no camera's view",
-    "self_occlusion": "back_face_seen: some camera that sees the point sees the back of its surface "
-    "(rigsim backface_erp)",
-    "thin": "thin structures: narrower than the thin width (rigsim: tagged thin or narrow instances; derived: "
-    "depth segments removed by a morphological opening)",
-    "semantic": "semantic class of the GT surface (rigsim semantic_erp, scenes.SEMANTIC_CLASSES)",
-    "depth_edge": "pixels within the band width of a depth discontinuity, on its near (foreground) or far side",
-    "latitude": "elevation band of the pixel's direction (positive = up)",
-    "distance": "GT range along the ray from the rig origin",
-}
 
 EXTRA_KINDS: dict[str, str] = {
     "visibility": "visibility_erp",
@@ -103,6 +83,9 @@ class RegionConfig:
     latitude_edges_deg: elevation band edges (up positive); distance_edges_m: GT range bin edges;
     visibility_rel_tol, visibility_abs_tol_m: a shadow ray stops max(rel * length, abs) before the point;
     far_point_m: where valid GT pixels farther than 1000 m (index about 0) are placed for visibility.
+
+    Built from a mapping by `omnicore.typed.from_mapping` (`from_dict`, which refuses unknown keys and wrong
+    types, naming the key); `omnicore.typed.to_plain` is its inverse, `to_dict` the JSON form (inf as "inf").
     """
 
     sets: str | tuple[str, ...] = "all"
@@ -139,24 +122,19 @@ class RegionConfig:
                 raise ValueError(f"{name} must be increasing values from {lo:g} or less to {hi:g} or more, got {edges}")
 
     def to_dict(self) -> dict:
-        d = asdict(self)
-        d["sets"] = self.sets if isinstance(self.sets, str) else list(self.sets)
-        d["latitude_edges_deg"] = list(self.latitude_edges_deg)
-        d["distance_edges_m"] = [v if math.isfinite(v) else "inf" for v in self.distance_edges_m]
+        """The plain form (`to_plain`) with infinite distance edges written "inf" (JSON has no infinity)."""
+        d = to_plain(self)
+        d["distance_edges_m"] = [v if math.isfinite(v) else "inf" for v in d["distance_edges_m"]]
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> RegionConfig:
-        """Inverse of `to_dict` (as recorded in a results file's settings)."""
+    def from_dict(cls, d: Mapping[str, Any], source: str = "region settings") -> RegionConfig:
+        """Inverse of `to_dict` (as recorded in a results file's settings), built by `omnicore.typed`: an
+        unknown key or a value of the wrong type is a `TypedConfigError` naming `source` and the key."""
         d = dict(d)
-        if isinstance(d.get("sets"), list):
-            d["sets"] = tuple(d["sets"])
-        d["latitude_edges_deg"] = tuple(float(v) for v in d.get("latitude_edges_deg", cls.latitude_edges_deg))
-        d["distance_edges_m"] = tuple(
-            math.inf if v == "inf" else float(v) for v in d.get("distance_edges_m", cls.distance_edges_m)
-        )
-        known = {f for f in cls.__dataclass_fields__}
-        return cls(**{k: v for k, v in d.items() if k in known})
+        if isinstance(d.get("distance_edges_m"), list):
+            d["distance_edges_m"] = [math.inf if v == "inf" else v for v in d["distance_edges_m"]]
+        return from_mapping(cls, d, source=source)
 
 
 @dataclass(frozen=True)
@@ -440,30 +418,18 @@ class RegionComputer:
         names = REGION_SET_NAMES if want in ("all", "basic") else (() if want == "none" else want)
         avail, why = [], {}
         for name in names:
-            if name in RAYCAST_SETS:
-                if "visibility" in self.extras:
-                    self.source[name] = "rigsim"
-                elif want == "basic":
-                    why[name] = "needs shadow rays (no rigsim visibility maps); not in 'basic'"
-                    continue
-                else:
-                    self.source[name] = "derived"
-            elif name == "self_occlusion":
-                if "backface" not in self.extras:
-                    why[name] = f"needs rigsim's {EXTRA_DIRS['backface']} maps"
-                    continue
+            rs = REGION_SETS[name]
+            missing = [k for k in rs.needs if k not in self.extras]
+            if missing:
+                why[name] = f"needs rigsim's {EXTRA_DIRS[missing[0]]} maps"
+                continue
+            if rs.uses is not None and rs.uses in self.extras:
                 self.source[name] = "rigsim"
-            elif name == "semantic":
-                if "semantic" not in self.extras:
-                    why[name] = f"needs rigsim's {EXTRA_DIRS['semantic']} maps"
-                    continue
-                self.source[name] = "rigsim"
-            elif name == "thin":
-                self.source[name] = "rigsim" if "thin" in self.extras else "derived"
-            elif name == "depth_edge":
-                self.source[name] = "derived"
+            elif rs.uses is not None and rs.raycast and want == "basic":
+                why[name] = f"needs shadow rays (no rigsim {rs.uses} maps); not in 'basic'"
+                continue
             else:
-                self.source[name] = "geometry"
+                self.source[name] = rs.source
             avail.append(name)
         self.available = tuple(avail)
         self.unavailable = why
@@ -487,10 +453,9 @@ class RegionComputer:
         maps = {}
         for name in self.available:
             if self.source[name] == "rigsim":
-                kind = {"cams_seeing": "visibility", "visibility": "visibility", "self_occlusion": "backface"}.get(
-                    name, name
-                )
-                maps[kind] = sha256_file(extras.extra_path(self.ds.root, EXTRA_KINDS[kind], frame))
+                rs = REGION_SETS[name]
+                for kind in rs.needs + ((rs.uses,) if rs.uses else ()):
+                    maps[kind] = sha256_file(extras.extra_path(self.ds.root, EXTRA_KINDS[kind], frame))
         doc = {
             "v": DERIVED_VERSION,
             "gt": gt_digest,
@@ -545,41 +510,12 @@ class RegionComputer:
     def _compute(
         self, frame: int, gt_invdepth: np.ndarray, valid: np.ndarray, gt_index_full: np.ndarray | None
     ) -> list[RegionMap]:
-        geo = self.geometry
-        h, w = geo.shape
-        n_cam = self.ds.num_cameras
         derived = self._derived(gt_invdepth, valid, gt_index_full)
+        fr = RegionFrame(frame, self.geometry.crop(gt_invdepth), valid, derived)
         maps: list[RegionMap] = []
-        gt_crop = geo.crop(gt_invdepth)
-        rig_vis = None
         for name in self.available:
-            src = self.source[name]
-            if name in RAYCAST_SETS:
-                if src == "derived":
-                    lab = derived[name]
-                else:
-                    if rig_vis is None:
-                        rig_vis = self._rigsim_visibility(frame, gt_crop, valid)
-                    lab = rig_vis[name]
-                labels = tuple(str(k) for k in range(n_cam + 1)) if name == "cams_seeing" else VISIBILITY_LABELS
-            elif name == "self_occlusion":
-                back = geo.crop(self._extra("backface", frame)) != 0
-                lab, labels = np.where(back, 0, 1).astype(np.int16), ("back_face_seen", "front_faces_only")
-            elif name == "thin":
-                if src == "rigsim":
-                    lab = np.where(geo.crop(self._extra("thin", frame)) != 0, 0, 1).astype(np.int16)
-                else:
-                    lab = derived["thin"]
-                labels = ("thin", "not_thin")
-            elif name == "semantic":
-                lab, labels = self._semantic(frame)
-            elif name == "depth_edge":
-                lab, labels = derived["depth_edge"], ("edge_near_side", "edge_far_side", "interior")
-            elif name == "latitude":
-                lab, labels = self._latitude((h, w))
-            else:
-                lab, labels = self._distance(gt_crop)
-            maps.append(RegionMap(name, src, labels, np.asarray(lab, np.int16)))
+            lab, labels = REGION_SETS[name].compute(self, fr)
+            maps.append(RegionMap(name, self.source[name], tuple(labels), np.asarray(lab, np.int16)))
         return maps
 
     def _derived(
@@ -659,3 +595,155 @@ class RegionComputer:
             f"{fmt(a)}-{fmt(b_)} m" if math.isfinite(b_) else f">={fmt(a)} m" for a, b_ in zip(edges, edges[1:])
         )
         return b.astype(np.int16), labels
+
+
+# ==================================================================================================
+# The registry of region sets
+# ==================================================================================================
+@dataclass
+class RegionFrame:
+    """What a region set's `compute` gets for one frame (besides the `RegionComputer`): the frame number,
+    the GT inverse depth cropped to the evaluated rows (1/m), the GT validity (spec 6.3) and the derived maps
+    of the sets whose source is 'derived' (by set name). `memo` holds values shared by sets of one frame."""
+
+    frame: int
+    gt_crop: np.ndarray
+    valid: np.ndarray
+    derived: dict[str, np.ndarray]
+    memo: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class RegionSet:
+    """One region set: `compute(computer, frame) -> (label map (h, w) int, label names)` labels every valid
+    pixel (a partition of the valid pixels).
+
+    needs: rigsim extras (keys of EXTRA_KINDS) without which the set is unavailable (source 'rigsim');
+    uses: a rigsim extra read when the dataset has it (source 'rigsim'), else the set is computed from the
+    GT depth and the rig (source 'derived', by `RegionComputer._derived`); raycast: that derived fallback
+    casts shadow rays (left out of `--regions basic`); source: where the labels come from when neither
+    applies ('geometry': the pixel's direction or GT range; 'rigsim' for sets with `needs`).
+    """
+
+    name: str
+    description: str
+    compute: Callable[[RegionComputer, RegionFrame], tuple[np.ndarray, tuple[str, ...]]]
+    needs: tuple[str, ...] = ()
+    uses: str | None = None
+    raycast: bool = False
+    source: str = "geometry"
+
+
+def _visibility_maps(comp: RegionComputer, fr: RegionFrame, name: str) -> np.ndarray:
+    if comp.source[name] == "derived":
+        return fr.derived[name]
+    if "rigsim_visibility" not in fr.memo:
+        fr.memo["rigsim_visibility"] = comp._rigsim_visibility(fr.frame, fr.gt_crop, fr.valid)
+    return fr.memo["rigsim_visibility"][name]
+
+
+def _cams_seeing(comp: RegionComputer, fr: RegionFrame):
+    return _visibility_maps(comp, fr, "cams_seeing"), tuple(str(k) for k in range(comp.ds.num_cameras + 1))
+
+
+def _visibility(comp: RegionComputer, fr: RegionFrame):
+    return _visibility_maps(comp, fr, "visibility"), VISIBILITY_LABELS
+
+
+def _self_occlusion(comp: RegionComputer, fr: RegionFrame):
+    back = comp.geometry.crop(comp._extra("backface", fr.frame)) != 0
+    return np.where(back, 0, 1).astype(np.int16), ("back_face_seen", "front_faces_only")
+
+
+def _thin(comp: RegionComputer, fr: RegionFrame):
+    if comp.source["thin"] == "rigsim":
+        lab = np.where(comp.geometry.crop(comp._extra("thin", fr.frame)) != 0, 0, 1).astype(np.int16)
+    else:
+        lab = fr.derived["thin"]
+    return lab, ("thin", "not_thin")
+
+
+def _transparent(comp: RegionComputer, fr: RegionFrame):
+    codes = comp.geometry.crop(comp._extra("semantic", fr.frame)).astype(np.int64)
+    see_through = [c for c, n in semantic_class_names().items() if n in TRANSPARENT_CLASSES]
+    return np.where(np.isin(codes, see_through), 0, 1).astype(np.int16), ("transparent", "opaque")
+
+
+TRANSPARENT_CLASSES = ("glass", "mirror")
+"""Semantic classes of the `transparent` set: the GT is the pane or mirror surface (what a depth sensor
+sees), the image shows what lies behind or what it reflects (docs/scenes.md, "Glass and mirrors")."""
+
+REGION_SETS: dict[str, RegionSet] = {
+    rs.name: rs
+    for rs in (
+        RegionSet(
+            "cams_seeing",
+            "number of cameras that see the GT point: inside max_fov, projecting onto the sensor, unoccluded",
+            _cams_seeing,
+            uses="visibility",
+            raycast=True,
+            source="derived",
+        ),
+        RegionSet(
+            "visibility",
+            "consistent: every camera with the point in view sees it; conflict: seen by some, occluded in "
+            "others; occluded: in view of some camera but seen by none; no_view: in no camera's view",
+            _visibility,
+            uses="visibility",
+            raycast=True,
+            source="derived",
+        ),
+        RegionSet(
+            "self_occlusion",
+            "back_face_seen: some camera that sees the point sees the back of its surface (rigsim backface_erp)",
+            _self_occlusion,
+            needs=("backface",),
+            source="rigsim",
+        ),
+        RegionSet(
+            "thin",
+            "thin structures: narrower than the thin width (rigsim: tagged thin or narrow instances; derived: "
+            "depth segments removed by a morphological opening)",
+            _thin,
+            uses="thin",
+            source="derived",
+        ),
+        RegionSet(
+            "semantic",
+            "semantic class of the GT surface (rigsim semantic_erp, scenes.SEMANTIC_CLASSES)",
+            lambda comp, fr: comp._semantic(fr.frame),
+            needs=("semantic",),
+            source="rigsim",
+        ),
+        RegionSet(
+            "transparent",
+            "transparent: glass and mirror surfaces (the GT is the pane or the mirror, the image shows what is "
+            "behind it or its reflection); opaque: everything else (rigsim semantic_erp)",
+            _transparent,
+            needs=("semantic",),
+            source="rigsim",
+        ),
+        RegionSet(
+            "depth_edge",
+            "pixels within the band width of a depth discontinuity, on its near (foreground) or far side",
+            lambda comp, fr: (fr.derived["depth_edge"], ("edge_near_side", "edge_far_side", "interior")),
+            source="derived",
+        ),
+        RegionSet(
+            "latitude",
+            "elevation band of the pixel's direction (positive = up)",
+            lambda comp, fr: comp._latitude(comp.geometry.shape),
+        ),
+        RegionSet(
+            "distance",
+            "GT range along the ray from the rig origin",
+            lambda comp, fr: comp._distance(fr.gt_crop),
+        ),
+    )
+}
+"""Every region set, in report order: the one place a set is defined."""
+
+REGION_SET_NAMES: tuple[str, ...] = tuple(REGION_SETS)
+REGION_DESCRIPTIONS: dict[str, str] = {name: rs.description for name, rs in REGION_SETS.items()}
+RAYCAST_SETS: frozenset[str] = frozenset(name for name, rs in REGION_SETS.items() if rs.raycast)
+"""Sets that need shadow rays (Mitsuba) when the dataset has no rigsim visibility maps."""

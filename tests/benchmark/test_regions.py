@@ -5,6 +5,7 @@ point is known in closed form; the derived regions (from the GT depth and the ri
 rigsim-extras regions are both checked against it.
 """
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -184,10 +185,60 @@ def test_self_occlusion_semantic_and_partitions(datasets):
         "self_occlusion",
         "thin",
         "semantic",
+        "transparent",
         "depth_edge",
         "latitude",
         "distance",
     }
+
+
+def test_transparent_marks_glass_and_mirror_pixels(datasets, tmp_path):
+    """The transparent set: semantic class glass or mirror -> 'transparent', anything else -> 'opaque'."""
+    import shutil
+
+    from rigsim import extras
+    from scenes import SEMANTIC_CLASSES
+
+    root = tmp_path / "glass"
+    shutil.copytree(datasets[0].root, root)
+    sem = extras.read_extra(root, "semantic_erp", 1)
+    sem = sem.copy()
+    sem[:, :40] = SEMANTIC_CLASSES["glass"]
+    sem[:, 40:60] = SEMANTIC_CLASSES["mirror"]
+    extras.write_extra(root, "semantic_erp", 1, sem)
+    maps, valid, comp = region_maps(OmniMVSDataset.open(root), RegionConfig(sets="transparent"))
+    tr = maps["transparent"]
+    assert comp.source["transparent"] == "rigsim" and tr.labels == ("transparent", "opaque")
+    tr.check_partition(valid)
+    want = np.zeros(valid.shape, bool)
+    want[:, :60] = True
+    assert np.array_equal(tr.label_map[valid] == 0, want[valid]) and (tr.label_map[valid] == 0).sum() > 100
+    _, _, derived_comp = region_maps(datasets[1], RegionConfig(sets="transparent"))
+    assert "transparent" in derived_comp.unavailable and "semantic_erp" in derived_comp.unavailable["transparent"]
+
+
+def test_region_config_is_a_typed_config_that_round_trips():
+    from omnicore.typed import TypedConfigError, from_mapping, to_plain
+
+    cfg = RegionConfig(sets=("thin", "transparent"), edge_band_px=5, distance_edges_m=(0.0, 3.0, math.inf))
+    assert from_mapping(RegionConfig, to_plain(cfg)) == cfg
+    assert RegionConfig.from_dict(cfg.to_dict()) == cfg
+    assert cfg.to_dict()["distance_edges_m"][-1] == "inf"
+    assert RegionConfig.from_dict(RegionConfig().to_dict()) == RegionConfig()
+    with pytest.raises(TypedConfigError, match=r"unknown config key\(s\) \['edge_band'\]"):
+        RegionConfig.from_dict({"edge_band": 3})
+    with pytest.raises(TypedConfigError, match=r"'edge_band_px': expected an integer"):
+        RegionConfig.from_dict({"edge_band_px": 1.5})
+
+
+def test_region_sets_are_one_registry():
+    from benchmark.regions import RAYCAST_SETS, REGION_DESCRIPTIONS, REGION_SET_NAMES, REGION_SETS
+
+    assert REGION_SET_NAMES == tuple(REGION_SETS) and set(REGION_DESCRIPTIONS) == set(REGION_SETS)
+    assert RAYCAST_SETS == {"cams_seeing", "visibility"}
+    for name, rs in REGION_SETS.items():
+        assert rs.name == name and rs.description and callable(rs.compute)
+        assert rs.source in ("rigsim", "derived", "geometry")
 
 
 def test_latitude_and_distance_bins(datasets):
