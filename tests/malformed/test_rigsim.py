@@ -332,3 +332,311 @@ def test_bad_preview_and_info_options(tmp_path, user_error):
     user_error(main, ["info", "omnimvs-urban", "--scale", "-1"], names=["--scale"])
     user_error(main, ["info", tmp_path / "missing" / "config.yaml"], names=["missing", "--rig"])
     assert not (tmp_path / "sheet.png").exists()
+
+
+# -- rigsim rig import / export: calibration files of other tools (rigsim.calib) ------------------------------
+KALIBR_OK = """cam0:
+  camera_model: ds
+  intrinsics: [-0.2, 0.6, 25.0, 25.0, 49.3, 47.6]
+  distortion_model: none
+  distortion_coeffs: []
+  resolution: [100, 96]
+cam1:
+  camera_model: pinhole
+  intrinsics: [30.0, 30.0, 49.3, 47.6]
+  distortion_model: equidistant
+  distortion_coeffs: [0.01, -0.002, 0.0003, 0.0]
+  resolution: [100, 96]
+  T_cn_cnm1:
+  - [-1.0, 0.0, 0.0, 0.0]
+  - [0.0, 1.0, 0.0, 0.0]
+  - [0.0, 0.0, -1.0, -0.2]
+  - [0.0, 0.0, 0.0, 1.0]
+"""
+_BASALT_CAM = '{"camera_type": "kb4", "intrinsics": {"fx": 30.0, "fy": 30.0, "cx": 49.3, "cy": 47.6, "k1": 0.01, "k2": 0.0, "k3": 0.0, "k4": 0.0}}'
+_BASALT_POSE = '{"px": 0.0, "py": 0.0, "pz": 0.1, "qx": 0.0, "qy": 0.0, "qz": 0.0, "qw": 1.0}'
+BASALT_OK = (
+    '{"value0": {"T_imu_cam": [POSE, POSE2], "intrinsics": [CAM, CAM], "resolution": [[100, 96], [100, 96]]}}'.replace(
+        "POSE2", _BASALT_POSE.replace('"qy": 0.0', '"qy": 1.0').replace('"qw": 1.0', '"qw": 0.0')
+    )
+    .replace("POSE", _BASALT_POSE)
+    .replace("CAM", _BASALT_CAM)
+)
+OPENCV_CAM = """   -
+      image_width: 100
+      image_height: 96
+      camera_matrix: !!opencv-matrix
+         rows: 3
+         cols: 3
+         dt: d
+         data: [ 30., 0., 49.3, 0., 30., 47.6, 0., 0., 1. ]
+      distortion_coefficients: !!opencv-matrix
+         rows: 1
+         cols: 4
+         dt: d
+         data: [ 0.01, -0.002, 0.0003, 0. ]
+"""
+OPENCV_POSE = """      R: !!opencv-matrix
+         rows: 3
+         cols: 3
+         dt: d
+         data: [ -1., 0., 0., 0., 1., 0., 0., 0., -1. ]
+      T: !!opencv-matrix
+         rows: 3
+         cols: 1
+         dt: d
+         data: [ 0., 0., -0.2 ]
+"""
+OPENCV_OK = "%YAML:1.0\n---\ncameras:\n" + OPENCV_CAM + OPENCV_CAM + OPENCV_POSE
+COLMAP_CAMERAS = "1 OPENCV_FISHEYE 100 96 30 30 49.8 48.1 0.01 0 0 0\n2 FOV 100 96 20 20 49.8 48.1 0.9\n"
+COLMAP_IMAGES = "1 1 0 0 0 0 0 -0.1 1 cam1/1.png\n\n2 0 0 1 0 0 0 -0.1 2 cam2/1.png\n\n"
+
+
+def _ocam_text(edit=lambda lines: lines) -> str:
+    from rigsim import load_rig
+
+    cam = load_rig("omnimvs-urban").cameras[0].camera
+    lines = [
+        f"{len(cam.poly)} " + " ".join(map(repr, cam.poly)),
+        f"{len(cam.inv_poly)} " + " ".join(map(repr, cam.inv_poly)),
+        " ".join(map(repr, cam.center_rc)),
+        " ".join(map(repr, cam.affine)),
+        f"{cam.height} {cam.width}",
+    ]
+    return "#OCamCalib calib_results.txt\n\n" + "\n\n".join(edit(lines)) + "\n"
+
+
+_BIG = "# padding\n" * 120_000  # 1.2 MB of comments: over the 1 MB calibration limit
+
+CALIB_CASES = [  # id, format, {file: text}, extra argv, names the message must contain
+    ("kalibr-too-big", "kalibr", {"c.yaml": KALIBR_OK + _BIG}, [], ["c.yaml", "larger than"]),
+    ("kalibr-not-utf8", "kalibr", {"c.yaml": b"cam0: \xff\xfe"}, [], ["c.yaml", "UTF-8"]),
+    ("kalibr-not-yaml", "kalibr", {"c.yaml": "cam0: [unclosed\n"}, [], ["c.yaml", "not valid YAML"]),
+    (
+        "kalibr-python-tag",
+        "kalibr",
+        {"c.yaml": "cam0: !!python/object/apply:os.system ['true']\n"},
+        [],
+        ["c.yaml", "YAML"],
+    ),
+    ("kalibr-no-cameras", "kalibr", {"c.yaml": "foo: 1\n"}, [], ["c.yaml", "cam0"]),
+    ("kalibr-no-chain", "kalibr", {"c.yaml": KALIBR_OK.split("  T_cn_cnm1")[0]}, [], ["c.yaml", "cam1.T_cn_cnm1"]),
+    (
+        "kalibr-short-intrinsics",
+        "kalibr",
+        {"c.yaml": KALIBR_OK.replace("[-0.2, 0.6, 25.0, 25.0, 49.3, 47.6]", "[-0.2, 0.6, 25.0]")},
+        [],
+        ["c.yaml", "cam0.intrinsics", "6 numbers"],
+    ),
+    (
+        "kalibr-unknown-model",
+        "kalibr",
+        {"c.yaml": KALIBR_OK.replace("model: ds", "model: scaramuzza")},
+        [],
+        ["cam0.camera_model"],
+    ),
+    (
+        "kalibr-omni-equi",
+        "kalibr",
+        {
+            "c.yaml": KALIBR_OK.replace(
+                "camera_model: pinhole\n  intrinsics: [", "camera_model: omni\n  intrinsics: [1.0, "
+            )
+        },
+        [],
+        ["cam1.distortion_model", "omni-equidistant"],
+    ),
+    (
+        "kalibr-resolution-fraction",
+        "kalibr",
+        {"c.yaml": KALIBR_OK.replace("resolution: [100, 96]\ncam1", "resolution: [100.5, 96]\ncam1")},
+        [],
+        ["cam0.resolution", "integers"],
+    ),
+    (
+        "kalibr-not-rigid",
+        "kalibr",
+        {"c.yaml": KALIBR_OK.replace("- [-1.0, 0.0, 0.0, 0.0]", "- [-2.0, 0.0, 0.0, 0.0]")},
+        [],
+        ["cam1.T_cn_cnm1", "rotation"],
+    ),
+    (
+        "kalibr-bad-ds-alpha",
+        "kalibr",
+        {"c.yaml": KALIBR_OK.replace("[-0.2, 0.6,", "[-0.2, 1.6,")},
+        [],
+        ["c.yaml", "cam0 (kalibr ds-none)", "alpha"],
+    ),
+    ("basalt-not-json", "basalt", {"c.json": "{value0: 1"}, [], ["c.json", "not valid JSON"]),
+    (
+        "basalt-no-intrinsics",
+        "basalt",
+        {"c.json": '{"value0": {"T_imu_cam": [], "resolution": []}}'},
+        [],
+        ["intrinsics"],
+    ),
+    (
+        "basalt-unknown-type",
+        "basalt",
+        {"c.json": BASALT_OK.replace('"kb4"', '"pinhole-radtan8"')},
+        [],
+        ["intrinsics[0].camera_type"],
+    ),
+    (
+        "basalt-quaternion",
+        "basalt",
+        {"c.json": BASALT_OK.replace('"qw": 1.0', '"qw": 2.0', 1)},
+        [],
+        ["T_imu_cam[0]", "unit quaternion"],
+    ),
+    (
+        "basalt-count",
+        "basalt",
+        {"c.json": BASALT_OK.replace('"resolution": [[100, 96], [100, 96]]', '"resolution": [[100, 96]]')},
+        [],
+        ["resolution", "2 entries"],
+    ),
+    (
+        "basalt-missing-k4",
+        "basalt",
+        {"c.json": BASALT_OK.replace(', "k4": 0.0', "")},
+        [],
+        ["intrinsics[0].intrinsics", "k4"],
+    ),
+    ("opencv-no-header", "opencv", {"r.yaml": OPENCV_OK.replace("%YAML:1.0\n", "")}, [], ["r.yaml", "%YAML:1.0"]),
+    (
+        "opencv-matrix-data",
+        "opencv",
+        {"r.yaml": OPENCV_OK.replace("0.0003, 0. ]", "0.0003 ]", 1)},
+        [],
+        ["cameras[0].distortion_coefficients.data", "4 numbers"],
+    ),
+    (
+        "opencv-skew",
+        "opencv",
+        {"r.yaml": OPENCV_OK.replace("[ 30., 0., 49.3", "[ 30., 0.5, 49.3", 1)},
+        [],
+        ["cameras[0].camera_matrix", "skew"],
+    ),
+    ("opencv-no-pose", "opencv", {"r.yaml": OPENCV_OK.replace(OPENCV_POSE, "")}, [], ["cameras[1].R"]),
+    (
+        "opencv-nd-matrix",
+        "opencv",
+        {"r.yaml": OPENCV_OK.replace("!!opencv-matrix", "!!opencv-nd-matrix", 1)},
+        [],
+        ["r.yaml", "nd-matrix"],
+    ),
+    (
+        "opencv-unknown-key",
+        "opencv",
+        {"r.yaml": OPENCV_OK.replace("      image_width: 100\n", "      image_widht: 100\n", 1)},
+        [],
+        ["cameras[0]", "image_widht"],
+    ),
+    ("colmap-no-images", "colmap", {"cameras.txt": COLMAP_CAMERAS}, [], ["images.txt", "no such file"]),
+    (
+        "colmap-param-count",
+        "colmap",
+        {"cameras.txt": COLMAP_CAMERAS.replace(" 0.9\n", "\n"), "images.txt": COLMAP_IMAGES},
+        [],
+        ["cameras.txt", "line 2", "PARAMS", "5 numbers"],
+    ),
+    (
+        "colmap-unseen-camera",
+        "colmap",
+        {"cameras.txt": COLMAP_CAMERAS, "images.txt": COLMAP_IMAGES.split("\n\n")[0] + "\n\n"},
+        [],
+        ["images.txt", "camera(s) [2]"],
+    ),
+    (
+        "colmap-not-a-number",
+        "colmap",
+        {"cameras.txt": COLMAP_CAMERAS, "images.txt": COLMAP_IMAGES.replace("0 0 -0.1 1", "0 zero -0.1 1")},
+        [],
+        ["images.txt", "line 1", "TY"],
+    ),
+    ("ocam-no-poses", "ocamcalib", {"a.txt": _ocam_text(), "b.txt": _ocam_text()}, [], ["--poses"]),
+    (
+        "ocam-pose-count",
+        "ocamcalib",
+        {"a.txt": _ocam_text(), "b.txt": _ocam_text()},
+        ["--poses", "omnimvs-urban"],
+        ["--poses", "4 cameras but 2"],
+    ),
+    (
+        "ocam-poly-count",
+        "ocamcalib",
+        {"a.txt": _ocam_text(lambda ls: ["9" + ls[0][1:], *ls[1:]])},
+        ["--poses", "omnimvs-urban"],
+        ["a.txt", "line 3", "ss", "coefficients"],
+    ),
+    (
+        "ocam-flipped-poly",
+        "ocamcalib",
+        {"a.txt": _ocam_text(lambda ls: [ls[0].replace(" -", " "), *ls[1:]])},
+        ["--poses", "omnimvs-urban"],
+        ["a.txt", "a0"],
+    ),
+    ("ocam-short", "ocamcalib", {"a.txt": "5 -1 0 1 2 3\n"}, ["--poses", "omnimvs-urban"], ["a.txt", "5 data lines"]),
+    ("max-fov", "kalibr", {"c.yaml": KALIBR_OK}, ["--max-fov", "400"], ["--max-fov"]),
+    ("min-depth", "kalibr", {"c.yaml": KALIBR_OK}, ["--min-depth", "0"], ["--min-depth"]),
+    ("poses-not-ocam", "kalibr", {"c.yaml": KALIBR_OK}, ["--poses", "omnimvs-urban"], ["--poses", "ocamcalib"]),
+]
+
+
+@pytest.mark.parametrize("fmt, files, extra, names", [c[1:] for c in CALIB_CASES], ids=[c[0] for c in CALIB_CASES])
+def test_malformed_calibration_is_refused(tmp_path, user_error, fmt, files, extra, names):
+    src = tmp_path / "in"
+    src.mkdir()
+    for name, text in files.items():
+        (src / name).write_bytes(text if isinstance(text, bytes) else text.encode())
+    paths = [src] if fmt == "colmap" else [src / n for n in files]
+    if fmt == "ocamcalib" and len(files) == 1:
+        paths = paths * 4  # the same lens four times, so that the pose count fits
+    out = tmp_path / "out" / "config.yaml"
+    user_error(main, ["rig", "import", *paths, "--format", fmt, "--out", out, *extra], names=names)
+    assert not out.parent.exists()
+
+
+def test_the_good_calibrations_of_the_malformed_cases_import(tmp_path, capsys):
+    """The bases of CALIB_CASES are valid: each case fails for its own edit only."""
+    for fmt, files in [
+        ("kalibr", {"c.yaml": KALIBR_OK}),
+        ("basalt", {"c.json": BASALT_OK}),
+        ("opencv", {"r.yaml": OPENCV_OK}),
+        ("colmap", {"cameras.txt": COLMAP_CAMERAS, "images.txt": COLMAP_IMAGES}),
+    ]:
+        src = tmp_path / fmt
+        src.mkdir()
+        for name, text in files.items():
+            (src / name).write_text(text)
+        paths = [src] if fmt == "colmap" else [src / n for n in files]
+        assert main(["rig", "import", *map(str, paths), "--format", fmt, "--out", str(tmp_path / f"{fmt}.yaml")]) == 0
+    src = tmp_path / "ocam"
+    src.mkdir()
+    (src / "a.txt").write_text(_ocam_text())
+    argv = ["rig", "import", *[str(src / "a.txt")] * 4, "--format", "ocamcalib", "--poses", "omnimvs-urban"]
+    assert main([*argv, "--out", str(tmp_path / "ocam.yaml")]) == 0
+
+
+def test_rig_export_refusals(tmp_path, user_error):
+    out = tmp_path / "out"
+    user_error(
+        main,
+        ["rig", "export", "omnimvs-urban", "--format", "kalibr", "--out", out / "c.yaml"],
+        names=["camera 1", "ocam", "kalibr"],
+    )
+    user_error(
+        main, ["rig", "export", "omnimvs-urban", "--format", "colmap", "--out", out], names=["colmap", "OPENCV_FISHEYE"]
+    )
+    existing = tmp_path / "mine.yaml"
+    existing.write_text("mine")
+    user_error(
+        main,
+        ["rig", "export", "equidistant-220", "--format", "kalibr", "--out", existing],
+        names=[str(existing), "--force"],
+    )
+    src = tmp_path / "in.yaml"
+    src.write_text(KALIBR_OK)
+    user_error(main, ["rig", "import", src, "--format", "kalibr", "--out", existing], names=[str(existing), "--force"])
+    assert existing.read_text() == "mine" and not out.exists()
