@@ -46,6 +46,8 @@ from .config import OmniDSConfigError
 from .data import FrameSample, OmniFrames, collate_frames
 
 CHECKPOINT_FORMAT = "omnids-checkpoint/1"
+RESUME_MAY_CHANGE = ("time_limit_s", "threads")
+"""Training-config fields a resumed run may change: they set how fast it runs, not what it computes."""
 TRAINING_STATE_KEYS = ("format", "task", "step", "model", "optimizer", "scheduler", "rng", "train_config", "history")
 
 log = logging.getLogger("omnids.train")
@@ -119,6 +121,11 @@ class TrainConfig:
     """auto | cpu | cuda | cuda:N"""
     time_limit_s: float = 0.0
     """Stop (with a checkpoint) after this wall time; 0 = no limit. Resume continues."""
+    threads: int = 0
+    """torch CPU threads while the run trains (restored after); 0 = leave torch's count as it is (its default:
+    one per core). On a machine busy with other work, fewer threads than cores are faster (docs/training.md,
+    "Speed"); `omnids train --threads` sets it. A resume may change it (the steps then continue to float
+    rounding, not bit for bit: the summation order of the CPU kernels depends on the thread count)."""
 
     def __post_init__(self) -> None:
         for name in ("steps", "batch_size", "ckpt_every", "log_every"):
@@ -144,7 +151,7 @@ class TrainConfig:
             self.grad_clip,
         )
         _check(self.iters is None or self.iters >= 1, "iters", "null or an integer >= 1", self.iters)
-        for name in ("val_every", "snapshot_every", "num_workers", "seed"):
+        for name in ("val_every", "snapshot_every", "num_workers", "seed", "threads"):
             _check(getattr(self, name) >= 0, name, "an integer >= 0", getattr(self, name))
         _check(
             math.isfinite(self.time_limit_s) and self.time_limit_s >= 0,
@@ -164,6 +171,33 @@ class TrainConfig:
         if self.epochs is None:
             return self
         return replace(self, steps=max(1, math.ceil(self.epochs * num_samples / (self.batch_size * world))))
+
+
+def auto_threads() -> int:
+    """The torch CPU thread count `--threads auto` picks: the cores not busy with other work when the command
+    starts (CPU count minus the 1-minute load average, rounded), at least 1 and at most torch's default.
+    On an idle machine that is every core; on a shared one, fewer threads than cores avoid threads waiting
+    on each other (measured in docs/perf/model.md: 1 thread 2.9-4.6x faster per step than 2 on a busy
+    2-core machine, 2 threads 1.58x faster than 1 on the idle one)."""
+    cores = os.cpu_count() or 1
+    try:
+        busy = os.getloadavg()[0]
+    except OSError:  # not available on this platform
+        busy = 0.0
+    return max(1, min(torch.get_num_threads(), cores - round(busy)))
+
+
+def parse_threads(text: str) -> int:
+    """`--threads` value: 'auto' (auto_threads) or an integer >= 1."""
+    if text == "auto":
+        return auto_threads()
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise OmniDSConfigError(f"--threads {text!r}: expected 'auto' or an integer >= 1")
+    return n
 
 
 def train_config_from_mapping(data: Any, source: str, overrides: Sequence[str] = ()) -> TrainConfig:
@@ -411,7 +445,8 @@ def train(
     device = resolve_device(cfg.device, int(os.environ.get("LOCAL_RANK", "0")))
     dinfo = init_distributed(device)
     cfg = cfg.resolved(sum(len(d) for d in datasets), dinfo.world)
-    run_record = _plain_record({**run_record, "train_config": typed.to_plain(cfg)})
+    threads = cfg.threads or torch.get_num_threads()
+    run_record = _plain_record({**run_record, "train_config": typed.to_plain(cfg), "torch_threads": threads})
     handler = None
     if dinfo.main:
         out.mkdir(parents=True, exist_ok=True)
@@ -420,6 +455,8 @@ def train(
         log.addHandler(handler)
     level = log.level
     log.setLevel(logging.INFO)
+    threads_before = torch.get_num_threads()
+    torch.set_num_threads(threads)
     try:
         with _StopOnSignal() as stop:
             return _train(
@@ -439,6 +476,7 @@ def train(
                 files or {},
             )
     finally:
+        torch.set_num_threads(threads_before)
         log.setLevel(level)
         if handler is not None:
             log.removeHandler(handler)
@@ -481,12 +519,12 @@ def _train(
         defaults = typed.to_plain(TrainConfig())
         stored = {**defaults, **ckpt["train_config"]}
         now = typed.to_plain(cfg)
-        changed = sorted(k for k in now if k != "time_limit_s" and stored.get(k) != now[k])
+        changed = sorted(k for k in now if k not in RESUME_MAY_CHANGE and stored.get(k) != now[k])
         if changed:
             raise RunFolderError(
                 f"{last}: cannot resume with a different training config ({', '.join(changed)} "
-                "changed); an exact resume needs the same settings (only train.time_limit_s may "
-                "change)"
+                "changed); an exact resume needs the same settings (only "
+                f"{' and '.join('train.' + k for k in RESUME_MAY_CHANGE)} may change)"
             )
         check_state_dict(last, "model", ckpt["model"], module.state_dict())
         module.load_state_dict(ckpt["model"])
@@ -508,7 +546,15 @@ def _train(
     elif resume:
         log.info("no checkpoint in %s: starting at step 0", out)
     if start == 0:
-        log.info("%s: %d steps of batch %d on %s (%s)", task.name, cfg.steps, cfg.batch_size, device, out)
+        log.info(
+            "%s: %d steps of batch %d on %s, %d torch threads (%s)",
+            task.name,
+            cfg.steps,
+            cfg.batch_size,
+            device,
+            torch.get_num_threads(),
+            out,
+        )
     train_module = module
     if dinfo.world > 1:
         train_module = torch.nn.parallel.DistributedDataParallel(

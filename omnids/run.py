@@ -200,6 +200,7 @@ def environment() -> dict[str, Any]:
         "numpy": str(np.__version__),
         "omnirig": rigsim.__version__,
         "cuda": torch.cuda.is_available(),
+        "torch_threads": torch.get_num_threads(),
     }
 
 

@@ -31,6 +31,12 @@ EPILOG = """examples:
 """
 
 
+THREADS_HELP = (
+    "torch CPU threads: an integer, or auto = the cores not busy with other work when the command starts "
+    "(fewer threads than cores run faster on a shared machine; recorded in the run) [auto]"
+)
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="omnids",
@@ -66,6 +72,7 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--dino-weights", help="local DINOv3 weights file (Meta .pth, timm or HF safetensors)")
     t.add_argument("--no-augment", action="store_true", help="no photometric augmentation")
     t.add_argument("--seed", type=int, help="seed (same as train.seed=N)")
+    t.add_argument("--threads", default="auto", help=THREADS_HELP + " (same as train.threads=N)")
     t.add_argument("overrides", nargs="*", help="dotted key=value, e.g. model.update.iters=4 train.steps=100")
 
     d = sub.add_parser("distill", help="distil the dual-stream encoder into the MobileNetV2 student (paper 3.6)")
@@ -81,6 +88,7 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--out", required=True, help="run folder of the student (checkpoints, logs, model.pt)")
     d.add_argument("--resume", action="store_true", help="continue the run in --out exactly where it stopped")
     d.add_argument("--seed", type=int, help="seed (same as train.seed=N)")
+    d.add_argument("--threads", default="auto", help=THREADS_HELP + " (same as train.threads=N)")
     d.add_argument("overrides", nargs="*", help="train.steps=..., train.lr=...")
 
     for name, helptext in (
@@ -119,6 +127,7 @@ def _parser() -> argparse.ArgumentParser:
         )
         q.add_argument("--iters", type=int, help="refinement iterations [the model's]")
         q.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N [cpu]")
+        q.add_argument("--threads", default="auto", help=THREADS_HELP)
         q.add_argument("--image-scale", type=float, help="resample images by this factor (model or sweep)")
         q.add_argument("--point-cloud", action="store_true", help="also write coloured PLY point clouds")
         if name == "eval":
@@ -196,11 +205,17 @@ def _latency_table(r: dict) -> str:
 def _dispatch(args: argparse.Namespace) -> int:
     _check_names(args)
     from omnids import run
-    from omnids.engine import TrainingInterrupted
+    from omnids.engine import TrainingInterrupted, parse_threads
+
+    threads = parse_threads(args.threads) if hasattr(args, "threads") else None
+    thread_override = [f"train.threads={threads}"]  # --threads as train.threads ...
+    if any(o.startswith("train.threads=") for o in getattr(args, "overrides", [])):
+        thread_override = []  # ... unless the overrides name it themselves
 
     try:
         if args.command == "train":
             overrides = list(args.overrides) + ([f"train.seed={args.seed}"] if args.seed is not None else [])
+            overrides += thread_override
             res = run.run_train(
                 args.config,
                 args.data,
@@ -222,11 +237,15 @@ def _dispatch(args: argparse.Namespace) -> int:
                 print("validation:", json.dumps(res.validation[-1]))
         elif args.command == "distill":
             overrides = list(args.overrides) + ([f"train.seed={args.seed}"] if args.seed is not None else [])
+            overrides += thread_override
             res = run.run_distill(
                 args.teacher, args.data, args.out, overrides, split=args.split, resume=args.resume, config=args.config
             )
             print(f"distilled to step {res.step}, last loss {res.last_loss:.5f}; student model: {args.out}/model.pt")
         elif args.command in ("predict", "eval"):
+            import torch
+
+            torch.set_num_threads(threads)  # recorded in prediction.json (environment)
             kw = dict(
                 method=args.method,
                 checkpoint=args.checkpoint,

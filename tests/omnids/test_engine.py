@@ -228,3 +228,34 @@ def test_snapshots_keep_the_exported_model_of_every_kth_step(toy_data, tmp_path)
     assert [s for p, s in exported if p.parent.name == "snapshots"] == [3, 6]
     with pytest.raises(ValueError, match="snapshot_every"):
         dataclasses.replace(cfg, snapshot_every=-1)
+
+
+def test_threads_are_set_for_the_run_recorded_and_restored(toy_data, tmp_path):
+    import json
+
+    from omnids.engine import auto_threads, parse_threads
+
+    before = torch.get_num_threads()
+    seen = []
+
+    class Probe(SupervisedTask):
+        def loss(self, module, batch, iters):
+            seen.append(torch.get_num_threads())
+            return super().loss(module, batch, iters)
+
+    def run(threads, **kw):
+        torch.manual_seed(0)
+        cfg = toy_config(2, threads=threads)
+        return train(Probe(ToyDepthNet()), [toy_data], [1.0], cfg, tmp_path / "run", {}, progress=False, **kw)
+
+    run(1, stop_at_step=1)
+    assert seen == [1] and torch.get_num_threads() == before
+    record = json.loads((tmp_path / "run/run.json").read_text())
+    assert record["torch_threads"] == 1 and record["train_config"]["threads"] == 1
+    # another thread count may resume the run: it changes the speed, not what is computed
+    assert run(2, resume=True).step == 2 and seen == [1, 2] and torch.get_num_threads() == before
+    assert 1 <= auto_threads() <= torch.get_num_threads()
+    assert parse_threads("3") == 3 and parse_threads("auto") == auto_threads()
+    for bad in ("0", "-1", "two"):
+        with pytest.raises(ValueError, match="--threads"):
+            parse_threads(bad)

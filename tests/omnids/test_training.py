@@ -131,3 +131,26 @@ def test_shipped_model_is_the_default_and_says_so(tmp_path, caplog):
     assert "shipped" in caplog.text
     doc = json.loads((tmp_path / "p/prediction.json").read_text())
     assert doc["checkpoint"] == str(ckpt) and doc["provenance"]["dino_weights"].startswith("not used")
+
+
+def test_cli_train_threads_are_recorded(tiny_setup, tmp_path):
+    """`omnids train --threads 1`: the run trains on one torch thread and says so in config.yaml and run.json
+    (and the process's own count is restored); a bad value is a one-line user error."""
+    import json
+
+    import yaml
+
+    from omnirig.cli.omnids import main
+
+    root = tiny_setup[0]
+    before = torch.get_num_threads()
+    out = tmp_path / "run"
+    args = ["train", "--config", "tiny", "--data", str(root), "--out", str(out), "--threads", "1", "--no-augment"]
+    assert main([*args, *TINY, "train.steps=1"]) == 0
+    assert yaml.safe_load((out / "config.yaml").read_text())["train"]["threads"] == 1
+    record = json.loads((out / "run.json").read_text())
+    assert record["torch_threads"] == 1 and record["train_config"]["threads"] == 1
+    assert torch.get_num_threads() == before
+    assert (
+        main(["train", "--config", "tiny", "--data", str(root), "--out", str(tmp_path / "r2"), "--threads", "0"]) == 2
+    )
