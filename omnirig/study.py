@@ -12,6 +12,7 @@ Layout of --out:
     study_config.yaml          the resolved configuration (rerun with the same options to resume)
     rigs/<label>/config.yaml   derived rigs (rings, changed lenses) as OmniMVS configs
     data/<label>/              one rendered dataset per rig (resumes per frame, like `rigsim render`)
+    data/prior-train/          the blind prior's training frames (method prior: seed + 1, the first rig, GT only)
     pred/<label>/<method>/     predictions (`omnids predict` format)
     results/<label>/<method>.<protocol>.json   `omnibench score` results
     figures/*.png              the report's figures

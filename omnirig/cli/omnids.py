@@ -112,7 +112,8 @@ def _parser() -> argparse.ArgumentParser:
         )
         q.add_argument("--train-split", default="train", help="split of every --train dataset [train]")
         q.add_argument(
-            "--prior-cache", help="folder of cached priors [$OMNIBENCH_CACHE/omnids-prior, else ~/.cache/omnibench]"
+            "--prior-cache",
+            help="folder of cached priors [$OMNIBENCH_CACHE/omnids-prior, else ~/.cache/omnibench/omnids-prior]",
         )
         q.add_argument("--checkpoint", help="model checkpoint [the shipped CPU model]")
         q.add_argument(
