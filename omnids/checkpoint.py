@@ -11,14 +11,21 @@ which restores tensors and plain values (dicts, lists, tuples, numbers, strings,
 anything that would run code while unpickling. Every writer stores only such values, and
 `write_checkpoint` proves it before the file exists by reading its own bytes back the same way. A file
 that cannot be used (missing, empty, truncated, not a torch file, not a mapping, missing fields, weights
-that do not fit the config, non-finite weights) raises `CheckpointError`, naming the file and what is
-wrong. Writes are atomic (`rigsim.config.atomic_write_bytes`): a crash or a full disk leaves the
+that do not fit the config, non-finite or absurdly large weights) raises `CheckpointError`, naming the file
+and what is wrong.
+
+Integrity: `write_checkpoint` records the SHA-256 of every weight mapping it stores (`state_dict` of a model
+checkpoint, `model` of a training state) in `weights_sha256`, and `read_checkpoint` recomputes it: a bit flipped
+in the weights after writing is refused instead of loading silently. Checkpoints written before (the shipped
+weights among them) have no record and are accepted as they are. A training state whose `step` exceeds the
+steps its own `train_config` asked for is refused. Writes are atomic (`rigsim.config.atomic_write_bytes`): a crash or a full disk leaves the
 previous file as it was.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import io
 import logging
 import math
@@ -32,11 +39,11 @@ from typing import Any
 
 import torch
 
-from omnicore.errors import UserError
+from omnicore.errors import UserError, show
 from omnicore.files import atomic_write_bytes
 from rigsim import RigConfig
 
-from .config import config_from_dict, config_to_dict
+from .config import OmniDSConfigError, config_from_dict, config_to_dict
 from .factory import build_model
 from .models.encoders import DualStreamEncoder
 from .models.network import OmniDS
@@ -44,6 +51,13 @@ from .models.network import OmniDS
 log = logging.getLogger("omnids")
 
 MODEL_KEYS = ("state_dict", "config", "provenance")
+WEIGHT_FIELDS = ("state_dict", "model")
+"""Top-level fields holding weights (a model checkpoint's `state_dict`, a training state's `model`): their
+SHA-256 is recorded in `weights_sha256` when written and checked when read."""
+HASH_FIELD = "weights_sha256"
+MAX_ABS_WEIGHT = 1e6
+"""Largest magnitude a stored floating-point weight or statistic may have. The shipped model's largest is 43 (a
+batch-norm running variance); values near float32's limit are finite yet make every prediction NaN."""
 
 
 class CheckpointError(UserError, ValueError):
@@ -57,11 +71,34 @@ class CheckpointWriteError(UserError, OSError):
 # --------------------------------------------------------------------------------------------------
 # The two primitives: bytes <-> a mapping of tensors and plain values
 # --------------------------------------------------------------------------------------------------
+def weights_sha256(weights: Mapping[str, torch.Tensor]) -> str:
+    """SHA-256 over a weight mapping: every entry's name, dtype, shape and bytes, in name order (independent of
+    the device and of how the file was written)."""
+    h = hashlib.sha256()
+    for name in sorted(weights):
+        t = weights[name].detach().to("cpu").contiguous()
+        h.update(f"{name}\0{t.dtype}\0{tuple(t.shape)}\0".encode())
+        if t.numel():
+            h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+    return h.hexdigest()
+
+
+def _weight_mappings(payload: Mapping[str, Any]) -> dict[str, Mapping[str, torch.Tensor]]:
+    return {
+        k: payload[k]
+        for k in WEIGHT_FIELDS
+        if isinstance(payload.get(k), Mapping) and all(isinstance(v, torch.Tensor) for v in payload[k].values())
+    }
+
+
 def write_checkpoint(path: str | os.PathLike, payload: Mapping[str, Any]) -> None:
-    """torch.save `payload` to memory, check that `torch.load(weights_only=True)` reads it back, then
-    write it atomically. A payload holding anything but tensors and plain values is a bug (TypeError)."""
+    """torch.save `payload` (with `weights_sha256` of its weight fields added) to memory, check that
+    `torch.load(weights_only=True)` reads it back, then write it atomically. A payload holding anything but
+    tensors and plain values is a bug (TypeError)."""
+    payload = dict(payload)
+    payload[HASH_FIELD] = {k: weights_sha256(v) for k, v in _weight_mappings(payload).items()}
     buf = io.BytesIO()
-    torch.save(dict(payload), buf)
+    torch.save(payload, buf)
     data = buf.getvalue()
     try:
         torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
@@ -116,8 +153,51 @@ def read_checkpoint(
         raise CheckpointError(f"{path}: expected a mapping of fields at the top level, got {type(ckpt).__name__}")
     missing = [k for k in required if k not in ckpt]
     if missing:
-        raise CheckpointError(f"{path}: missing field(s) {missing} (have {sorted(map(str, ckpt))[:8]})")
+        raise CheckpointError(f"{path}: missing field(s) {missing} (have {show(sorted(map(str, ckpt)))})")
+    check_integrity(path, ckpt)
+    check_step(path, ckpt)
     return ckpt
+
+
+def check_integrity(path: str | os.PathLike, ckpt: Mapping[str, Any]) -> None:
+    """Recompute the recorded SHA-256 of each weight field (`weights_sha256`); a checkpoint without the record
+    (written before it existed) is accepted, one whose weights do not give the recorded hash is refused."""
+    if HASH_FIELD not in ckpt:
+        return
+    recorded = ckpt[HASH_FIELD]
+    if not isinstance(recorded, Mapping) or not all(
+        isinstance(v, str) and re.fullmatch(r"[0-9a-f]{64}", v) for v in recorded.values()
+    ):
+        raise CheckpointError(
+            f"{path}: field '{HASH_FIELD}': expected a mapping of field name to SHA-256 (64 hex digits), "
+            f"got {show(recorded)}"
+        )
+    for name, expected in recorded.items():
+        weights = ckpt.get(name)
+        if not isinstance(weights, Mapping) or not all(isinstance(v, torch.Tensor) for v in weights.values()):
+            raise CheckpointError(
+                f"{path}: field '{show(name)}': recorded in '{HASH_FIELD}' but not a mapping of tensors"
+            )
+        actual = weights_sha256(weights)
+        if actual != expected:
+            raise CheckpointError(
+                f"{path}: field '{name}': the weights' SHA-256 is {actual[:16]}..., the checkpoint records "
+                f"{expected[:16]}... ('{HASH_FIELD}.{name}'): the file was changed or damaged after it was written"
+            )
+
+
+def check_step(path: str | os.PathLike, ckpt: Mapping[str, Any]) -> None:
+    """A training state's `step` must be an integer from 0 to the steps its own `train_config` asked for."""
+    if "step" not in ckpt or not isinstance(ckpt.get("train_config"), Mapping):
+        return
+    step, steps = ckpt["step"], ckpt["train_config"].get("steps")
+    if isinstance(step, bool) or not isinstance(step, int) or step < 0:
+        raise CheckpointError(f"{path}: field 'step': expected an integer >= 0, got {show(step)}")
+    if isinstance(steps, int) and not isinstance(steps, bool) and step > steps:
+        raise CheckpointError(
+            f"{path}: field 'step': {step} is beyond the {steps} steps of its own run "
+            "('train_config.steps'); not a checkpoint of that run"
+        )
 
 
 def check_state_dict(path: str | os.PathLike, field: str, given: Any, expected: Mapping[str, torch.Tensor]) -> None:
@@ -142,6 +222,14 @@ def check_state_dict(path: str | os.PathLike, field: str, given: Any, expected: 
                 f"config builds for this rig, which expects {tuple(expected[k].shape)}"
             )
     check_finite(path, field, given)
+    for k, v in given.items():
+        if v.is_floating_point() and v.numel() and float(v.abs().max()) > MAX_ABS_WEIGHT:
+            big = int((v.abs() > MAX_ABS_WEIGHT).sum())
+            raise CheckpointError(
+                f"{path}: field '{field}.{k}': {big} of {v.numel()} values exceed {MAX_ABS_WEIGHT:g} in magnitude "
+                f"(largest {float(v.abs().max()):.3g}); no trained model holds such weights (they overflow every "
+                "prediction to NaN)"
+            )
 
 
 def check_finite(path: str | os.PathLike, field: str, tensors: Mapping[str, Any]) -> None:
@@ -204,7 +292,12 @@ def load_checkpoint(
         raise CheckpointError(
             f"{path}: field 'provenance': expected a mapping, got {type(ckpt['provenance']).__name__}"
         )
-    stored = config_from_dict(ckpt["config"], f"{path}: field 'config'")
+    try:
+        stored = config_from_dict(ckpt["config"], f"{path}: field 'config'")
+    except OmniDSConfigError as exc:  # e.g. the version check, whose message names only the key
+        if str(exc).startswith(str(path)):
+            raise
+        raise CheckpointError(f"{path}: field 'config': {exc}") from None
     model_cfg = stored.model
     if image_scale is not None:
         model_cfg = dataclasses.replace(
@@ -234,6 +327,9 @@ __all__ = [
     "read_checkpoint",
     "check_state_dict",
     "check_finite",
+    "check_integrity",
+    "check_step",
+    "weights_sha256",
     "checkpoint_dict",
     "save_checkpoint",
     "load_checkpoint",

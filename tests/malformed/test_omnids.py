@@ -5,6 +5,7 @@ exit status 2 and one line naming the file and the field, no traceback, and noth
 from __future__ import annotations
 
 import pickle
+from pathlib import Path
 
 import pytest
 import torch
@@ -16,6 +17,7 @@ from omnids.config import load_config
 from omnirig.cli.omnids import main
 
 # a CNN-only tiny model for the 96x100 images of the toy dataset (no DINO stream: fast to build)
+SHIPPED = Path(__file__).resolve().parents[2] / "omnids" / "weights" / "omnids-cpu.pt"
 TINY = ["model.input.image_scale=1.0", "model.context.use_dino=false", "model.context.deformable=false"]
 
 
@@ -39,6 +41,16 @@ class _Planted:
 
 
 def _variant(ckpt: dict, case: str, tmp_path) -> dict | list:
+    """A damaged copy of the good checkpoint. Except in the integrity cases, the recorded SHA-256 is dropped, as
+    in a checkpoint written elsewhere or before it was recorded, so that the case's own check is reached."""
+    if case == "bit_flip":  # the weights changed after writing, the record kept
+        sd = {k: v.clone() for k, v in ckpt["state_dict"].items()}
+        name = next(k for k, v in sd.items() if v.is_floating_point() and v.numel() > 1)
+        sd[name].view(-1)[0] = -sd[name].view(-1)[0] + 1.0
+        return {**ckpt, "state_dict": sd}
+    if case == "hash_not_hex":
+        return {**ckpt, "weights_sha256": {"state_dict": "not a hash"}}
+    ckpt = {k: v for k, v in ckpt.items() if k != "weights_sha256"}
     sd = dict(ckpt["state_dict"])
     name = next(k for k, v in sd.items() if v.is_floating_point() and v.ndim >= 2)
     if case == "missing_key":
@@ -60,6 +72,10 @@ def _variant(ckpt: dict, case: str, tmp_path) -> dict | list:
         return {**ckpt, "config": {**ckpt["config"], "modle": {}}}
     elif case == "planted_pickle":
         return {**ckpt, "provenance": _Planted(tmp_path / "PWNED")}
+    elif case == "huge_weights":  # finite, yet every prediction would overflow to NaN
+        sd[name] = torch.full_like(sd[name], 1e30)
+    elif case == "config_version":
+        return {**ckpt, "config": {**ckpt["config"], "version": 99}}
     return {**ckpt, "state_dict": sd}
 
 
@@ -73,6 +89,11 @@ CHECKPOINT_CASES = {  # case -> words the message must contain
     "config_not_mapping": ("field 'config'",),
     "config_unknown_key": ("field 'config'", "modle"),
     "planted_pickle": ("refused", "weights_only=True"),
+    # issue 28
+    "bit_flip": ("field 'state_dict'", "SHA-256", "changed or damaged"),
+    "hash_not_hex": ("field 'weights_sha256'", "64 hex digits"),
+    "huge_weights": ("field 'state_dict.", "exceed"),
+    "config_version": ("field 'config'", "version"),
 }
 
 
@@ -133,6 +154,61 @@ def test_train_init_and_distill_teacher_refuse_bad_checkpoints(good, tmp_path, u
     torch.save(_variant(ckpt, "nan_weights", tmp_path), nan)
     user_error(
         main, ["distill", "--teacher", nan, "--data", root, "--out", tmp_path / "student"], names=("nan.pt", "NaN")
+    )
+
+
+def test_a_bit_flipped_checkpoint_file_is_refused(good, tmp_path, user_error):
+    """A single bit flipped in the stored bytes of a weight tensor (not in the zip structure) used to load
+    silently; the recorded SHA-256 of the weights refuses it."""
+    root, path, ckpt = good
+    name, tensor = max(ckpt["state_dict"].items(), key=lambda kv: kv[1].numel())
+    data = bytearray(path.read_bytes())
+    at = data.find(tensor.numpy().tobytes()[:256])
+    assert at > 0, "the tensor's bytes are stored as they are"
+    data[at + 100] ^= 0x10
+    bad = tmp_path / "flipped.pt"
+    bad.write_bytes(bytes(data))
+    user_error(
+        main,
+        ["predict", "--data", root, "--out", tmp_path / "pred", "--checkpoint", bad],
+        names=("flipped.pt", "SHA-256"),
+    )
+
+
+def test_checkpoints_without_a_recorded_hash_still_load(good, tmp_path):
+    """The shipped weights and every checkpoint written before the record existed have no `weights_sha256`."""
+    from omnids.checkpoint import read_checkpoint
+
+    assert "weights_sha256" not in torch.load(SHIPPED, weights_only=True)
+    assert read_checkpoint(SHIPPED, ("state_dict",))["state_dict"]
+    _, path, ckpt = good
+    assert ckpt["weights_sha256"]["state_dict"]  # new checkpoints carry it
+    legacy = tmp_path / "legacy.pt"
+    torch.save({k: v for k, v in ckpt.items() if k != "weights_sha256"}, legacy)
+    assert read_checkpoint(legacy, ("state_dict",))["config"] == ckpt["config"]
+
+
+def test_train_resume_refuses_a_step_beyond_its_run(good, tmp_path, user_error):
+    root, _, _ = good
+    run = tmp_path / "run"
+    run.mkdir()
+    state = {
+        "format": "omnids-checkpoint/1",
+        "task": "stereo",
+        "step": 10**12,
+        "model": {},
+        "optimizer": {},
+        "scheduler": {},
+        "rng": {"torch": torch.get_rng_state()},
+        "train_config": {"steps": 2},
+        "history": [],
+    }
+    torch.save(state, run / "last.pt")
+    user_error(
+        main,
+        ["train", "--config", "tiny", "--data", root, "--out", run, "--resume", *TINY],
+        names=("last.pt", "field 'step'", "1000000000000", "train_config.steps"),
+        may_write=("run",),
     )
 
 
