@@ -1012,30 +1012,38 @@ CAMERA_MODELS: dict[str, type[CameraModel]] = {
 }
 
 
-def camera_from_params(model: str, image_size, max_fov_deg: float, params: dict[str, Any]) -> CameraModel:
-    """Build a non-OCam camera from `params_dict()` output (used by the config reader)."""
+def camera_from_params(
+    model: str,
+    image_size,
+    max_fov_deg: float,
+    params: Any,
+    source: str = "<camera>",
+    prefix: str = "params",
+) -> CameraModel:
+    """Build a camera from `params_dict()` output (the config reader's `params:` mapping) through the suite's one
+    typed-config mechanism (`omnicore.typed.from_mapping` against the model's own frozen dataclass): every key
+    must be a field of the model, with a value of its annotated type (a list of 4 numbers for `k`, ...); errors
+    name `source` and the dotted key under `prefix`. `to_plain(camera)` (image_size and max_fov_deg aside) is
+    the inverse."""
+    from omnicore.typed import from_mapping
+
     cls = CAMERA_MODELS.get(model)
     if cls is None:
         raise CameraError(f"unknown camera model {model!r}; expected one of {sorted(CAMERA_MODELS)}")
-    kwargs: dict[str, Any] = {}
-    for key, value in params.items():
-        try:
-            kwargs[key] = tuple(float(v) for v in value) if isinstance(value, list | tuple) else float(value)
-        except (TypeError, ValueError):
-            raise CameraError(
-                f"{model}: parameter {key!r}: expected a number or a list of numbers, got {value!r}"
-            ) from None
-        vals = kwargs[key] if isinstance(kwargs[key], tuple) else (kwargs[key],)
-        if not all(math.isfinite(v) for v in vals):
-            raise CameraError(f"{model}: parameter {key!r}: expected finite numbers, got {value!r}")
-        if key == "newton_iters":
-            kwargs[key] = int(kwargs[key])
-    if cls is OcamCamera and "center" in kwargs:
-        kwargs["center_rc"] = kwargs.pop("center")
-    try:
-        return cls(image_size=(int(image_size[0]), int(image_size[1])), max_fov_deg=float(max_fov_deg), **kwargs)
-    except TypeError as exc:
-        raise CameraError(f"{model}: bad parameters {sorted(params)}: {exc}") from None
+    if not isinstance(params, dict):
+        raise CameraError(f"{source}: config key '{prefix}': expected a mapping of {model} parameters, got {params!r}")
+    data = dict(params)
+    if cls is OcamCamera and "center" in data:
+        data["center_rc"] = data.pop("center")
+    for key in ("image_size", "max_fov_deg"):
+        if key in data:
+            raise CameraError(f"{source}: config key '{prefix}.{key}': given by the camera entry, not by {prefix}")
+    for key, value in data.items():
+        vals = value if isinstance(value, list | tuple) else [value]
+        if any(isinstance(v, float) and not math.isfinite(v) for v in vals):
+            raise CameraError(f"{source}: config key '{prefix}.{key}': expected finite numbers, got {value!r}")
+    data.update(image_size=[int(image_size[0]), int(image_size[1])], max_fov_deg=float(max_fov_deg))
+    return from_mapping(cls, data, source=source, prefix=prefix, error=CameraError)
 
 
 __all__ = [

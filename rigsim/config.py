@@ -414,9 +414,9 @@ def _parse_camera(path, i: int, c: Any) -> CameraEntry:
         if not isinstance(params, dict):
             raise _err(path, f"{p}.params", f"a mapping of {model} parameters", params)
         try:
-            camera = camera_from_params(model, size, max_fov, params)
+            camera = camera_from_params(model, size, max_fov, params, source=str(path), prefix=f"{p}.params")
         except CameraError as exc:
-            raise ConfigError(f"{path}: {p}.params: {exc}") from None
+            raise ConfigError(str(exc)) from None
     cam_id = c.get("cam_id", i + 1)
     if isinstance(cam_id, bool) or not isinstance(cam_id, int):
         raise _err(path, f"{p}.cam_id", "an integer", cam_id)

@@ -232,3 +232,83 @@ def test_typed_from_mapping_names_the_key_in_every_failure():
     with pytest.raises(TypedConfigError, match=r"f.yaml: config key 'inner': width must be > 0"):
         from_mapping(_Outer, {"name": "a", "inner": {"width": 0}}, source="f.yaml")
     assert from_mapping(_Outer, {"name": "a", "inner": None}) == _Outer("a")
+
+
+def _every_model_rig():
+    from rigsim import Rig
+    from rigsim.cameras import (
+        DoubleSphereCamera,
+        EnhancedUnifiedCamera,
+        FovCamera,
+        KannalaBrandtCamera,
+        MeiCamera,
+        UnifiedCamera,
+    )
+
+    size, pp = (96, 100), (49.3, 47.6)
+    cams = [
+        EquidistantCamera(size, 220.0, 25.0, pp),
+        KannalaBrandtCamera(size, 200.0, (30.0, 30.2), pp, (0.01, -0.002, 0.0003, 0.0)),
+        DoubleSphereCamera(size, 200.0, (25.0, 25.0), pp, xi=-0.2, alpha=0.6),
+        UnifiedCamera(size, 220.0, (20.0, 20.0), pp, alpha=0.62),
+        EnhancedUnifiedCamera(size, 220.0, (20.0, 20.0), pp, alpha=0.62, beta=1.1),
+        MeiCamera(size, 210.0, (40.0, 39.5), pp, xi=1.1, k=(-0.02, 0.004), p=(1e-4, -2e-4)),
+        MeiCamera(size, 120.0, (40.0, 39.5), pp, xi=0.0, k=(-0.02, 0.004), p=(1e-4, -2e-4)),
+        FovCamera(size, 220.0, (20.0, 20.0), pp, w=0.9),
+    ]
+    return Rig(tuple(cams), equidistant_ring(num_cameras=len(cams)).rig.poses)
+
+
+def test_every_camera_model_roundtrips_through_config_yaml(tmp_path):
+    """write_config -> read_config gives every model back exactly; params are built by omnicore.typed."""
+    from rigsim import RigConfig
+
+    cfg = RigConfig.from_rig(_every_model_rig(), min_depth_m=1.0)
+    write_config(cfg, tmp_path / "config.yaml")
+    back = read_config(tmp_path / "config.yaml")
+    assert [e.camera for e in back.cameras] == [e.camera for e in cfg.cameras]
+    assert [e.pose for e in back.cameras] == [e.pose for e in cfg.cameras]
+    raw = yaml.safe_load((tmp_path / "config.yaml").read_text())
+    assert [c["model"] for c in raw["cameras"]] == [e.camera.model_name for e in cfg.cameras]
+    assert all("poly" in c for c in raw["cameras"])  # every one of these lenses has its OCam fit for the loaders
+
+
+def test_camera_params_are_the_typed_inverse_of_to_plain():
+    """params_dict() is to_plain(camera) without image_size / max_fov_deg (and defaulted fields), and
+    camera_from_params (omnicore.typed.from_mapping on the model's dataclass) builds the same camera back."""
+    from omnicore.typed import to_plain
+    from rigsim.cameras import camera_from_params
+
+    for cam in _every_model_rig().cameras:
+        plain = to_plain(cam)
+        assert {k: v for k, v in plain.items() if k in cam.params_dict()} == cam.params_dict()
+        again = camera_from_params(cam.model_name, plain.pop("image_size"), plain.pop("max_fov_deg"), plain)
+        assert again == cam
+
+
+@pytest.mark.parametrize(
+    "params, message",
+    [
+        (
+            {"focal_px": [30.0, 30.0], "principal_point": [49.3, 47.6], "k": [0.1]},
+            "cameras[1].params.k': expected a list of 4",
+        ),
+        (
+            {"focal_px": [30.0, 30.0], "principal_point": [49.3, 47.6], "kk": [0.1]},
+            "unknown config key(s) ['kk'] under 'cameras[1].params'",
+        ),
+        ({"focal_px": "30", "principal_point": [49.3, 47.6]}, "cameras[1].params.focal_px'"),
+        (
+            {"focal_px": [30.0, float("nan")], "principal_point": [49.3, 47.6]},
+            "cameras[1].params.focal_px': expected finite",
+        ),
+        ({"focal_px": [30.0, -30.0], "principal_point": [49.3, 47.6]}, "focal_px must be > 0"),
+    ],
+)
+def test_malformed_camera_params_name_the_key(tmp_path, params, message):
+    cfg = equidistant_ring(image_size=(96, 100))
+    raw = yaml.safe_load(dump_config(cfg))
+    raw["cameras"][1].update(model="kannala_brandt", params=params)
+    with pytest.raises(ConfigError) as exc:
+        parse_config(raw, "rig/config.yaml")
+    assert str(exc.value).startswith("rig/config.yaml: ") and message in str(exc.value)
