@@ -8,6 +8,12 @@ Memory: a sample holds N x C x H x W float32 images, N x H x W bool masks and tw
 768x800 cameras and a 160x640 grid that is 9.8 MB + 2.5 MB + 0.5 MB = 12.8 MB (0.8 MB at 1/4 scale; RGB
 triples the image part). A DataLoader with W workers and prefetch factor P holds about
 (W * P + 1) * batch_size samples at once, plus each worker's copy of the masks.
+
+Frame cache (`cache_mb`, off by default; the training loop turns it on with `train.frame_cache_mb`):
+each frame's images are decoded from PNG and resized once and kept as 8-bit arrays (N x H x W bytes
+grey, 3x that in colour: 0.6 MB per frame for 4 grey 384x400 cameras), its GT on the output grid once
+(h x w x 5 bytes); every later draw only augments and normalises. Augmentation and normalisation run
+after the cache, so a sample is the same with or without it. Each DataLoader worker fills its own cache.
 """
 
 from __future__ import annotations
@@ -120,6 +126,7 @@ class OmniFrames(Dataset):
             has colour, else grey) for a DINO stream that normalises them itself
             (`ModelConfig.dino_reads_intensities`); the network input is then the grey of the augmented
             colour image (spec 7.2), so both see the same augmentation draw.
+        cache_mb: keep decoded frames and their GT in memory up to this many MiB (module doc); 0 = off.
     """
 
     def __init__(
@@ -133,6 +140,7 @@ class OmniFrames(Dataset):
         require_gt: bool = True,
         image_scale: float = 1.0,
         with_intensities: bool = False,
+        cache_mb: float = 0.0,
     ) -> None:
         self.ds = OmniMVSDataset.open(root)
         self.frames = (
@@ -151,6 +159,23 @@ class OmniFrames(Dataset):
         self.rig = self.ds.rig.scaled(self.image_scale) if self.image_scale != 1.0 else self.ds.rig
         self.invalid = np.stack([self._mask(k) for k in range(self.ds.num_cameras)])
         self.index = self.ds.index
+        self.cache_mb = float(cache_mb)
+        self._cache: dict[tuple[str, int], tuple[np.ndarray, ...]] = {}
+        self._cache_bytes = 0
+
+    def _cached(self, key: tuple[str, int], make) -> tuple[np.ndarray, ...]:
+        """`make()` (a tuple of arrays), kept under `key` while the cache has room (cache_mb)."""
+        hit = self._cache.get(key)
+        if hit is not None:
+            return hit
+        value = make()
+        size = sum(a.nbytes for a in value)
+        if self._cache_bytes + size <= self.cache_mb * 2**20:
+            for a in value:
+                a.setflags(write=False)  # shared by every later draw: nothing may write into it
+            self._cache[key] = value
+            self._cache_bytes += size
+        return value
 
     def _mask(self, k: int) -> np.ndarray:
         full = self.ds.invalid_mask(k)
@@ -180,15 +205,28 @@ class OmniFrames(Dataset):
         """(N_cam, C, H, W) normalised float32 images of a frame."""
         return self._load(frame, rng)[0]
 
+    def _decoded(self, frame: int) -> tuple[np.ndarray, ...]:
+        """Every camera's 8-bit image of a frame at the model's size: colour where `with_intensities` needs
+        it, else grey unless use_rgb (spec 7.2, before resizing as always); from the cache when it holds it."""
+
+        def decode() -> tuple[np.ndarray, ...]:
+            out = []
+            for k in range(self.ds.num_cameras):
+                raw = self.ds.read_image(k, frame)
+                if raw.dtype != np.uint8:
+                    raise DatasetError(f"{self.ds.image_path(k, frame)}: expected 8-bit images, got {raw.dtype}")
+                colour = self.with_intensities or self.use_rgb
+                out.append(np.ascontiguousarray(self._resize(raw if colour else to_grey(raw), k)))
+            return tuple(out)
+
+        return self._cached(("images", frame), decode)
+
     def _load(self, frame: int, rng: np.random.Generator | None) -> tuple[np.ndarray, np.ndarray | None]:
         """Normalised network input and, with `with_intensities`, the (N_cam, 1 or 3, H, W) intensities."""
         out, raw_out = [], []
-        for k in range(self.ds.num_cameras):
-            raw = self.ds.read_image(k, frame)
-            if raw.dtype != np.uint8:
-                raise DatasetError(f"{self.ds.image_path(k, frame)}: expected 8-bit images, got {raw.dtype}")
+        for k, decoded in enumerate(self._decoded(frame)):
             if self.with_intensities:
-                img = self._resize(raw, k)
+                img = decoded
                 if rng is not None and self.augment.enabled:
                     img = self.augment(img.astype(np.float32) / 255.0, rng) * 255.0
                 colour = np.clip(img, 0, 255).astype(np.float32) / 255.0
@@ -196,7 +234,7 @@ class OmniFrames(Dataset):
                 net = img if self.use_rgb else to_grey(img)  # spec 7.2 on the (augmented) colour image
                 out.append(normalize_image(net, self.invalid[k], self.use_rgb))
                 continue
-            img = self._resize(raw if self.use_rgb else to_grey(raw), k)
+            img = decoded
             if rng is not None and self.augment.enabled:
                 img = self.augment(img.astype(np.float32) / 255.0, rng) * 255.0
             out.append(normalize_image(img, self.invalid[k], self.use_rgb))
@@ -214,7 +252,7 @@ class OmniFrames(Dataset):
         h, w = self.erp.shape
         gt_width = self._gt_width(frame)
         if gt_width is not None:
-            g, valid = self.gt_on_grid(frame, gt_width)
+            g, valid = self._cached(("gt", frame), lambda: self.gt_on_grid(frame, gt_width))
         elif self.require_gt:
             raise DatasetError(f"{self.ds.gt_path(frame, LEGACY_GRID.width)}: no ground truth for frame {frame}")
         else:
@@ -222,8 +260,8 @@ class OmniFrames(Dataset):
         return FrameSample(
             torch.from_numpy(images),
             torch.from_numpy(self.invalid.copy()),
-            torch.from_numpy(np.ascontiguousarray(g, np.float32)),
-            torch.from_numpy(valid),
+            torch.from_numpy(np.array(g, np.float32)),  # copies: the cache's arrays stay untouched
+            torch.from_numpy(np.array(valid)),
             frame,
             self.ds.name,
             None if intensities is None else torch.from_numpy(intensities),

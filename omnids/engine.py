@@ -46,7 +46,7 @@ from .config import OmniDSConfigError
 from .data import FrameSample, OmniFrames, collate_frames
 
 CHECKPOINT_FORMAT = "omnids-checkpoint/1"
-RESUME_MAY_CHANGE = ("time_limit_s", "threads")
+RESUME_MAY_CHANGE = ("time_limit_s", "threads", "frame_cache_mb")
 """Training-config fields a resumed run may change: they set how fast it runs, not what it computes."""
 TRAINING_STATE_KEYS = ("format", "task", "step", "model", "optimizer", "scheduler", "rng", "train_config", "history")
 
@@ -121,6 +121,10 @@ class TrainConfig:
     """auto | cpu | cuda | cuda:N"""
     time_limit_s: float = 0.0
     """Stop (with a checkpoint) after this wall time; 0 = no limit. Resume continues."""
+    frame_cache_mb: float = 1024.0
+    """Memory for decoded training frames and their GT (omnids.data, "Frame cache"), shared by the
+    datasets of the run, per DataLoader worker; 0 = decode every draw. A frame is decoded once and
+    then only augmented and normalised: the samples are the same either way."""
     threads: int = 0
     """torch CPU threads while the run trains (restored after); 0 = leave torch's count as it is (its default:
     one per core). On a machine busy with other work, fewer threads than cores are faster (docs/training.md,
@@ -153,6 +157,12 @@ class TrainConfig:
         _check(self.iters is None or self.iters >= 1, "iters", "null or an integer >= 1", self.iters)
         for name in ("val_every", "snapshot_every", "num_workers", "seed", "threads"):
             _check(getattr(self, name) >= 0, name, "an integer >= 0", getattr(self, name))
+        _check(
+            math.isfinite(self.frame_cache_mb) and self.frame_cache_mb >= 0,
+            "frame_cache_mb",
+            "a number of MiB >= 0",
+            self.frame_cache_mb,
+        )
         _check(
             math.isfinite(self.time_limit_s) and self.time_limit_s >= 0,
             "time_limit_s",
@@ -561,6 +571,8 @@ def _train(
             module, device_ids=[device.index] if device.type == "cuda" else None
         )
 
+    for d in datasets:  # decode each frame once (omnids.data, "Frame cache")
+        d.cache_mb = cfg.frame_cache_mb / len(datasets)
     sampler = StepSampler(
         [len(d) for d in datasets], weights, cfg.batch_size, cfg.steps, cfg.seed, start, dinfo.rank, dinfo.world
     )

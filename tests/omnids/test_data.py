@@ -146,3 +146,29 @@ def test_model_config_asks_for_intensities_only_for_an_imagenet_dino_stream():
 
     assert load_config("tiny").model.dino_reads_intensities == load_config("tiny").model.needs_dino
     assert not load_config("tiny", ["model.dino.input_norm=spec"]).model.dino_reads_intensities
+
+
+@pytest.mark.parametrize("kw", [{}, {"with_intensities": True}, {"image_scale": 0.5}])
+def test_frame_cache_decodes_once_and_changes_no_sample(tmp_path, kw):
+    """cache_mb: each frame's images are read once, later draws (augmented or not) are the same samples as
+    without the cache; a cache too small for a frame keeps nothing and still gives the same samples."""
+    make_toy_dataset(tmp_path / "toy")
+    aug = PhotometricAugment(enabled=True)
+    plain = OmniFrames(tmp_path / "toy", "train", augment=aug, seed=3, **kw)
+    cached = OmniFrames(tmp_path / "toy", "train", augment=aug, seed=3, cache_mb=16, **kw)
+    tiny = OmniFrames(tmp_path / "toy", "train", augment=aug, seed=3, cache_mb=1e-4, **kw)
+    reads = []
+    read_image = cached.ds.read_image
+    cached.ds.read_image = lambda k, frame: reads.append((k, frame)) or read_image(k, frame)
+    for draw in [(0, 0), (0, 1), (0, 0), (1, 5)]:
+        for i in range(len(plain)):
+            a, b, c = plain.get(i, draw), cached.get(i, draw), tiny.get(i, draw)
+            for x, y in ((a, b), (a, c)):
+                assert torch.equal(x.images, y.images) and torch.equal(x.gt_index, y.gt_index)
+                assert torch.equal(x.gt_valid, y.gt_valid)
+                assert (x.intensities is None) == (y.intensities is None)
+                assert x.intensities is None or torch.equal(x.intensities, y.intensities)
+    assert sorted(reads) == sorted((k, f) for f in plain.frames for k in range(4))  # once per camera and frame
+    assert 0 < cached._cache_bytes <= 16 * 2**20 and tiny._cache_bytes == 0
+    cached.get(0, (0, 0)).gt_index.add_(1)  # a sample is the caller's to change: the cache is not
+    assert torch.equal(cached.get(0, (0, 0)).gt_index, plain.get(0, (0, 0)).gt_index)
