@@ -36,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from benchmark.colour import InvDepthScale
+    from rigsim.colour import InvDepthScale
     from omnids.run import run_predict
     from rigsim import OmniMVSDataset
     from rigsim.dataset import read_invdepth_tiff

@@ -8,8 +8,8 @@
 * `benchmark.results`: the versioned results JSON (per-frame and per-frame x region rows, pooled and
   frame-mean numbers derived from them) and its CSV tables;
 * `benchmark.compare`: regression gate with paired bootstrap intervals; `benchmark.report`: self-contained
-  HTML report from the Jinja2 templates in benchmark/templates; `benchmark.colour`: the one inverse-depth
-  colouriser; `benchmark.history`: the results database (`record`, `history`);
+  HTML report from the Jinja2 templates in benchmark/templates (`benchmark.pages`: the page machinery of
+  every HTML page); `benchmark.history`: the results database (`record`, `history`);
 * `omnirig.cli.omnibench`: the `omnibench` command (`score`, `compare`, `report`, `regions`, `record`, `history`).
 
 The legacy MAE/RMS use the reference's float32 summation (`rigsim.refmath`), whatever numpy is installed.

@@ -505,8 +505,8 @@ def format_history(rows: Sequence[HistoryRow]) -> str:
 
 
 def trend_png(rows: Sequence[HistoryRow], highlight: int | None = None, width_in: float = 9.0) -> bytes:
-    """A trend plot (PNG bytes) of one metric over the runs: one line per dataset, run order on x,
-    the run `highlight` marked."""
+    """A trend plot (PNG bytes) of one metric over the runs: one line per dataset and method (runs of
+    different methods are never joined), run order on x, the run `highlight` marked."""
     import io
 
     import numpy as np
@@ -517,11 +517,11 @@ def trend_png(rows: Sequence[HistoryRow], highlight: int | None = None, width_in
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
     order = {r.run_id: i for i, r in enumerate(rows)}
-    for name in dict.fromkeys(str(r.dataset) for r in rows):
-        mine = [r for r in rows if str(r.dataset) == name]
+    for dataset, method in dict.fromkeys((str(r.dataset), str(r.method or "unknown method")) for r in rows):
+        mine = [r for r in rows if (str(r.dataset), str(r.method or "unknown method")) == (dataset, method)]
         x = [order[r.run_id] for r in mine]
         y = [np.nan if r.value is None else r.value for r in mine]
-        ax.plot(x, y, ".-", lw=1.2, ms=6, label=name)
+        ax.plot(x, y, ".-", lw=1.2, ms=6, label=f"{dataset}, {method}")
     if highlight is not None and highlight in order:
         r = rows[order[highlight]]
         if r.value is not None:

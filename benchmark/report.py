@@ -3,66 +3,55 @@
 Every image is embedded as a base64 PNG, the style sheet is inline: the page is one file that opens
 anywhere. ERP maps are embedded at their own resolution and drawn at the page width (pixelated), with
 titles, colour bars and legends as HTML, so no text can overlap a panel. Per-frame images (the fisheye
-inputs, GT and predicted inverse index on one colour scale (`benchmark.colour`), the error map, region
-overlays) need the dataset and, for the prediction and error, the predictions folder: their paths are
+inputs, GT and predicted inverse depth in 1/m on one colour scale fitted to the GT (`rigsim.colour`), the
+error map, region overlays) need the dataset and, for the prediction and error, the predictions folder: their paths are
 taken from the results file unless given. With a baseline the report adds the comparison (bootstrap
 intervals); with a history database that holds the run, its trend.
 
-The building blocks (`template_env`, `rgb_uri`, `erp_panel`, `camera_images`, ...) are shared with the
-demo page (`omnirig.demo`).
+The page machinery (one Jinja2 environment, base template, number format, figure helpers) is
+`benchmark.pages`, shared with the demo, study and robustness pages.
 """
 
 from __future__ import annotations
 
-import base64
-import io
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from omnicore.errors import UserError
 from omnicore.files import atomic_write_bytes
+from rigsim.colour import ErrorScale, InvDepthScale
 from rigsim.dataset import DatasetError
 
-from .colour import ErrorScale, InvDepthScale
 from .evaluate import FrameInspector, FrameView, ScoreConfig
 from .metrics import LEGACY_METRICS
+from .pages import (
+    ERROR_DISPLAY_MAX_PCT,
+    ERROR_LABEL,
+    INVDEPTH_LABEL,
+    LOWER_IS_BETTER_NOTE,
+    best_cells,
+    camera_images,
+    colourbar_uri,
+    erp_panel,
+    figure_png,
+    figure_uri,
+    fmt_num,
+    lower_is_better,
+    png_uri,
+    render_page,
+)
 from .predictions import PredictionError
 from .regions import RegionMap
 from .results import Results
 
-ERROR_DISPLAY_MAX_PCT = 5.0
-"""Error maps saturate at 5 % of N (the `>5` threshold)."""
-CAMERA_THUMB_PX = 360
-"""Fisheye inputs are shown at most this many pixels wide."""
-
 
 class ReportError(UserError, ValueError):
     """A report cannot be written where asked (the message names the path)."""
-
-
-# ==================================================================================================
-# Shared building blocks (omnibench report, omnirig demo)
-# ==================================================================================================
-def template_env(*packages: str):
-    """A Jinja2 environment (autoescape on, undefined names are errors) over the templates of `packages`
-    (searched in order), then benchmark's own (the base layout and macros)."""
-    import jinja2
-
-    loaders = [jinja2.PackageLoader(p, "templates") for p in (*packages, "benchmark")]
-    return jinja2.Environment(
-        loader=jinja2.ChoiceLoader(loaders),
-        autoescape=True,
-        undefined=jinja2.StrictUndefined,
-        trim_blocks=True,
-        lstrip_blocks=True,
-    )
 
 
 def check_out_dir(out: str | os.PathLike) -> Path:
@@ -73,75 +62,9 @@ def check_out_dir(out: str | os.PathLike) -> Path:
     return p
 
 
-def png_uri(data: bytes) -> str:
-    return "data:image/png;base64," + base64.b64encode(data).decode()
-
-
-def figure_uri(fig: Figure) -> str:
-    FigureCanvasAgg(fig)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=fig.dpi, metadata={"Software": None})
-    return png_uri(buf.getvalue())
-
-
-def rgb_uri(rgb: np.ndarray) -> str:
-    """An (h, w, 3) uint8 or float [0, 1] RGB array as a PNG data URI, at its own resolution."""
-    from matplotlib.image import imsave
-
-    arr = np.asarray(rgb)
-    if arr.dtype != np.uint8:
-        arr = (np.clip(arr, 0, 1) * 255).astype(np.uint8)
-    buf = io.BytesIO()
-    imsave(buf, arr, format="png", metadata={"Software": None})
-    return png_uri(buf.getvalue())
-
-
-def colourbar_uri(scale, label: str) -> str:
-    """A horizontal colour bar of a `benchmark.colour` scale."""
-    fig = Figure(figsize=(5.2, 0.62), dpi=100, layout="constrained")
-    ax = fig.add_subplot(1, 1, 1)
-    cb = fig.colorbar(scale.mappable(), cax=ax, orientation="horizontal")
-    cb.set_label(label, fontsize=8)
-    ax.tick_params(labelsize=8)
-    return figure_uri(fig)
-
-
-@dataclass(frozen=True)
-class Panel:
-    """One ERP image of a page: caption, image, optional colour bar and legend [(name, css colour)]."""
-
-    title: str
-    src: str
-    colourbar: str | None = None
-    legend: tuple[tuple[str, str], ...] = ()
-
-
-def erp_panel(
-    title: str, rgb: np.ndarray, colourbar: str | None = None, legend: Sequence[tuple[str, str]] = ()
-) -> Panel:
-    return Panel(title, rgb_uri(rgb), colourbar, tuple(legend))
-
-
-def camera_images(ds, frame: int, max_px: int = CAMERA_THUMB_PX) -> list[dict[str, str | None]]:
-    """The fisheye inputs of a frame as [{title, src}] (src None when the image is missing), downsampled to at
-    most `max_px` wide."""
-    out = []
-    for k in range(ds.num_cameras):
-        try:
-            img = np.asarray(ds.read_image(k, frame))
-        except DatasetError:
-            out.append({"title": f"cam{k + 1}", "src": None})
-            continue
-        step = max(1, int(np.ceil(img.shape[1] / max_px)))
-        img = img[::step, ::step]
-        if img.ndim == 2:
-            img = np.repeat(img[..., None], 3, axis=2)
-        if img.dtype != np.uint8:
-            img = np.clip(img / max(float(np.max(img)), 1e-9), 0, 1)
-        out.append({"title": f"cam{k + 1}", "src": rgb_uri(img[..., :3])})
-    return out
-
-
+# ==================================================================================================
+# Region overlays (also drawn by `omnibench regions --figures`)
+# ==================================================================================================
 def _css(rgb: np.ndarray) -> str:
     r, g, b = (int(round(float(c) * 255)) for c in rgb[:3])
     return f"#{r:02x}{g:02x}{b:02x}"
@@ -190,10 +113,7 @@ def region_overlay_png(gt_index: np.ndarray, valid: np.ndarray, rmap: RegionMap,
     fig = Figure(figsize=(10, 10 * h / w + 0.9), dpi=90, layout="constrained")
     ax = fig.add_subplot(1, 1, 1)
     draw_region_overlay(ax, _grey(gt_index, valid, num_invdepth), valid, rmap, fontsize=9)
-    FigureCanvasAgg(fig)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=fig.dpi, metadata={"Software": None})
-    return buf.getvalue()
+    return figure_png(fig)
 
 
 def _grey(gt_index: np.ndarray, valid: np.ndarray, num_invdepth: int) -> np.ndarray:
@@ -204,7 +124,7 @@ def _grey(gt_index: np.ndarray, valid: np.ndarray, num_invdepth: int) -> np.ndar
 
 
 def _fmt(v, digits: int = 3) -> str:
-    return "–" if v is None else f"{v:.{digits}f}"
+    return fmt_num(v, digits)
 
 
 # ==================================================================================================
@@ -322,17 +242,19 @@ def frame_section(view: FrameView, res: Results, inspector: FrameInspector) -> d
     """Inputs, GT and prediction on one colour scale, error map, region overlays of one frame."""
     ds = inspector.dataset
     n = ds.index.num_invdepth
-    scale = InvDepthScale.fit(view.gt_index, view.valid, percentile=99.5)
-    bar = colourbar_uri(scale, "inverse index (0 = infinitely far, N = nearest)")
-    panels = [erp_panel("GT inverse index (grey: not valid)", scale.rgb_float(view.gt_index, view.valid), bar)]
+    gt_inv = ds.index.index_to_invdepth(view.gt_index)
+    scale = InvDepthScale.fit(gt_inv, view.valid)  # one scale for GT and prediction, from the GT
+    bar = colourbar_uri(scale, INVDEPTH_LABEL)
+    panels = [erp_panel("GT inverse depth (1/m); grey: not scored", scale.rgb_float(gt_inv, view.valid), bar)]
     if view.pred_index is not None:
-        panels.append(erp_panel("predicted inverse index (grey: no estimate)", scale.rgb_float(view.pred_index), bar))
+        pred_inv = ds.index.index_to_invdepth(view.pred_index)
+        panels.append(erp_panel("predicted inverse depth (1/m); grey: no estimate", scale.rgb_float(pred_inv), bar))
         err_scale = ErrorScale(ERROR_DISPLAY_MAX_PCT)
         panels.append(
             erp_panel(
-                f"|index error|, % of N, saturating at {ERROR_DISPLAY_MAX_PCT:g} (grey: not scored)",
+                "|index error| (% of N); grey: not scored",
                 err_scale.rgb_float(view.error_pct(n)),
-                colourbar_uri(err_scale, "|index error|, % of N"),
+                colourbar_uri(err_scale, ERROR_LABEL),
             )
         )
     grey = _grey(view.gt_index, view.valid, n)
@@ -384,8 +306,7 @@ def comparison_section(res: Results, baseline: Results, seed: int = 0) -> dict[s
             [
                 d.where,
                 d.metric,
-                _fmt(d.baseline, 4),
-                _fmt(d.new, 4),
+                *best_cells([d.baseline, d.new], lower_is_better(d.metric), 4),
                 _fmt(d.delta, 4),
                 ci,
                 sig,
@@ -502,21 +423,19 @@ def build_report(
         f"({res.predictions.get('kind')})",
         "software " + ", ".join(f"{k} {v}" for k, v in res.software.items()),
     ]
-    page = (
-        template_env()
-        .get_template("report.html.j2")
-        .render(
-            dataset_name=str(ds.get("name")),
-            meta=meta,
-            notes=notes,
-            summary_tables=summary_tables(res),
-            comparison=comparison_section(res, baseline, seed) if baseline is not None else None,
-            history=history_section(res, results_bytes, db),
-            per_frame_chart=per_frame_figure(res),
-            regions=region_sections(res),
-            unavailable=sorted(res.regions_unavailable.items()),
-            frames=frame_parts,
-        )
+    page = render_page(
+        "report.html.j2",
+        dataset_name=str(ds.get("name")),
+        meta=meta,
+        notes=notes,
+        summary_tables=summary_tables(res),
+        comparison=comparison_section(res, baseline, seed) if baseline is not None else None,
+        history=history_section(res, results_bytes, db),
+        per_frame_chart=per_frame_figure(res),
+        regions=region_sections(res),
+        unavailable=sorted(res.regions_unavailable.items()),
+        frames=frame_parts,
+        lower_is_better=LOWER_IS_BETTER_NOTE,
     )
     path = out / "index.html"
     atomic_write_bytes(path, page.encode())

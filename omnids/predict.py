@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from benchmark.colour import colourise_invdepth
+from rigsim.colour import colourise_invdepth
 from omnicore.files import atomic_write_bytes
 from rigsim import ERP_PRESETS, ErpGrid, InverseDepthIndex, Rig, write_invdepth_tiff
 from rigsim.dataset import write_png

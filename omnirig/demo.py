@@ -39,8 +39,6 @@ HEADLINE = (">1", ">3", ">5", "MAE", "RMS")
 METHODS = ("sweep", "omnids", "prior")
 PRIOR_TRAIN = "prior-train"
 """The folder under data/ of the prior's training frames."""
-DEMO_ERROR_MAX_PCT = 20.0
-"""The demo's error maps saturate at 20 % of N: the untrained-looking errors of a 6-frame demo stay visible."""
 
 
 class DemoError(UserError, ValueError):
@@ -134,27 +132,33 @@ def _render(
 # ==================================================================================================
 # The comparison page
 # ==================================================================================================
-def _fmt(v: Any) -> str:
-    return "–" if v is None else (f"{v:.2f}" if isinstance(v, float) else str(v))
-
-
 def frame_section(data_root: Path, frame: int, preds: dict[str, Path], results: dict[str, Any]) -> dict[str, Any]:
-    """One frame: the fisheyes; GT and every method's inverse depth on one colour scale; every method's
-    |index error| (percent of N), each panel at the page width with its caption (the frame's MAE as scored)."""
+    """One frame: the fisheyes; GT and every method's inverse depth (1/m) on one colour scale fitted to the GT
+    (its 99th percentile); every method's |index error| (percent of N, saturating at the >5 threshold), each
+    panel at the page width with its caption (the frame's MAE as scored). The same quantities and scales as
+    the omnibench report."""
     import numpy as np
 
-    from benchmark.colour import ErrorScale, InvDepthScale
-    from benchmark.report import camera_images, colourbar_uri, erp_panel
+    from benchmark.pages import (
+        ERROR_DISPLAY_MAX_PCT,
+        ERROR_LABEL,
+        INVDEPTH_LABEL,
+        camera_images,
+        colourbar_uri,
+        erp_panel,
+        fmt_num,
+    )
     from rigsim import OmniMVSDataset, read_invdepth_tiff
+    from rigsim.colour import ErrorScale, InvDepthScale
 
     ds = OmniMVSDataset.open(data_root)
     g, valid = ds.gt_index(frame)
     idx = ds.index
-    scale = InvDepthScale(idx.max_invdepth * 0.6)
-    err_scale = ErrorScale(DEMO_ERROR_MAX_PCT)
-    inv_bar = colourbar_uri(scale, "inverse depth (1/m)")
-    err_bar = colourbar_uri(err_scale, "|index error|, % of N")
     gt_inv = idx.index_to_invdepth(g)
+    scale = InvDepthScale.fit(gt_inv, valid)  # one scale per figure, from the GT
+    err_scale = ErrorScale(ERROR_DISPLAY_MAX_PCT)
+    inv_bar = colourbar_uri(scale, INVDEPTH_LABEL)
+    err_bar = colourbar_uri(err_scale, ERROR_LABEL)
     panels = [erp_panel("GT inverse depth (1/m); grey: not scored", scale.rgb_float(gt_inv, valid), inv_bar)]
     for method, folder in preds.items():
         p = read_invdepth_tiff(folder / f"{frame:05d}.tiff")
@@ -167,12 +171,73 @@ def frame_section(data_root: Path, frame: int, preds: dict[str, Path], results: 
             err = 100 * np.abs(idx.invdepth_to_index(p) - g) / idx.num_invdepth
         panels.append(
             erp_panel(
-                f"{method}: |index error| (% of N, saturating at {DEMO_ERROR_MAX_PCT:g}), frame MAE {_fmt(mae)}",
+                f"{method}: |index error| (% of N), frame MAE {fmt_num(mae)}",
                 err_scale.rgb_float(err, valid & np.isfinite(p)),
                 err_bar,
             )
         )
     return {"title": f"frame {frame}", "cams": camera_images(ds, frame), "panels": panels}
+
+
+HEADLINE_COLUMNS = (*HEADLINE, "coverage", "AbsRel")
+"""The headline table's metrics: the five legacy numbers (frame mean), then coverage % and AbsRel (full protocol)."""
+
+
+def headline_tables(loaded: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per dataset: a row per method, the best value of every metric column marked, and the sentence saying
+    which method is best on which metrics (computed from the numbers)."""
+    from benchmark.pages import best_cells, lower_is_better, winner_sentence
+
+    tables = []
+    for scene, by in loaded.items():
+        values = {
+            m: [
+                *((res.legacy or {}).get(k) for k in HEADLINE),
+                *((res.summary.get("frame_mean") or {}).get(k) for k in ("coverage", "AbsRel")),
+            ]
+            for m, res in by.items()
+        }
+        columns = [best_cells([values[m][j] for m in by], lower_is_better(k)) for j, k in enumerate(HEADLINE_COLUMNS)]
+        rows = [
+            {"cells": [scene, m, *(col[i] for col in columns)], "href": f"reports/{scene}/{m}/index.html"}
+            for i, m in enumerate(by)
+        ]
+        per_metric = {k: {m: values[m][j] for m in by} for j, k in enumerate(HEADLINE_COLUMNS)}
+        sentence = winner_sentence(per_metric, f"On {scene}", "metrics", {k: lower_is_better(k) for k in per_metric})
+        tables.append({"name": scene, "rows": rows, "conclusion": sentence})
+    return tables
+
+
+def region_tables(by: dict[str, Any]) -> list[dict[str, Any]]:
+    """Per region set of one dataset: labels x (MAE, >3) per method, the best method of each row marked in both
+    groups, and one sentence on where each method has the lower MAE."""
+    from benchmark.pages import best_cells, fmt_num, winner_sentence
+
+    methods = list(by)
+    first = next(iter(by.values()))
+    tables = []
+    for set_name, reg in first.regions.items():
+        per = {m: {lab["label"]: lab for lab in by[m].regions.get(set_name, {}).get("labels", [])} for m in methods}
+        trs, mae_rows = [], {}
+        for lab in reg["labels"]:
+            name = str(lab["label"])
+            cells: list[Any] = [name, fmt_num(100 * lab["share"])]
+            for key in ("MAE", ">3"):
+                vals = [(per[m].get(lab["label"]) or {}).get("metrics", {}).get(key) for m in methods]
+                cells += best_cells(vals)
+                if key == "MAE":
+                    mae_rows[name] = dict(zip(methods, vals))
+            trs.append(cells)
+        tables.append(
+            {
+                "name": set_name,
+                "description": reg.get("description", ""),
+                "header": ["label", "share %", *(f"MAE {m}" for m in methods), *(f">3 {m}" for m in methods)],
+                "rows": trs,
+                "conclusion": winner_sentence(mae_rows, "MAE", "labels"),
+            }
+        )
+    return tables
 
 
 def write_demo_report(
@@ -183,66 +248,31 @@ def write_demo_report(
     notes: list[str],
     report_frames: int,
 ) -> Path:
-    """The comparison page: headline table, per-region tables (methods side by side), per-frame figures."""
-    from benchmark.report import template_env
+    """The comparison page: headline tables, per-region tables (methods side by side), per-frame figures; every
+    table marks the best value of each row and says in one computed sentence where each method wins."""
+    from benchmark.pages import BEST_IN_BOLD_NOTE, LOWER_IS_BETTER_NOTE, render_page
     from benchmark.results import Results
 
     loaded = {s: {m: Results.read(p) for m, p in by.items()} for s, by in results.items()}
-    rows = []
-    for scene, by in loaded.items():
-        for method, res in by.items():
-            fm = res.summary.get("frame_mean") or {}
-            leg = res.legacy or {}
-            rows.append(
-                {
-                    "cells": [
-                        scene,
-                        method,
-                        *(_fmt(leg.get(k)) for k in HEADLINE),
-                        _fmt(fm.get("coverage")),
-                        _fmt(fm.get("AbsRel")),
-                    ],
-                    "href": f"reports/{scene}/{method}/index.html",
-                }
-            )
     scenes = []
     for scene, by in loaded.items():
-        methods = list(by)
         first = next(iter(by.values()))
-        region_tables = []
-        for set_name, reg in first.regions.items():
-            per = {m: {lab["label"]: lab for lab in by[m].regions.get(set_name, {}).get("labels", [])} for m in methods}
-            trs = []
-            for lab in reg["labels"]:
-                cells = [str(lab["label"]), _fmt(100 * lab["share"])]
-                for key in ("MAE", ">3"):
-                    cells += [_fmt((per[m].get(lab["label"]) or {}).get("metrics", {}).get(key)) for m in methods]
-                trs.append(cells)
-            region_tables.append(
-                {
-                    "name": set_name,
-                    "description": reg.get("description", ""),
-                    "header": ["label", "share %", *(f"MAE {m}" for m in methods), *(f">3 {m}" for m in methods)],
-                    "rows": trs,
-                }
-            )
         frames = sorted(first.frames.get("scored", []))[:report_frames]
         scenes.append(
             {
                 "name": scene,
-                "regions": region_tables,
+                "regions": region_tables(by),
                 "frames": [frame_section(data[scene], f, preds[scene], by) for f in frames],
             }
         )
-    page = (
-        template_env("omnirig")
-        .get_template("demo.html.j2")
-        .render(
-            notes=notes,
-            headline_header=["dataset", "method", *HEADLINE, "coverage %", "AbsRel", ""],
-            headline=rows,
-            scenes=scenes,
-        )
+    page = render_page(
+        "demo.html.j2",
+        "omnirig",
+        notes=notes,
+        headline_header=["dataset", "method", *HEADLINE, "coverage %", "AbsRel", ""],
+        headlines=headline_tables(loaded),
+        scenes=scenes,
+        lower_is_better=f"{LOWER_IS_BETTER_NOTE} {BEST_IN_BOLD_NOTE}",
     )
     path = out / "index.html"
     atomic_write_bytes(path, page.encode())

@@ -150,12 +150,11 @@ def read_split_file(path: str | os.PathLike) -> dict[str, list[int]]:
 def _thumbnail(invdepth: np.ndarray) -> np.ndarray:
     """Half-resolution colour-mapped uint8 RGB rendering of an inverse-depth map (content is ignored
     by the readers; only its dtype matters, spec 5.1)."""
-    from matplotlib import colormaps
+    from .colour import InvDepthScale
 
     small = np.nan_to_num(np.asarray(invdepth, np.float64)[::2, ::2], nan=0.0, posinf=0.0, neginf=0.0)
     hi = np.percentile(small, 99) if np.any(small > 0) else 1.0
-    norm = np.clip(small / (hi if hi > 0 else 1.0), 0, 1)
-    return (colormaps["magma"](norm)[..., :3] * 255).astype(np.uint8)
+    return InvDepthScale(float(hi) if hi > 0 else 1.0).rgb(small)
 
 
 def encode_invdepth_tiff(invdepth: np.ndarray) -> bytes:

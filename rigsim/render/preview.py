@@ -44,12 +44,10 @@ def _pad_width(img: np.ndarray, width: int) -> np.ndarray:
 
 def invdepth_image(invdepth: np.ndarray, max_invdepth: float) -> np.ndarray:
     """Colour (h, w, 3) uint8 of an inverse-depth map: magma over [0, max_invdepth], 0 (sky) black."""
-    from matplotlib import colormaps
+    from ..colour import InvDepthScale
 
-    x = np.clip(np.asarray(invdepth, np.float64) / max_invdepth, 0.0, 1.0)
-    rgb = colormaps["magma"](x)[..., :3]
-    rgb[invdepth <= 0] = 0.0
-    return (rgb * 255).round().astype(np.uint8)
+    inv = np.asarray(invdepth, np.float64)
+    return InvDepthScale(float(max_invdepth)).rgb(inv, inv > 0, invalid=(0, 0, 0))
 
 
 def _fov_outline(img: np.ndarray, invalid: np.ndarray) -> np.ndarray:

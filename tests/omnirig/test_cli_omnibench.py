@@ -147,7 +147,7 @@ def test_report_is_self_contained_html(workspace, tmp_path):
     page = (tmp_path / "rep" / "index.html").read_text()
     assert page.startswith("<!DOCTYPE html>") and page.count("data:image/png;base64,") >= 3
     assert 'src="http' not in page and "src='http" not in page  # nothing fetched from elsewhere
-    for text in ("cams_seeing", "<h2>Summary</h2>", "<h2>Frames</h2>", "GT inverse index", "&gt;1", "cam1"):
+    for text in ("cams_seeing", "<h2>Summary</h2>", "<h2>Frames</h2>", "GT inverse depth (1/m)", "&gt;1", "cam1"):
         assert text in page
 
 
@@ -210,7 +210,7 @@ def test_regions_command_writes_maps(workspace, tmp_path):
 def test_the_one_colouriser():
     from matplotlib import colormaps
 
-    from benchmark.colour import ErrorScale, InvDepthScale, colourise_invdepth
+    from rigsim.colour import ErrorScale, InvDepthScale, colourise_invdepth
 
     inv = np.array([[0.0, 0.25, 0.5, 1.0, np.nan, np.inf]], np.float32)
     valid = np.array([[True, True, True, True, True, False]])

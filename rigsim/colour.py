@@ -1,17 +1,22 @@
-"""The one inverse-depth colouriser of the suite (prediction PNGs, the omnibench report, the demo page).
+"""The one inverse-depth colouriser of the suite: prediction PNGs, the TIFF thumbnails, `rigsim preview`, the
+omnibench report, the demo, study and robustness pages.
 
 Inverse depth (1/m) or the continuous inverse index (both grow towards the camera) is drawn with the
 `magma` colour map from 0 to the top of the scale; pixels without a value (not valid, NaN or +-inf) get
-one fixed colour. The top of the scale is either given or the 99th percentile of the valid values, so
-that a few very close pixels do not wash out the rest.
+one fixed colour. The top of the scale is either given or a high percentile (99th) of the valid values, so
+that a few very close pixels do not wash out the rest; a figure fits ONE scale to its ground truth
+(`InvDepthScale.fit(gt, valid)`) and draws GT and every prediction with it, with a colour bar in the
+quantity's unit.
 
-    from benchmark.colour import InvDepthScale, colourise_invdepth
+    from rigsim.colour import InvDepthScale, colourise_invdepth
     rgb = colourise_invdepth(invdepth_per_m, valid)          # (h, w, 3) uint8, invalid pixels black
     scale = InvDepthScale.fit(gt_index, valid)               # one scale for GT and every prediction
     ax.imshow(scale.rgb(pred_index, pred_valid)); fig.colorbar(scale.mappable(), ax=ax)
+    png = with_colourbar_png(rgb, scale, "inverse depth (1/m)")  # the image with its colour bar below
 
 Error maps (|index error| in percent of N) use `ErrorScale` (viridis, saturating at a fixed percentage).
-Library code only: no pyplot, no global matplotlib state.
+numpy and matplotlib's colour maps only, imported lazily: no pyplot, no global matplotlib state, and
+`import rigsim` stays light.
 """
 
 from __future__ import annotations
@@ -130,3 +135,27 @@ def colourise_invdepth(
     valid or not finite get `invalid` (black). vmax: top of the scale (default: 99th percentile of the
     valid values)."""
     return InvDepthScale.fit(invdepth, valid, vmax).rgb(invdepth, valid, invalid)
+
+
+def with_colourbar_png(rgb: np.ndarray, scale: _Scale, label: str, dpi: int = 100) -> bytes:
+    """PNG bytes of an (h, w, 3) image at its own resolution with a horizontal colour bar of `scale` below it,
+    labelled `label` (the quantity and its unit)."""
+    import io
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    h, w = rgb.shape[:2]
+    bar_in = 0.75
+    fig = Figure(figsize=(max(w, 320) / dpi, h / dpi + bar_in), dpi=dpi)
+    ax = fig.add_axes((0, bar_in / (h / dpi + bar_in), 1, 1 - bar_in / (h / dpi + bar_in)))
+    ax.imshow(rgb, interpolation="nearest", aspect="auto")
+    ax.axis("off")
+    cax = fig.add_axes((0.1, 0.42 * bar_in / (h / dpi + bar_in), 0.8, 0.14 * bar_in / (h / dpi + bar_in)))
+    cb = fig.colorbar(scale.mappable(), cax=cax, orientation="horizontal")
+    cb.set_label(label, fontsize=8, labelpad=1)
+    cax.tick_params(labelsize=7, pad=1)
+    FigureCanvasAgg(fig)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
+    return buf.getvalue()
