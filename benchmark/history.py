@@ -8,8 +8,15 @@ the default is an SQLite file in the user's data folder (`platformdirs.user_data
 URL in the environment variable `OMNIBENCH_DB`). SQLite runs in WAL mode with a busy timeout, and every
 write is one `BEGIN IMMEDIATE` transaction, so several processes can record at once.
 
-Schema (version `SCHEMA_VERSION`, kept in the table `omnibench_schema`; `open_history` migrates an older
-database step by step inside a transaction and refuses a newer one):
+Reading (`History(create=False)`: `omnibench history`, the report's history section) opens an SQLite file
+read-only and changes nothing in it (no migration, no WAL files), so a database on read-only media can be read;
+writing migrates an older database step by step inside a transaction and refuses a newer one. A damaged SQLite
+file (not a database, truncated, damaged pages: `PRAGMA quick_check`), an impossible schema version or any
+database failure is a `HistoryError` naming the database, never a traceback. Recording results already in the
+database warns with the runs that hold them; tags with control characters are refused, and every text the
+history table prints is shown with control characters escaped.
+
+Schema (version `SCHEMA_VERSION`, kept in the table `omnibench_schema`):
 
 * `runs`: one row per recorded results file: when, tag, dataset name and config SHA-256, GT grid, evaluation
   grid, protocol, prediction source and kind, checkpoint SHA-256 and model config (when the predictions
@@ -22,18 +29,21 @@ database step by step inside a transaction and refuses a newer one):
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import hashlib
 import json
 import logging
 import os
+import sqlite3
 import subprocess
+import urllib.parse
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from omnicore.errors import UserError
+from omnicore.errors import UserError, show
 
 from .results import Results
 
@@ -45,6 +55,8 @@ DB_ENV = "OMNIBENCH_DB"
 SQLITE_BUSY_TIMEOUT_MS = 60_000
 SUMMARY = ""
 """Region set and label of the summary rows."""
+MAX_TAG_CHARS = 200
+"""Longest tag (the `runs.tag` column)."""
 
 
 class HistoryError(UserError, ValueError):
@@ -59,6 +71,22 @@ def default_db_url() -> str:
     from platformdirs import user_data_dir
 
     return "sqlite:///" + str(Path(user_data_dir("omnibench", appauthor=False)) / "history.sqlite")
+
+
+def printable(text: Any) -> str:
+    """`text` with every control or other non-printable character escaped (`\\x1b`), for tables."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
+
+
+def check_tag(tag: str | None) -> str | None:
+    """A tag to record: at most MAX_TAG_CHARS printable characters (control characters would break tables)."""
+    if tag is None:
+        return None
+    if not isinstance(tag, str) or len(tag) > MAX_TAG_CHARS or not tag.isprintable():
+        raise HistoryError(
+            f"--tag {show(tag)}: expected at most {MAX_TAG_CHARS} printable characters (no control characters)"
+        )
+    return tag
 
 
 def _sqlite_path(url) -> Path | None:
@@ -140,23 +168,39 @@ class History:
                 "postgresql+psycopg://user@host/db)"
             ) from None
         self.url = parsed.render_as_string(hide_password=True)
+        self.read_only = not create
         path = _sqlite_path(parsed)
         if path is not None:
             if not create and not path.exists():
                 raise HistoryError(f"{path}: no results database here (record a run first: omnibench record)")
-            try:
-                path.parent.mkdir(parents=True, exist_ok=True)
-            except OSError as exc:
-                raise HistoryError(f"--db {self.url}: cannot create {path.parent}: {exc.strerror}") from None
+            if not create and not path.is_file():
+                raise HistoryError(f"{path}: not a results database (not a file)")
+            if create:
+                try:
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                except OSError as exc:
+                    raise HistoryError(f"--db {self.url}: cannot create {path.parent}: {exc.strerror}") from None
         kw: dict[str, Any] = {}
         if parsed.get_backend_name() == "sqlite":
             kw["connect_args"] = {"timeout": SQLITE_BUSY_TIMEOUT_MS / 1000}
+            if self.read_only and path is not None:
+                kw = {"creator": _read_only_sqlite(path)}
+                parsed = make_url("sqlite://")
         try:
             self.engine = create_engine(parsed, **kw)
         except (NoSuchModuleError, ImportError) as exc:
             raise HistoryError(f"--db {self.url}: no driver for this database ({exc})") from None
         self.sqlite = parsed.get_backend_name() == "sqlite"
-        if self.sqlite:
+        if self.sqlite and self.read_only:
+
+            @event.listens_for(self.engine, "connect")
+            def _on_connect_ro(dbapi_conn, _record):
+                dbapi_conn.isolation_level = None
+                cur = dbapi_conn.cursor()
+                cur.execute(f"PRAGMA busy_timeout={SQLITE_BUSY_TIMEOUT_MS}")
+                cur.close()
+
+        elif self.sqlite:
 
             @event.listens_for(self.engine, "connect")
             def _on_connect(dbapi_conn, _record):
@@ -174,7 +218,13 @@ class History:
         self.metadata = MetaData()
         self.tables = _tables(self.metadata)
         self.runs, self.metrics, self.version_table = self.tables
-        self._migrate()
+        with self._guard():
+            if self.sqlite:
+                self._check_sqlite_file()
+            if self.read_only:
+                self._check_version_read_only()
+            else:
+                self._migrate()
 
     # -- lifecycle -------------------------------------------------------------------------------------
     def close(self) -> None:
@@ -187,7 +237,68 @@ class History:
         self.close()
 
     def _connect_error(self, exc) -> HistoryError:
-        return HistoryError(f"--db {self.url}: cannot use the database: {str(exc).splitlines()[0]}")
+        reason = " ".join(str(getattr(exc, "orig", None) or exc).split())[:200]
+        hint = ""
+        if self.sqlite and any(w in reason for w in ("not a database", "malformed", "corrupt", "disk image")):
+            hint = "; the file is damaged: move it aside (a new database is created at the next record)"
+        return HistoryError(f"--db {self.url}: cannot use the database: {reason}{hint}")
+
+    @contextlib.contextmanager
+    def _guard(self):
+        """Every failure of the database itself (damaged file, lost server, read-only media when writing) as
+        a one-line HistoryError naming it; the database is left as it was (transactions roll back)."""
+        from sqlalchemy.exc import DBAPIError
+
+        try:
+            yield
+        except DBAPIError as exc:
+            raise self._connect_error(exc) from None
+        except sqlite3.DatabaseError as exc:  # raised by the driver outside SQLAlchemy's wrapping
+            raise self._connect_error(exc) from None
+
+    def _check_sqlite_file(self) -> None:
+        """PRAGMA quick_check: a truncated file or damaged pages are found when the database is opened."""
+        with self.engine.connect() as conn:
+            rows = [str(r[0]) for r in conn.exec_driver_sql("PRAGMA quick_check").fetchall()]
+        if rows != ["ok"]:
+            raise HistoryError(
+                f"--db {self.url}: the database file is damaged (quick_check: {show('; '.join(rows), 160)}); "
+                "move it aside (a new database is created at the next record)"
+            )
+
+    def _stored_version(self, conn) -> int | None:
+        """The schema version stored in the database (None: no version table, a new database), checked."""
+        from sqlalchemy import inspect, select
+
+        if not inspect(conn).has_table("omnibench_schema"):
+            return None
+        rows = conn.execute(select(self.version_table.c.version)).all()
+        if len(rows) > 1:
+            raise HistoryError(f"--db {self.url}: table omnibench_schema holds {len(rows)} rows, expected one")
+        if not rows:
+            return None
+        current = rows[0][0]
+        if isinstance(current, bool) or not isinstance(current, int) or current < 0:
+            raise HistoryError(
+                f"--db {self.url}: table omnibench_schema: version {show(current)} is not a schema version "
+                f"(expected an integer from 0 to {SCHEMA_VERSION}); not a database omnibench wrote"
+            )
+        if current > SCHEMA_VERSION:
+            raise HistoryError(
+                f"--db {self.url}: table omnibench_schema: version {current} is newer than "
+                f"this omnibench's {SCHEMA_VERSION}; upgrade omnibench"
+            )
+        return current
+
+    def _check_version_read_only(self) -> None:
+        with self.engine.connect() as conn:
+            current = self._stored_version(conn)
+        if current != SCHEMA_VERSION:
+            found = "no omnibench_schema table" if current is None else f"schema version {current}"
+            raise HistoryError(
+                f"--db {self.url}: {found}, expected version {SCHEMA_VERSION}; record a run into it to create or "
+                "migrate it (reading never changes a database)"
+            )
 
     def _migrate(self) -> None:
         from sqlalchemy import func, insert, select, update
@@ -198,15 +309,9 @@ class History:
                 if conn.dialect.name == "postgresql":  # one migrating process at a time
                     conn.exec_driver_sql("SELECT pg_advisory_xact_lock(727274)")
                 self.version_table.create(conn, checkfirst=True)
-                rows = conn.execute(select(self.version_table.c.version)).all()
-                if len(rows) > 1:
-                    raise HistoryError(f"--db {self.url}: table omnibench_schema holds {len(rows)} rows, expected one")
-                current = rows[0][0] if rows else 0
-                if current > SCHEMA_VERSION:
-                    raise HistoryError(
-                        f"--db {self.url}: table omnibench_schema: version {current} is newer than "
-                        f"this omnibench's {SCHEMA_VERSION}; upgrade omnibench"
-                    )
+                stored = self._stored_version(conn)
+                rows = [] if stored is None else [(stored,)]
+                current = stored or 0
                 for v in range(current + 1, SCHEMA_VERSION + 1):
                     log.info("results database %s: migrating to schema version %d", self.url, v)
                     MIGRATIONS[v](conn, self.tables)
@@ -221,7 +326,7 @@ class History:
     def schema_version(self) -> int:
         from sqlalchemy import select
 
-        with self.engine.connect() as conn:
+        with self._guard(), self.engine.connect() as conn:
             return int(conn.execute(select(self.version_table.c.version)).scalar_one())
 
     # -- writing ---------------------------------------------------------------------------------------
@@ -233,20 +338,35 @@ class History:
         tag: str | None = None,
         recorded_at: str | None = None,
     ) -> int:
-        """Store one results document and its provenance in one transaction; returns the run id."""
-        from sqlalchemy import insert
-        from sqlalchemy.exc import OperationalError
+        """Store one results document and its provenance in one transaction; returns the run id. Results whose
+        bytes are already recorded are recorded again, with a warning naming the runs that hold them."""
+        from sqlalchemy import insert, select
 
+        if self.read_only:
+            raise HistoryError(f"--db {self.url}: opened for reading only")  # a caller's bug, said plainly
+        tag = check_tag(tag)
         prov = provenance(results, results_bytes)
         row = {**prov, "recorded_at": recorded_at or _now(), "tag": tag, "results_path": results_path}
         metric_rows = list(metric_rows_of(results))
-        try:
-            with self.engine.begin() as conn:
-                run_id = int(conn.execute(insert(self.runs).values(**row)).inserted_primary_key[0])
-                if metric_rows:
-                    conn.execute(insert(self.metrics), [{"run_id": run_id, **m} for m in metric_rows])
-        except OperationalError as exc:
-            raise self._connect_error(exc) from None
+        with self._guard(), self.engine.begin() as conn:
+            before = [
+                int(r[0])
+                for r in conn.execute(
+                    select(self.runs.c.id).where(self.runs.c.results_sha256 == prov["results_sha256"])
+                )
+            ]
+            run_id = int(conn.execute(insert(self.runs).values(**row)).inserted_primary_key[0])
+            if metric_rows:
+                conn.execute(insert(self.metrics), [{"run_id": run_id, **m} for m in metric_rows])
+        if before:
+            log.warning(
+                "%s: these results (SHA-256 %s...) are already recorded as run(s) %s in %s; recorded again as run %d",
+                results_path or "results",
+                prov["results_sha256"][:12],
+                ", ".join(map(str, before)),
+                self.url,
+                run_id,
+            )
         return run_id
 
     # -- reading ---------------------------------------------------------------------------------------
@@ -295,7 +415,7 @@ class History:
             stmt = stmt.where(r.c.dataset_name == dataset)
         if tag:
             stmt = stmt.where(r.c.tag == tag)
-        with self.engine.connect() as conn:
+        with self._guard(), self.engine.connect() as conn:
             return [
                 HistoryRow(*row, metric=metric, region=region or "", aggregation=aggregation)
                 for row in conn.execute(stmt)
@@ -305,7 +425,7 @@ class History:
         """Every stored field of one run."""
         from sqlalchemy import select
 
-        with self.engine.connect() as conn:
+        with self._guard(), self.engine.connect() as conn:
             row = conn.execute(select(self.runs).where(self.runs.c.id == run_id)).mappings().first()
         if row is None:
             raise HistoryError(f"--db {self.url}: no run {run_id}")
@@ -315,7 +435,7 @@ class History:
         """Run ids of the runs that recorded exactly these results bytes."""
         from sqlalchemy import select
 
-        with self.engine.connect() as conn:
+        with self._guard(), self.engine.connect() as conn:
             return [
                 int(r[0])
                 for r in conn.execute(
@@ -326,7 +446,7 @@ class History:
     def count_runs(self) -> int:
         from sqlalchemy import func, select
 
-        with self.engine.connect() as conn:
+        with self._guard(), self.engine.connect() as conn:
             return int(conn.execute(select(func.count()).select_from(self.runs)).scalar_one())
 
 
@@ -488,18 +608,18 @@ def format_history(rows: Sequence[HistoryRow]) -> str:
     if not rows:
         return "no recorded runs match"
     r0 = rows[0]
-    where = r0.region or "summary"
+    where = printable(r0.region or "summary")
     lines = [
-        f"{r0.metric} ({r0.aggregation}, {where}), {len(rows)} run(s), oldest first",
+        f"{printable(r0.metric)} ({r0.aggregation}, {where}), {len(rows)} run(s), oldest first",
         f"{'run':>5}  {'recorded (UTC)':19}  {'dataset':14} {'protocol':8} {'method':8} {'tag':12} "
         f"{'commit':10} {'frames':>6} {r0.metric:>10}",
     ]
     for r in rows:
         v = "-" if r.value is None else f"{r.value:.4f}"
         lines.append(
-            f"{r.run_id:>5}  {r.recorded_at[:19]:19}  {str(r.dataset)[:14]:14} {r.protocol:8} "
-            f"{str(r.method or '-')[:8]:8} {str(r.tag or '-')[:12]:12} {str(r.git_commit or '-')[:10]:10} "
-            f"{r.frames if r.frames is not None else '-':>6} {v:>10}"
+            f"{r.run_id:>5}  {printable(r.recorded_at)[:19]:19}  {printable(r.dataset)[:14]:14} "
+            f"{printable(r.protocol)[:8]:8} {printable(r.method or '-')[:8]:8} {printable(r.tag or '-')[:12]:12} "
+            f"{printable(r.git_commit or '-')[:10]:10} {r.frames if r.frames is not None else '-':>6} {v:>10}"
         )
     return "\n".join(lines)
 
@@ -564,3 +684,16 @@ def write_trend_plots(
         atomic_write_bytes(p, trend_png(rows))
         written.append(p)
     return written
+
+
+def _read_only_sqlite(path: Path):
+    """A connection factory opening `path` read-only: `mode=ro`, or `immutable=1` where the file or its folder
+    cannot be written (read-only media: no lock or WAL file can be created there)."""
+    quoted = urllib.parse.quote(str(path.resolve()))
+    writable = os.access(path, os.W_OK) and os.access(path.parent, os.W_OK)
+    uri = f"file:{quoted}?{'mode=ro' if writable else 'immutable=1'}"
+
+    def connect():
+        return sqlite3.connect(uri, uri=True, timeout=SQLITE_BUSY_TIMEOUT_MS / 1000, check_same_thread=False)
+
+    return connect

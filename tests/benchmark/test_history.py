@@ -277,3 +277,86 @@ def test_postgresql_server(results, tmp_path):
             cwd=top,
         )
         shutil.rmtree(top, ignore_errors=True)
+
+
+def _recorded_db(results, tmp_path, runs: int = 3) -> Path:
+    path = tmp_path / "db" / "h.sqlite"
+    for _ in range(runs):
+        record_results(results["good"], f"sqlite:///{path}")
+    assert not path.with_name("h.sqlite-wal").exists()  # checkpointed on close: the file holds everything
+    return path
+
+
+@pytest.mark.parametrize("version", ["'x'", "-5", "2.5"])
+def test_impossible_schema_versions_are_refused(tmp_path, version):
+    url = f"sqlite:///{tmp_path / 'v.sqlite'}"
+    History(url).close()
+    with History(url) as h, h.engine.begin() as conn:
+        conn.exec_driver_sql(f"UPDATE omnibench_schema SET version = {version}")
+    for create in (True, False):
+        with pytest.raises(HistoryError, match="is not a schema version"):
+            History(url, create=create)
+
+
+def test_reading_never_writes(results, tmp_path, monkeypatch):
+    """`omnibench history` opens the file read-only: the database file never changes (no migration; SQLite may
+    add its WAL index files beside it where the folder is writable), and on read-only media (here: os.access says
+    nothing is writable) it is opened immutable: nothing at all is created."""
+    path = _recorded_db(results, tmp_path, runs=1)
+    data, mtime = path.read_bytes(), path.stat().st_mtime_ns
+    with History(f"sqlite:///{path}", create=False) as h:
+        assert [r.run_id for r in h.query("MAE")] == [1]
+    assert path.read_bytes() == data and path.stat().st_mtime_ns == mtime
+    import benchmark.history as history
+
+    for extra in path.parent.glob("h.sqlite-*"):
+        extra.unlink()
+    before = {p.name: p.stat().st_mtime_ns for p in path.parent.iterdir()}
+
+    monkeypatch.setattr(history.os, "access", lambda *a, **k: False)
+    with History(f"sqlite:///{path}", create=False) as h:  # immutable=1: no lock, no -shm
+        assert h.count_runs() == 1
+        with pytest.raises(HistoryError, match="reading only"):
+            h.record(Results.read(results["good"]), b"x")
+    assert {p.name: p.stat().st_mtime_ns for p in path.parent.iterdir()} == before
+    empty = tmp_path / "empty.sqlite"
+    import sqlite3
+
+    sqlite3.connect(empty).close()
+    with pytest.raises(HistoryError, match="no omnibench_schema table"):
+        History(f"sqlite:///{empty}", create=False)
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders anyway")
+def test_history_on_a_read_only_folder(results, tmp_path):
+    path = _recorded_db(results, tmp_path, runs=1)
+    path.chmod(0o444)
+    path.parent.chmod(0o555)
+    try:
+        with History(f"sqlite:///{path}", create=False) as h:
+            assert h.count_runs() == 1
+    finally:
+        path.parent.chmod(0o755)
+
+
+def test_recording_the_same_results_twice_warns(results, tmp_path, caplog):
+    db = f"sqlite:///{tmp_path / 'h.sqlite'}"
+    record_results(results["good"], db)
+    with caplog.at_level("WARNING", logger="benchmark.history"):
+        run_id, _ = record_results(results["good"], db)
+    assert run_id == 2
+    assert "already recorded as run(s) 1" in caplog.text and "recorded again as run 2" in caplog.text
+
+
+def test_control_characters_in_tags(results, tmp_path, capsys):
+    from benchmark.history import format_history
+
+    db = f"sqlite:///{tmp_path / 'h.sqlite'}"
+    with pytest.raises(HistoryError, match="--tag"):
+        record_results(results["good"], db, tag="night\x1b[2J\nly")
+    record_results(results["good"], db, tag="nightly")
+    with History(db) as h, h.engine.begin() as conn:  # a tag written by an older omnibench
+        conn.exec_driver_sql("UPDATE runs SET tag = 'a\x1b[31m\nb'")
+    with History(db, create=False) as h:
+        table = format_history(h.query("MAE"))
+    assert "\x1b" not in table and len(table.splitlines()) == 3 and "\\x1b" in table

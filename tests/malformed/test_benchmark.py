@@ -254,3 +254,38 @@ def test_bad_history_inputs(ws, tmp_path, user_error):
     user_error(main, ["history", "--db", f"sqlite:///{tmp_path / 'none.sqlite'}"], names=("none.sqlite",))
     user_error(main, ["history", "--metric", "MAEE"], names=("--metric", "MAEE"))
     user_error(main, ["history", "--region", "latitude"], names=("--region", "SET=LABEL"))
+
+
+def _damaged_db(ws, tmp_path, how: str):
+    path = tmp_path / "db" / "h.sqlite"
+    for _ in range(4):
+        assert main(["record", str(ws["full"]), "--db", f"sqlite:///{path}"]) == 0
+    data = bytearray(path.read_bytes())
+    if how == "garbage":
+        data = bytearray(b"this is not a database at all " * 200)
+    elif how == "truncated":
+        data = data[: len(data) // 2]
+    else:  # page-damaged: page 3 onwards overwritten, the header intact
+        page = int.from_bytes(data[16:18], "big")
+        data[2 * page : 4 * page] = b"\xa5" * (2 * page)
+    path.write_bytes(bytes(data))
+    return path
+
+
+@pytest.mark.parametrize("how", ["garbage", "truncated", "page-damaged"])
+def test_damaged_history_database(ws, tmp_path, user_error, capsys, monkeypatch, how):
+    """Issue 28: a corrupt, truncated or page-damaged database is one line naming it for record and history,
+    and `omnibench report` (whose history section is optional) still writes its report."""
+    path = _damaged_db(ws, tmp_path, how)
+    capsys.readouterr()
+    url = f"sqlite:///{path}"
+    user_error(main, ["history", "--db", url], names=("h.sqlite", "database"), may_write=("db",))
+    user_error(main, ["record", ws["full"], "--db", url], names=("h.sqlite", "database"), may_write=("db",))
+    monkeypatch.setenv("OMNIBENCH_DB", url)  # the default database of report
+    assert main(["report", str(ws["full"]), "--out", str(tmp_path / "rep")]) == 0
+    assert (tmp_path / "rep" / "index.html").is_file()
+
+
+def test_bad_tag_is_refused(ws, tmp_path, user_error):
+    db = f"sqlite:///{tmp_path / 'db' / 'h.sqlite'}"
+    user_error(main, ["record", ws["full"], "--db", db, "--tag", "a\x1b[2Jb"], names=("--tag",), may_write=("db",))
