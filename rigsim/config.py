@@ -469,16 +469,28 @@ def read_config(path: str | os.PathLike) -> RigConfig:
 # ==================================================================================================
 # Writing
 # ==================================================================================================
+OCAM_COMPAT_TOL_PX = (1e-3, 1e-2)
+"""Radial tolerances tried, in order, when fitting the OCam fields written for a non-OCam camera."""
+
+
+def ocam_compat(cam: CameraModel) -> OcamCamera | None:
+    """The OCam camera written next to a non-OCam model for the reference loaders: fitted within 0.001 px, else
+    within 0.01 px (long focal lengths), else None (then config.yaml carries the exact model only)."""
+    for tol in OCAM_COMPAT_TOL_PX:
+        try:
+            return cam.to_ocam(tol)
+        except CameraError:
+            continue
+    return None
+
+
 def config_to_dict(cfg: RigConfig) -> dict[str, Any]:
     """The YAML mapping of a config, in the order of the reference files."""
     cams = []
     for e in cfg.cameras:
         cam = e.camera
         d: dict[str, Any] = {"cam_id": e.cam_id, "img_dir": e.img_dir or f"cam{e.cam_id}", "model": cam.model_name}
-        try:
-            ocam = cam if isinstance(cam, OcamCamera) else (e.ocam_compat or cam.to_ocam())
-        except CameraError:  # no OCam polynomial fits this lens: only the exact model is written (rigsim.calib warns)
-            ocam = None
+        ocam = cam if isinstance(cam, OcamCamera) else (e.ocam_compat or ocam_compat(cam))
         if ocam is not None:
             pc = (
                 e.poly_count

@@ -467,7 +467,7 @@ def cmd_rig_import(args) -> int:
     write_config(cfg, args.out)
     for e in cfg.cameras:
         cam = e.camera
-        print(f"  cam{e.cam_id}: {cam.model_name}, {cam.width}x{cam.height}, max_fov {cam.max_fov_deg:g} deg")
+        print(f"  cam{e.cam_id}: {cam.model_name}, {cam.height}x{cam.width} (HxW), max_fov {cam.max_fov_deg:g} deg")
     print(f"wrote {args.out} ({len(cfg.cameras)} cameras from {args.format}, rig frame: {args.rig_frame})")
     return EXIT_OK
 

@@ -15,7 +15,7 @@ from omnicore.errors import UserError
 from omnicore.typed import safe_load_yaml
 
 from ..cameras import CameraError, CameraModel
-from ..config import MAX_IMAGE_SIDE_PX, RigConfig
+from ..config import MAX_IMAGE_SIDE_PX, OCAM_COMPAT_TOL_PX, RigConfig, ocam_compat
 from ..rig import Pose, Rig
 
 MAX_CALIB_BYTES = 1024 * 1024
@@ -223,15 +223,12 @@ def build_rig(
     rig = Rig(tuple(built), poses)
     cfg = RigConfig.from_rig(rig, min_depth_m=float(min_depth_m))
     for entry, c in zip(cfg.cameras, cameras):
-        try:
-            entry.camera.to_ocam()
-        except CameraError:
-            if not entry.camera.model_name == "ocam":
-                warnings.append(
-                    f"{c.label}: no OCam polynomial fits this lens within 0.001 px, so config.yaml carries only the "
-                    f"exact {entry.camera.model_name} model (rigsim reads it; the reference OmniMVS loaders, which "
-                    "read only OCam, cannot)"
-                )
+        if entry.camera.model_name != "ocam" and ocam_compat(entry.camera) is None:
+            warnings.append(
+                f"{c.label}: no OCam polynomial fits this lens within {OCAM_COMPAT_TOL_PX[-1]} px, so config.yaml "
+                f"carries only the exact {entry.camera.model_name} model (rigsim reads it; the reference OmniMVS "
+                "loaders, which read only OCam, cannot)"
+            )
     return cfg, warnings
 
 
