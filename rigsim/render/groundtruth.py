@@ -32,6 +32,7 @@ from threadpoolctl import threadpool_limits
 from ..erp import ErpGrid
 from ..invdepth import range_to_invdepth
 from ..rig import Rig
+from .errors import out_of_range
 from .raycast import RayCaster
 
 MAX_CAMERAS_BITMASK = 16
@@ -39,7 +40,13 @@ MAX_CAMERAS_BITMASK = 16
 
 @dataclass(frozen=True)
 class GroundTruthSettings:
-    """ERP grid and the tolerances of the derived masks (all recorded in config.yaml's rigsim: section)."""
+    """ERP grid and the tolerances of the derived masks (all recorded in config.yaml's rigsim: section).
+
+    Built from a mapping by `omnicore.typed.from_mapping` (`to_plain` is the inverse). erp: the GT grid.
+    visibility_range_tol: relative range tolerance of the visibility shadow rays, (0, 0.5).
+    thin_width_px: instance regions narrower than this many ERP pixels are thin, [2, 64].
+    fisheye_maps: also cast the per-camera range / instance maps.
+    """
 
     erp: ErpGrid
     visibility_range_tol: float = 1e-3
@@ -48,9 +55,16 @@ class GroundTruthSettings:
 
     def __post_init__(self) -> None:
         if not 0 < self.visibility_range_tol < 0.5:
-            raise ValueError(f"visibility_range_tol must be in (0, 0.5), got {self.visibility_range_tol}")
+            raise out_of_range(
+                "ground-truth settings",
+                "visibility_range_tol",
+                "a relative tolerance in (0, 0.5)",
+                self.visibility_range_tol,
+            )
         if not 2 <= self.thin_width_px <= 64:
-            raise ValueError(f"thin_width_px must be in [2, 64], got {self.thin_width_px}")
+            raise out_of_range(
+                "ground-truth settings", "thin_width_px", "an integer in [2, 64] ERP pixels", self.thin_width_px
+            )
 
 
 @dataclass

@@ -29,32 +29,35 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cache
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
 from ..rig import Rig
+from .errors import RenderSettingsError, out_of_range
 
 
 @dataclass(frozen=True)
 class PixelFilter:
-    """How sample positions are spread over the image plane.
+    """How sample positions are spread over the image plane (built from a mapping by `omnicore.typed`,
+    `to_plain` is the inverse; `parse` reads the CLI form).
 
     kind: 'box' (uniform over the pixel's square: plain area sampling) or 'gaussian' (separable
         Gaussian of standard deviation `sigma_px`, truncated at 3 sigma, realised by warping the
         film's uniform jitter; see `warp_jitter`).
+    sigma_px: the Gaussian's standard deviation in pixels, [0.2, 2.0] (unused by 'box').
     """
 
-    kind: str = "box"
+    kind: Literal["box", "gaussian"] = "box"
     sigma_px: float = 0.5
 
     def __post_init__(self) -> None:
         if self.kind not in ("box", "gaussian"):
-            raise ValueError(f"pixel filter: kind must be 'box' or 'gaussian', got {self.kind!r}")
+            raise out_of_range("pixel filter", "kind", "'box' or 'gaussian'", self.kind)
         if self.kind == "gaussian" and not 0.2 <= self.sigma_px <= 2.0:
             # Below 0.2 px the truncated support (3 sigma) no longer covers the pixel's own square,
             # which the warp needs (see warp_jitter).
-            raise ValueError(f"pixel filter: gaussian sigma_px must be in [0.2, 2.0], got {self.sigma_px}")
+            raise out_of_range("pixel filter", "sigma_px", "a gaussian sigma in [0.2, 2.0] pixels", self.sigma_px)
 
     @property
     def radius_px(self) -> float:
@@ -66,12 +69,12 @@ class PixelFilter:
 
     @classmethod
     def parse(cls, text: str) -> PixelFilter:
-        """'box', 'gaussian' or 'gaussian:0.4'."""
+        """'box', 'gaussian' or 'gaussian:0.4' (the `--pixel-filter` form)."""
         kind, _, sigma = text.partition(":")
         try:
             return cls(kind, float(sigma)) if sigma else cls(kind)
         except ValueError as exc:
-            raise ValueError(
+            raise RenderSettingsError(
                 f"bad pixel filter {text!r}: {exc} (expected 'box', 'gaussian' or 'gaussian:SIGMA')"
             ) from None
 
