@@ -105,10 +105,12 @@ def _render(
     train: bool = False,
 ) -> Path:
     """Render frames 1..`frames` of `scene`: the scored test frames, or (`train`) the prior's training frames
-    (seed + 1, 1 sample per pixel and direct light only: only their GT is read, and the GT is exact whatever
-    the images' samples)."""
+    (seed + 1, 1 sample per pixel, direct light only, no per-camera GT maps: only their ERP GT is read, and it
+    is exact whatever the images' samples)."""
+    from rigsim.erp import ERP_PRESETS
     from rigsim.render.frame import RenderSettings
     from rigsim.render.generate import DatasetJob, SceneSource, render_dataset
+    from rigsim.render.groundtruth import GroundTruthSettings
 
     job = DatasetJob(
         out=out,
@@ -117,8 +119,11 @@ def _render(
         frames=tuple(range(1, frames + 1)),
         seed=cfg.seed + 1 if train else cfg.seed,
         scale=cfg.scale,
-        # the prior's training frames: the cheapest images (1 sample, direct light), the GT is exact either way
-        settings=RenderSettings(spp=1, max_depth=1) if train else RenderSettings(spp=cfg.spp),
+        # the prior's training frames: the cheapest images (1 sample, direct light) and no per-camera maps; the
+        # ERP GT is exact either way
+        settings=RenderSettings(spp=1, max_depth=1, gt=GroundTruthSettings(ERP_PRESETS["full"], fisheye_maps=False))
+        if train
+        else RenderSettings(spp=cfg.spp),
         test_frames=() if train else tuple(range(1, frames + 1)),
         jobs=cfg.jobs,
         progress=cfg.progress,
