@@ -5,7 +5,8 @@ captures, point clouds. `look_away_predictor` runs a method on another frame's i
 Output folder:
     %05d.tiff        two-page TIFF (spec 5.1), float32 inverse depth in 1/m on the evaluation ERP grid;
                      NaN where the method gives no estimate (the reference evaluator excludes NaN, spec 6.4)
-    %05d.png         colour-mapped inverse depth (magma, black = no estimate)
+    %05d.png         colour-mapped inverse depth (magma, black = no estimate) with its colour bar in 1/m; the top of the
+                     scale is the frame's 99th percentile, or one value shared by every frame (--png-max-invdepth)
     %05d.ply         (optional) coloured point cloud in the rig frame, metres
     prediction.json  method, checkpoint, provenance (e.g. DINO weights), grid, frames, timings
 """
@@ -23,10 +24,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from rigsim.colour import colourise_invdepth
 from omnicore.files import atomic_write_bytes
 from rigsim import ERP_PRESETS, ErpGrid, InverseDepthIndex, Rig, write_invdepth_tiff
-from rigsim.dataset import write_png
+from rigsim.colour import InvDepthScale, with_colourbar_png
 
 from .data import FrameSample, OmniFrames
 
@@ -108,14 +108,23 @@ def write_ply(path: Path, points: np.ndarray, colours: np.ndarray) -> None:
 
 
 def write_prediction(
-    out: Path, frame: int, inv_index: np.ndarray, valid: np.ndarray, index: InverseDepthIndex, erp: ErpGrid
+    out: Path,
+    frame: int,
+    inv_index: np.ndarray,
+    valid: np.ndarray,
+    index: InverseDepthIndex,
+    erp: ErpGrid,
+    png_max_invdepth_per_m: float | None = None,
 ) -> np.ndarray:
     """Write one frame of the output folder (module doc): `inv_index` (h, w) float32 inverse index on `erp`
-    where `valid`, as %05d.tiff (inverse depth, 1/m, NaN = no estimate) and its colour-mapped %05d.png.
+    where `valid`, as %05d.tiff (inverse depth, 1/m, NaN = no estimate) and its colour-mapped %05d.png with a
+    colour bar (top: `png_max_invdepth_per_m`, shared by every frame, or the frame's 99th percentile).
     Returns the inverse depth written."""
     invdepth = np.where(valid, index.index_to_invdepth(inv_index), np.nan).astype(np.float32)
     write_invdepth_tiff(out / f"{frame:05d}.tiff", invdepth)
-    write_png(out / f"{frame:05d}.png", colourise_invdepth(np.nan_to_num(invdepth), valid, vmax=index.max_invdepth))
+    scale = InvDepthScale.fit(invdepth, valid, vmax=png_max_invdepth_per_m)
+    label = "inverse depth (1/m); black: no estimate" + ("" if png_max_invdepth_per_m else "; top: 99th percentile")
+    atomic_write_bytes(out / f"{frame:05d}.png", with_colourbar_png(scale.rgb(invdepth, valid), scale, label))
     return invdepth
 
 
@@ -176,6 +185,7 @@ def predict_frames(
     point_clouds: bool = False,
     progress: bool = True,
     out_grid: ErpGrid | None = None,
+    png_max_invdepth_per_m: float | None = None,
 ) -> PredictionSummary:
     """Run `predictor` on every frame of `data` and write the output folder described in the module doc.
 
@@ -200,7 +210,7 @@ def predict_frames(
                 np.where(valid, inv_index, np.nan).astype(np.float32), erp, "bilinear", pred_grid=data.erp
             )
             valid = np.isfinite(inv_index)
-        invdepth = write_prediction(out, sample.frame, inv_index, valid, index, erp)
+        invdepth = write_prediction(out, sample.frame, inv_index, valid, index, erp, png_max_invdepth_per_m)
         if point_clouds:
             raw = [data._resize(data.ds.read_image(k, sample.frame), k) for k in range(data.ds.num_cameras)]
             pts, cols = point_cloud(erp, np.nan_to_num(invdepth), valid, data.rig, raw)

@@ -457,6 +457,7 @@ def run_predict(
     prior_cache_dir: str | None = None,
     look_away: bool = False,
     onnx: str | None = None,
+    png_max_invdepth_per_m: float | None = None,
 ):
     """`omnids predict`: write predictions of `method` ('omnids', 'sweep' or 'prior') for `frames` of `data`,
     or of the ONNX model `onnx` under the suite's contract (omnids.onnx_model).
@@ -551,7 +552,18 @@ def run_predict(
         pairs = look_away_pairs(list(frames_ds.frames))
         predictor = look_away_predictor(predictor, frames_ds, pairs)
         record["look_away"] = {"images_of": {str(f): g for f, g in pairs.items()}}
-    return predict_frames(predictor, frames_ds, out, record, point_clouds=point_clouds, progress=progress)
+    png_top = png_max_invdepth_per_m
+    if png_top is not None and not (math.isfinite(png_top) and png_top > 0):
+        raise OmniDSConfigError(f"--png-max-invdepth {png_top}: expected a positive inverse depth in 1/m")
+    return predict_frames(
+        predictor,
+        frames_ds,
+        out,
+        record,
+        point_clouds=point_clouds,
+        progress=progress,
+        png_max_invdepth_per_m=png_max_invdepth_per_m,
+    )
 
 
 def _check_look_away_frames(data: str, selection: Any, frames: Sequence[int]) -> None:

@@ -34,8 +34,6 @@ nominal config.yaml and the clean GT.
 from __future__ import annotations
 
 import argparse
-import base64
-import io
 import logging
 import math
 import sys
@@ -539,26 +537,21 @@ def regions_csv(doc: dict[str, Any]) -> str:
 # Figures and the HTML page
 # ==================================================================================================
 def _png(fig) -> bytes:
-    import matplotlib.pyplot as plt
+    from benchmark.pages import figure_png
 
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=80, bbox_inches="tight")
-    plt.close(fig)
-    return buf.getvalue()
+    return figure_png(fig, dpi=80)
 
 
 def curves_figure(doc: dict[str, Any], metric: str, relative: bool = False) -> bytes:
     """One panel per corruption: `metric` (or its relative degradation, %) against severity, one line per
     method, the clean value dashed."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     names = list(doc["corruptions"])
     cols = min(5, len(names))
     rows = math.ceil(len(names) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(2.7 * cols, 2.3 * rows), squeeze=False, sharex=True)
+    fig = Figure(figsize=(2.7 * cols, 2.3 * rows + 0.3), layout="constrained")
+    axes = fig.subplots(rows, cols, squeeze=False, sharex=True)
     for ax in axes.ravel()[len(names) :]:
         ax.axis("off")
     colours = {"sweep": "tab:blue", "omnids": "tab:orange"}
@@ -582,32 +575,20 @@ def curves_figure(doc: dict[str, Any], metric: str, relative: bool = False) -> b
     label = f"{metric} change (%)" if relative else f"{metric} (% of N)"
     fig.supxlabel("severity", fontsize=9)
     fig.supylabel(label, fontsize=9)
-    fig.tight_layout()
     return _png(fig)
 
 
-def _data_uri(png: bytes) -> str:
-    return "data:image/png;base64," + base64.b64encode(png).decode()
-
-
 def render_html(doc: dict[str, Any], figures: dict[str, bytes]) -> str:
-    from importlib import resources
+    from benchmark.pages import png_uri, render_page
 
-    import jinja2
-
-    text = (resources.files("omnirig") / "templates" / "robustness.html.j2").read_text(encoding="utf-8")
-    env = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined)
-
-    def num(v, digits=2):
-        return "–" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.{digits}f}"
-
-    env.filters["num"] = num
-    env.globals["metric"] = cell_metric
-    return env.from_string(text).render(
+    return render_page(
+        "robustness.html.j2",
+        "omnirig",
         doc=doc,
-        figures={k: _data_uri(v) for k, v in figures.items()},
+        figures={k: png_uri(v) for k, v in figures.items()},
         legacy=LEGACY_METRICS,
         curve_metrics=CURVE_METRICS,
+        metric=cell_metric,
     )
 
 

@@ -29,7 +29,6 @@ Rig specifications (`--rig`), optionally prefixed by `LABEL=`:
 from __future__ import annotations
 
 import argparse
-import base64
 import copy
 import dataclasses
 import json
@@ -429,41 +428,38 @@ def _method_numbers(legacy_res, full_res) -> dict[str, Any]:
 # Figures
 # ==================================================================================================
 def _save(fig, path: Path) -> str:
-    import io
+    from benchmark.pages import figure_png, png_uri
 
-    import matplotlib.pyplot as plt
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=72, bbox_inches="tight")
-    plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
-    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode()
+    png = figure_png(fig, dpi=72)
+    atomic_write_bytes(path, png)
+    return png_uri(png)
 
 
 def geometry_figure(label: str, geo: FrameGeometry, num_cameras: int, path: Path) -> str:
     """Coverage, best triangulation angle and index resolution maps of one frame."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib import colormaps
     from matplotlib.colors import BoundaryNorm, ListedColormap, LogNorm
+    from matplotlib.figure import Figure
 
-    fig, axes = plt.subplots(1, 3, figsize=(15, 2.9))
-    colours = [(0.45, 0, 0)] + [plt.get_cmap("viridis")(v) for v in np.linspace(0, 1, max(num_cameras, 1))]
+    # constrained layout keeps every colour bar and its label clear of the next panel's ticks
+    fig = Figure(figsize=(15, 3.1), layout="constrained")
+    fig.get_layout_engine().set(w_pad=0.08, wspace=0.04)
+    axes = fig.subplots(1, 3)
+    colours = [(0.45, 0, 0)] + [colormaps["viridis"](v) for v in np.linspace(0, 1, max(num_cameras, 1))]
     cmap = ListedColormap(colours[: num_cameras + 1])
     count = np.where(geo.surface, geo.cams_seeing, -1).astype(float)
     count[count < 0] = np.nan
     im = axes[0].imshow(
         count, cmap=cmap, norm=BoundaryNorm(np.arange(-0.5, num_cameras + 1), num_cameras + 1), interpolation="nearest"
     )
-    fig.colorbar(im, ax=axes[0], ticks=range(num_cameras + 1), fraction=0.025, label="cameras")
+    fig.colorbar(im, ax=axes[0], ticks=range(num_cameras + 1), fraction=0.03, pad=0.02, label="cameras")
     axes[0].set_title(f"{label}: cameras seeing the GT point (white: sky)", fontsize=9)
     # Fixed logarithmic scales, the same for every rig, so that the maps compare across rigs.
     im = axes[1].imshow(geo.best_angle_deg, cmap="viridis", norm=LogNorm(0.3, 30.0))
-    fig.colorbar(im, ax=axes[1], fraction=0.025, label="deg")
+    fig.colorbar(im, ax=axes[1], fraction=0.03, pad=0.02, label="deg")
     axes[1].set_title("best triangulation angle", fontsize=9)
     im = axes[2].imshow(geo.index_per_px, cmap="magma_r", norm=LogNorm(0.5, 50.0))
-    fig.colorbar(im, ax=axes[2], fraction=0.025, label="index / px")
+    fig.colorbar(im, ax=axes[2], fraction=0.03, pad=0.02, label="index / px")
     axes[2].set_title("inverse-index units per pixel of disparity (best pair)", fontsize=9)
     for ax in axes:
         ax.set_xticks([0, count.shape[1] // 2, count.shape[1] - 1], ["-180", "0", "180"])
@@ -472,12 +468,10 @@ def geometry_figure(label: str, geo: FrameGeometry, num_cameras: int, path: Path
 
 
 def resolution_figure(curves: dict[str, dict[str, Any]], path: Path) -> str:
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(12, 3.6))
+    fig = Figure(figsize=(12, 3.6), layout="constrained")
+    axes = fig.subplots(1, 2)
     for label, c in curves.items():
         d = [r["distance_m"] for r in c["rows"]]
         axes[0].plot(
@@ -512,15 +506,13 @@ def resolution_figure(curves: dict[str, dict[str, Any]], path: Path) -> str:
 
 
 def metrics_figure(rows: list[dict[str, Any]], path: Path) -> str | None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     rows = [r for r in rows if r.get("MAE") is not None]
     if not rows:
         return None
-    fig, axes = plt.subplots(1, 2, figsize=(12, 0.5 + 0.35 * len(rows)))
+    fig = Figure(figsize=(12, 0.9 + 0.35 * len(rows)), layout="constrained")
+    axes = fig.subplots(1, 2)
     names = [f"{r['scene']} {r['rig']} {r['method']}" for r in rows]
     y = np.arange(len(rows))
     axes[0].barh(y, [r["MAE"] for r in rows], color="#4a7")
@@ -677,7 +669,10 @@ def _fmt(v: Any, digits: int = 2) -> str:
 
 
 def region_tables(summary: dict[str, Any]) -> list[dict[str, Any]]:
-    """Per region set: labels as rows, (rig, method) as columns, MAE and >3 of the full protocol."""
+    """Per region set: labels as rows, (rig, method) as columns, MAE and >3 of the full protocol; the best MAE
+    and >3 of every row marked, and one sentence (computed from the numbers) on which column wins where."""
+    from benchmark.pages import best_index, winner_sentence
+
     cols = [(label, m) for label, e in summary["rigs"].items() for m in e["methods"]]
     tables = []
     for name in REGION_SETS:
@@ -690,36 +685,49 @@ def region_tables(summary: dict[str, Any]) -> list[dict[str, Any]]:
                 cells[(row["label"], label, m)] = row
         if not labels:
             continue
-        rows = []
+        rows, mae_rows = [], {}
         for lab in labels:
             vals = []
-            for label, m in cols:
+            mets = [((cells.get((lab, label, m)) or {}).get("metrics") or {}) for label, m in cols]
+            best_mae = set(best_index([met.get("MAE") for met in mets]))
+            best_gt3 = set(best_index([met.get(">3") for met in mets]))
+            for i, (label, m) in enumerate(cols):
                 r = cells.get((lab, label, m))
-                met = (r or {}).get("metrics") or {}
                 vals.append(
                     {
                         "share": _fmt(100 * r["share"], 1) if r else "–",
-                        "MAE": _fmt(met.get("MAE")),
-                        "gt3": _fmt(met.get(">3")),
+                        "MAE": _fmt(mets[i].get("MAE")),
+                        "gt3": _fmt(mets[i].get(">3")),
+                        "best_MAE": i in best_mae,
+                        "best_gt3": i in best_gt3,
                     }
                 )
             rows.append({"label": lab, "cells": vals})
-        tables.append({"name": name, "columns": [f"{a} / {b}" for a, b in cols], "rows": rows})
+            mae_rows[str(lab)] = {f"{a} / {b}": met.get("MAE") for (a, b), met in zip(cols, mets)}
+        tables.append(
+            {
+                "name": name,
+                "columns": [f"{a} / {b}" for a, b in cols],
+                "rows": rows,
+                "conclusion": winner_sentence(mae_rows, "MAE", "labels"),
+            }
+        )
     return tables
 
 
 def write_report(out: Path, summary: dict[str, Any], images: dict[str, Any]) -> Path:
-    """index.html from templates/study.html.j2 (Jinja2, autoescaped)."""
-    import jinja2
+    """index.html from templates/study.html.j2 on the suite's one base template (benchmark.pages)."""
+    from benchmark.pages import BEST_IN_BOLD_NOTE, LOWER_IS_BETTER_NOTE, render_page
 
-    env = jinja2.Environment(
-        loader=jinja2.FileSystemLoader(Path(__file__).parent / "templates"),
-        autoescape=True,
-        undefined=jinja2.StrictUndefined,
-    )
-    env.filters["f"] = _fmt
-    page = env.get_template("study.html.j2").render(
-        s=summary, images=images, tables=region_tables(summary), headline=HEADLINE, full_keys=FULL_KEYS
+    page = render_page(
+        "study.html.j2",
+        "omnirig",
+        s=summary,
+        images=images,
+        tables=region_tables(summary),
+        headline=HEADLINE,
+        full_keys=FULL_KEYS,
+        lower_is_better=f"{LOWER_IS_BETTER_NOTE} {BEST_IN_BOLD_NOTE}",
     )
     path = out / "index.html"
     atomic_write_bytes(path, page.encode())

@@ -147,7 +147,7 @@ def with_colourbar_png(rgb: np.ndarray, scale: _Scale, label: str, dpi: int = 10
 
     h, w = rgb.shape[:2]
     bar_in = 0.75
-    fig = Figure(figsize=(max(w, 320) / dpi, h / dpi + bar_in), dpi=dpi)
+    fig = Figure(figsize=(w / dpi, h / dpi + bar_in), dpi=dpi)  # the image at its own resolution
     ax = fig.add_axes((0, bar_in / (h / dpi + bar_in), 1, 1 - bar_in / (h / dpi + bar_in)))
     ax.imshow(rgb, interpolation="nearest", aspect="auto")
     ax.axis("off")

@@ -131,6 +131,12 @@ def _parser() -> argparse.ArgumentParser:
         q.add_argument("--threads", default="auto", help=THREADS_HELP)
         q.add_argument("--image-scale", type=float, help="resample images by this factor (model or sweep)")
         q.add_argument("--point-cloud", action="store_true", help="also write coloured PLY point clouds")
+        q.add_argument(
+            "--png-max-invdepth",
+            type=float,
+            help="top of the colour scale of the %%05d.png previews in 1/m, shared by every frame (e.g. 0.5 = 2 m "
+            "and nearer saturate) [each frame's 99th percentile]",
+        )
         if name == "eval":
             q.add_argument("--protocol", default="full", choices=["legacy", "full"])
             q.add_argument(
@@ -259,6 +265,7 @@ def _dispatch(args: argparse.Namespace) -> int:
                 train_split=args.train_split,
                 prior_cache_dir=args.prior_cache,
                 onnx=args.onnx,
+                png_max_invdepth_per_m=args.png_max_invdepth,
             )
             if args.command == "predict":
                 s = run.run_predict(args.data, args.out, **kw)
