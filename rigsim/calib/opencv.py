@@ -11,7 +11,9 @@ them. rigsim reads (and `rigsim rig export` writes) a sequence `cameras`, one ma
     R: 3x3, T: 3x1                    # reference-to-camera, x_cam = R x_ref + T (cv2.stereoCalibrate's R, T);
                                       # optional on the first camera (then the reference is camera 0)
 
-A file without `cameras` is one camera at the top level; several such files make a rig. Pixels and camera
+A file without `cameras` is one camera at the top level; several such files make a rig. Other keys (the
+metadata OpenCV's calibration sample writes: calibration_time, avg_reprojection_error, ...) are ignored, but a
+key that looks like a misspelt one of the above (image_widht) is refused. Pixels and camera
 axes: OpenCV's convention (integers at pixel centres, x right, y down, z forward), the same as rigsim's.
 The YAML starts with `%YAML:1.0` (OpenCV 4) or `%YAML 1.2` (OpenCV 5) and tags matrices `!!opencv-matrix`:
 the directive line and that tag are removed and the rest is read by the suite's safe YAML loader, so nothing
@@ -20,6 +22,7 @@ but plain values is ever constructed. JSON files are read with `json`.
 
 from __future__ import annotations
 
+import difflib
 import json
 import re
 from pathlib import Path
@@ -84,9 +87,10 @@ def _matrix(path, name: str, value: Any, shapes: tuple[tuple[int, int], ...]) ->
 def _camera(path, name: str, c: Any, first: bool) -> ImportedCamera:
     if not isinstance(c, dict):
         raise err(path, name, "a camera mapping (image_width, image_height, camera_matrix, ...)", c)
-    unknown = sorted(set(c) - _CAMERA_KEYS)
-    if unknown:
-        raise err(path, name, f"only the keys {sorted(_CAMERA_KEYS)}", f"unknown keys {unknown}")
+    for key in sorted(set(c) - _CAMERA_KEYS, key=str):  # other keys (calibration_time, ...) are metadata: ignored,
+        close = difflib.get_close_matches(str(key), _CAMERA_KEYS, n=1, cutoff=0.8)  # but not a misspelt one
+        if close:
+            raise CalibError(f"{path}: field '{name}.{key}': unknown key; expected '{close[0]}'?")
     for key in ("image_width", "image_height", "camera_matrix", "distortion_coefficients"):
         if key not in c:
             raise CalibError(f"{path}: missing field '{name}.{key}'")

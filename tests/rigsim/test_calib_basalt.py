@@ -81,6 +81,7 @@ def test_import_export_import_keeps_the_projection(calib, tmp_path):
 
 
 @pytest.mark.render
+@pytest.mark.slow  # Mitsuba start-up and kernel compilation: 4-35 s; the fast variant is the projection round trip
 def test_imported_rig_renders_and_scores(tmp_path):
     cfg, _ = import_rig([write_text(tmp_path / "calibration.json", json.dumps(_calib(0.5)))], "basalt")
     score = render_and_score(cfg)

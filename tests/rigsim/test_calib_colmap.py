@@ -99,6 +99,7 @@ def test_a_pinhole_model_is_refused_with_the_accepted_ones(tmp_path):
 
 
 @pytest.mark.render
+@pytest.mark.slow  # Mitsuba start-up and kernel compilation: 4-35 s; the fast variant is the projection round trip
 def test_imported_rig_renders_and_scores(tmp_path):
     cfg, _ = import_rig([_write_model(tmp_path / "sparse", scale=0.5)], "colmap")
     score = render_and_score(cfg)

@@ -138,6 +138,7 @@ def test_file_frame_needs_t_cam_imu(camchain):
 
 
 @pytest.mark.render
+@pytest.mark.slow  # Mitsuba start-up and kernel compilation: 4-35 s; the fast variant is the projection round trip
 def test_imported_rig_renders_and_scores(tmp_path):
     small = _camchain_text().replace("resolution: [100, 96]", "resolution: [50, 48]")
     small = small.replace("49.3, 47.6", "24.3, 23.6").replace("40.0, 39.5", "20.0, 19.75")

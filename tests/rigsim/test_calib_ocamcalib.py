@@ -77,6 +77,7 @@ def test_the_urban_preset_exports_exactly(tmp_path):
 
 
 @pytest.mark.render
+@pytest.mark.slow  # Mitsuba start-up and kernel compilation: 4-35 s; the fast variant is the projection round trip
 def test_imported_rig_renders_and_scores(tmp_path):
     cfg, _ = import_rig(_files(tmp_path), "ocamcalib", poses=load_rig("omnimvs-urban").rig)
     score = render_and_score(cfg.scaled(0.0625))

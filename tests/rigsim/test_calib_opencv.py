@@ -96,6 +96,7 @@ def test_nothing_but_plain_values_is_constructed(tmp_path):
 
 
 @pytest.mark.render
+@pytest.mark.slow  # Mitsuba start-up and kernel compilation: 4-35 s; the fast variant is the projection round trip
 def test_imported_rig_renders_and_scores(tmp_path):
     _write_with_filestorage(tmp_path / "rig.yaml", scale=0.5)
     cfg, _ = import_rig([tmp_path / "rig.yaml"], "opencv")
