@@ -131,6 +131,7 @@ KNOWN_TAGS = frozenset(
         "self_occlusion",  # cameras see different faces of it
         "emissive",  # area light
         "glossy",  # strong specular reflections
+        "around_origin",  # closed object deliberately enclosing the rig origin: ERP ground truth not scoreable
     }
 )
 

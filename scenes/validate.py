@@ -17,6 +17,11 @@ Checks
 * clearance: no geometry within ``clearance_m`` of any camera centre (given in the rig
   frame, mapped through ``rig_to_world``), and no camera centre inside a closed object
   (enclosures excepted);
+* the rig origin, where the ERP ground truth is taken: no geometry within ``clearance_m`` of it and
+  not inside a closed object (an object inside the baseline that encloses the origin makes the
+  whole ERP ground truth its inside, nearer than any min depth), unless the object is tagged
+  ``around_origin`` (an explicit, documented choice such as the stress generator's cube inside the
+  baseline: such a scene is not scoreable on the ERP ground truth);
 * every object's world AABB inside ``Scene.bounds``; rig_to_world rigid; film gain > 0.
 """
 
@@ -188,6 +193,7 @@ def find_problems(
         ):
             probs.append("scene rig_to_world must be rigid (rotation + translation, no scale or mirroring)")
     centres = centres_rig @ rt[:3, :3].T + rt[:3, 3]
+    origin = rt[:3, 3].reshape(1, 3)  # the rig origin in the world
     b = scene.bounds
     if b.shape != (2, 3) or not np.all(np.isfinite(b)) or np.any(b[0] >= b[1]):
         probs.append(f"scene bounds must be a finite (2, 3) array with min < max, got {b.tolist()}")
@@ -222,17 +228,26 @@ def find_problems(
             probs.append(
                 f"{who}: world bounds {_fmt(lo)}..{_fmt(hi)} leave the scene bounds {_fmt(b[0])}..{_fmt(b[1])}"
             )
-        d = min_distance_to_points(wv, o.mesh.faces, centres, cutoff=clearance_m)
+        around_origin = "around_origin" in o.tags
+        points = centres if around_origin else np.vstack([centres, origin])
+        d = min_distance_to_points(wv, o.mesh.faces, points, cutoff=clearance_m)
         for k in np.nonzero(d < clearance_m)[0]:
+            what = f"camera {k} centre" if k < len(centres) else "the rig origin (where the ERP ground truth is taken)"
             probs.append(
-                f"{who}: geometry within {d[k]:.3f} m of camera {k} centre {_fmt(centres[k])}; "
-                f"clearance is {clearance_m:.3f} m"
+                f"{who}: geometry within {d[k]:.3f} m of {what} {_fmt(points[k])}; clearance is {clearance_m:.3f} m"
             )
         if o.watertight and "enclosure" not in o.tags:
-            inside_box = np.all((centres >= lo) & (centres <= hi), axis=1)
+            inside_box = np.all((points >= lo) & (points <= hi), axis=1)
             for k in np.nonzero(inside_box)[0]:
-                if winding_number(wv, o.mesh.faces, centres[k]) > 0.5:
-                    probs.append(f"{who}: camera {k} centre {_fmt(centres[k])} is inside this closed object")
+                if winding_number(wv, o.mesh.faces, points[k]) > 0.5:
+                    if k < len(centres):
+                        probs.append(f"{who}: camera {k} centre {_fmt(points[k])} is inside this closed object")
+                    else:
+                        probs.append(
+                            f"{who}: the rig origin {_fmt(points[k])}, where the ERP ground truth is taken, is "
+                            "inside this closed object (tag it 'around_origin' if that is intended: the scene is "
+                            "then not scoreable)"
+                        )
     return probs
 
 

@@ -40,15 +40,31 @@ class HouseParams(GeneratorParams):
     n_rooms_max: int = param(4, "maximum number of rooms", min=1, max=12)
     corridor_probability: float = param(0.5, "probability that a middle row (3+ rows) is a corridor", min=0.0, max=1.0)
     room_width_min_m: float = param(3.5, "minimum room width (X), m", min=2.5)
-    room_width_max_m: float = param(6.5, "maximum room width (X), m", min=2.5)
+    room_width_max_m: float = param(9.0, "maximum room width (X), m", min=2.5)
     room_depth_min_m: float = param(3.5, "minimum room depth (Z), m", min=2.5)
-    room_depth_max_m: float = param(6.5, "maximum room depth (Z), m", min=2.5)
-    room_height_min_m: float = param(2.4, "minimum floor-to-ceiling height, m", min=1.5)
-    room_height_max_m: float = param(3.2, "maximum floor-to-ceiling height, m", min=1.5)
-    rig_height_min_m: float = param(1.0, "minimum rig height above the floor, m", min=0.1)
-    rig_height_max_m: float = param(1.7, "maximum rig height above the floor, m", min=0.1)
-    n_furniture_min: int = param(3, "minimum number of furniture pieces attempted per room", min=0, max=60)
-    n_furniture_max: int = param(7, "maximum number of furniture pieces attempted per room", min=0, max=60)
+    room_depth_max_m: float = param(9.0, "maximum room depth (Z), m", min=2.5)
+    room_height_min_m: float = param(2.5, "minimum floor-to-ceiling height, m", min=1.5)
+    room_height_max_m: float = param(4.0, "maximum floor-to-ceiling height, m", min=1.5)
+    rig_height_min_m: float = param(1.2, "minimum rig height above the floor, m", min=0.1)
+    rig_height_max_m: float = param(1.8, "maximum rig height above the floor, m", min=0.1)
+    rig_ceiling_gap_m: float = param(
+        1.2, "the rig stays at least this far below the ceiling (lowered if needed, not below the minimum), m", min=0.0
+    )
+    rig_keep_m: float = param(
+        1.3,
+        "least horizontal distance from the rig centre to walls and furniture footprints, m "
+        "(at least rig_radius_m + clearance_m + 0.15)",
+        min=0.0,
+    )
+    rig_heading: bool = param(True, "turn the rig to a random heading (false: axes along the walls)")
+    n_furniture_min: int = param(1, "minimum number of furniture pieces attempted per room", min=0, max=60)
+    n_furniture_max: int = param(
+        10,
+        "maximum number of furniture pieces attempted per room (each house draws its own density: a per-house "
+        "maximum between the two, then each room's count up to it)",
+        min=0,
+        max=60,
+    )
     n_windows_max: int = param(6, "maximum number of windows (at least one)", min=1, max=12)
     door: bool = param(True, "cut a front door opening in an exterior wall")
     n_ceiling_lights_max: int = param(3, "maximum number of ceiling lights (at least one)", min=1, max=9)
@@ -65,7 +81,7 @@ class HouseParams(GeneratorParams):
             raise SceneError("generator 'house': n_rooms_min must be <= n_rooms_max")
         if self.n_furniture_min > self.n_furniture_max:
             raise SceneError("generator 'house': n_furniture_min must be <= n_furniture_max")
-        keep = self.rig_radius_m + self.clearance_m + 0.15
+        keep = max(self.rig_radius_m + self.clearance_m + 0.15, self.rig_keep_m)
         if min(self.room_width_min_m, self.room_depth_min_m) < 2 * keep + 0.1:
             raise SceneError(
                 f"generator 'house': rooms narrower than {2 * keep + 0.1:.2f} m cannot hold the rig "
@@ -309,7 +325,11 @@ def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
     res = p.texture_res
     H = float(rng.uniform(p.room_height_min_m, p.room_height_max_m))
     h_rig = float(rng.uniform(p.rig_height_min_m, p.rig_height_max_m))
-    keep = p.rig_radius_m + p.clearance_m + 0.15
+    h_rig = max(min(h_rig, H - p.rig_ceiling_gap_m), p.rig_height_min_m)
+    keep = max(p.rig_radius_m + p.clearance_m + 0.15, p.rig_keep_m)
+    heading = float(rng.uniform(0.0, 2 * np.pi))  # drawn either way: the stream order stays the same
+    heading = heading if p.rig_heading else 0.0
+    furniture_cap = int(rng.integers(p.n_furniture_min, p.n_furniture_max + 1))
 
     # ---- floor plan: a grid of n_x columns x n_z rows of rooms; maybe one row is a corridor
     n_rooms = int(rng.integers(p.n_rooms_min, p.n_rooms_max + 1))
@@ -424,7 +444,7 @@ def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
             continue
         x0, x1, z0, z1 = room
         # walls of this room that are free to lean furniture against: all four (N, E, S, W)
-        n_furn = int(rng.integers(p.n_furniture_min, p.n_furniture_max + 1))
+        n_furn = int(rng.integers(p.n_furniture_min, furniture_cap + 1))
         for _ in range(n_furn):
             wall_kind = rng.random() < 0.5
             kind = (WALL_FURNITURE if wall_kind else FREE_FURNITURE)[int(rng.integers(4 if wall_kind else 5))]
@@ -446,7 +466,7 @@ def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
             j = int(np.argmin([_point_rect_dist(cx, cz, q[-1]) for q in plan]))
             plan.pop(j)
     px, pz = spot
-    T = g.translation([-px, h_rig, -pz])  # house frame -> world (rig) frame
+    T = g.rotation_y(-heading) @ g.translation([-px, h_rig, -pz])  # house frame -> world (rig) frame
 
     # ---- materials: one wall paint and ceiling for the house, a floor per room
     wall_mat = make_material("plaster", rng, res, "wall_paint", tint=(1.12, 1.12, 1.14))
@@ -631,5 +651,6 @@ def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
             "house_size_m": (W, H, D),
             "n_rooms": len(rooms),
             "rig_height_m": h_rig,
+            "rig_heading_deg": float(np.degrees(heading)),
         },
     )

@@ -20,11 +20,32 @@ swept through its parameters:
 
 Azimuths are measured from +Z (front) towards +X (right); distances from the rig centre
 in metres.  The rig sits ``floor_distance_m`` above the floor.
+
+**Layout per frame** (``layout``). With ``layout: random`` (the default) every frame draws the room and
+the features' positions, sizes and azimuths (:func:`draw_layout`, its ranges in :data:`RANDOM_RANGES`),
+so that no two frames share the ground truth and a blind per-pixel prior cannot memorise it; the
+switches (``poles``, ``fence``, ...), ``pole_pairs``, the pole diameter, the fence bars and the
+thicknesses stay the ones given (they are what a sweep varies). The drawn values are recorded in
+``scene.metadata["layout"]``. With ``layout: fixed`` the parameters are used exactly as given, the same
+scene in every frame (for sweeps).
+
+**Scoreable by default.** The default faces cube stands outside the baseline
+(``faces_object_distance_m`` 3 m). The cube *inside* the baseline (``faces_object_distance_m: 0``) is
+an explicit option that is not scoreable: it encloses the rig origin, where the ERP ground truth is
+taken, so the ERP ground truth is the inside of the cube, nearer than any rig's min depth (99.98 % of
+the pixels invalid with the omnimvs-urban rig); ``rigsim preview`` then shows nothing but the cube. Use
+it for the per-camera images and the fisheye ground truth only.
+
+Random stream order: the layout draws (random mode only, in the order of :func:`draw_layout`), then the
+room texture, the pole texture, the cube's atlas, the fence, occluder and behind-glass materials, each
+feature's ``jitter_m`` draw following its material.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -38,6 +59,12 @@ from ._common import SceneBuilder, bounds_around
 
 @dataclass(frozen=True)
 class StressParams(GeneratorParams):
+    layout: str = param(
+        "random",
+        "random: the room and the features' positions, sizes and azimuths drawn per frame (documented ranges); "
+        "fixed: exactly the parameters below, the same scene every frame",
+        choices=("random", "fixed"),
+    )
     room_half_size_m: float = param(8.0, "half width of the square room around the rig, m", min=2.0)
     room_height_m: float = param(5.0, "floor-to-ceiling height, m", min=1.0)
     floor_distance_m: float = param(1.5, "rig height above the floor, m", min=0.1)
@@ -49,8 +76,9 @@ class StressParams(GeneratorParams):
     pole_textured: bool = param(True, "stripe-textured poles (false: uniform colour)")
     faces_object: bool = param(True, "add a cube with a different texture on each face")
     faces_object_distance_m: float = param(
-        0.0,
-        "distance of the cube centre from the rig centre (0 = inside the baseline, at the centre), m",
+        3.0,
+        "distance of the cube centre from the rig centre, m (0 = inside the baseline, around the rig origin: "
+        "not scoreable, the ERP ground truth is then the cube's inside)",
         min=0.0,
     )
     faces_object_azimuth_deg: float = param(45.0, "azimuth of the cube centre when the distance is > 0, degrees")
@@ -106,6 +134,81 @@ class StressParams(GeneratorParams):
         return [int(k) for k in self.pole_pairs.split(",") if k.strip()]
 
 
+RANDOM_RANGES: dict[str, tuple[float, float]] = {
+    "room_half_size_m": (5.0, 12.0),
+    "room_height_m": (3.5, 7.0),
+    "floor_distance_m": (1.2, 2.0),
+    "pole_distance_m": (1.8, 5.0),
+    "pole_azimuth_offset_deg": (-25.0, 25.0),
+    "layout_azimuth_deg": (0.0, 360.0),
+    "feature_azimuth_jitter_deg": (-20.0, 20.0),
+    "faces_object_distance_m": (2.8, 5.0),
+    "faces_object_size_m": (0.4, 1.2),
+    "faces_object_yaw_deg": (0.0, 90.0),
+    "fence_distance_m": (2.5, 6.0),
+    "fence_width_m": (2.0, 6.0),
+    "fence_height_m": (1.5, 3.5),
+    "occluder_distance_m": (0.35, 0.8),
+    "occluder_size_m": (0.15, 0.45),
+    "mirror_distance_m": (3.0, 7.0),
+    "mirror_size_m": (1.0, 3.0),
+    "glass_distance_m": (2.0, 5.0),
+    "glass_size_m": (1.0, 2.5),
+}
+"""Ranges (uniform) of the per-frame layout draws of `layout: random`. The features sit at the azimuths
+layout + (0, 135, 225, 300) degrees (cube, fence, mirror, glass), each jittered by
+feature_azimuth_jitter_deg; the occluder's camera is drawn among the four; distances are capped to keep
+every feature 0.5 m or more inside the room, heights to stay below the ceiling."""
+
+
+def draw_layout(p: StressParams, rng: np.random.Generator) -> tuple[StressParams, dict[str, Any]]:
+    """The parameters of one random frame (and the drawn values): 24 uniform draws and one integer, in the
+    order of `RANDOM_RANGES` (room, poles, azimuths, cube, fence, occluder, mirror, glass). Every frame
+    draws all of them, whichever features are switched on, so the stream order never depends on them."""
+
+    def u(key: str) -> float:
+        lo, hi = RANDOM_RANGES[key]
+        return float(rng.uniform(lo, hi))
+
+    R, H, floor = u("room_half_size_m"), u("room_height_m"), u("floor_distance_m")
+    inner = R - 0.5
+    pole_d, pole_off = u("pole_distance_m"), u("pole_azimuth_offset_deg")
+    base = u("layout_azimuth_deg")
+    az = [base + off + u("feature_azimuth_jitter_deg") for off in (0.0, 135.0, 225.0, 300.0)]
+    az = [float((a + 180.0) % 360.0 - 180.0) for a in az]
+    cube_d, cube_s, cube_yaw = u("faces_object_distance_m"), u("faces_object_size_m"), u("faces_object_yaw_deg")
+    fence_d, fence_w, fence_h = u("fence_distance_m"), u("fence_width_m"), u("fence_height_m")
+    occ_cam = int(rng.integers(4))
+    occ_d, occ_s = u("occluder_distance_m"), u("occluder_size_m")
+    mirror_d, mirror_w, mirror_h = u("mirror_distance_m"), u("mirror_size_m"), u("mirror_size_m")
+    glass_d, glass_w, glass_h = u("glass_distance_m"), u("glass_size_m"), u("glass_size_m")
+    values = {
+        "room_half_size_m": R,
+        "room_height_m": H,
+        "floor_distance_m": floor,
+        "pole_distance_m": min(pole_d, inner),
+        "pole_azimuth_offset_deg": pole_off,
+        "faces_object_distance_m": min(cube_d, inner - cube_s),
+        "faces_object_azimuth_deg": az[0],
+        "faces_object_size_m": cube_s,
+        "faces_object_yaw_deg": cube_yaw,
+        "fence_distance_m": min(fence_d, inner - 0.5),
+        "fence_azimuth_deg": az[1],
+        "fence_width_m": fence_w,
+        "fence_height_m": min(fence_h, H - 0.3),
+        "occluder_camera": occ_cam,
+        "occluder_distance_m": occ_d,
+        "occluder_size_m": occ_s,
+        "mirror_distance_m": min(mirror_d, inner),
+        "mirror_azimuth_deg": az[2],
+        "mirror_size_m": (mirror_w, min(mirror_h, H - 0.3)),
+        "glass_distance_m": min(glass_d, inner - 2.1),
+        "glass_azimuth_deg": az[3],
+        "glass_size_m": (glass_w, min(glass_h, H - 0.3)),
+    }
+    return dataclasses.replace(p, layout="fixed", **values), values
+
+
 def _azimuth_dir(deg: float) -> np.ndarray:
     a = np.radians(deg)
     return np.array([np.sin(a), 0.0, np.cos(a)])
@@ -118,6 +221,9 @@ def _azimuth_dir(deg: float) -> np.ndarray:
     "multi-texture cube inside/outside the baseline, fences, near occluders, mirrors, glass",
 )
 def generate_stress(p: StressParams, rng: np.random.Generator) -> Scene:
+    drawn: dict[str, Any] | None = None
+    if p.layout == "random":
+        p, drawn = draw_layout(p, rng)
     b = SceneBuilder("stress", rng, p.texture_res, 0.0)
     centres = default_rig_centres(p.rig_radius_m)
     y_floor, y_ceil = p.floor_distance_m, p.floor_distance_m - p.room_height_m
@@ -194,7 +300,7 @@ def generate_stress(p: StressParams, rng: np.random.Generator) -> Scene:
             Material("faces_cube", texture=tex),
             "object",
             g.translation(pos) @ yaw,
-            tags={"self_occlusion"},
+            tags={"self_occlusion", "around_origin"} if p.faces_object_distance_m <= 0 else {"self_occlusion"},
             mapping="atlas",
         )
 
@@ -278,4 +384,7 @@ def generate_stress(p: StressParams, rng: np.random.Generator) -> Scene:
     for sx in (-1, 1):
         for sz in (-1, 1):
             b.lights.append(PointLight((sx * R / 2, y_ceil + 0.5, sz * R / 2), (np.pi * R * R / 2,) * 3))
-    return b.build(bounds_around(b.objects, 1.0), 1.0, {"rig_radius_m": p.rig_radius_m, "clearance_m": p.clearance_m})
+    meta: dict[str, Any] = {"rig_radius_m": p.rig_radius_m, "clearance_m": p.clearance_m}
+    if drawn is not None:
+        meta["layout"] = {k: list(v) if isinstance(v, tuple) else v for k, v in drawn.items()}
+    return b.build(bounds_around(b.objects, 1.0), 1.0, meta)

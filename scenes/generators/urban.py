@@ -64,8 +64,17 @@ class UrbanParams(GeneratorParams):
     lane_cars_max: int = param(3, "maximum number of cars in the driving lanes", min=0, max=50)
     n_signs_max: int = param(4, "maximum number of traffic signs", min=0, max=50)
     n_furniture_max: int = param(12, "maximum number of bins, benches and bollard rows", min=0, max=100)
-    rig_height_min_m: float = param(1.5, "minimum rig height above the road, m", min=0.2)
-    rig_height_max_m: float = param(2.2, "maximum rig height above the road, m", min=0.2)
+    rig_height_min_m: float = param(1.4, "minimum rig height above the road, m", min=0.2)
+    rig_height_max_m: float = param(3.0, "maximum rig height above the road, m", min=0.2)
+    rig_heading: bool = param(True, "turn the rig to a random heading (false: facing along the street)")
+    rig_travel_m: float = param(30.0, "the rig stands up to this far from the street's middle, along it, m", min=0.0)
+    setback_max_m: float = param(4.0, "largest setback of a building behind the sidewalk, m", min=0.0)
+    intersection_probability: float = param(
+        0.3, "probability of a cross street (a 8-16 m gap in both rows of buildings, 18 m deep)", min=0.0, max=1.0
+    )
+    square_probability: float = param(
+        0.2, "probability of an open square (a 15-35 m gap on one side, buildings 8-18 m back)", min=0.0, max=1.0
+    )
     textureless_fraction: float = param(
         0.1, "share of facades painted in one flat colour (deliberately textureless)", min=0.0, max=1.0
     )
@@ -267,8 +276,13 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
     keep = p.rig_radius_m + p.clearance_m + 0.2
     lo, hi = -Wr / 2 + park_w + keep, Wr / 2 - park_w - keep
     rig_x = float(rng.uniform(lo, hi)) if hi > lo else 0.0
-    T = g.translation([-rig_x, h_rig, 0.0])  # street frame -> world (rig) frame
-    centres_street = default_rig_centres(p.rig_radius_m) + np.array([rig_x, -h_rig, 0.0])
+    heading = float(rng.uniform(0.0, 2 * np.pi))
+    heading = heading if p.rig_heading else 0.0
+    rig_z = float(rng.uniform(-1.0, 1.0)) * min(p.rig_travel_m, max(p.street_length_m / 2 - 15.0, 0.0))
+    occupancy = float(np.clip(rng.uniform(0.0, 2.0) * p.parked_car_probability, 0.0, 1.0))
+    rig_pose = g.translation([rig_x, -h_rig, rig_z]) @ g.rotation_y(heading)  # rig frame -> street frame
+    T = np.linalg.inv(rig_pose)  # street frame -> world (rig) frame
+    centres_street = default_rig_centres(p.rig_radius_m) @ rig_pose[:3, :3].T + rig_pose[:3, 3]
     margin = p.clearance_m + 0.05
 
     def clear(mesh) -> bool:
@@ -276,7 +290,7 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
         return bool(d.min() >= margin)
 
     end = L / 2 + 10.0  # cross street of 10 m before the end buildings
-    deep = 30.0
+    deep = 30.0 + 18.0 + p.setback_max_m + 16.0  # paving under every building, the far ones of a gap too
 
     # ---- ground: asphalt, curbs, paving
     big = min(2 * res, 1024)
@@ -378,20 +392,38 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
                 b.add(f"building_{nb}_{group}", m, mat, cls, T, tags=tags, tile_m=1.5)
         nb += 1
 
+    # gaps in the rows: a cross street (both sides) and an open square (one side, buildings far back)
+    gaps: list[tuple[int, float, float, float]] = []  # (side, z0, z1, extra setback of the buildings there)
+    cross = rng.random() < p.intersection_probability
+    z_cross, w_cross = float(rng.uniform(-L / 3, L / 3)), float(rng.uniform(8.0, 16.0))
+    square = rng.random() < p.square_probability
+    side_sq, z_sq = (1 if rng.random() < 0.5 else -1), float(rng.uniform(-L / 3, L / 3))
+    w_sq, back_sq = float(rng.uniform(15.0, 35.0)), float(rng.uniform(8.0, 18.0))
+    if cross:
+        gaps += [(s, z_cross - w_cross / 2, z_cross + w_cross / 2, 18.0) for s in (-1, 1)]  # 18 m down it
+    if square:
+        gaps.append((side_sq, z_sq - w_sq / 2, z_sq + w_sq / 2, back_sq))
+
+    def extra_setback(side: int, z0: float, z1: float) -> float:
+        return max([e for s_, a, b_, e in gaps if s_ == side and a < z1 and z0 < b_], default=0.0)
+
     for s in (-1, 1):
         z = -L / 2
         while L / 2 - z > 0.5:
             w = min(float(rng.uniform(p.building_width_min_m, p.building_width_max_m)), L / 2 - z)
-            setback = float(rng.uniform(0, 1.0)) if rng.random() < 0.4 else 0.0
+            setback = float(rng.uniform(0, p.setback_max_m)) if rng.random() < 0.5 else 0.0
             depth = float(rng.uniform(8, 16))
             height = float(rng.uniform(p.building_height_min_m, p.building_height_max_m))
-            xf = s * (Wr / 2 + Ws + setback)
+            extra = extra_setback(s, z, z + w)
+            if extra > 0:  # the buildings beyond a gap: the upper half of the height range
+                height = max(height, p.building_height_max_m - height + p.building_height_min_m)
+            xf = s * (Wr / 2 + Ws + setback + extra)
             x0, x1 = sorted((xf, xf + s * depth))
             building(x0, x1, z, z + w, height, "z", xf, -s)
             z += w
             if rng.random() < 0.2:
                 z += float(rng.uniform(1.0, 4.0))  # an alley
-    span = Wr / 2 + Ws + 16.0
+    span = Wr / 2 + Ws + p.setback_max_m + (34.0 if (cross or square) else 16.0)
     for s in (-1, 1):
         x = -span
         while span - x > 0.5:
@@ -511,7 +543,7 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
         )
         if clear(body) and clear(cabin) and clear(wheels):
             b.add(f"car_{n_car}_body", body, paint, "vehicle", T, tags={"glossy"})
-            b.add(f"car_{n_car}_glass", cabin, glass, "vehicle", T, tags={"glass"})
+            b.add(f"car_{n_car}_glass", cabin, glass, "glass", T, tags={"glass"})
             b.add(f"car_{n_car}_wheels", wheels, rubber, "vehicle", T)
             n_car += 1
 
@@ -519,7 +551,7 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
         for s in (-1, 1):
             zc2 = -L / 2 + float(rng.uniform(2, 6))
             while zc2 < L / 2 - 3:
-                if rng.random() < p.parked_car_probability:
+                if rng.random() < occupancy:
                     car(s * (Wr / 2 - 1.1), zc2, 0.0 if rng.random() < 0.5 else np.pi)
                 zc2 += float(rng.uniform(5.5, 7.0))
     lane_lo, lane_hi = -Wr / 2 + park_w + 1.0, Wr / 2 - park_w - 1.0
@@ -551,5 +583,9 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
             "weather": p.weather,
             "road_width_m": Wr,
             "rig_height_m": h_rig,
+            "rig_heading_deg": float(np.degrees(heading)),
+            "rig_street_position_m": (rig_x, rig_z),
+            "cross_street": bool(cross),
+            "square": bool(square),
         },
     )

@@ -74,8 +74,8 @@ def test_unknown_generator_and_params():
     with pytest.raises(scenes.SceneError, match=r"parameter .mirror_size_m.: expected a list of 2 values"):
         scenes.build_scene("stress", {"mirror_size_m": [1, 2, 3]}, 0)
     # ints are accepted for floats, params dataclass instances too
-    p = scenes.make_params("things", {"distance_max_m": 10})
-    assert p.distance_max_m == 10.0 and isinstance(p.distance_max_m, float)
+    p = scenes.make_params("things", {"enclosure_distance_max_m": 10})
+    assert p.enclosure_distance_max_m == 10.0 and isinstance(p.enclosure_distance_max_m, float)
     assert scenes.make_params("things", p) == p
 
 
@@ -211,10 +211,26 @@ def test_thin_and_textureless_content():
     assert any(o.semantic_class == "thin" and "thin" in o.tags for s in things for o in s.objects)
     assert any("textureless" in o.tags for s in things for o in s.objects)
     assert all(any(o.semantic_class == "enclosure" for o in s.objects) for s in things)
-    assert all(10 <= sum(o.semantic_class != "enclosure" for o in s.objects) <= 40 for s in things)
+    assert all(40 <= sum(o.semantic_class != "enclosure" for o in s.objects) <= 100 for s in things)
+    near_m = []
     for s in things:
-        centres = [np.linalg.norm(o.to_world[:3, 3]) for o in s.objects if o.semantic_class != "enclosure"]
-        assert max(centres) <= 30 and min(centres) >= 0.5
+        enclosure = s.object("enclosure")
+        for o in s.objects:
+            if o is enclosure:
+                continue
+            # the near side of every object lies beyond distance_min_m (1.65 m, the rig's min depth)
+            near_m.append(min_distance_to_points(o.world_vertices(), o.mesh.faces, np.zeros((1, 3)))[0])
+            assert near_m[-1] >= 1.65 - 1e-6, f"{o.name}: {near_m[-1]:.3f} m"
+            # and inside the enclosure (its winding number about the object's centre is -1: inward shell)
+            w = scenes.validate.winding_number(enclosure.world_vertices(), enclosure.mesh.faces, o.to_world[:3, 3])
+            assert w < -0.5, f"{o.name} outside the enclosure"
+    # spread over the inverse-depth range: uniform in 1/d between 1/1.65 and 1/wall, so about half the objects
+    # lie within 3.3 m and a fair share beyond 6 m
+    near_m = np.asarray(near_m)
+    assert 0.35 < np.mean(near_m < 3.3) < 0.75 and np.mean(near_m > 6.0) > 0.1
+    # the enclosure's shape and distance vary per frame
+    assert len({s.metadata["enclosure"] for s in things}) == 3
+    assert len({round(min(s.metadata["enclosure_half_m"]), 3) for s in things}) == len(things)
 
 
 def test_house_content():
@@ -232,7 +248,7 @@ def test_house_content():
         floor = s.object("floor").world_bounds()
         h = s.metadata["rig_height_m"]
         assert floor[0][1] == pytest.approx(h)  # floor top at y = +rig height (Y down)
-        assert 1.0 <= h <= 1.7
+        assert 1.2 <= h <= 1.8 and h <= s.metadata["room_size_m"][1] - 1.2 + 1e-9  # below the ceiling gap
         assert s.area_lights()
 
 
@@ -261,11 +277,22 @@ def test_urban_content():
         horizon = env.image[env.image.shape[0] // 2 - 1].mean()
         assert 2.5 < up / horizon < 3.1
     assert {"vegetation", "vehicle", "sign"} <= seen  # trees, cars and signs appear (not in every street)
+    # car windows are glass (the GT stops at the pane, docs/scenes.md), the body and wheels vehicle
+    cars = [o for k in (0, 1, 2) for o in built("urban", k).objects if o.name.startswith("car_")]
+    assert cars and all((o.semantic_class == "glass") == o.name.endswith("_glass") for o in cars)
+    assert all(o.semantic_class == "vehicle" for o in cars if not o.name.endswith("_glass"))
+    # the rig's pose in the street varies: heading, height, position across and along it
+    meta = [built("urban", k).metadata for k in FAST_SEEDS]
+    assert len({round(m["rig_heading_deg"]) for m in meta}) == len(meta)
+    assert len({round(m["rig_street_position_m"][1], 2) for m in meta}) == len(meta)
 
 
 # ----------------------------------------------------------------------------- stress and analytic
+FIXED_STRESS = {"layout": "fixed", "faces_object_distance_m": 0.0}
+
+
 def test_stress_features_and_sweeps():
-    s = built("stress", 0)
+    s = scenes.build_scene("stress", FIXED_STRESS, 0)
     names = {o.name for o in s.objects}
     assert {"room", "pole_0", "faces_cube", "fence", "near_occluder", "mirror", "glass_pane"} <= names
     pole = s.object("pole_0")
@@ -273,10 +300,12 @@ def test_stress_features_and_sweeps():
     assert np.hypot(c[0], c[2]) == pytest.approx(2.0)
     assert c[0] == pytest.approx(c[2])  # on the bisector of cameras 0 (front) and 1 (right)
     assert np.ptp(pole.mesh.vertices[:, 0]) == pytest.approx(0.02, rel=0.01)
-    # the cube inside the baseline keeps the clearance to every camera
+    # the cube inside the baseline keeps the clearance to every camera; it encloses the rig origin, which the
+    # scene says (not scoreable on the ERP ground truth)
     cube = s.object("faces_cube")
     d = min_distance_to_points(cube.world_vertices(), cube.mesh.faces, default_rig_centres())
     assert d.min() >= 0.3 and np.allclose(cube.to_world[:3, 3], 0)
+    assert "around_origin" in cube.tags
     assert cube.material.texture.image.shape[:2] == (512, 768)  # 2x3 atlas of six textures
     assert s.object("mirror").material.kind == "conductor" and "mirror" in s.object("mirror").tags
     assert s.object("glass_pane").material.kind == "dielectric"
@@ -289,6 +318,7 @@ def test_stress_features_and_sweeps():
             t = scenes.build_scene(
                 "stress",
                 {
+                    "layout": "fixed",
                     "pole_distance_m": dist,
                     "pole_diameter_m": thick,
                     "pole_pairs": "0,1,2,3",
@@ -300,12 +330,58 @@ def test_stress_features_and_sweeps():
                 1,
             )
             assert len([o for o in t.objects if o.semantic_class == "pole"]) == 4
-    out = scenes.build_scene("stress", {"faces_object_distance_m": 1.2, "faces_object_azimuth_deg": 45.0}, 1)
+    out = scenes.build_scene(
+        "stress", {"layout": "fixed", "faces_object_distance_m": 1.2, "faces_object_azimuth_deg": 45.0}, 1
+    )
     assert np.linalg.norm(out.object("faces_cube").to_world[:3, 3]) == pytest.approx(1.2)
+    assert "around_origin" not in out.object("faces_cube").tags
     with pytest.raises(scenes.SceneError, match="'near_occluder'.*camera 3"):
-        scenes.build_scene("stress", {"occluder_distance_m": 0.1}, 1)
+        scenes.build_scene("stress", {"layout": "fixed", "occluder_distance_m": 0.1}, 1)
     with pytest.raises(scenes.SceneError, match="no cube fits"):
-        scenes.build_scene("stress", {"rig_radius_m": 0.3, "clearance_m": 0.3}, 1)
+        scenes.build_scene("stress", {**FIXED_STRESS, "rig_radius_m": 0.3, "clearance_m": 0.3}, 1)
+
+
+def test_stress_default_layout_is_drawn_per_frame_within_its_ranges():
+    from scenes.generators.stress import RANDOM_RANGES
+
+    frames = [built("stress", k) for k in SEEDS]
+    assert len({f.geometry_hash() for f in frames}) == len(frames)
+    for f in frames:
+        lay = f.metadata["layout"]
+        for key in ("room_half_size_m", "room_height_m", "floor_distance_m", "pole_azimuth_offset_deg"):
+            lo, hi = RANDOM_RANGES[key]
+            assert lo <= lay[key] <= hi, key
+        assert lay["faces_object_distance_m"] <= RANDOM_RANGES["faces_object_distance_m"][1]
+        cube = f.object("faces_cube")
+        assert "around_origin" not in cube.tags and np.linalg.norm(cube.to_world[:3, 3]) >= 2.0
+        # every feature stays inside the room
+        R = lay["room_half_size_m"]
+        for o in f.objects:
+            if o.name != "room":
+                assert np.abs(o.world_bounds()[:, [0, 2]]).max() <= R + 1e-6, o.name
+    # the fixed layout is the same scene for every seed (only the textures differ)
+    fixed = {scenes.build_scene("stress", {"layout": "fixed", "texture_res": 16}, k).geometry_hash() for k in (0, 1)}
+    assert len(fixed) == 1
+
+
+@pytest.mark.parametrize("name", ("things", "house", "urban"))
+def test_geometry_differs_per_frame(name):
+    """What a blind per-pixel prior could memorise changes with the seed: the geometry itself."""
+    assert len({built(name, k).geometry_hash() for k in seeds_for(name)}) == len(seeds_for(name))
+
+
+def test_validation_checks_the_rig_origin():
+    """The ERP ground truth is taken at the rig origin: a closed object around it (inside the baseline, clear
+    of every camera) is refused unless it is tagged around_origin."""
+    import dataclasses as dc
+
+    s = scenes.build_scene("stress", {**FIXED_STRESS, "texture_res": 16}, 0)
+    assert not scenes.find_problems(s)
+    i = [o.name for o in s.objects].index("faces_cube")
+    s.objects[i] = dc.replace(s.objects[i], tags=frozenset({"self_occlusion"}))
+    probs = scenes.find_problems(s)
+    assert any("rig origin" in p and "inside this closed object" in p for p in probs), probs
+    assert any("rig origin" in p and "within" in p for p in probs), probs
 
 
 def test_analytic_exact_distances():

@@ -84,3 +84,45 @@ def test_a_two_sided_emitter_is_two_shapes_of_one_object(use_analytic):
     assert all(s.is_emitter() for s in shapes.values())
     front, back = (np.asarray(shapes[k].bbox().min) for k in ("obj00000", "obj00000_back"))
     np.testing.assert_allclose(front - back, [0.0, 0.0, BACK_OFFSET_M], atol=2e-6)  # the back copy sits behind
+
+
+def _legacy_gt(name: str, seed: int, params: dict):
+    """(GT index, validity, object mask) of one frame on the legacy 160 x 640 grid, omnimvs-urban min depth:
+    ground truth by the exact ray caster, no image rendered."""
+    from rigsim import ERP_PRESETS
+    from rigsim.invdepth import gt_index_and_valid, range_to_invdepth
+    from rigsim.render.generate import frame_seeds
+    from rigsim.render.raycast import RayCaster
+    from rigsim.render.translate import scene_to_mitsuba
+
+    cfg = load_rig("omnimvs-urban")
+    rng, _ = frame_seeds(0, seed)
+    scene = scenes.build_scene(name, params, rng)
+    hits = RayCaster(scene_to_mitsuba(scene)).cast(np.zeros(3), ERP_PRESETS["legacy"].directions())
+    g, valid = gt_index_and_valid(range_to_invdepth(hits.range_m)[0].astype(np.float32), cfg.index)
+    enclosure = np.array(["enclosure" in o.tags for o in scene.objects] + [False])
+    return g, valid, hits.hit & ~enclosure[hits.object_index]
+
+
+# The appearance draws of urban and house share the layout's stream, so texture_res (lowered here for speed)
+# gives other, equally distributed layouts; things and stress draw their geometry apart from the textures.
+GT_CHECK_PARAMS = {"things": {"texture_res": 16}, "stress": {"texture_res": 16}, "house": {"texture_res": 64}}
+
+
+@pytest.mark.parametrize("name", ["things", "stress"])
+def test_default_frames_have_scoreable_ground_truth(name):
+    """>= 90 % of the legacy-grid pixels valid (nothing nearer than the rig's min depth, no sky); the things
+    objects cover most of the valid pixels (OmniThings is crowded)."""
+    g, valid, objects = _legacy_gt(name, 1, GT_CHECK_PARAMS[name])
+    assert valid.mean() >= 0.9, f"{name}: {valid.mean():.3f} valid"
+    if name == "things":
+        assert (objects & valid).sum() / valid.sum() >= 0.5
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["things", "stress", "house"])
+def test_default_frames_have_scoreable_ground_truth_on_more_frames(name):
+    maps = [_legacy_gt(name, k, GT_CHECK_PARAMS[name]) for k in range(2, 6)]
+    assert np.mean([v.mean() for _, v, _ in maps]) >= 0.9
+    if name == "things":
+        assert np.mean([(o & v).sum() / v.sum() for _, v, o in maps]) >= 0.6
