@@ -107,6 +107,35 @@ def draw_region_overlay(ax, grey: np.ndarray, valid: np.ndarray, rmap: RegionMap
     ax.axis("off")
 
 
+def region_map_png(label_map: np.ndarray, rmap: RegionMap, dpi: int = 100) -> bytes:
+    """PNG bytes of one region set's labels (int map, -1 off the valid pixels: black) at the map's own
+    resolution, with the legend of the labels present below it (`omnibench regions`)."""
+    cols = _label_colours(len(rmap.labels))
+    lab = np.asarray(label_map)
+    rgb = np.where((lab >= 0)[..., None], cols[np.clip(lab, 0, None)], 0.0)
+    present = sorted(set(np.unique(lab[lab >= 0]).tolist()))
+    h, w = lab.shape
+    rows = max(1, int(np.ceil(min(len(present) + 1, 24) / 6)))
+    legend_in = 0.22 * rows + 0.12
+    fig = Figure(figsize=(w / dpi, h / dpi + legend_in), dpi=dpi)
+    ax = fig.add_axes((0, legend_in / (h / dpi + legend_in), 1, 1 - legend_in / (h / dpi + legend_in)))
+    ax.imshow(rgb, interpolation="nearest", aspect="auto")
+    ax.axis("off")
+    handles = [ax.plot([], [], "s", color=cols[i], label=str(rmap.labels[i]))[0] for i in present[:23]]
+    handles.append(ax.plot([], [], "s", color="black", label="not valid")[0])
+    fig.legend(
+        handles=handles,
+        loc="lower center",
+        ncol=min(len(handles), 6),
+        fontsize=7,
+        frameon=False,
+        handletextpad=0.2,
+        columnspacing=0.8,
+        borderaxespad=0.1,
+    )
+    return figure_png(fig)
+
+
 def region_overlay_png(gt_index: np.ndarray, valid: np.ndarray, rmap: RegionMap, num_invdepth: int) -> bytes:
     """PNG bytes of one region set drawn over the GT (for `omnibench regions --figures` and docs/regions.md)."""
     h, w = gt_index.shape

@@ -26,7 +26,7 @@ import numpy as np
 from omnicore.cli import run_main
 from omnicore.errors import UserError
 from omnicore.files import atomic_write_bytes
-from rigsim.dataset import OmniMVSDataset, write_png
+from rigsim.dataset import OmniMVSDataset
 from rigsim.erp import ERP_PRESETS, ErpGrid
 
 EXIT_OK, EXIT_REGRESSION, EXIT_ERROR = 0, 1, 2
@@ -373,14 +373,15 @@ def _history(a: argparse.Namespace) -> int:
 def write_region_maps(
     dataset: str, out: str, frames: str | None, grid: str, region_config, cache, figures: bool = False
 ) -> list[Path]:
-    """Region label maps of each frame: `%05d_<set>.png` (colour, invalid pixels black), `%05d_regions.npz`
-    (int16 label maps, -1 off the valid pixels), `regions.json` (the label names) and, with `figures`,
+    """Region label maps of each frame: `%05d_<set>.png` (colour, invalid pixels black, legend below),
+    `%05d_regions.npz` (int16 label maps, -1 off the valid pixels), `regions.json` (the label names) and, with
+    `figures`,
     `%05d_<set>_overlay.png` (the set over the GT, with a legend)."""
     from tqdm.auto import tqdm
 
     from benchmark.geometry import EvalGeometry
     from benchmark.regions import REGION_DESCRIPTIONS, RegionComputer
-    from benchmark.report import _label_colours, region_overlay_png
+    from benchmark.report import region_map_png, region_overlay_png
     from rigsim.invdepth import gt_index_and_valid
 
     ds = OmniMVSDataset.open(dataset)
@@ -409,10 +410,8 @@ def write_region_maps(
         for m in maps:
             lab = np.where(valid, m.label_map, -1).astype(np.int16)
             arrays[m.name] = lab
-            cols = (_label_colours(len(m.labels)) * 255).astype(np.uint8)
-            rgb = np.where((lab >= 0)[..., None], cols[np.clip(lab, 0, None)], 0).astype(np.uint8)
             p = out_dir / f"{f:05d}_{m.name}.png"
-            write_png(p, rgb)
+            atomic_write_bytes(p, region_map_png(lab, m))  # the label colours with their legend below
             written.append(p)
             if figures:
                 p = out_dir / f"{f:05d}_{m.name}_overlay.png"
