@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 from pathlib import Path
@@ -13,7 +14,7 @@ from rigsim import OmniMVSDataset, extras, gt_index_and_valid
 from rigsim.dataset import DatasetError, read_png
 from rigsim.erp import ERP_PRESETS, ErpGrid
 from rigsim.render import generate as gen
-from rigsim.render.frame import RenderSettings
+from rigsim.render.frame import RenderSettings, render_settings_from_plain
 from rigsim.render.generate import DatasetJob, SceneSource, render_dataset
 from rigsim.render.groundtruth import GroundTruthSettings
 
@@ -96,6 +97,12 @@ def test_scaled_dataset_loads_through_the_foundation_reader(tmp_path):
     assert rec["scene"]["generator"] == "analytic" and rec["render"]["spp"] == 1
     assert rec["scene"]["instances"]["2"]["name"] == "object_sphere"
     assert rec["render"]["variant"] and {"mitsuba", "drjit", "numpy", "rigsim", "trimesh"} <= set(rec["versions"])
+    # the render settings as recorded: their plain mapping (denoising on by default), in the record and config.yaml
+    assert rec["render"]["denoise"] == "oidn" and "pyoidn" in rec["versions"]
+    assert render_settings_from_plain(rec["render"]) == job.settings
+    assert (
+        render_settings_from_plain(r["render"], source=str(out / "config.yaml"), prefix="rigsim.render") == job.settings
+    )
     for rel, digest in rec["files"].items():
         assert hashlib.sha256((out / rel).read_bytes()).hexdigest() == digest
     assert extras.verify_frame(out, 1) == (True, "ok")
@@ -194,6 +201,15 @@ def test_other_settings_in_the_same_folder_are_refused(reference, tmp_path):
     other = RenderSettings(spp=4, max_depth=3, gt=GroundTruthSettings(ErpGrid(40, 80, 90.0)))
     with pytest.raises(DatasetError, match="render"):
         render_dataset(_job(out, (2,), settings=other), log=lambda m: None)
+
+
+def test_another_denoise_setting_in_the_same_folder_is_refused(tmp_path):
+    out = tmp_path / "ds"
+    plain = RenderSettings(spp=1, max_depth=2, denoise="none", gt=GroundTruthSettings(ErpGrid(40, 80, 90.0)))
+    assert render_dataset(_job(out, (1,), settings=plain), log=lambda m: None).ok
+    assert OmniMVSDataset.open(out).config.rigsim["render"]["denoise"] == "none"
+    with pytest.raises(DatasetError, match="these differ: render"):
+        render_dataset(_job(out, (2,), settings=dataclasses.replace(plain, denoise="oidn")), log=lambda m: None)
 
 
 def test_frame_seeds_depend_only_on_seed_and_frame():
