@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from omnicore.errors import show
 from omnicore.files import atomic_write_bytes
 
 from ..config import RigConfig
@@ -51,7 +52,7 @@ FORMAT_HELP = {
 
 def _check_format(fmt: str) -> None:
     if fmt not in FORMATS:
-        raise CalibError(f"--format: expected one of {list(FORMATS)}, got {fmt!r}")
+        raise CalibError(f"--format: expected one of {list(FORMATS)}, got {show(fmt)}")
 
 
 def import_rig(
@@ -75,7 +76,7 @@ def import_rig(
     if not files:
         raise CalibError(f"{fmt}: no calibration file given")
     if rig_frame not in RIG_FRAMES:
-        raise CalibError(f"--rig-frame: expected one of {list(RIG_FRAMES)}, got {rig_frame!r}")
+        raise CalibError(f"--rig-frame: expected one of {list(RIG_FRAMES)}, got {show(rig_frame)}")
     if fmt == "ocamcalib":
         if poses is None:
             raise CalibError("ocamcalib: calib_results.txt holds no poses; give the rig's poses with --poses RIG")

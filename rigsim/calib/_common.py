@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from omnicore.errors import UserError
+from omnicore.errors import UserError, show
 from omnicore.typed import safe_load_yaml
 
 from ..cameras import CameraError, CameraModel
@@ -38,10 +38,7 @@ class CalibError(UserError, ValueError):
 
 
 def err(path, field_name: str, expected: str, got: Any) -> CalibError:
-    text = repr(got)
-    if len(text) > 120:
-        text = text[:117] + "..."
-    return CalibError(f"{path}: field '{field_name}': expected {expected}, got {text}")
+    return CalibError(f"{path}: field '{field_name}': expected {expected}, got {show(got)}")
 
 
 def read_text(path: str | os.PathLike, limit: int = MAX_CALIB_BYTES) -> str:
@@ -192,7 +189,7 @@ def build_rig(
     rigs' frame); 'cam0': the first camera's frame; 'file': the file's own reference frame.
     """
     if rig_frame not in RIG_FRAMES:
-        raise CalibError(f"--rig-frame: expected one of {list(RIG_FRAMES)}, got {rig_frame!r}")
+        raise CalibError(f"--rig-frame: expected one of {list(RIG_FRAMES)}, got {show(rig_frame)}")
     if not (math.isfinite(max_fov_deg) and 0 < max_fov_deg < 360):
         raise CalibError(f"--max-fov: expected a full field of view in degrees, in (0, 360), got {max_fov_deg}")
     if not (math.isfinite(min_depth_m) and min_depth_m > 0):

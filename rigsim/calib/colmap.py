@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from omnicore.errors import show
+
 from ..cameras import CameraModel, EquidistantCamera, FovCamera, KannalaBrandtCamera
 from ..rig import Rig
 from ._common import (
@@ -51,9 +53,9 @@ def _float(path, line_no: int, name: str, text: str) -> float:
     try:
         v = float(text)
     except ValueError:
-        raise CalibError(f"{path}: line {line_no}: field '{name}': expected a number, got {text!r}") from None
+        raise CalibError(f"{path}: line {line_no}: field '{name}': expected a number, got {show(text)}") from None
     if not np.isfinite(v):
-        raise CalibError(f"{path}: line {line_no}: field '{name}': expected a finite number, got {text!r}")
+        raise CalibError(f"{path}: line {line_no}: field '{name}': expected a finite number, got {show(text)}")
     return v
 
 
@@ -68,14 +70,18 @@ def _read_cameras(path: Path) -> dict[int, ImportedCamera]:
             continue
         parts = line.split()
         if len(parts) < 4:
-            raise CalibError(f"{path}: line {line_no}: expected 'CAMERA_ID MODEL WIDTH HEIGHT PARAMS...', got {line!r}")
+            raise CalibError(
+                f"{path}: line {line_no}: expected 'CAMERA_ID MODEL WIDTH HEIGHT PARAMS...', got {show(line)}"
+            )
         if not parts[0].isdigit():
             raise CalibError(
-                f"{path}: line {line_no}: field 'CAMERA_ID': expected a positive integer, got {parts[0]!r}"
+                f"{path}: line {line_no}: field 'CAMERA_ID': expected a positive integer, got {show(parts[0])}"
             )
         cam_id, model = int(parts[0]), parts[1]
         if model not in _PARAMS:
-            raise CalibError(f"{path}: line {line_no}: field 'MODEL': expected one of {sorted(_PARAMS)}, got {model!r}")
+            raise CalibError(
+                f"{path}: line {line_no}: field 'MODEL': expected one of {sorted(_PARAMS)}, got {show(model)}"
+            )
         names = _PARAMS[model]
         if len(parts) != 4 + len(names):
             raise CalibError(
@@ -115,14 +121,14 @@ def _read_images(path: Path, cam_ids: set[int]) -> list[tuple[int, str, np.ndarr
         parts = line.split()
         if len(parts) < 10:
             raise CalibError(
-                f"{path}: line {line_no}: expected 'IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME', got {line[:80]!r}"
+                f"{path}: line {line_no}: expected 'IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME', got {show(line)}"
             )
         qw, qx, qy, qz, tx, ty, tz = (
             _float(path, line_no, n, t) for n, t in zip(("QW", "QX", "QY", "QZ", "TX", "TY", "TZ"), parts[1:8])
         )
         if not parts[8].isdigit() or int(parts[8]) not in cam_ids:
             raise CalibError(
-                f"{path}: line {line_no}: field 'CAMERA_ID': expected one of {sorted(cam_ids)}, got {parts[8]!r}"
+                f"{path}: line {line_no}: field 'CAMERA_ID': expected one of {sorted(cam_ids)}, got {show(parts[8])}"
             )
         q = np.array([qx, qy, qz, qw])
         if abs(np.linalg.norm(q) - 1.0) > 1e-5:

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from omnicore.errors import show
+
 from ..cameras import CameraError, OcamCamera
 from ..config import MAX_POLY_COEFFS
 from ..rig import Rig
@@ -24,9 +26,9 @@ def _numbers(path, what: str, line_no: int, line: str, count: int | None = None)
     try:
         vals = [float(t) for t in line.split()]
     except ValueError:
-        raise CalibError(f"{path}: line {line_no}: field '{what}': expected numbers, got {line[:80]!r}") from None
+        raise CalibError(f"{path}: line {line_no}: field '{what}': expected numbers, got {show(line)}") from None
     if not all(v == v and abs(v) != float("inf") for v in vals):
-        raise CalibError(f"{path}: line {line_no}: field '{what}': expected finite numbers, got {line[:80]!r}")
+        raise CalibError(f"{path}: line {line_no}: field '{what}': expected finite numbers, got {show(line)}")
     if count is not None and len(vals) != count:
         raise CalibError(f"{path}: line {line_no}: field '{what}': expected {count} numbers, got {len(vals)}")
     return vals
@@ -37,7 +39,7 @@ def _poly(path, what: str, line_no: int, line: str) -> tuple[float, ...]:
     if not vals or vals[0] != int(vals[0]) or not 2 <= vals[0] <= MAX_POLY_COEFFS:
         raise CalibError(
             f"{path}: line {line_no}: field '{what}': expected the coefficient count (2 to {MAX_POLY_COEFFS}) first, "
-            f"got {line[:40]!r}"
+            f"got {show(line)}"
         )
     if len(vals) - 1 != int(vals[0]):
         raise CalibError(
