@@ -151,3 +151,32 @@ def test_imported_rig_renders_and_scores(tmp_path):
     score = render_and_score(cfg)
     assert score["coverage"] > 0.9
     assert score["mae_fused"] < 0.05 and score["mae_fused"] < score["mae_blind_prior"] / 20
+
+
+@pytest.mark.parametrize(
+    "model, intrinsics, dist, coeffs, cls",
+    [
+        ("pinhole", [30.0, 30.0, 49.3, 47.6], "fov", [0.9], "FovCamera"),
+        ("pinhole", [30.0, 30.0, 49.3, 47.6], "none", [], "MeiCamera"),
+        ("omni", [0.9, 40.0, 40.0, 49.3, 47.6], "none", [], "MeiCamera"),
+        ("pinhole", [30.0, 30.0, 49.3, 47.6], "equi", [0.01, 0.0, 0.0, 0.0], "KannalaBrandtCamera"),
+    ],
+)
+def test_other_supported_combinations(tmp_path, model, intrinsics, dist, coeffs, cls):
+    entry = (
+        f"  camera_model: {model}\n  intrinsics: {intrinsics}\n  distortion_model: {dist}\n"
+        f"  distortion_coeffs: {coeffs}\n  resolution: [100, 96]\n"
+    )
+    text = (
+        "cam0:\n"
+        + entry
+        + "cam1:\n"
+        + entry
+        + "  T_cn_cnm1: [[1, 0, 0, 0.1], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\n"
+    )
+    cfg, _ = import_rig([write_text(tmp_path / "c.yaml", text)], "kalibr", max_fov_deg=150.0)
+    assert all(type(e.camera).__name__ == cls for e in cfg.cameras)
+    np.testing.assert_allclose(cfg.cameras[1].pose.centre_m - cfg.cameras[0].pose.centre_m, [-0.1, 0.0, 0.0])
+    export_rig(cfg, "kalibr", tmp_path / "out.yaml")
+    again, _ = import_rig([tmp_path / "out.yaml"], "kalibr", max_fov_deg=150.0)
+    assert projection_difference_px(cfg, again) < 1e-6
