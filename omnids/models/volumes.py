@@ -12,6 +12,7 @@ product (`pointwise_conv3d`); the consensus statistics have a fused backward (`c
 
 from __future__ import annotations
 
+import warnings
 from typing import NamedTuple
 
 import torch
@@ -71,6 +72,19 @@ class FeatureSweep(nn.Module):
         self.num_spheres = int(grid.shape[1])
         self.erp_hw = erp.shape
         self.feature_grid = feature_grid
+        self._adjoints: dict[tuple, tuple[Tensor, ...]] = {}
+
+    def adjoints(self, feature_hw: tuple[int, int], device: torch.device) -> tuple[Tensor, ...]:
+        """Per camera, the transpose of the sweep's sampling matrix, (Hf * Wf, D * h * w) sparse CSR: entry
+        (feature cell, voxel) = the bilinear weight grid_sample gives that cell at that voxel (align_corners
+        True, zero padding), over the voxels inside the camera's FOV (elsewhere the volume is masked to 0,
+        so their gradient is 0). Built on first use per feature size and device, kept (not in checkpoints)."""
+        key = (tuple(feature_hw), str(device))
+        if key not in self._adjoints:
+            self._adjoints[key] = tuple(
+                bilinear_adjoint(g, fv, feature_hw).to(device) for g, fv in zip(self.grid, self.fov_valid)
+            )
+        return self._adjoints[key]
 
     def forward(self, features: Tensor, valid_image: Tensor) -> SweepVolume:
         """features (B, N, C, Hf, Wf), valid_image (B, N, H, W) bool -> SweepVolume."""
@@ -81,12 +95,65 @@ class FeatureSweep(nn.Module):
         # One grid_sample for every camera and batch element: camera k's grid reads its B * C channels
         # (the same bilinear weights for all of them); (N, B*C, D*h, w).
         per_camera = features.transpose(0, 1).reshape(n, b * c, hf, wf)
-        vol = F.grid_sample(
-            per_camera, self.grid.view(n, d * h, w, 2), mode="bilinear", padding_mode="zeros", align_corners=True
-        ).view(n, b, c, d, h, w)
+        grid = self.grid.view(n, d * h, w, 2)
+        if per_camera.requires_grad and per_camera.device.type == "cpu":
+            # the same values; the features' gradient by the sparse adjoint (5-6x faster than grid_sample's
+            # scatter-based backward on CPU, docs/perf/model.md)
+            vol = _SweepSample.apply(per_camera, grid, self.adjoints((hf, wf), per_camera.device))
+        else:
+            vol = F.grid_sample(per_camera, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+        vol = vol.view(n, b, c, d, h, w)
         vol.mul_(valid.transpose(0, 1)[:, :, None])  # in place: the sweep is the largest tensor of the network
         # unbind, not vol[k]: the backward of N slices would zero-fill N full-size gradients
         return SweepVolume(vol.unbind(0), valid, self.grid)
+
+
+def bilinear_adjoint(grid: Tensor, valid: Tensor, feature_hw: tuple[int, int]) -> Tensor:
+    """The transpose of the linear map grid_sample(bilinear, zero padding, align_corners=True) applies with
+    `grid` (..., 2) (gx, gy) to a (Hf, Wf) map, restricted to the positions where `valid` (...) is True:
+    a sparse CSR (Hf * Wf, P) matrix, P = the number of grid positions. The weights follow grid_sample's
+    own float32 arithmetic (source index ((g + 1) / 2) * (size - 1), floor, fractional parts)."""
+    hf, wf = feature_hw
+    g = grid.reshape(-1, 2).float()
+    keep = valid.reshape(-1)
+    ix = (g[:, 0] + 1) / 2 * (wf - 1)
+    iy = (g[:, 1] + 1) / 2 * (hf - 1)
+    x0, y0 = ix.floor(), iy.floor()
+    fx, fy = ix - x0, iy - y0
+    position = torch.arange(g.shape[0])
+    rows, cols, weights = [], [], []
+    for dx, dy in ((0, 0), (1, 0), (0, 1), (1, 1)):
+        x, y = x0 + dx, y0 + dy
+        weight = (fx if dx else 1 - fx) * (fy if dy else 1 - fy)
+        inside = keep & (x >= 0) & (x <= wf - 1) & (y >= 0) & (y <= hf - 1)
+        rows.append((y[inside] * wf + x[inside]).long())
+        cols.append(position[inside])
+        weights.append(weight[inside])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # "sparse CSR support is in beta"
+        coo = torch.sparse_coo_tensor(
+            torch.stack([torch.cat(rows), torch.cat(cols)]), torch.cat(weights), (hf * wf, g.shape[0])
+        )
+        return coo.coalesce().to_sparse_csr()
+
+
+class _SweepSample(torch.autograd.Function):
+    """grid_sample of every camera's features (N, M, Hf, Wf) on its grid (N, P1, P2, 2) -> (N, M, P1, P2), with
+    the features' gradient computed as adjoint_k @ dV_k (sparse CSR x dense) instead of grid_sample's
+    scatter. No gradient for the grid (a fixed buffer)."""
+
+    @staticmethod
+    def forward(ctx, features: Tensor, grid: Tensor, adjoints: tuple[Tensor, ...]) -> Tensor:
+        ctx.adjoints, ctx.feature_shape = adjoints, features.shape
+        return F.grid_sample(features, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad: Tensor) -> tuple[Tensor, None, None]:
+        n, m, hf, wf = ctx.feature_shape
+        grad = grad.reshape(n, m, -1)
+        out = torch.stack([(a @ grad[k].t().to(a.dtype)).t() for k, a in enumerate(ctx.adjoints)])  # (N, M, Hf*Wf)
+        return out.view(n, m, hf, wf).to(grad.dtype), None, None
 
 
 def pointwise_conv3d(conv: nn.Conv3d, x: Tensor) -> Tensor:

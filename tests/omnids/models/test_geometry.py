@@ -110,6 +110,39 @@ def test_sweep_validity_includes_the_invalid_mask(rig_config):
     assert vol.valid[0, 0].any()
 
 
+def test_sweep_gradient_by_the_sparse_adjoint_equals_grid_sample(rig_config):
+    """The sweep's values are grid_sample's, per camera and batch element, masked; the features' gradient
+    (computed on CPU by the sparse adjoint of the sampling, not by grid_sample's backward) is the same to
+    float rounding; the volumes are separate per-camera tensors."""
+
+    rig, index = rig_config.rig, rig_config.index
+    h, w = rig_config.cameras[0].camera.image_size
+    fh, fw = h // 8, w // 8
+    grid = FeatureGrid.image_aligned((h, w), (fh, fw))
+    sweep = FeatureSweep(rig=rig, erp=ErpGrid(8, 32, 45.0), index=index, stride=4, feature_grid=grid)
+    g = torch.Generator().manual_seed(0)
+    feats = torch.randn(2, 4, 3, fh, fw, generator=g, requires_grad=True)
+    valid_image = torch.rand(2, 4, h, w, generator=g) > 0.1
+    vol = sweep(feats, valid_image)
+    weights = [torch.randn(v.shape, generator=g) for v in vol.volumes]
+    (got,) = torch.autograd.grad(sum((v * wt).sum() for v, wt in zip(vol.volumes, weights)), feats)
+    ref_sum = 0
+    d, (eh, ew) = sweep.num_spheres, sweep.erp_hw
+    for k in range(4):
+        ref = (
+            F.grid_sample(
+                feats[:, k], sweep.grid[k].reshape(1, d * eh, ew, 2).expand(2, -1, -1, -1), align_corners=True
+            ).view(2, 3, d, eh, ew)
+            * vol.valid[:, k, None]
+        )
+        assert torch.equal(vol.volumes[k], ref)
+        ref_sum = ref_sum + (ref * weights[k]).sum()
+    (expected,) = torch.autograd.grad(ref_sum, feats)
+    assert expected.abs().max() > 1
+    torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
+    assert len(vol.volumes) == 4 and torch.equal(vol.features, torch.stack(vol.volumes, 1))
+
+
 def test_context_projection_lands_on_the_contract_pixel(rig_config):
     rig, index = rig_config.rig, rig_config.index
     erp = ErpGrid(16, 64, 45.0)
