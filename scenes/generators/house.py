@@ -18,7 +18,7 @@ is at ``y = +rig height``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -314,23 +314,42 @@ def _casing(u0: float, u1: float, v1: float, t: float):
     return g.concat(parts)
 
 
-@register_generator(
-    "house",
-    HouseParams,
-    "OmniHouse-like furnished interior: several rooms connected by doors (sometimes a corridor), "
-    "windows with daylight, ceiling lights, furniture; rig in the largest room",
-)
-def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
-    b = SceneBuilder("house", rng, p.texture_res, p.textureless_fraction)
-    res = p.texture_res
-    H = float(rng.uniform(p.room_height_min_m, p.room_height_max_m))
-    h_rig = float(rng.uniform(p.rig_height_min_m, p.rig_height_max_m))
-    h_rig = max(min(h_rig, H - p.rig_ceiling_gap_m), p.rig_height_min_m)
-    keep = max(p.rig_radius_m + p.clearance_m + 0.15, p.rig_keep_m)
-    heading = float(rng.uniform(0.0, 2 * np.pi))  # drawn either way: the stream order stays the same
-    heading = heading if p.rig_heading else 0.0
-    furniture_cap = int(rng.integers(p.n_furniture_min, p.n_furniture_max + 1))
+@dataclass
+class _House:
+    """The house of one scene as its sections see it (house frame: X, Z horizontal, Y down, the floor at y = 0;
+    world = rig frame through `T`). The first fields are set by `generate_house`, the others by the sections
+    that draw them (floor plan, furniture plan, rig spot) for the later ones."""
 
+    p: HouseParams
+    rng: np.random.Generator
+    b: SceneBuilder
+    res: int
+    H: float
+    h_rig: float
+    keep: float
+    heading: float
+    furniture_cap: int
+    rooms: dict = field(default_factory=dict)
+    walls: list = field(default_factory=list)
+    doors: list = field(default_factory=list)
+    door_zones: list = field(default_factory=list)
+    corridor: int = -1
+    W: float = 0.0
+    D: float = 0.0
+    xb: np.ndarray | None = None
+    zb: np.ndarray | None = None
+    rig_room: tuple[int, int] = (0, 0)
+    plan: list = field(default_factory=list)
+    T: np.ndarray | None = None
+    rx0: float = 0.0
+    rx1: float = 0.0
+    rz0: float = 0.0
+    rz1: float = 0.0
+
+
+def _floor_plan(c: _House) -> None:
+    """The grid of rooms (count, columns, widths, depths, maybe a corridor row), the exterior and interior walls with a door into every room they separate, the windows and the front door."""
+    p, rng, H = c.p, c.rng, c.H
     # ---- floor plan: a grid of n_x columns x n_z rows of rooms; maybe one row is a corridor
     n_rooms = int(rng.integers(p.n_rooms_min, p.n_rooms_max + 1))
     n_x = 1 if n_rooms < 2 or rng.random() < 0.4 else 2
@@ -432,7 +451,20 @@ def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
             pts = np.array([m[:3, :3] @ np.array([u, 0, w]) + m[:3, 3] for u in (u0, u0 + 0.9) for w in (0.0, -0.9)])
             door_zones.append((pts[:, 0].min(), pts[:, 0].max(), pts[:, 2].min(), pts[:, 2].max()))
             doors.append((k, u0))
+    c.rooms = rooms
+    c.walls = walls
+    c.doors = doors
+    c.door_zones = door_zones
+    c.corridor = corridor
+    c.W = W
+    c.D = D
+    c.xb = xb
+    c.zb = zb
 
+
+def _furniture_plan(c: _House) -> None:
+    """The rig's room (the largest that is not the corridor) and every room's furniture footprints (count up to the house's own maximum, kind, piece, placement)."""
+    p, rng, furniture_cap, rooms, door_zones, corridor = c.p, c.rng, c.furniture_cap, c.rooms, c.door_zones, c.corridor
     # ---- the rig's room: the largest room that is not the corridor
     cands = [key for key in rooms if key[1] != corridor]
     rig_room = max(cands, key=lambda key: (rooms[key][1] - rooms[key][0]) * (rooms[key][3] - rooms[key][2]))
@@ -450,7 +482,13 @@ def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
             kind = (WALL_FURNITURE if wall_kind else FREE_FURNITURE)[int(rng.integers(4 if wall_kind else 5))]
             mesh, extra, (hx, hz) = _piece(rng, kind)
             _place(rng, plan, kind, mesh, extra, hx, hz, wall_kind, room, (0, 1, 2, 3), door_zones)
+    c.rig_room = rig_room
+    c.plan = plan
 
+
+def _rig_spot(c: _House) -> None:
+    """A free spot for the rig in its room, `keep` from the walls and every footprint (pieces nearest the room centre dropped until one is found); the house-to-world transform `T`."""
+    rng, h_rig, keep, heading, rooms, rig_room, plan = c.rng, c.h_rig, c.keep, c.heading, c.rooms, c.rig_room, c.plan
     # ---- rig spot in its room: far enough from walls and every footprint (remove pieces if needed)
     rx0, rx1, rz0, rz1 = rooms[rig_room]
     spot = None
@@ -467,7 +505,27 @@ def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
             plan.pop(j)
     px, pz = spot
     T = g.rotation_y(-heading) @ g.translation([-px, h_rig, -pz])  # house frame -> world (rig) frame
+    c.T = T
+    c.rx0 = rx0
+    c.rx1 = rx1
+    c.rz0 = rz0
+    c.rz1 = rz1
 
+
+def _shell(c: _House) -> None:
+    """Wall paint, ceiling and two floor materials; the walls, a floor per room and the ceiling."""
+    rng, b, res, H, rooms, walls, W, D, rig_room, T = (
+        c.rng,
+        c.b,
+        c.res,
+        c.H,
+        c.rooms,
+        c.walls,
+        c.W,
+        c.D,
+        c.rig_room,
+        c.T,
+    )
     # ---- materials: one wall paint and ceiling for the house, a floor per room
     wall_mat = make_material("plaster", rng, res, "wall_paint", tint=(1.12, 1.12, 1.14))
     ceil_mat = make_material("plaster", rng, res, "ceiling", tint=(1.2, 1.2, 1.2))
@@ -497,6 +555,10 @@ def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
         tile_m=TILE_M["plaster"],
     )
 
+
+def _openings(c: _House) -> None:
+    """Door casings, window frames and thin glass panes."""
+    rng, b, walls, doors, T = c.rng, c.b, c.walls, c.doors, c.T
     # ---- door casings, front door leaf, windows
     casing_mat = Material("casing_paint", kind="principled", roughness=0.35, albedo=(0.75, 0.74, 0.71))
     cas = [g.transformed(_casing(u0, u0 + 0.9, 2.05, WALL_T), walls[k][2]) for k, u0 in doors]
@@ -523,6 +585,10 @@ def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
             b.add(f"window_{wi}_glass", pane, glass_mat, "glass", T @ m, tags={"glass"})
             wi += 1
 
+
+def _furniture(c: _House) -> None:
+    """The furniture objects of the plan (their materials first), with books, bedding and lamp bulbs."""
+    rng, b, plan, T = c.rng, c.b, c.plan, c.T
     # ---- furniture objects (wood, fabric, painted metal from the materials library)
     woods = [make_material("wood_floor", rng, 256, f"wood_{i}") for i in range(2)]
     fabrics = [make_material("fabric", rng, 256, f"fabric_{i}") for i in range(3)]
@@ -573,6 +639,10 @@ def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
                     smooth=True,
                 )
 
+
+def _decoration(c: _House) -> None:
+    """A rug in the rig's room (maybe) and pictures on the walls."""
+    p, rng, b, H, walls, T, rx0, rx1, rz0, rz1 = c.p, c.rng, c.b, c.H, c.walls, c.T, c.rx0, c.rx1, c.rz0, c.rz1
     # ---- rugs and pictures (in the rig's room)
     W0, D0 = rx1 - rx0, rz1 - rz0
     if rng.random() < 0.6:
@@ -609,6 +679,10 @@ def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
             tile_m=max(pw, ph),
         )
 
+
+def _ceiling_lights(c: _House) -> None:
+    """Emissive ceiling panels, 1 to n_ceiling_lights_max per room (one in the corridor)."""
+    p, rng, b, H, rooms, corridor, T = c.p, c.rng, c.b, c.H, c.rooms, c.corridor, c.T
     # ---- ceiling lights: one or more emissive panels per room
     emission = tuple(float(x) for x in np.array([4.2, 4.1, 3.9]) * rng.uniform(0.8, 1.2))
     light_mat = Material("ceiling_light", kind="emissive", emission=emission)
@@ -630,6 +704,10 @@ def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
                 )
                 c += 1
 
+
+def _outdoors(c: _House) -> None:
+    """Grass half a metre below the floor and a physically based sun and sky."""
+    rng, b, T = c.rng, c.b, c.T
     # ---- outdoors: grass half a metre below the floor, physically based sun and sky
     b.add(
         "ground",
@@ -641,6 +719,42 @@ def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
     )
     sun_el, sun_az = float(rng.uniform(15, 60)), float(rng.uniform(0, 360))
     b.lights.append(SunSkyLight(tuple(sun_direction(sun_el, sun_az)), turbidity=float(rng.uniform(2.5, 4.0))))
+
+
+@register_generator(
+    "house",
+    HouseParams,
+    "OmniHouse-like furnished interior: several rooms connected by doors (sometimes a corridor), "
+    "windows with daylight, ceiling lights, furniture; rig in the largest room",
+)
+def generate_house(p: HouseParams, rng: np.random.Generator) -> Scene:
+    """The house's own draws (ceiling height, rig height, heading, furniture density), then the sections in
+    this order: floor plan, furniture plan, rig spot, shell, openings, furniture, decoration, ceiling lights,
+    outdoors (each draws from the one stream in its own order)."""
+    b = SceneBuilder("house", rng, p.texture_res, p.textureless_fraction)
+    res = p.texture_res
+    H = float(rng.uniform(p.room_height_min_m, p.room_height_max_m))
+    h_rig = float(rng.uniform(p.rig_height_min_m, p.rig_height_max_m))
+    h_rig = max(min(h_rig, H - p.rig_ceiling_gap_m), p.rig_height_min_m)
+    keep = max(p.rig_radius_m + p.clearance_m + 0.15, p.rig_keep_m)
+    heading = float(rng.uniform(0.0, 2 * np.pi))  # drawn either way: the stream order stays the same
+    heading = heading if p.rig_heading else 0.0
+    furniture_cap = int(rng.integers(p.n_furniture_min, p.n_furniture_max + 1))
+
+    c = _House(p, rng, b, res, H, h_rig, keep, heading, furniture_cap)
+    for section in (
+        _floor_plan,
+        _furniture_plan,
+        _rig_spot,
+        _shell,
+        _openings,
+        _furniture,
+        _decoration,
+        _ceiling_lights,
+        _outdoors,
+    ):
+        section(c)
+    rooms, W, D, rx0, rx1, rz0, rz1 = c.rooms, c.W, c.D, c.rx0, c.rx1, c.rz0, c.rz1
     return b.build(
         bounds_around(b.objects, 1.0),
         FILM_GAIN,

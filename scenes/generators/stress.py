@@ -214,29 +214,32 @@ def _azimuth_dir(deg: float) -> np.ndarray:
     return np.array([np.sin(a), 0.0, np.cos(a)])
 
 
-@register_generator(
-    "stress",
-    StressParams,
-    "visibility-conflict scenes: thin poles on camera bisectors, "
-    "multi-texture cube inside/outside the baseline, fences, near occluders, mirrors, glass",
-)
-def generate_stress(p: StressParams, rng: np.random.Generator) -> Scene:
-    drawn: dict[str, Any] | None = None
-    if p.layout == "random":
-        p, drawn = draw_layout(p, rng)
-    b = SceneBuilder("stress", rng, p.texture_res, 0.0)
-    centres = default_rig_centres(p.rig_radius_m)
-    y_floor, y_ceil = p.floor_distance_m, p.floor_distance_m - p.room_height_m
-    y_mid = 0.5 * (y_floor + y_ceil)
+@dataclass
+class _Stage:
+    """What every section of the stress scene needs: the builder, the (drawn) parameters, the random stream,
+    the camera centres, the room's floor, ceiling and middle heights (y, down positive) and half size."""
 
-    def jit() -> np.ndarray:
-        if p.jitter_m <= 0:
+    b: SceneBuilder
+    p: StressParams
+    rng: np.random.Generator
+    centres: np.ndarray
+    y_floor: float
+    y_ceil: float
+    y_mid: float
+    R: float
+
+    def jit(self) -> np.ndarray:
+        """A feature's horizontal jitter: jitter_m standard deviation (three draws), none when jitter_m is 0."""
+        if self.p.jitter_m <= 0:
             return np.zeros(3)
-        j = rng.normal(0, p.jitter_m, 3)
+        j = self.rng.normal(0, self.p.jitter_m, 3)
         j[1] = 0.0
         return j
 
-    R = p.room_half_size_m
+
+def _room(c: _Stage) -> None:
+    """The textured room (the enclosure): one texture draw."""
+    b, p, y_mid, R = c.b, c.p, c.y_mid, c.R
     room = g.box([2 * R, p.room_height_m, 2 * R], [0, y_mid, 0])
     b.add(
         "room",
@@ -247,143 +250,196 @@ def generate_stress(p: StressParams, rng: np.random.Generator) -> Scene:
         inward=True,
     )
 
-    if p.poles:
-        pole_mat = (
-            b.material("pole", textured=True, kinds=("stripes",))
-            if p.pole_textured
-            else Material("pole", albedo=(0.6, 0.1, 0.1))
-        )
-        for k in p.pole_pair_list():
-            d = centres[k] + centres[(k + 1) % 4]
-            az = np.degrees(np.arctan2(d[0], d[2])) + p.pole_azimuth_offset_deg
-            pos = _azimuth_dir(az) * p.pole_distance_m + jit()
-            mesh = g.cylinder(p.pole_diameter_m / 2, p.room_height_m - 0.002, 16)
-            b.add(
-                f"pole_{k}",
-                mesh,
-                pole_mat,
-                "pole",
-                g.translation([pos[0], y_mid, pos[2]]),
-                tags={"thin"},
-                mapping="cylindrical",
-                tile_m=0.25,
-            )
 
-    if p.faces_object:
-        yaw = g.rotation_y(np.radians(p.faces_object_yaw_deg))
-        if p.faces_object_distance_m <= 0:
-            pos = np.zeros(3)
-            if p.faces_object_size_m > 0:
-                size = p.faces_object_size_m
-            else:
-                # largest cube (half edge a) at the centre whose support towards each
-                # camera stays clearance_m (+1 cm) short of the camera centre
-                ps = np.radians(p.faces_object_yaw_deg)
-                support = abs(np.cos(ps)) + abs(np.sin(ps))
-                a = (p.rig_radius_m - p.clearance_m - 0.01) / support
-                if a <= 0.01:
-                    raise SceneError(
-                        f"generator 'stress': no cube fits inside the baseline: rig_radius_m={p.rig_radius_m} "
-                        f"leaves no room for clearance_m={p.clearance_m}; set faces_object_distance_m > 0"
-                    )
-                size = 2 * a
-        else:
-            pos = _azimuth_dir(p.faces_object_azimuth_deg) * p.faces_object_distance_m + jit()
-            size = p.faces_object_size_m or 0.5
-        kinds = ["checker", "stripes", "bricks", "blobs", "wood", "perlin"]
-        sub = np.asarray(rng.permutation(len(kinds)))
-        tiles = [random_texture(rng, p.texture_res, [kinds[i]]).image for i in sub]
-        tex = Texture(atlas(tiles, (2, 3)), name="faces_atlas", spec={"atlas": [kinds[i] for i in sub]})
+def _poles(c: _Stage) -> None:
+    """Thin poles on the bisectors of the camera pairs in pole_pairs: the pole texture, then a jitter per pole."""
+    b, p, centres, jit, y_mid = c.b, c.p, c.centres, c.jit, c.y_mid
+    pole_mat = (
+        b.material("pole", textured=True, kinds=("stripes",))
+        if p.pole_textured
+        else Material("pole", albedo=(0.6, 0.1, 0.1))
+    )
+    for k in p.pole_pair_list():
+        d = centres[k] + centres[(k + 1) % 4]
+        az = np.degrees(np.arctan2(d[0], d[2])) + p.pole_azimuth_offset_deg
+        pos = _azimuth_dir(az) * p.pole_distance_m + jit()
+        mesh = g.cylinder(p.pole_diameter_m / 2, p.room_height_m - 0.002, 16)
         b.add(
-            "faces_cube",
-            g.box([size, size, size]),
-            Material("faces_cube", texture=tex),
-            "object",
-            g.translation(pos) @ yaw,
-            tags={"self_occlusion", "around_origin"} if p.faces_object_distance_m <= 0 else {"self_occlusion"},
-            mapping="atlas",
-        )
-
-    if p.fence:
-        t, sp = p.fence_bar_thickness_m, p.fence_spacing_m
-        w, h = p.fence_width_m, p.fence_height_m
-        bars = []
-        n_v = max(1, int(w // sp) + 1)
-        for i in range(n_v):
-            x = -w / 2 + i * (w / max(n_v - 1, 1)) if n_v > 1 else 0.0
-            bars.append(g.box([t, h, t], [x, -h / 2, 0.0]))
-        rails = np.arange(t, h, sp) if p.fence_lattice else np.array([min(0.1, h / 4), h - min(0.1, h / 4)])
-        for v in rails:
-            bars.append(g.box([w + t, t * 0.8, t * 1.2], [0.0, -v, 0.0]))  # offset depth: no shared vertices
-        direction = _azimuth_dir(p.fence_azimuth_deg)
-        pos = direction * p.fence_distance_m + jit()
-        m = g.translation([pos[0], y_floor - 0.001, pos[2]]) @ g.rotation_y(np.radians(p.fence_azimuth_deg))
-        b.add(
-            "fence",
-            g.concat(bars),
-            b.material("fence", textured=False, albedo=(0.7, 0.7, 0.72)),
-            "fence",
-            m,
+            f"pole_{k}",
+            mesh,
+            pole_mat,
+            "pole",
+            g.translation([pos[0], y_mid, pos[2]]),
             tags={"thin"},
+            mapping="cylindrical",
+            tile_m=0.25,
         )
 
-    if p.near_occluder:
-        k = p.occluder_camera
-        out = centres[k] / max(np.linalg.norm(centres[k]), 1e-9) if p.rig_radius_m > 0 else np.array([0, 0, 1.0])
-        s = p.occluder_size_m
-        pos = centres[k] + out * (p.occluder_distance_m + s / 2) + jit()
-        m = g.translation(pos) @ g.rotation_y(np.arctan2(out[0], out[2]))
-        b.add(
-            "near_occluder",
-            g.box([s, s, s]),
-            b.material("occluder", textured=True),
-            "object",
-            m,
-            tags={"occluder"},
-            tile_m=s,
-        )
 
-    if p.mirror:
-        mw, mh = p.mirror_size_m
-        d = _azimuth_dir(p.mirror_azimuth_deg)
-        pos = d * (p.mirror_distance_m + 0.01) + jit()
-        m = g.translation(pos) @ g.rotation_y(np.radians(p.mirror_azimuth_deg))
-        b.add(
-            "mirror",
-            g.box([mw, mh, 0.02]),
-            Material("mirror", kind="conductor", metal="none"),
-            "mirror",
-            m,
-            tags={"mirror"},
-        )
+def _faces_cube(c: _Stage) -> None:
+    """The cube with six textures (inside the baseline around the origin, or outside it): its jitter, the atlas permutation and six textures."""
+    b, p, rng, jit = c.b, c.p, c.rng, c.jit
+    yaw = g.rotation_y(np.radians(p.faces_object_yaw_deg))
+    if p.faces_object_distance_m <= 0:
+        pos = np.zeros(3)
+        if p.faces_object_size_m > 0:
+            size = p.faces_object_size_m
+        else:
+            # largest cube (half edge a) at the centre whose support towards each
+            # camera stays clearance_m (+1 cm) short of the camera centre
+            ps = np.radians(p.faces_object_yaw_deg)
+            support = abs(np.cos(ps)) + abs(np.sin(ps))
+            a = (p.rig_radius_m - p.clearance_m - 0.01) / support
+            if a <= 0.01:
+                raise SceneError(
+                    f"generator 'stress': no cube fits inside the baseline: rig_radius_m={p.rig_radius_m} "
+                    f"leaves no room for clearance_m={p.clearance_m}; set faces_object_distance_m > 0"
+                )
+            size = 2 * a
+    else:
+        pos = _azimuth_dir(p.faces_object_azimuth_deg) * p.faces_object_distance_m + jit()
+        size = p.faces_object_size_m or 0.5
+    kinds = ["checker", "stripes", "bricks", "blobs", "wood", "perlin"]
+    sub = np.asarray(rng.permutation(len(kinds)))
+    tiles = [random_texture(rng, p.texture_res, [kinds[i]]).image for i in sub]
+    tex = Texture(atlas(tiles, (2, 3)), name="faces_atlas", spec={"atlas": [kinds[i] for i in sub]})
+    b.add(
+        "faces_cube",
+        g.box([size, size, size]),
+        Material("faces_cube", texture=tex),
+        "object",
+        g.translation(pos) @ yaw,
+        tags={"self_occlusion", "around_origin"} if p.faces_object_distance_m <= 0 else {"self_occlusion"},
+        mapping="atlas",
+    )
 
-    if p.glass:
-        gw, gh = p.glass_size_m
-        d = _azimuth_dir(p.glass_azimuth_deg)
-        th = p.glass_thickness_m
-        pos = d * (p.glass_distance_m + th / 2) + jit()
-        rot = g.rotation_y(np.radians(p.glass_azimuth_deg))
-        b.add(
-            "glass_pane",
-            g.box([gw, gh, th]),
-            Material("glass", kind="dielectric", ior=1.5),
-            "glass",
-            g.translation(pos) @ rot,
-            tags={"glass"},
-        )
-        behind = d * min(p.glass_distance_m + 1.5, R - 0.6)
-        b.add(
-            "behind_glass",
-            g.box([0.6, 0.6, 0.6]),
-            b.material("behind_glass", textured=True),
-            "object",
-            g.translation(behind) @ rot,
-            tile_m=0.6,
-        )
 
+def _fence(c: _Stage) -> None:
+    """The fence / lattice of thin bars: its jitter."""
+    b, p, jit, y_floor = c.b, c.p, c.jit, c.y_floor
+    t, sp = p.fence_bar_thickness_m, p.fence_spacing_m
+    w, h = p.fence_width_m, p.fence_height_m
+    bars = []
+    n_v = max(1, int(w // sp) + 1)
+    for i in range(n_v):
+        x = -w / 2 + i * (w / max(n_v - 1, 1)) if n_v > 1 else 0.0
+        bars.append(g.box([t, h, t], [x, -h / 2, 0.0]))
+    rails = np.arange(t, h, sp) if p.fence_lattice else np.array([min(0.1, h / 4), h - min(0.1, h / 4)])
+    for v in rails:
+        bars.append(g.box([w + t, t * 0.8, t * 1.2], [0.0, -v, 0.0]))  # offset depth: no shared vertices
+    direction = _azimuth_dir(p.fence_azimuth_deg)
+    pos = direction * p.fence_distance_m + jit()
+    m = g.translation([pos[0], y_floor - 0.001, pos[2]]) @ g.rotation_y(np.radians(p.fence_azimuth_deg))
+    b.add(
+        "fence",
+        g.concat(bars),
+        b.material("fence", textured=False, albedo=(0.7, 0.7, 0.72)),
+        "fence",
+        m,
+        tags={"thin"},
+    )
+
+
+def _near_occluder(c: _Stage) -> None:
+    """The box in front of one camera: its jitter, then its texture."""
+    b, p, centres, jit = c.b, c.p, c.centres, c.jit
+    k = p.occluder_camera
+    out = centres[k] / max(np.linalg.norm(centres[k]), 1e-9) if p.rig_radius_m > 0 else np.array([0, 0, 1.0])
+    s = p.occluder_size_m
+    pos = centres[k] + out * (p.occluder_distance_m + s / 2) + jit()
+    m = g.translation(pos) @ g.rotation_y(np.arctan2(out[0], out[2]))
+    b.add(
+        "near_occluder",
+        g.box([s, s, s]),
+        b.material("occluder", textured=True),
+        "object",
+        m,
+        tags={"occluder"},
+        tile_m=s,
+    )
+
+
+def _mirror(c: _Stage) -> None:
+    """The mirror (ideal conductor): its jitter."""
+    b, p, jit = c.b, c.p, c.jit
+    mw, mh = p.mirror_size_m
+    d = _azimuth_dir(p.mirror_azimuth_deg)
+    pos = d * (p.mirror_distance_m + 0.01) + jit()
+    m = g.translation(pos) @ g.rotation_y(np.radians(p.mirror_azimuth_deg))
+    b.add(
+        "mirror",
+        g.box([mw, mh, 0.02]),
+        Material("mirror", kind="conductor", metal="none"),
+        "mirror",
+        m,
+        tags={"mirror"},
+    )
+
+
+def _glass(c: _Stage) -> None:
+    """The glass pane and the textured box behind it: the pane's jitter, then the box's texture."""
+    b, p, jit, R = c.b, c.p, c.jit, c.R
+    gw, gh = p.glass_size_m
+    d = _azimuth_dir(p.glass_azimuth_deg)
+    th = p.glass_thickness_m
+    pos = d * (p.glass_distance_m + th / 2) + jit()
+    rot = g.rotation_y(np.radians(p.glass_azimuth_deg))
+    b.add(
+        "glass_pane",
+        g.box([gw, gh, th]),
+        Material("glass", kind="dielectric", ior=1.5),
+        "glass",
+        g.translation(pos) @ rot,
+        tags={"glass"},
+    )
+    behind = d * min(p.glass_distance_m + 1.5, R - 0.6)
+    b.add(
+        "behind_glass",
+        g.box([0.6, 0.6, 0.6]),
+        b.material("behind_glass", textured=True),
+        "object",
+        g.translation(behind) @ rot,
+        tile_m=0.6,
+    )
+
+
+def _lights(c: _Stage) -> None:
+    """Four point lights under the ceiling (no draws)."""
+    b, y_ceil, R = c.b, c.y_ceil, c.R
     for sx in (-1, 1):
         for sz in (-1, 1):
             b.lights.append(PointLight((sx * R / 2, y_ceil + 0.5, sz * R / 2), (np.pi * R * R / 2,) * 3))
+
+
+@register_generator(
+    "stress",
+    StressParams,
+    "visibility-conflict scenes: thin poles on camera bisectors, "
+    "multi-texture cube inside/outside the baseline, fences, near occluders, mirrors, glass",
+)
+def generate_stress(p: StressParams, rng: np.random.Generator) -> Scene:
+    """The layout (random mode), then the sections in this order, each consuming the stream as its docstring
+    says: room, poles, faces cube, fence, near occluder, mirror, glass, lights."""
+    drawn: dict[str, Any] | None = None
+    if p.layout == "random":
+        p, drawn = draw_layout(p, rng)
+    b = SceneBuilder("stress", rng, p.texture_res, 0.0)
+    y_floor, y_ceil = p.floor_distance_m, p.floor_distance_m - p.room_height_m
+    c = _Stage(
+        b, p, rng, default_rig_centres(p.rig_radius_m), y_floor, y_ceil, 0.5 * (y_floor + y_ceil), p.room_half_size_m
+    )
+    _room(c)
+    for on, section in (
+        (p.poles, _poles),
+        (p.faces_object, _faces_cube),
+        (p.fence, _fence),
+        (p.near_occluder, _near_occluder),
+        (p.mirror, _mirror),
+        (p.glass, _glass),
+    ):
+        if on:
+            section(c)
+    _lights(c)
     meta: dict[str, Any] = {"rig_radius_m": p.rig_radius_m, "clearance_m": p.clearance_m}
     if drawn is not None:
         meta["layout"] = {k: list(v) if isinstance(v, tuple) else v for k, v in drawn.items()}

@@ -23,7 +23,9 @@ furniture that would come within ``clearance_m`` of a camera is left out.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -256,42 +258,41 @@ def _sign_texture(rng, res):
     return Texture((img * 255 + 0.5).astype(np.uint8), name="sign")
 
 
-@register_generator(
-    "urban",
-    UrbanParams,
-    "street canyon: brick/concrete/plaster facades with framed glass windows, worn asphalt, curbs, "
-    "paving, street furniture, trees, cars; weather=sunny|cloudy|sunset shares the layout",
-)
-def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
-    # A separate stream for the lights, drawn first, so the weather cannot perturb the layout.
-    light_rng = np.random.default_rng(int(rng.integers(2**63)))
-    b = SceneBuilder(f"urban_{p.weather}", rng, p.texture_res, p.textureless_fraction)
-    res = p.texture_res
-    L = p.street_length_m
-    Wr = float(rng.uniform(p.road_width_min_m, p.road_width_max_m))
-    Ws = float(rng.uniform(p.sidewalk_width_min_m, p.sidewalk_width_max_m))
-    h_rig = float(rng.uniform(p.rig_height_min_m, p.rig_height_max_m))
-    parking = Wr >= 9.0
-    park_w = 2.2 if parking else 0.0
-    keep = p.rig_radius_m + p.clearance_m + 0.2
-    lo, hi = -Wr / 2 + park_w + keep, Wr / 2 - park_w - keep
-    rig_x = float(rng.uniform(lo, hi)) if hi > lo else 0.0
-    heading = float(rng.uniform(0.0, 2 * np.pi))
-    heading = heading if p.rig_heading else 0.0
-    rig_z = float(rng.uniform(-1.0, 1.0)) * min(p.rig_travel_m, max(p.street_length_m / 2 - 15.0, 0.0))
-    occupancy = float(np.clip(rng.uniform(0.0, 2.0) * p.parked_car_probability, 0.0, 1.0))
-    rig_pose = g.translation([rig_x, -h_rig, rig_z]) @ g.rotation_y(heading)  # rig frame -> street frame
-    T = np.linalg.inv(rig_pose)  # street frame -> world (rig) frame
-    centres_street = default_rig_centres(p.rig_radius_m) @ rig_pose[:3, :3].T + rig_pose[:3, 3]
-    margin = p.clearance_m + 0.05
+@dataclass
+class _Street:
+    """The street of one scene as its sections see it (street frame: X across, Y down, Z along; world = rig
+    frame through `T`). Set up by `generate_urban`; `zc`, `glass`, `cross`, `square` and `pole_mat` are set
+    by the sections that draw them (markings, buildings, lamps) for the later ones."""
 
-    def clear(mesh) -> bool:
-        d = min_distance_to_points(mesh.vertices, mesh.faces, centres_street, cutoff=margin)
-        return bool(d.min() >= margin)
+    p: UrbanParams
+    rng: np.random.Generator
+    light_rng: np.random.Generator
+    b: SceneBuilder
+    res: int
+    L: float
+    Wr: float
+    Ws: float
+    h_rig: float
+    parking: bool
+    park_w: float
+    rig_x: float
+    rig_z: float
+    heading: float
+    occupancy: float
+    T: np.ndarray
+    clear: Callable[[Any], bool]
+    end: float
+    deep: float
+    zc: float | None = None
+    glass: Material | None = None
+    cross: bool = False
+    square: bool = False
+    pole_mat: Material | None = None
 
-    end = L / 2 + 10.0  # cross street of 10 m before the end buildings
-    deep = 30.0 + 18.0 + p.setback_max_m + 16.0  # paving under every building, the far ones of a gap too
 
+def _ground(c: _Street) -> None:
+    """Asphalt, sidewalks (one slab each side, deep enough under every building), curbs and the paving of the cross streets at both ends: three materials."""
+    rng, b, res, Wr, Ws, T, end, deep = c.rng, c.b, c.res, c.Wr, c.Ws, c.T, c.end, c.deep
     # ---- ground: asphalt, curbs, paving
     big = min(2 * res, 1024)
     road_mat = make_material("asphalt", rng, big, "asphalt")
@@ -320,6 +321,10 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
             tile_m=TILE_M["paving"],
         )
 
+
+def _markings(c: _Street) -> None:
+    """Dashed centre line, edge or parking lines, maybe a zebra crossing (its position is `zc`, None without one), in one object; then the paint material."""
+    rng, b, res, L, Wr, parking, park_w, T, end = c.rng, c.b, c.res, c.L, c.Wr, c.parking, c.park_w, c.T, c.end
     # ---- road markings (one object, worn white paint, 4 mm proud of the asphalt)
     marks = []
     z = -end + float(rng.uniform(0, 6))
@@ -340,7 +345,12 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
     hi_m = np.array([[m[1][0], -m[0][1], m[1][2]] for m in marks])
     paint = make_material("plaster", rng, res, "road_paint", tint=(1.25, 1.25, 1.25))
     b.add("road_markings", g.boxes(lo_m, hi_m), paint, "road_marking", T, tile_m=2.0)
+    c.zc = zc
 
+
+def _buildings(c: _Street) -> None:
+    """Six facade styles (materials), the window glass, the gaps (a cross street, an open square), both rows of buildings along the street (frontage, setback, depth, height, style, facade dressing, alleys) and the end buildings across it."""
+    p, rng, b, res, L, Wr, Ws, T, end = c.p, c.rng, c.b, c.res, c.L, c.Wr, c.Ws, c.T, c.end
     # ---- buildings: a pool of facade styles shared by the buildings keeps build time and memory low
     styles = []
     for k in range(6):
@@ -434,7 +444,14 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
                 x, x + w, z0, z1, float(rng.uniform(p.building_height_min_m, p.building_height_max_m)), "x", zf, -s
             )
             x += w
+    c.glass = glass
+    c.cross = cross
+    c.square = square
 
+
+def _lamps_and_trees(c: _Street) -> None:
+    """Street lamps every lamp_spacing_m on both sides and trees between them (their materials first)."""
+    p, rng, b, res, L, Wr, Ws, T, clear = c.p, c.rng, c.b, c.res, c.L, c.Wr, c.Ws, c.T, c.clear
     # ---- street lamps, trees
     pole_mat = make_material("painted_metal", rng, 256, "pole_paint")
     bark = make_material("bark", rng, res, "bark")
@@ -467,7 +484,12 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
                     b.add(f"tree_{n_tree}_canopy", canopy, leaves, "vegetation", T, tile_m=TILE_M["leaves"])
                     b.add(f"tree_{n_tree}_pit", pit, grass, "vegetation", T, tile_m=TILE_M["grass"])
                     n_tree += 1
+    c.pole_mat = pole_mat
 
+
+def _furniture(c: _Street) -> None:
+    """Traffic signs, the traffic lights at the zebra crossing, bins, benches and bollard rows (those within clearance of a camera are left out)."""
+    p, rng, b, L, Wr, Ws, T, clear, zc, pole_mat = c.p, c.rng, c.b, c.L, c.Wr, c.Ws, c.T, c.clear, c.zc, c.pole_mat
     # ---- signs, traffic lights, bins, benches, bollards
     sign_face = Material("sign_face", kind="principled", roughness=0.3, texture=_sign_texture(rng, 128))
     steel = Material("steel", kind="conductor", metal="Al", roughness=0.25)
@@ -524,6 +546,22 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
             if clear(m):
                 b.add(f"bollards_{k}", m, steel, "pole", T, tags={"thin"})
 
+
+def _cars(c: _Street) -> None:
+    """Parked cars along the curbs (occupancy drawn per street) and cars in the lanes."""
+    p, rng, b, L, Wr, parking, park_w, occupancy, T, clear, glass = (
+        c.p,
+        c.rng,
+        c.b,
+        c.L,
+        c.Wr,
+        c.parking,
+        c.park_w,
+        c.occupancy,
+        c.T,
+        c.clear,
+        c.glass,
+    )
     # ---- cars
     rubber = Material("tyre_rubber", kind="principled", albedo=(0.025, 0.025, 0.025), roughness=0.7)
     n_car = 0
@@ -560,6 +598,10 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
         cx = float(rng.uniform(lane_lo, lane_hi)) if lane_hi > lane_lo else 0.0
         car(cx, zc2, float(rng.normal(0, 0.05)) + (0 if cx > 0 else np.pi))
 
+
+def _weather(c: _Street) -> None:
+    """The lights from the separate light stream: sun and sky (sunny, sunset) or an overcast sky (cloudy)."""
+    p, light_rng, b = c.p, c.light_rng, c.b
     # ---- weather: only lights and exposure (from the separate light stream)
     azimuth, u = float(light_rng.uniform(0, 360)), float(light_rng.random())
     haze = float(light_rng.uniform(0, 1))
@@ -574,6 +616,71 @@ def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
     else:  # sunset
         sdir = sun_direction(3 + 7 * u, azimuth)
         b.lights.append(SunSkyLight(tuple(sdir), turbidity=3.5 + 2.0 * haze, ground_albedo=(0.25, 0.25, 0.25)))
+
+
+@register_generator(
+    "urban",
+    UrbanParams,
+    "street canyon: brick/concrete/plaster facades with framed glass windows, worn asphalt, curbs, "
+    "paving, street furniture, trees, cars; weather=sunny|cloudy|sunset shares the layout",
+)
+def generate_urban(p: UrbanParams, rng: np.random.Generator) -> Scene:
+    """The light stream's seed, the street's own draws (road and sidewalk widths, rig height, lateral
+    position, heading, position along the street, parking occupancy), then the sections in this order:
+    ground, markings, buildings, lamps and trees, furniture, cars, weather (the light stream only)."""
+    # A separate stream for the lights, drawn first, so the weather cannot perturb the layout.
+    light_rng = np.random.default_rng(int(rng.integers(2**63)))
+    b = SceneBuilder(f"urban_{p.weather}", rng, p.texture_res, p.textureless_fraction)
+    res = p.texture_res
+    L = p.street_length_m
+    Wr = float(rng.uniform(p.road_width_min_m, p.road_width_max_m))
+    Ws = float(rng.uniform(p.sidewalk_width_min_m, p.sidewalk_width_max_m))
+    h_rig = float(rng.uniform(p.rig_height_min_m, p.rig_height_max_m))
+    parking = Wr >= 9.0
+    park_w = 2.2 if parking else 0.0
+    keep = p.rig_radius_m + p.clearance_m + 0.2
+    lo, hi = -Wr / 2 + park_w + keep, Wr / 2 - park_w - keep
+    rig_x = float(rng.uniform(lo, hi)) if hi > lo else 0.0
+    heading = float(rng.uniform(0.0, 2 * np.pi))
+    heading = heading if p.rig_heading else 0.0
+    rig_z = float(rng.uniform(-1.0, 1.0)) * min(p.rig_travel_m, max(p.street_length_m / 2 - 15.0, 0.0))
+    occupancy = float(np.clip(rng.uniform(0.0, 2.0) * p.parked_car_probability, 0.0, 1.0))
+    rig_pose = g.translation([rig_x, -h_rig, rig_z]) @ g.rotation_y(heading)  # rig frame -> street frame
+    T = np.linalg.inv(rig_pose)  # street frame -> world (rig) frame
+    centres_street = default_rig_centres(p.rig_radius_m) @ rig_pose[:3, :3].T + rig_pose[:3, 3]
+    margin = p.clearance_m + 0.05
+
+    def clear(mesh) -> bool:
+        d = min_distance_to_points(mesh.vertices, mesh.faces, centres_street, cutoff=margin)
+        return bool(d.min() >= margin)
+
+    end = L / 2 + 10.0  # cross street of 10 m before the end buildings
+    deep = 30.0 + 18.0 + p.setback_max_m + 16.0  # paving under every building, the far ones of a gap too
+
+    c = _Street(
+        p,
+        rng,
+        light_rng,
+        b,
+        res,
+        L,
+        Wr,
+        Ws,
+        h_rig,
+        parking,
+        park_w,
+        rig_x,
+        rig_z,
+        heading,
+        occupancy,
+        T,
+        clear,
+        end,
+        deep,
+    )
+    for section in (_ground, _markings, _buildings, _lamps_and_trees, _furniture, _cars, _weather):
+        section(c)
+    cross, square = c.cross, c.square
     return b.build(
         bounds_around(b.objects, 1.0),
         FILM_GAIN[p.weather],
