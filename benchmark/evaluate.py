@@ -283,7 +283,7 @@ class _Scorer:
             )
         gt_index, valid = gt_index_and_valid(gt, index, erp_height=geo.eval_grid.height)
         h, w = geo.shape
-        raw = self.source.load(frame)
+        raw = self.source.load(frame, (h, w) if cfg.resize == "error" else None)  # header checked before reading
         if raw is None:
             if cfg.missing == "skip":
                 return None

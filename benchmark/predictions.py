@@ -42,7 +42,7 @@ from typing import Literal
 import numpy as np
 
 from omnicore.errors import UserError, show
-from rigsim.dataset import MAX_MAP_PIXELS, DatasetError, check_map_shape, read_invdepth_tiff
+from rigsim.dataset import MAX_MAP_PIXELS, DatasetError, MapShapeError, check_map_shape, read_invdepth_tiff
 from rigsim.erp import ErpGrid, resample
 from rigsim.invdepth import InverseDepthIndex
 
@@ -150,13 +150,18 @@ class PredictionSource:
         p = self._files.get(frame)
         if p is None:
             return None
-        if p.suffix == ".tiff":
-            try:
-                arr = read_invdepth_tiff(p, expected_shape=expected_shape)
-            except DatasetError as exc:
-                raise PredictionError(str(exc)) from None
-            return RawPrediction(arr, "invdepth", str(p))
-        return RawPrediction(read_prediction_npy(p, expected_shape), self.kind, str(p))
+        try:
+            if p.suffix == ".tiff":
+                return RawPrediction(read_invdepth_tiff(p, expected_shape=expected_shape), "invdepth", str(p))
+            return RawPrediction(read_prediction_npy(p, expected_shape), self.kind, str(p))
+        except MapShapeError as exc:  # the message of fit_to_grid, before the data is read
+            (ph, pw), (h, w) = exc.declared, exc.expected
+            raise PredictionError(
+                f"{p}: prediction is {ph}x{pw}, the evaluation grid is {h}x{w}; resample it or pass "
+                "--resize nearest|bilinear"
+            ) from None
+        except DatasetError as exc:
+            raise PredictionError(str(exc)) from None
 
 
 def _other_format_message(p: Path) -> str:
@@ -190,13 +195,15 @@ def read_prediction_npy(path: Path, expected_shape: tuple[int, int] | None = Non
                 )
             try:
                 check_map_shape(shape, str(path), expected_shape, MAX_MAP_PIXELS)
+            except MapShapeError:
+                raise
             except DatasetError as exc:
                 raise PredictionError(str(exc)) from None
             count = int(np.prod(shape, dtype=np.int64))
             arr = np.empty(count, dtype=dtype)
             got = f.readinto(arr.view(np.uint8)) if count else 0
             extra = f.read(1)
-    except PredictionError:
+    except (PredictionError, MapShapeError):
         raise
     except OSError as exc:
         raise PredictionError(f"{path}: cannot read .npy: {exc.strerror or exc}") from None

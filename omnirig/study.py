@@ -44,9 +44,9 @@ from typing import Any, Literal
 import numpy as np
 import yaml
 
-from omnicore.errors import UserError
+from omnicore.errors import UserError, show
 from omnicore.files import atomic_write_bytes, json_default
-from omnicore.typed import from_mapping, to_plain
+from omnicore.typed import from_mapping, safe_load_yaml, to_plain, yaml_error_line
 from rigsim.config import RigConfig, write_config
 from rigsim.dataset import OmniMVSDataset
 from rigsim.rigdesign import (
@@ -241,9 +241,9 @@ def _parse_params(items: tuple[str, ...]) -> dict[str, Any]:
         if not sep or not key.strip():
             raise StudyError(f"-p {item!r}: expected KEY=VALUE")
         try:
-            params[key.strip()] = yaml.safe_load(value)
+            params[key.strip()] = safe_load_yaml(value)  # the one loader: alias bombs refused
         except yaml.YAMLError as exc:
-            raise StudyError(f"-p {item!r}: VALUE is not valid YAML: {exc}") from None
+            raise StudyError(f"-p {show(item)}: VALUE is not valid YAML: {yaml_error_line(exc)}") from None
     return params
 
 

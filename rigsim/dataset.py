@@ -182,6 +182,14 @@ _DECODE_ERRORS = (OSError, ValueError, RuntimeError, EOFError, IndexError, KeyEr
 """What decoding a damaged file raises (tifffile, imagecodecs' codecs, numpy): all mean "cannot read"."""
 
 
+class MapShapeError(DatasetError):
+    """A file header declaring another map shape than the grid it is read for (`check_map_shape`)."""
+
+    def __init__(self, message: str, declared: tuple[int, int], expected: tuple[int | None, int | None]) -> None:
+        super().__init__(message)
+        self.declared, self.expected = declared, expected
+
+
 class _Quiet(logging.Filter):
     def filter(self, record: logging.LogRecord) -> bool:
         return False
@@ -215,8 +223,10 @@ def check_map_shape(
         for axis, (got, want) in enumerate(zip(dims, expected_shape)):
             if want is not None and got != want:
                 what = "rows" if axis == 0 else "columns"
-                raise DatasetError(
-                    f"{origin}: the header declares {dims[0]}x{dims[1]}, expected {want} {what} (the grid being read)"
+                raise MapShapeError(
+                    f"{origin}: the header declares {dims[0]}x{dims[1]}, expected {want} {what} (the grid being read)",
+                    (dims[0], dims[1]),
+                    (expected_shape[0], expected_shape[1]),
                 )
     if dims[0] * dims[1] > max_pixels:
         raise DatasetError(

@@ -120,6 +120,9 @@ def test_truncated_and_huge_prediction_files(ws, tmp_path, user_error):
     big.mkdir()
     huge_header_npy(big / "00001.npy")
     user_error(main, _score(ws, str(big), tmp_path / "out" / "r.json"), names=("00001.npy", "100000x100000"))
+    # under the pixel limit but not the evaluation grid: refused from the header, before 512 MB are read
+    huge_header_npy(big / "00001.npy", shape=(8000, 8000))
+    user_error(main, _score(ws, str(big), tmp_path / "out" / "r.json"), names=("8000x8000", "evaluation grid"))
     (big / "00001.npy").unlink()
     huge_header_tiff(big / "00001.tiff")
     user_error(main, _score(ws, str(big), tmp_path / "out" / "r.json"), names=("00001.tiff", "100000x100000"))

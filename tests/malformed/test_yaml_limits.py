@@ -61,6 +61,12 @@ def test_generator_parameter(user_error, tmp_path, kind):
     assert len(msg) < 400  # the echoed value is capped
 
 
+def test_study_generator_parameter(user_error, tmp_path):
+    argv = ["study", "--rig", "omnimvs-urban", "--scene", "urban", "-p", f"weather={yaml_bomb_value()}"]
+    msg = user_error(rigsim.main, [*argv, "--frames", "1", "--out", tmp_path / "study"], names=("weather", "alias"))
+    assert len(msg) < 400
+
+
 @pytest.fixture(scope="module")
 def toy(tmp_path_factory):
     from _training_support import make_toy_dataset
