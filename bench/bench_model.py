@@ -480,6 +480,104 @@ def fidelity_markdown(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+# -- onnxruntime beside PyTorch eager (docs/perf/model.md, "ONNX Runtime beside PyTorch") -----------
+def onnx_latency_benchmark(args: argparse.Namespace) -> dict[str, Any]:
+    """Batch-1 inference latency of each variant in PyTorch eager and in onnxruntime, in this process at the
+    same thread count: the variant is exported with omnids.export (the graph `omnids export` writes, random
+    weights), then `--warmup` untimed and `--repeats` timed runs of each (variant, runtime), interleaved. Eager
+    runs the exported module itself (omnids.export.ContractModule), so both compute the same thing."""
+    import onnxruntime as ort
+
+    from omnids.export import export_model
+    from omnids.onnx_model import OnnxRunner
+
+    if args.device != "cpu":
+        raise SystemExit("--onnx: CPU only here (the CUDAExecutionProvider needs onnxruntime-gpu)")
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    threads = torch.get_num_threads()
+    results: dict[str, Any] = {
+        "preset": args.preset,
+        "rig": args.rig,
+        "threads": threads,
+        "torch": torch.__version__,
+        "onnxruntime": ort.__version__,
+        "platform": platform.platform(),
+        "warmup": args.warmup,
+        "repeats": args.repeats,
+        "variants": {},
+    }
+    setups = {}
+    for variant in tqdm(args.variants, desc="export", leave=False):
+        cfg, model, _ = _build(args.preset, variant, args.rig, args.override)
+        exported = export_model(
+            model, rig_from_spec(args.rig), args.iters, seed=args.seed, source=f"bench_model {variant}",
+            name=f"{args.preset}-{variant}.onnx",
+        )  # fmt: skip
+        runner = OnnxRunner(exported.info, threads=threads)
+        setups[variant] = (exported, runner, exported.feeds())
+    runtimes = ("eager", "onnxruntime")
+    timings: dict[tuple[str, str], list[tuple[float, float]]] = {(v, r): [] for v in setups for r in runtimes}
+    steps = [(v, r, i) for i in range(args.warmup + args.repeats) for v in setups for r in runtimes]
+    for variant, runtime, i in tqdm(steps, desc="forwards", leave=False):
+        exported, runner, feeds = setups[variant]
+        t0, c0 = time.perf_counter(), time.process_time()
+        if runtime == "eager":
+            with torch.no_grad():
+                exported.module(*exported.inputs)
+        else:
+            runner.run(feeds)
+        if i >= args.warmup:
+            timings[(variant, runtime)].append(((time.perf_counter() - t0) * 1e3, (time.process_time() - c0) * 1e3))
+    for variant, (exported, runner, _) in setups.items():
+        entry: dict[str, Any] = {
+            "image_hw": list(exported.module.model.image_hw),
+            "output_erp": list(exported.module.model.output_erp.shape),
+            "iters": exported.module.iters,
+            "onnx_bytes": exported.summary.bytes,
+            "export_s": exported.summary.seconds,
+            "parity_max_abs_index": exported.summary.parity_max_abs_index,
+            "provider": runner.session.get_providers()[0],
+        }
+        for runtime in runtimes:
+            wall = [t[0] for t in timings[(variant, runtime)]]
+            cpu = [t[1] for t in timings[(variant, runtime)]]
+            entry[runtime] = {
+                "median_ms": statistics.median(wall),
+                "min_ms": min(wall),
+                "all_ms": wall,
+                "cpu_median_ms": statistics.median(cpu),
+                "cpu_all_ms": cpu,
+            }
+        entry["onnxruntime_over_eager"] = entry["onnxruntime"]["median_ms"] / entry["eager"]["median_ms"]
+        entry["onnxruntime_over_eager_cpu_time"] = (
+            entry["onnxruntime"]["cpu_median_ms"] / entry["eager"]["cpu_median_ms"]
+        )
+        results["variants"][variant] = entry
+    return results
+
+
+def onnx_markdown(r: dict[str, Any]) -> str:
+    lines = [
+        f"preset `{r['preset']}`, rig `{r['rig']}`, CPU ({r['threads']} threads in both runtimes), torch {r['torch']}, "
+        f"onnxruntime {r['onnxruntime']}; {r['repeats']} timed runs after {r['warmup']} untimed, interleaved",
+        "",
+        "| variant | images | ERP | iterations | PyTorch eager: wall ms median / min, CPU ms | onnxruntime: wall ms "
+        "median / min, CPU ms | onnxruntime / eager, wall (CPU) | export s | max abs diff (index) |",
+        "|---|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name, e in r["variants"].items():
+        eager, onnx_rt = e["eager"], e["onnxruntime"]
+        lines.append(
+            f"| {name} | {e['image_hw'][0]}x{e['image_hw'][1]} | {e['output_erp'][0]}x{e['output_erp'][1]} | "
+            f"{e['iters']} | {eager['median_ms']:.0f} / {eager['min_ms']:.0f}, {eager['cpu_median_ms']:.0f} | "
+            f"{onnx_rt['median_ms']:.0f} / {onnx_rt['min_ms']:.0f}, {onnx_rt['cpu_median_ms']:.0f} | "
+            f"{e['onnxruntime_over_eager']:.2f} ({e['onnxruntime_over_eager_cpu_time']:.2f}) | "
+            f"{e['export_s']:.0f} | {e['parity_max_abs_index']:.1e} |"
+        )
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--preset", default="small", choices=PRESET_NAMES)
@@ -515,7 +613,19 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--fidelity-steps", type=int, default=60, help="training steps per variant of --fidelity")
     p.add_argument("--seed", type=int, default=0, help="seed of --fidelity (scenes, init, batches)")
+    p.add_argument(
+        "--onnx",
+        action="store_true",
+        help="instead of the module table: latency of each --variants model in PyTorch eager and in onnxruntime "
+        "(exported with omnids.export), same process, same thread count (CPU)",
+    )
     args = p.parse_args(argv)
+    if args.onnx:
+        results = onnx_latency_benchmark(args)
+        print(onnx_markdown(results))
+        if args.out is not None:
+            atomic_write_bytes(args.out, json.dumps(results, indent=2).encode())
+        return 0
     if args.fidelity:
         results = fidelity_study(args)
         print(fidelity_markdown(results))

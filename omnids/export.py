@@ -14,6 +14,7 @@ inverse-index units) is reported, and above `PARITY_TOLERANCE_INDEX` nothing is 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import logging
 import time
@@ -37,6 +38,7 @@ from .onnx_model import (
     CONTRACT,
     MAX_ONNX_BYTES,
     OnnxContract,
+    OnnxModelInfo,
     OnnxRunner,
     check_onnx_bytes,
     contract_metadata,
@@ -92,12 +94,28 @@ def _torch_export(module: nn.Module, inputs: tuple[Tensor, ...], names: list[str
 
 @dataclass(frozen=True)
 class ExportSummary:
-    out: Path
+    out: Path | None
     bytes: int
     seconds: float
     description: str
     parity_max_abs_index: float
     providers: list[str]
+
+
+@dataclass(frozen=True)
+class ExportedModel:
+    """An export in memory: the checked ONNX bytes, the contract module they came from and its example inputs
+    (in the contract's input order, `names`)."""
+
+    data: bytes
+    info: OnnxModelInfo
+    module: ContractModule
+    inputs: tuple[Tensor, ...]
+    names: list[str]
+    summary: ExportSummary
+
+    def feeds(self) -> dict[str, np.ndarray]:
+        return {k: v.numpy() for k, v in zip(self.names, self.inputs)}
 
 
 def example_inputs(model: OmniDS, rig_config: RigConfig, reads_intensities: bool, seed: int) -> tuple[Tensor, ...]:
@@ -112,6 +130,84 @@ def example_inputs(model: OmniDS, rig_config: RigConfig, reads_intensities: bool
     if not reads_intensities:
         return images, invalid
     return images, invalid, torch.rand(1, n, 3, h, w, generator=gen)
+
+
+def export_model(
+    model: OmniDS,
+    rig_config: RigConfig,
+    iters: int | None = None,
+    opset: int = DEFAULT_OPSET,
+    seed: int = 0,
+    source: str = "",
+    name: str | Path = "model.onnx",
+) -> ExportedModel:
+    """Export a built model for `rig_config` (unscaled; the model's input.image_scale applies) to checked ONNX
+    bytes under the contract, and compare onnxruntime with PyTorch on the seeded example input. `source` says
+    where the weights came from (recorded in `omnirig.model`); `name` names the bytes in messages."""
+    if iters is not None and iters < 1:
+        raise ExportError(f"--iters {iters}: expected an integer >= 1")
+    if opset < 16:
+        raise ExportError(f"--opset {opset}: expected >= 16 (the sweep needs GridSample)")
+    model.eval()
+    cfg = config_from_dict(model.config, f"{source or 'model'}: field 'config'")
+    m = cfg.model
+    reads_intensities = m.dino_reads_intensities and m.encoder != "student"  # the student reads `images` only
+    n_iters = int(iters or m.update.iters)
+    rc = scaled_rig_config(m, rig_config)
+    inputs = example_inputs(model, rc, reads_intensities, seed)
+    names = ["images", "invalid"] + (["intensities"] if reads_intensities else [])
+    wrapped = ContractModule(model, n_iters).eval()
+    h, w = model.image_hw
+    description = (
+        f"input {model.num_cameras} cameras x {model.in_channels} channel(s) x {h} x {w} px (H x W, spec-7.3 "
+        f"normalised; image_scale {m.input.image_scale:g} of the rig's images)"
+        f"{', + intensities' if reads_intensities else ''}; output inv_index on ERP {m.erp.grid}, {n_iters} iterations"
+    )
+    log.info("exporting %s: %s", source or "the model", description)
+    t0 = time.perf_counter()
+    quiet = [logging.getLogger(n) for n in ("onnx_ir", "onnxscript", "torch.onnx")]
+    levels = [q.level for q in quiet]
+    for q in quiet:  # the exporter's passes log every rewrite at INFO
+        q.setLevel(logging.WARNING)
+    try:
+        program = _torch_export(wrapped, inputs, names, opset)
+    finally:
+        for q, level in zip(quiet, levels):
+            q.setLevel(level)
+    proto = program.model_proto
+    contract = OnnxContract(
+        contract=CONTRACT,
+        output="inv_index",
+        erp_grid=f"{model.output_erp.height}x{model.output_erp.width}@{model.output_erp.phi_max_deg!r}",
+        input_norm="spec7.3",
+        min_depth_m=float(model.index.min_depth_m),
+        num_invdepth=int(model.index.num_invdepth),
+        image_scale=float(m.input.image_scale),
+        rig_probe=rig_probe(rc.rig),
+        model=f"OmniDS ({model.provenance.get('encoder', '?')}), preset {cfg.preset}, {n_iters} iterations"
+        + (f", from {source}" if source else ""),
+    )
+    del proto.metadata_props[:]
+    for key, value in contract_metadata(contract).items():
+        entry = proto.metadata_props.add()
+        entry.key, entry.value = key, value
+    if proto.ByteSize() > MAX_ONNX_BYTES:
+        raise ExportError(f"{source}: the exported graph has {proto.ByteSize()} bytes, more than one ONNX file holds")
+    data = proto.SerializeToString()
+    seconds = time.perf_counter() - t0
+    info = check_onnx_bytes(data, name)
+    runner = OnnxRunner(info)
+    with torch.no_grad():
+        ref = wrapped(*inputs).numpy()
+    got = runner.run({k: v.numpy() for k, v in zip(names, inputs)})
+    diff = float(np.max(np.abs(got.astype(np.float64) - ref)))
+    if not diff <= PARITY_TOLERANCE_INDEX:
+        raise ExportParityError(
+            f"onnxruntime and PyTorch differ by {diff:.3g} index units on the check input (tolerance "
+            f"{PARITY_TOLERANCE_INDEX}); {name} not written"
+        )
+    summary = ExportSummary(None, len(data), seconds, description, diff, runner.session.get_providers())
+    return ExportedModel(data, info, wrapped, inputs, names, summary)
 
 
 def export_onnx(
@@ -136,69 +232,8 @@ def export_onnx(
         raise ExportError(f"--iters {iters}: expected an integer >= 1")
     if opset < 16:
         raise ExportError(f"--opset {opset}: expected >= 16 (the sweep needs GridSample)")
-    model, ckpt = load_checkpoint(checkpoint, rig_config, image_scale=image_scale)
-    model.eval()
-    cfg = config_from_dict(model.config, f"{checkpoint}: field 'config'")
-    m = cfg.model
-    reads_intensities = m.dino_reads_intensities
-    n_iters = int(iters or m.update.iters)
-    rc = scaled_rig_config(m, rig_config)
-    inputs = example_inputs(model, rc, reads_intensities, seed)
-    names = ["images", "invalid"] + (["intensities"] if reads_intensities else [])
-    wrapped = ContractModule(model, n_iters).eval()
-    h, w = model.image_hw
-    description = (
-        f"input {model.num_cameras} cameras x {model.in_channels} channel(s) x {h} x {w} px (H x W, spec-7.3 "
-        f"normalised; image_scale {m.input.image_scale:g} of the rig's images){', + intensities' if reads_intensities else ''}; "
-        f"output inv_index on ERP {m.erp.grid}, {n_iters} iterations"
-    )
-    log.info("exporting %s: %s", checkpoint, description)
-    t0 = time.perf_counter()
-    quiet = [logging.getLogger(name) for name in ("onnx_ir", "onnxscript", "torch.onnx")]
-    levels = [q.level for q in quiet]
-    for q in quiet:  # the exporter's passes log every rewrite at INFO
-        q.setLevel(logging.WARNING)
-    try:
-        program = _torch_export(wrapped, inputs, names, opset)
-    finally:
-        for q, level in zip(quiet, levels):
-            q.setLevel(level)
-    proto = program.model_proto
-    contract = OnnxContract(
-        contract=CONTRACT,
-        output="inv_index",
-        erp_grid=f"{model.output_erp.height}x{model.output_erp.width}@{model.output_erp.phi_max_deg!r}",
-        input_norm="spec7.3",
-        min_depth_m=float(model.index.min_depth_m),
-        num_invdepth=int(model.index.num_invdepth),
-        image_scale=float(m.input.image_scale),
-        rig_probe=rig_probe(rc.rig),
-        model=(
-            f"OmniDS ({model.provenance.get('encoder', '?')}), preset {cfg.preset}, {n_iters} iterations, from "
-            f"{Path(checkpoint).name} sha256 {sha256_file(checkpoint)}"
-        ),
-    )
-    del proto.metadata_props[:]
-    for key, value in contract_metadata(contract).items():
-        entry = proto.metadata_props.add()
-        entry.key, entry.value = key, value
-    if proto.ByteSize() > MAX_ONNX_BYTES:
-        raise ExportError(
-            f"{checkpoint}: the exported graph has {proto.ByteSize()} bytes, more than one ONNX file may hold"
-        )
-    data = proto.SerializeToString()
-    seconds = time.perf_counter() - t0
-    info = check_onnx_bytes(data, out)
-    runner = OnnxRunner(info)
-    feeds = {k: v.numpy() for k, v in zip(names, inputs)}
-    with torch.no_grad():
-        ref = wrapped(*inputs).numpy()
-    got = runner.run(feeds)
-    diff = float(np.max(np.abs(got.astype(np.float64) - ref)))
-    if not diff <= PARITY_TOLERANCE_INDEX:
-        raise ExportParityError(
-            f"onnxruntime and PyTorch differ by {diff:.3g} index units on the check input (tolerance "
-            f"{PARITY_TOLERANCE_INDEX}); {out} not written"
-        )
-    atomic_write_bytes(out, data)
-    return ExportSummary(out, len(data), seconds, description, diff, runner.session.get_providers())
+    model, _ = load_checkpoint(checkpoint, rig_config, image_scale=image_scale)
+    source = f"{Path(checkpoint).name} sha256 {sha256_file(checkpoint)}"
+    exported = export_model(model, rig_config, iters, opset, seed, source, out)
+    atomic_write_bytes(out, exported.data)
+    return dataclasses.replace(exported.summary, out=out)

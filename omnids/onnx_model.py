@@ -55,6 +55,7 @@ MAX_ONNX_BYTES = 2**31 - 1
 MIN_OPSET = 13
 STANDARD_DOMAINS = ("", "ai.onnx")
 INPUT_NAMES = ("images", "invalid", "intensities")
+MAX_PROBE_POINTS = 10_000
 PROBE_TOLERANCE_PX = 0.05
 """How far (pixels at the model's image size) a probe point may project from the pixel the model recorded."""
 
@@ -152,11 +153,13 @@ def parse_contract(props: dict[str, str], source: str) -> OnnxContract:
 def _number(text: str, tp: Any) -> Any:
     """Metadata text -> int / float where the field is numeric (text that is not a number stays text, and the
     typed builder names the key and what was expected)."""
-    names = str(tp)
+    import typing
+
+    kinds = set(typing.get_args(tp)) | {tp}
     try:
-        if "int" in names:
+        if int in kinds:
             return int(text)
-        if "float" in names:
+        if float in kinds:
             return float(text)
     except ValueError:
         return text
@@ -192,6 +195,8 @@ def check_rig_probe(text: str, rig: Rig, source: str) -> None:
         doc = json.loads(text)
         points = np.asarray(doc["points_m"], np.float64).reshape(-1, 3)
         recorded = doc["pixels"]
+        if len(points) > MAX_PROBE_POINTS:
+            raise ValueError(f"at most {MAX_PROBE_POINTS} points")
         if not isinstance(recorded, list) or any(len(c) != len(points) for c in recorded):
             raise ValueError("one pixel list per camera, one entry per point")
     except (ValueError, KeyError, TypeError) as e:
@@ -554,7 +559,13 @@ class OnnxRunner:
         self.output_name = info.output.name
 
     def run(self, feeds: dict[str, np.ndarray]) -> np.ndarray:
-        return self.session.run([self.output_name], feeds)[0]
+        try:
+            return self.session.run([self.output_name], feeds)[0]
+        except Exception as e:  # onnxruntime's own exception types: the graph itself fails on valid inputs
+            raise OnnxModelError(
+                f"{self.info.path}: key 'graph': onnxruntime failed running it on inputs of the declared shapes: "
+                f"{show(str(e), 160)}"
+            ) from None
 
     def to_inv_index(self, out: np.ndarray, index: InverseDepthIndex) -> tuple[np.ndarray, np.ndarray]:
         """(1, h, w) raw output -> (inverse index clamped to [0, N - 1], valid = finite) on the model's grid."""

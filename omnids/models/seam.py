@@ -102,12 +102,14 @@ class ErpConv3d(nn.Conv3d):
 
 
 def _use_onednn(x: Tensor, weight: Tensor) -> bool:
-    """oneDNN for a CPU float32 3-D convolution outside autocast (autocast keeps its own dtype policy)."""
+    """oneDNN for a CPU float32 3-D convolution outside autocast (autocast keeps its own dtype policy) and outside
+    torch.export (an exported graph, e.g. `omnids export` to ONNX, keeps the standard convolution)."""
     return (
         x.device.type == "cpu"
         and x.dtype == weight.dtype == torch.float32
         and torch.backends.mkldnn.is_available()
         and not torch.is_autocast_enabled("cpu")
+        and not torch.compiler.is_exporting()
     )
 
 

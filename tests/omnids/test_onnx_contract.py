@@ -346,3 +346,20 @@ def test_the_cli_refuses_a_bad_model_in_one_line(workspace, tmp_path, user_error
         ],
         names=("--onnx", "--checkpoint"),
     )
+
+
+def test_unit_range_input_is_the_8_bit_images_over_255(workspace, tmp_path):
+    """`omnirig.input_norm: unit`: the model reads intensities in [0, 1], 0 at invalid pixels (here its output is
+    their mean, in 1/m)."""
+    from omnids.onnx_model import onnx_prediction
+
+    path = save(tiny_graph({"omnirig.input_norm": "unit"}), tmp_path / "unit.onnx")
+    frames, predict, record = onnx_prediction(str(path), str(workspace["ds"]), [1])
+    assert record["contract"]["input_norm"] == "unit"
+    ds = OmniMVSDataset.open(workspace["ds"])
+    images = np.stack([ds.read_image(k, 1).astype(np.float64) / 255 for k in range(4)])
+    invalid = np.stack([frames.invalid[k] for k in range(4)])
+    expected = float(np.where(invalid, 0.0, images).mean())
+    idx, valid = predict(frames.get(0))
+    assert valid.all() and 0 < expected < ds.index.max_invdepth
+    np.testing.assert_allclose(idx, ds.index.invdepth_to_index(expected), rtol=1e-5)
