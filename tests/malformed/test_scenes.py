@@ -145,6 +145,18 @@ def test_render_refuses_a_bad_generator_parameter_before_the_first_frame(user_er
     """`rigsim render -p` is checked up front: exit 2, one line, nothing written (no half dataset folder
     that a corrected rerun would refuse)."""
     out = tmp_path / "ds"
-    argv = ["render", "--scene", "things", "-p", "n_objects_max=4", "-p", param, "--frames", "1-2"]
+    argv = [
+        "render",
+        "--scene",
+        "things",
+        "-p",
+        "n_objects_min=2",
+        "-p",
+        "n_objects_max=4",
+        "-p",
+        param,
+        "--frames",
+        "1-2",
+    ]
     user_error(main, [*argv, "--scale", "0.0625", "--spp", "1", "--no-progress", "--out", out], names=names)
     assert not out.exists()
