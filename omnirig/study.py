@@ -717,8 +717,13 @@ def region_tables(summary: dict[str, Any]) -> list[dict[str, Any]]:
 
 def write_report(out: Path, summary: dict[str, Any], images: dict[str, Any]) -> Path:
     """index.html from templates/study.html.j2 on the suite's one base template (benchmark.pages)."""
-    from benchmark.pages import BEST_IN_BOLD_NOTE, LOWER_IS_BETTER_NOTE, render_page
+    from benchmark.pages import BEST_IN_BOLD_NOTE, LOWER_IS_BETTER_NOTE, best_index, lower_is_better, render_page
 
+    runs = [(f"{label} / {m}", v) for label, r in summary["rigs"].items() for m, v in r["methods"].items()]
+    legacy_best = {
+        k: [runs[i][0] for i in best_index([(v.get("legacy") or {}).get(k) for _, v in runs], lower_is_better(k))]
+        for k in HEADLINE
+    }
     page = render_page(
         "study.html.j2",
         "omnirig",
@@ -727,6 +732,7 @@ def write_report(out: Path, summary: dict[str, Any], images: dict[str, Any]) -> 
         tables=region_tables(summary),
         headline=HEADLINE,
         full_keys=FULL_KEYS,
+        legacy_best=legacy_best,
         lower_is_better=f"{LOWER_IS_BETTER_NOTE} {BEST_IN_BOLD_NOTE}",
     )
     path = out / "index.html"
