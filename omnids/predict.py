@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from omnicore.errors import UserError
 from omnicore.files import atomic_write_bytes
 from rigsim import ERP_PRESETS, ErpGrid, InverseDepthIndex, Rig, write_invdepth_tiff
 from rigsim.colour import InvDepthScale, with_colourbar_png
@@ -60,9 +61,18 @@ def model_predictor(
             dino = None if sample.intensities is None else sample.intensities[None].to(device)
             preds = model(sample.images[None].to(device), sample.invalid.to(device), iters=iters, dino_images=dino)
         idx = preds[-1][0].clamp(0, num_invdepth - 1).float().cpu().numpy()
+        if not np.isfinite(idx).any():  # e.g. huge finite weights overflowing: refuse instead of an all-NaN result
+            raise ModelOutputError(
+                f"frame {sample.frame}: every pixel of the model's prediction is NaN or infinite; the checkpoint's "
+                "weights do not give a usable model (diverged, damaged or edited?)"
+            )
         return idx, np.isfinite(idx)
 
     return run
+
+
+class ModelOutputError(UserError, ValueError):
+    """A model whose output cannot be a prediction (no finite pixel): a problem of the checkpoint given."""
 
 
 @dataclass

@@ -175,6 +175,26 @@ def test_a_bit_flipped_checkpoint_file_is_refused(good, tmp_path, user_error):
     )
 
 
+def test_weights_that_overflow_every_output_are_refused(good, tmp_path, capsys):
+    """Issue 28: finite weights below the magnitude limit can still overflow every output; `omnids predict` used
+    to write an all-NaN prediction with exit 0. Now refused at the first frame: exit 2, one error line (besides
+    the progress bar), no traceback, no prediction written."""
+    root, _, ckpt = good
+    sd = {
+        k: (torch.full_like(v, 9e5) if v.is_floating_point() and v.ndim >= 2 else v)
+        for k, v in ckpt["state_dict"].items()
+    }
+    bad = tmp_path / "overflow.pt"
+    torch.save({**{k: v for k, v in ckpt.items() if k != "weights_sha256"}, "state_dict": sd}, bad)
+    capsys.readouterr()
+    rc = main([str(a) for a in ["predict", "--data", root, "--out", tmp_path / "pred", "--checkpoint", bad]])
+    err = capsys.readouterr().err
+    errors = [ln for ln in err.splitlines() if "error:" in ln]
+    assert rc == 2 and "Traceback" not in err, err
+    assert len(errors) == 1 and "NaN or infinite" in errors[0], err
+    assert not list(tmp_path.rglob("*.tiff"))
+
+
 def test_checkpoints_without_a_recorded_hash_still_load(good, tmp_path):
     """The shipped weights and every checkpoint written before the record existed have no `weights_sha256`."""
     from omnids.checkpoint import read_checkpoint
