@@ -13,10 +13,10 @@ rig omnimvs-urban at `--scale` (0.25: 4 x 192 x 200):
 * noise estimate (Immerkaer 1996: sigma = sqrt(pi / 2) / 6 x mean |I * [[1,-2,1],[-2,4,-2],[1,-2,1]]|), grey
   0-255, every image area-resized to 200 x 192, the outer 15 % of the fisheye radius left out, mean of
   the cameras; also for the real frames `--real` (texture counts as noise too: an upper bound).
-* seconds (wall clock, this process's Dr.Jit threads, after a warm-up render that compiles the kernels) of
-  the radiance and of the denoiser, and the lowest spp whose denoised PSNR reaches plain `--plain-spp`'s
+* CPU seconds (`time.process_time`: every thread of this process; wall clock too, in the JSON; after a
+  warm-up render that compiles the kernels) of the radiance and of the denoiser, and the lowest spp whose denoised PSNR reaches plain `--plain-spp`'s
   ("time to reach the PSNR of plain 64 spp"). Plain `--plain-spp` is rendered on the windows only (its
-  PSNR); its whole-rig time is the measured plain `--default-spp` whole-rig time x the spp ratio (path
+  PSNR); its whole-rig CPU time is the measured plain `--default-spp` whole-rig one x the spp ratio (path
   tracing time is linear in spp), which saves rendering the whole rig at 64 spp.
 
 Prints a markdown table (also to `--md`), writes `--json` and side-by-side crops (`--crops`: noisy at the
@@ -211,19 +211,21 @@ def main(argv: list[str] | None = None) -> int:
             warm = RigRenderer(rig, RenderSettings(spp=1, denoise=mode))
             warm.images_from_film(warm.render_film(ms, mseed), ms.film_gain)
         for (mode, s), renderer in renderers.items():
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             films = renderer.render_film(ms, mseed)
-            t_rad = time.perf_counter() - t
-            t = time.perf_counter()
+            t_rad, c_rad = time.perf_counter() - t, time.process_time() - c
+            t, c = time.perf_counter(), time.process_time()
             images = renderer.images_from_film(films, ms.film_gain)  # the denoiser (if any) and the sRGB encoding
-            t_dn = time.perf_counter() - t
+            t_dn, c_dn = time.perf_counter() - t, time.process_time() - c
             row["runs"][f"{mode}@{s}"] = {
                 "spp": s,
                 "denoise": mode,
                 "psnr_db": psnr_db(np.concatenate([images[k][w] for k, w in zip(ref_cams, wins)], 1), ref, valid),
                 "noise": noise_estimate(images, invalid),
-                "radiance_seconds": t_rad,
-                "denoise_seconds": t_dn,  # denoiser + sRGB encoding
+                "radiance_seconds": t_rad,  # wall clock
+                "denoise_seconds": t_dn,  # wall clock, denoiser + sRGB encoding
+                "radiance_cpu_seconds": c_rad,  # CPU seconds of this process (every thread): the fair measure
+                "denoise_cpu_seconds": c_dn,
             }
             if (mode, s) in (("none", args.default_spp), ("oidn", args.default_spp)):
                 row[f"crop_{mode}"] = images[ref_cams[0]][wins[0]]
@@ -233,18 +235,18 @@ def main(argv: list[str] | None = None) -> int:
         plain = {
             "spp": args.plain_spp,
             "psnr_db": psnr_db(plain_win, ref, valid),
-            "seconds_estimated": plain_d["radiance_seconds"] * args.plain_spp / args.default_spp,
+            "cpu_seconds_estimated": plain_d["radiance_cpu_seconds"] * args.plain_spp / args.default_spp,
         }
         row["plain"] = plain
         reach = [r for r in row["runs"].values() if r["denoise"] == "oidn" and r["psnr_db"] >= plain["psnr_db"]]
-        best = min(reach, key=lambda r: r["radiance_seconds"] + r["denoise_seconds"]) if reach else None
+        best = min(reach, key=lambda r: r["radiance_cpu_seconds"] + r["denoise_cpu_seconds"]) if reach else None
         row["reach_plain"] = (
             None
             if best is None
             else {
                 "spp": best["spp"],
-                "seconds": best["radiance_seconds"] + best["denoise_seconds"],
-                "ratio": (best["radiance_seconds"] + best["denoise_seconds"]) / plain["seconds_estimated"],
+                "cpu_seconds": best["radiance_cpu_seconds"] + best["denoise_cpu_seconds"],
+                "ratio": (best["radiance_cpu_seconds"] + best["denoise_cpu_seconds"]) / plain["cpu_seconds_estimated"],
             }
         )
         crops.append(np.concatenate([row.pop("crop_none"), row.pop("crop_oidn"), refs[0]], axis=1))
@@ -255,9 +257,9 @@ def main(argv: list[str] | None = None) -> int:
     d, p = args.default_spp, args.plain_spp
     lines = [
         f"| family | PSNR {d} spp plain (dB) | PSNR {d} spp + OIDN (dB) | PSNR {p} spp plain (dB) | noise {d} spp plain "
-        f"| noise {d} spp + OIDN | noise / real Sunny | spp + OIDN reaching plain {p} spp | its time / plain {p} "
-        f"spp's |",
-        "|---|---|---|---|---|---|---|---|---|",
+        f"| noise {d} spp + OIDN | noise + OIDN / real Sunny | CPU s {d} spp plain | CPU s {d} spp + OIDN (OIDN) "
+        f"| spp + OIDN reaching plain {p} spp | its CPU time / plain {p} spp's |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         r = row["runs"]
@@ -265,14 +267,15 @@ def main(argv: list[str] | None = None) -> int:
         ratio = f"{b['noise'] / sunny:.2f}" if sunny else "n/a"
         reach = row["reach_plain"]
         reach_ratio = f"{reach['ratio']:.2f}" if reach else "-"
+        cpu_b = b["radiance_cpu_seconds"] + b["denoise_cpu_seconds"]
         lines.append(
             f"| {row['family']} | {a['psnr_db']:.1f} | {b['psnr_db']:.1f} | {c['psnr_db']:.1f} | {a['noise']:.1f} "
-            f"| {b['noise']:.1f} | {ratio} | {reach['spp'] if reach else 'none of ' + args.spp} "
-            f"| {reach_ratio} |"
+            f"| {b['noise']:.1f} | {ratio} | {a['radiance_cpu_seconds']:.1f} | {cpu_b:.1f} "
+            f"({b['denoise_cpu_seconds']:.1f}) | {reach['spp'] if reach else 'none of ' + args.spp} | {reach_ratio} |"
         )
     for k, v in real.items():
         ratio = f"{v / sunny:.2f}" if sunny else "n/a"
-        lines.append(f"| real frame: {Path(k).name} | | | | {v:.1f} | | {ratio} | | |")
+        lines.append(f"| real frame: {Path(k).name} | | | | {v:.1f} | | {ratio} | | | | |")
     md = "\n".join(lines) + "\n"
     print(md)
     meta = {
