@@ -589,3 +589,61 @@ def dataset_summary(ds: OmniMVSDataset) -> dict[str, Any]:
         "min_depth_m": ds.config.min_depth_m,
         "splits": {k: len(v) for k, v in ds.splits().items()},
     }
+
+
+# --------------------------------------------------------------------------------------------------
+# Outputs never land in a dataset
+# --------------------------------------------------------------------------------------------------
+DATASET_CONFIG_MAX_BYTES = 1024 * 1024  # a dataset's config.yaml is a few kB; a larger one is not probed
+
+
+class InsideDatasetError(DatasetError):
+    """An output path that lies in (or is) a folder holding a dataset: writing there could overwrite its
+    images, ground truth or masks."""
+
+
+def dataset_kind(folder: str | os.PathLike) -> str | None:
+    """What kind of dataset `folder` holds, or None: 'a rigsim dataset' (its config.yaml has a `rigsim:`
+    section), 'an OmniMVS dataset' (config.yaml with the layout's `config:`, `dataset:` and `cameras:`), or
+    'a dataset (unreadable config.yaml)' when config.yaml cannot be read but the layout's folders (cam1/,
+    omnidepth_gt_*/) are there. A config.yaml of anything else (a training run's resolved config) is not one."""
+    folder = Path(folder)
+    cfg = folder / "config.yaml"
+    if not cfg.is_file():
+        return None
+    try:
+        doc = load_yaml_file(cfg, DatasetError, max_bytes=DATASET_CONFIG_MAX_BYTES)
+    except DatasetError:
+        doc = None
+    if isinstance(doc, dict):
+        if "rigsim" in doc:
+            return "a rigsim dataset"
+        if {"config", "dataset", "cameras"} <= set(doc):
+            return "an OmniMVS dataset"
+        return None
+    with contextlib.suppress(OSError):
+        if (folder / "cam1").is_dir() or any(p.is_dir() for p in folder.glob("omnidepth_gt_*")):
+            return "a dataset (unreadable config.yaml)"
+    return None
+
+
+def refuse_inside_dataset(
+    out: str | os.PathLike, allow: str | os.PathLike | None = None, option: str = "--out"
+) -> None:
+    """Refuse an output path `out` (a file or a folder, existing or not) that is, or lies inside, a folder
+    holding a dataset (`dataset_kind`): raises `InsideDatasetError` naming the dataset found. Symlinks are
+    followed, so a link into a dataset is inside it. `allow` exempts that one folder (not its parents):
+    `rigsim render` writes into its own dataset folder by design, and refuses only a parent holding another."""
+    target = Path(out).expanduser().resolve()
+    allowed = Path(allow).expanduser().resolve() if allow is not None else None
+    for folder in (target, *target.parents):
+        if folder == allowed or not folder.is_dir():
+            continue
+        kind = dataset_kind(folder)
+        if kind is None:
+            continue
+        where = "is the folder of" if folder == target else "lies inside"
+        raise InsideDatasetError(
+            f"{option} {out}: {where} {kind} at {folder} (it holds config.yaml); writing there could overwrite "
+            "its images, ground truth or masks: give a folder outside every dataset"
+        )

@@ -460,7 +460,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         "history": _history,
         "robustness": _robustness,
     }
-    return run_main(f"omnibench {a.command}", lambda: handlers[a.command](a))
+    return run_main(f"omnibench {a.command}", lambda: _refuse_out(a) or handlers[a.command](a))
+
+
+def _refuse_out(a: argparse.Namespace) -> None:
+    """Every command that writes (score, report, regions, robustness, history --out) refuses an --out in or
+    below a dataset folder before it reads anything."""
+    if getattr(a, "out", None):
+        from rigsim.dataset import refuse_inside_dataset
+
+        refuse_inside_dataset(a.out)
 
 
 if __name__ == "__main__":

@@ -193,7 +193,10 @@ def _check_names(args: argparse.Namespace) -> None:
     """Refuse a mistyped dataset folder or rig in a fraction of a second: torch and timm (seconds to import)
     are imported only after this."""
     from rigsim import OmniMVSDataset, load_rig
+    from rigsim.dataset import refuse_inside_dataset
 
+    if getattr(args, "out", None):  # every command that writes: never into (or below) a dataset folder
+        refuse_inside_dataset(args.out)
     if args.command in ("predict", "eval"):
         OmniMVSDataset.open(args.data)
     elif args.command == "latency" and not args.checkpoint:

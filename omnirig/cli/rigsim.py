@@ -740,7 +740,21 @@ def main(argv: list[str] | None = None) -> int:
     exception is a bug: it keeps its traceback (exit 1). Ctrl-C or SIGTERM -> exit 130."""
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="rigsim: %(levelname)s: %(message)s")
-    return run_main(f"rigsim {args.command}", lambda: args.func(args), interrupted="interrupted")
+    return run_main(f"rigsim {args.command}", lambda: _refuse_out(args) or args.func(args), interrupted="interrupted")
+
+
+OWN_DATASET_COMMANDS = ("render", "masks")  # they write a dataset (or its masks) into --out itself
+
+
+def _refuse_out(args) -> None:
+    """masks, preview, study and render never write in or below another dataset's folder; render and masks
+    write their own dataset into --out by design, so only a parent of --out holding a dataset is refused there.
+    rig import/export write calibration files where they are told (a rig's config.yaml belongs in a dataset)."""
+    if args.command in ("rig",) or not getattr(args, "out", None):
+        return
+    from rigsim.dataset import refuse_inside_dataset
+
+    refuse_inside_dataset(args.out, allow=args.out if args.command in OWN_DATASET_COMMANDS else None)
 
 
 if __name__ == "__main__":
