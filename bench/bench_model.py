@@ -3,9 +3,20 @@
     .venv/bin/python bench/bench_model.py --preset small --variants full distilled
     .venv/bin/python bench/bench_model.py --preset paper --device cuda --amp bf16 --out results.json
 
+    .venv/bin/python bench/bench_model.py --train-step --model shipped --baseline base=363800a \
+        --step-variant before=code=base --step-variant after-1t=threads=1 --step-variant after-2t=threads=2
+
 Latency: `--warmup` untimed forwards per variant (burn-in), then `--repeats` timed forwards per variant,
 interleaved across the variants (torch.no_grad, eval mode, `all_iterations=False`, i.e. only the final
-upsampling, as at inference); median and min of the wall time and of the process CPU time.
+upsampling, as `OmniDS.predict`; `--predict-path` also times every variant with every iteration upsampled,
+the path `omnids predict` runs through omnids.predict.model_predictor); median and min of the wall time
+and of the process CPU time; on CPU also the fp32 matrix-product rate of the machine, measured in the same
+run, and the fraction of it the forward reaches (FLOPs / median wall time).
+Training step (`--train-step`, docs/perf/model.md "Training step"): forward, sequence loss, backward and
+AdamW step at `--batch`, for each `--step-variant` (code revision, threads, iterations, bf16, compile),
+interleaved round by round; min / median / max of wall and process CPU time, ratios of the medians against
+the first variant. `--baseline NAME=REV` imports the omnids package of git revision REV under another name,
+so the code before a change is timed in the same process as the code after it.
 'distilled' is the same network with the MobileNetV2 student in place of CNN + DINO (paper 3.6).
 Module statistics come from one extra forward: FLOPs by torch.utils.flop_counter (per module, summed
 over calls), peak memory by torch.distributed._tools.mem_tracker (peak of the tracked tensors live while
@@ -17,12 +28,18 @@ Results go to stdout as a Markdown table and, with --out, to a JSON file (writte
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
+import math
+import os
 import platform
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -173,12 +190,13 @@ class ModuleTimer:
             h.remove()
 
 
-def time_forward(model, images, masks, iters, amp, device) -> tuple[float, float]:
-    """Wall-clock and process-CPU time (ms, all threads) of one batch-1 forward."""
+def time_forward(model, images, masks, iters, amp, device, all_iterations: bool = False) -> tuple[float, float]:
+    """Wall-clock and process-CPU time (ms, all threads) of one batch-1 forward; `all_iterations`: every
+    iteration upsampled (the path of omnids.predict.model_predictor, i.e. `omnids predict`)."""
     with torch.no_grad(), _autocast(device, amp):
         _sync(device)
         t0, c0 = time.perf_counter(), time.process_time()
-        model(images, masks, iters=iters, all_iterations=False)
+        model(images, masks, iters=iters, all_iterations=all_iterations)
         _sync(device)
     return (time.perf_counter() - t0) * 1e3, (time.process_time() - c0) * 1e3
 
@@ -223,13 +241,18 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         g = torch.Generator().manual_seed(0)
         images = torch.randn(1, model.num_cameras, model.in_channels, *model.image_hw, generator=g)
         setups[variant] = (model.to(device), images.to(device), masks.to(device), args.iters or cfg.model.update.iters)
+    paths = {v: False for v in setups}
+    if args.predict_path:  # the same models, timed on the path `omnids predict` runs as well
+        for variant in list(setups):
+            setups[f"{variant} (predict path)"] = setups[variant]
+            paths[f"{variant} (predict path)"] = True
     # Burn-in, then the variants' timed forwards interleaved (full, distilled, full, ...) so that a shared
     # machine's load drifts affect both alike.
     timings: dict[str, list[tuple[float, float]]] = {v: [] for v in setups}
     steps = [(v, i) for i in range(args.warmup + args.repeats) for v in setups]
     for variant, i in tqdm(steps, desc=f"{args.preset} forwards", leave=False):
         model, images, masks, iters = setups[variant]
-        t = time_forward(model, images, masks, iters, args.amp, device)
+        t = time_forward(model, images, masks, iters, args.amp, device, paths[variant])
         if i >= args.warmup:
             timings[variant].append(t)
     for variant, (model, images, masks, iters) in setups.items():
@@ -237,6 +260,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         cpu = [t[1] for t in timings[variant]]
         entry: dict[str, Any] = {
             "iters": iters,
+            "all_iterations": paths[variant],
             "image_hw": list(model.image_hw),
             "output_erp": list(model.output_erp.shape),
             "params": parameter_counts(model),
@@ -244,15 +268,22 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             "cpu_time_ms": {"median": statistics.median(cpu), "min": min(cpu), "all": cpu},
             "module_wall_ms": module_wall_ms(model, images, masks, iters, args.amp, device),
         }
-        if not args.skip_modules:
+        if not args.skip_modules and not paths[variant]:
             entry["flops"] = module_flops(model, images, masks, iters, args.amp, device)
             entry["peak_memory_bytes"] = module_peak_memory(model, images, masks, iters, args.amp, device)
+            # the rate the forward reaches, against the fp32 matrix-product rate measured in this run
+            entry["achieved_gflops"] = entry["flops"]["total"] / 1e9 / (statistics.median(wall) / 1e3)
         if device.type == "cuda":
             torch.cuda.reset_peak_memory_stats(device)
             with torch.no_grad(), _autocast(device, args.amp):
                 model(images, masks, iters=iters, all_iterations=False)
             entry["cuda_max_allocated_bytes"] = int(torch.cuda.max_memory_allocated(device))
         results["variants"][variant] = entry
+    if device.type == "cpu":
+        results["matmul_gflops"] = matmul_gflops(torch.get_num_threads())
+        for e in results["variants"].values():
+            if "achieved_gflops" in e:
+                e["fraction_of_matmul_rate"] = e["achieved_gflops"] / results["matmul_gflops"]
     v = results["variants"]
     if "full" in v:
         results["over_full"] = {
@@ -284,10 +315,17 @@ def markdown(results: dict[str, Any]) -> str:
     for variant, e in results["variants"].items():
         lat = e["latency_ms"]
         cpu = e["cpu_time_ms"]
+        rate = ""
+        if "fraction_of_matmul_rate" in e:
+            rate = (
+                f", {e['achieved_gflops']:.1f} GFLOP/s = {100 * e['fraction_of_matmul_rate']:.1f} % of the fp32 "
+                f"matmul rate ({results['matmul_gflops']:.0f} GFLOP/s)"
+            )
         lines.append(
             f"**{variant}**: images {e['image_hw']}, ERP {e['output_erp']}, {e['iters']} iterations, "
+            f"{'every iteration upsampled (omnids predict)' if e['all_iterations'] else 'last iteration upsampled'}, "
             f"batch 1 forward {lat['median']:.1f} ms median wall (min {lat['min']:.1f}, n={len(lat['all'])}), "
-            f"{cpu['median']:.1f} ms median process CPU time"
+            f"{cpu['median']:.1f} ms median process CPU time{rate}"
         )
         lines.append("")
         lines.append("| module | trainable params | frozen params | GFLOP | peak memory (MiB) | wall time (ms) |")
@@ -314,6 +352,290 @@ def markdown(results: dict[str, Any]) -> str:
     ):
         if key in results:
             lines.append(f"distilled / full {what}: **{results[key]:.3f}** (paper's latency ratio: 102 / 148 = 0.69)  ")
+    return "\n".join(lines)
+
+
+# -- training step (docs/perf/model.md, "Training step") --------------------------------------------
+SHIPPED = Path(__file__).resolve().parents[1] / "omnids" / "weights" / "omnids-cpu.pt"
+
+
+def import_revision(rev: str, workdir: Path):
+    """The `omnids` package of git revision `rev` of this repository, imported under another name
+    (`omnids_at_<rev>`; the package uses relative imports only), so that the code before a change is
+    timed in the same process as the code after it."""
+    import importlib
+    import io
+    import tarfile
+
+    repo = Path(__file__).resolve().parents[1]
+    name = "omnids_at_" + "".join(ch if ch.isalnum() else "_" for ch in rev)
+    if name in sys.modules:
+        return sys.modules[name]
+    data = subprocess.run(["git", "archive", rev, "omnids"], cwd=repo, capture_output=True, check=True).stdout
+    with tarfile.open(fileobj=io.BytesIO(data)) as tar:
+        tar.extractall(workdir / name, filter="data")
+    (workdir / name / "omnids").rename(workdir / name / name)
+    sys.path.insert(0, str(workdir / name))
+    try:
+        return importlib.import_module(name)
+    finally:
+        sys.path.remove(str(workdir / name))
+
+
+def _autograd_camera_sums(volumes):
+    """camera_sums without its fused backward (plain autograd): the `sums` lever switched off."""
+    s1, s2 = volumes[0], volumes[0] * volumes[0]
+    for v in volumes[1:]:
+        s1, s2 = s1 + v, s2 + v * v
+    return s1, s2
+
+
+class _GridSampleAutograd:
+    """The sweep's sampling with grid_sample's own backward: the `sparse-adjoint` lever switched off."""
+
+    @staticmethod
+    def apply(features, grid, adjoints):
+        return torch.nn.functional.grid_sample(
+            features, grid, mode="bilinear", padding_mode="zeros", align_corners=True
+        )
+
+
+LEVERS = {
+    # name: (module of the current omnids, attribute, replacement that switches the lever off)
+    "onednn": ("omnids.models.seam", "_use_onednn", lambda x, weight: False),
+    "blend-matmul": ("omnids.models.volumes", "pointwise_mlp", lambda mlp, x: mlp(x)),
+    "fused-sums": ("omnids.models.volumes", "camera_sums", _autograd_camera_sums),
+    "sparse-adjoint": ("omnids.models.volumes", "_SweepSample", _GridSampleAutograd),
+}
+"""Speed levers of the current code that a --step-variant can switch off (without=NAME+NAME) to measure
+each one's share in the same run; the values computed are the same to float rounding either way."""
+
+
+class _Without:
+    """Switch levers off (module attributes replaced) while a variant runs, restored after."""
+
+    def __init__(self, names: tuple[str, ...]) -> None:
+        self.names, self.saved = names, []
+
+    def __enter__(self) -> None:
+        for name in self.names:
+            module, attr, off = LEVERS[name]
+            mod = importlib.import_module(module)
+            self.saved.append((mod, attr, getattr(mod, attr)))
+            setattr(mod, attr, off)
+
+    def __exit__(self, *exc: Any) -> None:
+        for mod, attr, value in reversed(self.saved):
+            setattr(mod, attr, value)
+        self.saved = []
+
+
+@dataclass
+class StepVariant:
+    """One timed training-step variant: the code (`package`: omnids or an older revision's copy), the model
+    source, the torch thread count, the refinement iterations, bf16 autocast, torch.compile."""
+
+    name: str
+    package: Any
+    source: str
+    threads: int
+    iters: int | None = None
+    amp: str = "none"
+    compile: bool = False
+    without: tuple[str, ...] = ()
+    task: str = "train"
+    """'train': a training step; 'predict': one batch-1 eval-mode forward on the path `omnids predict` runs
+    (omnids.predict.model_predictor: every iteration upsampled, no gradient)."""
+
+
+def parse_step_variant(text: str, packages: dict[str, Any], source: str, threads: int) -> StepVariant:
+    """'NAME=key=value,...' with keys code (a --baseline name or 'current'), threads, iters, amp
+    (none|bf16), compile (0|1)."""
+    name, sep, rest = text.partition("=")
+    if not sep or not name:
+        raise SystemExit(f"--step-variant {text!r}: expected NAME=KEY=VALUE[,KEY=VALUE...]")
+    v = StepVariant(name, packages["current"], source, threads)
+    for item in filter(None, rest.split(",")):
+        key, _, value = item.partition("=")
+        if key == "code":
+            if value not in packages:
+                raise SystemExit(f"--step-variant {name}: code={value!r}: expected one of {sorted(packages)}")
+            v.package = packages[value]
+        elif key == "threads":
+            v.threads = int(value)
+        elif key == "iters":
+            v.iters = int(value)
+        elif key == "amp" and value in ("none", "bf16"):
+            v.amp = value
+        elif key == "compile":
+            v.compile = value not in ("0", "false")
+        elif key == "task" and value in ("train", "predict"):
+            v.task = value
+        elif key == "without" and all(lever in LEVERS for lever in value.split("+")):
+            v.without = tuple(value.split("+"))
+        else:
+            raise SystemExit(
+                f"--step-variant {name}: unknown setting {item!r} (code, threads, iters, amp, compile, "
+                f"task=train|predict, without={'|'.join(LEVERS)}[+...])"
+            )
+    if v.without and v.package.__name__ != "omnids":
+        raise SystemExit(f"--step-variant {name}: 'without' switches levers of the current code only")
+    return v
+
+
+def build_train_setup(v: StepVariant, rig: str, batch: int, seed: int):
+    """Model (train mode, AdamW), inputs and GT of one variant, built by the variant's own package. The
+    source 'shipped' is the shipped CPU model (its stored config and weights), else a model preset."""
+    config, factory, losses = (
+        importlib.import_module(f"{v.package.__name__}.{m}") for m in ("config", "factory", "losses")
+    )
+    rig_config = rig_from_spec(rig)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        if v.source == "shipped":
+            ckpt = torch.load(SHIPPED, map_location="cpu", weights_only=True)
+            cfg = config.config_from_dict(ckpt["config"], str(SHIPPED))
+            torch.manual_seed(seed)
+            model = factory.build_model(cfg, rig_config)
+            model.load_state_dict(ckpt["state_dict"])
+        else:
+            cfg = config.load_config(v.source)
+            torch.manual_seed(seed)
+            model = factory.build_model(cfg, rig_config)
+    rc = factory.scaled_rig_config(cfg, rig_config)
+    masks = torch.from_numpy(np.stack([e.camera.invalid_mask() for e in rc.cameras]))
+    g = torch.Generator().manual_seed(seed)
+    images = torch.randn(batch, model.num_cameras, model.in_channels, *model.image_hw, generator=g)
+    h, w = model.output_erp.shape
+    gt = torch.rand(batch, h, w, generator=g) * (model.index.num_invdepth - 1)
+    valid = torch.rand(batch, h, w, generator=g) < 0.9
+    forward = torch.compile(model) if v.compile else model
+    iters = v.iters or cfg.model.update.iters
+    if v.task == "predict":
+        model.eval()
+        images = images[:1]
+
+        def infer() -> float:
+            with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=v.amp == "bf16"):
+                return float(forward(images, masks, iters=iters)[-1].mean())
+
+        return infer, {"iters": iters, "image_hw": list(model.image_hw), "output_erp": list(model.output_erp.shape)}
+    model.train()
+    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-6)
+    loss_fn = losses.sequence_loss
+
+    def step() -> float:
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=v.amp == "bf16"):
+            preds = forward(images, masks, iters=iters)
+        loss = loss_fn([p.float() for p in preds], gt, valid, gamma=cfg.loss.gamma).loss
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        return float(loss.detach())
+
+    return step, {"iters": iters, "image_hw": list(model.image_hw), "output_erp": list(model.output_erp.shape)}
+
+
+def matmul_gflops(threads: int, n: int = 2048, repeats: int = 3) -> float:
+    """The fp32 matrix-product rate of this machine at `threads` threads (best of `repeats`), GFLOP/s."""
+    torch.set_num_threads(threads)
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        torch.mm(a, b)
+        best = min(best, time.perf_counter() - t0)
+    return 2 * n**3 / best / 1e9
+
+
+def _dispersion(values: list[float]) -> dict[str, Any]:
+    return {"min": min(values), "median": statistics.median(values), "max": max(values), "all": values}
+
+
+def train_step_benchmark(args: argparse.Namespace) -> dict[str, Any]:
+    """Training steps (forward, sequence loss, backward, AdamW step) of every variant, interleaved: warm-up
+    steps, then `repeats` rounds that time one step of each variant in turn (a shared machine's load
+    drifts then touch every variant alike). Ratios are medians against the first variant."""
+    threads = args.threads or torch.get_num_threads()
+    packages: dict[str, Any] = {"current": importlib.import_module("omnids")}
+    for text in args.baseline:
+        name, _, rev = text.partition("=")
+        packages[name] = (name, rev or name)
+    results: dict[str, Any] = {
+        "mode": "train-step",
+        "model": args.model,
+        "rig": args.rig,
+        "batch": args.batch,
+        "torch": torch.__version__,
+        "platform": platform.platform(),
+        "cpu_count": os.cpu_count(),
+        "load_average_start": list(os.getloadavg()),
+        "variants": {},
+    }
+    with tempfile.TemporaryDirectory(prefix="bench_model_") as tmp:
+        for key, value in list(packages.items()):
+            if isinstance(value, tuple):
+                packages[key] = import_revision(value[1], Path(tmp))
+                results.setdefault("baselines", {})[key] = value[1]
+        texts = args.step_variant or ["current="]
+        variants = [parse_step_variant(t, packages, args.model, threads) for t in texts]
+        setups = {}
+        for v in tqdm(variants, desc="building", leave=False):
+            torch.set_num_threads(v.threads)
+            setups[v.name] = build_train_setup(v, args.rig, args.batch, args.seed)
+        timings: dict[str, list[tuple[float, float]]] = {v.name: [] for v in variants}
+        rounds = [(v, i) for i in range(args.warmup + args.repeats) for v in variants]
+        for v, i in tqdm(rounds, desc=f"{args.model} training steps", leave=False):
+            torch.set_num_threads(v.threads)
+            step = setups[v.name][0]
+            with _Without(v.without):
+                t0, c0 = time.perf_counter(), time.process_time()
+                step()
+            if i >= args.warmup:
+                timings[v.name].append((time.perf_counter() - t0, time.process_time() - c0))
+    results["load_average_end"] = list(os.getloadavg())
+    results["matmul_gflops"] = {str(t): matmul_gflops(t) for t in sorted({v.threads for v in variants})}
+    first = variants[0].name
+    for v in variants:
+        wall = [t[0] for t in timings[v.name]]
+        cpu = [t[1] for t in timings[v.name]]
+        results["variants"][v.name] = {
+            "code": next(k for k, p in packages.items() if p is v.package),
+            "threads": v.threads,
+            "amp": v.amp,
+            "compile": v.compile,
+            "without": list(v.without),
+            "task": v.task,
+            **setups[v.name][1],
+            "step_s": _dispersion(wall),
+            "cpu_s": _dispersion(cpu),
+        }
+    base = results["variants"][first]
+    for e in results["variants"].values():
+        e["wall_over_first"] = e["step_s"]["median"] / base["step_s"]["median"]
+        e["cpu_over_first"] = e["cpu_s"]["median"] / base["cpu_s"]["median"]
+    return results
+
+
+def train_step_markdown(r: dict[str, Any]) -> str:
+    lines = [
+        f"training step, model `{r['model']}`, rig `{r['rig']}`, batch {r['batch']}, torch {r['torch']}, "
+        f"{r['cpu_count']} CPUs, load average {r['load_average_start'][0]:.1f} -> {r['load_average_end'][0]:.1f}; "
+        "fp32 matmul rate " + ", ".join(f"{g:.0f} GFLOP/s at {t} thread(s)" for t, g in r["matmul_gflops"].items()),
+        "",
+        "| variant | task | code | levers off | threads | iters | amp | compile | wall s: min / median / max "
+        "| process CPU s: median | wall / first | CPU / first |",
+        "|---|---|---|---|---:|---:|---|---|---|---:|---:|---:|",
+    ]
+    for name, e in r["variants"].items():
+        s, c = e["step_s"], e["cpu_s"]
+        lines.append(
+            f"| {name} | {e['task']} | {e['code']} | {'+'.join(e['without']) or '-'} | {e['threads']} | {e['iters']} "
+            f"| {e['amp']} "
+            f"| {'yes' if e['compile'] else 'no'} "
+            f"| {s['min']:.2f} / {s['median']:.2f} / {s['max']:.2f} | {c['median']:.2f} "
+            f"| {e['wall_over_first']:.3f} | {e['cpu_over_first']:.3f} |"
+        )
     return "\n".join(lines)
 
 
@@ -603,6 +925,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     p.add_argument("--flush-denormal", action="store_true", help="torch.set_flush_denormal(True) (CPU)")
     p.add_argument("--skip-modules", action="store_true", help="latency only (no FLOP / memory pass)")
+    p.add_argument(
+        "--predict-path",
+        action="store_true",
+        help="also time every variant on the path `omnids predict` runs (every iteration upsampled, "
+        "omnids.predict.model_predictor), interleaved",
+    )
     p.add_argument("--override", nargs="*", default=[], help="dotted config overrides")
     p.add_argument("--out", type=Path, default=None, help="write the results as JSON here")
     p.add_argument(
@@ -612,7 +940,35 @@ def main(argv: list[str] | None = None) -> int:
         "the version-1 / version-2 switches on rendered spheres, tiny preset)",
     )
     p.add_argument("--fidelity-steps", type=int, default=60, help="training steps per variant of --fidelity")
-    p.add_argument("--seed", type=int, default=0, help="seed of --fidelity (scenes, init, batches)")
+    p.add_argument("--seed", type=int, default=0, help="seed of --fidelity and --train-step (init, inputs)")
+    p.add_argument(
+        "--train-step",
+        action="store_true",
+        help="instead of forward latency: time training steps (forward, sequence loss, backward, AdamW step) "
+        "of the --step-variant variants, interleaved",
+    )
+    p.add_argument(
+        "--model",
+        default="shipped",
+        help="--train-step: 'shipped' (the shipped CPU model's config and weights) or a model preset [shipped]",
+    )
+    p.add_argument("--batch", type=int, default=2, help="--train-step: samples per step [2]")
+    p.add_argument(
+        "--baseline",
+        action="append",
+        default=[],
+        metavar="NAME=REV",
+        help="--train-step: also load the omnids package of git revision REV as code NAME (timed in this process)",
+    )
+    p.add_argument(
+        "--step-variant",
+        action="append",
+        default=[],
+        metavar="NAME=KEY=VALUE[,...]",
+        help="--train-step variant; keys: code (current or a --baseline NAME), threads, iters, amp (none|bf16), "
+        f"compile (0|1), without (levers of the current code switched off: {', '.join(LEVERS)}, joined by +); "
+        "e.g. 'before=code=base' 'after-1t=threads=1' (the first is the ratios' reference)",
+    )
     p.add_argument(
         "--onnx",
         action="store_true",
@@ -623,6 +979,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.onnx:
         results = onnx_latency_benchmark(args)
         print(onnx_markdown(results))
+        if args.out is not None:
+            atomic_write_bytes(args.out, json.dumps(results, indent=2).encode())
+        return 0
+    if args.train_step:
+        results = train_step_benchmark(args)
+        print(train_step_markdown(results))
         if args.out is not None:
             atomic_write_bytes(args.out, json.dumps(results, indent=2).encode())
         return 0
