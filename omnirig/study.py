@@ -120,6 +120,10 @@ class StudyConfig:
             raise StudyError(f"--methods: expected a comma list of {list(METHODS)}, got {list(self.methods)}")
         if not 0 < self.scale <= 1:
             raise StudyError(f"--scale: expected a factor in (0, 1], got {self.scale}")
+        if not 0 <= self.seed < 2**63 - 1:  # the prior's frames use seed + 1
+            raise StudyError(f"--seed: expected an integer in [0, 2**63 - 1), got {self.seed}")
+        if self.jobs < 1:
+            raise StudyError(f"--jobs: expected a number of render processes >= 1, got {self.jobs}")
         if "prior" in self.methods and self.prior_frames < 1:
             raise StudyError(f"--prior-frames: expected an integer >= 1 with method prior, got {self.prior_frames}")
         if self.executor == "local" and self.address is not None:
@@ -144,13 +148,33 @@ def _spec_options(text: str, spec: str, allowed: dict[str, type]) -> dict[str, A
         key, sep, value = item.partition("=")
         if not sep or key not in allowed:
             raise StudyError(f"--rig {spec!r}: option {item!r}: expected KEY=VALUE with KEY one of {sorted(allowed)}")
+        kind = {int: "an integer", float: "a number"}[allowed[key]]
         try:
             out[key] = allowed[key](value)
         except ValueError:
-            raise StudyError(
-                f"--rig {spec!r}: option {key!r}: expected a {allowed[key].__name__}, got {value!r}"
-            ) from None
+            raise StudyError(f"--rig {spec!r}: option {key!r}: expected {kind}, got {show(value)}") from None
+        if not math.isfinite(out[key]):
+            raise StudyError(f"--rig {spec!r}: option {key!r}: expected a finite number, got {show(value)}")
     return out
+
+
+def _check_derived_geometry(cfg: RigConfig, spec: str) -> None:
+    """A ring or back-to-back rig whose cameras nearly coincide (no baseline) or lie outside the nearest sweep
+    sphere (`min_depth_m`) gives meaningless numbers: refused with the bounds."""
+    from rigsim.presets import MIN_RING_RADIUS_M
+
+    dist_m = [float(np.linalg.norm(p.translation_m)) for p in cfg.rig.poses]
+    if min(dist_m) < MIN_RING_RADIUS_M:
+        raise StudyError(
+            f"--rig {spec!r}: the cameras are {min(dist_m):g} m from the rig centre; expected at least "
+            f"{MIN_RING_RADIUS_M} m (radius, or separation / 2), else nothing triangulates"
+        )
+    if max(dist_m) >= cfg.min_depth_m:
+        raise StudyError(
+            f"--rig {spec!r}: the cameras are {max(dist_m):g} m from the rig centre; expected less than the min "
+            f"depth {cfg.min_depth_m} m (radius, or separation / 2: the cameras must lie inside the nearest sweep "
+            "sphere)"
+        )
 
 
 def _with_fov(cfg: RigConfig, fov_deg: float, spec: str) -> RigConfig:
@@ -202,7 +226,10 @@ def parse_rig_spec(text: str, out: Path) -> RigSpec:
         derived = True
     elif base == "back-to-back":
         o = _spec_options(opts, text, {"fov": float, "separation": float})
-        cfg = back_to_back(o.get("fov", 220.0), o.get("separation", 0.3))
+        try:
+            cfg = back_to_back(o.get("fov", 220.0), o.get("separation", 0.3))
+        except ValueError as exc:
+            raise StudyError(f"--rig {text!r}: {exc}") from None
         default = (
             "b2b"
             + (f"-fov{o['fov']:g}" if "fov" in o else "")
@@ -220,6 +247,8 @@ def parse_rig_spec(text: str, out: Path) -> RigSpec:
             cfg = _with_fov(cfg, o["fov"], text)
             default += f"-fov{o['fov']:g}"
         derived = "fov" in o
+    if derived and base in ("ring", "back-to-back"):
+        _check_derived_geometry(cfg, text)
     label = label or default
     if not _LABEL_RE.match(label):
         raise StudyError(f"--rig {text!r}: label {label!r}: expected letters, digits and _.+- only")
@@ -256,20 +285,32 @@ def _executor(cfg: StudyConfig):
     return make_executor(cfg.executor, RayOptions(address=cfg.address))
 
 
+def _render_settings(cfg: StudyConfig, prior_train: bool):
+    """The render settings of the study's datasets (the blind prior's training frames: 1 sample, direct light);
+    H1's typed RenderSettings refuse a bad --spp with a one-line error."""
+    from rigsim.erp import ErpGrid
+    from rigsim.render.frame import RenderSettings
+    from rigsim.render.groundtruth import GroundTruthSettings
+
+    gt = GroundTruthSettings(ErpGrid.parse(cfg.gt_erp), fisheye_maps=False)
+    if prior_train:
+        return RenderSettings(spp=1, max_depth=1, gt=gt)
+    try:
+        return RenderSettings(spp=cfg.spp, gt=gt)
+    except UserError as exc:
+        raise StudyError(f"--spp {cfg.spp}: {exc}") from None
+
+
 def render_rig(
     cfg: StudyConfig, rig: RigSpec, scene, frames: tuple[int, ...], executor, prior_train: bool = False
 ) -> Path:
     """Render (or resume) one rig's dataset with `rigsim render`'s machinery; `prior_train`: the blind prior's
     training frames instead (data/prior-train: seed + 1, all in the train split, 1 sample and direct light
     only, since the prior reads their GT and never an image)."""
-    from rigsim.erp import ErpGrid
-    from rigsim.render.frame import RenderSettings
     from rigsim.render.generate import DatasetJob, render_dataset
-    from rigsim.render.groundtruth import GroundTruthSettings
 
     out = Path(cfg.out) / "data" / (PRIOR_TRAIN if prior_train else rig.label)
-    gt = GroundTruthSettings(ErpGrid.parse(cfg.gt_erp), fisheye_maps=False)
-    settings = RenderSettings(spp=1, max_depth=1, gt=gt) if prior_train else RenderSettings(spp=cfg.spp, gt=gt)
+    settings = _render_settings(cfg, prior_train)
     job = DatasetJob(
         out=out,
         rig_source=rig.source,
@@ -543,7 +584,10 @@ def run_study(cfg: StudyConfig) -> StudyResult:
 
     t0 = time.perf_counter()
     out = Path(cfg.out)
+    if out.exists() and not out.is_dir():
+        raise StudyError(f"--out {out}: is a file; give a folder (everything is written under it)")
     frames = tuple(_frames(cfg))
+    _render_settings(cfg, prior_train=False)  # --spp, --gt-erp checked before anything is written
     rigs = [parse_rig_spec(s, out) for s in cfg.rigs]
     labels = [r.label for r in rigs]
     if len(set(labels)) != len(labels):

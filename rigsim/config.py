@@ -22,7 +22,7 @@ from typing import Any
 
 import yaml
 
-from omnicore.errors import UnsafePathError, UserError
+from omnicore.errors import UnsafePathError, UserError, show
 from omnicore.files import atomic_write_bytes
 from omnicore.typed import safe_load_yaml
 
@@ -59,6 +59,23 @@ MAX_CONFIG_BYTES = 256 * 1024
 (PyYAML needs tens of seconds for a megabyte of numbers)."""
 MAX_POLY_COEFFS = 64
 """Most polynomial coefficients accepted (OCamCalib writes 5 to 20; rigsim's fits stay below 26)."""
+MAX_CAMERAS = 64
+"""Most cameras in a rig (the visibility ground truth holds 16; a config or calibration with more is refused)."""
+MAX_NUM_INVDEPTH = 1024
+"""Largest `num_invdepth` accepted (the reference uses 192). The classical sweep and the network build
+num_invdepth / 2 sweep spheres, each a float32 sample of every camera over the ERP grid: at the bound, a
+4-camera 320 x 640 grid needs 512 x 4 x 204,800 x 4 B = 1.7 GB per feature channel, about what a 16 GB machine
+holds for a few channels; 1e9 hypotheses would need 8 GB for the list of inverse depths alone."""
+NAME_MAX_BYTES = 255
+"""Longest file or folder name (one path component, UTF-8 bytes) on Linux, macOS and Windows file systems."""
+PATH_MAX_BYTES = 4096
+"""Longest path the Linux kernel accepts (PATH_MAX); a relative name from a config must stay below it."""
+MAX_FIELD_WIDTH = 20
+"""Widest `%0Nd` field accepted in a file-name pattern (a 64-bit integer has at most 20 digits)."""
+LONGEST_FIELD_VALUE = 2**31 - 1
+"""Value each pattern field is formatted with to check the name limits (frames, cameras, ERP widths fit in it)."""
+COVERAGE_FILE = "coverage_erp.png"
+"""The coverage picture `rigsim masks` writes beside the masks (rigsim.riginfo.write_masks_folder)."""
 
 
 @dataclass
@@ -250,7 +267,25 @@ def check_relpath(path, name: str, value: Any) -> str:
             f"{path}: field '{name}': expected a relative path inside the dataset folder "
             f"(no absolute path, no '..'), got {value!r}"
         )
+    check_name_limits(path, name, value)
     return value
+
+
+def check_name_limits(path, name: str, value: str) -> None:
+    """Refuse a relative file name longer than the file systems allow (NAME_MAX_BYTES per folder or file name,
+    PATH_MAX_BYTES in all) now, instead of when the first file is written."""
+    encoded = value.encode("utf-8", "surrogateescape")
+    if len(encoded) >= PATH_MAX_BYTES:
+        raise _err(path, name, f"a file name shorter than {PATH_MAX_BYTES} bytes", f"{len(encoded)} bytes")
+    for part in PurePosixPath(value).parts:
+        n = len(part.encode("utf-8", "surrogateescape"))
+        if n > NAME_MAX_BYTES:
+            raise _err(
+                path,
+                name,
+                f"folder and file names of at most {NAME_MAX_BYTES} bytes (the file-system limit)",
+                f"a name of {n} bytes ({part[:24]}...)",
+            )
 
 
 _CONVERSION = re.compile(r"%(?:%|0?\d*d)")
@@ -271,6 +306,10 @@ def check_pattern(path, name: str, value: Any, fields: tuple[str, ...]) -> str:
     n = stripped.count("#")
     if n != len(fields):
         raise _err(path, name, expected, value)
+    widths = [int(w) for w in re.findall(r"%0?(\d+)d", value.replace("%%", ""))]
+    if any(w > MAX_FIELD_WIDTH for w in widths):
+        raise _err(path, name, expected + f"; a field width of at most {MAX_FIELD_WIDTH} digits", value)
+    check_name_limits(path, name, value % tuple(LONGEST_FIELD_VALUE for _ in fields))
     samples = [value % tuple(1 for _ in fields)]
     for i in range(len(fields)):
         samples.append(value % tuple(12345 if j == i else 1 for j in range(len(fields))))
@@ -287,6 +326,187 @@ _PATTERN_FIELDS = {
     "gt_depth_fmt": ("ERP width", "frame"),
     "lut_fmt": ("camera", "a", "b"),
 }
+
+
+# --------------------------------------------------------------------------------------------------
+# Every configured name is a file of its own (no mask that is an image, no image that is config.yaml)
+# --------------------------------------------------------------------------------------------------
+_TOKEN = re.compile(r"%%|%(0?)(\d*)d|.", re.S)
+_ANY = ("any",)
+
+
+def _name_tokens(text: str, pattern: bool) -> list[tuple]:
+    """The file names a pattern (or one plain name) can produce, as tokens of a small automaton:
+    ('lit', char), ('digits', min_width) for %d / %0Nd, ('spaces',) before the digits of a space-padded %Nd."""
+    if not pattern:
+        return [("lit", ch) for ch in text]
+    tokens: list[tuple] = []
+    for m in _TOKEN.finditer(text):
+        t = m.group()
+        if t == "%%":
+            tokens.append(("lit", "%"))
+        elif m.group(2) is not None and t.startswith("%") and t.endswith("d") and len(t) > 1:
+            zero, width = m.group(1), int(m.group(2) or 1)
+            if zero or width <= 1:
+                tokens.append(("digits", max(width, 1)))
+            else:
+                tokens += [("spaces",), ("digits", 1)]
+        else:
+            tokens.append(("lit", t))
+    return tokens
+
+
+def _closure(tokens: list[tuple], states: set[tuple[int, int]]) -> set[tuple[int, int]]:
+    todo, seen = list(states), set(states)
+    while todo:
+        k, c = todo.pop()
+        if k < len(tokens):
+            kind = tokens[k][0]
+            if kind in ("spaces", "any") or (kind == "digits" and c >= tokens[k][1]):
+                nxt = (k + 1, 0)
+                if nxt not in seen:
+                    seen.add(nxt)
+                    todo.append(nxt)
+    return seen
+
+
+def _step(tokens: list[tuple], state: tuple[int, int], ch: str) -> tuple[int, int] | None:
+    k, c = state
+    if k >= len(tokens):
+        return None
+    tok = tokens[k]
+    if tok[0] == "lit":
+        return (k + 1, 0) if tok[1] == ch else None
+    if tok[0] == "digits":
+        return (k, min(c + 1, tok[1])) if ch.isdigit() and ch.isascii() else None
+    if tok[0] == "spaces":
+        return (k, 0) if ch == " " else None
+    return (k, 0)  # any
+
+
+_DIGITS = frozenset("1234567890")
+
+
+def _next_chars(tokens: list[tuple], states) -> set[str] | None:
+    """The characters some state can read next (None: any character)."""
+    chars: set[str] = set()
+    for k, _ in states:
+        if k < len(tokens):
+            kind = tokens[k][0]
+            if kind == "any":
+                return None
+            chars |= {tokens[k][1]} if kind == "lit" else (_DIGITS if kind == "digits" else {" "})
+    return chars
+
+
+def _common_name(a: list[tuple], b: list[tuple]) -> str | None:
+    """A file name both token lists produce, or None when there is none (breadth-first search of the product
+    automaton: exact, and bounded by the lengths of the two names)."""
+    order = {ch: i for i, ch in enumerate("1234567890 ")}  # '1' first: example names use camera / frame 1
+    start = (frozenset(_closure(a, {(0, 0)})), frozenset(_closure(b, {(0, 0)})))
+    parent: dict[Any, Any] = {start: None}
+    queue = [start]
+    for sa, sb in queue:
+        if any(k == len(a) for k, _ in sa) and any(k == len(b) for k, _ in sb):
+            chars = []
+            node = (sa, sb)
+            while parent[node] is not None:
+                node, ch = parent[node]
+                chars.append(ch)
+            return "".join(reversed(chars))
+        ca, cb = _next_chars(a, sa), _next_chars(b, sb)
+        both = {"x"} if ca is None and cb is None else (cb if ca is None else ca if cb is None else ca & cb)
+        for ch in sorted(both, key=lambda c: (order.get(c, len(order)), c)):
+            na = frozenset(_closure(a, {s for s in (_step(a, st, ch) for st in sa) if s is not None}))
+            nb = frozenset(_closure(b, {s for s in (_step(b, st, ch) for st in sb) if s is not None}))
+            if na and nb and (na, nb) not in parent:
+                parent[(na, nb)] = ((sa, sb), ch)
+                queue.append((na, nb))
+    return None
+
+
+def _dataset_names(data: RigConfig) -> list[tuple[str, str, str, bool]]:
+    """(field, what it is, name or pattern, is a pattern) of every name a dataset folder holds: the suite's own
+    files first, then the configured patterns and names (normalised: 'a//./b' is 'a/b')."""
+    from .dataset import SPLIT_FILE  # imported here: rigsim.dataset imports this module
+    from .extras import GT_ROOT
+
+    ds = data.dataset
+    out = [
+        ("config.yaml", "the dataset's config", "config.yaml", False),
+        (SPLIT_FILE, "the dataset's split file", SPLIT_FILE, False),
+        (COVERAGE_FILE, "the coverage picture of `rigsim masks`", COVERAGE_FILE, False),
+        (f"{GT_ROOT}/", "the folder of rigsim's frame records and extra ground truth", GT_ROOT, False),
+    ]
+    kinds = {"img_fmt": "a camera image", "gt_depth_fmt": "a GT inverse-depth file", "lut_fmt": "a lookup table"}
+    for key, what in kinds.items():
+        value = ds.get(key, GT_DEPTH_FMT_DEFAULT if key == "gt_depth_fmt" else DATASET_DEFAULTS[key])
+        out.append((f"dataset.{key}", what, str(PurePosixPath(value)), True))
+    for key in _PATH_FIELDS:
+        value = ds.get(key, DATASET_DEFAULTS[key])
+        out.append((f"dataset.{key}", "an input file of the reference loaders", str(PurePosixPath(value)), False))
+    for i, e in enumerate(data.cameras):
+        out.append((f"cameras[{i}].invalid_mask", f"camera {i + 1}'s mask", str(PurePosixPath(e.invalid_mask)), False))
+    return out
+
+
+def _conflict(text_i: str, pat_i: bool, text_j: str, pat_j: bool) -> tuple[str, str] | None:
+    """How the names of i and j collide, as (how, example name), or None: 'same' (one file), 'j inside i' (a
+    name of j lies in a folder that is a file of i), 'i inside j'."""
+    if not pat_i and not pat_j:  # two plain names: string comparisons
+        if text_i == text_j:
+            return "same", text_i
+        if text_j.startswith(text_i + "/"):
+            return "j inside i", text_j
+        if text_i.startswith(text_j + "/"):
+            return "i inside j", text_i
+        return None
+    tok_i, tok_j = _name_tokens(text_i, pat_i), _name_tokens(text_j, pat_j)
+    inside = [("lit", "/"), _ANY]
+    for how, a, b in (
+        ("same", tok_i, tok_j),
+        ("j inside i", tok_i + inside, tok_j),
+        ("i inside j", tok_i, tok_j + inside),
+    ):
+        common = _common_name(a, b)
+        if common is not None:
+            return how, common
+    return None
+
+
+def _folder_of(common: str, text: str, pattern: bool) -> str:
+    """The folder part of `common` that is a name of `text` (a plain name or a pattern)."""
+    for k in (i for i, ch in enumerate(common) if ch == "/"):
+        prefix = common[:k]
+        if prefix == text or (pattern and _common_name(_name_tokens(text, True), _name_tokens(prefix, False))):
+            return prefix
+    return common.rsplit("/", 1)[0]
+
+
+def check_distinct_names(cfg: RigConfig, path) -> None:
+    """Every configured name must be a file of its own kind: no mask that is a camera image, a GT file or
+    config.yaml, no two cameras sharing a mask, no image pattern that writes into rigsim_gt/, no file where
+    another name needs a folder (else `rigsim render` / `masks` would overwrite the dataset's own files)."""
+    names = _dataset_names(cfg)
+    for j in range(1, len(names)):
+        field_j, what_j, text_j, pat_j = names[j]
+        for i in range(j):
+            field_i, what_i, text_i, pat_i = names[i]
+            found = _conflict(text_i, pat_i, text_j, pat_j)
+            if found is None:
+                continue
+            how, common = found
+            if how == "same":
+                detail = f"{show(common)} is also"
+            elif how == "j inside i":
+                detail = f"{show(common)} lies inside {show(_folder_of(common, text_i, pat_i))}, which is"
+            else:
+                folder = _folder_of(common, text_j, pat_j)
+                detail = f"{show(folder)} would be a folder holding {show(common)}, which is"
+            raise ConfigError(
+                f"{path}: field '{field_j}' ({what_j}): expected a name no other file of the dataset uses, "
+                f"but {detail} {what_i} ({field_i})"
+            )
 
 
 def parse_config(data: Any, path: str | os.PathLike = "<config>") -> RigConfig:
@@ -323,6 +543,8 @@ def parse_config(data: Any, path: str | os.PathLike = "<config>") -> RigConfig:
     if "step" in ds and ds["step"] < 1:
         raise _err(path, "dataset.step", "an integer >= 1", ds["step"])
     cams = data["cameras"]
+    if isinstance(cams, list) and len(cams) > MAX_CAMERAS:
+        raise _err(path, "cameras", f"at most {MAX_CAMERAS} camera entries", f"{len(cams)} entries")
     if not isinstance(cams, list) or len(cams) < 2:
         raise _err(
             path,
@@ -336,7 +558,7 @@ def parse_config(data: Any, path: str | os.PathLike = "<config>") -> RigConfig:
         raise _err(path, "rigsim", "a mapping", rigsim)
     parse_rigsim_section(rigsim, path, error=ConfigError)
     extra = {k: v for k, v in data.items() if k not in ("config", "dataset", "cameras", "rigsim")}
-    return RigConfig(
+    parsed = RigConfig(
         min_depth_m=min_depth,
         cameras=entries,
         dataset=dict(ds),
@@ -344,6 +566,36 @@ def parse_config(data: Any, path: str | os.PathLike = "<config>") -> RigConfig:
         rigsim=dict(rigsim),
         extra_sections=extra,
     )
+    _check_index_options(path, parsed)
+    check_distinct_names(parsed, path)
+    return parsed
+
+
+def _check_index_options(path, cfg: RigConfig) -> None:
+    """`num_invdepth`, `min_depth`, `max_depth` (config: or dataset:, spec 2.1) give a usable index scale."""
+    for section, mapping in (("config", cfg.config_extra), ("dataset", cfg.dataset)):
+        if "num_invdepth" in mapping:
+            n = mapping["num_invdepth"]
+            if (
+                isinstance(n, bool)
+                or not isinstance(n, int | float)
+                or not math.isfinite(n)
+                or n != int(n)
+                or not 2 <= n <= MAX_NUM_INVDEPTH
+            ):
+                raise _err(
+                    path,
+                    f"{section}.num_invdepth",
+                    f"an integer number of inverse-depth hypotheses in [2, {MAX_NUM_INVDEPTH}] (the reference uses 192)",
+                    n,
+                )
+        for key in ("min_depth", "max_depth"):
+            if key in mapping and (_num(path, f"{section}.{key}", mapping[key]) <= 0):
+                raise _err(path, f"{section}.{key}", "a positive distance in metres", mapping[key])
+    index = cfg.index
+    if index.max_depth_m is not None and not index.max_depth_m > index.min_depth_m:
+        where = "dataset.max_depth" if "max_depth" in cfg.dataset else "config.max_depth"
+        raise _err(path, where, f"a distance beyond the minimum depth {index.min_depth_m} m", index.max_depth_m)
 
 
 _CAMERA_KEYS = {

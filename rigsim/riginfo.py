@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import RigConfig
+from .config import COVERAGE_FILE, RigConfig
 from .dataset import DatasetWriter, write_png
 from .erp import ErpGrid
 from .rig import Rig
@@ -186,7 +186,7 @@ def write_masks_folder(cfg: RigConfig, out: str | Path, erp: ErpGrid, distance_m
     writer.write_config()
     masks = writer.write_masks()
     count = camera_coverage(cfg.rig, erp, distance_m).sum(axis=0)
-    cov_path = out / "coverage_erp.png"
+    cov_path = out / COVERAGE_FILE
     write_png(cov_path, coverage_image(count, cfg.rig.num_cameras))
     # Fractions weighted by solid angle: ERP pixels near the poles cover less of the sphere.
     sr = erp.solid_angle_sr()

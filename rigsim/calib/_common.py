@@ -15,7 +15,7 @@ from omnicore.errors import UserError, show
 from omnicore.typed import safe_load_yaml
 
 from ..cameras import CameraError, CameraModel
-from ..config import MAX_IMAGE_SIDE_PX, OCAM_COMPAT_TOL_PX, RigConfig, ocam_compat
+from ..config import MAX_CAMERAS, MAX_IMAGE_SIDE_PX, OCAM_COMPAT_TOL_PX, RigConfig, ocam_compat
 from ..rig import Pose, Rig
 
 MAX_CALIB_BYTES = 1024 * 1024
@@ -23,8 +23,6 @@ MAX_CALIB_BYTES = 1024 * 1024
 is a few kB; Basalt's vignette tables make it tens of kB."""
 MAX_COLMAP_IMAGES_BYTES = 64 * 1024 * 1024
 """Largest COLMAP images.txt read: a reconstruction lists every image with its 2-D points (read line by line)."""
-MAX_CAMERAS = 64
-"""Most cameras accepted in one rig."""
 RIG_FRAMES = ("centroid", "cam0", "file")
 """How the rig frame is chosen on import (docs/rig-contract.md, 'Rigs from calibration tools')."""
 DEFAULT_MAX_FOV_DEG = 220.0

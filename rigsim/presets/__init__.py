@@ -17,10 +17,13 @@ from pathlib import Path
 import numpy as np
 
 from ..cameras import EquidistantCamera
-from ..config import ConfigError, RigConfig, read_config
+from ..config import MAX_CAMERAS, MAX_IMAGE_SIDE_PX, ConfigError, RigConfig, read_config
 from ..rig import Pose, Rig
 
 PRESET_NAMES = ("omnimvs-urban", "itbt", "equidistant-220")
+MIN_RING_RADIUS_M = 0.01
+"""Smallest camera distance from the rig centre of a synthetic ring (1 cm: below it the cameras nearly coincide
+and nothing triangulates)."""
 
 
 def _packaged(name: str) -> RigConfig:
@@ -41,9 +44,20 @@ def equidistant_ring(
 
     The focal length puts the `fov_deg` circle at `fill` times the half image height.
     """
-    if num_cameras < 2:
-        raise ValueError(f"equidistant ring needs at least 2 cameras, got {num_cameras}")
+    if isinstance(num_cameras, bool) or not isinstance(num_cameras, int) or not 2 <= num_cameras <= MAX_CAMERAS:
+        raise ValueError(f"n: an equidistant ring has 2 to {MAX_CAMERAS} cameras, got {num_cameras}")
+    if not (isinstance(fov_deg, int | float) and 0 < fov_deg < 360):
+        raise ValueError(f"fov: expected a full field of view in degrees, in (0, 360), got {fov_deg}")
+    if not (isinstance(min_depth_m, int | float) and math.isfinite(min_depth_m) and min_depth_m > 0):
+        raise ValueError(f"min depth: expected a positive distance in metres, got {min_depth_m}")
+    if not (isinstance(radius_m, int | float) and math.isfinite(radius_m) and radius_m >= MIN_RING_RADIUS_M):
+        raise ValueError(
+            f"radius: expected a camera distance from the rig centre of at least {MIN_RING_RADIUS_M} m "
+            f"(the cameras must not coincide), got {radius_m}"
+        )
     h, w = image_size
+    if not all(isinstance(v, int) and 1 <= v <= MAX_IMAGE_SIDE_PX for v in (h, w)):
+        raise ValueError(f"image size: expected [height, width] of 1 to {MAX_IMAGE_SIDE_PX} pixels, got {image_size}")
     focal = fill * (h / 2) / math.radians(fov_deg / 2)
     cam = EquidistantCamera(
         image_size=(h, w), max_fov_deg=fov_deg, focal_px=focal, principal_point=((w - 1) / 2, (h - 1) / 2)
