@@ -9,7 +9,7 @@ five), written as one JSON and as the Markdown tables of docs/results.md.
 
 A method is `sweep` (the classical baseline), `prior:DIR[,DIR...]` (the blind prior of omnids.prior: the
 per-pixel median GT of those datasets' train split, the same map for every frame; give it the models'
-training data), `midpoint` (the constant index N/2, the network's initial estimate) or a checkpoint path;
+training data; `{family}` in DIR is replaced by the family's name, for a prior per family), `midpoint` (the constant index N/2, the network's initial estimate) or a checkpoint path;
 `@BLOCK` puts a model row into a table block (rows without a block appear in every block). The tables should
 carry the sweep and the prior rows: a model that does not beat the prior has not learnt to read its images. Rerunning resumes: finished predictions and scores are kept (delete a method's folder under
 --out to redo it).
@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
             if not scored.is_file():
                 if not (folder / "prediction.json").is_file():
                     print(f"predict {mname} on {fname}", flush=True)
-                    _predict(spec, data, folder, args.frames)
+                    _predict(spec.replace("{family}", fname), data, folder, args.frames)
                 res = score_predictions(
                     data, folder, frames=args.frames, protocol="full", regions=regions, progress=False
                 )

@@ -1,38 +1,40 @@
 #!/usr/bin/env bash
-# The datasets of docs/results.md: held-out test sets of every family (frames 181-190, seed 1) and the
-# training sets (frames 1-N, seed 1), all with the omnimvs-urban rig at 1/4 scale (192x200 images), 16 spp.
+# The datasets of docs/results.md (version 2, "honest data"): with the current generators every frame is a
+# different layout (things: a crowd in a varying enclosure; house and urban: varying rooms and streets;
+# stress: a layout drawn per frame), images denoised with Open Image Denoise (the default).
+#   held-out sets: frames 901-904 of seed 7 of every family (never used for training or the prior)
+#   training sets: frames 1-N of seed 2 (the prior's training data and the model's)
+# All with the omnimvs-urban rig at 1/4 scale (192x200 images), 16 spp, no per-camera GT maps.
 # Rendering is deterministic (same seed, same bytes) and resumable: rerunning skips finished frames.
-#   bash bench/results_data.sh test            # the six held-out sets (60 frames)
-#   bash bench/results_data.sh train           # the training sets
-# ROOT (default runs/r16) is where the datasets go; JOBS (default 2) the render processes.
+#   bash bench/results_data.sh test            # the six held-out sets (24 frames)
+#   bash bench/results_data.sh train           # the training sets (TRAIN frames each, default 12)
+# ROOT (default runs/honest) is where the datasets go; JOBS (default 1) the render processes; ONLY (e.g.
+# "house stress") limits a run to those families.
 set -euo pipefail
-ROOT=${ROOT:-runs/r16}
-JOBS=${JOBS:-2}
+ROOT=${ROOT:-runs/honest}
+JOBS=${JOBS:-1}
+TRAIN=${TRAIN:-12}
 RIGSIM=${RIGSIM:-.venv/bin/rigsim}
-common=(--rig omnimvs-urban --seed 1 --scale 0.25 --spp 16 --jobs "$JOBS" --no-fisheye-gt)
-render() {  # name frames scene [params...]; the test frames 181-190 are always in --frames
-    local name=$1 frames=$2 scene=$3; shift 3
+ONLY=${ONLY:-}
+common=(--rig omnimvs-urban --scale 0.25 --spp 16 --jobs "$JOBS" --no-fisheye-gt)
+render() {  # split name seed frames test-frames scene [params...]
+    local split=$1 name=$2 seed=$3 frames=$4 test=$5 scene=$6; shift 6
+    if [ -n "$ONLY" ] && [[ " $ONLY " != *" $name "* ]]; then return 0; fi
     local params=()
     for kv in "$@"; do params+=(--param "$kv"); done
-    nice -n 5 "$RIGSIM" render --scene "$scene" "${params[@]}" --frames "${frames:+$frames,}181-190" --test-frames 181-190 \
-        --out "$ROOT/$name" "${common[@]}"
+    nice -n 10 "$RIGSIM" render --scene "$scene" "${params[@]}" --frames "$frames" --test-frames "$test" \
+        --seed "$seed" --out "$ROOT/$split/$name" "${common[@]}"
+}
+families() {  # split seed frames test-frames
+    render "$1" things "$2" "$3" "$4" things
+    render "$1" house "$2" "$3" "$4" house
+    render "$1" urban-sunny "$2" "$3" "$4" urban weather=sunny
+    render "$1" urban-cloudy "$2" "$3" "$4" urban weather=cloudy
+    render "$1" urban-sunset "$2" "$3" "$4" urban weather=sunset
+    render "$1" stress "$2" "$3" "$4" stress
 }
 case ${1:-} in
-  test)
-    render things "" things
-    render house "" house
-    render urban-sunny "" urban weather=sunny
-    render urban-cloudy "" urban weather=cloudy
-    render urban-sunset "" urban weather=sunset
-    render stress "" stress faces_object_distance_m=2.0
-    ;;
-  train)
-    render house "${HOUSE:-1-40}" house
-    render urban-sunny "${SUNNY:-1-40}" urban weather=sunny
-    render things "${THINGS:-1-40}" things
-    render urban-cloudy "${CLOUDY:-1-20}" urban weather=cloudy
-    render urban-sunset "${SUNSET:-1-20}" urban weather=sunset
-    render stress "${STRESS:-1-20}" stress faces_object_distance_m=2.0
-    ;;
+  test) families test 7 901-904 901-904 ;;
+  train) families train 2 "1-$TRAIN" "$TRAIN" ;;
   *) echo "usage: bash bench/results_data.sh test|train" >&2; exit 2 ;;
 esac
