@@ -640,3 +640,138 @@ def test_rig_export_refusals(tmp_path, user_error):
     src.write_text(KALIBR_OK)
     user_error(main, ["rig", "import", src, "--format", "kalibr", "--out", existing], names=[str(existing), "--force"])
     assert existing.read_text() == "mine" and not out.exists()
+
+
+# -- issue 28: every configured name is a file of its own kind; sizes bounded up front -----------------------
+NAME_CASES = [
+    ("mask-is-config", _cam(1, invalid_mask="config.yaml"), ["cameras[1].invalid_mask", "dataset's config"]),
+    ("mask-is-an-image", _cam(invalid_mask="cam1/0001.png"), ["cameras[0].invalid_mask", "dataset.img_fmt"]),
+    ("mask-is-an-image-spelt-oddly", _cam(invalid_mask="./cam3//00042.png"), ["cameras[0].invalid_mask", "img_fmt"]),
+    ("mask-is-a-gt-file", _cam(2, invalid_mask="omnidepth_gt_640/00001.tiff"), ["cameras[2]", "gt_depth_fmt"]),
+    ("mask-is-a-frame-record", _cam(invalid_mask="rigsim_gt/frames/00001.json"), ["cameras[0]", "rigsim_gt"]),
+    ("mask-is-the-split-file", _cam(3, invalid_mask="splits.yaml"), ["cameras[3].invalid_mask", "split file"]),
+    ("mask-of-another-camera", _cam(2, invalid_mask="mask1.png"), ["cameras[2].invalid_mask", "cameras[0]"]),
+    ("mask-is-an-image-folder", _cam(invalid_mask="cam2"), ["cameras[0].invalid_mask", "folder"]),
+    ("mask-is-a-lookup-table", _cam(invalid_mask="lt_(1,2,3).hwd"), ["cameras[0].invalid_mask", "lut_fmt"]),
+    ("img-fmt-writes-gt-files", _dataset(img_fmt="omnidepth_gt_%d/%05d.tiff"), ["dataset.gt_depth_fmt", "img_fmt"]),
+    (
+        "img-fmt-writes-a-mask",
+        lambda d: (_dataset(img_fmt="m%d_%d.png")(d), _cam(2, invalid_mask="m3_7.png")(d)),
+        ["cameras[2].invalid_mask", "'m3_7.png'", "dataset.img_fmt"],
+    ),
+    ("img-fmt-into-rigsim-gt", _dataset(img_fmt="rigsim_gt/cam%d/%d.png"), ["dataset.img_fmt", "rigsim_gt"]),
+    ("img-fmt-inside-a-mask", _dataset(img_fmt="mask1.png/%d_%d.png"), ["cameras[0].invalid_mask", "folder"]),
+    ("gt-fmt-writes-images", _dataset(gt_depth_fmt="cam%d/%04d.png"), ["dataset.gt_depth_fmt", "img_fmt"]),
+]
+
+
+@pytest.mark.parametrize("edit, names", [c[1:] for c in NAME_CASES], ids=[c[0] for c in NAME_CASES])
+def test_configured_names_must_not_overwrite_the_datasets_own_files(tmp_path, user_error, edit, names):
+    """Used to overwrite config.yaml, an image, a GT file, a frame record or another mask, rc 0. The user's files
+    already in --out stay byte for byte (even with --force)."""
+    cfg = _write_config(tmp_path, edit)
+    out = tmp_path / "out"
+    mine = {"config.yaml": b"a config", "cam1/0001.png": b"an image", "splits.yaml": b"splits", "mask1.png": b"m"}
+    for rel, data in mine.items():
+        (out / rel).parent.mkdir(parents=True, exist_ok=True)
+        (out / rel).write_bytes(data)
+    user_error(main, ["info", cfg], names=[str(cfg), *names])
+    user_error(main, ["masks", cfg, "--out", out, "--force"], names=[str(cfg), *names])
+    assert {rel: (out / rel).read_bytes() for rel in mine} == mine
+
+
+def test_configured_names_render_refusal(tmp_path, user_error):
+    cfg = _write_config(tmp_path, _cam(1, invalid_mask="cam2/00001.png"))
+    user_error(
+        main,
+        [*RENDER, "--rig", cfg, "--frames", "1", "--out", tmp_path / "out"],
+        names=[str(cfg), "cameras[1].invalid_mask", "dataset.img_fmt"],
+    )
+
+
+def test_distinct_names_control_cases_read():
+    """The checks refuse collisions only: a valid config with unusual but distinct names reads."""
+    from rigsim.config import parse_config
+
+    for edit in [
+        _dataset(img_fmt="config.yam%dl%d"),
+        _dataset(img_fmt="mask%d.png%d"),  # 'mask1.png1': never a mask
+        _dataset(img_fmt="c%4d/%d.png"),
+        _cam(invalid_mask="masks/front.png"),
+    ]:
+        data = _base()
+        edit(data)
+        parse_config(data, "config.yaml")
+
+
+SIZE_CASES = [
+    ("img-fmt-huge-width", _dataset(img_fmt="cam%d/%0300000000d.png"), ["dataset.img_fmt", "20 digits"]),
+    ("img-fmt-long-name", _dataset(img_fmt="cam%d/" + "x" * 250 + "%04d.png"), ["dataset.img_fmt", "255 bytes"]),
+    ("img-fmt-long-path", _dataset(img_fmt="cam%d/" + "d/" * 2100 + "%04d.png"), ["dataset.img_fmt", "4096"]),
+    ("mask-long-name", _cam(invalid_mask="m" * 300 + ".png"), ["cameras[0].invalid_mask", "255 bytes"]),
+    ("num-invdepth-zero", _dataset(num_invdepth=0), ["dataset.num_invdepth", "1024"]),
+    ("num-invdepth-one", _set("config.num_invdepth", 1), ["config.num_invdepth", "[2, 1024]"]),
+    ("num-invdepth-1e9-string", _dataset(num_invdepth="1e9"), ["dataset.num_invdepth", "integer"]),
+    ("num-invdepth-fraction", _dataset(num_invdepth=192.5), ["dataset.num_invdepth", "integer"]),
+    ("max-depth-below-min-depth", _dataset(max_depth=0.5), ["dataset.max_depth", "1.65"]),
+    ("cameras-too-many", lambda d: d.update(cameras=d["cameras"] * 17), ["cameras", "at most 64"]),
+]
+
+
+@pytest.mark.parametrize("edit, names", [c[1:] for c in SIZE_CASES], ids=[c[0] for c in SIZE_CASES])
+def test_sizes_refused_when_the_config_is_read(tmp_path, user_error, edit, names):
+    cfg = _write_config(tmp_path, edit)
+    user_error(main, ["info", cfg], names=[str(cfg), *names])
+    user_error(main, ["masks", cfg, "--out", tmp_path / "out"], names=[str(cfg), *names])
+
+
+@pytest.mark.parametrize(
+    "edit, field",
+    [
+        (_dataset(img_fmt="cam%d/%0300000000d.png"), "dataset.img_fmt"),
+        (_dataset(num_invdepth=1_000_000_000), "dataset.num_invdepth"),
+    ],
+    ids=["width-300-million", "num-invdepth-1e9"],
+)
+def test_huge_sizes_refused_in_bounded_memory(tmp_path, edit, field):
+    """A 300-million-digit field width or 1e9 hypotheses used to hang or exhaust memory: refused under a 6 GiB
+    address-space limit (tests/support/_hostile.py), exit 2, one line."""
+    from tests.support._hostile import run_cli_bounded
+
+    cfg = _write_config(tmp_path, edit)
+    rc, _, err = run_cli_bounded("omnirig.cli.rigsim", ["info", cfg])
+    assert rc == 2 and field in err and "Traceback" not in err, err
+    assert len([ln for ln in err.splitlines() if ln.strip()]) == 1, err
+
+
+# -- rigsim study: rig specifications and options refused before anything is written --------------------------
+STUDY = ["study", "--scene", "analytic", "--frames", "1", "--no-progress"]
+STUDY_CASES = [
+    ("ring-n-1e9", ["--rig", "ring:n=1e9"], ["ring:n=1e9", "integer"]),
+    ("ring-n-billion", ["--rig", "ring:n=1000000000"], ["ring:n=1000000000", "2 to 64"]),
+    ("ring-n-1000", ["--rig", "ring:n=1000"], ["ring:n=1000", "2 to 64"]),
+    ("ring-fov-zero", ["--rig", "ring:n=3,fov=0"], ["fov", "(0, 360)"]),
+    ("ring-fov-nan", ["--rig", "ring:n=3,fov=nan"], ["fov", "finite"]),
+    ("ring-radius-zero", ["--rig", "ring:n=3,radius=0"], ["radius", "0.01 m"]),
+    ("ring-radius-outside-min-depth", ["--rig", "ring:n=3,radius=2"], ["ring:n=3,radius=2", "min depth 1.65"]),
+    ("b2b-separation-1e9", ["--rig", "back-to-back:separation=1e9"], ["separation", "1.65"]),
+    ("b2b-separation-zero", ["--rig", "back-to-back:separation=0"], ["separation", "0.01 m"]),
+    ("b2b-fov-zero", ["--rig", "back-to-back:fov=0"], ["back-to-back:fov=0", "fov"]),
+    ("preset-fov-zero", ["--rig", "omnimvs-urban:fov=0"], ["omnimvs-urban:fov=0", "fov"]),
+    ("seed-negative", ["--rig", "ring:n=3", "--seed", "-1"], ["--seed"]),
+    ("spp-zero", ["--rig", "ring:n=3", "--spp", "0"], ["--spp", "spp"]),
+    ("jobs-zero", ["--rig", "ring:n=3", "--jobs", "0"], ["--jobs"]),
+]
+
+
+@pytest.mark.parametrize("extra, names", [c[1:] for c in STUDY_CASES], ids=[c[0] for c in STUDY_CASES])
+def test_bad_study_rigs_and_options(tmp_path, user_error, extra, names):
+    user_error(main, [*STUDY, *extra, "--out", tmp_path / "study"], names=names)
+    assert not (tmp_path / "study").exists()
+
+
+def test_study_out_that_is_a_file(tmp_path, user_error):
+    f = tmp_path / "notes.txt"
+    f.write_text("mine")
+    user_error(main, [*STUDY, "--rig", "ring:n=3", "--out", f], names=[str(f), "is a file"])
+    assert f.read_text() == "mine"
