@@ -135,6 +135,50 @@ def crop_window(cam, size_px: int) -> tuple[int, int]:
     return min(max(x0, 0), w - size_px), min(max(y0, 0), h - size_px)
 
 
+def markdown_table(rows: list[dict], real: dict[str, float], d: int, p: int, spp_list: str) -> str:
+    """The docs table: one row per family (default spp `d`, plain spp `p`), then the real frames."""
+    sunny = next((v for k, v in real.items() if "sunny" in k), None)
+    lines = [
+        f"| family | PSNR {d} spp plain (dB) | PSNR {d} spp + OIDN (dB) | PSNR {p} spp plain (dB) | noise {d} spp plain "
+        f"| noise {d} spp + OIDN | noise + OIDN / real Sunny | CPU s {d} spp plain | CPU s {d} spp + OIDN (OIDN) "
+        f"| spp + OIDN reaching plain {p} spp | its CPU time / plain {p} spp's |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        r = row["runs"]
+        a, b, c = r[f"none@{d}"], r[f"oidn@{d}"], row["plain"]
+        ratio = f"{b['noise'] / sunny:.2f}" if sunny else "n/a"
+        reach = row["reach_plain"]
+        reach_ratio = f"{reach['ratio']:.2f}" if reach else "-"
+        cpu_b = b["radiance_cpu_seconds"] + b["denoise_cpu_seconds"]
+        lines.append(
+            f"| {row['family']} | {a['psnr_db']:.1f} | {b['psnr_db']:.1f} | {c['psnr_db']:.1f} | {a['noise']:.1f} "
+            f"| {b['noise']:.1f} | {ratio} | {a['radiance_cpu_seconds']:.1f} | {cpu_b:.1f} "
+            f"({b['denoise_cpu_seconds']:.1f}) | {reach['spp'] if reach else 'none of ' + spp_list} | {reach_ratio} |"
+        )
+    for k, v in real.items():
+        ratio = f"{v / sunny:.2f}" if sunny else "n/a"
+        lines.append(f"| real frame: {Path(k).name} | | | | {v:.1f} | | {ratio} | | | | |")
+    return "\n".join(lines) + "\n"
+
+
+def merge(jsons: list[Path], crop_pngs: list[Path], md_out: Path | None, crops_out: Path | None) -> str:
+    """Join the outputs of runs over parts of the families (run side by side: same numbers, less wall time)."""
+    from omnicore.files import atomic_write_bytes
+    from rigsim.dataset import encode_png, read_png
+
+    docs = [json.loads(Path(j).read_text()) for j in jsons]
+    rows = [r for doc in docs for r in doc["families"]]
+    real = {k: v for doc in docs for k, v in doc["real"].items()}
+    m = docs[0]["meta"]
+    md = markdown_table(rows, real, m["default_spp"], m["plain_spp"], m["spp"])
+    if md_out:
+        atomic_write_bytes(md_out, md.encode())
+    if crops_out:
+        atomic_write_bytes(crops_out, encode_png(np.concatenate([read_png(c) for c in crop_pngs], axis=0)))
+    return md
+
+
 # --------------------------------------------------------------------------------------------------
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -150,7 +194,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--md", type=Path, help="write the markdown table here")
     ap.add_argument("--json", type=Path, help="write every number here")
     ap.add_argument("--crops", type=Path, help="write the side-by-side crops (PNG) here")
+    ap.add_argument("--merge", nargs="+", type=Path, help="render nothing: join these --json outputs into --md")
+    ap.add_argument("--merge-crops", nargs="*", type=Path, default=[], help="with --merge: crop PNGs to stack")
     args = ap.parse_args(argv)
+    if args.merge:
+        print(merge(args.merge, args.merge_crops, args.md, args.crops))
+        return 0
 
     from tqdm import tqdm
 
@@ -253,36 +302,16 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(row)
         tqdm.write(json.dumps({k: v for k, v in row.items() if k != "runs"} | {"runs": row["runs"]}), file=sys.stderr)
 
-    sunny = next((v for k, v in real.items() if "sunny" in k), None)
-    d, p = args.default_spp, args.plain_spp
-    lines = [
-        f"| family | PSNR {d} spp plain (dB) | PSNR {d} spp + OIDN (dB) | PSNR {p} spp plain (dB) | noise {d} spp plain "
-        f"| noise {d} spp + OIDN | noise + OIDN / real Sunny | CPU s {d} spp plain | CPU s {d} spp + OIDN (OIDN) "
-        f"| spp + OIDN reaching plain {p} spp | its CPU time / plain {p} spp's |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for row in rows:
-        r = row["runs"]
-        a, b, c = r[f"none@{d}"], r[f"oidn@{d}"], row["plain"]
-        ratio = f"{b['noise'] / sunny:.2f}" if sunny else "n/a"
-        reach = row["reach_plain"]
-        reach_ratio = f"{reach['ratio']:.2f}" if reach else "-"
-        cpu_b = b["radiance_cpu_seconds"] + b["denoise_cpu_seconds"]
-        lines.append(
-            f"| {row['family']} | {a['psnr_db']:.1f} | {b['psnr_db']:.1f} | {c['psnr_db']:.1f} | {a['noise']:.1f} "
-            f"| {b['noise']:.1f} | {ratio} | {a['radiance_cpu_seconds']:.1f} | {cpu_b:.1f} "
-            f"({b['denoise_cpu_seconds']:.1f}) | {reach['spp'] if reach else 'none of ' + args.spp} | {reach_ratio} |"
-        )
-    for k, v in real.items():
-        ratio = f"{v / sunny:.2f}" if sunny else "n/a"
-        lines.append(f"| real frame: {Path(k).name} | | | | {v:.1f} | | {ratio} | | | | |")
-    md = "\n".join(lines) + "\n"
+    md = markdown_table(rows, real, args.default_spp, args.plain_spp, args.spp)
     print(md)
     meta = {
         "scale": args.scale,
         "seed": args.seed,
         "ref_spp": args.ref_spp,
         "windows": [[k + 1, w[1].start, w[0].start, args.crop] for k, w in zip(ref_cams, wins)],
+        "default_spp": args.default_spp,
+        "plain_spp": args.plain_spp,
+        "spp": args.spp,
         "variant": mi.variant(),
         "threads": __import__("drjit").thread_count(),
         "load": os.getloadavg()[0],
