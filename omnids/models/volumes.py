@@ -96,7 +96,7 @@ class FeatureSweep(nn.Module):
         # (the same bilinear weights for all of them); (N, B*C, D*h, w).
         per_camera = features.transpose(0, 1).reshape(n, b * c, hf, wf)
         grid = self.grid.view(n, d * h, w, 2)
-        if per_camera.requires_grad and per_camera.device.type == "cpu":
+        if per_camera.requires_grad and per_camera.device.type == "cpu" and not torch.compiler.is_exporting():
             # the same values; the features' gradient by the sparse adjoint (5-6x faster than grid_sample's
             # scatter-based backward on CPU, docs/perf/model.md)
             vol = _SweepSample.apply(per_camera, grid, self.adjoints((hf, wf), per_camera.device))
