@@ -63,7 +63,7 @@ from benchmark.degradation import (
     relative_degradation,
 )
 from benchmark.metrics import FULL_METRICS, LEGACY_METRICS
-from omnicore.errors import UnsafePathError, UserError
+from omnicore.errors import UnsafePathError, UserError, show
 from omnicore.files import atomic_write_bytes
 from omnicore.typed import from_mapping, to_plain
 from rigsim.config import write_config
@@ -319,6 +319,20 @@ def cell_id(name: str, severity: int) -> str:
     return f"{name}/s{severity}"
 
 
+def remove_cell_temporaries(dst: Path) -> list[Path]:
+    """Delete the temporary files (`.NAME.*.tmp` of omnicore.files.atomic_write_bytes) that a run killed while
+    it built this cell left behind (SIGKILL, power loss: Ctrl-C and SIGTERM remove their own). Only the cell's
+    folder, which only this runner writes, and only before the cell is rebuilt."""
+    if not dst.is_dir():
+        return []
+    stale = [p for p in dst.rglob(".*.tmp") if p.is_file() and not p.is_symlink()]
+    for p in stale:
+        p.unlink(missing_ok=True)
+    if stale:
+        log.info("%s: removed %d temporary file(s) left by an interrupted run", dst, len(stale))
+    return stale
+
+
 def ensure_cell(
     ds: OmniMVSDataset, out: Path, name: str, severity: int, frames: list[int], cfg: RobustnessConfig, clean_fp: str
 ) -> Path | None:
@@ -340,6 +354,7 @@ def ensure_cell(
     if cfg.report_only:
         return None
     t0 = time.perf_counter()
+    remove_cell_temporaries(dst)
     if name in RENDERED:
         build_drift_cell(ds, dst, _inside(out, out / "render" / name / f"s{severity}"), severity, frames, cfg)
     else:
@@ -852,10 +867,41 @@ def config_from_args(args: argparse.Namespace) -> RobustnessConfig:
     return from_mapping(RobustnessConfig, data, source="command line")
 
 
+def check_options(args: argparse.Namespace) -> None:
+    """--out, --seed and --device, refused with one line before the dataset is opened or anything written."""
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise RobustnessError(f"--out {out}: is a file; give a folder (everything is written below it)")
+    if not 0 <= args.seed < 2**63:
+        raise RobustnessError(f"--seed: expected an integer in [0, 2**63), got {args.seed}")
+    check_device(args.device)
+
+
+def check_device(name: str) -> None:
+    """A torch device this machine has: 'cpu', or 'cuda' / 'cuda:N' where a CUDA GPU N is usable."""
+    import torch
+
+    try:
+        dev = torch.device(name)
+    except (RuntimeError, ValueError):
+        raise RobustnessError(f"--device {show(name)}: expected cpu, cuda or cuda:N") from None
+    if dev.type == "cpu":
+        return
+    if dev.type != "cuda":
+        raise RobustnessError(f"--device {show(name)}: expected cpu, cuda or cuda:N (the methods run on these)")
+    if not torch.cuda.is_available():
+        raise RobustnessError(f"--device {show(name)}: no usable CUDA GPU on this machine; use --device cpu")
+    if dev.index is not None and dev.index >= torch.cuda.device_count():
+        raise RobustnessError(
+            f"--device {show(name)}: this machine has {torch.cuda.device_count()} CUDA GPU(s), numbered from 0"
+        )
+
+
 def run(args: argparse.Namespace) -> int:
     """Run a parsed `robustness` command (0 when done). Bad input raises a UserError and Ctrl-C a
     KeyboardInterrupt: the calling CLI (`omnibench`, or `workflow_main`) turns them into exit 2 / 130;
     finished cells are kept and a rerun resumes."""
+    check_options(args)
     cfg = config_from_args(args)
     doc = run_robustness(cfg)
     print(headline(doc))

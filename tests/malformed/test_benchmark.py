@@ -292,3 +292,77 @@ def test_damaged_history_database(ws, tmp_path, user_error, capsys, monkeypatch,
 def test_bad_tag_is_refused(ws, tmp_path, user_error):
     db = f"sqlite:///{tmp_path / 'db' / 'h.sqlite'}"
     user_error(main, ["record", ws["full"], "--db", db, "--tag", "a\x1b[2Jb"], names=("--tag",), may_write=("db",))
+
+
+def test_report_refuses_a_bad_dataset_or_predictions_folder(ws, tmp_path, user_error):
+    """A --dataset or --pred the user names must exist: a report without frame images and exit 0 hid the typo."""
+    user_error(
+        main, ["report", ws["full"], "--out", tmp_path / "r", "--dataset", tmp_path / "nope"], names=("nope", "dataset")
+    )
+    user_error(
+        main, ["report", ws["full"], "--out", tmp_path / "r", "--pred", tmp_path / "gone"], names=("gone", "--pred")
+    )
+
+
+def test_report_history_command_is_shell_quoted(ws, tmp_path):
+    """The copy-paste history command of the report survives a database path with spaces and shell characters."""
+    import shlex
+
+    from benchmark.report import history_section
+    from benchmark.results import Results
+
+    folder = tmp_path / "my db; echo PWNED $(id)"
+    folder.mkdir()
+    url = f"sqlite:///{folder / 'h.sqlite'}"
+    assert main(["record", str(ws["full"]), "--db", url]) == 0
+    section = history_section(Results.read(ws["full"]), ws["full"].read_bytes(), url)
+    assert section is not None
+    argv = shlex.split(section["command"])
+    assert argv[:4] == ["omnibench", "history", "--db", url]
+    assert argv[-2:] == ["--metric", "MAE"]
+
+
+# -- issue 28: `omnibench robustness` options refused before anything is written; temporaries of a killed cell --
+@pytest.mark.parametrize(
+    "extra, names",
+    [
+        (["--seed", "-1"], ["--seed"]),
+        (["--device", "bogus"], ["--device", "bogus"]),
+        (["--device", "cuda:7"], ["--device", "cuda:7"]),
+    ],
+    ids=["seed-negative", "device-bogus", "device-cuda-7"],
+)
+def test_robustness_options(tmp_path, user_error, extra, names):
+    import torch
+
+    if "cuda:7" in extra and torch.cuda.device_count() > 7:
+        pytest.skip("this machine has a CUDA GPU 7")
+    argv = ["robustness", "--dataset", tmp_path / "ds", "--method", "sweep", "--no-progress"]
+    user_error(main, [*argv, *extra, "--out", tmp_path / "rob"], names=names)
+    assert not (tmp_path / "rob").exists()
+
+
+def test_robustness_out_that_is_a_file(tmp_path, user_error):
+    f = tmp_path / "notes.txt"
+    f.write_text("mine")
+    argv = ["robustness", "--dataset", tmp_path / "ds", "--method", "sweep", "--out", f]
+    user_error(main, argv, names=[str(f), "is a file"])
+    assert f.read_text() == "mine"
+
+
+def test_temporaries_of_a_killed_cell_are_removed_before_it_is_rebuilt(tmp_path):
+    """A run killed (SIGKILL) while it wrote a cell leaves `.NAME.*.tmp` files of atomic_write_bytes; the next
+    build of that cell deletes them (and nothing else)."""
+    from omnirig.robustness import remove_cell_temporaries
+
+    cell = tmp_path / "data" / "noise" / "s3"
+    (cell / "cam1").mkdir(parents=True)
+    stale = [cell / "cam1" / ".0001.png.k2j3h.tmp", cell / ".config.yaml.x1.tmp"]
+    for p in stale:
+        p.write_bytes(b"half")
+    kept = [cell / "cam1" / "0001.png", cell / "notes.tmp"]
+    for p in kept:
+        p.write_bytes(b"whole")
+    assert sorted(remove_cell_temporaries(cell)) == sorted(stale)
+    assert all(p.exists() for p in kept) and not any(p.exists() for p in stale)
+    assert remove_cell_temporaries(tmp_path / "missing") == []

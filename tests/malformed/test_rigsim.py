@@ -736,7 +736,7 @@ def test_sizes_refused_when_the_config_is_read(tmp_path, user_error, edit, names
 def test_huge_sizes_refused_in_bounded_memory(tmp_path, edit, field):
     """A 300-million-digit field width or 1e9 hypotheses used to hang or exhaust memory: refused under a 6 GiB
     address-space limit (tests/support/_hostile.py), exit 2, one line."""
-    from tests.support._hostile import run_cli_bounded
+    from _hostile import run_cli_bounded
 
     cfg = _write_config(tmp_path, edit)
     rc, _, err = run_cli_bounded("omnirig.cli.rigsim", ["info", cfg])
