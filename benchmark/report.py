@@ -15,6 +15,7 @@ The page machinery (one Jinja2 environment, base template, number format, figure
 from __future__ import annotations
 
 import os
+import shlex
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -394,7 +395,10 @@ def history_section(res: Results, results_bytes: bytes | None, db: str | None) -
             "chart": png_uri(trend_png(rows, highlight=ids[-1], width_in=11)),
             "text": f"This run is run #{ids[-1]} of {len(rows)} recorded {res.protocol}-protocol run(s) on "
             f"{res.dataset.get('name')} in {h.url}.",
-            "command": f"omnibench history --db {h.url} --dataset {res.dataset.get('name')} --metric MAE",
+            "command": shlex.join(  # copy-paste safe whatever the URL or dataset name holds
+                ["omnibench", "history", "--db", str(h.url), "--dataset", str(res.dataset.get("name"))]
+                + ["--metric", "MAE"]
+            ),
         }
 
 

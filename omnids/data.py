@@ -141,7 +141,11 @@ class OmniFrames(Dataset):
         image_scale: float = 1.0,
         with_intensities: bool = False,
         cache_mb: float = 0.0,
+        read_gt: bool = True,
     ) -> None:
+        # read_gt False: the GT is never opened (prediction needs none: a damaged or odd GT must not stop it);
+        # every sample then carries an empty GT (nothing valid)
+        self.read_gt = bool(read_gt)
         self.ds = OmniMVSDataset.open(root)
         self.frames = (
             list(frames) if isinstance(frames, Sequence) and not isinstance(frames, str) else self.ds.frames(frames)
@@ -250,10 +254,10 @@ class OmniFrames(Dataset):
         rng = np.random.default_rng([self.seed, *draw]) if self.augment.enabled else None
         images, intensities = self._load(frame, rng)
         h, w = self.erp.shape
-        gt_width = self._gt_width(frame)
+        gt_width = self._gt_width(frame) if self.read_gt else None
         if gt_width is not None:
             g, valid = self._cached(("gt", frame), lambda: self.gt_on_grid(frame, gt_width))
-        elif self.require_gt:
+        elif self.require_gt and self.read_gt:
             raise DatasetError(f"{self.ds.gt_path(frame, LEGACY_GRID.width)}: no ground truth for frame {frame}")
         else:
             g, valid = np.zeros((h, w), np.float32), np.zeros((h, w), bool)

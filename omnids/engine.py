@@ -536,6 +536,11 @@ def _train(
                 "changed); an exact resume needs the same settings (only "
                 f"{' and '.join('train.' + k for k in RESUME_MAY_CHANGE)} may change)"
             )
+        if ckpt["step"] > cfg.steps:  # checked against the run being resumed, not only the file's own record
+            raise CheckpointError(
+                f"{last}: field 'step': {ckpt['step']} is beyond the {cfg.steps} steps of the run being resumed "
+                "(train.steps); not a checkpoint of this run"
+            )
         check_state_dict(last, "model", ckpt["model"], module.state_dict())
         module.load_state_dict(ckpt["model"])
         try:

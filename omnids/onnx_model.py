@@ -624,6 +624,7 @@ def onnx_frames(info: OnnxModelInfo, data: str, frames) -> Any:
         require_gt=False,
         image_scale=info.contract.image_scale,
         with_intensities=info.contract.input_norm == "unit" or "intensities" in info.inputs,
+        read_gt=False,  # prediction never needs the GT
     )
 
 

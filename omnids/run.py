@@ -511,7 +511,7 @@ def run_predict(
         scale = image_scale or 1.0
         # RomniStereo's inner grid (80x320, +-45 deg), resampled to the reference grid when written
         erp = ErpGrid.parse((sweep_overrides or {}).pop("grid", "80x320@45"))
-        frames_ds = OmniFrames(data, frames_sel, erp=erp, require_gt=False, image_scale=scale)
+        frames_ds = OmniFrames(data, frames_sel, erp=erp, require_gt=False, image_scale=scale, read_gt=False)
         scfg = SweepConfig.from_mapping(sweep_overrides or {}, source="sweep options")
         predictor = sweep_predictor(frames_ds.rig, erp, frames_ds.index, scfg, device)
         record = {"method": "sweep", "sweep_config": dataclasses.asdict(scfg), "image_scale": scale}
@@ -534,6 +534,7 @@ def run_predict(
             require_gt=False,
             image_scale=m.input.image_scale,
             with_intensities=m.dino_reads_intensities,
+            read_gt=False,  # prediction never needs the GT
         )
         predictor = model_predictor(model, device, iters, frames_ds.index.num_invdepth)
         record = {
@@ -635,8 +636,9 @@ def run_eval(data: str, out: str, protocol: str = "full", look_away: bool = Fals
     ds = OmniMVSDataset.open(data)
     check_prediction_out(ds, out_p)  # results.json must not land in the dataset either
     progress = predict_kwargs.get("progress", True)
+    selection = predict_kwargs.get("frames") or ("test" if "test" in ds.splits() else None)
+    ds.check_gt(ds.frames(selection))  # every frame is scored: missing GT is refused before predicting any
     if look_away:  # checked before the first run
-        selection = predict_kwargs.get("frames") or ("test" if "test" in ds.splits() else None)
         _check_look_away_frames(data, selection, ds.frames(selection))
     summary = run_predict(data, str(out_p / "predictions"), **predict_kwargs)
     res = score_predictions(data, out_p / "predictions", frames=summary.frames, protocol=protocol, progress=progress)

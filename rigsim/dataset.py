@@ -475,6 +475,21 @@ class OmniMVSDataset:
     def has_gt(self, frame: int, erp_width: int = ERP_PRESETS["legacy"].width) -> bool:
         return self.gt_path(frame, erp_width).is_file()
 
+    def check_gt(self, frames: list[int], erp_width: int | None = None) -> None:
+        """Refuse, before any work, frames whose GT file is missing (`omnids eval` scores every frame it
+        predicts). erp_width: the GT folder's width; default the recorded GT grid's, else the legacy 640."""
+        if erp_width is None:
+            recorded = self.recorded_gt_grid()
+            erp_width = recorded.width if recorded is not None else ERP_PRESETS["legacy"].width
+        missing = [f for f in frames if not self.has_gt(f, erp_width)]
+        if missing:
+            shown = _ranges(missing)
+            listed = ",".join(shown[:5]) + (",..." if len(shown) > 5 else "")
+            raise DatasetError(
+                f"{self.gt_path(missing[0], erp_width)}: ground truth missing for {len(missing)} of {len(frames)} "
+                f"frame(s) ({listed}); give --frames that have GT, or use `omnids predict` (it needs none)"
+            )
+
     def read_gt_invdepth(self, frame: int, erp_width: int = ERP_PRESETS["legacy"].width) -> np.ndarray:
         """Raw GT inverse depth (1/m), float32 (H_gt, W); uncropped."""
         p = self.gt_path(frame, erp_width)

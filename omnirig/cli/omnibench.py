@@ -317,9 +317,15 @@ def _compare(a: argparse.Namespace) -> int:
 def _report(a: argparse.Namespace) -> int:
     from benchmark.report import build_report
     from benchmark.results import Results
-    from rigsim.dataset import parse_frame_spec
+    from rigsim.dataset import DatasetError, parse_frame_spec
 
     res = Results.read(a.results)
+    if a.dataset:  # named by the user: a bad folder is an error, not a report without frame images
+        from rigsim.dataset import OmniMVSDataset
+
+        OmniMVSDataset.open(a.dataset)
+    if a.pred and not Path(a.pred).is_dir():
+        raise DatasetError(f"--pred {a.pred}: not a folder of predictions")
     frames = parse_frame_spec(a.frames) if a.frames else None
     baseline = Results.read(a.baseline) if a.baseline else None
     path = build_report(

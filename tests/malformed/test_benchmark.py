@@ -306,8 +306,10 @@ def test_report_refuses_a_bad_dataset_or_predictions_folder(ws, tmp_path, user_e
 
 def test_report_history_command_is_shell_quoted(ws, tmp_path):
     """The copy-paste history command of the report survives a database path with spaces and shell characters."""
+    import hashlib
     import shlex
 
+    from benchmark.history import History
     from benchmark.report import history_section
     from benchmark.results import Results
 
@@ -318,8 +320,9 @@ def test_report_history_command_is_shell_quoted(ws, tmp_path):
     section = history_section(Results.read(ws["full"]), ws["full"].read_bytes(), url)
     assert section is not None
     argv = shlex.split(section["command"])
-    assert argv[:4] == ["omnibench", "history", "--db", url]
-    assert argv[-2:] == ["--metric", "MAE"]
+    assert argv[:3] == ["omnibench", "history", "--db"] and argv[-2:] == ["--metric", "MAE"] and len(argv) == 8
+    with History(argv[3], create=False) as h:  # the quoted --db opens the database that holds the run
+        assert h.find(hashlib.sha256(ws["full"].read_bytes()).hexdigest())
 
 
 # -- issue 28: `omnibench robustness` options refused before anything is written; temporaries of a killed cell --

@@ -5,15 +5,18 @@ exit status 2 and one line naming the file and the field, no traceback, and noth
 from __future__ import annotations
 
 import pickle
+import shutil
 from pathlib import Path
 
 import pytest
 import torch
 from _training_support import make_toy_dataset
 
+from omnicore import typed
 from omnids import factory
 from omnids.checkpoint import save_checkpoint
 from omnids.config import load_config
+from omnids.run import load_run_config
 from omnirig.cli.omnids import main
 
 # a CNN-only tiny model for the 96x100 images of the toy dataset (no DINO stream: fast to build)
@@ -357,3 +360,52 @@ def test_latency_refuses_bad_options(good, user_error):
     _, path, _ = good
     user_error(main, ["latency", "--checkpoint", path, "--rig", "omnimvs-urban", "--runs", "0"], names=("--runs",))
     user_error(main, ["latency", "--config", "tiny", "model.update.iters=0.5"], names=("model.update.iters",))
+
+
+def test_train_resume_checks_the_step_against_the_run_being_resumed(good, tmp_path, user_error):
+    """A last.pt whose own record does not bound its step (steps stored as a float) is still refused: its step is
+    checked against the steps of the run being resumed."""
+    root, _, _ = good
+    run = tmp_path / "run"
+    run.mkdir()
+    overrides = [*TINY, "train.steps=3"]
+    train_config = typed.to_plain(load_run_config("tiny", overrides).train)
+    train_config["steps"] = 3.0  # equal to the run's steps, but not an int: the file's own check cannot bound it
+    state = {
+        "format": "omnids-checkpoint/1",
+        "task": "stereo",
+        "step": 10**12,
+        "model": {},
+        "optimizer": {},
+        "scheduler": {},
+        "rng": {"torch": torch.get_rng_state()},
+        "train_config": train_config,
+        "history": [],
+    }
+    torch.save(state, run / "last.pt")
+    user_error(
+        main,
+        ["train", "--config", "tiny", "--data", root, "--out", run, "--resume", *overrides],
+        names=("last.pt", "field 'step'", "1000000000000", "run being resumed", "train.steps"),
+        may_write=("run",),
+    )
+
+
+def test_predict_never_reads_the_gt_and_eval_checks_it_first(good, tmp_path, user_error, capsys):
+    """predict needs no GT: a damaged GT file does not stop it; eval scores every frame: a missing GT is refused
+    before the first prediction (nothing written)."""
+    root, path, _ = good
+    data = tmp_path / "data"
+    shutil.copytree(root, data)
+    (data / "omnidepth_gt_640" / "00001.tiff").write_bytes(b"not a TIFF")
+    argv = ["predict", "--data", data, "--out", tmp_path / "pred", "--checkpoint", path, "--frames", "1"]
+    assert main([str(a) for a in argv]) == 0
+    assert (tmp_path / "pred" / "00001.tiff").is_file()
+    (data / "omnidepth_gt_640" / "00002.tiff").unlink()
+    msg = user_error(
+        main,
+        ["eval", "--data", data, "--out", tmp_path / "ev", "--checkpoint", path, "--frames", "1-2"],
+        names=("00002.tiff", "ground truth missing", "1 of 2"),
+    )
+    assert "omnids predict" in msg
+    assert not (tmp_path / "ev").exists()
