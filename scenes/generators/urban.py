@@ -56,7 +56,7 @@ class UrbanParams(GeneratorParams):
     road_width_max_m: float = param(14.0, "maximum road width, m", min=3.0)
     sidewalk_width_min_m: float = param(2.0, "minimum sidewalk width, m", min=0.5)
     sidewalk_width_max_m: float = param(5.0, "maximum sidewalk width, m", min=0.5)
-    building_height_min_m: float = param(6.0, "minimum building height, m", min=2.0)
+    building_height_min_m: float = param(9.0, "minimum building height, m (three storeys)", min=2.0)
     building_height_max_m: float = param(40.0, "maximum building height, m", min=2.0)
     building_width_min_m: float = param(6.0, "minimum building frontage, m", min=2.0)
     building_width_max_m: float = param(20.0, "maximum building frontage, m", min=2.0)
