@@ -27,11 +27,12 @@ from rigsim.dataset import DatasetError
 
 CAMERA_THUMB_PX = 360
 """Fisheye inputs are shown at most this many pixels wide."""
-ERROR_DISPLAY_MAX_PCT = 5.0
-"""Every page's error maps saturate at 5 % of N: the `>5` threshold, so the brightest colour is an outlier."""
+ERROR_DISPLAY_MAX_PCT = 10.0
+"""Every page's error maps saturate at 10 % of N: the `>5` threshold is the middle of the scale (at 5 most pixels
+of the demo's methods were one flat colour, at 20 a good model's errors all looked black)."""
 INVDEPTH_LABEL = "inverse depth (1/m); colour top: 99th percentile of the frame's GT"
 """The colour-bar label of every inverse-depth panel (one quantity and scale on every page)."""
-ERROR_LABEL = f"|index error|, % of N (saturating at {ERROR_DISPLAY_MAX_PCT:g}: the >5 threshold)"
+ERROR_LABEL = f"|index error|, % of N (saturating at {ERROR_DISPLAY_MAX_PCT:g}; the >5 threshold is mid-scale)"
 """The colour-bar label of every error panel."""
 LOWER_IS_BETTER_NOTE = (
     "Lower is better for every error (>1, >3, >5, MAE, RMS, AbsRel, RMSE); higher is better for coverage and the "
