@@ -593,9 +593,28 @@ def curves_figure(doc: dict[str, Any], metric: str, relative: bool = False) -> b
     return _png(fig)
 
 
-def render_html(doc: dict[str, Any], figures: dict[str, bytes]) -> str:
-    from benchmark.pages import png_uri, render_page
+def best_mae_cells(doc: dict[str, Any]) -> tuple[dict[str, list[str]], str]:
+    """The method(s) with the lowest MAE of every row of the per-corruption table ('clean', 'NAME/SEVERITY'), and
+    the sentence (computed from the numbers) saying which method wins how many of those rows."""
+    from benchmark.pages import best_index, winner_sentence
 
+    methods = list(doc["methods"])
+    rows: dict[str, dict[str, float | None]] = {
+        "clean": {m: cell_metric(doc["methods"][m]["clean"], "MAE") for m in methods}
+    }
+    for name in doc["corruptions"]:
+        for sev in doc["methods"][methods[0]]["cells"].get(name, {}):
+            rows[f"{name}/{sev}"] = {
+                m: cell_metric(doc["methods"][m]["cells"].get(name, {}).get(sev), "MAE") for m in methods
+            }
+    best = {key: [methods[i] for i in best_index([by[m] for m in methods])] for key, by in rows.items()}
+    return best, winner_sentence(rows, "MAE", "rows (clean and corruption/severity)")
+
+
+def render_html(doc: dict[str, Any], figures: dict[str, bytes]) -> str:
+    from benchmark.pages import BEST_IN_BOLD_NOTE, LOWER_IS_BETTER_NOTE, png_uri, render_page
+
+    best_mae, finding = best_mae_cells(doc)
     return render_page(
         "robustness.html.j2",
         "omnirig",
@@ -604,6 +623,9 @@ def render_html(doc: dict[str, Any], figures: dict[str, bytes]) -> str:
         legacy=LEGACY_METRICS,
         curve_metrics=CURVE_METRICS,
         metric=cell_metric,
+        best_mae=best_mae,
+        finding=finding,
+        lower_is_better=f"{LOWER_IS_BETTER_NOTE} {BEST_IN_BOLD_NOTE}",
     )
 
 
