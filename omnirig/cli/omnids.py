@@ -97,7 +97,7 @@ def _parser() -> argparse.ArgumentParser:
     ):
         q = sub.add_parser(name, help=helptext)
         q.add_argument("--data", required=True, help="OmniMVS-layout folder, or a raw capture (config.yaml + cam*/)")
-        q.add_argument("--out", required=True, help="output folder (never inside the dataset's own folders)")
+        q.add_argument("--out", required=True, help="output folder (never in or below a dataset folder)")
         q.add_argument(
             "--method",
             default="omnids",
@@ -129,7 +129,13 @@ def _parser() -> argparse.ArgumentParser:
         q.add_argument("--iters", type=int, help="refinement iterations [the model's]")
         q.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N [cpu]")
         q.add_argument("--threads", default="auto", help=THREADS_HELP)
-        q.add_argument("--image-scale", type=float, help="resample images by this factor (model or sweep)")
+        q.add_argument(
+            "--input-size",
+            help="pixels per camera fed to the network or the sweep, HEIGHTxWIDTH, e.g. 96x100 (printed when run) "
+            "[the network: the size its checkpoint was trained at; the sweep: the data's own images]",
+        )
+        # the older relative form of --input-size (the data's images times this factor), kept for a release
+        q.add_argument("--image-scale", type=float, help=argparse.SUPPRESS)
         q.add_argument("--point-cloud", action="store_true", help="also write coloured PLY point clouds")
         q.add_argument(
             "--png-max-invdepth",
@@ -264,6 +270,7 @@ def _dispatch(args: argparse.Namespace) -> int:
                 device=args.device,
                 point_clouds=args.point_cloud,
                 image_scale=args.image_scale,
+                input_size=args.input_size,
                 train=[t.strip() for t in (args.train or "").split(",") if t.strip()],
                 train_split=args.train_split,
                 prior_cache_dir=args.prior_cache,

@@ -158,6 +158,13 @@ def test_train_init_and_distill_teacher_refuse_bad_checkpoints(good, tmp_path, u
     user_error(
         main, ["distill", "--teacher", nan, "--data", root, "--out", tmp_path / "student"], names=("nan.pt", "NaN")
     )
+    future = tmp_path / "future.pt"  # a config version this suite does not know: the error names the checkpoint
+    torch.save(_variant(ckpt, "config_version", tmp_path), future)
+    for argv in (
+        ["train", "--config", "tiny", "--data", root, "--init", future, "--out", tmp_path / "ft"],
+        ["distill", "--teacher", future, "--data", root, "--out", tmp_path / "student"],
+    ):
+        user_error(main, argv, names=("future.pt", "field 'config'", "version"))
 
 
 def test_a_bit_flipped_checkpoint_file_is_refused(good, tmp_path, user_error):
