@@ -24,7 +24,19 @@ def workflow_main(
     configure(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    return run_main(prog, lambda: run(args))
+    return run_main(prog, lambda: refuse_out_in_dataset(args) or run(args))
 
 
-__all__ = ["workflow_main"]
+def refuse_out_in_dataset(args: argparse.Namespace, own_dataset: bool = False) -> None:
+    """The one check of every command that writes, before it reads anything: an `--out` that is, or lies below,
+    a folder holding a dataset is refused (`rigsim.dataset.refuse_inside_dataset`, naming the dataset).
+    own_dataset: the command writes its own dataset into --out (`rigsim render`, `rigsim masks`), so only a
+    parent of --out holding another dataset is refused."""
+    out = getattr(args, "out", None)
+    if out:
+        from rigsim.dataset import refuse_inside_dataset
+
+        refuse_inside_dataset(out, allow=out if own_dataset else None)
+
+
+__all__ = ["refuse_out_in_dataset", "workflow_main"]

@@ -26,6 +26,7 @@ import numpy as np
 from omnicore.cli import run_main
 from omnicore.errors import UserError
 from omnicore.files import atomic_write_bytes
+from omnirig.cli import refuse_out_in_dataset
 from rigsim.dataset import OmniMVSDataset
 from rigsim.erp import ERP_PRESETS, ErpGrid
 
@@ -466,16 +467,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "history": _history,
         "robustness": _robustness,
     }
-    return run_main(f"omnibench {a.command}", lambda: _refuse_out(a) or handlers[a.command](a))
-
-
-def _refuse_out(a: argparse.Namespace) -> None:
-    """Every command that writes (score, report, regions, robustness, history --out) refuses an --out in or
-    below a dataset folder before it reads anything."""
-    if getattr(a, "out", None):
-        from rigsim.dataset import refuse_inside_dataset
-
-        refuse_inside_dataset(a.out)
+    # every command that writes (score, report, regions, robustness, history --out): never in or below a dataset
+    return run_main(f"omnibench {a.command}", lambda: refuse_out_in_dataset(a) or handlers[a.command](a))
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ import logging
 import sys
 
 from omnicore.cli import run_main
+from omnirig.cli import refuse_out_in_dataset
 
 EPILOG = """examples:
   omnids train --config tiny --data runs/things --val runs/things_test --out runs/tiny1 train.steps=500
@@ -199,10 +200,8 @@ def _check_names(args: argparse.Namespace) -> None:
     """Refuse a mistyped dataset folder or rig in a fraction of a second: torch and timm (seconds to import)
     are imported only after this."""
     from rigsim import OmniMVSDataset, load_rig
-    from rigsim.dataset import refuse_inside_dataset
 
-    if getattr(args, "out", None):  # every command that writes: never into (or below) a dataset folder
-        refuse_inside_dataset(args.out)
+    refuse_out_in_dataset(args)  # every command that writes: never into (or below) a dataset folder
     if args.command in ("predict", "eval"):
         OmniMVSDataset.open(args.data)
     elif args.command == "latency" and not args.checkpoint:

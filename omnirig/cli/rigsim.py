@@ -16,6 +16,7 @@ from typing import Any
 
 from omnicore.cli import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, run_main
 from omnicore.errors import UserError
+from omnirig.cli import refuse_out_in_dataset
 
 EXAMPLES = """\
 first steps:
@@ -750,11 +751,8 @@ def _refuse_out(args) -> None:
     """masks, preview, study and render never write in or below another dataset's folder; render and masks
     write their own dataset into --out by design, so only a parent of --out holding a dataset is refused there.
     rig import/export write calibration files where they are told (a rig's config.yaml belongs in a dataset)."""
-    if args.command in ("rig",) or not getattr(args, "out", None):
-        return
-    from rigsim.dataset import refuse_inside_dataset
-
-    refuse_inside_dataset(args.out, allow=args.out if args.command in OWN_DATASET_COMMANDS else None)
+    if args.command != "rig":
+        refuse_out_in_dataset(args, own_dataset=args.command in OWN_DATASET_COMMANDS)
 
 
 if __name__ == "__main__":

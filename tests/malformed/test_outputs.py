@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from benchmark.history import History
+from omnirig import demo, robustness, study
 from omnirig.cli import omnibench, omnids, rigsim
 from rigsim import DatasetWriter, load_rig
 from rigsim.dataset import InsideDatasetError, dataset_kind, refuse_inside_dataset
@@ -45,6 +46,10 @@ COMMANDS = {
     "rigsim masks": (rigsim.main, ["masks", "omnimvs-urban", "--out", "{out}"]),
     "rigsim preview": (rigsim.main, ["preview", "--scene", "things", "--rig", "omnimvs-urban", "--out", "{out}/p.png"]),
     "rigsim study": (rigsim.main, ["study", "--rig", "omnimvs-urban", "--scene", "things", "--out", "{out}"]),
+    # the workflows' own entry points (python -m omnirig.demo|study|robustness)
+    "omnirig.demo": (demo.main, ["--out", "{out}"]),
+    "omnirig.study": (study.main, ["--rig", "omnimvs-urban", "--scene", "things", "--out", "{out}"]),
+    "omnirig.robustness": (robustness.main, ["--dataset", "{mine}", "--out", "{out}"]),
     "rigsim render": (
         rigsim.main,
         ["render", "--scene", "things", "--rig", "omnimvs-urban", "--frames", "1", "--out", "{out}"],
