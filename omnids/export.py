@@ -151,7 +151,9 @@ def export_model(
     model.eval()
     cfg = config_from_dict(model.config, f"{source or 'model'}: field 'config'")
     m = cfg.model
-    reads_intensities = m.dino_reads_intensities and m.encoder != "student"  # the student reads `images` only
+    # the suite's pipeline reads intensities wherever the config has an ImageNet-normalised DINO stream, for the
+    # student too (which ignores them): the input stays, so that `images` is made the same way (contract doc)
+    reads_intensities = m.dino_reads_intensities
     n_iters = int(iters or m.update.iters)
     rc = scaled_rig_config(m, rig_config)
     inputs = example_inputs(model, rc, reads_intensities, seed)

@@ -5,7 +5,9 @@ The contract (`CONTRACT` = 'omnirig-onnx/1'), for a model of one rig at one imag
 
 inputs (by name; `images` is required, the other two optional, nothing else allowed)
     images       float32 (1, N_cam, C, H, W), C = 1 (grey, spec 7.2) or 3 (RGB); cameras in config.yaml order;
-                 H x W = the dataset's image size times `omnirig.image_scale` (cv2.INTER_AREA resampling).
+                 H x W = the dataset's image size times `omnirig.image_scale` (cv2.INTER_AREA resampling of the
+                 8-bit image: the grey image, or, when the model has an `intensities` input or reads 'unit'
+                 images, the colour image before its conversion to grey, as the suite's data pipeline does).
                  `omnirig.input_norm` 'spec7.3': each camera normalised as spec 7.3 (zero mean, unit population
                  std over its valid pixels, 0 at invalid pixels); 'unit': intensities in [0, 1] (8-bit / 255),
                  0 at invalid pixels.

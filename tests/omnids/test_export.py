@@ -118,7 +118,7 @@ def test_export_matches_pytorch_on_a_rendered_frame(encoder, overrides, rendered
     printed = capsys.readouterr().out
     assert "4 cameras x 1 channel(s) x 96 x 100 px" in printed and "32x128@45" in printed
     info = load_onnx_model(out)
-    assert ("intensities" in info.inputs) == (encoder == "dual")  # the DINO stream reads ImageNet-normalised input
+    assert "intensities" in info.inputs  # tiny's DINO context is ImageNet-normalised: the pipeline reads intensities
     assert f"({'student' if encoder == 'student' else 'dual'}" in info.contract.model
     worst, count = parity_index_units(ckpt, out, rendered)
     assert count == 32 * 128 and worst <= PARITY_TOLERANCE_INDEX, worst
