@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from omnicore.cli import run_main
+from omnicore.cli import add_deprecated_alias, run_main
 from omnicore.errors import UserError
 from omnicore.files import atomic_write_bytes
 from omnirig.cli import refuse_out_in_dataset
@@ -37,16 +37,18 @@ def _add_region_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--regions",
         default="all",
-        help="region sets: all, basic (no ray casting), none, or a comma list (see docs/regions.md)",
+        help="region sets: all, basic (no ray casting), none, or a comma list (see docs/regions.md) (default: %(default)s)",
     )
-    p.add_argument("--edge-band-px", type=int, default=3, help="depth-edge band half width, ERP pixels")
+    p.add_argument(
+        "--edge-band-px", type=int, default=3, help="depth-edge band half width, ERP pixels (default: %(default)s)"
+    )
     p.add_argument(
         "--thin-width-px",
         type=int,
         default=None,
         help="thin structures are narrower than this (default: config.yaml rigsim.thin_width_px, else 4 as rigsim render)",
     )
-    p.add_argument("--cache-dir", default=None, help="cache of derived region maps (default ~/.cache/omnibench)")
+    p.add_argument("--cache-dir", default=None, help="cache of derived region maps (default: ~/.cache/omnibench)")
     p.add_argument("--no-cache", action="store_true", help="do not read or write the region cache")
 
 
@@ -71,10 +73,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = ap.add_subparsers(dest="command", required=True)
 
-    s = sub.add_parser("score", help="score a predictions folder against a dataset")
-    s.add_argument("--dataset", required=True, help="OmniMVS-layout dataset folder")
+    s = sub.add_parser(
+        "score",
+        help="score a predictions folder against a dataset",
+        description="Score the inverse-depth predictions in --pred against the ground truth of --data: "
+        "the summary metrics, coverage and the per-region tables, written to --out as JSON and CSV.",
+    )
+    s.add_argument("--data", dest="dataset", metavar="DIR", required=True, help="OmniMVS-layout dataset folder")
+    add_deprecated_alias(s, "--dataset", "--data")
     s.add_argument("--pred", required=True, help="predictions folder: %%05d.tiff or %%05d.npy per frame")
-    s.add_argument("--protocol", choices=("legacy", "full"), default="full")
+    s.add_argument(
+        "--protocol",
+        choices=("legacy", "full"),
+        default="full",
+        help="legacy: the reference's five numbers only (spec section 6); full: those plus coverage and the regions "
+        "(default: %(default)s)",
+    )
     s.add_argument(
         "--frames",
         default=None,
@@ -85,24 +99,36 @@ def build_parser() -> argparse.ArgumentParser:
         "--pred-kind",
         choices=("invdepth", "index"),
         default="invdepth",
-        help="what .npy files hold: inverse depth in 1/m or the inverse index (TIFFs are inverse depth)",
+        help="what .npy files hold: inverse depth in 1/m or the inverse index (TIFFs are inverse depth) (default: %(default)s)",
     )
-    s.add_argument("--grid", default="legacy", help="evaluation grid: legacy (160x640 +-45), full, gt, or HxW@PHI")
+    s.add_argument(
+        "--grid",
+        default="legacy",
+        help="evaluation grid: legacy (160x640 +-45), full, gt, or HxW@PHI (default: %(default)s)",
+    )
     s.add_argument(
         "--missing",
         choices=("error", "skip", "empty"),
         default="error",
-        help="frames without a prediction: stop (default), leave out, or score as nothing covered",
+        help="frames without a prediction: stop (error), leave out (skip), or score as nothing covered (empty) (default: %(default)s)",
     )
     s.add_argument(
         "--resize",
         choices=("error", "nearest", "bilinear"),
         default="error",
-        help="predictions of another size than the grid: stop (default) or resample on the sphere",
+        help="predictions of another size than the grid: stop (error) or resample on the sphere (default: %(default)s)",
     )
     s.add_argument("--pred-grid", default=None, help="the predictions' ERP grid HxW@PHI, if not the grid's range")
-    s.add_argument("--workers", type=int, default=2)
-    s.add_argument("--quiet", action="store_true", help="no progress bar and no table")
+    s.add_argument(
+        "--jobs",
+        dest="workers",
+        type=int,
+        default=2,
+        help="frames read and scored at once (threads) (default: %(default)s)",
+    )
+    add_deprecated_alias(s, "--workers", "--jobs")
+    s.add_argument("--no-progress", dest="quiet", action="store_true", help="no progress bar and no table")
+    add_deprecated_alias(s, "--quiet", "--no-progress")
     s.add_argument("--record", action="store_true", help="also record the results in the history database")
     s.add_argument(
         "--db",
@@ -122,9 +148,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     c.add_argument("new", help="results JSON to check")
     c.add_argument("baseline", help="results JSON to compare against")
-    c.add_argument("--tolerance", type=float, default=0.0, help="allowed worsening, in each metric's unit (>= 0)")
     c.add_argument(
-        "--rel-tolerance", type=float, default=0.0, help="allowed worsening as a fraction of the baseline (>= 0)"
+        "--tolerance",
+        type=float,
+        default=0.0,
+        help="allowed worsening, in each metric's unit, >= 0 (default: %(default)s)",
+    )
+    c.add_argument(
+        "--rel-tolerance",
+        type=float,
+        default=0.0,
+        help="allowed worsening as a fraction of the baseline, >= 0 (default: %(default)s)",
     )
     c.add_argument(
         "--metric-tolerance",
@@ -137,12 +171,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--gate",
         choices=("mean", "significant"),
         default="mean",
-        help="mean: worse beyond tolerance; significant: and the interval excludes zero",
+        help="mean: worse beyond tolerance; significant: and the interval excludes zero (default: %(default)s)",
     )
-    c.add_argument("--resamples", type=int, default=2000, help="bootstrap resamples (0: no intervals)")
-    c.add_argument("--confidence", type=float, default=0.95, help="confidence of the intervals")
-    c.add_argument("--seed", type=int, default=0, help="seed of the bootstrap resampling")
-    c.add_argument("--min-region-pixels", type=int, default=1000, help="smaller region labels are not gated")
+    c.add_argument(
+        "--resamples", type=int, default=2000, help="bootstrap resamples, 0: no intervals (default: %(default)s)"
+    )
+    c.add_argument("--confidence", type=float, default=0.95, help="confidence of the intervals (default: %(default)s)")
+    c.add_argument("--seed", type=int, default=0, help="seed of the bootstrap resampling (default: %(default)s)")
+    c.add_argument(
+        "--min-region-pixels", type=int, default=1000, help="smaller region labels are not gated (default: %(default)s)"
+    )
     c.add_argument("--no-regions", action="store_true", help="gate the summary only")
     c.add_argument(
         "--allow-frame-mismatch",
@@ -152,12 +190,20 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--all", action="store_true", help="print every region row, not only regressions")
     c.add_argument("--record", action="store_true", help="then write NEW as the baseline (exit 0)")
 
-    r = sub.add_parser("report", help="self-contained HTML report of a results file")
+    r = sub.add_parser(
+        "report",
+        help="self-contained HTML report of a results file",
+        description="Write a self-contained HTML page (index.html in --out) of a results file written by "
+        "omnibench score: the tables, the region breakdown and figures of a few frames.",
+    )
     r.add_argument("results")
     r.add_argument("--out", required=True, help="output folder (index.html); an existing file there is refused")
     r.add_argument("--frames", default=None, help="frames to show (default: worst, median and best by MAE)")
-    r.add_argument("--num-frames", type=int, default=3)
-    r.add_argument("--dataset", default=None, help="dataset folder, if moved since scoring")
+    r.add_argument(
+        "--num-frames", type=int, default=3, help="how many frames to show without --frames (default: %(default)s)"
+    )
+    r.add_argument("--data", dest="dataset", metavar="DIR", default=None, help="dataset folder, if moved since scoring")
+    add_deprecated_alias(r, "--dataset", "--data")
     r.add_argument("--pred", default=None, help="predictions folder, if moved since scoring")
     r.add_argument("--baseline", default=None, help="a baseline results JSON: adds the comparison with intervals")
     r.add_argument(
@@ -166,7 +212,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="history database: links the run to its history (default: "
         "$OMNIBENCH_DB, else the user data folder's SQLite file, if it exists)",
     )
-    r.add_argument("--seed", type=int, default=0, help="seed of the comparison's bootstrap")
+    r.add_argument("--seed", type=int, default=0, help="seed of the comparison's bootstrap (default: %(default)s)")
     r.add_argument("--force", action="store_true", help="replace an existing index.html in --out")
 
     rec = sub.add_parser(
@@ -192,7 +238,10 @@ def build_parser() -> argparse.ArgumentParser:
         "write a trend plot history_<metric>.png per metric.",
     )
     h.add_argument("--db", default=None, help="database URL (default: $OMNIBENCH_DB, else the user data folder)")
-    h.add_argument("--dataset", default=None, help="only runs on this dataset (its folder name)")
+    h.add_argument(
+        "--data", dest="dataset", metavar="NAME", default=None, help="only runs on this dataset (its folder name)"
+    )
+    add_deprecated_alias(h, "--dataset", "--data")
     h.add_argument(
         "--metric",
         action="append",
@@ -211,11 +260,21 @@ def build_parser() -> argparse.ArgumentParser:
     h.add_argument("--tag", default=None, help="only runs with this tag")
     h.add_argument("--out", default=None, help="folder for the trend plots (history_<metric>.png)")
 
-    g = sub.add_parser("regions", help="write the region maps of a dataset for inspection")
-    g.add_argument("--dataset", required=True)
+    g = sub.add_parser(
+        "regions",
+        help="write the region maps of a dataset for inspection",
+        description="Compute the region sets (docs/regions.md) of the frames of --data and write them to --out "
+        "as label maps, with --figures also as overlays on the GT.",
+    )
+    g.add_argument("--data", dest="dataset", metavar="DIR", required=True, help="OmniMVS-layout dataset folder")
+    add_deprecated_alias(g, "--dataset", "--data")
     g.add_argument("--frames", default=None, help="split name or range (default: the config's frame list)")
     g.add_argument("--out", required=True, help="output folder")
-    g.add_argument("--grid", default="legacy")
+    g.add_argument(
+        "--grid",
+        default="legacy",
+        help="ERP grid of the maps: legacy (160x640 +-45), full, gt, or HxW@PHI (default: %(default)s)",
+    )
     g.add_argument("--figures", action="store_true", help="also draw each set over the GT: %%05d_<set>_overlay.png")
     _add_region_args(g)
 
