@@ -58,6 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         "file": target.name,
         "sha256": _sha256(target),
         "what": args.what,
+        "training_input": record.get("training_input"),  # omnids.input_size: the network's input size per camera
         "data": {
             "render_commands": ["bash bench/results_data.sh test", "bash bench/results_data.sh train"],
             "datasets": record["data"],

@@ -52,6 +52,7 @@ from .config import (
 )
 from .data import OmniFrames, PhotometricAugment
 from .engine import TrainConfig, TrainResult, check_run_folder, train, train_config_from_mapping
+from .input_size import RECORD_KEY, InputSize, InputSizeError, ResolvedInput, training_input_record
 
 log = logging.getLogger("omnids")
 
@@ -253,6 +254,24 @@ def make_validator(model_cfg: OmniDSConfig, root: str, split: str, iters: int | 
     return validate
 
 
+def _check_train_input(model_cfg: OmniDSConfig, root: str, source: str) -> None:
+    """Refuse, naming the knob, a model.input.image_scale that gives this data's images no whole input size
+    (e.g. the tiny preset's 0.125 on 1/8-scale 96x100 images: 12x12.5)."""
+    from rigsim.cameras import CameraError
+
+    rig_config = OmniMVSDataset.open(root).config
+    try:
+        factory.scaled_rig_config(model_cfg, rig_config)
+    except CameraError:
+        s, data = model_cfg.model.input.image_scale, InputSize.of(rig_config)
+        raise OmniDSConfigError(
+            f"{source}: model.input.image_scale {s:g} of {root}'s {data} images gives "
+            f"{data.height_px * s:g}x{data.width_px * s:g} px per camera, not a whole size; choose the network's "
+            f"input with the override model.input.image_scale=F (e.g. model.input.image_scale=1.0 feeds the {data} "
+            "images as they are)"
+        ) from None
+
+
 def _check_weights(weights: list[float] | None, data: list[str]) -> list[float]:
     if weights is None:
         return [1.0] * len(data)
@@ -308,6 +327,7 @@ def run_train(
                 f"{model_o} and --variant are not allowed (only train.* overrides)"
             )
         model_cfg = config_from_dict(ckpt["config"], f"{init}: field 'config'")
+    _check_train_input(model_cfg, data[0], f"--init {init}" if init else f"--config {config}")
     datasets = [_frames_for(model_cfg, d, split, augment, train_cfg.seed) for d in data]
     rig_config = rig_of(datasets)
     if not init:
@@ -325,6 +345,7 @@ def run_train(
         "init": init,
         "provenance": model.provenance,
         "environment": environment(),
+        RECORD_KEY: training_input_record(factory.scaled_rig_config(model_cfg, rig_config), rig_config),
     }
     _warn_random_dino(model.provenance)
     validate = make_validator(model_cfg, val, val_split, None, val_frames) if val else None
@@ -366,6 +387,7 @@ def run_distill(
         model_cfg = config_from_dict(apply_overrides(config_to_dict(model_cfg), model_o), f"overrides {model_o}")
     doc, source, _ = _read_run_document(config)
     train_cfg = train_config_from_mapping(_steps_over_epochs(_train_section(doc, source), train_o), source, train_o)
+    _check_train_input(model_cfg, data[0], f"--teacher {teacher}")
     datasets = [_frames_for(model_cfg, d, split, False, train_cfg.seed) for d in data]
     rig_config = rig_of(datasets)
     train_cfg = train_cfg.resolved(sum(len(d) for d in datasets), world_size())
@@ -383,6 +405,7 @@ def run_distill(
         "data": [str(Path(d).resolve()) for d in data],
         "provenance": teacher_model.provenance,
         "environment": environment(),
+        RECORD_KEY: training_input_record(factory.scaled_rig_config(model_cfg, rig_config), rig_config),
     }
     return train(
         task,
@@ -440,6 +463,71 @@ def check_prediction_out(ds: OmniMVSDataset, out: str | Path) -> None:
         )
 
 
+_SHIPPED_ANNOUNCED: set[str] = set()
+"""Shipped checkpoints already announced in this process ('using the shipped ...' once per run, not once per
+robustness cell or demo scene)."""
+
+
+def check_frames(ds: OmniMVSDataset, selection: str | Sequence[int] | None) -> list[int]:
+    """The selected frames, refused (DatasetError, one line listing the frames and splits the dataset has) when
+    any lacks a camera image: checked before anything is written."""
+    from rigsim.dataset import _ranges
+
+    frames = list(selection) if isinstance(selection, list | tuple) else ds.frames(selection)
+    cams = range(ds.num_cameras)
+    missing = [f for f in frames if not all(ds.image_path(k, f).is_file() for k in cams)]
+    if not frames or missing:
+        known = sorted({f for v in ds.splits().values() for f in v} | set(ds.config.frame_list()))
+        have = [f for f in known if ds.image_path(0, f).is_file()]
+        shown = ",".join(_ranges(have)[:8]) or "none"
+        splits = "; ".join(f"{name} {','.join(_ranges(v)[:4])}" for name, v in ds.splits().items())
+        what = f"{len(missing)} of {len(frames)} selected frames have no camera images" if frames else "no frames"
+        raise DatasetError(
+            f"{ds.root}: --frames {selection if isinstance(selection, str) else ','.join(_ranges(frames))}: {what}; "
+            f"the dataset has images for frames {shown} (splits: {splits})"
+        )
+    return frames
+
+
+def _input_size_arg(
+    ds: OmniMVSDataset, input_size: str | InputSize | None, image_scale: float | None
+) -> InputSize | None:
+    """--input-size as an InputSize; the older --image-scale converted to one (the data's images times it)."""
+    from .input_size import scale_for
+
+    if isinstance(input_size, str):
+        input_size = InputSize.parse(input_size)
+    if input_size is not None:
+        scale_for(ds.config, input_size)  # the data's aspect ratio, a whole size: refused before any work
+        return input_size
+    if image_scale is None:
+        return None
+    data = InputSize.of(ds.config)
+    h, w = data.height_px * image_scale, data.width_px * image_scale
+    if abs(h - round(h)) > 1e-6 or abs(w - round(w)) > 1e-6 or round(h) < 1:
+        raise InputSizeError(
+            f"--image-scale {image_scale:g} of the data's {data} images gives {h:g}x{w:g} px, not a whole size; "
+            "give --input-size HEIGHTxWIDTH instead"
+        )
+    size = InputSize(round(h), round(w))
+    log.warning("--image-scale %g is the older relative form: converted to --input-size %s", image_scale, size)
+    return size
+
+
+def _model_input(ckpt_path: str | Path, rig_config: RigConfig, size: InputSize | None) -> ResolvedInput:
+    """The network input of checkpoint `ckpt_path` on this data (omnids.input_size.resolve_model_input)."""
+    from .checkpoint import MODEL_KEYS, read_checkpoint
+    from .input_size import resolve_model_input
+
+    ckpt = read_checkpoint(ckpt_path, MODEL_KEYS)
+    stored = ckpt["config"].get("model") if isinstance(ckpt["config"], dict) else None
+    inp = stored.get("input") if isinstance(stored, dict) else None
+    scale = inp.get("image_scale", 1.0) if isinstance(inp, dict) else 1.0
+    if isinstance(scale, bool) or not isinstance(scale, int | float) or not scale > 0:
+        raise CheckpointError(f"{ckpt_path}: field 'config.model.input.image_scale': expected a positive factor")
+    return resolve_model_input(ckpt_path, ckpt, float(scale), rig_config, size)
+
+
 def run_predict(
     data: str,
     out: str,
@@ -458,6 +546,7 @@ def run_predict(
     look_away: bool = False,
     onnx: str | None = None,
     png_max_invdepth_per_m: float | None = None,
+    input_size: str | InputSize | None = None,
 ):
     """`omnids predict`: write predictions of `method` ('omnids', 'sweep' or 'prior') for `frames` of `data`,
     or of the ONNX model `onnx` under the suite's contract (omnids.onnx_model).
@@ -466,6 +555,11 @@ def run_predict(
     `prior_cache_dir`, default the benchmark's cache folder). `look_away`: every frame is given the camera
     images of the next selected frame (omnids.predict.look_away_pairs), for the look-away test; the record
     says so and lists the pairs.
+
+    `input_size` ('96x100' or an InputSize): pixels per camera fed to the network or the sweep (omnids.input_size);
+    default the checkpoint's training input size (network) or the data's own images (sweep). `image_scale` is
+    the older relative form, kept as an alias: the input size becomes the data's image size times it. The
+    selected frames are checked up front: frames without camera images are refused before anything is written.
     """
     from .predict import look_away_pairs, look_away_predictor, model_predictor, predict_frames, sweep_predictor
     from .sweep import SweepConfig
@@ -474,9 +568,13 @@ def run_predict(
     check_prediction_out(ds, out)
     if image_scale is not None and not (math.isfinite(image_scale) and image_scale > 0):
         raise OmniDSConfigError(f"--image-scale {image_scale}: expected a positive factor")
+    if image_scale is not None and input_size is not None:
+        raise OmniDSConfigError("--image-scale is the older relative form of --input-size; give one of them")
+    size = _input_size_arg(ds, input_size, image_scale)
     if iters is not None and iters < 1:
         raise OmniDSConfigError(f"--iters {iters}: expected an integer >= 1")
     frames_sel = frames if frames is not None else ("test" if "test" in ds.splits() else None)
+    check_frames(ds, frames_sel)  # before anything is written: no empty --out, no image reader's warning
     if method != "prior" and train:
         raise OmniDSConfigError(f"--train: only the prior (--method prior) has training data, not --method {method}")
     if method == "prior":
@@ -489,6 +587,8 @@ def run_predict(
             )
         if point_clouds:
             raise OmniDSConfigError("--point-cloud: the prior reads no image to colour points with; drop one of them")
+        if size is not None:
+            raise OmniDSConfigError("--input-size / --image-scale: the prior reads no image; drop the option")
         frame_list = list(frames_sel) if isinstance(frames_sel, list | tuple) else ds.frames(frames_sel)
         extra: dict[str, Any] = {"environment": environment()}
         if look_away:
@@ -498,23 +598,35 @@ def run_predict(
         return predict_prior(
             data, out, train, frame_list, train_split, prior_cache_dir, progress=progress, record=extra
         )
-    if onnx is not None and (checkpoint or image_scale or iters or method != "omnids"):
+    if onnx is not None and (checkpoint or size is not None or iters or method != "omnids"):
         raise OmniDSConfigError(
             f"--onnx {onnx}: the file fixes the model, image size and iterations; drop --checkpoint, "
-            "--image-scale, --iters and --method"
+            "--input-size (--image-scale), --iters and --method"
         )
     if onnx is not None:
         from .onnx_model import onnx_prediction
 
         frames_ds, predictor, record = onnx_prediction(onnx, data, frames_sel, device)
     elif method == "sweep":
-        scale = image_scale or 1.0
+        from .input_size import scale_for
+
+        scale = 1.0 if size is None else scale_for(ds.config, size)
+        log.info(
+            "sweep input: %s px per camera (%s)",
+            size or InputSize.of(ds.config),
+            "--input-size" if size is not None else "the data's own images",
+        )
         # RomniStereo's inner grid (80x320, +-45 deg), resampled to the reference grid when written
         erp = ErpGrid.parse((sweep_overrides or {}).pop("grid", "80x320@45"))
         frames_ds = OmniFrames(data, frames_sel, erp=erp, require_gt=False, image_scale=scale, read_gt=False)
         scfg = SweepConfig.from_mapping(sweep_overrides or {}, source="sweep options")
         predictor = sweep_predictor(frames_ds.rig, erp, frames_ds.index, scfg, device)
-        record = {"method": "sweep", "sweep_config": dataclasses.asdict(scfg), "image_scale": scale}
+        record = {
+            "method": "sweep",
+            "sweep_config": dataclasses.asdict(scfg),
+            "image_scale": scale,
+            "input_size_px": [frames_ds.rig.cameras[0].height, frames_ds.rig.cameras[0].width],
+        }
     elif method == "omnids":
         ckpt_path = checkpoint or default_checkpoint()
         if ckpt_path is None:
@@ -522,9 +634,11 @@ def run_predict(
                 "--checkpoint: none given and no shipped model found (omnids/weights/omnids-cpu.pt); "
                 "train one with `omnids train` or use --method sweep"
             )
-        if checkpoint is None:
+        if checkpoint is None and str(ckpt_path) not in _SHIPPED_ANNOUNCED:  # said once per run, not per call
+            _SHIPPED_ANNOUNCED.add(str(ckpt_path))
             log.warning("using the shipped CPU-trained model %s (see docs/results.md)", ckpt_path)
-        model, ckpt = load_checkpoint(ckpt_path, ds.config, image_scale=image_scale)
+        chosen = _model_input(ckpt_path, ds.config, size)
+        model, ckpt = load_checkpoint(ckpt_path, ds.config, image_scale=chosen.image_scale)
         m = config_from_dict(model.config, f"{ckpt_path}: field 'config'").model
         frames_ds = OmniFrames(
             data,
@@ -543,6 +657,8 @@ def run_predict(
             "provenance": model.provenance,
             "model_config": model.config,
             "iters": iters or m.update.iters,
+            "input_size_px": [chosen.size.height_px, chosen.size.width_px],
+            "input_size_from": chosen.reason,
         }
         _warn_random_dino(model.provenance)
     else:
@@ -637,6 +753,7 @@ def run_eval(data: str, out: str, protocol: str = "full", look_away: bool = Fals
     check_prediction_out(ds, out_p)  # results.json must not land in the dataset either
     progress = predict_kwargs.get("progress", True)
     selection = predict_kwargs.get("frames") or ("test" if "test" in ds.splits() else None)
+    check_frames(ds, selection)  # frames without images: one line listing the dataset's frames, nothing written
     ds.check_gt(ds.frames(selection))  # every frame is scored: missing GT is refused before predicting any
     if look_away:  # checked before the first run
         _check_look_away_frames(data, selection, ds.frames(selection))
