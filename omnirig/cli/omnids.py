@@ -34,7 +34,7 @@ EPILOG = """examples:
 
 THREADS_HELP = (
     "torch CPU threads: an integer, or auto = the cores not busy with other work when the command starts "
-    "(fewer threads than cores run faster on a shared machine; recorded in the run) [auto]"
+    "(fewer threads than cores run faster on a shared machine; recorded in the run) (default: auto)"
 )
 
 
@@ -48,20 +48,25 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = p.add_subparsers(dest="command", required=True)
 
-    t = sub.add_parser("train", help="train OmniDS on OmniMVS-layout datasets (or fine-tune with --init)")
+    t = sub.add_parser(
+        "train",
+        help="train OmniDS on OmniMVS-layout datasets (or fine-tune with --init)",
+        description="Train OmniDS on one or more OmniMVS-layout datasets (mixed by --weights) into the run folder "
+        "--out, from a preset or YAML run config; --init fine-tunes a checkpoint, --resume continues a run.",
+    )
     t.add_argument(
         "--config",
         default="tiny",
         help="training preset (tiny, small, paper, paper-things, paper-finetune, "
-        "sunny-ablation, ...; omnids/presets/train/) or a YAML run config [tiny]",
+        "sunny-ablation, ...; omnids/presets/train/) or a YAML run config (default: tiny)",
     )
     t.add_argument("--variant", help="a named model variant of the config (e.g. t3b of sunny-ablation: a Table 3 row)")
     t.add_argument("--data", nargs="+", required=True, help="dataset folder(s), mixed by --weights")
-    t.add_argument("--weights", nargs="+", type=float, help="relative sampling weight per dataset [equal]")
-    t.add_argument("--split", default="train", help="training split of each dataset [train]")
+    t.add_argument("--weights", nargs="+", type=float, help="relative sampling weight per dataset (default: equal)")
+    t.add_argument("--split", default="train", help="training split of each dataset (default: train)")
     t.add_argument("--val", help="dataset folder to validate on with the benchmark's scoring")
-    t.add_argument("--val-split", default="test", help="split of --val [test]")
-    t.add_argument("--val-frames", type=int, default=0, help="validate on at most this many frames [all]")
+    t.add_argument("--val-split", default="test", help="split of --val (default: test)")
+    t.add_argument("--val-frames", type=int, default=0, help="validate on at most this many frames (default: all)")
     t.add_argument("--out", required=True, help="run folder (checkpoints, logs, run.json)")
     t.add_argument(
         "--resume",
@@ -76,27 +81,41 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--threads", default="auto", help=THREADS_HELP + " (same as train.threads=N)")
     t.add_argument("overrides", nargs="*", help="dotted key=value, e.g. model.update.iters=4 train.steps=100")
 
-    d = sub.add_parser("distill", help="distil the dual-stream encoder into the MobileNetV2 student (paper 3.6)")
+    d = sub.add_parser(
+        "distill",
+        help="distil the dual-stream encoder into the MobileNetV2 student (paper 3.6)",
+        description="Distil the dual-stream encoder of a trained --teacher into the MobileNetV2 student "
+        "(paper section 3.6); the student run folder --out ends with model.pt.",
+    )
     d.add_argument("--teacher", required=True, help="model checkpoint of the trained dual-stream network")
     d.add_argument("--data", nargs="+", required=True, help="dataset folder(s)")
     d.add_argument(
         "--config",
         default="distill",
         help="training preset or YAML run config whose train section is "
-        "used (the model is the teacher's) [distill: 1 epoch, AdamW lr 5e-4, wd 1e-5]",
+        "used (the model is the teacher's) (default: distill: 1 epoch, AdamW lr 5e-4, wd 1e-5)",
     )
-    d.add_argument("--split", default="train", help="training split of each dataset [train]")
+    d.add_argument("--split", default="train", help="training split of each dataset (default: train)")
     d.add_argument("--out", required=True, help="run folder of the student (checkpoints, logs, model.pt)")
     d.add_argument("--resume", action="store_true", help="continue the run in --out exactly where it stopped")
     d.add_argument("--seed", type=int, help="seed (same as train.seed=N)")
     d.add_argument("--threads", default="auto", help=THREADS_HELP + " (same as train.threads=N)")
     d.add_argument("overrides", nargs="*", help="train.steps=..., train.lr=...")
 
-    for name, helptext in (
-        ("predict", "write predictions that `omnibench score` reads"),
-        ("eval", "predict, then score with omnibench (results.json)"),
+    for name, helptext, description in (
+        (
+            "predict",
+            "write predictions that `omnibench score` reads",
+            "Predict the inverse depth of every frame of --data with the network, the classical sweep or the "
+            "blind prior, and write them to --out in the form `omnibench score` reads.",
+        ),
+        (
+            "eval",
+            "predict, then score with omnibench (results.json)",
+            "Predict as `omnids predict`, then score the predictions with omnibench into --out/results.json.",
+        ),
     ):
-        q = sub.add_parser(name, help=helptext)
+        q = sub.add_parser(name, help=helptext, description=description)
         q.add_argument("--data", required=True, help="OmniMVS-layout folder, or a raw capture (config.yaml + cam*/)")
         q.add_argument("--out", required=True, help="output folder (never in or below a dataset folder)")
         q.add_argument(
@@ -104,19 +123,19 @@ def _parser() -> argparse.ArgumentParser:
             default="omnids",
             choices=["omnids", "sweep", "prior"],
             help="omnids (the network), sweep (the classical baseline) or prior (the blind prior: the per-pixel "
-            "median GT of the --train datasets, reads no image) [omnids]",
+            "median GT of the --train datasets, reads no image) (default: omnids)",
         )
         q.add_argument(
             "--train",
             help="with --method prior: comma list of training datasets whose --train-split GT the prior is the "
             "median of, e.g. runs/things_train,runs/house_train",
         )
-        q.add_argument("--train-split", default="train", help="split of every --train dataset [train]")
+        q.add_argument("--train-split", default="train", help="split of every --train dataset (default: train)")
         q.add_argument(
             "--prior-cache",
-            help="folder of cached priors [$OMNIBENCH_CACHE/omnids-prior, else ~/.cache/omnibench/omnids-prior]",
+            help="folder of cached priors (default: $OMNIBENCH_CACHE/omnids-prior, else ~/.cache/omnibench/omnids-prior)",
         )
-        q.add_argument("--checkpoint", help="model checkpoint [the shipped CPU model]")
+        q.add_argument("--checkpoint", help="model checkpoint (default: the shipped CPU model)")
         q.add_argument(
             "--onnx",
             help="run this ONNX model with onnxruntime instead (exported by `omnids export`, or any model under the "
@@ -125,15 +144,15 @@ def _parser() -> argparse.ArgumentParser:
         )
         q.add_argument(
             "--frames",
-            help="split name or range, e.g. test or 701-1000 [test if present, else the config's frame list]",
+            help="split name or range, e.g. test or 701-1000 (default: test if present, else the config's frame list)",
         )
-        q.add_argument("--iters", type=int, help="refinement iterations [the model's]")
-        q.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N [cpu]")
+        q.add_argument("--iters", type=int, help="refinement iterations (default: the model's)")
+        q.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: cpu)")
         q.add_argument("--threads", default="auto", help=THREADS_HELP)
         q.add_argument(
             "--input-size",
             help="pixels per camera fed to the network or the sweep, HEIGHTxWIDTH, e.g. 96x100 (printed when run) "
-            "[the network: the size its checkpoint was trained at; the sweep: the data's own images]",
+            "(default: the network: the size its checkpoint was trained at; the sweep: the data's own images)",
         )
         # the older relative form of --input-size (the data's images times this factor), kept for a release
         q.add_argument("--image-scale", type=float, help=argparse.SUPPRESS)
@@ -142,10 +161,15 @@ def _parser() -> argparse.ArgumentParser:
             "--png-max-invdepth",
             type=float,
             help="top of the colour scale of the %%05d.png previews in 1/m, shared by every frame (e.g. 0.5 = 2 m "
-            "and nearer saturate) [each frame's 99th percentile]",
+            "and nearer saturate) (default: each frame's 99th percentile)",
         )
         if name == "eval":
-            q.add_argument("--protocol", default="full", choices=["legacy", "full"])
+            q.add_argument(
+                "--protocol",
+                default="full",
+                choices=["legacy", "full"],
+                help="as omnibench score --protocol: legacy (the reference's five numbers) or full (default: %(default)s)",
+            )
             q.add_argument(
                 "--look-away",
                 action="store_true",
@@ -160,28 +184,40 @@ def _parser() -> argparse.ArgumentParser:
         "model (ONNX)'): the rig's sweep grids are baked in, so the file serves this rig at this image size only "
         "(printed). onnxruntime and PyTorch are compared on a seeded random input before the file is written.",
     )
-    ex.add_argument("--checkpoint", help="model checkpoint [the shipped CPU model]")
-    ex.add_argument("--format", default="onnx", choices=["onnx"], help="output format [onnx]")
+    ex.add_argument("--checkpoint", help="model checkpoint (default: the shipped CPU model)")
+    ex.add_argument("--format", default="onnx", choices=["onnx"], help="output format (default: onnx)")
     ex.add_argument("--out", required=True, help="the .onnx file to write")
     rig_from = ex.add_mutually_exclusive_group(required=True)
     rig_from.add_argument("--rig", help="rig preset (omnimvs-urban, itbt, ...) or a config.yaml")
     rig_from.add_argument("--data", help="take the rig from this dataset's config.yaml")
-    ex.add_argument("--image-scale", type=float, help="build for the rig's images times this factor [the model's]")
-    ex.add_argument("--iters", type=int, help="refinement iterations, unrolled into the graph [the model's]")
-    ex.add_argument("--opset", type=int, default=18, help="ONNX opset [18]")
-    ex.add_argument("--seed", type=int, default=0, help="seed of the random parity-check input [0]")
+    ex.add_argument(
+        "--image-scale", type=float, help="build for the rig's images times this factor (default: the model's)"
+    )
+    ex.add_argument("--iters", type=int, help="refinement iterations, unrolled into the graph (default: the model's)")
+    ex.add_argument("--opset", type=int, default=18, help="ONNX opset (default: 18)")
+    ex.add_argument("--seed", type=int, default=0, help="seed of the random parity-check input (default: 0)")
     ex.add_argument("--force", action="store_true", help="replace --out if it exists")
 
-    lat = sub.add_parser("latency", help="batch-1 forward latency with burn-in and device synchronisation")
-    lat.add_argument("--config", default="small", help="preset or YAML (random weights) [small]")
+    lat = sub.add_parser(
+        "latency",
+        help="batch-1 forward latency with burn-in and device synchronisation",
+        description="Time batch-1 forward passes of a model (random weights of --config, or --checkpoint) for a "
+        "rig on a device: --burn-in untimed runs, then --runs timed ones with device synchronisation.",
+    )
+    lat.add_argument("--config", default="small", help="preset or YAML (random weights) (default: small)")
     lat.add_argument("--checkpoint", help="time this checkpoint instead")
-    lat.add_argument("--rig", default="omnimvs-urban", help="rig preset or config.yaml [omnimvs-urban]")
-    lat.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N [cpu]")
-    lat.add_argument("--runs", type=int, default=10, help="timed runs [10]")
-    lat.add_argument("--burn-in", type=int, default=3, help="untimed runs first [3]")
+    lat.add_argument("--rig", default="omnimvs-urban", help="rig preset or config.yaml (default: omnimvs-urban)")
+    lat.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: cpu)")
+    lat.add_argument("--runs", type=int, default=10, help="timed runs (default: 10)")
+    lat.add_argument("--burn-in", type=int, default=3, help="untimed runs first (default: 3)")
     lat.add_argument("overrides", nargs="*", help="dotted model overrides, e.g. model.update.iters=4")
 
-    dm = sub.add_parser("demo", help="render a small dataset, run the methods, benchmark them, write a report")
+    dm = sub.add_parser(
+        "demo",
+        help="render a small dataset, run the methods, benchmark them, write a report",
+        description="Render a small dataset, run the methods (network, classical sweep, blind prior) on it, "
+        "benchmark them with omnibench and write an HTML report, everything below --out.",
+    )
     from omnirig.demo import configure_parser as configure_demo  # the workflow package, one level up
 
     configure_demo(dm)
