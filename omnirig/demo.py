@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from omnicore.cli import add_deprecated_alias
 from omnicore.errors import UserError
 from omnicore.files import atomic_write_bytes
 from omnicore.typed import from_mapping, to_plain
@@ -74,7 +75,7 @@ class DemoConfig:
 
     def __post_init__(self) -> None:
         if self.frames < 1:
-            raise DemoError(f"--frames: expected an integer >= 1, got {self.frames}")
+            raise DemoError(f"--num-frames: expected an integer >= 1, got {self.frames}")
         if self.stress_frames < 0:
             raise DemoError(f"--stress-frames: expected an integer >= 0, got {self.stress_frames}")
         if not 0 < self.scale <= 1:
@@ -366,36 +367,57 @@ def headline_table(summary: dict[str, Any]) -> str:
 def configure_parser(p: argparse.ArgumentParser) -> None:
     """The demo's options on `p` (shared by `omnids demo` and `python -m omnirig.demo`)."""
     d = DemoConfig()
-    p.add_argument("--out", default=d.out, help=f"output folder; everything is written below it [{d.out}]")
-    p.add_argument("--frames", type=int, default=d.frames, help=f"frames of the main scene [{d.frames}]")
-    p.add_argument("--scene", default=d.scene, help=f"main scene generator [{d.scene}]")
+    p.description = (
+        "Render a small dataset, run the methods (network, classical sweep, blind prior) on it, benchmark them "
+        "with omnibench and write an HTML report, everything below --out."
+    )
+    p.add_argument("--out", default=d.out, help=f"output folder; everything is written below it (default: {d.out})")
+    p.add_argument(
+        "--num-frames",
+        dest="frames",
+        type=int,
+        default=d.frames,
+        help=f"how many frames of the main scene (default: {d.frames})",
+    )
+    add_deprecated_alias(p, "--frames", "--num-frames")  # a count, where every other --frames is a list
+    p.add_argument("--scene", default=d.scene, help=f"main scene generator (default: {d.scene})")
     p.add_argument(
         "--stress-frames",
         type=int,
         default=d.stress_frames,
-        help=f"extra frames of the stress generator, 0 for none [{d.stress_frames}]",
+        help=f"extra frames of the stress generator, 0 for none (default: {d.stress_frames})",
     )
-    p.add_argument("--scale", type=float, default=d.scale, help=f"image scale of the urban rig [{d.scale}]")
-    p.add_argument("--spp", type=int, default=d.spp, help=f"render samples per pixel [{d.spp}]")
     p.add_argument(
-        "--methods", default=",".join(d.methods), help=f"comma list of {', '.join(METHODS)} [{','.join(d.methods)}]"
+        "--scale",
+        type=float,
+        default=d.scale,
+        help=f"image scale of the urban rig, e.g. 0.25 for 192x200 images from 768x800 (default: {d.scale}, "
+        "a CPU-sized demo)",
     )
-    p.add_argument("--checkpoint", help="OmniDS checkpoint [the shipped CPU model]")
+    p.add_argument("--spp", type=int, default=d.spp, help=f"render samples per pixel (default: {d.spp})")
+    p.add_argument(
+        "--methods",
+        default=",".join(d.methods),
+        help=f"comma list of {', '.join(METHODS)} (default: {','.join(d.methods)})",
+    )
+    p.add_argument("--checkpoint", help="OmniDS checkpoint (default: the shipped CPU model)")
     p.add_argument(
         "--prior-frames",
         type=int,
         default=d.prior_frames,
-        help=f"training frames of the blind prior: the main scene rendered with seed + 1, GT only [{d.prior_frames}]",
+        help="training frames of the blind prior: the main scene rendered with seed + 1, GT only "
+        f"(default: {d.prior_frames})",
     )
-    p.add_argument("--seed", type=int, default=d.seed, help=f"seed of the scenes and the renderer [{d.seed}]")
-    p.add_argument("--jobs", type=int, default=d.jobs, help=f"render processes [{d.jobs}]")
+    p.add_argument("--seed", type=int, default=d.seed, help=f"seed of the scenes and the renderer (default: {d.seed})")
+    p.add_argument("--jobs", type=int, default=d.jobs, help=f"render processes (default: {d.jobs})")
     p.add_argument(
         "--report-frames",
         type=int,
         default=d.report_frames,
-        help=f"frames shown per dataset on the page [{d.report_frames}]",
+        help=f"frames shown per dataset on the page (default: {d.report_frames})",
     )
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--no-progress", dest="quiet", action="store_true", help="no progress bars")
+    add_deprecated_alias(p, "--quiet", "--no-progress")
 
 
 def config_from_args(args: argparse.Namespace) -> DemoConfig:

@@ -212,12 +212,7 @@ def _parser() -> argparse.ArgumentParser:
     lat.add_argument("--burn-in", type=int, default=3, help="untimed runs first (default: 3)")
     lat.add_argument("overrides", nargs="*", help="dotted model overrides, e.g. model.update.iters=4")
 
-    dm = sub.add_parser(
-        "demo",
-        help="render a small dataset, run the methods, benchmark them, write a report",
-        description="Render a small dataset, run the methods (network, classical sweep, blind prior) on it, "
-        "benchmark them with omnibench and write an HTML report, everything below --out.",
-    )
+    dm = sub.add_parser("demo", help="render a small dataset, run the methods, benchmark them, write a report")
     from omnirig.demo import configure_parser as configure_demo  # the workflow package, one level up
 
     configure_demo(dm)
