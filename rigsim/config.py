@@ -288,8 +288,8 @@ def check_name_limits(path, name: str, value: str) -> None:
             )
 
 
-_CONVERSION = re.compile(r"%(?:%|0?\d*d)")
-_ANY_CONVERSION = re.compile(r"%[^%]?")
+_CONVERSION = re.compile(r"%(?:%|(?:0\d+)?d)")  # %d or zero-padded %0Nd: no spaces in names
+_ANY_CONVERSION = re.compile(r"%(?:%|[-+ #0-9.]*[A-Za-z]?)")
 
 
 def check_pattern(path, name: str, value: Any, fields: tuple[str, ...]) -> str:
@@ -301,7 +301,7 @@ def check_pattern(path, name: str, value: Any, fields: tuple[str, ...]) -> str:
         raise _err(path, name, expected, value)
     stripped = _CONVERSION.sub(lambda m: "" if m.group() == "%%" else "#", value)
     if "%" in stripped:
-        bad = _ANY_CONVERSION.search(value.replace("%%", "")).group()
+        bad = next(m.group() for m in _ANY_CONVERSION.finditer(value) if not _CONVERSION.fullmatch(m.group()))
         raise _err(path, name, expected + f"; '{bad}' is not an integer field", value)
     n = stripped.count("#")
     if n != len(fields):
@@ -337,7 +337,7 @@ _ANY = ("any",)
 
 def _name_tokens(text: str, pattern: bool) -> list[tuple]:
     """The file names a pattern (or one plain name) can produce, as tokens of a small automaton:
-    ('lit', char), ('digits', min_width) for %d / %0Nd, ('spaces',) before the digits of a space-padded %Nd."""
+    ('lit', char), ('digits', width) for %d (width 1) / %0Nd of a non-negative integer."""
     if not pattern:
         return [("lit", ch) for ch in text]
     tokens: list[tuple] = []
@@ -346,11 +346,7 @@ def _name_tokens(text: str, pattern: bool) -> list[tuple]:
         if t == "%%":
             tokens.append(("lit", "%"))
         elif m.group(2) is not None and t.startswith("%") and t.endswith("d") and len(t) > 1:
-            zero, width = m.group(1), int(m.group(2) or 1)
-            if zero or width <= 1:
-                tokens.append(("digits", max(width, 1)))
-            else:
-                tokens += [("spaces",), ("digits", 1)]
+            tokens.append(("digits", max(int(m.group(2) or 1), 1)))
         else:
             tokens.append(("lit", t))
     return tokens
@@ -362,7 +358,7 @@ def _closure(tokens: list[tuple], states: set[tuple[int, int]]) -> set[tuple[int
         k, c = todo.pop()
         if k < len(tokens):
             kind = tokens[k][0]
-            if kind in ("spaces", "any") or (kind == "digits" and c >= tokens[k][1]):
+            if kind == "any" or (kind == "digits" and c // 2 >= tokens[k][1]):
                 nxt = (k + 1, 0)
                 if nxt not in seen:
                     seen.add(nxt)
@@ -377,10 +373,15 @@ def _step(tokens: list[tuple], state: tuple[int, int], ch: str) -> tuple[int, in
     tok = tokens[k]
     if tok[0] == "lit":
         return (k + 1, 0) if tok[1] == ch else None
-    if tok[0] == "digits":
-        return (k, min(c + 1, tok[1])) if ch.isdigit() and ch.isascii() else None
-    if tok[0] == "spaces":
-        return (k, 0) if ch == " " else None
+    if tok[0] == "digits":  # c = 2 * digits read (capped at the width) + 1 if the first digit was '0'
+        if not (ch.isdigit() and ch.isascii()):
+            return None
+        count, zero = divmod(c, 2)
+        if count == 0:
+            return (k, 2 + (ch == "0"))
+        if count < tok[1]:
+            return (k, c + 2)
+        return None if zero else (k, c)  # past the width only without a leading zero ('%04d' % 1 is '0001')
     return (k, 0)  # any
 
 
@@ -395,7 +396,7 @@ def _next_chars(tokens: list[tuple], states) -> set[str] | None:
             kind = tokens[k][0]
             if kind == "any":
                 return None
-            chars |= {tokens[k][1]} if kind == "lit" else (_DIGITS if kind == "digits" else {" "})
+            chars |= {tokens[k][1]} if kind == "lit" else _DIGITS
     return chars
 
 

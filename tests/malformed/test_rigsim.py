@@ -646,7 +646,7 @@ def test_rig_export_refusals(tmp_path, user_error):
 NAME_CASES = [
     ("mask-is-config", _cam(1, invalid_mask="config.yaml"), ["cameras[1].invalid_mask", "dataset's config"]),
     ("mask-is-an-image", _cam(invalid_mask="cam1/0001.png"), ["cameras[0].invalid_mask", "dataset.img_fmt"]),
-    ("mask-is-an-image-spelt-oddly", _cam(invalid_mask="./cam3//00042.png"), ["cameras[0].invalid_mask", "img_fmt"]),
+    ("mask-is-an-image-spelt-oddly", _cam(invalid_mask="./cam3//0042.png"), ["cameras[0].invalid_mask", "img_fmt"]),
     ("mask-is-a-gt-file", _cam(2, invalid_mask="omnidepth_gt_640/00001.tiff"), ["cameras[2]", "gt_depth_fmt"]),
     ("mask-is-a-frame-record", _cam(invalid_mask="rigsim_gt/frames/00001.json"), ["cameras[0]", "rigsim_gt"]),
     ("mask-is-the-split-file", _cam(3, invalid_mask="splits.yaml"), ["cameras[3].invalid_mask", "split file"]),
@@ -681,7 +681,7 @@ def test_configured_names_must_not_overwrite_the_datasets_own_files(tmp_path, us
 
 
 def test_configured_names_render_refusal(tmp_path, user_error):
-    cfg = _write_config(tmp_path, _cam(1, invalid_mask="cam2/00001.png"))
+    cfg = _write_config(tmp_path, _cam(1, invalid_mask="cam2/0001.png"))
     user_error(
         main,
         [*RENDER, "--rig", cfg, "--frames", "1", "--out", tmp_path / "out"],
@@ -696,7 +696,6 @@ def test_distinct_names_control_cases_read():
     for edit in [
         _dataset(img_fmt="config.yam%dl%d"),
         _dataset(img_fmt="mask%d.png%d"),  # 'mask1.png1': never a mask
-        _dataset(img_fmt="c%4d/%d.png"),
         _cam(invalid_mask="masks/front.png"),
     ]:
         data = _base()
@@ -705,6 +704,7 @@ def test_distinct_names_control_cases_read():
 
 
 SIZE_CASES = [
+    ("img-fmt-space-padded", _dataset(img_fmt="cam%d/%4d.png"), ["dataset.img_fmt", "'%4d' is not"]),
     ("img-fmt-huge-width", _dataset(img_fmt="cam%d/%0300000000d.png"), ["dataset.img_fmt", "20 digits"]),
     ("img-fmt-long-name", _dataset(img_fmt="cam%d/" + "x" * 250 + "%04d.png"), ["dataset.img_fmt", "255 bytes"]),
     ("img-fmt-long-path", _dataset(img_fmt="cam%d/" + "d/" * 2100 + "%04d.png"), ["dataset.img_fmt", "4096"]),

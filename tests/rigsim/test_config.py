@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -312,3 +313,45 @@ def test_malformed_camera_params_name_the_key(tmp_path, params, message):
     with pytest.raises(ConfigError) as exc:
         parse_config(raw, "rig/config.yaml")
     assert str(exc.value).startswith("rig/config.yaml: ") and message in str(exc.value)
+
+
+def test_common_name_of_two_patterns_agrees_with_enumeration():
+    """`check_distinct_names` intersects the names two patterns produce exactly: every collision found by
+    enumerating field values is found, and every reported name is one both patterns produce."""
+    import itertools
+
+    from rigsim.config import _common_name, _name_tokens
+
+    patterns = ["cam%d/%04d.png", "cam%d/%d.png", "cam1/%d%d.png", "c%d%d/x.png", "cam%d/%05d.png", "m%d_%d.png"]
+    names = ["cam1/0001.png", "cam12/7.png", "cam1/117.png", "m3_7.png", "cam1/00001.png", "c11/x.png", "c1/x.png"]
+    values = [*range(13), 111, 1111, 11111]
+
+    def produced(text):
+        n = text.replace("%%", "").count("%")
+        return {text % v for v in itertools.product(values, repeat=n)} if n else {text}
+
+    def as_regex(text, pattern):
+        """What Python's % formatting of non-negative integers gives, as a regular expression."""
+        if not pattern:
+            return re.compile(re.escape(text))
+
+        def field(m):
+            if m.group() == "%%":
+                return "%"
+            w = int(m.group(1) or 1)
+            return "(0|[1-9][0-9]*)" if w == 1 else f"([0-9]{{{w}}}|[1-9][0-9]{{{w},}})"
+
+        out, i = [], 0
+        for m in re.finditer(r"%%|%0?(\d*)d", text):
+            out += [re.escape(text[i : m.start()]), field(m)]
+            i = m.end()
+        return re.compile("".join([*out, re.escape(text[i:])]))
+
+    items = [(p, True) for p in patterns] + [(n, False) for n in names]
+    for (a, pa), (b, pb) in itertools.combinations(items, 2):
+        found = _common_name(_name_tokens(a, pa), _name_tokens(b, pb))
+        enumerated = produced(a) & produced(b)
+        if enumerated:
+            assert found is not None, (a, b, sorted(enumerated)[:3])
+        if found is not None:
+            assert as_regex(a, pa).fullmatch(found) and as_regex(b, pb).fullmatch(found), (a, b, found)
