@@ -619,7 +619,8 @@ def train_step_benchmark(args: argparse.Namespace) -> dict[str, Any]:
 
 def train_step_markdown(r: dict[str, Any]) -> str:
     lines = [
-        f"training step, model `{r['model']}`, rig `{r['rig']}`, batch {r['batch']}, torch {r['torch']}, "
+        f"training step, model `{r['model']}`, rig `{r['rig']}`, batch {r['batch']} (task predict: 1), "
+        f"torch {r['torch']}, "
         f"{r['cpu_count']} CPUs, load average {r['load_average_start'][0]:.1f} -> {r['load_average_end'][0]:.1f}; "
         "fp32 matmul rate " + ", ".join(f"{g:.0f} GFLOP/s at {t} thread(s)" for t, g in r["matmul_gflops"].items()),
         "",
