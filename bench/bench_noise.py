@@ -323,7 +323,7 @@ def main(argv: list[str] | None = None) -> int:
             args.json, (json.dumps({"meta": meta, "families": rows, "real": real}, indent=1) + "\n").encode()
         )
     if args.crops:
-        sheet = np.concatenate(crops, axis=0).repeat(2, axis=0).repeat(2, axis=1)  # 2x nearest: pixels stay visible
+        sheet = np.concatenate(crops, axis=0)
         atomic_write_bytes(args.crops, encode_png(sheet))
     return 0
 
