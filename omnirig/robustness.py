@@ -465,6 +465,12 @@ def ensure_scored(
 # ==================================================================================================
 # Aggregation (the metrics themselves are benchmark.degradation's)
 # ==================================================================================================
+PRIOR_REUSES_CLEAN = (
+    "the clean run: the blind prior reads no camera image, so it is predicted and scored once on the clean "
+    "dataset and every cell repeats those numbers"
+)
+
+
 def summarise(cfg: RobustnessConfig, clean: dict[str, dict], cells: dict[str, dict[str, dict[int, dict]]]) -> dict:
     """The robustness.json document."""
     methods = {}
@@ -481,6 +487,8 @@ def summarise(cfg: RobustnessConfig, clean: dict[str, dict], cells: dict[str, di
             },
         }
         methods[method]["regions_mean"] = regions_mean(clean[method], by)
+        if method == "prior":
+            methods[method]["cells_from"] = PRIOR_REUSES_CLEAN
         if cfg.baseline != "none":
             b = cfg.baseline
             methods[method]["corruption_error"] = {
@@ -723,7 +731,9 @@ def run_robustness(cfg: RobustnessConfig) -> dict[str, Any]:
             root = ensure_cell(ds, out, name, sev, frames, cfg, clean_fp)
             data_fp = None if root is None else steps.read_json(root / CELL_MARKER)["content_sha256"]
             got = {
-                m: None
+                m: clean[m]  # the prior reads no image: its clean numbers are every cell's (PRIOR_REUSES_CLEAN)
+                if m == "prior"
+                else None
                 if root is None
                 else ensure_scored(out, root, ds, frames, m, cell_id(name, sev), cfg, data_fp, mfps[m])
                 for m in cfg.methods

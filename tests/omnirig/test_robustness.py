@@ -1,4 +1,4 @@
-"""omnirig.robustness end to end on a tiny rendered set (1 frame at 1/8 scale): corrupted datasets with
+"""omnirig.robustness end to end on the tiny rendered set of tests/conftest.py: corrupted datasets with
 byte-identical GT, the drift rendered with the nominal config given to the method, scores, reports,
 resume; plus the mean corruption error by hand and the bad-input contract."""
 
@@ -17,27 +17,11 @@ from rigsim import OmniMVSDataset, read_config
 SWEEP = ["--sweep-window", "3", "--sweep-aggregation", "box", "--sweep-grid", "20x80@45"]
 
 
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory) -> Path:
-    """One `things` frame of the urban rig at 1/8 scale (96 x 100 px), 2 spp, rendered by rigsim."""
-    pytest.importorskip("mitsuba")
-    from rigsim.render.frame import RenderSettings
-    from rigsim.render.generate import DatasetJob, SceneSource, render_dataset
-
-    out = tmp_path_factory.mktemp("rob") / "things"
-    job = DatasetJob(
-        out=out,
-        rig_source="omnimvs-urban",
-        scene=SceneSource(generator="things"),
-        frames=(1,),
-        seed=3,
-        scale=0.125,
-        settings=RenderSettings(spp=2),
-        test_frames=(1,),
-        progress=False,
-    )
-    assert render_dataset(job, log=lambda *_: None).ok
-    return out
+@pytest.fixture
+def tiny(tiny_things_dataset) -> Path:
+    """The session's tiny rendered `things` set (tests/conftest.py: 2 frames of the urban rig at 1/16 scale,
+    rendered by rigsim); the tests score frame 1."""
+    return tiny_things_dataset
 
 
 def _state(root: Path) -> dict[str, int]:
@@ -217,6 +201,18 @@ def test_drift_needs_a_rendered_dataset(tiny, tmp_path, user_error):
     )
 
 
+def test_the_prior_row_says_its_cells_repeat_the_clean_run():
+    """Fast variant of the next test: robustness.json says where the prior's cell numbers come from."""
+    cfg = rb.RobustnessConfig(
+        dataset="d", out="o", baseline="none", corruptions=("gaussian_noise",), severities=(2,), prior_train=("t",)
+    )
+    clean = {m: {"legacy": {"MAE": v}} for m, v in (("sweep", 2.0), ("prior", 5.0))}
+    cells = {"sweep": {"gaussian_noise": {2: {"legacy": {"MAE": 3.0}}}}, "prior": {"gaussian_noise": {2: clean["prior"]}}}
+    doc = rb.summarise(cfg, clean, cells)
+    assert doc["methods"]["prior"]["cells_from"] == rb.PRIOR_REUSES_CLEAN and "cells_from" not in doc["methods"]["sweep"]
+
+
+@pytest.mark.slow  # a sweep and a prior run, predicted and scored (about 20 CPU-seconds)
 def test_the_blind_prior_row_is_flat(tmp_path):
     """With a train split beside the scored frames, the blind prior (trained on it) is a row of every table; it
     reads no image, so no image corruption moves its numbers: the error of guessing, for reference."""
@@ -231,6 +227,7 @@ def test_the_blind_prior_row_is_flat(tmp_path):
     assert list(doc["methods"]) == ["sweep", "prior"] and doc["config"]["prior_train"] == [str(tmp_path / "d")]
     prior = doc["methods"]["prior"]
     assert prior["cells"]["gaussian_noise"]["2"]["legacy"] == prior["clean"]["legacy"]
+    assert "clean" in prior["cells_from"] and not (out / "pred" / "prior" / "gaussian_noise").exists()  # predicted once
     assert prior["clean"]["legacy"]["MAE"] > 0
     assert "prior MAE" in (out / "robustness.html").read_text()
     assert "prior," in (out / "robustness.csv").read_text()
