@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -50,6 +51,15 @@ def _no_user_cache(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("OMNIBENCH_CACHE", str(tmp_path_factory.mktemp("omnibench_cache")))
         yield
+
+
+@pytest.fixture(autouse=True)
+def _fresh_shipped_notice():
+    """Every test is a run of its own: `omnids predict` says "using the shipped CPU-trained model" once per run
+    (omnids.run._SHIPPED_ANNOUNCED), so a test that checks the notice sees it whatever ran before."""
+    run = sys.modules.get("omnids.run")  # never imported here: most tests load no torch
+    if run is not None:
+        run._SHIPPED_ANNOUNCED.clear()
 
 
 @pytest.fixture(autouse=True)
