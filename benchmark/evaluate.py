@@ -129,7 +129,7 @@ class ScoreConfig:
         if self.pred_kind not in PRED_KINDS:
             raise ScoreError(f"--pred-kind: expected one of {PRED_KINDS}, got {self.pred_kind!r}")
         if not isinstance(self.workers, int) or self.workers < 1:
-            raise ScoreError(f"--workers: expected an integer >= 1, got {self.workers}")
+            raise ScoreError(f"--jobs: expected an integer >= 1, got {self.workers}")
         if not self.max_range_m > 0:
             raise ScoreError(f"max_range_m: expected a number > 0, got {self.max_range_m}")
         if not 0 <= self.min_valid_gt_fraction <= 1:

@@ -1,7 +1,7 @@
 """Results history: every recorded run of `omnibench` in a database, with its provenance.
 
     omnibench record results.json [--db URL] [--tag nightly]      # or: omnibench score ... --record
-    omnibench history [--db URL] [--dataset sunny] [--metric MAE] [--region latitude=+60..+90 deg] [--out DIR]
+    omnibench history [--db URL] [--data sunny] [--metric MAE] [--region latitude=+60..+90 deg] [--out DIR]
 
 The database is any SQLAlchemy URL (a team's PostgreSQL server: `postgresql+psycopg://user@host/omnibench`);
 the default is an SQLite file in the user's data folder (`platformdirs.user_data_dir("omnibench")`, or the

@@ -396,7 +396,7 @@ def history_section(res: Results, results_bytes: bytes | None, db: str | None) -
             "text": f"This run is run #{ids[-1]} of {len(rows)} recorded {res.protocol}-protocol run(s) on "
             f"{res.dataset.get('name')} in {h.url}.",
             "command": shlex.join(  # copy-paste safe whatever the URL or dataset name holds
-                ["omnibench", "history", "--db", str(h.url), "--dataset", str(res.dataset.get("name"))]
+                ["omnibench", "history", "--db", str(h.url), "--data", str(res.dataset.get("name"))]
                 + ["--metric", "MAE"]
             ),
         }

@@ -63,6 +63,7 @@ from benchmark.degradation import (
     relative_degradation,
 )
 from benchmark.metrics import FULL_METRICS, LEGACY_METRICS
+from omnicore.cli import add_deprecated_alias
 from omnicore.errors import UnsafePathError, UserError, show
 from omnicore.files import atomic_write_bytes
 from omnicore.typed import from_mapping, to_plain
@@ -780,8 +781,8 @@ corruptions (5 severities each; docs/robustness.md shows them):
     + """
 
 examples:
-  omnibench robustness --dataset runs/urban --method sweep --out runs/rob_urban
-  omnibench robustness --dataset runs/urban --method omnids --corruptions gaussian_noise,calibration_drift \\
+  omnibench robustness --data runs/urban --method sweep --out runs/rob_urban
+  omnibench robustness --data runs/urban --method omnids --corruptions gaussian_noise,calibration_drift \\
       --severities 1,3,5 --out runs/rob_urban
 A rerun of the same command skips the finished (corruption, severity) cells.
 """
@@ -807,34 +808,47 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     )
     p.epilog = EPILOG
     p.formatter_class = argparse.RawDescriptionHelpFormatter
-    p.add_argument("--dataset", required=True, help="clean OmniMVS-layout dataset folder (never written)")
+    p.add_argument(
+        "--data",
+        dest="dataset",
+        metavar="DIR",
+        required=True,
+        help="clean OmniMVS-layout dataset folder (never written)",
+    )
+    add_deprecated_alias(p, "--dataset", "--data")
     p.add_argument("--out", required=True, help="output folder (resumable; everything is written below it)")
-    p.add_argument("--method", default="sweep", choices=METHODS, help="method to test [sweep]")
-    p.add_argument("--checkpoint", help="OmniDS checkpoint for --method/--baseline omnids [the shipped model]")
+    p.add_argument("--method", default="sweep", choices=METHODS, help="method to test (default: sweep)")
+    p.add_argument("--checkpoint", help="OmniDS checkpoint for --method/--baseline omnids (default: the shipped model)")
     p.add_argument(
         "--baseline",
         default="sweep",
         choices=(*METHODS, "none"),
-        help="method the mean corruption error is normalised by [sweep]; 'none' skips it",
+        help="method the mean corruption error is normalised by (default: sweep); 'none' skips it",
     )
-    p.add_argument("--corruptions", default="all", help="'all' or a comma list of names (see below) [all]")
-    p.add_argument("--severities", default="1-5", help="severities, e.g. 1-5 or 1,3,5 [1-5]")
-    p.add_argument("--frames", help="split name or frame range [test if the dataset has a test split, else all]")
-    p.add_argument("--seed", type=int, default=0, help="seed of every corruption [0]")
-    p.add_argument("--sweep-window", type=int, help="sweep ZNCC window (odd) [the sweep's default]")
-    p.add_argument("--sweep-aggregation", choices=("none", "box", "sgm"), help="sweep cost aggregation [sgm]")
+    p.add_argument("--corruptions", default="all", help="'all' or a comma list of names (see below) (default: all)")
+    p.add_argument("--severities", default="1-5", help="severities, e.g. 1-5 or 1,3,5 (default: 1-5)")
     p.add_argument(
-        "--sweep-grid", help="ERP grid the sweep works on, HxW@PHI (resampled to the evaluation grid) [80x320@45]"
+        "--frames", help="split name or frame range (default: test if the dataset has a test split, else all)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of every corruption (default: 0)")
+    p.add_argument("--sweep-window", type=int, help="sweep ZNCC window (odd) (default: the sweep's default)")
+    p.add_argument("--sweep-aggregation", choices=("none", "box", "sgm"), help="sweep cost aggregation (default: sgm)")
+    p.add_argument(
+        "--sweep-grid",
+        help="ERP grid the sweep works on, HxW@PHI (resampled to the evaluation grid) (default: 80x320@45)",
     )
     p.add_argument(
         "--executor",
         default="local",
         choices=("local", "ray"),
-        help="where the calibration-drift frames render: here, or as Ray tasks [local]",
+        help="where the calibration-drift frames render: here, or as Ray tasks (default: local)",
     )
-    p.add_argument("--ray-address", help="Ray cluster address for --executor ray (as rigsim render --address)")
-    p.add_argument("--render-jobs", type=int, default=1, help="local render processes for the drift [1]")
-    p.add_argument("--device", default="cpu", help="torch device of the methods [cpu]")
+    p.add_argument("--ray-address", help="Ray cluster address for --executor ray (as rigsim render --ray-address)")
+    p.add_argument(
+        "--jobs", dest="render_jobs", type=int, default=1, help="local render processes for the drift (default: 1)"
+    )
+    add_deprecated_alias(p, "--render-jobs", "--jobs")
+    p.add_argument("--device", default="cpu", help="torch device of the methods (default: cpu)")
     p.add_argument("--sheets", action="store_true", help="also write a contact sheet per corruption (img/sheet_*.png)")
     p.add_argument(
         "--report-only",
@@ -844,8 +858,8 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--prior-train",
         help="comma list of training datasets of the blind prior (per-pixel median GT, reads no image; its row "
-        "is the error of guessing), or 'none' [the dataset itself when its train split is non-empty and holds "
-        "none of --frames]",
+        "is the error of guessing), or 'none' (default: the dataset itself when its train split is non-empty and "
+        "holds none of --frames)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -895,7 +909,7 @@ def config_from_args(args: argparse.Namespace) -> RobustnessConfig:
                 f"--sweep-grid {args.sweep_grid!r}: expected HxW@PHI, e.g. 40x160@45 ({exc})"
             ) from None
     if args.render_jobs < 1:
-        raise RobustnessError(f"--render-jobs {args.render_jobs}: expected at least 1")
+        raise RobustnessError(f"--jobs {args.render_jobs}: expected at least 1")
     return from_mapping(RobustnessConfig, data, source="command line")
 
 

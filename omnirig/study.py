@@ -44,6 +44,7 @@ from typing import Any, Literal
 import numpy as np
 import yaml
 
+from omnicore.cli import add_deprecated_alias
 from omnicore.errors import UserError, show
 from omnicore.files import atomic_write_bytes, json_default
 from omnicore.typed import from_mapping, safe_load_yaml, to_plain, yaml_error_line
@@ -127,7 +128,7 @@ class StudyConfig:
         if "prior" in self.methods and self.prior_frames < 1:
             raise StudyError(f"--prior-frames: expected an integer >= 1 with method prior, got {self.prior_frames}")
         if self.executor == "local" and self.address is not None:
-            raise StudyError("--address: applies to --executor ray only")
+            raise StudyError("--ray-address: applies to --executor ray only")
 
 
 @dataclass
@@ -849,7 +850,8 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
         "--scale",
         type=float,
         default=0.25,
-        help="image scale of every rig, e.g. 0.25 for 192x200 from 768x800 (default: %(default)s)",
+        help="image scale of every rig, e.g. 0.25 for 192x200 from 768x800 (default: %(default)s, the scale the "
+        "shipped OmniDS model runs at)",
     )
     p.add_argument("--spp", type=int, default=16, help="samples per pixel (default: %(default)s)")
     p.add_argument(
@@ -862,7 +864,13 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
         default="local",
         help="render frames here or as Ray tasks, as `rigsim render --executor` (default: %(default)s)",
     )
-    p.add_argument("--address", default=None, help="Ray cluster address (with --executor ray)")
+    p.add_argument(
+        "--ray-address",
+        dest="address",
+        default=None,
+        help="Ray cluster address (with --executor ray), as rigsim render --ray-address",
+    )
+    add_deprecated_alias(p, "--address", "--ray-address")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 

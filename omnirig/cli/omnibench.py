@@ -1,12 +1,12 @@
 """`omnibench`: score, compare, report, regions, record, history. A thin layer over `benchmark.*`
 (docs/benchmark.md).
 
-    omnibench score --dataset DIR --pred DIR [--protocol legacy|full] [--frames test|701-1000] --out results.json [--record]
+    omnibench score --data DIR --pred DIR [--protocol legacy|full] [--frames test|701-1000] --out results.json [--record]
     omnibench compare NEW.json BASELINE.json [--tolerance 0.05] [--gate mean|significant] [--resamples 2000]
     omnibench report RESULTS.json --out DIR [--baseline BASELINE.json]
-    omnibench regions --dataset DIR [--frames 1-3] --out DIR
+    omnibench regions --data DIR [--frames 1-3] --out DIR
     omnibench record RESULTS.json [--db URL] [--tag TAG]
-    omnibench history [--db URL] [--dataset NAME] [--metric MAE] [--region SET=LABEL] [--out DIR]
+    omnibench history [--db URL] [--data NAME] [--metric MAE] [--region SET=LABEL] [--out DIR]
 
 Exit status: 0 success; 1 `compare` found a regression; 2 bad input (one line naming the file and field).
 Anything else is a bug and keeps its traceback.

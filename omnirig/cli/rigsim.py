@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from omnicore.cli import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, run_main
+from omnicore.cli import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, add_deprecated_alias, run_main
 from omnicore.errors import UserError
 from omnirig.cli import refuse_out_in_dataset
 
@@ -38,7 +38,12 @@ class CliError(UserError):
 # --------------------------------------------------------------------------------------------------
 # option helpers
 # --------------------------------------------------------------------------------------------------
-def _add_rig_options(p: argparse.ArgumentParser, positional: bool = False) -> None:
+def _add_rig_options(
+    p: argparse.ArgumentParser,
+    positional: bool = False,
+    scale_default: float = 1.0,
+    scale_why: str = "the rig's own image size",
+) -> None:
     help_rig = (
         "rig: a preset (omnimvs-urban, itbt, equidistant-220) or a path to an OmniMVS config.yaml "
         "(or the folder holding it)"
@@ -50,8 +55,9 @@ def _add_rig_options(p: argparse.ArgumentParser, positional: bool = False) -> No
     p.add_argument(
         "--scale",
         type=float,
-        default=1.0,
-        help="resample every camera by this factor, e.g. 0.25 for 192x200 images from 768x800 (default: %(default)s)",
+        default=scale_default,
+        help="resample every camera by this factor, e.g. 0.25 for 192x200 images from 768x800 "
+        f"(default: %(default)s, {scale_why})",
     )
 
 
@@ -79,7 +85,7 @@ def _add_render_options(p: argparse.ArgumentParser, spp_default: int) -> None:
         "--max-depth",
         type=int,
         default=8,
-        help="longest light path, Mitsuba's convention (2 = direct light only; default: %(default)s)",
+        help="longest light path, Mitsuba's convention, 2 = direct light only (default: %(default)s)",
     )
     p.add_argument(
         "--pixel-filter", default="box", help="'box' (area sampling) or 'gaussian[:SIGMA_PX]' (default: %(default)s)"
@@ -338,7 +344,7 @@ def cmd_masks(args) -> int:
 
 
 _RAY_ONLY = {
-    "address": "--address",
+    "address": "--ray-address",
     "retries": "--retries",
     "cpus_per_task": "--cpus-per-task",
     "gpus_per_task": "--gpus-per-task",
@@ -673,12 +679,14 @@ def build_parser() -> argparse.ArgumentParser:
         "same bytes (default: %(default)s)",
     )
     g.add_argument(
-        "--address",
+        "--ray-address",
+        dest="address",
         default=None,
         metavar="auto|HOST:PORT",
         help="Ray cluster: 'auto' (the one this machine belongs to), HOST:PORT of the head node, or "
         "ray://HOST:10001 (default: $RAY_ADDRESS, else a new Ray on this machine)",
     )
+    add_deprecated_alias(p, "--address", "--ray-address")
     g.add_argument(
         "--retries",
         type=int,
@@ -716,11 +724,11 @@ def build_parser() -> argparse.ArgumentParser:
         "inverse depth and the number of cameras seeing each ERP point.",
     )
     _add_scene_options(p)
-    _add_rig_options(p)
+    _add_rig_options(p, scale_default=0.5, scale_why="a quick look")
     p.add_argument("--out", type=Path, required=True, help="output PNG")
     p.add_argument("--frame", type=int, default=1, help="which frame's scene (default: 1)")
     _add_render_options(p, spp_default=4)
-    p.set_defaults(func=cmd_preview, scale=0.5)
+    p.set_defaults(func=cmd_preview)
 
     _add_rig_commands(sub)
 

@@ -28,13 +28,13 @@ def ws(tmp_path_factory):
         gi, _ = gt_index_and_valid(ds.read_gt_invdepth(f, GRID.width), ds.index, erp_height=GRID.height)
         np.save(root / "pred" / f"{f:05d}.npy", gi + np.float32(0.5))
     base = [
-        "--dataset",
+        "--data",
         str(root / "ds"),
         "--pred-kind",
         "index",
         "--grid",
         "gt",
-        "--quiet",
+        "--no-progress",
         "--no-cache",
         "--regions",
         "latitude",
@@ -152,7 +152,7 @@ def test_missing_predictions_and_folders(ws, tmp_path, user_error):
     [
         (["--grid", "12by40"], ("--grid", "12by40")),
         (["--pred-grid", "huge"], ("--pred-grid",)),
-        (["--workers", "0"], ("--workers",)),
+        (["--jobs", "0"], ("--jobs",)),
         (["--regions", "latitude,nonsense"], ("--regions", "nonsense")),
     ],
 )
@@ -297,7 +297,7 @@ def test_bad_tag_is_refused(ws, tmp_path, user_error):
 def test_report_refuses_a_bad_dataset_or_predictions_folder(ws, tmp_path, user_error):
     """A --dataset or --pred the user names must exist: a report without frame images and exit 0 hid the typo."""
     user_error(
-        main, ["report", ws["full"], "--out", tmp_path / "r", "--dataset", tmp_path / "nope"], names=("nope", "dataset")
+        main, ["report", ws["full"], "--out", tmp_path / "r", "--data", tmp_path / "nope"], names=("nope", "dataset")
     )
     user_error(
         main, ["report", ws["full"], "--out", tmp_path / "r", "--pred", tmp_path / "gone"], names=("gone", "--pred")
@@ -340,7 +340,7 @@ def test_robustness_options(tmp_path, user_error, extra, names):
 
     if "cuda:7" in extra and torch.cuda.device_count() > 7:
         pytest.skip("this machine has a CUDA GPU 7")
-    argv = ["robustness", "--dataset", tmp_path / "ds", "--method", "sweep", "--no-progress"]
+    argv = ["robustness", "--data", tmp_path / "ds", "--method", "sweep", "--no-progress"]
     user_error(main, [*argv, *extra, "--out", tmp_path / "rob"], names=names)
     assert not (tmp_path / "rob").exists()
 
@@ -348,7 +348,7 @@ def test_robustness_options(tmp_path, user_error, extra, names):
 def test_robustness_out_that_is_a_file(tmp_path, user_error):
     f = tmp_path / "notes.txt"
     f.write_text("mine")
-    argv = ["robustness", "--dataset", tmp_path / "ds", "--method", "sweep", "--out", f]
+    argv = ["robustness", "--data", tmp_path / "ds", "--method", "sweep", "--out", f]
     user_error(main, argv, names=[str(f), "is a file"])
     assert f.read_text() == "mine"
 

@@ -38,10 +38,10 @@ COMMANDS = {
     "omnids eval": (omnids.main, ["eval", "--method", "sweep", "--data", "{mine}", "--out", "{out}"]),
     "omnids export": (omnids.main, ["export", "--rig", "omnimvs-urban", "--out", "{out}/model.onnx"]),
     "omnids demo": (omnids.main, ["demo", "--out", "{out}"]),
-    "omnibench score": (omnibench.main, ["score", "--dataset", "{mine}", "--pred", "{mine}", "--out", "{out}/r.json"]),
+    "omnibench score": (omnibench.main, ["score", "--data", "{mine}", "--pred", "{mine}", "--out", "{out}/r.json"]),
     "omnibench report": (omnibench.main, ["report", "results.json", "--out", "{out}"]),
-    "omnibench regions": (omnibench.main, ["regions", "--dataset", "{mine}", "--out", "{out}"]),
-    "omnibench robustness": (omnibench.main, ["robustness", "--dataset", "{mine}", "--out", "{out}"]),
+    "omnibench regions": (omnibench.main, ["regions", "--data", "{mine}", "--out", "{out}"]),
+    "omnibench robustness": (omnibench.main, ["robustness", "--data", "{mine}", "--out", "{out}"]),
     "omnibench history": (omnibench.main, ["history", "--out", "{out}"]),
     "rigsim masks": (rigsim.main, ["masks", "omnimvs-urban", "--out", "{out}"]),
     "rigsim preview": (rigsim.main, ["preview", "--scene", "things", "--rig", "omnimvs-urban", "--out", "{out}/p.png"]),
@@ -49,7 +49,7 @@ COMMANDS = {
     # the workflows' own entry points (python -m omnirig.demo|study|robustness)
     "omnirig.demo": (demo.main, ["--out", "{out}"]),
     "omnirig.study": (study.main, ["--rig", "omnimvs-urban", "--scene", "things", "--out", "{out}"]),
-    "omnirig.robustness": (robustness.main, ["--dataset", "{mine}", "--out", "{out}"]),
+    "omnirig.robustness": (robustness.main, ["--data", "{mine}", "--out", "{out}"]),
     "rigsim render": (
         rigsim.main,
         ["render", "--scene", "things", "--rig", "omnimvs-urban", "--frames", "1", "--out", "{out}"],

@@ -105,8 +105,8 @@ def test_splits_file(user_error, tmp_path, kind):
     ds = write_gt_only_dataset(tmp_path / "ds", GRID, {f: np.full(GRID.shape, 0.25, np.float32) for f in (1, 2)})
     (ds / "splits.yaml").write_text("format: rigsim-splits/1\n" + text)
     (tmp_path / "pred").mkdir()
-    argv = ["score", "--dataset", ds, "--pred", tmp_path / "pred", "--frames", "test", "--out", tmp_path / "r.json"]
-    msg = user_error(omnibench.main, [*argv, "--quiet", "--no-cache"], names=("splits.yaml", what))
+    argv = ["score", "--data", ds, "--pred", tmp_path / "pred", "--frames", "test", "--out", tmp_path / "r.json"]
+    msg = user_error(omnibench.main, [*argv, "--no-progress", "--no-cache"], names=("splits.yaml", what))
     assert len(msg) < 400
 
 

@@ -174,12 +174,12 @@ def test_nominal_rig_render_reproduces_the_clean_images(tiny, tmp_path):
     ],
 )
 def test_bad_options(tiny, tmp_path, user_error, args, names):
-    user_error(rb.main, ["--dataset", tiny, "--out", tmp_path / "o", *args], names=names)
+    user_error(rb.main, ["--data", tiny, "--out", tmp_path / "o", *args], names=names)
 
 
 def test_not_a_dataset(tmp_path, user_error):
     (tmp_path / "d").mkdir()
-    user_error(rb.main, ["--dataset", tmp_path / "d", "--out", tmp_path / "o"], names=["config.yaml"])
+    user_error(rb.main, ["--data", tmp_path / "d", "--out", tmp_path / "o"], names=["config.yaml"])
 
 
 @pytest.mark.render

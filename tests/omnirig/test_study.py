@@ -180,7 +180,7 @@ def test_ray_executor_is_the_render_one(tmp_path):
     ex = study._executor(cfg)
     assert isinstance(ex, RayExecutor) and ex.name == "ray" and ex.options.address == "ray://head:10001"
     assert study._executor(study.StudyConfig(rigs=("omnimvs-urban",), scene="things", out=str(tmp_path))) is None
-    with pytest.raises(study.StudyError, match="--address"):
+    with pytest.raises(study.StudyError, match="--ray-address"):
         study.StudyConfig(rigs=("omnimvs-urban",), scene="things", out=str(tmp_path), address="auto")
 
 
