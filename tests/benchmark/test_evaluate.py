@@ -1,6 +1,5 @@
 """benchmark.evaluate.score_predictions on tiny OmniMVS folders built in tmp_path: inputs, policies, exactness."""
 
-import dataclasses
 import json
 import math
 
@@ -36,14 +35,12 @@ def analytic_gt(grid: ErpGrid, shift: float = 0.0) -> np.ndarray:
 
 
 def make_dataset(root, frames=(1, 2, 3), grid=GRID, min_depth=1.65, recorded=False):
+    from small_dataset import write_small_dataset
+
     g = ErpGrid.parse(grid)
-    cfg = small_rig_config(16, min_depth)
     rs = {"gt_erp": {"height": g.height, "width": g.width, "phi_max_deg": g.phi_max_deg}} if recorded else {}
-    cfg = dataclasses.replace(cfg, dataset={**cfg.dataset, "start": min(frames), "end": max(frames)}, rigsim=rs)
-    w = DatasetWriter(root, cfg)
-    w.write_config()
-    for f in frames:
-        w.write_gt(f, analytic_gt(g, shift=0.1 * f))
+    gt = lambda f: analytic_gt(g, shift=0.1 * f)  # noqa: E731
+    write_small_dataset(root, small_rig_config(16, min_depth), frames, gt_invdepth_per_m=gt, rigsim=rs)
     return OmniMVSDataset.open(root)
 
 

@@ -22,21 +22,23 @@ from rigsim.dataset import OFFICIAL_SPLITS, encode_invdepth_tiff, parse_frame_sp
 
 
 def _write_small(root, frames=(1, 2, 3), gt_rows=320):
-    cfg = load_rig("omnimvs-urban").scaled(0.25)
-    cfg.dataset.update(img_fmt="cam%d/%05d.png", start=frames[0], end=frames[-1])
-    w = DatasetWriter(root, cfg)
-    w.write_config()
-    w.write_masks()
-    w.write_splits({"train": list(frames[:-1]), "test": [frames[-1]]})
+    from small_dataset import write_small_dataset
+
     rng = np.random.default_rng(0)
     images, gts = {}, {}
-    for f in frames:
-        for k in range(4):
-            img = rng.integers(0, 256, (192, 200, 3), dtype=np.uint8)
-            images[f, k] = img
-            w.write_image(k, f, img)
+
+    def image(f, k):
+        images[f, k] = rng.integers(0, 256, (192, 200, 3), dtype=np.uint8)
+        return images[f, k]
+
+    def gt(f):
         gts[f] = rng.uniform(0.01, 0.6, (gt_rows, 640)).astype(np.float32)
-        w.write_gt(f, gts[f])
+        return gts[f]
+
+    cfg = write_small_dataset(
+        root, load_rig("omnimvs-urban").scaled(0.25), frames, gt_invdepth_per_m=gt, image=image, masks=True,
+        splits={"train": list(frames[:-1]), "test": [frames[-1]]}, dataset={"img_fmt": "cam%d/%05d.png"},
+    )  # fmt: skip
     return cfg, images, gts
 
 
