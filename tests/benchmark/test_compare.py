@@ -12,7 +12,7 @@ from benchmark.evaluate import score_predictions
 from benchmark.regions import RegionConfig
 from benchmark.results import ResultsError
 from benchmark.synthetic import small_rig_config
-from rigsim.dataset import DatasetWriter, OmniMVSDataset
+from rigsim.dataset import OmniMVSDataset
 from rigsim.erp import ErpGrid
 from rigsim.invdepth import gt_index_and_valid
 
@@ -28,17 +28,14 @@ def scored(tmp_path_factory):
     + 2 in that band in 4 frames. Pure noise of the same size: +2 in 12 frames and -2 in 8 (random order), the
     same mean change as the regression (4 x 2 / 20) but no real one."""
     root = tmp_path_factory.mktemp("compare")
-    cfg = small_rig_config(16, 1.65)
-    cfg = dataclasses.replace(
-        cfg,
-        dataset={**cfg.dataset, "start": 1, "end": len(FRAMES)},
-        rigsim={"gt_erp": {"height": GRID.height, "width": GRID.width, "phi_max_deg": 90.0}},
-    )
-    writer = DatasetWriter(root / "ds", cfg)
-    writer.write_config()
+    from small_dataset import write_small_dataset
+
     lon = np.linspace(0, 2 * np.pi, GRID.width, endpoint=False)
-    for f in FRAMES:
-        writer.write_gt(f, np.broadcast_to(0.2 + 0.1 * np.cos(lon + f), GRID.shape).astype(np.float32))
+    write_small_dataset(
+        root / "ds", small_rig_config(16, 1.65), tuple(FRAMES),
+        rigsim={"gt_erp": {"height": GRID.height, "width": GRID.width, "phi_max_deg": 90.0}},
+        gt_invdepth_per_m=lambda f: np.broadcast_to(0.2 + 0.1 * np.cos(lon + f), GRID.shape).astype(np.float32),
+    )  # fmt: skip
     ds = OmniMVSDataset.open(root / "ds")
     rng = np.random.default_rng(0)
     top = np.zeros(GRID.shape, bool)

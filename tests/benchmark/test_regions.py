@@ -321,8 +321,9 @@ def test_mesh_occlusion_scalar_variant():
     import subprocess
     import sys
 
-    env = {k: v for k, v in os.environ.items() if not k.startswith("RIGSIM_MI_VARIANT")}
-    env["RIGSIM_MI_VARIANT"] = "scalar_rgb"
+    from mi_variant import child_env
+
+    env = child_env("scalar_rgb")
     here = Path(__file__).resolve().parent
     env["PYTHONPATH"] = os.pathsep.join([str(here), str(here.parents[1]), env.get("PYTHONPATH", "")])
     code = (

@@ -113,19 +113,20 @@ def test_shipped_model_is_the_default_and_says_so(tmp_path, caplog):
     import json
 
     from omnids.run import default_checkpoint
-    from rigsim import DatasetWriter, load_rig
+    from rigsim import load_rig
 
     ckpt = default_checkpoint()
     assert ckpt is not None and ckpt.is_file()
     record = json.loads((ckpt.parent / "omnids-cpu.record.json").read_text())
     assert record["sha256"] == hashlib.sha256(ckpt.read_bytes()).hexdigest()
-    cfg = load_rig("omnimvs-urban").scaled(0.25)  # the shipped model's data scale (192x200)
-    cfg.dataset.update(img_fmt="cam%d/%05d.png", start=1, end=1)
-    w = DatasetWriter(tmp_path / "d", cfg)
-    w.write_config()
+    from small_dataset import write_small_dataset
+
     rng = np.random.default_rng(0)
-    for k in range(4):
-        w.write_image(k, 1, rng.integers(0, 256, (192, 200, 3), dtype=np.uint8))
+    write_small_dataset(
+        tmp_path / "d", load_rig("omnimvs-urban").scaled(0.25), (1,), gt_invdepth_per_m=None,  # the shipped model's
+        image=lambda f, k: rng.integers(0, 256, (192, 200, 3), dtype=np.uint8),  # data scale (192x200), no GT
+        dataset={"img_fmt": "cam%d/%05d.png"},
+    )  # fmt: skip
     with caplog.at_level("WARNING", logger="omnids"):
         run_predict(str(tmp_path / "d"), str(tmp_path / "p"), progress=False)
     assert "shipped" in caplog.text
