@@ -380,7 +380,7 @@ def _report(a: argparse.Namespace) -> int:
     from rigsim.dataset import DatasetError, parse_frame_spec
 
     res = Results.read(a.results)
-    if a.dataset:  # named by the user: a bad folder is an error, not a report without frame images
+    if a.dataset:  # --data named by the user: a bad folder is an error, not a report without frame images
         from rigsim.dataset import OmniMVSDataset
 
         OmniMVSDataset.open(a.dataset)

@@ -295,7 +295,7 @@ def test_bad_tag_is_refused(ws, tmp_path, user_error):
 
 
 def test_report_refuses_a_bad_dataset_or_predictions_folder(ws, tmp_path, user_error):
-    """A --dataset or --pred the user names must exist: a report without frame images and exit 0 hid the typo."""
+    """A --data or --pred folder the user names must exist: a report without frame images and exit 0 hid the typo."""
     user_error(
         main, ["report", ws["full"], "--out", tmp_path / "r", "--data", tmp_path / "nope"], names=("nope", "dataset")
     )
