@@ -36,9 +36,9 @@ def main(argv: list[str] | None = None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rigsim.colour import InvDepthScale
     from omnids.run import run_predict
     from rigsim import OmniMVSDataset
+    from rigsim.colour import InvDepthScale
     from rigsim.dataset import read_invdepth_tiff
 
     out = Path(args.out)

@@ -18,7 +18,7 @@ FLOORS = ("omnicore", "scenes", "rigsim", "benchmark", "omnids", "omnirig")
 
 
 def _suite_packages_loaded(code: str) -> set[str]:
-    probe = code + "\nprint(*sorted({k.split('.')[0] for k in sys.modules} & set(%r)))" % (FLOORS,)
+    probe = code + f"\nprint(*sorted({{k.split('.')[0] for k in sys.modules}} & set({FLOORS!r})))"
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
     return set(out.split())
 
