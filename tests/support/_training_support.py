@@ -24,21 +24,19 @@ from torch import nn
 def make_toy_dataset(root: Path, frames: tuple[int, ...] = (1, 2, 3), seed: int = 0):
     """A 1/8-scale urban-rig dataset (four 96x100 cameras, random images and GT): all frames but the
     last in split `train`, the last in `test`. Returns its RigConfig."""
-    from rigsim import DatasetWriter, load_rig
+    from small_dataset import write_small_dataset
+
+    from rigsim import load_rig
 
     cfg = load_rig("omnimvs-urban").scaled(0.125)
-    cfg.dataset.update(img_fmt="cam%d/%05d.png", start=frames[0], end=frames[-1])
-    writer = DatasetWriter(root, cfg)
-    writer.write_config()
-    writer.write_masks()
-    writer.write_splits({"train": list(frames[:-1]), "test": [frames[-1]]})
     rng = np.random.default_rng(seed)
     h, w = cfg.cameras[0].camera.image_size
-    for f in frames:
-        for k in range(len(cfg.cameras)):
-            writer.write_image(k, f, rng.integers(0, 256, (h, w, 3), dtype=np.uint8))
-        writer.write_gt(f, rng.uniform(0.01, 0.6, (320, 640)).astype(np.float32))
-    return cfg
+    return write_small_dataset(
+        root, cfg, frames, masks=True, splits={"train": list(frames[:-1]), "test": [frames[-1]]},
+        dataset={"img_fmt": "cam%d/%05d.png"},
+        image=lambda f, k: rng.integers(0, 256, (h, w, 3), dtype=np.uint8),
+        gt_invdepth_per_m=lambda f: rng.uniform(0.01, 0.6, (320, 640)).astype(np.float32),
+    )  # fmt: skip
 
 
 class ToyDepthNet(nn.Module):  # not an OmniDS: SupervisedTask.export writes nothing for it
