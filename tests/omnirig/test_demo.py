@@ -104,5 +104,5 @@ def test_demo_pipeline_end_to_end(tmp_path):
 def test_demo_options_are_checked(user_error, tmp_path):
     user_error(main, ["--out", tmp_path / "demo", "--methods", "sweep,nonsense"], names=("--methods", "nonsense"))
     user_error(main, ["--out", tmp_path / "demo", "--scale", "0"], names=("--scale",))
-    user_error(main, ["--out", tmp_path / "demo", "--frames", "0"], names=("--frames",))
+    user_error(main, ["--out", tmp_path / "demo", "--num-frames", "0"], names=("--num-frames",))
     user_error(main, ["--out", tmp_path / "demo", "--prior-frames", "0"], names=("--prior-frames",))
