@@ -110,3 +110,46 @@ def user_error(capsys, tmp_path):
         return lines[0]
 
     return run
+
+
+@pytest.fixture
+def mi_variant(monkeypatch):
+    """force(variant) forces the Mitsuba variant of this process for one test (None: nothing forced, rigsim
+    probes); restored afterwards. For child processes use `mi_variant.child_env` (tests/support)."""
+    from rigsim.render.variant import VARIANT_ENV
+
+    def force(variant: str | None) -> None:
+        if variant is None:
+            monkeypatch.delenv(VARIANT_ENV, raising=False)
+        else:
+            monkeypatch.setenv(VARIANT_ENV, variant)
+
+    return force
+
+
+TINY_THINGS_FRAMES = (1, 2)
+
+
+@pytest.fixture(scope="session")
+def tiny_things_dataset(tmp_path_factory) -> Path:
+    """A tiny dataset rendered once per test run: frames 1-2 of the `things` scene with the omnimvs-urban rig at
+    1/16 scale (48 x 50 px per camera), 2 spp, no denoiser, seed 3, both frames in the test split. Read it, never
+    write into it (copy it first): every test of the run sees the same folder."""
+    pytest.importorskip("mitsuba")
+    from rigsim.render.frame import RenderSettings
+    from rigsim.render.generate import DatasetJob, SceneSource, render_dataset
+
+    out = tmp_path_factory.mktemp("tiny_things") / "things"
+    job = DatasetJob(
+        out=out,
+        rig_source="omnimvs-urban",
+        scene=SceneSource(generator="things"),
+        frames=TINY_THINGS_FRAMES,
+        seed=3,
+        scale=0.0625,
+        settings=RenderSettings(spp=2, denoise="none"),
+        test_frames=TINY_THINGS_FRAMES,
+        progress=False,
+    )
+    assert render_dataset(job, log=lambda *_: None).ok
+    return out

@@ -5,7 +5,6 @@ A 2-CPU Ray instance is started once for the module. Frames are tiny (4 x 48 x 5
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import os
 import signal
@@ -15,6 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
+from tree_hash import tree_sha256
 
 from omnirig.cli.rigsim import main
 from rigsim import extras
@@ -80,12 +80,7 @@ def _job(out: Path, frames=(1, 2, 3), seed: int = 7, **kw) -> DatasetJob:
     )
 
 
-def _hashes(root: Path) -> dict[str, str]:
-    return {
-        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-        for p in sorted(root.rglob("*"))
-        if p.is_file()
-    }
+_hashes = tree_sha256  # every file's SHA-256 (tests/support/tree_hash.py)
 
 
 def _quiet(msg: str) -> None:
@@ -222,8 +217,8 @@ def test_cli_ray_then_local(ray_cluster, reference, tmp_path, capsys):
     assert _hashes(out) == _hashes(reference)
 
 
-def test_cli_rejects_options_of_the_other_executor(tmp_path, capsys, monkeypatch):
-    monkeypatch.setenv(VARIANT_ENV, "llvm_ad_rgb")  # restored after the test; --variant below sets it too
+def test_cli_rejects_options_of_the_other_executor(tmp_path, capsys, mi_variant):
+    mi_variant("llvm_ad_rgb")  # restored after the test; --variant below sets it too
     base = ["render", *CLI_SCENE, "--frames", "1", "--out", str(tmp_path / "x")]
     assert main([*base, "--retries", "1"]) == 2
     assert "--retries apply to --executor ray only" in capsys.readouterr().err
@@ -236,14 +231,14 @@ def test_cli_rejects_options_of_the_other_executor(tmp_path, capsys, monkeypatch
     assert not (tmp_path / "x").exists()
 
 
-def test_gpu_tasks_name_a_cuda_variant_without_setting_it_here(monkeypatch):
-    monkeypatch.delenv(VARIANT_ENV, raising=False)
+def test_gpu_tasks_name_a_cuda_variant_without_setting_it_here(mi_variant):
+    mi_variant(None)
     ex = RayExecutor(RayOptions(gpus_per_task=1, cpus_per_task=4))
     assert ex.driver_variant() == "cuda_ad_rgb"
     opts = ex.task_options()
     assert opts["num_gpus"] == 1 and opts["num_cpus"] == 4 and opts["max_retries"] == 0
     assert opts["runtime_env"]["env_vars"][VARIANT_ENV] == "cuda_ad_rgb"
-    monkeypatch.setenv(VARIANT_ENV, "cuda_ad_rgb")
+    mi_variant("cuda_ad_rgb")
     with pytest.raises(RayExecutorError, match="--gpus-per-task"):
         RayExecutor(RayOptions()).driver_variant()
     assert "num_gpus" not in RayExecutor(RayOptions()).task_options()

@@ -9,20 +9,14 @@ import sys
 
 import numpy as np
 import pytest
+from mi_variant import child_env
 
 from rigsim.render import variant as v
 
 pytestmark = pytest.mark.render
 
 
-def _env(**overrides) -> dict[str, str]:
-    env = {k: val for k, val in os.environ.items() if k not in (v.VARIANT_ENV, v.INHERITED_ENV)}
-    for k, val in overrides.items():
-        if val is None:
-            env.pop(k, None)
-        else:
-            env[k] = val
-    return env
+_env = child_env  # no variant forced or inherited, then the overrides (tests/support/mi_variant.py)
 
 
 def test_import_rigsim_render_does_not_import_mitsuba():
@@ -41,8 +35,8 @@ def test_choice_is_a_variant_that_renders():
         assert choice.probes[-1].ok and choice.probes[-1].info["llvm"]
 
 
-def test_forced_variant_skips_probing(monkeypatch):
-    monkeypatch.setenv(v.VARIANT_ENV, "scalar_rgb")
+def test_forced_variant_skips_probing(mi_variant):
+    mi_variant("scalar_rgb")
     choice = v.choose_variant()
     assert choice.variant == "scalar_rgb" and choice.forced and not choice.probes
     with pytest.raises(v.VariantError, match="not a Mitsuba variant"):
