@@ -102,6 +102,30 @@ def confined_path(
     return target
 
 
+def _size_words(n_bytes: int) -> str:
+    return f"{n_bytes // (1024 * 1024)} MiB" if n_bytes >= 1024 * 1024 else f"{n_bytes // 1024} kB"
+
+
+def read_text_capped(
+    path: str | os.PathLike, error: type[UserError], max_bytes: int, too_large_hint: str, not_utf8_hint: str
+) -> str:
+    """The UTF-8 text of a file of at most `max_bytes` bytes (no more is read). Unreadable, larger or not UTF-8:
+    `error` naming the file in one line, `too_large_hint` / `not_utf8_hint` saying what to do about it."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(max_bytes + 1)
+    except OSError as exc:
+        raise error(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if len(raw) > max_bytes:
+        raise error(f"{path}: larger than {_size_words(max_bytes)}; {too_large_hint}")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        byte = raw[exc.start : exc.start + 1]
+        raise error(f"{path}: not UTF-8 text (byte {exc.start}: {byte!r}); {not_utf8_hint}") from None
+
+
 def sha256_bytes(data: bytes) -> str:
     """Hex SHA-256 of bytes."""
     return hashlib.sha256(data).hexdigest()

@@ -20,12 +20,12 @@ import re
 import types
 import typing
 from collections.abc import Iterable, Mapping
-from pathlib import Path
 from typing import Any, Literal, TypeVar
 
 import yaml
 
 from .errors import UserError, show
+from .files import read_text_capped
 
 T = TypeVar("T")
 
@@ -165,18 +165,7 @@ def load_yaml_file(path: str | os.PathLike, error: type[UserError], max_bytes: i
     """Read a YAML file through `safe_load_yaml`: at most `max_bytes` are read, the text must be UTF-8. Every
     failure (unreadable, too large, not UTF-8, not valid YAML, beyond the limits) raises `error` naming the
     file in one line."""
-    path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            raw = f.read(max_bytes + 1)
-    except OSError as exc:
-        raise error(f"{path}: cannot read: {exc.strerror or exc}") from None
-    if len(raw) > max_bytes:
-        raise error(f"{path}: larger than {max_bytes // (1024 * 1024)} MiB; split the file")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise error(f"{path}: not a UTF-8 text file (byte {exc.start}); save it as UTF-8") from None
+    text = read_text_capped(path, error, max_bytes, "split the file", "save it as UTF-8")
     try:
         return safe_load_yaml(text)
     except yaml.YAMLError as exc:

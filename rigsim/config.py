@@ -23,7 +23,7 @@ from typing import Any
 import yaml
 
 from omnicore.errors import UnsafePathError, UserError, show
-from omnicore.files import atomic_write_bytes
+from omnicore.files import atomic_write_bytes, read_text_capped
 from omnicore.typed import safe_load_yaml
 
 from .cameras import CAMERA_MODELS, CameraError, CameraModel, OcamCamera, camera_from_params
@@ -689,22 +689,13 @@ def _parse_camera(path, i: int, c: Any) -> CameraEntry:
 def read_config(path: str | os.PathLike) -> RigConfig:
     """Read and validate an OmniMVS config.yaml (yaml.safe_load). Raises ConfigError naming the field."""
     path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            raw = f.read(MAX_CONFIG_BYTES + 1)
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
-    if len(raw) > MAX_CONFIG_BYTES:
-        raise ConfigError(
-            f"{path}: larger than {MAX_CONFIG_BYTES // 1024} kB; a rig config.yaml is a few kB "
-            "(thousands of polynomial coefficients?)"
-        )
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(
-            f"{path}: not UTF-8 text (byte {exc.start}: {raw[exc.start : exc.start + 1]!r}); save config.yaml as UTF-8"
-        ) from None
+    text = read_text_capped(
+        path,
+        ConfigError,
+        MAX_CONFIG_BYTES,
+        "a rig config.yaml is a few kB (thousands of polynomial coefficients?)",
+        "save config.yaml as UTF-8",
+    )
     try:
         data = safe_load_yaml(text, yaml12=False)  # the one loader (alias bombs refused), YAML 1.1 as the reference
     except yaml.YAMLError as exc:

@@ -6,12 +6,12 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from omnicore.errors import UserError, show
+from omnicore.files import read_text_capped
 from omnicore.typed import safe_load_yaml
 
 from ..cameras import CameraError, CameraModel
@@ -41,18 +41,9 @@ def err(path, field_name: str, expected: str, got: Any) -> CalibError:
 
 def read_text(path: str | os.PathLike, limit: int = MAX_CALIB_BYTES) -> str:
     """The file's text: at most `limit` bytes, UTF-8, or a CalibError naming the file."""
-    path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            raw = f.read(limit + 1)
-    except OSError as exc:
-        raise CalibError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    if len(raw) > limit:
-        raise CalibError(f"{path}: larger than {limit // 1024} kB; a rig calibration is a few kB (wrong file?)")
-    try:
-        return raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise CalibError(f"{path}: not UTF-8 text (byte {exc.start}); expected a text calibration file") from None
+    return read_text_capped(
+        path, CalibError, limit, "a rig calibration is a few kB (wrong file?)", "expected a text calibration file"
+    )
 
 
 def load_yaml(path, text: str) -> Any:
