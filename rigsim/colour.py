@@ -159,3 +159,36 @@ def with_colourbar_png(rgb: np.ndarray, scale: _Scale, label: str, dpi: int = 10
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
     return buf.getvalue()
+
+
+def with_legend_rgb(rgb: np.ndarray, entries: list[tuple[str, tuple[float, float, float]]], title: str) -> np.ndarray:
+    """(H, W, 3) uint8 RGB picture of an (h, w, 3) image of discrete classes at its own resolution with a legend strip below it:
+    one colour swatch (RGB in [0, 1]) and label per entry, titled `title` (what the classes count)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Patch
+
+    dpi = 100
+    h, w = rgb.shape[:2]
+    leg_in = 0.45 + 0.18 * ((len(entries) - 1) // 6)  # one legend row per six entries
+    total_in = h / dpi + leg_in
+    fig = Figure(figsize=(max(w / dpi, 4.0), total_in), dpi=dpi)
+    ax = fig.add_axes((0, leg_in / total_in, 1, 1 - leg_in / total_in))
+    ax.imshow(rgb, interpolation="nearest", aspect="auto")
+    ax.axis("off")
+    handles = [Patch(facecolor=colour, edgecolor="0.3", label=label) for label, colour in entries]
+    fig.legend(
+        handles=handles,
+        loc="lower center",
+        ncol=min(len(entries), 6),
+        fontsize=7,
+        title=title,
+        title_fontsize=7,
+        frameon=False,
+        handlelength=1.2,
+        columnspacing=1.0,
+        borderaxespad=0.1,
+    )
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    return np.array(np.asarray(canvas.buffer_rgba())[..., :3])

@@ -168,13 +168,31 @@ def camera_coverage(rig: Rig, erp: ErpGrid, distance_m: float = 10.0) -> np.ndar
     return np.stack(out)
 
 
-def coverage_image(count: np.ndarray, num_cameras: int) -> np.ndarray:
-    """Colour (h, w, 3) uint8 picture of a camera-count map: one viridis colour per count, 0 = dark red."""
+def coverage_palette(num_cameras: int) -> np.ndarray:
+    """(num_cameras + 1, 3) RGB in [0, 1]: the colour of each camera count, 0 = dark red, then viridis."""
     from matplotlib import colormaps
 
     levels = colormaps["viridis"](np.linspace(0.0, 1.0, max(num_cameras, 1)))[:, :3]
-    palette = np.concatenate([[[0.45, 0.0, 0.0]], levels], axis=0)
+    return np.concatenate([[[0.45, 0.0, 0.0]], levels], axis=0)
+
+
+def coverage_image(count: np.ndarray, num_cameras: int) -> np.ndarray:
+    """Colour (h, w, 3) uint8 picture of a camera-count map: one colour per count (`coverage_palette`)."""
+    palette = coverage_palette(num_cameras)
     return (palette[np.clip(count, 0, num_cameras)] * 255).round().astype(np.uint8)
+
+
+def coverage_legend_image(count: np.ndarray, num_cameras: int, distance_m: float) -> np.ndarray:
+    """(H, W, 3) uint8: `coverage_image` with a legend below it, the colour of each camera count."""
+    from .colour import with_legend_rgb
+
+    palette = coverage_palette(num_cameras)
+    entries = [
+        (f"{n} camera{'' if n == 1 else 's'}", tuple(float(c) for c in palette[n])) for n in range(num_cameras + 1)
+    ]
+    return with_legend_rgb(
+        coverage_image(count, num_cameras), entries, f"cameras seeing each direction at {distance_m:g} m"
+    )
 
 
 def write_masks_folder(cfg: RigConfig, out: str | Path, erp: ErpGrid, distance_m: float = 10.0) -> dict[str, Any]:
@@ -187,7 +205,7 @@ def write_masks_folder(cfg: RigConfig, out: str | Path, erp: ErpGrid, distance_m
     masks = writer.write_masks()
     count = camera_coverage(cfg.rig, erp, distance_m).sum(axis=0)
     cov_path = out / COVERAGE_FILE
-    write_png(cov_path, coverage_image(count, cfg.rig.num_cameras))
+    write_png(cov_path, coverage_legend_image(count, cfg.rig.num_cameras, distance_m))
     # Fractions weighted by solid angle: ERP pixels near the poles cover less of the sphere.
     sr = erp.solid_angle_sr()
     total = sr.sum()
@@ -209,6 +227,8 @@ __all__ = [
     "rig_warnings",
     "camera_coverage",
     "coverage_image",
+    "coverage_palette",
+    "coverage_legend_image",
     "write_masks_folder",
     "azimuth_elevation_deg",
 ]

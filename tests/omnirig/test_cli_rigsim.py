@@ -10,6 +10,7 @@ import pytest
 from omnirig.cli.rigsim import build_parser, main
 from rigsim import OmniMVSDataset, load_rig
 from rigsim.dataset import read_png, read_split_file
+from rigsim.riginfo import coverage_palette
 
 
 def test_help_of_every_subcommand(capsys):
@@ -43,8 +44,11 @@ def test_masks_writes_masks_config_and_coverage(tmp_path, capsys):
     for k, entry in enumerate(cfg.cameras):
         np.testing.assert_array_equal(read_png(out / f"mask{k + 1}.png") != 0, entry.camera.invalid_mask())
         assert ds.config.cameras[k].camera.image_size == (192, 200)
-    cov = read_png(out / "coverage_erp.png")
-    assert cov.shape == (40, 80, 3)
+    cov = read_png(out / "coverage_erp.png")  # the 40x80 map with its legend (one swatch per camera count) below
+    assert cov.shape[0] > 40 and cov.shape[1] >= 80 and cov.shape[2] == 3
+    palette = (coverage_palette(4) * 255).round().astype(np.uint8)
+    for colour in palette:  # the legend shows every count's colour, 0 to 4 cameras, whether seen or not
+        assert (np.abs(cov[..., :3].astype(int) - colour).max(axis=-1) <= 1).any()
 
 
 def test_scenes_lists_generators_and_parameters(capsys):
