@@ -8,7 +8,6 @@ folder: of many processes starting at the same instant exactly one gets it, and 
 from __future__ import annotations
 
 import errno
-import hashlib
 import multiprocessing as mp
 import os
 import signal
@@ -18,6 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
+from tree_hash import tree_sha256
 
 from omnirig.cli.rigsim import main
 from rigsim.dataset import DatasetError, DatasetLock
@@ -55,12 +55,7 @@ ARGS = [
 FRAMES = "1-5"
 
 
-def _hashes(root: Path) -> dict[str, str]:
-    return {
-        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-        for p in sorted(root.rglob("*"))
-        if p.is_file()
-    }
+_hashes = tree_sha256  # every file's SHA-256 (tests/support/tree_hash.py)
 
 
 @pytest.fixture(scope="module")

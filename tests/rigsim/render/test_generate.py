@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tree_hash import tree_sha256
 
 from rigsim import OmniMVSDataset, extras, gt_index_and_valid
 from rigsim.dataset import DatasetError, read_png
@@ -38,12 +39,7 @@ def _job(out: Path, frames=(1, 2), **kw) -> DatasetJob:
     )
 
 
-def _hashes(root: Path) -> dict[str, str]:
-    out = {}
-    for p in sorted(root.rglob("*")):
-        if p.is_file():
-            out[str(p.relative_to(root))] = hashlib.sha256(p.read_bytes()).hexdigest()
-    return out
+_hashes = tree_sha256  # every file's SHA-256 (tests/support/tree_hash.py)
 
 
 @pytest.fixture(scope="module")
