@@ -509,6 +509,8 @@ def _train(
     stop: _StopOnSignal,
     files: dict[str, bytes],
 ) -> TrainResult:
+    """The training loop: restore (with `resume`), then per batch one step, its logs, validation, the stop
+    reason and the checkpoint/snapshot writes, each in its own function below."""
     module = task.trainable().to(device)
     params = [p for p in module.parameters() if p.requires_grad]
     optimizer = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay, eps=1e-8)
@@ -525,35 +527,7 @@ def _train(
     last = out / "last.pt"
     csv_path = out / "train_log.csv"
     if resume and last.is_file():
-        ckpt = read_training_state(last)
-        defaults = typed.to_plain(TrainConfig())
-        stored = {**defaults, **ckpt["train_config"]}
-        now = typed.to_plain(cfg)
-        changed = sorted(k for k in now if k not in RESUME_MAY_CHANGE and stored.get(k) != now[k])
-        if changed:
-            raise RunFolderError(
-                f"{last}: cannot resume with a different training config ({', '.join(changed)} "
-                "changed); an exact resume needs the same settings (only "
-                f"{' and '.join('train.' + k for k in RESUME_MAY_CHANGE)} may change)"
-            )
-        if ckpt["step"] > cfg.steps:  # checked against the run being resumed, not only the file's own record
-            raise CheckpointError(
-                f"{last}: field 'step': {ckpt['step']} is beyond the {cfg.steps} steps of the run being resumed "
-                "(train.steps); not a checkpoint of this run"
-            )
-        check_state_dict(last, "model", ckpt["model"], module.state_dict())
-        module.load_state_dict(ckpt["model"])
-        try:
-            optimizer.load_state_dict(ckpt["optimizer"])
-            scheduler.load_state_dict(ckpt["scheduler"])
-        except (ValueError, KeyError, TypeError) as exc:
-            raise CheckpointError(f"{last}: field 'optimizer'/'scheduler': does not fit this run ({exc})") from None
-        torch.set_rng_state(ckpt["rng"]["torch"])
-        if torch.cuda.is_available() and ckpt["rng"].get("cuda") is not None:
-            torch.cuda.set_rng_state_all(ckpt["rng"]["cuda"])
-        start = int(ckpt["step"])
-        history = list(ckpt["history"])
-        log.info("resumed from step %d (%s)", start, last)
+        start, history = _restore(last, cfg, module, optimizer, scheduler)
         if dinfo.main:  # drop log rows written after the checkpoint by the interrupted run
             atomic_write_bytes(csv_path, _csv_bytes(history))
         if start >= cfg.steps:
@@ -575,23 +549,7 @@ def _train(
         train_module = torch.nn.parallel.DistributedDataParallel(
             module, device_ids=[device.index] if device.type == "cuda" else None
         )
-
-    for d in datasets:  # decode each frame once (omnids.data, "Frame cache")
-        d.cache_mb = cfg.frame_cache_mb / len(datasets)
-    sampler = StepSampler(
-        [len(d) for d in datasets], weights, cfg.batch_size, cfg.steps, cfg.seed, start, dinfo.rank, dinfo.world
-    )
-    # An explicit generator: iterating a DataLoader otherwise draws its base seed from the global torch
-    # RNG, which would shift the RNG stream of a resumed run against the uninterrupted one.
-    loader = DataLoader(
-        MixedFrames(datasets),
-        batch_sampler=sampler,
-        num_workers=cfg.num_workers,
-        collate_fn=collate_frames,
-        persistent_workers=False,
-        worker_init_fn=_ignore_sigint if cfg.num_workers else None,
-        generator=torch.Generator().manual_seed(cfg.seed),
-    )
+    loader = _loader(datasets, weights, cfg, start, dinfo)
     writer = None
     if dinfo.main:
         atomic_write_bytes(out / "run.json", json.dumps(run_record, indent=2).encode())
@@ -602,31 +560,6 @@ def _train(
         writer = SummaryWriter(str(out / "tb"), purge_step=start)
     use_amp = cfg.amp and device.type == "cuda"
     validation: list[dict[str, Any]] = []
-
-    def checkpoint(step: int) -> None:
-        if not dinfo.main:
-            return
-        write_checkpoint(
-            last,
-            {
-                "format": CHECKPOINT_FORMAT,
-                "task": task.name,
-                "step": step,
-                "model": module.state_dict(),
-                "optimizer": optimizer.state_dict(),
-                "scheduler": scheduler.state_dict(),
-                "rng": {
-                    "torch": torch.get_rng_state(),
-                    "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
-                },
-                "train_config": typed.to_plain(cfg),
-                "record": run_record,
-                "history": history,
-            },
-        )
-        task.export(out / "model.pt", step=step, record=run_record)
-        log.info("checkpoint at step %d: %s", step, last)
-
     bar = tqdm(
         total=cfg.steps,
         initial=start,
@@ -643,33 +576,15 @@ def _train(
     try:
         for batch in loader:
             batch = _to_device(batch, device)
-            with torch.autocast(device_type=device.type, dtype=torch.bfloat16, enabled=use_amp):
-                loss, logs = task.loss(train_module, batch, cfg.iters)
-            if not torch.isfinite(loss):
-                raise TrainingDiverged(
-                    f"step {step}: loss is {loss.item()} on batch frames {batch['frame']} of "
-                    f"datasets {batch['dataset']}"
-                )
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
-            if not torch.isfinite(grad_norm):
-                raise TrainingDiverged(
-                    f"step {step}: gradient norm is {grad_norm.item()} on batch frames {batch['frame']}"
-                )
-            optimizer.step()
-            scheduler.step()
+            loss_value, grad_norm, logs = _step(
+                task, train_module, params, optimizer, scheduler, batch, cfg, step, device, use_amp, dinfo
+            )
             step += 1
-            loss_value = float(loss.detach())
-            if dinfo.world > 1:  # report the mean loss over ranks
-                t = torch.tensor([loss_value], device=device)
-                dist.all_reduce(t)
-                loss_value = float(t) / dinfo.world
             row = {
                 "step": step,
                 "loss": loss_value,
                 "lr": scheduler.get_last_lr()[0],
-                "grad_norm": float(grad_norm),
+                "grad_norm": grad_norm,
                 "seconds": time.perf_counter() - t0,
                 **logs,
             }
@@ -684,34 +599,21 @@ def _train(
                         writer.add_scalar(f"train/{k}", v, step)
             do_val = validate is not None and ((cfg.val_every and step % cfg.val_every == 0) or step == cfg.steps)
             if do_val and dinfo.main:  # the other ranks wait at the barrier below
-                module.eval()
-                with torch.no_grad():
-                    metrics = validate(module)
-                module.train()
-                validation.append({"step": step, **metrics})
-                for k, v in metrics.items():
-                    if isinstance(v, int | float):
-                        writer.add_scalar(f"val/{k}", v, step)
-                _append_csv(
-                    out / "val_log.csv",
-                    [{"step": step, **{k: v for k, v in metrics.items() if isinstance(v, int | float)}}],
-                )
+                validation.append(_validate(module, validate, step, writer, out / "val_log.csv"))
             if do_val and dinfo.world > 1:
                 dist.barrier()
-            out_of_time = cfg.time_limit_s > 0 and time.perf_counter() - t0 > cfg.time_limit_s
-            signum = stop.signum or 0
-            if dinfo.world > 1:  # every rank must stop at the same step
-                flags = torch.tensor([float(out_of_time), float(signum)], device=device)
-                dist.all_reduce(flags, op=dist.ReduceOp.MAX)
-                out_of_time, signum = bool(flags[0].item()), int(flags[1].item())
+            out_of_time, signum = _stop_reason(cfg, t0, stop, dinfo, device)
             early = out_of_time or bool(signum) or (stop_at_step is not None and step >= stop_at_step)
+            # The snapshot before the checkpoint: a snapshot that fails (a full disk) leaves last.pt at an
+            # earlier step, so a resumed run redoes this step and writes it (same weights, same bytes).
+            if cfg.snapshot_every and step % cfg.snapshot_every == 0 and dinfo.main:
+                task.export(out / "snapshots" / f"step_{step:06d}.pt", step=step, record=run_record)
             if step % cfg.ckpt_every == 0 or step == cfg.steps or early:
                 if dinfo.main and step % cfg.log_every and step != cfg.steps:  # the CSV matches the checkpoint
                     _append_csv(csv_path, [r for r in history if r["step"] > logged_step])
                     logged_step = step
-                checkpoint(step)
-            if cfg.snapshot_every and step % cfg.snapshot_every == 0 and dinfo.main:
-                task.export(out / "snapshots" / f"step_{step:06d}.pt", step=step, record=run_record)
+                if dinfo.main:
+                    _write_state(last, task, module, optimizer, scheduler, cfg, run_record, history, step)
             if signum:
                 log.warning("stopped by %s after step %d", signal.Signals(signum).name, step)
                 raise TrainingInterrupted(signum, step, last)
@@ -727,6 +629,172 @@ def _train(
     if step >= cfg.steps:
         log.info("finished at step %d, last loss %.6g", step, loss_value)
     return TrainResult(step, loss_value, history, validation)
+
+
+def _restore(
+    last: Path,
+    cfg: TrainConfig,
+    module: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    scheduler: torch.optim.lr_scheduler.LRScheduler,
+) -> tuple[int, list[dict[str, float]]]:
+    """Load the training state `last` into module, optimizer, scheduler and the RNG after checking that it
+    belongs to this run (same settings, a step within cfg.steps, matching weights). Returns (step, history)."""
+    ckpt = read_training_state(last)
+    defaults = typed.to_plain(TrainConfig())
+    stored = {**defaults, **ckpt["train_config"]}
+    now = typed.to_plain(cfg)
+    changed = sorted(k for k in now if k not in RESUME_MAY_CHANGE and stored.get(k) != now[k])
+    if changed:
+        raise RunFolderError(
+            f"{last}: cannot resume with a different training config ({', '.join(changed)} "
+            "changed); an exact resume needs the same settings (only "
+            f"{' and '.join('train.' + k for k in RESUME_MAY_CHANGE)} may change)"
+        )
+    if ckpt["step"] > cfg.steps:  # checked against the run being resumed, not only the file's own record
+        raise CheckpointError(
+            f"{last}: field 'step': {ckpt['step']} is beyond the {cfg.steps} steps of the run being resumed "
+            "(train.steps); not a checkpoint of this run"
+        )
+    check_state_dict(last, "model", ckpt["model"], module.state_dict())
+    module.load_state_dict(ckpt["model"])
+    try:
+        optimizer.load_state_dict(ckpt["optimizer"])
+        scheduler.load_state_dict(ckpt["scheduler"])
+    except (ValueError, KeyError, TypeError) as exc:
+        raise CheckpointError(f"{last}: field 'optimizer'/'scheduler': does not fit this run ({exc})") from None
+    torch.set_rng_state(ckpt["rng"]["torch"])
+    if torch.cuda.is_available() and ckpt["rng"].get("cuda") is not None:
+        torch.cuda.set_rng_state_all(ckpt["rng"]["cuda"])
+    log.info("resumed from step %d (%s)", int(ckpt["step"]), last)
+    return int(ckpt["step"]), list(ckpt["history"])
+
+
+def _loader(
+    datasets: Sequence[OmniFrames], weights: Sequence[float], cfg: TrainConfig, start: int, dinfo: DistInfo
+) -> DataLoader:
+    """The batches of steps start+1 .. cfg.steps (StepSampler), frames decoded once (omnids.data, "Frame cache")."""
+    for d in datasets:
+        d.cache_mb = cfg.frame_cache_mb / len(datasets)
+    sampler = StepSampler(
+        [len(d) for d in datasets], weights, cfg.batch_size, cfg.steps, cfg.seed, start, dinfo.rank, dinfo.world
+    )
+    # An explicit generator: iterating a DataLoader otherwise draws its base seed from the global torch
+    # RNG, which would shift the RNG stream of a resumed run against the uninterrupted one.
+    return DataLoader(
+        MixedFrames(datasets),
+        batch_sampler=sampler,
+        num_workers=cfg.num_workers,
+        collate_fn=collate_frames,
+        persistent_workers=False,
+        worker_init_fn=_ignore_sigint if cfg.num_workers else None,
+        generator=torch.Generator().manual_seed(cfg.seed),
+    )
+
+
+def _step(
+    task: Task,
+    train_module: torch.nn.Module,
+    params: list[torch.nn.Parameter],
+    optimizer: torch.optim.Optimizer,
+    scheduler: torch.optim.lr_scheduler.LRScheduler,
+    batch: dict[str, Any],
+    cfg: TrainConfig,
+    step: int,
+    device: torch.device,
+    use_amp: bool,
+    dinfo: DistInfo,
+) -> tuple[float, float, dict[str, float]]:
+    """One optimisation step (the step after `step`): loss, backward, gradient clipping, optimizer and
+    schedule. Returns (loss, gradient norm before clipping, the task's logs); the loss is the mean over ranks.
+    A non-finite loss or gradient norm raises TrainingDiverged naming the batch."""
+    with torch.autocast(device_type=device.type, dtype=torch.bfloat16, enabled=use_amp):
+        loss, logs = task.loss(train_module, batch, cfg.iters)
+    if not torch.isfinite(loss):
+        raise TrainingDiverged(
+            f"step {step}: loss is {loss.item()} on batch frames {batch['frame']} of datasets {batch['dataset']}"
+        )
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
+    if not torch.isfinite(grad_norm):
+        raise TrainingDiverged(f"step {step}: gradient norm is {grad_norm.item()} on batch frames {batch['frame']}")
+    optimizer.step()
+    scheduler.step()
+    loss_value = float(loss.detach())
+    if dinfo.world > 1:  # report the mean loss over ranks
+        t = torch.tensor([loss_value], device=device)
+        dist.all_reduce(t)
+        loss_value = float(t) / dinfo.world
+    return loss_value, float(grad_norm), logs
+
+
+def _validate(
+    module: torch.nn.Module,
+    validate: Callable[[torch.nn.Module], dict[str, Any]],
+    step: int,
+    writer: Any,
+    val_csv: Path,
+) -> dict[str, Any]:
+    """Run `validate` on the model in eval mode without gradients, log its numbers (TensorBoard, val_csv)
+    and return them with the step."""
+    module.eval()
+    with torch.no_grad():
+        metrics = validate(module)
+    module.train()
+    for k, v in metrics.items():
+        if isinstance(v, int | float):
+            writer.add_scalar(f"val/{k}", v, step)
+    _append_csv(val_csv, [{"step": step, **{k: v for k, v in metrics.items() if isinstance(v, int | float)}}])
+    return {"step": step, **metrics}
+
+
+def _stop_reason(
+    cfg: TrainConfig, t0: float, stop: _StopOnSignal, dinfo: DistInfo, device: torch.device
+) -> tuple[bool, int]:
+    """(out of time: cfg.time_limit_s passed since t0, the signal number that asked to stop or 0), the same
+    on every rank (so all ranks stop after the same step)."""
+    out_of_time = cfg.time_limit_s > 0 and time.perf_counter() - t0 > cfg.time_limit_s
+    signum = stop.signum or 0
+    if dinfo.world > 1:
+        flags = torch.tensor([float(out_of_time), float(signum)], device=device)
+        dist.all_reduce(flags, op=dist.ReduceOp.MAX)
+        out_of_time, signum = bool(flags[0].item()), int(flags[1].item())
+    return out_of_time, signum
+
+
+def _write_state(
+    last: Path,
+    task: Task,
+    module: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    scheduler: torch.optim.lr_scheduler.LRScheduler,
+    cfg: TrainConfig,
+    run_record: dict[str, Any],
+    history: list[dict[str, float]],
+    step: int,
+) -> None:
+    """The training state after `step` (RUN/last.pt, what _restore reads) and the exported model (RUN/model.pt)."""
+    write_checkpoint(
+        last,
+        {
+            "format": CHECKPOINT_FORMAT,
+            "task": task.name,
+            "step": step,
+            "model": module.state_dict(),
+            "optimizer": optimizer.state_dict(),
+            "scheduler": scheduler.state_dict(),
+            "rng": {
+                "torch": torch.get_rng_state(),
+                "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
+            },
+            "train_config": typed.to_plain(cfg),
+            "record": run_record,
+            "history": history,
+        },
+    )
+    task.export(last.parent / "model.pt", step=step, record=run_record)
+    log.info("checkpoint at step %d: %s", step, last)
 
 
 def _csv_bytes(rows: list[dict[str, Any]]) -> bytes:
