@@ -117,18 +117,18 @@ def test_kill_9_keeps_the_previous_checkpoint_and_resume_is_exact(toy_root, refe
 
 
 class _FullDiskOs:
-    """rigsim.config's `os`, except that writing the Nth temporary file of last.pt fails half-way with
-    ENOSPC (as a full disk does)."""
+    """omnicore.files' `os`, except that writing the Nth temporary file whose name holds `name` (default
+    last.pt's) fails half-way with ENOSPC (as a full disk does)."""
 
-    def __init__(self, fail_at: int) -> None:
-        self.count, self.fail_at = 0, fail_at
+    def __init__(self, fail_at: int, name: str = ".last.pt.") -> None:
+        self.count, self.fail_at, self.name = 0, fail_at, name
 
     def __getattr__(self, name):
         return getattr(os, name)
 
     def fdopen(self, fd, mode="r", *args, **kw):
         f = os.fdopen(fd, mode, *args, **kw)
-        if ".last.pt." not in os.readlink(f"/proc/self/fd/{fd}"):
+        if self.name not in os.readlink(f"/proc/self/fd/{fd}"):
             return f
         self.count += 1
         if self.count != self.fail_at:
@@ -182,3 +182,46 @@ def test_cli_exit_status_after_a_signal_and_for_a_bug(monkeypatch, capsys, tmp_p
     monkeypatch.setattr(run, "run_train", bug)
     with pytest.raises(ValueError, match="internal inconsistency"):
         cli.main(argv)
+
+
+def _snapshot_run(toy_root: Path, out: Path, resume: bool = False) -> None:
+    """STEPS toy steps with a snapshot every 3 steps; the toy task's export writes the model's weights
+    through omnids.checkpoint (ToyDepthNet is no OmniDS, so SupervisedTask.export would write nothing)."""
+    from omnids.checkpoint import write_checkpoint
+    from omnids.data import OmniFrames
+    from omnids.engine import train
+
+    task = support.toy_task()
+    task.export = lambda path, step, record: write_checkpoint(path, {"step": step, "model": task.model.state_dict()})
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        cfg = support.toy_config(STEPS, snapshot_every=3)
+        train(task, [OmniFrames(toy_root, "train")], [1.0], cfg, out, {"test": True}, resume=resume, progress=False)
+    finally:
+        torch.set_num_threads(threads)
+
+
+@pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="needs /proc to name the file being written")
+def test_full_disk_during_a_snapshot_is_redone_on_resume(toy_root, reference, tmp_path, monkeypatch):
+    """Issue 28: the disk fills while the snapshot of step 6 is written; --resume writes that snapshot (the
+    step's checkpoint was not written, so the step is redone) and the run equals an uninterrupted one."""
+    import omnicore.files
+
+    uninterrupted = tmp_path / "uninterrupted"
+    _snapshot_run(toy_root, uninterrupted)
+    out = tmp_path / "run"
+    monkeypatch.setattr(omnicore.files, "os", _FullDiskOs(fail_at=2, name=".step_"))  # step_000006.pt
+    with pytest.raises(CheckpointWriteError, match=r"step_000006\.pt.*No space left on device"):
+        _snapshot_run(toy_root, out)
+    monkeypatch.undo()
+    assert sorted(p.name for p in (out / "snapshots").iterdir()) == ["step_000003.pt"]
+    assert read_training_state(out / "last.pt")["step"] == 3
+    _snapshot_run(toy_root, out, resume=True)
+    snaps = ["step_000003.pt", "step_000006.pt", "step_000009.pt", "step_000012.pt"]
+    assert sorted(p.name for p in (out / "snapshots").iterdir()) == snaps
+    for name in snaps:  # every snapshot holds the weights of the uninterrupted run at that step
+        a = torch.load(out / "snapshots" / name, weights_only=True)
+        b = torch.load(uninterrupted / "snapshots" / name, weights_only=True)
+        assert a["step"] == b["step"] and all(torch.equal(a["model"][k], b["model"][k]) for k in b["model"]), name
+    _assert_same_run(reference, out)
