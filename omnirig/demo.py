@@ -375,6 +375,7 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--num-frames",
         dest="frames",
+        metavar="N",
         type=int,
         default=d.frames,
         help=f"how many frames of the main scene (default: {d.frames})",

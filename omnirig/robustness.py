@@ -845,7 +845,12 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--ray-address", help="Ray cluster address for --executor ray (as rigsim render --ray-address)")
     p.add_argument(
-        "--jobs", dest="render_jobs", type=int, default=1, help="local render processes for the drift (default: 1)"
+        "--jobs",
+        dest="render_jobs",
+        metavar="N",
+        type=int,
+        default=1,
+        help="local render processes for the drift (default: 1)",
     )
     add_deprecated_alias(p, "--render-jobs", "--jobs")
     p.add_argument("--device", default="cpu", help="torch device of the methods (default: cpu)")

@@ -122,6 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--jobs",
         dest="workers",
+        metavar="N",
         type=int,
         default=2,
         help="frames read and scored at once (threads) (default: %(default)s)",
