@@ -124,6 +124,25 @@ def _normalize(x, y, z, xp):
     return xp.stack([x / n, y / n, z / n], -1)
 
 
+def _ray_xyz(rays):
+    """Camera-frame rays or points (..., 3) as floats: their array namespace and the x, y, z components."""
+    rays = as_float(rays)
+    return namespace(rays), rays[..., 0], rays[..., 1], rays[..., 2]
+
+
+class _FocalPairModel:
+    """Models with `focal_px` (fx, fy) and `principal_point` (cx, cy) in pixels; the pinhole part they share."""
+
+    def _intrinsics(self):
+        return self.focal_px[0], self.focal_px[1], self.principal_point[0], self.principal_point[1]
+
+    def _normalized(self, pix):
+        """Pixels (..., 2) as (col, row) -> their namespace and the normalized image coordinates (mx, my)."""
+        pix = as_float(pix)
+        fx, fy, cx, cy = self._intrinsics()
+        return namespace(pix), (pix[..., 0] - cx) / fx, (pix[..., 1] - cy) / fy
+
+
 # ==================================================================================================
 # OCamCalib (Scaramuzza), exactly as spec section 3
 # ==================================================================================================
@@ -190,9 +209,7 @@ class OcamCamera(CameraModel):
 
     def ray_to_pixel(self, rays):
         """Spec 3.4: camera-frame point -> (col, row) through inv_poly; invalid beyond max_fov/2."""
-        rays = as_float(rays)
-        xp = namespace(rays)
-        x, y, z = rays[..., 0], rays[..., 1], rays[..., 2]
+        xp, x, y, z = _ray_xyz(rays)
         n = xp.norm2(x, y) + EPS
         beta = xp.atan2(-z, n)
         rho = polyval_ascending(self.inv_poly, beta, xp)
@@ -465,9 +482,7 @@ class EquidistantCamera(CameraModel):
         return rays, theta <= self.max_theta_rad
 
     def ray_to_pixel(self, rays):
-        rays = as_float(rays)
-        xp = namespace(rays)
-        x, y, z = rays[..., 0], rays[..., 1], rays[..., 2]
+        xp, x, y, z = _ray_xyz(rays)
         n = xp.norm2(x, y)
         theta = xp.atan2(n, z)
         n_safe = xp.where(n > 0, n, xp.ones_like(n))
@@ -486,7 +501,7 @@ class EquidistantCamera(CameraModel):
 # Kannala-Brandt (OpenCV fisheye): theta_d = theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8)
 # ==================================================================================================
 @dataclass(frozen=True)
-class KannalaBrandtCamera(CameraModel):
+class KannalaBrandtCamera(_FocalPairModel, CameraModel):
     """Kannala-Brandt / OpenCV `cv2.fisheye` model without skew. focal (fx, fy), principal point (cx, cy)
     as (col, row), distortion k = (k1, k2, k3, k4). Valid up to max_fov/2, where theta_d must increase."""
 
@@ -506,9 +521,6 @@ class KannalaBrandtCamera(CameraModel):
                 "kannala_brandt: theta_d(theta) is not increasing up to max_fov/2; lower max_fov_deg or change k"
             )
 
-    def _intrinsics(self):
-        return self.focal_px[0], self.focal_px[1], self.principal_point[0], self.principal_point[1]
-
     def _theta_d(self, theta, xp):
         t2 = theta * theta
         k1, k2, k3, k4 = self.k
@@ -526,9 +538,7 @@ class KannalaBrandtCamera(CameraModel):
         return float(t[bad[0]] if bad.size else math.pi)
 
     def ray_to_pixel(self, rays):
-        rays = as_float(rays)
-        xp = namespace(rays)
-        x, y, z = rays[..., 0], rays[..., 1], rays[..., 2]
+        xp, x, y, z = _ray_xyz(rays)
         n = xp.norm2(x, y)
         theta = xp.atan2(n, z)
         td = self._theta_d(theta, xp)
@@ -539,11 +549,7 @@ class KannalaBrandtCamera(CameraModel):
         return pix, theta <= self.max_theta_rad
 
     def pixel_to_ray(self, pix):
-        pix = as_float(pix)
-        xp = namespace(pix)
-        fx, fy, cx, cy = self._intrinsics()
-        mx = (pix[..., 0] - cx) / fx
-        my = (pix[..., 1] - cy) / fy
+        xp, mx, my = self._normalized(pix)
         td = xp.norm2(mx, my)
         # Newton on theta_d(theta) = td, started at theta = td (exact for k = 0); clamped to the domain.
         theta_lim = self.max_theta_rad * 1.2 if self.max_theta_rad * 1.2 < math.pi else math.pi
@@ -569,7 +575,7 @@ class KannalaBrandtCamera(CameraModel):
 # Double sphere (Usenko, Demmel, Cremers 2018)
 # ==================================================================================================
 @dataclass(frozen=True)
-class DoubleSphereCamera(CameraModel):
+class DoubleSphereCamera(_FocalPairModel, CameraModel):
     """Double-sphere model: focal (fx, fy), principal point (cx, cy) as (col, row), xi, alpha in [0, 1].
 
     Its projection is defined for z > -w2 * |p|; a max_fov beyond that domain is rejected.
@@ -593,9 +599,6 @@ class DoubleSphereCamera(CameraModel):
                 f"({2 * math.degrees(self.domain_theta_rad()):.2f} deg for xi={self.xi}, alpha={self.alpha})"
             )
 
-    def _intrinsics(self):
-        return self.focal_px[0], self.focal_px[1], self.principal_point[0], self.principal_point[1]
-
     def _w2(self) -> float:
         a, xi = self.alpha, self.xi
         w1 = a / (1 - a) if a <= 0.5 else (1 - a) / a
@@ -607,9 +610,7 @@ class DoubleSphereCamera(CameraModel):
         return math.acos(-w2)
 
     def ray_to_pixel(self, rays):
-        rays = as_float(rays)
-        xp = namespace(rays)
-        x, y, z = rays[..., 0], rays[..., 1], rays[..., 2]
+        xp, x, y, z = _ray_xyz(rays)
         d1 = xp.sqrt(x * x + y * y + z * z)
         zx = self.xi * d1 + z
         d2 = xp.sqrt(x * x + y * y + zx * zx)
@@ -622,12 +623,8 @@ class DoubleSphereCamera(CameraModel):
         return pix, in_domain & (den > 0) & (theta <= self.max_theta_rad)
 
     def pixel_to_ray(self, pix):
-        pix = as_float(pix)
-        xp = namespace(pix)
-        fx, fy, cx, cy = self._intrinsics()
+        xp, mx, my = self._normalized(pix)
         a, xi = self.alpha, self.xi
-        mx = (pix[..., 0] - cx) / fx
-        my = (pix[..., 1] - cy) / fy
         r2 = mx * mx + my * my
         ok = r2 <= 1.0 / (2 * a - 1) if a > 0.5 else xp.ones_like(r2) > 0
         r2c = xp.where(ok, r2, xp.zeros_like(r2))
@@ -678,27 +675,19 @@ def _unified_w(alpha: float) -> float:
 
 
 def _eucm_project(cam, rays, alpha: float, beta: float):
-    rays = as_float(rays)
-    xp = namespace(rays)
-    x, y, z = rays[..., 0], rays[..., 1], rays[..., 2]
+    xp, x, y, z = _ray_xyz(rays)
     d = xp.sqrt(beta * (x * x + y * y) + z * z)
     den = alpha * d + (1 - alpha) * z
     in_domain = (z > -_unified_w(alpha) * d) & (den > 0)
     den_safe = xp.where(in_domain, den, xp.ones_like(den))
-    fx, fy = cam.focal_px
-    cx, cy = cam.principal_point
+    fx, fy, cx, cy = cam._intrinsics()
     pix = xp.stack([fx * x / den_safe + cx, fy * y / den_safe + cy], -1)
     theta = xp.atan2(xp.norm2(x, y), z)
     return pix, in_domain & (theta <= cam.max_theta_rad)
 
 
 def _eucm_unproject(cam, pix, alpha: float, beta: float):
-    pix = as_float(pix)
-    xp = namespace(pix)
-    fx, fy = cam.focal_px
-    cx, cy = cam.principal_point
-    mx = (pix[..., 0] - cx) / fx
-    my = (pix[..., 1] - cy) / fy
+    xp, mx, my = cam._normalized(pix)
     r2 = mx * mx + my * my
     if alpha > 0.5:  # pixels beyond the image of the domain boundary have no ray
         ok = r2 <= 1.0 / (beta * (2 * alpha - 1))
@@ -720,7 +709,7 @@ def _eucm_domain_theta(alpha: float, beta: float) -> float:
 
 
 @dataclass(frozen=True)
-class UnifiedCamera(CameraModel):
+class UnifiedCamera(_FocalPairModel, CameraModel):
     """Unified camera model (UCM, Geyer-Daniilidis / Mei without distortion) in Usenko's alpha form:
     u = fx x / (alpha d + (1 - alpha) z) + cx with d = |p|; alpha in [0, 1) (0 is a pinhole).
     Mei's xi form is xi = alpha / (1 - alpha), gamma = f / (1 - alpha) (see MeiCamera)."""
@@ -736,9 +725,6 @@ class UnifiedCamera(CameraModel):
         if not 0.0 <= self.alpha < 1.0:
             raise CameraError(f"ucm: alpha must be in [0, 1), got {self.alpha}")
         _check_fov(self)
-
-    def _intrinsics(self):
-        return self.focal_px[0], self.focal_px[1], self.principal_point[0], self.principal_point[1]
 
     def domain_theta_rad(self) -> float:
         return _eucm_domain_theta(self.alpha, 1.0)
@@ -757,7 +743,7 @@ class UnifiedCamera(CameraModel):
 
 
 @dataclass(frozen=True)
-class EnhancedUnifiedCamera(CameraModel):
+class EnhancedUnifiedCamera(_FocalPairModel, CameraModel):
     """Enhanced unified camera model (EUCM, Khomutenko et al. 2016): UCM with d = sqrt(beta (x^2 + y^2) + z^2);
     alpha in [0, 1), beta > 0 (beta = 1 is UCM)."""
 
@@ -775,9 +761,6 @@ class EnhancedUnifiedCamera(CameraModel):
         if not self.beta > 0:
             raise CameraError(f"eucm: beta must be > 0, got {self.beta}")
         _check_fov(self)
-
-    def _intrinsics(self):
-        return self.focal_px[0], self.focal_px[1], self.principal_point[0], self.principal_point[1]
 
     def domain_theta_rad(self) -> float:
         return _eucm_domain_theta(self.alpha, self.beta)
@@ -805,7 +788,7 @@ class EnhancedUnifiedCamera(CameraModel):
 # Kalibr's pinhole-radtan (OpenCV's k1, k2, p1, p2 model)
 # ==================================================================================================
 @dataclass(frozen=True)
-class MeiCamera(CameraModel):
+class MeiCamera(_FocalPairModel, CameraModel):
     """Mei & Rives 2007, as `cv2.omnidir` (without skew) and Kalibr `omni-radtan`: a ray p goes to the unit
     sphere, is seen from (0, 0, -xi): m = (x, y) / (z + xi |p|), then radial-tangential distortion
     m_d = m (1 + k1 r^2 + k2 r^4) + (2 p1 m_x m_y + p2 (r^2 + 2 m_x^2), p1 (r^2 + 2 m_y^2) + 2 p2 m_x m_y), and
@@ -828,9 +811,6 @@ class MeiCamera(CameraModel):
         if len(self.k) != 2 or len(self.p) != 2:
             raise CameraError(f"mei: k must be (k1, k2) and p (p1, p2), got k={self.k}, p={self.p}")
         _check_fov(self)
-
-    def _intrinsics(self):
-        return self.focal_px[0], self.focal_px[1], self.principal_point[0], self.principal_point[1]
 
     def _w(self) -> float:
         return min(self.xi, 1.0 / self.xi) if self.xi > 0 else 0.0
@@ -861,9 +841,7 @@ class MeiCamera(CameraModel):
         return dx, dy
 
     def ray_to_pixel(self, rays):
-        rays = as_float(rays)
-        xp = namespace(rays)
-        x, y, z = rays[..., 0], rays[..., 1], rays[..., 2]
+        xp, x, y, z = _ray_xyz(rays)
         d = xp.sqrt(x * x + y * y + z * z)
         zs = z + self.xi * d
         in_domain = (z > -self._w() * d) & (zs > 0)
@@ -897,10 +875,8 @@ class MeiCamera(CameraModel):
         return mx, my, converged
 
     def pixel_to_ray(self, pix):
-        pix = as_float(pix)
-        xp = namespace(pix)
-        fx, fy, cx, cy = self._intrinsics()
-        mx, my, converged = self._undistort((pix[..., 0] - cx) / fx, (pix[..., 1] - cy) / fy, xp)
+        xp, dx, dy = self._normalized(pix)
+        mx, my, converged = self._undistort(dx, dy, xp)
         r2 = mx * mx + my * my
         disc = 1 + (1 - self.xi * self.xi) * r2
         ok = converged & (disc >= 0) & xp.isfinite(r2)
@@ -938,7 +914,7 @@ class MeiCamera(CameraModel):
 # Field of view (Devernay & Faugeras 2001), as Usenko et al. 2018 section 3.5 and COLMAP's FOV
 # ==================================================================================================
 @dataclass(frozen=True)
-class FovCamera(CameraModel):
+class FovCamera(_FocalPairModel, CameraModel):
     """FOV model: the angle phi = atan2(2 r_u tan(w/2), z) (r_u = sqrt(x^2 + y^2)) gives the image radius
     r_d = phi / w in focal units; pixel = (fx r_d x / r_u + cx, fy r_d y / r_u + cy). w in (0, pi), radians.
     Defined for every direction but straight backwards."""
@@ -956,13 +932,8 @@ class FovCamera(CameraModel):
         if self.max_fov_deg >= 360:
             raise CameraError(f"fov: max_fov_deg must be < 360, got {self.max_fov_deg}")
 
-    def _intrinsics(self):
-        return self.focal_px[0], self.focal_px[1], self.principal_point[0], self.principal_point[1]
-
     def ray_to_pixel(self, rays):
-        rays = as_float(rays)
-        xp = namespace(rays)
-        x, y, z = rays[..., 0], rays[..., 1], rays[..., 2]
+        xp, x, y, z = _ray_xyz(rays)
         ru = xp.norm2(x, y)
         t2 = 2 * math.tan(self.w / 2)
         phi = xp.atan2(t2 * ru, z)
@@ -975,11 +946,7 @@ class FovCamera(CameraModel):
         return pix, theta <= self.max_theta_rad
 
     def pixel_to_ray(self, pix):
-        pix = as_float(pix)
-        xp = namespace(pix)
-        fx, fy, cx, cy = self._intrinsics()
-        mx = (pix[..., 0] - cx) / fx
-        my = (pix[..., 1] - cy) / fy
+        xp, mx, my = self._normalized(pix)
         rd = xp.norm2(mx, my)
         phi = rd * self.w
         ok = phi < math.pi
