@@ -354,6 +354,11 @@ class _Scorer:
         )
 
 
+def _first_ten(words: Sequence[str]) -> str:
+    """At most ten items of a list for a message, comma-separated, with ' ...' when there are more."""
+    return ", ".join(words[:10]) + (" ..." if len(words) > 10 else "")
+
+
 def _recorded_gt_width(ds: OmniMVSDataset) -> int | None:
     """The GT folder's ERP width recorded in config.yaml (rigsim.gt_erp), or None (official datasets: the GT
     folder name carries the evaluation grid's width, 640 by default, spec 1.1)."""
@@ -397,7 +402,7 @@ def score_predictions(
         raise ScoreError(f"{ds.root}: no frames to score")
     missing = [f for f in frame_list if not source.has(f)]
     if missing and cfg.missing == "error":
-        shown = ", ".join(str(f) for f in missing[:10]) + (" ..." if len(missing) > 10 else "")
+        shown = _first_ten([str(f) for f in missing])
         raise ScoreError(
             f"{source.description}: no prediction for {len(missing)} of {len(frame_list)} frames "
             f"({shown}); pass --missing skip|empty (missing=...) to score anyway"
@@ -531,14 +536,14 @@ def _assemble(
         )
     low_gt = [o for o in done if o.grid_px and o.valid_gt_px < cfg.min_valid_gt_fraction * o.grid_px]
     if low_gt:
-        shown = ", ".join(f"{o.frame} ({100 * o.valid_gt_px / o.grid_px:.2f} %)" for o in low_gt[:10])
+        shown = _first_ten([f"{o.frame} ({100 * o.valid_gt_px / o.grid_px:.2f} %)" for o in low_gt])
         warnings.append(
             f"{len(low_gt)} frame(s) have valid GT on fewer than {100 * cfg.min_valid_gt_fraction:g} % of their "
-            f"ERP pixels: {shown}{' ...' if len(low_gt) > 10 else ''}; their numbers rest on few pixels"
+            f"ERP pixels: {shown}; their numbers rest on few pixels"
         )
     empty = [o.frame for o in done if o.status == "no_scored_pixels"]
     if empty:
-        shown = ", ".join(str(f) for f in empty[:10]) + (" ..." if len(empty) > 10 else "")
+        shown = _first_ten([str(f) for f in empty])
         warnings.append(
             f"{len(empty)} frame(s) have a prediction without a single scored pixel (no finite "
             f"value where the GT is valid): {shown}; they are left out of the frame means"
