@@ -92,7 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--frames",
         default=None,
-        help="split name (test, train, ...) or range (701-1000, 1,3,5-7); default: every frame in --pred",
+        help="split name (test, train, ...) or range (701-1000, 1,3,5-7) (default: every frame in --pred)",
     )
     s.add_argument("--out", required=True, help="results JSON (CSV tables are written beside it)")
     s.add_argument(
@@ -247,7 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--metric",
         action="append",
         default=None,
-        help="metric to show (repeatable; default MAE), e.g. MAE, '>3', coverage, AbsRel",
+        help="metric to show, repeatable, e.g. MAE, '>3', coverage, AbsRel (default: MAE)",
     )
     h.add_argument(
         "--region", default=None, help="a region label SET=LABEL instead of the summary, e.g. 'visibility=conflict'"
