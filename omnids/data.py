@@ -221,6 +221,10 @@ class OmniFrames(Dataset):
                     raise DatasetError(f"{self.ds.image_path(k, frame)}: expected 8-bit images, got {raw.dtype}")
                 colour = self.with_intensities or self.use_rgb
                 out.append(np.ascontiguousarray(self._resize(raw if colour else to_grey(raw), k)))
+            if any(img.ndim == 3 for img in out):
+                # a grey camera image among colour ones: replicated to R = G = B, which gives the spec's
+                # network input (7.3: a grey image normalised, then replicated) and intensities of one shape
+                out = [np.repeat(img[..., None], 3, axis=2) if img.ndim == 2 else img for img in out]
             return tuple(out)
 
         return self._cached(("images", frame), decode)

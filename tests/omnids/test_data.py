@@ -172,3 +172,30 @@ def test_frame_cache_decodes_once_and_changes_no_sample(tmp_path, kw):
     assert 0 < cached._cache_bytes <= 16 * 2**20 and tiny._cache_bytes == 0
     cached.get(0, (0, 0)).gt_index.add_(1)  # a sample is the caller's to change: the cache is not
     assert torch.equal(cached.get(0, (0, 0)).gt_index, plain.get(0, (0, 0)).gt_index)
+
+
+@pytest.mark.parametrize("kw", [{"use_rgb": True}, {"use_rgb": False}, {"use_rgb": True, "with_intensities": True},
+                                {"use_rgb": False, "with_intensities": True}])  # fmt: skip
+def test_a_grey_png_among_rgb_ones_is_converted_as_the_reference_does(tmp_path, kw):
+    """Issue 28: a grey camera image in an RGB dataset is read (spec 7.1) and replicated to R = G = B, so the
+    network input is the spec's (7.3: a grey image normalised, then replicated; grey models: unchanged) and the
+    intensities have one shape (this tracebacked in np.stack); the other cameras are untouched."""
+    from rigsim.dataset import read_png, write_png
+
+    make_toy_dataset(tmp_path / "d", frames=(1, 2))
+    before = OmniFrames(tmp_path / "d", [1], **kw).get(0)
+    path = tmp_path / "d" / "cam2" / "00001.png"
+    grey = read_png(path)[..., 0].copy()
+    write_png(path, grey)
+    after = OmniFrames(tmp_path / "d", [1], **kw).get(0)
+    assert after.images.shape == before.images.shape
+    for k in (0, 2, 3):
+        assert torch.equal(after.images[k], before.images[k])
+        if after.intensities is not None:
+            assert torch.equal(after.intensities[k], before.intensities[k])
+    invalid = OmniFrames(tmp_path / "d", [1], **kw).invalid[1]
+    expected = normalize_image(grey, invalid, kw["use_rgb"])  # the reference's grey path, straight
+    assert torch.equal(after.images[1], torch.from_numpy(expected))
+    if after.intensities is not None:
+        assert after.intensities.shape == before.intensities.shape
+        assert torch.equal(after.intensities[1], torch.from_numpy(np.repeat(grey[None] / np.float32(255), 3, 0)))
