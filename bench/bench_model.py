@@ -978,25 +978,15 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = p.parse_args(argv)
     if args.onnx:
-        results = onnx_latency_benchmark(args)
-        print(onnx_markdown(results))
-        if args.out is not None:
-            atomic_write_bytes(args.out, json.dumps(results, indent=2).encode())
-        return 0
-    if args.train_step:
-        results = train_step_benchmark(args)
-        print(train_step_markdown(results))
-        if args.out is not None:
-            atomic_write_bytes(args.out, json.dumps(results, indent=2).encode())
-        return 0
-    if args.fidelity:
-        results = fidelity_study(args)
-        print(fidelity_markdown(results))
-        if args.out is not None:
-            atomic_write_bytes(args.out, json.dumps(results, indent=2).encode())
-        return 0
-    results = run(args)
-    print(markdown(results))
+        study, table = onnx_latency_benchmark, onnx_markdown
+    elif args.train_step:
+        study, table = train_step_benchmark, train_step_markdown
+    elif args.fidelity:
+        study, table = fidelity_study, fidelity_markdown
+    else:
+        study, table = run, markdown
+    results = study(args)
+    print(table(results))
     if args.out is not None:
         atomic_write_bytes(args.out, json.dumps(results, indent=2).encode())
     return 0
