@@ -127,14 +127,15 @@ def mi_variant(monkeypatch):
     return force
 
 
-TINY_THINGS_FRAMES = (1, 2)
+TINY_THINGS_FRAMES = (1,)
 
 
 @pytest.fixture(scope="session")
 def tiny_things_dataset(tmp_path_factory) -> Path:
-    """A tiny dataset rendered once per test run: frames 1-2 of the `things` scene with the omnimvs-urban rig at
-    1/16 scale (48 x 50 px per camera), 2 spp, no denoiser, seed 3, both frames in the test split. Read it, never
-    write into it (copy it first): every test of the run sees the same folder."""
+    """A tiny dataset rendered once per test run: frame 1 of the `things` scene with the omnimvs-urban rig at
+    1/16 scale (48 x 50 px per camera), 2 spp, no denoiser, seed 3, in the test split. Read it, never write into it
+    (copy it first): every test of the run sees the same folder. (One frame: its render, about a minute on a loaded
+    2-core machine, is mostly scene building and the Mitsuba kernels, which a second frame repeats.)"""
     pytest.importorskip("mitsuba")
     from rigsim.render.frame import RenderSettings
     from rigsim.render.generate import DatasetJob, SceneSource, render_dataset

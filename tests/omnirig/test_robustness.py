@@ -1,4 +1,4 @@
-"""omnirig.robustness end to end on a tiny rendered set (1 frame at 1/8 scale): corrupted datasets with
+"""omnirig.robustness end to end on the tiny rendered set of tests/conftest.py: corrupted datasets with
 byte-identical GT, the drift rendered with the nominal config given to the method, scores, reports,
 resume; plus the mean corruption error by hand and the bad-input contract."""
 
@@ -17,27 +17,11 @@ from rigsim import OmniMVSDataset, read_config
 SWEEP = ["--sweep-window", "3", "--sweep-aggregation", "box", "--sweep-grid", "20x80@45"]
 
 
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory) -> Path:
-    """One `things` frame of the urban rig at 1/8 scale (96 x 100 px), 2 spp, rendered by rigsim."""
-    pytest.importorskip("mitsuba")
-    from rigsim.render.frame import RenderSettings
-    from rigsim.render.generate import DatasetJob, SceneSource, render_dataset
-
-    out = tmp_path_factory.mktemp("rob") / "things"
-    job = DatasetJob(
-        out=out,
-        rig_source="omnimvs-urban",
-        scene=SceneSource(generator="things"),
-        frames=(1,),
-        seed=3,
-        scale=0.125,
-        settings=RenderSettings(spp=2),
-        test_frames=(1,),
-        progress=False,
-    )
-    assert render_dataset(job, log=lambda *_: None).ok
-    return out
+@pytest.fixture
+def tiny(tiny_things_dataset) -> Path:
+    """The session's tiny rendered `things` set (tests/conftest.py: 1 frame of the urban rig at 1/16 scale,
+    rendered by rigsim)."""
+    return tiny_things_dataset
 
 
 def _state(root: Path) -> dict[str, int]:
