@@ -7,7 +7,8 @@ Modules (imported lazily: `import rigsim.render` imports neither Mitsuba nor the
     sensor      the whole rig as one Python mi.Sensor on one film; rays from the contract; pixel filters
     raycast     pixel-centre ray casts (scene.ray_intersect / ray_test) -> RayHits
     groundtruth ERP inverse depth, ids, normals, visibility / back-face / thin masks; fisheye range maps
-    frame       RenderSettings, RigRenderer (one frame), encode_frame, frame_record
+    denoise     Open Image Denoise of the radiance, guided by albedo / normal AOVs of the same samples
+    frame       RenderSettings (typed, render_settings_from_plain), RigRenderer (one frame), encode_frame, frame_record
     generate    `rigsim render`: datasets, resumable, reproducible, --jobs
     preview     `rigsim preview` contact sheet
 
@@ -55,6 +56,9 @@ _EXPORTS = {
     "fisheye_ground_truth": "groundtruth",
     "narrow_regions": "groundtruth",
     "RenderSettings": "frame",
+    "RenderSettingsError": "errors",
+    "render_settings_from_plain": "frame",
+    "oidn_denoise": "denoise",
     "RigRenderer": "frame",
     "FrameResult": "frame",
     "encode_frame": "frame",
