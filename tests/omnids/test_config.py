@@ -108,8 +108,10 @@ def test_training_presets_load_and_are_typed():
     )
     paper = load_run_config("paper-things")
     assert paper.model.model == load_config("paper").model and paper.train.epochs == 30
-    # 30 epochs of OmniThings' 9216 training frames at batch 4 on one GPU: the 69,120 steps of before
-    assert paper.train.resolved(9216).steps == 69120 and paper.train.resolved(9216, world=4).steps == 17280
+    # RomniStereo's recipe (train.py): batch 1, one-cycle peak 5e-4; 30 epochs of OmniThings' 9216 frames
+    assert (paper.train.batch_size, paper.train.lr, paper.train.weight_decay) == (1, 5e-4, 1e-5)
+    assert paper.train.resolved(9216).steps == 276480 and paper.train.resolved(9216, world=4).steps == 69120
+    assert load_run_config("paper-finetune").train.lr == 5e-4
     assert load_run_config("paper-finetune").recipe.requires_init
     # the CPU recipes of docs/results.md fine-tune a checkpoint (block 2, and the shipped model on every family)
     for name, steps, lr in (("cpu-finetune", 300, 1e-4), ("cpu-mix", 2000, 2e-4)):

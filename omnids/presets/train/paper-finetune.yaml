@@ -3,13 +3,13 @@
 # to end for 15 epochs (3.6 and 4.2) on a mix of OmniHouse and Sunny. The model comes from --init (the
 # student's model.pt from `omnids distill`), so this recipe has no model section:
 #   omnids train --config paper-finetune --init runs/student/model.pt --data OMNIHOUSE SUNNY \
-#       --weights 1 1 --val SUNNY --out runs/paper-finetune
-# The paper gives no fine-tuning learning rate or batch: lr 1e-4 (half the main training's peak, the
-# usual RAFT-Stereo-style fine-tuning step) and batch 4 are our choices (docs/training.md); an epoch is
-# one pass over the frames of all --data folders together.
+#       --weights 2048 700 --val SUNNY --out runs/paper-finetune
+# The paper gives no fine-tuning learning rate or batch: RomniStereo fine-tunes on OmniHouse + Sunny with
+# its train.py defaults, batch 1 (inherited from `paper`) and lr 5e-4, and so does this recipe
+# (docs/model.md, "Fidelity decisions"); an epoch is one pass over the frames of all --data folders together.
 description: "paper 3.6/4.2 fine-tuning of the distilled model on OmniHouse + Sunny: 15 epochs"
 requires_init: true
 base: paper
 train:
   epochs: 15
-  lr: 1.0e-4
+  lr: 5.0e-4

@@ -116,6 +116,32 @@ def test_interleaved_sets_alternate_around_the_rig():
     assert sorted(perm[k] for k in ref) == [0, 2, 4] and sorted(perm[k] for k in tgt) == [1, 3, 5]
 
 
+def _same_set_neighbours(n: int, ref: tuple[int, ...]) -> list[tuple[int, int]]:
+    """The pairs of ring neighbours (k, k + 1 mod n) of an equidistant n-ring that fall in one set."""
+    return [(k, (k + 1) % n) for k in range(n) if (k in ref) == ((k + 1) % n in ref)]
+
+
+@pytest.mark.parametrize("n", [3, 5])
+def test_odd_rings_put_one_neighbour_pair_in_one_set_the_fewest_possible(n):
+    """Decision (docs/model.md, "Fidelity decisions"): on an odd ring exactly one pair of neighbours shares a
+    set, camera 0 and the last camera (positions 0 and n - 1 by azimuth, both reference). That is intended:
+    a ring of odd length cannot be split into two sets without such a pair (checked here over every split),
+    and the reference set, which holds camera 0, gets the extra camera."""
+    import itertools
+
+    rig = equidistant_ring(num_cameras=n, image_size=IMAGE).rig
+    ref, tgt = interleaved_camera_sets(rig)
+    print(f"ring of {n}: reference {ref}, target {tgt}, neighbours in one set {_same_set_neighbours(n, ref)}")
+    assert ref == tuple(range(0, n, 2)) and tgt == tuple(range(1, n, 2))
+    assert _same_set_neighbours(n, ref) == [(n - 1, 0)]
+    fewest = min(
+        len(_same_set_neighbours(n, tuple(c))) for size in range(1, n) for c in itertools.combinations(range(n), size)
+    )
+    assert fewest == 1
+    even = equidistant_ring(num_cameras=n + 1, image_size=IMAGE).rig  # the even neighbours: none
+    assert _same_set_neighbours(n + 1, interleaved_camera_sets(even)[0]) == []
+
+
 # -- blending with K members -------------------------------------------------------------------------
 def _sweep(n=3, c=4, d=3, h=2, w=5, seed=0, p_valid=0.6):
     g = torch.Generator().manual_seed(seed)
