@@ -52,14 +52,16 @@ def model_predictor(
     model: torch.nn.Module, device: str | torch.device = "cpu", iters: int | None = None, num_invdepth: int = 192
 ) -> Predictor:
     """An OmniDS model as a predictor: the last iteration's inverse index, clamped to [0, N-1] as
-    RomniStereo does in test mode (spec 6.2)."""
+    RomniStereo does in test mode (spec 6.2). Only that iteration is upsampled (all_iterations=False: the
+    same numbers, bit for bit, without the intermediate mask heads and upsamplings)."""
     device = torch.device(device)
     model = model.to(device).eval()
 
     def run(sample: FrameSample) -> tuple[np.ndarray, np.ndarray]:
         with torch.no_grad():
             dino = None if sample.intensities is None else sample.intensities[None].to(device)
-            preds = model(sample.images[None].to(device), sample.invalid.to(device), iters=iters, dino_images=dino)
+            images, invalid = sample.images[None].to(device), sample.invalid.to(device)
+            preds = model(images, invalid, iters=iters, all_iterations=False, dino_images=dino)
         idx = preds[-1][0].clamp(0, num_invdepth - 1).float().cpu().numpy()
         if not np.isfinite(idx).any():  # e.g. huge finite weights overflowing: refuse instead of an all-NaN result
             raise ModelOutputError(

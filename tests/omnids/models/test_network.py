@@ -520,3 +520,34 @@ def test_the_things_only_model_predicts_as_before():
         pred = model.predict(x, masks)[0].numpy()
     expected = np.load(Path(__file__).parents[2] / "golden/things_model_prediction.npz")["inv_index"]
     np.testing.assert_allclose(pred, expected, rtol=0, atol=2e-3)
+
+
+def test_model_predictor_upsamples_only_the_last_iteration_with_the_same_numbers():
+    """omnids predict's path (omnids.predict.model_predictor, all_iterations=False) gives bit for bit the last
+    iteration of the every-iteration forward, and the things-only model's golden prediction."""
+    from pathlib import Path
+
+    from omnids.config import config_from_dict
+    from omnids.data import FrameSample
+    from omnids.predict import model_predictor
+
+    rc = load_rig("omnimvs-urban")
+    model, ckpt = load_checkpoint(Path(__file__).parents[3] / "omnids/weights/omnids-cpu-things.pt", rc)
+    cfg = config_from_dict(ckpt["config"])
+    masks = torch.from_numpy(np.stack([e.camera.invalid_mask() for e in scaled_rig_config(cfg, rc).cameras]))
+    model.eval()
+    x = torch.randn(
+        1, model.num_cameras, model.in_channels, *model.image_hw, generator=torch.Generator().manual_seed(0)
+    )
+    sample = FrameSample(x[0], masks, torch.zeros(1, 1), torch.zeros(1, 1, dtype=torch.bool), 0, "random")
+    calls = []
+    model.register_forward_hook(lambda module, args, kwargs, out: calls.append((kwargs, len(out))), with_kwargs=True)
+    pred, valid = model_predictor(model, "cpu", None, model.index.num_invdepth)(sample)
+    assert calls[0][0]["all_iterations"] is False and calls[0][1] == 1  # one upsampled prediction
+    with torch.no_grad():
+        every = model(x, masks, all_iterations=True)
+    assert len(every) == model.iters > 1
+    np.testing.assert_array_equal(pred, every[-1][0].clamp(0, model.index.num_invdepth - 1).numpy())
+    assert valid.all()
+    expected = np.load(Path(__file__).parents[2] / "golden/things_model_prediction.npz")["inv_index"]
+    np.testing.assert_allclose(pred, expected, rtol=0, atol=2e-3)
