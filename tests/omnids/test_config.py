@@ -164,3 +164,16 @@ def test_run_config_files_base_and_resolved_round_trip(tmp_path):
     # the shipped model's training file (base: tiny, model sections from the defaults) still resolves
     shipped = load_run_config("omnids/weights/omnids-cpu-things.train.yaml", ["train.steps=400"])
     assert (shipped.train.steps, shipped.train.lr, shipped.train.batch_size) == (400, 5e-4, 2)
+
+
+def test_a_run_config_file_reads_yaml12_floats_like_the_command_line(tmp_path):
+    """Issue 25's bug: `train.lr=1e-5` worked on the command line while `lr: 1e-5` in a file was refused (YAML 1.1
+    reads it as a string). One loader reads both."""
+    from omnids.run import load_run_config
+
+    path = tmp_path / "run.yaml"
+    path.write_text("base: tiny\ntrain:\n  lr: 1e-5\n  weight_decay: 3e-4\n")
+    from_file = load_run_config(str(path))
+    from_cli = load_run_config("tiny", ["train.lr=1e-5", "train.weight_decay=3e-4"])
+    assert from_file.train.lr == from_cli.train.lr == 1e-5
+    assert from_file.train.weight_decay == from_cli.train.weight_decay == 3e-4
