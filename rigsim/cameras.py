@@ -142,6 +142,13 @@ class _FocalPairModel:
         fx, fy, cx, cy = self._intrinsics()
         return namespace(pix), (pix[..., 0] - cx) / fx, (pix[..., 1] - cy) / fy
 
+    def scaled(self, factor: float):
+        return _scaled_pinhole_like(self, factor)
+
+    def _pinhole_params(self) -> dict[str, Any]:
+        """The pinhole part of `params_dict`, in its order."""
+        return {"focal_px": list(self.focal_px), "principal_point": list(self.principal_point)}
+
 
 # ==================================================================================================
 # OCamCalib (Scaramuzza), exactly as spec section 3
@@ -564,11 +571,8 @@ class KannalaBrandtCamera(_FocalPairModel, CameraModel):
         valid = (theta <= self.max_theta_rad) & converged
         return rays, valid
 
-    def scaled(self, factor: float) -> KannalaBrandtCamera:
-        return _scaled_pinhole_like(self, factor)
-
     def params_dict(self) -> dict[str, Any]:
-        return {"focal_px": list(self.focal_px), "principal_point": list(self.principal_point), "k": list(self.k)}
+        return {**self._pinhole_params(), "k": list(self.k)}
 
 
 # ==================================================================================================
@@ -640,13 +644,9 @@ class DoubleSphereCamera(_FocalPairModel, CameraModel):
         theta = xp.arccos(xp.clip(rays[..., 2], -1.0, 1.0))
         return rays, ok & (theta <= self.max_theta_rad)
 
-    def scaled(self, factor: float) -> DoubleSphereCamera:
-        return _scaled_pinhole_like(self, factor)
-
     def params_dict(self) -> dict[str, Any]:
         return {
-            "focal_px": list(self.focal_px),
-            "principal_point": list(self.principal_point),
+            **self._pinhole_params(),
             "xi": self.xi,
             "alpha": self.alpha,
         }
@@ -735,11 +735,8 @@ class UnifiedCamera(_FocalPairModel, CameraModel):
     def pixel_to_ray(self, pix):
         return _eucm_unproject(self, pix, self.alpha, 1.0)
 
-    def scaled(self, factor: float) -> UnifiedCamera:
-        return _scaled_pinhole_like(self, factor)
-
     def params_dict(self) -> dict[str, Any]:
-        return {"focal_px": list(self.focal_px), "principal_point": list(self.principal_point), "alpha": self.alpha}
+        return {**self._pinhole_params(), "alpha": self.alpha}
 
 
 @dataclass(frozen=True)
@@ -771,13 +768,9 @@ class EnhancedUnifiedCamera(_FocalPairModel, CameraModel):
     def pixel_to_ray(self, pix):
         return _eucm_unproject(self, pix, self.alpha, self.beta)
 
-    def scaled(self, factor: float) -> EnhancedUnifiedCamera:
-        return _scaled_pinhole_like(self, factor)
-
     def params_dict(self) -> dict[str, Any]:
         return {
-            "focal_px": list(self.focal_px),
-            "principal_point": list(self.principal_point),
+            **self._pinhole_params(),
             "alpha": self.alpha,
             "beta": self.beta,
         }
@@ -897,13 +890,9 @@ class MeiCamera(_FocalPairModel, CameraModel):
         rigsim reads; the reference loaders, which read only OCam, miss the tangential terms."""
         return _fit_ocam_from_radial(replace(self, p=(0.0, 0.0)), float(tol_px))
 
-    def scaled(self, factor: float) -> MeiCamera:
-        return _scaled_pinhole_like(self, factor)
-
     def params_dict(self) -> dict[str, Any]:
         return {
-            "focal_px": list(self.focal_px),
-            "principal_point": list(self.principal_point),
+            **self._pinhole_params(),
             "xi": self.xi,
             "k": list(self.k),
             "p": list(self.p),
@@ -957,11 +946,8 @@ class FovCamera(_FocalPairModel, CameraModel):
         theta = xp.atan2(xp.norm2(rays[..., 0], rays[..., 1]), rays[..., 2])
         return rays, ok & (theta <= self.max_theta_rad)
 
-    def scaled(self, factor: float) -> FovCamera:
-        return _scaled_pinhole_like(self, factor)
-
     def params_dict(self) -> dict[str, Any]:
-        return {"focal_px": list(self.focal_px), "principal_point": list(self.principal_point), "w": self.w}
+        return {**self._pinhole_params(), "w": self.w}
 
 
 CAMERA_MODELS: dict[str, type[CameraModel]] = {
