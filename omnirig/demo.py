@@ -56,11 +56,11 @@ class DemoConfig:
     frames of the blind prior (the main scene rendered with seed + 1)."""
 
     out: str = "runs/demo"
-    frames: int = 6
+    frames: int = 4
     scene: str = "things"
     stress_frames: int = 2
     scale: float = 0.25
-    spp: int = 16
+    spp: int = 8
     methods: tuple[str, ...] = METHODS
     checkpoint: str | None = None
     seed: int = 0
@@ -288,8 +288,44 @@ def write_demo_report(
 # ==================================================================================================
 # The workflow
 # ==================================================================================================
+class StageClock:
+    """CPU-seconds per stage of the demo: this process's user+system time (`time.process_time`) plus that of
+    its finished child processes (`resource.getrusage(RUSAGE_CHILDREN)`, the render workers), and wall seconds;
+    `stage(name)` adds the time since the previous call to `name` (summary.json's "stages"). The first stage
+    counts the CPU time from the process's start (interpreter and imports); its wall seconds from the clock's
+    creation."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, dict[str, float]] = {}
+        self._last = (0.0, time.perf_counter())
+
+    @staticmethod
+    def _now() -> tuple[float, float]:
+        import resource
+
+        ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return time.process_time() + ch.ru_utime + ch.ru_stime, time.perf_counter()
+
+    def stage(self, name: str) -> None:
+        now = self._now()
+        acc = self.seconds.setdefault(name, {"cpu_s": 0.0, "wall_s": 0.0})
+        acc["cpu_s"] += now[0] - self._last[0]
+        acc["wall_s"] += now[1] - self._last[1]
+        self._last = now
+
+    def table(self) -> str:
+        """The stages as a text table (CPU-s, wall s, share of the CPU total)."""
+        total = sum(v["cpu_s"] for v in self.seconds.values()) or 1.0
+        lines = [f"{'stage':28} {'CPU-s':>7} {'wall s':>7} {'CPU %':>6}"]
+        for name, v in self.seconds.items():
+            lines.append(f"{name:28} {v['cpu_s']:7.1f} {v['wall_s']:7.1f} {100 * v['cpu_s'] / total:6.1f}")
+        lines.append(f"{'total':28} {total:7.1f} {sum(v['wall_s'] for v in self.seconds.values()):7.1f}")
+        return "\n".join(lines)
+
+
 def run_demo(cfg: DemoConfig) -> Path:
     """Render, predict, score, report (see the module docstring); returns the path of the demo page."""
+    clock = StageClock()
     from benchmark.evaluate import score_predictions
     from benchmark.report import build_report
     from omnids.run import default_checkpoint, run_predict
@@ -297,13 +333,15 @@ def run_demo(cfg: DemoConfig) -> Path:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    clock.stage("start-up and imports")
     notes: list[str] = []
     scenes = {cfg.scene: cfg.frames}
     if cfg.stress_frames:
         scenes["stress"] = cfg.stress_frames
-    data = {
-        s: _render(cfg, s, n, out / "data" / s, cfg.stress_params if s == "stress" else None) for s, n in scenes.items()
-    }
+    data = {}
+    for s, n in scenes.items():
+        data[s] = _render(cfg, s, n, out / "data" / s, cfg.stress_params if s == "stress" else None)
+        clock.stage(f"render {s} ({n} frames)")
     methods = list(cfg.methods)
     if "omnids" in methods and cfg.checkpoint is None and default_checkpoint() is None:
         methods.remove("omnids")
@@ -311,6 +349,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     prior_train = None
     if "prior" in methods:
         prior_train = _render(cfg, cfg.scene, cfg.prior_frames, out / "data" / PRIOR_TRAIN, train=True)
+        clock.stage(f"render prior-train ({cfg.prior_frames} frames)")
     preds: dict[str, dict[str, Path]] = {s: {} for s in scenes}
     results: dict[str, dict[str, Path]] = {s: {} for s in scenes}
     summary: dict[str, Any] = {"config": to_plain(cfg), "results": {}}
@@ -328,12 +367,15 @@ def run_demo(cfg: DemoConfig) -> Path:
                 train=[str(prior_train)] if method == "prior" else (),
                 prior_cache_dir=str(out / "cache" / "prior"),
             )
+            clock.stage(f"predict {method}")
             res = score_predictions(
                 root, pdir, frames="test", protocol="full", progress=cfg.progress, cache_dir=str(out / "cache")
             )
             rpath = out / "results" / scene / f"{method}.json"
             res.write(rpath)
+            clock.stage("score (full protocol, regions)")
             build_report(res, out / "reports" / scene / method, num_frames=cfg.report_frames, overwrite=True)
+            clock.stage("per-method reports")
             preds[scene][method] = pdir
             results[scene][method] = rpath
             summary["results"].setdefault(scene, {})[method] = {"legacy": res.legacy, "file": str(rpath)}
@@ -344,7 +386,10 @@ def run_demo(cfg: DemoConfig) -> Path:
     ):
         notes.append("the OmniDS model uses a randomly initialised DINOv3 stream (no pretrained weights here)")
     report = write_demo_report(out, results, preds, data, notes, cfg.report_frames)
+    clock.stage("demo page")
     summary["seconds"] = time.perf_counter() - t0
+    summary["stages"] = clock.seconds
+    log.info("demo: CPU-seconds per stage\n%s", clock.table())
     atomic_write_bytes(out / "summary.json", json.dumps(summary, indent=2, default=str).encode())
     return report
 

@@ -10,7 +10,7 @@ import torch
 from omnids import factory
 from omnids.checkpoint import save_checkpoint
 from omnids.config import load_config
-from omnirig.demo import DemoConfig, main, run_demo
+from omnirig.demo import DemoConfig, StageClock, main, run_demo
 
 
 @pytest.mark.render
@@ -42,6 +42,10 @@ def test_demo_reduced_end_to_end(tmp_path):
     assert summary["config"]["methods"] == ["sweep", "prior"]
     assert summary["results"]["things"]["sweep"]["legacy"]["MAE"] > 0
     assert summary["results"]["things"]["prior"]["legacy"]["MAE"] > 0
+    stages = summary["stages"]  # CPU-seconds per stage (docs/performance.md's make-demo table)
+    assert {"render things (1 frames)", "render prior-train (1 frames)", "predict sweep", "demo page"} <= set(stages)
+    assert all(v["cpu_s"] >= 0 and v["wall_s"] >= 0 for v in stages.values())
+    assert stages["render things (1 frames)"]["cpu_s"] > 0
     assert (out / "reports" / "things" / "sweep" / "index.html").is_file()
     train = OmniMVSDataset.open(out / "data" / "prior-train")
     assert train.splits() == {"train": [1], "test": []}
@@ -49,6 +53,18 @@ def test_demo_reduced_end_to_end(tmp_path):
     pred = json.loads((out / "pred" / "things" / "prior" / "prediction.json").read_text())
     assert pred["method"] == "prior" and pred["reads_images"] is False
     assert [s["root"] for s in pred["prior"]["train"]] == [str((out / "data" / "prior-train").resolve())]
+
+
+def test_stage_clock_adds_cpu_and_wall_per_stage():
+    clock = StageClock()
+    clock.stage("start")
+    sum(i * i for i in range(300_000))  # CPU work in this process
+    clock.stage("work")
+    clock.stage("start")
+    assert list(clock.seconds) == ["start", "work"]
+    assert clock.seconds["work"]["cpu_s"] > 0 and clock.seconds["work"]["wall_s"] > 0
+    assert clock.seconds["start"]["cpu_s"] > 0  # the process's start-up counts in the first stage
+    assert "total" in clock.table().splitlines()[-1]
 
 
 @pytest.mark.slow
