@@ -234,6 +234,10 @@ class Texture:
             object.__setattr__(self, "_digest", d)
         return d
 
+    def summary(self) -> dict[str, Any]:
+        """The texture in a material's plain-data view: its digest and array shape."""
+        return {"digest": self.digest(), "shape": list(self.image.shape)}
+
     def mean_linear(self) -> _RGB:
         """Mean linear-RGB colour (useful as a fallback albedo)."""
         from .textures import srgb_to_linear
@@ -346,7 +350,7 @@ class Material:
         for tname in ("roughness_texture", "bump"):
             t = getattr(self, tname)
             if t is not None:
-                d[tname] = {"digest": t.digest(), "shape": list(t.image.shape)}
+                d[tname] = t.summary()
         return d
 
     def _base_dict(self) -> dict[str, Any]:
@@ -354,9 +358,7 @@ class Material:
             "name": self.name,
             "kind": self.kind,
             "albedo": self.albedo,
-            "texture": None
-            if self.texture is None
-            else {"digest": self.texture.digest(), "shape": list(self.texture.image.shape)},
+            "texture": None if self.texture is None else self.texture.summary(),
             "roughness": self.roughness,
             "ior": self.ior,
             "metal": self.metal,
