@@ -8,10 +8,10 @@
 
 Latency: `--warmup` untimed forwards per variant (burn-in), then `--repeats` timed forwards per variant,
 interleaved across the variants (torch.no_grad, eval mode, `all_iterations=False`, i.e. only the final
-upsampling, as `OmniDS.predict`; `--predict-path` also times every variant with every iteration upsampled,
-the path `omnids predict` runs through omnids.predict.model_predictor); median and min of the wall time
-and of the process CPU time; on CPU also the fp32 matrix-product rate of the machine, measured in the same
-run, and the fraction of it the forward reaches (FLOPs / median wall time).
+upsampling, as `OmniDS.predict` and `omnids predict` (omnids.predict.model_predictor); `--predict-path` also
+times every variant with every iteration upsampled, the path `omnids predict` ran before a29b6a6); median and
+min of the wall time and of the process CPU time; on CPU also the fp32 matrix-product rate of the machine,
+measured in the same run, and the fraction of it the forward reaches (FLOPs / median wall time).
 Training step (`--train-step`, docs/perf/model.md "Training step"): forward, sequence loss, backward and
 AdamW step at `--batch`, for each `--step-variant` (code revision, threads, iterations, bf16, compile),
 interleaved round by round; min / median / max of wall and process CPU time, ratios of the medians against
@@ -192,7 +192,7 @@ class ModuleTimer:
 
 def time_forward(model, images, masks, iters, amp, device, all_iterations: bool = False) -> tuple[float, float]:
     """Wall-clock and process-CPU time (ms, all threads) of one batch-1 forward; `all_iterations`: every
-    iteration upsampled (the path of omnids.predict.model_predictor, i.e. `omnids predict`)."""
+    iteration upsampled (the path `omnids predict` ran before a29b6a6)."""
     with torch.no_grad(), _autocast(device, amp):
         _sync(device)
         t0, c0 = time.perf_counter(), time.process_time()
@@ -242,7 +242,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         images = torch.randn(1, model.num_cameras, model.in_channels, *model.image_hw, generator=g)
         setups[variant] = (model.to(device), images.to(device), masks.to(device), args.iters or cfg.model.update.iters)
     paths = {v: False for v in setups}
-    if args.predict_path:  # the same models, timed on the path `omnids predict` runs as well
+    if args.predict_path:  # the same models, timed with every iteration upsampled as well
         for variant in list(setups):
             setups[f"{variant} (predict path)"] = setups[variant]
             paths[f"{variant} (predict path)"] = True
@@ -323,7 +323,7 @@ def markdown(results: dict[str, Any]) -> str:
             )
         lines.append(
             f"**{variant}**: images {e['image_hw']}, ERP {e['output_erp']}, {e['iters']} iterations, "
-            f"{'every iteration upsampled (omnids predict)' if e['all_iterations'] else 'last iteration upsampled'}, "
+            f"{'every iteration upsampled' if e['all_iterations'] else 'last iteration upsampled (omnids predict)'}, "
             f"batch 1 forward {lat['median']:.1f} ms median wall (min {lat['min']:.1f}, n={len(lat['all'])}), "
             f"{cpu['median']:.1f} ms median process CPU time{rate}"
         )
@@ -445,7 +445,10 @@ class StepVariant:
     without: tuple[str, ...] = ()
     task: str = "train"
     """'train': a training step; 'predict': one batch-1 eval-mode forward on the path `omnids predict` runs
-    (omnids.predict.model_predictor: every iteration upsampled, no gradient)."""
+    (omnids.predict.model_predictor: only the last iteration upsampled, no gradient)."""
+    upsample: str = "last"
+    """task=predict: 'last' (all_iterations=False, omnids predict since a29b6a6) or 'all' (every iteration
+    upsampled, as omnids predict ran before)."""
 
 
 def parse_step_variant(text: str, packages: dict[str, Any], source: str, threads: int) -> StepVariant:
@@ -471,12 +474,14 @@ def parse_step_variant(text: str, packages: dict[str, Any], source: str, threads
             v.compile = value not in ("0", "false")
         elif key == "task" and value in ("train", "predict"):
             v.task = value
+        elif key == "upsample" and value in ("last", "all"):
+            v.upsample = value
         elif key == "without" and all(lever in LEVERS for lever in value.split("+")):
             v.without = tuple(value.split("+"))
         else:
             raise SystemExit(
                 f"--step-variant {name}: unknown setting {item!r} (code, threads, iters, amp, compile, "
-                f"task=train|predict, without={'|'.join(LEVERS)}[+...])"
+                f"task=train|predict, upsample=last|all, without={'|'.join(LEVERS)}[+...])"
             )
     if v.without and v.package.__name__ != "omnids":
         raise SystemExit(f"--step-variant {name}: 'without' switches levers of the current code only")
@@ -517,7 +522,7 @@ def build_train_setup(v: StepVariant, rig: str, batch: int, seed: int):
 
         def infer() -> float:
             with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=v.amp == "bf16"):
-                return float(forward(images, masks, iters=iters)[-1].mean())
+                return float(forward(images, masks, iters=iters, all_iterations=v.upsample == "all")[-1].mean())
 
         return infer, {"iters": iters, "image_hw": list(model.image_hw), "output_erp": list(model.output_erp.shape)}
     model.train()
@@ -606,6 +611,7 @@ def train_step_benchmark(args: argparse.Namespace) -> dict[str, Any]:
             "compile": v.compile,
             "without": list(v.without),
             "task": v.task,
+            "upsample": v.upsample,
             **setups[v.name][1],
             "step_s": _dispersion(wall),
             "cpu_s": _dispersion(cpu),
@@ -630,8 +636,9 @@ def train_step_markdown(r: dict[str, Any]) -> str:
     ]
     for name, e in r["variants"].items():
         s, c = e["step_s"], e["cpu_s"]
+        task = e["task"] + (" (every iteration upsampled)" if e.get("upsample") == "all" else "")
         lines.append(
-            f"| {name} | {e['task']} | {e['code']} | {'+'.join(e['without']) or '-'} | {e['threads']} | {e['iters']} "
+            f"| {name} | {task} | {e['code']} | {'+'.join(e['without']) or '-'} | {e['threads']} | {e['iters']} "
             f"| {e['amp']} "
             f"| {'yes' if e['compile'] else 'no'} "
             f"| {s['min']:.2f} / {s['median']:.2f} / {s['max']:.2f} | {c['median']:.2f} "
@@ -929,8 +936,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--predict-path",
         action="store_true",
-        help="also time every variant on the path `omnids predict` runs (every iteration upsampled, "
-        "omnids.predict.model_predictor), interleaved",
+        help="also time every variant with every iteration upsampled (the path `omnids predict` ran before "
+        "a29b6a6; it now upsamples only the last), interleaved",
     )
     p.add_argument("--override", nargs="*", default=[], help="dotted config overrides")
     p.add_argument("--out", type=Path, default=None, help="write the results as JSON here")
