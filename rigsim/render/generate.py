@@ -464,6 +464,7 @@ def _run_frame(frame: int) -> FrameOutcome:
     try:
         files, timings = render_frame_files(ctx, frame)
         t_w = time.perf_counter()
+        _exit_if_orphaned()
         write_frame_files(ctx.job.out, files, ctx.job.run_tag)
         timings["write"] = time.perf_counter() - t_w
     except (KeyboardInterrupt, SystemExit):
@@ -478,10 +479,39 @@ def _run_frame(frame: int) -> FrameOutcome:
 
 
 _INIT_ERROR: str | None = None
+_PARENT_PID: int | None = None
+"""In a `--jobs` worker: the pid of the process that started it (checked before every frame's writes)."""
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 
-def _init_worker(job: DatasetJob, cfg: RigConfig, fingerprint: str, env: dict[str, str], threads: int) -> None:
+def _die_with_parent(parent_pid: int) -> None:
+    """Make this worker die when `parent_pid` does: on Linux the kernel sends SIGKILL when the parent dies
+    (prctl PR_SET_PDEATHSIG); everywhere, `_exit_if_orphaned` also checks the parent before each frame's
+    writes. An orphan would otherwise go on writing into a folder whose lock the kernel already released."""
+    global _PARENT_PID
+    _PARENT_PID = parent_pid
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):  # no prctl in this libc: the pid check below still applies
+            pass
+    _exit_if_orphaned()  # the parent may have died before prctl took effect
+
+
+def _exit_if_orphaned() -> None:
+    if _PARENT_PID is not None and os.getppid() != _PARENT_PID:
+        os._exit(1)
+
+
+def _init_worker(
+    job: DatasetJob, cfg: RigConfig, fingerprint: str, env: dict[str, str], threads: int, parent_pid: int | None = None
+) -> None:
     global _CTX, _INIT_ERROR
+    if parent_pid is not None:
+        _die_with_parent(parent_pid)
     os.environ.update(env)
     # The parent handles Ctrl-C and terminates the pool (SIGTERM, default action: die at once). A worker
     # killed while writing leaves at most a temporary file, never a partial final one (the rename is
@@ -548,6 +578,13 @@ def render_dataset(job: DatasetJob, log=print, executor: FrameExecutor | None = 
     job.scene.check(cfg.rig.radius_m())
     check_output_folder(job.out, job.force)
     variant = executor.driver_variant() if executor is not None else mitsuba().variant()
+    done = _already_complete(job, cfg, variant)
+    if done is not None:  # nothing to write: a complete dataset on a read-only mount renders "nothing to do"
+        summary = RenderSummary(variant=variant, executor="local" if executor is None else executor.name)
+        summary.skipped = done
+        log(f"{len(done)} frame(s) already rendered and verified: skipped")
+        summary.seconds = time.perf_counter() - t_start
+        return summary
     try:
         job.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -569,6 +606,40 @@ def render_dataset(job: DatasetJob, log=print, executor: FrameExecutor | None = 
             forget_run_tags(job.out)
     summary.seconds = time.perf_counter() - t_start
     return summary
+
+
+def _already_complete(job: DatasetJob, cfg: RigConfig, variant: str) -> list[int] | None:
+    """The frames of `job` when the folder already holds all of them, verified, with this run's settings,
+    its config.yaml, masks and splits as this run would write them, and no temporaries of an interrupted run
+    to delete; else None (the run then goes through the writing path). Reads only, takes the lock only to
+    read consistently: such a dataset renders on a read-only mount."""
+    out = job.out
+    if not (out / "config.yaml").is_file() or (out / RUNS_FILE).exists():
+        return None
+    try:
+        with DatasetLock(out):
+            existing = _existing_config(out)
+            if existing is None or existing.rigsim.get("settings_sha256") != settings_fingerprint(job, cfg, variant):
+                return None
+            if not set(job.frames) <= set(existing.frame_list()):
+                return None
+            if not all(p.is_file() for p in DatasetWriter(out, existing).mask_paths()):
+                return None
+            split_path = out / SPLIT_FILE
+            if not split_path.is_file():
+                return None
+            splits = read_split_file(split_path)
+            test, train = set(splits.get("test", ())), set(splits.get("train", ()))
+            wanted_test = set(job.test_frames)
+            if not wanted_test <= test or not (set(job.frames) - wanted_test) <= (train | test):
+                return None
+            fingerprint = existing.rigsim["settings_sha256"]
+            frames = sorted(set(job.frames))
+            if not all(extras.verify_frame(out, f, fingerprint)[0] for f in frames):
+                return None
+            return frames
+    except UserError:  # unreadable or locked: the writing path reports it the way it always has
+        return None
 
 
 def _render_pending(
@@ -631,7 +702,7 @@ def _render_pending(
             env = {k: os.environ[k] for k in (INHERITED_ENV, LLVM_ENV) if k in os.environ}
             threads = max(1, cores // jobs)
             pool = mp.get_context("spawn").Pool(
-                jobs, initializer=_init_worker, initargs=(job, cfg, fingerprint, env, threads)
+                jobs, initializer=_init_worker, initargs=(job, cfg, fingerprint, env, threads, os.getpid())
             )
             try:
                 for outcome in pool.imap_unordered(_run_frame, pending):

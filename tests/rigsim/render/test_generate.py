@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -235,4 +236,101 @@ def test_rig_fingerprint_is_computed_once_per_run_not_per_frame(reference, tmp_p
     out = tmp_path / "reference"
     assert render_dataset(_job(out, (1, 2, 3)), log=lambda m: None).ok
     assert len(calls) == 2
+    assert _hashes(out) == _hashes(reference)
+
+
+_KILLED_PARENT = """
+import sys
+from pathlib import Path
+from rigsim.erp import ErpGrid
+from rigsim.render.frame import RenderSettings
+from rigsim.render.generate import DatasetJob, SceneSource, render_dataset
+from rigsim.render.groundtruth import GroundTruthSettings
+
+job = DatasetJob(
+    out=Path(sys.argv[1]), rig_source="omnimvs-urban",
+    scene=SceneSource("analytic", {"shape": "spheres", "texture_res": 32, "subdivisions": 2}),
+    frames=tuple(range(1, 13)), seed=7, scale=0.0625,
+    settings=RenderSettings(spp=2, max_depth=3, gt=GroundTruthSettings(ErpGrid(40, 80, 90.0))),
+    jobs=2, progress=False,
+)
+render_dataset(job, log=lambda m: None)
+"""
+
+
+def _tree_state(root: Path) -> dict[str, tuple[int, int]]:
+    """(size, mtime_ns) of every file under `root`: any write, rename or deletion changes it."""
+    return {
+        p.relative_to(root).as_posix(): (p.stat().st_size, p.stat().st_mtime_ns)
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.mark.slow
+def test_jobs_workers_die_with_a_killed_parent(reference, tmp_path):
+    """kill -9 of a `--jobs 2` render: its workers stop writing at once (they die with the parent), and a new
+    run takes the lock and finishes with the bytes of an uninterrupted run."""
+    import subprocess
+    import time
+
+    out = tmp_path / "reference"
+    repo = Path(__file__).resolve().parents[3]
+    env = {**os.environ, "PYTHONPATH": str(repo) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    parent = subprocess.Popen([sys.executable, "-c", _KILLED_PARENT, str(out)], env=env, cwd=repo)
+    try:
+        deadline = time.monotonic() + 240
+        while not any((out / "rigsim_gt" / "frames").glob("*.json")):
+            assert parent.poll() is None, "the render ended before it could be killed"
+            assert time.monotonic() < deadline, "no frame written within 240 s"
+            time.sleep(0.05)
+    finally:
+        parent.kill()  # SIGKILL: no handler, no cleanup, the kernel frees the lock
+        parent.wait()
+    time.sleep(0.5)
+    before = _tree_state(out)
+    time.sleep(3.0)
+    assert _tree_state(out) == before, "files changed after the parent was killed: orphaned workers still write"
+    summary = render_dataset(_job(out, tuple(range(1, 13))), log=lambda m: None)
+    assert summary.ok, [f.message for f in summary.failed]
+    assert len(summary.rendered) + len(summary.skipped) == 12 and summary.rendered
+    mine, ref = _hashes(out), _hashes(reference)
+    frame_files = [k for k in ref if k not in ("config.yaml", "splits.yaml") and not k.startswith("rigsim_gt/.")]
+    assert frame_files and all(mine[k] == ref[k] for k in frame_files)
+
+
+def _set_immutable(root: Path, on: bool) -> None:
+    """chattr +i / -i on every folder and file under `root`: unlike chmod, this stops root too."""
+    import subprocess
+
+    paths = [str(root), *(str(p) for p in root.rglob("*"))]
+    subprocess.run(["chattr", "+i" if on else "-i", *paths], check=True, capture_output=True)
+
+
+def test_a_complete_dataset_on_a_read_only_folder_renders_without_writing(reference, tmp_path):
+    """A rerun of a finished dataset that cannot be written (an immutable folder stands in for a read-only
+    mount, which the tests, running as root, cannot get from chmod) reports every frame done; one that would
+    have to write stops with a one-line WriteError before anything else."""
+    import shutil
+    import subprocess
+
+    from omnicore.files import WriteError
+
+    out = tmp_path / "reference"
+    shutil.copytree(reference, out)
+    try:
+        _set_immutable(out, True)
+    except (OSError, subprocess.CalledProcessError) as exc:
+        pytest.skip(f"cannot make a folder immutable here (chattr +i: {exc}); the read-only case needs it")
+    try:
+        before = _tree_state(out)
+        lines: list[str] = []
+        summary = render_dataset(_job(out, (1, 2, 3)), log=lines.append)
+        assert summary.ok and summary.rendered == [] and summary.skipped == [1, 2, 3]
+        assert "3 frame(s) already rendered and verified: skipped" in lines
+        with pytest.raises(WriteError, match="cannot write"):
+            render_dataset(_job(out, (1, 2, 3, 4)), log=lambda m: None)
+        assert _tree_state(out) == before
+    finally:
+        _set_immutable(out, False)
     assert _hashes(out) == _hashes(reference)
