@@ -92,7 +92,8 @@ class StudyConfig:
     prior of omnids.prior: the per-pixel median GT of prior_frames frames of the scene rendered with seed + 1 by
     the first rig; the GT seen from the rig origin is the same for every rig of one world);
     checkpoints: OmniDS checkpoints, 'PATH' for every rig or 'LABEL=PATH' for one; scale: image scale of
-    every rig; spp: samples per pixel; seed: base scene seed; executor / address: where frames render;
+    every rig; spp: samples per pixel; denoise: 'oidn' or 'none', as `rigsim render --denoise` (the
+    study's datasets then match a dataset rendered with that setting); seed: base scene seed; executor / address: where frames render;
     jobs: local render processes; gt_erp: the GT grid of the geometry analysis.
     """
 
@@ -105,6 +106,7 @@ class StudyConfig:
     checkpoints: tuple[str, ...] = ()
     scale: float = 0.25
     spp: int = 16
+    denoise: Literal["oidn", "none"] = "oidn"
     seed: int = 0
     executor: Literal["local", "ray"] = "local"
     address: str | None = None
@@ -297,7 +299,7 @@ def _render_settings(cfg: StudyConfig, prior_train: bool):
     if prior_train:
         return RenderSettings(spp=1, max_depth=1, gt=gt)
     try:
-        return RenderSettings(spp=cfg.spp, gt=gt)
+        return RenderSettings(spp=cfg.spp, gt=gt, denoise=cfg.denoise)
     except UserError as exc:
         raise StudyError(f"--spp {cfg.spp}: {exc}") from None
 
@@ -855,6 +857,13 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--spp", type=int, default=16, help="samples per pixel (default: %(default)s)")
     p.add_argument(
+        "--denoise",
+        choices=("oidn", "none"),
+        default="oidn",
+        help="as `rigsim render --denoise`: 'oidn' denoises every image with Open Image Denoise, 'none' keeps the "
+        "path tracer's noisy radiance; use the setting of the datasets you compare with (default: %(default)s)",
+    )
+    p.add_argument(
         "--seed", type=int, default=0, help="base scene seed; frame k uses SeedSequence([seed, k]) (default: 0)"
     )
     p.add_argument("--jobs", type=int, default=1, help="local render processes (default: %(default)s)")
@@ -885,6 +894,7 @@ def config_from_args(args: argparse.Namespace) -> StudyConfig:
         "checkpoints": list(args.checkpoint),
         "scale": args.scale,
         "spp": args.spp,
+        "denoise": args.denoise,
         "seed": args.seed,
         "executor": args.executor,
         "address": args.address,

@@ -334,3 +334,18 @@ def test_a_complete_dataset_on_a_read_only_folder_renders_without_writing(refere
     finally:
         _set_immutable(out, False)
     assert _hashes(out) == _hashes(reference)
+
+
+@pytest.mark.parametrize("denoise", ["oidn", "none"])
+def test_rigsim_study_renders_with_the_denoise_setting_given(tmp_path, denoise):
+    """`rigsim study --denoise` reaches the study's render settings (and so its datasets' rigsim: section)."""
+    import argparse
+
+    from omnirig import study
+
+    p = argparse.ArgumentParser()
+    study.configure_parser(p)
+    args = p.parse_args(["--rig", "omnimvs-urban", "--scene", "things", "--out", str(tmp_path), "--denoise", denoise])
+    cfg = study.config_from_args(args)
+    assert cfg.denoise == denoise
+    assert study._render_settings(cfg, prior_train=False).denoise == denoise
