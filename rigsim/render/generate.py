@@ -243,14 +243,34 @@ def _existing_config(out: Path) -> RigConfig | None:
     return read_config(p) if p.is_file() else None
 
 
-def check_output_folder(out: Path, force: bool = False) -> None:
+def recorded_frames(out: Path, fingerprint: str) -> list[int]:
+    """The frames whose record (rigsim_gt/frames/NNNNN.json) names the settings `fingerprint` (records that
+    are unreadable or of other settings do not count; their files are not checked here)."""
+    found = []
+    for path in sorted((out / extras.GT_ROOT / extras.RECORDS).glob("*.json")):
+        if not path.stem.isdigit():
+            continue
+        try:
+            rec = extras.read_frame_record(out, int(path.stem))
+        except DatasetError:
+            continue
+        if isinstance(rec, dict) and rec.get("settings_sha256") == fingerprint:
+            found.append(int(path.stem))
+    return found
+
+
+def check_output_folder(out: Path, force: bool = False, fingerprint: str | None = None) -> None:
     """Refuse an --out that is a file, or a non-empty folder that is not a rigsim dataset (unless `force`):
-    dataset files must not be mixed into a folder of the user's."""
+    dataset files must not be mixed into a folder of the user's. A folder whose config.yaml was deleted but
+    that holds frame records of this run's settings (`fingerprint`) is a rigsim dataset: `prepare_dataset`
+    writes its config.yaml again."""
     if out.exists() and not out.is_dir():
         raise DatasetError(f"{out}: --out is a file; give a folder (new, empty, or a rigsim dataset)")
     if not out.is_dir() or not any(out.iterdir()) or _only_our_leftovers(out):
         return
     cfg_path = out / "config.yaml"
+    if fingerprint is not None and not cfg_path.exists() and recorded_frames(out, fingerprint):
+        return
     fmt = None
     if cfg_path.is_file():
         try:
@@ -269,14 +289,14 @@ def check_output_folder(out: Path, force: bool = False) -> None:
         )
 
 
-def prepare_dataset(job: DatasetJob, cfg: RigConfig, variant: str) -> str:
+def prepare_dataset(job: DatasetJob, cfg: RigConfig, variant: str, fingerprint: str | None = None) -> str:
     """Write config.yaml (with the rigsim: section), masks and splits.yaml; return the settings SHA-256.
 
     An existing dataset folder must have been rendered with the same settings (else DatasetError):
     its frame range and splits are then extended.
     """
     out = job.out
-    fingerprint = settings_fingerprint(job, cfg, variant)
+    fingerprint = fingerprint or settings_fingerprint(job, cfg, variant)  # given: computed by the caller already
     existing = _existing_config(out)
     frames = set(job.frames)
     if existing is not None:
@@ -290,6 +310,8 @@ def prepare_dataset(job: DatasetJob, cfg: RigConfig, variant: str) -> str:
                 "render into another --out folder, or delete this one"
             )
         frames |= set(existing.frame_list())
+    else:  # config.yaml deleted (or never written): the frames already recorded with these settings stay listed
+        frames |= set(recorded_frames(out, fingerprint))
     cfg = dataclasses.replace(
         cfg,
         dataset={**cfg.dataset, "start": min(frames), "step": 1, "end": max(frames)},
@@ -576,9 +598,10 @@ def render_dataset(job: DatasetJob, log=print, executor: FrameExecutor | None = 
     t_start = time.perf_counter()
     cfg = job.rig_config()
     job.scene.check(cfg.rig.radius_m())
-    check_output_folder(job.out, job.force)
     variant = executor.driver_variant() if executor is not None else mitsuba().variant()
-    done = _already_complete(job, cfg, variant)
+    fingerprint = settings_fingerprint(job, cfg, variant)
+    check_output_folder(job.out, job.force, fingerprint)
+    done = _already_complete(job, fingerprint)
     if done is not None:  # nothing to write: a complete dataset on a read-only mount renders "nothing to do"
         summary = RenderSummary(variant=variant, executor="local" if executor is None else executor.name)
         summary.skipped = done
@@ -591,7 +614,7 @@ def render_dataset(job: DatasetJob, log=print, executor: FrameExecutor | None = 
         raise WriteError(f"{job.out}: cannot create the output folder: {exc.strerror or exc}") from None
     summary = RenderSummary(variant=variant, executor="local" if executor is None else executor.name)
     with DatasetLock(job.out):
-        check_output_folder(job.out, job.force)  # again, now that no other render can change it
+        check_output_folder(job.out, job.force, fingerprint)  # again, now that no other render can change it
         stale = remove_stale_temporaries(job.out)
         if stale:
             log(f"removed {len(stale)} temporary file(s) left by an interrupted run")
@@ -599,7 +622,7 @@ def render_dataset(job: DatasetJob, log=print, executor: FrameExecutor | None = 
         job = dataclasses.replace(job, run_tag=new_run_tag())
         record_run_tag(job.out, job.run_tag)
         try:
-            _render_pending(job, cfg, variant, executor, summary, log)
+            _render_pending(job, cfg, variant, fingerprint, executor, summary, log)
         finally:
             # Every process of this run has stopped: its temporaries (of killed workers) can go, and the tag.
             remove_stale_temporaries(job.out, [job.run_tag])
@@ -608,7 +631,7 @@ def render_dataset(job: DatasetJob, log=print, executor: FrameExecutor | None = 
     return summary
 
 
-def _already_complete(job: DatasetJob, cfg: RigConfig, variant: str) -> list[int] | None:
+def _already_complete(job: DatasetJob, fingerprint: str) -> list[int] | None:
     """The frames of `job` when the folder already holds all of them, verified, with this run's settings,
     its config.yaml, masks and splits as this run would write them, and no temporaries of an interrupted run
     to delete; else None (the run then goes through the writing path). Reads only, takes the lock only to
@@ -619,7 +642,7 @@ def _already_complete(job: DatasetJob, cfg: RigConfig, variant: str) -> list[int
     try:
         with DatasetLock(out):
             existing = _existing_config(out)
-            if existing is None or existing.rigsim.get("settings_sha256") != settings_fingerprint(job, cfg, variant):
+            if existing is None or existing.rigsim.get("settings_sha256") != fingerprint:
                 return None
             if not set(job.frames) <= set(existing.frame_list()):
                 return None
@@ -633,7 +656,6 @@ def _already_complete(job: DatasetJob, cfg: RigConfig, variant: str) -> list[int
             wanted_test = set(job.test_frames)
             if not wanted_test <= test or not (set(job.frames) - wanted_test) <= (train | test):
                 return None
-            fingerprint = existing.rigsim["settings_sha256"]
             frames = sorted(set(job.frames))
             if not all(extras.verify_frame(out, f, fingerprint)[0] for f in frames):
                 return None
@@ -643,7 +665,13 @@ def _already_complete(job: DatasetJob, cfg: RigConfig, variant: str) -> list[int
 
 
 def _render_pending(
-    job: DatasetJob, cfg: RigConfig, variant: str, executor: FrameExecutor | None, summary: RenderSummary, log
+    job: DatasetJob,
+    cfg: RigConfig,
+    variant: str,
+    fingerprint: str,
+    executor: FrameExecutor | None,
+    summary: RenderSummary,
+    log,
 ) -> None:
     """Inside the lock, with the run's tag recorded: write the dataset files, then every frame not yet done."""
     global _CTX
@@ -651,8 +679,12 @@ def _render_pending(
 
     from .variant import INHERITED_ENV, LLVM_ENV
 
+    rebuild = not (job.out / "config.yaml").exists()
     with temp_tag(job.run_tag):
-        fingerprint = prepare_dataset(job, cfg, variant)
+        prepare_dataset(job, cfg, variant, fingerprint)
+    recorded = recorded_frames(job.out, fingerprint) if rebuild else []
+    if recorded:
+        log(f"config.yaml was missing: written again from these settings ({len(recorded)} frame record(s) found)")
     if Path(os.path.abspath(job.out)).name not in OFFICIAL_SPLITS:
         log(
             f"note: the reference loaders read GT only for folders named {sorted(OFFICIAL_SPLITS)} "

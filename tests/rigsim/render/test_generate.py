@@ -349,3 +349,25 @@ def test_rigsim_study_renders_with_the_denoise_setting_given(tmp_path, denoise):
     cfg = study.config_from_args(args)
     assert cfg.denoise == denoise
     assert study._render_settings(cfg, prior_train=False).denoise == denoise
+
+
+def test_a_deleted_config_yaml_is_written_again_and_the_render_resumes(reference, tmp_path):
+    """A partly rendered dataset whose config.yaml was deleted: its frame records of this run's settings
+    make it a rigsim dataset again (no --force), config.yaml is rebuilt from the job and the rest rendered."""
+    import shutil
+
+    out = tmp_path / "reference"
+    shutil.copytree(reference, out)
+    (out / "config.yaml").unlink()
+    (out / extras.record_relpath(3)).unlink()  # frame 3 was interrupted before its record
+    lines: list[str] = []
+    summary = render_dataset(_job(out, (2, 3)), log=lines.append)  # frame 1 is not in this run's --frames
+    assert summary.ok and summary.skipped == [2] and summary.rendered == [3]
+    assert any(ln.startswith("config.yaml was missing: written again") for ln in lines)
+    assert _hashes(out) == _hashes(reference)  # config.yaml byte-identical, frame 1 still listed
+
+    other = tmp_path / "other" / "reference"
+    shutil.copytree(reference, other)
+    (other / "config.yaml").unlink()
+    with pytest.raises(DatasetError, match="not a rigsim dataset"):  # records of other settings: not ours
+        render_dataset(_job(other, (1, 2, 3), seed=8), log=lambda m: None)
