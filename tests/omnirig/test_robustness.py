@@ -207,9 +207,14 @@ def test_the_prior_row_says_its_cells_repeat_the_clean_run():
         dataset="d", out="o", baseline="none", corruptions=("gaussian_noise",), severities=(2,), prior_train=("t",)
     )
     clean = {m: {"legacy": {"MAE": v}} for m, v in (("sweep", 2.0), ("prior", 5.0))}
-    cells = {"sweep": {"gaussian_noise": {2: {"legacy": {"MAE": 3.0}}}}, "prior": {"gaussian_noise": {2: clean["prior"]}}}
+    cells = {
+        "sweep": {"gaussian_noise": {2: {"legacy": {"MAE": 3.0}}}},
+        "prior": {"gaussian_noise": {2: clean["prior"]}},
+    }
     doc = rb.summarise(cfg, clean, cells)
-    assert doc["methods"]["prior"]["cells_from"] == rb.PRIOR_REUSES_CLEAN and "cells_from" not in doc["methods"]["sweep"]
+    assert (
+        doc["methods"]["prior"]["cells_from"] == rb.PRIOR_REUSES_CLEAN and "cells_from" not in doc["methods"]["sweep"]
+    )
 
 
 @pytest.mark.slow  # a sweep and a prior run, predicted and scored (about 20 CPU-seconds)
