@@ -399,13 +399,14 @@ def cmd_render(args) -> int:
         force=args.force,
     )
     executor = _executor(args)
+    _show_render_log()
     if executor is None:
-        summary = render_dataset(job, log=lambda msg: print(msg, file=sys.stderr))
+        summary = render_dataset(job)
     else:
         from rigsim.render.ray_executor import RayExecutorError
 
         try:
-            summary = render_dataset(job, log=lambda msg: print(msg, file=sys.stderr), executor=executor)
+            summary = render_dataset(job, executor=executor)
         except RayExecutorError as exc:
             raise CliError(str(exc)) from None
     n = len(summary.rendered)
@@ -742,6 +743,22 @@ def build_parser() -> argparse.ArgumentParser:
     study.configure_parser(p)  # its description, options and examples
     p.set_defaults(func=study.run)
     return parser
+
+
+class _StderrLines(logging.Handler):
+    """A log record's message as a plain line on the current sys.stderr (looked up per line)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        print(record.getMessage(), file=sys.stderr)
+
+
+def _show_render_log() -> None:
+    """`rigsim.render`'s INFO lines on stderr, as plain lines (what `rigsim render` always printed); once."""
+    render_logger = logging.getLogger("rigsim.render")
+    if not any(isinstance(h, _StderrLines) for h in render_logger.handlers):
+        render_logger.addHandler(_StderrLines())
+    render_logger.setLevel(logging.INFO)
+    render_logger.propagate = False
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -25,6 +25,7 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 import os
 import re
 import secrets
@@ -59,6 +60,9 @@ from ..erp import ErpGrid
 from ..presets import load_rig
 from ..section import DATASET_FORMAT, RigsimSection
 from .frame import RenderSettings, RigRenderer, encode_frame, frame_record, package_versions
+
+logger = logging.getLogger(__name__)
+"""`render_dataset`'s progress lines (INFO): the `rigsim render` CLI shows them on stderr as they are."""
 
 
 # ==================================================================================================
@@ -587,13 +591,31 @@ class FrameExecutor(Protocol):
     ) -> None: ...
 
 
-def render_dataset(job: DatasetJob, log=print, executor: FrameExecutor | None = None) -> RenderSummary:
+def _line_sink(log: Callable[[str], None] | None) -> Callable[[str], None]:
+    """Each progress line goes to this module's logger at INFO, and to `log` too when a caller gives one."""
+
+    def emit(text: str) -> None:
+        logger.info(text)
+        if log is not None:
+            log(text)
+
+    return emit
+
+
+def render_dataset(
+    job: DatasetJob, log: Callable[[str], None] | None = None, executor: FrameExecutor | None = None
+) -> RenderSummary:
     """Render `job` (see the module docstring). Returns a summary; raises DatasetError for unusable
     inputs (another dataset in the folder, a locked folder) before any frame is rendered.
 
+    Progress lines ("N frame(s) already rendered and verified: skipped", ...) are logged at INFO by
+    `logging.getLogger("rigsim.render.generate")`; `log`, if given, receives each of them as well (for a
+    caller that collects or forwards them). Failed frames are written above the progress bar.
     executor: None renders here (`job.jobs` processes); else e.g. a `ray_executor.RayExecutor`.
     """
     from .variant import mitsuba
+
+    log = _line_sink(log)
 
     t_start = time.perf_counter()
     cfg = job.rig_config()
@@ -605,6 +627,7 @@ def render_dataset(job: DatasetJob, log=print, executor: FrameExecutor | None = 
     if done is not None:  # nothing to write: a complete dataset on a read-only mount renders "nothing to do"
         summary = RenderSummary(variant=variant, executor="local" if executor is None else executor.name)
         summary.skipped = done
+        _note_official_splits(job.out, log)
         log(f"{len(done)} frame(s) already rendered and verified: skipped")
         summary.seconds = time.perf_counter() - t_start
         return summary
@@ -664,6 +687,15 @@ def _already_complete(job: DatasetJob, fingerprint: str) -> list[int] | None:
         return None
 
 
+def _note_official_splits(out: Path, log: Callable[[str], None]) -> None:
+    """The reminder that the reference loaders need a split-named folder (every run prints it)."""
+    if Path(os.path.abspath(out)).name not in OFFICIAL_SPLITS:
+        log(
+            f"note: the reference loaders read GT only for folders named {sorted(OFFICIAL_SPLITS)} "
+            f"(spec 1.3); rigsim's own loaders use {SPLIT_FILE}"
+        )
+
+
 def _render_pending(
     job: DatasetJob,
     cfg: RigConfig,
@@ -685,11 +717,7 @@ def _render_pending(
     recorded = recorded_frames(job.out, fingerprint) if rebuild else []
     if recorded:
         log(f"config.yaml was missing: written again from these settings ({len(recorded)} frame record(s) found)")
-    if Path(os.path.abspath(job.out)).name not in OFFICIAL_SPLITS:
-        log(
-            f"note: the reference loaders read GT only for folders named {sorted(OFFICIAL_SPLITS)} "
-            f"(spec 1.3); rigsim's own loaders use {SPLIT_FILE}"
-        )
+    _note_official_splits(job.out, log)
     pending = []
     for f in sorted(set(job.frames)):
         ok, _ = extras.verify_frame(job.out, f, fingerprint)

@@ -371,3 +371,29 @@ def test_a_deleted_config_yaml_is_written_again_and_the_render_resumes(reference
     (other / "config.yaml").unlink()
     with pytest.raises(DatasetError, match="not a rigsim dataset"):  # records of other settings: not ours
         render_dataset(_job(other, (1, 2, 3), seed=8), log=lambda m: None)
+
+
+def test_progress_lines_go_to_the_module_logger_and_the_cli_shows_them_as_before(reference, tmp_path, capsys):
+    """render_dataset logs through logging.getLogger('rigsim.render.generate') (no print callback needed);
+    the `rigsim render` CLI shows those lines on stderr exactly as it printed them before."""
+    import logging
+    import shutil
+
+    from omnirig.cli import rigsim as rigsim_cli
+
+    out = tmp_path / "reference"
+    shutil.copytree(reference, out)
+    render_logger = logging.getLogger("rigsim.render")
+    saved = (list(render_logger.handlers), render_logger.level, render_logger.propagate)
+    try:
+        rigsim_cli._show_render_log()
+        rigsim_cli._show_render_log()  # twice: still one handler, every line once
+        assert render_dataset(_job(out, (1, 2, 3))).ok
+    finally:
+        render_logger.handlers[:] = saved[0]
+        render_logger.setLevel(saved[1])
+        render_logger.propagate = saved[2]
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 2 and lines[0].startswith("note: the reference loaders read GT only for folders named")
+    assert lines[1] == "3 frame(s) already rendered and verified: skipped"
+    assert gen.logger.name == "rigsim.render.generate"
