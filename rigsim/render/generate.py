@@ -17,6 +17,11 @@
 * One render at a time per folder: the dataset folder itself is locked with `fcntl.flock` (the kernel
   releases it when the holder dies, however it dies). `--out` must be empty, new, or a rigsim dataset;
   anything else is refused unless `force`.
+* `--jobs` workers die with the process that started them (PR_SET_PDEATHSIG on Linux, and a parent-pid
+  check before each frame's writes): an orphan never writes into a folder whose lock is free again.
+* A folder whose config.yaml was deleted but that holds frame records of this run's settings is resumed
+  (config.yaml rebuilt from the job); a complete dataset is verified without writing (read-only mounts).
+* Progress lines go to `logger` (`rigsim.render.generate`, INFO); the CLI shows them on stderr.
 * `executor`: another way to run `_run_frame` on the frames still to do, e.g. a Ray cluster
   (`rigsim.render.ray_executor.RayExecutor`, docs/scale-out.md). Everything else (lock, settings check,
   skipping verified frames, the progress bar, the summary) is this module's, whatever the executor.
