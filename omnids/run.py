@@ -468,14 +468,15 @@ _SHIPPED_ANNOUNCED: set[str] = set()
 robustness cell or demo scene)."""
 
 
-def check_frames(ds: OmniMVSDataset, selection: str | Sequence[int] | None) -> list[int]:
+def check_frames(ds: OmniMVSDataset, selection: str | Sequence[int] | None, need_images: bool = True) -> list[int]:
     """The selected frames, refused (DatasetError, one line listing the frames and splits the dataset has) when
-    any lacks a camera image: checked before anything is written."""
+    there are none or, if `need_images` (every method but the blind prior, which never opens an image), when any
+    lacks a camera image: checked before anything is written."""
     from rigsim.dataset import _ranges
 
     frames = list(selection) if isinstance(selection, list | tuple) else ds.frames(selection)
     cams = range(ds.num_cameras)
-    missing = [f for f in frames if not all(ds.image_path(k, f).is_file() for k in cams)]
+    missing = [f for f in frames if not all(ds.image_path(k, f).is_file() for k in cams)] if need_images else []
     if not frames or missing:
         known = sorted({f for v in ds.splits().values() for f in v} | set(ds.config.frame_list()))
         have = [f for f in known if ds.image_path(0, f).is_file()]
@@ -574,7 +575,7 @@ def run_predict(
     if iters is not None and iters < 1:
         raise OmniDSConfigError(f"--iters {iters}: expected an integer >= 1")
     frames_sel = frames if frames is not None else ("test" if "test" in ds.splits() else None)
-    check_frames(ds, frames_sel)  # before anything is written: no empty --out, no image reader's warning
+    check_frames(ds, frames_sel, need_images=method != "prior")  # before anything is written: no empty --out
     if method != "prior" and train:
         raise OmniDSConfigError(f"--train: only the prior (--method prior) has training data, not --method {method}")
     if method == "prior":
@@ -753,7 +754,8 @@ def run_eval(data: str, out: str, protocol: str = "full", look_away: bool = Fals
     check_prediction_out(ds, out_p)  # results.json must not land in the dataset either
     progress = predict_kwargs.get("progress", True)
     selection = predict_kwargs.get("frames") or ("test" if "test" in ds.splits() else None)
-    check_frames(ds, selection)  # frames without images: one line listing the dataset's frames, nothing written
+    # frames without images: one line listing the dataset's frames, nothing written (the prior reads no image)
+    check_frames(ds, selection, need_images=predict_kwargs.get("method", "omnids") != "prior")
     ds.check_gt(ds.frames(selection))  # every frame is scored: missing GT is refused before predicting any
     if look_away:  # checked before the first run
         _check_look_away_frames(data, selection, ds.frames(selection))

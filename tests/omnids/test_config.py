@@ -134,7 +134,8 @@ def test_train_overrides_are_typed_and_named():
             load_run_config("tiny", [bad])
     # an explicit step count replaces a recipe's epochs, unless epochs are given too
     assert load_run_config("paper", ["train.steps=10"]).train.resolved(9216).steps == 10
-    assert load_run_config("paper", ["train.steps=10", "train.epochs=2"]).train.resolved(8).steps == 4
+    # epochs win over steps: 2 epochs of 8 frames at the paper recipe's batch 1 (RomniStereo's) are 16 steps
+    assert load_run_config("paper", ["train.steps=10", "train.epochs=2"]).train.resolved(8).steps == 16
     with pytest.raises(dataclasses.FrozenInstanceError):
         run.train.steps = 3  # type: ignore[misc]
 
