@@ -54,6 +54,9 @@ class ErpProjector(nn.Module):
         self.num_spheres = len(index.sweep_indices(stride))
         self.image_hw = tuple(image_hw)
         self.register_buffer("erp_dirs", torch.from_numpy(erp.directions()).float(), persistent=False)
+        # index 0's inverse depth (EPS = 2.2e-16 1/m) as a float32 tensor: onnxruntime computes the exported
+        # `index_to_invdepth(0)` as 0 (points at infinity, NaN pixels); docs/model.md "Parity, measured"
+        self.register_buffer("min_invdepth", torch.tensor(float(index.min_invdepth)), persistent=False)
 
     def forward(self, inv_index: Tensor, valid_image: Tensor) -> ViewProjection:
         # Geometry in float32 even under autocast: the rig transform is a matmul, which autocast would run
@@ -61,6 +64,7 @@ class ErpProjector(nn.Module):
         with torch.autocast(inv_index.device.type, enabled=False):
             idx = inv_index[:, 0].float().clamp(0, self.num_spheres - 1)  # (B, h, w) sweep-bin units
             invdepth = self.index.index_to_invdepth(idx * self.stride)  # 1/m, > 0
+            invdepth = torch.maximum(invdepth, self.min_invdepth)  # the identity in PyTorch (idx >= 0)
             points = erp_points(self.erp_dirs, invdepth)  # (B, h, w, 3) metres
             pix, valid = project_points(self.rig, points, self.image_hw)  # (B, N, h, w, 2), (B, N, h, w)
         valid = valid & mask_lookup(valid_image, pix)

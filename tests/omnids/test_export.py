@@ -126,16 +126,12 @@ def test_export_matches_pytorch_on_a_rendered_frame(encoder, overrides, rendered
 
 @pytest.mark.slow
 @pytest.mark.timeout(1200)
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured 2026-12-19: on the real Sunny frame the exported shipped model (trained, 4 iterations) agrees "
-    "with PyTorch to a median 3e-5 index units but differs by more than 1e-3 on 1,538 of 6,400 ERP pixels (max "
-    "1.73); exported with 1 iteration it agrees to 1.4e-4 everywhere, and PyTorch itself moves by at most 1.3e-3 "
-    "for 1e-5 noise on the images: the refinement iterations amplify a difference the cause of which is not found",
-)
 def test_the_shipped_model_matches_pytorch_on_the_sunny_frame(reference_dir, tmp_path):
     """The shipped (trained, full-network) CPU model at its 1/2 scale on the real Sunny frame, through the CLI:
-    `omnids predict --onnx` writes the predictions `omnids predict --checkpoint` writes."""
+    `omnids predict --onnx` writes the predictions `omnids predict --checkpoint` writes at the export's input
+    size (384 x 400; predict's own default is the 96 x 100 the model was trained at). Until the ERP projector
+    kept index 0's inverse depth as a tensor, onnxruntime computed it as 0 (points at infinity, NaN pixels, views
+    dropped from the context) where the estimate went below 0: 1,538 of 6,400 pixels off by up to 1.73."""
     if default_checkpoint() is None:
         pytest.skip("the shipped model omnids/weights/omnids-cpu.pt is not in this checkout")
     sunny = reference_dir / "sunny_single"
@@ -144,7 +140,10 @@ def test_the_shipped_model_matches_pytorch_on_the_sunny_frame(reference_dir, tmp
     worst, count = parity_index_units(default_checkpoint(), tmp_path / "cpu.onnx", sunny)
     assert count == 40 * 160 and worst <= PARITY_TOLERANCE_INDEX, worst
 
-    for name, extra in (("onnx", ["--onnx", tmp_path / "cpu.onnx"]), ("torch", ["--checkpoint", default_checkpoint()])):
+    for name, extra in (
+        ("onnx", ["--onnx", tmp_path / "cpu.onnx"]),
+        ("torch", ["--checkpoint", default_checkpoint(), "--input-size", "384x400"]),
+    ):
         argv = ["predict", "--data", sunny, "--out", tmp_path / name, *extra]
         assert omnids_main([str(a) for a in argv]) == 0
     record = json.loads((tmp_path / "onnx" / "prediction.json").read_text())
