@@ -17,12 +17,12 @@ import time
 from pathlib import Path
 
 import pytest
+from _lock_support import hold_lock_then_wait, lock_contender
 from tree_hash import tree_sha256
 
 from omnirig.cli.rigsim import main
-from rigsim.dataset import DatasetError, DatasetLock
+from rigsim.dataset import DatasetLock
 
-# (the lock's contender processes import this module: it imports nothing heavy at the top)
 RUNS_FILE = "rigsim_gt/.rigsim-runs"
 
 pytestmark = pytest.mark.render
@@ -164,28 +164,13 @@ def test_full_disk_while_writing_config_and_masks(tmp_path, reference, monkeypat
 # --------------------------------------------------------------------------------------------------
 # The lock
 # --------------------------------------------------------------------------------------------------
-def _contender(root: str, trials: int, start, done, results) -> None:
-    for t in range(trials):
-        start.wait()
-        try:
-            lock = DatasetLock(Path(root) / f"t{t}")
-            lock.__enter__()
-            got = True
-        except DatasetError:
-            lock, got = None, False
-        results.put((t, got))
-        done.wait()  # every contender has tried before the holder lets go
-        if lock is not None:
-            lock.__exit__(None, None, None)
-
-
 @pytest.mark.parametrize("trials, n", [(30, 4), pytest.param(200, 8, marks=pytest.mark.slow)])
 def test_many_simultaneous_starters_exactly_one_proceeds(tmp_path, trials, n):
     for t in range(trials):
         (tmp_path / f"t{t}").mkdir()
     ctx = mp.get_context("spawn")
     start, done, results = ctx.Barrier(n), ctx.Barrier(n), ctx.Queue()
-    procs = [ctx.Process(target=_contender, args=(str(tmp_path), trials, start, done, results)) for _ in range(n)]
+    procs = [ctx.Process(target=lock_contender, args=(str(tmp_path), trials, start, done, results)) for _ in range(n)]
     for p in procs:
         p.start()
     got: dict[int, int] = {}
@@ -197,18 +182,12 @@ def test_many_simultaneous_starters_exactly_one_proceeds(tmp_path, trials, n):
     assert got == {t: 1 for t in range(trials)}
 
 
-def _hold_lock_then_wait(root: str, ready) -> None:
-    DatasetLock(Path(root)).__enter__()
-    ready.set()
-    time.sleep(600)
-
-
 def test_the_lock_goes_with_its_holder_and_a_second_render_is_refused(tmp_path, capsys):
     out = tmp_path / "ds"
     out.mkdir()
     ctx = mp.get_context("spawn")
     ready = ctx.Event()
-    holder = ctx.Process(target=_hold_lock_then_wait, args=(str(out), ready))
+    holder = ctx.Process(target=hold_lock_then_wait, args=(str(out), ready))
     holder.start()
     assert ready.wait(60)
     rc = main([*ARGS, "--frames", "1", "--out", str(out)])
