@@ -19,7 +19,6 @@ scored pixel left out; `summary.pooled` and every region number pool the pixels 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -31,6 +30,7 @@ from typing import Any, Literal
 import numpy as np
 
 from omnicore.errors import UserError
+from omnicore.files import sha256_bytes, sha256_file
 from omnicore.typed import from_mapping, to_plain
 from rigsim.dataset import DatasetError, OmniMVSDataset, read_invdepth_tiff
 from rigsim.erp import ERP_PRESETS, ErpGrid
@@ -333,7 +333,7 @@ class _Scorer:
         self, frame: int, gt_path: Path, gt: np.ndarray, gt_index: np.ndarray, valid: np.ndarray
     ) -> list[RegionMap]:
         geo = self.geometry
-        digest = hashlib.sha256(gt_path.read_bytes()).hexdigest() if self.regions.cache else None
+        digest = sha256_file(gt_path) if self.regions.cache else None
         full = gt_index if geo.gt_grid.height == geo.eval_grid.height else None  # the same map: no 2nd closing
         return self.regions.compute(frame, gt, valid, digest, full)
 
@@ -565,7 +565,7 @@ def _assemble(
         dataset={
             "root": str(ds.root.resolve()),
             "name": ds.name,
-            "config_sha256": hashlib.sha256(cfg_bytes).hexdigest(),
+            "config_sha256": sha256_bytes(cfg_bytes),
             "min_depth_m": ds.index.min_depth_m,
             "num_invdepth": ds.index.num_invdepth,
             "num_cameras": ds.num_cameras,

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
-import hashlib
 import json
 import logging
 import os
@@ -44,6 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from omnicore.errors import UserError, show
+from omnicore.files import sha256_bytes
 
 from .results import Results
 
@@ -551,7 +551,7 @@ def provenance(results: Results, results_bytes: bytes) -> dict[str, Any]:
         "git_commit": git_commit(),
         "software": json.dumps(results.software, sort_keys=True),
         "frames_scored": len(results.frames.get("scored", [])),
-        "results_sha256": hashlib.sha256(results_bytes).hexdigest(),
+        "results_sha256": sha256_bytes(results_bytes),
     }
 
 

@@ -437,7 +437,7 @@ class RegionComputer:
             self.config.thin_width_px or self.ds.config.rigsim_section.thin_width_px or DEFAULT_THIN_WIDTH_PX
         )
         self._class_names = semantic_class_names() if "semantic" in self.available else {}
-        self._config_digest = hashlib.sha256((self.ds.root / "config.yaml").read_bytes()).hexdigest()
+        self._config_digest = sha256_file(self.ds.root / "config.yaml")
         self._raycast_lock = threading.Lock()
 
     # -- extras ------------------------------------------------------------------------------------

@@ -24,7 +24,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from omnicore.errors import UserError
-from omnicore.files import atomic_write_bytes
+from omnicore.files import atomic_write_bytes, sha256_bytes
 from rigsim.colour import ErrorScale, InvDepthScale
 from rigsim.dataset import DatasetError
 
@@ -372,7 +372,6 @@ def comparison_section(res: Results, baseline: Results, seed: int = 0) -> dict[s
 
 def history_section(res: Results, results_bytes: bytes | None, db: str | None) -> dict[str, Any] | None:
     """The run's place in the history database (if the database exists and holds these results)."""
-    import hashlib
 
     from .history import History, HistoryError, trend_png
 
@@ -383,7 +382,7 @@ def history_section(res: Results, results_bytes: bytes | None, db: str | None) -
     except HistoryError:
         return None
     with h:
-        ids = h.find(hashlib.sha256(results_bytes).hexdigest())
+        ids = h.find(sha256_bytes(results_bytes))
         if not ids:
             return None
         rows = h.query("MAE", None, res.dataset.get("name"))

@@ -18,7 +18,6 @@ Where the training input size comes from, first found wins:
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import re
@@ -28,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from omnicore.errors import UserError
+from omnicore.files import sha256_file
 from rigsim import RigConfig
 
 log = logging.getLogger("omnids")
@@ -126,7 +126,7 @@ def _sidecar_record(path: Path) -> dict[str, Any] | None:
         doc = json.loads(side.read_text(encoding="utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError):
         return None
-    if not isinstance(doc, dict) or doc.get("sha256") != hashlib.sha256(path.read_bytes()).hexdigest():
+    if not isinstance(doc, dict) or doc.get("sha256") != sha256_file(path):
         return None
     found = doc.get(RECORD_KEY)
     return found if isinstance(found, dict) else None

@@ -29,7 +29,6 @@ right to a multiple of the patch size.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import io
 import logging
 import math
@@ -44,6 +43,7 @@ from timm.models import eva as timm_eva
 from torch import Tensor, nn
 
 from omnicore.errors import UserError
+from omnicore.files import sha256_file
 
 from .geometry import FeatureGrid
 
@@ -56,14 +56,6 @@ INPUT_NORMS = ("imagenet", "spec")
 
 class DinoWeightsError(UserError, ValueError):
     """A DINO weights file that cannot be used: the message names the file and what was expected."""
-
-
-def file_sha256(path: Path, chunk: int = 1 << 22) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while block := f.read(chunk):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _read_state_dict(path: Path) -> dict[str, Tensor]:
@@ -138,7 +130,7 @@ def load_dino_weights(model: nn.Module, path: str | Path) -> str:
         if value.is_floating_point() and not torch.isfinite(value).all():
             raise DinoWeightsError(f"DINO weights {str(path)!r}: parameter {name!r} has non-finite values")
     note = f", kept blocks 0-{num_blocks - 1} of {num_blocks + len(dropped)}" if dropped else ""
-    return f"{path.resolve()} (sha256 {file_sha256(path)[:16]}{note})"
+    return f"{path.resolve()} (sha256 {sha256_file(path)[:16]}{note})"
 
 
 def patch_size_of(model_name: str) -> int:
