@@ -353,16 +353,16 @@ def _name_tokens(text: str, pattern: bool) -> list[tuple]:
 
 
 def _closure(tokens: list[tuple], states: set[tuple[int, int]]) -> set[tuple[int, int]]:
-    todo, seen = list(states), set(states)
-    while todo:
-        k, c = todo.pop()
+    pending, seen = list(states), set(states)
+    while pending:
+        k, c = pending.pop()
         if k < len(tokens):
             kind = tokens[k][0]
             if kind == "any" or (kind == "digits" and c // 2 >= tokens[k][1]):
                 nxt = (k + 1, 0)
                 if nxt not in seen:
                     seen.add(nxt)
-                    todo.append(nxt)
+                    pending.append(nxt)
     return seen
 
 

@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from tiny_render import TINY_RIG, TINY_SCENE
 
 from omnirig.cli.rigsim import build_parser, main
 from rigsim import OmniMVSDataset, load_rig
@@ -72,18 +73,8 @@ def test_render_then_rerun_skips_everything(tmp_path, capsys):
     out = tmp_path / "tiny"
     argv = [
         "render",
-        "--scene",
-        "analytic",
-        "-p",
-        "shape=spheres",
-        "-p",
-        "texture_res=32",
-        "-p",
-        "subdivisions=2",
-        "--rig",
-        "omnimvs-urban",
-        "--scale",
-        "0.0625",
+        *TINY_SCENE,
+        *TINY_RIG,
         "--frames",
         "1-2",
         "--out",

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 from _lock_support import hold_lock_then_wait, lock_contender
+from tiny_render import TINY_RENDER
 from tree_hash import tree_sha256
 
 from omnirig.cli.rigsim import main
@@ -28,30 +29,7 @@ RUNS_FILE = "rigsim_gt/.rigsim-runs"
 pytestmark = pytest.mark.render
 
 REPO = Path(__file__).resolve().parents[3]
-ARGS = [
-    "render",
-    "--scene",
-    "analytic",
-    "-p",
-    "shape=spheres",
-    "-p",
-    "texture_res=32",
-    "-p",
-    "subdivisions=2",
-    "--rig",
-    "omnimvs-urban",
-    "--scale",
-    "0.0625",
-    "--spp",
-    "2",
-    "--max-depth",
-    "3",
-    "--erp",
-    "40x80@90",
-    "--seed",
-    "7",
-    "--no-progress",
-]
+ARGS = ["render", *TINY_RENDER]
 FRAMES = "1-5"
 
 

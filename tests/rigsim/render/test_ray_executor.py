@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
+from tiny_render import TINY_RENDER
 from tree_hash import tree_sha256
 
 from omnirig.cli.rigsim import main
@@ -41,29 +42,7 @@ pytestmark = pytest.mark.render
 
 SCENE = SceneSource("analytic", {"shape": "spheres", "texture_res": 32, "subdivisions": 2})
 SETTINGS = RenderSettings(spp=2, max_depth=3, gt=GroundTruthSettings(ErpGrid(40, 80, 90.0)))
-CLI_SCENE = [
-    "--scene",
-    "analytic",
-    "-p",
-    "shape=spheres",
-    "-p",
-    "texture_res=32",
-    "-p",
-    "subdivisions=2",
-    "--rig",
-    "omnimvs-urban",
-    "--scale",
-    "0.0625",
-    "--spp",
-    "2",
-    "--max-depth",
-    "3",
-    "--erp",
-    "40x80@90",
-    "--seed",
-    "7",
-    "--no-progress",
-]
+CLI_SCENE = TINY_RENDER
 
 
 def _job(out: Path, frames=(1, 2, 3), seed: int = 7, **kw) -> DatasetJob:
