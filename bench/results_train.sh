@@ -2,6 +2,8 @@
 # The training runs of docs/results.md, on the data of bench/results_data.sh (ROOT, default runs/r16).
 #   bash bench/results_train.sh finetune   # block 2: the things-only model fine-tuned on house + urban sunny
 #   bash bench/results_train.sh mix        # the shipped model: the things-only model trained on every family
+#   bash bench/results_train.sh v2         # version 2: from scratch on the honest data (HONEST, default
+#                                            runs/honest: bench/results_data.sh train), CHUNK_S seconds per call
 # Both resume exactly when rerun after a stop (Ctrl-C or a time limit writes a checkpoint first).
 set -euo pipefail
 ROOT=${ROOT:-runs/r16}
@@ -21,5 +23,12 @@ case ${1:-} in
     run "$ROOT/mix" --config cpu-mix --data "$ROOT/things" "$ROOT/house" "$ROOT/urban-sunny" "$ROOT/urban-cloudy" \
         "$ROOT/urban-sunset" "$ROOT/stress" --weights 2 2 1 1 1 1 --split train \
         --val "$ROOT/urban-sunny" --val-split test --val-frames 5 train.snapshot_every=100 ;;
-  *) echo "usage: bash bench/results_train.sh finetune|mix" >&2; exit 2 ;;
+  v2)
+    H=${HONEST:-runs/honest}/train
+    out=${HONEST:-runs/honest}/v2
+    [ -f "$out/last.pt" ] && resume=(--resume)
+    nice -n 5 "$OMNIDS" train --config cpu-v2 --out "$out" --seed 0 --threads "${THREADS:-1}" "${resume[@]}" \
+        --data "$H/things" "$H/house" "$H/urban-sunny" "$H/urban-cloudy" "$H/urban-sunset" "$H/stress" \
+        --weights 2 2 1 1 1 1 --split train train.time_limit_s="${CHUNK_S:-0}" ;;
+  *) echo "usage: bash bench/results_train.sh finetune|mix|v2" >&2; exit 2 ;;
 esac

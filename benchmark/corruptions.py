@@ -594,6 +594,37 @@ def apply_corruption(
     return out
 
 
+PER_CAMERA_NAMES: tuple[str, ...] = tuple(n for n, c in CORRUPTIONS.items() if c.per_camera is not None)
+"""The corruptions that act on one camera's image alone (`corrupt_camera_image` accepts these)."""
+
+
+def corrupt_camera_image(
+    name: str,
+    image: np.ndarray,
+    invalid: np.ndarray,
+    severity: int,
+    rng: np.random.Generator,
+    camera: int = 0,
+    num_cameras: int = 1,
+    rig: Rig | None = None,
+) -> np.ndarray:
+    """One per-camera corruption of one float image in [0, 1], (H, W) or (H, W, C), for callers that draw
+    their own randomness (training augmentation, omnids.data): the noise and the layout (blur direction,
+    exposure sign) both come from `rng`. Returns float32 of the input's shape, clipped to [0, 1], with the
+    invalid pixels unchanged. The benchmark itself uses `apply_corruption` (seeded per frame and camera)."""
+    info = CORRUPTIONS.get(name)
+    if info is None or info.per_camera is None:
+        raise CorruptionError(f"{name!r} is not a per-camera corruption; expected one of {', '.join(PER_CAMERA_NAMES)}")
+    _check_severity(severity)
+    x = np.asarray(image, np.float32)
+    x3 = x[..., None] if x.ndim == 2 else x
+    ctx = CameraContext(int(camera), int(num_cameras), rig, rng)
+    y = np.clip(info.per_camera(x3.copy(), np.asarray(invalid, bool), int(severity), rng, ctx), 0, 1)
+    y = y.astype(np.float32).reshape(x.shape)
+    y[np.asarray(invalid, bool)] = x[np.asarray(invalid, bool)]
+    return y
+
+
 def psnr(
     a: np.ndarray | Sequence[np.ndarray],
     b: np.ndarray | Sequence[np.ndarray],
@@ -620,6 +651,8 @@ __all__ = [
     "CorruptionError",
     "corruption_rng",
     "apply_corruption",
+    "corrupt_camera_image",
+    "PER_CAMERA_NAMES",
     "parse_corruptions",
     "drift_poses",
     "drift_rig_config",

@@ -45,11 +45,42 @@ class PhotometricAugment:
     noise_std: tuple[float, float] = (0.0, 0.02)  # additive Gaussian, in [0, 1] intensity units
     blur_prob: float = 0.2
     blur_sigma_px: tuple[float, float] = (0.3, 1.2)
+    corruptions: tuple[str, ...] = ()
+    """Per-camera corruptions of the robustness benchmark (benchmark.corruptions: e.g. exposure_mismatch,
+    white_balance_mismatch, gaussian_noise, defocus_blur, jpeg) drawn after the changes above; () = none."""
+    corruption_prob: float = 0.0
+    """Chance per camera and draw that one of `corruptions` (uniformly chosen) is applied."""
+    corruption_max_severity: int = 1
+    """Its severity is drawn uniformly from 1 to this (1-5)."""
 
-    def __call__(self, image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """image (H, W) or (H, W, C) float32 in [0, 1] -> augmented, clipped to [0, 1]."""
+    def __post_init__(self) -> None:
+        if self.corruptions:
+            from benchmark.corruptions import PER_CAMERA_NAMES
+
+            bad = [c for c in self.corruptions if c not in PER_CAMERA_NAMES]
+            if bad:
+                raise ValueError(f"augmentation corruptions {bad}: expected names of {', '.join(PER_CAMERA_NAMES)}")
+        if not 0.0 <= self.corruption_prob <= 1.0 or not 1 <= self.corruption_max_severity <= 5:
+            raise ValueError("augmentation: corruption_prob in [0, 1] and corruption_max_severity in 1-5 expected")
+
+    def __call__(
+        self, image: np.ndarray, rng: np.random.Generator, invalid: np.ndarray | None = None, camera: int = 0
+    ) -> np.ndarray:
+        """image (H, W) or (H, W, C) float32 in [0, 1] -> augmented, clipped to [0, 1]. `invalid` (H, W) and
+        `camera` are what a corruption may look at (its invalid pixels stay as they are)."""
         if not self.enabled:
             return image
+        out = self._basic(image, rng)
+        if self.corruptions and rng.uniform() < self.corruption_prob:
+            from benchmark.corruptions import corrupt_camera_image
+
+            name = self.corruptions[int(rng.integers(len(self.corruptions)))]
+            severity = int(rng.integers(1, self.corruption_max_severity + 1))
+            mask = np.zeros(out.shape[:2], bool) if invalid is None else invalid
+            out = corrupt_camera_image(name, out, mask, severity, rng, camera=camera)
+        return out
+
+    def _basic(self, image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         out = image * np.float32(rng.uniform(*self.gain))
         out = np.clip(out, 0, 1) ** np.float32(rng.uniform(*self.gamma))
         if rng.uniform() < self.blur_prob:
@@ -236,7 +267,7 @@ class OmniFrames(Dataset):
             if self.with_intensities:
                 img = decoded
                 if rng is not None and self.augment.enabled:
-                    img = self.augment(img.astype(np.float32) / 255.0, rng) * 255.0
+                    img = self.augment(img.astype(np.float32) / 255.0, rng, self.invalid[k], k) * 255.0
                 colour = np.clip(img, 0, 255).astype(np.float32) / 255.0
                 raw_out.append(colour.transpose(2, 0, 1) if colour.ndim == 3 else colour[None])
                 net = img if self.use_rgb else to_grey(img)  # spec 7.2 on the (augmented) colour image
@@ -244,7 +275,7 @@ class OmniFrames(Dataset):
                 continue
             img = decoded
             if rng is not None and self.augment.enabled:
-                img = self.augment(img.astype(np.float32) / 255.0, rng) * 255.0
+                img = self.augment(img.astype(np.float32) / 255.0, rng, self.invalid[k], k) * 255.0
             out.append(normalize_image(img, self.invalid[k], self.use_rgb))
         return np.stack(out), (np.stack(raw_out).astype(np.float32) if self.with_intensities else None)
 

@@ -131,7 +131,44 @@ class TrainConfig:
     "Speed"); `omnids train --threads` sets it. A resume may change it (the steps then continue to float
     rounding, not bit for bit: the summation order of the CPU kernels depends on the thread count)."""
 
+    augment_corruptions: tuple[str, ...] = ()
+    """Per-camera corruptions of the robustness benchmark added to the photometric augmentation
+    (benchmark.corruptions names, e.g. exposure_mismatch, jpeg; () = none). A model trained with them is no
+    longer unseen by those corruptions in `omnibench robustness` (docs/training.md)."""
+    augment_corruption_prob: float = 0.0
+    """Chance per camera and sample that one of `augment_corruptions` is applied."""
+    augment_corruption_max_severity: int = 1
+    """Its severity is drawn uniformly from 1 to this (1-5)."""
+
+    def photometric_augment(self, enabled: bool):
+        """The training data's augmentation (omnids.data.PhotometricAugment) with this run's corruptions."""
+        from .data import PhotometricAugment
+
+        return PhotometricAugment(
+            enabled=enabled,
+            corruptions=self.augment_corruptions,
+            corruption_prob=self.augment_corruption_prob,
+            corruption_max_severity=self.augment_corruption_max_severity,
+        )
+
     def __post_init__(self) -> None:
+        if self.augment_corruptions:
+            from benchmark.corruptions import PER_CAMERA_NAMES
+
+            bad = [c for c in self.augment_corruptions if c not in PER_CAMERA_NAMES]
+            _check(not bad, "augment_corruptions", f"names of {', '.join(PER_CAMERA_NAMES)}", bad)
+        _check(
+            0.0 <= self.augment_corruption_prob <= 1.0,
+            "augment_corruption_prob",
+            "a probability in [0, 1]",
+            self.augment_corruption_prob,
+        )
+        _check(
+            1 <= self.augment_corruption_max_severity <= 5,
+            "augment_corruption_max_severity",
+            "a severity 1-5",
+            self.augment_corruption_max_severity,
+        )
         for name in ("steps", "batch_size", "ckpt_every", "log_every"):
             _check(getattr(self, name) >= 1, name, "an integer >= 1", getattr(self, name))
         _check(

@@ -206,15 +206,22 @@ def environment() -> dict[str, Any]:
 
 
 def _frames_for(
-    model_cfg: OmniDSConfig, root: str, split: str, augment: bool, seed: int, require_gt: bool = True
+    model_cfg: OmniDSConfig,
+    root: str,
+    split: str,
+    augment: bool | PhotometricAugment,
+    seed: int,
+    require_gt: bool = True,
 ) -> OmniFrames:
     m = model_cfg.model
+    if not isinstance(augment, PhotometricAugment):
+        augment = PhotometricAugment(enabled=augment)
     return OmniFrames(
         root,
         split,
         erp=ErpGrid.parse(m.erp.grid),
         use_rgb=m.input.use_rgb,
-        augment=PhotometricAugment(enabled=augment),
+        augment=augment,
         seed=seed,
         require_gt=require_gt,
         image_scale=m.input.image_scale,
@@ -328,7 +335,8 @@ def run_train(
             )
         model_cfg = config_from_dict(ckpt["config"], f"{init}: field 'config'")
     _check_train_input(model_cfg, data[0], f"--init {init}" if init else f"--config {config}")
-    datasets = [_frames_for(model_cfg, d, split, augment, train_cfg.seed) for d in data]
+    photometric = train_cfg.photometric_augment(augment)
+    datasets = [_frames_for(model_cfg, d, split, photometric, train_cfg.seed) for d in data]
     rig_config = rig_of(datasets)
     if not init:
         model = factory.build_model(model_cfg, rig_config)

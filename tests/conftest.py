@@ -7,6 +7,14 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# Property tests: the default suite (and CI) draws the same examples on every run, so a red run reproduces and
+# a green one is not luck; `HYPOTHESIS_PROFILE=explore make test` draws new random examples, 10x as many,
+# to look for counterexamples (do it after changing geometry).
+settings.register_profile("default", derandomize=True, database=None)
+settings.register_profile("explore", derandomize=False, max_examples=1000)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("OMNIRIG_SHARED", REPO.parent / "shared"))

@@ -211,3 +211,34 @@ def test_every_corruption_carries_its_function():
     for name, info in CORRUPTIONS.items():
         fns = [f for f in (info.per_camera, info.per_frame) if f is not None]
         assert len(fns) == (0 if info.group == "render" else 1), name
+
+
+@pytest.mark.parametrize(
+    "name", ["exposure_mismatch", "white_balance_mismatch", "gaussian_noise", "defocus_blur", "jpeg"]
+)
+@pytest.mark.parametrize("shape", [(40, 48), (40, 48, 3)])
+def test_corrupt_camera_image_keeps_shape_range_and_invalid_pixels(name, shape):
+    """The training augmentation's door into the corruptions: float in [0, 1] in, the same shape out,
+    invalid pixels untouched, the same bytes from the same Generator, and a real change elsewhere."""
+    from benchmark.corruptions import corrupt_camera_image
+
+    rng = np.random.default_rng(0)
+    x = rng.uniform(0.2, 0.8, size=shape).astype(np.float32)
+    invalid = np.zeros(shape[:2], bool)
+    invalid[:5] = True
+    y = corrupt_camera_image(name, x, invalid, 2, np.random.default_rng(3))
+    assert y.shape == x.shape and y.dtype == np.float32 and 0 <= y.min() and y.max() <= 1
+    np.testing.assert_array_equal(y[invalid], x[invalid])
+    assert np.abs(y - x)[~invalid].mean() > 1e-3
+    np.testing.assert_array_equal(y, corrupt_camera_image(name, x, invalid, 2, np.random.default_rng(3)))
+
+
+def test_corrupt_camera_image_refuses_frame_faults_and_bad_severities():
+    from benchmark.corruptions import PER_CAMERA_NAMES, corrupt_camera_image
+
+    x, invalid = np.zeros((8, 8), np.float32), np.zeros((8, 8), bool)
+    assert "camera_black" not in PER_CAMERA_NAMES and "jpeg" in PER_CAMERA_NAMES
+    with pytest.raises(CorruptionError, match="per-camera"):
+        corrupt_camera_image("camera_black", x, invalid, 1, np.random.default_rng(0))
+    with pytest.raises(CorruptionError):
+        corrupt_camera_image("jpeg", x, invalid, 6, np.random.default_rng(0))

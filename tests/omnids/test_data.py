@@ -7,6 +7,7 @@ import pytest
 import torch
 from _training_support import make_toy_dataset
 
+from omnicore.errors import UserError
 from omnids.data import OmniFrames, PhotometricAugment, collate_frames, normalize_image, to_grey
 from omnids.engine import StepSampler
 from rigsim import DatasetError, ErpGrid, gt_index_and_valid
@@ -70,6 +71,35 @@ def test_augmentation_is_deterministic_and_per_camera(tmp_path):
     a.set_epoch(1)
     assert not torch.allclose(a[0].images, b[0].images)  # a new draw each epoch
     torch.testing.assert_close(a[0].gt_index, plain[0].gt_index)  # geometry untouched
+
+
+def test_augmentation_with_corruptions_is_deterministic_and_keeps_the_masks(tmp_path):
+    """train.augment_corruptions: the benchmark's per-camera corruptions join the augmentation, drawn from
+    the same per-sample Generator (same seed and draw, same bytes), masked pixels stay 0 after normalising."""
+    make_toy_dataset(tmp_path / "toy")
+    names = ("jpeg", "exposure_mismatch")
+    aug = PhotometricAugment(enabled=True, corruptions=names, corruption_prob=1.0, corruption_max_severity=2)
+    a = OmniFrames(tmp_path / "toy", "train", augment=aug, seed=5)
+    b = OmniFrames(tmp_path / "toy", "train", augment=aug, seed=5)
+    basic = OmniFrames(tmp_path / "toy", "train", augment=PhotometricAugment(enabled=True), seed=5)
+    torch.testing.assert_close(a[0].images, b[0].images)
+    assert not torch.allclose(a[0].images, basic[0].images)
+    s = a[0]
+    assert (s.images[s.invalid[:, None].expand_as(s.images)] == 0).all()
+    with pytest.raises(ValueError, match="camera_black"):
+        PhotometricAugment(enabled=True, corruptions=("camera_black",), corruption_prob=0.5)
+
+
+def test_train_config_checks_the_corruption_names():
+    from omnids.engine import TrainConfig
+
+    cfg = TrainConfig(augment_corruptions=("jpeg",), augment_corruption_prob=0.3, augment_corruption_max_severity=2)
+    aug = cfg.photometric_augment(True)
+    assert aug.corruptions == ("jpeg",) and aug.corruption_prob == 0.3 and aug.enabled
+    with pytest.raises(UserError, match="augment_corruptions"):
+        TrainConfig(augment_corruptions=("snow",))
+    with pytest.raises(UserError, match="augment_corruption_prob"):
+        TrainConfig(augment_corruption_prob=1.5)
 
 
 def test_missing_gt(tmp_path):

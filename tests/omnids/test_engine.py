@@ -13,6 +13,7 @@ import pytest
 import torch
 from _training_support import ToyDepthNet, make_toy_dataset, toy_config
 
+from omnicore import typed
 from omnids.data import OmniFrames
 from omnids.engine import (
     CHECKPOINT_FORMAT,
@@ -103,6 +104,7 @@ def test_step_sampler_is_stateless():
 DDP_SCRIPT = r"""
 import torch
 from _training_support import ToyDepthNet
+from omnicore import typed
 from omnids.data import OmniFrames
 from omnids.engine import TrainConfig, train
 from omnids.tasks import SupervisedTask
@@ -183,7 +185,7 @@ def test_training_state_is_weights_only_and_plain(toy_data, tmp_path):
     _run(toy_data, tmp_path / "run", 4, stop_at_step=3)
     ckpt = torch.load(tmp_path / "run/last.pt", weights_only=True)  # would raise on any Python object
     assert ckpt["step"] == 3 and ckpt["rng"]["torch"].dtype == torch.uint8
-    assert ckpt["train_config"] == toy_config(4).__dict__ | {"epochs": None}
+    assert ckpt["train_config"] == typed.to_plain(toy_config(4)) | {"epochs": None}
     from omnids.checkpoint import write_checkpoint
 
     with pytest.raises(TypeError, match="weights_only"):

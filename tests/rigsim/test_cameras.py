@@ -144,9 +144,11 @@ def read_config_default():
 
 
 MODELS = _models()
-# Round-trip tolerances (px), float64. OCam's are limited by its inverse polynomial (spec 3.7 reports 0.006 px).
+# Round-trip tolerances (px), float64. OCam's are limited by its inverse polynomial: the spec's table reports
+# 0.0061 px on integer pixels, but between pixels near the principal point (where the fitted inverse
+# polynomial's constant term dominates) it reaches 0.0076 px (measured on a 0.0075 px grid around it).
 TOL_PX = {
-    "ocam": 0.0065,
+    "ocam": 0.008,
     "equidistant": 1e-9,
     "kannala_brandt": 1e-7,
     "double_sphere": 1e-8,
