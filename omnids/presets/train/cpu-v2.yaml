@@ -24,7 +24,7 @@ train:
   ckpt_every: 50
   log_every: 10
   val_every: 0
-  snapshot_every: 500
+  snapshot_every: 100
   augment_corruptions: [exposure_mismatch, white_balance_mismatch, gaussian_noise, defocus_blur, jpeg]
   augment_corruption_prob: 0.3
   augment_corruption_max_severity: 2
