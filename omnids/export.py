@@ -1,7 +1,8 @@
 """`omnids export --format onnx`: an OmniDS checkpoint (the full network or the distilled student) as one ONNX
 file under the suite's contract (omnids.onnx_model, docs/model.md "Bring your own model (ONNX)").
 
-The network is built for one rig and one image size: the sweep grids, the ERP rays and the rig projection
+The network is built for one rig and one input size per camera, by default the one `omnids predict
+--checkpoint` feeds (`omnids.input_size.checkpoint_input`: the checkpoint's training input size): the sweep grids, the ERP rays and the rig projection
 of the context fusion are computed from the rig at export time and baked into the graph as constants, the
 refinement loop is unrolled for a fixed number of iterations, and the batch is 1. The file records the rig it
 was made for (`omnirig.rig_probe`), so `omnids predict --onnx` refuses a dataset of another rig.
@@ -33,6 +34,7 @@ from rigsim import RigConfig
 from .checkpoint import load_checkpoint
 from .config import config_from_dict
 from .factory import scaled_rig_config
+from .input_size import InputSize, checkpoint_input, requested_input_size
 from .models.network import OmniDS
 from .onnx_model import (
     CONTRACT,
@@ -100,6 +102,9 @@ class ExportSummary:
     description: str
     parity_max_abs_index: float
     providers: list[str]
+    input_size: InputSize | None = None
+    """Pixels per camera the network is built for, and why (`export_onnx`; None from `export_model` alone)."""
+    input_size_from: str = ""
 
 
 @dataclass(frozen=True)
@@ -221,8 +226,13 @@ def export_onnx(
     opset: int = DEFAULT_OPSET,
     seed: int = 0,
     force: bool = False,
+    input_size: str | InputSize | None = None,
 ) -> ExportSummary:
-    """Export `checkpoint` for `rig_config` (the dataset's or a preset's rig, unscaled) to `out` (module doc)."""
+    """Export `checkpoint` for `rig_config` (the dataset's or a preset's rig, unscaled) to `out` (module doc).
+
+    The network's input size per camera is `input_size` ('96x100' or an InputSize; `image_scale` is its older
+    relative form) or, by default, the one `omnids predict --checkpoint` uses: the checkpoint's training input
+    size (`omnids.input_size.checkpoint_input`). It is in the summary (`input_size`, `input_size_from`)."""
     out = Path(out)
     if out.is_dir():
         raise ExportError(f"--out {out}: is a folder; give the path of the .onnx file to write")
@@ -234,8 +244,12 @@ def export_onnx(
         raise ExportError(f"--iters {iters}: expected an integer >= 1")
     if opset < 16:
         raise ExportError(f"--opset {opset}: expected >= 16 (the sweep needs GridSample)")
-    model, _ = load_checkpoint(checkpoint, rig_config, image_scale=image_scale)
+    if image_scale is not None and input_size is not None:
+        raise ExportError("--image-scale is the older relative form of --input-size; give one of them")
+    # the input size `omnids predict --checkpoint` would feed (omnids.input_size): the same function decides both
+    chosen = checkpoint_input(checkpoint, rig_config, requested_input_size(rig_config, input_size, image_scale))
+    model, _ = load_checkpoint(checkpoint, rig_config, image_scale=chosen.image_scale)
     source = f"{Path(checkpoint).name} sha256 {sha256_file(checkpoint)}"
     exported = export_model(model, rig_config, iters, opset, seed, source, out)
     atomic_write_bytes(out, exported.data)
-    return dataclasses.replace(exported.summary, out=out)
+    return dataclasses.replace(exported.summary, out=out, input_size=chosen.size, input_size_from=chosen.reason)

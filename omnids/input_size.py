@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -94,6 +95,32 @@ def scale_for(rig_config: RigConfig, size: InputSize, source: str = "--input-siz
             f"whole number of pixels (e.g. {data} itself, or {_example_sizes(data)})"
         )
     return factor
+
+
+def requested_input_size(
+    rig_config: RigConfig, input_size: str | InputSize | None, image_scale: float | None = None
+) -> InputSize | None:
+    """--input-size as an InputSize (checked against the data's images before any work), or the older relative
+    --image-scale converted to one (the data's images times it, with a warning); None when neither is given."""
+    if isinstance(input_size, str):
+        input_size = InputSize.parse(input_size)
+    if input_size is not None:
+        scale_for(rig_config, input_size)  # the data's aspect ratio, a whole size: refused before any work
+        return input_size
+    if image_scale is None:
+        return None
+    if not (math.isfinite(image_scale) and image_scale > 0):
+        raise InputSizeError(f"--image-scale {image_scale}: expected a positive factor")
+    data = InputSize.of(rig_config)
+    h, w = data.height_px * image_scale, data.width_px * image_scale
+    if abs(h - round(h)) > 1e-6 or abs(w - round(w)) > 1e-6 or round(h) < 1:
+        raise InputSizeError(
+            f"--image-scale {image_scale:g} of the data's {data} images gives {h:g}x{w:g} px, not a whole size; "
+            "give --input-size HEIGHTxWIDTH instead"
+        )
+    size = InputSize(round(h), round(w))
+    log.warning("--image-scale %g is the older relative form: converted to --input-size %s", image_scale, size)
+    return size
 
 
 def _example_sizes(data: InputSize) -> str:
@@ -213,6 +240,21 @@ def resolve_model_input(
         _warn_outside(path, trained, rig_config, size)
     log.info("network input: %s px per camera (%s; the data's images are %s)", size, reason, data)
     return ResolvedInput(size, factor, reason, data)
+
+
+def checkpoint_input(path: str | Path, rig_config: RigConfig, input_size: InputSize | None = None) -> ResolvedInput:
+    """The input size checkpoint file `path` is run at on data of `rig_config`: the one decision behind
+    `omnids predict --checkpoint`, `omnids eval` and `omnids export`, so that an exported file sees the images
+    the PyTorch model sees. Reads the checkpoint's config and record, then `resolve_model_input` (logged)."""
+    from .checkpoint import MODEL_KEYS, CheckpointError, read_checkpoint
+
+    ckpt = read_checkpoint(path, MODEL_KEYS)
+    stored = ckpt["config"].get("model") if isinstance(ckpt["config"], dict) else None
+    inp = stored.get("input") if isinstance(stored, dict) else None
+    scale = inp.get("image_scale", 1.0) if isinstance(inp, dict) else 1.0
+    if isinstance(scale, bool) or not isinstance(scale, int | float) or not scale > 0:
+        raise CheckpointError(f"{path}: field 'config.model.input.image_scale': expected a positive factor")
+    return resolve_model_input(path, ckpt, float(scale), rig_config, input_size)
 
 
 def _warn_outside(path: Path, trained: Mapping[str, Any], rig_config: RigConfig, size: InputSize) -> None:

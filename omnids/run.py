@@ -52,7 +52,7 @@ from .config import (
 )
 from .data import OmniFrames, PhotometricAugment
 from .engine import TrainConfig, TrainResult, check_run_folder, train, train_config_from_mapping
-from .input_size import RECORD_KEY, InputSize, InputSizeError, ResolvedInput, training_input_record
+from .input_size import RECORD_KEY, InputSize, checkpoint_input, requested_input_size, training_input_record
 
 log = logging.getLogger("omnids")
 
@@ -498,45 +498,6 @@ def check_frames(ds: OmniMVSDataset, selection: str | Sequence[int] | None, need
     return frames
 
 
-def _input_size_arg(
-    ds: OmniMVSDataset, input_size: str | InputSize | None, image_scale: float | None
-) -> InputSize | None:
-    """--input-size as an InputSize; the older --image-scale converted to one (the data's images times it)."""
-    from .input_size import scale_for
-
-    if isinstance(input_size, str):
-        input_size = InputSize.parse(input_size)
-    if input_size is not None:
-        scale_for(ds.config, input_size)  # the data's aspect ratio, a whole size: refused before any work
-        return input_size
-    if image_scale is None:
-        return None
-    data = InputSize.of(ds.config)
-    h, w = data.height_px * image_scale, data.width_px * image_scale
-    if abs(h - round(h)) > 1e-6 or abs(w - round(w)) > 1e-6 or round(h) < 1:
-        raise InputSizeError(
-            f"--image-scale {image_scale:g} of the data's {data} images gives {h:g}x{w:g} px, not a whole size; "
-            "give --input-size HEIGHTxWIDTH instead"
-        )
-    size = InputSize(round(h), round(w))
-    log.warning("--image-scale %g is the older relative form: converted to --input-size %s", image_scale, size)
-    return size
-
-
-def _model_input(ckpt_path: str | Path, rig_config: RigConfig, size: InputSize | None) -> ResolvedInput:
-    """The network input of checkpoint `ckpt_path` on this data (omnids.input_size.resolve_model_input)."""
-    from .checkpoint import MODEL_KEYS, read_checkpoint
-    from .input_size import resolve_model_input
-
-    ckpt = read_checkpoint(ckpt_path, MODEL_KEYS)
-    stored = ckpt["config"].get("model") if isinstance(ckpt["config"], dict) else None
-    inp = stored.get("input") if isinstance(stored, dict) else None
-    scale = inp.get("image_scale", 1.0) if isinstance(inp, dict) else 1.0
-    if isinstance(scale, bool) or not isinstance(scale, int | float) or not scale > 0:
-        raise CheckpointError(f"{ckpt_path}: field 'config.model.input.image_scale': expected a positive factor")
-    return resolve_model_input(ckpt_path, ckpt, float(scale), rig_config, size)
-
-
 def run_predict(
     data: str,
     out: str,
@@ -579,7 +540,7 @@ def run_predict(
         raise OmniDSConfigError(f"--image-scale {image_scale}: expected a positive factor")
     if image_scale is not None and input_size is not None:
         raise OmniDSConfigError("--image-scale is the older relative form of --input-size; give one of them")
-    size = _input_size_arg(ds, input_size, image_scale)
+    size = requested_input_size(ds.config, input_size, image_scale)
     if iters is not None and iters < 1:
         raise OmniDSConfigError(f"--iters {iters}: expected an integer >= 1")
     frames_sel = frames if frames is not None else ("test" if "test" in ds.splits() else None)
@@ -646,7 +607,7 @@ def run_predict(
         if checkpoint is None and str(ckpt_path) not in _SHIPPED_ANNOUNCED:  # said once per run, not per call
             _SHIPPED_ANNOUNCED.add(str(ckpt_path))
             log.warning("using the shipped CPU-trained model %s (see docs/results.md)", ckpt_path)
-        chosen = _model_input(ckpt_path, ds.config, size)
+        chosen = checkpoint_input(ckpt_path, ds.config, size)
         model, ckpt = load_checkpoint(ckpt_path, ds.config, image_scale=chosen.image_scale)
         m = config_from_dict(model.config, f"{ckpt_path}: field 'config'").model
         frames_ds = OmniFrames(

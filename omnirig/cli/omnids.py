@@ -191,8 +191,12 @@ def _parser() -> argparse.ArgumentParser:
     rig_from.add_argument("--rig", help="rig preset (omnimvs-urban, itbt, ...) or a config.yaml")
     rig_from.add_argument("--data", help="take the rig from this dataset's config.yaml")
     ex.add_argument(
-        "--image-scale", type=float, help="build for the rig's images times this factor (default: the model's)"
+        "--input-size",
+        help="pixels per camera the file is built for, HEIGHTxWIDTH, e.g. 96x100 (printed) (default: the size "
+        "`omnids predict --checkpoint` feeds: the one the checkpoint was trained at)",
     )
+    # the older relative form of --input-size (the rig's images times this factor), kept for a release
+    ex.add_argument("--image-scale", type=float, help=argparse.SUPPRESS)
     ex.add_argument("--iters", type=int, help="refinement iterations, unrolled into the graph (default: the model's)")
     ex.add_argument("--opset", type=int, default=18, help="ONNX opset (default: 18)")
     ex.add_argument("--seed", type=int, default=0, help="seed of the random parity-check input (default: 0)")
@@ -327,7 +331,18 @@ def _dispatch(args: argparse.Namespace) -> int:
             ckpt = args.checkpoint or run.default_checkpoint()
             if ckpt is None:
                 raise run.CheckpointError("--checkpoint: none given and no shipped model found")
-            s = export_onnx(ckpt, rig_config, args.out, args.iters, args.image_scale, args.opset, args.seed, args.force)
+            s = export_onnx(
+                ckpt,
+                rig_config,
+                args.out,
+                args.iters,
+                args.image_scale,
+                args.opset,
+                args.seed,
+                args.force,
+                input_size=args.input_size,
+            )
+            print(f"network input: {s.input_size} px per camera ({s.input_size_from})")
             print(s.description)
             print(
                 f"wrote {s.out} ({s.bytes / 1e6:.1f} MB, exported in {s.seconds:.1f} s); onnxruntime vs PyTorch on the "

@@ -17,6 +17,7 @@ from omnids.checkpoint import load_checkpoint, save_checkpoint
 from omnids.config import config_from_dict
 from omnids.data import OmniFrames
 from omnids.export import PARITY_TOLERANCE_INDEX, export_onnx
+from omnids.input_size import checkpoint_input
 from omnids.onnx_model import OnnxRunner, check_dataset_fit, load_onnx_model, onnx_frames, onnx_predictor
 from omnids.predict import model_predictor
 from omnids.run import default_checkpoint, load_run_config
@@ -41,7 +42,8 @@ def parity_index_units(checkpoint: Path, onnx_path: Path, data: Path) -> tuple[f
     """Largest |onnxruntime - PyTorch| inverse index over every ERP pixel of every frame of `data`, and the pixel
     count compared: PyTorch through the suite's predictor, ONNX through the contract's reader and runner."""
     ds = OmniMVSDataset.open(data)
-    model, _ = load_checkpoint(checkpoint, ds.config)
+    # at the input size `omnids predict --checkpoint` feeds by default, the one the export is built for
+    model, _ = load_checkpoint(checkpoint, ds.config, image_scale=checkpoint_input(checkpoint, ds.config).image_scale)
     m = config_from_dict(model.config, str(checkpoint)).model
     frames = OmniFrames(
         data, None, erp=ErpGrid.parse(m.erp.grid), use_rgb=m.input.use_rgb, require_gt=False,
@@ -127,22 +129,24 @@ def test_export_matches_pytorch_on_a_rendered_frame(encoder, overrides, rendered
 @pytest.mark.slow
 @pytest.mark.timeout(1200)
 def test_the_shipped_model_matches_pytorch_on_the_sunny_frame(reference_dir, tmp_path):
-    """The shipped (trained, full-network) CPU model at its 1/2 scale on the real Sunny frame, through the CLI:
-    `omnids predict --onnx` writes the predictions `omnids predict --checkpoint` writes at the export's input
-    size (384 x 400; predict's own default is the 96 x 100 the model was trained at). Until the ERP projector
+    """The shipped (trained, full-network) CPU model on the real Sunny frame, through the CLI: exported at the
+    input size `omnids predict --checkpoint` feeds by default (the 96 x 100 it was trained at, not its stored
+    1/2 image scale of the 768 x 800 images), `omnids predict --onnx` writes the predictions `omnids predict
+    --checkpoint` writes with no size given. Until the ERP projector
     kept index 0's inverse depth as a tensor, onnxruntime computed it as 0 (points at infinity, NaN pixels, views
     dropped from the context) where the estimate went below 0: 1,538 of 6,400 pixels off by up to 1.73."""
     if default_checkpoint() is None:
         pytest.skip("the shipped model omnids/weights/omnids-cpu.pt is not in this checkout")
     sunny = reference_dir / "sunny_single"
     summary = export_onnx(default_checkpoint(), OmniMVSDataset.open(sunny).config, tmp_path / "cpu.onnx")
-    assert "384 x 400 px" in summary.description and summary.parity_max_abs_index <= PARITY_TOLERANCE_INDEX
+    assert "96 x 100 px" in summary.description and summary.parity_max_abs_index <= PARITY_TOLERANCE_INDEX
+    assert str(summary.input_size) == "96x100" and "training input size" in summary.input_size_from
     worst, count = parity_index_units(default_checkpoint(), tmp_path / "cpu.onnx", sunny)
     assert count == 40 * 160 and worst <= PARITY_TOLERANCE_INDEX, worst
 
     for name, extra in (
         ("onnx", ["--onnx", tmp_path / "cpu.onnx"]),
-        ("torch", ["--checkpoint", default_checkpoint(), "--input-size", "384x400"]),
+        ("torch", ["--checkpoint", default_checkpoint()]),  # predict's default size: the export's
     ):
         argv = ["predict", "--data", sunny, "--out", tmp_path / name, *extra]
         assert omnids_main([str(a) for a in argv]) == 0

@@ -13,6 +13,8 @@ from omnids import run
 from omnids.input_size import (
     InputSize,
     InputSizeError,
+    checkpoint_input,
+    requested_input_size,
     resolve_model_input,
     scale_for,
     training_input,
@@ -149,9 +151,72 @@ def test_frames_outside_the_dataset_are_refused_up_front(toy, tmp_path, user_err
 def test_image_scale_is_converted_to_an_input_size(toy, caplog):
     ds = run.OmniMVSDataset.open(toy)
     with caplog.at_level("WARNING", logger="omnids"):
-        assert run._input_size_arg(ds, None, 0.5) == InputSize(48, 50)
+        assert requested_input_size(ds.config, None, 0.5) == InputSize(48, 50)
     assert "converted to --input-size 48x50" in caplog.text
+    assert (
+        requested_input_size(ds.config, "48x50") == InputSize(48, 50) and requested_input_size(ds.config, None) is None
+    )
     with pytest.raises(InputSizeError, match="12x12.5"):
-        run._input_size_arg(ds, None, 0.125)
+        requested_input_size(ds.config, None, 0.125)
+    for bad in (0.0, -0.5, float("nan")):
+        with pytest.raises(InputSizeError, match="--image-scale"):
+            requested_input_size(ds.config, None, bad)
+    with pytest.raises(InputSizeError, match="aspect ratio"):
+        requested_input_size(ds.config, "96x96")
     with pytest.raises(run.OmniDSConfigError, match="one of them"):
         run.run_predict(str(toy), "unused", method="sweep", image_scale=0.5, input_size="48x50")
+
+
+def _recorded_tiny_checkpoint(path, rig_config, trained_px=(48, 50)):
+    """A seeded random `tiny` model whose stored model.input.image_scale (1.0: 96x100 on the toy data) and
+    training record (`trained_px`) disagree, as for any checkpoint trained at another data scale."""
+    from omnids import factory
+    from omnids.checkpoint import save_checkpoint
+
+    torch.manual_seed(0)
+    model = factory.build_model(run.load_run_config("tiny", ["model.input.image_scale=1.0"]).model, rig_config)
+    record = training_input_record(rig_config.scaled(trained_px[0] / 96), rig_config)
+    assert record["image_size_px"] == list(trained_px)
+    save_checkpoint(path, model, record={"training_input": record})
+    return path
+
+
+@pytest.mark.filterwarnings("ignore")  # the random DINO stream is announced loudly; it is what we want here
+def test_export_and_predict_default_to_the_same_input_size(toy, tmp_path, monkeypatch, capsys):
+    """`omnids export` builds the file for the input size `omnids predict --checkpoint` feeds by default (both ask
+    omnids.input_size.checkpoint_input): the checkpoint's training size 48x50, not its stored relative
+    image_scale applied to the data (96x100), and prints it. The ONNX conversion itself is the slow tests' part:
+    here it is replaced by a recorder of the model it is given."""
+    import omnids.export
+
+    cfg = run.OmniMVSDataset.open(toy).config
+    ckpt = _recorded_tiny_checkpoint(tmp_path / "m.pt", cfg)
+    chosen = checkpoint_input(ckpt, cfg)
+    assert chosen.size == InputSize(48, 50) and "training record" in chosen.reason
+
+    run.run_predict(str(toy), str(tmp_path / "p"), checkpoint=str(ckpt), frames="2", progress=False)
+    predicted = json.loads((tmp_path / "p" / "prediction.json").read_text())["input_size_px"]
+
+    seen = {}
+
+    def recorder(model, rig_config, *args, **kwargs):
+        seen["image_hw"] = list(model.image_hw)
+        summary = omnids.export.ExportSummary(None, 1, 0.0, "recorded", 0.0, ["CPUExecutionProvider"])
+        return omnids.export.ExportedModel(b"onnx", None, None, (), [], summary)
+
+    monkeypatch.setattr(omnids.export, "export_model", recorder)
+    out = tmp_path / "m.onnx"
+    assert main(["export", "--checkpoint", str(ckpt), "--data", str(toy), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert seen["image_hw"] == predicted == [48, 50]
+    assert "network input: 48x50 px per camera (the checkpoint's training input size" in printed
+    # an explicit size still wins, in both spellings
+    out.unlink()
+    assert (
+        main(["export", "--checkpoint", str(ckpt), "--data", str(toy), "--out", str(out), "--input-size", "96x100"])
+        == 0
+    )
+    assert (
+        seen["image_hw"] == [96, 100]
+        and "network input: 96x100 px per camera (--input-size)" in capsys.readouterr().out
+    )
