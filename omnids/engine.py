@@ -48,6 +48,8 @@ from .data import FrameSample, OmniFrames, collate_frames
 CHECKPOINT_FORMAT = "omnids-checkpoint/1"
 RESUME_MAY_CHANGE = ("time_limit_s", "threads", "frame_cache_mb")
 """Training-config fields a resumed run may change: they set how fast it runs, not what it computes."""
+TRAIN_LOG_CSV = "train_log.csv"
+"""The run's CSV log (RUN/train_log.csv), one row per step."""
 TRAINING_STATE_KEYS = ("format", "task", "step", "model", "optimizer", "scheduler", "rng", "train_config", "history")
 
 log = logging.getLogger("omnids.train")
@@ -546,116 +548,45 @@ def _train(
     stop: _StopOnSignal,
     files: dict[str, bytes],
 ) -> TrainResult:
-    """The training loop: restore (with `resume`), then per batch one step, its logs, validation, the stop
-    reason and the checkpoint/snapshot writes, each in its own function below."""
+    """The training loop: restore (with `resume`), then per batch one step, its log row, validation, the stop
+    reason and the snapshot/checkpoint writes (`_due` decides which), each in its own function below."""
     module = task.trainable().to(device)
-    params = [p for p in module.parameters() if p.requires_grad]
-    optimizer = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay, eps=1e-8)
-    scheduler = torch.optim.lr_scheduler.OneCycleLR(
-        optimizer,
-        cfg.lr,
-        total_steps=cfg.steps + 100,
-        pct_start=cfg.pct_start,
-        cycle_momentum=False,
-        anneal_strategy="linear",
-    )
-    start = 0
-    history: list[dict[str, float]] = []
+    params, optimizer, scheduler = _optimiser(module, cfg)
     last = out / "last.pt"
-    csv_path = out / "train_log.csv"
-    if resume and last.is_file():
-        start, history = _restore(last, cfg, module, optimizer, scheduler)
-        if dinfo.main:  # drop log rows written after the checkpoint by the interrupted run
-            atomic_write_bytes(csv_path, _csv_bytes(history))
-        if start >= cfg.steps:
-            return TrainResult(start, history[-1]["loss"] if history else math.nan, history)
-    elif resume:
-        log.info("no checkpoint in %s: starting at step 0", out)
-    if start == 0:
-        log.info(
-            "%s: %d steps of batch %d on %s, %d torch threads (%s)",
-            task.name,
-            cfg.steps,
-            cfg.batch_size,
-            device,
-            torch.get_num_threads(),
-            out,
-        )
-    train_module = module
-    if dinfo.world > 1:
-        train_module = torch.nn.parallel.DistributedDataParallel(
-            module, device_ids=[device.index] if device.type == "cuda" else None
-        )
+    start, history = _start(task, cfg, out, module, optimizer, scheduler, resume, device, dinfo)
+    if start >= cfg.steps:
+        return TrainResult(start, history[-1]["loss"] if history else math.nan, history)
+    train_module = _parallel(module, device, dinfo)
     loader = _loader(datasets, weights, cfg, start, dinfo)
-    writer = None
-    if dinfo.main:
-        atomic_write_bytes(out / "run.json", json.dumps(run_record, indent=2).encode())
-        for name, data in files.items():
-            atomic_write_bytes(out / name, data)
-        from torch.utils.tensorboard import SummaryWriter
-
-        writer = SummaryWriter(str(out / "tb"), purge_step=start)
-    use_amp = cfg.amp and device.type == "cuda"
+    writer = _open_run(out, run_record, files, start) if dinfo.main else None
+    train_log = _TrainLog(out / TRAIN_LOG_CSV, history, start, writer)
     validation: list[dict[str, Any]] = []
-    bar = tqdm(
-        total=cfg.steps,
-        initial=start,
-        desc=f"{task.name}",
-        unit="step",
-        disable=not (progress and dinfo.main),
-        dynamic_ncols=True,
-    )
-    step = start
-    logged_step = start
-    t0 = time.perf_counter()
-    loss_value = math.nan
+    bar = _progress_bar(task, cfg, start, progress and dinfo.main)
+    step, t0, loss_value = start, time.perf_counter(), math.nan
     train_module.train()
     try:
         for batch in loader:
-            batch = _to_device(batch, device)
             loss_value, grad_norm, logs = _step(
-                task, train_module, params, optimizer, scheduler, batch, cfg, step, device, use_amp, dinfo
+                task, train_module, params, optimizer, scheduler, _to_device(batch, device), cfg, step, device, dinfo
             )
             step += 1
-            row = {
-                "step": step,
-                "loss": loss_value,
-                "lr": scheduler.get_last_lr()[0],
-                "grad_norm": grad_norm,
-                "seconds": time.perf_counter() - t0,
-                **logs,
-            }
-            history.append(row)
+            due = _due(cfg, step, validate is not None)
+            train_log.add(_log_row(step, loss_value, scheduler, grad_norm, time.perf_counter() - t0, logs), due.log)
             bar.update(1)
             bar.set_postfix(loss=f"{loss_value:.4f}")
-            if dinfo.main and (step % cfg.log_every == 0 or step == cfg.steps):
-                _append_csv(csv_path, [r for r in history if r["step"] > logged_step])
-                logged_step = step
-                for k, v in row.items():
-                    if k != "step" and isinstance(v, float):
-                        writer.add_scalar(f"train/{k}", v, step)
-            do_val = validate is not None and ((cfg.val_every and step % cfg.val_every == 0) or step == cfg.steps)
-            if do_val and dinfo.main:  # the other ranks wait at the barrier below
-                validation.append(_validate(module, validate, step, writer, out / "val_log.csv"))
-            if do_val and dinfo.world > 1:
-                dist.barrier()
+            if due.validate:
+                validation += _validate_on_main(module, validate, step, writer, out / "val_log.csv", dinfo)
             out_of_time, signum = _stop_reason(cfg, t0, stop, dinfo, device)
             early = out_of_time or bool(signum) or (stop_at_step is not None and step >= stop_at_step)
             # The snapshot before the checkpoint: a snapshot that fails (a full disk) leaves last.pt at an
             # earlier step, so a resumed run redoes this step and writes it (same weights, same bytes).
-            if cfg.snapshot_every and step % cfg.snapshot_every == 0 and dinfo.main:
+            if due.snapshot and dinfo.main:
                 task.export(out / "snapshots" / f"step_{step:06d}.pt", step=step, record=run_record)
-            if step % cfg.ckpt_every == 0 or step == cfg.steps or early:
-                if dinfo.main and step % cfg.log_every and step != cfg.steps:  # the CSV matches the checkpoint
-                    _append_csv(csv_path, [r for r in history if r["step"] > logged_step])
-                    logged_step = step
-                if dinfo.main:
-                    _write_state(last, task, module, optimizer, scheduler, cfg, run_record, history, step)
-            if signum:
-                log.warning("stopped by %s after step %d", signal.Signals(signum).name, step)
-                raise TrainingInterrupted(signum, step, last)
+            if (due.checkpoint or early) and dinfo.main:
+                train_log.flush(step)  # the CSV matches the checkpoint
+                _write_state(last, task, module, optimizer, scheduler, cfg, run_record, history, step)
             if early:
-                log.info("stopped early after step %d (%s)", step, "time limit" if out_of_time else "stop_at_step")
+                _stop_early(step, out_of_time, signum, last)  # raises TrainingInterrupted after a signal
                 break
     finally:
         bar.close()
@@ -666,6 +597,146 @@ def _train(
     if step >= cfg.steps:
         log.info("finished at step %d, last loss %.6g", step, loss_value)
     return TrainResult(step, loss_value, history, validation)
+
+
+def _optimiser(
+    module: torch.nn.Module, cfg: TrainConfig
+) -> tuple[list[torch.nn.Parameter], torch.optim.Optimizer, torch.optim.lr_scheduler.LRScheduler]:
+    """The trainable parameters, AdamW on them and the one-cycle schedule over cfg.steps + 100 (RAFT-Stereo)."""
+    params = [p for p in module.parameters() if p.requires_grad]
+    optimizer = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay, eps=1e-8)
+    scheduler = torch.optim.lr_scheduler.OneCycleLR(
+        optimizer,
+        cfg.lr,
+        total_steps=cfg.steps + 100,
+        pct_start=cfg.pct_start,
+        cycle_momentum=False,
+        anneal_strategy="linear",
+    )
+    return params, optimizer, scheduler
+
+
+def _start(
+    task: Task,
+    cfg: TrainConfig,
+    out: Path,
+    module: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    scheduler: torch.optim.lr_scheduler.LRScheduler,
+    resume: bool,
+    device: torch.device,
+    dinfo: DistInfo,
+) -> tuple[int, list[dict[str, float]]]:
+    """(step, log rows) the run starts from: with `resume` and out/last.pt, the checkpoint's (`_restore`, the CSV
+    log cut back to its rows); otherwise (0, []), the start logged."""
+    last = out / "last.pt"
+    if resume and last.is_file():
+        start, history = _restore(last, cfg, module, optimizer, scheduler)
+        if dinfo.main:  # drop log rows written after the checkpoint by the interrupted run
+            atomic_write_bytes(out / TRAIN_LOG_CSV, _csv_bytes(history))
+        return start, history
+    if resume:
+        log.info("no checkpoint in %s: starting at step 0", out)
+    log.info(
+        "%s: %d steps of batch %d on %s, %d torch threads (%s)",
+        task.name,
+        cfg.steps,
+        cfg.batch_size,
+        device,
+        torch.get_num_threads(),
+        out,
+    )
+    return 0, []
+
+
+def _parallel(module: torch.nn.Module, device: torch.device, dinfo: DistInfo) -> torch.nn.Module:
+    """The module the steps run: `module` itself, or wrapped in DistributedDataParallel on several ranks."""
+    if dinfo.world <= 1:
+        return module
+    return torch.nn.parallel.DistributedDataParallel(
+        module, device_ids=[device.index] if device.type == "cuda" else None
+    )
+
+
+def _open_run(out: Path, run_record: dict[str, Any], files: dict[str, bytes], start: int) -> Any:
+    """Write run.json and `files` into `out` (main rank) and return the TensorBoard writer of out/tb, its
+    events after `start` dropped (a resumed run writes them again)."""
+    atomic_write_bytes(out / "run.json", json.dumps(run_record, indent=2).encode())
+    for name, data in files.items():
+        atomic_write_bytes(out / name, data)
+    from torch.utils.tensorboard import SummaryWriter
+
+    return SummaryWriter(str(out / "tb"), purge_step=start)
+
+
+def _progress_bar(task: Task, cfg: TrainConfig, start: int, show: bool) -> tqdm:
+    return tqdm(total=cfg.steps, initial=start, desc=f"{task.name}", unit="step", disable=not show, dynamic_ncols=True)
+
+
+@dataclass(frozen=True)
+class _Due:
+    """What happens after a step besides its log row in memory (`_due`)."""
+
+    log: bool
+    """The new rows go to the CSV log and this row's numbers to TensorBoard."""
+    validate: bool
+    snapshot: bool
+    """The exported model is kept as RUN/snapshots/step_NNNNNN.pt."""
+    checkpoint: bool
+    """last.pt and model.pt are written (also when the run stops early, decided after validation)."""
+
+
+def _due(cfg: TrainConfig, step: int, validating: bool) -> _Due:
+    """What the schedule of `cfg` asks for after `step` (1-based); the last step logs, validates and checkpoints."""
+    final = step == cfg.steps
+    return _Due(
+        log=step % cfg.log_every == 0 or final,
+        validate=validating and (bool(cfg.val_every and step % cfg.val_every == 0) or final),
+        snapshot=bool(cfg.snapshot_every and step % cfg.snapshot_every == 0),
+        checkpoint=step % cfg.ckpt_every == 0 or final,
+    )
+
+
+def _log_row(
+    step: int,
+    loss: float,
+    scheduler: torch.optim.lr_scheduler.LRScheduler,
+    grad_norm: float,
+    seconds: float,
+    logs: dict[str, float],
+) -> dict[str, float]:
+    """The log row of `step` (the CSV's columns in this order): loss, learning rate now, gradient norm before
+    clipping, seconds since the run (or its resume) started, then the task's own numbers."""
+    return {
+        "step": step,
+        "loss": loss,
+        "lr": scheduler.get_last_lr()[0],
+        "grad_norm": grad_norm,
+        "seconds": seconds,
+        **logs,
+    }
+
+
+class _TrainLog:
+    """The run's log rows: all in `history` (stored in every checkpoint), on the main rank also in the CSV
+    log, appended at log steps and before each checkpoint so that the CSV holds what last.pt holds."""
+
+    def __init__(self, path: Path, history: list[dict[str, float]], logged_step: int, writer: Any) -> None:
+        self.path, self.history, self.logged_step, self.writer = path, history, logged_step, writer
+
+    def add(self, row: dict[str, float], write: bool) -> None:
+        """Keep `row`; with `write` (a log step) and a TensorBoard writer (the main rank), also write it out."""
+        self.history.append(row)
+        if write and self.writer is not None:
+            self.flush(row["step"])
+            for k, v in row.items():
+                if k != "step" and isinstance(v, float):
+                    self.writer.add_scalar(f"train/{k}", v, row["step"])
+
+    def flush(self, step: int) -> None:
+        """Append the rows the CSV does not hold yet, up to `step`."""
+        _append_csv(self.path, [r for r in self.history if r["step"] > self.logged_step])
+        self.logged_step = step
 
 
 def _restore(
@@ -739,12 +810,12 @@ def _step(
     cfg: TrainConfig,
     step: int,
     device: torch.device,
-    use_amp: bool,
     dinfo: DistInfo,
 ) -> tuple[float, float, dict[str, float]]:
     """One optimisation step (the step after `step`): loss, backward, gradient clipping, optimizer and
     schedule. Returns (loss, gradient norm before clipping, the task's logs); the loss is the mean over ranks.
     A non-finite loss or gradient norm raises TrainingDiverged naming the batch."""
+    use_amp = cfg.amp and device.type == "cuda"  # bf16 autocast only on CUDA
     with torch.autocast(device_type=device.type, dtype=torch.bfloat16, enabled=use_amp):
         loss, logs = task.loss(train_module, batch, cfg.iters)
     if not torch.isfinite(loss):
@@ -786,6 +857,21 @@ def _validate(
     return {"step": step, **metrics}
 
 
+def _validate_on_main(
+    module: torch.nn.Module,
+    validate: Callable[[torch.nn.Module], dict[str, Any]],
+    step: int,
+    writer: Any,
+    val_csv: Path,
+    dinfo: DistInfo,
+) -> list[dict[str, Any]]:
+    """`_validate` on the main rank (its numbers in a list of one), the other ranks waiting for it ([])."""
+    validation = [_validate(module, validate, step, writer, val_csv)] if dinfo.main else []
+    if dinfo.world > 1:
+        dist.barrier()
+    return validation
+
+
 def _stop_reason(
     cfg: TrainConfig, t0: float, stop: _StopOnSignal, dinfo: DistInfo, device: torch.device
 ) -> tuple[bool, int]:
@@ -798,6 +884,14 @@ def _stop_reason(
         dist.all_reduce(flags, op=dist.ReduceOp.MAX)
         out_of_time, signum = bool(flags[0].item()), int(flags[1].item())
     return out_of_time, signum
+
+
+def _stop_early(step: int, out_of_time: bool, signum: int, last: Path) -> None:
+    """Log why the run stops after `step`; after a signal, raise TrainingInterrupted (the checkpoint is `last`)."""
+    if signum:
+        log.warning("stopped by %s after step %d", signal.Signals(signum).name, step)
+        raise TrainingInterrupted(signum, step, last)
+    log.info("stopped early after step %d (%s)", step, "time limit" if out_of_time else "stop_at_step")
 
 
 def _write_state(

@@ -261,3 +261,21 @@ def test_threads_are_set_for_the_run_recorded_and_restored(toy_data, tmp_path):
     for bad in ("0", "-1", "two"):
         with pytest.raises(ValueError, match="--threads"):
             parse_threads(bad)
+
+
+def test_schedule_of_logs_validation_snapshots_and_checkpoints():
+    """_due: every K-th step of each schedule, and the last step logs, validates and checkpoints (no snapshot)."""
+    import dataclasses
+
+    from omnids.engine import _due
+
+    cfg = dataclasses.replace(toy_config(11, log_every=3, ckpt_every=4), val_every=2, snapshot_every=5)
+    steps = range(1, 12)
+    assert [s for s in steps if _due(cfg, s, True).log] == [3, 6, 9, 11]
+    assert [s for s in steps if _due(cfg, s, True).validate] == [2, 4, 6, 8, 10, 11]
+    assert [s for s in steps if _due(cfg, s, True).snapshot] == [5, 10]
+    assert [s for s in steps if _due(cfg, s, True).checkpoint] == [4, 8, 11]
+    assert not any(_due(cfg, s, False).validate for s in steps)  # no validation function
+    only_end = dataclasses.replace(cfg, val_every=0, snapshot_every=0)
+    assert [s for s in steps if _due(only_end, s, True).validate] == [11]
+    assert not any(_due(only_end, s, True).snapshot for s in steps)
