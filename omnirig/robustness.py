@@ -35,14 +35,11 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
-
-import numpy as np
 
 from benchmark.corruptions import (
     CORRUPTION_NAMES,
@@ -73,6 +70,7 @@ from rigsim.extras import record_relpath
 
 from . import steps
 from .cli import workflow_main
+from .figures import curves_figure, labelled_strip
 
 log = logging.getLogger("omnirig.robustness")
 
@@ -558,50 +556,8 @@ def regions_csv(doc: dict[str, Any]) -> str:
 
 
 # ==================================================================================================
-# Figures and the HTML page
+# The HTML page and the contact sheets (figures: omnirig.figures)
 # ==================================================================================================
-def _png(fig) -> bytes:
-    from benchmark.pages import figure_png
-
-    return figure_png(fig, dpi=80)
-
-
-def curves_figure(doc: dict[str, Any], metric: str, relative: bool = False) -> bytes:
-    """One panel per corruption: `metric` (or its relative degradation, %) against severity, one line per
-    method, the clean value dashed."""
-    from matplotlib.figure import Figure
-
-    names = list(doc["corruptions"])
-    cols = min(5, len(names))
-    rows = math.ceil(len(names) / cols)
-    fig = Figure(figsize=(2.7 * cols, 2.3 * rows + 0.3), layout="constrained")
-    axes = fig.subplots(rows, cols, squeeze=False, sharex=True)
-    for ax in axes.ravel()[len(names) :]:
-        ax.axis("off")
-    colours = {"sweep": "tab:blue", "omnids": "tab:orange"}
-    for ax, name in zip(axes.ravel(), names):
-        for method, md in doc["methods"].items():
-            sev = md["cells"].get(name, {})
-            xs = [int(s) for s in sev]
-            if relative:
-                ys = [100 * v if (v := sev[s]["relative_degradation"].get(metric)) is not None else np.nan for s in sev]
-            else:
-                ys = [cell_metric(sev[s], metric) for s in sev]
-                c = cell_metric(md["clean"], metric)
-                if c is not None:
-                    ax.axhline(c, color=colours.get(method, "k"), ls="--", lw=0.8)
-            ax.plot(xs, [np.nan if y is None else y for y in ys], "o-", ms=3, color=colours.get(method), label=method)
-        ax.set_title(name.replace("_", " "), fontsize=9)
-        ax.set_xticks(list(SEVERITIES))
-        ax.tick_params(labelsize=7)
-        ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=7)
-    label = f"{metric} change (%)" if relative else f"{metric} (% of N)"
-    fig.supxlabel("severity", fontsize=9)
-    fig.supylabel(label, fontsize=9)
-    return _png(fig)
-
-
 def best_mae_cells(doc: dict[str, Any]) -> tuple[dict[str, list[str]], str]:
     """The method(s) with the lowest MAE of every row of the per-corruption table ('clean', 'NAME/SEVERITY'), and
     the sentence (computed from the numbers) saying which method wins how many of those rows."""
@@ -649,10 +605,8 @@ def contact_sheet(
     width_px: int = 128,
 ) -> None:
     """clean + severities 1-5 of one corruption on one camera of `frame`, side by side (PNG)."""
-    import cv2
-
     from benchmark.corruptions import failing_camera
-    from rigsim.dataset import encode_png, read_png
+    from rigsim.dataset import read_png
 
     k = (
         camera
@@ -674,17 +628,7 @@ def contact_sheet(
         labels.append(f"severity {s}")
     if len(panels) == 1:
         return
-    h, w = panels[0].shape[:2]
-    size = (width_px, round(h * width_px / w))
-    small = []
-    for p, text in zip(panels, labels):
-        q = cv2.resize(p, size, interpolation=cv2.INTER_AREA)
-        q = np.ascontiguousarray(q if q.ndim == 3 else np.repeat(q[..., None], 3, axis=2))
-        (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.38, 1)
-        cv2.rectangle(q, (0, 0), (tw + 6, th + 8), (0, 0, 0), -1)
-        cv2.putText(q, text, (3, th + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.38, (255, 255, 255), 1, cv2.LINE_AA)
-        small.append(q)
-    atomic_write_bytes(out_path, encode_png(np.concatenate(small, axis=1)))
+    atomic_write_bytes(out_path, labelled_strip(panels, labels, width_px))
 
 
 # ==================================================================================================

@@ -51,7 +51,6 @@ from omnicore.typed import from_mapping, safe_load_yaml, to_plain, yaml_error_li
 from rigsim.config import RigConfig, write_config
 from rigsim.dataset import OmniMVSDataset
 from rigsim.rigdesign import (
-    FrameGeometry,
     back_to_back,
     frame_geometry,
     geometry_stats,
@@ -63,6 +62,7 @@ from rigsim.rigdesign import (
 
 from . import steps
 from .cli import workflow_main
+from .figures import geometry_figure, metrics_figure, resolution_figure
 
 log = logging.getLogger("omnirig.study")
 
@@ -466,107 +466,6 @@ def _method_numbers(legacy_res, full_res) -> dict[str, Any]:
         "regions": regions,
         "frames_scored": full_res.frames.get("scored"),
     }
-
-
-# ==================================================================================================
-# Figures
-# ==================================================================================================
-def _save(fig, path: Path) -> str:
-    from benchmark.pages import figure_png, png_uri
-
-    png = figure_png(fig, dpi=72)
-    atomic_write_bytes(path, png)
-    return png_uri(png)
-
-
-def geometry_figure(label: str, geo: FrameGeometry, num_cameras: int, path: Path) -> str:
-    """Coverage, best triangulation angle and index resolution maps of one frame."""
-    from matplotlib import colormaps
-    from matplotlib.colors import BoundaryNorm, ListedColormap, LogNorm
-    from matplotlib.figure import Figure
-
-    # constrained layout keeps every colour bar and its label clear of the next panel's ticks
-    fig = Figure(figsize=(15, 3.1), layout="constrained")
-    fig.get_layout_engine().set(w_pad=0.08, wspace=0.04)
-    axes = fig.subplots(1, 3)
-    colours = [(0.45, 0, 0)] + [colormaps["viridis"](v) for v in np.linspace(0, 1, max(num_cameras, 1))]
-    cmap = ListedColormap(colours[: num_cameras + 1])
-    count = np.where(geo.surface, geo.cams_seeing, -1).astype(float)
-    count[count < 0] = np.nan
-    im = axes[0].imshow(
-        count, cmap=cmap, norm=BoundaryNorm(np.arange(-0.5, num_cameras + 1), num_cameras + 1), interpolation="nearest"
-    )
-    fig.colorbar(im, ax=axes[0], ticks=range(num_cameras + 1), fraction=0.03, pad=0.02, label="cameras")
-    axes[0].set_title(f"{label}: cameras seeing the GT point (white: sky)", fontsize=9)
-    # Fixed logarithmic scales, the same for every rig, so that the maps compare across rigs.
-    im = axes[1].imshow(geo.best_angle_deg, cmap="viridis", norm=LogNorm(0.3, 30.0))
-    fig.colorbar(im, ax=axes[1], fraction=0.03, pad=0.02, label="deg")
-    axes[1].set_title("best triangulation angle", fontsize=9)
-    im = axes[2].imshow(geo.index_per_px, cmap="magma_r", norm=LogNorm(0.5, 50.0))
-    fig.colorbar(im, ax=axes[2], fraction=0.03, pad=0.02, label="index / px")
-    axes[2].set_title("inverse-index units per pixel of disparity (best pair)", fontsize=9)
-    for ax in axes:
-        ax.set_xticks([0, count.shape[1] // 2, count.shape[1] - 1], ["-180", "0", "180"])
-        ax.set_yticks([0, count.shape[0] // 2, count.shape[0] - 1], ["up", "0", "down"])
-    return _save(fig, path)
-
-
-def resolution_figure(curves: dict[str, dict[str, Any]], path: Path) -> str:
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(12, 3.6), layout="constrained")
-    axes = fig.subplots(1, 2)
-    for label, c in curves.items():
-        d = [r["distance_m"] for r in c["rows"]]
-        axes[0].plot(
-            d,
-            [np.nan if r["index_per_px_median"] is None else r["index_per_px_median"] for r in c["rows"]],
-            label=label,
-        )
-        axes[1].plot(
-            d,
-            [np.nan if r["range_error_per_px_m"] is None else r["range_error_per_px_m"] for r in c["rows"]],
-            label=label,
-        )
-    first = next(iter(curves.values()))["rows"]
-    axes[1].plot([r["distance_m"] for r in first], [r["one_index_m"] for r in first], "k--", label="1 index unit")
-    axes[0].set(
-        xscale="log",
-        xlabel="distance (m)",
-        ylabel="index units per pixel (median)",
-        title="inverse-index resolution of one pixel of disparity",
-    )
-    axes[1].set(
-        xscale="log",
-        yscale="log",
-        xlabel="distance (m)",
-        ylabel="range error (m)",
-        title="range error of one pixel of disparity",
-    )
-    for ax in axes:
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    return _save(fig, path)
-
-
-def metrics_figure(rows: list[dict[str, Any]], path: Path) -> str | None:
-    from matplotlib.figure import Figure
-
-    rows = [r for r in rows if r.get("MAE") is not None]
-    if not rows:
-        return None
-    fig = Figure(figsize=(12, 0.9 + 0.35 * len(rows)), layout="constrained")
-    axes = fig.subplots(1, 2)
-    names = [f"{r['scene']} {r['rig']} {r['method']}" for r in rows]
-    y = np.arange(len(rows))
-    axes[0].barh(y, [r["MAE"] for r in rows], color="#4a7")
-    axes[0].set(yticks=y, yticklabels=names, xlabel="MAE (% of N, legacy)")
-    axes[1].barh(y, [r[">3"] for r in rows], color="#a74")
-    axes[1].set(yticks=y, yticklabels=[""] * len(rows), xlabel=">3 (% of pixels, legacy)")
-    for ax in axes:
-        ax.invert_yaxis()
-        ax.grid(axis="x", alpha=0.3)
-    return _save(fig, path)
 
 
 # ==================================================================================================
