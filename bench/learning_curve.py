@@ -1,9 +1,9 @@
 """Learning curve of a training run on every family: the run's snapshots (`train.snapshot_every`), its start
 (--init) and its final model, each scored on the held-out split of every family (legacy protocol), with
-the sweep's score as a line per family when its protocol scores exist. Used for docs/results.md.
+the sweep's (dotted) and the blind prior's (dashed) scores as lines per family when their protocol scores exist. Used for docs/results.md.
 
     python bench/learning_curve.py --run runs/r16/mix --every 300 --family things=runs/r16/things ... \\
-        --sweep-scores runs/r16/protocol/scores/sweep --out runs/r16/curve --png docs/img/results_learning_curve.png
+        --sweep-scores runs/r16/protocol/scores/sweep --prior-scores runs/r16/protocol/scores/blind_prior --out runs/r16/curve --png docs/img/results_learning_curve.png
 """
 
 from __future__ import annotations
@@ -21,6 +21,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--every", type=int, default=0, help="use only snapshots whose step is a multiple of this")
     p.add_argument("--frames", default="test")
     p.add_argument("--sweep-scores", default=None, help="folder of FAMILY.json sweep scores (bench/paper_protocol)")
+    p.add_argument(
+        "--prior-scores", default=None, help="folder of FAMILY.json blind-prior scores (bench/paper_protocol)"
+    )
     p.add_argument("--out", required=True)
     p.add_argument("--png", required=True)
     args = p.parse_args(argv)
@@ -69,12 +72,14 @@ def main(argv: list[str] | None = None) -> int:
     fig, ax = plt.subplots(figsize=(8, 4.2))
     for i, (name, pts) in enumerate(curve.items()):
         ax.plot([s for s, _ in pts], [m for _, m in pts], "o-", color=f"C{i}", label=name, ms=3)
-        sweep = Path(args.sweep_scores or "") / f"{name}.json"
-        if args.sweep_scores and sweep.is_file():
-            ax.axhline(json.loads(sweep.read_text())["summary"]["legacy"]["MAE"], color=f"C{i}", ls=":", lw=1)
-    ax.set_xlabel("training step of the run (0 = its --init model)")
+        for folder, style in ((args.sweep_scores, ":"), (args.prior_scores, "--")):
+            baseline = Path(folder or "") / f"{name}.json"
+            if folder and baseline.is_file():
+                ax.axhline(json.loads(baseline.read_text())["summary"]["legacy"]["MAE"], color=f"C{i}", ls=style, lw=1)
+    batch = record["train_config"]["batch_size"]
+    ax.set_xlabel(f"training step of the run, batch {batch} (0 = its --init model)")
     ax.set_ylabel("held-out MAE (% of N, legacy)")
-    ax.set_title(f"{run.name}: held-out MAE per family (dotted: the sweep)", fontsize=10)
+    ax.set_title(f"{run.name}: held-out MAE per family (dotted: the sweep, dashed: the blind prior)", fontsize=10)
     ax.legend(fontsize=8, ncol=2)
     ax.grid(alpha=0.3)
     fig.tight_layout()

@@ -3,7 +3,8 @@
 #   bash bench/results_train.sh finetune   # block 2: the things-only model fine-tuned on house + urban sunny
 #   bash bench/results_train.sh mix        # the shipped model: the things-only model trained on every family
 #   bash bench/results_train.sh v2         # version 2: from scratch on the honest data (HONEST, default
-#                                            runs/honest: bench/results_data.sh train), CHUNK_S seconds per call
+#                                            runs/honest: bench/results_data.sh train), CHUNK_S seconds per call;
+#                                            a fresh clone continues from bench/resume/cpu-v2 (see its README)
 # Both resume exactly when rerun after a stop (Ctrl-C or a time limit writes a checkpoint first).
 set -euo pipefail
 ROOT=${ROOT:-runs/r16}
@@ -26,6 +27,11 @@ case ${1:-} in
   v2)
     H=${HONEST:-runs/honest}/train
     out=${HONEST:-runs/honest}/v2
+    seed=bench/resume/cpu-v2  # the run's state committed at a session's end (small files): a fresh clone continues
+    if [ ! -f "$out/last.pt" ] && [ -f "$seed/last.pt" ]; then
+        mkdir -p "$out" && cp "$seed"/last.pt "$seed"/run.json "$seed"/config.yaml "$seed"/train_log.csv "$out"/
+        echo "continuing the committed run state of $seed (step $(tail -n 1 "$seed/train_log.csv" | cut -d, -f1))"
+    fi
     [ -f "$out/last.pt" ] && resume=(--resume)
     nice -n 5 "$OMNIDS" train --config cpu-v2 --out "$out" --seed 0 --threads "${THREADS:-1}" "${resume[@]}" \
         --data "$H/things" "$H/house" "$H/urban-sunny" "$H/urban-cloudy" "$H/urban-sunset" "$H/stress" \
