@@ -196,7 +196,9 @@ def per_frame_figure(res: Results) -> str | None:
     if len(rows) < 2:
         return None
     frames = [r["frame"] for r in rows]
-    fig = Figure(figsize=(11, 2.8), dpi=90, layout="constrained")
+    fig = Figure(figsize=(11, 2.8), dpi=90)
+    # fixed margins in inches (a constrained layout re-measured every text for the same result, at twice the cost)
+    fig.subplots_adjust(left=0.5 / 11, right=1 - 0.6 / 11, bottom=0.6 / 2.8, top=1 - 0.1 / 2.8)
     ax = fig.add_subplot(1, 1, 1)
     ax.plot(frames, [r["metrics"]["MAE"] for r in rows], ".-", lw=1, ms=3, label="MAE (% of N)")
     ax.plot(frames, [r["metrics"][">3"] / 10 for r in rows], ".-", lw=1, ms=3, label=">3 / 10 (%)")
@@ -215,8 +217,15 @@ def per_frame_figure(res: Results) -> str | None:
 
 def region_figure(name: str, rs: dict, overall: dict | None) -> str:
     labels = [lab for lab in rs["labels"] if lab["count"] > 0]
-    names = [lab["label"] for lab in labels]
-    fig = Figure(figsize=(10, 0.9 + 0.3 * max(len(names), 2)), dpi=90, layout="constrained")
+    names = [str(lab["label"]) for lab in labels]
+    height_in = 0.9 + 0.3 * max(len(names), 2)
+    fig = Figure(figsize=(10, height_in), dpi=90)
+    # fixed margins in inches, the left one from the longest label (8 pt: at most 0.075 in per character); a
+    # constrained layout measured every text again for each chart, 40 % of the chart's cost
+    left_in = 0.2 + 0.075 * max((len(n) for n in names), default=4)
+    fig.subplots_adjust(
+        left=left_in / 10, right=1 - 0.15 / 10, bottom=0.45 / height_in, top=1 - 0.3 / height_in, wspace=0.04
+    )
     ax1, ax2 = fig.subplots(1, 2, sharey=True)
     y = np.arange(len(names))
     ax1.barh(y, [lab["share"] * 100 for lab in labels], color="#8aa")
@@ -268,14 +277,57 @@ def region_sections(res: Results) -> list[dict[str, Any]]:
     return out
 
 
-def frame_section(view: FrameView, res: Results, inspector: FrameInspector) -> dict[str, Any]:
-    """Inputs, GT and prediction on one colour scale, error map, region overlays of one frame."""
+class FrameFigures:
+    """The figures of a frame that depend on its dataset only, never on the predictions: the fisheye inputs, the GT
+    panel with its colour scale and the region overlays. Drawn once per (dataset, frame, evaluation grid, region
+    sets) and reused by every report built with the same instance (the demo's pages of several methods on one
+    dataset show the same frames)."""
+
+    def __init__(self) -> None:
+        self._drawn: dict[tuple, dict[str, Any]] = {}
+
+    def get(self, view: FrameView, inspector: FrameInspector) -> dict[str, Any]:
+        """{"scale", "gt_panel", "regions", "cams"} of `view`'s frame."""
+        ds = inspector.dataset
+        key = (
+            str(Path(ds.root).resolve()),
+            view.frame,
+            view.gt_index.shape,
+            tuple((m.name, m.source) for m in view.regions),
+        )
+        if key not in self._drawn:
+            self._drawn[key] = self._draw(view, ds)
+        return self._drawn[key]
+
+    @staticmethod
+    def _draw(view: FrameView, ds) -> dict[str, Any]:
+        n = ds.index.num_invdepth
+        gt_inv = ds.index.index_to_invdepth(view.gt_index)
+        scale = InvDepthScale.fit(gt_inv, view.valid)  # one scale for GT and prediction, from the GT
+        gt_panel = erp_panel(
+            "GT inverse depth (1/m); grey: not scored",
+            scale.rgb_float(gt_inv, view.valid),
+            colourbar_uri(scale, INVDEPTH_LABEL),
+        )
+        grey = _grey(view.gt_index, view.valid, n)
+        regions = []
+        for rmap in view.regions:
+            rgb, legend = region_overlay_rgb(grey, view.valid, rmap)
+            regions.append(erp_panel(f"regions: {rmap.name} ({rmap.source})", rgb, legend=legend))
+        return {"scale": scale, "gt_panel": gt_panel, "regions": regions, "cams": camera_images(ds, view.frame)}
+
+
+def frame_section(
+    view: FrameView, res: Results, inspector: FrameInspector, figures: FrameFigures | None = None
+) -> dict[str, Any]:
+    """Inputs, GT and prediction on one colour scale, error map, region overlays of one frame (the parts that do
+    not depend on the predictions from `figures`, when given)."""
     ds = inspector.dataset
     n = ds.index.num_invdepth
-    gt_inv = ds.index.index_to_invdepth(view.gt_index)
-    scale = InvDepthScale.fit(gt_inv, view.valid)  # one scale for GT and prediction, from the GT
+    shared = (figures or FrameFigures()).get(view, inspector)
+    scale = shared["scale"]
     bar = colourbar_uri(scale, INVDEPTH_LABEL)
-    panels = [erp_panel("GT inverse depth (1/m); grey: not scored", scale.rgb_float(gt_inv, view.valid), bar)]
+    panels = [shared["gt_panel"]]
     if view.pred_index is not None:
         pred_inv = ds.index.index_to_invdepth(view.pred_index)
         panels.append(erp_panel("predicted inverse depth (1/m); grey: no estimate", scale.rgb_float(pred_inv), bar))
@@ -287,14 +339,9 @@ def frame_section(view: FrameView, res: Results, inspector: FrameInspector) -> d
                 colourbar_uri(err_scale, ERROR_LABEL),
             )
         )
-    grey = _grey(view.gt_index, view.valid, n)
-    regions = []
-    for rmap in view.regions:
-        rgb, legend = region_overlay_rgb(grey, view.valid, rmap)
-        regions.append(erp_panel(f"regions: {rmap.name} ({rmap.source})", rgb, legend=legend))
     m = next((r["metrics"] for r in res.per_frame if r["frame"] == view.frame), {})
     title = f"frame {view.frame}: MAE {_fmt(m.get('MAE'))}, >3 {_fmt(m.get('>3'))}, coverage {_fmt(m.get('coverage'))}"
-    return {"title": title, "cams": camera_images(ds, view.frame), "panels": panels, "regions": regions}
+    return {"title": title, "cams": shared["cams"], "panels": panels, "regions": shared["regions"]}
 
 
 def _frame_list(frames: Sequence[int], most: int = 12) -> str:
@@ -413,10 +460,12 @@ def build_report(
     db: str | None = None,
     seed: int = 0,
     overwrite: bool = False,
+    figures: FrameFigures | None = None,
 ) -> Path:
     """Write `out_dir/index.html`; returns its path. baseline: add the comparison; results_bytes (the
     results file's bytes) and db: add the run's history when the database holds it. An existing index.html
-    is refused unless `overwrite`; frames that were not scored are refused (both before any work)."""
+    is refused unless `overwrite`; frames that were not scored are refused (both before any work). figures:
+    a FrameFigures shared with other reports of the same dataset (each frame's GT-only figures drawn once)."""
     out = check_out_dir(out_dir)
     if (out / "index.html").exists() and not overwrite:
         raise ReportError(f"{out / 'index.html'}: exists; the report never overwrites a file (--force replaces it)")
@@ -439,8 +488,9 @@ def build_report(
             inspector = FrameInspector(ds_root, pred, cfg, chosen[0])
             if pred is None:
                 notes.append("predictions were scored from memory: the frame images show the GT only")
+            figures = figures or FrameFigures()
             for f in chosen:
-                frame_parts.append(frame_section(inspector.view(f), res, inspector))
+                frame_parts.append(frame_section(inspector.view(f), res, inspector, figures))
         except (DatasetError, PredictionError, OSError) as exc:
             notes.append(f"frame images left out: {exc}")
     ds, geo = res.dataset, res.geometry
@@ -472,3 +522,15 @@ def build_report(
     path = out / "index.html"
     atomic_write_bytes(path, page.encode())
     return path
+
+
+def build_reports(jobs: Sequence[tuple[str | os.PathLike, str | os.PathLike]], num_frames: int = 3) -> list[Path]:
+    """`build_report` of several results files, [(results file, out folder)], replacing their index.html, with
+    one FrameFigures for all of them: the reports of several methods on one dataset draw each shown frame's
+    GT-only figures once. A module-level function of paths and numbers, so that a process pool can run it (the
+    demo builds its pages in parallel, one batch per dataset)."""
+    figures = FrameFigures()
+    return [
+        build_report(Results.read(results), out, num_frames=num_frames, overwrite=True, figures=figures)
+        for results, out in jobs
+    ]

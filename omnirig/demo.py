@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -51,8 +52,9 @@ class DemoConfig:
     """Settings of the demo (saved in summary.json). out: output folder; frames: frames of the main scene;
     scene: its generator; stress_frames: frames of the stress generator (0: none); scale: image scale of the
     urban rig; spp: samples per pixel; methods: of METHODS; checkpoint: OmniDS checkpoint (None: the
-    shipped model); seed; jobs: render processes; rig: rig preset; progress: progress bars; report_frames:
-    frames shown per dataset; stress_params: parameters of the stress generator; prior_frames: training
+    shipped model); seed; jobs: processes for rendering and for the per-method report pages (None: one render
+    process, whose threads use every core, and one report process per usable core, at most one per dataset);
+    rig: rig preset; progress: progress bars; report_frames: frames shown per dataset; stress_params: parameters of the stress generator; prior_frames: training
     frames of the blind prior (the main scene rendered with seed + 1)."""
 
     out: str = "runs/demo"
@@ -64,7 +66,7 @@ class DemoConfig:
     methods: tuple[str, ...] = METHODS
     checkpoint: str | None = None
     seed: int = 0
-    jobs: int = 1
+    jobs: int | None = None
     rig: str = "omnimvs-urban"
     progress: bool = True
     report_frames: int = 2
@@ -85,7 +87,7 @@ class DemoConfig:
             ("--jobs", self.jobs, 1),
             ("--report-frames", self.report_frames, 0),
         ):
-            if value < least:
+            if value is not None and value < least:
                 raise DemoError(f"{option}: expected an integer >= {least}, got {value}")
         unknown = [m for m in self.methods if m not in METHODS]
         if unknown or not self.methods:
@@ -126,7 +128,7 @@ def _render(
         if train
         else RenderSettings(spp=cfg.spp),
         test_frames=() if train else tuple(range(1, frames + 1)),
-        jobs=cfg.jobs,
+        jobs=cfg.jobs or 1,
         progress=cfg.progress,
     )
     summary = render_dataset(job, log=log.info)
@@ -323,11 +325,77 @@ class StageClock:
         return "\n".join(lines)
 
 
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity where the platform says, else the machine's count)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+def _import_report_module() -> None:
+    """A report worker's warm-up task: the page modules (matplotlib, Jinja2) imported while the demo predicts."""
+    import benchmark.report  # noqa: F401
+
+
+class ReportPages:
+    """The per-method report pages, built one batch per dataset (`benchmark.report.build_reports`: the pages of
+    one dataset's methods draw its frames' GT-only figures once).
+
+    A page is single-threaded matplotlib, so the pages use more cores only as more processes: with
+    `processes` > 1, every batch but the last goes to a spawned worker as soon as its dataset is scored (it is
+    drawn while the next dataset is predicted) and the last is drawn in this process by `finish`; with 1, every
+    batch is drawn here by `finish`. `finish` waits for the workers and ends them, so that their CPU time is
+    counted (RUSAGE_CHILDREN) in the stage that calls it."""
+
+    def __init__(self, processes: int, batches: int, num_frames: int) -> None:
+        self.num_frames = num_frames
+        self.workers = max(0, min(processes, batches) - 1)
+        self._pool = None
+        self._futures: list[Any] = []
+        self._here: list[list[tuple[Path, Path]]] = []
+
+    def start(self) -> None:
+        """Start the workers now (spawn and imports take about 1.5 CPU-s each), not at the first batch."""
+        if self.workers and self._pool is None:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            # spawn, not fork: this process holds Dr.Jit's and torch's threads by now
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
+            self._futures = [self._pool.submit(_import_report_module) for _ in range(self.workers)]
+
+    def add(self, batch: list[tuple[Path, Path]], last: bool) -> None:
+        """Queue one dataset's pages [(results file, report folder)]; `last`: no other dataset follows."""
+        from benchmark.report import build_reports
+
+        if self._pool is not None and not last:
+            self._futures.append(self._pool.submit(build_reports, batch, self.num_frames))
+        else:
+            self._here.append(batch)
+
+    def finish(self) -> None:
+        """Draw the batches kept here, then wait for the workers' (their errors are raised here) and end them."""
+        from benchmark.report import build_reports
+
+        try:
+            for batch in self._here:
+                build_reports(batch, self.num_frames)
+            for future in self._futures:
+                future.result()
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        """End the workers (what they have not started is dropped); nothing happens when none runs."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+        self._pool, self._futures, self._here = None, [], []
+
+
 def run_demo(cfg: DemoConfig) -> Path:
     """Render, predict, score, report (see the module docstring); returns the path of the demo page."""
     clock = StageClock()
     from benchmark.evaluate import score_predictions
-    from benchmark.report import build_report
     from omnids.run import default_checkpoint, run_predict
 
     out = Path(cfg.out)
@@ -353,32 +421,40 @@ def run_demo(cfg: DemoConfig) -> Path:
     preds: dict[str, dict[str, Path]] = {s: {} for s in scenes}
     results: dict[str, dict[str, Path]] = {s: {} for s in scenes}
     summary: dict[str, Any] = {"config": to_plain(cfg), "results": {}}
-    for scene, root in data.items():
-        for method in methods:
-            pdir = out / "pred" / scene / method
-            log.info("demo: %s on %s", method, scene)
-            run_predict(
-                str(root),
-                str(pdir),
-                method=method,
-                checkpoint=cfg.checkpoint,
-                frames="test",
-                progress=cfg.progress,
-                train=[str(prior_train)] if method == "prior" else (),
-                prior_cache_dir=str(out / "cache" / "prior"),
-            )
-            clock.stage(f"predict {method}")
-            res = score_predictions(
-                root, pdir, frames="test", protocol="full", progress=cfg.progress, cache_dir=str(out / "cache")
-            )
-            rpath = out / "results" / scene / f"{method}.json"
-            res.write(rpath)
-            clock.stage("score (full protocol, regions)")
-            build_report(res, out / "reports" / scene / method, num_frames=cfg.report_frames, overwrite=True)
-            clock.stage("per-method reports")
-            preds[scene][method] = pdir
-            results[scene][method] = rpath
-            summary["results"].setdefault(scene, {})[method] = {"legacy": res.legacy, "file": str(rpath)}
+    processes = cfg.jobs or usable_cores()
+    pages = ReportPages(processes, len(data), cfg.report_frames)
+    summary["report_processes"] = min(processes, len(data))
+    pages.start()
+    try:
+        for k, (scene, root) in enumerate(data.items()):
+            for method in methods:
+                pdir = out / "pred" / scene / method
+                log.info("demo: %s on %s", method, scene)
+                run_predict(
+                    str(root),
+                    str(pdir),
+                    method=method,
+                    checkpoint=cfg.checkpoint,
+                    frames="test",
+                    progress=cfg.progress,
+                    train=[str(prior_train)] if method == "prior" else (),
+                    prior_cache_dir=str(out / "cache" / "prior"),
+                )
+                clock.stage(f"predict {method}")
+                res = score_predictions(
+                    root, pdir, frames="test", protocol="full", progress=cfg.progress, cache_dir=str(out / "cache")
+                )
+                rpath = out / "results" / scene / f"{method}.json"
+                res.write(rpath)
+                clock.stage("score (full protocol, regions)")
+                preds[scene][method] = pdir
+                results[scene][method] = rpath
+                summary["results"].setdefault(scene, {})[method] = {"legacy": res.legacy, "file": str(rpath)}
+            pages.add([(results[scene][m], out / "reports" / scene / m) for m in methods], last=k == len(data) - 1)
+        pages.finish()
+    finally:
+        pages.close()  # after an error: the workers end with the demo
+    clock.stage("per-method reports")
     if any(
         "random" in str(json.loads((p / "prediction.json").read_text()).get("provenance", {}))
         for by in preds.values()
@@ -455,7 +531,13 @@ def configure_parser(p: argparse.ArgumentParser) -> None:
         f"(default: {d.prior_frames})",
     )
     p.add_argument("--seed", type=int, default=d.seed, help=f"seed of the scenes and the renderer (default: {d.seed})")
-    p.add_argument("--jobs", type=int, default=d.jobs, help=f"render processes (default: {d.jobs})")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=d.jobs,
+        help="processes for rendering and for the per-method report pages (default: 1 render process, whose "
+        "threads use every core, and one report process per usable core, at most one per dataset)",
+    )
     p.add_argument(
         "--report-frames",
         type=int,

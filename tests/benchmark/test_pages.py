@@ -1,19 +1,27 @@
 """The page machinery shared by every HTML page: one environment, one number format, best-value marks and the
 sentences computed from the numbers."""
 
+import base64
+import io
 import math
 
 import numpy as np
+from matplotlib.figure import Figure
+from PIL import Image
 
 from benchmark.pages import (
     best_cells,
+    colourbar_uri,
+    figure_png,
     figure_uri,
     fmt_num,
     lower_is_better,
     render_page,
+    rgb_uri,
     template_env,
     winner_sentence,
 )
+from rigsim.colour import ErrorScale
 
 
 def test_one_environment_per_search_path_with_the_number_filter():
@@ -90,3 +98,24 @@ def test_figure_uri_is_a_png_data_uri():
     fig = Figure(figsize=(1, 1), dpi=20)
     fig.add_subplot(1, 1, 1).plot([0, 1])
     assert figure_uri(fig).startswith("data:image/png;base64,iVBOR")
+
+
+def _decode(uri: str) -> np.ndarray:
+    assert uri.startswith("data:image/png;base64,")
+    return np.asarray(Image.open(io.BytesIO(base64.b64decode(uri.split(",", 1)[1]))))
+
+
+def test_png_helpers_keep_every_pixel_and_savefigs_image():
+    rgb = (np.random.default_rng(0).random((40, 160, 3)) * 255).astype(np.uint8)
+    assert np.array_equal(_decode(rgb_uri(rgb))[..., :3], rgb)
+    assert np.array_equal(_decode(rgb_uri(rgb / 255.0))[..., :3], rgb)  # floats in [0, 1] the same
+    fig = Figure(figsize=(2, 1), dpi=50)
+    fig.add_subplot(1, 1, 1).plot([0, 1], [1, 0])
+    saved = io.BytesIO()
+    fig.savefig(saved, format="png")
+    drawn = _decode(figure_uri(fig))
+    assert drawn.shape[:2] == (50, 100) and np.array_equal(drawn, np.asarray(Image.open(saved)))  # savefig's pixels
+    assert np.asarray(Image.open(io.BytesIO(figure_png(fig, dpi=100)))).shape[:2] == (100, 200)
+    # one colour bar per scale and label: drawn once, the same data URI every time
+    assert colourbar_uri(ErrorScale(10.0), "e") is colourbar_uri(ErrorScale(10.0), "e")
+    assert colourbar_uri(ErrorScale(10.0), "e") != colourbar_uri(ErrorScale(5.0), "e")

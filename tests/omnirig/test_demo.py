@@ -10,7 +10,7 @@ import torch
 from omnids import factory
 from omnids.checkpoint import save_checkpoint
 from omnids.config import load_config
-from omnirig.demo import DemoConfig, StageClock, main, run_demo
+from omnirig.demo import DemoConfig, ReportPages, StageClock, main, run_demo
 
 
 @pytest.mark.render
@@ -122,3 +122,51 @@ def test_demo_options_are_checked(user_error, tmp_path):
     user_error(main, ["--out", tmp_path / "demo", "--scale", "0"], names=("--scale",))
     user_error(main, ["--out", tmp_path / "demo", "--num-frames", "0"], names=("--num-frames",))
     user_error(main, ["--out", tmp_path / "demo", "--prior-frames", "0"], names=("--prior-frames",))
+
+
+def _scored_box_wall(root):
+    """Results files of two noisy predictions on a 2-frame box-wall dataset (full protocol, regions)."""
+    import numpy as np
+
+    from benchmark.evaluate import score_predictions
+    from benchmark.synthetic import small_rig_config, write_box_wall_dataset
+    from rigsim import ErpGrid
+    from rigsim.dataset import OmniMVSDataset, write_invdepth_tiff
+
+    grid = ErpGrid(80, 320, 90.0)
+    ds = OmniMVSDataset.open(write_box_wall_dataset(root / "ds", small_rig_config(32), grid, frames=2))
+    rng = np.random.default_rng(5)
+    files = []
+    for name, noise in (("a", 0.01), ("b", 0.05)):
+        for f in (1, 2):
+            gt = ds.read_gt_invdepth(f, grid.width)
+            write_invdepth_tiff(
+                root / name / f"{f:05d}.tiff", (gt * (1 + noise * rng.standard_normal(gt.shape))).astype(np.float32)
+            )
+        score_predictions(ds.root, root / name, grid="gt", progress=False, cache=False).write(root / f"{name}.json")
+        files.append(root / f"{name}.json")
+    return files
+
+
+def test_report_pages_in_two_processes_are_the_pages_of_one(tmp_path):
+    """With 2 processes the first batch is drawn by a spawned worker while this process goes on, the last here;
+    the pages are the same bytes as drawn in one process, and the worker has ended when `finish` returns (its
+    CPU time is then counted by the stage clock)."""
+    import resource
+
+    a, b = _scored_box_wall(tmp_path)
+    outputs = {}
+    for processes in (1, 2):
+        pages = ReportPages(processes, batches=2, num_frames=1)
+        assert pages.workers == processes - 1
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        pages.start()
+        pages.add([(a, tmp_path / str(processes) / "a")], last=False)
+        pages.add([(b, tmp_path / str(processes) / "b")], last=True)
+        pages.finish()
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if processes == 2:
+            assert after.ru_utime + after.ru_stime > before.ru_utime + before.ru_stime  # the worker was reaped
+        outputs[processes] = [(tmp_path / str(processes) / n / "index.html").read_bytes() for n in ("a", "b")]
+    assert outputs[1] == outputs[2] and outputs[1][0] != outputs[1][1]
+    assert ReportPages(4, batches=1, num_frames=1).workers == 0  # one dataset: drawn here, no worker started
