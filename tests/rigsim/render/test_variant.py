@@ -78,12 +78,12 @@ def test_system_llvm_search_is_newest_first(monkeypatch, tmp_path):
 
 
 _TINY_FRAME = r"""
-import json, numpy as np, scenes
+import json, sys, numpy as np, scenes
 from rigsim import load_rig, ErpGrid
 from rigsim.render.frame import RenderSettings, RigRenderer
 from rigsim.render.groundtruth import GroundTruthSettings
 rig = load_rig("omnimvs-urban").scaled(0.03125).rig
-settings = RenderSettings(spp=1, max_depth=2, gt=GroundTruthSettings(ErpGrid(20, 40, 90.0)))
+settings = RenderSettings(spp=1, max_depth=2, denoise=sys.argv[1], gt=GroundTruthSettings(ErpGrid(20, 40, 90.0)))
 scene = scenes.build_scene("analytic", {"shape": "spheres", "texture_res": 16, "subdivisions": 1},
                            np.random.default_rng(0))
 r = RigRenderer(rig, settings)
@@ -94,9 +94,9 @@ print(json.dumps({"variant": r.variant, "invdepth": res.erp.invdepth.tolist(), "
 """
 
 
-def _tiny(variant: str) -> dict:
+def _tiny(variant: str, denoise: str = "oidn") -> dict:
     out = subprocess.run(
-        [sys.executable, "-c", _TINY_FRAME],
+        [sys.executable, "-c", _TINY_FRAME, denoise],
         capture_output=True,
         text=True,
         timeout=600,
@@ -110,7 +110,9 @@ def test_scalar_variant_renders_and_agrees_with_the_jit_ground_truth():
     jit = v.choose_variant(try_cuda=False, llvm_candidates=[], use_env=False)
     if jit.variant == "scalar_rgb":
         pytest.skip("no JIT variant to compare with")
-    a, b = _tiny("scalar_rgb"), _tiny(jit.variant)
+    # the scalar fallback renders all a user gets (the denoiser's albedo and normal passes too); the JIT frame is
+    # only the ground truth to compare with, so it skips the denoiser (and the child's import of torch: half its time)
+    a, b = _tiny("scalar_rgb"), _tiny(jit.variant, denoise="none")
     assert a["variant"] == "scalar_rgb" and b["variant"] == jit.variant
     assert a["shape"] == b["shape"] == [24, 25, 3] and a["image_mean"] > 0
     np.testing.assert_allclose(np.array(a["invdepth"]), np.array(b["invdepth"]), rtol=1e-5)
