@@ -41,7 +41,8 @@ ray = pytest.importorskip("ray")
 pytestmark = pytest.mark.render
 
 SCENE = SceneSource("analytic", {"shape": "spheres", "texture_res": 32, "subdivisions": 2})
-SETTINGS = RenderSettings(spp=2, max_depth=3, gt=GroundTruthSettings(ErpGrid(40, 80, 90.0)))
+# no denoiser, as in TINY_RENDER (the CLI tests compare with these settings' bytes): tests/support/tiny_render.py
+SETTINGS = RenderSettings(spp=2, max_depth=3, denoise="none", gt=GroundTruthSettings(ErpGrid(40, 80, 90.0)))
 CLI_SCENE = TINY_RENDER
 
 
