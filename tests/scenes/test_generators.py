@@ -34,7 +34,10 @@ def built(name: str, seed: int, weather: str | None = None) -> scenes.Scene:
     """Each (generator, seed) is built (and validated by build_scene) once per session.
 
     The cloudy / sunset variants skip validation: their geometry is asserted to equal the
-    (validated) sunny one's."""
+    (validated) sunny one's. Sunny is the default weather (asserted in test_urban_weathers_share_geometry):
+    the default build, not a second one."""
+    if weather == "sunny":
+        return built(name, seed)
     params = {"weather": weather} if weather else None
     return scenes.build_scene(name, params, np.random.default_rng(seed), validate=weather in (None, "sunny"))
 
@@ -135,7 +138,7 @@ def test_generator_builds_valid_for_more_seeds(name):
 
 @pytest.mark.parametrize("name", GENERATORS)
 def test_same_seed_same_hash(name):
-    for seed in (0, 7):
+    for seed in (0, seeds_for(name)[-1]):  # seeds the other tests build too (urban and house: 0-3)
         again = scenes.build_scene(name, None, np.random.default_rng(seed), validate=False)
         assert again.content_hash() == built(name, seed).content_hash()
         # identical bytes, not only the rounded hash
@@ -144,9 +147,10 @@ def test_same_seed_same_hash(name):
 
 
 def test_hash_stable_across_processes():
-    code = "import scenes; print(scenes.build_scene('things', None, 3).content_hash())"
+    # an int seed is np.random.default_rng(seed) (scenes.registry.as_rng); validation changes no byte of the scene
+    code = "import scenes; print(scenes.build_scene('things', None, 3, validate=False).content_hash())"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
-    assert out.stdout.strip() == scenes.build_scene("things", None, 3).content_hash()
+    assert out.stdout.strip() == built("things", 3).content_hash()
 
 
 def _check_weathers(seeds: range) -> None:
@@ -167,6 +171,7 @@ def test_urban_weathers_share_geometry_for_more_seeds():
 def test_urban_weathers_share_geometry():
     _check_weathers(range(2))
     assert built("urban", 0).metadata["params"]["weather"] == "sunny"
+    assert scenes.make_params("urban", {"weather": "sunny"}) == scenes.make_params("urban", None)
     sunset_sun = [li for li in built("urban", 0, "sunset").lights if li.kind == "sunsky"][0]
     sunny_sun = [li for li in built("urban", 0, "sunny").lights if li.kind == "sunsky"][0]
     assert -sunset_sun.sun_direction[1] < -sunny_sun.sun_direction[1]  # lower sun at sunset
