@@ -343,8 +343,9 @@ class ReportPages:
 
     A page is single-threaded matplotlib, so the pages use more cores only as more processes: with
     `processes` > 1, every batch but the last goes to a spawned worker as soon as its dataset is scored (it is
-    drawn while the next dataset is predicted) and the last is drawn in this process by `finish`; with 1, every
-    batch is drawn here by `finish`. `finish` waits for the workers and ends them, so that their CPU time is
+    drawn while the next dataset is predicted), and `finish` splits the last one, nothing being left to predict:
+    its later half to the workers, its first half drawn in this process; with 1, every batch is drawn here by
+    `finish`. `finish` waits for the workers and ends them, so that their CPU time is
     counted (RUSAGE_CHILDREN) in the stage that calls it."""
 
     def __init__(self, processes: int, batches: int, num_frames: int) -> None:
@@ -379,6 +380,10 @@ class ReportPages:
 
         try:
             for batch in self._here:
+                if self._pool is not None and len(batch) > 1:
+                    keep = (len(batch) + 1) // 2  # the pages drawn here share their frame figures
+                    self._futures.append(self._pool.submit(build_reports, batch[keep:], self.num_frames))
+                    batch = batch[:keep]
                 build_reports(batch, self.num_frames)
             for future in self._futures:
                 future.result()

@@ -149,24 +149,25 @@ def _scored_box_wall(root):
 
 
 def test_report_pages_in_two_processes_are_the_pages_of_one(tmp_path):
-    """With 2 processes the first batch is drawn by a spawned worker while this process goes on, the last here;
-    the pages are the same bytes as drawn in one process, and the worker has ended when `finish` returns (its
-    CPU time is then counted by the stage clock)."""
+    """With 2 processes the first batch is drawn by a spawned worker while this process goes on, and the last is
+    split (its later half to the worker, its first half here); the pages are the same bytes as drawn in one
+    process, and the worker has ended when `finish` returns (its CPU time is then counted by the stage clock)."""
     import resource
 
     a, b = _scored_box_wall(tmp_path)
     outputs = {}
     for processes in (1, 2):
+        out = tmp_path / str(processes)
         pages = ReportPages(processes, batches=2, num_frames=1)
         assert pages.workers == processes - 1
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         pages.start()
-        pages.add([(a, tmp_path / str(processes) / "a")], last=False)
-        pages.add([(b, tmp_path / str(processes) / "b")], last=True)
+        pages.add([(a, out / "a")], last=False)
+        pages.add([(b, out / "b"), (a, out / "a2")], last=True)
         pages.finish()
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         if processes == 2:
             assert after.ru_utime + after.ru_stime > before.ru_utime + before.ru_stime  # the worker was reaped
-        outputs[processes] = [(tmp_path / str(processes) / n / "index.html").read_bytes() for n in ("a", "b")]
-    assert outputs[1] == outputs[2] and outputs[1][0] != outputs[1][1]
+        outputs[processes] = [(out / n / "index.html").read_bytes() for n in ("a", "b", "a2")]
+    assert outputs[1] == outputs[2] and outputs[1][0] != outputs[1][1] and outputs[1][0] == outputs[1][2]
     assert ReportPages(4, batches=1, num_frames=1).workers == 0  # one dataset: drawn here, no worker started
