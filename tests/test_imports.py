@@ -4,11 +4,11 @@ allowed to import them, and only when derived visibility is computed). `make lin
 with import-linter (pyproject.toml); these tests check what a fresh interpreter really loads."""
 
 import ast
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from fresh_import import import_everything, modules_after
 
 BENCHMARK = Path(__file__).resolve().parents[1] / "benchmark"
 FORBIDDEN = ("mitsuba", "drjit")
@@ -17,54 +17,46 @@ FORBIDDEN = ("mitsuba", "drjit")
 FLOORS = ("omnicore", "scenes", "rigsim", "benchmark", "omnids", "omnirig")
 
 
+def _top_level(modules) -> set[str]:
+    return {k.split(".")[0] for k in modules}
+
+
 def _suite_packages_loaded(code: str) -> set[str]:
-    probe = code + f"\nprint(*sorted({{k.split('.')[0] for k in sys.modules}} & set({FLOORS!r})))"
-    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
-    return set(out.split())
+    return _top_level(modules_after(code)) & set(FLOORS)
 
 
-@pytest.mark.parametrize("package", FLOORS)
+# Importing every module of a lower package (the next test) imports the package first, so it checks that package's
+# floor too: the default suite starts a fresh interpreter for the package alone only for the upper two.
+_ALSO_EVERY_MODULE = ("omnicore", "scenes", "rigsim", "benchmark")
+
+
+@pytest.mark.parametrize(
+    "package", [pytest.param(p, marks=pytest.mark.slow) if p in _ALSO_EVERY_MODULE else p for p in FLOORS]
+)
 def test_importing_a_package_loads_only_the_floors_below_it(package):
-    loaded = _suite_packages_loaded(f"import sys, {package}")
+    loaded = _suite_packages_loaded(f"import {package}")
     below = set(FLOORS[: FLOORS.index(package) + 1])
     assert loaded <= below, f"import {package} loaded {sorted(loaded - below)}"
 
 
-@pytest.mark.parametrize("package", ["omnicore", "scenes", "rigsim", "benchmark"])
+@pytest.mark.parametrize("package", _ALSO_EVERY_MODULE)
 def test_every_module_of_a_lower_package_stays_on_its_floor(package):
     """Not only the package's __init__: every module in it (rigsim.render included), imported in one process."""
-    code = (
-        f"import importlib, pkgutil, sys, {package}\n"
-        f"for m in pkgutil.walk_packages({package}.__path__, '{package}.'):\n"
-        "    importlib.import_module(m.name)"
-    )
-    loaded = _suite_packages_loaded(code)
+    loaded = _suite_packages_loaded(import_everything(package))
     below = set(FLOORS[: FLOORS.index(package) + 1])
     assert loaded <= below, f"the modules of {package} loaded {sorted(loaded - below)}"
 
 
 def test_the_ground_floor_needs_only_numpy_and_yaml():
-    code = (
-        "import importlib, pkgutil, sys, omnicore\n"
-        "for m in pkgutil.walk_packages(omnicore.__path__, 'omnicore.'):\n"
-        "    importlib.import_module(m.name)\n"
-        "std = set(sys.stdlib_module_names)\n"
-        "print(*sorted({k.split('.')[0] for k in sys.modules} - std - {'omnicore', 'numpy', 'yaml', 'cython_runtime'}"
-        " - {k for k in sys.modules if k.startswith('_')}))"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    assert out == []
+    modules = modules_after(import_everything("omnicore"))  # the same child as the floor test of omnicore
+    private = {k for k in modules if k.startswith("_")}
+    extra = _top_level(modules) - set(sys.stdlib_module_names) - {"omnicore", "numpy", "yaml", "cython_runtime"}
+    assert sorted(extra - private) == []
 
 
 def test_importing_the_benchmark_leaves_mitsuba_and_drjit_out():
-    code = (
-        "import pkgutil, sys, benchmark, benchmark.evaluate, benchmark.regions, benchmark.raycast\n"
-        "for m in pkgutil.iter_modules(benchmark.__path__):\n"
-        "    __import__('benchmark.' + m.name)\n"
-        "print(*sorted(k for k in sys.modules if k.split('.')[0] in ('mitsuba', 'drjit')) or ['none'])"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    assert out == ["none"]
+    modules = modules_after(import_everything("benchmark"))  # evaluate, regions, raycast among them
+    assert not _top_level(modules) & set(FORBIDDEN), sorted(k for k in modules if k.split(".")[0] in FORBIDDEN)
 
 
 def test_no_benchmark_source_imports_mitsuba_or_drjit():

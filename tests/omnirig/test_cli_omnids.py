@@ -9,18 +9,27 @@ def _run(code: str) -> subprocess.CompletedProcess:
 
 
 def test_a_mistyped_dataset_or_rig_is_refused_before_torch_is_imported(tmp_path):
-    for argv in (
+    cases = (
         ["predict", "--data", str(tmp_path / "no_such_dataset"), "--out", str(tmp_path / "p")],
         ["eval", "--method", "sweep", "--data", str(tmp_path / "no_such_dataset"), "--out", str(tmp_path / "e")],
         ["latency", "--rig", "no-such-rig"],
-    ):
-        code = (
-            f"import sys\nfrom omnirig.cli.omnids import main\nrc = main({argv!r})\n"
-            "print('TORCH' if 'torch' in sys.modules or 'timm' in sys.modules else 'LIGHT', rc)"
-        )
-        r = _run(code)
-        assert r.stdout.split()[-2:] == ["LIGHT", "2"], (argv, r.stdout, r.stderr)
-        assert "Traceback" not in r.stderr and r.stderr.strip().count("\n") == 0, r.stderr
+    )
+    # one fresh interpreter for the three commands (each start costs a second or two): torch is looked for after
+    # each, and a marker line on both streams keeps each command's output apart
+    code = (
+        "import sys\nfrom omnirig.cli.omnids import main\n"
+        f"for argv in {cases!r}:\n"
+        "    rc = main(argv)\n"
+        "    print('TORCH' if 'torch' in sys.modules or 'timm' in sys.modules else 'LIGHT', rc)\n"
+        "    print('@@END', flush=True)\n"
+        "    print('@@END', file=sys.stderr, flush=True)\n"
+    )
+    r = _run(code)
+    outs, errs = r.stdout.split("@@END")[:-1], r.stderr.split("@@END")[:-1]
+    assert len(outs) == len(errs) == len(cases), (r.stdout, r.stderr)
+    for argv, out, err in zip(cases, outs, errs):
+        assert out.split()[-2:] == ["LIGHT", "2"], (argv, out, err)
+        assert "Traceback" not in err and err.strip().count("\n") == 0 and err.strip(), (argv, err)
     assert not (tmp_path / "p").exists() and not (tmp_path / "e").exists()
 
 

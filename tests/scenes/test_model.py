@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import trimesh
+from fresh_import import import_everything, modules_after
 
 import scenes
 from scenes import geometry as g
@@ -58,9 +57,9 @@ def test_no_mitsuba_import_in_scenes():
     for p in (ROOT / "scenes").rglob("*.py"):
         text = p.read_text()
         assert "import mitsuba" not in text and "from mitsuba" not in text, p
-    code = "import sys, scenes, scenes.generators, scenes.fileformat; print('mitsuba' in sys.modules)"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
-    assert out.stdout.strip() == "False"
+    # every module of scenes (generators and fileformat among them) in a fresh interpreter: the same child as
+    # tests/test_imports.py's floor test of scenes
+    assert "mitsuba" not in modules_after(import_everything("scenes"))
 
 
 def test_semantic_classes_table():
