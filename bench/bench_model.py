@@ -124,7 +124,9 @@ def module_flops(model, images, masks, iters, amp, device) -> dict[str, int]:
     from torch.utils.flop_counter import FlopCounterMode
 
     counter = FlopCounterMode(display=False, depth=2)
-    with torch.no_grad(), _autocast(device, amp), counter:
+    # the counter has no formula for torch.mkldnn_convolution (the 3-D U-Net's oneDNN path, the same
+    # arithmetic): count the standard convolution instead, else the U-Net's FLOPs read 0
+    with torch.no_grad(), _autocast(device, amp), _Without(("onednn",)), counter:
         model(images, masks, iters=iters, all_iterations=False)
     counts = counter.get_flop_counts()
     root = type(model).__name__
@@ -230,6 +232,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "flush_denormal": args.flush_denormal,
         "variants": {},
     }
+    if device.type == "cpu":  # measured before and after the forwards: the load of a shared machine drifts
+        results["matmul_before"] = dict(zip(("wall_gflops", "cpu_gflops"), matmul_rates(torch.get_num_threads())))
+        results["load_average_start"] = list(os.getloadavg())
     setups = {}
     builds = [(v, v, args.rig, args.override) for v in args.variants]
     for text in args.extra:
@@ -273,6 +278,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             entry["peak_memory_bytes"] = module_peak_memory(model, images, masks, iters, args.amp, device)
             # the rate the forward reaches, against the fp32 matrix-product rate measured in this run
             entry["achieved_gflops"] = entry["flops"]["total"] / 1e9 / (statistics.median(wall) / 1e3)
+            entry["achieved_gflops_cpu"] = entry["flops"]["total"] / 1e9 / (statistics.median(cpu) / 1e3)
         if device.type == "cuda":
             torch.cuda.reset_peak_memory_stats(device)
             with torch.no_grad(), _autocast(device, args.amp):
@@ -280,10 +286,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             entry["cuda_max_allocated_bytes"] = int(torch.cuda.max_memory_allocated(device))
         results["variants"][variant] = entry
     if device.type == "cpu":
-        results["matmul_gflops"] = matmul_gflops(torch.get_num_threads())
+        results["matmul_gflops"], results["matmul_gflops_cpu"] = matmul_rates(torch.get_num_threads())
+        results["load_average_end"] = list(os.getloadavg())
         for e in results["variants"].values():
             if "achieved_gflops" in e:
                 e["fraction_of_matmul_rate"] = e["achieved_gflops"] / results["matmul_gflops"]
+                # the same by process CPU time (forward and matmul alike): steadier on a shared machine
+                e["fraction_of_matmul_rate_cpu"] = e["achieved_gflops_cpu"] / results["matmul_gflops_cpu"]
     v = results["variants"]
     if "full" in v:
         results["over_full"] = {
@@ -319,7 +328,10 @@ def markdown(results: dict[str, Any]) -> str:
         if "fraction_of_matmul_rate" in e:
             rate = (
                 f", {e['achieved_gflops']:.1f} GFLOP/s = {100 * e['fraction_of_matmul_rate']:.1f} % of the fp32 "
-                f"matmul rate ({results['matmul_gflops']:.0f} GFLOP/s)"
+                f"matmul rate ({results['matmul_gflops']:.0f} GFLOP/s; by process CPU time "
+                f"{e['achieved_gflops_cpu']:.1f} of {results['matmul_gflops_cpu']:.0f} GFLOP/s = "
+                f"{100 * e['fraction_of_matmul_rate_cpu']:.1f} %; before the forwards the matmul ran at "
+                f"{results['matmul_before']['wall_gflops']:.0f} GFLOP/s)"
             )
         lines.append(
             f"**{variant}**: images {e['image_hw']}, ERP {e['output_erp']}, {e['iters']} iterations, "
@@ -412,15 +424,16 @@ each one's share in the same run; the values computed are the same to float roun
 
 
 class _Without:
-    """Switch levers off (module attributes replaced) while a variant runs, restored after."""
+    """Switch levers off (module attributes replaced) while a variant runs, restored after; `package`: the
+    omnids package whose levers these are (the current one or a --baseline revision's copy that has them)."""
 
-    def __init__(self, names: tuple[str, ...]) -> None:
-        self.names, self.saved = names, []
+    def __init__(self, names: tuple[str, ...], package: str = "omnids") -> None:
+        self.names, self.package, self.saved = names, package, []
 
     def __enter__(self) -> None:
         for name in self.names:
             module, attr, off = LEVERS[name]
-            mod = importlib.import_module(module)
+            mod = importlib.import_module(self.package + module.removeprefix("omnids"))
             self.saved.append((mod, attr, getattr(mod, attr)))
             setattr(mod, attr, off)
 
@@ -483,14 +496,38 @@ def parse_step_variant(text: str, packages: dict[str, Any], source: str, threads
                 f"--step-variant {name}: unknown setting {item!r} (code, threads, iters, amp, compile, "
                 f"task=train|predict, upsample=last|all, without={'|'.join(LEVERS)}[+...])"
             )
-    if v.without and v.package.__name__ != "omnids":
-        raise SystemExit(f"--step-variant {name}: 'without' switches levers of the current code only")
+    for lever in v.without:
+        module, attr, _ = LEVERS[lever]
+        if not hasattr(importlib.import_module(v.package.__name__ + module.removeprefix("omnids")), attr):
+            raise SystemExit(f"--step-variant {name}: the code of {v.package.__name__} has no lever {lever!r}")
     return v
 
 
-def build_train_setup(v: StepVariant, rig: str, batch: int, seed: int):
+def dynamo_graphs(model, task: str, *args, **kwargs) -> dict[str, Any]:
+    """`torch._dynamo.explain` of one forward in the mode of `task` (train: with gradients; predict: no_grad):
+    graph count, graph breaks and their reasons (first line, file:line, count); `error` if tracing fails."""
+    import collections
+
+    model.train(task == "train")
+    try:
+        with torch.set_grad_enabled(task == "train"):
+            e = torch._dynamo.explain(model)(*args, **kwargs)
+    except Exception as exc:  # a failed trace is a result too (e.g. an op dynamo cannot run on fake tensors)
+        return {"error": f"{type(exc).__name__}: {str(exc).strip().splitlines()[0][:300]}"}
+    finally:
+        torch._dynamo.reset()
+    reasons: collections.Counter = collections.Counter()
+    for b in e.break_reasons:
+        frame = b.user_stack[-1] if b.user_stack else None
+        where = f"{Path(frame.filename).name}:{frame.lineno}" if frame else "?"
+        reasons[f"{where} {b.reason.strip().splitlines()[0][:160]}"] += 1
+    return {"graphs": e.graph_count, "graph_breaks": e.graph_break_count, "break_reasons": dict(reasons)}
+
+
+def build_train_setup(v: StepVariant, rig: str, batch: int, seed: int, explain: bool = False):
     """Model (train mode, AdamW), inputs and GT of one variant, built by the variant's own package. The
-    source 'shipped' is the shipped CPU model (its stored config and weights), else a model preset."""
+    source 'shipped' is the shipped CPU model (its stored config and weights), else a model preset.
+    `explain`: also count the graphs and graph breaks torch.compile's tracer makes of the variant's forward."""
     config, factory, losses = (
         importlib.import_module(f"{v.package.__name__}.{m}") for m in ("config", "factory", "losses")
     )
@@ -514,8 +551,17 @@ def build_train_setup(v: StepVariant, rig: str, batch: int, seed: int):
     h, w = model.output_erp.shape
     gt = torch.rand(batch, h, w, generator=g) * (model.index.num_invdepth - 1)
     valid = torch.rand(batch, h, w, generator=g) < 0.9
-    forward = torch.compile(model) if v.compile else model
     iters = v.iters or cfg.model.update.iters
+    info: dict[str, Any] = {
+        "iters": iters,
+        "image_hw": list(model.image_hw),
+        "output_erp": list(model.output_erp.shape),
+    }
+    if explain:
+        with _Without(v.without, v.package.__name__):
+            x = images[:1] if v.task == "predict" else images
+            info["dynamo"] = dynamo_graphs(model, v.task, x, masks, iters=iters, all_iterations=v.upsample == "all")
+    forward = torch.compile(model) if v.compile else model
     if v.task == "predict":
         model.eval()
         images = images[:1]
@@ -524,7 +570,7 @@ def build_train_setup(v: StepVariant, rig: str, batch: int, seed: int):
             with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=v.amp == "bf16"):
                 return float(forward(images, masks, iters=iters, all_iterations=v.upsample == "all")[-1].mean())
 
-        return infer, {"iters": iters, "image_hw": list(model.image_hw), "output_erp": list(model.output_erp.shape)}
+        return infer, info
     model.train()
     opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-6)
     loss_fn = losses.sequence_loss
@@ -538,19 +584,25 @@ def build_train_setup(v: StepVariant, rig: str, batch: int, seed: int):
         opt.step()
         return float(loss.detach())
 
-    return step, {"iters": iters, "image_hw": list(model.image_hw), "output_erp": list(model.output_erp.shape)}
+    return step, info
+
+
+def matmul_rates(threads: int, n: int = 2048, repeats: int = 3) -> tuple[float, float]:
+    """The fp32 matrix-product rate of this machine at `threads` threads, GFLOP/s: by wall time and by process
+    CPU time (each the best of `repeats` products of two n x n matrices)."""
+    torch.set_num_threads(threads)
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    wall = cpu = math.inf
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        torch.mm(a, b)
+        wall, cpu = min(wall, time.perf_counter() - t0), min(cpu, time.process_time() - c0)
+    return 2 * n**3 / wall / 1e9, 2 * n**3 / max(cpu, 1e-9) / 1e9
 
 
 def matmul_gflops(threads: int, n: int = 2048, repeats: int = 3) -> float:
-    """The fp32 matrix-product rate of this machine at `threads` threads (best of `repeats`), GFLOP/s."""
-    torch.set_num_threads(threads)
-    a, b = torch.randn(n, n), torch.randn(n, n)
-    best = math.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        torch.mm(a, b)
-        best = min(best, time.perf_counter() - t0)
-    return 2 * n**3 / best / 1e9
+    """The fp32 matrix-product rate by wall time (`matmul_rates`), GFLOP/s."""
+    return matmul_rates(threads, n, repeats)[0]
 
 
 def _dispersion(values: list[float]) -> dict[str, Any]:
@@ -587,17 +639,19 @@ def train_step_benchmark(args: argparse.Namespace) -> dict[str, Any]:
         setups = {}
         for v in tqdm(variants, desc="building", leave=False):
             torch.set_num_threads(v.threads)
-            setups[v.name] = build_train_setup(v, args.rig, args.batch, args.seed)
+            setups[v.name] = build_train_setup(v, args.rig, args.batch, args.seed, args.explain)
         timings: dict[str, list[tuple[float, float]]] = {v.name: [] for v in variants}
+        warmups: dict[str, list[tuple[float, float]]] = {v.name: [] for v in variants}
         rounds = [(v, i) for i in range(args.warmup + args.repeats) for v in variants]
         for v, i in tqdm(rounds, desc=f"{args.model} training steps", leave=False):
             torch.set_num_threads(v.threads)
             step = setups[v.name][0]
-            with _Without(v.without):
+            with _Without(v.without, v.package.__name__):
                 t0, c0 = time.perf_counter(), time.process_time()
                 step()
-            if i >= args.warmup:
-                timings[v.name].append((time.perf_counter() - t0, time.process_time() - c0))
+            (timings if i >= args.warmup else warmups)[v.name].append(
+                (time.perf_counter() - t0, time.process_time() - c0)
+            )
     results["load_average_end"] = list(os.getloadavg())
     results["matmul_gflops"] = {str(t): matmul_gflops(t) for t in sorted({v.threads for v in variants})}
     first = variants[0].name
@@ -615,6 +669,9 @@ def train_step_benchmark(args: argparse.Namespace) -> dict[str, Any]:
             **setups[v.name][1],
             "step_s": _dispersion(wall),
             "cpu_s": _dispersion(cpu),
+            # the untimed first steps: with compile=1 the first one includes the compilation
+            "warmup_s": [t[0] for t in warmups[v.name]],
+            "warmup_cpu_s": [t[1] for t in warmups[v.name]],
         }
     base = results["variants"][first]
     for e in results["variants"].values():
@@ -644,6 +701,16 @@ def train_step_markdown(r: dict[str, Any]) -> str:
             f"| {s['min']:.2f} / {s['median']:.2f} / {s['max']:.2f} | {c['median']:.2f} "
             f"| {e['wall_over_first']:.3f} | {e['cpu_over_first']:.3f} |"
         )
+    for name, e in r["variants"].items():
+        if e["warmup_cpu_s"]:
+            lines.append(f"\n{name}: warm-up step(s) " + ", ".join(f"{c:.1f}" for c in e["warmup_cpu_s"]) + " CPU s")
+        if "dynamo" in e:
+            d = e["dynamo"]
+            if "error" in d:
+                lines.append(f"{name}: torch.compile's tracer fails: {d['error']}")
+            else:
+                lines.append(f"{name}: {d['graphs']} graphs, {d['graph_breaks']} graph breaks")
+                lines.extend(f"  - {n} x {reason}" for reason, n in d["break_reasons"].items())
     return "\n".join(lines)
 
 
@@ -976,6 +1043,12 @@ def main(argv: list[str] | None = None) -> int:
         help="--train-step variant; keys: code (current or a --baseline NAME), threads, iters, amp (none|bf16), "
         f"compile (0|1), without (levers of the current code switched off: {', '.join(LEVERS)}, joined by +); "
         "e.g. 'before=code=base' 'after-1t=threads=1' (the first is the ratios' reference)",
+    )
+    p.add_argument(
+        "--explain",
+        action="store_true",
+        help="--train-step: also count the graphs and graph breaks of each variant's forward "
+        "(torch._dynamo.explain, in the variant's task mode)",
     )
     p.add_argument(
         "--onnx",

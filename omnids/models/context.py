@@ -20,6 +20,7 @@ from rigsim import ErpGrid, InverseDepthIndex, Rig
 
 from .geometry import (
     FeatureGrid,
+    RigFrames,
     erp_points,
     mask_lookup,
     masked_softmax,
@@ -41,7 +42,8 @@ class ErpProjector(nn.Module):
 
     index (B, 1, h, w) in sweep-bin units -> full index = stride * index (spec 6.2) -> inverse depth
     (rigsim.InverseDepthIndex.index_to_invdepth) -> point = ERP ray / invdepth (rigsim.ErpGrid rays) ->
-    rigsim.Rig.project per camera; validity = FOV & image & invalid mask.
+    rigsim.Rig.project per camera; validity = FOV & image & invalid mask. The poses are read once
+    (`RigFrames`): the projection at every iteration is torch operations only.
     """
 
     def __init__(
@@ -49,6 +51,7 @@ class ErpProjector(nn.Module):
     ) -> None:
         super().__init__()
         self.rig = rig
+        self.frames = RigFrames.of(rig)
         self.index = index
         self.stride = stride
         self.num_spheres = len(index.sweep_indices(stride))
@@ -66,7 +69,7 @@ class ErpProjector(nn.Module):
             invdepth = self.index.index_to_invdepth(idx * self.stride)  # 1/m, > 0
             invdepth = torch.maximum(invdepth, self.min_invdepth)  # the identity in PyTorch (idx >= 0)
             points = erp_points(self.erp_dirs, invdepth)  # (B, h, w, 3) metres
-            pix, valid = project_points(self.rig, points, self.image_hw)  # (B, N, h, w, 2), (B, N, h, w)
+            pix, valid = project_points(self.rig, points, self.image_hw, self.frames)  # (B, N, h, w, 2), (B, N, h, w)
         valid = valid & mask_lookup(valid_image, pix)
         return ViewProjection(pix, valid)
 

@@ -3,6 +3,8 @@
 Every projection goes through `rigsim` (Rig.project, ErpGrid.pixel_to_dir, InverseDepthIndex); this
 module only converts the contract's pixel positions (col, row) into `grid_sample` coordinates of a
 feature map, and combines the contract's validity (FOV) with the image bounds and the invalid masks.
+`RigFrames` holds the rig's poses as plain numbers, read once from `rigsim.Pose` (whose rotation comes from
+scipy on every call), so that the per-iteration projection is torch operations only (`torch.compile`).
 """
 
 from __future__ import annotations
@@ -114,12 +116,41 @@ def erp_points(erp_dirs: Tensor, invdepth: Tensor) -> Tensor:
     return erp_dirs[None] / invdepth[..., None]
 
 
-def project_points(rig: Rig, points_rig: Tensor, image_hw: tuple[int, int]) -> tuple[Tensor, Tensor]:
+@dataclass(frozen=True)
+class RigFrames:
+    """Rig-to-camera transforms of a rig's cameras as Python floats, read once from the rigsim poses:
+    `to_camera` computes exactly `rigsim.Pose.rig_to_cam` (R^T (P - t), the same float operations and
+    constants rounded to the points' dtype), without its scipy/numpy calls, so a compiled forward
+    traces it as torch operations."""
+
+    rig_to_cam_rot: tuple[tuple[tuple[float, float, float], ...], ...]
+    """(N, 3, 3): R^T per camera, R the camera-to-rig rotation (rigsim.Pose.rotation)."""
+    centres_m: tuple[tuple[float, float, float], ...]
+    """(N, 3): camera centres in the rig frame, metres (rigsim.Pose.centre_m)."""
+
+    @classmethod
+    def of(cls, rig: Rig) -> RigFrames:
+        rot = tuple(tuple(map(tuple, pose.rotation.T.tolist())) for pose in rig.poses)
+        return cls(rot, tuple(tuple(pose.centre_m.tolist()) for pose in rig.poses))
+
+    def to_camera(self, points_rig: Tensor, cam_index: int) -> Tensor:
+        """Rig-frame points (..., 3) -> camera-frame points (..., 3) of camera `cam_index`, metres."""
+        rot = points_rig.new_tensor(self.rig_to_cam_rot[cam_index])
+        return (points_rig - points_rig.new_tensor(self.centres_m[cam_index])) @ rot.T
+
+
+def project_points(
+    rig: Rig, points_rig: Tensor, image_hw: tuple[int, int], frames: RigFrames | None = None
+) -> tuple[Tensor, Tensor]:
     """Rig-frame points (B, ..., 3) -> pixels (B, N, ..., 2) in every camera and validity (B, N, ...):
-    inside the camera's FOV (rigsim) and inside the image."""
+    inside the camera's FOV (rigsim) and inside the image. `frames` (`RigFrames.of(rig)`, built once by the
+    caller) gives the same values as `rig.project` without calling scipy at every projection."""
     pix, valid = [], []
     for k in range(rig.num_cameras):
-        p, v = rig.project(points_rig, k)  # differentiable torch path of the contract
+        if frames is None:
+            p, v = rig.project(points_rig, k)  # differentiable torch path of the contract
+        else:  # the same contract: rigsim.Rig.project = camera.ray_to_pixel(pose.rig_to_cam(points))
+            p, v = rig.cameras[k].ray_to_pixel(frames.to_camera(points_rig, k))
         pix.append(p)
         valid.append(v & in_image(p, image_hw) & torch.isfinite(p).all(-1))
     pix_t = torch.stack(pix, 1)

@@ -102,10 +102,13 @@ class ErpConv3d(nn.Conv3d):
 
 
 def _use_onednn(x: Tensor, weight: Tensor) -> bool:
-    """oneDNN for a CPU float32 3-D convolution outside autocast (autocast keeps its own dtype policy) and outside
-    torch.export (an exported graph, e.g. `omnids export` to ONNX, keeps the standard convolution)."""
+    """oneDNN for a CPU float32 3-D convolution outside autocast (autocast keeps its own dtype policy), outside
+    torch.export (an exported graph, e.g. `omnids export` to ONNX, keeps the standard convolution) and outside
+    torch.compile (dynamo cannot trace `torch.mkldnn_convolution` with fake tensors; inductor picks its own
+    convolution kernels)."""
     return (
-        x.device.type == "cpu"
+        not torch.compiler.is_compiling()  # first: dynamo must not trace the other checks
+        and x.device.type == "cpu"
         and x.dtype == weight.dtype == torch.float32
         and torch.backends.mkldnn.is_available()
         and not torch.is_autocast_enabled("cpu")

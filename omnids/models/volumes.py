@@ -86,6 +86,12 @@ class FeatureSweep(nn.Module):
             )
         return self._adjoints[key]
 
+    @torch.compiler.disable
+    def _sample_with_adjoint(self, per_camera: Tensor, grid: Tensor) -> Tensor:
+        """`_SweepSample` of per_camera (N, M, Hf, Wf) on grid (N, P1, P2, 2). Eager under torch.compile, which
+        traces no sparse tensors (the adjoints): one graph break there instead of a failed trace."""
+        return _SweepSample.apply(per_camera, grid, self.adjoints(tuple(per_camera.shape[-2:]), per_camera.device))
+
     def forward(self, features: Tensor, valid_image: Tensor) -> SweepVolume:
         """features (B, N, C, Hf, Wf), valid_image (B, N, H, W) bool -> SweepVolume."""
         b, n, c, hf, wf = features.shape
@@ -99,7 +105,7 @@ class FeatureSweep(nn.Module):
         if per_camera.requires_grad and per_camera.device.type == "cpu" and not torch.compiler.is_exporting():
             # the same values; the features' gradient by the sparse adjoint (5-6x faster than grid_sample's
             # scatter-based backward on CPU, docs/perf/model.md)
-            vol = _SweepSample.apply(per_camera, grid, self.adjoints((hf, wf), per_camera.device))
+            vol = self._sample_with_adjoint(per_camera, grid)
         else:
             vol = F.grid_sample(per_camera, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
         vol = vol.view(n, b, c, d, h, w)

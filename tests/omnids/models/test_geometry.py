@@ -8,9 +8,10 @@ import torch
 import torch.nn.functional as F
 
 from omnids.models.context import ErpProjector
-from omnids.models.geometry import FeatureGrid, mask_lookup, masked_softmax, radial_distance
+from omnids.models.geometry import FeatureGrid, RigFrames, mask_lookup, masked_softmax, project_points, radial_distance
 from omnids.models.volumes import FeatureSweep
 from rigsim import ErpGrid, load_rig
+from rigsim.presets import equidistant_ring
 
 
 @pytest.fixture(scope="module")
@@ -163,6 +164,33 @@ def test_context_projection_lands_on_the_contract_pixel(rig_config):
             assert out.pixels[0, k, r, c].tolist() == pytest.approx(pix.tolist(), abs=5e-3)
             seen += 1
     assert seen >= 2  # the point is seen by the front and right cameras at least
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_precomputed_rig_frames_project_exactly_like_the_rig(rig_config, dtype):
+    """RigFrames (poses read once) gives rigsim.Rig.project's pixels and validity bit for bit, on the OCam rig
+    and on an equidistant ring, in float32 and float64, including points behind and near the rig."""
+    g = torch.Generator().manual_seed(0)
+    points = (torch.randn(2, 7, 9, 3, generator=g) * torch.tensor([5.0, 2.0, 5.0])).to(dtype)
+    points[0, 0, 0] = 0.0  # the rig origin
+    for rig, hw in (
+        (rig_config.rig, rig_config.cameras[0].camera.image_size),
+        (equidistant_ring(num_cameras=3, image_size=(96, 100)).rig, (96, 100)),
+    ):
+        ref_pix, ref_valid = project_points(rig, points, hw)
+        pix, valid = project_points(rig, points, hw, RigFrames.of(rig))
+        assert pix.dtype == dtype and torch.equal(valid, ref_valid) and torch.equal(pix, ref_pix)
+        assert valid.any() and not valid.all()
+
+
+def test_context_projection_traces_as_one_graph(rig_config):
+    """No scipy / numpy inside the per-iteration projection: torch.compile's tracer makes one graph of it."""
+    h, w = rig_config.cameras[0].camera.image_size
+    proj = ErpProjector(rig=rig_config.rig, erp=ErpGrid(8, 32, 45.0), index=rig_config.index, stride=2, image_hw=(h, w))
+    est = torch.linspace(0, 95, 8 * 32).view(1, 1, 8, 32)
+    explained = torch._dynamo.explain(proj)(est, torch.ones(1, 4, h, w, dtype=torch.bool))
+    torch._dynamo.reset()
+    assert explained.graph_count == 1 and explained.graph_break_count == 0
 
 
 def test_context_projection_at_infinity_is_finite(rig_config):
