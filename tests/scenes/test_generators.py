@@ -5,11 +5,11 @@ from __future__ import annotations
 import dataclasses
 import subprocess
 import sys
-from functools import cache
 from pathlib import Path
 
 import numpy as np
 import pytest
+from scene_cache import built
 
 import scenes
 from omnicore.typed import to_plain
@@ -29,17 +29,7 @@ def seeds_for(name: str, slow: bool = False) -> range:
     return range(0) if slow else SEEDS
 
 
-@cache
-def built(name: str, seed: int, weather: str | None = None) -> scenes.Scene:
-    """Each (generator, seed) is built (and validated by build_scene) once per session.
-
-    The cloudy / sunset variants skip validation: their geometry is asserted to equal the
-    (validated) sunny one's. Sunny is the default weather (asserted in test_urban_weathers_share_geometry):
-    the default build, not a second one."""
-    if weather == "sunny":
-        return built(name, seed)
-    params = {"weather": weather} if weather else None
-    return scenes.build_scene(name, params, np.random.default_rng(seed), validate=weather in (None, "sunny"))
+# built(name, seed, weather): each default scene once per session, shared with the render tests
 
 
 # ----------------------------------------------------------------------------- registry

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scene_cache import built
 from scipy import ndimage
 
 import scenes
@@ -22,7 +23,7 @@ def renderer():
 
 @pytest.mark.parametrize("name", sorted(scenes.list_generators()))
 def test_generator_renders_with_consistent_ground_truth(renderer, name):
-    scene = scenes.build_scene(name, None, np.random.default_rng(0))
+    scene = built(name, 0)  # the default scene of seed 0, built once per session (tests/support/scene_cache.py)
     res = renderer.render(scene, 1)
     assert len(res.images) == 4 and all(img.shape == (48, 50, 3) and img.dtype == np.uint8 for img in res.images)
     assert max(float(img.std()) for img in res.images) > 0, "black or constant images"
