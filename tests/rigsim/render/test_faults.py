@@ -30,7 +30,9 @@ pytestmark = pytest.mark.render
 
 REPO = Path(__file__).resolve().parents[3]
 ARGS = ["render", *TINY_RENDER]
-FRAMES = "1-5"
+# the signal tests interrupt the render once frame 1 is written: 7 frames more (about 0.2 s each without the
+# denoiser) keep it running for as long as 4 denoised ones did
+FRAMES = "1-8"
 
 
 _hashes = tree_sha256  # every file's SHA-256 (tests/support/tree_hash.py)
