@@ -91,6 +91,12 @@ class ErpConv3d(nn.Conv3d):
 
     def forward(self, x: Tensor) -> Tensor:
         x = wrap_longitude(x, self.erp_padding)
+        if torch.compiler.is_compiling() and not torch.is_grad_enabled() and _use_onednn_compiled(x, self.weight):
+            # the same oneDNN call as in eager, as an operator the compiler treats as opaque (inference only:
+            # it has no backward); the compiled `omnids predict` path would otherwise take the slow path
+            return onednn_conv3d(
+                x, self.weight, self.bias, list(self.padding), list(self.stride), list(self.dilation), self.groups
+            )
         if _use_onednn(x, self.weight):
             # PyTorch's own dispatch sends small 3-D convolutions (N * C * D * H <= 20,480, e.g. every batch-1
             # U-Net level of the shipped model) to its unfold-based slow path; oneDNN computes the same
@@ -104,8 +110,8 @@ class ErpConv3d(nn.Conv3d):
 def _use_onednn(x: Tensor, weight: Tensor) -> bool:
     """oneDNN for a CPU float32 3-D convolution outside autocast (autocast keeps its own dtype policy), outside
     torch.export (an exported graph, e.g. `omnids export` to ONNX, keeps the standard convolution) and outside
-    torch.compile (dynamo cannot trace `torch.mkldnn_convolution` with fake tensors; inductor picks its own
-    convolution kernels)."""
+    torch.compile (dynamo cannot trace `torch.mkldnn_convolution` with fake tensors: a compiled training graph
+    takes the standard convolution, a compiled inference graph the `onednn_conv3d` operator)."""
     return (
         not torch.compiler.is_compiling()  # first: dynamo must not trace the other checks
         and x.device.type == "cpu"
@@ -114,6 +120,54 @@ def _use_onednn(x: Tensor, weight: Tensor) -> bool:
         and not torch.is_autocast_enabled("cpu")
         and not torch.compiler.is_exporting()
     )
+
+
+def _use_onednn_compiled(x: Tensor, weight: Tensor) -> bool:
+    """`_use_onednn`'s conditions that a compiled graph can check (mkldnn availability is read at import)."""
+    return (
+        _ONEDNN_AVAILABLE
+        and x.device.type == "cpu"
+        and x.dtype == weight.dtype == torch.float32
+        and not torch.is_autocast_enabled("cpu")
+        and not torch.compiler.is_exporting()
+    )
+
+
+_ONEDNN_AVAILABLE = torch.backends.mkldnn.is_available()
+
+
+def _onednn_memory_format(x: Tensor, weight: Tensor) -> torch.memory_format:
+    # oneDNN returns channels-last when the input or the weight is channels-last (as PyTorch's own rule)
+    cl = torch.channels_last_3d
+    last = (x.is_contiguous(memory_format=cl) and not x.is_contiguous()) or (
+        weight.is_contiguous(memory_format=cl) and not weight.is_contiguous()
+    )
+    return cl if last else torch.contiguous_format
+
+
+@torch.library.custom_op("omnids::onednn_conv3d", mutates_args=())
+def onednn_conv3d(
+    x: Tensor,
+    weight: Tensor,
+    bias: Tensor | None,
+    padding: list[int],
+    stride: list[int],
+    dilation: list[int],
+    groups: int,
+) -> Tensor:
+    """`torch.mkldnn_convolution` (3-D, no gradient) as an operator with a shape function, for torch.compile."""
+    out = torch.mkldnn_convolution(x, weight, bias, padding, stride, dilation, groups)
+    return out.contiguous(memory_format=_onednn_memory_format(x, weight))
+
+
+@onednn_conv3d.register_fake
+def _(x, weight, bias, padding, stride, dilation, groups):
+    k = weight.shape[2:]
+    spatial = [
+        (n + 2 * p - d * (kk - 1) - 1) // s + 1 for n, p, d, kk, s in zip(x.shape[2:], padding, dilation, k, stride)
+    ]
+    out = x.new_empty((x.shape[0], weight.shape[0], *spatial))
+    return out.contiguous(memory_format=_onednn_memory_format(x, weight))
 
 
 def erp_interpolate(x: Tensor, size: tuple[int, ...], seam: str) -> Tensor:

@@ -18,6 +18,7 @@ from omnids.factory import (
 )
 from omnids.losses import distillation_loss, sequence_loss, sequence_weights
 from omnids.models import OmniDS
+from omnids.models.seam import onednn_conv3d
 from omnids.models.update import convex_upsample
 from omnids.models.volumes import SweepVolume, build_depth_pyramid, consensus_signals, lookup_depth_pyramid
 from rigsim import load_rig
@@ -444,6 +445,23 @@ def test_first_iteration_border_values(seam):
     else:
         assert up[0, 0] == pytest.approx(96 * 4 / 9) and up[0, 10] == pytest.approx(64.0)
         assert up[10, 0] == pytest.approx(64.0) and up[10, 10] == pytest.approx(96.0)
+
+
+@pytest.mark.skipif(not torch.backends.mkldnn.is_available(), reason="needs oneDNN")
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_the_compilable_onednn_operator_is_mkldnn_convolution(channels_last):
+    """omnids::onednn_conv3d (what a compiled inference graph calls) gives torch.mkldnn_convolution's values,
+    and its shape function the real output's shape and strides (a compiled graph relies on them)."""
+    g = torch.Generator().manual_seed(0)
+    x, w, b = torch.randn(1, 8, 12, 10, 20, generator=g), torch.randn(16, 8, 3, 3, 3, generator=g), torch.randn(16)
+    if channels_last:
+        x, w = (t.contiguous(memory_format=torch.channels_last_3d) for t in (x, w))
+    args = ([1, 1, 0], [2, 2, 2], [1, 1, 1], 1)
+    got = onednn_conv3d(x, w, b, *args)
+    assert torch.equal(got, torch.mkldnn_convolution(x, w, b, *args))
+    torch.library.opcheck(
+        torch.ops.omnids.onednn_conv3d, (x, w, b, *args), test_utils=("test_schema", "test_faketensor")
+    )
 
 
 def test_circular_padding_wraps_only_longitude():
