@@ -30,9 +30,9 @@ pytestmark = pytest.mark.render
 
 REPO = Path(__file__).resolve().parents[3]
 ARGS = ["render", *TINY_RENDER]
-# the signal tests interrupt the render once frame 1 is written: 7 frames more (about 0.2 s each without the
-# denoiser) keep it running for as long as 4 denoised ones did
-FRAMES = "1-8"
+# the signal tests interrupt the render once frame 1 is written: 11 frames more (about 0.2 s each without the
+# denoiser) keep it running for 2 s or more, so the signal finds it running also on a busy machine
+FRAMES = "1-12"
 
 
 _hashes = tree_sha256  # every file's SHA-256 (tests/support/tree_hash.py)
