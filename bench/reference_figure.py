@@ -23,7 +23,10 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", required=True, help="an OmniMVS-layout capture (GT not needed)")
     p.add_argument("--frame", type=int, default=1)
-    p.add_argument("--image-scale", type=float, required=True, help="image scale for the models")
+    p.add_argument("--image-scale", type=float, required=True, help="image scale for the models (and the sweep)")
+    p.add_argument(
+        "--input-size", default=None, help="HEIGHTxWIDTH pixels per camera for the models instead of --image-scale"
+    )
     p.add_argument("--sweep-scale", type=float, default=None, help="image scale for the sweep [2 x --image-scale]")
     p.add_argument("--model", action="append", default=[], metavar="NAME=CHECKPOINT")
     p.add_argument("--title", default=None)
@@ -66,7 +69,8 @@ def main(argv: list[str] | None = None) -> int:
                 method="omnids",
                 checkpoint=ckpt,
                 frames=frames,
-                image_scale=args.image_scale,
+                image_scale=None if args.input_size else args.image_scale,
+                input_size=args.input_size,
                 progress=False,
             )
         panels.append((f"OmniDS {name}", folder))
@@ -89,6 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         ax.set_xticklabels(["-180°", "-90°", "0°", "90°", "180°"], fontsize=8)
         ax.set_yticks([0, m.shape[0] / 2, m.shape[0]])
         ax.set_yticklabels(["up 45°", "0°", "down 45°"], fontsize=8)
+        fig.colorbar(scale.mappable(), ax=ax, fraction=0.02, pad=0.01).set_label("inverse depth (1/m)", fontsize=8)
     fig.suptitle(
         args.title
         or f"{Path(args.data).name}, frame {args.frame}: inverse depth (1/m), shared scale 0-{scale.vmax:.2f}",
