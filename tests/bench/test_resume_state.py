@@ -1,0 +1,34 @@
+"""bench/resume/cpu-v2: the committed state of the version-2 training run must stay resumable by the
+committed recipe (bash bench/results_train.sh v2 copies it into the run folder and passes --resume)."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+STATE = REPO / "bench" / "resume" / "cpu-v2"
+MAY_CHANGE_ON_RESUME = {"time_limit_s", "threads", "frame_cache_mb"}
+
+
+def test_committed_state_matches_the_recipe_and_its_log():
+    if not (STATE / "last.pt").is_file():
+        pytest.skip("no committed run state (the cpu-v2 run has finished or was never started)")
+    from omnicore import typed
+    from omnicore.typed import safe_load_yaml
+    from omnids.config import config_from_dict
+    from omnids.engine import read_training_state
+    from omnids.run import load_run_config
+
+    state = read_training_state(STATE / "last.pt")  # weights_only, format and fields checked
+    recipe = load_run_config("cpu-v2")
+    want = {k: v for k, v in typed.to_plain(recipe.train).items() if k not in MAY_CHANGE_ON_RESUME}
+    got = {k: v for k, v in state["train_config"].items() if k not in MAY_CHANGE_ON_RESUME}
+    assert got == want, "cpu-v2.yaml changed since the committed state: a resume would be refused"
+    run_doc = safe_load_yaml((STATE / "config.yaml").read_text())  # the model config and, under train:, the run's
+    stored = config_from_dict({k: v for k, v in run_doc.items() if k != "train"}, "config.yaml")
+    assert typed.to_plain(stored) == typed.to_plain(recipe.model), "the recipe's model changed since the state"
+    rows = list(csv.DictReader((STATE / "train_log.csv").open()))
+    assert int(rows[-1]["step"]) == state["step"]
