@@ -34,6 +34,24 @@ LEGACY_GRID = ERP_PRESETS["legacy"]
 """The reference evaluation grid (160 x 640, +-45 deg, spec 4.4): the default output grid."""
 
 
+def corruption_settings_problem(
+    corruptions: tuple[str, ...], prob: float, max_severity: int
+) -> tuple[str, str, object] | None:
+    """The one check of the corruption augmentation's settings (PhotometricAugment, TrainConfig): None, or
+    (field, what was expected, what was given) of the first bad one; field is PhotometricAugment's name."""
+    if corruptions:
+        from benchmark.corruptions import PER_CAMERA_NAMES
+
+        bad = [c for c in corruptions if c not in PER_CAMERA_NAMES]
+        if bad:
+            return "corruptions", f"names of {', '.join(PER_CAMERA_NAMES)}", bad
+    if not 0.0 <= prob <= 1.0:
+        return "corruption_prob", "a probability in [0, 1]", prob
+    if not 1 <= max_severity <= 5:
+        return "corruption_max_severity", "a severity 1-5", max_severity
+    return None
+
+
 @dataclass
 class PhotometricAugment:
     """Per-camera photometric changes that keep the geometry true (no warps, crops or flips: those would
@@ -54,14 +72,10 @@ class PhotometricAugment:
     """Its severity is drawn uniformly from 1 to this (1-5)."""
 
     def __post_init__(self) -> None:
-        if self.corruptions:
-            from benchmark.corruptions import PER_CAMERA_NAMES
-
-            bad = [c for c in self.corruptions if c not in PER_CAMERA_NAMES]
-            if bad:
-                raise ValueError(f"augmentation corruptions {bad}: expected names of {', '.join(PER_CAMERA_NAMES)}")
-        if not 0.0 <= self.corruption_prob <= 1.0 or not 1 <= self.corruption_max_severity <= 5:
-            raise ValueError("augmentation: corruption_prob in [0, 1] and corruption_max_severity in 1-5 expected")
+        bad = corruption_settings_problem(self.corruptions, self.corruption_prob, self.corruption_max_severity)
+        if bad:
+            field, expected, got = bad
+            raise ValueError(f"augmentation {field}: expected {expected}, got {got!r}")
 
     def __call__(
         self, image: np.ndarray, rng: np.random.Generator, invalid: np.ndarray | None = None, camera: int = 0

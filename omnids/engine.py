@@ -154,23 +154,14 @@ class TrainConfig:
         )
 
     def __post_init__(self) -> None:
-        if self.augment_corruptions:
-            from benchmark.corruptions import PER_CAMERA_NAMES
+        from .data import corruption_settings_problem
 
-            bad = [c for c in self.augment_corruptions if c not in PER_CAMERA_NAMES]
-            _check(not bad, "augment_corruptions", f"names of {', '.join(PER_CAMERA_NAMES)}", bad)
-        _check(
-            0.0 <= self.augment_corruption_prob <= 1.0,
-            "augment_corruption_prob",
-            "a probability in [0, 1]",
-            self.augment_corruption_prob,
+        bad = corruption_settings_problem(
+            self.augment_corruptions, self.augment_corruption_prob, self.augment_corruption_max_severity
         )
-        _check(
-            1 <= self.augment_corruption_max_severity <= 5,
-            "augment_corruption_max_severity",
-            "a severity 1-5",
-            self.augment_corruption_max_severity,
-        )
+        if bad:
+            field, expected, got = bad
+            _check(False, f"augment_{field}", expected, got)
         for name in ("steps", "batch_size", "ckpt_every", "log_every"):
             _check(getattr(self, name) >= 1, name, "an integer >= 1", getattr(self, name))
         _check(
