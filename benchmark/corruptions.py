@@ -370,10 +370,9 @@ def drift_poses(rig: Rig, severity: int, seed: int) -> list[Pose]:
 
 def drift_rig_config(cfg: RigConfig, severity: int, seed: int) -> RigConfig:
     """A copy of `cfg` with the cameras at `drift_poses` (intrinsics, masks and everything else kept)."""
-    out = copy.deepcopy(cfg)
     poses = drift_poses(cfg.rig, severity, seed)
-    out.cameras = [dataclasses.replace(e, pose=p) for e, p in zip(out.cameras, poses)]
-    return out
+    cameras = tuple(dataclasses.replace(e, pose=p) for e, p in zip(copy.deepcopy(cfg.cameras), poses))
+    return dataclasses.replace(copy.deepcopy(cfg), cameras=cameras)
 
 
 def drift_magnitudes(nominal: Rig, drifted: Sequence[Pose]) -> tuple[np.ndarray, np.ndarray]:

@@ -10,6 +10,11 @@ anything is constructed, so a built config is never mutated.
 
 Supported annotations: bool, int, float, str, None, Literal[...], X | Y, tuple[X, ...], tuple[X, Y],
 dict[str, X] and nested dataclasses.
+
+Two field kinds serve file formats that other programs write and extend (the OmniMVS config.yaml):
+`optional_key()`, a key the file may leave out (None when absent; `to_plain` leaves it out again), and
+`other_keys()`, the one field that keeps the keys no other field names, in their order, instead of refusing
+them (`to_plain` writes them after the named fields). With them `to_plain(from_mapping(C, d)) == d`.
 """
 
 from __future__ import annotations
@@ -178,6 +183,30 @@ def yaml_error_line(exc: BaseException) -> str:
     return text if len(text) <= 300 else text[:297] + "..."
 
 
+_OPTIONAL_KEY = "omnicore.typed.optional_key"
+_OTHER_KEYS = "omnicore.typed.other_keys"
+
+
+def optional_key() -> Any:
+    """A field for a key a file may leave out: None when the key is absent (or null), and `to_plain` leaves it
+    out again, so a file reads and writes back the same keys. Annotate it `X | None`."""
+    return dataclasses.field(default=None, metadata={_OPTIONAL_KEY: True})
+
+
+def other_keys() -> Any:
+    """The field (`dict[str, Any]`, at most one per class) that keeps a mapping's keys no other field names, in
+    their order and unchecked, instead of refusing them: for a format that other programs extend. `to_plain`
+    writes them after the named fields."""
+    return dataclasses.field(default_factory=dict, metadata={_OTHER_KEYS: True})
+
+
+def _other_keys_field(cls: type) -> str | None:
+    names = [f.name for f in dataclasses.fields(cls) if f.metadata.get(_OTHER_KEYS)]
+    if len(names) > 1:
+        raise TypeError(f"{cls.__name__}: more than one other_keys() field {names}")  # a bug in the dataclass
+    return names[0] if names else None
+
+
 class TypedConfigError(UserError, ValueError):
     """A mapping that does not fit its dataclass: names source, dotted key and what was expected."""
 
@@ -185,7 +214,20 @@ class TypedConfigError(UserError, ValueError):
 def to_plain(cfg: Any) -> Any:
     """A dataclass (or nested values) as plain YAML/JSON-able values; tuples become lists."""
     if dataclasses.is_dataclass(cfg) and not isinstance(cfg, type):
-        return {f.name: to_plain(getattr(cfg, f.name)) for f in dataclasses.fields(cfg)}
+        out: dict[str, Any] = {}
+        others: Mapping[str, Any] = {}
+        for f in dataclasses.fields(cfg):
+            value = getattr(cfg, f.name)
+            if f.metadata.get(_OTHER_KEYS):
+                others = value
+            elif not (value is None and f.metadata.get(_OPTIONAL_KEY)):
+                out[f.name] = to_plain(value)
+        names = {f.name for f in dataclasses.fields(cfg) if not f.metadata.get(_OTHER_KEYS)}
+        for k, v in others.items():
+            if k in names:
+                raise ValueError(f"{type(cfg).__name__}: other key {k!r} is also a field")  # a bug in the caller
+            out[k] = to_plain(v)
+        return out
     if isinstance(cfg, tuple | list):
         return [to_plain(x) for x in cfg]
     if isinstance(cfg, dict):
@@ -199,12 +241,23 @@ def type_name(tp: Any) -> str:
     if origin is Literal:
         return f"one of {list(typing.get_args(tp))}"
     if origin in (typing.Union, types.UnionType):
+        options = [a for a in typing.get_args(tp) if a is not type(None)]
+        if set(options) == {int, float}:
+            return "a number" if len(options) == len(typing.get_args(tp)) else "a number or null"
         return " or ".join(type_name(a) for a in typing.get_args(tp))
     if origin is tuple:
         return "a list"
+    if dataclasses.is_dataclass(tp):
+        return "a mapping"
     if tp is type(None):
         return "null"
     return getattr(tp, "__name__", str(tp))
+
+
+def _plural(tp: Any) -> str:
+    """'numbers' for float, int or `int | float`; else the annotation's name."""
+    options = {a for a in typing.get_args(tp) if a is not type(None)} or {tp}
+    return "numbers" if options <= {int, float} else type_name(tp)
 
 
 def coerce(value: Any, tp: Any, key: str, source: str, error: type[UserError] = TypedConfigError) -> Any:
@@ -214,6 +267,11 @@ def coerce(value: Any, tp: Any, key: str, source: str, error: type[UserError] = 
 
     def bad(expected: str) -> UserError:
         return error(f"{source}: config key '{key}': expected {expected}, got {show(value)}")
+
+    def number_hint() -> str:
+        if not isinstance(value, str):
+            return ""
+        return " (a YAML 1.1 reader takes '1e-5' without a decimal point for a string: write 1.0e-05)"
 
     if tp is Any:
         return value
@@ -227,6 +285,10 @@ def coerce(value: Any, tp: Any, key: str, source: str, error: type[UserError] = 
         options = [a for a in args if a is not type(None)]
         if len(options) == 1:  # `X | None` with a value: X's own message says more than "X or null"
             return coerce(value, options[0], key, source, error)
+        if set(options) == {int, float}:  # a number, kept as written: 13 stays an int, 13.0 a float
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise bad("a number" + number_hint())
+            return value
         for a in options:
             try:
                 return coerce(value, a, key, source, error)
@@ -238,12 +300,14 @@ def coerce(value: Any, tp: Any, key: str, source: str, error: type[UserError] = 
             raise bad(f"one of {list(args)}")
         return value
     if origin is tuple:
-        if not isinstance(value, list | tuple):
-            raise bad(f"a list of {type_name(args[0]) if args else 'values'}")
         if len(args) == 2 and args[1] is Ellipsis:
+            if not isinstance(value, list | tuple):
+                elements = "mappings" if dataclasses.is_dataclass(args[0]) else _plural(args[0])
+                raise bad(f"a list of {elements}")
             return tuple(coerce(v, args[0], f"{key}[{i}]", source, error) for i, v in enumerate(value))
-        if len(value) != len(args):
-            raise bad(f"a list of {len(args)} values")
+        if not isinstance(value, list | tuple) or len(value) != len(args):
+            numbers = all(a in (int, float) or _plural(a) == "numbers" for a in args)
+            raise bad(f"a list of {len(args)} {'numbers' if numbers else 'values'}")
         return tuple(coerce(v, a, f"{key}[{i}]", source, error) for i, (v, a) in enumerate(zip(value, args)))
     if origin is dict:
         if not isinstance(value, Mapping):
@@ -263,8 +327,7 @@ def coerce(value: Any, tp: Any, key: str, source: str, error: type[UserError] = 
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
-            hint = " (YAML reads '1e-5' as a string: write 1.0e-05)" if isinstance(value, str) else ""
-            raise bad("a number" + hint)
+            raise bad("a number" + number_hint())
         return float(value)
     if tp is str:
         if not isinstance(value, str):
@@ -286,9 +349,11 @@ def from_mapping(
     if not isinstance(data, Mapping):
         raise error(f"{source}: config key '{prefix or '<root>'}': expected a mapping, got {show(data)}")
     hints = typing.get_type_hints(cls)
-    names = [f.name for f in dataclasses.fields(cls) if f.init]
+    others_field = _other_keys_field(cls)
+    names = [f.name for f in dataclasses.fields(cls) if f.init and f.name != others_field]
     unknown = sorted(set(data) - set(names), key=str)
-    if unknown:
+    others = {k: v for k, v in data.items() if k not in names} if others_field else {}
+    if unknown and not others_field:
         where = f"'{prefix}'" if prefix else "the top level"
         raise error(f"{source}: unknown config key(s) {show(unknown)} under {where}; known: {sorted(names)}")
     required = [
@@ -296,12 +361,13 @@ def from_mapping(
         for f in dataclasses.fields(cls)
         if f.init and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
     ]
-    missing = [n for n in required if n not in data]
+    missing = [f"{prefix}.{n}" if prefix else n for n in required if n not in data]
     if missing:
-        where = f" under '{prefix}'" if prefix else ""
-        raise error(f"{source}: missing config key(s) {missing}{where}")
-    kwargs = {}
+        raise error(f"{source}: missing config key(s) {missing}")
+    kwargs: dict[str, Any] = {others_field: others} if others_field else {}
     for name, value in data.items():
+        if name in others:
+            continue
         key = f"{prefix}.{name}" if prefix else str(name)
         kwargs[name] = coerce(value, hints[name], key, source, error)
     try:
@@ -368,6 +434,8 @@ __all__ = [
     "TypedConfigError",
     "to_plain",
     "type_name",
+    "optional_key",
+    "other_keys",
     "coerce",
     "from_mapping",
     "deep_merge",

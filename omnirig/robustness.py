@@ -37,7 +37,7 @@ import argparse
 import logging
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -246,8 +246,7 @@ def drift_job(
                 "folder the dataset was rendered from"
             )
         source = SceneSource(scene_file=str(path))
-    nominal = copy.deepcopy(ds.config)
-    nominal.rigsim = {}
+    nominal = replace(copy.deepcopy(ds.config), rigsim={})
     rig = nominal if severity == 0 else drift_rig_config(nominal, severity, seed)
     rig_file = render_dir.parent / f"{render_dir.name}.rig.yaml"
     write_config(rig, rig_file)

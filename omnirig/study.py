@@ -184,12 +184,17 @@ def _with_fov(cfg: RigConfig, fov_deg: float, spec: str) -> RigConfig:
     """Every camera of `cfg` with max_fov cut (or widened) to `fov_deg`: the lens's own model, another stop."""
     if not 0 < fov_deg < 360:
         raise StudyError(f"--rig {spec!r}: fov: expected degrees in (0, 360), got {fov_deg}")
-    new = copy.deepcopy(cfg)
-    for e in new.cameras:
-        e.camera = dataclasses.replace(e.camera, max_fov_deg=float(fov_deg))
-        e.ocam_compat = None
-        e.poly_count = e.inv_poly_count = None
-    return new
+    cameras = tuple(
+        dataclasses.replace(
+            e,
+            camera=dataclasses.replace(e.camera, max_fov_deg=float(fov_deg)),
+            ocam_compat=None,
+            poly_count=None,
+            inv_poly_count=None,
+        )
+        for e in copy.deepcopy(cfg.cameras)
+    )
+    return dataclasses.replace(copy.deepcopy(cfg), cameras=cameras)
 
 
 def _path_label(base: str) -> str:

@@ -24,7 +24,7 @@ import yaml
 
 from omnicore.errors import UnsafePathError, UserError, show
 from omnicore.files import atomic_write_bytes, read_text_capped
-from omnicore.typed import safe_load_yaml
+from omnicore.typed import from_mapping, optional_key, other_keys, safe_load_yaml, to_plain
 
 from .cameras import CAMERA_MODELS, CameraError, CameraModel, OcamCamera, camera_from_params
 from .erp import ErpGrid
@@ -78,7 +78,70 @@ COVERAGE_FILE = "coverage_erp.png"
 """The coverage picture `rigsim masks` writes beside the masks (rigsim.riginfo.write_masks_folder)."""
 
 
-@dataclass
+# --------------------------------------------------------------------------------------------------
+# The file as written: typed by the one mechanism (omnicore.typed), with `to_plain` its inverse
+# --------------------------------------------------------------------------------------------------
+Number = int | float
+"""A number kept as the file wrote it (`13` stays an int, `13.0` a float), for a lossless write."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class ConfigSection:
+    """`config:` (spec 2.1): the sweep's minimum depth and whatever else the file holds there."""
+
+    omnimvs_sweep_min_depth: float
+    others: dict[str, Any] = other_keys()
+
+
+@dataclass(frozen=True, kw_only=True)
+class DatasetSection:
+    """`dataset:` (spec 2.3): the file-name patterns and the frame range; keys the file leaves out stay out.
+    `num_invdepth`, `min_depth` and `max_depth` (spec 2.1) and every other key are kept as written."""
+
+    img_fmt: str | None = optional_key()
+    lut_fmt: str | None = optional_key()
+    trajectory_file: str | None = optional_key()
+    frame_index_file: str | None = optional_key()
+    start: int | None = optional_key()
+    step: int | None = optional_key()
+    end: int | None = optional_key()
+    gt_depth_fmt: str | None = optional_key()
+    others: dict[str, Any] = other_keys()
+
+
+@dataclass(frozen=True, kw_only=True)
+class CameraSection:
+    """One `cameras:` entry (spec 2.4), in the reference files' key order. `model` and `params` are ours (the
+    exact non-OCam models); `poly`/`inv_poly` carry their coefficient count first."""
+
+    cam_id: int | None = optional_key()
+    img_dir: str | None = optional_key()
+    model: str | None = optional_key()
+    poly: tuple[Number, ...] | None = optional_key()
+    inv_poly: tuple[Number, ...] | None = optional_key()
+    center: tuple[float, float] | None = optional_key()
+    affine: tuple[float, float, float] | None = optional_key()
+    image_size: tuple[Number, Number]
+    invalid_mask: str
+    pose: tuple[float, float, float, float, float, float]
+    max_fov: float
+    params: dict[str, Any] | None = optional_key()
+    others: dict[str, Any] = other_keys()
+
+
+@dataclass(frozen=True, kw_only=True)
+class ConfigFile:
+    """A whole config.yaml as written: the three sections the reference loaders read, our `rigsim:` section
+    (typed on its own by rigsim.section) and any other top-level section, kept."""
+
+    config: ConfigSection
+    dataset: DatasetSection
+    cameras: tuple[CameraSection, ...]
+    rigsim: dict[str, Any] | None = optional_key()
+    others: dict[str, Any] = other_keys()
+
+
+@dataclass(frozen=True)
 class CameraEntry:
     """One `cameras:` entry: the camera model, its pose and the bookkeeping fields of spec 2.4."""
 
@@ -94,12 +157,14 @@ class CameraEntry:
     ocam_compat: OcamCamera | None = None  # the OCam fields as read, for non-OCam models
 
 
-@dataclass
+@dataclass(frozen=True)
 class RigConfig:
-    """A parsed config.yaml."""
+    """A parsed config.yaml: the rig's camera models and poses, with everything else the file holds.
+
+    Built from a `ConfigFile` (`parse_config`) and turned back into one (`to_file`) for writing."""
 
     min_depth_m: float
-    cameras: list[CameraEntry]
+    cameras: tuple[CameraEntry, ...]
     dataset: dict[str, Any] = field(default_factory=lambda: dict(DATASET_DEFAULTS))
     config_extra: dict[str, Any] = field(default_factory=dict)
     rigsim: dict[str, Any] = field(default_factory=dict)
@@ -176,11 +241,11 @@ class RigConfig:
         ]
         ds = dict(DATASET_DEFAULTS)
         ds.update(img_fmt=img_fmt, start=int(frames[0]), step=1, end=int(frames[1]))
-        return cls(min_depth_m=float(min_depth_m), cameras=entries, dataset=ds, rigsim=dict(rigsim or {}))
+        return cls(min_depth_m=float(min_depth_m), cameras=tuple(entries), dataset=ds, rigsim=dict(rigsim or {}))
 
     def scaled(self, factor: float) -> RigConfig:
         """Every camera resampled by `factor` (see CameraModel.scaled); OCam compat refitted. A new config."""
-        cams = [
+        cams = tuple(
             replace(
                 e,
                 camera=e.camera.scaled(factor),
@@ -190,7 +255,7 @@ class RigConfig:
                 extra=dict(e.extra),
             )
             for e in self.cameras
-        ]
+        )
         return replace(
             self,
             cameras=cams,
@@ -221,20 +286,24 @@ def _num(path, name: str, value: Any) -> float:
     return float(value)
 
 
-def _num_list(path, name: str, value: Any, length: int | None = None, min_length: int = 1) -> list[float]:
-    if not isinstance(value, list):
-        raise _err(path, name, "a list of numbers", value)
-    if length is not None and len(value) != length:
-        raise _err(path, name, f"a list of {length} numbers", value)
-    if len(value) < min_length:
-        raise _err(path, name, f"a list of at least {min_length} numbers", value)
-    return [_num(path, f"{name}[{i}]", v) for i, v in enumerate(value)]
+def _finite(path, name: str, value: float) -> float:
+    """A number the typed mechanism let through, refused unless finite (YAML reads .nan and .inf)."""
+    if not math.isfinite(value):
+        raise _err(path, name, "a finite number", value)
+    return float(value)
 
 
-def _coeffs(path, name: str, value: Any) -> tuple[Any, tuple[float, ...]]:
-    if isinstance(value, list) and len(value) > MAX_POLY_COEFFS + 1:  # refuse before looking at each element
+def _finite_list(path, name: str, values: tuple[float, ...]) -> list[float]:
+    return [_finite(path, f"{name}[{i}]", v) for i, v in enumerate(values)]
+
+
+def _coeffs(path, name: str, value: tuple[float, ...]) -> tuple[Any, tuple[float, ...]]:
+    """(the count as written, the coefficients) of a `poly`/`inv_poly` list: the count first, then that many."""
+    if len(value) > MAX_POLY_COEFFS + 1:
         raise _err(path, name, f"at most {MAX_POLY_COEFFS} coefficients after the count", f"{len(value) - 1} values")
-    vals = _num_list(path, name, value, min_length=2)
+    if len(value) < 2:
+        raise _err(path, name, "a list of at least 2 numbers", list(value))
+    vals = _finite_list(path, name, value)
     count = value[0]
     if float(count) != int(float(count)) or int(float(count)) < 1:
         raise _err(path, f"{name}[0]", "the coefficient count (a positive integer)", count)
@@ -511,61 +580,45 @@ def check_distinct_names(cfg: RigConfig, path) -> None:
 
 
 def parse_config(data: Any, path: str | os.PathLike = "<config>") -> RigConfig:
-    """Validate and parse a loaded config mapping (see `read_config`)."""
+    """Validate and parse a loaded config mapping (see `read_config`): its shape and types by the one typed
+    mechanism (`ConfigFile`), then what types cannot say (ranges, paths inside the dataset, coefficient counts,
+    distinct file names)."""
     if not isinstance(data, dict):
         raise ConfigError(
             f"{path}: expected a mapping with 'config', 'dataset' and 'cameras', got {type(data).__name__}"
         )
-    for key in ("config", "dataset", "cameras"):
-        if key not in data:
-            raise ConfigError(f"{path}: missing required top-level field '{key}'")
-    cfg = data["config"]
-    if not isinstance(cfg, dict):
-        raise _err(path, "config", "a mapping", cfg)
-    if "omnimvs_sweep_min_depth" not in cfg:
-        raise ConfigError(f"{path}: missing required field 'config.omnimvs_sweep_min_depth' (metres)")
-    min_depth = _num(path, "config.omnimvs_sweep_min_depth", cfg["omnimvs_sweep_min_depth"])
-    if min_depth <= 0:
-        raise _err(
-            path, "config.omnimvs_sweep_min_depth", "a positive distance in metres", cfg["omnimvs_sweep_min_depth"]
-        )
-    ds = data["dataset"]
-    if not isinstance(ds, dict):
-        raise _err(path, "dataset", "a mapping", ds)
-    for key, fields in _PATTERN_FIELDS.items():
-        if key in ds:
-            check_pattern(path, f"dataset.{key}", ds[key], fields)
-    for key in _PATH_FIELDS:
-        if key in ds:
-            check_relpath(path, f"dataset.{key}", ds[key])
-    for k in ("start", "step", "end"):
-        if k in ds and (isinstance(ds[k], bool) or not isinstance(ds[k], int)):
-            raise _err(path, f"dataset.{k}", "an integer", ds[k])
-    if "step" in ds and ds["step"] < 1:
-        raise _err(path, "dataset.step", "an integer >= 1", ds["step"])
-    cams = data["cameras"]
-    if isinstance(cams, list) and len(cams) > MAX_CAMERAS:
+    cams = data.get("cameras")
+    if isinstance(cams, list) and len(cams) > MAX_CAMERAS:  # refused before each entry is looked at
         raise _err(path, "cameras", f"at most {MAX_CAMERAS} camera entries", f"{len(cams)} entries")
-    if not isinstance(cams, list) or len(cams) < 2:
-        raise _err(
-            path,
-            "cameras",
-            "a list of at least 2 camera entries",
-            cams if not isinstance(cams, list) else f"{len(cams)} entries",
-        )
-    entries = [_parse_camera(path, i, c) for i, c in enumerate(cams)]
-    rigsim = data.get("rigsim", {}) or {}
-    if not isinstance(rigsim, dict):
-        raise _err(path, "rigsim", "a mapping", rigsim)
+    return rig_config(from_mapping(ConfigFile, data, source=str(path), error=ConfigError), path)
+
+
+def rig_config(file: ConfigFile, path: str | os.PathLike = "<config>") -> RigConfig:
+    """The `RigConfig` of a typed config file, with every check types cannot make (ConfigError naming the field)."""
+    min_depth = _finite(path, "config.omnimvs_sweep_min_depth", file.config.omnimvs_sweep_min_depth)
+    if min_depth <= 0:
+        raise _err(path, "config.omnimvs_sweep_min_depth", "a positive distance in metres", min_depth)
+    ds = file.dataset
+    for key, fields in _PATTERN_FIELDS.items():
+        if getattr(ds, key) is not None:
+            check_pattern(path, f"dataset.{key}", getattr(ds, key), fields)
+    for key in _PATH_FIELDS:
+        if getattr(ds, key) is not None:
+            check_relpath(path, f"dataset.{key}", getattr(ds, key))
+    if ds.step is not None and ds.step < 1:
+        raise _err(path, "dataset.step", "an integer >= 1", ds.step)
+    if len(file.cameras) < 2:
+        raise _err(path, "cameras", "a list of at least 2 camera entries", f"{len(file.cameras)} entries")
+    entries = tuple(_parse_camera(path, i, c) for i, c in enumerate(file.cameras))
+    rigsim = dict(file.rigsim or {})
     parse_rigsim_section(rigsim, path, error=ConfigError)
-    extra = {k: v for k, v in data.items() if k not in ("config", "dataset", "cameras", "rigsim")}
     parsed = RigConfig(
         min_depth_m=min_depth,
         cameras=entries,
-        dataset=dict(ds),
-        config_extra={k: v for k, v in cfg.items() if k != "omnimvs_sweep_min_depth"},
-        rigsim=dict(rigsim),
-        extra_sections=extra,
+        dataset=to_plain(ds),
+        config_extra=dict(file.config.others),
+        rigsim=rigsim,
+        extra_sections=dict(file.others),
     )
     _check_index_options(path, parsed)
     check_distinct_names(parsed, path)
@@ -599,56 +652,35 @@ def _check_index_options(path, cfg: RigConfig) -> None:
         raise _err(path, where, f"a distance beyond the minimum depth {index.min_depth_m} m", index.max_depth_m)
 
 
-_CAMERA_KEYS = {
-    "cam_id",
-    "img_dir",
-    "model",
-    "poly",
-    "inv_poly",
-    "center",
-    "affine",
-    "image_size",
-    "invalid_mask",
-    "pose",
-    "max_fov",
-    "params",
-}
-
-
-def _parse_camera(path, i: int, c: Any) -> CameraEntry:
+def _parse_camera(path, i: int, c: CameraSection) -> CameraEntry:
     p = f"cameras[{i}]"
-    if not isinstance(c, dict):
-        raise _err(path, p, "a mapping", c)
-    model = c.get("model", "ocam")
+    model = "ocam" if c.model is None else c.model
     if model not in CAMERA_MODELS:
         raise _err(path, f"{p}.model", f"one of {sorted(CAMERA_MODELS)}", model)
-    for key in ("image_size", "pose", "max_fov", "invalid_mask"):
-        if key not in c:
-            raise ConfigError(f"{path}: missing required field '{p}.{key}'")
-    size = _num_list(path, f"{p}.image_size", c["image_size"], length=2)
+    size = _finite_list(path, f"{p}.image_size", c.image_size)
     if any(v <= 0 or v != int(v) for v in size):
-        raise _err(path, f"{p}.image_size", "[height, width] as positive integers", c["image_size"])
+        raise _err(path, f"{p}.image_size", "[height, width] as positive integers", list(c.image_size))
     if any(v > MAX_IMAGE_SIDE_PX for v in size):
         raise _err(
-            path, f"{p}.image_size", f"[height, width] of at most {MAX_IMAGE_SIDE_PX} pixels each", c["image_size"]
+            path, f"{p}.image_size", f"[height, width] of at most {MAX_IMAGE_SIDE_PX} pixels each", list(c.image_size)
         )
-    pose = Pose.from_vector(_num_list(path, f"{p}.pose", c["pose"], length=6))
-    max_fov = _num(path, f"{p}.max_fov", c["max_fov"])
+    pose = Pose.from_vector(_finite_list(path, f"{p}.pose", c.pose))
+    max_fov = _finite(path, f"{p}.max_fov", c.max_fov)
     if not 0 < max_fov < 360:
-        raise _err(path, f"{p}.max_fov", "a full field of view in degrees, in (0, 360)", c["max_fov"])
-    check_relpath(path, f"{p}.invalid_mask", c["invalid_mask"])
-    if "img_dir" in c:
-        check_relpath(path, f"{p}.img_dir", c["img_dir"])
+        raise _err(path, f"{p}.max_fov", "a full field of view in degrees, in (0, 360)", c.max_fov)
+    check_relpath(path, f"{p}.invalid_mask", c.invalid_mask)
+    if c.img_dir is not None:
+        check_relpath(path, f"{p}.img_dir", c.img_dir)
     ocam = None
     poly_count = inv_count = None
-    if model == "ocam" or "poly" in c:
+    if model == "ocam" or c.poly is not None:
         for key in ("poly", "inv_poly", "center", "affine"):
-            if key not in c:
+            if getattr(c, key) is None:
                 raise ConfigError(f"{path}: missing required field '{p}.{key}'")
-        poly_count, poly = _coeffs(path, f"{p}.poly", c["poly"])
-        inv_count, inv = _coeffs(path, f"{p}.inv_poly", c["inv_poly"])
-        center = _num_list(path, f"{p}.center", c["center"], length=2)
-        affine = _num_list(path, f"{p}.affine", c["affine"], length=3)
+        poly_count, poly = _coeffs(path, f"{p}.poly", c.poly)
+        inv_count, inv = _coeffs(path, f"{p}.inv_poly", c.inv_poly)
+        center = _finite_list(path, f"{p}.center", c.center)
+        affine = _finite_list(path, f"{p}.affine", c.affine)
         try:
             ocam = OcamCamera(
                 image_size=(int(size[0]), int(size[1])),
@@ -663,26 +695,22 @@ def _parse_camera(path, i: int, c: Any) -> CameraEntry:
     if model == "ocam":
         camera: CameraModel = ocam  # type: ignore[assignment]
     else:
-        params = c.get("params")
-        if not isinstance(params, dict):
-            raise _err(path, f"{p}.params", f"a mapping of {model} parameters", params)
+        if c.params is None:
+            raise _err(path, f"{p}.params", f"a mapping of {model} parameters", c.params)
         try:
-            camera = camera_from_params(model, size, max_fov, params, source=str(path), prefix=f"{p}.params")
+            camera = camera_from_params(model, size, max_fov, c.params, source=str(path), prefix=f"{p}.params")
         except CameraError as exc:
             raise ConfigError(str(exc)) from None
-    cam_id = c.get("cam_id", i + 1)
-    if isinstance(cam_id, bool) or not isinstance(cam_id, int):
-        raise _err(path, f"{p}.cam_id", "an integer", cam_id)
     return CameraEntry(
         camera=camera,
         pose=pose,
-        cam_id=cam_id,
-        invalid_mask=c["invalid_mask"],
-        img_dir=c.get("img_dir", f"cam{i + 1}"),
+        cam_id=i + 1 if c.cam_id is None else c.cam_id,
+        invalid_mask=c.invalid_mask,
+        img_dir=f"cam{i + 1}" if c.img_dir is None else c.img_dir,
         poly_count=poly_count,
         inv_poly_count=inv_count,
         ocam_compat=ocam if model != "ocam" else None,
-        extra={k: v for k, v in c.items() if k not in _CAMERA_KEYS},
+        extra=dict(c.others),
     )
 
 
@@ -706,8 +734,7 @@ def read_config(path: str | os.PathLike) -> RigConfig:
         if not line.startswith("#"):
             break
         header.append(line + "\n")
-    cfg.header = "".join(header)
-    return cfg
+    return replace(cfg, header="".join(header))
 
 
 # ==================================================================================================
@@ -728,45 +755,52 @@ def ocam_compat(cam: CameraModel) -> OcamCamera | None:
     return None
 
 
+def _camera_section(e: CameraEntry) -> CameraSection:
+    """The `cameras:` entry of one camera: a non-OCam model also carries its fitted OCam fields."""
+    cam = e.camera
+    ocam = cam if isinstance(cam, OcamCamera) else (e.ocam_compat or ocam_compat(cam))
+    poly = inv_poly = center = affine = None
+    if ocam is not None:
+
+        def count(written: Any, coeffs: tuple[float, ...]) -> Any:  # 13 or 13.0 as read, if still right
+            return written if written is not None and int(float(written)) == len(coeffs) else len(coeffs)
+
+        poly = (count(e.poly_count, ocam.poly), *ocam.poly)
+        inv_poly = (count(e.inv_poly_count, ocam.inv_poly), *ocam.inv_poly)
+        center, affine = tuple(ocam.center_rc), tuple(ocam.affine)
+    return CameraSection(
+        cam_id=e.cam_id,
+        img_dir=e.img_dir or f"cam{e.cam_id}",
+        model=cam.model_name,
+        poly=poly,
+        inv_poly=inv_poly,
+        center=center,
+        affine=affine,
+        image_size=(cam.height, cam.width),
+        invalid_mask=e.invalid_mask,
+        pose=tuple(e.pose.as_vector()),
+        max_fov=float(cam.max_fov_deg),
+        params=None if isinstance(cam, OcamCamera) else cam.params_dict(),
+        others=dict(e.extra),
+    )
+
+
+def config_file(cfg: RigConfig) -> ConfigFile:
+    """The typed file of a config (the inverse of `rig_config`); the dataset keys in the reference files' order."""
+    return ConfigFile(
+        config=ConfigSection(omnimvs_sweep_min_depth=float(cfg.min_depth_m), others=dict(cfg.config_extra)),
+        dataset=from_mapping(
+            DatasetSection, cfg.dataset, source="RigConfig.dataset", prefix="dataset", error=ConfigError
+        ),
+        cameras=tuple(_camera_section(e) for e in cfg.cameras),
+        rigsim=dict(cfg.rigsim) or None,
+        others=dict(cfg.extra_sections),
+    )
+
+
 def config_to_dict(cfg: RigConfig) -> dict[str, Any]:
-    """The YAML mapping of a config, in the order of the reference files."""
-    cams = []
-    for e in cfg.cameras:
-        cam = e.camera
-        d: dict[str, Any] = {"cam_id": e.cam_id, "img_dir": e.img_dir or f"cam{e.cam_id}", "model": cam.model_name}
-        ocam = cam if isinstance(cam, OcamCamera) else (e.ocam_compat or ocam_compat(cam))
-        if ocam is not None:
-            pc = (
-                e.poly_count
-                if e.poly_count is not None and int(float(e.poly_count)) == len(ocam.poly)
-                else len(ocam.poly)
-            )
-            ic = (
-                e.inv_poly_count
-                if e.inv_poly_count is not None and int(float(e.inv_poly_count)) == len(ocam.inv_poly)
-                else len(ocam.inv_poly)
-            )
-            d["poly"] = [pc, *ocam.poly]
-            d["inv_poly"] = [ic, *ocam.inv_poly]
-            d["center"] = list(ocam.center_rc)
-            d["affine"] = list(ocam.affine)
-        d["image_size"] = [cam.height, cam.width]
-        d["invalid_mask"] = e.invalid_mask
-        d["pose"] = e.pose.as_vector()
-        d["max_fov"] = float(cam.max_fov_deg)
-        if not isinstance(cam, OcamCamera):
-            d["params"] = cam.params_dict()
-        d.update(e.extra)
-        cams.append(d)
-    out: dict[str, Any] = {
-        "config": {"omnimvs_sweep_min_depth": float(cfg.min_depth_m), **cfg.config_extra},
-        "dataset": dict(cfg.dataset),
-        "cameras": cams,
-    }
-    if cfg.rigsim:
-        out["rigsim"] = cfg.rigsim
-    out.update(cfg.extra_sections)
-    return out
+    """The YAML mapping of a config, in the order of the reference files (`to_plain` of `config_file`)."""
+    return to_plain(config_file(cfg))
 
 
 class _Dumper(yaml.SafeDumper):

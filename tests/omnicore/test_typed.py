@@ -110,3 +110,63 @@ def test_show_is_bounded():
     assert len(show("x" * 10**6)) <= MAX_SHOWN_CHARS
     assert show(1.5) == "1.5" and show("ab") == "'ab'" and show(None) == "None"
     assert show("abcdef", limit=5) == "'a..."
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class _Section:
+    """A section of a format others extend: one required key, two optional keys, the rest kept."""
+
+    depth_m: float
+    label: str | None = typed.optional_key()
+    size: tuple[int | float, int | float] | None = typed.optional_key()
+    others: dict = typed.other_keys()
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class _File:
+    section: _Section
+    items: tuple[_Section, ...] = ()
+    others: dict = typed.other_keys()
+
+
+@pytest.mark.parametrize(
+    "data",
+    [
+        {"section": {"depth_m": 1.5}},
+        {"section": {"depth_m": 2.0, "label": "a", "size": [768, 800.0], "vendor_key": {"x": [1, 2]}}},
+        {"section": {"zz": 1, "depth_m": 1.0, "aa": None}, "items": [{"depth_m": 3.0, "label": "b"}], "top": "kept"},
+        {"section": {"depth_m": 1.0, "others": 5}, "others": {"a": 1}},  # a key named like the field is just a key
+    ],
+)
+def test_optional_and_other_keys_make_to_plain_the_inverse(data):
+    """Absent keys stay absent, unknown keys are kept (in their order) instead of refused, and a number keeps
+    its type where the annotation allows both (768 an int, 800.0 a float)."""
+    built = typed.from_mapping(_File, data, source="f.yaml")
+    plain = typed.to_plain(built)
+    assert plain == {**data, "items": data.get("items", [])}
+    assert list(plain["section"]) == ["depth_m", *[k for k in ("label", "size") if k in data["section"]]] + [
+        k for k in data["section"] if k not in ("depth_m", "label", "size")
+    ]
+    if "size" in data["section"]:
+        assert [type(v) for v in built.section.size] == [int, float]
+    assert typed.from_mapping(_File, plain, source="again") == built
+
+
+def test_other_keys_are_not_checked_but_named_keys_are():
+    with pytest.raises(typed.TypedConfigError, match=r"f.yaml: config key 'section.size\[1\]': expected a number"):
+        typed.from_mapping(_File, {"section": {"depth_m": 1.0, "size": [1, "x"]}}, source="f.yaml")
+    with pytest.raises(typed.TypedConfigError, match=r"config key 'section.size': expected a list of 2 numbers"):
+        typed.from_mapping(_File, {"section": {"depth_m": 1.0, "size": [1]}}, source="f.yaml")
+    with pytest.raises(typed.TypedConfigError, match=r"missing config key\(s\) \['items\[0\].depth_m'\]"):
+        typed.from_mapping(_File, {"section": {"depth_m": 1.0}, "items": [{}]}, source="f.yaml")
+    with pytest.raises(typed.TypedConfigError, match=r"'items': expected a list of mappings"):
+        typed.from_mapping(_File, {"section": {"depth_m": 1.0}, "items": 3}, source="f.yaml")
+    with pytest.raises(typed.TypedConfigError, match="decimal point"):
+        typed.from_mapping(_File, {"section": {"depth_m": "1e-5"}}, source="f.yaml")
+    with pytest.raises(typed.TypedConfigError, match="expected a number"):
+        typed.from_mapping(_File, {"section": {"depth_m": 1.0, "size": [True, 1]}}, source="f.yaml")
+
+
+def test_an_other_key_that_is_also_a_field_is_a_bug():
+    with pytest.raises(ValueError, match="also a field"):
+        typed.to_plain(_Section(depth_m=1.0, others={"label": "x"}))

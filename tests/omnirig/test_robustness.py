@@ -4,6 +4,7 @@ resume; plus the mean corruption error by hand and the bad-input contract."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -173,8 +174,7 @@ def test_drift_needs_a_rendered_dataset(tiny, tmp_path, user_error):
 
     ds = tmp_path / "plain"
     shutil.copytree(tiny, ds, ignore=shutil.ignore_patterns("rigsim_gt"))
-    cfg = read_config(ds / "config.yaml")
-    cfg.rigsim = {}
+    cfg = dataclasses.replace(read_config(ds / "config.yaml"), rigsim={})
     from rigsim.config import write_config
 
     write_config(cfg, ds / "config.yaml")

@@ -26,6 +26,36 @@ def test_reference_configs_roundtrip_losslessly(name, sunny_config_path, itbt_co
     assert type(again["cameras"][0]["inv_poly"][0]) is type(original["cameras"][0]["inv_poly"][0])
 
 
+@pytest.mark.parametrize("name", ["sunny", "itbt", "ring", "back-to-back"])
+def test_the_typed_file_is_the_inverse_of_to_plain(name, sunny_config_path, itbt_config_path):
+    """config.yaml goes through the one typed mechanism: `ConfigFile` from the mapping, `to_plain` back gives the
+    same mapping (keys the file leaves out stay out, keys we do not know are kept), and the RigConfig built from
+    it turns back into the same file."""
+    from omnicore.typed import from_mapping, to_plain
+    from rigsim.config import ConfigFile, config_file, rig_config
+    from rigsim.rigdesign import back_to_back
+
+    if name in ("sunny", "itbt"):
+        raw = yaml.safe_load((sunny_config_path if name == "sunny" else itbt_config_path).read_text())
+    else:
+        made = equidistant_ring(image_size=(64, 64)) if name == "ring" else back_to_back(image_size=(64, 64))
+        raw = yaml.safe_load(dump_config(made))
+    raw["cameras"][1]["vendor_serial"] = "A-17"  # keys other tools add, at every level
+    raw["dataset"]["split"] = {"train": [1, 2]}
+    raw["config"]["num_invdepth"] = 96
+    raw["calibration_tool"] = {"name": "kalibr", "rms_px": 0.21}
+    typed_file = from_mapping(ConfigFile, raw, source="config.yaml")
+    assert to_plain(typed_file) == raw
+    assert "gt_depth_fmt" not in to_plain(typed_file)["dataset"] and "rigsim" not in to_plain(typed_file)
+    cfg = rig_config(typed_file, "config.yaml")
+    assert (
+        cfg.cameras[1].extra == {"vendor_serial": "A-17"} and cfg.extra_sections["calibration_tool"]["rms_px"] == 0.21
+    )
+    assert to_plain(config_file(cfg)) == raw
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.min_depth_m = 2.0  # type: ignore[misc]
+
+
 def test_sunny_header_is_kept(sunny_config_path, tmp_path):
     write_config(read_config(sunny_config_path), tmp_path / "c.yaml")
     assert (tmp_path / "c.yaml").read_text().startswith("# sunny/config.yaml")
@@ -42,7 +72,8 @@ def test_presets_equal_the_reference_files(sunny_config_path, itbt_config_path):
 def test_floats_always_have_a_decimal_point(tmp_path):
     """Spec 2.7: '1e-05' would be read back by PyYAML as a string."""
     cfg = load_rig("omnimvs-urban")
-    cfg.cameras[0].pose = type(cfg.cameras[0].pose).from_vector([1e-5, 0, 0, 1e-20, 0, 0.6])
+    pose = type(cfg.cameras[0].pose).from_vector([1e-5, 0, 0, 1e-20, 0, 0.6])
+    cfg = dataclasses.replace(cfg, cameras=(dataclasses.replace(cfg.cameras[0], pose=pose), *cfg.cameras[1:]))
     text = dump_config(cfg)
     assert "1.0e-05" in text and "1.0e-20" in text
     back = parse_config(yaml.safe_load(text))
@@ -87,7 +118,7 @@ def _mutate(src, fn):
 
 
 MALFORMED = [
-    (lambda d: d.pop("cameras"), "missing required top-level field 'cameras'"),
+    (lambda d: d.pop("cameras"), "missing config key(s) ['cameras']"),
     (lambda d: d["config"].pop("omnimvs_sweep_min_depth"), "config.omnimvs_sweep_min_depth"),
     (lambda d: d["config"].update(omnimvs_sweep_min_depth="1e-5"), "decimal point"),
     (lambda d: d["config"].update(omnimvs_sweep_min_depth=-1.0), "positive distance"),

@@ -64,7 +64,7 @@ def test_unknown_generator_and_params():
         scenes.build_scene("stress", {"poles": 1}, 0)
     with pytest.raises(scenes.SceneError, match=r"n_objects_min must be <= n_objects_max"):
         scenes.build_scene("things", {"n_objects_min": 5, "n_objects_max": 2}, 0)
-    with pytest.raises(scenes.SceneError, match=r"parameter .mirror_size_m.: expected a list of 2 values"):
+    with pytest.raises(scenes.SceneError, match=r"parameter .mirror_size_m.: expected a list of 2 numbers"):
         scenes.build_scene("stress", {"mirror_size_m": [1, 2, 3]}, 0)
     # ints are accepted for floats, params dataclass instances too
     p = scenes.make_params("things", {"enclosure_distance_max_m": 10})
