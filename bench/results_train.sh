@@ -4,7 +4,8 @@
 #   bash bench/results_train.sh mix        # the shipped model: the things-only model trained on every family
 #   bash bench/results_train.sh v2         # version 2: from scratch on the honest data (HONEST, default
 #                                            runs/honest: bench/results_data.sh train), CHUNK_S seconds per call;
-#                                            a fresh clone continues from bench/resume/cpu-v2 (see its README)
+#                                            a fresh clone continues from bench/resume/cpu-v2 (see its README);
+#                                            COMPILE=1 runs the steps through torch.compile
 # Both resume exactly when rerun after a stop (Ctrl-C or a time limit writes a checkpoint first).
 set -euo pipefail
 ROOT=${ROOT:-runs/r16}
@@ -33,7 +34,9 @@ case ${1:-} in
         echo "continuing the committed run state of $seed (step $(tail -n 1 "$seed/train_log.csv" | cut -d, -f1))"
     fi
     [ -f "$out/last.pt" ] && resume=(--resume)
+    compile=(); [ "${COMPILE:-0}" = 1 ] && compile=(--compile)  # torch.compile the steps (a resume may switch it)
     nice -n 5 "$OMNIDS" train --config cpu-v2 --out "$out" --seed 0 --threads "${THREADS:-1}" "${resume[@]}" \
+        "${compile[@]}" \
         --data "$H/things" "$H/house" "$H/urban-sunny" "$H/urban-cloudy" "$H/urban-sunset" "$H/stress" \
         --weights 2 2 1 1 1 1 --split train train.time_limit_s="${CHUNK_S:-0}" ;;
   *) echo "usage: bash bench/results_train.sh finetune|mix|v2" >&2; exit 2 ;;

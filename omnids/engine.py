@@ -46,7 +46,7 @@ from .config import OmniDSConfigError
 from .data import FrameSample, OmniFrames, collate_frames
 
 CHECKPOINT_FORMAT = "omnids-checkpoint/1"
-RESUME_MAY_CHANGE = ("time_limit_s", "threads", "frame_cache_mb")
+RESUME_MAY_CHANGE = ("time_limit_s", "threads", "frame_cache_mb", "compile")
 """Training-config fields a resumed run may change: they set how fast it runs, not what it computes."""
 TRAIN_LOG_CSV = "train_log.csv"
 """The run's CSV log (RUN/train_log.csv), one row per step."""
@@ -132,6 +132,13 @@ class TrainConfig:
     one per core). On a machine busy with other work, fewer threads than cores are faster (docs/training.md,
     "Speed"); `omnids train --threads` sets it. A resume may change it (the steps then continue to float
     rounding, not bit for bit: the summation order of the CPU kernels depends on the thread count)."""
+
+    compile: bool = False
+    """Run the training steps through `torch.compile` (inductor; needs a C++ compiler on CPU). Measured on the
+    2-core CPU machine: a step of the shipped architecture in 0.78x the eager CPU time, after a first step that
+    compiles for minutes (11 min wall there; inductor's on-disk cache makes a later start on the same machine
+    fast). Validation, snapshots and checkpoints use the eager module (same weights, same state_dict keys). A
+    resume may change it (the steps then continue to float rounding: inductor reorders sums)."""
 
     augment_corruptions: tuple[str, ...] = ()
     """Per-camera corruptions of the robustness benchmark added to the photometric augmentation
@@ -548,6 +555,9 @@ def _train(
     if start >= cfg.steps:
         return TrainResult(start, history[-1]["loss"] if history else math.nan, history)
     train_module = _parallel(module, device, dinfo)
+    if cfg.compile:
+        log.info("torch.compile: the first step compiles the model (minutes on a CPU)")
+        train_module = torch.compile(train_module)
     loader = _loader(datasets, weights, cfg, start, dinfo)
     writer = _open_run(out, run_record, files, start) if dinfo.main else None
     train_log = _TrainLog(out / TRAIN_LOG_CSV, history, start, writer)

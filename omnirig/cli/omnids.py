@@ -79,6 +79,12 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--no-augment", action="store_true", help="no photometric augmentation")
     t.add_argument("--seed", type=int, help="seed (same as train.seed=N)")
     t.add_argument("--threads", default="auto", help=THREADS_HELP + " (same as train.threads=N)")
+    t.add_argument(
+        "--compile",
+        action="store_true",
+        help="run the training steps through torch.compile: faster steps after a first one that compiles for "
+        "minutes; needs a C++ compiler on CPU (same as train.compile=true; docs/training.md, Speed)",
+    )
     t.add_argument("overrides", nargs="*", help="dotted key=value, e.g. model.update.iters=4 train.steps=100")
 
     d = sub.add_parser(
@@ -265,7 +271,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     try:
         if args.command == "train":
             overrides = list(args.overrides) + ([f"train.seed={args.seed}"] if args.seed is not None else [])
-            overrides += thread_override
+            overrides += thread_override + (["train.compile=true"] if args.compile else [])
             res = run.run_train(
                 args.config,
                 args.data,

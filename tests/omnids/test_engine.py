@@ -279,3 +279,58 @@ def test_schedule_of_logs_validation_snapshots_and_checkpoints():
     only_end = dataclasses.replace(cfg, val_every=0, snapshot_every=0)
     assert [s for s in steps if _due(only_end, s, True).validate] == [11]
     assert not any(_due(only_end, s, True).snapshot for s in steps)
+
+
+def test_compile_runs_the_steps_through_torch_compile_and_saves_the_eager_module(toy_data, tmp_path, monkeypatch):
+    """train.compile wraps the module the steps run in torch.compile (here a recorder, so the test does not
+    spend minutes compiling; the slow test below compiles for real); checkpoints and snapshots hold the eager
+    module's state_dict keys, and a run may switch it on or off when it resumes."""
+    compiled = []
+
+    def fake_compile(module, **kw):
+        compiled.append(module)
+
+        class Wrapped(torch.nn.Module):  # what torch.compile returns: a module whose state_dict keys differ
+            def __init__(self):
+                super().__init__()
+                self._orig_mod = module
+
+            def forward(self, *a, **k):
+                return self._orig_mod(*a, **k)
+
+        return Wrapped()
+
+    monkeypatch.setattr(torch, "compile", fake_compile)
+
+    def run(compile_steps, **kw):
+        torch.manual_seed(0)
+        task = SupervisedTask(ToyDepthNet())
+        cfg = toy_config(4, compile=compile_steps, snapshot_every=2)
+        return train(task, [toy_data], [1.0], cfg, tmp_path / "run", {}, progress=False, **kw), task
+
+    run(True, stop_at_step=2)
+    assert len(compiled) == 1 and isinstance(compiled[0], ToyDepthNet)
+    state = read_training_state(tmp_path / "run/last.pt")
+    assert not any(k.startswith("_orig_mod") for k in state["model"])
+    assert set(state["model"]) == set(ToyDepthNet().state_dict())
+    res, _ = run(False, resume=True)  # switched off on resume: allowed, like train.threads
+    assert res.step == 4 and len(compiled) == 1
+
+
+@pytest.mark.slow
+def test_compiled_training_steps_match_eager_ones(toy_data, tmp_path):
+    """torch.compile for real (inductor): the same losses as eager steps to float rounding."""
+    losses = {}
+    for flag in (False, True):
+        torch.manual_seed(0)
+        res = train(
+            SupervisedTask(ToyDepthNet()),
+            [toy_data],
+            [1.0],
+            toy_config(3, compile=flag),
+            tmp_path / f"r{flag}",
+            {},
+            progress=False,
+        )
+        losses[flag] = [h["loss"] for h in res.history]
+    np.testing.assert_allclose(losses[True], losses[False], rtol=1e-3)
