@@ -627,14 +627,12 @@ def format_history(rows: Sequence[HistoryRow]) -> str:
 def trend_png(rows: Sequence[HistoryRow], highlight: int | None = None, width_in: float = 9.0) -> bytes:
     """A trend plot (PNG bytes) of one metric over the runs: one line per dataset and method (runs of
     different methods are never joined), run order on x, the run `highlight` marked."""
-    import io
-
     import numpy as np
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
+    from .pages import figure_png
+
     fig = Figure(figsize=(width_in, 3.0), dpi=100, layout="constrained")
-    FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
     order = {r.run_id: i for i, r in enumerate(rows)}
     for dataset, method in dict.fromkeys((str(r.dataset), str(r.method or "unknown method")) for r in rows):
@@ -655,9 +653,7 @@ def trend_png(rows: Sequence[HistoryRow], highlight: int | None = None, width_in
     ax.set_title(f"{r0.metric} ({r0.aggregation}, {r0.region or 'summary'})" if r0 else "no runs", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=fig.dpi, metadata={"Software": None})
-    return buf.getvalue()
+    return figure_png(fig)
 
 
 def write_trend_plots(

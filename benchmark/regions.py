@@ -31,7 +31,6 @@ frame (`RegionCache`), keyed by the GT file's bytes, the config and the paramete
 
 from __future__ import annotations
 
-import hashlib
 import io
 import json
 import math
@@ -45,7 +44,7 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
-from omnicore.files import atomic_write_bytes, sha256_file
+from omnicore.files import atomic_write_bytes, sha256_file, sha256_json
 from omnicore.typed import from_mapping, to_plain
 from rigsim import extras
 from rigsim.dataset import DatasetError, OmniMVSDataset
@@ -468,7 +467,7 @@ class RegionComputer:
             "sets": list(self.available),
             "sources": self.source,
         }
-        return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+        return sha256_json(doc)
 
     @staticmethod
     def _pack(maps: list[RegionMap]) -> dict[str, np.ndarray]:

@@ -84,20 +84,24 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
         raise
 
 
+def resolves_inside(root: str | os.PathLike, path: str | os.PathLike) -> bool:
+    """Whether `path`, with every symlink followed, is `root` or lies below it: THE confinement rule of the
+    suite (`confined_path`, the scene file's references, --out)."""
+    base, resolved = Path(root).resolve(), Path(path).resolve()
+    return resolved == base or base in resolved.parents
+
+
 def confined_path(
     root: str | os.PathLike, rel: str, source: str | os.PathLike | None = None, field_name: str | None = None
 ) -> Path:
     """`root / rel`, refused (UnsafePathError naming `source` and `field_name`) unless it resolves inside
     `root` after following symlinks (of the folders that exist so far and of the file itself)."""
-    root_p = Path(root)
-    target = root_p / rel
-    base = root_p.resolve()
-    resolved = target.resolve()
-    if resolved != base and base not in resolved.parents:
+    target = Path(root) / rel
+    if not resolves_inside(root, target):
         where = ": ".join(str(x) for x in (source, field_name) if x)
         raise UnsafePathError(
-            f"{where + ': ' if where else ''}{rel!r} resolves to {resolved}, outside the dataset "
-            f"folder {base} (through '..', an absolute path or a symlink)"
+            f"{where + ': ' if where else ''}{rel!r} resolves to {target.resolve()}, outside the dataset "
+            f"folder {Path(root).resolve()} (through '..', an absolute path or a symlink)"
         )
     return target
 
@@ -144,12 +148,15 @@ def sha256_file(path: str | os.PathLike) -> str | None:
 
 
 def json_default(o: Any) -> Any:
-    """`json.dumps(default=...)` for numpy scalars and arrays, tuples, sets, dataclasses and paths."""
+    """`json.dumps(default=...)` for numpy scalars and arrays, tuples, sets (sorted, so that the text does not
+    depend on the interpreter's hash seed), dataclasses and paths."""
     if isinstance(o, np.generic):
         return o.item()
     if isinstance(o, np.ndarray):
         return o.tolist()
-    if isinstance(o, tuple | set | frozenset):
+    if isinstance(o, set | frozenset):
+        return sorted(o)
+    if isinstance(o, tuple):
         return list(o)
     if dataclasses.is_dataclass(o):
         return dataclasses.asdict(o)
@@ -158,9 +165,10 @@ def json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def canonical_json(obj: Any) -> str:
-    """Compact JSON with sorted keys: the same value always gives the same text (what `sha256_json` hashes)."""
-    return json.dumps(obj, sort_keys=True, default=json_default)
+def canonical_json(obj: Any, *, compact: bool = False) -> str:
+    """JSON with sorted keys: the same value always gives the same text (what `sha256_json` hashes). compact:
+    no spaces after ',' and ':' (the form the scene hashes of `scenes.model` are computed on)."""
+    return json.dumps(obj, sort_keys=True, default=json_default, separators=(",", ":") if compact else None)
 
 
 def sha256_json(obj: Any) -> str:
@@ -174,6 +182,7 @@ __all__ = [
     "atomic_write_bytes",
     "canonical_json",
     "confined_path",
+    "resolves_inside",
     "json_default",
     "sha256_bytes",
     "sha256_file",

@@ -18,7 +18,7 @@ Integrity: `write_checkpoint` records the SHA-256 of every weight mapping it sto
 checkpoint, `model` of a training state) in `weights_sha256`, and `read_checkpoint` recomputes it: a bit flipped
 in the weights after writing is refused instead of loading silently. Checkpoints written before (the shipped
 weights among them) have no record and are accepted as they are. A training state whose `step` exceeds the
-steps its own `train_config` asked for is refused. Writes are atomic (`rigsim.config.atomic_write_bytes`): a crash or a full disk leaves the
+steps its own `train_config` asked for is refused. Writes are atomic (`omnicore.files.atomic_write_bytes`): a crash or a full disk leaves the
 previous file as it was.
 """
 

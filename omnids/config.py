@@ -40,6 +40,11 @@ LEGACY_V1: dict[tuple[str, ...], Any] = {
 }
 """The version-1 value of every field added in version 2 (applied only where a version-1 mapping lacks it)."""
 
+FIELDS_ADDED: dict[int, dict[tuple[str, ...], Any]] = {2: LEGACY_V1}
+"""Per schema version, the fields it added, each with the value that every older config behaves as. A stored
+mapping of version v gets, where it lacks them, the values of every version after v (the earliest table
+first), so a checkpoint of any older version predicts as it did. Bumping CONFIG_VERSION to n adds the table n."""
+
 
 class OmniDSConfigError(UserError, ValueError):
     """A bad config: the message names the source (file or override), the dotted key and what was expected."""
@@ -387,12 +392,17 @@ def config_to_dict(cfg: Any) -> dict[str, Any]:
 
 
 def with_version_defaults(data: dict[str, Any]) -> dict[str, Any]:
-    """A copy of `data` in which a version-1 mapping (no `version` key) gets the version-1 value of every
-    field added later that it lacks (LEGACY_V1), and `version: 1`. A mapping with a version is unchanged."""
-    if not isinstance(data, dict) or "version" in data:
+    """A copy of `data` in which a mapping of an older version (no `version` key: version 1) gets, for every
+    field added after its version that it lacks, the value it behaved as (FIELDS_ADDED), and its `version`.
+    A mapping of the current version is unchanged."""
+    if not isinstance(data, dict):
+        return data
+    version = data.get("version", 1)
+    tables = [FIELDS_ADDED[k] for k in sorted(FIELDS_ADDED) if k > version] if _is_version(version) else []
+    if not tables and "version" in data:
         return data
     out = copy.deepcopy(data)
-    for path, value in LEGACY_V1.items():
+    for path, value in ((p, v) for table in tables for p, v in table.items()):
         node = out
         for key in path[:-1]:
             child = node.get(key)
@@ -402,22 +412,26 @@ def with_version_defaults(data: dict[str, Any]) -> dict[str, Any]:
                 break  # a malformed section: the schema check below reports it
             node = child
         else:
-            node.setdefault(path[-1], value)
-    out["version"] = 1
+            node.setdefault(path[-1], value)  # the earliest table's value wins: the oldest behaviour
+    out["version"] = version
     return out
+
+
+def _is_version(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= CONFIG_VERSION
 
 
 def config_from_dict(data: dict[str, Any], source: str = "<dict>") -> OmniDSConfig:
     """Build and validate a config from a (possibly partial) mapping; missing keys take the defaults.
 
     A mapping without `version` is read as a version-1 config (what every checkpoint written before the
-    fidelity fields stores): see `with_version_defaults`. Presets and `load_config` files get the current
-    version when they do not name one.
+    fidelity fields stores), one of an older version with the old behaviour of every field added since: see
+    `with_version_defaults`. Presets and `load_config` files get the current version when they do not name one.
     """
     _check(
-        not isinstance(data, dict) or data.get("version", 1) in (1, CONFIG_VERSION),
+        not isinstance(data, dict) or _is_version(data.get("version", 1)),
         "version",
-        f"1 or {CONFIG_VERSION}",
+        f"a schema version from 1 to {CONFIG_VERSION}",
         data.get("version") if isinstance(data, dict) else None,
     )
     return typed.from_mapping(OmniDSConfig, with_version_defaults(data), source=source, error=OmniDSConfigError)

@@ -62,7 +62,7 @@ from benchmark.degradation import (
 from benchmark.metrics import FULL_METRICS, LEGACY_METRICS
 from omnicore.cli import add_deprecated_alias
 from omnicore.errors import UnsafePathError, UserError, show
-from omnicore.files import atomic_write_bytes
+from omnicore.files import atomic_write_bytes, resolves_inside
 from omnicore.typed import from_mapping, to_plain
 from rigsim.config import write_config
 from rigsim.dataset import DatasetWriter, OmniMVSDataset, parse_frame_spec
@@ -142,8 +142,7 @@ def dataset_fingerprint(ds: OmniMVSDataset, frames: list[int]) -> str:
 
 def _inside(out: Path, path: Path) -> Path:
     """`path`, refused unless it is below `out` (nothing is written outside --out)."""
-    root, p = out.resolve(), path.resolve()
-    if root != p and root not in p.parents:
+    if not resolves_inside(out, path):
         raise UnsafePathError(f"{path}: would be written outside --out {out}")
     return path
 

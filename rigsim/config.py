@@ -715,7 +715,8 @@ def _parse_camera(path, i: int, c: CameraSection) -> CameraEntry:
 
 
 def read_config(path: str | os.PathLike) -> RigConfig:
-    """Read and validate an OmniMVS config.yaml (yaml.safe_load). Raises ConfigError naming the field."""
+    """Read and validate an OmniMVS config.yaml (the suite's one YAML loader, in YAML 1.1 as the reference loaders; the
+    typed `ConfigFile`, then `rig_config`). Raises ConfigError naming the field."""
     path = Path(path)
     text = read_text_capped(
         path,

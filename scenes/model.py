@@ -51,7 +51,6 @@ Conventions (project-wide)
 from __future__ import annotations
 
 import hashlib
-import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Union
@@ -60,6 +59,7 @@ import numpy as np
 import trimesh
 
 from omnicore.errors import UserError
+from omnicore.files import canonical_json
 
 __all__ = [
     "SEMANTIC_CLASSES",
@@ -179,17 +179,7 @@ def _canon_floats(a: np.ndarray, decimals: int = 9) -> bytes:
 
 
 def _json_bytes(obj: Any) -> bytes:
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=_json_default).encode()
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, (set, frozenset)):
-        return sorted(o)
-    raise TypeError(f"not JSON serialisable: {type(o)}")
+    return canonical_json(obj, compact=True).encode()
 
 
 @dataclass(frozen=True, eq=False)

@@ -3,7 +3,7 @@
 * Frame k is a pure function of (base seed, k): `frame_seeds` derives the scene's numpy Generator and
   Mitsuba's sampler seed from SeedSequence([seed, k]), so frames can be rendered in any order, by any
   process, with any Dr.Jit thread count, and give the same bytes (tested).
-* Every file goes to a temporary name and is renamed (`rigsim.config.atomic_write_bytes`); the frame
+* Every file goes to a temporary name and is renamed (`omnicore.files.atomic_write_bytes`); the frame
   record `rigsim_gt/frames/%05d.json`, which lists the SHA-256 of every file of the frame, is written
   last. A rerun skips the frames whose record verifies against the files on disk and the current
   settings, and renders every other frame again (including a frame interrupted half way).
@@ -378,7 +378,7 @@ def recorded_run_tags(out: Path) -> list[str]:
 
 
 def _temporary_pattern(tags: list[str]) -> re.Pattern:
-    """Names `atomic_write_bytes` gives temporaries under `rigsim.config.temp_tag(tag)`, for these tags only."""
+    """Names `atomic_write_bytes` gives temporaries under `omnicore.files.temp_tag(tag)`, for these tags only."""
     return re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.(" + "|".join(map(re.escape, tags)) + r")\.tmp$")
 
 

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from omnicore.errors import show
+from omnicore.files import resolves_inside
 
 from .. import geometry as g
 from ..model import (
@@ -123,7 +124,7 @@ class SceneContext:
                     f"absolute path {s!r} is not allowed; use a path relative to the scene "
                     "file's folder (or pass allow_outside=True)",
                 )
-            if not full.is_relative_to(self.base):
+            if not resolves_inside(self.base, full):
                 raise self.err(
                     where,
                     f"path {s!r} escapes the scene file's folder {str(self.base)!r} "

@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from omnicore.files import resolves_inside
+
 from .. import geometry as g
 from .context import SceneContext
 from .schema import (
@@ -119,7 +121,7 @@ def _check_sidecars(p: Path, ctx: SceneContext, where: str) -> None:
                         refs.append((p.parent, name))
             for base, name in list(refs):
                 mtl = (base / name).resolve()
-                if mtl.is_file() and mtl.is_relative_to(ctx.base):
+                if mtl.is_file() and resolves_inside(ctx.base, mtl):
                     for line in mtl.read_text(encoding="utf-8", errors="replace").splitlines():
                         parts = line.split()
                         if parts and (parts[0].startswith("map_") or parts[0] in ("bump", "disp", "decal", "refl")):
@@ -127,7 +129,7 @@ def _check_sidecars(p: Path, ctx: SceneContext, where: str) -> None:
     except (OSError, ValueError) as e:
         raise ctx.err(where, f"cannot read {str(p)!r}: {e}") from None
     for base, r in refs:
-        if Path(r).is_absolute() or not (base / r).resolve().is_relative_to(ctx.base):
+        if Path(r).is_absolute() or not resolves_inside(ctx.base, base / r):
             raise ctx.err(
                 where,
                 f"{p.name} references {r!r}, outside the scene file's folder (pass allow_outside=True to permit it)",

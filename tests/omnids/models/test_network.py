@@ -515,6 +515,32 @@ def test_version1_configs_keep_the_version1_behaviour():
     assert "version" not in old  # the caller's mapping is not modified
 
 
+def test_a_schema_bump_keeps_every_older_versions_behaviour(monkeypatch):
+    """A pretend version 3 that adds `model.update.iters` (old value 3): a version-2 mapping without it reads
+    3, a version-3 one the default; a version-1 mapping gets the tables of versions 2 and 3; versions outside
+    1..CONFIG_VERSION are refused naming the field."""
+    from omnids import config as oc
+
+    monkeypatch.setattr(oc, "CONFIG_VERSION", 3)
+    monkeypatch.setattr(oc, "FIELDS_ADDED", {**oc.FIELDS_ADDED, 3: {("model", "update", "iters"): 3}})
+    plain = oc.config_to_dict(load_config("tiny"))
+    default_iters = oc.UpdateConfig().iters  # what a missing key takes in the current version
+    assert default_iters != 3
+    del plain["model"]["update"]["iters"]
+    v2 = oc.config_from_dict({**plain, "version": 2})
+    assert v2.version == 2 and v2.model.update.iters == 3 and v2.model.erp.seam == "circular"
+    v3 = oc.config_from_dict({**plain, "version": 3})
+    assert v3.model.update.iters == default_iters
+    v1 = {k: v for k, v in plain.items() if k != "version"}
+    for section, key in [(p[1], p[2]) for p in oc.LEGACY_V1]:
+        v1["model"][section].pop(key)
+    old = oc.config_from_dict(v1)
+    assert old.version == 1 and old.model.update.iters == 3 and old.model.erp.seam == "zeros"
+    for bad in (0, 4, True, "2"):
+        with pytest.raises(oc.OmniDSConfigError, match="version.*a schema version from 1 to 3"):
+            oc.config_from_dict({**plain, "version": bad})
+
+
 def test_the_things_only_model_predicts_as_before():
     """omnids-cpu-things.pt (the shipped model until it was trained further on every family; a version-1
     config) predicts what it predicted before the fidelity and N-camera changes (prediction on a seeded random
