@@ -115,12 +115,63 @@ def regions_mean(clean: dict[str, Any], cells: dict[str, dict[int, dict]]) -> di
     return out
 
 
+# The robustness document's CSV files
+def _fmt_csv(v: Any) -> str:
+    return "" if v is None else (f"{v:.6g}" if isinstance(v, float) else str(v))
+
+
+def summary_csv(doc: dict[str, Any]) -> str:
+    """robustness.csv of a robustness document (`omnibench robustness`): per method the clean row and one row per
+    corruption and severity, with every metric and the relative degradation of the error metrics."""
+    full_keys = [k for k in FULL_METRICS if k not in LEGACY_METRICS]
+    head = ["method", "corruption", "severity", *LEGACY_METRICS, *full_keys, *[f"rel_{k}" for k in ERROR_METRICS]]
+    lines = [",".join(head)]
+    for method, md in doc["methods"].items():
+        rows = [("clean", "0", md["clean"], {})]
+        rows += [(name, s, m, m["relative_degradation"]) for name, sev in md["cells"].items() for s, m in sev.items()]
+        for name, s, m, rel in rows:
+            vals = [cell_metric(m, k) for k in LEGACY_METRICS] + [(m.get("full") or {}).get(k) for k in full_keys]
+            lines.append(
+                ",".join(
+                    [method, name, str(s)] + [_fmt_csv(v) for v in vals] + [_fmt_csv(rel.get(k)) for k in ERROR_METRICS]
+                )
+            )
+    return "\n".join(lines) + "\n"
+
+
+def regions_csv(doc: dict[str, Any]) -> str:
+    """robustness_regions.csv: per method, corruption and severity, every region label's share, MAE and >3."""
+    lines = ["method,corruption,severity,region_set,label,share,MAE,>3"]
+    for method, md in doc["methods"].items():
+        rows = [("clean", "0", md["clean"])] + [(n, s, m) for n, sev in md["cells"].items() for s, m in sev.items()]
+        for name, s, m in rows:
+            for set_name, labels in (m.get("regions") or {}).items():
+                for label, v in labels.items():
+                    lines.append(
+                        ",".join(
+                            [
+                                method,
+                                name,
+                                str(s),
+                                set_name,
+                                f'"{label}"',
+                                _fmt_csv(v.get("share")),
+                                _fmt_csv(v.get("MAE")),
+                                _fmt_csv(v.get(">3")),
+                            ]
+                        )
+                    )
+    return "\n".join(lines) + "\n"
+
+
 __all__ = [
     "ERROR_METRICS",
     "MIN_BASELINE_DEGRADATION",
     "cell_metric",
     "cell_metrics",
     "corruption_errors",
+    "regions_csv",
     "regions_mean",
     "relative_degradation",
+    "summary_csv",
 ]

@@ -52,14 +52,15 @@ from benchmark.corruptions import (
     parse_corruptions,
 )
 from benchmark.degradation import (
-    ERROR_METRICS,
     cell_metric,
     cell_metrics,
     corruption_errors,
+    regions_csv,
     regions_mean,
     relative_degradation,
+    summary_csv,
 )
-from benchmark.metrics import FULL_METRICS, LEGACY_METRICS
+from benchmark.metrics import LEGACY_METRICS
 from omnicore.cli import add_deprecated_alias
 from omnicore.errors import UnsafePathError, UserError, show
 from omnicore.files import atomic_write_bytes, resolves_inside
@@ -506,51 +507,6 @@ def summarise(cfg: RobustnessConfig, clean: dict[str, dict], cells: dict[str, di
             if n in cells[cfg.method]
         },
     }
-
-
-def _fmt_csv(v: Any) -> str:
-    return "" if v is None else (f"{v:.6g}" if isinstance(v, float) else str(v))
-
-
-def summary_csv(doc: dict[str, Any]) -> str:
-    full_keys = [k for k in FULL_METRICS if k not in LEGACY_METRICS]
-    head = ["method", "corruption", "severity", *LEGACY_METRICS, *full_keys, *[f"rel_{k}" for k in ERROR_METRICS]]
-    lines = [",".join(head)]
-    for method, md in doc["methods"].items():
-        rows = [("clean", "0", md["clean"], {})]
-        rows += [(name, s, m, m["relative_degradation"]) for name, sev in md["cells"].items() for s, m in sev.items()]
-        for name, s, m, rel in rows:
-            vals = [cell_metric(m, k) for k in LEGACY_METRICS] + [(m.get("full") or {}).get(k) for k in full_keys]
-            lines.append(
-                ",".join(
-                    [method, name, str(s)] + [_fmt_csv(v) for v in vals] + [_fmt_csv(rel.get(k)) for k in ERROR_METRICS]
-                )
-            )
-    return "\n".join(lines) + "\n"
-
-
-def regions_csv(doc: dict[str, Any]) -> str:
-    lines = ["method,corruption,severity,region_set,label,share,MAE,>3"]
-    for method, md in doc["methods"].items():
-        rows = [("clean", "0", md["clean"])] + [(n, s, m) for n, sev in md["cells"].items() for s, m in sev.items()]
-        for name, s, m in rows:
-            for set_name, labels in (m.get("regions") or {}).items():
-                for label, v in labels.items():
-                    lines.append(
-                        ",".join(
-                            [
-                                method,
-                                name,
-                                str(s),
-                                set_name,
-                                f'"{label}"',
-                                _fmt_csv(v.get("share")),
-                                _fmt_csv(v.get("MAE")),
-                                _fmt_csv(v.get(">3")),
-                            ]
-                        )
-                    )
-    return "\n".join(lines) + "\n"
 
 
 # ==================================================================================================

@@ -42,3 +42,25 @@ def test_regions_mean_averages_the_corrupted_cells():
     cells = {"a": {1: {"regions": {"thin": {"yes": {"MAE": 4.0}}}}, 2: {"regions": {"thin": {"yes": {"MAE": 6.0}}}}}}
     out = degradation.regions_mean(clean, cells)
     assert out == {"thin": {"yes": {"share": 0.1, "clean": 2.0, "corrupted": 5.0}}}
+
+
+def test_the_robustness_csv_files_by_hand():
+    """robustness.csv: the clean row, then one row per corruption and severity with its relative degradation;
+    robustness_regions.csv: one row per region label. Hand-made numbers, empty cells where a value is missing."""
+    from benchmark.degradation import regions_csv, summary_csv
+
+    clean = {"legacy": {"MAE": 2.0, ">3": 10.0}, "full": {"AbsRel": 0.1}, "regions": {"thin": {"thin": {"MAE": 4.0}}}}
+    cell = {"legacy": {"MAE": 3.0, ">3": 15.0}, "full": {}, "regions": {}}
+    cell["relative_degradation"] = {"MAE": 0.5, ">3": 0.5}
+    doc = {"methods": {"sweep": {"clean": clean, "cells": {"jpeg": {"2": cell}}}}}
+    head, row_clean, row_jpeg = summary_csv(doc).splitlines()
+    cols = head.split(",")
+    clean_values, jpeg_values = dict(zip(cols, row_clean.split(","))), dict(zip(cols, row_jpeg.split(",")))
+    assert cols[:3] == ["method", "corruption", "severity"] and len(cols) == len(set(cols))
+    assert (clean_values["corruption"], clean_values["severity"], clean_values["MAE"]) == ("clean", "0", "2")
+    assert (clean_values["AbsRel"], clean_values["rel_MAE"], clean_values[">1"]) == ("0.1", "", "")
+    assert (jpeg_values["corruption"], jpeg_values["severity"], jpeg_values[">3"]) == ("jpeg", "2", "15")
+    assert (jpeg_values["rel_MAE"], jpeg_values["rel_>3"], jpeg_values["AbsRel"]) == ("0.5", "0.5", "")
+    assert (
+        regions_csv(doc) == 'method,corruption,severity,region_set,label,share,MAE,>3\nsweep,clean,0,thin,"thin",,4,\n'
+    )
