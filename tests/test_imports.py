@@ -54,6 +54,35 @@ def test_the_ground_floor_needs_only_numpy_and_yaml():
     assert sorted(extra - private) == []
 
 
+def test_the_lint_contract_of_the_ground_floor_names_every_other_dependency():
+    """The import-linter contract of omnicore forbids every dependency of pyproject.toml but numpy and PyYAML (by
+    the import name of each installed distribution), so a new dependency cannot slip into the ground floor."""
+    import importlib.metadata as md
+    import re
+    import tomllib
+
+    doc = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())
+    deps = list(doc["project"]["dependencies"])
+    deps += [d for extra in doc["project"]["optional-dependencies"].values() for d in extra]
+    contract = next(c for c in doc["tool"]["importlinter"]["contracts"] if c.get("source_modules") == ["omnicore"])
+    forbidden = set(contract["forbidden_modules"])
+    norm = lambda name: re.sub(r"[-_.]+", "-", name).lower()  # noqa: E731
+    modules_of: dict[str, set[str]] = {}
+    for module, dists in md.packages_distributions().items():
+        for dist in dists:
+            modules_of.setdefault(norm(dist), set()).add(module)
+    allowed = {"numpy", "pyyaml"}
+    unlisted = []
+    for dep in deps:
+        name = norm(re.match(r"[A-Za-z0-9_.-]+", dep).group())
+        if name in allowed or name not in modules_of:  # not installed here (an extra): nothing to map
+            continue
+        tops = {m for m in modules_of[name] if not m.startswith("_")}
+        if tops and not tops & forbidden:
+            unlisted.append((name, sorted(tops)))
+    assert unlisted == [], f"add their import names to the omnicore contract in pyproject.toml: {unlisted}"
+
+
 def test_importing_the_benchmark_leaves_mitsuba_and_drjit_out():
     modules = modules_after(import_everything("benchmark"))  # evaluate, regions, raycast among them
     assert not _top_level(modules) & set(FORBIDDEN), sorted(k for k in modules if k.split(".")[0] in FORBIDDEN)
