@@ -36,8 +36,9 @@ import logging
 import os
 import sqlite3
 import subprocess
+import time
 import urllib.parse
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -220,11 +221,11 @@ class History:
         self.runs, self.metrics, self.version_table = self.tables
         with self._guard():
             if self.sqlite:
-                self._check_sqlite_file()
+                self._when_unlocked(self._check_sqlite_file)
             if self.read_only:
-                self._check_version_read_only()
+                self._when_unlocked(self._check_version_read_only)
             else:
-                self._migrate()
+                self._when_unlocked(self._migrate)
 
     # -- lifecycle -------------------------------------------------------------------------------------
     def close(self) -> None:
@@ -255,6 +256,23 @@ class History:
             raise self._connect_error(exc) from None
         except sqlite3.DatabaseError as exc:  # raised by the driver outside SQLAlchemy's wrapping
             raise self._connect_error(exc) from None
+
+    def _when_unlocked(self, step: Callable[[], None]) -> None:
+        """`step()`, tried again while SQLite answers "database is locked" at once (some lock conflicts of
+        several processes opening a new database, such as the switch to WAL, bypass the busy timeout), for at
+        most the busy timeout; any other failure, or a lock that outlasts it, propagates."""
+        from sqlalchemy.exc import OperationalError
+
+        deadline = time.monotonic() + SQLITE_BUSY_TIMEOUT_MS / 1000
+        wait_s = 0.02
+        while True:
+            try:
+                return step()
+            except (OperationalError, sqlite3.OperationalError) as exc:
+                if not self.sqlite or "locked" not in str(exc) or time.monotonic() + wait_s > deadline:
+                    raise
+            time.sleep(wait_s)
+            wait_s = min(2 * wait_s, 1.0)
 
     def _check_sqlite_file(self) -> None:
         """PRAGMA quick_check: a truncated file or damaged pages are found when the database is opened."""
@@ -302,26 +320,22 @@ class History:
 
     def _migrate(self) -> None:
         from sqlalchemy import func, insert, select, update
-        from sqlalchemy.exc import OperationalError
 
-        try:
-            with self.engine.begin() as conn:
-                if conn.dialect.name == "postgresql":  # one migrating process at a time
-                    conn.exec_driver_sql("SELECT pg_advisory_xact_lock(727274)")
-                self.version_table.create(conn, checkfirst=True)
-                stored = self._stored_version(conn)
-                rows = [] if stored is None else [(stored,)]
-                current = stored or 0
-                for v in range(current + 1, SCHEMA_VERSION + 1):
-                    log.info("results database %s: migrating to schema version %d", self.url, v)
-                    MIGRATIONS[v](conn, self.tables)
-                if not rows:
-                    conn.execute(insert(self.version_table).values(version=SCHEMA_VERSION))
-                elif current != SCHEMA_VERSION:
-                    conn.execute(update(self.version_table).values(version=SCHEMA_VERSION))
-                conn.execute(select(func.count()).select_from(self.runs))
-        except OperationalError as exc:
-            raise self._connect_error(exc) from None
+        with self.engine.begin() as conn:  # a failure: _guard's one-line HistoryError, the transaction rolled back
+            if conn.dialect.name == "postgresql":  # one migrating process at a time
+                conn.exec_driver_sql("SELECT pg_advisory_xact_lock(727274)")
+            self.version_table.create(conn, checkfirst=True)
+            stored = self._stored_version(conn)
+            rows = [] if stored is None else [(stored,)]
+            current = stored or 0
+            for v in range(current + 1, SCHEMA_VERSION + 1):
+                log.info("results database %s: migrating to schema version %d", self.url, v)
+                MIGRATIONS[v](conn, self.tables)
+            if not rows:
+                conn.execute(insert(self.version_table).values(version=SCHEMA_VERSION))
+            elif current != SCHEMA_VERSION:
+                conn.execute(update(self.version_table).values(version=SCHEMA_VERSION))
+            conn.execute(select(func.count()).select_from(self.runs))
 
     def schema_version(self) -> int:
         from sqlalchemy import select

@@ -360,3 +360,30 @@ def test_control_characters_in_tags(results, tmp_path, capsys):
     with History(db, create=False) as h:
         table = format_history(h.query("MAE"))
     assert "\x1b" not in table and len(table.splitlines()) == 3 and "\\x1b" in table
+
+
+def test_opening_tries_again_while_sqlite_answers_locked_at_once(tmp_path):
+    """Some lock conflicts of processes opening one new database return "database is locked" without waiting
+    for the busy timeout: opening tries the step again (seen once in CI as a failed test_concurrent_writers);
+    any other error propagates at once."""
+    import sqlite3
+
+    with History(f"sqlite:///{tmp_path / 'h.sqlite'}") as h:
+        calls = []
+
+        def flaky():
+            calls.append(1)
+            if len(calls) < 3:
+                raise sqlite3.OperationalError("database is locked")
+
+        h._when_unlocked(flaky)
+        assert len(calls) == 3
+
+        def broken():
+            calls.append(1)
+            raise sqlite3.OperationalError("no such table: runs")
+
+        calls.clear()
+        with pytest.raises(sqlite3.OperationalError, match="no such table"):
+            h._when_unlocked(broken)
+        assert len(calls) == 1
