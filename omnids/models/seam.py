@@ -91,9 +91,10 @@ class ErpConv3d(nn.Conv3d):
 
     def forward(self, x: Tensor) -> Tensor:
         x = wrap_longitude(x, self.erp_padding)
-        if torch.compiler.is_compiling() and not torch.is_grad_enabled() and _use_onednn_compiled(x, self.weight):
-            # the same oneDNN call as in eager, as an operator the compiler treats as opaque (inference only:
-            # it has no backward); the compiled `omnids predict` path would otherwise take the slow path
+        if torch.compiler.is_compiling() and _use_onednn_compiled(x, self.weight):
+            # the same oneDNN call as in eager, as an operator the compiler treats as opaque, with eager's
+            # backward (`_onednn_conv3d_backward`); a compiled graph, training or inference, would otherwise
+            # take the slow path
             return onednn_conv3d(
                 x, self.weight, self.bias, list(self.padding), list(self.stride), list(self.dilation), self.groups
             )
@@ -110,8 +111,8 @@ class ErpConv3d(nn.Conv3d):
 def _use_onednn(x: Tensor, weight: Tensor) -> bool:
     """oneDNN for a CPU float32 3-D convolution outside autocast (autocast keeps its own dtype policy), outside
     torch.export (an exported graph, e.g. `omnids export` to ONNX, keeps the standard convolution) and outside
-    torch.compile (dynamo cannot trace `torch.mkldnn_convolution` with fake tensors: a compiled training graph
-    takes the standard convolution, a compiled inference graph the `onednn_conv3d` operator)."""
+    torch.compile (dynamo cannot trace `torch.mkldnn_convolution` with fake tensors: a compiled graph, training
+    or inference, calls the `onednn_conv3d` operator instead)."""
     return (
         not torch.compiler.is_compiling()  # first: dynamo must not trace the other checks
         and x.device.type == "cpu"
@@ -155,7 +156,8 @@ def onednn_conv3d(
     dilation: list[int],
     groups: int,
 ) -> Tensor:
-    """`torch.mkldnn_convolution` (3-D, no gradient) as an operator with a shape function, for torch.compile."""
+    """`torch.mkldnn_convolution` (3-D) as an operator with a shape function and eager's backward, for
+    torch.compile."""
     out = torch.mkldnn_convolution(x, weight, bias, padding, stride, dilation, groups)
     return out.contiguous(memory_format=_onednn_memory_format(x, weight))
 
@@ -168,6 +170,38 @@ def _(x, weight, bias, padding, stride, dilation, groups):
     ]
     out = x.new_empty((x.shape[0], weight.shape[0], *spatial))
     return out.contiguous(memory_format=_onednn_memory_format(x, weight))
+
+
+def _onednn_conv3d_setup_context(ctx, inputs, output) -> None:
+    x, weight, bias, padding, stride, dilation, groups = inputs
+    ctx.save_for_backward(x, weight)
+    ctx.conv = (None if bias is None else list(bias.shape), padding, stride, dilation, groups)
+
+
+def _onednn_conv3d_backward(ctx, grad: Tensor):
+    """The derivative PyTorch itself defines for `torch.mkldnn_convolution` (tools/autograd/derivatives.yaml:
+    `convolution_backward`, not transposed, zero output padding), so compiled training gets eager's gradients;
+    `aten.convolution_backward` has its own shape function, no custom operator is needed for it."""
+    x, weight = ctx.saved_tensors
+    bias_sizes, padding, stride, dilation, groups = ctx.conv
+    need = ctx.needs_input_grad
+    grad_x, grad_w, grad_b = torch.ops.aten.convolution_backward(
+        grad,
+        x,
+        weight,
+        bias_sizes,
+        stride,
+        padding,
+        dilation,
+        False,
+        [0] * len(padding),
+        groups,
+        [need[0], need[1], bias_sizes is not None and need[2]],
+    )
+    return grad_x, grad_w, grad_b, None, None, None, None
+
+
+onednn_conv3d.register_autograd(_onednn_conv3d_backward, setup_context=_onednn_conv3d_setup_context)
 
 
 def erp_interpolate(x: Tensor, size: tuple[int, ...], seam: str) -> Tensor:

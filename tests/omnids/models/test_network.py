@@ -450,7 +450,7 @@ def test_first_iteration_border_values(seam):
 @pytest.mark.skipif(not torch.backends.mkldnn.is_available(), reason="needs oneDNN")
 @pytest.mark.parametrize("channels_last", [False, True])
 def test_the_compilable_onednn_operator_is_mkldnn_convolution(channels_last):
-    """omnids::onednn_conv3d (what a compiled inference graph calls) gives torch.mkldnn_convolution's values,
+    """omnids::onednn_conv3d (what a compiled graph calls) gives torch.mkldnn_convolution's values,
     and its shape function the real output's shape and strides (a compiled graph relies on them)."""
     g = torch.Generator().manual_seed(0)
     x, w, b = torch.randn(1, 8, 12, 10, 20, generator=g), torch.randn(16, 8, 3, 3, 3, generator=g), torch.randn(16)
@@ -462,6 +462,86 @@ def test_the_compilable_onednn_operator_is_mkldnn_convolution(channels_last):
     torch.library.opcheck(
         torch.ops.omnids.onednn_conv3d, (x, w, b, *args), test_utils=("test_schema", "test_faketensor")
     )
+
+
+def _onednn_grads(conv_fn, x, w, b, args, seed: int = 1):
+    out = conv_fn(x, w, b, *args)
+    wt = torch.randn(out.shape, generator=torch.Generator().manual_seed(seed))
+    return torch.autograd.grad((out * wt).sum(), [t for t in (x, w, b) if t is not None])
+
+
+@pytest.mark.skipif(not torch.backends.mkldnn.is_available(), reason="needs oneDNN")
+@pytest.mark.parametrize("bias", [True, False])
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_the_onednn_operator_has_eager_mkldnn_convolution_gradients(bias, channels_last):
+    """The backward of omnids::onednn_conv3d (register_autograd) is the one PyTorch defines for
+    torch.mkldnn_convolution: grad_input, grad_weight and grad_bias bit for bit. oneDNN takes no float64
+    (itensor_view_from_dense), so no float64 gradcheck of the operator: float32 against eager autograd, and
+    torch.library.opcheck's autograd-registration and AOT-dispatch checks."""
+    g = torch.Generator().manual_seed(0)
+    x, w = torch.randn(1, 4, 6, 5, 10, generator=g), torch.randn(6, 4, 3, 3, 3, generator=g)
+    b = torch.randn(6, generator=g) if bias else None
+    if channels_last:
+        x, w = (t.contiguous(memory_format=torch.channels_last_3d) for t in (x, w))
+    x, w = x.requires_grad_(), w.requires_grad_()
+    if b is not None:
+        b.requires_grad_()
+    for args in (([1, 1, 0], [1, 1, 1], [1, 1, 1], 1), ([1, 1, 0], [2, 2, 2], [1, 1, 1], 1)):
+        got = _onednn_grads(onednn_conv3d, x, w, b, args)
+        expected = _onednn_grads(torch.mkldnn_convolution, x, w, b, args)
+        assert len(got) == len(expected) == (3 if bias else 2)
+        for a, e in zip(got, expected):
+            assert a.shape == e.shape and torch.equal(a, e)
+    (gx,) = torch.autograd.grad(onednn_conv3d(x, w.detach(), None, *args).sum(), x)  # weight needs no gradient
+    (ex,) = torch.autograd.grad(torch.mkldnn_convolution(x, w.detach(), None, *args).sum(), x)
+    assert torch.equal(gx, ex)
+    torch.library.opcheck(
+        torch.ops.omnids.onednn_conv3d,
+        (x, w, b, *args),
+        test_utils=("test_autograd_registration", "test_aot_dispatch_dynamic"),
+    )
+
+
+def _tiny_conv3d_grads(compile_backend: str | None):
+    from omnids.models.seam import ErpConv3d
+
+    with torch.random.fork_rng():
+        torch.manual_seed(0)
+        conv = ErpConv3d(4, 3, 3, 1, 1)
+    x = torch.randn(1, 4, 6, 5, 8, generator=torch.Generator().manual_seed(1), requires_grad=True)
+    wt = torch.randn(1, 3, 6, 5, 8, generator=torch.Generator().manual_seed(2))
+    eager = torch.autograd.grad((conv(x) * wt).sum(), [x, conv.weight, conv.bias])
+    torch._dynamo.reset()
+    try:
+        compiled = torch.compile(conv, backend=compile_backend, fullgraph=True)
+        got = torch.autograd.grad((compiled(x) * wt).sum(), [x, conv.weight, conv.bias])
+    finally:
+        torch._dynamo.reset()
+    return got, eager
+
+
+@pytest.mark.skipif(not torch.backends.mkldnn.is_available(), reason="needs oneDNN")
+@pytest.mark.filterwarnings("ignore:Your compiler for AOTAutograd:UserWarning")  # the test backend's own
+def test_compiled_training_keeps_the_onednn_operator():
+    """Under torch.compile with gradients ErpConv3d calls omnids::onednn_conv3d (not the slow standard 3-D
+    convolution of a batch-1 volume) and its gradients are eager's (aot_eager: the traced graphs, no inductor)."""
+    from torch._dynamo.testing import AotEagerAndRecordGraphs
+
+    backend = AotEagerAndRecordGraphs()
+    got, eager = _tiny_conv3d_grads(backend)
+    forward = "\n".join(str(gm.graph) for gm in backend.fw_graphs)
+    assert "omnids.onednn_conv3d" in forward and "aten.convolution.default" not in forward
+    assert "aten.convolution_backward" in "\n".join(str(gm.graph) for gm in backend.bw_graphs)
+    for a, e in zip(got, eager):
+        assert torch.equal(a, e)
+
+
+@pytest.mark.slow  # inductor compiles C++: 20-26 s on the shared 2-core machine
+@pytest.mark.skipif(not torch.backends.mkldnn.is_available(), reason="needs oneDNN")
+def test_compiled_erp_conv3d_gradients_equal_eager():
+    got, eager = _tiny_conv3d_grads("inductor")
+    for a, e in zip(got, eager):
+        torch.testing.assert_close(a, e, rtol=1e-6, atol=1e-6)
 
 
 def test_circular_padding_wraps_only_longitude():
