@@ -57,7 +57,11 @@ MODULES = ("encoder", "sweep", "correlation", "consensus", "context", "update")
 
 def rig_from_spec(spec: str):
     """A rigsim rig preset or config.yaml path, or 'ring-N': an equidistant ring of N 220 deg fisheyes
-    (rigsim.presets.equidistant_ring, 768 x 800 images like the OmniMVS rig)."""
+    (rigsim.presets.equidistant_ring, 768 x 800 images like the OmniMVS rig); '@S' after either resamples
+    every camera by S."""
+    spec, _, scale = spec.partition("@")
+    if scale:  # 'NAME@S': the rig resampled by S (the data of bench/results_data.sh: omnimvs-urban@0.25)
+        return rig_from_spec(spec).scaled(float(scale))
     if spec.startswith("ring-"):
         from rigsim.presets import equidistant_ring
 
@@ -524,6 +528,18 @@ def dynamo_graphs(model, task: str, *args, **kwargs) -> dict[str, Any]:
     return {"graphs": e.graph_count, "graph_breaks": e.graph_break_count, "break_reasons": dict(reasons)}
 
 
+def _model_config(package, source: str):
+    """The model config of --model `source`: a model preset, or a training recipe of omnids/presets/train/
+    (`omnids train --config NAME`, e.g. cpu-v2: the model section of that recipe), built by `package`."""
+    config = importlib.import_module(f"{package.__name__}.config")
+    if source in config.PRESET_NAMES:
+        return config.load_config(source)
+    run = importlib.import_module(f"{package.__name__}.run")
+    if source not in run.train_preset_names():
+        raise SystemExit(f"--model {source!r}: not 'shipped', a model preset nor a training recipe")
+    return run.load_run_config(source).model
+
+
 def build_train_setup(v: StepVariant, rig: str, batch: int, seed: int, explain: bool = False):
     """Model (train mode, AdamW), inputs and GT of one variant, built by the variant's own package. The
     source 'shipped' is the shipped CPU model (its stored config and weights), else a model preset.
@@ -541,7 +557,7 @@ def build_train_setup(v: StepVariant, rig: str, batch: int, seed: int, explain: 
             model = factory.build_model(cfg, rig_config)
             model.load_state_dict(ckpt["state_dict"])
         else:
-            cfg = config.load_config(v.source)
+            cfg = _model_config(v.package, v.source)
             torch.manual_seed(seed)
             model = factory.build_model(cfg, rig_config)
     rc = factory.scaled_rig_config(cfg, rig_config)
@@ -981,7 +997,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--rig",
         default="omnimvs-urban",
-        help="rigsim rig preset, config.yaml path, or ring-N (equidistant ring of N cameras)",
+        help="rigsim rig preset, config.yaml path, or ring-N (equidistant ring of N cameras); NAME@S resamples "
+        "its cameras by S (omnimvs-urban@0.25: the 192x200 images of bench/results_data.sh)",
     )
     p.add_argument(
         "--extra",
@@ -1025,7 +1042,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--model",
         default="shipped",
-        help="--train-step: 'shipped' (the shipped CPU model's config and weights) or a model preset [shipped]",
+        help="--train-step: 'shipped' (the shipped CPU model's config and weights), a model preset or a "
+        "training recipe (omnids train --config NAME, e.g. cpu-v2 with --rig omnimvs-urban@0.25) [shipped]",
     )
     p.add_argument("--batch", type=int, default=2, help="--train-step: samples per step [2]")
     p.add_argument(
