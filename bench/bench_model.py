@@ -419,6 +419,8 @@ class _GridSampleAutograd:
 LEVERS = {
     # name: (module of the current omnids, attribute, replacement that switches the lever off)
     "onednn": ("omnids.models.seam", "_use_onednn", lambda x, weight: False),
+    # the oneDNN operator of a compiled graph (omnids::onednn_conv3d): off, compile=1 takes the standard conv
+    "onednn-compiled": ("omnids.models.seam", "_use_onednn_compiled", lambda x, weight: False),
     "blend-matmul": ("omnids.models.volumes", "pointwise_mlp", lambda mlp, x: mlp(x)),
     "fused-sums": ("omnids.models.volumes", "camera_sums", _autograd_camera_sums),
     "sparse-adjoint": ("omnids.models.volumes", "_SweepSample", _GridSampleAutograd),
