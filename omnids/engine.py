@@ -137,8 +137,11 @@ class TrainConfig:
     """Run the training steps through `torch.compile` (inductor; needs a C++ compiler on CPU). Measured on the
     2-core CPU machine, after a first step that compiles for minutes (inductor's on-disk cache shortens a later
     start on the same machine): at batch 2 a step of the shipped architecture in 0.78x the eager CPU time, at
-    batch 1 (the cpu-v2 recipe) 1.26x slower, since compiled training cannot use the oneDNN 3-D convolutions
-    that eager batch-1 steps use (docs/perf/model.md, run 11). Validation, snapshots and checkpoints use the eager module (same weights, same state_dict keys). A
+    batch 1 (the cpu-v2 recipe) in 0.77-0.78x the eager wall and CPU time in the benchmark, now that compiled
+    training keeps the oneDNN 3-D convolutions of eager batch-1 steps (0.88x with the standard convolution it
+    took before; docs/perf/model.md, run 12). Inside `omnids train` that recipe was 1.26x slower compiled
+    before the change (run 11) and has not been remeasured since.
+    Validation, snapshots and checkpoints use the eager module (same weights, same state_dict keys). A
     resume may change it (the steps then continue to float rounding: inductor reorders sums)."""
 
     augment_corruptions: tuple[str, ...] = ()
