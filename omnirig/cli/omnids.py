@@ -83,7 +83,7 @@ def _parser() -> argparse.ArgumentParser:
         "--compile",
         action="store_true",
         help="run the training steps through torch.compile after a first step that compiles for minutes; needs a "
-        "C++ compiler on CPU; faster at batch 2, slower at batch 1 on CPU: measure first (same as "
+        "C++ compiler on CPU; measure a few hundred steps against eager on your run first (same as "
         "train.compile=true; docs/training.md, Speed)",
     )
     t.add_argument("overrides", nargs="*", help="dotted key=value, e.g. model.update.iters=4 train.steps=100")
