@@ -140,7 +140,7 @@ class TrainConfig:
     batch 1 (the cpu-v2 recipe) in 0.77-0.78x the eager wall and CPU time in the benchmark, now that compiled
     training keeps the oneDNN 3-D convolutions of eager batch-1 steps (0.88x with the standard convolution it
     took before; docs/perf/model.md, run 12). Inside `omnids train` that recipe was 1.26x slower compiled
-    before the change (run 11) and has not been remeasured since.
+    before the change (run 11) and no faster after it (10.2 against 9.8 s per step, run 13).
     Validation, snapshots and checkpoints use the eager module (same weights, same state_dict keys). A
     resume may change it (the steps then continue to float rounding: inductor reorders sums)."""
 
