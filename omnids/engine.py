@@ -744,6 +744,15 @@ class _TrainLog:
         self.logged_step = step
 
 
+def resume_changes(stored_train_config: dict[str, Any], cfg: TrainConfig) -> list[str]:
+    """The training-config fields in which `cfg` differs from a checkpoint's stored `train_config`, leaving out
+    RESUME_MAY_CHANGE; a field added since the checkpoint was written counts with its default. Non-empty:
+    an exact resume is refused."""
+    stored = {**typed.to_plain(TrainConfig()), **stored_train_config}
+    now = typed.to_plain(cfg)
+    return sorted(k for k in now if k not in RESUME_MAY_CHANGE and stored.get(k) != now[k])
+
+
 def _restore(
     last: Path,
     cfg: TrainConfig,
@@ -754,10 +763,7 @@ def _restore(
     """Load the training state `last` into module, optimizer, scheduler and the RNG after checking that it
     belongs to this run (same settings, a step within cfg.steps, matching weights). Returns (step, history)."""
     ckpt = read_training_state(last)
-    defaults = typed.to_plain(TrainConfig())
-    stored = {**defaults, **ckpt["train_config"]}
-    now = typed.to_plain(cfg)
-    changed = sorted(k for k in now if k not in RESUME_MAY_CHANGE and stored.get(k) != now[k])
+    changed = resume_changes(ckpt["train_config"], cfg)
     if changed:
         raise RunFolderError(
             f"{last}: cannot resume with a different training config ({', '.join(changed)} "

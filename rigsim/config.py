@@ -24,7 +24,7 @@ import yaml
 
 from omnicore.errors import UnsafePathError, UserError, show
 from omnicore.files import atomic_write_bytes, read_text_capped
-from omnicore.typed import from_mapping, optional_key, other_keys, safe_load_yaml, to_plain
+from omnicore.typed import coerce, from_mapping, optional_key, other_keys, safe_load_yaml, to_plain
 
 from .cameras import CAMERA_MODELS, CameraError, CameraModel, OcamCamera, camera_from_params
 from .erp import ErpGrid
@@ -274,16 +274,9 @@ def _err(path, field_name: str, expected: str, got: Any) -> ConfigError:
 
 
 def _num(path, name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        hint = (
-            " (PyYAML reads '1e-5' without a decimal point as a string: write 1.0e-05)"
-            if isinstance(value, str)
-            else ""
-        )
-        raise _err(path, name, "a number" + hint, value)
-    if not math.isfinite(float(value)):
-        raise _err(path, name, "a finite number", value)
-    return float(value)
+    """A finite number from a key the typed file keeps unchecked (`num_invdepth`, `min_depth`, `max_depth` among
+    the other keys of `config:` and `dataset:`): the typed mechanism's number check, then `_finite`."""
+    return _finite(path, name, coerce(value, float, name, str(path), ConfigError))
 
 
 def _finite(path, name: str, value: float) -> float:

@@ -18,15 +18,13 @@ def test_committed_state_matches_the_recipe_and_its_log():
     from omnicore import typed
     from omnicore.typed import safe_load_yaml
     from omnids.config import config_from_dict
-    from omnids.engine import RESUME_MAY_CHANGE, TrainConfig, read_training_state
+    from omnids.engine import read_training_state, resume_changes
     from omnids.run import load_run_config
 
     state = read_training_state(STATE / "last.pt")  # weights_only, format and fields checked
     recipe = load_run_config("cpu-v2")
-    want = {k: v for k, v in typed.to_plain(recipe.train).items() if k not in RESUME_MAY_CHANGE}
-    stored = {**typed.to_plain(TrainConfig()), **state["train_config"]}  # a field added since: its default
-    got = {k: v for k, v in stored.items() if k not in RESUME_MAY_CHANGE}
-    assert got == want, "cpu-v2.yaml changed since the committed state: a resume would be refused"
+    # the engine's own rule: what `omnids train --resume` would refuse
+    assert resume_changes(state["train_config"], recipe.train) == [], "cpu-v2.yaml changed since the committed state"
     run_doc = safe_load_yaml((STATE / "config.yaml").read_text())  # the model config and, under train:, the run's
     stored = config_from_dict({k: v for k, v in run_doc.items() if k != "train"}, "config.yaml")
     assert typed.to_plain(stored) == typed.to_plain(recipe.model), "the recipe's model changed since the state"
