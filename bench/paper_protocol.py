@@ -12,7 +12,7 @@ per-pixel median GT of those datasets' train split, the same map for every frame
 training data; `{family}` in DIR is replaced by the family's name, for a prior per family), `midpoint` (the constant index N/2, the network's initial estimate) or a checkpoint path;
 `@BLOCK` puts a model row into a table block (rows without a block appear in every block). The tables should
 carry the sweep and the prior rows: a model that does not beat the prior has not learnt to read its images. Rerunning resumes: finished predictions and scores are kept (delete a method's folder under
---out to redo it).
+--out to redo it); a kept prediction of a checkpoint must carry that file's current SHA-256, else the run stops.
 """
 
 from __future__ import annotations
@@ -40,6 +40,22 @@ def _pairs(values: list[str], what: str) -> list[tuple[str, str]]:
             raise SystemExit(f"--{what} {v!r}: expected NAME=VALUE")
         out.append((name, spec))
     return out
+
+
+def _check_resumed(method: str, folder: Path) -> None:
+    """A kept prediction folder of a checkpoint method must come from that checkpoint's current bytes: a path
+    such as omnids/weights/omnids-cpu.pt may hold another model than when the folder was written."""
+    if method in ("sweep", "midpoint") or method.startswith("prior:") or not (folder / "prediction.json").is_file():
+        return
+    from omnicore.files import sha256_file
+
+    kept = json.loads((folder / "prediction.json").read_text()).get("checkpoint_sha256")
+    now = sha256_file(method)
+    if kept != now:
+        raise SystemExit(
+            f"{folder}: predicted with checkpoint sha256 {kept or '(not recorded)'}, but {method} is now "
+            f"{now or '(missing)'}; delete {folder.parent} and its scores to redo it, or give the method another name"
+        )
 
 
 def _predict(method: str, data: str, out: Path, frames: str) -> None:
@@ -101,6 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         for fname, data in families:
             folder = out / "pred" / _slug(mname) / fname
             scored = out / "scores" / _slug(mname) / f"{fname}.json"
+            _check_resumed(spec.replace("{family}", fname), folder)
             if not scored.is_file():
                 if not (folder / "prediction.json").is_file():
                     print(f"predict {mname} on {fname}", flush=True)

@@ -35,6 +35,7 @@ import torch
 import yaml
 
 from omnicore import typed
+from omnicore.files import sha256_file
 from rigsim import ErpGrid, OmniMVSDataset, RigConfig
 from rigsim.dataset import DatasetError
 
@@ -624,6 +625,7 @@ def run_predict(
         record = {
             "method": "omnids",
             "checkpoint": str(ckpt_path),
+            "checkpoint_sha256": sha256_file(ckpt_path),  # which model made these, whatever the path holds later
             "provenance": model.provenance,
             "model_config": model.config,
             "iters": iters or m.update.iters,

@@ -61,3 +61,27 @@ def test_region_metric_reads_the_pooled_label(bench_script):
     }
     assert pp._region_metric(res, "thin", "thin") == (7.5, 0.1)
     assert pp._region_metric(res, "visibility", "conflict") == (None, None)
+
+
+def test_a_kept_prediction_of_another_checkpoint_stops_the_run(bench_script, tmp_path):
+    """Resuming keeps a method's predictions only if they carry its checkpoint's current SHA-256: the path
+    omnids/weights/omnids-cpu.pt held another model before a new one was shipped."""
+    import hashlib
+    import json
+
+    import pytest
+
+    pp = bench_script("paper_protocol")
+    ckpt, folder = tmp_path / "model.pt", tmp_path / "pred" / "m" / "things"
+    folder.mkdir(parents=True)
+    ckpt.write_bytes(b"model one")
+    sha = hashlib.sha256(b"model one").hexdigest()
+    (folder / "prediction.json").write_text(json.dumps({"checkpoint": str(ckpt), "checkpoint_sha256": sha}))
+    pp._check_resumed(str(ckpt), folder)  # same bytes: kept
+    pp._check_resumed("sweep", folder)  # not a checkpoint: nothing to check
+    ckpt.write_bytes(b"model two")
+    with pytest.raises(SystemExit, match=f"predicted with checkpoint sha256 {sha}"):
+        pp._check_resumed(str(ckpt), folder)
+    (folder / "prediction.json").write_text(json.dumps({"checkpoint": str(ckpt)}))
+    with pytest.raises(SystemExit, match="not recorded"):
+        pp._check_resumed(str(ckpt), folder)
