@@ -568,6 +568,7 @@ def _train(
     params, optimizer, scheduler = _optimiser(module, cfg)
     last = out / "last.pt"
     start, history, state = _start(task, cfg, out, module, optimizer, scheduler, resume, device, dinfo)
+    run_record = _with_training_data(run_record, datasets, weights, state, start)
     ema = None
     if cfg.ema_decay:
         ema = (
@@ -677,6 +678,53 @@ def _start(
         out,
     )
     return 0, [], None
+
+
+def _with_training_data(
+    run_record: dict[str, Any],
+    datasets: Sequence[OmniFrames],
+    weights: Sequence[float],
+    state: dict[str, Any] | None,
+    step: int,
+) -> dict[str, Any]:
+    """`run_record` with `training_data` (every dataset's folder and frame numbers, and the sampling weights)
+    and `data_changes`, the stored run's list carried on. A resume whose training data differ from the stored
+    run's (frames added, a dataset or a weight changed) is allowed, since the weights and schedule still fit, but
+    it is no longer the uninterrupted run's sample stream: it is logged as a warning and appended to
+    `data_changes` as {step, before, after}, so run.json and every checkpoint say from which step which data
+    were used. A stored run written before `training_data` was recorded has nothing to compare."""
+    now = {
+        "datasets": [{"root": str(Path(d.ds.root).resolve()), "frames": [int(f) for f in d.frames]} for d in datasets],
+        "weights": [float(w) for w in weights],
+    }
+    stored = state.get("record") if state else None
+    stored = stored if isinstance(stored, dict) else {}
+    changes = list(stored.get("data_changes") or [])
+    before = stored.get("training_data")
+    if before is not None and before != now:
+        log.warning(
+            "resumed at step %d with other training data than the stored run (%s): from here the samples differ "
+            "from an uninterrupted run's; recorded in run.json 'data_changes'",
+            step,
+            _data_difference(before, now),
+        )
+        changes.append({"step": step, "before": before, "after": now})
+    return {**run_record, "training_data": now, "data_changes": changes}
+
+
+def _data_difference(before: dict[str, Any], after: dict[str, Any]) -> str:
+    """One line: which datasets' frames or which weights differ between two `training_data` records."""
+
+    def frames(rec: dict[str, Any]) -> dict[str, list[int]]:
+        return {d.get("root"): d.get("frames") or [] for d in rec.get("datasets") or []}
+
+    b, a = frames(before), frames(after)
+    parts = [
+        f"{Path(r).name}: {len(b.get(r, []))} -> {len(a.get(r, []))} frames" for r in {**b, **a} if b.get(r) != a.get(r)
+    ]
+    if before.get("weights") != after.get("weights"):
+        parts.append(f"weights {before.get('weights')} -> {after.get('weights')}")
+    return "; ".join(parts) or "the dataset order"
 
 
 def _parallel(module: torch.nn.Module, device: torch.device, dinfo: DistInfo) -> torch.nn.Module:

@@ -439,3 +439,32 @@ def test_a_damaged_weight_average_in_last_pt_is_refused_naming_the_field(toy_dat
     write_checkpoint(tmp_path / "run/last.pt", state)
     with pytest.raises(CheckpointError, match="ema_info.start_step"):
         _ema_run(toy_data, tmp_path / "run", 4, 0.5, resume=True)
+
+
+def test_a_resume_with_other_training_data_is_recorded(toy_data, tmp_path, caplog):
+    """run.json and last.pt record every dataset's frames; a resume on other frames goes on (the weights and
+    schedule still fit) but warns and appends {step, before, after} to `data_changes`, which later resumes
+    carry on."""
+    import json
+
+    from omnids.engine import read_training_state
+
+    out = tmp_path / "run"
+    _run(toy_data, out, 8, stop_at_step=4)
+    rec = json.loads((out / "run.json").read_text())
+    root = str((tmp_path / "toy").resolve())
+    assert rec["training_data"] == {"datasets": [{"root": root, "frames": list(toy_data.frames)}], "weights": [1.0]}
+    assert rec["data_changes"] == []
+    fewer = OmniFrames(tmp_path / "toy", list(toy_data.frames[:-1]))
+    with caplog.at_level("WARNING", logger="omnids.train"):
+        _run(fewer, out, 8, resume=True, stop_at_step=6)
+    assert "resumed at step 4 with other training data" in caplog.text
+    assert f"toy: {len(toy_data.frames)} -> {len(fewer.frames)} frames" in caplog.text
+    changes = json.loads((out / "run.json").read_text())["data_changes"]
+    assert [c["step"] for c in changes] == [4]
+    assert changes[0]["before"] == rec["training_data"] and changes[0]["after"]["datasets"][0]["frames"] == fewer.frames
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="omnids.train"):
+        _run(fewer, out, 8, resume=True)  # the same data again: nothing new, the earlier change carried on
+    assert "other training data" not in caplog.text
+    assert read_training_state(out / "last.pt")["record"]["data_changes"] == changes
