@@ -3,7 +3,7 @@
     .venv/bin/python bench/bench_model.py --preset small --variants full distilled
     .venv/bin/python bench/bench_model.py --preset paper --device cuda --amp bf16 --out results.json
 
-    .venv/bin/python bench/bench_model.py --train-step --model shipped --baseline base=363800a \
+    .venv/bin/python bench/bench_model.py --train-step --model v1 --baseline base=363800a \
         --step-variant before=code=base --step-variant after-1t=threads=1 --step-variant after-2t=threads=2
 
 Latency: `--warmup` untimed forwards per variant (burn-in), then `--repeats` timed forwards per variant,
@@ -372,7 +372,10 @@ def markdown(results: dict[str, Any]) -> str:
 
 
 # -- training step (docs/perf/model.md, "Training step") --------------------------------------------
-SHIPPED = Path(__file__).resolve().parents[1] / "omnids" / "weights" / "omnids-cpu.pt"
+WEIGHTS = Path(__file__).resolve().parents[1] / "omnids" / "weights"
+SHIPPED = {"shipped": WEIGHTS / "omnids-cpu.pt", "v1": WEIGHTS / "omnids-cpu-v1.pt"}
+"""--model sources that are stored models: the shipped one, and version 1 (shipped until 2026-12-20, the model
+of the earlier runs of docs/perf/model.md)."""
 
 
 def import_revision(rev: str, workdir: Path):
@@ -552,13 +555,13 @@ def _model_config(package, source: str):
         return config.load_config(source)
     run = importlib.import_module(f"{package.__name__}.run")
     if source not in run.train_preset_names():
-        raise SystemExit(f"--model {source!r}: not 'shipped', a model preset nor a training recipe")
+        raise SystemExit(f"--model {source!r}: not 'shipped', 'v1', a model preset nor a training recipe")
     return run.load_run_config(source).model
 
 
 def build_train_setup(v: StepVariant, rig: str, batch: int, seed: int, explain: bool = False):
     """Model (train mode, AdamW), inputs and GT of one variant, built by the variant's own package. The
-    source 'shipped' is the shipped CPU model (its stored config and weights), else a model preset.
+    sources 'shipped' and 'v1' are stored CPU models (their config and weights, SHIPPED), else a model preset.
     `explain`: also count the graphs and graph breaks torch.compile's tracer makes of the variant's forward."""
     config, factory, losses = (
         importlib.import_module(f"{v.package.__name__}.{m}") for m in ("config", "factory", "losses")
@@ -566,9 +569,9 @@ def build_train_setup(v: StepVariant, rig: str, batch: int, seed: int, explain: 
     rig_config = rig_from_spec(rig)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
-        if v.source == "shipped":
-            ckpt = torch.load(SHIPPED, map_location="cpu", weights_only=True)
-            cfg = config.config_from_dict(ckpt["config"], str(SHIPPED))
+        if v.source in SHIPPED:
+            ckpt = torch.load(SHIPPED[v.source], map_location="cpu", weights_only=True)
+            cfg = config.config_from_dict(ckpt["config"], str(SHIPPED[v.source]))
             torch.manual_seed(seed)
             model = factory.build_model(cfg, rig_config)
             model.load_state_dict(ckpt["state_dict"])
@@ -1058,8 +1061,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--model",
         default="shipped",
-        help="--train-step: 'shipped' (the shipped CPU model's config and weights), a model preset or a "
-        "training recipe (omnids train --config NAME, e.g. cpu-v2 with --rig omnimvs-urban@0.25) [shipped]",
+        help="--train-step: 'shipped' (the shipped CPU model's config and weights; with --rig omnimvs-urban@0.25, "
+        "its training data's size), 'v1' (the version-1 model of the earlier runs of docs/perf/model.md, "
+        "on the full-size rig), a model preset or a training recipe (omnids train --config NAME, e.g. cpu-v2 "
+        "with --rig omnimvs-urban@0.25) [shipped]",
     )
     p.add_argument("--batch", type=int, default=2, help="--train-step: samples per step [2]")
     p.add_argument(

@@ -20,7 +20,7 @@ from omnids.run import load_run_config
 from omnirig.cli.omnids import main
 
 # a CNN-only tiny model for the 96x100 images of the toy dataset (no DINO stream: fast to build)
-SHIPPED = Path(__file__).resolve().parents[2] / "omnids" / "weights" / "omnids-cpu.pt"
+V1 = Path(__file__).resolve().parents[2] / "omnids" / "weights" / "omnids-cpu-v1.pt"  # shipped before the record
 TINY = ["model.input.image_scale=1.0", "model.context.use_dino=false", "model.context.deformable=false"]
 
 
@@ -206,11 +206,12 @@ def test_weights_that_overflow_every_output_are_refused(good, tmp_path, capsys):
 
 
 def test_checkpoints_without_a_recorded_hash_still_load(good, tmp_path):
-    """The shipped weights and every checkpoint written before the record existed have no `weights_sha256`."""
+    """The version-1 shipped weights and every checkpoint written before the record existed have no
+    `weights_sha256`."""
     from omnids.checkpoint import read_checkpoint
 
-    assert "weights_sha256" not in torch.load(SHIPPED, weights_only=True)
-    assert read_checkpoint(SHIPPED, ("state_dict",))["state_dict"]
+    assert "weights_sha256" not in torch.load(V1, weights_only=True)
+    assert read_checkpoint(V1, ("state_dict",))["state_dict"]
     _, path, ckpt = good
     assert ckpt["weights_sha256"]["state_dict"]  # new checkpoints carry it
     legacy = tmp_path / "legacy.pt"

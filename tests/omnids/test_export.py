@@ -130,19 +130,19 @@ def test_export_matches_pytorch_on_a_rendered_frame(encoder, overrides, rendered
 @pytest.mark.timeout(1200)
 def test_the_shipped_model_matches_pytorch_on_the_sunny_frame(reference_dir, tmp_path):
     """The shipped (trained, full-network) CPU model on the real Sunny frame, through the CLI: exported at the
-    input size `omnids predict --checkpoint` feeds by default (the 96 x 100 it was trained at, not its stored
-    1/2 image scale of the 768 x 800 images), `omnids predict --onnx` writes the predictions `omnids predict
-    --checkpoint` writes with no size given. Until the ERP projector
+    input size `omnids predict --checkpoint` feeds by default (the 192 x 200 its training record names, not its
+    stored image scale 1 of the 768 x 800 images), `omnids predict --onnx` writes the predictions `omnids
+    predict --checkpoint` writes with no size given. Until the ERP projector
     kept index 0's inverse depth as a tensor, onnxruntime computed it as 0 (points at infinity, NaN pixels, views
     dropped from the context) where the estimate went below 0: 1,538 of 6,400 pixels off by up to 1.73."""
     if default_checkpoint() is None:
         pytest.skip("the shipped model omnids/weights/omnids-cpu.pt is not in this checkout")
     sunny = reference_dir / "sunny_single"
     summary = export_onnx(default_checkpoint(), OmniMVSDataset.open(sunny).config, tmp_path / "cpu.onnx")
-    assert "96 x 100 px" in summary.description and summary.parity_max_abs_index <= PARITY_TOLERANCE_INDEX
-    assert str(summary.input_size) == "96x100" and "training input size" in summary.input_size_from
+    assert "192 x 200 px" in summary.description and summary.parity_max_abs_index <= PARITY_TOLERANCE_INDEX
+    assert str(summary.input_size) == "192x200" and "training input size" in summary.input_size_from
     worst, count = parity_index_units(default_checkpoint(), tmp_path / "cpu.onnx", sunny)
-    assert count == 40 * 160 and worst <= PARITY_TOLERANCE_INDEX, worst
+    assert count == 80 * 320 and worst <= PARITY_TOLERANCE_INDEX, worst
 
     for name, extra in (
         ("onnx", ["--onnx", tmp_path / "cpu.onnx"]),

@@ -79,21 +79,25 @@ def test_without_a_record_the_relative_scale_applies_or_the_error_names_checkpoi
     assert resolve_model_input(path, _ckpt(), 0.125, SMALL, InputSize(96, 100)).image_scale == 1.0
 
 
-@pytest.mark.slow  # two predictions of the shipped model (about 35 s on the shared machine)
+@pytest.mark.slow  # two predictions of the shipped model (about 30 s on the shared machine)
 def test_shipped_model_runs_at_its_training_size_on_eighth_scale_data(toy, tmp_path, caplog):
     shipped = run.default_checkpoint()
     if shipped is None:
         pytest.skip("the shipped model omnids/weights/omnids-cpu.pt is not in this checkout")
     found, source = training_input(shipped, torch.load(shipped, weights_only=True))
-    assert found["image_size"] == InputSize(96, 100) and "omnids-cpu.record.json" in source
+    assert found["image_size"] == InputSize(192, 200) and "training record" in source
+    # the version-1 model predates the record: its sidecar omnids-cpu-v1.record.json says 96x100
+    v1 = shipped.with_name("omnids-cpu-v1.pt")
+    found, source = training_input(v1, torch.load(v1, weights_only=True))
+    assert found["image_size"] == InputSize(96, 100) and "omnids-cpu-v1.record.json" in source
     run._SHIPPED_ANNOUNCED.clear()
     with caplog.at_level("INFO", logger="omnids"):
         for k in (1, 2):
             run.run_predict(str(toy), str(tmp_path / f"p{k}"), frames="2", progress=False)
     doc = json.loads((tmp_path / "p1" / "prediction.json").read_text())
-    assert doc["input_size_px"] == [96, 100] and "training input size" in doc["input_size_from"]
+    assert doc["input_size_px"] == [192, 200] and "training input size" in doc["input_size_from"]
     assert caplog.text.count("using the shipped CPU-trained model") == 1  # once per run, not once per call
-    assert "network input: 96x100 px per camera" in caplog.text
+    assert "network input: 192x200 px per camera" in caplog.text
 
 
 @pytest.mark.slow  # a 1-step training run and a prediction (about 40 s on the shared machine)
