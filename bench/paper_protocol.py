@@ -12,7 +12,8 @@ per-pixel median GT of those datasets' train split, the same map for every frame
 training data; `{family}` in DIR is replaced by the family's name, for a prior per family), `midpoint` (the constant index N/2, the network's initial estimate) or a checkpoint path;
 `@BLOCK` puts a model row into a table block (rows without a block appear in every block). The tables should
 carry the sweep and the prior rows: a model that does not beat the prior has not learnt to read its images. Rerunning resumes: finished predictions and scores are kept (delete a method's folder under
---out to redo it); a kept prediction of a checkpoint must carry that file's current SHA-256, else the run stops.
+--out to redo it); a kept prediction of a checkpoint must carry that file's current SHA-256, and a prior's the
+training frames its folders have now, else the run stops.
 """
 
 from __future__ import annotations
@@ -43,13 +44,29 @@ def _pairs(values: list[str], what: str) -> list[tuple[str, str]]:
 
 
 def _check_resumed(method: str, folder: Path) -> None:
-    """A kept prediction folder of a checkpoint method must come from that checkpoint's current bytes: a path
-    such as omnids/weights/omnids-cpu.pt may hold another model than when the folder was written."""
-    if method in ("sweep", "midpoint") or method.startswith("prior:") or not (folder / "prediction.json").is_file():
+    """A kept prediction folder must come from what the method names now: a checkpoint path such as
+    omnids/weights/omnids-cpu.pt may hold another model than when the folder was written (its SHA-256 is
+    compared), and a prior's training folders may have gained frames (their train splits are compared)."""
+    if method in ("sweep", "midpoint") or not (folder / "prediction.json").is_file():
+        return
+    doc = json.loads((folder / "prediction.json").read_text())
+    if method.startswith("prior:"):
+        from rigsim import OmniMVSDataset
+
+        dirs = [d.strip() for d in method[len("prior:") :].split(",") if d.strip()]
+        now = [[str(Path(d).resolve()), OmniMVSDataset.open(d).frames("train")] for d in dirs]
+        kept = [[t.get("root"), t.get("frames")] for t in (doc.get("prior") or {}).get("train") or []]
+        if kept != now:
+            raise SystemExit(
+                f"{folder}: the prior was the median of the training frames "
+                f"{[(Path(r).name, len(f or [])) for r, f in kept]}, but {method} now has "
+                f"{[(Path(r).name, len(f)) for r, f in now]}; delete {folder.parent} and its scores to redo it, "
+                "or give the method another name"
+            )
         return
     from omnicore.files import sha256_file
 
-    kept = json.loads((folder / "prediction.json").read_text()).get("checkpoint_sha256")
+    kept = doc.get("checkpoint_sha256")
     now = sha256_file(method)
     if kept != now:
         raise SystemExit(

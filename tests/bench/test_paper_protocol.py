@@ -85,3 +85,20 @@ def test_a_kept_prediction_of_another_checkpoint_stops_the_run(bench_script, tmp
     (folder / "prediction.json").write_text(json.dumps({"checkpoint": str(ckpt)}))
     with pytest.raises(SystemExit, match="not recorded"):
         pp._check_resumed(str(ckpt), folder)
+
+
+def test_a_kept_prior_of_other_training_frames_stops_the_run(bench_script, tmp_path):
+    """A prior folder is kept only while its training folders' train splits are the frames it was the median of:
+    rendering more training frames into them makes it stale."""
+    import pytest
+    from _training_support import make_toy_dataset
+
+    pp = bench_script("paper_protocol")
+    make_toy_dataset(tmp_path / "train", frames=(1, 2, 3))
+    make_toy_dataset(tmp_path / "test", frames=(7, 8))
+    spec, folder = f"prior:{tmp_path / 'train'}", tmp_path / "pred" / "prior" / "toy"
+    pp._predict(spec, str(tmp_path / "test"), folder, "test")
+    pp._check_resumed(spec, folder)  # the same train split: kept
+    make_toy_dataset(tmp_path / "train", frames=(1, 2, 3, 4))  # one more training frame
+    with pytest.raises(SystemExit, match=r"median of the training frames \[\('train', 2\)\].*\[\('train', 3\)\]"):
+        pp._check_resumed(spec, folder)
