@@ -257,10 +257,16 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             paths[f"{variant} (predict path)"] = True
     # Burn-in, then the variants' timed forwards interleaved (full, distilled, full, ...) so that a shared
     # machine's load drifts affect both alike.
+    # On CPU every timed forward is paired with a matmul probe just before it: a shared machine's speed drifts
+    # over a run of minutes (run 15 of docs/perf/model.md: the rate halved between the probes before and
+    # after), and a forward compared with the rate of its own moment is not moved by that drift.
     timings: dict[str, list[tuple[float, float]]] = {v: [] for v in setups}
+    probes: dict[str, list[tuple[float, float]]] = {v: [] for v in setups}
     steps = [(v, i) for i in range(args.warmup + args.repeats) for v in setups]
     for variant, i in tqdm(steps, desc=f"{args.preset} forwards", leave=False):
         model, images, masks, iters = setups[variant]
+        if i >= args.warmup and device.type == "cpu":
+            probes[variant].append(matmul_rates(torch.get_num_threads()))
         t = time_forward(model, images, masks, iters, args.amp, device, paths[variant])
         if i >= args.warmup:
             timings[variant].append(t)
@@ -283,6 +289,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             # the rate the forward reaches, against the fp32 matrix-product rate measured in this run
             entry["achieved_gflops"] = entry["flops"]["total"] / 1e9 / (statistics.median(wall) / 1e3)
             entry["achieved_gflops_cpu"] = entry["flops"]["total"] / 1e9 / (statistics.median(cpu) / 1e3)
+            if probes[variant]:
+                entry["fraction_of_paired_matmul_rate"] = paired_fractions(
+                    entry["flops"]["total"], timings[variant], probes[variant]
+                )
         if device.type == "cuda":
             torch.cuda.reset_peak_memory_stats(device)
             with torch.no_grad(), _autocast(device, args.amp):
@@ -336,6 +346,13 @@ def markdown(results: dict[str, Any]) -> str:
                 f"{e['achieved_gflops_cpu']:.1f} of {results['matmul_gflops_cpu']:.0f} GFLOP/s = "
                 f"{100 * e['fraction_of_matmul_rate_cpu']:.1f} %; before the forwards the matmul ran at "
                 f"{results['matmul_before']['wall_gflops']:.0f} GFLOP/s)"
+            )
+        if "fraction_of_paired_matmul_rate" in e:
+            pw, pc = e["fraction_of_paired_matmul_rate"]["wall"], e["fraction_of_paired_matmul_rate"]["cpu"]
+            rate += (
+                f"; paired with a matmul probe just before each forward: {100 * pw['median']:.1f} % median by wall "
+                f"time (min {100 * pw['min']:.1f}, max {100 * pw['max']:.1f}), {100 * pc['median']:.1f} % by CPU "
+                f"time (min {100 * pc['min']:.1f}, max {100 * pc['max']:.1f})"
             )
         lines.append(
             f"**{variant}**: images {e['image_hw']}, ERP {e['output_erp']}, {e['iters']} iterations, "
@@ -633,6 +650,20 @@ def matmul_rates(threads: int, n: int = 2048, repeats: int = 3) -> tuple[float, 
         torch.mm(a, b)
         wall, cpu = min(wall, time.perf_counter() - t0), min(cpu, time.process_time() - c0)
     return 2 * n**3 / wall / 1e9, 2 * n**3 / max(cpu, 1e-9) / 1e9
+
+
+def paired_fractions(
+    flops: float, timings_ms: list[tuple[float, float]], probes_gflops: list[tuple[float, float]]
+) -> dict[str, dict[str, float]]:
+    """Each timed forward's rate (flops / its wall or CPU milliseconds) as a fraction of the matmul rate probed
+    just before it (wall, CPU GFLOP/s), summarised as median / min / max by wall and by CPU time."""
+
+    def summary(fracs: list[float]) -> dict[str, float]:
+        return {"median": statistics.median(fracs), "min": min(fracs), "max": max(fracs), "n": len(fracs)}
+
+    wall = [flops / 1e9 / (t[0] / 1e3) / r[0] for t, r in zip(timings_ms, probes_gflops)]
+    cpu = [flops / 1e9 / (t[1] / 1e3) / r[1] for t, r in zip(timings_ms, probes_gflops)]
+    return {"wall": summary(wall), "cpu": summary(cpu), "probes_gflops": [list(r) for r in probes_gflops]}
 
 
 def matmul_gflops(threads: int, n: int = 2048, repeats: int = 3) -> float:
