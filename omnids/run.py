@@ -213,13 +213,17 @@ def _frames_for(
     augment: bool | PhotometricAugment,
     seed: int,
     require_gt: bool = True,
+    option: str = "--split",
 ) -> OmniFrames:
+    """The frames of split `split` of `root` as the model reads them; a frame without its camera images (a
+    failed render, say) is refused here, naming `option`, before a run starts rather than when it is drawn."""
     m = model_cfg.model
     if not isinstance(augment, PhotometricAugment):
         augment = PhotometricAugment(enabled=augment)
+    frames = check_frames(OmniMVSDataset.open(root), split, option=option)
     return OmniFrames(
         root,
-        split,
+        frames,
         erp=ErpGrid.parse(m.erp.grid),
         use_rgb=m.input.use_rgb,
         augment=augment,
@@ -236,7 +240,7 @@ def make_validator(model_cfg: OmniDSConfig, root: str, split: str, iters: int | 
 
     from .predict import model_predictor
 
-    data = _frames_for(model_cfg, root, split, augment=False, seed=0)
+    data = _frames_for(model_cfg, root, split, augment=False, seed=0, option="--val-split")
     if max_frames:
         data.frames = data.frames[:max_frames]
 
@@ -477,10 +481,12 @@ _SHIPPED_ANNOUNCED: set[str] = set()
 robustness cell or demo scene)."""
 
 
-def check_frames(ds: OmniMVSDataset, selection: str | Sequence[int] | None, need_images: bool = True) -> list[int]:
-    """The selected frames, refused (DatasetError, one line listing the frames and splits the dataset has) when
-    there are none or, if `need_images` (every method but the blind prior, which never opens an image), when any
-    lacks a camera image: checked before anything is written."""
+def check_frames(
+    ds: OmniMVSDataset, selection: str | Sequence[int] | None, need_images: bool = True, option: str = "--frames"
+) -> list[int]:
+    """The selected frames, refused (DatasetError, one line naming `option`, listing the frames and splits the
+    dataset has) when there are none or, if `need_images` (every method but the blind prior, which never opens
+    an image), when any lacks a camera image: checked before anything is written."""
     from rigsim.dataset import _ranges
 
     frames = list(selection) if isinstance(selection, list | tuple) else ds.frames(selection)
@@ -491,9 +497,11 @@ def check_frames(ds: OmniMVSDataset, selection: str | Sequence[int] | None, need
         have = [f for f in known if ds.image_path(0, f).is_file()]
         shown = ",".join(_ranges(have)[:8]) or "none"
         splits = "; ".join(f"{name} {','.join(_ranges(v)[:4])}" for name, v in ds.splits().items())
-        what = f"{len(missing)} of {len(frames)} selected frames have no camera images" if frames else "no frames"
+        what = "no frames"
+        if frames:
+            what = f"{len(missing)} of {len(frames)} selected frames have no camera images ({','.join(_ranges(missing)[:5])})"
         raise DatasetError(
-            f"{ds.root}: --frames {selection if isinstance(selection, str) else ','.join(_ranges(frames))}: {what}; "
+            f"{ds.root}: {option} {selection if isinstance(selection, str) else ','.join(_ranges(frames))}: {what}; "
             f"the dataset has images for frames {shown} (splits: {splits})"
         )
     return frames

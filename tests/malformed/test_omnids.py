@@ -274,6 +274,17 @@ def test_train_refuses_bad_overrides(override, names, good, tmp_path, user_error
     user_error(main, ["train", "--config", "tiny", "--data", root, "--out", tmp_path / "run", override], names=names)
 
 
+def test_train_refuses_a_training_frame_without_images_before_it_starts(tmp_path, user_error):
+    """A frame of the training split whose images are missing (a render that failed for it) is named at the
+    start, not when a step draws it hours later; nothing is written."""
+    make_toy_dataset(tmp_path / "toy", frames=(1, 2, 3, 4))
+    for k in range(1, 5):
+        (tmp_path / "toy" / f"cam{k}" / "00002.png").unlink()
+    argv = ["train", "--config", "tiny", "--data", tmp_path / "toy", "--out", tmp_path / "run", *TINY]
+    user_error(main, argv, names=("toy", "--split train", "1 of 3 selected frames have no camera images (2)"))
+    assert not (tmp_path / "run").exists()
+
+
 @pytest.mark.parametrize(
     "text, names",
     [
