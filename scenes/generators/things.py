@@ -263,10 +263,11 @@ def generate_things(p: ThingsParams, rng: np.random.Generator) -> Scene:
     b = SceneBuilder("things", look, p.texture_res, p.textureless_fraction)
     enclosure = _draw_enclosure(p, rng)
     keep_out = p.rig_radius_m + p.clearance_m + 0.02
+    scene_bounds = _scene_bounds(enclosure)
     n = int(rng.integers(p.n_objects_min, p.n_objects_max + 1))
     for i in range(n):
         drawn = _draw_object(p, enclosure, keep_out, rng)
-        if drawn is None:
+        if drawn is None or not _inside(drawn[1], drawn[4], scene_bounds):
             continue
         kind, mesh, mapping, smooth, to_world, tags = drawn
         _add_object(b, p, f"{kind}_{i}", kind, mesh, mapping, smooth, to_world, tags)
@@ -282,7 +283,7 @@ def generate_things(p: ThingsParams, rng: np.random.Generator) -> Scene:
     )
     _add_lights(b, enclosure, look, rng)
     return b.build(
-        bounds_around([enc], 1.0),
+        bounds_around([enc], SCENE_MARGIN_M),
         1.0,
         {
             "rig_radius_m": p.rig_radius_m,
@@ -291,6 +292,27 @@ def generate_things(p: ThingsParams, rng: np.random.Generator) -> Scene:
             "enclosure_half_m": [float(x) for x in enclosure.half_m],
         },
     )
+
+
+SCENE_MARGIN_M = 1.0
+"""The scene bounds are the enclosure's world box grown by this much."""
+
+
+def _scene_bounds(enclosure: _Enclosure) -> np.ndarray:
+    """(2, 3) world bounds of the scene: the enclosure's box grown by SCENE_MARGIN_M (bounds_around)."""
+    v = np.asarray(g.transformed(enclosure.mesh(), enclosure.to_world()).vertices)
+    return np.stack([v.min(axis=0) - SCENE_MARGIN_M, v.max(axis=0) + SCENE_MARGIN_M])
+
+
+def _inside(mesh, to_world: np.ndarray, bounds: np.ndarray) -> bool:
+    """Whether an object stays inside the scene bounds. An object is placed by its bounding sphere along one
+    direction, and where that direction meets a wall obliquely the sphere can cross the wall beside it: the
+    part beyond the wall is hidden from the rig (the enclosure is closed), but one reaching past the margin
+    would make the scene invalid, so such an object is left out. No random number is drawn here, so every
+    scene that was valid before keeps its bytes."""
+    v = np.asarray(mesh.vertices) @ to_world[:3, :3].T + to_world[:3, 3]
+    tol = 1e-6  # the test of scenes.validate, so that exactly the objects it would refuse are left out
+    return not (np.any(v.min(axis=0) < bounds[0] - tol) or np.any(v.max(axis=0) > bounds[1] + tol))
 
 
 def _add_object(b: SceneBuilder, p: ThingsParams, name, kind, mesh, mapping, smooth, to_world, tags) -> None:

@@ -394,3 +394,23 @@ def test_analytic_exact_distances():
     assert np.allclose(wa.vertices[:, 2], 2.5) and np.allclose(wa.face_normals, [0, 0, -1])
     sp = scenes.build_scene("analytic", {"shape": "spheres"}, 0).object("object_sphere")
     assert np.allclose(np.linalg.norm(sp.world_vertices() - [0, 0, 3], axis=1), 1.0)
+
+
+def test_things_leaves_out_only_the_objects_that_would_leave_the_scene(monkeypatch):
+    """Frame 19 of `rigsim render --seed 2` (its scene stream: the first child of SeedSequence([2, 19])) drew
+    a cone whose bounding sphere, placed along a direction that meets the floor obliquely, reached 1.8 m past
+    the wall: the scene was invalid and the frame failed. Such an object is left out now, without a random
+    draw, so a scene that was valid keeps its bytes (checked against the generator without the rule)."""
+    from scenes.generators import things
+
+    def frame_19():
+        return np.random.default_rng(np.random.SeedSequence([2, 19]).spawn(2)[0])
+
+    s = scenes.build_scene("things", {"rig_radius_m": 0.6}, frame_19())  # validated
+    assert "cone_36" not in {o.name for o in s.objects} and len(s.objects) > 60
+    kept = {seed: built("things", seed).content_hash() for seed in seeds_for("things")}
+    monkeypatch.setattr(things, "_inside", lambda mesh, to_world, bounds: True)
+    with pytest.raises(scenes.SceneError, match="cone_36.*leave the scene bounds"):
+        scenes.build_scene("things", {"rig_radius_m": 0.6}, frame_19())
+    for seed, h in kept.items():
+        assert scenes.build_scene("things", None, np.random.default_rng(seed)).content_hash() == h
