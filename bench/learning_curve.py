@@ -1,6 +1,8 @@
 """Learning curve of a training run on every family: the run's snapshots (`train.snapshot_every`), its start
 (--init) and its final model, each scored on the held-out split of every family (legacy protocol), with
-the sweep's (dotted) and the blind prior's (dashed) scores as lines per family when their protocol scores exist. Used for docs/results.md.
+the sweep's (dotted) and the blind prior's (dashed) scores as lines per family when their protocol scores exist,
+and a vertical line where the run went on with other training data (run.json `data_changes`). Used for
+docs/results.md.
 
     python bench/learning_curve.py --run runs/r16/mix --every 300 --family things=runs/r16/things ... \\
         --sweep-scores runs/r16/protocol/scores/sweep --prior-scores runs/r16/protocol/scores/blind_prior --out runs/r16/curve --png docs/img/results_learning_curve.png
@@ -12,6 +14,11 @@ import argparse
 import json
 import re
 from pathlib import Path
+
+
+def data_change_steps(record: dict) -> list[int]:
+    """The steps at which a resumed run went on with other training data (run.json `data_changes`)."""
+    return [int(c["step"]) for c in record.get("data_changes") or [] if isinstance(c, dict) and "step" in c]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,8 +90,13 @@ def main(argv: list[str] | None = None) -> int:
             baseline = Path(folder or "") / f"{name}.json"
             if folder and baseline.is_file():
                 ax.axhline(json.loads(baseline.read_text())["summary"]["legacy"]["MAE"], color=f"C{i}", ls=style, lw=1)
+    steps = [s for pts in curve.values() for s, _ in pts]
+    for k, step in enumerate(data_change_steps(record)):
+        if steps and min(steps) <= step <= max(steps):
+            ax.axvline(step, color="0.4", lw=1, ls="-.", label="training frames changed" if k == 0 else None)
     batch = record["train_config"]["batch_size"]
-    ax.set_xlabel(f"training step of the run, batch {batch} (0 = its --init model)")
+    init = " (0 = its --init model)" if record.get("init") else ""
+    ax.set_xlabel(f"training step of the run, batch {batch}{init}")
     ax.set_ylabel("held-out MAE (% of N, legacy)")
     what = f"{run.name}, {args.snapshots}" if ema else run.name
     ax.set_title(f"{what}: held-out MAE per family (dotted: the sweep, dashed: the blind prior)", fontsize=10)

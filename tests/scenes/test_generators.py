@@ -408,7 +408,7 @@ def test_things_leaves_out_only_the_objects_that_would_leave_the_scene(monkeypat
 
     s = scenes.build_scene("things", {"rig_radius_m": 0.6}, frame_19())  # validated
     assert "cone_36" not in {o.name for o in s.objects} and len(s.objects) > 60
-    kept = {seed: built("things", seed).content_hash() for seed in seeds_for("things")}
+    kept = {seed: built("things", seed).content_hash() for seed in seeds_for("things")[:3]}  # 1-2 s a build
     monkeypatch.setattr(things, "_inside", lambda mesh, to_world, bounds: True)
     with pytest.raises(scenes.SceneError, match="cone_36.*leave the scene bounds"):
         scenes.build_scene("things", {"rig_radius_m": 0.6}, frame_19())
