@@ -654,7 +654,7 @@ def matmul_rates(threads: int, n: int = 2048, repeats: int = 3) -> tuple[float, 
 
 def paired_fractions(
     flops: float, timings_ms: list[tuple[float, float]], probes_gflops: list[tuple[float, float]]
-) -> dict[str, dict[str, float]]:
+) -> dict[str, Any]:
     """Each timed forward's rate (flops / its wall or CPU milliseconds) as a fraction of the matmul rate probed
     just before it (wall, CPU GFLOP/s), summarised as median / min / max by wall and by CPU time."""
 

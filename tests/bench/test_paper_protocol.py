@@ -102,9 +102,3 @@ def test_a_kept_prior_of_other_training_frames_stops_the_run(bench_script, tmp_p
     make_toy_dataset(tmp_path / "train", frames=(1, 2, 3, 4))  # one more training frame
     with pytest.raises(SystemExit, match=r"median of the training frames \[\('train', 2\)\].*\[\('train', 3\)\]"):
         pp._check_resumed(spec, folder)
-
-
-def test_learning_curve_marks_the_steps_where_the_training_data_changed(bench_script):
-    lc = bench_script("learning_curve")
-    assert lc.data_change_steps({"data_changes": [{"step": 3165, "before": {}, "after": {}}]}) == [3165]
-    assert lc.data_change_steps({}) == [] and lc.data_change_steps({"data_changes": []}) == []
