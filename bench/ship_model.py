@@ -19,7 +19,6 @@ import csv
 import hashlib
 import json
 import re
-import shutil
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -133,14 +132,16 @@ def main(argv: list[str] | None = None) -> int:
         "shipped_row": args.method,
         "evidence_command": "python bench/paper_protocol.py ... (docs/results.md)",
     }
-    for src, dst, rewritten in moves:
+    from omnicore.files import atomic_write_bytes
+
+    for src, dst, rewritten in moves:  # renames, and the kept record rewritten whole, then its old name removed
         if rewritten is None:
-            shutil.move(src, dst)
+            src.rename(dst)
         else:
-            dst.write_text(json.dumps(rewritten, indent=2) + "\n")
+            atomic_write_bytes(dst, (json.dumps(rewritten, indent=2) + "\n").encode())
             src.unlink()
-    shutil.copyfile(ckpt, target)
-    (weights / f"{SHIPPED}.record.json").write_text(json.dumps(doc, indent=2) + "\n")
+    atomic_write_bytes(target, ckpt.read_bytes())
+    atomic_write_bytes(weights / f"{SHIPPED}.record.json", (json.dumps(doc, indent=2) + "\n").encode())
     print(f"{target} {doc['sha256']}")
     return 0
 
