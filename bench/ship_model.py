@@ -21,6 +21,8 @@ import json
 import re
 from pathlib import Path
 
+from omnicore.files import atomic_write_bytes
+
 REPO = Path(__file__).resolve().parents[1]
 WEIGHTS = REPO / "omnids" / "weights"
 SHIPPED = "omnids-cpu"
@@ -132,8 +134,6 @@ def main(argv: list[str] | None = None) -> int:
         "shipped_row": args.method,
         "evidence_command": "python bench/paper_protocol.py ... (docs/results.md)",
     }
-    from omnicore.files import atomic_write_bytes
-
     for src, dst, rewritten in moves:  # renames, and the kept record rewritten whole, then its old name removed
         if rewritten is None:
             src.rename(dst)
