@@ -23,9 +23,11 @@ render() {  # split name seed frames test-frames scene [params...]
     if [ -n "$ONLY" ] && [[ " $ONLY " != *" $name "* ]]; then return 0; fi
     local params=()
     for kv in "$@"; do params+=(--param "$kv"); done
+    # a family with failed frames does not stop the others; the script names them and fails at the end
     nice -n 10 "$RIGSIM" render --scene "$scene" "${params[@]}" --frames "$frames" --test-frames "$test" \
-        --seed "$seed" --out "$ROOT/$split/$name" "${common[@]}"
+        --seed "$seed" --out "$ROOT/$split/$name" "${common[@]}" || failed+=("$ROOT/$split/$name")
 }
+failed=()
 families() {  # split seed frames test-frames [frames test-frames of the families other than things]
     local other=${5:-$3} other_test=${6:-$4}
     render "$1" things "$2" "$3" "$4" things
@@ -40,3 +42,7 @@ case ${1:-} in
   train) families train 2 1-60 12,60 1-30 6,30 ;;
   *) echo "usage: bash bench/results_data.sh test|train" >&2; exit 2 ;;
 esac
+if [ ${#failed[@]} -gt 0 ]; then
+    echo "frames failed in: ${failed[*]} (rigsim render named them above; rerun this command to retry them)" >&2
+    exit 1
+fi
