@@ -104,6 +104,17 @@ def winding_number(vertices: np.ndarray, faces: np.ndarray, point: np.ndarray) -
     return float(np.sum(2.0 * np.arctan2(num, den)) / (4 * np.pi))
 
 
+BOUNDS_TOL_M = 1e-6
+"""How far geometry may reach past the scene bounds (float rounding) and still count as inside."""
+
+
+def leaves_bounds(world_vertices: np.ndarray, bounds: np.ndarray) -> bool:
+    """Whether any of the (V, 3) world vertices lies outside the (2, 3) scene bounds (by more than
+    BOUNDS_TOL_M): the test `find_problems` applies to every object."""
+    lo, hi = world_vertices.min(axis=0), world_vertices.max(axis=0)
+    return bool(np.any(lo < bounds[0] - BOUNDS_TOL_M) or np.any(hi > bounds[1] + BOUNDS_TOL_M))
+
+
 def _fmt(p: np.ndarray) -> str:
     return "(" + ", ".join(f"{x:.3g}" for x in p) + ")"
 
@@ -223,8 +234,7 @@ def find_problems(
         who = f"object {o.name!r} (instance {o.instance_id})"
         wv = o.world_vertices()
         lo, hi = wv.min(axis=0), wv.max(axis=0)
-        tol = 1e-6
-        if np.any(lo < b[0] - tol) or np.any(hi > b[1] + tol):
+        if leaves_bounds(wv, b):
             probs.append(
                 f"{who}: world bounds {_fmt(lo)}..{_fmt(hi)} leave the scene bounds {_fmt(b[0])}..{_fmt(b[1])}"
             )

@@ -31,7 +31,8 @@ import numpy as np
 from .. import geometry as g
 from ..model import PointLight, Scene, SceneError
 from ..registry import GeneratorParams, param, register_generator
-from ._common import SceneBuilder, bounds_around, loguniform
+from ..validate import leaves_bounds
+from ._common import SceneBuilder, loguniform
 
 SHAPES = ("box", "sphere", "cylinder", "capsule", "cone", "torus", "hull", "extrusion")
 ENCLOSURES = ("box", "ellipsoid", "cylinder")
@@ -272,7 +273,7 @@ def generate_things(p: ThingsParams, rng: np.random.Generator) -> Scene:
         kind, mesh, mapping, smooth, to_world, tags = drawn
         _add_object(b, p, f"{kind}_{i}", kind, mesh, mapping, smooth, to_world, tags)
     enc_mat = b.material("enclosure", textured=True, res=min(2 * p.texture_res, 1024))
-    enc = b.add(
+    b.add(
         "enclosure",
         enclosure.mesh(),
         enc_mat,
@@ -283,7 +284,7 @@ def generate_things(p: ThingsParams, rng: np.random.Generator) -> Scene:
     )
     _add_lights(b, enclosure, look, rng)
     return b.build(
-        bounds_around([enc], SCENE_MARGIN_M),
+        scene_bounds,  # bounds_around([enc], SCENE_MARGIN_M), to the bit
         1.0,
         {
             "rig_radius_m": p.rig_radius_m,
@@ -299,7 +300,8 @@ SCENE_MARGIN_M = 1.0
 
 
 def _scene_bounds(enclosure: _Enclosure) -> np.ndarray:
-    """(2, 3) world bounds of the scene: the enclosure's box grown by SCENE_MARGIN_M (bounds_around)."""
+    """(2, 3) world bounds of the scene: the enclosure's world box grown by SCENE_MARGIN_M, known before any
+    object is drawn (the scene is built with them)."""
     v = np.asarray(g.transformed(enclosure.mesh(), enclosure.to_world()).vertices)
     return np.stack([v.min(axis=0) - SCENE_MARGIN_M, v.max(axis=0) + SCENE_MARGIN_M])
 
@@ -308,11 +310,9 @@ def _inside(mesh, to_world: np.ndarray, bounds: np.ndarray) -> bool:
     """Whether an object stays inside the scene bounds. An object is placed by its bounding sphere along one
     direction, and where that direction meets a wall obliquely the sphere can cross the wall beside it: the
     part beyond the wall is hidden from the rig (the enclosure is closed), but one reaching past the margin
-    would make the scene invalid, so such an object is left out. No random number is drawn here, so every
-    scene that was valid before keeps its bytes."""
-    v = np.asarray(mesh.vertices) @ to_world[:3, :3].T + to_world[:3, 3]
-    tol = 1e-6  # the test of scenes.validate, so that exactly the objects it would refuse are left out
-    return not (np.any(v.min(axis=0) < bounds[0] - tol) or np.any(v.max(axis=0) > bounds[1] + tol))
+    would make the scene invalid (the validator's own test, `leaves_bounds`), so such an object is left out.
+    No random number is drawn here, so every scene that was valid before keeps its bytes."""
+    return not leaves_bounds(np.asarray(g.transformed(mesh, to_world).vertices), bounds)
 
 
 def _add_object(b: SceneBuilder, p: ThingsParams, name, kind, mesh, mapping, smooth, to_world, tags) -> None:
