@@ -45,23 +45,23 @@ def _pairs(values: list[str], what: str) -> list[tuple[str, str]]:
 
 def _check_resumed(method: str, folder: Path) -> None:
     """A kept prediction folder must come from what the method names now: a checkpoint path such as
-    omnids/weights/omnids-cpu.pt may hold another model than when the folder was written (its SHA-256 is
-    compared), and a prior's training folders may have gained frames (their train splits are compared)."""
+        omnids/weights/omnids-cpu.pt may hold another model than when the folder was written (its SHA-256 is
+        compared), and a prior's training folders may have gained frames or other GT (the prior's content key, which
+    omnids.prior caches by, is compared)."""
     if method in ("sweep", "midpoint") or not (folder / "prediction.json").is_file():
         return
     doc = json.loads((folder / "prediction.json").read_text())
     if method.startswith("prior:"):
-        from rigsim import OmniMVSDataset
+        from omnids.prior import prior_fingerprint
 
         dirs = [d.strip() for d in method[len("prior:") :].split(",") if d.strip()]
-        now = [[str(Path(d).resolve()), OmniMVSDataset.open(d).frames("train")] for d in dirs]
-        kept = [[t.get("root"), t.get("frames")] for t in (doc.get("prior") or {}).get("train") or []]
+        kept, now = (doc.get("prior") or {}).get("key"), prior_fingerprint(dirs)  # the key build_prior caches by
         if kept != now:
+            frames = [(t.get("root"), len(t.get("frames") or [])) for t in (doc.get("prior") or {}).get("train") or []]
             raise SystemExit(
-                f"{folder}: the prior was the median of the training frames "
-                f"{[(Path(r).name, len(f or [])) for r, f in kept]}, but {method} now has "
-                f"{[(Path(r).name, len(f)) for r, f in now]}; delete {folder.parent} and its scores to redo it, "
-                "or give the method another name"
+                f"{folder}: the prior was the median of other training data (key {kept}, training frames "
+                f"{[(Path(r or '').name, n) for r, n in frames]}) than {method} holds now (key {now}); "
+                f"delete {folder.parent} and its scores to redo it, or give the method another name"
             )
         return
     from omnicore.files import sha256_file

@@ -100,5 +100,7 @@ def test_a_kept_prior_of_other_training_frames_stops_the_run(bench_script, tmp_p
     pp._predict(spec, str(tmp_path / "test"), folder, "test")
     pp._check_resumed(spec, folder)  # the same train split: kept
     make_toy_dataset(tmp_path / "train", frames=(1, 2, 3, 4))  # one more training frame
-    with pytest.raises(SystemExit, match=r"median of the training frames \[\('train', 2\)\].*\[\('train', 3\)\]"):
+    with pytest.raises(
+        SystemExit, match=r"median of other training data \(key \w+, training frames \[\('train', 2\)\]\)"
+    ):
         pp._check_resumed(spec, folder)
