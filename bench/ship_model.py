@@ -58,21 +58,21 @@ def _checkpoint_step(path: Path) -> int | None:
     return int(m.group(1)) if m else None
 
 
-def _keep(weights: Path, name: str) -> list[tuple[Path, Path, dict | None]]:
-    """The moves that keep the shipped model as omnids-cpu-NAME (checked, not done yet)."""
+def _keep(weights: Path, name: str) -> tuple[Path, Path, Path, Path, dict]:
+    """How to keep the shipped model as omnids-cpu-NAME, checked but not done: (model, its new name, record,
+    its new name, the record with `file` renamed)."""
     if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", name):
         raise SystemExit(f"--keep-as: expected a name of letters, digits, '.', '_' or '-', got {name!r}")
-    moves = []
+    paths = []
     for suffix in (".pt", ".record.json"):
         src, dst = weights / f"{SHIPPED}{suffix}", weights / f"{SHIPPED}-{name}{suffix}"
         if not src.is_file():
             raise SystemExit(f"--keep-as: no {src} to keep")
         if dst.exists():
             raise SystemExit(f"--keep-as: {dst} exists already; choose another name")
-        moves.append((src, dst))
-    record = json.loads(moves[1][0].read_text())
-    record["file"] = moves[0][1].name
-    return [(moves[0][0], moves[0][1], None), (moves[1][0], moves[1][1], record)]
+        paths += [src, dst]
+    model, model_kept, record, record_kept = paths
+    return model, model_kept, record, record_kept, {**json.loads(record.read_text()), "file": model_kept.name}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     with open(run / "train_log.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     step = _checkpoint_step(ckpt)
-    moves = _keep(weights, args.keep_as) if args.keep_as else []
+    keep = _keep(weights, args.keep_as) if args.keep_as else None
 
     init = Path(record["init"]) if record.get("init") else None
     target = weights / f"{SHIPPED}.pt"
@@ -134,12 +134,11 @@ def main(argv: list[str] | None = None) -> int:
         "shipped_row": args.method,
         "evidence_command": "python bench/paper_protocol.py ... (docs/results.md)",
     }
-    for src, dst, rewritten in moves:  # renames, and the kept record rewritten whole, then its old name removed
-        if rewritten is None:
-            src.rename(dst)
-        else:
-            atomic_write_bytes(dst, (json.dumps(rewritten, indent=2) + "\n").encode())
-            src.unlink()
+    if keep:  # the old model renamed, its record written under the new name, then the old name removed
+        model, model_kept, record_file, record_kept, kept_record = keep
+        model.rename(model_kept)
+        atomic_write_bytes(record_kept, (json.dumps(kept_record, indent=2) + "\n").encode())
+        record_file.unlink()
     atomic_write_bytes(target, ckpt.read_bytes())
     atomic_write_bytes(weights / f"{SHIPPED}.record.json", (json.dumps(doc, indent=2) + "\n").encode())
     print(f"{target} {doc['sha256']}")
